@@ -1,0 +1,119 @@
+"""The ``Robot`` interface: what every controller sees, on the simulator and on the real arm alike.
+
+Shaped like a ros2_control hardware component: each control period a loop calls :meth:`Robot.read` (time,
+encoders, wrist wrench), lets a controller compute a :class:`Command`, :meth:`Robot.write` s it, then
+:meth:`Robot.step` s to the next period (the simulator integrates its physics; the hardware waits for the next
+tick). A controller never sees anything a real arm could not measure: the simulator's ground truth (true
+contact force, plate state) is exposed separately by the simulator backend, for evaluation only.
+
+Conventions (SI units):
+
+* ``q`` and ``qd``: joint angles (rad) and rates (rad/s) from the encoders, joints 1..6.
+* ``wrench``: the wrist F/T sensor's reading ``[fx, fy, fz, tx, ty, tz]`` (N, Nm) in the sensor's own frame
+  (``ft_sensor``: z along the tool, away from the wrist), with the ATI sign convention: the force and torque the
+  tool side applies to the sensor. With the tool at rest and nothing touching it the sensor reads the tool's
+  weight (the bias is whatever the last software bias removed).
+* Commands follow the Keler driver's modes (torque is the research extension; see the hardware backend).
+"""
+
+from __future__ import annotations
+
+import abc
+import enum
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+class Mode(enum.Enum):
+    """Command modes: joint torque, and the three modes of the paper's Keler drivers."""
+
+    TORQUE = "torque"  # tau (Nm) at the joints
+    POSITION = "position"  # closed-loop position: q_ref (rad), optional qd_ref feedforward (rad/s)
+    VELOCITY = "velocity"  # closed-loop speed: qd_ref (rad/s)
+    VELOCITY_OPEN_LOOP = "velocity_open_loop"  # open-loop speed: qd_ref (rad/s) mapped to motor voltage
+
+
+@dataclass(frozen=True)
+class State:
+    """What the arm measures at one control tick."""
+
+    t: float
+    q: FloatArray
+    qd: FloatArray
+    wrench: FloatArray
+
+
+@dataclass(frozen=True)
+class Command:
+    """One control period's command. ``value`` is tau, q_ref or qd_ref by ``mode``; ``qd_ref`` is the
+    optional velocity feedforward of a position command."""
+
+    mode: Mode
+    value: FloatArray
+    qd_ref: FloatArray | None = None
+
+    @staticmethod
+    def torque(tau: FloatArray) -> Command:
+        """Joint torques (Nm)."""
+        return Command(Mode.TORQUE, np.asarray(tau, dtype=np.float64))
+
+    @staticmethod
+    def position(q_ref: FloatArray, qd_ref: FloatArray | None = None) -> Command:
+        """Closed-loop position references (rad), with an optional velocity feedforward (rad/s)."""
+        return Command(Mode.POSITION, np.asarray(q_ref, dtype=np.float64), qd_ref)
+
+    @staticmethod
+    def velocity(qd_ref: FloatArray, closed_loop: bool = True) -> Command:
+        """Speed references (rad/s), closed or open loop."""
+        return Command(Mode.VELOCITY if closed_loop else Mode.VELOCITY_OPEN_LOOP, np.asarray(qd_ref, dtype=np.float64))
+
+
+@dataclass
+class Saturation:
+    """Counts of commands clipped at a limit, per joint, since the robot was opened."""
+
+    torque: NDArray[np.int64] = field(default_factory=lambda: np.zeros(6, dtype=np.int64))
+    velocity: NDArray[np.int64] = field(default_factory=lambda: np.zeros(6, dtype=np.int64))
+    position: NDArray[np.int64] = field(default_factory=lambda: np.zeros(6, dtype=np.int64))
+
+
+class Robot(abc.ABC):
+    """A 6-joint arm with a wrist F/T sensor, driven at a fixed control period ``dt`` (s)."""
+
+    dt: float
+
+    @abc.abstractmethod
+    def read(self) -> State:
+        """The measured state at the current tick."""
+
+    @abc.abstractmethod
+    def write(self, command: Command) -> None:
+        """Set the command applied during the coming control period (limits are enforced by the backend)."""
+
+    @abc.abstractmethod
+    def step(self) -> None:
+        """Advance to the next control tick."""
+
+    def close(self) -> None:  # noqa: B027 - optional hook
+        """Release the backend's resources (stop motors, close ports)."""
+
+    def __enter__(self) -> Robot:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class Controller(abc.ABC):
+    """A control law: from a measured :class:`State` to a :class:`Command`, once per control period."""
+
+    @abc.abstractmethod
+    def update(self, state: State) -> Command:
+        """The command for this tick."""
+
+    def reset(self) -> None:  # noqa: B027 - optional hook
+        """Clear internal state (integrators, filters) before a new run."""
