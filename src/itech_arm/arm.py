@@ -15,8 +15,9 @@ description file), metres and radians throughout.
 from __future__ import annotations
 
 import math
+from functools import cached_property
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pinocchio as pin
@@ -29,6 +30,9 @@ from itech_arm.kinematics.inverse import check_pose, ik_all_batch, ik_rows, sele
 from itech_arm.kinematics.jacobian import SingularityReport, singularity_report
 from itech_arm.kinematics.numeric import ik_dls
 from itech_arm.model.description import ArmDescription, load_description
+
+if TYPE_CHECKING:
+    from itech_arm.dynamics.model import Dynamics
 
 FloatArray = NDArray[np.float64]
 
@@ -236,6 +240,34 @@ class Arm:
         manipulability |det J| and the condition number of J. ``threshold`` applies to |sin|, |sin|, |cos|."""
         qa = _q6(q)
         return singularity_report(qa, self.jacobian(qa), self.LA, self.LF, threshold)
+
+    # --- dynamics (Eq. 27; itech_arm.dynamics wraps Pinocchio) ----------------------------------------
+    @cached_property
+    def dynamics(self) -> Dynamics:
+        """The :class:`itech_arm.dynamics.Dynamics` of this arm, built on first use."""
+        from itech_arm.dynamics.model import Dynamics
+
+        return Dynamics(self.description)
+
+    def mass_matrix(self, q: ArrayLike, payload_kg: float = 0.0) -> FloatArray:
+        """D(q) (kg m^2) of Eq. 27, armature included."""
+        return self.dynamics.mass_matrix(q, payload_kg)
+
+    def coriolis_matrix(self, q: ArrayLike, qd: ArrayLike, payload_kg: float = 0.0) -> FloatArray:
+        """C(q, qd) of Eq. 27, with ``dD/dt - 2C`` skew-symmetric."""
+        return self.dynamics.coriolis_matrix(q, qd, payload_kg)
+
+    def gravity_torque(self, q: ArrayLike, payload_kg: float = 0.0) -> FloatArray:
+        """g(q) (Nm) of Eq. 27."""
+        return self.dynamics.gravity_torque(q, payload_kg)
+
+    def inverse_dynamics(self, q: ArrayLike, qd: ArrayLike, qdd: ArrayLike, payload_kg: float = 0.0) -> FloatArray:
+        """Eq. 27: ``tau = D qdd + C qd + g`` (Nm)."""
+        return self.dynamics.inverse_dynamics(q, qd, qdd, payload_kg)
+
+    def forward_dynamics(self, q: ArrayLike, qd: ArrayLike, tau: ArrayLike, payload_kg: float = 0.0) -> FloatArray:
+        """Joint accelerations (rad/s^2) under joint torques ``tau`` (Nm), no friction."""
+        return self.dynamics.forward_dynamics(q, qd, tau, payload_kg)
 
 
 def _tool_ref(LE: float) -> FloatArray:

@@ -1,0 +1,141 @@
+"""Joint-space position control: the paper's approximate computed-torque PD (Eq. 28) and PD + gravity.
+
+Both read only the encoders and the clock (a :class:`~itech_arm.robot.State`) and output joint torques, so
+the simulator and the hardware backend run them unchanged. Torques are clipped at each actuator's limit and
+every clipped sample is counted in :attr:`saturation` (reported by the tasks that run them).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike, NDArray
+
+from itech_arm.arm import Arm
+from itech_arm.robot import Command, Controller, Saturation, State
+
+FloatArray = NDArray[np.float64]
+Reference = Callable[[float], tuple[FloatArray, FloatArray, FloatArray]]
+
+
+def reference_from(path: object) -> Reference:
+    """A reference ``t -> (q_ref, qd_ref, qdd_ref)`` from a :class:`JointPath` (exact) or a sampled
+    :class:`Trajectory` (linear interpolation, held at the ends)."""
+    from itech_arm.trajectory.profiles import JointPath, Trajectory
+
+    if isinstance(path, JointPath):
+        jp = path
+
+        def ref_path(t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+            q, qd, qdd = jp.evaluate(np.array([t]))
+            return q[0], qd[0], qdd[0]
+
+        return ref_path
+    if isinstance(path, Trajectory):
+        tr = path
+
+        def ref_traj(t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+            k = int(np.searchsorted(tr.t, t, side="right")) - 1
+            if k < 0:
+                return tr.q[0], np.zeros(6), np.zeros(6)
+            if k >= len(tr.t) - 1:
+                return tr.q[-1], np.zeros(6), np.zeros(6)
+            w = (t - tr.t[k]) / (tr.t[k + 1] - tr.t[k])
+            return (
+                tr.q[k] + w * (tr.q[k + 1] - tr.q[k]),
+                tr.qd[k] + w * (tr.qd[k + 1] - tr.qd[k]),
+                tr.qdd[k] + w * (tr.qdd[k + 1] - tr.qdd[k]),
+            )
+
+        return ref_traj
+    raise TypeError(f"cannot make a reference from {type(path).__name__}")
+
+
+def gains_for_bandwidth(omega: ArrayLike, zeta: float = 1.0) -> tuple[FloatArray, FloatArray]:
+    """``Kp = omega^2``, ``Kd = 2 zeta omega`` (1/s^2, 1/s): the error dynamics ``e'' + Kd e' + Kp e = 0`` of
+    Eq. 28 with a natural frequency ``omega`` (rad/s) per joint.
+
+    >>> kp, kd = gains_for_bandwidth([10.0] * 6)
+    >>> float(kp[0]), float(kd[0])
+    (100.0, 20.0)
+    """
+    w = np.broadcast_to(np.asarray(omega, dtype=np.float64), (6,)).copy()
+    return w * w, 2.0 * zeta * w
+
+
+class ComputedTorque(Controller):
+    """Eq. 28: ``tau = D(q) (qdd_ref + Kp e + Kd e_dot) + g(q)``, ``e = q_ref - q``.
+
+    "Approximate" in the paper because the Coriolis term is left out; ``coriolis=True`` adds it back
+    (``+ C(q, qd) qd``, the full computed torque, one RNEA call). Gains are per joint, in 1/s^2 and 1/s: the
+    closed loop is ``e'' + Kd e' + Kp e = 0`` per joint when the model is exact.
+
+    Args:
+        arm: the arm (its model gives D and g).
+        reference: ``t -> (q_ref, qd_ref, qdd_ref)``; see :func:`reference_from`.
+        kp, kd: gains (6,) or scalars.
+        payload_kg: the payload the model assumes at the tool point.
+        coriolis: include ``C qd`` in the feedforward.
+        friction: add the description's friction model as feedforward on ``qd_ref``.
+    """
+
+    def __init__(
+        self,
+        arm: Arm,
+        reference: Reference,
+        kp: ArrayLike,
+        kd: ArrayLike,
+        *,
+        payload_kg: float = 0.0,
+        coriolis: bool = False,
+        friction: bool = False,
+    ) -> None:
+        self.arm = arm
+        self.reference = reference
+        self.kp = np.broadcast_to(np.asarray(kp, dtype=np.float64), (6,)).copy()
+        self.kd = np.broadcast_to(np.asarray(kd, dtype=np.float64), (6,)).copy()
+        self.model = arm.dynamics.model_with_payload(payload_kg)
+        self.data = self.model.createData()
+        self.coriolis = coriolis
+        self.friction = friction
+        self.tau_max = arm.description.torque_limits
+        self.saturation = Saturation()
+        self.last_reference: tuple[FloatArray, FloatArray, FloatArray] | None = None
+
+    def update(self, state: State) -> Command:
+        q_ref, qd_ref, qdd_ref = self.reference(state.t)
+        self.last_reference = (q_ref, qd_ref, qdd_ref)
+        a = qdd_ref + self.kp * (q_ref - state.q) + self.kd * (qd_ref - state.qd)
+        if self.coriolis:
+            tau = pin.rnea(self.model, self.data, state.q, state.qd, a)  # D a + C qd + g
+        else:
+            D = pin.crba(self.model, self.data, state.q)
+            tau = D @ a + pin.computeGeneralizedGravity(self.model, self.data, state.q)
+        if self.friction:
+            tau = tau + self.arm.dynamics.friction_torque(qd_ref)
+        return Command.torque(self._saturate(np.asarray(tau, dtype=np.float64)))
+
+    def _saturate(self, tau: FloatArray) -> FloatArray:
+        over = np.abs(tau) > self.tau_max
+        if over.any():
+            self.saturation.torque += over
+            tau = np.clip(tau, -self.tau_max, self.tau_max)
+        return tau
+
+
+class PDGravity(ComputedTorque):
+    """The plain variant: ``tau = Kp e + Kd e_dot + g(q)`` with Kp, Kd in Nm/rad and Nm s/rad (no D)."""
+
+    def update(self, state: State) -> Command:
+        q_ref, qd_ref, qdd_ref = self.reference(state.t)
+        self.last_reference = (q_ref, qd_ref, qdd_ref)
+        tau = (
+            self.kp * (q_ref - state.q)
+            + self.kd * (qd_ref - state.qd)
+            + pin.computeGeneralizedGravity(self.model, self.data, state.q)
+        )
+        if self.friction:
+            tau = tau + self.arm.dynamics.friction_torque(qd_ref)
+        return Command.torque(self._saturate(np.asarray(tau, dtype=np.float64)))

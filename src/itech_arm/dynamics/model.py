@@ -1,0 +1,123 @@
+"""The :class:`Dynamics` wrapper: D(q), C(q, qd), g(q), inverse and forward dynamics on Pinocchio (Eq. 27)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike, NDArray
+
+from itech_arm.kinematics.chain import build_model
+from itech_arm.model.description import ArmDescription
+
+FloatArray = NDArray[np.float64]
+
+
+def _vec6(x: ArrayLike, name: str) -> FloatArray:
+    if type(x) is np.ndarray and x.dtype == np.float64:
+        a = x
+    else:
+        try:
+            a = np.asarray(x, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} must be 6 numbers") from None
+    if a.shape != (6,):
+        raise ValueError(f"{name} must have 6 joint values, got shape {a.shape}")
+    if not math.isfinite(math.fsum(a.tolist())):
+        raise ValueError(f"{name} contains NaN or infinite values")
+    return a
+
+
+def friction_torque(desc: ArmDescription, qd: ArrayLike, v_eps: float = 1e-3) -> FloatArray:
+    """Joint friction (Nm) opposing the motion: viscous ``b qd`` plus Coulomb ``fc tanh(qd / v_eps)``.
+
+    The tanh smooths the Coulomb sign over ``v_eps`` (rad/s) so that a controller compensating it does not
+    chatter at rest.
+
+    >>> from itech_arm.model import load_description
+    >>> d = load_description()
+    >>> np.round(friction_torque(d, [1.0, 0, 0, 0, 0, 0])[:2], 3)  # 5 Nm Coulomb + 2 Nm s/rad viscous
+    array([7., 0.])
+    """
+    v = np.asarray(qd, dtype=np.float64)
+    fc = np.array([j.coulomb for j in desc.joints])
+    b = np.array([j.viscous for j in desc.joints])
+    return np.asarray(b * v + fc * np.tanh(v / v_eps), dtype=np.float64)
+
+
+class Dynamics:
+    """Pinocchio models of the arm (one per payload used) and the terms of Eq. 27.
+
+    >>> from itech_arm.model import load_description
+    >>> dyn = Dynamics(load_description())
+    >>> q = np.array([0.0, 1.5708, 1.5708, 1.5708, 0.0, 0.0])
+    >>> D = dyn.mass_matrix(q)
+    >>> bool(np.allclose(D, D.T)) and bool(np.all(np.linalg.eigvalsh(D) > 0))
+    True
+    """
+
+    def __init__(self, description: ArmDescription) -> None:
+        self.description = description
+        self.model = build_model(description)
+        self.data = self.model.createData()
+        self._payload: dict[float, tuple[pin.Model, pin.Data]] = {0.0: (self.model, self.data)}
+
+    def _md(self, payload_kg: float) -> tuple[pin.Model, pin.Data]:
+        md = self._payload.get(payload_kg)
+        if md is None:
+            if not (math.isfinite(payload_kg) and payload_kg >= 0):
+                raise ValueError(f"payload_kg must be a finite number >= 0, got {payload_kg!r}")
+            m = build_model(self.description, payload_kg)
+            md = (m, m.createData())
+            self._payload[payload_kg] = md
+        return md
+
+    def model_with_payload(self, payload_kg: float = 0.0) -> pin.Model:
+        """The Pinocchio model carrying ``payload_kg`` at the tool point."""
+        return self._md(float(payload_kg))[0]
+
+    def mass_matrix(self, q: ArrayLike, payload_kg: float = 0.0) -> FloatArray:
+        """D(q) (kg m^2), 6x6 symmetric positive definite, armature included (CRBA)."""
+        m, d = self._md(payload_kg)
+        return np.array(pin.crba(m, d, _vec6(q, "q")))
+
+    def coriolis_matrix(self, q: ArrayLike, qd: ArrayLike, payload_kg: float = 0.0) -> FloatArray:
+        """C(q, qd) (Nm s/rad) with ``dD/dt - 2 C`` skew-symmetric (Pinocchio's Christoffel-consistent C)."""
+        m, d = self._md(payload_kg)
+        return np.array(pin.computeCoriolisMatrix(m, d, _vec6(q, "q"), _vec6(qd, "qd")))
+
+    def gravity_torque(self, q: ArrayLike, payload_kg: float = 0.0) -> FloatArray:
+        """g(q) (Nm): the joint torques that hold the arm still against gravity."""
+        m, d = self._md(payload_kg)
+        return np.array(pin.computeGeneralizedGravity(m, d, _vec6(q, "q")))
+
+    def inverse_dynamics(self, q: ArrayLike, qd: ArrayLike, qdd: ArrayLike, payload_kg: float = 0.0) -> FloatArray:
+        """Eq. 27: ``tau = D(q) qdd + C(q, qd) qd + g(q)`` (Nm), by RNEA."""
+        m, d = self._md(payload_kg)
+        return np.array(pin.rnea(m, d, _vec6(q, "q"), _vec6(qd, "qd"), _vec6(qdd, "qdd")))
+
+    def forward_dynamics(self, q: ArrayLike, qd: ArrayLike, tau: ArrayLike, payload_kg: float = 0.0) -> FloatArray:
+        """``qdd = D^-1 (tau - C qd - g)`` (rad/s^2), by ABA."""
+        m, d = self._md(payload_kg)
+        return np.array(pin.aba(m, d, _vec6(q, "q"), _vec6(qd, "qd"), _vec6(tau, "tau")))
+
+    def bias_torque(self, q: ArrayLike, qd: ArrayLike, payload_kg: float = 0.0) -> FloatArray:
+        """``C(q, qd) qd + g(q)`` (Nm)."""
+        m, d = self._md(payload_kg)
+        return np.array(pin.nonLinearEffects(m, d, _vec6(q, "q"), _vec6(qd, "qd")))
+
+    def potential_energy(self, q: ArrayLike, payload_kg: float = 0.0) -> float:
+        """Gravitational potential energy (J), zero at the shoulder centre's height."""
+        m, d = self._md(payload_kg)
+        return float(pin.computePotentialEnergy(m, d, _vec6(q, "q")))
+
+    def kinetic_energy(self, q: ArrayLike, qd: ArrayLike, payload_kg: float = 0.0) -> float:
+        """Kinetic energy ``qd^T D qd / 2`` (J), armature included."""
+        D = self.mass_matrix(q, payload_kg)
+        v = _vec6(qd, "qd")
+        return float(0.5 * v @ D @ v)
+
+    def friction_torque(self, qd: ArrayLike) -> FloatArray:
+        """Joint friction of the description file, see :func:`friction_torque`."""
+        return friction_torque(self.description, _vec6(qd, "qd"))
