@@ -163,12 +163,15 @@ def ik_rows(t: list[list[float]], LA: float, LF: float, LE: float) -> list[list[
         S5 = 0.0  # elbow straight or folded: axes 3 and 5 collinear, theta5 folds into theta3
     else:
         S5 = pz / (LA * s4)  # Eq. 12
+        # Near the elbow singularity s4 = sqrt(1 - C4^2) carries a rounding error of about 1e-15 / s4, so S5 is
+        # only known to about 1e-15 / s4^2: accept (and clip) that much; the clip moves the tool < 1e-8 m.
+        slack = _SLACK + 1e-15 / (s4 * s4)
         if S5 > 1.0:
-            if S5 > 1.0 + _SLACK:
+            if S5 > 1.0 + slack:
                 return [_ROW_NAN] * 8
             S5 = 1.0
         elif S5 < -1.0:
-            if S5 < -1.0 - _SLACK:
+            if S5 < -1.0 - slack:
                 return [_ROW_NAN] * 8
             S5 = -1.0
     c5abs = sqrt(1.0 - S5 * S5)
@@ -296,7 +299,8 @@ def _ik_columns(C: FloatArray, LA: float, LF: float, LE: float, offset: int, out
         S5 = pz / (LA * s4)
     if sing4.any():
         S5[sing4] = 0.0
-    ok &= np.abs(S5) <= 1.0 + _SLACK
+    with np.errstate(divide="ignore"):
+        ok &= np.abs(S5) <= 1.0 + _SLACK + 1e-15 / (s4 * s4)
     np.clip(S5, -1.0, 1.0, out=S5)
     c5abs = np.sqrt(1.0 - S5 * S5)
     B = -(LA * C4 + LF)
