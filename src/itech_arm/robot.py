@@ -21,6 +21,7 @@ from __future__ import annotations
 import abc
 import enum
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -37,9 +38,8 @@ class Mode(enum.Enum):
     VELOCITY_OPEN_LOOP = "velocity_open_loop"  # open-loop speed: qd_ref (rad/s) mapped to motor voltage
 
 
-@dataclass(frozen=True)
-class State:
-    """What the arm measures at one control tick."""
+class State(NamedTuple):
+    """What the arm measures at one control tick (a tuple: cheap to make a thousand times a second)."""
 
     t: float
     q: FloatArray
@@ -47,8 +47,7 @@ class State:
     wrench: FloatArray
 
 
-@dataclass(frozen=True)
-class Command:
+class Command(NamedTuple):
     """One control period's command. ``value`` is tau, q_ref or qd_ref by ``mode``; ``qd_ref`` is the
     optional velocity feedforward of a position command."""
 

@@ -14,7 +14,7 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from itech_arm.arm import Arm
-from itech_arm.robot import Command, Controller, Saturation, State
+from itech_arm.robot import Command, Controller, Mode, Saturation, State
 
 FloatArray = NDArray[np.float64]
 Reference = Callable[[float], tuple[FloatArray, FloatArray, FloatArray]]
@@ -35,14 +35,28 @@ def reference_from(path: object) -> Reference:
         return ref_path
     if isinstance(path, Trajectory):
         tr = path
+        zero = np.zeros(6)
+        dts = np.diff(tr.t)
+        uniform = len(dts) > 0 and bool(np.allclose(dts[:-1], dts[0], rtol=1e-9, atol=1e-12))
+        rate = 1.0 / dts[0] if len(dts) else 1.0
+        last = len(tr.t) - 1
 
         def ref_traj(t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-            k = int(np.searchsorted(tr.t, t, side="right")) - 1
+            if uniform:  # O(1) lookup; exact at the samples
+                x = (t - tr.t[0]) * rate
+                k = int(x)
+                w = x - k
+                if w > 1.0 - 1e-9:
+                    k, w = k + 1, 0.0
+            else:
+                k = int(np.searchsorted(tr.t, t, side="right")) - 1
+                w = (t - tr.t[k]) / (tr.t[k + 1] - tr.t[k]) if 0 <= k < last else 0.0
             if k < 0:
-                return tr.q[0], np.zeros(6), np.zeros(6)
-            if k >= len(tr.t) - 1:
-                return tr.q[-1], np.zeros(6), np.zeros(6)
-            w = (t - tr.t[k]) / (tr.t[k + 1] - tr.t[k])
+                return tr.q[0], zero, zero
+            if k >= last:
+                return tr.q[last], zero, zero
+            if w < 1e-9:
+                return tr.q[k], tr.qd[k], tr.qdd[k]
             return (
                 tr.q[k] + w * (tr.q[k + 1] - tr.q[k]),
                 tr.qd[k] + w * (tr.qd[k + 1] - tr.qd[k]),
@@ -102,22 +116,24 @@ class ComputedTorque(Controller):
         self.friction = friction
         self.tau_max = arm.description.torque_limits
         self.saturation = Saturation()
+        self._screen = float(self.tau_max.min() ** 2)
+        self._zero = np.zeros(6)
         self.last_reference: tuple[FloatArray, FloatArray, FloatArray] | None = None
 
     def update(self, state: State) -> Command:
         q_ref, qd_ref, qdd_ref = self.reference(state.t)
         self.last_reference = (q_ref, qd_ref, qdd_ref)
         a = qdd_ref + self.kp * (q_ref - state.q) + self.kd * (qd_ref - state.qd)
-        if self.coriolis:
-            tau = pin.rnea(self.model, self.data, state.q, state.qd, a)  # D a + C qd + g
-        else:
-            D = pin.crba(self.model, self.data, state.q)
-            tau = D @ a + pin.computeGeneralizedGravity(self.model, self.data, state.q)
+        # One RNEA call: with zero velocity it returns D(q) a + g(q), exactly Eq. 28; with the measured
+        # velocity it adds C(q, qd) qd (the full computed torque).
+        tau = pin.rnea(self.model, self.data, state.q, state.qd if self.coriolis else self._zero, a)
         if self.friction:
             tau = tau + self.arm.dynamics.friction_torque(qd_ref)
-        return Command.torque(self._saturate(np.asarray(tau, dtype=np.float64)))
+        return Command(Mode.TORQUE, self._saturate(tau))
 
     def _saturate(self, tau: FloatArray) -> FloatArray:
+        if float(tau @ tau) <= self._screen:  # no joint can be over its limit
+            return tau
         over = np.abs(tau) > self.tau_max
         if over.any():
             self.saturation.torque += over

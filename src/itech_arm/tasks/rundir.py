@@ -1,59 +1,21 @@
-"""Run directories and crash-safe files: every file is written to a temporary name, fsynced and renamed, so a
-crash or Ctrl-C leaves either the old file or the complete new one, never half of one.
-"""
+"""Run directories: the files a scenario writes (JSON, CSV, PNG), each written atomically through
+:mod:`itech_arm.files` (temporary name, fsync, rename)."""
 
 from __future__ import annotations
 
-import contextlib
 import datetime as _dt
 import io
 import json
-import os
 import platform
 import sys
-import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-
-@contextlib.contextmanager
-def atomic_open(path: str | Path, mode: str = "w") -> Iterator[IO[Any]]:
-    """Open a temporary file next to ``path``; on success fsync it and rename it over ``path``."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    try:
-        f: IO[Any]
-        with os.fdopen(fd, mode) if "b" in mode else os.fdopen(fd, mode, encoding="utf-8", newline="") as f:
-            yield f
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, p)
-        _fsync_dir(p.parent)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-
-
-def _fsync_dir(d: Path) -> None:
-    with contextlib.suppress(OSError):
-        fd = os.open(d, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-
-
-def write_text(path: str | Path, text: str) -> Path:
-    """Write ``text`` to ``path`` atomically."""
-    with atomic_open(path, "w") as f:
-        f.write(text)
-    return Path(path)
+from itech_arm.files import atomic_open, write_text
 
 
 def write_json(path: str | Path, obj: Any) -> Path:

@@ -1,0 +1,370 @@
+"""``SimRobot``: the :class:`~itech_arm.robot.Robot` interface on MuJoCo.
+
+What a controller may read (:meth:`SimRobot.read`): time, the encoders (q, qd) and the wrist F/T sensor
+(in its own frame, ATI sign convention, with configurable bias, noise and range). What only the simulator knows
+(:meth:`SimRobot.truth`): the true normal contact force between the pen and the plate, the plate's motion and the
+tool's true pose; it is for evaluation and plots, never for control.
+
+Commands follow the Keler driver's modes: torque, closed-loop position (with velocity feedforward),
+closed-loop speed and open-loop speed. The driver loops run inside MuJoCo at the physics rate as actuator
+gain/bias terms (implicit in velocity, hence stable), with the torque clamped at each actuator's limit.
+
+Timing: ``read()`` at tick k returns the encoders at t_k and the sensor values MuJoCo computed during the last
+physics step (one physics step old, like a sensor sampled before the servo update).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from itech_arm.arm import Arm
+from itech_arm.robot import Command, Mode, Robot, Saturation, State
+from itech_arm.sim.plate import PlateMotion, Still
+from itech_arm.sim.scene import SceneConfig, build_mjcf
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """The simulated wrist sensor: bias (added to every reading), noise (std per axis) and range (clipping).
+
+    ``None`` for noise and range take the description file's values (ATI Mini45 SI-290-10 by default).
+    """
+
+    bias: tuple[float, float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    force_noise: float | None = None  # N
+    torque_noise: float | None = None  # Nm
+    force_range: tuple[float, float, float] | None = None
+    torque_range: tuple[float, float, float] | None = None
+
+
+@dataclass(frozen=True)
+class DriverGains:
+    """The emulated Keler driver loops, per joint: position (kp Nm/rad, kv Nm s/rad), closed-loop speed
+    (kv Nm s/rad) and open-loop speed (the motor's back-EMF damping, Nm s/rad at the joint).
+
+    Defaults: a 40 rad/s critically damped position loop and a 40 rad/s speed loop on each joint's reflected
+    rotor inertia; open-loop damping ``kt^2 N^2 / R`` with an assumed winding resistance of 0.5 ohm.
+    """
+
+    position_kp: FloatArray
+    position_kv: FloatArray
+    velocity_kv: FloatArray
+    open_loop_kv: FloatArray
+
+    @staticmethod
+    def default(arm: Arm, bandwidth: float = 40.0, resistance: float = 0.5) -> DriverGains:
+        J = arm.description.armature + 0.1
+        kt = np.array([j.actuator.torque_constant for j in arm.description.joints])
+        N = np.array([j.actuator.ratio for j in arm.description.joints])
+        return DriverGains(
+            position_kp=J * bandwidth**2,
+            position_kv=2.0 * J * bandwidth,
+            velocity_kv=J * bandwidth,
+            open_loop_kv=kt * kt * N * N / resistance,
+        )
+
+
+@dataclass(frozen=True)
+class Truth:
+    """Simulator ground truth at the current tick (frame 0, SI): for evaluation only."""
+
+    t: float
+    contact_force: float  # N, normal force between pen tip and plate (>= 0)
+    plate_y: float  # m, prescribed displacement of the plate along its normal
+    plate_yd: float  # m/s
+    surface_y: float  # m, the surface's displacement (plate_y plus the spring's deflection)
+    tool_position: FloatArray  # m, frame 0
+    penetration: float  # m, tool point beyond the surface's rest plane (positive when pressing)
+
+
+@dataclass
+class _Ids:
+    qpos: NDArray[np.int64]
+    qvel: NDArray[np.int64]
+    drive_qpos: int
+    drive_qvel: int
+    spring_qpos: int
+    tool_site: int
+    frame0_site: int
+    pen_body: int
+    plate_geom: int
+    tip_geom: int
+    touch: int
+
+
+@dataclass
+class SimOptions:
+    """Run options: control rate (Hz), physics steps per control period, initial state, seed."""
+
+    control_rate: float = 1000.0
+    substeps: int = 1
+    q0: FloatArray | None = None
+    seed: int = 0
+    plate: PlateMotion = field(default_factory=Still)
+
+
+class SimRobot(Robot):
+    """The arm on MuJoCo, with a wrist F/T sensor, a pen and a moving writing plate.
+
+    >>> from itech_arm import Arm
+    >>> arm = Arm.default()
+    >>> sim = SimRobot(arm)
+    >>> s = sim.read()
+    >>> s.q.shape, round(s.t, 3)
+    ((6,), 0.0)
+    >>> sim.write(Command.torque(arm.gravity_torque(s.q)))
+    >>> for _ in range(10):
+    ...     sim.step()
+    >>> round(sim.read().t, 3)
+    0.01
+    """
+
+    def __init__(
+        self,
+        arm: Arm | None = None,
+        scene: SceneConfig | None = None,
+        *,
+        control_rate: float = 1000.0,
+        substeps: int | None = None,
+        plate_motion: PlateMotion | None = None,
+        sensor: SensorConfig | None = None,
+        gains: DriverGains | None = None,
+        q0: ArrayLike | None = None,
+        seed: int = 0,
+    ) -> None:
+        self.arm = arm or Arm.default()
+        self.scene = scene or SceneConfig()
+        if not control_rate > 0 or not math.isfinite(control_rate):
+            raise ValueError(f"control rate must be a positive number of Hz, got {control_rate}")
+        self.dt = 1.0 / control_rate
+        if substeps is None:
+            substeps = max(1, round(self.dt / self.scene.timestep))
+        if substeps < 1:
+            raise ValueError(f"substeps must be >= 1, got {substeps}")
+        self.substeps = int(substeps)
+        h = self.dt / self.substeps
+        self.xml = build_mjcf(self.arm.description, SceneConfig(**{**self.scene.__dict__, "timestep": h}))
+        self.model = mujoco.MjModel.from_xml_string(self.xml)
+        self.data = mujoco.MjData(self.model)
+        self.plate_motion = plate_motion or Still()
+        self._moving_plate = not isinstance(self.plate_motion, Still) and self.scene.plate is not None
+        self.gains = gains or DriverGains.default(self.arm)
+        self.saturation = Saturation()
+        self._tau_max = self.arm.description.torque_limits
+        self._rng = np.random.default_rng(seed)
+        d = self.arm.description
+        sc = sensor or SensorConfig()
+        fn = d.sensor.force_noise if sc.force_noise is None else sc.force_noise
+        tn = d.sensor.torque_noise if sc.torque_noise is None else sc.torque_noise
+        self._noise_std = np.array([fn, fn, fn, tn, tn, tn])
+        fr = d.sensor.force_range if sc.force_range is None else sc.force_range
+        tr = d.sensor.torque_range if sc.torque_range is None else sc.torque_range
+        self._range = np.array([*fr, *tr])
+        self._bias = np.asarray(sc.bias, dtype=np.float64)
+        self._nrange = -self._range
+        self._noise = np.empty((0, 6))
+        self._noise_k = 4096
+        self._lo, self._hi = self.arm.joint_limits
+        self._vmax = d.velocity_limits
+        self._tau_screen = float(self._tau_max.min() ** 2)
+        self._kv_over_kp = self.gains.position_kv / self.gains.position_kp
+        self._R_B0 = d.mounting.rotation.copy()
+        self._p_B0 = np.asarray(d.mounting.position, dtype=np.float64)
+        self._ids = self._find_ids()
+        self._drive_q, self._drive_v = self._ids.drive_qpos, self._ids.drive_qvel
+        self._mode: Mode | None = None
+        self._hand = np.zeros(6)
+        self.t = 0.0
+        self.reset(q0)
+
+    # --- set-up ---------------------------------------------------------------------------------------
+    def _find_ids(self) -> _Ids:
+        m = self.model
+
+        def jid(name: str) -> int:
+            return int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name))
+
+        arm_j = [jid(f"joint{i}") for i in range(1, 7)]
+        has_plate = self.scene.plate is not None
+        drive = jid("plate_drive") if has_plate else -1
+        spring = jid("plate_spring") if has_plate else -1
+        tip = int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "pen_tip"))
+        return _Ids(
+            qpos=np.array([m.jnt_qposadr[j] for j in arm_j]),
+            qvel=np.array([m.jnt_dofadr[j] for j in arm_j]),
+            drive_qpos=int(m.jnt_qposadr[drive]) if has_plate else -1,
+            drive_qvel=int(m.jnt_dofadr[drive]) if has_plate else -1,
+            spring_qpos=int(m.jnt_qposadr[spring]) if has_plate else -1,
+            tool_site=int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "tool")),
+            frame0_site=int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "frame0")),
+            pen_body=int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "pen")),
+            plate_geom=int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "plate")) if has_plate else -1,
+            tip_geom=tip,
+            touch=-1,
+        )
+
+    def reset(self, q0: ArrayLike | None = None, qd0: ArrayLike | None = None) -> None:
+        """Back to t = 0 at ``q0`` (home if None), at rest, with no command (zero torque)."""
+        mujoco.mj_resetData(self.model, self.data)
+        q = self.arm.home if q0 is None else np.asarray(q0, dtype=np.float64)
+        lo, hi = self.arm.joint_limits
+        if q.shape != (6,) or not np.isfinite(q).all():
+            raise ValueError("q0 must be 6 finite joint angles")
+        if ((q < lo - 1e-9) | (q > hi + 1e-9)).any():
+            raise ValueError("q0 is outside the joint limits")
+        self.data.qpos[self._ids.qpos] = q
+        if qd0 is not None:
+            self.data.qvel[self._ids.qvel] = np.asarray(qd0, dtype=np.float64)
+        self.t = 0.0
+        self._set_plate(0.0)
+        self._mode = None
+        self._set_mode(Mode.TORQUE)
+        self.data.ctrl[:] = 0.0
+        mujoco.mj_forward(self.model, self.data)
+
+    # --- Robot interface --------------------------------------------------------------------------------
+    def read(self) -> State:
+        """Time (s), encoders (rad, rad/s) and the wrist wrench (N, Nm; sensor frame; bias, noise, range)."""
+        d = self.data
+        k = self._noise_k
+        if k >= 4096:
+            self._refill_noise()
+            k = 0
+        self._noise_k = k + 1
+        # MuJoCo's sensor gives the force of the parent on the child; ATI's the tool side's on the sensor.
+        w = self._noise[k] - d.sensordata[:6]
+        np.minimum(w, self._range, out=w)
+        np.maximum(w, self._nrange, out=w)
+        return State(self.t, d.qpos[:6].copy(), d.qvel[:6].copy(), w)
+
+    def _refill_noise(self) -> None:
+        """4096 rows of sensor noise with the bias already added."""
+        self._noise = self._rng.standard_normal((4096, 6)) * self._noise_std + self._bias
+
+    def write(self, command: Command) -> None:
+        """Apply ``command`` during the coming control period (torques clamped at the actuator limits)."""
+        mode, v = command.mode, command.value
+        if v.shape != (6,):
+            raise ValueError(f"{mode.value} command must have 6 values, got shape {v.shape}")
+        n2 = float(v @ v)
+        if not math.isfinite(n2):
+            raise ValueError(f"{mode.value} command contains NaN or infinite values")
+        if mode is not self._mode:
+            self._set_mode(mode)
+        d = self.data
+        if mode is Mode.TORQUE:
+            if n2 > self._tau_screen:  # only then can a joint be over its limit (MuJoCo clamps the force)
+                self.saturation.torque += np.abs(v) > self._tau_max
+            d.ctrl[:6] = v
+        elif mode is Mode.POSITION:
+            lo, hi = self._lo, self._hi
+            q_ref = np.clip(v, lo, hi)
+            self.saturation.position += q_ref != v
+            if command.qd_ref is not None:
+                q_ref = q_ref + self._kv_over_kp * command.qd_ref
+            d.ctrl[:6] = q_ref
+        else:
+            vmax = self._vmax
+            qd_ref = np.clip(v, -vmax, vmax)
+            self.saturation.velocity += qd_ref != v
+            d.ctrl[:6] = qd_ref
+
+    def step(self) -> None:
+        """Advance one control period (``substeps`` physics steps), moving the plate as prescribed."""
+        m, d = self.model, self.data
+        t, n = self.t, self.substeps
+        h = self.dt / n
+        for k in range(n):
+            if self._moving_plate:
+                y, yd = self.plate_motion.state(t + k * h)
+                d.qpos[self._drive_q] = y
+                d.qvel[self._drive_v] = yd
+            mujoco.mj_step(m, d)
+        self.t = t + self.dt
+
+    # --- simulator only -----------------------------------------------------------------------------
+    def truth(self) -> Truth:
+        """Ground truth for evaluation: contact force, plate motion, true tool position (frame 0)."""
+        d = self.data
+        y, yd = self.plate_motion.state(self.t)
+        fc = self.contact_force()
+        p_tool = self._R_B0.T @ (d.site_xpos[self._ids.tool_site] - self._p_B0)
+        surface = y + (float(d.qpos[self._ids.spring_qpos]) if self._ids.spring_qpos >= 0 else 0.0)
+        pen = 0.0
+        if self.scene.plate is not None:
+            n = self.scene.plate.normal()
+            pen = float(n @ (p_tool - np.asarray(self.scene.plate.center))) - y
+        return Truth(self.t, fc, y, yd, surface, p_tool, pen)
+
+    def contact_force(self) -> float:
+        """The normal force (N) between the pen tip and the plate, from the ``tip_touch`` sensor (computed in
+        the last physics step, like the wrist sensor)."""
+        return float(self.data.sensordata[6])
+
+    def plate_displacement(self) -> float:
+        """The plate's prescribed displacement along its normal (m) at the last physics step."""
+        i = self._ids.drive_qpos
+        return float(self.data.qpos[i]) if i >= 0 else 0.0
+
+    def apply_hand_wrench(
+        self, force: ArrayLike, torque: ArrayLike | None = None, point: ArrayLike | None = None
+    ) -> None:
+        """An external wrench on the pen (the operator's hand), frame 0: ``force`` (N) at ``point`` (m,
+        default: the pen's centre of mass) plus ``torque`` (Nm). Stays applied until changed; zero to release.
+        The wrist sensor measures it, as on the real arm."""
+        f = np.asarray(force, dtype=np.float64)
+        tq = np.zeros(3) if torque is None else np.asarray(torque, dtype=np.float64)
+        d = self.data
+        com = d.xipos[self._ids.pen_body]
+        fw = self._R_B0 @ f
+        tw = self._R_B0 @ tq
+        if point is not None:
+            pw = self._p_B0 + self._R_B0 @ np.asarray(point, dtype=np.float64)
+            tw = tw + np.cross(pw - com, fw)
+        d.xfrc_applied[self._ids.pen_body, :3] = fw
+        d.xfrc_applied[self._ids.pen_body, 3:] = tw
+
+    def tool_pose(self) -> FloatArray:
+        """The tool site's true pose in frame 0 (4x4)."""
+        d = self.data
+        T = np.eye(4)
+        T[:3, :3] = self._R_B0.T @ d.site_xmat[self._ids.tool_site].reshape(3, 3)
+        T[:3, 3] = self._R_B0.T @ (d.site_xpos[self._ids.tool_site] - self._p_B0)
+        return T
+
+    # --- internals ----------------------------------------------------------------------------------
+    def _set_plate(self, t: float) -> None:
+        if self._ids.drive_qpos >= 0:
+            y, yd = self.plate_motion.state(t)
+            self.data.qpos[self._ids.drive_qpos] = y
+            self.data.qvel[self._ids.drive_qvel] = yd
+
+    def _set_mode(self, mode: Mode) -> None:
+        if mode is self._mode:
+            return
+        m = self.model
+        g = self.gains
+        gain = m.actuator_gainprm
+        bias = m.actuator_biasprm
+        bias[:6, :3] = 0.0
+        if mode is Mode.TORQUE:
+            gain[:6, 0] = 1.0
+        elif mode is Mode.POSITION:
+            gain[:6, 0] = g.position_kp
+            bias[:6, 1] = -g.position_kp
+            bias[:6, 2] = -g.position_kv
+        elif mode is Mode.VELOCITY:
+            gain[:6, 0] = g.velocity_kv
+            bias[:6, 2] = -g.velocity_kv
+        else:
+            gain[:6, 0] = g.open_loop_kv
+            bias[:6, 2] = -g.open_loop_kv
+        m.actuator_biastype[:6] = 1 if mode is not Mode.TORQUE else 0
+        self._mode = mode
