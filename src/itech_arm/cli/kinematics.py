@@ -91,6 +91,9 @@ def register(sub: Any) -> None:
     pu.add_argument("file", nargs="?", metavar="FILE", help="output file (default: stdout)")
     common.add_arm(pu)
     pu.set_defaults(func=cmd_export_urdf)
+    from itech_arm.cli.sim import register_export
+
+    register_export(esub)
 
     p = sub.add_parser(
         "demo",

@@ -9,8 +9,9 @@ from collections.abc import Sequence
 
 from itech_arm.cli import common
 from itech_arm.cli import kinematics as kinematics_cli
+from itech_arm.cli import sim as sim_cli
 
-GROUPS = (kinematics_cli,)
+GROUPS = (kinematics_cli, sim_cli)
 
 
 def build_parser() -> argparse.ArgumentParser:

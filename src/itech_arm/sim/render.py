@@ -17,8 +17,6 @@ from numpy.typing import NDArray
 
 from itech_arm.files import atomic_open
 
-os.environ.setdefault("MUJOCO_GL", "osmesa")
-
 FloatArray = NDArray[np.float64]
 ImageArray = NDArray[np.uint8]
 

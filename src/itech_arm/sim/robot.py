@@ -46,16 +46,19 @@ class SensorConfig:
 
 @dataclass(frozen=True)
 class DriverGains:
-    """The emulated Keler driver loops, per joint: position (kp Nm/rad, kv Nm s/rad), closed-loop speed
-    (kv Nm s/rad) and open-loop speed (the motor's back-EMF damping, Nm s/rad at the joint).
+    """The emulated Keler driver loops, per joint: position PID (kp Nm/rad, kv Nm s/rad, ki Nm/(rad s)),
+    closed-loop speed PI (kv Nm s/rad, ki Nm/rad) and open-loop speed (the motor's back-EMF damping, Nm s/rad at the joint).
 
-    Defaults: a 40 rad/s critically damped position loop and a 40 rad/s speed loop on each joint's reflected
-    rotor inertia; open-loop damping ``kt^2 N^2 / R`` with an assumed winding resistance of 0.5 ohm.
+    Defaults: a 40 rad/s critically damped position loop with an integral corner at 5 rad/s, a 40 rad/s speed
+    loop on each joint's reflected rotor inertia; open-loop damping ``kt^2 N^2 / R`` with an assumed winding
+    resistance of 0.5 ohm. The integral terms run at the control rate.
     """
 
     position_kp: FloatArray
     position_kv: FloatArray
+    position_ki: FloatArray
     velocity_kv: FloatArray
+    velocity_ki: FloatArray
     open_loop_kv: FloatArray
 
     @staticmethod
@@ -66,7 +69,9 @@ class DriverGains:
         return DriverGains(
             position_kp=J * bandwidth**2,
             position_kv=2.0 * J * bandwidth,
+            position_ki=J * bandwidth**2 * bandwidth / 8.0,
             velocity_kv=J * bandwidth,
+            velocity_ki=J * bandwidth * bandwidth / 4.0,
             open_loop_kv=kt * kt * N * N / resistance,
         )
 
@@ -154,7 +159,7 @@ class SimRobot(Robot):
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
         self.plate_motion = plate_motion or Still()
-        self._moving_plate = not isinstance(self.plate_motion, Still) and self.scene.plate is not None
+        self._moving_plate = self.scene.plate is not None  # the base is driven (held, when still) every step
         self.gains = gains or DriverGains.default(self.arm)
         self.saturation = Saturation()
         self._tau_max = self.arm.description.torque_limits
@@ -175,6 +180,9 @@ class SimRobot(Robot):
         self._vmax = d.velocity_limits
         self._tau_screen = float(self._tau_max.min() ** 2)
         self._kv_over_kp = self.gains.position_kv / self.gains.position_kp
+        self._ki_over_kp = self.gains.position_ki / self.gains.position_kp
+        self._kiv_over_kv = self.gains.velocity_ki / self.gains.velocity_kv
+        self._integral = np.zeros(6)
         self._R_B0 = d.mounting.rotation.copy()
         self._p_B0 = np.asarray(d.mounting.position, dtype=np.float64)
         self._ids = self._find_ids()
@@ -267,13 +275,19 @@ class SimRobot(Robot):
             lo, hi = self._lo, self._hi
             q_ref = np.clip(v, lo, hi)
             self.saturation.position += q_ref != v
+            # the driver's integral term, at the control rate: removes the static error of gravity and friction
+            self._integral += (q_ref - d.qpos[:6]) * self.dt
+            ctrl = q_ref + self._ki_over_kp * self._integral
             if command.qd_ref is not None:
-                q_ref = q_ref + self._kv_over_kp * command.qd_ref
-            d.ctrl[:6] = q_ref
+                ctrl += self._kv_over_kp * command.qd_ref
+            d.ctrl[:6] = ctrl
         else:
             vmax = self._vmax
             qd_ref = np.clip(v, -vmax, vmax)
             self.saturation.velocity += qd_ref != v
+            if mode is Mode.VELOCITY:  # the closed speed loop is PI; open loop has no feedback at all
+                self._integral += (qd_ref - d.qvel[:6]) * self.dt
+                qd_ref = qd_ref + self._kiv_over_kv * self._integral
             d.ctrl[:6] = qd_ref
 
     def step(self) -> None:
@@ -349,6 +363,7 @@ class SimRobot(Robot):
     def _set_mode(self, mode: Mode) -> None:
         if mode is self._mode:
             return
+        self._integral = np.zeros(6)
         m = self.model
         g = self.gains
         gain = m.actuator_gainprm

@@ -80,6 +80,7 @@ class SceneConfig:
     friction: bool = True  # joint Coulomb and viscous friction (off for dynamics cross-checks)
     obstacle: tuple[float, float, float] | None = None  # a fixed sphere's centre in frame 0 (collision studies)
     obstacle_radius: float = 0.03
+    payload_kg: float = 0.0  # a point mass at the tool point, carried by the pen body
 
 
 def _fmt(v: object) -> str:
@@ -241,7 +242,11 @@ def build_mjcf(desc: ArmDescription, config: SceneConfig | None = None) -> str:
     # The tool side of the sensor: the pen, with the sensor site at its origin.
     pen = ET.SubElement(parent, "body", name="pen", pos=_fmt(Ts[:3, 3]), quat=_fmt(_quat(Ts[:3, :3])))
     Rs = Ts[:3, :3]
-    _inertial(pen, pin.Inertia(mp, Rs.T @ (cp - Ts[:3, 3]), Rs.T @ Ip @ Rs))
+    pen_inertia = pin.Inertia(mp, Rs.T @ (cp - Ts[:3, 3]), Rs.T @ Ip @ Rs)
+    if cfg.payload_kg > 0:
+        tool_in_pen = Rs.T @ (desc.tool_transform()[:3, 3] - Ts[:3, 3])
+        pen_inertia = pen_inertia + pin.Inertia(cfg.payload_kg, tool_in_pen, np.zeros((3, 3)))
+    _inertial(pen, pen_inertia)
     ET.SubElement(pen, "site", name="ft_sensor", size="0.008", rgba="0.9 0.6 0.1 1")
     h, L = desc.sensor.height, desc.pen_length
     ET.SubElement(

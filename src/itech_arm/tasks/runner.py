@@ -101,7 +101,7 @@ def run(
     sim_truth = getattr(robot, "contact_force", None)
     plate = getattr(robot, "plate_displacement", None)
     bar = None
-    if progress:
+    if progress and ticks * robot.dt > 5.0:  # a bar only on runs longer than a few seconds
         from tqdm import tqdm
 
         bar = tqdm(total=ticks, desc=label, unit="tick", unit_scale=True, leave=False, mininterval=0.5)

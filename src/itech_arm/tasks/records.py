@@ -1,0 +1,63 @@
+"""``timeseries.csv``: one row per control tick, the same columns in every run directory.
+
+Columns (SI units; positions in the task frame, which is frame 0 for the shipped plate):
+
+* ``t`` (s); ``q1..q6`` (rad), ``qd1..qd6`` (rad/s) from the encoders;
+* ``tau1..tau6``: the command sent that tick (Nm in torque mode; rad or rad/s in the drivers' other modes);
+* ``q_ref1..q_ref6`` (rad): the joint reference, where the controller has one;
+* ``x y z`` (m): the tool point from the encoders through forward kinematics; ``x_ref y_ref z_ref``: its
+  reference, where there is one;
+* ``fx fy fz tx ty tz`` (N, Nm): the wrist sensor's reading, in the sensor frame;
+* ``f_contact`` (N): the true normal contact force between pen and plate (simulator only);
+* ``plate_y`` (m): the plate's prescribed displacement along its normal (simulator only);
+* then any run-specific columns (documented by the run's metrics.json under ``columns``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from itech_arm.arm import Arm
+from itech_arm.tasks.rundir import write_csv
+from itech_arm.tasks.runner import Log
+
+FloatArray = NDArray[np.float64]
+
+J = range(1, 7)
+BASE_COLUMNS = ["t", *[f"q{i}" for i in J], *[f"qd{i}" for i in J], *[f"tau{i}" for i in J]]
+
+
+def timeseries(
+    arm: Arm,
+    log: Log,
+    *,
+    q_ref: FloatArray | None = None,
+    x_ref: FloatArray | None = None,
+    extra: dict[str, FloatArray] | None = None,
+) -> tuple[list[str], FloatArray]:
+    """The standard columns for a run's log, plus optional references and extra columns."""
+    n = log.n
+    cols: list[str] = list(BASE_COLUMNS)
+    parts: list[FloatArray] = [log.t[:n, None], log.q[:n], log.qd[:n], log.command[:n]]
+    if q_ref is not None:
+        cols += [f"q_ref{i}" for i in J]
+        parts.append(q_ref[:n])
+    cols += ["x", "y", "z"]
+    parts.append(arm.fk_batch(log.q[:n])[:, :3, 3])
+    if x_ref is not None:
+        cols += ["x_ref", "y_ref", "z_ref"]
+        parts.append(x_ref[:n])
+    cols += ["fx", "fy", "fz", "tx", "ty", "tz", "f_contact", "plate_y"]
+    parts += [log.wrench[:n], log.contact_force[:n, None], log.plate_y[:n, None]]
+    for name, values in (extra or {}).items():
+        cols.append(name)
+        parts.append(np.asarray(values, dtype=np.float64)[:n, None])
+    return cols, np.hstack(parts)
+
+
+def write_timeseries(path: str | Path, columns: list[str], data: FloatArray) -> Path:
+    """Write the table atomically (see :func:`itech_arm.tasks.rundir.write_csv`)."""
+    return write_csv(path, columns, data)
