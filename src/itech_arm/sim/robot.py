@@ -47,7 +47,8 @@ class SensorConfig:
 @dataclass(frozen=True)
 class DriverGains:
     """The emulated Keler driver loops, per joint: position PID (kp Nm/rad, kv Nm s/rad, ki Nm/(rad s)),
-    closed-loop speed PI (kv Nm s/rad, ki Nm/rad) and open-loop speed (the motor's back-EMF damping, Nm s/rad at the joint).
+    closed-loop speed PI (kv Nm s/rad, ki Nm/rad) and open-loop speed (the motor's back-EMF damping, Nm s/rad
+    at the joint).
 
     Defaults: a 40 rad/s critically damped position loop with an integral corner at 5 rad/s, a 40 rad/s speed
     loop on each joint's reflected rotor inertia; open-loop damping ``kt^2 N^2 / R`` with an assumed winding
