@@ -50,9 +50,9 @@ class PlateConfig:
     ``tilt[0]`` and about its local z axis by ``tilt[1]``.
     """
 
-    center: tuple[float, float, float] = (0.20, 0.40, 0.05)
+    center: tuple[float, float, float] = (0.15, 0.40, 0.0)
     tilt: tuple[float, float] = (0.0, 0.0)
-    half_size: tuple[float, float] = (0.25, 0.25)  # along the plate's x and z
+    half_size: tuple[float, float] = (0.20, 0.22)  # along the plate's x and z
     thickness: float = 0.01
     stiffness: float = 10_000.0  # N/m, the paper's spring model
     damping: float = 100.0  # N s/m

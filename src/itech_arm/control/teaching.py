@@ -1,0 +1,297 @@
+"""Two-stage kinesthetic teaching through one wrist F/T sensor (Section 5.1.1, Fig. 4 and 6).
+
+Stage 1 (:class:`Stage1`, Eq. 29): the operator guides the pen; the arm, which cannot be back-driven by hand,
+follows the wrench measured at the wrist through the transposed Jacobian, scaled by the force-sensitivity gains
+K, with virtual damping and gravity compensation:
+
+    tau = K (J_s^T F_k) - K_v qd + g(q)  [+ friction compensation]
+
+Stage 2 (:class:`Stage2`, Eq. 30-33): the arm replays the recorded motion stiffly, in task space with ZYX Euler
+angles, and the measured contact force is fed back through J^T; the now-free sensor records the contact force.
+
+Both read only the encoders, the wrist sensor and the clock.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike, NDArray
+
+from itech_arm.arm import Arm
+from itech_arm.kinematics import euler
+from itech_arm.kinematics.chain import tool_inertias
+from itech_arm.robot import Command, Controller, Mode, Saturation, State
+
+FloatArray = NDArray[np.float64]
+
+
+class ToolCompensation:
+    """The pen's weight as the wrist sensor sees it, to subtract from readings (sensor frame, N and Nm).
+
+    The pen (mass m, centre of mass c in the sensor frame) hangs on the sensor: at rest the sensor reads
+    ``f = R_s^T m g`` and ``t = c x f``, with ``R_s`` the sensor's orientation in frame 0 from the encoders.
+
+    >>> arm = Arm.default()
+    >>> comp = ToolCompensation(arm)
+    >>> w = comp.weight_wrench(arm.frame_pose(arm.home, "ft_sensor")[:3, :3])
+    >>> round(float(np.linalg.norm(w[:3])), 4)  # 30 g of pen
+    0.2943
+    """
+
+    def __init__(self, arm: Arm, extra_mass: float = 0.0) -> None:
+        d = arm.description
+        (_, _, _), (mp, cp, _) = tool_inertias(d)
+        from itech_arm.kinematics.chain import sensor_placement
+
+        Ts = sensor_placement(d)
+        self.mass = mp + extra_mass
+        self.com = Ts[:3, :3].T @ (cp - Ts[:3, 3])  # in the sensor frame
+        self.gravity = arm.gravity
+
+    def weight_wrench(self, R_s: FloatArray) -> FloatArray:
+        """The reading the pen's weight alone produces, sensor frame (6,)."""
+        f = R_s.T @ (self.mass * self.gravity)
+        return np.concatenate([f, np.cross(self.com, f)])
+
+    def external(self, wrench: FloatArray, R_s: FloatArray) -> FloatArray:
+        """The reading with the pen's weight removed: what the world applies to the pen (sensor frame)."""
+        return np.asarray(wrench - self.weight_wrench(R_s), dtype=np.float64)
+
+
+def wrench_in_frame0(w_sensor: FloatArray, R_s: FloatArray) -> FloatArray:
+    """A sensor-frame wrench ``[f; t]`` (moments about the sensor origin) expressed in frame 0."""
+    return np.concatenate([R_s @ w_sensor[:3], R_s @ w_sensor[3:]])
+
+
+@dataclass(frozen=True)
+class Stage1Gains:
+    """Stage-1 gains per joint: force sensitivity K (dimensionless: joint torque per J^T-mapped sensed wrench),
+    virtual damping K_v (Nm s/rad), and the fraction of the modelled joint friction compensated (0..1)."""
+
+    K: FloatArray
+    Kv: FloatArray
+    friction: float = 0.8
+    Ki: FloatArray | None = None  # 1/s: integral force sensitivity (None: none)
+    leak: float = 0.5  # 1/s: the integral forgets, so it cannot wind up while the arm is blocked
+
+    @staticmethod
+    def default() -> Stage1Gains:
+        """K = 10 on every joint with an integral at 8/s; damping 120 Nm s/rad at the shoulder, 24 at the
+        elbow, 8 at the wrist; 80% of the modelled friction compensated."""
+        return Stage1Gains(
+            K=np.full(6, 10.0), Kv=np.array([120.0, 120.0, 24.0, 24.0, 8.0, 8.0]), friction=0.8, Ki=np.full(6, 80.0)
+        )
+
+
+class Stage1(Controller):
+    """Eq. 29 with the gains of Fig. 4: ``tau = K (J_s^T F_k) - K_v qd + g(q) + friction compensation``.
+
+    ``F_k`` is the wrench measured at the wrist sensor with the pen's weight removed, expressed in frame 0 with
+    moments about the sensor origin, and ``J_s`` the geometric Jacobian of the sensor origin, so that ``J_s^T F_k``
+    are the joint torques the operator's wrench produces (the moment arms at each instant). Inertia and Coriolis
+    are not compensated (the paper's choice). Friction is compensated with the description's friction model at the
+    measured joint rate (the real arm would use its identified friction) so that guiding does not stall.
+    """
+
+    def __init__(self, arm: Arm, gains: Stage1Gains | None = None, payload_kg: float = 0.0, dt: float = 1e-3) -> None:
+        self.arm = arm
+        self._integral = np.zeros(6)
+        self._dt = dt
+        self.gains = gains or Stage1Gains.default()
+        self.model = arm.dynamics.model_with_payload(payload_kg)
+        self.data = self.model.createData()
+        self.sensor_frame = self.model.getFrameId("ft_sensor")
+        self.tool = ToolCompensation(arm, payload_kg)
+        self.tau_max = arm.description.torque_limits
+        self.saturation = Saturation()
+        self._fc = np.array([j.coulomb for j in arm.description.joints]) * self.gains.friction
+        self._fv = np.array([j.viscous for j in arm.description.joints]) * self.gains.friction
+        self.last_Fk = np.zeros(6)
+
+    def update(self, state: State) -> Command:
+        m, d = self.model, self.data
+        q, qd = state.q, state.qd
+        J = pin.computeFrameJacobian(m, d, q, self.sensor_frame, pin.LOCAL_WORLD_ALIGNED)
+        R_s = d.oMf[self.sensor_frame].rotation
+        Fk = wrench_in_frame0(self.tool.external(state.wrench, R_s), R_s)
+        self.last_Fk = Fk
+        tau_k = J.T @ Fk  # Eq. 29: the operator's wrench as joint torques
+        tau = self.gains.K * tau_k  # scaled by the force sensitivity K
+        if self.gains.Ki is not None:
+            self._integral += (self.gains.Ki * tau_k - self.gains.leak * self._integral) * self._dt
+            tau += self._integral
+        tau -= self.gains.Kv * qd  # virtual damping
+        tau += pin.computeGeneralizedGravity(m, d, q)
+        tau += self._fc * np.tanh(qd / 2e-3) + self._fv * qd  # friction compensation
+        over = np.abs(tau) > self.tau_max
+        if over.any():
+            self.saturation.torque += over
+            tau = np.clip(tau, -self.tau_max, self.tau_max)
+        return Command(Mode.TORQUE, np.asarray(tau, dtype=np.float64))
+
+
+@dataclass(frozen=True)
+class TaskReference:
+    """A task-space reference sampled at the control rate: tool position (m) and ZYX angles (rad), their rates
+    and accelerations, frame 0, from the stage-1 recording through forward kinematics."""
+
+    t: FloatArray
+    x: FloatArray  # (N, 6): p, phi
+    xd: FloatArray  # (N, 6): p_dot, phi_dot
+    xdd: FloatArray  # (N, 6)
+    q: FloatArray  # (N, 6): the recorded joint angles (a warm start for nothing but plots)
+
+    @staticmethod
+    def from_joints(arm: Arm, t: FloatArray, q: FloatArray, qd: FloatArray) -> TaskReference:
+        """x = f(q), x_dot = J_A(q) qd, x_ddot by differentiating x_dot (central differences)."""
+        n = len(t)
+        x = np.empty((n, 6))
+        xd = np.empty((n, 6))
+        T = arm.fk_batch(q)
+        x[:, :3] = T[:, :3, 3]
+        x[:, 3:] = np.unwrap(euler.zyx_from_matrix(T[:, :3, :3]), axis=0)
+        for k in range(n):
+            xd[k] = arm.jacobian_analytic(q[k]) @ qd[k]
+        xdd = np.asarray(np.gradient(xd, t, axis=0), dtype=np.float64) if n > 1 else np.zeros_like(xd)
+        return TaskReference(t, x, xd, xdd, q)
+
+    def at(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The sample at (or just before) time ``t``, held at the ends."""
+        k = int(round((t - self.t[0]) / (self.t[1] - self.t[0]))) if len(self.t) > 1 else 0
+        k = min(max(k, 0), len(self.t) - 1)
+        return self.x[k], self.xd[k], self.xdd[k]
+
+
+@dataclass(frozen=True)
+class Stage2Gains:
+    """Nominal stage-2 gains (K = 1): task-space natural frequencies (rad/s) for position and orientation and an
+    integral corner; ``K`` scales stiffness and integral gain, the derivative gain with sqrt(K) so that the damping
+    ratio is the same at every K (our reading of the paper's "stiffness" K = 0.1-1)."""
+
+    omega_p: float = 40.0
+    omega_o: float = 30.0
+    zeta: float = 1.0
+    integral: float = 0.1  # K_I = integral * omega^3
+
+    def matrices(self, K: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Diagonal K_P (1/s^2), K_D (1/s), K_I (1/s^3) for the 6 task coordinates at stiffness scale ``K``."""
+        w = np.array([self.omega_p] * 3 + [self.omega_o] * 3)
+        kp = K * w * w
+        kd = np.sqrt(K) * 2.0 * self.zeta * w
+        ki = K * self.integral * w**3
+        return kp, kd, ki
+
+
+class Stage2(Controller):
+    """Stiff task-space replay (Fig. 6; Eq. 30-33) with contact-force compensation through J^T.
+
+    The error is taken in ``x = [p; phi]`` with ZYX Euler angles: ``dx = x_ref - f(q)``, ``x_dot = H^-1 [p_dot;
+    omega_body]`` (Eq. 30, 33). ``law="pid"`` is the paper's structure: a PID gives the equivalent force
+    ``gamma = H^-T (K_P dx + K_I int dx + K_D dx_dot)`` (the orientation part is Eq. 32, ``T^-T K_c dphi``),
+    scaled by the arm's operational-space inertia at the home pose, and ``tau = J^T gamma + J^T F_s + g(q)``.
+    ``law="ct"`` (default) is the same PID on the task-space error, with the arm's dynamics compensated
+    (task-space computed torque): the PID sets the task acceleration, ``qdd = J^-1 (a - Jdot qd)``,
+    ``tau = D qdd + C qd + g + J^T F_s``. ``F_s`` is the measured contact wrench (pen weight removed), which
+    actively compensates the contact force acting on the motion.
+    """
+
+    def __init__(
+        self,
+        arm: Arm,
+        reference: TaskReference,
+        K: float = 1.0,
+        gains: Stage2Gains | None = None,
+        *,
+        law: str = "ct",
+        compensate_contact: bool = True,
+        friction: float = 1.0,
+        payload_kg: float = 0.0,
+    ) -> None:
+        if law not in ("ct", "pid"):
+            raise ValueError(f"stage-2 law must be 'ct' or 'pid', got {law!r}")
+        if not K > 0:
+            raise ValueError(f"stiffness scale K must be positive, got {K}")
+        self.arm = arm
+        self.ref = reference
+        self.K = K
+        self.gains = gains or Stage2Gains()
+        self.kp, self.kd, self.ki = self.gains.matrices(K)
+        self.law = law
+        self.compensate_contact = compensate_contact
+        self.model = arm.dynamics.model_with_payload(payload_kg)
+        self.data = self.model.createData()
+        self.tool_frame = self.model.getFrameId("tool")
+        self.sensor_frame = self.model.getFrameId("ft_sensor")
+        self.comp = ToolCompensation(arm, payload_kg)
+        self.tau_max = arm.description.torque_limits
+        self.saturation = Saturation()
+        self._integral = np.zeros(6)
+        self._dt = float(reference.t[1] - reference.t[0]) if len(reference.t) > 1 else 1e-3
+        self._fc = np.array([j.coulomb for j in arm.description.joints]) * friction
+        self._fv = np.array([j.viscous for j in arm.description.joints]) * friction
+        D0 = pin.crba(self.model, self.data, reference.q[0])
+        J0 = pin.computeFrameJacobian(self.model, self.data, reference.q[0], self.tool_frame, pin.LOCAL_WORLD_ALIGNED)
+        self._Lambda0 = np.linalg.inv(J0 @ np.linalg.solve(D0, J0.T))  # operational inertia (pid law)
+        self.last_contact = np.zeros(6)
+
+    def reset(self) -> None:
+        self._integral[:] = 0.0
+
+    def update(self, state: State) -> Command:
+        m, d = self.model, self.data
+        q, qd = state.q, state.qd
+        x_ref, xd_ref, xdd_ref = self.ref.at(state.t)
+        pin.forwardKinematics(m, d, q, qd, np.zeros(6))
+        pin.computeJointJacobians(m, d, q)
+        pin.updateFramePlacements(m, d)
+        J = pin.getFrameJacobian(m, d, self.tool_frame, pin.LOCAL_WORLD_ALIGNED)
+        oMt = d.oMf[self.tool_frame]
+        R = oMt.rotation
+        phi = euler.zyx_from_matrix(R)
+        phi = phi + 2 * np.pi * np.round((x_ref[3:] - phi) / (2 * np.pi))  # same branch as the reference
+        v = J @ qd  # [p_dot; omega] in frame 0
+        Ti = euler.euler_rate_matrix_inv(phi)
+        x_dot = np.concatenate([v[:3], Ti @ (R.T @ v[3:])])  # Eq. 30 and 33: x_dot = H^-1 [p_dot; omega_body]
+        e = x_ref - np.concatenate([oMt.translation, phi])
+        e_dot = xd_ref - x_dot
+        self._integral += e * self._dt
+        pid = self.kp * e + self.kd * e_dot + self.ki * self._integral
+        T = euler.euler_rate_matrix(phi)
+        if self.law == "ct":
+            # PID sets the Euler-space acceleration; map it to [p_ddot; omega_dot] in frame 0 (Eq. 30-31).
+            a_eul = xdd_ref + pid
+            a = np.concatenate([a_eul[:3], R @ (T @ a_eul[3:])])
+            a -= pin.getFrameClassicalAcceleration(m, d, self.tool_frame, pin.LOCAL_WORLD_ALIGNED).vector
+            qdd = np.linalg.solve(J, a)
+            tau = pin.rnea(m, d, q, qd, qdd)
+        else:
+            # Eq. 32: gamma_o = T^-T K_c dphi (an Euler-space generalised force as a body moment); then to frame 0.
+            g_lin = pid[:3]
+            g_rot_body = np.linalg.solve(T.T, pid[3:])
+            gamma = self._Lambda0 @ np.concatenate([g_lin, R @ g_rot_body])
+            tau = J.T @ gamma + pin.computeGeneralizedGravity(m, d, q)
+        if self.compensate_contact:
+            Js = pin.getFrameJacobian(m, d, self.sensor_frame, pin.LOCAL_WORLD_ALIGNED)
+            R_s = d.oMf[self.sensor_frame].rotation
+            Fs = wrench_in_frame0(self.comp.external(state.wrench, R_s), R_s)
+            self.last_contact = Fs
+            tau = tau - Js.T @ Fs  # the sensor reads what the world applies to the pen: cancel it
+        tau = tau + self._fc * np.tanh(qd / 2e-3) + self._fv * qd
+        over = np.abs(tau) > self.tau_max
+        if over.any():
+            self.saturation.torque += over
+            tau = np.clip(tau, -self.tau_max, self.tau_max)
+        return Command(Mode.TORQUE, np.asarray(tau, dtype=np.float64))
+
+
+def contact_normal_force(
+    arm: Arm, q: FloatArray, wrench: FloatArray, normal: ArrayLike, comp: ToolCompensation
+) -> float:
+    """The normal contact force (N, compression positive) from one sensor reading: the pen's weight removed,
+    the force the plate applies to the pen (towards the robot) projected on ``-normal``."""
+    R_s = arm.frame_pose(q, "ft_sensor")[:3, :3]
+    f = R_s @ comp.external(wrench, R_s)[:3]
+    return float(-np.asarray(normal, dtype=np.float64) @ f)

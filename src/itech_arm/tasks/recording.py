@@ -1,0 +1,242 @@
+"""The demonstration file: a documented, versioned recording of a teaching session.
+
+Format (``demo.npz``, a NumPy zip archive, version 1):
+
+* ``meta``: a JSON string with ``format = "itech-arm-demonstration"``, ``version``, ``kind`` (``stage1`` or
+  ``stage2``), ``rate`` (Hz) and ``parameters`` (everything the run was made with: arm file, plate, contact,
+  demonstration, gains, timing, seed);
+* arrays of one row per control tick: ``t (N,)`` s; ``q, qd (N, 6)`` rad, rad/s (encoders); ``wrench (N, 6)``
+  N, Nm (the wrist sensor, sensor frame); ``f_contact (N,)`` N (the true normal contact force, simulator only,
+  NaN on hardware); ``plate_y (N,)`` m (the plate's displacement); and, when present, ``f_learned (N,)`` N
+  (stage 2's recorded contact force, the learned reference), ``hand (N, 6)`` (the virtual operator's wrench,
+  frame 0), ``plan_p (N, 3)``, ``plan_w (N,)``, ``plan_force (N,)``, ``stroke (N,)``.
+
+Writing is crash-safe: the final file is written to a temporary name, fsynced and renamed. During a long
+session a journal (``demo.npz.journal``) receives a CRC-checked chunk at least once a second (appended and
+fsynced), so a crash or Ctrl-C loses at most the last second; :func:`load` recovers a session from its journal
+when the final file is missing. Loading checks the format, the version and the contents and rejects a bad file
+with one :class:`DemoFileError` line.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import struct
+import time
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from itech_arm.files import atomic_open, fsync_dir
+
+FloatArray = NDArray[np.float64]
+FORMAT = "itech-arm-demonstration"
+VERSION = 1
+REQUIRED = ("t", "q", "qd", "wrench", "f_contact", "plate_y")
+SHAPES = {"q": 6, "qd": 6, "wrench": 6, "hand": 6, "plan_p": 3}
+_MAGIC = b"ITJ1"
+
+
+class DemoFileError(ValueError):
+    """A demonstration file is unreadable, of another format or version, or inconsistent (one line)."""
+
+
+@dataclass
+class Recording:
+    """A teaching session's recording (see the module docstring for the fields)."""
+
+    kind: str
+    rate: float
+    arrays: dict[str, NDArray[Any]]
+    parameters: dict[str, Any] = field(default_factory=dict)
+
+    def __getitem__(self, name: str) -> NDArray[Any]:
+        return self.arrays[name]
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.arrays
+
+    @property
+    def n(self) -> int:
+        """Number of ticks."""
+        return int(self.arrays["t"].shape[0])
+
+    @property
+    def duration(self) -> float:
+        """Recorded time (s)."""
+        t = self.arrays["t"]
+        return float(t[-1] - t[0]) if len(t) else 0.0
+
+    def meta(self) -> dict[str, Any]:
+        """The JSON header."""
+        return {
+            "format": FORMAT,
+            "version": VERSION,
+            "kind": self.kind,
+            "rate": self.rate,
+            "parameters": self.parameters,
+        }
+
+
+def save(path: str | Path, rec: Recording) -> Path:
+    """Write ``rec`` to ``path`` (``.npz``) atomically; checks it first."""
+    validate(rec, str(path))
+    buf = io.BytesIO()
+    arrays: dict[str, Any] = {"meta": np.array(json.dumps(rec.meta())), **rec.arrays}
+    np.savez_compressed(buf, **arrays)
+    with atomic_open(path, "wb") as f:
+        f.write(buf.getvalue())
+    j = journal_path(path)
+    if j.exists():
+        j.unlink()
+        fsync_dir(j.parent)
+    return Path(path)
+
+
+def journal_path(path: str | Path) -> Path:
+    """Where the journal of ``path`` lives."""
+    p = Path(path)
+    return p.with_name(p.name + ".journal")
+
+
+def load(path: str | Path) -> Recording:
+    """Read and check a demonstration file (or recover an interrupted session from its journal).
+
+    Raises :class:`DemoFileError` with one line naming the file and the problem.
+    """
+    p = Path(path)
+    if p.is_dir():
+        p = p / "demo.npz"
+    if not p.exists():
+        j = journal_path(p)
+        if j.exists():
+            return recover(j)
+        raise DemoFileError(f"{p}: no such demonstration file")
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            if "meta" not in z:
+                raise DemoFileError(f"{p}: not an itech-arm demonstration (no meta header)")
+            meta = json.loads(str(z["meta"]))
+            arrays = {k: z[k] for k in z.files if k != "meta"}
+    except DemoFileError:
+        raise
+    except (OSError, ValueError, EOFError, zlib.error, KeyError) as exc:
+        raise DemoFileError(f"{p}: unreadable or truncated ({type(exc).__name__}: {exc})") from None
+    if meta.get("format") != FORMAT:
+        raise DemoFileError(f"{p}: format {meta.get('format')!r} is not {FORMAT!r}")
+    if meta.get("version") != VERSION:
+        raise DemoFileError(f"{p}: version {meta.get('version')!r}; this itech-arm reads version {VERSION}")
+    rec = Recording(str(meta.get("kind", "")), float(meta.get("rate", 0.0)), arrays, dict(meta.get("parameters", {})))
+    validate(rec, str(p))
+    return rec
+
+
+def validate(rec: Recording, source: str) -> None:
+    """Check a recording's contents; raise :class:`DemoFileError` naming the first problem."""
+    if rec.kind not in ("stage1", "stage2"):
+        raise DemoFileError(f"{source}: kind {rec.kind!r} is neither stage1 nor stage2")
+    if not rec.rate > 0:
+        raise DemoFileError(f"{source}: rate must be positive, got {rec.rate}")
+    for name in REQUIRED:
+        if name not in rec.arrays:
+            raise DemoFileError(f"{source}: missing array {name!r}")
+    n = rec.arrays["t"].shape[0]
+    if n < 2:
+        raise DemoFileError(f"{source}: fewer than 2 samples")
+    for name, a in rec.arrays.items():
+        if a.shape[0] != n:
+            raise DemoFileError(f"{source}: {name} has {a.shape[0]} rows, t has {n}")
+        want = SHAPES.get(name)
+        if want is not None and (a.ndim != 2 or a.shape[1] != want):
+            raise DemoFileError(f"{source}: {name} must have {want} columns, has shape {a.shape}")
+        if name in ("t", "q", "qd", "wrench") and not np.isfinite(a).all():
+            raise DemoFileError(f"{source}: {name} contains NaN or infinite values")
+    t = rec.arrays["t"]
+    if not (np.diff(t) > 0).all():
+        raise DemoFileError(f"{source}: time stamps are not strictly increasing")
+    if "f_learned" in rec.arrays and rec.kind != "stage2":
+        raise DemoFileError(f"{source}: a stage-1 recording cannot carry f_learned")
+
+
+class Journal:
+    """Append-only, CRC-checked chunks of a session in progress; flushed and fsynced at most every
+    ``interval`` seconds (and on :meth:`close`)."""
+
+    def __init__(self, path: str | Path, meta: dict[str, Any], interval: float = 1.0) -> None:
+        self.path = journal_path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.interval = interval
+        self._f = self.path.open("wb")
+        self._write_block(json.dumps(meta).encode())
+        self._pending: dict[str, list[NDArray[Any]]] = {}
+        self._last = time.monotonic()
+
+    def _write_block(self, payload: bytes) -> None:
+        self._f.write(_MAGIC + struct.pack("<II", len(payload), zlib.crc32(payload)) + payload)
+
+    def append(self, **rows: NDArray[Any]) -> None:
+        """Queue rows (arrays of equal first dimension); flush if ``interval`` has passed."""
+        for k, v in rows.items():
+            self._pending.setdefault(k, []).append(np.asarray(v))
+        if time.monotonic() - self._last >= self.interval:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write queued rows as one chunk and fsync."""
+        if self._pending:
+            buf = io.BytesIO()
+            chunk: dict[str, Any] = {k: np.concatenate(v) for k, v in self._pending.items()}
+            np.savez(buf, **chunk)
+            self._write_block(buf.getvalue())
+            self._pending = {}
+        self._f.flush()
+        os.fsync(self._f.fileno())
+        self._last = time.monotonic()
+
+    def close(self) -> None:
+        """Flush and close (the journal stays until the final file replaces it)."""
+        if not self._f.closed:
+            self.flush()
+            self._f.close()
+
+
+def recover(journal: str | Path) -> Recording:
+    """Rebuild a recording from a journal, keeping every chunk whose CRC checks (a torn last chunk is dropped)."""
+    j = Path(journal)
+    data = j.read_bytes()
+    blocks: list[bytes] = []
+    i = 0
+    while i + 12 <= len(data) and data[i : i + 4] == _MAGIC:
+        length, crc = struct.unpack("<II", data[i + 4 : i + 12])
+        payload = data[i + 12 : i + 12 + length]
+        if len(payload) < length or zlib.crc32(payload) != crc:
+            break
+        blocks.append(payload)
+        i += 12 + length
+    if not blocks:
+        raise DemoFileError(f"{j}: no valid journal header")
+    meta = json.loads(blocks[0])
+    parts: dict[str, list[NDArray[Any]]] = {}
+    for b in blocks[1:]:
+        with np.load(io.BytesIO(b), allow_pickle=False) as z:
+            for k in z.files:
+                parts.setdefault(k, []).append(z[k])
+    arrays = {k: np.concatenate(v) for k, v in parts.items()}
+    if not arrays:
+        raise DemoFileError(f"{j}: the session was interrupted before its first second was flushed")
+    n = min(a.shape[0] for a in arrays.values())
+    arrays = {k: v[:n] for k, v in arrays.items()}
+    rec = Recording(
+        str(meta.get("kind", "stage1")),
+        float(meta.get("rate", 0.0)),
+        arrays,
+        {**meta.get("parameters", {}), "recovered_from_journal": True},
+    )
+    validate(rec, str(j))
+    return rec

@@ -1,0 +1,439 @@
+"""Two-stage kinesthetic teaching in simulation: ``teach`` (stage 1), ``learn`` (stage 2) and the learning
+study of Section 5.1.4 (Fig. 8).
+
+Stage 1: the virtual operator guides the pen along a demonstration and presses it on the plate; the arm
+follows under Eq. 29; the encoders are recorded (and, for evaluation, the true contact force). Stage 2: the arm
+replays the recorded motion stiffly under the same conditions (Eq. 30-33) and the wrist sensor, now free of the
+operator, records the contact force: the learned force reference.
+
+The learned-force error is reported as the paper does: the mean relative error between the learned force and
+the true stage-1 force over the samples where the true force exceeds 1 N.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from itech_arm.arm import Arm
+from itech_arm.control.teaching import (
+    Stage1,
+    Stage1Gains,
+    Stage2,
+    Stage2Gains,
+    TaskReference,
+    ToolCompensation,
+)
+from itech_arm.sim import PlateConfig, SceneConfig, SimRobot
+from itech_arm.tasks import plots
+from itech_arm.tasks.demos import Demonstration, HandPlan, Timing, schedule
+from itech_arm.tasks.operator import HandGains, VirtualOperator
+from itech_arm.tasks.recording import Journal, Recording, load, save
+from itech_arm.tasks.records import timeseries, write_timeseries
+from itech_arm.tasks.rundir import prepare_out, run_info, save_figure, write_json
+from itech_arm.tasks.runner import Log, run
+
+FloatArray = NDArray[np.float64]
+
+
+def learned_force_error(f_true: FloatArray, f_learned: FloatArray, threshold: float = 1.0) -> dict[str, float]:
+    """The paper's metric: mean relative error ``mean(|f_learned - f_true| / f_true)`` over samples where
+    ``f_true > threshold`` (N); also the ratio of sums and the RMS error (N).
+
+    >>> e = learned_force_error(np.array([0.5, 2.0, 4.0]), np.array([0.0, 2.2, 3.6]))
+    >>> round(e["mean_relative"], 3), round(e["sum_relative"], 3)
+    (0.1, 0.1)
+    """
+    m = f_true > threshold
+    if not m.any():
+        return {"mean_relative": float("nan"), "sum_relative": float("nan"), "rms": float("nan"), "samples": 0}
+    d = np.abs(f_learned[m] - f_true[m])
+    return {
+        "mean_relative": float(np.mean(d / f_true[m])),
+        "sum_relative": float(d.sum() / f_true[m].sum()),
+        "rms": float(np.sqrt(np.mean(d**2))),
+        "samples": int(m.sum()),
+    }
+
+
+def _plate_from(params: dict[str, Any]) -> PlateConfig:
+    p = params.get("plate", {})
+    base = PlateConfig()
+    return PlateConfig(
+        center=tuple(p.get("center", base.center)),
+        tilt=tuple(p.get("tilt", base.tilt)),
+        half_size=tuple(p.get("half_size", base.half_size)),
+        thickness=float(p.get("thickness", base.thickness)),
+        stiffness=float(p.get("stiffness", base.stiffness)),
+        damping=float(p.get("damping", base.damping)),
+        surface_mass=float(p.get("surface_mass", base.surface_mass)),
+        contact_timeconst=float(p.get("contact_timeconst", base.contact_timeconst)),
+    )
+
+
+def normal_forces(arm: Arm, q: FloatArray, wrench: FloatArray, normal: FloatArray) -> FloatArray:
+    """The normal contact force (N, compression positive) measured by the wrist sensor at every sample: the
+    pen's weight removed, the force the plate applies to the pen projected on ``-normal``."""
+    comp = ToolCompensation(arm)
+    out = np.empty(len(q))
+    for k in range(len(q)):
+        R_s = arm.frame_pose(q[k], "ft_sensor")[:3, :3]
+        out[k] = -normal @ (R_s @ comp.external(wrench[k], R_s)[:3])
+    return out
+
+
+def teach(
+    arm: Arm,
+    demo: Demonstration,
+    *,
+    plate: PlateConfig | None = None,
+    gains: Stage1Gains | None = None,
+    hand: HandGains | None = None,
+    timing: Timing | None = None,
+    rate: float = 1000.0,
+    seed: int = 0,
+    out: str | Path | None = None,
+    progress: bool = False,
+    realtime: bool = False,
+) -> tuple[Recording, dict[str, Any]]:
+    """Stage 1 in simulation: the virtual operator writes ``demo``; the arm follows under Eq. 29.
+
+    Returns the recording and the metrics; with ``out`` writes ``demo.npz`` (crash-safe, journalled),
+    ``timeseries.csv``, ``metrics.json`` and ``stage1.png``.
+    """
+    plate = plate or PlateConfig()
+    gains = gains or Stage1Gains.default()
+    hand_gains = hand or HandGains()
+    tm = timing or Timing()
+    q0 = arm.home
+    T0 = arm.fk(q0)
+    plan = schedule(demo, plate, T0[:3, 3], T0[:3, :3], rate, tm)
+    sim = SimRobot(arm, SceneConfig(plate=plate), control_rate=rate, q0=q0, seed=seed)
+    operator = VirtualOperator(arm, plan, sim, hand_gains)
+    ctrl = Stage1(arm, gains)
+    n = len(plan.t)
+    log = Log.allocate(n)
+    params = {
+        "stage": 1,
+        "arm": arm.description.source,
+        "demonstration": demo.name,
+        "plate": asdict(plate),
+        "plate_motion": {"kind": "still"},
+        "stage1_gains": {"K": gains.K.tolist(), "Kv": gains.Kv.tolist(), "friction": gains.friction},
+        "hand": asdict(hand_gains),
+        "timing": asdict(tm),
+        "rate": rate,
+        "seed": seed,
+        "sensor": {"noise": [arm.description.sensor.force_noise, arm.description.sensor.torque_noise]},
+    }
+    journal = None
+    o = None
+    if out is not None:
+        o = prepare_out(out)
+        journal = Journal(o / "demo.npz", {"kind": "stage1", "rate": rate, "parameters": params})
+
+    def after(k: int, _s: Any, _c: Any) -> None:
+        if journal is not None and (k + 1) % 1000 == 0:
+            a = k - 999
+            journal.append(
+                t=log.t[a : k + 1],
+                q=log.q[a : k + 1],
+                qd=log.qd[a : k + 1],
+                wrench=log.wrench[a : k + 1],
+                f_contact=log.contact_force[a : k + 1],
+                plate_y=log.plate_y[a : k + 1],
+            )
+
+    try:
+        stats = run(
+            sim,
+            ctrl,
+            n,
+            log=log,
+            before=operator,
+            after=after,
+            progress=progress,
+            realtime=realtime,
+            label="teach (stage 1)",
+        )
+    finally:
+        operator.release()
+        if journal is not None:
+            journal.close()
+    k = log.n
+    arrays: dict[str, NDArray[Any]] = {
+        "t": log.t[:k].copy(),
+        "q": log.q[:k].copy(),
+        "qd": log.qd[:k].copy(),
+        "wrench": log.wrench[:k].copy(),
+        "f_contact": log.contact_force[:k].copy(),
+        "plate_y": log.plate_y[:k].copy(),
+        "hand": operator.wrench[:k].copy(),
+        "plan_p": plan.p[:k].copy(),
+        "plan_w": plan.w[:k].copy(),
+        "plan_force": plan.force[:k].copy(),
+        "stroke": plan.stroke[:k].copy(),
+    }
+    rec = Recording("stage1", rate, arrays, params)
+    metrics = _stage1_metrics(arm, rec, plan, stats.realtime_factor, ctrl.saturation.torque)
+    if o is not None:
+        save(o / "demo.npz", rec)
+        cols, data = timeseries(arm, log, x_ref=plan.p[:k], extra={"f_plan": plan.force[:k] * (plan.w[:k] > 0.5)})
+        write_timeseries(o / "timeseries.csv", cols, data)
+        _plot_stage1(arm, rec, plan, o / "stage1.png")
+        write_json(o / "metrics.json", {**metrics, "run": run_info("teach", **params)})
+        metrics["files"] = [str(o / f) for f in ("demo.npz", "timeseries.csv", "metrics.json", "stage1.png")]
+    return rec, metrics
+
+
+def _stage1_metrics(arm: Arm, rec: Recording, plan: HandPlan, rtf: float, sat: NDArray[np.int64]) -> dict[str, Any]:
+    fc = rec["f_contact"]
+    stroke = rec["stroke"] >= 0
+    pressing = rec["plan_w"] > 0.99
+    P = arm.fk_batch(rec["q"])[:, :3, 3]
+    lag = np.linalg.norm((P - plan.p[: rec.n]) @ (np.eye(3) - np.outer(plan.normal, plan.normal)), axis=1)
+    return {
+        "duration": rec.duration,
+        "strokes": int(rec["stroke"].max()) + 1,
+        "mean_force_in_strokes": float(fc[pressing].mean()) if pressing.any() else 0.0,
+        "planned_force": float(rec["plan_force"][pressing].mean()) if pressing.any() else 0.0,
+        "peak_force": float(fc.max()),
+        "contact_fraction_in_strokes": float((fc[pressing] > 0.05).mean()) if pressing.any() else 0.0,
+        "contact_outside_strokes": float((fc[~stroke] > 0.05).mean()),
+        "hand_path_lag_rms_mm": float(np.sqrt(np.mean(lag**2)) * 1e3),
+        "hand_force_peak": float(np.linalg.norm(rec["hand"][:, :3], axis=1).max()),
+        "torque_saturated_ticks": sat.tolist(),
+        "realtime_factor": rtf,
+    }
+
+
+def _plot_stage1(arm: Arm, rec: Recording, plan: HandPlan, path: Path) -> None:
+    P = arm.fk_batch(rec["q"])[:, :3, 3]
+    fig, ax = plots.figure(1, 2, (12.0, 4.8))
+    a = ax[0, 0]
+    a.plot(plan.p[:, 2] * 1e3, -plan.p[:, 0] * 1e3, color="0.7", lw=3, label="operator's plan")
+    ink = rec["f_contact"] > 0.05
+    a.plot(
+        np.where(ink, P[:, 2], np.nan) * 1e3,
+        np.where(ink, -P[:, 0], np.nan) * 1e3,
+        "b",
+        lw=1.2,
+        label="ink (in contact)",
+    )
+    a.set_xlabel("z0 [mm]")
+    a.set_ylabel("-x0 (up) [mm]")
+    a.set_aspect("equal")
+    a.legend(fontsize=8)
+    a.set_title("stage 1: the path the arm followed")
+    b = ax[0, 1]
+    b.plot(rec["t"], rec["f_contact"], "b", lw=1, label="true contact force")
+    b.plot(rec["t"], rec["plan_force"] * (rec["plan_w"] > 0.5), "k:", lw=1, label="operator's press force")
+    b.set_xlabel("time [s]")
+    b.set_ylabel("force [N]")
+    b.legend(fontsize=8)
+    b.set_title("stage 1: contact force")
+    for x in ax.ravel():
+        x.grid(True, alpha=0.3)
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def learn(
+    arm: Arm,
+    demo: Recording,
+    *,
+    K: float = 1.0,
+    law: str = "ct",
+    gains: Stage2Gains | None = None,
+    filter_hz: float | None = 40.0,
+    seed: int = 1,
+    out: str | Path | None = None,
+    progress: bool = False,
+    realtime: bool = False,
+) -> tuple[Recording, dict[str, Any]]:
+    """Stage 2: replay ``demo`` stiffly (stiffness scale ``K``) under the same conditions and record the
+    contact force the wrist sensor measures: the learned reference (zero-phase low-pass filtered at
+    ``filter_hz``, offline; None keeps it raw).
+
+    Returns the learned recording (its ``q``, ``qd`` are the taught motion; ``f_learned`` the learned force;
+    ``f_contact`` the true stage-1 force) and the metrics, with the paper's error.
+    """
+    if demo.kind != "stage1":
+        raise ValueError(f"learn needs a stage-1 demonstration, got a {demo.kind} recording")
+    rate = demo.rate
+    plate = _plate_from(demo.parameters)
+    ref = TaskReference.from_joints(arm, demo["t"], demo["q"], demo["qd"])
+    sim = SimRobot(arm, SceneConfig(plate=plate), control_rate=rate, q0=demo["q"][0], seed=seed)
+    sim.reset(demo["q"][0], demo["qd"][0])
+    ctrl = Stage2(arm, ref, K, gains, law=law)
+    n = demo.n
+    log = Log.allocate(n)
+    stats = run(sim, ctrl, n, log=log, progress=progress, realtime=realtime, label=f"learn (stage 2, K={K:g})")
+    k = log.n
+    normal = plate.normal()
+    f_raw = normal_forces(arm, log.q[:k], log.wrench[:k], normal)
+    f_learned = _zero_phase(f_raw, rate, filter_hz)
+    f_true = demo["f_contact"][:k]
+    err = learned_force_error(f_true, f_learned)
+    err_raw = learned_force_error(f_true, f_raw)
+    P2 = arm.fk_batch(log.q[:k])[:, :3, 3]
+    P1 = arm.fk_batch(demo["q"][:k])[:, :3, 3]
+    dn = (P2 - P1) @ normal
+    pressing = f_true > 1.0
+    params = {
+        **demo.parameters,
+        "stage": 2,
+        "K": K,
+        "law": law,
+        "stage2_gains": asdict(gains or Stage2Gains()),
+        "filter_hz": filter_hz,
+        "seed2": seed,
+    }
+    arrays: dict[str, NDArray[Any]] = {
+        "t": demo["t"][:k].copy(),
+        "q": demo["q"][:k].copy(),
+        "qd": demo["qd"][:k].copy(),
+        "wrench": log.wrench[:k].copy(),
+        "f_contact": f_true.copy(),
+        "plate_y": log.plate_y[:k].copy(),
+        "f_learned": f_learned,
+        "f_learned_raw": f_raw,
+        "q_stage2": log.q[:k].copy(),
+        "qd_stage2": log.qd[:k].copy(),
+        "f_contact_stage2": log.contact_force[:k].copy(),
+    }
+    for name in ("stroke", "plan_p", "plan_w", "plan_force"):
+        if name in demo:
+            arrays[name] = demo[name][:k].copy()
+    rec = Recording("stage2", rate, arrays, params)
+    metrics: dict[str, Any] = {
+        "K": K,
+        "law": law,
+        "contact_stiffness": plate.stiffness,
+        "contact_damping": plate.damping,
+        "mean_relative_error": err["mean_relative"],
+        "sum_relative_error": err["sum_relative"],
+        "rms_error_N": err["rms"],
+        "samples_above_1N": err["samples"],
+        "mean_relative_error_unfiltered": err_raw["mean_relative"],
+        "normal_tracking_rms_um": float(np.sqrt(np.mean(dn[pressing] ** 2)) * 1e6) if pressing.any() else 0.0,
+        "position_tracking_rms_mm": float(np.sqrt(np.mean(np.sum((P2 - P1) ** 2, axis=1))) * 1e3),
+        "torque_saturated_ticks": ctrl.saturation.torque.tolist(),
+        "realtime_factor": stats.realtime_factor,
+    }
+    if out is not None:
+        o = prepare_out(out)
+        save(o / "learned.npz", rec)
+        cols, data = timeseries(
+            arm, log, q_ref=demo["q"][:k], x_ref=P1, extra={"f_learned": f_learned, "f_learned_raw": f_raw}
+        )
+        cols[cols.index("f_contact")] = "f_contact_stage2"
+        cols.append("f_contact")
+        data = np.hstack([data, f_true[:, None]])
+        write_timeseries(o / "timeseries.csv", cols, data)
+        plot_fig8(demo["t"][:k], f_true, f_learned, o / "learning.png", K, err["mean_relative"], plate.stiffness)
+        write_json(
+            o / "metrics.json",
+            {
+                **metrics,
+                "columns": {
+                    "f_contact": "true stage-1 contact force (N)",
+                    "f_learned": "stage-2 learned force, filtered (N)",
+                    "f_contact_stage2": "true stage-2 contact force (N)",
+                },
+                "run": run_info("learn", **params),
+            },
+        )
+        metrics["files"] = [str(o / f) for f in ("learned.npz", "timeseries.csv", "metrics.json", "learning.png")]
+    return rec, metrics
+
+
+def _zero_phase(x: FloatArray, rate: float, cutoff: float | None) -> FloatArray:
+    if cutoff is None or cutoff <= 0 or cutoff >= rate / 2:
+        return np.asarray(x, dtype=np.float64).copy()
+    from scipy.signal import butter, filtfilt
+
+    b, a = butter(2, cutoff / (rate / 2))
+    return np.asarray(filtfilt(b, a, x), dtype=np.float64)
+
+
+def plot_fig8(
+    t: FloatArray, f_true: FloatArray, f_learned: FloatArray, path: Path, K: float, err: float, stiffness: float
+) -> None:
+    """Fig. 8 of the paper: the real (stage-1) contact force, the learned (stage-2) force and their difference."""
+    fig, ax = plots.figure(2, 1, (10.0, 6.0))
+    a = ax[0, 0]
+    a.plot(t, f_true, "b", lw=1.2, label="real force (stage 1)")
+    a.plot(t, f_learned, "r--", lw=1.0, label="learned force (stage 2)")
+    a.set_ylabel("contact force [N]")
+    a.legend(fontsize=8, loc="upper right")
+    a.set_title(
+        f"force learning, K = {K:g}, contact {stiffness:,.0f} N/m: mean relative error {100 * err:.2f}% (> 1 N)"
+    )
+    b = ax[1, 0]
+    b.plot(t, f_learned - f_true, "k", lw=0.8)
+    b.set_ylabel("learned - real [N]")
+    b.set_xlabel("time [s]")
+    for x in ax.ravel():
+        x.grid(True, alpha=0.3)
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def study(
+    arm: Arm,
+    demo: Demonstration,
+    *,
+    Ks: tuple[float, ...] = (0.1, 0.2, 0.5, 1.0),
+    stiffnesses: tuple[float, ...] = (10_000.0, 2_000.0),
+    law: str = "ct",
+    out: str | Path,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """Section 5.1.4: teach once per contact stiffness, learn at every K; one run directory per pair, and a
+    summary (``study.json``, ``study.png``)."""
+    o = prepare_out(out)
+    rows: list[dict[str, Any]] = []
+    for s in stiffnesses:
+        plate = replace(PlateConfig(), stiffness=s)
+        rec, m1 = teach(arm, demo, plate=plate, out=o / f"stage1_{s:.0f}", progress=progress)
+        for K in Ks:
+            _, m2 = learn(arm, rec, K=K, law=law, out=o / f"stage2_{s:.0f}_K{K:g}", progress=progress)
+            rows.append(
+                {
+                    "stiffness": s,
+                    "K": K,
+                    "mean_relative_error": m2["mean_relative_error"],
+                    "mean_relative_error_unfiltered": m2["mean_relative_error_unfiltered"],
+                    "normal_tracking_rms_um": m2["normal_tracking_rms_um"],
+                    "stage1_peak_force": m1["peak_force"],
+                }
+            )
+    fig, ax = plots.figure(1, 1, (7.0, 4.5))
+    a = ax[0, 0]
+    for s in stiffnesses:
+        r = [x for x in rows if x["stiffness"] == s]
+        a.plot([x["K"] for x in r], [100 * x["mean_relative_error"] for x in r], "o-", label=f"{s:,.0f} N/m")
+    a.axhline(4.0, color="0.5", ls=":", label="paper, K = 0.1: 4%")
+    a.set_xscale("log")
+    a.set_xlabel("stage-2 stiffness scale K")
+    a.set_ylabel("mean relative error [%] (force > 1 N)")
+    a.grid(True, alpha=0.3, which="both")
+    a.legend(fontsize=8)
+    a.set_title(f"learned-force error against stiffness ({demo.name})")
+    fig.tight_layout()
+    save_figure(fig, o / "study.png")
+    summary = {"demonstration": demo.name, "law": law, "rows": rows}
+    write_json(
+        o / "study.json", {**summary, "run": run_info("study teaching", Ks=list(Ks), stiffnesses=list(stiffnesses))}
+    )
+    return summary
+
+
+def load_demo(path: str | Path) -> Recording:
+    """Load a stage-1 demonstration from a run directory or file (see :mod:`itech_arm.tasks.recording`)."""
+    return load(path)
