@@ -10,8 +10,9 @@ from collections.abc import Sequence
 from itech_arm.cli import common
 from itech_arm.cli import kinematics as kinematics_cli
 from itech_arm.cli import sim as sim_cli
+from itech_arm.cli import teach as teach_cli
 
-GROUPS = (kinematics_cli, sim_cli)
+GROUPS = (kinematics_cli, sim_cli, teach_cli)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -14,6 +14,7 @@ Both read only the encoders, the wrist sensor and the clock.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,6 +27,7 @@ from itech_arm.kinematics.chain import tool_inertias
 from itech_arm.robot import Command, Controller, Mode, Saturation, State
 
 FloatArray = NDArray[np.float64]
+TWO_PI = 2.0 * math.pi
 
 
 class ToolCompensation:
@@ -50,6 +52,8 @@ class ToolCompensation:
         self.mass = mp + extra_mass
         self.com = Ts[:3, :3].T @ (cp - Ts[:3, 3])  # in the sensor frame
         self.gravity = arm.gravity
+        self._mg = (self.mass * self.gravity).tolist()
+        self._c = self.com.tolist()
 
     def weight_wrench(self, R_s: FloatArray) -> FloatArray:
         """The reading the pen's weight alone produces, sensor frame (6,)."""
@@ -59,6 +63,25 @@ class ToolCompensation:
     def external(self, wrench: FloatArray, R_s: FloatArray) -> FloatArray:
         """The reading with the pen's weight removed: what the world applies to the pen (sensor frame)."""
         return np.asarray(wrench - self.weight_wrench(R_s), dtype=np.float64)
+
+    def external_frame0(self, wrench: FloatArray, R_s: FloatArray) -> FloatArray:
+        """:meth:`external` expressed in frame 0 (moments about the sensor origin), in one pass of scalar code:
+        ``f = R_s f_s - m g``, ``t = R_s t_s - (R_s c) x m g``."""
+        (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = R_s.tolist()
+        fx, fy, fz, tx, ty, tz = wrench.tolist()
+        gx, gy, gz = self._mg
+        cx, cy, cz = self._c
+        px, py, pz = a0 * cx + a1 * cy + a2 * cz, b0 * cx + b1 * cy + b2 * cz, c0 * cx + c1 * cy + c2 * cz
+        return np.array(
+            [
+                a0 * fx + a1 * fy + a2 * fz - gx,
+                b0 * fx + b1 * fy + b2 * fz - gy,
+                c0 * fx + c1 * fy + c2 * fz - gz,
+                a0 * tx + a1 * ty + a2 * tz - (py * gz - pz * gy),
+                b0 * tx + b1 * ty + b2 * tz - (pz * gx - px * gz),
+                c0 * tx + c1 * ty + c2 * tz - (px * gy - py * gx),
+            ]
+        )
 
 
 def wrench_in_frame0(w_sensor: FloatArray, R_s: FloatArray) -> FloatArray:
@@ -110,27 +133,29 @@ class Stage1(Controller):
         self._fc = np.array([j.coulomb for j in arm.description.joints]) * self.gains.friction
         self._fv = np.array([j.viscous for j in arm.description.joints]) * self.gains.friction
         self.last_Fk = np.zeros(6)
+        self._screen = float(self.tau_max.min() ** 2)
 
     def update(self, state: State) -> Command:
         m, d = self.model, self.data
         q, qd = state.q, state.qd
         J = pin.computeFrameJacobian(m, d, q, self.sensor_frame, pin.LOCAL_WORLD_ALIGNED)
-        R_s = d.oMf[self.sensor_frame].rotation
-        Fk = wrench_in_frame0(self.tool.external(state.wrench, R_s), R_s)
+        Fk = self.tool.external_frame0(state.wrench, d.oMf[self.sensor_frame].rotation)
         self.last_Fk = Fk
+        g = self.gains
         tau_k = J.T @ Fk  # Eq. 29: the operator's wrench as joint torques
-        tau = self.gains.K * tau_k  # scaled by the force sensitivity K
-        if self.gains.Ki is not None:
-            self._integral += (self.gains.Ki * tau_k - self.gains.leak * self._integral) * self._dt
+        tau = g.K * tau_k  # scaled by the force sensitivity K
+        if g.Ki is not None:
+            self._integral += (g.Ki * tau_k - g.leak * self._integral) * self._dt
             tau += self._integral
-        tau -= self.gains.Kv * qd  # virtual damping
+        tau -= g.Kv * qd  # virtual damping
         tau += pin.computeGeneralizedGravity(m, d, q)
-        tau += self._fc * np.tanh(qd / 2e-3) + self._fv * qd  # friction compensation
-        over = np.abs(tau) > self.tau_max
-        if over.any():
-            self.saturation.torque += over
-            tau = np.clip(tau, -self.tau_max, self.tau_max)
-        return Command(Mode.TORQUE, np.asarray(tau, dtype=np.float64))
+        tau += self._fc * np.tanh(qd * 500.0) + self._fv * qd  # friction compensation
+        if float(tau @ tau) > self._screen:
+            over = np.abs(tau) > self.tau_max
+            if over.any():
+                self.saturation.torque += over
+                tau = np.clip(tau, -self.tau_max, self.tau_max)
+        return Command(Mode.TORQUE, tau)
 
 
 @dataclass(frozen=True)
@@ -159,10 +184,20 @@ class TaskReference:
         return TaskReference(t, x, xd, xdd, q)
 
     def at(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """The sample at (or just before) time ``t``, held at the ends."""
-        k = int(round((t - self.t[0]) / (self.t[1] - self.t[0]))) if len(self.t) > 1 else 0
-        k = min(max(k, 0), len(self.t) - 1)
+        """The sample nearest to time ``t`` (the reference is sampled at the control rate), held at the ends."""
+        t0, rate, last = self._index
+        k = int((t - t0) * rate + 0.5)
+        k = 0 if k < 0 else (last if k > last else k)
         return self.x[k], self.xd[k], self.xdd[k]
+
+    @property
+    def _index(self) -> tuple[float, float, int]:
+        idx = self.__dict__.get("_idx")
+        if idx is None:
+            rate = 1.0 / float(self.t[1] - self.t[0]) if len(self.t) > 1 else 1.0
+            idx = (float(self.t[0]), rate, len(self.t) - 1)
+            object.__setattr__(self, "_idx", idx)
+        return idx
 
 
 @dataclass(frozen=True)
@@ -236,6 +271,8 @@ class Stage2(Controller):
         J0 = pin.computeFrameJacobian(self.model, self.data, reference.q[0], self.tool_frame, pin.LOCAL_WORLD_ALIGNED)
         self._Lambda0 = np.linalg.inv(J0 @ np.linalg.solve(D0, J0.T))  # operational inertia (pid law)
         self.last_contact = np.zeros(6)
+        self._zero = np.zeros(6)
+        self._screen = float(self.tau_max.min() ** 2)
 
     def reset(self) -> None:
         self._integral[:] = 0.0
@@ -244,47 +281,76 @@ class Stage2(Controller):
         m, d = self.model, self.data
         q, qd = state.q, state.qd
         x_ref, xd_ref, xdd_ref = self.ref.at(state.t)
-        pin.forwardKinematics(m, d, q, qd, np.zeros(6))
+        pin.forwardKinematics(m, d, q, qd, self._zero)
         pin.computeJointJacobians(m, d, q)
         pin.updateFramePlacements(m, d)
         J = pin.getFrameJacobian(m, d, self.tool_frame, pin.LOCAL_WORLD_ALIGNED)
         oMt = d.oMf[self.tool_frame]
-        R = oMt.rotation
-        phi = euler.zyx_from_matrix(R)
-        phi = phi + 2 * np.pi * np.round((x_ref[3:] - phi) / (2 * np.pi))  # same branch as the reference
-        v = J @ qd  # [p_dot; omega] in frame 0
-        Ti = euler.euler_rate_matrix_inv(phi)
-        x_dot = np.concatenate([v[:3], Ti @ (R.T @ v[3:])])  # Eq. 30 and 33: x_dot = H^-1 [p_dot; omega_body]
-        e = x_ref - np.concatenate([oMt.translation, phi])
+        p = oMt.translation
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = oMt.rotation.tolist()
+        v = (J @ qd).tolist()  # [p_dot; omega] in frame 0
+        # ZYX Euler angles of R, on the reference's branch (scalar code: a 3x3 in numpy costs more than this)
+        ra, rg = float(x_ref[3]), float(x_ref[5])
+        al = math.atan2(r10, r00)
+        be = math.asin(max(-1.0, min(1.0, -r20)))
+        ga = math.atan2(r21, r22)
+        al += TWO_PI * round((ra - al) / TWO_PI)
+        ga += TWO_PI * round((rg - ga) / TWO_PI)
+        sb, cb, sg, cg = math.sin(be), math.cos(be), math.sin(ga), math.cos(ga)
+        # Eq. 30 and 33: x_dot = H^-1 [p_dot; omega_body], omega_body = R^T omega, phi_dot = T^-1 omega_body
+        wx, wy, wz = v[3], v[4], v[5]
+        bx = r00 * wx + r10 * wy + r20 * wz
+        by = r01 * wx + r11 * wy + r21 * wz
+        bz = r02 * wx + r12 * wy + r22 * wz
+        tb = sb / cb
+        x_dot = np.array([v[0], v[1], v[2], (sg * by + cg * bz) / cb, cg * by - sg * bz, bx + (sg * by + cg * bz) * tb])
+        x_now = np.array([p[0], p[1], p[2], al, be, ga])
+        e = x_ref - x_now
         e_dot = xd_ref - x_dot
         self._integral += e * self._dt
         pid = self.kp * e + self.kd * e_dot + self.ki * self._integral
-        T = euler.euler_rate_matrix(phi)
         if self.law == "ct":
-            # PID sets the Euler-space acceleration; map it to [p_ddot; omega_dot] in frame 0 (Eq. 30-31).
-            a_eul = xdd_ref + pid
-            a = np.concatenate([a_eul[:3], R @ (T @ a_eul[3:])])
+            # PID sets the Euler-space acceleration; omega_dot_body = T(phi) phi_ddot (Eq. 31), then frame 0.
+            a_e = (xdd_ref + pid).tolist()
+            ea, eb, eg = a_e[3], a_e[4], a_e[5]
+            ox = -sb * ea + eg
+            oy = sg * cb * ea + cg * eb
+            oz = cg * cb * ea - sg * eb
+            a = np.array(
+                [
+                    a_e[0],
+                    a_e[1],
+                    a_e[2],
+                    r00 * ox + r01 * oy + r02 * oz,
+                    r10 * ox + r11 * oy + r12 * oz,
+                    r20 * ox + r21 * oy + r22 * oz,
+                ]
+            )
             a -= pin.getFrameClassicalAcceleration(m, d, self.tool_frame, pin.LOCAL_WORLD_ALIGNED).vector
-            qdd = np.linalg.solve(J, a)
-            tau = pin.rnea(m, d, q, qd, qdd)
+            tau = pin.rnea(m, d, q, qd, np.linalg.solve(J, a))
         else:
-            # Eq. 32: gamma_o = T^-T K_c dphi (an Euler-space generalised force as a body moment); then to frame 0.
-            g_lin = pid[:3]
-            g_rot_body = np.linalg.solve(T.T, pid[3:])
-            gamma = self._Lambda0 @ np.concatenate([g_lin, R @ g_rot_body])
+            # Eq. 32: gamma_o = T^-T K_c dphi, an Euler-space generalised force as a body moment; then frame 0.
+            pl = pid.tolist()
+            ga_b = np.linalg.solve(euler.euler_rate_matrix([al, be, ga]).T, pid[3:]).tolist()
+            mb = [
+                r00 * ga_b[0] + r01 * ga_b[1] + r02 * ga_b[2],
+                r10 * ga_b[0] + r11 * ga_b[1] + r12 * ga_b[2],
+                r20 * ga_b[0] + r21 * ga_b[1] + r22 * ga_b[2],
+            ]
+            gamma = self._Lambda0 @ np.array([pl[0], pl[1], pl[2], *mb])
             tau = J.T @ gamma + pin.computeGeneralizedGravity(m, d, q)
         if self.compensate_contact:
             Js = pin.getFrameJacobian(m, d, self.sensor_frame, pin.LOCAL_WORLD_ALIGNED)
-            R_s = d.oMf[self.sensor_frame].rotation
-            Fs = wrench_in_frame0(self.comp.external(state.wrench, R_s), R_s)
+            Fs = self.comp.external_frame0(state.wrench, d.oMf[self.sensor_frame].rotation)
             self.last_contact = Fs
-            tau = tau - Js.T @ Fs  # the sensor reads what the world applies to the pen: cancel it
-        tau = tau + self._fc * np.tanh(qd / 2e-3) + self._fv * qd
-        over = np.abs(tau) > self.tau_max
-        if over.any():
-            self.saturation.torque += over
-            tau = np.clip(tau, -self.tau_max, self.tau_max)
-        return Command(Mode.TORQUE, np.asarray(tau, dtype=np.float64))
+            tau -= Js.T @ Fs  # the sensor reads what the world applies to the pen: cancel it
+        tau += self._fc * np.tanh(qd * 500.0) + self._fv * qd
+        if float(tau @ tau) > self._screen:
+            over = np.abs(tau) > self.tau_max
+            if over.any():
+                self.saturation.torque += over
+                tau = np.clip(tau, -self.tau_max, self.tau_max)
+        return Command(Mode.TORQUE, tau)
 
 
 def contact_normal_force(

@@ -335,14 +335,14 @@ class SimRobot(Robot):
         default: the pen's centre of mass) plus ``torque`` (Nm). Stays applied until changed; zero to release.
         The wrist sensor measures it, as on the real arm."""
         f = np.asarray(force, dtype=np.float64)
-        tq = np.zeros(3) if torque is None else np.asarray(torque, dtype=np.float64)
         d = self.data
-        com = d.xipos[self._ids.pen_body]
         fw = self._R_B0 @ f
-        tw = self._R_B0 @ tq
+        tw = np.zeros(3) if torque is None else self._R_B0 @ np.asarray(torque, dtype=np.float64)
         if point is not None:
             pw = self._p_B0 + self._R_B0 @ np.asarray(point, dtype=np.float64)
-            tw = tw + np.cross(pw - com, fw)
+            rx, ry, rz = (pw - d.xipos[self._ids.pen_body]).tolist()
+            fx, fy, fz = fw.tolist()
+            tw += (ry * fz - rz * fy, rz * fx - rx * fz, rx * fy - ry * fx)  # (p - com) x f, without np.cross
         d.xfrc_applied[self._ids.pen_body, :3] = fw
         d.xfrc_applied[self._ids.pen_body, 3:] = tw
 

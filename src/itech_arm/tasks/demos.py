@@ -336,3 +336,15 @@ def shipped(name: str, size: float | None = None, force: float = 2.5, text: str 
     if name == "star":
         return star(radius=size or 0.06, force=force)
     raise ValueError(f"unknown demonstration {name!r}; choose word or star, or give a CSV or SVG file")
+
+
+def resolve(spec: str, *, text: str = "ITECH", size: float | None = None, force: float = 2.5) -> Demonstration:
+    """A demonstration from the command line: ``word``, ``star``, or a ``.csv`` / ``.svg`` file."""
+    if spec in ("word", "star"):
+        return shipped(spec, size=size, force=force, text=text)
+    p = Path(spec)
+    if p.suffix.lower() == ".csv":
+        return from_csv(p, force=force)
+    if p.suffix.lower() == ".svg":
+        return from_svg(p, height=size or 0.05, force=force)
+    raise ValueError(f"--demo {spec!r}: give word, star, or a .csv or .svg file")

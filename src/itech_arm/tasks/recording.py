@@ -25,6 +25,7 @@ import json
 import os
 import struct
 import time
+import zipfile
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -126,7 +127,7 @@ def load(path: str | Path) -> Recording:
             arrays = {k: z[k] for k in z.files if k != "meta"}
     except DemoFileError:
         raise
-    except (OSError, ValueError, EOFError, zlib.error, KeyError) as exc:
+    except (OSError, ValueError, EOFError, zlib.error, KeyError, zipfile.BadZipFile) as exc:
         raise DemoFileError(f"{p}: unreadable or truncated ({type(exc).__name__}: {exc})") from None
     if meta.get("format") != FORMAT:
         raise DemoFileError(f"{p}: format {meta.get('format')!r} is not {FORMAT!r}")

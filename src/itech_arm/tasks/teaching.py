@@ -31,11 +31,11 @@ from itech_arm.control.teaching import (
 from itech_arm.sim import PlateConfig, SceneConfig, SimRobot
 from itech_arm.tasks import plots
 from itech_arm.tasks.demos import Demonstration, HandPlan, Timing, schedule
-from itech_arm.tasks.virtual_operator import HandGains, VirtualOperator
 from itech_arm.tasks.recording import Journal, Recording, load, save
 from itech_arm.tasks.records import timeseries, write_timeseries
 from itech_arm.tasks.rundir import prepare_out, run_info, save_figure, write_json
 from itech_arm.tasks.runner import Log, run
+from itech_arm.tasks.virtual_operator import HandGains, VirtualOperator
 
 FloatArray = NDArray[np.float64]
 

@@ -63,16 +63,16 @@ class VirtualOperator:
         pin.updateFramePlacement(m, d, self.tool)
         oMt = d.oMf[self.tool]
         p, R = oMt.translation, oMt.rotation
-        vel = pin.getFrameVelocity(m, d, self.tool, pin.LOCAL_WORLD_ALIGNED)
-        v, w = vel.linear, vel.angular
+        vel = pin.getFrameVelocity(m, d, self.tool, pin.LOCAL_WORLD_ALIGNED).vector
+        v = vel[:3]
         ep, ev = plan.p[i] - p, plan.v[i] - v
         f = self.Pt @ (g.k_plane * ep + g.d_plane * ev)
-        hold = g.k_normal * (n @ ep) + g.d_normal * (n @ ev)
-        press = plan.force[i] - g.d_press * (n @ v)
-        f = f + n * ((1.0 - plan.w[i]) * hold + plan.w[i] * press)
-        torque = g.k_rot * pin.log3(plan.R @ R.T) - g.d_rot * w
-        axis = R @ np.array([0.0, -1.0, 0.0])  # the pen points along -y of the tool frame (Eq. 3)
-        point = p - g.grip * axis
+        w = float(plan.w[i])
+        hold = g.k_normal * float(n @ ep) + g.d_normal * float(n @ ev)
+        press = float(plan.force[i]) - g.d_press * float(n @ v)
+        f += n * ((1.0 - w) * hold + w * press)
+        torque = g.k_rot * pin.log3(plan.R @ R.T) - g.d_rot * vel[3:]
+        point = p + g.grip * R[:, 1]  # the pen points along -y of the tool frame (Eq. 3): grip behind the tip
         self.wrench[i, :3] = f
         self.wrench[i, 3:] = torque
         self.robot.apply_hand_wrench(f, torque, point)  # type: ignore[attr-defined]

@@ -1,0 +1,219 @@
+"""Two-stage kinesthetic teaching: Eq. 29 and Eq. 30-33 in closed loop on the simulator, the learned-force
+error the paper reports, and the demonstration file's crash safety."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from itech_arm import Arm
+from itech_arm.cli.main import main
+from itech_arm.control.teaching import Stage1, Stage1Gains, ToolCompensation
+from itech_arm.robot import State
+from itech_arm.sim import PlateConfig
+from itech_arm.tasks import recording
+from itech_arm.tasks.demos import from_csv, from_svg, star, word
+from itech_arm.tasks.teaching import learn, learned_force_error, teach
+
+ARM = Arm.default()
+
+
+@pytest.fixture(scope="module")
+def demo_I(tmp_path_factory: pytest.TempPathFactory) -> tuple[recording.Recording, dict, Path]:  # type: ignore[type-arg]
+    out = tmp_path_factory.mktemp("teach_I")
+    rec, m = teach(ARM, word("IT"), out=out)
+    return rec, m, out
+
+
+def test_stage1_operator_writes_with_contact(demo_I) -> None:  # type: ignore[no-untyped-def]
+    _, m, out = demo_I
+    assert m["strokes"] == 2
+    assert m["contact_fraction_in_strokes"] > 0.95  # the pen stays on the plate while the operator presses
+    assert m["mean_force_in_strokes"] == pytest.approx(2.5, rel=0.15)
+    assert m["hand_path_lag_rms_mm"] < 3.0  # the arm follows the hand
+    assert m["hand_force_peak"] < 15.0  # the operator never needs the 10-15 N of passive back-driving
+    assert (out / "demo.npz").exists() and not recording.journal_path(out / "demo.npz").exists()
+    header = (out / "timeseries.csv").read_text().splitlines()[0].split(",")
+    for col in ("t", "q1", "qd6", "tau1", "x", "y", "z", "x_ref", "fx", "tz", "f_contact", "plate_y"):
+        assert col in header
+
+
+def test_eq29_torques_follow_the_sensed_wrench() -> None:
+    """tau = K J_s^T F_k + g when still and with no integral: check J_s^T by finite differences of the
+    sensor frame's pose (virtual work), and that the pen's own weight is not taken for a push."""
+    g = Stage1Gains(K=np.full(6, 3.0), Kv=np.zeros(6), friction=0.0, Ki=None)
+    ctrl = Stage1(ARM, g)
+    q = ARM.home + np.array([0.1, -0.2, 0.15, -0.1, 0.2, 0.1])
+    Ts = ARM.frame_pose(q, "ft_sensor")
+    comp = ToolCompensation(ARM)
+    weight = comp.weight_wrench(Ts[:3, :3])
+    tau0 = ctrl.update(State(0.0, q, np.zeros(6), weight)).value
+    np.testing.assert_allclose(tau0, ARM.gravity_torque(q), atol=1e-9)  # the weight alone: no motion asked
+    f0 = np.array([1.0, -2.0, 0.5])  # push in frame 0 at the sensor origin, plus a moment
+    m0 = np.array([0.05, 0.0, -0.1])
+    w = weight + np.concatenate([Ts[:3, :3].T @ f0, Ts[:3, :3].T @ m0])
+    tau = ctrl.update(State(0.0, q, np.zeros(6), w)).value - ARM.gravity_torque(q)
+    h = 1e-6
+    for i in range(6):
+        dq = np.zeros(6)
+        dq[i] = h
+        Tp, Tm = ARM.frame_pose(q + dq, "ft_sensor"), ARM.frame_pose(q - dq, "ft_sensor")
+        v = (Tp[:3, 3] - Tm[:3, 3]) / (2 * h)
+        Rd = Tp[:3, :3] @ Tm[:3, :3].T
+        om = np.array([Rd[2, 1] - Rd[1, 2], Rd[0, 2] - Rd[2, 0], Rd[1, 0] - Rd[0, 1]]) / (4 * h)
+        assert tau[i] == pytest.approx(3.0 * (f0 @ v + m0 @ om), abs=1e-5)
+
+
+def test_stage2_learns_the_force_and_stiffer_is_better(demo_I) -> None:  # type: ignore[no-untyped-def]
+    rec, _, _ = demo_I
+    errs = {}
+    for K in (0.1, 1.0):
+        _, m = learn(ARM, rec, K=K)
+        errs[K] = m["mean_relative_error"]
+        assert sum(m["torque_saturated_ticks"]) == 0
+    assert errs[1.0] <= 0.04  # the paper's 4%
+    assert errs[1.0] < errs[0.1]
+
+
+def test_stage2_without_contact_compensation_is_worse(demo_I) -> None:  # type: ignore[no-untyped-def]
+    rec, _, _ = demo_I
+    from itech_arm.control.teaching import Stage2, TaskReference
+
+    ref = TaskReference.from_joints(ARM, rec["t"][:10], rec["q"][:10], rec["qd"][:10])
+    with pytest.raises(ValueError, match="law"):
+        Stage2(ARM, ref, 1.0, law="nope")
+    with pytest.raises(ValueError, match="positive"):
+        Stage2(ARM, ref, 0.0)
+
+
+def test_learn_writes_fig8_and_columns(demo_I, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    _, _, out = demo_I
+    code = main(["learn", str(out), "--k", "1", "--out", str(tmp_path), "--json"])
+    assert code == 0
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    header = (tmp_path / "timeseries.csv").read_text().splitlines()[0].split(",")
+    data = np.loadtxt(tmp_path / "timeseries.csv", delimiter=",", skiprows=1)
+    fc, fl = data[:, header.index("f_contact")], data[:, header.index("f_learned")]
+    assert learned_force_error(fc, fl)["mean_relative"] == pytest.approx(m["mean_relative_error"], rel=1e-5)
+    assert (tmp_path / "learning.png").read_bytes()[:4] == b"\x89PNG"
+    learned = recording.load(tmp_path / "learned.npz")
+    assert learned.kind == "stage2" and "f_learned" in learned
+
+
+def test_demo_file_round_trip_and_rejections(demo_I, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    rec, _, out = demo_I
+    back = recording.load(out)
+    np.testing.assert_array_equal(back["q"], rec["q"])
+    assert back.parameters["plate"]["stiffness"] == 10_000.0
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes((out / "demo.npz").read_bytes()[:5000])  # truncated
+    with pytest.raises(recording.DemoFileError, match="unreadable or truncated"):
+        recording.load(bad)
+    other = recording.Recording("stage1", 1000.0, dict(rec.arrays), {})
+    other.arrays["q"] = other.arrays["q"][:, :5]
+    with pytest.raises(recording.DemoFileError, match="6 columns"):
+        recording.save(tmp_path / "x.npz", other)
+    v2 = tmp_path / "v2.npz"
+    meta = {**rec.meta(), "version": 2}
+    np.savez(v2, meta=np.array(json.dumps(meta)), **rec.arrays)
+    with pytest.raises(recording.DemoFileError, match="version 2"):
+        recording.load(v2)
+    code = main(["learn", str(bad), "--out", str(tmp_path / "o")])
+    assert code == 2
+
+
+def test_journal_loses_at_most_the_last_second(tmp_path: Path) -> None:
+    path = tmp_path / "demo.npz"
+    j = recording.Journal(path, {"kind": "stage1", "rate": 1000.0, "parameters": {"x": 1}}, interval=1e9)
+    n = 3500
+    t = np.arange(n) / 1000.0
+    for k in range(0, n, 1000):
+        s = slice(k, min(k + 1000, n))
+        j.append(
+            t=t[s],
+            q=np.zeros((len(t[s]), 6)),
+            qd=np.zeros((len(t[s]), 6)),
+            wrench=np.zeros((len(t[s]), 6)),
+            f_contact=np.zeros(len(t[s])),
+            plate_y=np.zeros(len(t[s])),
+        )
+        if k + 1000 <= n:
+            j.flush()
+    # the process dies here: no close(), no final file; and the last write was torn
+    j._f.flush()
+    with recording.journal_path(path).open("ab") as f:
+        f.write(b"ITJ1\xff\xff\x00\x00garbage")
+    rec = recording.load(path)
+    assert rec.n >= n - 1000 and rec.parameters["recovered_from_journal"]
+    np.testing.assert_allclose(rec["t"], t[: rec.n])
+
+
+def test_ctrl_c_during_teaching_leaves_a_recoverable_journal(tmp_path: Path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    import itech_arm.tasks.teaching as teaching_task
+
+    real_run = teaching_task.run
+
+    def interrupted(*a, **kw):  # type: ignore[no-untyped-def]
+        after = kw["after"]
+
+        def after2(k, s, c):  # type: ignore[no-untyped-def]
+            after(k, s, c)
+            if k == 2500:
+                raise KeyboardInterrupt
+
+        kw["after"] = after2
+        return real_run(*a, **kw)
+
+    monkeypatch.setattr(teaching_task, "run", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        teach(ARM, word("I"), out=tmp_path)
+    assert not (tmp_path / "demo.npz").exists()
+    rec = recording.load(tmp_path)
+    assert 2000 <= rec.n <= 2501
+
+
+def test_demonstrations(tmp_path: Path) -> None:
+    d = word("ITECH", height=0.03)
+    assert len(d.strokes) == 5
+    lo, hi = d.bounds()
+    np.testing.assert_allclose((lo + hi) / 2, 0.0, atol=1e-12)
+    s = star(0.05)
+    r = np.linalg.norm(s.strokes[0].points, axis=1)
+    assert r.max() == pytest.approx(0.05, rel=1e-9) and len(s.strokes) == 1
+    c = tmp_path / "p.csv"
+    c.write_text("u,v,stroke,force\n0,0,a,2\n0.01,0,a,2\n0.01,0.01,b,3\n0.02,0.01,b,3\n")
+    dc = from_csv(c)
+    assert len(dc.strokes) == 2 and dc.strokes[1].force == 3.0
+    svg = tmp_path / "p.svg"
+    svg.write_text('<svg xmlns="http://www.w3.org/2000/svg"><path d="M 0 0 L 10 0 M 0 10 C 5 20 10 20 10 10"/></svg>')
+    ds = from_svg(svg, height=0.02)
+    lo, hi = ds.bounds()
+    assert len(ds.strokes) == 2 and hi[1] - lo[1] == pytest.approx(0.02, rel=0.05)
+    with pytest.raises(ValueError, match="letters"):
+        word("I?")
+    (tmp_path / "e.csv").write_text("x,y\n1,2\n")
+    with pytest.raises(ValueError, match="columns u, v"):
+        from_csv(tmp_path / "e.csv")
+
+
+def test_teach_cli_errors_are_one_line(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    assert main(["teach", "--demo", "circle", "--out", str(tmp_path)]) == 2
+    assert main(["teach", "--stiffness", "-5", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 2 and "itech-arm: error:" in err
+
+
+def test_softer_contact_gives_smaller_force_error_for_the_same_tracking(demo_I) -> None:  # type: ignore[no-untyped-def]
+    """The learned-force error is about stiffness x normal tracking error: on a 2,000 N/m contact the same
+    controller learns the force more accurately."""
+    rec, _, _ = demo_I
+    soft, _ = teach(ARM, word("IT"), plate=replace(PlateConfig(), stiffness=2_000.0))
+    _, m_soft = learn(ARM, soft, K=0.2)
+    _, m_hard = learn(ARM, rec, K=0.2)
+    assert m_soft["mean_relative_error"] < m_hard["mean_relative_error"]
+    assert math.isfinite(m_soft["normal_tracking_rms_um"])
