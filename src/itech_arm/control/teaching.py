@@ -22,6 +22,7 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from itech_arm.arm import Arm
+from itech_arm.control.task_space import TaskSpace
 from itech_arm.kinematics import euler
 from itech_arm.kinematics.chain import tool_inertias
 from itech_arm.robot import Command, Controller, Mode, Saturation, State
@@ -256,10 +257,7 @@ class Stage2(Controller):
         self.kp, self.kd, self.ki = self.gains.matrices(K)
         self.law = law
         self.compensate_contact = compensate_contact
-        self.model = arm.dynamics.model_with_payload(payload_kg)
-        self.data = self.model.createData()
-        self.tool_frame = self.model.getFrameId("tool")
-        self.sensor_frame = self.model.getFrameId("ft_sensor")
+        self.ts = TaskSpace(arm, payload_kg)
         self.comp = ToolCompensation(arm, payload_kg)
         self.tau_max = arm.description.torque_limits
         self.saturation = Saturation()
@@ -267,84 +265,29 @@ class Stage2(Controller):
         self._dt = float(reference.t[1] - reference.t[0]) if len(reference.t) > 1 else 1e-3
         self._fc = np.array([j.coulomb for j in arm.description.joints]) * friction
         self._fv = np.array([j.viscous for j in arm.description.joints]) * friction
-        D0 = pin.crba(self.model, self.data, reference.q[0])
-        J0 = pin.computeFrameJacobian(self.model, self.data, reference.q[0], self.tool_frame, pin.LOCAL_WORLD_ALIGNED)
-        self._Lambda0 = np.linalg.inv(J0 @ np.linalg.solve(D0, J0.T))  # operational inertia (pid law)
+        self._Lambda0 = self.ts.operational_inertia(reference.q[0])  # for the pid law
         self.last_contact = np.zeros(6)
-        self._zero = np.zeros(6)
         self._screen = float(self.tau_max.min() ** 2)
 
     def reset(self) -> None:
         self._integral[:] = 0.0
 
     def update(self, state: State) -> Command:
-        m, d = self.model, self.data
-        q, qd = state.q, state.qd
+        ts = self.ts
         x_ref, xd_ref, xdd_ref = self.ref.at(state.t)
-        pin.forwardKinematics(m, d, q, qd, self._zero)
-        pin.computeJointJacobians(m, d, q)
-        pin.updateFramePlacements(m, d)
-        J = pin.getFrameJacobian(m, d, self.tool_frame, pin.LOCAL_WORLD_ALIGNED)
-        oMt = d.oMf[self.tool_frame]
-        p = oMt.translation
-        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = oMt.rotation.tolist()
-        v = (J @ qd).tolist()  # [p_dot; omega] in frame 0
-        # ZYX Euler angles of R, on the reference's branch (scalar code: a 3x3 in numpy costs more than this)
-        ra, rg = float(x_ref[3]), float(x_ref[5])
-        al = math.atan2(r10, r00)
-        be = math.asin(max(-1.0, min(1.0, -r20)))
-        ga = math.atan2(r21, r22)
-        al += TWO_PI * round((ra - al) / TWO_PI)
-        ga += TWO_PI * round((rg - ga) / TWO_PI)
-        sb, cb, sg, cg = math.sin(be), math.cos(be), math.sin(ga), math.cos(ga)
-        # Eq. 30 and 33: x_dot = H^-1 [p_dot; omega_body], omega_body = R^T omega, phi_dot = T^-1 omega_body
-        wx, wy, wz = v[3], v[4], v[5]
-        bx = r00 * wx + r10 * wy + r20 * wz
-        by = r01 * wx + r11 * wy + r21 * wz
-        bz = r02 * wx + r12 * wy + r22 * wz
-        tb = sb / cb
-        x_dot = np.array([v[0], v[1], v[2], (sg * by + cg * bz) / cb, cg * by - sg * bz, bx + (sg * by + cg * bz) * tb])
-        x_now = np.array([p[0], p[1], p[2], al, be, ga])
-        e = x_ref - x_now
-        e_dot = xd_ref - x_dot
+        ts.update(state.q, state.qd, x_ref[3:])
+        e = x_ref - ts.x
         self._integral += e * self._dt
-        pid = self.kp * e + self.kd * e_dot + self.ki * self._integral
+        pid = self.kp * e + self.kd * (xd_ref - ts.x_dot) + self.ki * self._integral
         if self.law == "ct":
-            # PID sets the Euler-space acceleration; omega_dot_body = T(phi) phi_ddot (Eq. 31), then frame 0.
-            a_e = (xdd_ref + pid).tolist()
-            ea, eb, eg = a_e[3], a_e[4], a_e[5]
-            ox = -sb * ea + eg
-            oy = sg * cb * ea + cg * eb
-            oz = cg * cb * ea - sg * eb
-            a = np.array(
-                [
-                    a_e[0],
-                    a_e[1],
-                    a_e[2],
-                    r00 * ox + r01 * oy + r02 * oz,
-                    r10 * ox + r11 * oy + r12 * oz,
-                    r20 * ox + r21 * oy + r22 * oz,
-                ]
-            )
-            a -= pin.getFrameClassicalAcceleration(m, d, self.tool_frame, pin.LOCAL_WORLD_ALIGNED).vector
-            tau = pin.rnea(m, d, q, qd, np.linalg.solve(J, a))
+            tau = ts.torque(xdd_ref + pid)  # the PID sets the task acceleration; the model supplies D, C, g
         else:
-            # Eq. 32: gamma_o = T^-T K_c dphi, an Euler-space generalised force as a body moment; then frame 0.
-            pl = pid.tolist()
-            ga_b = np.linalg.solve(euler.euler_rate_matrix([al, be, ga]).T, pid[3:]).tolist()
-            mb = [
-                r00 * ga_b[0] + r01 * ga_b[1] + r02 * ga_b[2],
-                r10 * ga_b[0] + r11 * ga_b[1] + r12 * ga_b[2],
-                r20 * ga_b[0] + r21 * ga_b[1] + r22 * ga_b[2],
-            ]
-            gamma = self._Lambda0 @ np.array([pl[0], pl[1], pl[2], *mb])
-            tau = J.T @ gamma + pin.computeGeneralizedGravity(m, d, q)
+            tau = ts.euler_force_torque(pid, self._Lambda0)  # Eq. 32 form: gamma = H^-T (PID), tau = J^T gamma + g
         if self.compensate_contact:
-            Js = pin.getFrameJacobian(m, d, self.sensor_frame, pin.LOCAL_WORLD_ALIGNED)
-            Fs = self.comp.external_frame0(state.wrench, d.oMf[self.sensor_frame].rotation)
+            Fs = self.comp.external_frame0(state.wrench, ts.sensor_rotation())
             self.last_contact = Fs
-            tau -= Js.T @ Fs  # the sensor reads what the world applies to the pen: cancel it
-        tau += self._fc * np.tanh(qd * 500.0) + self._fv * qd
+            tau -= ts.sensor_jacobian().T @ Fs  # the sensor reads what the world applies to the pen: cancel it
+        tau += self._fc * np.tanh(state.qd * 500.0) + self._fv * state.qd
         if float(tau @ tau) > self._screen:
             over = np.abs(tau) > self.tau_max
             if over.any():
