@@ -68,3 +68,40 @@ def test_bad_input() -> None:
         ARM.gravity_torque([np.nan] * 6)
     with pytest.raises(ValueError, match="payload"):
         ARM.gravity_torque(np.zeros(6), payload_kg=-1.0)
+
+
+def test_results_are_fresh_arrays() -> None:
+    # The wrappers hand out Pinocchio's results without copying; that is only safe while every call returns a
+    # new array rather than a view of the model's data.
+    q1, q2, v = np.full(6, 0.3), np.full(6, 1.1), np.ones(6)
+    for f in (
+        lambda q: ARM.mass_matrix(q),
+        lambda q: ARM.coriolis_matrix(q, v),
+        lambda q: ARM.gravity_torque(q),
+        lambda q: ARM.inverse_dynamics(q, v, v),
+        lambda q: ARM.forward_dynamics(q, v, v),
+        lambda q: ARM.dynamics.bias_torque(q, v),
+        lambda q: ARM.jacobian(q),
+    ):
+        a = f(q1)
+        a0 = a.copy()
+        b = f(q2)
+        assert not np.shares_memory(a, b)
+        np.testing.assert_array_equal(a, a0)
+
+
+def test_fast_path_validation() -> None:
+    with pytest.raises(ValueError, match="NaN"):
+        ARM.mass_matrix(np.array([0.0, 0.0, np.inf, 0.0, 0.0, 0.0]))
+    with pytest.raises(ValueError, match="NaN"):
+        ARM.jacobian(np.array([0.0, np.nan, 0.0, 0.0, 0.0, 0.0]))
+    with pytest.raises(ValueError, match="6 joint values"):
+        ARM.coriolis_matrix(np.zeros(6), np.zeros(7))
+    with pytest.raises(ValueError, match="6 numbers"):
+        ARM.gravity_torque(["a"] * 6)  # type: ignore[list-item]
+    # finite values whose sum overflows are still accepted (the exact test clears them)
+    big = np.array([1e308, 1e308, 0.0, 0.0, 0.0, 0.0])
+    from itech_arm.dynamics.model import _vec6
+
+    assert _vec6(big, "q") is big
+    assert ARM.mass_matrix([0, 1, 0, 1, 0, 0]).shape == (6, 6)  # lists go through the general path

@@ -35,20 +35,36 @@ if TYPE_CHECKING:
     from itech_arm.dynamics.model import Dynamics
 
 FloatArray = NDArray[np.float64]
+_LWA = pin.LOCAL_WORLD_ALIGNED
+
+
+_F64 = np.dtype(np.float64)
+_SHAPE6 = (6,)
 
 
 def _q6(q: ArrayLike, name: str = "q") -> FloatArray:
-    """``q`` as a float array of 6 finite joint angles, or a ValueError naming the problem."""
-    if type(q) is np.ndarray and q.dtype == np.float64:
-        a = q
-    else:
-        try:
-            a = np.asarray(q, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"{name} must be 6 numbers") from None
-    if a.shape != (6,):
+    """``q`` as a float array of 6 finite joint angles, or a ValueError naming the problem.
+
+    Fast path for float64 arrays of shape (6,): the sum of the values is finite unless one is NaN or infinite
+    (or they overflow, which the exact test then clears).
+    """
+    if type(q) is np.ndarray and q.dtype is _F64 and q.shape == _SHAPE6:
+        a, b, c, d, e, f = q.tolist()
+        s = a + b + c + d + e + f
+        if s - s == 0.0:  # 0.0 for every finite sum; NaN if a value is NaN or infinite
+            return q
+    return _checked(q, name)
+
+
+def _checked(x: ArrayLike, name: str) -> FloatArray:
+    """The general path of :func:`_q6`: convert, then check the shape and every value."""
+    try:
+        a = np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be 6 numbers") from None
+    if a.shape != _SHAPE6:
         raise ValueError(f"{name} must have 6 joint values, got shape {a.shape}")
-    if not math.isfinite(math.fsum(a.tolist())):
+    if not np.isfinite(a).all():
         raise ValueError(f"{name} contains NaN or infinite values")
     return a
 
@@ -212,8 +228,8 @@ class Arm:
         >>> np.round(J[3:, 0], 3) + 0.0  # joint 1 turns about z0
         array([0., 0., 1.])
         """
-        qa = _q6(q)
-        return np.asarray(pin.computeFrameJacobian(self.model, self.data, qa, self.tool_frame, pin.LOCAL_WORLD_ALIGNED))
+        J: FloatArray = pin.computeFrameJacobian(self.model, self.data, _q6(q), self.tool_frame, _LWA)
+        return J
 
     def jacobian_analytic(self, q: ArrayLike) -> FloatArray:
         """Analytic Jacobian for ``x = [p; phi]`` with ZYX Euler angles: ``x_dot = J_A(q) qd``.

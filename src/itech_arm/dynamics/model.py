@@ -14,17 +14,33 @@ from itech_arm.model.description import ArmDescription
 FloatArray = NDArray[np.float64]
 
 
+_F64 = np.dtype(np.float64)
+_SHAPE6 = (6,)
+
+
 def _vec6(x: ArrayLike, name: str) -> FloatArray:
-    if type(x) is np.ndarray and x.dtype == np.float64:
-        a = x
-    else:
-        try:
-            a = np.asarray(x, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"{name} must be 6 numbers") from None
-    if a.shape != (6,):
+    """``x`` as 6 finite float64 joint values, or a one-line ValueError naming the problem.
+
+    The fast path (a float64 array of shape (6,), the case in control loops) costs about 0.2 us: the finiteness
+    test sums the values (NaN or infinity make the sum non-finite) and only looks closer when it fails.
+    """
+    if type(x) is np.ndarray and x.dtype is _F64 and x.shape == _SHAPE6:
+        a, b, c, d, e, f = x.tolist()
+        s = a + b + c + d + e + f
+        if s - s == 0.0:  # 0.0 for every finite sum; NaN if a value is NaN or infinite
+            return x
+    return _checked(x, name)
+
+
+def _checked(x: ArrayLike, name: str) -> FloatArray:
+    """The general path of :func:`_vec6`: convert, then check the shape and every value."""
+    try:
+        a = np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be 6 numbers") from None
+    if a.shape != _SHAPE6:
         raise ValueError(f"{name} must have 6 joint values, got shape {a.shape}")
-    if not math.isfinite(math.fsum(a.tolist())):
+    if not np.isfinite(a).all():
         raise ValueError(f"{name} contains NaN or infinite values")
     return a
 
@@ -77,35 +93,43 @@ class Dynamics:
         """The Pinocchio model carrying ``payload_kg`` at the tool point."""
         return self._md(float(payload_kg))[0]
 
+    # Pinocchio's Python bindings return a fresh array on every call (tests/test_dynamics.py checks it), so the
+    # results are handed out without another copy: these wrappers cost about 0.3 us over the raw calls.
     def mass_matrix(self, q: ArrayLike, payload_kg: float = 0.0) -> FloatArray:
         """D(q) (kg m^2), 6x6 symmetric positive definite, armature included (CRBA)."""
         m, d = self._md(payload_kg)
-        return np.array(pin.crba(m, d, _vec6(q, "q")))
+        D: FloatArray = pin.crba(m, d, _vec6(q, "q"))
+        return D
 
     def coriolis_matrix(self, q: ArrayLike, qd: ArrayLike, payload_kg: float = 0.0) -> FloatArray:
         """C(q, qd) (Nm s/rad) with ``dD/dt - 2 C`` skew-symmetric (Pinocchio's Christoffel-consistent C)."""
         m, d = self._md(payload_kg)
-        return np.array(pin.computeCoriolisMatrix(m, d, _vec6(q, "q"), _vec6(qd, "qd")))
+        C: FloatArray = pin.computeCoriolisMatrix(m, d, _vec6(q, "q"), _vec6(qd, "qd"))
+        return C
 
     def gravity_torque(self, q: ArrayLike, payload_kg: float = 0.0) -> FloatArray:
         """g(q) (Nm): the joint torques that hold the arm still against gravity."""
         m, d = self._md(payload_kg)
-        return np.array(pin.computeGeneralizedGravity(m, d, _vec6(q, "q")))
+        g: FloatArray = pin.computeGeneralizedGravity(m, d, _vec6(q, "q"))
+        return g
 
     def inverse_dynamics(self, q: ArrayLike, qd: ArrayLike, qdd: ArrayLike, payload_kg: float = 0.0) -> FloatArray:
         """Eq. 27: ``tau = D(q) qdd + C(q, qd) qd + g(q)`` (Nm), by RNEA."""
         m, d = self._md(payload_kg)
-        return np.array(pin.rnea(m, d, _vec6(q, "q"), _vec6(qd, "qd"), _vec6(qdd, "qdd")))
+        tau: FloatArray = pin.rnea(m, d, _vec6(q, "q"), _vec6(qd, "qd"), _vec6(qdd, "qdd"))
+        return tau
 
     def forward_dynamics(self, q: ArrayLike, qd: ArrayLike, tau: ArrayLike, payload_kg: float = 0.0) -> FloatArray:
         """``qdd = D^-1 (tau - C qd - g)`` (rad/s^2), by ABA."""
         m, d = self._md(payload_kg)
-        return np.array(pin.aba(m, d, _vec6(q, "q"), _vec6(qd, "qd"), _vec6(tau, "tau")))
+        qdd: FloatArray = pin.aba(m, d, _vec6(q, "q"), _vec6(qd, "qd"), _vec6(tau, "tau"))
+        return qdd
 
     def bias_torque(self, q: ArrayLike, qd: ArrayLike, payload_kg: float = 0.0) -> FloatArray:
         """``C(q, qd) qd + g(q)`` (Nm)."""
         m, d = self._md(payload_kg)
-        return np.array(pin.nonLinearEffects(m, d, _vec6(q, "q"), _vec6(qd, "qd")))
+        h: FloatArray = pin.nonLinearEffects(m, d, _vec6(q, "q"), _vec6(qd, "qd"))
+        return h
 
     def potential_energy(self, q: ArrayLike, payload_kg: float = 0.0) -> float:
         """Gravitational potential energy (J), zero at the shoulder centre's height."""
