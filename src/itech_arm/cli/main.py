@@ -7,10 +7,11 @@ import os
 import sys
 from collections.abc import Sequence
 
+from itech_arm.cli import analyze as analyze_cli
 from itech_arm.cli import common
 from itech_arm.cli import kinematics as kinematics_cli
 
-GROUPS = (kinematics_cli,)
+GROUPS = (kinematics_cli, analyze_cli)
 
 
 def build_parser() -> argparse.ArgumentParser:
