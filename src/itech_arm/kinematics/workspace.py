@@ -9,8 +9,9 @@ them with a few hundred thousand more. Every marked voxel holds a reachable tool
 overstates the sampled reach; self-collision and the torso are not modelled.
 
 Volumes: ``outer`` counts every marked voxel, ``inner`` only those whose six face neighbours are marked too;
-the true volume lies between, and their mean (the marked voxels less half the boundary layer) depends little on
-the voxel size (0.887 m^3 for this arm at both 1 and 2 cm).
+the true volume lies between, and their mean is the estimate. For this arm the mean is 0.901, 0.892 and
+0.891 m^3 at 4, 2 and 1 cm voxels (the bounds close from 0.82-0.99 to 0.87-0.91); on a ball, a voxel of 4% of
+the radius puts it 4% high.
 
 Manipulability is Yoshikawa's ``sqrt(det(J J^T))``, which for the square Jacobian is ``|det J|`` (m^3/rad^6 for
 ``[v; omega]`` rows), in closed form by Eq. 25: ``LA^2 LF |sin theta2| sin^2 theta4 |cos theta5|``. It depends
