@@ -105,3 +105,21 @@ def test_fast_path_validation() -> None:
 
     assert _vec6(big, "q") is big
     assert ARM.mass_matrix([0, 1, 0, 1, 0, 0]).shape == (6, 6)  # lists go through the general path
+
+
+def test_vector_terms_name_the_bad_input() -> None:
+    z = np.zeros(6)
+    bad = np.array([0.0, 0.0, 0.0, np.nan, 0.0, 0.0])
+    with pytest.raises(ValueError, match=r"^qdd contains NaN"):
+        ARM.inverse_dynamics(z, z, bad)
+    with pytest.raises(ValueError, match=r"^qd contains NaN"):
+        ARM.forward_dynamics(z, bad, z)
+    with pytest.raises(ValueError, match=r"^tau contains NaN"):
+        ARM.forward_dynamics(z, z, bad)
+    with pytest.raises(ValueError, match=r"^qd contains NaN"):
+        ARM.dynamics.bias_torque(z, np.full(6, np.inf))
+    with pytest.raises(ValueError, match="too large"):
+        ARM.inverse_dynamics(z, z, np.full(6, 1e308))  # finite inputs, overflowing result
+    with pytest.raises(ValueError, match="6 joint values"):
+        ARM.inverse_dynamics(z, z, np.zeros(7))
+    assert ARM.inverse_dynamics([0.0] * 6, z, z).shape == (6,)  # lists go through the general path

@@ -32,6 +32,36 @@ def _vec6(x: ArrayLike, name: str) -> FloatArray:
     return _checked(x, name)
 
 
+def _vec6x2(x: ArrayLike, y: ArrayLike, nx: str, ny: str) -> tuple[FloatArray, FloatArray]:
+    """:func:`_vec6` on two vectors at once (one finiteness test for both on the fast path)."""
+    if (
+        type(x) is np.ndarray
+        and type(y) is np.ndarray
+        and x.dtype is _F64
+        and y.dtype is _F64
+        and x.shape == _SHAPE6
+        and y.shape == _SHAPE6
+    ):
+        s = sum(x.tolist()) + sum(y.tolist())
+        if s - s == 0.0:
+            return x, y
+    return _checked(x, nx), _checked(y, ny)
+
+
+def _nonfinite(v: FloatArray) -> bool:
+    """True if a result vector (6,) holds NaN or an infinity (its sum is then not finite)."""
+    a, b, c, d, e, f = v.tolist()
+    s: float = a + b + c + d + e + f
+    return s - s != 0.0
+
+
+def _explain(result: str, **inputs: ArrayLike) -> ValueError:
+    """The one-line error for a non-finite result: the first input that is not 6 finite numbers, or overflow."""
+    for name, x in inputs.items():
+        _checked(x, name)
+    return ValueError(f"{result} is not finite: the inputs are too large")
+
+
 def _checked(x: ArrayLike, name: str) -> FloatArray:
     """The general path of :func:`_vec6`: convert, then check the shape and every value."""
     try:
@@ -77,7 +107,8 @@ class Dynamics:
         self.description = description
         self.model = build_model(description)
         self.data = self.model.createData()
-        self._payload: dict[float, tuple[pin.Model, pin.Data]] = {0.0: (self.model, self.data)}
+        self._md0 = (self.model, self.data)
+        self._payload: dict[float, tuple[pin.Model, pin.Data]] = {0.0: self._md0}
 
     def _md(self, payload_kg: float) -> tuple[pin.Model, pin.Data]:
         md = self._payload.get(payload_kg)
@@ -94,41 +125,64 @@ class Dynamics:
         return self._md(float(payload_kg))[0]
 
     # Pinocchio's Python bindings return a fresh array on every call (tests/test_dynamics.py checks it), so the
-    # results are handed out without another copy: these wrappers cost about 0.3 us over the raw calls.
+    # results are handed out without another copy. The matrix-valued terms check their inputs (cheaper than 36
+    # results).
     def mass_matrix(self, q: ArrayLike, payload_kg: float = 0.0) -> FloatArray:
         """D(q) (kg m^2), 6x6 symmetric positive definite, armature included (CRBA)."""
-        m, d = self._md(payload_kg)
+        m, d = self._md0 if payload_kg == 0.0 else self._md(payload_kg)
         D: FloatArray = pin.crba(m, d, _vec6(q, "q"))
         return D
 
     def coriolis_matrix(self, q: ArrayLike, qd: ArrayLike, payload_kg: float = 0.0) -> FloatArray:
         """C(q, qd) (Nm s/rad) with ``dD/dt - 2 C`` skew-symmetric (Pinocchio's Christoffel-consistent C)."""
-        m, d = self._md(payload_kg)
-        C: FloatArray = pin.computeCoriolisMatrix(m, d, _vec6(q, "q"), _vec6(qd, "qd"))
+        m, d = self._md0 if payload_kg == 0.0 else self._md(payload_kg)
+        C: FloatArray = pin.computeCoriolisMatrix(m, d, *_vec6x2(q, qd, "q", "qd"))
         return C
 
+    # The vector-valued terms call Pinocchio first and test the 6 numbers of the result, which are finite unless
+    # an input is not (Pinocchio itself rejects wrong types and sizes, and the general path then names the input).
     def gravity_torque(self, q: ArrayLike, payload_kg: float = 0.0) -> FloatArray:
         """g(q) (Nm): the joint torques that hold the arm still against gravity."""
-        m, d = self._md(payload_kg)
-        g: FloatArray = pin.computeGeneralizedGravity(m, d, _vec6(q, "q"))
+        m, d = self._md0 if payload_kg == 0.0 else self._md(payload_kg)
+        try:
+            g: FloatArray = pin.computeGeneralizedGravity(m, d, q)
+        except (TypeError, ValueError):
+            g = pin.computeGeneralizedGravity(m, d, _checked(q, "q"))
+        if _nonfinite(g):
+            raise _explain("g(q)", q=q)
         return g
 
     def inverse_dynamics(self, q: ArrayLike, qd: ArrayLike, qdd: ArrayLike, payload_kg: float = 0.0) -> FloatArray:
         """Eq. 27: ``tau = D(q) qdd + C(q, qd) qd + g(q)`` (Nm), by RNEA."""
-        m, d = self._md(payload_kg)
-        tau: FloatArray = pin.rnea(m, d, _vec6(q, "q"), _vec6(qd, "qd"), _vec6(qdd, "qdd"))
+        m, d = self._md0 if payload_kg == 0.0 else self._md(payload_kg)
+        try:
+            tau: FloatArray = pin.rnea(m, d, q, qd, qdd)
+        except (TypeError, ValueError):
+            tau = pin.rnea(m, d, _checked(q, "q"), _checked(qd, "qd"), _checked(qdd, "qdd"))
+        if _nonfinite(tau):
+            raise _explain("the inverse dynamics", q=q, qd=qd, qdd=qdd)
         return tau
 
     def forward_dynamics(self, q: ArrayLike, qd: ArrayLike, tau: ArrayLike, payload_kg: float = 0.0) -> FloatArray:
         """``qdd = D^-1 (tau - C qd - g)`` (rad/s^2), by ABA."""
-        m, d = self._md(payload_kg)
-        qdd: FloatArray = pin.aba(m, d, _vec6(q, "q"), _vec6(qd, "qd"), _vec6(tau, "tau"))
+        m, d = self._md0 if payload_kg == 0.0 else self._md(payload_kg)
+        try:
+            qdd: FloatArray = pin.aba(m, d, q, qd, tau)
+        except (TypeError, ValueError):
+            qdd = pin.aba(m, d, _checked(q, "q"), _checked(qd, "qd"), _checked(tau, "tau"))
+        if _nonfinite(qdd):
+            raise _explain("the forward dynamics", q=q, qd=qd, tau=tau)
         return qdd
 
     def bias_torque(self, q: ArrayLike, qd: ArrayLike, payload_kg: float = 0.0) -> FloatArray:
         """``C(q, qd) qd + g(q)`` (Nm)."""
-        m, d = self._md(payload_kg)
-        h: FloatArray = pin.nonLinearEffects(m, d, _vec6(q, "q"), _vec6(qd, "qd"))
+        m, d = self._md0 if payload_kg == 0.0 else self._md(payload_kg)
+        try:
+            h: FloatArray = pin.nonLinearEffects(m, d, q, qd)
+        except (TypeError, ValueError):
+            h = pin.nonLinearEffects(m, d, _checked(q, "q"), _checked(qd, "qd"))
+        if _nonfinite(h):
+            raise _explain("the bias torque", q=q, qd=qd)
         return h
 
     def potential_energy(self, q: ArrayLike, payload_kg: float = 0.0) -> float:
