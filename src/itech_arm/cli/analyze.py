@@ -241,7 +241,7 @@ def payload_text(d: dict[str, Any]) -> str:
     """The paper-vs-ours table of :func:`~itech_arm.tasks.analyses.payload_run` as text."""
     labels = [r["label"] for r in d["readings"]]
     width = max(len(r["figure"]) + len(r["unit"]) + 3 for r in d["paper"])
-    cw = max(12, *(len(x) for x in labels))
+    cw = max(17, *(len(x) for x in labels))
     lines = [
         f"payload analyses; torque: {d['torque']}; limit: {d['limit']} "
         f"({', '.join(f'{v:g}' for v in d['limits_nm'])} Nm)",

@@ -3,9 +3,9 @@
 The workspace is estimated on a grid of cubic voxels: configurations drawn uniformly within the joint limits
 mark the voxels their tool points (Eq. 1-4) fall in; then, round after round, each configuration that found a
 new voxel spawns a few random neighbours in joint space (clipped to the limits), until no new voxel turns up.
-Uniform joint-space samples alone fill the grid slowly (the tool point is dense where the Jacobian is small and
-sparse elsewhere: 4 million of them still miss about 5% of the 2 cm voxels); the flood from the frontier finds
-them with a few hundred thousand more. Every marked voxel holds a reachable tool point, so the marked set never
+Uniform joint-space samples alone fill the grid slowly, because the tool points bunch up where the Jacobian is
+small: 4 million of them still miss 2% of the 2 cm voxels and 11% of the 1 cm ones. The flood from the frontier
+finds those with about a million more. Every marked voxel holds a reachable tool point, so the marked set never
 overstates the sampled reach; self-collision and the torso are not modelled.
 
 Volumes: ``outer`` counts every marked voxel, ``inner`` only those whose six face neighbours are marked too;
@@ -13,7 +13,7 @@ the true volume lies between, and their mean is the estimate. For this arm the m
 0.891 m^3 at 4, 2 and 1 cm voxels (the bounds close from 0.82-0.99 to 0.87-0.91); on a ball, a voxel of 4% of
 the radius puts it 4% high.
 
-Manipulability is Yoshikawa's ``sqrt(det(J J^T))``, which for the square Jacobian is ``|det J|`` (m^3/rad^6 for
+Manipulability is Yoshikawa's ``sqrt(det(J J^T))``, which for the square Jacobian is ``|det J|`` (m^3 with
 ``[v; omega]`` rows), in closed form by Eq. 25: ``LA^2 LF |sin theta2| sin^2 theta4 |cos theta5|``. It depends
 on theta2, theta4 and theta5 only; its singular surfaces are theta2 = 0 or pi (shoulder), theta4 = 0 or pi
 (elbow) and theta5 = +-pi/2 (wrist).
