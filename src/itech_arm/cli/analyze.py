@@ -257,13 +257,13 @@ def payload_text(d: dict[str, Any]) -> str:
         lim = r.get("limiting_joint", {})
         for x in labels:
             v = r["ours"][x]
-            cell = "" if v is None else f"{v:.2f}"
+            cell = "" if v is None else (">= " if r["unit"] == "kg" and v >= d["ceiling_kg"] else "") + f"{v:.2f}"
             if lim.get(x):
                 cell += f" ({short[lim[x]]})"
             cells.append(cell.rjust(cw + 2))
         paper = "" if r["paper"] is None else f"{r['paper']:g}"
         lines.append(f"{r['figure']} [{r['unit']}]".ljust(width) + paper.rjust(7) + "".join(cells))
-    lines.append("(in parentheses: the joint that limits the payload)")
+    lines.append("(in parentheses: the joint that limits the payload; >= marks the search ceiling, --ceiling)")
     if "files" in d:
         lines.append("wrote " + ", ".join(d["files"]))
     return "\n".join(lines)

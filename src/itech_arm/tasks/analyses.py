@@ -74,7 +74,8 @@ def check_in_limits(arm: Arm, qs: Sequence[FloatArray], what: str = "waypoint") 
         if bad.any():
             j = int(np.argmax(bad))
             raise ValueError(
-                f"{what} {k + 1}: {arm.joint_names[j]} = {w[j]:.4f} rad is outside [{lo[j]:.4f}, {hi[j]:.4f}]"
+                f"{what} {k + 1}: {arm.joint_names[j]} = {w[j]:.6f} rad ({math.degrees(w[j]):.4f} deg) is outside "
+                f"[{lo[j]:.6f}, {hi[j]:.6f}] rad"
             )
 
 
@@ -422,6 +423,7 @@ def payload_run(
         "profiles": list(profiles),
         "stroke": stroke,
         "rate": rate,
+        "ceiling_kg": ceiling_kg,
         "starts": [q.tolist() for q in q_starts],
         "stretched": q_stretched.tolist(),
         "joint_names": list(names),
