@@ -221,6 +221,19 @@ def test_payload_torques_are_affine_and_match_the_dynamics() -> None:
         )
 
 
+@given(st.floats(0.0, 0.99), st.floats(1e-3, 10.0), st.floats(0.5, 2.0))
+def test_bisection_on_affine_checks(a: float, b: float, c: float) -> None:
+    # utilisation a + b m on one joint, c x that on another: the exact answer is (1 - a) / (b max(1, c))
+    res = largest_payload(lambda m: np.array([a + b * m, c * (a + b * m)]), ceiling_kg=1e4, tol_kg=1e-6)
+    s = max(1.0, c)
+    want = (1 / s - a) / b if a * s <= 1 else 0.0
+    if want <= 0:
+        assert res.unloaded_over and res.payload_kg == 0.0
+    else:
+        assert want - 1e-6 <= res.payload_kg <= want <= res.failing_kg  # type: ignore[operator]
+        assert res.limiting_joint == (1 if c > 1 else 0)
+
+
 def test_largest_payload_edges() -> None:
     r = largest_payload(lambda m: np.array([1.2 + m]))
     assert r == PayloadLimit(0.0, 0.0, 0, 1) and r.unloaded_over

@@ -142,7 +142,14 @@ class Dynamics:
     # The vector-valued terms call Pinocchio first and test the 6 numbers of the result, which are finite unless
     # an input is not (Pinocchio itself rejects wrong types and sizes, and the general path then names the input).
     def gravity_torque(self, q: ArrayLike, payload_kg: float = 0.0) -> FloatArray:
-        """g(q) (Nm): the joint torques that hold the arm still against gravity."""
+        """g(q) (Nm): the joint torques that hold the arm still against gravity.
+
+        >>> from itech_arm.model import load_description
+        >>> dyn = Dynamics(load_description())
+        >>> g0, g2 = dyn.gravity_torque(np.zeros(6)), dyn.gravity_torque(np.zeros(6), payload_kg=2.0)
+        >>> round(float(g0[1]), 2), round(float(g0[1] - g2[1]), 2)  # stretched: the arm, and 2 kg g (LA + LF + LE)
+        (-17.3, 11.88)
+        """
         m, d = self._md0 if payload_kg == 0.0 else self._md(payload_kg)
         try:
             g: FloatArray = pin.computeGeneralizedGravity(m, d, q)
@@ -153,7 +160,16 @@ class Dynamics:
         return g
 
     def inverse_dynamics(self, q: ArrayLike, qd: ArrayLike, qdd: ArrayLike, payload_kg: float = 0.0) -> FloatArray:
-        """Eq. 27: ``tau = D(q) qdd + C(q, qd) qd + g(q)`` (Nm), by RNEA."""
+        """Eq. 27: ``tau = D(q) qdd + C(q, qd) qd + g(q)`` (Nm), by RNEA.
+
+        >>> from itech_arm.model import load_description
+        >>> dyn = Dynamics(load_description())
+        >>> q, qd, qdd = np.full(6, 0.5), np.full(6, 0.2), np.full(6, 1.0)
+        >>> tau = dyn.inverse_dynamics(q, qd, qdd)
+        >>> rhs = dyn.mass_matrix(q) @ qdd + dyn.coriolis_matrix(q, qd) @ qd + dyn.gravity_torque(q)
+        >>> bool(np.allclose(tau, rhs, atol=1e-12))
+        True
+        """
         m, d = self._md0 if payload_kg == 0.0 else self._md(payload_kg)
         try:
             tau: FloatArray = pin.rnea(m, d, q, qd, qdd)
