@@ -36,8 +36,6 @@ if TYPE_CHECKING:
 
 FloatArray = NDArray[np.float64]
 _LWA = pin.LOCAL_WORLD_ALIGNED
-
-
 _F64 = np.dtype(np.float64)
 _SHAPE6 = (6,)
 
