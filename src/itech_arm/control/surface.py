@@ -54,8 +54,9 @@ class ContactModel:
         (k, c, b), *_ = np.linalg.lstsq(A, f[m], rcond=None)
         if not k > 0:
             raise ValueError(f"identified contact stiffness {k:.1f} N/m is not positive")
-        return ContactModel(float(k), float(max(c, 0.0)), float(-b / k), (float(normal[0]), float(normal[1]),
-                                                                         float(normal[2])))
+        return ContactModel(
+            float(k), float(max(c, 0.0)), float(-b / k), (float(normal[0]), float(normal[1]), float(normal[2]))
+        )
 
 
 class SurfaceObserver:

@@ -83,8 +83,9 @@ class TaskSpace:
         ox = -sb * ea + eg
         oy = sg * cb * ea + cg * eb
         oz = cg * cb * ea - sg * eb
-        a = np.array([a0, a1, a2, r00 * ox + r01 * oy + r02 * oz, r10 * ox + r11 * oy + r12 * oz,
-                      r20 * ox + r21 * oy + r22 * oz])
+        a = np.array(
+            [a0, a1, a2, r00 * ox + r01 * oy + r02 * oz, r10 * ox + r11 * oy + r12 * oz, r20 * ox + r21 * oy + r22 * oz]
+        )
         a -= pin.getFrameClassicalAcceleration(m, d, self.tool_frame, pin.LOCAL_WORLD_ALIGNED).vector
         return np.asarray(pin.rnea(m, d, self.q, self.qd, np.linalg.solve(self.J, a)), dtype=np.float64)
 

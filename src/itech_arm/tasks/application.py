@@ -50,7 +50,7 @@ def plate_motion(name: str, amplitude: float = 0.030, omega: float = 2.0) -> Pla
 def identify_contact(arm: Arm, learned: Recording, normal: FloatArray) -> ContactModel:
     """The contact's stiffness, damping and rest position from the learning run (the plate was still):
     least squares of the measured force on the tool's normal position and rate."""
-    q2, qd2 = learned["q_stage2"], learned["qd_stage2"]
+    q2 = learned["q_stage2"]
     P = arm.fk_batch(q2)[:, :3, 3]
     y = P @ normal
     yd = np.gradient(y, learned["t"])
@@ -58,8 +58,15 @@ def identify_contact(arm: Arm, learned: Recording, normal: FloatArray) -> Contac
     return ContactModel.identify(y, yd, f, normal)
 
 
-def metrics_for(t: FloatArray, p: FloatArray, p_ref: FloatArray, f: FloatArray, f_ref: FloatArray,
-                normal: FloatArray, stroke_threshold: float = 0.5) -> dict[str, Any]:
+def metrics_for(
+    t: FloatArray,
+    p: FloatArray,
+    p_ref: FloatArray,
+    f: FloatArray,
+    f_ref: FloatArray,
+    normal: FloatArray,
+    stroke_threshold: float = 0.5,
+) -> dict[str, Any]:
     """The application metrics (see the module docstring)."""
     Pt = np.eye(3) - np.outer(normal, normal)
     s = f_ref > stroke_threshold
@@ -129,57 +136,106 @@ def apply(
     P = arm.fk_batch(log.q[:k])[:, :3, 3]
     P_ref = ref.x[:k, :3]
     m = metrics_for(log.t[:k], P, P_ref, log.contact_force[:k], f_ref[:k], normal)
-    m.update({
-        "plate": motion.describe(),
-        "reference_update": reference_update,
-        "contact_identified": {"stiffness": contact.stiffness, "damping": contact.damping, "y0": contact.y0},
-        "contact_true": {"stiffness": pc.stiffness, "damping": pc.damping},
-        "surface_observer": {"omega": ctrl.observer.omega, "residual_um": ctrl.observer.residual * 1e6,
-                             "confident": ctrl.observer.confident},
-        "torque_saturated_ticks": ctrl.saturation.torque.tolist(),
-        "realtime_factor": stats.realtime_factor,
-        "targets": {"inplane_rms_mm": 1.0, "force_rms_error_pct": 10.0, "recontact_peak_ratio": 2.0},
-    })
+    m.update(
+        {
+            "plate": motion.describe(),
+            "reference_update": reference_update,
+            "contact_identified": {"stiffness": contact.stiffness, "damping": contact.damping, "y0": contact.y0},
+            "contact_true": {"stiffness": pc.stiffness, "damping": pc.damping},
+            "surface_observer": {
+                "omega": ctrl.observer.omega,
+                "residual_um": ctrl.observer.residual * 1e6,
+                "confident": ctrl.observer.confident,
+            },
+            "torque_saturated_ticks": ctrl.saturation.torque.tolist(),
+            "realtime_factor": stats.realtime_factor,
+            "targets": {"inplane_rms_mm": 1.0, "force_rms_error_pct": 10.0, "recontact_peak_ratio": 2.0},
+        }
+    )
     if out is not None:
         o = prepare_out(out)
-        cols, data = timeseries(arm, log, q_ref=learned["q"][:k], x_ref=P_ref,
-                                extra={"f_ref": f_ref[:k], "f_measured": ctrl.trace_f_s[:k],
-                                       "force_mode": ctrl.trace_force_mode[:k].astype(np.float64),
-                                       "surface_estimate": ctrl.trace_surface[:k]})
+        cols, data = timeseries(
+            arm,
+            log,
+            q_ref=learned["q"][:k],
+            x_ref=P_ref,
+            extra={
+                "f_ref": f_ref[:k],
+                "f_measured": ctrl.trace_f_s[:k],
+                "force_mode": ctrl.trace_force_mode[:k].astype(np.float64),
+                "surface_estimate": ctrl.trace_surface[:k],
+            },
+        )
         write_timeseries(o / "timeseries.csv", cols, data)
         _plot_fig9(P, P_ref, log.contact_force[:k], f_ref[:k], o / "fig9.png", m)
-        _plot_force(log.t[:k], log.contact_force[:k], f_ref[:k], log.plate_y[:k], ctrl.trace_surface[:k],
-                    ctrl.trace_force_mode[:k], o / "force.png", m)
-        write_json(o / "metrics.json", {**m, "run": run_info("apply", plate_motion=plate,
-                                                              reference_update=reference_update,
-                                                              learned=learned.parameters)})
+        _plot_force(
+            log.t[:k],
+            log.contact_force[:k],
+            f_ref[:k],
+            log.plate_y[:k],
+            ctrl.trace_surface[:k],
+            ctrl.trace_force_mode[:k],
+            o / "force.png",
+            m,
+        )
+        write_json(
+            o / "metrics.json",
+            {
+                **m,
+                "run": run_info(
+                    "apply", plate_motion=plate, reference_update=reference_update, learned=learned.parameters
+                ),
+            },
+        )
         m["files"] = [str(o / f) for f in ("timeseries.csv", "metrics.json", "fig9.png", "force.png")]
     return m
 
 
-def _plot_fig9(P: FloatArray, P_ref: FloatArray, f: FloatArray, f_ref: FloatArray, path: Path, m: dict[str, Any]) -> None:
+def _plot_fig9(
+    P: FloatArray, P_ref: FloatArray, f: FloatArray, f_ref: FloatArray, path: Path, m: dict[str, Any]
+) -> None:
     fig, ax = plots.figure(1, 1, (9.0, 5.0))
     a = ax[0, 0]
     ink_ref = f_ref > 0.5
-    a.plot(np.where(ink_ref, P_ref[:, 2], np.nan) * 1e3, np.where(ink_ref, P_ref[:, 0], np.nan) * 1e3, color="0.65",
-           lw=3.0, label="reference (taught)")
+    a.plot(
+        np.where(ink_ref, P_ref[:, 2], np.nan) * 1e3,
+        np.where(ink_ref, P_ref[:, 0], np.nan) * 1e3,
+        color="0.65",
+        lw=3.0,
+        label="reference (taught)",
+    )
     ink = f > 0.05
-    a.plot(np.where(ink, P[:, 2], np.nan) * 1e3, np.where(ink, P[:, 0], np.nan) * 1e3, "b", lw=1.0,
-           label="response (in contact)")
+    a.plot(
+        np.where(ink, P[:, 2], np.nan) * 1e3,
+        np.where(ink, P[:, 0], np.nan) * 1e3,
+        "b",
+        lw=1.0,
+        label="response (in contact)",
+    )
     a.set_xlabel("Z position [mm]")
     a.set_ylabel("X position [mm]")
     a.invert_yaxis()
     a.set_aspect("equal")
     a.grid(True, alpha=0.3)
     a.legend(fontsize=8)
-    a.set_title(f"hybrid control, plate {m['plate']['kind']}: in-plane RMS {m['inplane_rms_mm']:.3f} mm, "
-                f"force RMS {m['force_rms_error_pct']:.1f}%")
+    a.set_title(
+        f"hybrid control, plate {m['plate']['kind']}: in-plane RMS {m['inplane_rms_mm']:.3f} mm, "
+        f"force RMS {m['force_rms_error_pct']:.1f}%"
+    )
     fig.tight_layout()
     save_figure(fig, path)
 
 
-def _plot_force(t: FloatArray, f: FloatArray, f_ref: FloatArray, plate_y: FloatArray, surface: FloatArray,
-                mode: NDArray[np.int8], path: Path, m: dict[str, Any]) -> None:
+def _plot_force(
+    t: FloatArray,
+    f: FloatArray,
+    f_ref: FloatArray,
+    plate_y: FloatArray,
+    surface: FloatArray,
+    mode: NDArray[np.int8],
+    path: Path,
+    m: dict[str, Any],
+) -> None:
     fig, ax = plots.figure(2, 1, (10.0, 6.0))
     a = ax[0, 0]
     a.plot(t, f_ref, "k", lw=1.2, label="learned reference")
@@ -187,8 +243,10 @@ def _plot_force(t: FloatArray, f: FloatArray, f_ref: FloatArray, plate_y: FloatA
     a.fill_between(t, 0, np.where(mode > 0, 0.3, 0.0), color="0.85", label="force control (S'22 = 1)")
     a.set_ylabel("normal force [N]")
     a.legend(fontsize=8, loc="upper right")
-    a.set_title(f"re-contact peak {m['recontact_peak_ratio']:.2f}x the reference; out of contact "
-                f"{m['out_of_contact_pct']:.1f}% of stroke time")
+    a.set_title(
+        f"re-contact peak {m['recontact_peak_ratio']:.2f}x the reference; out of contact "
+        f"{m['out_of_contact_pct']:.1f}% of stroke time"
+    )
     b = ax[1, 0]
     b.plot(t, plate_y * 1e3, "k", lw=1.0, label="plate (true)")
     b.plot(t, surface * 1e3, "g--", lw=1.0, label="surface estimate (controller)")
