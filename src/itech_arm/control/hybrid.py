@@ -96,7 +96,9 @@ class ForceGains:
     ki: float = 15.0
     threshold: float = 0.15
     integral_limit: float = 5.0
-    approach_speed: float = 0.015  # m/s, towards a plate that is expected but not felt (and not predicted)
+    approach_speed: float = 0.040  # m/s, towards a plate that is expected but not felt (and not predicted)
+    omega: float = 60.0  # rad/s, the force loop's bandwidth while touching
+    zeta: float = 1.0
 
 
 class Hybrid(Controller):
@@ -154,6 +156,7 @@ class Hybrid(Controller):
         self._e_prev = 0.0
         self._approach = 0.0  # m, how far the pen has advanced looking for a plate it has not felt yet
         self._f_lp = 0.0
+        self._F_max = np.array([30.0, 30.0, 30.0, 3.0, 3.0, 3.0])
         self._lp = 1.0 - np.exp(-2 * np.pi * 25.0 * dt)
         self._fc = np.array([j.coulomb for j in arm.description.joints])
         self._fv = np.array([j.viscous for j in arm.description.joints])
@@ -179,6 +182,7 @@ class Hybrid(Controller):
         x_ref, xd_ref, xdd_ref = self.ref.x[k], self.ref.xd[k], self.ref.xdd[k]
         ts.update(state.q, state.qd, x_ref[3:])
         Fs = self.comp.external_frame0(state.wrench, ts.sensor_rotation())
+        np.clip(Fs, -self._F_max, self._F_max, out=Fs)  # an impact must not become a torque kick
         f_s = -float(n @ Fs[:3])  # the plate pushes the pen towards the robot: compression positive
         f_r = float(self.f_ref[k])
         p = ts.x[:3]
@@ -189,7 +193,9 @@ class Hybrid(Controller):
         c = self.contact
         y_taught = c.y0 + float(self._h_taught[k])
         eq38 = self.eq38.update(y_taught + self.eq38.offset - y, f_s)  # Eq. 38 runs while in contact
+        f_prev = self._f_lp
         self._f_lp += self._lp * (f_s - self._f_lp)  # the force for the D term, low-passed (sensor noise)
+        f_rate = (self._f_lp - f_prev) / self.dt
         if force_mode:
             e_f = f_r - self._f_lp
             if f_s > fg.threshold or self.observer.confident:
@@ -222,6 +228,12 @@ class Hybrid(Controller):
         self._integral += e * self.dt
         self._integral[:3] -= n * float(n @ self._integral[:3]) * (1.0 if force_mode else 0.0)
         a = xddr + self.kp * e + self.kd * (xdr - ts.x_dot) + self.ki * self._integral
+        if force_mode and f_s > fg.threshold:
+            # touching: the force law sets the normal acceleration directly, the penetration being measured by the
+            # force itself (delta = f / k): a_n = s_ddot + w^2 (f_cmd - f) / k - 2 zeta w f_dot / k
+            wf = fg.omega
+            a_n = s_ddot + (wf * wf * (f_cmd - self._f_lp) - 2.0 * fg.zeta * wf * f_rate) / c.stiffness
+            a[:3] += n * (a_n - float(n @ a[:3]))
         tau = ts.torque(a)
         tau -= ts.sensor_jacobian().T @ Fs  # compensate the contact force acting on the motion
         tau += self._fc * np.tanh(state.qd * 500.0) + self._fv * state.qd

@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
+TWO_PI = 2.0 * math.pi
 
 
 @dataclass(frozen=True)
@@ -73,7 +74,18 @@ class SurfaceObserver:
         window: float = 8.0,
         refit_every: float = 0.2,
         omegas: tuple[float, float] = (0.3, 8.0),
+        max_residual: float = 150e-6,
+        settle: int = 60,
+        f_sample: float = 0.5,
+        max_force_rate: float = 30.0,
+        tracker_bandwidth: float = 30.0,
     ) -> None:
+        self.max_residual = max_residual
+        self.settle = settle
+        self.f_sample = f_sample
+        self.max_force_rate = max_force_rate
+        self._f_lp = 0.0
+        self._lp = 1.0 - math.exp(-2 * math.pi * 20.0 * dt)
         self.c = contact
         self.dt = dt
         self.f_min = f_min
@@ -90,9 +102,15 @@ class SurfaceObserver:
         self.line: tuple[float, float, float] | None = None  # (s0, rate, t0)
         self.omega: float | None = None
         self.residual = math.inf
+        self.prediction_error = math.inf
         self.confident = False
         self.now = 0.0
         self._t_now = -math.inf
+        # a third-order tracker of the surface (position, rate, acceleration) with a triple pole at -w_t
+        wt = tracker_bandwidth
+        self._gains = (3.0 * wt, 3.0 * wt * wt, wt**3)
+        self._trk = (0.0, 0.0, 0.0)
+        self._tracking = False
 
     @property
     def touching(self) -> bool:
@@ -102,19 +120,35 @@ class SurfaceObserver:
     def observe(self, t: float, y: float, f: float) -> None:
         """One tick: tool normal position ``y`` (m, frame 0) and measured normal force ``f`` (N)."""
         c = self.c
+        f_prev = self._f_lp
+        self._f_lp += self._lp * (f - self._f_lp)
+        f_rate = (self._f_lp - f_prev) / self.dt
+        dt = self.dt
+        ts, tv, ta = self._trk
         if f > self.f_min:
+            ts, tv = ts + dt * tv + 0.5 * dt * dt * ta, tv + dt * ta  # the tracker's prediction step
             # penetration from the force through k delta + c delta_dot = f (implicit Euler: stable at any k dt / c)
-            a = self.dt / max(c.damping, 1e-9)
+            a = dt / max(c.damping, 1e-9)
             self._delta = (self._delta + a * f) / (1.0 + a * c.stiffness)
             self._k += 1
             self.now = y - self._delta - c.y0  # the surface right now, while touching it
             self._t_now = t
-            if self._k % self.sample_every == 0:
+            if not self._tracking:
+                ts, tv, ta = self.now, 0.0, 0.0  # a fresh contact: the surface is here
+                self._tracking = True
+            r = self.now - ts
+            l1, l2, l3 = self._gains
+            ts, tv, ta = ts + dt * l1 * r, tv + dt * l2 * r, ta + dt * l3 * r
+            # keep samples once the contact has settled (the force-to-penetration filter lags a fresh impact)
+            quiet = abs(f_rate) < self.max_force_rate  # quasi-static: the spring-damper inversion holds
+            if self._k > self.settle and f > self.f_sample and quiet and self._k % self.sample_every == 0:
                 self._ts.append(t)
                 self._ss.append(self.now)
         else:
             self._delta = 0.0
             self._k = 0
+            self._tracking = False  # contact lost: the tracker holds its last estimate (no extrapolation)
+        self._trk = (ts, tv, ta)
         if t - self._last_fit >= self.refit_every and len(self._ts) >= 5:
             self._fit(t)
             self._last_fit = t
@@ -139,24 +173,55 @@ class SurfaceObserver:
             self.confident = False
             return
         tm = float(T.mean())
-        best: tuple[float, float, FloatArray] | None = None
-        if self.omega is None:
+        if self.omega is None or not self.confident:
             cands = np.geomspace(self.omega_range[0], self.omega_range[1], 80)
         else:
-            cands = self.omega * np.array([0.96, 0.98, 0.99, 1.0, 1.01, 1.02, 1.04])
-        for w in cands:
+            cands = self.omega * np.array([0.97, 0.985, 1.0, 1.015, 1.03])
+        # Choose the frequency by how well a fit on the older samples predicts the newest ones (the controller
+        # extrapolates: a frequency that merely interpolates the gaps would fool an in-sample residual).
+        cut = T[0] + 0.7 * span
+        train, test = T <= cut, T > cut
+        def held_out(w: float) -> float:
             A = np.column_stack([np.ones_like(T), T - tm, np.sin(w * T), np.cos(w * T)])
-            x, *_ = np.linalg.lstsq(A, S, rcond=None)
-            r = float(np.sqrt(np.mean((A @ x - S) ** 2)))
-            if best is None or r < best[0]:
-                best = (r, float(w), x)
-        assert best is not None
-        r, w, x = best
+            x, *_ = np.linalg.lstsq(A[train], S[train], rcond=None)
+            return float(np.sqrt(np.mean((A[test] @ x - S[test]) ** 2))) if test.any() else 0.0
+
+        errs = [held_out(float(w)) for w in cands]
+        i = int(np.argmin(errs))
+        # refine between the grid's neighbours (golden-section search on the held-out error)
+        lo = float(cands[max(i - 1, 0)])
+        hi = float(cands[min(i + 1, len(cands) - 1)])
+        g = (math.sqrt(5.0) - 1.0) / 2.0
+        a, b = hi - g * (hi - lo), lo + g * (hi - lo)
+        fa, fb = held_out(a), held_out(b)
+        for _ in range(18):
+            if fa < fb:
+                hi, b, fb = b, a, fa
+                a = hi - g * (hi - lo)
+                fa = held_out(a)
+            else:
+                lo, a, fa = a, b, fb
+                b = lo + g * (hi - lo)
+                fb = held_out(b)
+        w, pred_err = (a, fa) if fa < fb else (b, fb)
+        if errs[i] < pred_err:
+            w, pred_err = float(cands[i]), errs[i]
+        A = np.column_stack([np.ones_like(T), T - tm, np.sin(w * T), np.cos(w * T)])
+        x, *_ = np.linalg.lstsq(A, S, rcond=None)
+        res = A @ x - S
+        mad = float(np.median(np.abs(res)))
+        keep = np.abs(res) <= max(4.0 * mad, 20e-6)  # one robust pass: drop impacts the filter got wrong
+        if keep.sum() >= 20 and not keep.all():
+            x, *_ = np.linalg.lstsq(A[keep], S[keep], rcond=None)
+            res = res[keep]
         self.omega = w
         self.model = (float(x[0]), float(x[1]), tm, float(x[2]), float(x[3]), w)
-        self.residual = r
+        self.residual = float(np.sqrt(np.mean(res**2)))
+        self.prediction_error = pred_err
         amp = math.hypot(x[2], x[3])
-        self.confident = r < 0.4e-3 and (amp < 1e-3 or span * w > 2.0)
+        # trust the sinusoid when it predicted held-out samples to a fraction of a millimetre and the samples span
+        # enough of its period (or the plate barely moves)
+        self.confident = pred_err < self.max_residual and (amp < 0.5e-3 or span * w > 0.6 * TWO_PI)
 
     def predict(self, t: float) -> tuple[float, float, float]:
         """Surface displacement (m), rate (m/s) and acceleration (m/s^2) along the normal at ``t``; zero before
@@ -165,11 +230,6 @@ class SurfaceObserver:
             a, b, tm, c, d, w = self.model
             sw, cw = math.sin(w * t), math.cos(w * t)
             return (a + b * (t - tm) + c * sw + d * cw, b + w * (c * cw - d * sw), -w * w * (c * sw + d * cw))
-        if self._k > 0:  # touching, no model yet: the surface is where the pen is, less the penetration
-            rate = self.line[1] if self.line is not None and t - self.line[2] < 0.3 else 0.0
-            return self.now, rate, 0.0
-        if self.line is not None:
-            s0, rate, t0 = self.line
-            h = min(max(t - t0, 0.0), 0.25)  # extrapolate a line for at most 0.25 s, then hold
-            return s0 + rate * h, (rate if t - t0 < 0.25 else 0.0), 0.0
-        return 0.0, 0.0, 0.0
+        if self._tracking:  # touching: the tracker
+            return self._trk
+        return self._trk[0], 0.0, 0.0  # not touching and no model: the last surface seen, held

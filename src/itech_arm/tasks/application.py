@@ -58,6 +58,28 @@ def identify_contact(arm: Arm, learned: Recording, normal: FloatArray) -> Contac
     return ContactModel.identify(y, yd, f, normal)
 
 
+def with_probe(
+    ref: TaskReference, f_ref: FloatArray, duration: float, force: float, max_rate: float
+) -> tuple[TaskReference, FloatArray, NDArray[np.bool_]]:
+    """Insert a probe before the first stroke: at the taught touch-down point, hold the pose for ``duration``
+    s pressing with ``force`` (N), so that the surface observer has seen the plate before the task writes on it.
+    Returns the extended reference, force reference and the mask of the taught samples."""
+    dt = float(ref.t[1] - ref.t[0])
+    k0 = int(np.argmax(f_ref > 0.5))  # the first taught contact
+    m = int(round(duration / dt))
+    ramp = np.minimum(np.minimum(np.arange(m), np.arange(m)[::-1]) * max_rate * dt, force)
+    fx = np.concatenate([f_ref[:k0], ramp, f_ref[k0:]])
+    hold = np.repeat(ref.x[k0][None], m, axis=0)
+    zeros = np.zeros((m, 6))
+    x = np.concatenate([ref.x[:k0], hold, ref.x[k0:]])
+    xd = np.concatenate([ref.xd[:k0], zeros, ref.xd[k0:]])
+    xdd = np.concatenate([ref.xdd[:k0], zeros, ref.xdd[k0:]])
+    q = np.concatenate([ref.q[:k0], np.repeat(ref.q[k0][None], m, axis=0), ref.q[k0:]])
+    t = np.arange(len(x)) * dt + ref.t[0]
+    task = np.concatenate([np.ones(k0, dtype=bool), np.zeros(m, dtype=bool), np.ones(len(f_ref) - k0, dtype=bool)])
+    return TaskReference(t, x, xd, xdd, q), fx, task
+
+
 def metrics_for(
     t: FloatArray,
     p: FloatArray,
@@ -109,7 +131,8 @@ def apply(
     reference_update: str = "predict",
     force: ForceGains | None = None,
     max_rate: float = 25.0,
-    lead_in: float = 0.0,
+    probe: float = 0.0,
+    probe_force: float = 1.0,
     seed: int = 2,
     out: str | Path | None = None,
     progress: bool = False,
@@ -126,20 +149,25 @@ def apply(
     ref = TaskReference.from_joints(arm, learned["t"], learned["q"], learned["qd"])
     contact = identify_contact(arm, learned, normal)
     f_ref = condition_reference(learned["f_learned"], rate, max_rate)
+    task = np.ones(learned.n, dtype=bool)  # the samples of the taught task (False: the probe)
+    if probe > 0:
+        ref, f_ref, task = with_probe(ref, f_ref, probe, probe_force, max_rate)
     motion = plate_motion(plate, amplitude, omega)
     sim = SimRobot(arm, SceneConfig(plate=pc), control_rate=rate, plate_motion=motion, q0=learned["q"][0], seed=seed)
     ctrl = Hybrid(arm, ref, f_ref, contact, force=force, reference_update=reference_update)
-    n = learned.n
+    n = len(ref.t)
     log = Log.allocate(n)
     stats = run(sim, ctrl, n, log=log, progress=progress, realtime=realtime, label=f"apply ({plate} plate)")
     k = log.n
     P = arm.fk_batch(log.q[:k])[:, :3, 3]
     P_ref = ref.x[:k, :3]
-    m = metrics_for(log.t[:k], P, P_ref, log.contact_force[:k], f_ref[:k], normal)
+    w = task[:k]
+    m = metrics_for(log.t[:k][w], P[w], P_ref[w], log.contact_force[:k][w], f_ref[:k][w], normal)
     m.update(
         {
             "plate": motion.describe(),
             "reference_update": reference_update,
+        "probe_s": probe,
             "contact_identified": {"stiffness": contact.stiffness, "damping": contact.damping, "y0": contact.y0},
             "contact_true": {"stiffness": pc.stiffness, "damping": pc.damping},
             "surface_observer": {
@@ -157,13 +185,14 @@ def apply(
         cols, data = timeseries(
             arm,
             log,
-            q_ref=learned["q"][:k],
+            q_ref=ref.q[:k],
             x_ref=P_ref,
             extra={
                 "f_ref": f_ref[:k],
                 "f_measured": ctrl.trace_f_s[:k],
                 "force_mode": ctrl.trace_force_mode[:k].astype(np.float64),
                 "surface_estimate": ctrl.trace_surface[:k],
+                "task": task[:k].astype(np.float64),
             },
         )
         write_timeseries(o / "timeseries.csv", cols, data)
