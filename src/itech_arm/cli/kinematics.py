@@ -1,4 +1,4 @@
-"""``itech-arm model | fk | ik | plan | export urdf | demo``."""
+"""``itech-arm model | fk | ik | plan | export urdf``."""
 
 from __future__ import annotations
 
@@ -94,17 +94,6 @@ def register(sub: Any) -> None:
     from itech_arm.cli.sim import register_export
 
     register_export(esub)
-
-    p = sub.add_parser(
-        "demo",
-        help="the main demo (kinematics and a planned move; writes a run directory)",
-        description="Round-trip the closed-form IK over random poses and plan a move; prints a "
-        "table and writes plan.png into --out.",
-    )
-    p.add_argument("--out", metavar="DIR", default="runs/demo", help="run directory (default: runs/demo)")
-    common.add_arm(p)
-    common.add_json(p)
-    p.set_defaults(func=cmd_demo)
 
 
 def _deg(values: list[float], deg: bool) -> list[float]:
@@ -250,32 +239,4 @@ def cmd_export_urdf(args: argparse.Namespace) -> int:
         print(text, end="")
     else:
         print(f"wrote {args.file}")
-    return common.EXIT_OK
-
-
-def cmd_demo(args: argparse.Namespace) -> int:
-    from itech_arm.tasks.kinematics import kinematics_demo
-
-    data = kinematics_demo(common.load_arm(args), args.out)
-
-    def text(d: dict[str, Any]) -> str:
-        p = d["plan"]
-        return "\n".join(
-            [
-                "itech-arm demo: closed-form IK and a planned move",
-                common.table(
-                    ["figure", "value"],
-                    [
-                        ["random poses", d["poses"]],
-                        ["branches/pose", d["branches_per_pose"]],
-                        ["source found", d["source_found"]],
-                        ["max FK(IK) err [m]", f"{d['max_pose_error']:.1e}"],
-                        ["move duration [s]", p["duration"]],
-                    ],
-                ),
-                "wrote " + ", ".join(p["files"]),
-            ]
-        )
-
-    common.emit(args, data, text)
     return common.EXIT_OK

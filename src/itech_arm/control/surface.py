@@ -181,6 +181,7 @@ class SurfaceObserver:
         # extrapolates: a frequency that merely interpolates the gaps would fool an in-sample residual).
         cut = T[0] + 0.7 * span
         train, test = T <= cut, T > cut
+
         def held_out(w: float) -> float:
             A = np.column_stack([np.ones_like(T), T - tm, np.sin(w * T), np.cos(w * T)])
             x, *_ = np.linalg.lstsq(A[train], S[train], rcond=None)

@@ -196,7 +196,13 @@ def build_mjcf(desc: ArmDescription, config: SceneConfig | None = None) -> str:
     )
     # Cameras look at the writing area, in front of the shoulder (x0 down, y0 forward): the writing point.
     target = np.asarray(desc.mounting.position) + desc.mounting.rotation @ np.array([0.2, 0.3, 0.0])
-    for name, eye in (("overview", (0.55, -1.05, 0.25)), ("side", (0.30, -1.25, -0.20)), ("front", (1.3, -0.2, -0.1))):
+    cams = (
+        ("overview", (0.55, -1.05, 0.25)),
+        ("side", (0.30, -1.25, -0.20)),
+        ("front", (1.3, -0.2, -0.1)),
+        ("writer", (-0.25, -0.55, 0.15)),
+    )  # writer: over the robot's shoulder, the text reads the right way
+    for name, eye in cams:
         ET.SubElement(world, "camera", name=name, pos=_fmt(eye), xyaxes=_fmt(_look_at(np.array(eye), target)))
 
     R_B0 = desc.mounting.rotation
@@ -360,7 +366,7 @@ def build_mjcf(desc: ArmDescription, config: SceneConfig | None = None) -> str:
             mass="0",
             solref=_fmt([pc.contact_timeconst, 1.0]),
         )
-        ET.SubElement(plate, "site", name="plate", size="0.005", rgba="0 0.6 0 1")
+        ET.SubElement(plate, "site", name="plate", size="0.005", rgba="0 0.6 0 0")
     if cfg.obstacle is not None:
         pos = np.asarray(desc.mounting.position) + R_B0 @ np.asarray(cfg.obstacle)
         ob = ET.SubElement(world, "body", name="obstacle", pos=_fmt(pos))

@@ -167,7 +167,7 @@ def apply(
         {
             "plate": motion.describe(),
             "reference_update": reference_update,
-        "probe_s": probe,
+            "probe_s": probe,
             "contact_identified": {"stiffness": contact.stiffness, "damping": contact.damping, "y0": contact.y0},
             "contact_true": {"stiffness": pc.stiffness, "damping": pc.damping},
             "surface_observer": {

@@ -3,7 +3,6 @@ kinematics and the planner, and return plain dictionaries the CLI prints as text
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 
@@ -190,33 +189,3 @@ def export_urdf(arm: Arm, out: str | Path | None) -> str:
     if out is not None:
         write_text(out, text)
     return text
-
-
-def kinematics_demo(arm: Arm, out: str | Path, n_poses: int = 1000, seed: int = 0) -> dict[str, Any]:
-    """Round-trip the closed-form IK over random reachable poses and plan a cubic move between two IK
-    solutions; writes the plan's CSV and PNG into ``out`` and returns the figures."""
-    rng = np.random.default_rng(seed)
-    lo, hi = arm.joint_limits
-    Q = rng.uniform(lo, hi, size=(n_poses, 6))
-    T = arm.fk_batch(Q)
-    S = arm.ik_all_batch(T)
-    errs = np.abs(arm.fk_batch(np.nan_to_num(S.reshape(-1, 6))).reshape(n_poses, 8, 4, 4) - T[:, None])
-    missing = np.asarray(np.isnan(S).any(axis=2))
-    err = np.where(missing[..., None, None], 0.0, errs).max()
-    dq = np.abs((S - Q[:, None, :] + math.pi) % (2 * math.pi) - math.pi).max(axis=2)
-    found = np.nanmin(dq, axis=1) < 1e-8
-    T0 = arm.fk(arm.home)
-    T1 = T0.copy()
-    T1[:3, 3] += [0.05, -0.05, 0.08]
-    q0 = arm.ik(T0)
-    q1 = arm.ik(T1, q_near=q0)
-    result = {
-        "poses": n_poses,
-        "branches_per_pose": float(np.mean((~missing).sum(axis=1))),
-        "source_found": float(found.mean()),
-        "max_pose_error": float(err),
-        "move_from": T0[:3, 3].tolist(),
-        "move_to": T1[:3, 3].tolist(),
-    }
-    result["plan"] = plan_run(arm, [q0, q1], profile="cubic", rate=1000.0, duration=None, out=out)
-    return result

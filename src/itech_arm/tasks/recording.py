@@ -112,8 +112,9 @@ def load(path: str | Path) -> Recording:
     Raises :class:`DemoFileError` with one line naming the file and the problem.
     """
     p = Path(path)
-    if p.is_dir():
-        p = p / "demo.npz"
+    if p.is_dir():  # a run directory: the teach run's demo.npz or the learn run's learned.npz
+        found = [p / f for f in ("learned.npz", "demo.npz") if (p / f).exists() or journal_path(p / f).exists()]
+        p = found[0] if found else p / "demo.npz"
     if not p.exists():
         j = journal_path(p)
         if j.exists():

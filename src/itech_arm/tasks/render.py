@@ -94,9 +94,9 @@ def render_still(
     m, d = _model(arm, scene)
     _pose(m, d, q, plate_y)
     R, p0 = arm.description.mounting.rotation, np.asarray(arm.description.mounting.position)
-    traces = [] if trace is None else [(p0 + trace @ R.T, (0.05, 0.1, 0.7, 1.0))]
+    traces = [] if trace is None else [(p0 + trace @ R.T, (0.0, 0.05, 0.55, 1.0))]
     with FrameRenderer(m, *size, max_trace=0 if trace is None else len(trace)) as r:
-        img = r.render(d, camera=camera, traces=traces)
+        img = r.render(d, camera=camera, traces=traces, radius=0.0016)
     return save_png(out, img)
 
 

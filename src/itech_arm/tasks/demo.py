@@ -1,0 +1,115 @@
+"""``itech-arm demo``: the whole paper in simulation, in one go.
+
+1. teach the word with the virtual operator (stage 1, Eq. 29);
+2. learn its contact force by stiff replay (stage 2, Eq. 30-33) at the nominal stiffness K = 1, and at K = 0.1;
+3. write it on the plate moving sinusoidally (30 mm, 2 rad/s) with adaptive hybrid control (Eq. 34-38);
+4. draw the impedance circle on a plate that starts and stops moving (Eq. 39-41);
+5. print our figures beside the paper's, and write the plots and a rendered picture of the arm writing.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from itech_arm.arm import Arm
+from itech_arm.tasks.application import apply
+from itech_arm.tasks.demos import word
+from itech_arm.tasks.impedance import impedance_run
+from itech_arm.tasks.recording import load
+from itech_arm.tasks.rundir import prepare_out, run_info, write_json
+from itech_arm.tasks.teaching import learn, teach
+
+
+def demo(
+    arm: Arm, *, out: str | Path, text: str = "ITECH", render: bool = True, progress: bool = False
+) -> dict[str, Any]:
+    """Run the demo; returns the summary (also written to ``out/summary.json``)."""
+    o = prepare_out(out)
+    t0 = time.perf_counter()
+    rec1, m1 = teach(arm, word(text), out=o / "teach", progress=progress)
+    _, m2 = learn(arm, rec1, K=1.0, out=o / "learn", progress=progress)
+    _, m2b = learn(arm, rec1, K=0.1, out=o / "learn_K0.1", progress=progress)
+    learned = load(o / "learn" / "learned.npz")
+    m3 = apply(arm, learned, plate="sine", probe=5.0, out=o / "apply", progress=progress)
+    m4 = impedance_run(arm, plate="sine", out=o / "impedance", progress=progress)
+    files = [
+        str(o / "teach" / "stage1.png"),
+        str(o / "learn" / "learning.png"),
+        str(o / "apply" / "fig9.png"),
+        str(o / "apply" / "force.png"),
+        str(o / "impedance" / "fig12.png"),
+    ]
+    if render:
+        files.append(str(_picture(arm, o)))
+    rows = [
+        [
+            "stage 1: operator's peak force [N]",
+            "10-15 to back-drive by hand",
+            f"{m1['hand_force_peak']:.1f} (active guiding)",
+        ],
+        ["stage 2: learned-force error, K = 0.1", "4%", f"{100 * m2b['mean_relative_error']:.2f}%"],
+        ["stage 2: learned-force error, K = 1", "falls as K rises", f"{100 * m2['mean_relative_error']:.2f}%"],
+        ["hybrid, moving plate: in-plane RMS", "small (Fig. 9)", f"{m3['inplane_rms_mm']:.3f} mm (target 1 mm)"],
+        ["hybrid, moving plate: force RMS", "not given", f"{m3['force_rms_error_pct']:.1f}% (target 10%)"],
+        [
+            "hybrid, moving plate: re-contact peak",
+            "spikes with P, none with PD",
+            f"{m3['recontact_peak_ratio']:.2f}x ref (target 2x)",
+        ],
+        ["impedance circle: RMS after 1 s", "small (Fig. 12)", f"{m4['rms_error_mm']:.3f} mm (target 2 mm)"],
+    ]
+    summary: dict[str, Any] = {
+        "word": text,
+        "rows": [{"figure": r[0], "paper": r[1], "ours": r[2]} for r in rows],
+        "stage1": m1,
+        "stage2": m2,
+        "stage2_K0.1": m2b,
+        "apply": m3,
+        "impedance": m4,
+        "wall_time_s": time.perf_counter() - t0,
+        "files": files,
+    }
+    write_json(o / "summary.json", {**summary, "run": run_info("demo", text=text)})
+    return summary
+
+
+def summary_table(d: dict[str, Any]) -> str:
+    """The demo's summary as a text table."""
+    w0 = max(len(r["figure"]) for r in d["rows"])
+    w1 = max(len(r["paper"]) for r in d["rows"])
+    lines = [
+        f"itech-arm demo: the word {d['word']!r} taught, learned and written on the moving plate "
+        f"({d['wall_time_s']:.0f} s)",
+        "",
+        f"{'':{w0}}  {'paper':{w1}}  ours",
+        f"{'-' * w0}  {'-' * w1}  {'-' * 30}",
+    ]
+    lines += [f"{r['figure']:{w0}}  {r['paper']:{w1}}  {r['ours']}" for r in d["rows"]]
+    lines += ["", "wrote " + ", ".join(d["files"])]
+    return "\n".join(lines)
+
+
+def _picture(arm: Arm, o: Path) -> Path:
+    """The arm at the end of the moving-plate run, with the ink it left on the plate."""
+    from itech_arm.sim import SceneConfig
+    from itech_arm.tasks.records import BASE_COLUMNS  # noqa: F401 - the columns are documented there
+    from itech_arm.tasks.render import render_still
+    from itech_arm.tasks.rundir import read_csv
+
+    cols, data = read_csv(o / "apply" / "timeseries.csv")
+    idx = {c: i for i, c in enumerate(cols)}
+    ink = data[:, idx["f_contact"]] > 0.05
+    P = data[:, [idx["x"], idx["y"], idx["z"]]]
+    plate_y = data[:, idx["plate_y"]]
+    # the ink sits on the plate: draw it where the plate is at the end, so the word reads on its surface
+    P_ink = P[ink].copy()
+    P_ink[:, 1] += plate_y[-1] - plate_y[ink] - 0.0015  # a hair in front of the surface, so it shows
+    k = int(np.flatnonzero(ink)[-1]) if ink.any() else len(data) - 1
+    q = data[k, [idx[f"q{i}"] for i in range(1, 7)]]
+    return render_still(
+        arm, SceneConfig(), q, o / "arm_writing.png", plate_y=float(plate_y[k]), trace=P_ink[::3], camera="writer"
+    )
