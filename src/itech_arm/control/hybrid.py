@@ -232,7 +232,10 @@ class Hybrid(Controller):
             # touching: the force law sets the normal acceleration directly, the penetration being measured by the
             # force itself (delta = f / k): a_n = s_ddot + w^2 (f_cmd - f) / k - 2 zeta w f_dot / k
             wf = fg.omega
-            a_n = s_ddot + (wf * wf * (f_cmd - self._f_lp) - 2.0 * fg.zeta * wf * f_rate) / c.stiffness
+            # (the plate's acceleration as feedforward only from a fitted model: the tracker's is measured through
+            # the pen itself, and feeding it back makes the contact chatter)
+            ff = s_ddot if self.observer.confident else 0.0
+            a_n = ff + (wf * wf * (f_cmd - self._f_lp) - 2.0 * fg.zeta * wf * f_rate) / c.stiffness
             a[:3] += n * (a_n - float(n @ a[:3]))
         tau = ts.torque(a)
         tau -= ts.sensor_jacobian().T @ Fs  # compensate the contact force acting on the motion

@@ -132,7 +132,7 @@ def apply(
     force: ForceGains | None = None,
     max_rate: float = 25.0,
     probe: float = 0.0,
-    probe_force: float = 1.0,
+    probe_force: float = 2.5,
     seed: int = 2,
     out: str | Path | None = None,
     progress: bool = False,
