@@ -42,7 +42,7 @@ def modification_gains(K_d: ArrayLike, D_d: ArrayLike, K1: ArrayLike, K2: ArrayL
 
     >>> kf1, kf2 = modification_gains([100.0], [50.0], [20000.0], [2000.0])
     >>> round(float(kf1[0]), 5), round(float(kf2[0]), 4)
-    (0.00995, -0.0398)
+    (0.00995, -0.04)
     """
     Kd = np.asarray(K_d, dtype=np.float64)
     Dd = np.asarray(D_d, dtype=np.float64)
