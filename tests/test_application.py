@@ -157,3 +157,14 @@ def test_apply_cli(learned_IT, tmp_path: Path, capsys: pytest.CaptureFixture[str
     d = json.loads(capsys.readouterr().out)
     assert d["strokes"] >= 2
     assert main(["apply", str(tmp_path / "nope"), "--out", str(tmp_path / "o")]) == 2
+
+
+def test_estimated_normal_keeps_the_targets_on_a_tilted_plate(learned_IT) -> None:  # type: ignore[no-untyped-def]
+    import math
+
+    learned, _ = learned_IT
+    known = apply(ARM, learned, plate="still", probe=5.0, tilt=math.radians(20.0))
+    est = apply(ARM, learned, plate="still", probe=5.0, tilt=math.radians(20.0), estimate_normal=True)
+    assert est["normal_error_deg_final"] < 1.0 and known["normal_error_deg_final"] == pytest.approx(20.0, abs=0.1)
+    assert known["inplane_rms_mm"] > 1.0  # told the wrong normal, the pen slides across the tilted plate
+    assert est["inplane_rms_mm"] < 1.0 and est["force_rms_error_pct"] < 12.0

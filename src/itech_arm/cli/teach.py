@@ -78,6 +78,18 @@ def register(sub: Any) -> None:
     common.add_arm(t)
     common.add_json(t)
     t.set_defaults(func=cmd_study_teaching)
+    nrm = ssub.add_parser(
+        "normal",
+        help="an unknown surface normal: known against estimated, tilted plates",
+        description="Beyond the paper: the plate tilted by 20 deg, and tilting slowly during the "
+        "task; the hybrid controller told the taught normal against the one that estimates it from "
+        "the measured force direction.",
+    )
+    nrm.add_argument("learned_dir", metavar="LEARNED_DIR", help="a learn run directory")
+    nrm.add_argument("--out", metavar="DIR", default="runs/study_normal")
+    common.add_arm(nrm)
+    common.add_json(nrm)
+    nrm.set_defaults(func=cmd_study_normal)
 
 
 def _plate(args: argparse.Namespace) -> Any:
@@ -178,6 +190,25 @@ def cmd_study_teaching(args: argparse.Namespace) -> int:
             + common.table(["N/m", "K", "error [%]", "normal [um]"], rows)
             + "\npaper: 4% at K = 0.1 (units not given); wrote "
             + str(args.out)
+        )
+
+    common.emit(args, data, text)
+    return common.EXIT_OK
+
+
+def cmd_study_normal(args: argparse.Namespace) -> int:
+    from itech_arm.tasks.application import study_normal
+    from itech_arm.tasks.recording import load
+
+    data = study_normal(common.load_arm(args), load(args.learned_dir), out=args.out, progress=not args.json)
+
+    def text(d: dict[str, Any]) -> str:
+        rows = [
+            [r["case"], r["normal"], r["inplane_rms_mm"], r["force_rms_error_pct"], r["recontact_peak_ratio"]]
+            for r in d["rows"]
+        ]
+        return "unknown surface normal (targets: 1 mm, 10%, 2x):\n" + common.table(
+            ["plate", "normal", "plane [mm]", "force [%]", "peak [x]"], rows
         )
 
     common.emit(args, data, text)

@@ -22,6 +22,7 @@ resulting accelerations into joint torques, and the measured contact force is co
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -128,6 +129,8 @@ class Hybrid(Controller):
         reference_update: str = "predict",
         eps: float = 0.002,
         payload_kg: float = 0.0,
+        estimate_normal: bool = False,
+        normal_time_constant: float = 0.3,
     ) -> None:
         if reference_update not in ("predict", "eq38"):
             raise ValueError(f"reference_update must be 'predict' or 'eq38', got {reference_update!r}")
@@ -138,10 +141,14 @@ class Hybrid(Controller):
             raise ValueError("f_ref must have one value per reference sample")
         self.contact = contact
         self.n = np.asarray(contact.normal, dtype=np.float64)
+        self._n0 = self.n.copy()
         self.Pt = np.eye(3) - np.outer(self.n, self.n)
         self.kp, self.kd, self.ki = (gains or Stage2Gains()).matrices(K)
         self.fg = force or ForceGains()
         self.mode = reference_update
+        self.estimate_normal = estimate_normal
+        self._mag_prev = 0.0
+        self._normal_gain = 1.0 / max(normal_time_constant, 1e-6)
         self.ts = TaskSpace(arm, payload_kg)
         self.comp = ToolCompensation(arm, payload_kg)
         dt = float(reference.t[1] - reference.t[0])
@@ -169,6 +176,7 @@ class Hybrid(Controller):
         self.trace_f_s = np.zeros(n)
         self.trace_surface = np.zeros(n)
         self.trace_y_cmd = np.zeros(n)
+        self.trace_normal = np.zeros((n, 3))
 
     def reset(self) -> None:
         self._integral[:] = 0.0
@@ -183,6 +191,8 @@ class Hybrid(Controller):
         ts.update(state.q, state.qd, x_ref[3:])
         Fs = self.comp.external_frame0(state.wrench, ts.sensor_rotation())
         np.clip(Fs, -self._F_max, self._F_max, out=Fs)  # an impact must not become a torque kick
+        if self.estimate_normal:
+            n = self._update_normal(Fs)
         f_s = -float(n @ Fs[:3])  # the plate pushes the pen towards the robot: compression positive
         f_r = float(self.f_ref[k])
         p = ts.x[:3]
@@ -249,7 +259,25 @@ class Hybrid(Controller):
         self.trace_f_s[k] = f_s
         self.trace_surface[k] = s
         self.trace_y_cmd[k] = y_cmd
+        self.trace_normal[k] = n
         return Command(Mode.TORQUE, tau)
+
+    def _update_normal(self, Fs: FloatArray) -> FloatArray:
+        """Beyond the paper (its Section 5.1.4 names it future work): with surface friction neglected the contact
+        force is normal to the plate, so its measured direction is the plate's normal. While the pen presses
+        with more than 1 N, the estimate follows that direction through a first-order filter, and the selection
+        frame (force control along it, position control across it) turns with it."""
+        f = Fs[:3]
+        mag = float(np.sqrt(f @ f))
+        quiet = abs(mag - self._mag_prev) < 30.0 * self.dt  # impacts carry the pen's inertia: skip them
+        self._mag_prev = mag
+        if mag > 1.5 and quiet:
+            n = self.n + (self._normal_gain * self.dt) * (-f / mag - self.n)
+            n = n / float(np.sqrt(n @ n))
+            if float(n @ self._n0) > math.cos(math.radians(35.0)):  # never further than 35 deg from the taught one
+                self.n = n
+                self.Pt = np.eye(3) - np.outer(self.n, self.n)
+        return self.n
 
 
 def condition_reference(f: ArrayLike, rate: float, max_rate: float = 25.0) -> FloatArray:

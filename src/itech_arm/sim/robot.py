@@ -188,6 +188,9 @@ class SimRobot(Robot):
         self._p_B0 = np.asarray(d.mounting.position, dtype=np.float64)
         self._ids = self._find_ids()
         self._drive_q, self._drive_v = self._ids.drive_qpos, self._ids.drive_qvel
+        tid = int(mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, "plate_tilt"))
+        self._tilt_q = int(self.model.jnt_qposadr[tid]) if tid >= 0 else -1
+        self._tilt_v = int(self.model.jnt_dofadr[tid]) if tid >= 0 else -1
         self._mode: Mode | None = None
         self._hand = np.zeros(6)
         self.t = 0.0
@@ -301,6 +304,10 @@ class SimRobot(Robot):
                 y, yd = self.plate_motion.state(t + k * h)
                 d.qpos[self._drive_q] = y
                 d.qvel[self._drive_v] = yd
+            if self._tilt_q >= 0:
+                a, ad = self.plate_tilt(t + k * h)
+                d.qpos[self._tilt_q] = a
+                d.qvel[self._tilt_v] = ad
             mujoco.mj_step(m, d)
         self.t = t + self.dt
 
@@ -353,6 +360,25 @@ class SimRobot(Robot):
         T[:3, :3] = self._R_B0.T @ d.site_xmat[self._ids.tool_site].reshape(3, 3)
         T[:3, 3] = self._R_B0.T @ (d.site_xpos[self._ids.tool_site] - self._p_B0)
         return T
+
+    def plate_tilt(self, t: float) -> tuple[float, float]:
+        """The tilting plate's extra rotation about its vertical axis (rad) and its rate (rad/s) at ``t``."""
+        pc = self.scene.plate
+        if pc is None or pc.tilt_rate == 0.0:
+            return 0.0, 0.0
+        a = pc.tilt_rate * t
+        if abs(a) >= pc.tilt_max:
+            return math.copysign(pc.tilt_max, a), 0.0
+        return a, pc.tilt_rate
+
+    def plate_normal(self) -> FloatArray:
+        """The plate's true normal in frame 0 (for evaluation)."""
+        pc = self.scene.plate
+        if pc is None:
+            return np.array([0.0, 1.0, 0.0])
+        a = self.plate_tilt(self.t)[0]
+        Rx = np.array([[1.0, 0.0, 0.0], [0.0, math.cos(a), -math.sin(a)], [0.0, math.sin(a), math.cos(a)]])
+        return np.asarray(pc.rotation() @ Rx @ np.array([0.0, 1.0, 0.0]), dtype=np.float64)
 
     # --- internals ----------------------------------------------------------------------------------
     def _set_plate(self, t: float) -> None:

@@ -58,6 +58,8 @@ class PlateConfig:
     damping: float = 100.0  # N s/m
     surface_mass: float = 0.5  # kg, the moving surface held by the spring
     contact_timeconst: float = 0.002  # s, the stiff pen-plate contact in series with the spring
+    tilt_rate: float = 0.0  # rad/s: the plate turns about its vertical axis during the task (0: fixed tilt)
+    tilt_max: float = 0.35  # rad, where a tilting plate stops
 
     def rotation(self) -> FloatArray:
         """Plate frame in frame 0 (3x3): columns are the plate's x, y (normal) and z axes."""
@@ -334,7 +336,13 @@ def build_mjcf(desc: ArmDescription, config: SceneConfig | None = None) -> str:
         pbase = ET.SubElement(world, "body", name="plate_base", pos=_fmt(pos), quat=_fmt(_quat(Rp)))
         ET.SubElement(pbase, "inertial", pos="0 0 0", mass="10", diaginertia="0.1 0.1 0.1")
         ET.SubElement(pbase, "joint", name="plate_drive", type="slide", axis="0 1 0")
-        plate = ET.SubElement(pbase, "body", name="plate")
+        parent_body = pbase
+        if pc.tilt_rate != 0.0:  # a plate that tilts during the task: a driven hinge about its vertical (x) axis
+            tb = ET.SubElement(pbase, "body", name="plate_tilt")
+            ET.SubElement(tb, "inertial", pos="0 0 0", mass="5", diaginertia="0.05 0.05 0.05")
+            ET.SubElement(tb, "joint", name="plate_tilt", type="hinge", axis="1 0 0")
+            parent_body = tb
+        plate = ET.SubElement(parent_body, "body", name="plate")
         ET.SubElement(
             plate,
             "inertial",

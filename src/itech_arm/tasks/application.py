@@ -14,6 +14,8 @@ Metrics (task frame, SI; "stroke samples" are those where the reference force ex
 
 from __future__ import annotations
 
+import math
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -89,10 +91,12 @@ def metrics_for(
     normal: FloatArray,
     stroke_threshold: float = 0.5,
 ) -> dict[str, Any]:
-    """The application metrics (see the module docstring)."""
-    Pt = np.eye(3) - np.outer(normal, normal)
+    """The application metrics (see the module docstring). ``normal`` is the plate's true normal, (3,) or one
+    per sample (N, 3) for a plate that tilts."""
     s = f_ref > stroke_threshold
-    d = (p - p_ref) @ Pt
+    nrm = np.broadcast_to(np.asarray(normal, dtype=np.float64), p.shape)
+    diff = p - p_ref
+    d = diff - nrm * np.sum(diff * nrm, axis=1, keepdims=True)  # the in-plane part, in the plate's own plane
     inplane = float(np.sqrt(np.mean(np.sum(d[s] ** 2, axis=1)))) if s.any() else 0.0
     mean_ref = float(f_ref[s].mean()) if s.any() else 0.0
     frms = float(np.sqrt(np.mean((f[s] - f_ref[s]) ** 2))) if s.any() else 0.0
@@ -110,7 +114,7 @@ def metrics_for(
         peaks.append(float(w.max() / max(f_ref[a:b].mean(), 1e-9)))
     return {
         "inplane_rms_mm": inplane * 1e3,
-        "inplane_rms_all_mm": float(np.sqrt(np.mean(np.sum(((p - p_ref) @ Pt) ** 2, axis=1)))) * 1e3,
+        "inplane_rms_all_mm": float(np.sqrt(np.mean(np.sum(d**2, axis=1)))) * 1e3,
         "force_rms_error_N": frms,
         "mean_reference_N": mean_ref,
         "force_rms_error_pct": 100.0 * frms / mean_ref if mean_ref > 0 else 0.0,
@@ -134,13 +138,20 @@ def apply(
     probe: float = 0.0,
     probe_force: float = 2.5,
     seed: int = 2,
+    tilt: float = 0.0,
+    tilt_rate: float = 0.0,
+    estimate_normal: bool = False,
     out: str | Path | None = None,
     progress: bool = False,
     realtime: bool = False,
 ) -> dict[str, Any]:
     """Write the taught task with hybrid control on the ``plate`` (still or sine); returns the metrics and, with
     ``out``, writes timeseries.csv (``x z x_ref z_ref f_ref f_contact`` among the standard columns),
-    metrics.json, fig9.png (the plate plane) and force.png."""
+    metrics.json, fig9.png (the plate plane) and force.png.
+
+    ``tilt`` (rad) turns the plate about its vertical axis, ``tilt_rate`` (rad/s) keeps turning it during the
+    task (up to 20 deg); the controller is told the taught normal, and with ``estimate_normal`` it estimates the
+    normal from the measured force direction."""
     if learned.kind != "stage2" or "f_learned" not in learned:
         raise ValueError("apply needs a learned recording (the output of `itech-arm learn`)")
     rate = learned.rate
@@ -153,21 +164,38 @@ def apply(
     if probe > 0:
         ref, f_ref, task = with_probe(ref, f_ref, probe, probe_force, max_rate)
     motion = plate_motion(plate, amplitude, omega)
-    sim = SimRobot(arm, SceneConfig(plate=pc), control_rate=rate, plate_motion=motion, q0=learned["q"][0], seed=seed)
-    ctrl = Hybrid(arm, ref, f_ref, contact, force=force, reference_update=reference_update)
+    pc_run = replace(pc, tilt=(pc.tilt[0] + tilt, pc.tilt[1]), tilt_rate=tilt_rate, tilt_max=math.radians(20.0))
+    sim = SimRobot(
+        arm, SceneConfig(plate=pc_run), control_rate=rate, plate_motion=motion, q0=learned["q"][0], seed=seed
+    )
+    ctrl = Hybrid(
+        arm, ref, f_ref, contact, force=force, reference_update=reference_update, estimate_normal=estimate_normal
+    )
     n = len(ref.t)
     log = Log.allocate(n)
-    stats = run(sim, ctrl, n, log=log, progress=progress, realtime=realtime, label=f"apply ({plate} plate)")
+    true_normal = np.zeros((n, 3))
+
+    def after(k: int, _s: Any, _c: Any) -> None:
+        true_normal[k] = sim.plate_normal()
+
+    stats = run(
+        sim, ctrl, n, log=log, after=after, progress=progress, realtime=realtime, label=f"apply ({plate} plate)"
+    )
     k = log.n
+    normal = true_normal[:k]
     P = arm.fk_batch(log.q[:k])[:, :3, 3]
     P_ref = ref.x[:k, :3]
     w = task[:k]
-    m = metrics_for(log.t[:k][w], P[w], P_ref[w], log.contact_force[:k][w], f_ref[:k][w], normal)
+    m = metrics_for(log.t[:k][w], P[w], P_ref[w], log.contact_force[:k][w], f_ref[:k][w], normal[w])
     m.update(
         {
             "plate": motion.describe(),
             "reference_update": reference_update,
             "probe_s": probe,
+            "tilt_deg": math.degrees(tilt),
+            "tilt_rate_deg_s": math.degrees(tilt_rate),
+            "estimate_normal": estimate_normal,
+            "normal_error_deg_final": float(np.degrees(np.arccos(np.clip(ctrl.n @ normal[-1], -1.0, 1.0)))),
             "contact_identified": {"stiffness": contact.stiffness, "damping": contact.damping, "y0": contact.y0},
             "contact_true": {"stiffness": pc.stiffness, "damping": pc.damping},
             "surface_observer": {
@@ -286,3 +314,46 @@ def _plot_force(
         x.grid(True, alpha=0.3)
     fig.tight_layout()
     save_figure(fig, path)
+
+
+def study_normal(arm: Arm, learned: Recording, *, out: str | Path, progress: bool = False) -> dict[str, Any]:
+    """Beyond the paper: an unknown surface normal. The known-normal controller (told the taught normal) against
+    the estimating one, on a plate tilted by 20 deg and on one tilting slowly (0.6 deg/s up to 20 deg) during the
+    task; ``study_normal.json`` and one run directory per case."""
+    o = prepare_out(out)
+    cases = [
+        ("tilted 20 deg", math.radians(20.0), 0.0),
+        ("tilting 0.6 deg/s", 0.0, math.radians(0.6)),
+    ]
+    rows: list[dict[str, Any]] = []
+    for name, tilt, rate in cases:
+        for est in (False, True):
+            tag = f"{'tilt' if rate == 0 else 'tilting'}_{'estimated' if est else 'known'}"
+            m = apply(
+                arm,
+                learned,
+                plate="still",
+                probe=5.0,
+                tilt=tilt,
+                tilt_rate=rate,
+                estimate_normal=est,
+                out=o / tag,
+                progress=progress,
+            )
+            rows.append(
+                {
+                    "case": name,
+                    "normal": "estimated" if est else "known (taught)",
+                    "inplane_rms_mm": m["inplane_rms_mm"],
+                    "force_rms_error_pct": m["force_rms_error_pct"],
+                    "recontact_peak_ratio": m["recontact_peak_ratio"],
+                    "out_of_contact_pct": m["out_of_contact_pct"],
+                    "normal_error_deg_final": m["normal_error_deg_final"],
+                }
+            )
+    summary = {
+        "rows": rows,
+        "targets": {"inplane_rms_mm": 1.0, "force_rms_error_pct": 10.0, "recontact_peak_ratio": 2.0},
+    }
+    write_json(o / "study_normal.json", {**summary, "run": run_info("study normal")})
+    return summary
