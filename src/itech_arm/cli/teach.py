@@ -90,6 +90,19 @@ def register(sub: Any) -> None:
     common.add_arm(nrm)
     common.add_json(nrm)
     nrm.set_defaults(func=cmd_study_normal)
+    reg = ssub.add_parser(
+        "regions",
+        help="shapes of several sizes in several regions of the workspace",
+        description="Section 5.1.4: the word and the star, small and large, in the centre and two "
+        "corners of the plate; each taught, learned (K = 1) and written on the moving plate.",
+    )
+    reg.add_argument("--shapes", nargs="+", default=["word", "star"], choices=["word", "star"])
+    reg.add_argument("--sizes", nargs="+", default=["small", "large"], choices=["small", "large"])
+    reg.add_argument("--regions", nargs="+", default=["centre", "upper left", "lower right"])
+    reg.add_argument("--out", metavar="DIR", default="runs/study_regions")
+    common.add_arm(reg)
+    common.add_json(reg)
+    reg.set_defaults(func=cmd_study_regions)
 
 
 def _plate(args: argparse.Namespace) -> Any:
@@ -209,6 +222,39 @@ def cmd_study_normal(args: argparse.Namespace) -> int:
         ]
         return "unknown surface normal (targets: 1 mm, 10%, 2x):\n" + common.table(
             ["plate", "normal", "plane [mm]", "force [%]", "peak [x]"], rows
+        )
+
+    common.emit(args, data, text)
+    return common.EXIT_OK
+
+
+def cmd_study_regions(args: argparse.Namespace) -> int:
+    from itech_arm.tasks.studies import study_regions
+
+    data = study_regions(
+        common.load_arm(args),
+        out=args.out,
+        sizes=tuple(args.sizes),
+        regions=tuple(args.regions),
+        shapes=tuple(args.shapes),
+        progress=not args.json,
+    )
+
+    def text(d: dict[str, Any]) -> str:
+        rows = [
+            [
+                r["shape"],
+                r["size"],
+                r["region"],
+                r["learned_error_pct"],
+                r["inplane_rms_mm"],
+                r["force_rms_error_pct"],
+                r["recontact_peak_ratio"],
+            ]
+            for r in d["rows"]
+        ]
+        return "shapes, sizes and regions (moving plate, probe 5 s):\n" + common.table(
+            ["shape", "size", "region", "learned [%]", "plane [mm]", "force [%]", "peak [x]"], rows
         )
 
     common.emit(args, data, text)

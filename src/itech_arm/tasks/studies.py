@@ -1,0 +1,108 @@
+"""Studies across the application stage: shapes of several sizes in several regions of the workspace (Section
+5.1.4), and an unknown surface normal (beyond the paper)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+from itech_arm.arm import Arm
+from itech_arm.tasks.application import apply
+from itech_arm.tasks.demos import Demonstration, star, word
+from itech_arm.tasks.recording import Recording
+from itech_arm.tasks.rundir import prepare_out, run_info, write_json
+from itech_arm.tasks.teaching import learn, teach
+
+REGIONS = {"centre": (0.0, 0.0), "upper left": (-0.07, 0.07), "lower right": (0.07, -0.07)}
+
+
+def study_regions(
+    arm: Arm,
+    *,
+    out: str | Path,
+    sizes: tuple[str, ...] = ("small", "large"),
+    regions: tuple[str, ...] = tuple(REGIONS),
+    shapes: tuple[str, ...] = ("word", "star"),
+    progress: bool = False,
+) -> dict[str, Any]:
+    """Teach, learn (K = 1) and write on the moving plate (probe 5 s) every shape x size x region; the paper
+    reports that learning and application stayed at the same level across them."""
+    o = prepare_out(out)
+    rows: list[dict[str, Any]] = []
+    for shape in shapes:
+        for size in sizes:
+            for region in regions:
+                if region not in REGIONS:
+                    raise ValueError(f"unknown region {region!r}; choose among {', '.join(REGIONS)}")
+                demo = _shape(shape, size).placed(REGIONS[region])
+                tag = f"{shape}_{size}_{region.replace(' ', '_')}"
+                rec, _ = teach(arm, demo, progress=progress)
+                learned, m2 = learn(arm, rec, K=1.0, out=o / tag / "learn", progress=progress)
+                m3 = apply(arm, learned, plate="sine", probe=5.0, out=o / tag / "apply", progress=progress)
+                rows.append(
+                    {
+                        "shape": shape,
+                        "size": size,
+                        "region": region,
+                        "learned_error_pct": 100 * m2["mean_relative_error"],
+                        "inplane_rms_mm": m3["inplane_rms_mm"],
+                        "force_rms_error_pct": m3["force_rms_error_pct"],
+                        "recontact_peak_ratio": m3["recontact_peak_ratio"],
+                    }
+                )
+    summary = {"rows": rows}
+    write_json(o / "study_regions.json", {**summary, "run": run_info("study regions")})
+    return summary
+
+
+def _shape(shape: str, size: str) -> Demonstration:
+    big = size == "large"
+    if shape == "word":
+        return word("ITECH", height=0.045 if big else 0.02)
+    if shape == "star":
+        return star(radius=0.08 if big else 0.035)
+    raise ValueError(f"unknown shape {shape!r}; choose word or star")
+
+
+def study_normal(arm: Arm, learned: Recording, *, out: str | Path, progress: bool = False) -> dict[str, Any]:
+    """Beyond the paper: an unknown surface normal. The known-normal controller (told the taught normal) against
+    the estimating one, on a plate tilted by 20 deg and on one tilting slowly (0.6 deg/s up to 20 deg) during the
+    task; ``study_normal.json`` and one run directory per case."""
+    o = prepare_out(out)
+    cases = [
+        ("tilted 20 deg", math.radians(20.0), 0.0),
+        ("tilting 0.6 deg/s", 0.0, math.radians(0.6)),
+    ]
+    rows: list[dict[str, Any]] = []
+    for name, tilt, rate in cases:
+        for est in (False, True):
+            tag = f"{'tilt' if rate == 0 else 'tilting'}_{'estimated' if est else 'known'}"
+            m = apply(
+                arm,
+                learned,
+                plate="still",
+                probe=5.0,
+                tilt=tilt,
+                tilt_rate=rate,
+                estimate_normal=est,
+                out=o / tag,
+                progress=progress,
+            )
+            rows.append(
+                {
+                    "case": name,
+                    "normal": "estimated" if est else "known (taught)",
+                    "inplane_rms_mm": m["inplane_rms_mm"],
+                    "force_rms_error_pct": m["force_rms_error_pct"],
+                    "recontact_peak_ratio": m["recontact_peak_ratio"],
+                    "out_of_contact_pct": m["out_of_contact_pct"],
+                    "normal_error_deg_final": m["normal_error_deg_final"],
+                }
+            )
+    summary = {
+        "rows": rows,
+        "targets": {"inplane_rms_mm": 1.0, "force_rms_error_pct": 10.0, "recontact_peak_ratio": 2.0},
+    }
+    write_json(o / "study_normal.json", {**summary, "run": run_info("study normal")})
+    return summary
