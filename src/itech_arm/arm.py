@@ -23,6 +23,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
+from itech_arm.checks import joint_vector
 from itech_arm.kinematics import euler
 from itech_arm.kinematics.chain import build_model
 from itech_arm.kinematics.forward import fk_frames as _fk_frames
@@ -36,35 +37,9 @@ if TYPE_CHECKING:
 
 FloatArray = NDArray[np.float64]
 _LWA = pin.LOCAL_WORLD_ALIGNED
-_F64 = np.dtype(np.float64)
-_SHAPE6 = (6,)
 
 
-def _q6(q: ArrayLike, name: str = "q") -> FloatArray:
-    """``q`` as a float array of 6 finite joint angles, or a ValueError naming the problem.
-
-    Fast path for float64 arrays of shape (6,): the sum of the values is finite unless one is NaN or infinite
-    (or they overflow, which the exact test then clears).
-    """
-    if type(q) is np.ndarray and q.dtype is _F64 and q.shape == _SHAPE6:
-        a, b, c, d, e, f = q.tolist()
-        s = a + b + c + d + e + f
-        if s - s == 0.0:  # 0.0 for every finite sum; NaN if a value is NaN or infinite
-            return q
-    return _checked(q, name)
-
-
-def _checked(x: ArrayLike, name: str) -> FloatArray:
-    """The general path of :func:`_q6`: convert, then check the shape and every value."""
-    try:
-        a = np.asarray(x, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be 6 numbers") from None
-    if a.shape != _SHAPE6:
-        raise ValueError(f"{name} must have 6 joint values, got shape {a.shape}")
-    if not np.isfinite(a).all():
-        raise ValueError(f"{name} contains NaN or infinite values")
-    return a
+_q6 = joint_vector
 
 
 class Arm:

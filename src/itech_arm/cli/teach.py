@@ -210,8 +210,8 @@ def cmd_study_teaching(args: argparse.Namespace) -> int:
 
 
 def cmd_study_normal(args: argparse.Namespace) -> int:
-    from itech_arm.tasks.studies import study_normal
     from itech_arm.tasks.recording import load
+    from itech_arm.tasks.studies import study_normal
 
     data = study_normal(common.load_arm(args), load(args.learned_dir), out=args.out, progress=not args.json)
 

@@ -14,7 +14,8 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from itech_arm.arm import Arm
-from itech_arm.robot import Command, Controller, Mode, Saturation, State
+from itech_arm.control.actuation import TorqueLimits
+from itech_arm.robot import Command, Controller, Mode, State
 
 FloatArray = NDArray[np.float64]
 Reference = Callable[[float], tuple[FloatArray, FloatArray, FloatArray]]
@@ -114,9 +115,8 @@ class ComputedTorque(Controller):
         self.data = self.model.createData()
         self.coriolis = coriolis
         self.friction = friction
-        self.tau_max = arm.description.torque_limits
-        self.saturation = Saturation()
-        self._screen = float(self.tau_max.min() ** 2)
+        self.limits = TorqueLimits(arm)
+        self.saturation = self.limits.saturation
         self._zero = np.zeros(6)
         self.last_reference: tuple[FloatArray, FloatArray, FloatArray] | None = None
 
@@ -132,13 +132,7 @@ class ComputedTorque(Controller):
         return Command(Mode.TORQUE, self._saturate(tau))
 
     def _saturate(self, tau: FloatArray) -> FloatArray:
-        if float(tau @ tau) <= self._screen:  # no joint can be over its limit
-            return tau
-        over = np.abs(tau) > self.tau_max
-        if over.any():
-            self.saturation.torque += over
-            tau = np.clip(tau, -self.tau_max, self.tau_max)
-        return tau
+        return self.limits(tau)
 
 
 class PDGravity(ComputedTorque):

@@ -29,10 +29,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from itech_arm.arm import Arm
+from itech_arm.control.actuation import FrictionCompensation, TorqueLimits
 from itech_arm.control.surface import ContactModel, SurfaceObserver
 from itech_arm.control.task_space import TaskSpace
 from itech_arm.control.teaching import Stage2Gains, TaskReference, ToolCompensation
-from itech_arm.robot import Command, Controller, Mode, Saturation, State
+from itech_arm.robot import Command, Controller, Mode, State
 
 FloatArray = NDArray[np.float64]
 
@@ -155,9 +156,9 @@ class Hybrid(Controller):
         self.dt = dt
         self.observer = SurfaceObserver(contact, dt)
         self.eq38 = ReferenceUpdate(eps, dt, self.fg.threshold)
-        self.tau_max = arm.description.torque_limits
-        self.saturation = Saturation()
-        self._screen = float(self.tau_max.min() ** 2)
+        self.limits = TorqueLimits(arm)
+        self.saturation = self.limits.saturation
+        self.friction = FrictionCompensation(arm)
         self._integral = np.zeros(6)
         self._fi = 0.0  # the force law's integral (N)
         self._e_prev = 0.0
@@ -165,8 +166,6 @@ class Hybrid(Controller):
         self._f_lp = 0.0
         self._F_max = np.array([30.0, 30.0, 30.0, 3.0, 3.0, 3.0])
         self._lp = 1.0 - np.exp(-2 * np.pi * 25.0 * dt)
-        self._fc = np.array([j.coulomb for j in arm.description.joints])
-        self._fv = np.array([j.viscous for j in arm.description.joints])
         taught_y = reference.x[:, :3] @ self.n
         self._h_taught = taught_y - contact.y0  # the taught height relative to the (still) plate's surface
         self._fr_dot = np.gradient(self.f_ref, reference.t)
@@ -249,12 +248,7 @@ class Hybrid(Controller):
             a[:3] += n * (a_n - float(n @ a[:3]))
         tau = ts.torque(a)
         tau -= ts.sensor_jacobian().T @ Fs  # compensate the contact force acting on the motion
-        tau += self._fc * np.tanh(state.qd * 500.0) + self._fv * state.qd
-        if float(tau @ tau) > self._screen:
-            over = np.abs(tau) > self.tau_max
-            if over.any():
-                self.saturation.torque += over
-                tau = np.clip(tau, -self.tau_max, self.tau_max)
+        tau = self.limits(tau + self.friction(state.qd))
         self.trace_force_mode[k] = force_mode
         self.trace_f_s[k] = f_s
         self.trace_surface[k] = s

@@ -24,9 +24,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from itech_arm.arm import Arm
+from itech_arm.control.actuation import FrictionCompensation, TorqueLimits
 from itech_arm.control.task_space import TaskSpace
 from itech_arm.control.teaching import ToolCompensation
-from itech_arm.robot import Command, Controller, Mode, Saturation, State
+from itech_arm.robot import Command, Controller, Mode, State
 
 FloatArray = NDArray[np.float64]
 TaskRef = Callable[[float], tuple[FloatArray, FloatArray]]
@@ -90,10 +91,9 @@ class Impedance(Controller):
         self.g = gains
         self.ts = TaskSpace(arm)
         self.comp = ToolCompensation(arm)
-        self.tau_max = arm.description.torque_limits
-        self.saturation = Saturation()
-        self._fc = np.array([j.coulomb for j in arm.description.joints]) * friction
-        self._fv = np.array([j.viscous for j in arm.description.joints]) * friction
+        self.limits = TorqueLimits(arm)
+        self.saturation = self.limits.saturation
+        self.friction = FrictionCompensation(arm, friction)
         self.last_F = np.zeros(6)
 
     def update(self, state: State) -> Command:
@@ -107,9 +107,4 @@ class Impedance(Controller):
         xd_mod = xd_ref + g.KF2 * F
         gamma = g.K1 * (x_mod - ts.x) + g.K2 * (xd_mod - ts.x_dot)
         tau = ts.euler_force_torque(gamma, np.eye(6))  # Eq. 41 (orientation via T^-T, Eq. 32) + g(q)
-        tau += self._fc * np.tanh(state.qd * 500.0) + self._fv * state.qd
-        over = np.abs(tau) > self.tau_max
-        if over.any():
-            self.saturation.torque += over
-            tau = np.clip(tau, -self.tau_max, self.tau_max)
-        return Command(Mode.TORQUE, tau)
+        return Command(Mode.TORQUE, self.limits(tau + self.friction(state.qd)))

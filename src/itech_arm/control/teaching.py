@@ -22,10 +22,11 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from itech_arm.arm import Arm
+from itech_arm.control.actuation import FrictionCompensation, TorqueLimits
 from itech_arm.control.task_space import TaskSpace
 from itech_arm.kinematics import euler
 from itech_arm.kinematics.chain import tool_inertias
-from itech_arm.robot import Command, Controller, Mode, Saturation, State
+from itech_arm.robot import Command, Controller, Mode, State
 
 FloatArray = NDArray[np.float64]
 TWO_PI = 2.0 * math.pi
@@ -129,12 +130,10 @@ class Stage1(Controller):
         self.data = self.model.createData()
         self.sensor_frame = self.model.getFrameId("ft_sensor")
         self.tool = ToolCompensation(arm, payload_kg)
-        self.tau_max = arm.description.torque_limits
-        self.saturation = Saturation()
-        self._fc = np.array([j.coulomb for j in arm.description.joints]) * self.gains.friction
-        self._fv = np.array([j.viscous for j in arm.description.joints]) * self.gains.friction
+        self.limits = TorqueLimits(arm)
+        self.saturation = self.limits.saturation
+        self.friction = FrictionCompensation(arm, self.gains.friction)
         self.last_Fk = np.zeros(6)
-        self._screen = float(self.tau_max.min() ** 2)
 
     def update(self, state: State) -> Command:
         m, d = self.model, self.data
@@ -150,13 +149,7 @@ class Stage1(Controller):
             tau += self._integral
         tau -= g.Kv * qd  # virtual damping
         tau += pin.computeGeneralizedGravity(m, d, q)
-        tau += self._fc * np.tanh(qd * 500.0) + self._fv * qd  # friction compensation
-        if float(tau @ tau) > self._screen:
-            over = np.abs(tau) > self.tau_max
-            if over.any():
-                self.saturation.torque += over
-                tau = np.clip(tau, -self.tau_max, self.tau_max)
-        return Command(Mode.TORQUE, tau)
+        return Command(Mode.TORQUE, self.limits(tau + self.friction(qd)))  # friction compensation, limits
 
 
 @dataclass(frozen=True)
@@ -259,15 +252,13 @@ class Stage2(Controller):
         self.compensate_contact = compensate_contact
         self.ts = TaskSpace(arm, payload_kg)
         self.comp = ToolCompensation(arm, payload_kg)
-        self.tau_max = arm.description.torque_limits
-        self.saturation = Saturation()
+        self.limits = TorqueLimits(arm)
+        self.saturation = self.limits.saturation
         self._integral = np.zeros(6)
         self._dt = float(reference.t[1] - reference.t[0]) if len(reference.t) > 1 else 1e-3
-        self._fc = np.array([j.coulomb for j in arm.description.joints]) * friction
-        self._fv = np.array([j.viscous for j in arm.description.joints]) * friction
+        self.friction = FrictionCompensation(arm, friction)
         self._Lambda0 = self.ts.operational_inertia(reference.q[0])  # for the pid law
         self.last_contact = np.zeros(6)
-        self._screen = float(self.tau_max.min() ** 2)
 
     def reset(self) -> None:
         self._integral[:] = 0.0
@@ -287,13 +278,7 @@ class Stage2(Controller):
             Fs = self.comp.external_frame0(state.wrench, ts.sensor_rotation())
             self.last_contact = Fs
             tau -= ts.sensor_jacobian().T @ Fs  # the sensor reads what the world applies to the pen: cancel it
-        tau += self._fc * np.tanh(state.qd * 500.0) + self._fv * state.qd
-        if float(tau @ tau) > self._screen:
-            over = np.abs(tau) > self.tau_max
-            if over.any():
-                self.saturation.torque += over
-                tau = np.clip(tau, -self.tau_max, self.tau_max)
-        return Command(Mode.TORQUE, tau)
+        return Command(Mode.TORQUE, self.limits(tau + self.friction(state.qd)))
 
 
 def contact_normal_force(

@@ -8,28 +8,14 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
+from itech_arm.checks import F64, SHAPE6, checked, joint_vector
 from itech_arm.kinematics.chain import build_model
 from itech_arm.model.description import ArmDescription
 
 FloatArray = NDArray[np.float64]
 
 
-_F64 = np.dtype(np.float64)
-_SHAPE6 = (6,)
-
-
-def _vec6(x: ArrayLike, name: str) -> FloatArray:
-    """``x`` as 6 finite float64 joint values, or a one-line ValueError naming the problem.
-
-    The fast path (a float64 array of shape (6,), the case in control loops) costs about 0.2 us: the finiteness
-    test sums the values (NaN or infinity make the sum non-finite) and only looks closer when it fails.
-    """
-    if type(x) is np.ndarray and x.dtype is _F64 and x.shape == _SHAPE6:
-        a, b, c, d, e, f = x.tolist()
-        s = a + b + c + d + e + f
-        if s - s == 0.0:  # 0.0 for every finite sum; NaN if a value is NaN or infinite
-            return x
-    return _checked(x, name)
+_vec6 = joint_vector
 
 
 def _vec6x2(x: ArrayLike, y: ArrayLike, nx: str, ny: str) -> tuple[FloatArray, FloatArray]:
@@ -37,15 +23,15 @@ def _vec6x2(x: ArrayLike, y: ArrayLike, nx: str, ny: str) -> tuple[FloatArray, F
     if (
         type(x) is np.ndarray
         and type(y) is np.ndarray
-        and x.dtype is _F64
-        and y.dtype is _F64
-        and x.shape == _SHAPE6
-        and y.shape == _SHAPE6
+        and x.dtype is F64
+        and y.dtype is F64
+        and x.shape == SHAPE6
+        and y.shape == SHAPE6
     ):
         s = sum(x.tolist()) + sum(y.tolist())
         if s - s == 0.0:
             return x, y
-    return _checked(x, nx), _checked(y, ny)
+    return checked(x, nx), checked(y, ny)
 
 
 def _nonfinite(v: FloatArray) -> bool:
@@ -58,21 +44,8 @@ def _nonfinite(v: FloatArray) -> bool:
 def _explain(result: str, **inputs: ArrayLike) -> ValueError:
     """The one-line error for a non-finite result: the first input that is not 6 finite numbers, or overflow."""
     for name, x in inputs.items():
-        _checked(x, name)
+        checked(x, name)
     return ValueError(f"{result} is not finite: the inputs are too large")
-
-
-def _checked(x: ArrayLike, name: str) -> FloatArray:
-    """The general path of :func:`_vec6`: convert, then check the shape and every value."""
-    try:
-        a = np.asarray(x, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be 6 numbers") from None
-    if a.shape != _SHAPE6:
-        raise ValueError(f"{name} must have 6 joint values, got shape {a.shape}")
-    if not np.isfinite(a).all():
-        raise ValueError(f"{name} contains NaN or infinite values")
-    return a
 
 
 def friction_torque(desc: ArmDescription, qd: ArrayLike, v_eps: float = 1e-3) -> FloatArray:
@@ -154,7 +127,7 @@ class Dynamics:
         try:
             g: FloatArray = pin.computeGeneralizedGravity(m, d, q)
         except (TypeError, ValueError):
-            g = pin.computeGeneralizedGravity(m, d, _checked(q, "q"))
+            g = pin.computeGeneralizedGravity(m, d, checked(q, "q"))
         if _nonfinite(g):
             raise _explain("g(q)", q=q)
         return g
@@ -174,7 +147,7 @@ class Dynamics:
         try:
             tau: FloatArray = pin.rnea(m, d, q, qd, qdd)
         except (TypeError, ValueError):
-            tau = pin.rnea(m, d, _checked(q, "q"), _checked(qd, "qd"), _checked(qdd, "qdd"))
+            tau = pin.rnea(m, d, checked(q, "q"), checked(qd, "qd"), checked(qdd, "qdd"))
         if _nonfinite(tau):
             raise _explain("the inverse dynamics", q=q, qd=qd, qdd=qdd)
         return tau
@@ -185,7 +158,7 @@ class Dynamics:
         try:
             qdd: FloatArray = pin.aba(m, d, q, qd, tau)
         except (TypeError, ValueError):
-            qdd = pin.aba(m, d, _checked(q, "q"), _checked(qd, "qd"), _checked(tau, "tau"))
+            qdd = pin.aba(m, d, checked(q, "q"), checked(qd, "qd"), checked(tau, "tau"))
         if _nonfinite(qdd):
             raise _explain("the forward dynamics", q=q, qd=qd, tau=tau)
         return qdd
@@ -196,7 +169,7 @@ class Dynamics:
         try:
             h: FloatArray = pin.nonLinearEffects(m, d, q, qd)
         except (TypeError, ValueError):
-            h = pin.nonLinearEffects(m, d, _checked(q, "q"), _checked(qd, "qd"))
+            h = pin.nonLinearEffects(m, d, checked(q, "q"), checked(qd, "qd"))
         if _nonfinite(h):
             raise _explain("the bias torque", q=q, qd=qd)
         return h

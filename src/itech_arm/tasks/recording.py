@@ -27,6 +27,7 @@ import struct
 import time
 import zipfile
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -242,3 +243,23 @@ def recover(journal: str | Path) -> Recording:
     )
     validate(rec, str(j))
     return rec
+
+
+def journal_hook(journal: Journal | None, log: Any, every: int = 1000) -> Callable[[int, Any, Any], None]:
+    """An ``after`` hook for :func:`itech_arm.tasks.runner.run` that hands the journal the last ``every`` ticks
+    of ``log`` (a :class:`~itech_arm.tasks.runner.Log`) each time that many have been logged; the journal then
+    flushes at its own interval (one second)."""
+
+    def after(k: int, _state: Any, _command: Any) -> None:
+        if journal is not None and (k + 1) % every == 0:
+            s = slice(k + 1 - every, k + 1)
+            journal.append(
+                t=log.t[s],
+                q=log.q[s],
+                qd=log.qd[s],
+                wrench=log.wrench[s],
+                f_contact=log.contact_force[s],
+                plate_y=log.plate_y[s],
+            )
+
+    return after

@@ -31,7 +31,7 @@ from itech_arm.control.teaching import (
 from itech_arm.sim import PlateConfig, SceneConfig, SimRobot
 from itech_arm.tasks import plots
 from itech_arm.tasks.demos import Demonstration, HandPlan, Timing, schedule
-from itech_arm.tasks.recording import Journal, Recording, load, save
+from itech_arm.tasks.recording import Journal, Recording, journal_hook, load, save
 from itech_arm.tasks.records import timeseries, write_timeseries
 from itech_arm.tasks.rundir import prepare_out, run_info, save_figure, write_json
 from itech_arm.tasks.runner import Log, run
@@ -136,17 +136,7 @@ def teach(
         o = prepare_out(out)
         journal = Journal(o / "demo.npz", {"kind": "stage1", "rate": rate, "parameters": params})
 
-    def after(k: int, _s: Any, _c: Any) -> None:
-        if journal is not None and (k + 1) % 1000 == 0:
-            a = k - 999
-            journal.append(
-                t=log.t[a : k + 1],
-                q=log.q[a : k + 1],
-                qd=log.qd[a : k + 1],
-                wrench=log.wrench[a : k + 1],
-                f_contact=log.contact_force[a : k + 1],
-                plate_y=log.plate_y[a : k + 1],
-            )
+    after = journal_hook(journal, log, every=int(rate))
 
     try:
         stats = run(
