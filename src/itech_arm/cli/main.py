@@ -8,9 +8,10 @@ import sys
 from collections.abc import Sequence
 
 from itech_arm.cli import common
+from itech_arm.cli import hardware as hardware_cli
 from itech_arm.cli import kinematics as kinematics_cli
 
-GROUPS = (kinematics_cli,)
+GROUPS = (kinematics_cli, hardware_cli)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,353 @@
+"""``itech-arm driver registers | driver status | driver-sim | mdport [stats] | ft-sim | ft read``."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from typing import Any
+
+from itech_arm.cli import common
+
+
+def _announce(line: str) -> None:
+    print(line, flush=True)
+
+
+def _logging() -> None:
+    logging.basicConfig(format="%(name)s: %(message)s", level=logging.INFO, stream=sys.stderr)
+    logging.getLogger("pymodbus").setLevel(logging.CRITICAL)
+
+
+def _host_port(text: str) -> tuple[str, int]:
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
+    return host.strip("[]"), int(port)
+
+
+def _ids(text: str) -> list[int]:
+    out: list[int] = []
+    try:
+        for part in text.split(","):
+            a, sep, b = part.partition("-")
+            out.extend(range(int(a), int(b) + 1) if sep else [int(a)])
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected ids like 1-6 or 1,3,5, got {text!r}") from None
+    if not out or any(not 1 <= i <= 247 for i in out):
+        raise argparse.ArgumentTypeError(f"device ids must be 1..247, got {text!r}")
+    return out
+
+
+def _add_mdport(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--mdport", metavar="ENDPOINT", help="mdport's endpoint (default: $ITECH_ARM_MDPORT or the per-user ipc socket)"
+    )
+
+
+def register(sub: Any) -> None:
+    """Add this group's subcommands."""
+    # --- driver ---------------------------------------------------------------------------------------------
+    p = sub.add_parser(
+        "driver",
+        help="the Keler drive protocol: register map, drive status",
+        description="The Keler motor driver's Modbus register map and live drive status through mdport.",
+    )
+    dsub = p.add_subparsers(dest="driver_command", metavar="COMMAND", required=True)
+    pr = dsub.add_parser(
+        "registers",
+        help="print the register map (name, address, access, type, scale, unit)",
+        description="The Keler register map (CiA 402 shaped): 0-based addresses, value = raw x scale in unit; "
+        "32-bit values high word first.",
+    )
+    pr.add_argument("--group", help="only this group (identity, config, gains, mode, flash, command, state)")
+    common.add_json(pr)
+    pr.set_defaults(func=cmd_driver_registers)
+    ps = dsub.add_parser(
+        "status",
+        help="read every drive's identity, state and measurements through mdport",
+        description="Identity, CiA 402 state, mode, faults and position/velocity/current of each drive, in "
+        "joint units from the drive's own scaling registers.",
+    )
+    _add_mdport(ps)
+    ps.add_argument("--devices", type=_ids, default=[1, 2, 3, 4, 5, 6], metavar="IDS", help="default 1-6")
+    common.add_json(ps)
+    ps.set_defaults(func=cmd_driver_status)
+
+    # --- driver-sim -----------------------------------------------------------------------------------------
+    p = sub.add_parser(
+        "driver-sim",
+        help="emulate the six Keler drives on a serial port (or RTU over TCP)",
+        description="Drives 1..6 on one Modbus RTU line, moving an emulated arm in real time; silent for ids "
+        "it does not have. Faults per drive: --fault ID:gone, ID:drop[:PER_MILLE], ID:late:MS, "
+        "ID:crc[:PER_MILLE], or at run time through the control device (id 247). Stops on SIGINT/SIGTERM.",
+    )
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--serial", metavar="PORT", help="serial port, e.g. one end of a socat pty pair")
+    g.add_argument("--tcp", type=_host_port, metavar="HOST:PORT", help="serve RTU frames over TCP instead")
+    p.add_argument("--baud", type=int, default=1_000_000, help="baud rate (default 1000000)")
+    p.add_argument(
+        "--plant",
+        choices=("joints", "arm"),
+        default="joints",
+        help="independent joints, or the arm with gravity and coupling (default joints)",
+    )
+    p.add_argument("--fault", action="append", default=[], metavar="SPEC", help="a line fault (repeatable)")
+    p.add_argument("--flash", metavar="FILE", help="JSON file holding the drives' saved parameters")
+    p.add_argument("--control-id", type=int, default=247, help="the control device's id, 0 for none (default 247)")
+    p.add_argument("--rate", type=float, default=1000.0, help="the drives' loop rate (Hz, default 1000)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random faults")
+    common.add_arm(p)
+    p.set_defaults(func=cmd_driver_sim)
+
+    # --- mdport ---------------------------------------------------------------------------------------------
+    p = sub.add_parser(
+        "mdport",
+        help="the gatekeeper daemon: owns the serial port, serves clients over ZeroMQ (or: mdport stats)",
+        description="Own the RS485 line and serve Modbus transactions to any number of clients over ZeroMQ, "
+        "fairly, with a priority lane for real-time streams. Binds ipc:// or loopback only unless "
+        "--allow-remote. Stops on SIGINT/SIGTERM. `itech-arm mdport stats` queries a running one.",
+    )
+    p.add_argument("--serial", metavar="PORT", help="the serial port (or a pyserial URL such as socket://H:P)")
+    p.add_argument("--baud", type=int, default=1_000_000, help="baud rate (default 1000000)")
+    p.add_argument("--parity", choices=("N", "E", "O"), default="N", help="parity (default N)")
+    p.add_argument("--bind", metavar="ENDPOINT", help="ZeroMQ endpoint (default: $ITECH_ARM_MDPORT or ipc)")
+    p.add_argument("--allow-remote", action="store_true", help="allow binding a non-loopback interface")
+    p.add_argument("--timeout", type=float, default=0.05, help="one try on the bus (s, default 0.05)")
+    p.add_argument("--retries", type=int, default=1, help="further tries after a timeout (default 1)")
+    p.add_argument("--quiet", type=float, help="silence required after a timeout (s, default: the timeout)")
+    p.add_argument("--wait-for-port", action="store_true", help="start even if the port is not there yet")
+    msub = p.add_subparsers(dest="mdport_command", metavar="[stats]")
+    pst = msub.add_parser(
+        "stats",
+        help="statistics of a running mdport",
+        description="Uptime, port state, counts by outcome, bus-time percentiles, per device and per client.",
+    )
+    _add_mdport(pst)
+    common.add_json(pst)
+    p.set_defaults(func=cmd_mdport)
+
+    # --- Net F/T --------------------------------------------------------------------------------------------
+    p = sub.add_parser(
+        "ft-sim",
+        help="emulate an ATI Net F/T sensor (RDT over UDP)",
+        description="Answer RDT requests on UDP: stream 36-byte records at --rate, with optional lost and "
+        "reordered packets. The wrench is constant plus noise (N, Nm). Stops on SIGINT/SIGTERM.",
+    )
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=49152, help="UDP port (default 49152)")
+    p.add_argument("--rate", type=float, default=1000.0, help="records per second (default 1000)")
+    p.add_argument("--wrench", type=float, nargs=6, default=[0.0] * 6, metavar="W", help="fx fy fz tx ty tz")
+    p.add_argument("--noise", action="store_true", help="add the sensor noise of the description")
+    p.add_argument("--drop", type=float, default=0.0, help="probability of losing a record (0..1)")
+    p.add_argument("--reorder", type=float, default=0.0, help="probability of swapping a record with the next")
+    p.add_argument("--seed", type=int, default=0)
+    common.add_arm(p)
+    p.set_defaults(func=cmd_ft_sim)
+
+    p = sub.add_parser(
+        "ft",
+        help="read an ATI Net F/T sensor",
+        description="Read the wrist F/T sensor over RDT/UDP.",
+    )
+    fsub = p.add_subparsers(dest="ft_command", metavar="COMMAND", required=True)
+    pf = fsub.add_parser(
+        "read",
+        help="stream a number of records and print their mean (N, Nm) and the packet accounting",
+        description="Start streaming, collect --samples records, stop; print the mean wrench, lost and "
+        "reordered packets.",
+    )
+    pf.add_argument("--host", default="127.0.0.1", help="the sensor's address (default 127.0.0.1)")
+    pf.add_argument("--port", type=int, default=49152, help="UDP port (default 49152)")
+    pf.add_argument("--samples", type=int, default=100, help="records to collect (default 100)")
+    pf.add_argument("--bias", action="store_true", help="take the first --samples as bias, then read again")
+    pf.add_argument("--timeout", type=float, default=1.0, help="give up after this long without data (s)")
+    common.add_arm(pf)
+    common.add_json(pf)
+    pf.set_defaults(func=cmd_ft_read)
+
+
+# --- driver ---------------------------------------------------------------------------------------------------
+
+
+def cmd_driver_registers(args: argparse.Namespace) -> int:
+    from itech_arm.hardware.registers import table
+
+    rows = table()
+    if args.group:
+        groups = sorted({r["group"] for r in rows})
+        if args.group not in groups:
+            raise ValueError(f"unknown group {args.group!r} (groups: {', '.join(groups)})")
+        rows = [r for r in rows if r["group"] == args.group]
+
+    def text(rs: list[dict[str, Any]]) -> str:
+        lines = [f"{'address':>8}  {'name':<27}{'access':<7}{'type':<6}{'scale':>8}  {'unit':<10}description"]
+        for r in rs:
+            addr = f"{r['address']:#06x}" + ("+1" if r["words"] == 2 else "  ")
+            lines.append(
+                f"{addr:>8}  {r['name']:<27}{r['access']:<7}{r['type']:<6}{r['scale']:>8g}  {r['unit']:<10}"
+                f"{r['description']}{' [saved]' if r['persistent'] else ''}"
+            )
+        return "\n".join(lines)
+
+    common.emit(args, rows, text)
+    return common.EXIT_OK
+
+
+def cmd_driver_status(args: argparse.Namespace) -> int:
+    from itech_arm.hardware.client import MdportClient
+    from itech_arm.hardware.robot import drive_status
+
+    with MdportClient(args.mdport, reply_timeout=3.0) as c:
+        data = drive_status(c, args.devices)
+
+    def text(rows: list[dict[str, Any]]) -> str:
+        out = [
+            f"{'id':>3}  {'firmware':<9}{'state':<23}{'mode':>5}  {'q [rad]':>10}  {'qd [rad/s]':>10}  "
+            f"{'I [A]':>7}  faults"
+        ]
+        for r in rows:
+            if "error" in r:
+                out.append(f"{r['device']:>3}  {r['error']}")
+                continue
+            out.append(
+                f"{r['device']:>3}  {r['firmware']:<9}{r['state']:<23}{r['mode']:>5}  {r['q']:>10.5f}  "
+                f"{r['qd']:>10.5f}  {r['current']:>7.3f}  {r['faults']}"
+            )
+        return "\n".join(out)
+
+    common.emit(args, data, text)
+    return common.EXIT_OK if all("error" not in r for r in data) else common.EXIT_FAILED
+
+
+def cmd_driver_sim(args: argparse.Namespace) -> int:
+    from itech_arm.hardware.emulator import LineFault, run_driver_sim
+
+    if args.baud <= 0:
+        raise ValueError(f"--baud must be positive, got {args.baud}")
+    if not 10.0 <= args.rate <= 20000.0:
+        raise ValueError(f"--rate must be within 10..20000 Hz, got {args.rate:g}")
+    if not 0 <= args.control_id <= 247:
+        raise ValueError(f"--control-id must be 0..247, got {args.control_id}")
+    faults = dict(LineFault.parse(f) for f in args.fault)
+    _logging()
+    run_driver_sim(
+        common.load_arm(args).description,
+        serial=args.serial,
+        baud=args.baud,
+        tcp=args.tcp,
+        announce=_announce,
+        plant=args.plant,
+        dt=1.0 / args.rate,
+        flash_file=args.flash,
+        faults=faults,
+        control_id=args.control_id,
+        seed=args.seed,
+    )
+    return common.EXIT_OK
+
+
+# --- mdport ---------------------------------------------------------------------------------------------------
+
+
+def cmd_mdport(args: argparse.Namespace) -> int:
+    from itech_arm.hardware.endpoint import default_endpoint
+
+    if args.mdport_command == "stats":
+        return _mdport_stats(args)
+    from itech_arm.hardware.mdport import MdportConfig, run_mdport
+
+    if not args.serial:
+        raise ValueError("mdport needs --serial PORT (or `itech-arm mdport stats` to query a running one)")
+    cfg = MdportConfig(
+        serial=args.serial,
+        bind=args.bind or default_endpoint(),
+        baud=args.baud,
+        parity=args.parity,
+        allow_remote=args.allow_remote,
+        timeout=args.timeout,
+        retries=args.retries,
+        quiet=args.quiet,
+        wait_for_port=args.wait_for_port,
+    )
+    cfg.validate()
+    if "://" not in args.serial:
+        import os
+
+        if not os.path.exists(args.serial) and not args.wait_for_port:
+            raise FileNotFoundError(f"serial port {args.serial} does not exist (pass --wait-for-port to wait)")
+    _logging()
+    run_mdport(cfg, announce=_announce)
+    return common.EXIT_OK
+
+
+def _mdport_stats(args: argparse.Namespace) -> int:
+    from itech_arm.hardware.client import MdportClient
+
+    with MdportClient(args.mdport, reply_timeout=2.0) as c:
+        data = c.stats()
+
+    def text(d: dict[str, Any]) -> str:
+        tm = d["transaction_ms"]
+        lines = [
+            f"mdport on {d['bind']}: {d['serial']} at {d['baud']} baud, port {'up' if d['port_up'] else 'DOWN'} "
+            f"(lost {d['port_losses']}x, back {d['reconnects']}x), up {d['uptime_s']:.1f} s",
+            f"timeout {d['timeout_ms']:g} ms, retries {d['retries']}, quiet {d['quiet_ms']:g} ms; "
+            f"queued {d['queued']} (max {d['queue_max']})",
+            "counts: " + ", ".join(f"{k} {v}" for k, v in sorted(d["counts"].items())),
+            f"transaction time: p50 {tm['p50']} ms, p99 {tm['p99']} ms, max {tm['max']} ms ({tm['samples']} samples)",
+            f"{'device':>7}  {'transactions':>12}  {'mean ms':>8}  outcomes",
+        ]
+        for dev, s in d["devices"].items():
+            outcomes = ", ".join(f"{k} {v}" for k, v in sorted(s["by_status"].items()))
+            lines.append(f"{dev:>7}  {s['transactions']:>12}  {s['mean_ms'] or 0:>8.3f}  {outcomes}")
+        lines.append(f"clients: {len(d['clients'])}")
+        return "\n".join(lines)
+
+    common.emit(args, data, text)
+    return common.EXIT_OK
+
+
+# --- Net F/T --------------------------------------------------------------------------------------------------
+
+
+def cmd_ft_sim(args: argparse.Namespace) -> int:
+    from itech_arm.hardware.netft import run_ft_sim
+
+    _logging()
+    run_ft_sim(
+        common.load_arm(args).description.sensor,
+        host=args.host,
+        port=args.port,
+        rate=args.rate,
+        wrench=args.wrench,
+        noise=args.noise,
+        drop=args.drop,
+        reorder=args.reorder,
+        seed=args.seed,
+        announce=_announce,
+    )
+    return common.EXIT_OK
+
+
+def cmd_ft_read(args: argparse.Namespace) -> int:
+    from itech_arm.hardware.netft import read_summary
+
+    data = read_summary(
+        common.load_arm(args).description.sensor,
+        host=args.host,
+        port=args.port,
+        samples=args.samples,
+        bias=args.bias,
+        timeout=args.timeout,
+    )
+
+    def text(d: dict[str, Any]) -> str:
+        w = "  ".join(f"{v:9.4f}" for v in d["mean"])
+        return (
+            f"mean wrench (N, Nm): {w}\n"
+            f"{d['samples']} records, {d['lost']} lost, {d['reordered']} out of order, status {d['status']:#010x}"
+        )
+
+    common.emit(args, data, text)
+    return common.EXIT_OK

@@ -1,0 +1,453 @@
+"""``itech-arm driver-sim``: six emulated Keler drives on one Modbus RTU line (pymodbus server).
+
+The line behaves like an RS485 bus with drives 1..6 on it: each id answers with its own register file
+(:class:`~itech_arm.hardware.firmware.KelerFirmware`), ids nobody has stay silent (pymodbus alone would answer
+them with exception 04), broadcasts (id 0) are executed by every drive without a reply, and the drives move an
+emulated arm (:mod:`itech_arm.hardware.plant`) in real time.
+
+Faults are switched per drive, at start-up (``--fault``) or at run time through the emulator's **control
+device** (id :data:`CONTROL_ID` on the same line, emulator-only, absent on a real bus). Its holding registers:
+
+======================  =====================================================================================
+address                 meaning
+======================  =====================================================================================
+0                       0x454D ("EM"): this is the emulator's control device
+1                       number of drives
+2-3                     requests answered since the last reset (u32, high word first)
+4-5                     total turnaround, from a complete request to its reply handed to the OS (u32, us)
+6                       write 1: reset 2-5
+16*i + 0 (i = 1..15)    line fault of drive i: 0 none, 1 gone, 2 drop, 3 late, 4 bad CRC (:class:`LineFault`)
+16*i + 1                its parameter: delay in ms (late), or probability per mille (drop, bad CRC; 0 = 1000)
+16*i + 2                drive fault bits held active (``FaultBits``; the drive faults, and a fault reset
+                        fails until this is written back to 0)
+======================  =====================================================================================
+
+"gone" is a drive that does nothing at all; "drop" loses requests (the drive never sees them); "late" answers
+after the delay (a slow or confused drive: the reply may land in the master's next transaction); "bad CRC"
+processes the request and garbles its reply's CRC.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import enum
+import json
+import logging
+import os
+import random
+import signal
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from itech_arm.hardware import registers as regmap
+from itech_arm.hardware.firmware import DriveLine
+from itech_arm.hardware.plant import default_start, make_plant
+from itech_arm.model.description import ArmDescription
+
+CONTROL_ID = 247
+CONTROL_MAGIC = 0x454D
+CONTROL_SIZE = 16 * 16
+_WRITE_FCS = (6, 16, 23)
+
+log = logging.getLogger("itech_arm.driver_sim")
+
+
+class FaultKind(enum.IntEnum):
+    """Line faults the emulator can inject per drive."""
+
+    NONE = 0
+    GONE = 1
+    DROP = 2
+    LATE = 3
+    BAD_CRC = 4
+
+
+@dataclass
+class LineFault:
+    """A drive's line fault: ``kind`` and its parameter (``delay_ms`` for late answers, ``per_mille`` for the
+    drop and bad-CRC probabilities)."""
+
+    kind: FaultKind = FaultKind.NONE
+    param: int = 0
+
+    @staticmethod
+    def parse(text: str) -> tuple[int, LineFault]:
+        """``ID:gone``, ``ID:drop[:PER_MILLE]``, ``ID:late:MS``, ``ID:crc[:PER_MILLE]`` (the ``--fault`` option).
+
+        >>> LineFault.parse("3:late:80")
+        (3, LineFault(kind=<FaultKind.LATE: 3>, param=80))
+        """
+        parts = text.split(":")
+        names = {"gone": FaultKind.GONE, "drop": FaultKind.DROP, "late": FaultKind.LATE, "crc": FaultKind.BAD_CRC}
+        try:
+            dev = int(parts[0])
+            kind = names[parts[1]]
+            param = int(parts[2]) if len(parts) > 2 else 0
+        except (ValueError, IndexError, KeyError):
+            raise ValueError(
+                f"bad fault {text!r}: expected ID:gone, ID:drop[:PER_MILLE], ID:late:MS or ID:crc[:PER_MILLE]"
+            ) from None
+        if kind == FaultKind.LATE and param <= 0:
+            raise ValueError(f"bad fault {text!r}: a late answer needs a delay in ms (ID:late:MS)")
+        if not 1 <= dev <= 15 or not 0 <= param <= 65535:
+            raise ValueError(f"bad fault {text!r}: id must be 1..15 and the parameter 0..65535")
+        return dev, LineFault(kind, param)
+
+
+def fault_registers(drive: int, kind: FaultKind, param: int = 0) -> tuple[int, list[int]]:
+    """``(address, values)`` to write to the control device to set ``drive``'s line fault."""
+    return 16 * drive, [int(kind), param]
+
+
+class DriverEmulator:
+    """The drives, their faults and the Modbus server in front of them.
+
+    Args:
+        desc: the arm (actuators, limits, driver).
+        plant: ``"joints"`` or ``"arm"`` (see :mod:`itech_arm.hardware.plant`).
+        ids: the drives' Modbus ids, joint 1 first.
+        q0: initial joint angles (rad); default: the home pose (``joints``) or a rest pose where gravity does not
+            overcome friction (``arm``). The drives boot homed: position_actual is the true joint angle.
+        dt: the drives' loop period (s).
+        flash_file: a JSON file holding each drive's saved registers; read at start, written on save.
+        faults: initial line faults by drive id.
+        control_id: the control device's id (0: none).
+        seed: for the random drop and bad-CRC faults.
+    """
+
+    def __init__(
+        self,
+        desc: ArmDescription,
+        *,
+        plant: str = "joints",
+        ids: tuple[int, ...] = (1, 2, 3, 4, 5, 6),
+        q0: np.ndarray | None = None,
+        dt: float = 1e-3,
+        flash_file: str | Path | None = None,
+        faults: dict[int, LineFault] | None = None,
+        control_id: int = CONTROL_ID,
+        seed: int = 0,
+    ) -> None:
+        if control_id in ids:
+            raise ValueError(f"control device id {control_id} clashes with a drive id")
+        self.desc = desc
+        self.flash_file = Path(flash_file) if flash_file else None
+        flash = self._load_flash()
+        q = default_start(plant, desc) if q0 is None else np.array(q0, dtype=np.float64)
+        if q.shape != (6,) or not np.all((desc.lower - 0.05 <= q) & (q <= desc.upper + 0.05)):
+            raise ValueError(f"start pose {q.tolist()} must be 6 angles within the joint limits")
+        self.line = DriveLine(desc, make_plant(plant, desc, q), ids=ids, dt=dt, flash=flash, on_save=self._save)
+        self.ids = frozenset(ids)
+        self.control_id = control_id
+        self.faults: dict[int, LineFault] = dict(faults or {})
+        self.rng = random.Random(seed)
+        self.t0 = time.monotonic()
+        self.control = [0] * CONTROL_SIZE
+        self.control[0] = CONTROL_MAGIC
+        self.control[1] = len(ids)
+        self.served = 0
+        self.turnaround_us = 0.0
+        self.unknown_ids = 0
+        self._flash = flash
+
+    # --- flash ---------------------------------------------------------------------------------------------
+    def _load_flash(self) -> dict[int, dict[str, int]]:
+        if self.flash_file is None or not self.flash_file.exists():
+            return {}
+        try:
+            data = json.loads(self.flash_file.read_text(encoding="utf-8"))
+            return {int(k): {str(n): int(v) for n, v in regs.items()} for k, regs in data.items()}
+        except (OSError, ValueError, AttributeError) as exc:
+            raise ValueError(f"{self.flash_file}: not a flash file written by driver-sim ({exc})") from None
+
+    def _save(self, node: int, regs: dict[str, int]) -> None:
+        self._flash[node] = dict(regs)
+        if self.flash_file is not None:
+            from itech_arm.tasks.rundir import write_json
+
+            write_json(self.flash_file, {str(k): v for k, v in sorted(self._flash.items())})
+
+    # --- time and faults -----------------------------------------------------------------------------------
+    def now(self) -> float:
+        """Emulated time (s) since start."""
+        return time.monotonic() - self.t0
+
+    def fault_of(self, dev: int) -> LineFault:
+        k = self.control[16 * dev] if 1 <= dev <= 15 else 0
+        if k:
+            try:
+                return LineFault(FaultKind(k), self.control[16 * dev + 1])
+            except ValueError:
+                return LineFault()
+        return self.faults.get(dev, LineFault())
+
+    def _chance(self, per_mille: int) -> bool:
+        return per_mille == 0 or self.rng.random() * 1000.0 < per_mille
+
+    # --- the datastore hooks pymodbus calls (via SimDevice.action) ------------------------------------------
+    async def drive_action(
+        self, dev: int, fc: int, start: int, address: int, count: int, regs: list[int], values: Any
+    ) -> Any:
+        from pymodbus.constants import ExcCodes
+
+        self.line.advance_to(self.now())
+        fw = self.line.by_id[dev]
+        if values is not None and fc in _WRITE_FCS:
+            code = fw.write_words(address, list(values), self.line.t)
+            if code:
+                return ExcCodes(code)
+            values[:] = fw.read_words(address, len(values))
+            return None
+        try:
+            words = fw.read_words(address, count)
+        except ValueError:
+            return ExcCodes.ILLEGAL_ADDRESS
+        regs[address - start : address - start + count] = words
+        return None
+
+    async def control_action(self, fc: int, start: int, address: int, count: int, regs: list[int], values: Any) -> Any:
+        from pymodbus.constants import ExcCodes
+
+        if values is not None and fc in _WRITE_FCS:
+            if address < 6 or address + len(values) > CONTROL_SIZE:
+                return ExcCodes.ILLEGAL_ADDRESS  # 0-5 are read-only
+            for k, v in enumerate(values):
+                a = address + k
+                if a == 6:
+                    if v == 1:
+                        self.served = 0
+                        self.turnaround_us = 0.0
+                    continue
+                self.control[a] = v
+                if a >= 16 and a % 16 == 2:
+                    self._inject(a // 16, v)
+            values[:] = [0 if address + k == 6 else self.control[address + k] for k in range(len(values))]
+            return None
+        self.control[2:4] = _u32(self.served)
+        self.control[4:6] = _u32(round(self.turnaround_us))
+        regs[address - start : address - start + count] = self.control[address : address + count]
+        return None
+
+    def _inject(self, dev: int, bits: int) -> None:
+        fw = self.line.by_id.get(dev)
+        if fw is None:
+            return
+        self.line.advance_to(self.now())
+        fw.injected = regmap.FaultBits(bits & 0x1FF)
+        if fw.injected:
+            fw.fault(fw.injected, self.line.t)
+
+    # --- the pymodbus server -------------------------------------------------------------------------------
+    def devices(self) -> list[Any]:
+        """One pymodbus SimDevice per drive (and the control device), each covering the register map."""
+        from pymodbus.simulator import DataType, SimData, SimDevice
+
+        blocks = [
+            SimData(r.address, count=r.words, values=0, datatype=DataType.REGISTERS)
+            for r in sorted(regmap.BY_ADDRESS.values(), key=lambda r: r.address)
+        ]
+        out = [SimDevice(id=i, simdata=list(blocks), action=partial(self.drive_action, i)) for i in sorted(self.ids)]
+        if self.control_id:
+            out.append(
+                SimDevice(
+                    id=self.control_id,
+                    simdata=[SimData(0, count=CONTROL_SIZE, values=0, datatype=DataType.REGISTERS)],
+                    action=self.control_action,
+                )
+            )
+        return out
+
+    def handler_class(self, disconnected: Callable[[], None]) -> type:
+        """A pymodbus request handler that answers only for our ids and applies the line faults."""
+        from pymodbus.exceptions import ModbusIOException
+        from pymodbus.pdu import ExceptionResponse
+        from pymodbus.server.requesthandler import ServerRequestHandler
+        from pymodbus.transaction import TransactionManager
+
+        em = self
+
+        class Handler(ServerRequestHandler):
+            tasks: ClassVar[set[asyncio.Task[None]]] = set()
+
+            def callback_data(self, data: bytes, addr: tuple[Any, ...] | None = None) -> int:
+                t_rx = time.perf_counter()
+                try:
+                    used = int(TransactionManager.callback_data(self, data, addr))
+                except ModbusIOException as exc:  # a frame we cannot decode (unknown function code)
+                    if exc.dev_id in em.ids:
+                        fcode = 0 if exc.fcode is None else exc.fcode
+                        self._reply(ExceptionResponse(fcode, exception_code=1, device_id=exc.dev_id), t_rx)
+                    return len(data)
+                pdu = self.last_pdu
+                if pdu is not None:
+                    task = asyncio.ensure_future(self._handle(pdu, t_rx))
+                    Handler.tasks.add(task)
+                    task.add_done_callback(Handler.tasks.discard)
+                return used
+
+            async def _handle(self, pdu: Any, t_rx: float) -> None:
+                dev = int(pdu.dev_id)
+                if dev == 0:  # broadcast: every drive executes writes, nobody answers
+                    if pdu.function_code in _WRITE_FCS:
+                        for i in sorted(em.ids):
+                            if em.fault_of(i).kind not in (FaultKind.GONE, FaultKind.DROP):
+                                with contextlib.suppress(Exception):
+                                    await pdu.datastore_update(self.server.context, i)
+                    return
+                if dev != em.control_id and dev not in em.ids:
+                    em.unknown_ids += 1
+                    return  # nobody on the line has this id
+                fault = em.fault_of(dev) if dev != em.control_id else LineFault()
+                if fault.kind == FaultKind.GONE:
+                    return
+                if fault.kind == FaultKind.DROP and em._chance(fault.param):
+                    return
+                try:
+                    response = await pdu.datastore_update(self.server.context, dev)
+                except Exception:  # a bug in the emulator must not look like silence
+                    log.exception("drive %d failed on a request", dev)
+                    response = ExceptionResponse(pdu.function_code, 4)
+                response.transaction_id = pdu.transaction_id
+                response.dev_id = dev
+                if fault.kind == FaultKind.LATE:
+                    packet = self.framer.buildFrame(response)
+                    self.loop.call_later(max(fault.param, 1) / 1000.0, self._send_raw, packet)
+                    return
+                if fault.kind == FaultKind.BAD_CRC and em._chance(fault.param):
+                    bad = bytearray(self.framer.buildFrame(response))
+                    bad[-1] ^= 0x5A
+                    self._send_raw(bytes(bad))
+                    return
+                self._reply(response, t_rx)
+
+            def _reply(self, response: Any, t_rx: float) -> None:
+                self._send_raw(self.framer.buildFrame(response))
+                em.served += 1
+                em.turnaround_us += (time.perf_counter() - t_rx) * 1e6
+
+            def _send_raw(self, packet: bytes) -> None:
+                if self.transport:
+                    self.send(packet)
+
+            def callback_disconnected(self, exc: Exception | None) -> None:
+                super().callback_disconnected(exc)
+                disconnected()
+
+        return Handler
+
+    async def serve(
+        self,
+        *,
+        serial: str | None = None,
+        baud: int = 1_000_000,
+        tcp: tuple[str, int] | None = None,
+        stop: asyncio.Event | None = None,
+        ready: Callable[[], None] | None = None,
+    ) -> None:
+        """Serve until ``stop`` is set. On a serial port that goes away (pty removed, adapter unplugged) the
+        emulator waits for it to come back and listens again."""
+        from pymodbus.framer import FramerType
+        from pymodbus.server import ModbusSerialServer, ModbusTcpServer
+
+        logging.getLogger("pymodbus").setLevel(logging.CRITICAL)
+        stop = stop or asyncio.Event()
+        tick = asyncio.ensure_future(self._tick(stop))
+        lost = asyncio.Event()
+        handler = self.handler_class(lost.set)
+        devices = self.devices()
+        announced = False
+        try:
+            while not stop.is_set():
+                server: Any
+                if tcp is not None:
+                    server = ModbusTcpServer(devices, framer=FramerType.RTU, address=tcp)
+                else:
+                    assert serial is not None
+                    server = ModbusSerialServer(
+                        devices, framer=FramerType.RTU, port=serial, baudrate=baud, reconnect_delay=0
+                    )
+                server.callback_new_connection = lambda s=server: handler(s, None, None, None)
+                lost.clear()
+                ok = (serial is None or os.path.exists(serial)) and await server.listen()
+                if not ok:
+                    if tcp is not None:
+                        raise OSError(f"cannot listen on {tcp[0]}:{tcp[1]}")
+                    if not announced:
+                        raise OSError(f"cannot open serial port {serial}")
+                    await _wait_any(stop, None, 0.1)
+                    continue
+                if not announced:
+                    announced = True
+                    if ready is not None:
+                        ready()
+                else:
+                    log.warning("serial port %s is back", serial)
+                await _wait_any(stop, lost if tcp is None else None, None)
+                server.close()
+                if lost.is_set() and not stop.is_set():
+                    log.warning("serial port %s lost; waiting for it to come back", serial)
+                    await _wait_any(stop, None, 0.1)
+        finally:
+            tick.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await tick
+
+    async def _tick(self, stop: asyncio.Event) -> None:
+        """Keep the emulated world moving when nobody talks to it (the watchdog must fire on time)."""
+        while not stop.is_set():
+            self.line.advance_to(self.now())
+            await asyncio.sleep(0.005)
+
+
+def _u32(v: int) -> list[int]:
+    v = max(0, min(int(v), 0xFFFFFFFF))
+    return [v >> 16, v & 0xFFFF]
+
+
+async def _wait_any(stop: asyncio.Event, other: asyncio.Event | None, timeout: float | None) -> None:
+    waits = [asyncio.ensure_future(stop.wait())]
+    if other is not None:
+        waits.append(asyncio.ensure_future(other.wait()))
+    _done, pending = await asyncio.wait(waits, timeout=timeout, return_when=asyncio.FIRST_COMPLETED)
+    for p in pending:
+        p.cancel()
+
+
+def run_driver_sim(
+    desc: ArmDescription,
+    *,
+    serial: str | None,
+    baud: int,
+    tcp: tuple[str, int] | None,
+    announce: Callable[[str], None] | None = None,
+    **kwargs: Any,
+) -> None:
+    """Run the emulator in the foreground until SIGINT or SIGTERM (the ``driver-sim`` command)."""
+    if (serial is None) == (tcp is None):
+        raise ValueError("give exactly one of --serial PORT or --tcp HOST:PORT")
+    if serial is not None and not os.path.exists(serial) and "://" not in serial:
+        raise FileNotFoundError(f"serial port {serial} does not exist")
+
+    async def main() -> None:
+        em = DriverEmulator(desc, **kwargs)
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop.set)
+        where = serial if serial is not None else f"tcp {tcp[0]}:{tcp[1]}" if tcp else ""
+        ids = ",".join(str(i) for i in sorted(em.ids))
+
+        def ready() -> None:
+            if announce is not None:
+                announce(f"driver-sim: drives {ids} on {where} (control device {em.control_id or 'off'})")
+
+        await em.serve(serial=serial, baud=baud, tcp=tcp, stop=stop, ready=ready)
+
+    asyncio.run(main())

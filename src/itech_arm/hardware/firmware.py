@@ -1,0 +1,498 @@
+"""The Keler drive's firmware, emulated: register file, CiA 402 state machine and the cascaded control loops.
+
+No I/O here: :class:`KelerFirmware` is one drive (registers in, joint torque out) and :class:`DriveLine` six of
+them on one plant, advanced in fixed steps of the drives' loop period up to the time of each bus access.
+:mod:`itech_arm.hardware.emulator` puts them behind a Modbus RTU server.
+
+Loops (SI units at the motor inside, register units outside):
+
+* position (modes 8 and 1): ``w_ref = Kp e + Ki int(e) + w_ff``, e the position error in motor radians;
+* speed (modes 8, 9 and 1): ``i_ref = Kv (w_ref - w) + Ki_v int(w_ref - w) + i_ff``, with anti-windup;
+* current (mode 10): ``i_ref = target_current``; open-loop speed (mode -1): motor voltage
+  ``V = k_e w_ref`` (clipped to the supply), current ``(V - k_e w) / R``.
+
+The current loop itself is taken as ideal (the motor current equals its reference within a step); its gains are
+stored and saved like the others but do not shape the emulated response. Every current is clipped to
+``current_limit`` (statusword bit 11 reports it). Quick stop and fault reaction brake through the speed loop to
+zero speed; quick stop then holds (CiA 402 quick-stop option 6), a fault then switches the motor off.
+
+>>> from itech_arm.model import load_description
+>>> d = load_description()
+>>> fw = KelerFirmware(1, d.joints[0], d.driver)
+>>> fw.read_raw("device_type") == DEVICE_TYPE, fw.state.name
+(True, 'SWITCH_ON_DISABLED')
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from itech_arm.hardware.plant import Plant
+from itech_arm.hardware.registers import (
+    BY_ADDRESS,
+    DEVICE_TYPE,
+    ERROR_CODES,
+    FIRMWARE_VERSION,
+    LOAD_SIGNATURE,
+    REGISTERS,
+    SAVE_SIGNATURE,
+    Controlword,
+    FaultBits,
+    OpMode,
+    State,
+    Statusword,
+    decode,
+    encode,
+    factory_raw,
+)
+from itech_arm.model.description import ArmDescription, Driver, Joint
+
+# Modbus exception codes the firmware answers with
+ILLEGAL_ADDRESS = 2
+ILLEGAL_VALUE = 3
+
+RPM = 2.0 * math.pi / 60.0  # rad/s per rpm
+FAULT_REACTION_TIME = 0.1  # s of braking before the motor is switched off
+DEFAULT_RESISTANCE = 0.5  # ohm, winding resistance of the open-loop speed model [ASSUMED]
+TARGET_WINDOW = 200  # counts: "target reached" in the position modes
+PERSISTENT = tuple(r.name for r in BY_ADDRESS.values() if r.persistent)
+_COMMAND_ADDRESSES = range(REGISTERS["controlword"].address, REGISTERS["target_current"].address + 1)
+
+
+class KelerFirmware:
+    """One drive. ``write_words``/``read_words`` are its Modbus face; :meth:`control` is one loop period.
+
+    Args:
+        node_id: its Modbus address.
+        joint, driver: what it is fitted to (physical encoder, gear, torque constant; factory values).
+        flash: saved persistent registers (raw) to boot with, e.g. from the previous run's flash file.
+        on_save: called with the persistent registers (raw) when the master saves them to flash.
+        resistance: winding resistance (ohm) of the open-loop speed model.
+    """
+
+    def __init__(
+        self,
+        node_id: int,
+        joint: Joint,
+        driver: Driver,
+        *,
+        flash: dict[str, int] | None = None,
+        on_save: Callable[[int, dict[str, int]], None] | None = None,
+        resistance: float = DEFAULT_RESISTANCE,
+    ) -> None:
+        self.node_id = node_id
+        self.joint = joint
+        self.max_current = driver.max_current
+        self.supply = driver.supply_voltage
+        self.resistance = resistance
+        self.on_save = on_save
+        a = joint.actuator
+        # the physical motor (what the emulator moves), independent of what the registers claim
+        self._phys_counts_per_rad = a.encoder_counts / (2.0 * math.pi)
+        self._phys_ratio = a.ratio
+        self._phys_kt = a.torque_constant
+        self.factory = factory_raw(joint, driver)
+        self.raw: dict[str, int] = dict.fromkeys(REGISTERS, 0)
+        self.raw.update(self.factory)
+        if flash:
+            for k, v in flash.items():
+                if k in PERSISTENT:
+                    self.raw[k] = int(v)
+        self.raw["device_type"] = DEVICE_TYPE
+        self.raw["firmware_version"] = FIRMWARE_VERSION[0] * 256 + FIRMWARE_VERSION[1]
+        self.raw["node_id"] = node_id
+        self.raw["bus_voltage"] = round(self.supply / REGISTERS["bus_voltage"].scale)
+        self.state = State.SWITCH_ON_DISABLED
+        self.mode = OpMode.NONE
+        self.faults = FaultBits(0)
+        self.injected = FaultBits(0)  # fault causes held active by the emulator's fault switches
+        self.limit_active = False
+        self._cw_prev = 0
+        self._t = 0.0
+        self._t_ref = 0.0  # time of the last write to the command block
+        self._t_fault = 0.0
+        self._pos_counts = 0.0  # position_actual as a float (raw count + home offset)
+        self._w = 0.0  # motor speed (rad/s)
+        self._i = 0.0  # motor current (A)
+        self._p_dem = 0.0  # position demand (counts)
+        self._int_p = 0.0
+        self._int_v = 0.0
+        self._cubic: tuple[float, float, float, float] | None = None  # t0, p0, p1, duration
+
+    # --- registers ---------------------------------------------------------------------------------------
+    def read_raw(self, name: str) -> int:
+        return self.raw[name]
+
+    def read_words(self, address: int, count: int) -> list[int]:
+        """Words of ``count`` registers from ``address`` (the measured ones as of the last :meth:`sense`).
+        Raises ValueError for an address outside the map (the server answers exception 02)."""
+        out: list[int] = []
+        a = address
+        end = address + count
+        while a < end:
+            r = BY_ADDRESS.get(a)
+            if r is None:
+                raise ValueError(f"no register at {a:#06x}")
+            words = [0] * r.words if r.access == "W" else encode(r, self.raw[r.name])
+            out.extend(words)
+            a += r.words
+        if len(out) != count:
+            raise ValueError("request ends inside a 32-bit register")
+        return out
+
+    def write_words(self, address: int, words: Sequence[int], t: float) -> int:
+        """Apply a write; returns 0, or the Modbus exception code (nothing is written then)."""
+        values: dict[str, int] = {}
+        a, k = address, 0
+        while k < len(words):
+            r = BY_ADDRESS.get(a)
+            if r is None or not r.writable or k + r.words > len(words):
+                return ILLEGAL_ADDRESS
+            values[r.name] = decode(r, words[k : k + r.words])
+            a += r.words
+            k += r.words
+        for name, v in values.items():
+            if not self._valid(name, v):
+                return ILLEGAL_VALUE
+        if any(a in _COMMAND_ADDRESSES for a in range(address, address + len(words))):
+            self._t_ref = t
+        cw = values.pop("controlword", None)
+        if cw is not None:
+            self.raw["controlword"] = cw
+            self._on_controlword(cw, t)
+        for name, v in values.items():
+            self._on_write(name, v, t)
+        self._status()
+        return 0
+
+    def _valid(self, name: str, v: int) -> bool:
+        if name == "current_limit":
+            return 0 <= v <= round(self.max_current / REGISTERS["current_limit"].scale)
+        if name == "modes_of_operation":
+            return v in {m.value for m in OpMode}
+        if name in ("encoder_counts", "gear_ratio", "torque_constant"):
+            return v > 0
+        if name == "store_parameters":
+            return v == SAVE_SIGNATURE
+        if name == "restore_defaults":
+            return v == LOAD_SIGNATURE
+        return True
+
+    def _on_write(self, name: str, v: int, t: float) -> None:
+        if name == "store_parameters":
+            if self.on_save is not None:
+                self.on_save(self.node_id, {k: self.raw[k] for k in PERSISTENT})
+            return
+        if name == "restore_defaults":
+            for k in PERSISTENT:
+                self._on_write(k, self.factory[k], t)
+            return
+        if name == "home_offset":
+            shift = v - self.raw["home_offset"]
+            self._pos_counts += shift
+            self._p_dem += shift
+        self.raw[name] = v
+        if name == "modes_of_operation":
+            self._set_mode(OpMode(v))
+        elif name == "target_position" and self.mode == OpMode.CUBIC_MOVE:
+            pass  # taken on the next new-set-point edge
+
+    def _set_mode(self, mode: OpMode) -> None:
+        if mode != self.mode:
+            self.mode = mode
+            self._p_dem = self._pos_counts
+            self._int_p = 0.0
+            self._int_v = 0.0
+            self._cubic = None
+        self.raw["modes_of_operation_display"] = int(mode)
+
+    # --- CiA 402 state machine ---------------------------------------------------------------------------
+    def _on_controlword(self, cw: int, t: float) -> None:
+        prev, self._cw_prev = self._cw_prev, cw
+        s = self.state
+        if s == State.FAULT:
+            if cw & Controlword.FAULT_RESET and not prev & Controlword.FAULT_RESET:
+                active = self.injected
+                if not active:
+                    self.faults = FaultBits(0)
+                    self.raw["error_code"] = 0
+                    self.state = State.SWITCH_ON_DISABLED
+            return
+        if s == State.FAULT_REACTION_ACTIVE:
+            return
+        new = _TRANSITIONS.get((s, _command(cw)))
+        if new is not None:
+            self._to(new)
+        if (
+            self.state == State.OPERATION_ENABLED
+            and self.mode == OpMode.CUBIC_MOVE
+            and cw & Controlword.NEW_SETPOINT
+            and not prev & Controlword.NEW_SETPOINT
+        ):
+            self._start_cubic(t)
+
+    def _to(self, state: State) -> None:
+        if state == self.state:
+            return
+        if state == State.OPERATION_ENABLED:
+            # enabling holds the present position until the master writes a reference
+            self._p_dem = self._pos_counts
+            self.raw["target_position"] = self._clamp_target(round(self._pos_counts))[0]
+            self._int_p = 0.0
+            self._int_v = 0.0
+            self._cubic = None
+        self.state = state
+
+    def fault(self, bits: FaultBits, t: float) -> None:
+        """Enter fault reaction for ``bits`` (latched until a fault reset finds the cause gone)."""
+        if not bits:
+            return
+        first = not self.faults
+        self.faults |= bits
+        if first:
+            b = int(bits)
+            lowest = FaultBits(b & -b)
+            self.raw["error_code"] = ERROR_CODES.get(lowest, 0xFF00)
+        if self.state not in (State.FAULT, State.FAULT_REACTION_ACTIVE):
+            self.state = State.FAULT_REACTION_ACTIVE
+            self._t_fault = t
+            self._int_v = 0.0
+
+    def _start_cubic(self, t: float) -> None:
+        p1 = float(self._clamp_target(self.raw["target_position"])[0])
+        p0 = self._p_dem
+        dur = self.raw["profile_time"] / 1000.0
+        w_max = self.raw["velocity_limit"] * RPM
+        dist = abs(p1 - p0) / self._counts_per_motor_rad()
+        if w_max > 0:
+            dur = max(dur, 1.5 * dist / w_max)  # the cubic's peak speed is 1.5 x the mean speed
+        self._cubic = (t, p0, p1, max(dur, 1e-3))
+
+    def _clamp_target(self, p: int) -> tuple[int, bool]:
+        lo, hi = self.raw["position_limit_min"], self.raw["position_limit_max"]
+        if lo < hi and not lo <= p <= hi:
+            return (lo if p < lo else hi), True
+        return p, False
+
+    def _counts_per_motor_rad(self) -> float:
+        return max(self.raw["encoder_counts"], 1) / (2.0 * math.pi)
+
+    # --- one loop period ---------------------------------------------------------------------------------
+    def sense(self, q: float, qd: float, t: float) -> None:
+        """Read the encoder (joint angle ``q`` rad and rate ``qd`` rad/s of the physical joint) at time ``t``."""
+        self._t = t
+        self._pos_counts = q * self._phys_ratio * self._phys_counts_per_rad + self.raw["home_offset"]
+        counts_per_s = qd * self._phys_ratio * self._phys_counts_per_rad
+        self._w = counts_per_s / self._counts_per_motor_rad()
+        self.raw["position_actual"] = _clip32(round(self._pos_counts))
+        self.raw["velocity_actual"] = _clip32(round(self._w / RPM / REGISTERS["velocity_actual"].scale))
+        self.raw["time_ms"] = int(t * 1000.0) & 0xFFFF
+
+    def control(self, t: float, dt: float) -> float:
+        """One loop period from the last :meth:`sense`: the joint torque (Nm) the motor applies."""
+        self._supervise(t)
+        self.limit_active = False
+        i_ref = self._current_reference(dt)
+        lim = self.raw["current_limit"] * REGISTERS["current_limit"].scale
+        if abs(i_ref) > lim:
+            self.limit_active = True
+        self._i = max(-lim, min(lim, i_ref))
+        self.raw["current_actual"] = max(-32768, min(32767, round(self._i / REGISTERS["current_actual"].scale)))
+        self.raw["following_error"] = _clip32(round(self._p_dem - self._pos_counts))
+        self._status()
+        return self._i * self._phys_kt * self._phys_ratio
+
+    def _supervise(self, t: float) -> None:
+        if self.injected and not self.faults & self.injected:
+            self.fault(self.injected, t)
+        s = self.state
+        if s == State.OPERATION_ENABLED:
+            wd = self.raw["watchdog_timeout"] / 1000.0
+            if wd > 0 and t - self._t_ref > wd:
+                self.fault(FaultBits.WATCHDOG, t)
+            elif self.mode in (OpMode.CYCLIC_POSITION, OpMode.CUBIC_MOVE):
+                win = self.raw["following_error_window"]
+                if win and abs(self._p_dem - self._pos_counts) > win:
+                    self.fault(FaultBits.FOLLOWING_ERROR, t)
+            elif self.mode != OpMode.NONE:
+                lo, hi = self.raw["position_limit_min"], self.raw["position_limit_max"]
+                if lo < hi and not lo <= self._pos_counts <= hi:
+                    self.fault(FaultBits.POSITION_LIMIT, t)
+        if self.state == State.FAULT_REACTION_ACTIVE and (
+            t - self._t_fault >= FAULT_REACTION_TIME or abs(self._w) < 0.05
+        ):
+            self.state = State.FAULT
+
+    def _current_reference(self, dt: float) -> float:
+        s = self.state
+        if s in (State.QUICK_STOP_ACTIVE, State.FAULT_REACTION_ACTIVE):
+            return self._speed_loop(0.0, 0.0, dt)
+        if s != State.OPERATION_ENABLED:
+            self._int_v = 0.0
+            return 0.0
+        m = self.mode
+        w_ff = self.raw["target_velocity"] * REGISTERS["target_velocity"].scale * RPM
+        i_ff = self.raw["target_current"] * REGISTERS["target_current"].scale
+        if m == OpMode.CYCLIC_CURRENT:
+            return i_ff
+        if m == OpMode.OPEN_LOOP_VELOCITY:
+            ke = self.raw["torque_constant"] * REGISTERS["torque_constant"].scale
+            v = max(-self.supply, min(self.supply, ke * self._limit_speed(w_ff)))
+            return (v - self._phys_kt * self._w) / self.resistance
+        if m == OpMode.CYCLIC_VELOCITY:
+            return self._speed_loop(self._limit_speed(w_ff), i_ff, dt)
+        if m == OpMode.CYCLIC_POSITION:
+            target, clipped = self._clamp_target(self.raw["target_position"])
+            self.limit_active |= clipped
+            self._p_dem = float(target)
+            return self._position_loop(w_ff, i_ff, dt)
+        if m == OpMode.CUBIC_MOVE:
+            w_c = 0.0
+            if self._cubic is not None:
+                t0, p0, p1, dur = self._cubic
+                tau = min(max((self._t - t0) / dur, 0.0), 1.0)
+                self._p_dem = p0 + (p1 - p0) * (3 * tau * tau - 2 * tau**3)  # Eq. 26, rest to rest
+                w_c = (p1 - p0) * 6 * tau * (1 - tau) / dur / self._counts_per_motor_rad()
+                if tau >= 1.0:
+                    self._cubic = None
+            return self._position_loop(w_c, 0.0, dt)
+        return 0.0
+
+    def _position_loop(self, w_ff: float, i_ff: float, dt: float) -> float:
+        e = (self._p_dem - self._pos_counts) / self._counts_per_motor_rad()
+        kp = self.raw["position_kp"] * REGISTERS["position_kp"].scale
+        ki = self.raw["position_ki"] * REGISTERS["position_ki"].scale
+        self._int_p += e * dt
+        return self._speed_loop(self._limit_speed(kp * e + ki * self._int_p + w_ff), i_ff, dt)
+
+    def _limit_speed(self, w: float) -> float:
+        w_max = self.raw["velocity_limit"] * RPM
+        if abs(w) > w_max:
+            self.limit_active = True
+            return math.copysign(w_max, w)
+        return w
+
+    def _speed_loop(self, w_ref: float, i_ff: float, dt: float) -> float:
+        kv = self.raw["velocity_kp"] * REGISTERS["velocity_kp"].scale
+        ki = self.raw["velocity_ki"] * REGISTERS["velocity_ki"].scale
+        lim = self.raw["current_limit"] * REGISTERS["current_limit"].scale
+        e = w_ref - self._w
+        self._int_v += ki * e * dt
+        self._int_v = max(-lim, min(lim, self._int_v))  # anti-windup: the integral alone never exceeds the limit
+        return kv * e + self._int_v + i_ff
+
+    def _status(self) -> None:
+        sw = Statusword.BITS[self.state] | Statusword.REMOTE
+        if self.state not in (State.SWITCH_ON_DISABLED, State.NOT_READY_TO_SWITCH_ON):
+            sw |= Statusword.VOLTAGE_ENABLED
+        if self.limit_active:
+            sw |= Statusword.INTERNAL_LIMIT
+        if self.state == State.OPERATION_ENABLED:
+            if self.mode in (OpMode.CYCLIC_POSITION, OpMode.CYCLIC_VELOCITY, OpMode.CYCLIC_CURRENT):
+                sw |= Statusword.SETPOINT_ACK  # "drive follows the command value"
+            if self.mode == OpMode.CUBIC_MOVE and self._cubic is not None:
+                sw |= Statusword.SETPOINT_ACK
+            if self.mode in (OpMode.CYCLIC_POSITION, OpMode.CUBIC_MOVE):
+                target = self._clamp_target(self.raw["target_position"])[0]
+                if self._cubic is None and abs(target - self._pos_counts) <= TARGET_WINDOW:
+                    sw |= Statusword.TARGET_REACHED
+        if self.faults & FaultBits.FOLLOWING_ERROR:
+            sw |= Statusword.FOLLOWING_ERROR
+        self.raw["statusword"] = sw
+        self.raw["fault_bits"] = int(self.faults)
+
+
+def _command(cw: int) -> str:
+    """The CiA 402 command a controlword carries (fault reset is handled on its own)."""
+    if not cw & Controlword.ENABLE_VOLTAGE:
+        return "disable voltage"
+    if not cw & Controlword.QUICK_STOP:
+        return "quick stop"
+    if cw & 0x87 == Controlword.SHUTDOWN:
+        return "shutdown"
+    if cw & 0x8F == Controlword.SWITCH_ON_CMD:
+        return "switch on"
+    if cw & 0x8F == Controlword.ENABLE_OPERATION_CMD:
+        return "enable operation"
+    return "none"
+
+
+_S = State
+# (state, command) -> next state: the CiA 402 transitions 2-12 and 16 (quick-stop option 6: stay in quick stop)
+_TRANSITIONS: dict[tuple[State, str], State] = {
+    (_S.SWITCH_ON_DISABLED, "shutdown"): _S.READY_TO_SWITCH_ON,  # 2
+    (_S.READY_TO_SWITCH_ON, "switch on"): _S.SWITCHED_ON,  # 3
+    (_S.READY_TO_SWITCH_ON, "enable operation"): _S.OPERATION_ENABLED,  # 3 + 4
+    (_S.SWITCHED_ON, "enable operation"): _S.OPERATION_ENABLED,  # 4
+    (_S.OPERATION_ENABLED, "switch on"): _S.SWITCHED_ON,  # 5 (disable operation)
+    (_S.SWITCHED_ON, "shutdown"): _S.READY_TO_SWITCH_ON,  # 6
+    (_S.READY_TO_SWITCH_ON, "disable voltage"): _S.SWITCH_ON_DISABLED,  # 7
+    (_S.READY_TO_SWITCH_ON, "quick stop"): _S.SWITCH_ON_DISABLED,  # 7
+    (_S.OPERATION_ENABLED, "shutdown"): _S.READY_TO_SWITCH_ON,  # 8
+    (_S.OPERATION_ENABLED, "disable voltage"): _S.SWITCH_ON_DISABLED,  # 9
+    (_S.SWITCHED_ON, "disable voltage"): _S.SWITCH_ON_DISABLED,  # 10
+    (_S.SWITCHED_ON, "quick stop"): _S.SWITCH_ON_DISABLED,  # 10
+    (_S.OPERATION_ENABLED, "quick stop"): _S.QUICK_STOP_ACTIVE,  # 11
+    (_S.QUICK_STOP_ACTIVE, "disable voltage"): _S.SWITCH_ON_DISABLED,  # 12
+    (_S.QUICK_STOP_ACTIVE, "enable operation"): _S.OPERATION_ENABLED,  # 16
+}
+
+
+def _clip32(v: int) -> int:
+    return max(-(1 << 31), min((1 << 31) - 1, v))
+
+
+class DriveLine:
+    """Six drives (ids ``ids``) on one plant, advanced in steps of ``dt`` (s) up to the time asked for.
+
+    Every bus access calls :meth:`advance_to` with the present time first, so the emulated world is as far along
+    as the wall clock, whether or not the master keeps talking (the watchdog relies on it).
+    """
+
+    def __init__(
+        self,
+        desc: ArmDescription,
+        plant: Plant,
+        *,
+        ids: Sequence[int] = (1, 2, 3, 4, 5, 6),
+        dt: float = 1e-3,
+        flash: dict[int, dict[str, int]] | None = None,
+        on_save: Callable[[int, dict[str, int]], None] | None = None,
+    ) -> None:
+        if len(ids) != 6:
+            raise ValueError("a Keler line has one drive per joint: 6 ids")
+        self.desc = desc
+        self.plant = plant
+        self.dt = dt
+        self.t = 0.0
+        flash = flash or {}
+        self.drives = [
+            KelerFirmware(i, j, desc.driver, flash=flash.get(i), on_save=on_save)
+            for i, j in zip(ids, desc.joints, strict=True)
+        ]
+        self.by_id = {d.node_id: d for d in self.drives}
+        self._tau = np.zeros(6)
+        self._sense()
+
+    def _sense(self) -> None:
+        for k, d in enumerate(self.drives):
+            d.sense(float(self.plant.q[k]), float(self.plant.qd[k]), self.t)
+
+    def advance_to(self, t: float) -> None:
+        """Run whole loop periods until the emulated time reaches ``t`` (s); at most 10 s at once."""
+        n = int((t - self.t) / self.dt + 1e-6)
+        if n <= 0:
+            return
+        if n > 10_000:  # a stalled process: skip ahead rather than compute a backlog
+            self.t = t - 10_000 * self.dt
+            n = 10_000
+        tau = self._tau
+        for _ in range(n):
+            self.t += self.dt
+            for k, d in enumerate(self.drives):
+                tau[k] = d.control(self.t, self.dt)
+            self.plant.step(tau, self.dt)
+            self._sense()

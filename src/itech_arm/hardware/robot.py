@@ -1,0 +1,598 @@
+"""``HardwareRobot``: the :class:`~itech_arm.robot.Robot` interface on the real arm (or its emulator), over mdport.
+
+Every control period is one mdport request in the priority lane: one FC23 transaction per drive that writes
+the drive's command block (controlword, position, velocity and current references) and reads back its state
+block (statusword, position, velocity, current). So ``step()`` = wait for the next tick, then exchange; the
+state a controller reads at tick k was measured when the command of tick k-1 was applied (one period of
+latency, as in any cyclic-synchronous drive bus).
+
+Commands map onto the Keler modes: ``POSITION`` streams cyclic position references (mode 8, with the velocity
+feedforward), ``VELOCITY`` and ``VELOCITY_OPEN_LOOP`` cyclic speed (modes 9 and -1), ``TORQUE`` the current mode
+(10) through each joint's torque constant and gear ratio. Before anything reaches the bus:
+
+* position references are clipped into the joint limits (less ``position_margin``) and rate-limited to the joint
+  velocity limits; speed references are clipped to the velocity limits and zeroed where they would drive a joint
+  out of its limits; torques are clipped to the smaller of the joint's torque limit and what the drive's current
+  limit allows. Every clip is counted in :attr:`HardwareRobot.saturation`.
+* a non-finite command, a measured joint outside its limits (by ``limit_tolerance``) or faster than 1.5 times
+  its velocity limit, a drive fault, or ``max_missed`` failed cycles in a row trigger the software **emergency
+  stop**: a broadcast quick stop at once, then quick stop in every later cycle until :meth:`reset_estop`; the
+  command of the controller is ignored meanwhile, and the error is raised from ``step()``.
+* each drive's own watchdog (set to ``watchdog`` s) stops it if the cycles stop coming.
+
+The wrench comes from ``wrench_source`` (anything with ``read() -> (6,)``, e.g. :class:`~itech_arm.hardware.NetFT`);
+without one it is zero.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from itech_arm.arm import Arm
+from itech_arm.hardware import registers as regmap
+from itech_arm.hardware.client import MdportClient, check, read, read_write, write
+from itech_arm.hardware.errors import MdportError, error_for
+from itech_arm.hardware.netft import WrenchSource
+from itech_arm.hardware.protocol import Result, Status, Transaction
+from itech_arm.hardware.registers import (
+    COMMAND_BLOCK,
+    CONFIG_BLOCK,
+    IDENTITY_BLOCK,
+    REGISTERS,
+    STATE_BLOCK,
+    Controlword,
+    FaultBits,
+    JointScaling,
+    OpMode,
+    State,
+    Statusword,
+    span,
+)
+from itech_arm.robot import Command, Controller, Mode, Robot, Saturation
+from itech_arm.robot import State as RobotState
+
+FloatArray = NDArray[np.float64]
+DEFAULT_IDS = (1, 2, 3, 4, 5, 6)
+CMD_ADDR, CMD_COUNT = span(COMMAND_BLOCK)
+STATE_ADDR, STATE_COUNT = span(STATE_BLOCK)
+ID_ADDR, ID_COUNT = span(IDENTITY_BLOCK)
+CFG_ADDR, CFG_COUNT = span(CONFIG_BLOCK)
+DIAG_ADDR, DIAG_COUNT = span(regmap.DIAGNOSTIC_BLOCK)
+MODE_ADDR = REGISTERS["modes_of_operation"].address
+WATCHDOG_ADDR = REGISTERS["watchdog_timeout"].address
+CONTROLWORD_ADDR = REGISTERS["controlword"].address
+
+_MODES = {
+    Mode.POSITION: OpMode.CYCLIC_POSITION,
+    Mode.VELOCITY: OpMode.CYCLIC_VELOCITY,
+    Mode.VELOCITY_OPEN_LOOP: OpMode.OPEN_LOOP_VELOCITY,
+    Mode.TORQUE: OpMode.CYCLIC_CURRENT,
+}
+
+
+class HardwareError(OSError):
+    """The arm cannot be driven (bus failures, a drive in the wrong state, wrong configuration)."""
+
+
+class DriveFaultError(HardwareError):
+    """A drive reported a fault; the arm is emergency-stopped."""
+
+
+class EmergencyStopError(HardwareError):
+    """The software emergency stop tripped (the message says why)."""
+
+
+@dataclass
+class CycleStats:
+    """Counters of the control cycles."""
+
+    cycles: int = 0
+    missed: int = 0  # cycles with at least one failed drive transaction
+    overruns: int = 0  # ticks that started later than one period after they were due
+    ignored_commands: int = 0  # commands dropped while emergency-stopped
+    exchange_s: list[float] = field(default_factory=list)  # the last 10,000 exchange durations
+
+
+class HardwareRobot(Robot):
+    """The arm through mdport. See the module docstring.
+
+    Args:
+        mdport: an endpoint (string, or None for the default) or an open :class:`MdportClient`.
+        arm: the arm (description: limits, actuators, driver).
+        dt: control period (s). One RS485 line at 1 Mbaud carries about 300 full cycles per second.
+        devices: the drives' Modbus ids, joint 1 first.
+        wrench_source: the wrist sensor, or None.
+        watchdog: the drives' command watchdog (s); default ``max(0.1, 20 dt)``.
+        bus_timeout: one transaction's timeout on the bus (s).
+        max_missed: failed cycles in a row before the emergency stop.
+        position_margin: how far inside the joint limits position references are kept (rad).
+        limit_tolerance: how far outside its limits a measured joint may be before the emergency stop (rad).
+        velocity_scale: fraction of the description's velocity limits used as the clamp.
+        reply_timeout: how long a cycle may wait for mdport (s).
+        hold_on_close: leave the drives holding (quick stop active) on :meth:`close` instead of unpowered.
+    """
+
+    def __init__(
+        self,
+        mdport: MdportClient | str | None,
+        arm: Arm,
+        *,
+        dt: float = 0.005,
+        devices: Sequence[int] = DEFAULT_IDS,
+        wrench_source: WrenchSource | None = None,
+        watchdog: float | None = None,
+        bus_timeout: float = 0.02,
+        max_missed: int = 3,
+        position_margin: float = 0.01,
+        limit_tolerance: float = 0.05,
+        velocity_scale: float = 1.0,
+        reply_timeout: float = 2.0,
+        hold_on_close: bool = False,
+    ) -> None:
+        if not 0.0005 <= dt <= 1.0:
+            raise ValueError(f"dt must be within 0.5 ms .. 1 s, got {dt}")
+        if len(devices) != 6 or len(set(devices)) != 6 or any(not 1 <= d <= 247 for d in devices):
+            raise ValueError(f"devices must be 6 distinct ids in 1..247, got {list(devices)}")
+        if not 0 < velocity_scale <= 1.0:
+            raise ValueError(f"velocity_scale must be in (0, 1], got {velocity_scale}")
+        self.arm = arm
+        self.desc = arm.description
+        self.dt = dt
+        self.devices = tuple(devices)
+        self.wrench_source = wrench_source
+        self.max_missed = max_missed
+        self.position_margin = position_margin
+        self.limit_tolerance = limit_tolerance
+        self.reply_timeout = reply_timeout
+        self.hold_on_close = hold_on_close
+        self._own_client = not isinstance(mdport, MdportClient)
+        self.client = (
+            MdportClient(mdport, timeout=bus_timeout, retries=0, reply_timeout=reply_timeout)
+            if not isinstance(mdport, MdportClient)
+            else mdport
+        )
+        self.lower = self.desc.lower
+        self.upper = self.desc.upper
+        self.vmax = self.desc.velocity_limits * velocity_scale
+        self.saturation = Saturation()
+        self.stats = CycleStats()
+        self.estop_reason: str | None = None
+        self._missed_in_row = 0
+        self._enabled = False
+        self._closed = False
+        try:
+            self._configure(watchdog if watchdog is not None else max(0.1, 20 * dt))
+            self._enable()
+        except BaseException:
+            self._release()
+            raise
+
+    # --- start-up -------------------------------------------------------------------------------------------
+    def _run(self, txns: Sequence[Transaction], what: str) -> list[list[int]]:
+        try:
+            return check(self.client.transact(txns, reply_timeout=self.reply_timeout), txns)
+        except MdportError as exc:
+            raise HardwareError(f"{what}: {exc}") from None
+
+    def _configure(self, watchdog: float) -> None:
+        ids = self.devices
+        txns = [read(d, ID_ADDR, ID_COUNT) for d in ids] + [read(d, CFG_ADDR, CFG_COUNT) for d in ids]
+        words = self._run(txns, "reading the drives' identity and configuration")
+        problems: list[str] = []
+        self.scaling: list[JointScaling] = []
+        self.current_limit = np.zeros(6)
+        self.firmware: list[str] = []
+        for k, d in enumerate(ids):
+            ident = regmap.unpack(words[k], IDENTITY_BLOCK)
+            cfg = regmap.unpack(words[6 + k], CONFIG_BLOCK)
+            if ident["device_type"] != regmap.DEVICE_TYPE:
+                problems.append(f"device {d} is not a Keler drive (device_type {ident['device_type']:#06x})")
+                continue
+            self.firmware.append(f"{ident['firmware_version'] >> 8}.{ident['firmware_version'] & 0xFF}")
+            problems += [f"device {d}: {p}" for p in regmap.check_drive_config(self.desc, k, cfg)]
+            self.scaling.append(JointScaling.from_registers(cfg))
+            self.current_limit[k] = regmap.from_raw(REGISTERS["current_limit"], cfg["current_limit"])
+        if problems:
+            raise HardwareError("refusing to drive the arm with wrong scalings: " + "; ".join(problems))
+        self.nm_per_amp = np.array([s.nm_per_amp for s in self.scaling])
+        self.tau_max = np.minimum(self.desc.torque_limits, self.current_limit * self.nm_per_amp)
+        wd = max(1, min(65535, round(watchdog * 1000)))
+        self._run([write(d, WATCHDOG_ADDR, [wd]) for d in ids], "setting the drives' watchdog")
+
+    def _exchange_raw(self, words: list[list[int]], mode_writes: Sequence[Transaction] = ()) -> list[Result]:
+        txns = list(mode_writes) + [
+            read_write(d, STATE_ADDR, STATE_COUNT, CMD_ADDR, w) for d, w in zip(self.devices, words, strict=True)
+        ]
+        try:
+            results = self.client.transact(txns, priority=True, reply_timeout=self.reply_timeout)
+        except MdportError as exc:
+            return [Result(exc.status if isinstance(exc.status, Status) else Status.INTERNAL)] * len(txns)
+        return results[len(mode_writes) :]
+
+    def _read_states(self) -> list[dict[str, int]]:
+        words = self._run([read(d, STATE_ADDR, STATE_COUNT) for d in self.devices], "reading the drives' state")
+        return [regmap.unpack(w, STATE_BLOCK) for w in words]
+
+    def _words(self, cw: int, pos: Sequence[int], vel: Sequence[int], cur: Sequence[int]) -> list[list[int]]:
+        out = []
+        for k in range(6):
+            out.append(
+                regmap.pack(
+                    {"controlword": cw, "target_position": pos[k], "target_velocity": vel[k], "target_current": cur[k]},
+                    COMMAND_BLOCK,
+                )
+            )
+        return out
+
+    def _enable(self) -> None:
+        """Fault reset where needed, then shutdown -> enable operation in cyclic position, holding still."""
+        ids = self.devices
+        states = self._read_states()
+        faulted = [d for d, s in zip(ids, states, strict=True) if Statusword.state_of(s["statusword"]) == State.FAULT]
+        if faulted:
+            self._run([write(d, CONTROLWORD_ADDR, [0]) for d in faulted], "fault reset")
+            self._run([write(d, CONTROLWORD_ADDR, [Controlword.FAULT_RESET_CMD]) for d in faulted], "fault reset")
+        self._run([write(d, MODE_ADDR, [int(OpMode.CYCLIC_POSITION)]) for d in ids], "selecting cyclic position")
+        self._mode = self._next_mode = Mode.POSITION
+        self._run([write(d, CONTROLWORD_ADDR, [Controlword.SHUTDOWN]) for d in ids], "shutdown (ready to switch on)")
+        states = self._read_states()
+        pos = [s["position_actual"] for s in states]
+        zeros = [0] * 6
+        deadline = time.monotonic() + 1.0
+        while True:
+            res = self._exchange_raw(self._words(Controlword.ENABLE_OPERATION_CMD, pos, zeros, zeros))
+            bad = [
+                (d, r)
+                for d, r in zip(ids, res, strict=True)
+                if r.status != Status.OK
+                or Statusword.state_of(regmap.unpack(list(r.values), STATE_BLOCK)["statusword"])
+                != State.OPERATION_ENABLED
+            ]
+            if not bad:
+                break
+            if time.monotonic() > deadline:
+                d, r = bad[0]
+                if r.status != Status.OK:
+                    raise HardwareError(
+                        f"enabling drive {d}: {error_for(r.status, None, exception_code=r.exception_code)}"
+                    )
+                sw = regmap.unpack(list(r.values), STATE_BLOCK)["statusword"]
+                raise HardwareError(f"drive {d} did not enable: it is in '{Statusword.state_of(sw).value}'")
+            time.sleep(0.01)
+        self._enabled = True
+        self._apply_states(res)
+        self._q_ref = self._q.copy()
+        self._pending = self._hold_words()
+        self._t_start = self._t0 = time.monotonic()
+        self._tick = 0
+        self._t = 0.0
+
+    # --- state ----------------------------------------------------------------------------------------------
+    def _apply_states(self, results: Sequence[Result]) -> list[int]:
+        """Decode the state blocks; returns the indices of the drives whose transaction failed."""
+        if not hasattr(self, "_q"):
+            self._q = np.zeros(6)
+            self._qd = np.zeros(6)
+            self._current = np.zeros(6)
+            self._status = [0] * 6
+        failed = []
+        for k, r in enumerate(results):
+            if r.status != Status.OK:
+                failed.append(k)
+                continue
+            s = regmap.unpack(list(r.values), STATE_BLOCK)
+            sc = self.scaling[k]
+            self._q[k] = sc.position_from_raw(s["position_actual"])
+            self._qd[k] = sc.velocity_from_raw(s["velocity_actual"])
+            self._current[k] = regmap.from_raw(REGISTERS["current_actual"], s["current_actual"])
+            self._status[k] = s["statusword"]
+        return failed
+
+    def read(self) -> RobotState:
+        """Time (s since enable), joint angles (rad) and rates (rad/s) of the last cycle, the wrist wrench."""
+        w = np.zeros(6) if self.wrench_source is None else np.asarray(self.wrench_source.read(), dtype=np.float64)
+        return RobotState(self._t, self._q.copy(), self._qd.copy(), w)
+
+    @property
+    def current(self) -> FloatArray:
+        """Measured motor currents (A) of the last cycle."""
+        return self._current.copy()
+
+    @property
+    def mode(self) -> Mode:
+        return self._mode
+
+    # --- commands -------------------------------------------------------------------------------------------
+    def _hold_words(self, cw: int = Controlword.ENABLE_OPERATION_CMD) -> list[list[int]]:
+        pos = [s.position_to_raw(q) for s, q in zip(self.scaling, self._q_ref, strict=True)]
+        return self._words(cw, pos, [0] * 6, [0] * 6)
+
+    def write(self, command: Command) -> None:
+        """Check, clip and queue the command for the next cycle (see the module docstring)."""
+        v = np.asarray(command.value, dtype=np.float64)
+        if v.shape != (6,):
+            raise ValueError(f"command needs 6 joint values, got shape {v.shape}")
+        ff = None if command.qd_ref is None else np.asarray(command.qd_ref, dtype=np.float64)
+        if not np.all(np.isfinite(v)) or (ff is not None and (ff.shape != (6,) or not np.all(np.isfinite(ff)))):
+            self.estop("non-finite command from the controller")
+            raise ValueError("command contains NaN or infinite values (emergency stop engaged)")
+        if self.estop_reason is not None:
+            self.stats.ignored_commands += 1
+            return
+        if command.mode not in _MODES:
+            raise ValueError(f"unsupported command mode {command.mode}")
+        sat = self.saturation
+        zeros = [0] * 6
+        pos_raw = [s.position_to_raw(q) for s, q in zip(self.scaling, self._q, strict=True)]
+        if command.mode == Mode.POSITION:
+            lo, hi = self.lower + self.position_margin, self.upper - self.position_margin
+            q = np.clip(v, lo, hi)
+            sat.position += q != v
+            step_max = self.vmax * self.dt
+            dq = q - self._q_ref
+            step = np.clip(dq, -step_max, step_max)
+            sat.velocity += step != dq
+            q_cmd = self._q_ref + step
+            qd = (q_cmd - self._q_ref) / self.dt if ff is None else np.clip(ff, -self.vmax, self.vmax)
+            if ff is not None:
+                sat.velocity += qd != ff
+            self._q_ref = q_cmd
+            pos = [s.position_to_raw(x) for s, x in zip(self.scaling, q_cmd, strict=True)]
+            vel = [s.velocity_to_raw(x) for s, x in zip(self.scaling, qd, strict=True)]
+            self._pending = self._words(Controlword.ENABLE_OPERATION_CMD, pos, vel, zeros)
+        elif command.mode in (Mode.VELOCITY, Mode.VELOCITY_OPEN_LOOP):
+            qd = np.clip(v, -self.vmax, self.vmax)
+            sat.velocity += qd != v
+            room_hi = (self.upper - self.position_margin - self._q) / self.dt
+            room_lo = (self.lower + self.position_margin - self._q) / self.dt
+            qd2 = np.clip(qd, np.minimum(room_lo, 0.0), np.maximum(room_hi, 0.0))
+            sat.position += qd2 != qd
+            self._q_ref = self._q.copy()
+            vel = [s.velocity_to_raw(x) for s, x in zip(self.scaling, qd2, strict=True)]
+            self._pending = self._words(Controlword.ENABLE_OPERATION_CMD, pos_raw, vel, zeros)
+        else:
+            tau = np.clip(v, -self.tau_max, self.tau_max)
+            sat.torque += tau != v
+            amps = tau / self.nm_per_amp
+            cur = [regmap.to_raw(REGISTERS["target_current"], float(a)) for a in amps]
+            self._q_ref = self._q.copy()
+            self._pending = self._words(Controlword.ENABLE_OPERATION_CMD, pos_raw, zeros, cur)
+        self._next_mode = command.mode
+
+    # --- the cycle ------------------------------------------------------------------------------------------
+    def step(self) -> None:
+        """Wait for the next tick, then exchange commands and states with every drive in one request."""
+        if self._closed:
+            raise HardwareError("the robot is closed")
+        self._tick += 1
+        due = self._t0 + self._tick * self.dt
+        now = time.monotonic()
+        if now < due:
+            time.sleep(due - now)
+        elif now > due + self.dt:
+            self.stats.overruns += 1
+            self._t0 = now - self._tick * self.dt  # re-anchor: do not try to catch up
+        mode_writes: list[Transaction] = []
+        if self.estop_reason is not None:
+            words = self._hold_words(Controlword.QUICK_STOP_CMD)
+        else:
+            words = self._pending
+            nm = self._next_mode
+            if nm != self._mode:
+                mode_writes = [write(d, MODE_ADDR, [int(_MODES[nm])]) for d in self.devices]
+                self._mode = nm
+        t0 = time.perf_counter()
+        results = self._exchange_raw(words, mode_writes)
+        ex = self.stats.exchange_s
+        ex.append(time.perf_counter() - t0)
+        if len(ex) > 10_000:
+            del ex[:5_000]
+        self.stats.cycles += 1
+        self._t = time.monotonic() - self._t_start
+        failed = self._apply_states(results)
+        if failed:
+            self.stats.missed += 1
+            self._missed_in_row += 1
+            if self._missed_in_row >= self.max_missed and self.estop_reason is None:
+                k = failed[0]
+                r = results[k]
+                why = error_for(r.status, None, exception_code=r.exception_code)
+                self.estop(f"{self._missed_in_row} cycles in a row failed (drive {self.devices[k]}: {why})")
+                raise EmergencyStopError(f"emergency stop: {self.estop_reason}")
+        else:
+            self._missed_in_row = 0
+        if self.estop_reason is None:
+            self._supervise(failed)
+
+    def _supervise(self, failed: Sequence[int]) -> None:
+        for k in range(6):
+            if k in failed:
+                continue
+            st = Statusword.state_of(self._status[k])
+            if st in (State.FAULT, State.FAULT_REACTION_ACTIVE):
+                detail = self._fault_detail(k)
+                self.estop(f"drive {self.devices[k]} ({self.desc.joints[k].name}) faulted: {detail}")
+                raise DriveFaultError(f"emergency stop: {self.estop_reason}")
+            if st != State.OPERATION_ENABLED:
+                self.estop(f"drive {self.devices[k]} ({self.desc.joints[k].name}) left operation: '{st.value}'")
+                raise EmergencyStopError(f"emergency stop: {self.estop_reason}")
+        tol = self.limit_tolerance
+        out = (self._q < self.lower - tol) | (self._q > self.upper + tol)
+        if out.any():
+            k = int(np.argmax(out))
+            self.estop(
+                f"joint {k + 1} ({self.desc.joints[k].name}) at {self._q[k]:.4f} rad is outside its limits "
+                f"[{self.lower[k]:.4f}, {self.upper[k]:.4f}]"
+            )
+            raise EmergencyStopError(f"emergency stop: {self.estop_reason}")
+        fast = np.abs(self._qd) > 1.5 * self.desc.velocity_limits
+        if fast.any():
+            k = int(np.argmax(fast))
+            self.estop(
+                f"joint {k + 1} ({self.desc.joints[k].name}) runs at {self._qd[k]:.3f} rad/s, over 1.5x its limit"
+            )
+            raise EmergencyStopError(f"emergency stop: {self.estop_reason}")
+
+    def _fault_detail(self, k: int) -> str:
+        try:
+            w = self._run([read(self.devices[k], DIAG_ADDR, DIAG_COUNT)], "reading the fault")[0]
+        except HardwareError as exc:
+            return f"(fault details unreadable: {exc})"
+        d = regmap.unpack(w, regmap.DIAGNOSTIC_BLOCK)
+        return f"{FaultBits(d['fault_bits']).describe()} (error code {d['error_code']:#06x})"
+
+    # --- emergency stop -------------------------------------------------------------------------------------
+    def estop(self, reason: str = "requested") -> None:
+        """Emergency stop: a broadcast quick stop now, quick stop in every later cycle, commands ignored."""
+        if self.estop_reason is None:
+            self.estop_reason = reason
+        if not self._enabled:
+            return
+        # one frame stops every drive; each drive's own cycle confirms it at the next step. If the bus is gone,
+        # the drives' watchdogs stop them.
+        with contextlib.suppress(MdportError):
+            self.client.transact(
+                [write(0, CONTROLWORD_ADDR, [Controlword.QUICK_STOP_CMD])], priority=True, reply_timeout=0.5
+            )
+
+    def reset_estop(self) -> None:
+        """Leave the emergency stop: re-enable every drive holding its present position."""
+        self.estop_reason = None
+        self._missed_in_row = 0
+        self._enable()
+
+    @property
+    def estopped(self) -> bool:
+        return self.estop_reason is not None
+
+    # --- shutdown -------------------------------------------------------------------------------------------
+    def _release(self) -> None:
+        if self._own_client:
+            self.client.close()
+
+    def close(self) -> None:
+        """Quick stop (brake to rest), then switch every motor off (disable voltage) unless ``hold_on_close``
+        (then the drives stay in quick stop, holding under power), and release the client."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self._enabled:
+                self._exchange_raw(self._hold_words(Controlword.QUICK_STOP_CMD))
+                time.sleep(0.05)
+                if not self.hold_on_close:
+                    self._exchange_raw(self._hold_words(Controlword.DISABLE_VOLTAGE))
+        finally:
+            self._enabled = False
+            self._release()
+
+
+def open_robot(mdport: str | None, arm: Arm | None = None, **kwargs: Any) -> HardwareRobot:
+    """A :class:`HardwareRobot` on ``mdport`` (endpoint), enabled and holding still; the entry point for
+    ``itech-arm sim track --backend hardware --mdport ENDPOINT``."""
+    return HardwareRobot(mdport, arm if arm is not None else Arm.default(), **kwargs)
+
+
+@dataclass
+class LoopLog:
+    """What :func:`run_loop` recorded, one row per tick: time (s), q (rad), qd (rad/s), the command's values,
+    and the exchange duration (s)."""
+
+    t: FloatArray
+    q: FloatArray
+    qd: FloatArray
+    command: FloatArray
+    exchange_s: FloatArray
+    overruns: int
+    missed: int
+    saturation: Saturation
+
+
+def run_loop(
+    robot: Robot,
+    controller: Controller,
+    duration: float,
+    *,
+    on_tick: Callable[[RobotState, Command], None] | None = None,
+) -> LoopLog:
+    """Run ``controller`` on ``robot`` for ``duration`` seconds: read, update, write, step, every period.
+
+    Works on any :class:`~itech_arm.robot.Robot`; with a :class:`HardwareRobot` the timing and the bus counters
+    are logged too. Stops (and re-raises) on the first error; the robot is left to its owner to close.
+    """
+    n = max(1, int(math.ceil(duration / robot.dt)))
+    t = np.zeros(n)
+    q = np.zeros((n, 6))
+    qd = np.zeros((n, 6))
+    cmd = np.zeros((n, 6))
+    ex = np.zeros(n)
+    k = 0
+    for k in range(n):
+        s = robot.read()
+        c = controller.update(s)
+        robot.write(c)
+        t[k], q[k], qd[k], cmd[k] = s.t, s.q, s.qd, c.value
+        if on_tick is not None:
+            on_tick(s, c)
+        robot.step()
+        if isinstance(robot, HardwareRobot) and robot.stats.exchange_s:
+            ex[k] = robot.stats.exchange_s[-1]
+    hw = robot if isinstance(robot, HardwareRobot) else None
+    return LoopLog(
+        t[: k + 1],
+        q[: k + 1],
+        qd[: k + 1],
+        cmd[: k + 1],
+        ex[: k + 1],
+        hw.stats.overruns if hw else 0,
+        hw.stats.missed if hw else 0,
+        hw.saturation if hw else Saturation(),
+    )
+
+
+def drive_status(client: MdportClient, devices: Sequence[int]) -> list[dict[str, Any]]:
+    """Identity, state, mode, faults and measurements of each drive, in joint units (``driver status``)."""
+    out: list[dict[str, Any]] = []
+    mode_addr = REGISTERS["modes_of_operation_display"].address
+    for d in devices:
+        txns = [
+            read(d, ID_ADDR, ID_COUNT),
+            read(d, CFG_ADDR, CFG_COUNT),
+            read(d, mode_addr, 1),
+            read(d, STATE_ADDR, STATE_COUNT + DIAG_COUNT),
+        ]
+        try:
+            w = check(client.transact(txns, stop_on_error=True), txns)
+        except MdportError as exc:
+            out.append({"device": d, "error": str(exc)})
+            continue
+        ident = regmap.unpack(w[0], IDENTITY_BLOCK)
+        cfg = regmap.unpack(w[1], CONFIG_BLOCK)
+        st = regmap.unpack(w[3], STATE_BLOCK + regmap.DIAGNOSTIC_BLOCK)
+        sc = JointScaling.from_registers(cfg)
+        mode = regmap.decode(REGISTERS["modes_of_operation_display"], w[2])
+        out.append(
+            {
+                "device": d,
+                "device_type": ident["device_type"],
+                "firmware": f"{ident['firmware_version'] >> 8}.{ident['firmware_version'] & 0xFF}",
+                "state": Statusword.state_of(st["statusword"]).value,
+                "statusword": st["statusword"],
+                "mode": mode,
+                "q": sc.position_from_raw(st["position_actual"]),
+                "qd": sc.velocity_from_raw(st["velocity_actual"]),
+                "current": regmap.from_raw(REGISTERS["current_actual"], st["current_actual"]),
+                "faults": FaultBits(st["fault_bits"]).describe(),
+                "error_code": st["error_code"],
+                "bus_voltage": regmap.from_raw(REGISTERS["bus_voltage"], st["bus_voltage"]),
+            }
+        )
+    return out

@@ -1,0 +1,224 @@
+"""The emulated Keler firmware without any transport: CiA 402 state machine, the control loops on the joint
+plant, watchdog, limits, faults, flash."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from itech_arm.hardware import registers as regmap
+from itech_arm.hardware.firmware import ILLEGAL_ADDRESS, ILLEGAL_VALUE, DriveLine, KelerFirmware
+from itech_arm.hardware.plant import ArmPlant, JointPlant
+from itech_arm.hardware.registers import Controlword, FaultBits, OpMode, State
+from itech_arm.model import load_description
+
+DESC = load_description()
+R = regmap.REGISTERS
+
+
+def put(fw: KelerFirmware, t: float, **values: float) -> int:
+    """Write registers by name (values in raw units); the firmware's exception code, 0 if accepted."""
+    for name, v in values.items():
+        code = fw.write_words(R[name].address, regmap.encode(R[name], int(v)), t)
+        if code:
+            return code
+    return 0
+
+
+def get(fw: KelerFirmware, name: str) -> int:
+    return regmap.decode(R[name], fw.read_words(R[name].address, R[name].words))
+
+
+def line(plant: str = "joints", q0: np.ndarray | None = None) -> DriveLine:
+    q = np.array(DESC.home if q0 is None else q0, dtype=float)
+    p = JointPlant(DESC, q) if plant == "joints" else ArmPlant(DESC, q)
+    return DriveLine(DESC, p)
+
+
+def enable(ln: DriveLine, mode: OpMode) -> None:
+    for fw in ln.drives:
+        assert put(fw, ln.t, modes_of_operation=int(mode)) == 0
+        assert put(fw, ln.t, controlword=Controlword.SHUTDOWN) == 0
+        assert put(fw, ln.t, controlword=Controlword.ENABLE_OPERATION_CMD) == 0
+        assert fw.state == State.OPERATION_ENABLED
+
+
+def test_state_machine_follows_cia402() -> None:
+    fw = KelerFirmware(1, DESC.joints[0], DESC.driver)
+    seq = [
+        (Controlword.ENABLE_OPERATION_CMD, State.SWITCH_ON_DISABLED),  # not allowed from switch-on disabled
+        (Controlword.SHUTDOWN, State.READY_TO_SWITCH_ON),
+        (Controlword.SWITCH_ON_CMD, State.SWITCHED_ON),
+        (Controlword.ENABLE_OPERATION_CMD, State.OPERATION_ENABLED),
+        (Controlword.DISABLE_OPERATION, State.SWITCHED_ON),
+        (Controlword.ENABLE_OPERATION_CMD, State.OPERATION_ENABLED),
+        (Controlword.QUICK_STOP_CMD, State.QUICK_STOP_ACTIVE),
+        (Controlword.ENABLE_OPERATION_CMD, State.OPERATION_ENABLED),  # transition 16
+        (Controlword.SHUTDOWN, State.READY_TO_SWITCH_ON),
+        (Controlword.DISABLE_VOLTAGE, State.SWITCH_ON_DISABLED),
+    ]
+    for cw, want in seq:
+        assert put(fw, 0.0, controlword=cw) == 0
+        assert fw.state == want, (hex(cw), fw.state)
+        assert regmap.Statusword.state_of(get(fw, "statusword")) == want
+
+
+def test_write_validation_answers_modbus_exceptions() -> None:
+    fw = KelerFirmware(1, DESC.joints[0], DESC.driver)
+    assert put(fw, 0, statusword=0) == ILLEGAL_ADDRESS  # read-only
+    assert put(fw, 0, current_limit=6000) == ILLEGAL_VALUE  # above the board's 5 A
+    assert put(fw, 0, modes_of_operation=5) == ILLEGAL_VALUE
+    assert put(fw, 0, store_parameters=1234) == ILLEGAL_VALUE  # wrong signature
+    a = R["target_position"].address
+    assert fw.write_words(a, [1], 0.0) == ILLEGAL_ADDRESS  # half of a 32-bit register
+    assert fw.write_words(0x3F, [0, 0], 0.0) == ILLEGAL_ADDRESS  # a gap
+    with pytest.raises(ValueError):
+        fw.read_words(0x03, 1)
+    assert get(fw, "current_limit") == 5000  # nothing was written by the refused requests
+
+
+def test_cyclic_position_tracks_a_ramp() -> None:
+    ln = line()
+    enable(ln, OpMode.CYCLIC_POSITION)
+    q0 = np.array(DESC.home)
+    sc = [regmap.JointScaling.from_actuator(j.actuator) for j in DESC.joints]
+    for k in range(1500):
+        t = k * 1e-3
+        for j, fw in enumerate(ln.drives):
+            qr = q0[j] + 0.2 * min(t, 1.0)
+            put(
+                fw,
+                ln.t,
+                target_position=sc[j].position_to_raw(qr),
+                target_velocity=sc[j].velocity_to_raw(0.2 if t < 1 else 0),
+            )
+        ln.advance_to(ln.t + 1e-3)
+    assert np.abs(ln.plant.q - (q0 + 0.2)).max() < 1e-4
+    for j, fw in enumerate(ln.drives):
+        assert sc[j].position_from_raw(get(fw, "position_actual")) == pytest.approx(q0[j] + 0.2, abs=1e-4)
+        assert get(fw, "statusword") & regmap.Statusword.TARGET_REACHED
+
+
+def test_targets_are_clamped_to_the_position_limits() -> None:
+    ln = line()
+    enable(ln, OpMode.CYCLIC_POSITION)
+    fw = ln.drives[4]
+    sc = regmap.JointScaling.from_actuator(DESC.joints[4].actuator)
+    put(fw, ln.t, following_error_window=0, watchdog_timeout=0)
+    put(fw, ln.t, target_position=sc.position_to_raw(3.0))  # far beyond +85 deg
+    ln.advance_to(ln.t + 3.0)
+    assert ln.plant.q[4] == pytest.approx(DESC.joints[4].upper, abs=1e-3)
+    assert get(fw, "statusword") & regmap.Statusword.TARGET_REACHED
+
+
+def test_current_limit_caps_the_torque() -> None:
+    ln = line()
+    enable(ln, OpMode.CYCLIC_CURRENT)
+    fw = ln.drives[0]
+    put(fw, ln.t, current_limit=1500, target_current=4000)
+    ln.advance_to(ln.t + 0.05)
+    assert get(fw, "current_actual") == 1500
+    assert get(fw, "statusword") & regmap.Statusword.INTERNAL_LIMIT
+
+
+def test_watchdog_faults_and_stops_the_motor() -> None:
+    ln = line()
+    enable(ln, OpMode.CYCLIC_VELOCITY)
+    fw = ln.drives[2]
+    sc = regmap.JointScaling.from_actuator(DESC.joints[2].actuator)
+    put(fw, ln.t, watchdog_timeout=50, target_velocity=sc.velocity_to_raw(0.5))
+    ln.advance_to(ln.t + 0.04)
+    assert fw.state == State.OPERATION_ENABLED and ln.plant.qd[2] > 0.3
+    ln.advance_to(ln.t + 0.5)  # no reference for 0.5 s
+    assert fw.state == State.FAULT
+    assert get(fw, "fault_bits") == FaultBits.WATCHDOG and get(fw, "error_code") == 0x8130
+    assert abs(ln.plant.qd[2]) < 1e-6  # braked, then friction holds the unpowered joint
+    assert get(fw, "current_actual") == 0
+    # fault reset needs a rising edge and brings it to switch-on disabled
+    put(fw, ln.t, controlword=Controlword.FAULT_RESET_CMD)
+    assert fw.state == State.SWITCH_ON_DISABLED and get(fw, "fault_bits") == 0
+
+
+def test_injected_fault_blocks_the_reset_until_cleared() -> None:
+    ln = line()
+    enable(ln, OpMode.CYCLIC_POSITION)
+    fw = ln.drives[1]
+    fw.injected = FaultBits.ENCODER
+    ln.advance_to(ln.t + 0.3)
+    assert fw.state == State.FAULT and get(fw, "error_code") == 0x7305
+    put(fw, ln.t, controlword=0)
+    put(fw, ln.t, controlword=Controlword.FAULT_RESET_CMD)
+    assert fw.state == State.FAULT  # the cause is still there
+    fw.injected = FaultBits(0)
+    put(fw, ln.t, controlword=0)
+    put(fw, ln.t, controlword=Controlword.FAULT_RESET_CMD)
+    assert fw.state == State.SWITCH_ON_DISABLED
+
+
+def test_following_error_fault() -> None:
+    ln = line()
+    enable(ln, OpMode.CYCLIC_POSITION)
+    fw = ln.drives[0]
+    sc = regmap.JointScaling.from_actuator(DESC.joints[0].actuator)
+    put(fw, ln.t, following_error_window=sc.position_to_raw(0.01))
+    put(fw, ln.t, target_position=sc.position_to_raw(DESC.home[0] + 0.5))  # a step the loop cannot follow
+    ln.advance_to(ln.t + 0.01)
+    assert fw.state in (State.FAULT_REACTION_ACTIVE, State.FAULT)
+    assert get(fw, "fault_bits") & FaultBits.FOLLOWING_ERROR
+
+
+def test_cubic_move_inside_the_drive() -> None:
+    """Mode 1: the drive runs the paper's cubic (Eq. 26) to target_position in profile_time."""
+    ln = line()
+    enable(ln, OpMode.CUBIC_MOVE)
+    fw = ln.drives[3]
+    sc = regmap.JointScaling.from_actuator(DESC.joints[3].actuator)
+    q0, q1 = DESC.home[3], DESC.home[3] + 0.4
+    put(fw, ln.t, profile_time=1000, watchdog_timeout=0, target_position=sc.position_to_raw(q1))
+    put(fw, ln.t, controlword=Controlword.ENABLE_OPERATION_CMD | Controlword.NEW_SETPOINT)
+    t0 = ln.t
+    mids = []
+    for k in range(1, 13):
+        ln.advance_to(t0 + k * 0.1)
+        mids.append(ln.plant.q[3])
+    tau = 0.5
+    assert mids[4] == pytest.approx(q0 + 0.4 * (3 * tau**2 - 2 * tau**3), abs=0.01)  # halfway at t = 0.5 s
+    assert mids[-1] == pytest.approx(q1, abs=1e-3)
+    assert get(fw, "statusword") & regmap.Statusword.TARGET_REACHED
+
+
+def test_open_loop_speed_runs_near_the_reference() -> None:
+    ln = line()
+    enable(ln, OpMode.OPEN_LOOP_VELOCITY)
+    fw = ln.drives[5]
+    sc = regmap.JointScaling.from_actuator(DESC.joints[5].actuator)
+    put(fw, ln.t, watchdog_timeout=0, target_velocity=sc.velocity_to_raw(0.5))
+    ln.advance_to(ln.t + 0.5)
+    # no feedback: the back-EMF balances the voltage less the friction drop (I R), so slightly below 0.5
+    assert 0.3 < ln.plant.qd[5] < 0.5
+
+
+def test_save_and_restore_flash() -> None:
+    saved: dict[int, dict[str, int]] = {}
+    fw = KelerFirmware(3, DESC.joints[2], DESC.driver, on_save=lambda n, regs: saved.__setitem__(n, regs))
+    put(fw, 0, position_kp=1234, watchdog_timeout=77)
+    put(fw, 0, store_parameters=regmap.SAVE_SIGNATURE)
+    assert saved[3]["position_kp"] == 1234 and saved[3]["watchdog_timeout"] == 77
+    fw2 = KelerFirmware(3, DESC.joints[2], DESC.driver, flash=saved[3])  # power cycle
+    assert get(fw2, "position_kp") == 1234
+    put(fw2, 0, restore_defaults=regmap.LOAD_SIGNATURE)
+    assert get(fw2, "position_kp") == fw2.factory["position_kp"]
+
+
+def test_arm_plant_rests_unpowered_and_computed_torque_holds() -> None:
+    from itech_arm.hardware.plant import REST_POSE
+
+    ln = line("arm", np.array(REST_POSE))
+    ln.advance_to(1.0)
+    assert np.abs(ln.plant.q - np.array(REST_POSE)).max() < 1e-9  # friction holds it with motors off
+    ln2 = line("arm")  # the home pose is not a rest pose: the forearm sinks
+    ln2.advance_to(1.0)
+    assert abs(ln2.plant.q[3] - DESC.home[3]) > 0.05
+    assert math.isfinite(float(ln2.plant.q.sum()))

@@ -1,0 +1,122 @@
+"""The ATI Net F/T client against the emulator over real UDP on loopback: scaling, bias, lost and reordered
+records, the sequence wrap, timeouts; and the two commands."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from itech_arm.cli.main import main
+from itech_arm.hardware.netft import (
+    RECORD,
+    NetFT,
+    NetFTEmulator,
+    NetFTTimeoutError,
+    Record,
+    SequenceTracker,
+    decode_request,
+    encode_request,
+)
+from itech_arm.hardware.procs import Daemon
+from itech_arm.model import load_description
+
+SENSOR = load_description().sensor
+W = (1.5, -2.25, 10.0, 0.125, -0.5, 0.0625)
+
+
+def test_wire_formats() -> None:
+    assert encode_request(0x0042) == bytes.fromhex("1234004200000000")
+    assert decode_request(encode_request(2, 10)) == (2, 10)
+    with pytest.raises(ValueError, match="header"):
+        decode_request(bytes.fromhex("4321000200000000"))
+    r = Record(2**32 - 1, 7, 0x80000000, (-(2**31), 2**31 - 1, 0, 1, -1, 5))
+    assert len(r.encode()) == RECORD.size == 36 and Record.decode(r.encode()) == r
+
+
+@given(st.integers(0, 2**32 - 1), st.lists(st.integers(1, 5), min_size=1, max_size=50), st.integers(0, 10))
+def test_tracker_counts_gaps_across_the_wrap(start: int, steps: list[int], swaps: int) -> None:
+    """A stream with known gaps (steps > 1), then some adjacent pairs swapped: lost = gaps - late arrivals."""
+    seqs = [start]
+    for s in steps:
+        seqs.append((seqs[-1] + s) % 2**32)
+    gaps = sum(s - 1 for s in steps)
+    order = list(seqs)
+    swapped = 0
+    for k in range(1, min(swaps, len(order) // 2) * 2, 2):  # disjoint adjacent swaps
+        if k + 1 < len(order):
+            order[k], order[k + 1] = order[k + 1], order[k]
+            swapped += 1
+    t = SequenceTracker()
+    accepted = [s for s in order if t.accept(s)]
+    assert t.reordered == swapped and t.lost == gaps and t.duplicates == 0
+    assert accepted[-1] == seqs[-1]
+    assert all((b - a) % 2**32 < 2**31 for a, b in zip(accepted, accepted[1:], strict=False))  # never backwards
+
+
+def test_reads_scaled_wrench_and_bias() -> None:
+    with NetFTEmulator(SENSOR, port=0, rate=2000, wrench=W).start() as em, NetFT("127.0.0.1", em.port) as ft:
+        ft.start()
+        assert np.allclose(ft.read(), W, atol=1e-6)
+        b = ft.bias(50)
+        assert np.allclose(b, W, atol=1e-6)
+        assert np.allclose(ft.read(), 0.0, atol=1e-6)
+        ft.clear_bias()
+        ft.bias_device()  # the sensor's own bias (command 0x0042)
+        time.sleep(0.05)
+        assert np.allclose(ft.next(timeout=1.0).wrench, 0.0, atol=1e-6)
+        acc = ft.accounting()
+        assert acc["lost"] == 0 and acc["reordered"] == 0 and acc["received"] > 50
+
+
+def test_other_calibration_scales_counts() -> None:
+    with NetFTEmulator(SENSOR, port=0, wrench=W).start() as em:
+        with NetFT("127.0.0.1", em.port, counts_per_force=2e6, counts_per_torque=4e6) as ft:  # wrong calibration
+            w = ft.read()
+    assert np.allclose(w[:3], np.array(W[:3]) / 2) and np.allclose(w[3:], np.array(W[3:]) / 4)
+
+
+def test_lost_and_reordered_records_over_udp() -> None:
+    n = 3000
+    em = NetFTEmulator(
+        SENSOR, port=0, rate=5000, wrench=W, drop=0.05, reorder=0.05, seed=3, start_sequence=2**32 - 1500
+    )
+    with em.start(), NetFT("127.0.0.1", em.port, timeout=1.0) as ft:
+        ft.start(samples=n)
+        deadline = time.monotonic() + 10
+        while em._remaining != 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(0.1)
+        acc = ft.accounting()
+        last = ft.reading(timeout=2.0).rdt_sequence
+    assert em.dropped > 50 and em.reordered > 50  # the emulator really did both
+    assert last == (2**32 - 1500 + n - 1) % 2**32 or em.dropped  # wrapped past 0
+    assert acc["reordered"] == em.reordered
+    # every record is either received, or lost (dropped by the "network"); a last dropped one is not seen as lost
+    assert acc["received"] == em.sent
+    assert em.dropped - 1 <= acc["lost"] <= em.dropped
+
+
+def test_timeout_when_nothing_answers() -> None:
+    with NetFTEmulator(SENSOR, port=0).start() as em:
+        port = em.port
+    with NetFT("127.0.0.1", port, timeout=0.2) as ft, pytest.raises(NetFTTimeoutError, match=f"127.0.0.1:{port}"):
+        ft.read()
+
+
+def test_ft_commands_over_udp(capsys: pytest.CaptureFixture[str]) -> None:
+    with NetFTEmulator(SENSOR, port=0).start() as em:
+        port = em.port
+    with Daemon(["ft-sim", "--port", str(port), "--wrench", *map(str, W), "--rate", "2000"]) as d:
+        assert "ft-sim" in d.output
+        assert main(["ft", "read", "--port", str(port), "--samples", "200", "--json"]) == 0
+        out = json.loads(capsys.readouterr().out)
+        assert out["samples"] == 200 and np.allclose(out["mean"], W, atol=1e-6) and out["lost"] == 0
+        assert d.stop() == 0  # SIGTERM: clean exit
+    assert main(["ft", "read", "--port", str(port), "--samples", "5", "--timeout", "0.2"]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no new data from the Net F/T" in err
