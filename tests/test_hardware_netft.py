@@ -3,7 +3,10 @@ records, the sequence wrap, timeouts; and the two commands."""
 
 from __future__ import annotations
 
+import itertools
 import json
+import re
+import socket
 import time
 
 import numpy as np
@@ -55,7 +58,7 @@ def test_tracker_counts_gaps_across_the_wrap(start: int, steps: list[int], swaps
     accepted = [s for s in order if t.accept(s)]
     assert t.reordered == swapped and t.lost == gaps and t.duplicates == 0
     assert accepted[-1] == seqs[-1]
-    assert all((b - a) % 2**32 < 2**31 for a, b in zip(accepted, accepted[1:], strict=False))  # never backwards
+    assert all((b - a) % 2**32 < 2**31 for a, b in itertools.pairwise(accepted))  # never backwards
 
 
 def test_reads_scaled_wrench_and_bias() -> None:
@@ -74,9 +77,11 @@ def test_reads_scaled_wrench_and_bias() -> None:
 
 
 def test_other_calibration_scales_counts() -> None:
-    with NetFTEmulator(SENSOR, port=0, wrench=W).start() as em:
-        with NetFT("127.0.0.1", em.port, counts_per_force=2e6, counts_per_torque=4e6) as ft:  # wrong calibration
-            w = ft.read()
+    with (
+        NetFTEmulator(SENSOR, port=0, wrench=W).start() as em,
+        NetFT("127.0.0.1", em.port, counts_per_force=2e6, counts_per_torque=4e6) as ft,  # another calibration
+    ):
+        w = ft.read()
     assert np.allclose(w[:3], np.array(W[:3]) / 2) and np.allclose(w[3:], np.array(W[3:]) / 4)
 
 
@@ -102,21 +107,26 @@ def test_lost_and_reordered_records_over_udp() -> None:
 
 
 def test_timeout_when_nothing_answers() -> None:
-    with NetFTEmulator(SENSOR, port=0).start() as em:
-        port = em.port
-    with NetFT("127.0.0.1", port, timeout=0.2) as ft, pytest.raises(NetFTTimeoutError, match=f"127.0.0.1:{port}"):
-        ft.read()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as silent:  # a "sensor" that never answers
+        silent.bind(("127.0.0.1", 0))
+        port = silent.getsockname()[1]
+        with NetFT("127.0.0.1", port, timeout=0.2) as ft, pytest.raises(NetFTTimeoutError, match=f"127.0.0.1:{port}"):
+            ft.read()
+        assert silent.recv(64) == bytes.fromhex("1234000200000000")  # it did ask for streaming
 
 
 def test_ft_commands_over_udp(capsys: pytest.CaptureFixture[str]) -> None:
-    with NetFTEmulator(SENSOR, port=0).start() as em:
-        port = em.port
-    with Daemon(["ft-sim", "--port", str(port), "--wrench", *map(str, W), "--rate", "2000"]) as d:
-        assert "ft-sim" in d.output
+    with Daemon(["ft-sim", "--port", "0", "--wrench", *map(str, W), "--rate", "2000"]) as d:
+        m = re.search(r"udp 127\.0\.0\.1:(\d+)", d.output)
+        assert m, d.output
+        port = int(m.group(1))
         assert main(["ft", "read", "--port", str(port), "--samples", "200", "--json"]) == 0
         out = json.loads(capsys.readouterr().out)
         assert out["samples"] == 200 and np.allclose(out["mean"], W, atol=1e-6) and out["lost"] == 0
         assert d.stop() == 0  # SIGTERM: clean exit
-    assert main(["ft", "read", "--port", str(port), "--samples", "5", "--timeout", "0.2"]) == 1
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as silent:
+        silent.bind(("127.0.0.1", 0))
+        port = silent.getsockname()[1]
+        assert main(["ft", "read", "--port", str(port), "--samples", "5", "--timeout", "0.2"]) == 1
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "no new data from the Net F/T" in err

@@ -6,14 +6,14 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from itech_arm.hardware import protocol as P
+from itech_arm.hardware import protocol
 from itech_arm.hardware.endpoint import check_bind, default_endpoint
 from itech_arm.hardware.errors import MdportBadRequestError, MdportModbusError, MdportTimeoutError, error_for
 
 u16 = st.integers(0, 0xFFFF)
 txn = st.builds(
-    P.Transaction,
-    fc=st.sampled_from(P.FUNCTION_CODES),
+    protocol.Transaction,
+    fc=st.sampled_from(protocol.FUNCTION_CODES),
     device=st.integers(0, 247),
     address=u16,
     count=st.integers(0, 125),
@@ -31,10 +31,10 @@ txn = st.builds(
     u16,
 )
 def test_request_round_trip(
-    req_id: int, txns: list[P.Transaction], flags: int, tmo: int, retries: int, wait: int
+    req_id: int, txns: list[protocol.Transaction], flags: int, tmo: int, retries: int, wait: int
 ) -> None:
-    data = P.encode_request(req_id, txns, flags=flags, timeout_ms=tmo, retries=retries, max_wait_ms=wait)
-    r = P.decode_request(data)
+    data = protocol.encode_request(req_id, txns, flags=flags, timeout_ms=tmo, retries=retries, max_wait_ms=wait)
+    r = protocol.decode_request(data)
     assert (r.req_id, r.flags, r.timeout_ms, r.retries, r.max_wait_ms, r.transactions) == (
         req_id,
         flags,
@@ -47,65 +47,67 @@ def test_request_round_trip(
 
 @given(
     st.integers(0, 2**32 - 1),
-    st.lists(st.tuples(st.sampled_from(list(P.Status)), st.integers(0, 255), st.lists(u16, max_size=10)), max_size=8),
+    st.lists(
+        st.tuples(st.sampled_from(list(protocol.Status)), st.integers(0, 255), st.lists(u16, max_size=10)), max_size=8
+    ),
     st.text(max_size=40),
 )
-def test_reply_round_trip(req_id: int, results: list[tuple[P.Status, int, list[int]]], msg: str) -> None:
-    rs = [P.Result(s, e, tuple(v)) for s, e, v in results]
-    r = P.decode_reply(P.encode_reply(P.OP_TRANSACT, P.Status.OK, req_id, rs, msg))
+def test_reply_round_trip(req_id: int, results: list[tuple[protocol.Status, int, list[int]]], msg: str) -> None:
+    rs = [protocol.Result(s, e, tuple(v)) for s, e, v in results]
+    r = protocol.decode_reply(protocol.encode_reply(protocol.OP_TRANSACT, protocol.Status.OK, req_id, rs, msg))
     assert (r.req_id, r.results, r.message) == (req_id, rs, msg)
 
 
 @given(st.binary(max_size=64))
 def test_garbage_never_crashes_the_decoder(data: bytes) -> None:
     try:
-        P.decode_request(data)
-    except P.ProtocolError as exc:
+        protocol.decode_request(data)
+    except protocol.ProtocolError as exc:
         assert str(exc)
 
 
 def test_malformed_requests_are_named() -> None:
-    good = P.encode_request(1, [P.Transaction(3, 1, 0, 2)])
-    with pytest.raises(P.ProtocolError, match="magic"):
-        P.decode_request(b"X" + good[1:])
-    with pytest.raises(P.ProtocolError, match="truncated"):
-        P.decode_request(good[:-3])
-    with pytest.raises(P.ProtocolError, match="stray"):
-        P.decode_request(good + b"\0")
-    with pytest.raises(P.ProtocolError, match="version"):
-        P.decode_request(good[:1] + b"\x09" + good[2:])
+    good = protocol.encode_request(1, [protocol.Transaction(3, 1, 0, 2)])
+    with pytest.raises(protocol.ProtocolError, match="magic"):
+        protocol.decode_request(b"X" + good[1:])
+    with pytest.raises(protocol.ProtocolError, match="truncated"):
+        protocol.decode_request(good[:-3])
+    with pytest.raises(protocol.ProtocolError, match="stray"):
+        protocol.decode_request(good + b"\0")
+    with pytest.raises(protocol.ProtocolError, match="version"):
+        protocol.decode_request(good[:1] + b"\x09" + good[2:])
 
 
 @pytest.mark.parametrize(
     ("t", "why"),
     [
-        (P.Transaction(5, 1, 0, 1), "function code 5"),
-        (P.Transaction(3, 0, 0, 1), "broadcast"),
-        (P.Transaction(3, 1, 0, 0), "read count 0"),
-        (P.Transaction(3, 1, 65535, 2), "past address 65535"),
-        (P.Transaction(16, 1, write_address=0, values=()), "write of 0 values"),
-        (P.Transaction(6, 1, write_address=0, values=(1, 2)), "exactly one"),
-        (P.Transaction(23, 1, 0, 1, 0, tuple(range(122))), "outside 1..121"),
-        (P.Transaction(3, 248, 0, 1), "outside 0..247"),
+        (protocol.Transaction(5, 1, 0, 1), "function code 5"),
+        (protocol.Transaction(3, 0, 0, 1), "broadcast"),
+        (protocol.Transaction(3, 1, 0, 0), "read count 0"),
+        (protocol.Transaction(3, 1, 65535, 2), "past address 65535"),
+        (protocol.Transaction(16, 1, write_address=0, values=()), "write of 0 values"),
+        (protocol.Transaction(6, 1, write_address=0, values=(1, 2)), "exactly one"),
+        (protocol.Transaction(23, 1, 0, 1, 0, tuple(range(122))), "outside 1..121"),
+        (protocol.Transaction(3, 248, 0, 1), "outside 0..247"),
     ],
 )
-def test_transaction_validation(t: P.Transaction, why: str) -> None:
+def test_transaction_validation(t: protocol.Transaction, why: str) -> None:
     assert why in (t.validate() or "")
 
 
 def test_valid_transactions_pass() -> None:
-    assert P.Transaction(23, 6, 0x50, 6, 0x40, (1,) * 6).validate() is None
-    assert P.Transaction(16, 0, write_address=0x40, values=(2,)).validate() is None  # broadcast write
+    assert protocol.Transaction(23, 6, 0x50, 6, 0x40, (1,) * 6).validate() is None
+    assert protocol.Transaction(16, 0, write_address=0x40, values=(2,)).validate() is None  # broadcast write
 
 
 def test_errors_name_device_and_transaction() -> None:
-    t = P.Transaction(23, 3, 0x50, 6, 0x40, (15, 0, 0))
-    e = error_for(P.Status.TIMEOUT, t)
+    t = protocol.Transaction(23, 3, 0x50, 6, 0x40, (15, 0, 0))
+    e = error_for(protocol.Status.TIMEOUT, t)
     assert isinstance(e, MdportTimeoutError) and isinstance(e, OSError)
     assert str(e).startswith("device 3, FC23 write 3 at 0x0040 + read 6 at 0x0050: no answer")
-    m = error_for(P.Status.MODBUS_EXCEPTION, t, exception_code=2)
+    m = error_for(protocol.Status.MODBUS_EXCEPTION, t, exception_code=2)
     assert isinstance(m, MdportModbusError) and m.exception_code == 2 and "illegal data address" in str(m)
-    b = error_for(P.Status.BAD_REQUEST, None, detail="boom")
+    b = error_for(protocol.Status.BAD_REQUEST, None, detail="boom")
     assert isinstance(b, MdportBadRequestError) and isinstance(b, ValueError)
 
 

@@ -135,7 +135,7 @@ def register(sub: Any) -> None:
         "reordered packets. The wrench is constant plus noise (N, Nm). Stops on SIGINT/SIGTERM.",
     )
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
-    p.add_argument("--port", type=int, default=49152, help="UDP port (default 49152)")
+    p.add_argument("--port", type=int, default=49152, help="UDP port (default 49152; 0: any free one, announced)")
     p.add_argument("--rate", type=float, default=1000.0, help="records per second (default 1000)")
     p.add_argument("--wrench", type=float, nargs=6, default=[0.0] * 6, metavar="W", help="fx fy fz tx ty tz")
     p.add_argument("--noise", action="store_true", help="add the sensor noise of the description")

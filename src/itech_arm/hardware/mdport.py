@@ -405,24 +405,31 @@ class Mdport:
         retries = self.cfg.retries if req.retries == DEFAULT_RETRIES else req.retries
         results: list[Result] = []
         failed = False
-        for t in req.transactions:
-            if failed and req.flags & FLAG_STOP_ON_ERROR:
-                results.append(Result(Status.SKIPPED))
-                continue
-            t0 = time.perf_counter()
-            r = await self.transact(t, timeout, retries)
-            dt = time.perf_counter() - t0
-            results.append(r)
-            ds = self.devices[t.device]
-            ds.transactions += 1
-            ds.by_status[r.status.name.lower()] += 1
-            ds.bus_s += dt
-            self.bus_times.append(dt)
-            self.counts[r.status.name.lower()] += 1
-            cs.transactions += 1
-            if r.status != Status.OK:
-                failed = True
-                cs.errors += 1
+        try:
+            for t in req.transactions:
+                if failed and req.flags & FLAG_STOP_ON_ERROR:
+                    results.append(Result(Status.SKIPPED))
+                    continue
+                t0 = time.perf_counter()
+                r = await self.transact(t, timeout, retries)
+                dt = time.perf_counter() - t0
+                results.append(r)
+                ds = self.devices[t.device]
+                ds.transactions += 1
+                ds.by_status[r.status.name.lower()] += 1
+                ds.bus_s += dt
+                self.bus_times.append(dt)
+                self.counts[r.status.name.lower()] += 1
+                cs.transactions += 1
+                if r.status != Status.OK:
+                    failed = True
+                    cs.errors += 1
+        except asyncio.CancelledError:  # stopping in the middle of a batch: say so for the rest of it
+            results += [Result(Status.SHUTTING_DOWN)] * (n - len(results))
+            self._reply(
+                job.ident, encode_reply(OP_TRANSACT, Status.SHUTTING_DOWN, req.req_id, results, "mdport stopped")
+            )
+            raise
         self.counts["priority_requests" if req.priority else "requests"] += 1
         overall = Status.OK if not failed else next(r.status for r in results if r.status != Status.OK)
         self._reply(job.ident, encode_reply(OP_TRANSACT, overall, req.req_id, results))

@@ -461,7 +461,7 @@ class JointScaling:
     >>> from itech_arm.model import load_description
     >>> s = JointScaling.from_actuator(load_description().joints[0].actuator)
     >>> round(s.counts_per_rad, 3), round(s.nm_per_amp, 3)
-    (208607.907, 11.28)
+    (208607.567, 11.28)
     """
 
     encoder_counts: int

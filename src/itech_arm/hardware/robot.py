@@ -110,7 +110,8 @@ class HardwareRobot(Robot):
         dt: control period (s). One RS485 line at 1 Mbaud carries about 300 full cycles per second.
         devices: the drives' Modbus ids, joint 1 first.
         wrench_source: the wrist sensor, or None.
-        watchdog: the drives' command watchdog (s); default ``max(0.1, 20 dt)``.
+        watchdog: the drives' command watchdog (s); default ``max(0.1, 20 dt, (max_missed + 1)(bus_timeout + dt))``,
+            so that a silent drive makes the robot stop on missed cycles before the others' watchdogs fire.
         bus_timeout: one transaction's timeout on the bus (s).
         max_missed: failed cycles in a row before the emergency stop.
         position_margin: how far inside the joint limits position references are kept (rad).
@@ -169,7 +170,9 @@ class HardwareRobot(Robot):
         self._enabled = False
         self._closed = False
         try:
-            self._configure(watchdog if watchdog is not None else max(0.1, 20 * dt))
+            # the drives' watchdog must outlast the cycles the robot itself tolerates missing
+            wd = max(0.1, 20 * dt, (max_missed + 1) * (bus_timeout + dt)) if watchdog is None else watchdog
+            self._configure(wd)
             self._enable()
         except BaseException:
             self._release()

@@ -1,0 +1,194 @@
+"""HardwareRobot over mdport against the emulated arm (gravity, coupling, friction), all real processes: the
+project's controllers run unchanged; limits, clamps and the emergency stop act before the bus."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+from hw_fixtures import Line, line, needs_socat, set_fault, wait_for
+from itech_arm import Arm
+from itech_arm.control import ComputedTorque, gains_for_bandwidth, reference_from
+from itech_arm.hardware import (
+    DriveFaultError,
+    EmergencyStopError,
+    HardwareError,
+    HardwareRobot,
+    NetFTEmulator,
+    open_robot,
+    run_loop,
+)
+from itech_arm.hardware import registers as regmap
+from itech_arm.hardware.emulator import CONTROL_ID, FaultKind
+from itech_arm.hardware.netft import NetFT
+from itech_arm.hardware.registers import FaultBits
+from itech_arm.robot import Command, Controller, Mode, State
+from itech_arm.trajectory.profiles import plan
+
+pytestmark = needs_socat
+ARM = Arm.default()
+D = ARM.description
+REST = np.array([0.0, 1.5708, 0.0, 0.2, 0.0, 0.0])
+DT = 0.005
+
+
+@pytest.fixture(scope="module")
+def ln(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Line]:
+    with line(tmp_path_factory.mktemp("arm"), sim_args=("--plant", "arm")) as lnx:
+        yield lnx
+
+
+def robot(ln: Line, **kw: object) -> HardwareRobot:
+    args: dict[str, object] = {"dt": DT, "hold_on_close": True, "bus_timeout": 0.1, **kw}
+    return open_robot(ln.endpoint, ARM, **args)  # type: ignore[arg-type]
+
+
+class Track(Controller):
+    """Stream a planned path as position references with its velocity feedforward."""
+
+    def __init__(self, path: object) -> None:
+        self.ref = reference_from(path)
+
+    def update(self, state: State) -> Command:
+        q, qd, _ = self.ref(state.t)
+        return Command.position(q, qd)
+
+
+def test_position_streaming_tracks_a_plan(ln: Line) -> None:
+    with robot(ln) as r:
+        q0 = r.read().q
+        q1 = q0 + np.array([0.3, -0.3, 0.3, 0.4, 0.3, -0.3])
+        path = plan([q0, q1], vmax=D.velocity_limits * 0.4, amax=D.acceleration_limits * 0.4)
+        log = run_loop(r, Track(path), path.duration + 0.3)
+        ref = np.array([reference_from(path)(t)[0] for t in log.t])
+        err = np.abs(log.q - ref).max(axis=0)
+        # the arm follows within a couple of cycles of latency: references reach the drives one period late
+        lag = (0.4 * D.velocity_limits) * (2 * DT + 2 * float(np.median(log.exchange_s)))
+        assert np.all(err < lag + 0.01), (err, lag)
+        assert np.abs(log.q[-1] - q1).max() < 2e-3
+        assert r.saturation.position.sum() == 0 and r.estop_reason is None
+        assert r.mode == Mode.POSITION
+        # go back for the next test
+        back = plan([r.read().q, REST], vmax=D.velocity_limits * 0.5, amax=D.acceleration_limits * 0.5)
+        run_loop(r, Track(back), back.duration + 0.2)
+
+
+def test_computed_torque_runs_unchanged_through_current_mode(ln: Line) -> None:
+    with robot(ln) as r:
+        q0 = r.read().q
+        q1 = q0 + np.array([0.25, -0.25, 0.25, 0.3, 0.25, 0.25])
+        path = plan([q0, q1], vmax=D.velocity_limits * 0.3, amax=D.acceleration_limits * 0.3)
+        ct = ComputedTorque(ARM, reference_from(path), *gains_for_bandwidth([12.0] * 6), friction=True)
+        log = run_loop(r, ct, path.duration + 1.0)
+        assert r.mode == Mode.TORQUE
+        ref = np.array([reference_from(path)(t)[0] for t in log.t])
+        err = np.abs(log.q - ref)
+        assert err.max() < 0.05, err.max(axis=0)  # gravity compensated by the model, through the currents
+        assert np.abs(log.q[-1] - q1).max() < 0.01
+        assert np.all(np.abs(r.current) <= r.current_limit + 1e-9)
+        back = plan([r.read().q, REST], vmax=D.velocity_limits * 0.5, amax=D.acceleration_limits * 0.5)
+        run_loop(r, Track(back), back.duration + 0.2)
+        assert r.mode == Mode.POSITION
+
+
+def test_clamps_act_before_the_bus(ln: Line) -> None:
+    with robot(ln) as r:
+        q = r.read().q
+        far = q.copy()
+        far[0] = 10.0  # far beyond the limit, and a huge jump
+        for _ in range(5):
+            r.write(Command.position(far))
+            r.step()
+        assert r.saturation.position[0] == 5 and r.saturation.velocity[0] == 5
+        moved = r.read().q[0] - q[0]
+        assert 0 < moved <= D.velocity_limits[0] * DT * 6 + 1e-3  # rate-limited, not a jump
+        big = np.full(6, 500.0)
+        r.write(Command.torque(-big))  # clipped to what the current limits allow
+        r.write(Command.position(r.read().q))  # (and replaced before it was sent)
+        assert r.saturation.torque.sum() == 6
+        assert np.all(r.tau_max <= D.torque_limits) and np.all(r.tau_max > 0)
+        run_loop(r, Track(plan([r.read().q, REST], vmax=D.velocity_limits * 0.5, amax=D.acceleration_limits)), 1.5)
+
+
+def test_nan_command_trips_the_emergency_stop(ln: Line) -> None:
+    with robot(ln) as r:
+        bad = np.full(6, np.nan)
+        with pytest.raises(ValueError, match="emergency stop"):
+            r.write(Command.position(bad))
+        assert r.estopped
+        r.write(Command.position(r.read().q + 0.1))  # ignored
+        assert r.stats.ignored_commands == 1
+        for _ in range(5):
+            r.step()
+        states = [regmap.Statusword.state_of(s) for s in r._status]
+        assert all(s == regmap.State.QUICK_STOP_ACTIVE for s in states), states
+        r.reset_estop()
+        assert not r.estopped
+        r.write(Command.position(r.read().q))
+        r.step()
+
+
+def test_drive_fault_stops_everything(ln: Line) -> None:
+    with ln.client() as c, robot(ln) as r:
+        r.step()
+        c.write_registers(CONTROL_ID, 16 * 3 + 2, [int(FaultBits.ENCODER)])
+        with pytest.raises(DriveFaultError, match=r"drive 3 \(shoulder3\) faulted: encoder \(error code 0x7305\)"):
+            for _ in range(50):
+                r.write(Command.position(r.read().q))
+                r.step()
+        r.step()
+        c.write_registers(CONTROL_ID, 16 * 3 + 2, [0])
+        r.reset_estop()
+        r.step()
+        assert not r.estopped
+
+
+def test_watchdog_stops_a_forgotten_arm(ln: Line) -> None:
+    with robot(ln, watchdog=0.1) as r:
+        r.step()
+        import time
+
+        time.sleep(0.4)  # the control loop "hangs"
+        with pytest.raises(DriveFaultError, match="watchdog"):
+            r.step()
+        r.reset_estop()
+
+
+def test_bus_loss_trips_the_emergency_stop(ln: Line) -> None:
+    with ln.client() as c, robot(ln, max_missed=3) as r:
+        r.step()
+        set_fault(c, 5, FaultKind.GONE)
+        try:
+            with pytest.raises(EmergencyStopError, match=r"3 cycles in a row failed.*drive 5"):
+                for _ in range(10):
+                    r.write(Command.position(r.read().q))
+                    r.step()
+        finally:
+            set_fault(c, 5, FaultKind.NONE)
+        assert wait_for(lambda: c.read_registers(5, 2, 1) == [5])
+        r.reset_estop()
+
+
+def test_refuses_wrong_scaling(ln: Line) -> None:
+    with ln.client() as c:
+        a = regmap.REGISTERS["gear_ratio"].address
+        c.write_register(2, a, 10000)
+        try:
+            with pytest.raises(HardwareError, match=r"wrong scalings.*gear_ratio = 100.*says 160"):
+                robot(ln)
+        finally:
+            c.write_register(2, a, 16000)
+
+
+def test_wrench_from_the_net_ft(ln: Line) -> None:
+    w = (0.5, -1.0, 3.0, 0.01, 0.02, -0.03)
+    with (
+        NetFTEmulator(D.sensor, port=0, wrench=w).start() as em,
+        NetFT("127.0.0.1", em.port) as ft,
+        robot(ln, wrench_source=ft) as r,
+    ):
+        assert np.allclose(r.read().wrench, w, atol=1e-6)
+    with robot(ln) as r:
+        assert np.all(r.read().wrench == 0.0)
