@@ -28,6 +28,7 @@ import collections
 import contextlib
 import json
 import logging
+import os
 import signal
 import time
 from collections.abc import Callable
@@ -101,7 +102,8 @@ class MdportConfig:
 class _Job:
     ident: bytes
     req: Request
-    t_in: float
+    t_in: float  # time.monotonic() when it arrived
+    t_perf: float = 0.0  # time.perf_counter() when it arrived
 
 
 @dataclass
@@ -145,6 +147,7 @@ class Mdport:
         self.clients: dict[bytes, _ClientStats] = collections.defaultdict(_ClientStats)
         self.counts: collections.Counter[str] = collections.Counter()
         self.bus_times: collections.deque[float] = collections.deque(maxlen=4096)
+        self.timing: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=2048)
         self.queue_max = 0
         self.port_losses = 0
         self.reconnects = 0
@@ -161,9 +164,13 @@ class Mdport:
         return data
 
     @staticmethod
-    def _direct_writes(client: Any) -> None:
-        """Write frames to the port at once instead of on the event loop's next turn (pymodbus's transport
-        defers every write through add_writer); falls back to the deferred path when the OS buffer is full."""
+    async def _fast_io(client: Any) -> None:
+        """Shorten pymodbus's serial transport on both sides: frames are written to the port at once (pymodbus
+        defers every write to the loop's next turn through add_writer) and answers are read with one
+        ``os.read`` (pyserial's read adds a select call). Falls back to the deferred write when the OS buffer
+        is full; a read error or end of file closes the transport, which is how a vanished adapter shows."""
+        for _ in range(3):  # let the transport's setup (scheduled with call_soon) register its reader first
+            await asyncio.sleep(0)
         tr = client.ctx.transport
         ser = getattr(tr, "sync_serial", None)
         if ser is None or getattr(tr, "force_poll", True):
@@ -185,6 +192,28 @@ class Mdport:
             deferred(data)
 
         tr.write = write
+        try:
+            fd = ser.fileno()
+        except Exception:  # pyserial URL handlers without a file descriptor keep pymodbus's reader
+            return
+        loop = tr.async_loop
+        proto = tr.intern_protocol
+
+        def read_ready() -> None:
+            try:
+                data = os.read(fd, 1024)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:
+                tr.close(exc=exc)
+                return
+            if not data:
+                tr.close(exc=ConnectionError("the serial port was closed"))
+                return
+            proto.data_received(data)
+
+        loop.remove_reader(fd)
+        loop.add_reader(fd, read_ready)
 
     def _make_client(self) -> Any:
         from pymodbus.client import AsyncModbusSerialClient
@@ -209,7 +238,7 @@ class Mdport:
         self._client.set_max_no_responses(1 << 30)  # never close the line because one device is silent
         ok = bool(await self._client.connect())
         if ok:
-            self._direct_writes(self._client)
+            await self._fast_io(self._client)
             if not self._port_up and self.port_losses:
                 self.reconnects += 1
                 log.warning("serial port %s is back", self.cfg.serial)
@@ -243,44 +272,66 @@ class Mdport:
         if self._client is not None:
             self._client.ctx.recv_buffer = b""
 
-    async def _one(self, t: Transaction) -> Any:
-        c = self._client
+    @staticmethod
+    def _pdu(t: Transaction) -> Any:
+        """The pymodbus request PDU of a transaction."""
+        from pymodbus.pdu import register_message as rm
+
         if t.fc == 3:
-            return await c.read_holding_registers(t.address, count=t.count, device_id=t.device)
+            return rm.ReadHoldingRegistersRequest(address=t.address, count=t.count, dev_id=t.device)
         if t.fc == 4:
-            return await c.read_input_registers(t.address, count=t.count, device_id=t.device)
-        nr = t.device == 0
+            return rm.ReadInputRegistersRequest(address=t.address, count=t.count, dev_id=t.device)
         if t.fc == 6:
-            return await c.write_register(t.write_address, t.values[0], device_id=t.device, no_response_expected=nr)
+            return rm.WriteSingleRegisterRequest(address=t.write_address, registers=list(t.values), dev_id=t.device)
         if t.fc == 16:
-            return await c.write_registers(t.write_address, list(t.values), device_id=t.device, no_response_expected=nr)
-        return await c.readwrite_registers(
+            return rm.WriteMultipleRegistersRequest(address=t.write_address, registers=list(t.values), dev_id=t.device)
+        return rm.ReadWriteMultipleRegistersRequest(
             read_address=t.address,
             read_count=t.count,
             write_address=t.write_address,
-            values=list(t.values),
-            device_id=t.device,
+            write_registers=list(t.values),
+            dev_id=t.device,
         )
+
+    async def _one(self, t: Transaction, timeout: float) -> Any:
+        """One request and its answer through pymodbus's transaction manager (framer, PDU codecs, transport),
+        without its ``execute`` wrapper: mdport serialises the line itself, retries itself and needs neither
+        the lock nor ``asyncio.wait_for`` per request. Returns the response PDU, or None for a broadcast;
+        raises TimeoutError."""
+        ctx = self._client.ctx
+        if not ctx.transport:
+            raise ConnectionError("not connected")
+        pdu = self._pdu(t)
+        loop = asyncio.get_running_loop()
+        fut: asyncio.Future[Any] = loop.create_future()
+        ctx.response_future = fut
+        ctx.recv_buffer = b""
+        ctx.pdu_send(pdu)
+        if t.device == 0:
+            fut.cancel()
+            return None
+        handle = loop.call_later(timeout, _expire, fut)
+        try:
+            return await fut
+        finally:
+            handle.cancel()
 
     async def transact(self, t: Transaction, timeout: float, retries: int) -> Result:
         """One transaction on the bus, with ``retries`` further tries after a timeout or a bad frame."""
-        from pymodbus.exceptions import ConnectionException, ModbusIOException
-
         status = Status.TIMEOUT
         for _ in range(retries + 1):
             c = self._client
             if c is None or not c.connected:
                 return Result(Status.PORT_DOWN)
-            c.ctx.comm_params.timeout_connect = timeout
             self._rx_bytes = 0
             self._t_tx = self._last_rx = 0.0
             try:
-                rsp = await self._one(t)
-            except ModbusIOException:
+                rsp = await self._one(t, timeout)
+            except TimeoutError:
                 status = Status.BAD_FRAME if self._rx_bytes else Status.TIMEOUT
                 await self._flush()
                 continue
-            except (ConnectionException, OSError):
+            except OSError:  # ConnectionError and serial errors: the port went away
                 return Result(Status.PORT_DOWN)
             if self._last_rx > self._t_tx > 0:
                 self._line_wait += self._last_rx - self._t_tx  # from the frame written to the answer read
@@ -356,7 +407,7 @@ class Mdport:
             msg = f"{len(q)} requests already queued (limit {self.cfg.queue_limit})"
             self._reply(ident, encode_reply(OP_TRANSACT, Status.BUSY, req.req_id, [], msg))
             return
-        q.append(_Job(ident, req, time.monotonic()))
+        q.append(_Job(ident, req, time.monotonic(), time.perf_counter()))
         self._queued += 1
         self.queue_max = max(self.queue_max, self._queued)
         self._wake.set()
@@ -405,6 +456,8 @@ class Mdport:
         retries = self.cfg.retries if req.retries == DEFAULT_RETRIES else req.retries
         results: list[Result] = []
         failed = False
+        t_start = time.perf_counter()
+        line0 = self._line_wait
         try:
             for t in req.transactions:
                 if failed and req.flags & FLAG_STOP_ON_ERROR:
@@ -433,6 +486,9 @@ class Mdport:
         self.counts["priority_requests" if req.priority else "requests"] += 1
         overall = Status.OK if not failed else next(r.status for r in results if r.status != Status.OK)
         self._reply(job.ident, encode_reply(OP_TRANSACT, overall, req.req_id, results))
+        t_end = time.perf_counter()
+        # where a request's time went: queued, on the line, and mdport's own work (everything else)
+        self.timing.append((t_start - job.t_perf, self._line_wait - line0, t_end - job.t_perf))
 
     # --- statistics -----------------------------------------------------------------------------------------
     def stats(self) -> dict[str, Any]:
@@ -458,7 +514,11 @@ class Mdport:
             "queue_max": self.queue_max,
             "counts": dict(self.counts),
             "line_wait_s": round(self._line_wait, 6),
+            "cpu_s": round(time.process_time(), 6),
+            "cpu_user_s": round(os.times().user, 3),
+            "cpu_system_s": round(os.times().system, 3),
             "transaction_ms": {"p50": pct(0.5), "p99": pct(0.99), "max": pct(1.0), "samples": len(times)},
+            "request_us": self._timing(),
             "devices": {
                 str(d): {
                     "transactions": s.transactions,
@@ -476,6 +536,23 @@ class Mdport:
                 }
                 for ident, c in self.clients.items()
             },
+        }
+
+    def _timing(self) -> dict[str, float | None]:
+        """Medians (us) over the last requests: queued, on the line, mdport's own (arrival to reply sent,
+        less queue and line), and the whole stay."""
+        if not self.timing:
+            return {"queued": None, "line": None, "own": None, "total": None}
+        q = sorted(x[0] for x in self.timing)
+        ln = sorted(x[1] for x in self.timing)
+        own = sorted(x[2] - x[0] - x[1] for x in self.timing)
+        tot = sorted(x[2] for x in self.timing)
+        m = len(q) // 2
+        return {
+            "queued": round(q[m] * 1e6, 1),
+            "line": round(ln[m] * 1e6, 1),
+            "own": round(own[m] * 1e6, 1),
+            "total": round(tot[m] * 1e6, 1),
         }
 
     # --- life cycle ----------------------------------------------------------------------------------------
@@ -543,6 +620,11 @@ class Mdport:
             if path is not None:
                 with contextlib.suppress(OSError):
                     path.unlink()
+
+
+def _expire(fut: asyncio.Future[Any]) -> None:
+    if not fut.done():
+        fut.set_exception(TimeoutError())
 
 
 def _claim_ipc(path: Any) -> None:
