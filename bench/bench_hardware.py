@@ -211,6 +211,7 @@ def main(argv: list[str] | None = None) -> int:
     t_bus_spec = cycle_bus_time(spec, 6, CMD_N, ST_N)
     t_bus_min = cycle_bus_time(t35, 6, 2, ST_N)  # only the 32-bit position reference written
 
+    load0 = " ".join(f"{x:.2f}" for x in os.getloadavg())
     results: dict[str, dict[str, float]] = {}
     with tempfile.TemporaryDirectory(prefix="itech-bench-") as tmp:
         for name, pin in (("any CPU", False), ("pinned", True)):
@@ -274,10 +275,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(f"line: {t35.describe()}; socat pty pair, driver-sim (joints plant)")
     print(table(rows))
-    ok = all(
-        r[c]["sw_cycle_us"] * 1e-6 <= 0.3 / 0.7 * t_bus and r[c]["added_us"] <= TARGET_ADDED_US for c in ("pinned",)
-    )
-    print("targets met (pinned placement):", "yes" if ok else "NO")
+    for c in cols:
+        sw_ok = r[c]["sw_cycle_us"] * 1e-6 <= 0.3 / 0.7 * t_bus
+        lat_ok = r[c]["added_us"] <= TARGET_ADDED_US
+        print(
+            f"{c}: fraction of the bus limit {'met' if sw_ok else 'NOT met'}, "
+            f"added latency {'met' if lat_ok else 'NOT met'}"
+        )
+    print(f"load average (1, 5, 15 min) before: {load0}, after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0
 
 
