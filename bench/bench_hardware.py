@@ -109,6 +109,7 @@ def through_mdport(endpoint: str, n_single: int, n_cycles: int) -> dict[str, Any
             t0 = time.perf_counter()
             c.read_write_registers(1 + k % 6, ST_ADDR, ST_N, CMD_ADDR, WORDS)
             single.append(time.perf_counter() - t0)
+        own = c.stats()["request_us"]  # medians over these single requests
         batch = [read_write(d, ST_ADDR, ST_N, CMD_ADDR, WORDS) for d in DRIVES]
         wait0 = c.stats()["line_wait_s"]
         cycles = []
@@ -120,7 +121,7 @@ def through_mdport(endpoint: str, n_single: int, n_cycles: int) -> dict[str, Any
                 raise OSError(f"cycle failed: {res}")
         wait = c.stats()["line_wait_s"] - wait0
         ping = [c.ping() for _ in range(200)]
-        return {"single": single, "cycles": cycles, "line_wait_total": wait, "ping": ping}
+        return {"single": single, "cycles": cycles, "line_wait_total": wait, "ping": ping, "own": own}
 
 
 def emulator_turnaround(endpoint: str) -> tuple[int, float]:
@@ -139,6 +140,7 @@ def measure(tmp: Path, rounds: int, n_single: int, n_cycles: int, pin: bool) -> 
         os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))
     ep = f"ipc://{tmp}/bench-mdport.ipc"
     added, single_d, single_m, sw_cycle, cyc_m, cyc_d, sw_direct, pings, turn = [], [], [], [], [], [], [], [], []
+    own, queued = [], []
     pty = SocatPair(tmp, "bench")
     pty.start()
     if cpu_line:
@@ -162,6 +164,8 @@ def measure(tmp: Path, rounds: int, n_single: int, n_cycles: int, pin: bool) -> 
             sw_cycle.append(mean_cycle - m["line_wait_total"] / n_cycles)
             sw_direct.append(statistics.fmean(d["cycles"]) - statistics.fmean(d["line_wait"]))
             pings.append(statistics.median(m["ping"]))
+            own.append(m["own"]["own"] * 1e-6)
+            queued.append(m["own"]["queued"] * 1e-6)
             if s1 > s0:
                 turn.append((u1 - u0) / (s1 - s0))
     finally:
@@ -175,6 +179,8 @@ def measure(tmp: Path, rounds: int, n_single: int, n_cycles: int, pin: bool) -> 
         "added_min_us": min(added) * 1e6,
         "added_max_us": max(added) * 1e6,
         "ping_us": med(pings) * 1e6,
+        "own_us": med(own) * 1e6,
+        "queued_us": med(queued) * 1e6,
         "cycle_mdport_us": med(cyc_m) * 1e6,
         "cycle_direct_us": med(cyc_d) * 1e6,
         "sw_cycle_us": med(sw_cycle) * 1e6,
@@ -268,7 +274,9 @@ def main(argv: list[str] | None = None) -> int:
     rows.append(
         ("  range over rounds [us]", *[f"{r[c]['added_min_us']:.0f}..{r[c]['added_max_us']:.0f}" for c in cols], "")
     )
-    rows.append(("  of which ZeroMQ round trip (ping) [us]", *[f"{r[c]['ping_us']:.0f}" for c in cols], ""))
+    rows.append(("  ZeroMQ round trip alone (ping) [us]", *[f"{r[c]['ping_us']:.0f}" for c in cols], ""))
+    rows.append(("  mdport's own work per request, median [us]", *[f"{r[c]['own_us']:.0f}" for c in cols], ""))
+    rows.append(("  queued in mdport, median [us]", *[f"{r[c]['queued_us']:.0f}" for c in cols], ""))
     print(
         f"itech-arm hardware bench: {rounds} rounds x ({n_single} single FC23 + {n_cycles} cycles) per placement, "
         f"{os.cpu_count()} CPUs, Python {sys.version.split()[0]}"

@@ -8,6 +8,7 @@ import json
 import re
 import socket
 import time
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -87,23 +88,30 @@ def test_other_calibration_scales_counts() -> None:
 
 def test_lost_and_reordered_records_over_udp() -> None:
     n = 3000
-    em = NetFTEmulator(
-        SENSOR, port=0, rate=5000, wrench=W, drop=0.05, reorder=0.05, seed=3, start_sequence=2**32 - 1500
-    )
-    with em.start(), NetFT("127.0.0.1", em.port, timeout=1.0) as ft:
+    start = 2**32 - 1500  # the sequence wraps past 0 half-way
+    em = NetFTEmulator(SENSOR, port=0, rate=3000, wrench=W, drop=0.05, reorder=0.05, seed=3, start_sequence=start)
+    with em.start(), NetFT("127.0.0.1", em.port, timeout=5.0) as ft:
         ft.start(samples=n)
-        deadline = time.monotonic() + 10
-        while em._remaining != 0 and time.monotonic() < deadline:
-            time.sleep(0.01)
-        time.sleep(0.1)
+        assert wait_until(lambda: em._remaining == 0, 60.0), f"the emulator sent only {em.sent} of {n}"
+        assert em.sent + em.dropped >= n - 1, (em.sent, em.dropped, em.commands, ft._sock.getsockname())
+        time.sleep(0.2)  # the last datagrams in flight
         acc = ft.accounting()
         last = ft.reading(timeout=2.0).rdt_sequence
-    assert em.dropped > 50 and em.reordered > 50  # the emulator really did both
-    assert last == (2**32 - 1500 + n - 1) % 2**32 or em.dropped  # wrapped past 0
+    assert n - 1 <= em.sent + em.dropped <= n  # every record was sent once or dropped (one may still be held)
+    assert em.dropped > 50 and em.reordered > 50  # the emulator really did both (5% of 3000 each)
+    assert acc["received"] == em.sent  # nothing lost on loopback besides what the emulator dropped
     assert acc["reordered"] == em.reordered
-    # every record is either received, or lost (dropped by the "network"); a last dropped one is not seen as lost
-    assert acc["received"] == em.sent
-    assert em.dropped - 1 <= acc["lost"] <= em.dropped
+    assert em.dropped - 1 <= acc["lost"] <= em.dropped  # a dropped last record cannot be seen as lost
+    assert (last - start) % 2**32 >= n - 2  # the newest record is from the end of the stream, across the wrap
+
+
+def wait_until(cond: Callable[[], bool], timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+    return True
 
 
 def test_timeout_when_nothing_answers() -> None:

@@ -277,7 +277,22 @@ class DriverEmulator:
             tasks: ClassVar[set[asyncio.Task[None]]] = set()
 
             def callback_data(self, data: bytes, addr: tuple[Any, ...] | None = None) -> int:
+                # On a real line the silent gaps separate frames; on a pty two requests can arrive in one read
+                # (a broadcast and the next request), and pymodbus's RTU framer would take the whole buffer for
+                # the first. So cut complete requests off one at a time.
                 t_rx = time.perf_counter()
+                used = 0
+                while used < len(data):
+                    n = request_length(data[used:])
+                    if n == 0:  # incomplete: wait for the rest
+                        break
+                    if n < 0:  # not a request we can size: let pymodbus's framer hunt through the rest
+                        return used + self._frame(data[used:], addr, t_rx)
+                    self._frame(data[used : used + n], addr, t_rx)
+                    used += n
+                return used
+
+            def _frame(self, data: bytes, addr: tuple[Any, ...] | None, t_rx: float) -> int:
                 try:
                     used = int(TransactionManager.callback_data(self, data, addr))
                 except ModbusIOException as exc:  # a frame we cannot decode (unknown function code)
@@ -404,6 +419,27 @@ class DriverEmulator:
         while not stop.is_set():
             self.line.advance_to(self.now())
             await asyncio.sleep(0.005)
+
+
+def request_length(data: bytes) -> int:
+    """Length of the RTU request at the start of ``data``: 0 if more bytes are needed, -1 if its function code
+    does not tell (then the framer's own hunting takes over).
+
+    >>> [request_length(bytes.fromhex(h)) for h in ("0103005000068000", "011000", "012b00")]
+    [8, 0, -1]
+    """
+    if len(data) < 2:
+        return 0
+    fc = data[1]
+    if fc in (1, 2, 3, 4, 5, 6):
+        n = 8
+    elif fc in (15, 16):
+        n = 9 + data[6] if len(data) > 6 else 0
+    elif fc == 23:
+        n = 13 + data[10] if len(data) > 10 else 0
+    else:
+        return -1
+    return n if n and len(data) >= n else 0
 
 
 def _u32(v: int) -> list[int]:

@@ -403,6 +403,7 @@ class NetFTEmulator:
         self.sent = 0
         self.dropped = 0
         self.reordered = 0
+        self.commands: list[tuple[int, int, Any]] = []  # every request received: command, samples, sender
         try:
             self._sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_DGRAM)
             self._sock.bind((host, port))
