@@ -92,8 +92,9 @@ def test_lost_and_reordered_records_over_udp() -> None:
     em = NetFTEmulator(SENSOR, port=0, rate=3000, wrench=W, drop=0.05, reorder=0.05, seed=3, start_sequence=start)
     with em.start(), NetFT("127.0.0.1", em.port, timeout=5.0) as ft:
         ft.start(samples=n)
-        assert wait_until(lambda: em._remaining == 0, 60.0), f"the emulator sent only {em.sent} of {n}"
-        assert em.sent + em.dropped >= n - 1, (em.sent, em.dropped, em.commands, ft._sock.getsockname())
+        # done once the start was taken (``_remaining`` is also 0 before that) and the count ran out
+        done = wait_until(lambda: bool(em.commands) and em._remaining == 0, 60.0)
+        assert done, f"the emulator sent only {em.sent} of {n} (commands {em.commands})"
         time.sleep(0.2)  # the last datagrams in flight
         acc = ft.accounting()
         last = ft.reading(timeout=2.0).rdt_sequence

@@ -434,6 +434,7 @@ class NetFTEmulator:
             command, samples = decode_request(data)
         except ValueError:
             return
+        self.commands.append((command, samples, peer))
         if command in (CMD_START, CMD_BUFFERED):
             self._peer = peer
             self._remaining = samples if samples else -1
