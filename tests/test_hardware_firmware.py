@@ -3,7 +3,9 @@ plant, watchdog, limits, faults, flash."""
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -222,3 +224,21 @@ def test_arm_plant_rests_unpowered_and_computed_torque_holds() -> None:
     ln2.advance_to(1.0)
     assert abs(ln2.plant.q[3] - DESC.home[3]) > 0.05
     assert math.isfinite(float(ln2.plant.q.sum()))
+
+
+def test_flash_file_survives_an_emulator_restart(tmp_path: Path) -> None:
+    from itech_arm.hardware.emulator import DriverEmulator
+
+    path = tmp_path / "flash.json"
+    em = DriverEmulator(DESC, flash_file=path)
+    fw = em.line.by_id[2]
+    put(fw, 0, velocity_kp=4321, home_offset=1000)
+    put(fw, 0, store_parameters=regmap.SAVE_SIGNATURE)
+    assert json.loads(path.read_text())["2"]["velocity_kp"] == 4321
+    again = DriverEmulator(DESC, flash_file=path).line.by_id[2]  # power cycle
+    assert get(again, "velocity_kp") == 4321 and get(again, "home_offset") == 1000
+    other = DriverEmulator(DESC, flash_file=path).line.by_id[3]
+    assert get(other, "velocity_kp") == other.factory["velocity_kp"]  # the others keep their factory values
+    path.write_text("not json")
+    with pytest.raises(ValueError, match="not a flash file"):
+        DriverEmulator(DESC, flash_file=path)

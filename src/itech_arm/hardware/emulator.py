@@ -169,10 +169,11 @@ class DriverEmulator:
 
     def _save(self, node: int, regs: dict[str, int]) -> None:
         self._flash[node] = dict(regs)
-        if self.flash_file is not None:
-            from itech_arm.tasks.rundir import write_json
-
-            write_json(self.flash_file, {str(k): v for k, v in sorted(self._flash.items())})
+        if self.flash_file is not None:  # atomically: a crash leaves the old flash or the new one
+            text = json.dumps({str(k): v for k, v in sorted(self._flash.items())}, indent=2) + "\n"
+            tmp = self.flash_file.with_name(f".{self.flash_file.name}.tmp")
+            tmp.write_text(text, encoding="utf-8")
+            os.replace(tmp, self.flash_file)
 
     # --- time and faults -----------------------------------------------------------------------------------
     def now(self) -> float:
