@@ -64,9 +64,13 @@ def test_position_streaming_tracks_a_plan(ln: Line) -> None:
         log = run_loop(r, Track(path), path.duration + 0.3)
         ref = np.array([reference_from(path)(t)[0] for t in log.t])
         err = np.abs(log.q - ref).max(axis=0)
-        # the arm follows within a couple of cycles of latency: references reach the drives one period late
-        lag = (0.4 * D.velocity_limits) * (2 * DT + 2 * float(np.median(log.exchange_s)))
-        assert np.all(err < lag + 0.01), (err, lag)
+        # the arm follows within a couple of cycles of latency (references reach the drives one period late);
+        # bounds from the exchange times actually seen, so that a stalled cycle on a busy machine is allowed for
+        v = 0.4 * D.velocity_limits
+        worst = v * (3 * DT + 3 * float(np.max(log.exchange_s))) + 0.01
+        typical = v * (2 * DT + 2 * float(np.median(log.exchange_s))) + 0.005
+        assert np.all(err < worst), (err, worst)
+        assert np.all(np.median(np.abs(log.q - ref), axis=0) < typical)
         assert np.abs(log.q[-1] - q1).max() < 2e-3
         assert r.saturation.position.sum() == 0 and r.estop_reason is None
         assert r.mode == Mode.POSITION
