@@ -8,7 +8,6 @@ exactly as in simulated teaching. The loop is paced to the wall clock.
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Protocol
@@ -50,14 +49,19 @@ def parse_ft_url(url: str) -> tuple[str, int]:
 
 
 def open_wrench_source(url: str) -> WrenchSource:
-    """The Net F/T client of the hardware backend, streaming from ``url``."""
+    """The Net F/T client of the hardware backend, streaming from ``url`` (its software bias taken at start,
+    with the sensor unloaded)."""
+    from itech_arm.hardware.netft import NetFT
+
     host, port = parse_ft_url(url)
+    ft = NetFT(host, port)
     try:
-        hw = importlib.import_module("itech_arm.hardware")
-    except ImportError:
-        raise ValueError("live teaching needs the hardware backend (itech_arm.hardware)") from None
-    src: WrenchSource = hw.open_netft(host, port)
-    return src
+        ft.start()
+        ft.bias()
+    except BaseException:
+        ft.close()
+        raise
+    return ft
 
 
 def teach_live(
