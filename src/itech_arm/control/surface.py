@@ -149,7 +149,8 @@ class SurfaceObserver:
             self._k = 0
             self._tracking = False  # contact lost: the tracker holds its last estimate (no extrapolation)
         self._trk = (ts, tv, ta)
-        if t - self._last_fit >= self.refit_every and len(self._ts) >= 5:
+        every = self.refit_every * (2.5 if self.confident else 1.0)  # a locked model needs refreshing less often
+        if t - self._last_fit >= every and len(self._ts) >= 5:
             self._fit(t)
             self._last_fit = t
 
@@ -187,8 +188,11 @@ class SurfaceObserver:
             x, *_ = np.linalg.lstsq(A[train], S[train], rcond=None)
             return float(np.sqrt(np.mean((A[test] @ x - S[test]) ** 2))) if test.any() else 0.0
 
-        errs = [held_out(float(w)) for w in cands]
+        errs = self._held_out_many(np.asarray(cands, dtype=np.float64), T, S, tm, train, test)
         i = int(np.argmin(errs))
+        if self.confident:  # tracking a locked model: the local candidates suffice
+            self._accept(T, S, tm, span, float(cands[i]), errs[i])
+            return
         # refine between the grid's neighbours (golden-section search on the held-out error)
         lo = float(cands[max(i - 1, 0)])
         hi = float(cands[min(i + 1, len(cands) - 1)])
@@ -207,6 +211,32 @@ class SurfaceObserver:
         w, pred_err = (a, fa) if fa < fb else (b, fb)
         if errs[i] < pred_err:
             w, pred_err = float(cands[i]), errs[i]
+        self._accept(T, S, tm, span, w, pred_err)
+
+    @staticmethod
+    def _held_out_many(
+        ws: FloatArray, T: FloatArray, S: FloatArray, tm: float, train: NDArray[np.bool_], test: NDArray[np.bool_]
+    ) -> list[float]:
+        """:func:`held_out` for many frequencies at once: the 4x4 normal equations of every candidate, batched."""
+        if not test.any():
+            return [0.0] * len(ws)
+        Tr, Te = T[train], T[test]
+
+        def basis(tt: FloatArray) -> FloatArray:  # (n_w, n_t, 4)
+            wt = ws[:, None] * tt[None, :]
+            one = np.broadcast_to(np.ones_like(tt), wt.shape)
+            lin = np.broadcast_to(tt - tm, wt.shape)
+            return np.stack([one, lin, np.sin(wt), np.cos(wt)], axis=-1)
+
+        A = basis(Tr)
+        G = np.einsum("wti,wtj->wij", A, A) + 1e-15 * np.eye(4)
+        b = np.einsum("wti,t->wi", A, S[train])
+        x = np.linalg.solve(G, b[..., None])[..., 0]
+        pred = np.einsum("wti,wi->wt", basis(Te), x)
+        return np.sqrt(np.mean((pred - S[test][None, :]) ** 2, axis=1)).tolist()  # type: ignore[no-any-return]
+
+    def _accept(self, T: FloatArray, S: FloatArray, tm: float, span: float, w: float, pred_err: float) -> None:
+        """Fit every sample at frequency ``w`` (one robust pass) and decide whether to trust the model."""
         A = np.column_stack([np.ones_like(T), T - tm, np.sin(w * T), np.cos(w * T)])
         x, *_ = np.linalg.lstsq(A, S, rcond=None)
         res = A @ x - S
@@ -214,7 +244,7 @@ class SurfaceObserver:
         keep = np.abs(res) <= max(4.0 * mad, 20e-6)  # one robust pass: drop impacts the filter got wrong
         if keep.sum() >= 20 and not keep.all():
             x, *_ = np.linalg.lstsq(A[keep], S[keep], rcond=None)
-            res = res[keep]
+            res = (A @ x - S)[keep]
         self.omega = w
         self.model = (float(x[0]), float(x[1]), tm, float(x[2]), float(x[3]), w)
         self.residual = float(np.sqrt(np.mean(res**2)))
