@@ -118,11 +118,11 @@ def test_demo_file_round_trip_and_rejections(demo_I, tmp_path: Path) -> None:  #
     other.arrays["q"] = other.arrays["q"][:, :5]
     with pytest.raises(recording.DemoFileError, match="6 columns"):
         recording.save(tmp_path / "x.npz", other)
-    v2 = tmp_path / "v2.npz"
-    meta = {**rec.meta(), "version": 2}
-    np.savez(v2, meta=np.array(json.dumps(meta)), **rec.arrays)
-    with pytest.raises(recording.DemoFileError, match="version 2"):
-        recording.load(v2)
+    v3 = tmp_path / "v3.npz"
+    meta = {**rec.meta(), "version": 3}
+    np.savez(v3, meta=np.array(json.dumps(meta)), **rec.arrays)
+    with pytest.raises(recording.DemoFileError, match="version 3"):
+        recording.load(v3)
     code = main(["learn", str(bad), "--out", str(tmp_path / "o")])
     assert code == 2
 

@@ -10,10 +10,11 @@ from collections.abc import Sequence
 from itech_arm.cli import analyze as analyze_cli
 from itech_arm.cli import common
 from itech_arm.cli import kinematics as kinematics_cli
+from itech_arm.cli import observer as observer_cli
 from itech_arm.cli import sim as sim_cli
 from itech_arm.cli import teach as teach_cli
 
-GROUPS = (kinematics_cli, analyze_cli, sim_cli, teach_cli)
+GROUPS = (kinematics_cli, analyze_cli, sim_cli, teach_cli, observer_cli)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from itech_arm.cli import common
+from itech_arm.cli import observer as observer_cli
 
 
 def register(sub: Any) -> None:
@@ -61,6 +62,7 @@ def register(sub: Any) -> None:
     )
     common.add_arm(v)
     v.set_defaults(func=cmd_view)
+    observer_cli.register_sim(ssub)
 
 
 def register_export(esub: Any) -> None:

@@ -7,6 +7,7 @@ from dataclasses import replace
 from typing import Any
 
 from itech_arm.cli import common
+from itech_arm.cli import observer as observer_cli
 
 STAGES = """Teaching takes two stages because the arm has one force sensor, at the wrist, and cannot be back-driven
 by hand. Stage 1 (teach): the operator guides the pen; the arm follows the wrench the sensor measures (Eq. 29),
@@ -36,6 +37,7 @@ def register(sub: Any) -> None:
     p.add_argument("--realtime", action="store_true", help="pace to the wall clock (always on with --ft)")
     common.add_arm(p)
     common.add_json(p)
+    observer_cli.add_teach_arguments(p)
     p.set_defaults(func=cmd_teach)
 
     p = sub.add_parser(
@@ -89,6 +91,8 @@ def _plate(args: argparse.Namespace) -> Any:
 
 
 def cmd_teach(args: argparse.Namespace) -> int:
+    if args.one_stage:
+        return observer_cli.cmd_teach_one_stage(args)
     arm = common.load_arm(args)
     if args.ft:
         from itech_arm.tasks.live import teach_live

@@ -80,6 +80,11 @@ class SceneConfig:
     friction: bool = True  # joint Coulomb and viscous friction (off for dynamics cross-checks)
     obstacle: tuple[float, float, float] | None = None  # a fixed sphere's centre in frame 0 (collision studies)
     obstacle_radius: float = 0.03
+    # None: the obstacle is fixed (rigid). A number (N/m): it is a body of obstacle_mass held at its centre by
+    # a spring of that stiffness along x, y and z (with obstacle_damping, N s/m), like a person's arm.
+    obstacle_stiffness: float | None = None
+    obstacle_mass: float = 1.5  # kg
+    obstacle_damping: float = 30.0  # N s/m
     payload_kg: float = 0.0  # a point mass at the tool point, carried by the pen body
 
 
@@ -364,6 +369,20 @@ def build_mjcf(desc: ArmDescription, config: SceneConfig | None = None) -> str:
     if cfg.obstacle is not None:
         pos = np.asarray(desc.mounting.position) + R_B0 @ np.asarray(cfg.obstacle)
         ob = ET.SubElement(world, "body", name="obstacle", pos=_fmt(pos))
+        if cfg.obstacle_stiffness is not None:
+            m_ob = cfg.obstacle_mass
+            ET.SubElement(ob, "inertial", pos="0 0 0", mass=_fmt(m_ob), diaginertia=_fmt([m_ob * 4e-4] * 3))
+            for axis, name in (("1 0 0", "x"), ("0 1 0", "y"), ("0 0 1", "z")):
+                ET.SubElement(
+                    ob,
+                    "joint",
+                    name=f"obstacle_{name}",
+                    type="slide",
+                    axis=axis,
+                    stiffness=_fmt(cfg.obstacle_stiffness),
+                    damping=_fmt(cfg.obstacle_damping),
+                    springref="0",
+                )
         ET.SubElement(
             ob,
             "geom",

@@ -1,15 +1,22 @@
 """The demonstration file: a documented, versioned recording of a teaching session.
 
-Format (``demo.npz``, a NumPy zip archive, version 1):
+Format (``demo.npz``, a NumPy zip archive, version 1 or 2):
 
-* ``meta``: a JSON string with ``format = "itech-arm-demonstration"``, ``version``, ``kind`` (``stage1`` or
-  ``stage2``), ``rate`` (Hz) and ``parameters`` (everything the run was made with: arm file, plate, contact,
-  demonstration, gains, timing, seed);
+* ``meta``: a JSON string with ``format = "itech-arm-demonstration"``, ``version``, ``kind`` (``stage1``,
+  ``stage2`` or, from version 2, ``one_stage``), ``rate`` (Hz) and ``parameters`` (everything the run was made
+  with: arm file, plate, contact, demonstration, gains, timing, seed);
 * arrays of one row per control tick: ``t (N,)`` s; ``q, qd (N, 6)`` rad, rad/s (encoders); ``wrench (N, 6)``
   N, Nm (the wrist sensor, sensor frame); ``f_contact (N,)`` N (the true normal contact force, simulator only,
   NaN on hardware); ``plate_y (N,)`` m (the plate's displacement); and, when present, ``f_learned (N,)`` N
   (stage 2's recorded contact force, the learned reference), ``hand (N, 6)`` (the virtual operator's wrench,
   frame 0), ``plan_p (N, 3)``, ``plan_w (N,)``, ``plan_force (N,)``, ``stroke (N,)``.
+
+Version 2 adds the kind ``one_stage`` (:mod:`itech_arm.tasks.one_stage`): motion and contact force recorded in
+one demonstration, the operator's force estimated by the momentum observer. Its recording carries the taught
+``q``, ``qd`` and the learned ``f_learned`` like a stage-2 one, plus ``residual (N, 6)`` Nm (the observer's
+estimate of the external joint torque) and ``tau_measured (N, 6)`` Nm (the drivers' current readings). A file
+is written as version 2 only when it is of kind ``one_stage``; stage-1 and stage-2 files stay version 1, so
+older readers keep reading them and refuse a one-stage file with a clear version message.
 
 Writing is crash-safe: the final file is written to a temporary name, fsynced and renamed. During a long
 session a journal (``demo.npz.journal``) receives a CRC-checked chunk at least once a second (appended and
@@ -38,9 +45,11 @@ from itech_arm.files import atomic_open, fsync_dir
 
 FloatArray = NDArray[np.float64]
 FORMAT = "itech-arm-demonstration"
-VERSION = 1
+VERSION = 2  # the newest version this code reads and writes
+READABLE = (1, 2)
+KINDS = {"stage1": 1, "stage2": 1, "one_stage": 2}  # kind -> the version that introduced it
 REQUIRED = ("t", "q", "qd", "wrench", "f_contact", "plate_y")
-SHAPES = {"q": 6, "qd": 6, "wrench": 6, "hand": 6, "plan_p": 3}
+SHAPES = {"q": 6, "qd": 6, "wrench": 6, "hand": 6, "plan_p": 3, "residual": 6, "tau_measured": 6}
 _MAGIC = b"ITJ1"
 
 
@@ -78,7 +87,7 @@ class Recording:
         """The JSON header."""
         return {
             "format": FORMAT,
-            "version": VERSION,
+            "version": KINDS.get(self.kind, VERSION),
             "kind": self.kind,
             "rate": self.rate,
             "parameters": self.parameters,
@@ -131,17 +140,21 @@ def load(path: str | Path) -> Recording:
         raise DemoFileError(f"{p}: unreadable or truncated ({type(exc).__name__}: {exc})") from None
     if meta.get("format") != FORMAT:
         raise DemoFileError(f"{p}: format {meta.get('format')!r} is not {FORMAT!r}")
-    if meta.get("version") != VERSION:
-        raise DemoFileError(f"{p}: version {meta.get('version')!r}; this itech-arm reads version {VERSION}")
+    if meta.get("version") not in READABLE:
+        raise DemoFileError(
+            f"{p}: version {meta.get('version')!r}; this itech-arm reads versions {', '.join(map(str, READABLE))}"
+        )
     rec = Recording(str(meta.get("kind", "")), float(meta.get("rate", 0.0)), arrays, dict(meta.get("parameters", {})))
+    if KINDS.get(rec.kind, 0) > int(meta["version"]):
+        raise DemoFileError(f"{p}: kind {rec.kind!r} needs version {KINDS[rec.kind]}, the file says {meta['version']}")
     validate(rec, str(p))
     return rec
 
 
 def validate(rec: Recording, source: str) -> None:
     """Check a recording's contents; raise :class:`DemoFileError` naming the first problem."""
-    if rec.kind not in ("stage1", "stage2"):
-        raise DemoFileError(f"{source}: kind {rec.kind!r} is neither stage1 nor stage2")
+    if rec.kind not in KINDS:
+        raise DemoFileError(f"{source}: kind {rec.kind!r} is not one of {', '.join(KINDS)}")
     if not rec.rate > 0:
         raise DemoFileError(f"{source}: rate must be positive, got {rec.rate}")
     for name in REQUIRED:
@@ -161,8 +174,10 @@ def validate(rec: Recording, source: str) -> None:
     t = rec.arrays["t"]
     if not (np.diff(t) > 0).all():
         raise DemoFileError(f"{source}: time stamps are not strictly increasing")
-    if "f_learned" in rec.arrays and rec.kind != "stage2":
+    if "f_learned" in rec.arrays and rec.kind == "stage1":
         raise DemoFileError(f"{source}: a stage-1 recording cannot carry f_learned")
+    if rec.kind == "one_stage" and "f_learned" not in rec.arrays:
+        raise DemoFileError(f"{source}: a one-stage recording needs f_learned")
 
 
 class Journal:
