@@ -254,12 +254,12 @@ def optimise_excitation(
     nfree = 6 * (harmonics - 1)
     t = np.linspace(0.0, 2 * math.pi / omega, samples, endpoint=False)
 
-    def build(x: FloatArray) -> FourierTrajectory:
+    def build(x: FloatArray, grid: int = 2000) -> FourierTrajectory:
         tr = FourierTrajectory.from_free(omega, c, x[:nfree].reshape(6, -1), x[nfree:].reshape(6, -1))
-        return fit_to_limits(tr, lim)
+        return fit_to_limits(tr, lim, samples=grid)
 
     def cost(x: FloatArray) -> float:
-        tr = build(x)
+        tr = build(x, 400)
         q, qd, qdd = tr.evaluate(t)
         Wb = bp.columns(reg.stack(q, qd, qdd))
         return math.log(condition_number(Wb))
@@ -553,6 +553,8 @@ def _physical_search(
     def resid(x: FloatArray) -> FloatArray:
         return np.concatenate([(bp.of(theta(x)) - ident.beta) / s, math.sqrt(prior) * (x - x_nom) / scale])
 
+    # a few hundred evaluations: the match is then within a few standard deviations, well inside the
+    # estimate's real error (the identified set itself can lie just outside the physically consistent one)
     sol = least_squares(resid, x_nom, method="trf", x_scale=scale, max_nfev=300, tr_solver="lsmr")
     return theta(sol.x), int(sol.status)
 

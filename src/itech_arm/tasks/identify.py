@@ -28,6 +28,7 @@ from itech_arm.arm import Arm
 from itech_arm.control.computed_torque import ComputedTorque, gains_for_bandwidth
 from itech_arm.dynamics.identification import (
     BaseParameters,
+    Regressor,
     base_parameters,
     excitation_limits,
     identify,
@@ -272,7 +273,9 @@ def identify_run(
     err_nom = torque_error(vtau, pred_nom)
     truth_path = rd / "truth.toml"
     truth = load_description(truth_path) if truth_path.is_file() else None
-    params = _parameter_report(bp, ident.beta, ident.std, nominal, truth)
+    Wv = bp.columns(Regressor(nominal).stack(vd.q, vd.qd, vd.qdd, vd.coulomb))
+    scale = np.sqrt(np.mean(Wv**2, axis=0)) / float(np.sqrt(np.mean(vtau**2)))
+    params = _parameter_report(bp, ident.beta, ident.std, nominal, truth, scale)
     pred_truth = predict(truth, vd) if truth is not None else None
     metrics: dict[str, Any] = {
         "base_parameters": bp.count,
@@ -306,8 +309,17 @@ def identify_run(
 
 
 def _parameter_report(
-    bp: BaseParameters, beta: FloatArray, std: FloatArray, nominal: ArmDescription, truth: ArmDescription | None
+    bp: BaseParameters,
+    beta: FloatArray,
+    std: FloatArray,
+    nominal: ArmDescription,
+    truth: ArmDescription | None,
+    scale: FloatArray,
 ) -> dict[str, Any]:
+    """Each base parameter: identified value, standard deviation, nominal value and, with the truth, the errors.
+    ``scale`` (per parameter) turns an error into the torque it causes on the validation trajectory, as a
+    fraction of the measured torque's RMS (the parameter's regressor column RMS over the torque RMS): the
+    comparable measure across parameters of different units, some of which are nearly zero."""
     names = bp.names()
     b_nom = bp.of(parameter_vector(nominal))
     rows = []
@@ -326,6 +338,8 @@ def _parameter_report(
                 error=e,
                 error_std=e / float(std[i]) if std[i] > 0 else math.inf,
                 nominal_error=float(b_nom[i] - b_true[i]),
+                torque_share=abs(e) * float(scale[i]),
+                nominal_torque_share=abs(float(b_nom[i] - b_true[i])) * float(scale[i]),
             )
         rows.append(row)
     summary: dict[str, Any] = {"rows": rows, "standard_names": parameter_names()}
@@ -335,11 +349,17 @@ def _parameter_report(
         mag = np.abs(b_true)
         rel = np.abs(beta - b_true) / np.maximum(mag, 1e-12)
         big = mag > 1e-3 * mag.max()
+        share = np.array([r["torque_share"] for r in rows])
+        nshare = np.array([r["nominal_torque_share"] for r in rows])
         summary.update(
             median_abs_error_std=float(np.median(np.abs(z))),
             max_abs_error_std=float(np.max(np.abs(z))),
             median_relative_error=float(np.median(rel[big])),
             friction_relative_error=[float(r) for r in rel[-12:]],
+            max_torque_share=float(share.max()),
+            median_torque_share=float(np.median(share)),
+            nominal_max_torque_share=float(nshare.max()),
+            nominal_median_torque_share=float(np.median(nshare)),
         )
     return summary
 
@@ -377,12 +397,13 @@ def _plot_parameters(params: dict[str, Any], path: Path) -> None:
     a = ax[0, 0]
     x = np.arange(len(rows))
     if "truth" in rows[0]:
-        scale = np.array([max(abs(r["truth"]), 1e-9) for r in rows])
-        a.bar(x - 0.2, [abs(r["nominal_error"]) for r in rows] / scale, 0.4, label="nominal file", color="0.7")
-        a.bar(x + 0.2, [abs(r["error"]) for r in rows] / scale, 0.4, label="identified", color="tab:red")
-        a.errorbar(x + 0.2, np.zeros(len(rows)), yerr=[r["std"] for r in rows] / scale, fmt="none", ecolor="k", lw=0.6)
-        a.set_ylabel("|error| / |truth|")
-        a.set_title("base parameters: distance from the simulator's truth (bars: 1 std of the estimate)")
+        a.bar(x - 0.2, [100 * r["nominal_torque_share"] for r in rows], 0.4, label="nominal file", color="0.7")
+        a.bar(x + 0.2, [100 * r["torque_share"] for r in rows], 0.4, label="identified", color="tab:red")
+        a.set_ylabel("error's torque [% of measured RMS]")
+        a.set_title(
+            "base parameters: distance from the simulator's truth, as the torque the error causes on the "
+            "validation trajectory"
+        )
     else:
         a.bar(x, [r["std"] / max(abs(r["identified"]), 1e-12) for r in rows], 0.6, color="tab:red")
         a.set_ylabel("std / |value|")

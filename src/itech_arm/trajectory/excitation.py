@@ -143,14 +143,17 @@ class Limits:
         )
 
 
-def fit_to_limits(tr: FourierTrajectory, limits: Limits, samples: int = 400) -> FourierTrajectory:
+def fit_to_limits(
+    tr: FourierTrajectory, limits: Limits, samples: int = 2000, safety: float = 0.995
+) -> FourierTrajectory:
     """Scale each joint's coefficients (up or down) until its motion just fits the limits, checked on
     ``samples`` points per period: ``|q - c|`` within the box around the centre, ``|qd|`` and ``|qdd|`` within
-    their bounds. A centre outside the box is moved to the box's middle.
+    their bounds, with ``safety`` (< 1) for the peaks between samples. A centre outside the box is moved to the
+    box's middle.
 
     >>> lim = Limits.of(-np.ones(6), np.ones(6), np.ones(6), np.full(6, 4.0), margin=0.1, speed=1.0)
     >>> tr = fit_to_limits(FourierTrajectory.from_free(1.0, np.zeros(6), np.ones((6, 3)), np.ones((6, 3))), lim)
-    >>> q, qd, qdd = tr.evaluate(np.linspace(0, tr.period, 400))
+    >>> q, qd, qdd = tr.evaluate(np.linspace(0, tr.period, 4000))
     >>> bool((np.abs(q) <= 0.9 + 1e-9).all() and (np.abs(qd) <= 1 + 1e-9).all() and (np.abs(qdd) <= 4 + 1e-9).all())
     True
     """
@@ -165,4 +168,4 @@ def fit_to_limits(tr: FourierTrajectory, limits: Limits, samples: int = 400) -> 
     ka = limits.acceleration / np.maximum(np.abs(qdd).max(axis=0), 1e-12)
     k = np.minimum.reduce([up, dn, kv, ka])
     k = np.where(np.isfinite(k), k, 0.0)
-    return base.scaled(k * (1.0 - 1e-9))
+    return base.scaled(k * safety)
