@@ -200,7 +200,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
         if "median_relative_error" in p:
             lines.append(
                 f"distance from the simulator's truth: median {100 * p['median_relative_error']:.2f}% over the base "
-                f"parameters, median {p['median_abs_error_std']:.1f} standard deviations; friction within "
+                f"parameters; the worst error is worth {100 * p['max_torque_share']:.2f}% of the measured torque "
+                f"(nominal file {100 * p['nominal_max_torque_share']:.2f}%); friction within "
                 f"{100 * max(p['friction_relative_error']):.2f}%"
             )
         lines.append("wrote " + ", ".join(d["files"]))

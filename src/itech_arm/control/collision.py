@@ -42,7 +42,7 @@ BoolArray = NDArray[np.bool_]
 REACTIONS = ("stop", "compliant", "none")
 
 
-def slow_mask(qd_ref: FloatArray, rate: float, speed: float = 0.02, window: float = 0.06) -> BoolArray:
+def slow_mask(qd_ref: FloatArray, rate: float, speed: float = 0.01, window: float = 0.04) -> BoolArray:
     """Per sample and joint, whether the reference rate ``|qd_ref|`` drops below ``speed`` (rad/s) within
     ``window`` (s) before or after the sample: (N, 6) booleans.
 
@@ -66,8 +66,8 @@ class Thresholds:
     base: FloatArray
     accel: FloatArray
     stick: FloatArray
-    slow: float = 0.02
-    window: float = 0.06
+    slow: float = 0.01
+    window: float = 0.04
 
     def at(self, qdd_ref: FloatArray, slow: BoolArray) -> FloatArray:
         """The thresholds (Nm, (6,)) for one tick."""
@@ -91,8 +91,8 @@ class Thresholds:
                 np.asarray(d["base"], dtype=np.float64),
                 np.asarray(d["accel"], dtype=np.float64),
                 np.asarray(d["stick"], dtype=np.float64),
-                float(d.get("slow", 0.02)),
-                float(d.get("window", 0.06)),
+                float(d.get("slow", 0.01)),
+                float(d.get("window", 0.04)),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"collision thresholds: malformed ({exc})") from None
@@ -111,8 +111,8 @@ class Thresholds:
         accel: ArrayLike,
         margin: float = 1.5,
         floor: float = 0.05,
-        slow_speed: float = 0.02,
-        window: float = 0.06,
+        slow_speed: float = 0.01,
+        window: float = 0.04,
     ) -> Thresholds:
         """Thresholds from collision-free samples: ``base`` is ``margin`` times the largest ``|residual| -
         accel |qdd_ref|`` where the joint is not slow (at least ``floor`` Nm), ``stick`` the extra needed,

@@ -308,6 +308,89 @@ def monitor(
     return log, ml, mon, stats.realtime_factor
 
 
+@dataclass
+class Trace:
+    """A session's collision-free (or test) residuals, for evaluating other thresholds offline: the unexplained
+    residual (N, 6) Nm and the reference rates the thresholds use. With the reaction ``none`` the residual does
+    not depend on the thresholds, so an offline evaluation is exact."""
+
+    unexplained: FloatArray
+    qd_ref: FloatArray
+    qdd_ref: FloatArray
+
+
+def alarms(trace: Trace, th: Thresholds, rearm: float = 0.3) -> list[int]:
+    """The ticks where :class:`CollisionMonitor` (reaction ``none``) would raise an alarm with ``th``: the first
+    tick over a threshold, re-armed ``rearm`` s later once every joint is back under its threshold."""
+    slow = slow_mask(trace.qd_ref, RATE, th.slow, th.window)
+    band = th.base + th.accel * np.abs(trace.qdd_ref) + th.stick * slow
+    over: NDArray[np.bool_] = np.asarray((np.abs(trace.unexplained) > band).any(axis=1), dtype=np.bool_)
+    out: list[int] = []
+    k, n, wait = 0, len(over), int(round(rearm * RATE))
+    idx = np.nonzero(over)[0]
+    j = 0
+    while j < len(idx):
+        k = int(idx[j])
+        out.append(k)
+        k2 = k + wait
+        while k2 < n and over[k2]:
+            k2 += 1
+        j = int(np.searchsorted(idx, k2 + 1))
+    return out
+
+
+def tradeoff(
+    model: Arm,
+    calibration: Trace,
+    quiet: Trace,
+    pushed: Trace,
+    pushes: Sequence[Push],
+    *,
+    margins: Sequence[float] = (1.25, 1.5, 2.0, 2.5, 3.0),
+    slows: Sequence[tuple[float, float]] = ((0.002, 0.03), (0.005, 0.03), (0.01, 0.04), (0.02, 0.06)),
+    inertia_uncertainty: float = 0.02,
+) -> list[dict[str, Any]]:
+    """Detection against false alarms for other calibrations of the same runs: per calibration margin and
+    slow-band definition (speed rad/s, window s), thresholds from ``calibration``, false alarms over ``quiet``
+    (collision-free) and the pushes of ``pushed`` detected within 20 ms (and at all)."""
+    accel = accel_band(model, inertia_uncertainty)
+    rows = []
+    for speed, window in slows:
+        slow = slow_mask(calibration.qd_ref, RATE, speed, window)
+        for margin in margins:
+            th = Thresholds.calibrate(
+                calibration.unexplained,
+                calibration.qdd_ref,
+                slow,
+                accel=accel,
+                margin=margin,
+                slow_speed=speed,
+                window=window,
+            )
+            fa = len(alarms(quiet, th))
+            hits = alarms(pushed, th)
+            delays = []
+            for p in pushes:
+                k0 = int(math.ceil(p.t0 * RATE - 1e-9))  # the first tick of the push
+                d = [k - k0 for k in hits if k0 <= k <= k0 + int(p.duration * RATE)]
+                delays.append(d[0] if d else None)
+            ok = [d for d in delays if d is not None]
+            rows.append(
+                {
+                    "slow_speed": speed,
+                    "window": window,
+                    "margin": margin,
+                    "false_alarms": fa,
+                    "quiet_minutes": len(quiet.unexplained) / RATE / 60.0,
+                    "detected": len(ok),
+                    "within_20ms": sum(1 for d in ok if d <= 20),
+                    "pushes": len(pushes),
+                    "slow_fraction": float(slow_mask(quiet.qd_ref, RATE, speed, window).mean()),
+                }
+            )
+    return rows
+
+
 def calibrate(
     truth: Arm,
     model: Arm,
@@ -318,8 +401,9 @@ def calibrate(
     sensing: CurrentSensing | None = None,
     seed: int = 100,
     progress: bool = False,
-) -> tuple[Thresholds, dict[str, Any]]:
-    """Thresholds from one collision-free writing session of ``recordings`` (see :meth:`Thresholds.calibrate`)."""
+) -> tuple[Thresholds, dict[str, Any], Trace]:
+    """Thresholds from one collision-free writing session of ``recordings`` (see :meth:`Thresholds.calibrate`);
+    also the session's trace for :func:`tradeoff`."""
     session = writing_session(model, recordings, seed=seed)
     proto = Thresholds(np.zeros(6), np.zeros(6), np.zeros(6))
     log, ml, _, rtf = monitor(
@@ -336,15 +420,20 @@ def calibrate(
         margin=margin,
     )
     err = ml.residual[skip:n] - ml.true_external[skip:n]
-    return th, {
-        "duration_s": n / RATE,
-        "margin": margin,
-        "inertia_uncertainty": inertia_uncertainty,
-        "observer_error_rms_Nm": np.sqrt(np.mean(err**2, axis=0)).tolist(),
-        "unexplained_max_Nm": np.abs(ml.unexplained[skip:n]).max(axis=0).tolist(),
-        "slow_fraction": slow[skip:n].mean(axis=0).tolist(),
-        "realtime_factor": rtf,
-    }
+    trace = Trace(ml.unexplained[skip:n].copy(), session.qd_ref[skip:n].copy(), session.qdd_ref[skip:n].copy())
+    return (
+        th,
+        {
+            "duration_s": n / RATE,
+            "margin": margin,
+            "inertia_uncertainty": inertia_uncertainty,
+            "observer_error_rms_Nm": np.sqrt(np.mean(err**2, axis=0)).tolist(),
+            "unexplained_max_Nm": np.abs(ml.unexplained[skip:n]).max(axis=0).tolist(),
+            "slow_fraction": slow[skip:n].mean(axis=0).tolist(),
+            "realtime_factor": rtf,
+        },
+        trace,
+    )
 
 
 def false_alarms(
@@ -357,7 +446,7 @@ def false_alarms(
     sensing: CurrentSensing | None = None,
     seed: int = 200,
     progress: bool = False,
-) -> tuple[dict[str, Any], Log, MonitorLog]:
+) -> tuple[dict[str, Any], Log, MonitorLog, Trace]:
     """A collision-free writing session of ``minutes``: every detection is a false alarm."""
     session = writing_session(model, recordings, minutes=minutes, seed=seed)
     log, ml, mon, rtf = monitor(
@@ -380,6 +469,7 @@ def false_alarms(
         },
         log,
         ml,
+        Trace(ml.unexplained[:n].copy(), session.qd_ref[:n].copy(), session.qdd_ref[:n].copy()),
     )
 
 
@@ -413,7 +503,7 @@ def impacts(
     sensing: CurrentSensing | None = None,
     seed: int = 300,
     progress: bool = False,
-) -> tuple[dict[str, Any], Log, MonitorLog, list[Push], list[Detection]]:
+) -> tuple[dict[str, Any], Log, MonitorLog, list[Push], list[Detection], Trace]:
     """``count`` pushes of ``force`` N during a writing session; the delay from each push's start to its
     detection (a miss if none within the push), and alarms outside every push."""
     session = writing_session(model, recordings, minutes=max(0.5, count * 2.5 / 60.0), seed=seed)
@@ -453,6 +543,7 @@ def impacts(
         ml,
         pushes,
         mon.detections,
+        Trace(ml.unexplained[: log.n].copy(), session.qd_ref[: log.n].copy(), session.qdd_ref[: log.n].copy()),
     )
 
 
@@ -637,9 +728,10 @@ def study(
     o = prepare_out(out)
     plate = PlateConfig()
     summary: dict[str, Any] = {"reaction": reaction, "obstacle_stiffness": stiffness, "files": []}
+    cal_trace: Trace | None = None
     if thresholds is None:
         recs = record_demos(truth, CALIBRATION_DEMOS, plate, seed=seed)
-        thresholds, cal = calibrate(
+        thresholds, cal, cal_trace = calibrate(
             truth, model, recs, margin=margin, sensing=sensing, seed=seed + 100, progress=progress
         )
         summary["calibration"] = cal
@@ -662,8 +754,10 @@ def study(
     session_recs: list[Recording] | None = None
     if impact_count > 0 or false_alarm_minutes > 0:
         session_recs = record_demos(truth, SESSION_DEMOS, plate, seed=seed + 50)
+    pushed: tuple[Trace, list[Push]] | None = None
+    quiet: Trace | None = None
     if impact_count > 0 and session_recs is not None:
-        im, log, ml, pushes, dets = impacts(
+        im, log, ml, pushes, dets, trace = impacts(
             truth,
             model,
             session_recs,
@@ -676,10 +770,11 @@ def study(
         )
         io = prepare_out(o / "impacts")
         _write_impacts(io, im, log, ml, pushes, dets)
+        pushed = (trace, pushes)
         summary["impacts"] = {k: v for k, v in im.items() if k != "rows"}
         summary["files"] += [str(io / f) for f in ("pushes.csv", "metrics.json", "impacts.png")]
     if false_alarm_minutes > 0 and session_recs is not None:
-        fa, log, ml = false_alarms(
+        fa, log, ml, quiet = false_alarms(
             truth,
             model,
             session_recs,
@@ -693,6 +788,12 @@ def study(
         _write_false_alarms(fo, fa, log, ml)
         summary["false_alarms"] = fa
         summary["files"] += [str(fo / f) for f in ("timeseries.csv", "metrics.json", "false_alarms.png")]
+    if cal_trace is not None and quiet is not None and pushed is not None:
+        rows = tradeoff(model, cal_trace, quiet, pushed[0], pushed[1])
+        write_json(o / "tradeoff.json", {"rows": rows, "run": run_info("sim collide (tradeoff)")})
+        _plot_tradeoff(rows, o / "tradeoff.png")
+        summary["tradeoff"] = rows
+        summary["files"] += [str(o / "tradeoff.json"), str(o / "tradeoff.png")]
     summary["targets"] = {
         "detection_within_20ms_of_20N": (summary.get("impacts", {}).get("within_20ms"), impact_count),
         "no_false_alarm_in_10_minutes": None
@@ -702,6 +803,32 @@ def study(
     write_json(o / "metrics.json", {**summary, "run": run_info("sim collide", reaction=reaction, seed=seed)})
     summary["files"].append(str(o / "metrics.json"))
     return summary
+
+
+def _plot_tradeoff(rows: list[dict[str, Any]], path: Path) -> None:
+    fig, ax = plots.figure(1, 1, (7.5, 5.0))
+    a = ax[0, 0]
+    for key in dict.fromkeys((r["slow_speed"], r["window"]) for r in rows):
+        rr = [r for r in rows if (r["slow_speed"], r["window"]) == key]
+        a.plot(
+            [r["false_alarms"] / r["quiet_minutes"] * 10 for r in rr],
+            [100 * r["within_20ms"] / r["pushes"] for r in rr],
+            "o-",
+            label=f"joint slow below {key[0] * 1e3:g} mrad/s within {key[1] * 1e3:g} ms",
+        )
+        for r in rr:
+            a.annotate(
+                f"x{r['margin']:g}",
+                (r["false_alarms"] / r["quiet_minutes"] * 10, 100 * r["within_20ms"] / r["pushes"]),
+                fontsize=6,
+            )
+    a.set_xlabel("false alarms per 10 min of writing")
+    a.set_ylabel("20 N pushes detected within 20 ms [%]")
+    a.set_title("collision thresholds: calibration margin (labels) and slow band")
+    a.grid(True, alpha=0.3)
+    a.legend(fontsize=7)
+    fig.tight_layout()
+    save_figure(fig, path)
 
 
 def _write_impacts(
