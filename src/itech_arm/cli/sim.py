@@ -45,7 +45,7 @@ def register(sub: Any) -> None:
     t.add_argument(
         "--plate", choices=("none", "still", "sine", "ramp"), default="none", help="writing plate in the scene"
     )
-    t.add_argument("--rate", type=float, default=1000.0, help="control rate (Hz)")
+    t.add_argument("--rate", type=float, help="control rate (Hz; default 1000 in simulation, 200 on the hardware)")
     t.add_argument("--out", metavar="DIR", default="runs/track", help="run directory (default runs/track)")
     t.add_argument("--render", action="store_true", help="also render run.mp4 (offscreen)")
     t.add_argument("--realtime", action="store_true", help="pace the run to the wall clock")
@@ -86,10 +86,10 @@ def cmd_track(args: argparse.Namespace) -> int:
     q_to = common.angles(args.q_to, args.deg, "--to")
     factory = None
     if args.backend == "hardware":
-        if not args.mdport:
-            raise ValueError("--backend hardware needs --mdport ENDPOINT")
         from itech_arm.tasks.sim_track import hardware_robot_factory
 
+        if args.render or args.plate != "none" or args.payload:
+            raise ValueError("--render, --plate and --payload are for the simulator backend")
         factory = hardware_robot_factory(args.mdport)
     elif args.plate != "none" or args.payload:
         from itech_arm.tasks.sim_track import sim_robot_factory
@@ -105,12 +105,13 @@ def cmd_track(args: argparse.Namespace) -> int:
         duration=args.duration,
         bandwidth=args.bandwidth,
         coriolis=args.coriolis,
-        control_rate=args.rate,
+        control_rate=args.rate or (200.0 if args.backend == "hardware" else 1000.0),
         robot_factory=factory,
         out=args.out,
         progress=not args.json,
         realtime=args.realtime,
         render=args.render,
+        plan_from_robot=args.backend == "hardware",
     )
 
     def text(d: dict[str, Any]) -> str:

@@ -22,16 +22,18 @@ resulting accelerations into joint torques, and the measured contact force is co
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from itech_arm.arm import Arm
+from itech_arm.control.actuation import FrictionCompensation, TorqueLimits
 from itech_arm.control.surface import ContactModel, SurfaceObserver
 from itech_arm.control.task_space import TaskSpace
 from itech_arm.control.teaching import Stage2Gains, TaskReference, ToolCompensation
-from itech_arm.robot import Command, Controller, Mode, Saturation, State
+from itech_arm.robot import Command, Controller, Mode, State
 
 FloatArray = NDArray[np.float64]
 
@@ -96,7 +98,9 @@ class ForceGains:
     ki: float = 15.0
     threshold: float = 0.15
     integral_limit: float = 5.0
-    approach_speed: float = 0.015  # m/s, towards a plate that is expected but not felt (and not predicted)
+    approach_speed: float = 0.040  # m/s, towards a plate that is expected but not felt (and not predicted)
+    omega: float = 60.0  # rad/s, the force loop's bandwidth while touching
+    zeta: float = 1.0
 
 
 class Hybrid(Controller):
@@ -126,6 +130,8 @@ class Hybrid(Controller):
         reference_update: str = "predict",
         eps: float = 0.002,
         payload_kg: float = 0.0,
+        estimate_normal: bool = False,
+        normal_time_constant: float = 0.3,
     ) -> None:
         if reference_update not in ("predict", "eq38"):
             raise ValueError(f"reference_update must be 'predict' or 'eq38', got {reference_update!r}")
@@ -136,27 +142,30 @@ class Hybrid(Controller):
             raise ValueError("f_ref must have one value per reference sample")
         self.contact = contact
         self.n = np.asarray(contact.normal, dtype=np.float64)
+        self._n0 = self.n.copy()
         self.Pt = np.eye(3) - np.outer(self.n, self.n)
         self.kp, self.kd, self.ki = (gains or Stage2Gains()).matrices(K)
         self.fg = force or ForceGains()
         self.mode = reference_update
+        self.estimate_normal = estimate_normal
+        self._mag_prev = 0.0
+        self._normal_gain = 1.0 / max(normal_time_constant, 1e-6)
         self.ts = TaskSpace(arm, payload_kg)
         self.comp = ToolCompensation(arm, payload_kg)
         dt = float(reference.t[1] - reference.t[0])
         self.dt = dt
         self.observer = SurfaceObserver(contact, dt)
         self.eq38 = ReferenceUpdate(eps, dt, self.fg.threshold)
-        self.tau_max = arm.description.torque_limits
-        self.saturation = Saturation()
-        self._screen = float(self.tau_max.min() ** 2)
+        self.limits = TorqueLimits(arm)
+        self.saturation = self.limits.saturation
+        self.friction = FrictionCompensation(arm)
         self._integral = np.zeros(6)
         self._fi = 0.0  # the force law's integral (N)
         self._e_prev = 0.0
         self._approach = 0.0  # m, how far the pen has advanced looking for a plate it has not felt yet
         self._f_lp = 0.0
+        self._F_max = np.array([30.0, 30.0, 30.0, 3.0, 3.0, 3.0])
         self._lp = 1.0 - np.exp(-2 * np.pi * 25.0 * dt)
-        self._fc = np.array([j.coulomb for j in arm.description.joints])
-        self._fv = np.array([j.viscous for j in arm.description.joints])
         taught_y = reference.x[:, :3] @ self.n
         self._h_taught = taught_y - contact.y0  # the taught height relative to the (still) plate's surface
         self._fr_dot = np.gradient(self.f_ref, reference.t)
@@ -166,6 +175,7 @@ class Hybrid(Controller):
         self.trace_f_s = np.zeros(n)
         self.trace_surface = np.zeros(n)
         self.trace_y_cmd = np.zeros(n)
+        self.trace_normal = np.zeros((n, 3))
 
     def reset(self) -> None:
         self._integral[:] = 0.0
@@ -179,6 +189,9 @@ class Hybrid(Controller):
         x_ref, xd_ref, xdd_ref = self.ref.x[k], self.ref.xd[k], self.ref.xdd[k]
         ts.update(state.q, state.qd, x_ref[3:])
         Fs = self.comp.external_frame0(state.wrench, ts.sensor_rotation())
+        np.clip(Fs, -self._F_max, self._F_max, out=Fs)  # an impact must not become a torque kick
+        if self.estimate_normal:
+            n = self._update_normal(Fs)
         f_s = -float(n @ Fs[:3])  # the plate pushes the pen towards the robot: compression positive
         f_r = float(self.f_ref[k])
         p = ts.x[:3]
@@ -189,7 +202,9 @@ class Hybrid(Controller):
         c = self.contact
         y_taught = c.y0 + float(self._h_taught[k])
         eq38 = self.eq38.update(y_taught + self.eq38.offset - y, f_s)  # Eq. 38 runs while in contact
+        f_prev = self._f_lp
         self._f_lp += self._lp * (f_s - self._f_lp)  # the force for the D term, low-passed (sensor noise)
+        f_rate = (self._f_lp - f_prev) / self.dt
         if force_mode:
             e_f = f_r - self._f_lp
             if f_s > fg.threshold or self.observer.confident:
@@ -222,19 +237,41 @@ class Hybrid(Controller):
         self._integral += e * self.dt
         self._integral[:3] -= n * float(n @ self._integral[:3]) * (1.0 if force_mode else 0.0)
         a = xddr + self.kp * e + self.kd * (xdr - ts.x_dot) + self.ki * self._integral
+        if force_mode and f_s > fg.threshold:
+            # touching: the force law sets the normal acceleration directly, the penetration being measured by the
+            # force itself (delta = f / k): a_n = s_ddot + w^2 (f_cmd - f) / k - 2 zeta w f_dot / k
+            wf = fg.omega
+            # (the plate's acceleration as feedforward only from a fitted model: the tracker's is measured through
+            # the pen itself, and feeding it back makes the contact chatter)
+            ff = s_ddot if self.observer.confident else 0.0
+            a_n = ff + (wf * wf * (f_cmd - self._f_lp) - 2.0 * fg.zeta * wf * f_rate) / c.stiffness
+            a[:3] += n * (a_n - float(n @ a[:3]))
         tau = ts.torque(a)
         tau -= ts.sensor_jacobian().T @ Fs  # compensate the contact force acting on the motion
-        tau += self._fc * np.tanh(state.qd * 500.0) + self._fv * state.qd
-        if float(tau @ tau) > self._screen:
-            over = np.abs(tau) > self.tau_max
-            if over.any():
-                self.saturation.torque += over
-                tau = np.clip(tau, -self.tau_max, self.tau_max)
+        tau = self.limits(tau + self.friction(state.qd))
         self.trace_force_mode[k] = force_mode
         self.trace_f_s[k] = f_s
         self.trace_surface[k] = s
         self.trace_y_cmd[k] = y_cmd
+        self.trace_normal[k] = n
         return Command(Mode.TORQUE, tau)
+
+    def _update_normal(self, Fs: FloatArray) -> FloatArray:
+        """Beyond the paper (its Section 5.1.4 names it future work): with surface friction neglected the contact
+        force is normal to the plate, so its measured direction is the plate's normal. While the pen presses
+        with more than 1 N, the estimate follows that direction through a first-order filter, and the selection
+        frame (force control along it, position control across it) turns with it."""
+        f = Fs[:3]
+        mag = float(np.sqrt(f @ f))
+        quiet = abs(mag - self._mag_prev) < 30.0 * self.dt  # impacts carry the pen's inertia: skip them
+        self._mag_prev = mag
+        if mag > 1.5 and quiet:
+            n = self.n + (self._normal_gain * self.dt) * (-f / mag - self.n)
+            n = n / float(np.sqrt(n @ n))
+            if float(n @ self._n0) > math.cos(math.radians(35.0)):  # never further than 35 deg from the taught one
+                self.n = n
+                self.Pt = np.eye(3) - np.outer(self.n, self.n)
+        return self.n
 
 
 def condition_reference(f: ArrayLike, rate: float, max_rate: float = 25.0) -> FloatArray:

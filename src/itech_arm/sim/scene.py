@@ -58,6 +58,8 @@ class PlateConfig:
     damping: float = 100.0  # N s/m
     surface_mass: float = 0.5  # kg, the moving surface held by the spring
     contact_timeconst: float = 0.002  # s, the stiff pen-plate contact in series with the spring
+    tilt_rate: float = 0.0  # rad/s: the plate turns about its vertical axis during the task (0: fixed tilt)
+    tilt_max: float = 0.35  # rad, where a tilting plate stops
 
     def rotation(self) -> FloatArray:
         """Plate frame in frame 0 (3x3): columns are the plate's x, y (normal) and z axes."""
@@ -201,7 +203,13 @@ def build_mjcf(desc: ArmDescription, config: SceneConfig | None = None) -> str:
     )
     # Cameras look at the writing area, in front of the shoulder (x0 down, y0 forward): the writing point.
     target = np.asarray(desc.mounting.position) + desc.mounting.rotation @ np.array([0.2, 0.3, 0.0])
-    for name, eye in (("overview", (0.55, -1.05, 0.25)), ("side", (0.30, -1.25, -0.20)), ("front", (1.3, -0.2, -0.1))):
+    cams = (
+        ("overview", (0.55, -1.05, 0.25)),
+        ("side", (0.30, -1.25, -0.20)),
+        ("front", (1.3, -0.2, -0.1)),
+        ("writer", (-0.25, -0.55, 0.15)),
+    )  # writer: over the robot's shoulder, the text reads the right way
+    for name, eye in cams:
         ET.SubElement(world, "camera", name=name, pos=_fmt(eye), xyaxes=_fmt(_look_at(np.array(eye), target)))
 
     R_B0 = desc.mounting.rotation
@@ -333,7 +341,13 @@ def build_mjcf(desc: ArmDescription, config: SceneConfig | None = None) -> str:
         pbase = ET.SubElement(world, "body", name="plate_base", pos=_fmt(pos), quat=_fmt(_quat(Rp)))
         ET.SubElement(pbase, "inertial", pos="0 0 0", mass="10", diaginertia="0.1 0.1 0.1")
         ET.SubElement(pbase, "joint", name="plate_drive", type="slide", axis="0 1 0")
-        plate = ET.SubElement(pbase, "body", name="plate")
+        parent_body = pbase
+        if pc.tilt_rate != 0.0:  # a plate that tilts during the task: a driven hinge about its vertical (x) axis
+            tb = ET.SubElement(pbase, "body", name="plate_tilt")
+            ET.SubElement(tb, "inertial", pos="0 0 0", mass="5", diaginertia="0.05 0.05 0.05")
+            ET.SubElement(tb, "joint", name="plate_tilt", type="hinge", axis="1 0 0")
+            parent_body = tb
+        plate = ET.SubElement(parent_body, "body", name="plate")
         ET.SubElement(
             plate,
             "inertial",
@@ -365,7 +379,7 @@ def build_mjcf(desc: ArmDescription, config: SceneConfig | None = None) -> str:
             mass="0",
             solref=_fmt([pc.contact_timeconst, 1.0]),
         )
-        ET.SubElement(plate, "site", name="plate", size="0.005", rgba="0 0.6 0 1")
+        ET.SubElement(plate, "site", name="plate", size="0.005", rgba="0 0.6 0 0")
     if cfg.obstacle is not None:
         pos = np.asarray(desc.mounting.position) + R_B0 @ np.asarray(cfg.obstacle)
         ob = ET.SubElement(world, "body", name="obstacle", pos=_fmt(pos))

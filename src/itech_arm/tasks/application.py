@@ -14,6 +14,8 @@ Metrics (task frame, SI; "stroke samples" are those where the reference force ex
 
 from __future__ import annotations
 
+import math
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -58,6 +60,28 @@ def identify_contact(arm: Arm, learned: Recording, normal: FloatArray) -> Contac
     return ContactModel.identify(y, yd, f, normal)
 
 
+def with_probe(
+    ref: TaskReference, f_ref: FloatArray, duration: float, force: float, max_rate: float
+) -> tuple[TaskReference, FloatArray, NDArray[np.bool_]]:
+    """Insert a probe before the first stroke: at the taught touch-down point, hold the pose for ``duration``
+    s pressing with ``force`` (N), so that the surface observer has seen the plate before the task writes on it.
+    Returns the extended reference, force reference and the mask of the taught samples."""
+    dt = float(ref.t[1] - ref.t[0])
+    k0 = int(np.argmax(f_ref > 0.5))  # the first taught contact
+    m = int(round(duration / dt))
+    ramp = np.minimum(np.minimum(np.arange(m), np.arange(m)[::-1]) * max_rate * dt, force)
+    fx = np.concatenate([f_ref[:k0], ramp, f_ref[k0:]])
+    hold = np.repeat(ref.x[k0][None], m, axis=0)
+    zeros = np.zeros((m, 6))
+    x = np.concatenate([ref.x[:k0], hold, ref.x[k0:]])
+    xd = np.concatenate([ref.xd[:k0], zeros, ref.xd[k0:]])
+    xdd = np.concatenate([ref.xdd[:k0], zeros, ref.xdd[k0:]])
+    q = np.concatenate([ref.q[:k0], np.repeat(ref.q[k0][None], m, axis=0), ref.q[k0:]])
+    t = np.arange(len(x)) * dt + ref.t[0]
+    task = np.concatenate([np.ones(k0, dtype=bool), np.zeros(m, dtype=bool), np.ones(len(f_ref) - k0, dtype=bool)])
+    return TaskReference(t, x, xd, xdd, q), fx, task
+
+
 def metrics_for(
     t: FloatArray,
     p: FloatArray,
@@ -67,10 +91,12 @@ def metrics_for(
     normal: FloatArray,
     stroke_threshold: float = 0.5,
 ) -> dict[str, Any]:
-    """The application metrics (see the module docstring)."""
-    Pt = np.eye(3) - np.outer(normal, normal)
+    """The application metrics (see the module docstring). ``normal`` is the plate's true normal, (3,) or one
+    per sample (N, 3) for a plate that tilts."""
     s = f_ref > stroke_threshold
-    d = (p - p_ref) @ Pt
+    nrm = np.broadcast_to(np.asarray(normal, dtype=np.float64), p.shape)
+    diff = p - p_ref
+    d = diff - nrm * np.sum(diff * nrm, axis=1, keepdims=True)  # the in-plane part, in the plate's own plane
     inplane = float(np.sqrt(np.mean(np.sum(d[s] ** 2, axis=1)))) if s.any() else 0.0
     mean_ref = float(f_ref[s].mean()) if s.any() else 0.0
     frms = float(np.sqrt(np.mean((f[s] - f_ref[s]) ** 2))) if s.any() else 0.0
@@ -88,7 +114,7 @@ def metrics_for(
         peaks.append(float(w.max() / max(f_ref[a:b].mean(), 1e-9)))
     return {
         "inplane_rms_mm": inplane * 1e3,
-        "inplane_rms_all_mm": float(np.sqrt(np.mean(np.sum(((p - p_ref) @ Pt) ** 2, axis=1)))) * 1e3,
+        "inplane_rms_all_mm": float(np.sqrt(np.mean(np.sum(d**2, axis=1)))) * 1e3,
         "force_rms_error_N": frms,
         "mean_reference_N": mean_ref,
         "force_rms_error_pct": 100.0 * frms / mean_ref if mean_ref > 0 else 0.0,
@@ -109,15 +135,23 @@ def apply(
     reference_update: str = "predict",
     force: ForceGains | None = None,
     max_rate: float = 25.0,
-    lead_in: float = 0.0,
+    probe: float = 0.0,
+    probe_force: float = 2.5,
     seed: int = 2,
+    tilt: float = 0.0,
+    tilt_rate: float = 0.0,
+    estimate_normal: bool = False,
     out: str | Path | None = None,
     progress: bool = False,
     realtime: bool = False,
 ) -> dict[str, Any]:
     """Write the taught task with hybrid control on the ``plate`` (still or sine); returns the metrics and, with
     ``out``, writes timeseries.csv (``x z x_ref z_ref f_ref f_contact`` among the standard columns),
-    metrics.json, fig9.png (the plate plane) and force.png."""
+    metrics.json, fig9.png (the plate plane) and force.png.
+
+    ``tilt`` (rad) turns the plate about its vertical axis, ``tilt_rate`` (rad/s) keeps turning it during the
+    task (up to 20 deg); the controller is told the taught normal, and with ``estimate_normal`` it estimates the
+    normal from the measured force direction."""
     if learned.kind != "stage2" or "f_learned" not in learned:
         raise ValueError("apply needs a learned recording (the output of `itech-arm learn`)")
     rate = learned.rate
@@ -126,20 +160,42 @@ def apply(
     ref = TaskReference.from_joints(arm, learned["t"], learned["q"], learned["qd"])
     contact = identify_contact(arm, learned, normal)
     f_ref = condition_reference(learned["f_learned"], rate, max_rate)
+    task = np.ones(learned.n, dtype=bool)  # the samples of the taught task (False: the probe)
+    if probe > 0:
+        ref, f_ref, task = with_probe(ref, f_ref, probe, probe_force, max_rate)
     motion = plate_motion(plate, amplitude, omega)
-    sim = SimRobot(arm, SceneConfig(plate=pc), control_rate=rate, plate_motion=motion, q0=learned["q"][0], seed=seed)
-    ctrl = Hybrid(arm, ref, f_ref, contact, force=force, reference_update=reference_update)
-    n = learned.n
+    pc_run = replace(pc, tilt=(pc.tilt[0] + tilt, pc.tilt[1]), tilt_rate=tilt_rate, tilt_max=math.radians(20.0))
+    sim = SimRobot(
+        arm, SceneConfig(plate=pc_run), control_rate=rate, plate_motion=motion, q0=learned["q"][0], seed=seed
+    )
+    ctrl = Hybrid(
+        arm, ref, f_ref, contact, force=force, reference_update=reference_update, estimate_normal=estimate_normal
+    )
+    n = len(ref.t)
     log = Log.allocate(n)
-    stats = run(sim, ctrl, n, log=log, progress=progress, realtime=realtime, label=f"apply ({plate} plate)")
+    true_normal = np.zeros((n, 3))
+
+    def after(k: int, _s: Any, _c: Any) -> None:
+        true_normal[k] = sim.plate_normal()
+
+    stats = run(
+        sim, ctrl, n, log=log, after=after, progress=progress, realtime=realtime, label=f"apply ({plate} plate)"
+    )
     k = log.n
+    normal = true_normal[:k]
     P = arm.fk_batch(log.q[:k])[:, :3, 3]
     P_ref = ref.x[:k, :3]
-    m = metrics_for(log.t[:k], P, P_ref, log.contact_force[:k], f_ref[:k], normal)
+    w = task[:k]
+    m = metrics_for(log.t[:k][w], P[w], P_ref[w], log.contact_force[:k][w], f_ref[:k][w], normal[w])
     m.update(
         {
             "plate": motion.describe(),
             "reference_update": reference_update,
+            "probe_s": probe,
+            "tilt_deg": math.degrees(tilt),
+            "tilt_rate_deg_s": math.degrees(tilt_rate),
+            "estimate_normal": estimate_normal,
+            "normal_error_deg_final": float(np.degrees(np.arccos(np.clip(ctrl.n @ normal[-1], -1.0, 1.0)))),
             "contact_identified": {"stiffness": contact.stiffness, "damping": contact.damping, "y0": contact.y0},
             "contact_true": {"stiffness": pc.stiffness, "damping": pc.damping},
             "surface_observer": {
@@ -157,13 +213,14 @@ def apply(
         cols, data = timeseries(
             arm,
             log,
-            q_ref=learned["q"][:k],
+            q_ref=ref.q[:k],
             x_ref=P_ref,
             extra={
                 "f_ref": f_ref[:k],
                 "f_measured": ctrl.trace_f_s[:k],
                 "force_mode": ctrl.trace_force_mode[:k].astype(np.float64),
                 "surface_estimate": ctrl.trace_surface[:k],
+                "task": task[:k].astype(np.float64),
             },
         )
         write_timeseries(o / "timeseries.csv", cols, data)

@@ -44,18 +44,16 @@ def sim_robot_factory(plate: str = "none", payload_kg: float = 0.0) -> RobotFact
     return make
 
 
-def hardware_robot_factory(endpoint: str) -> RobotFactory:
-    """Make a HardwareRobot on the mdport gatekeeper at ``endpoint`` (the hardware backend)."""
-    import importlib
-
-    try:
-        hw = importlib.import_module("itech_arm.hardware")
-    except ImportError:
-        raise ValueError("the hardware backend (itech_arm.hardware) is not available in this installation") from None
+def hardware_robot_factory(endpoint: str | None) -> RobotFactory:
+    """Make a :class:`~itech_arm.hardware.HardwareRobot` on the mdport gatekeeper at ``endpoint`` (None: the
+    default per-user endpoint). The arm must already be at the start configuration: the hardware is never
+    teleported, so the move is planned from where the encoders say it is."""
 
     def make(arm: Arm, q0: FloatArray, control_rate: float) -> Robot:
-        robot: Robot = hw.open_robot(endpoint, arm, control_rate=control_rate)
-        return robot
+        from itech_arm.hardware import open_robot
+
+        # a watchdog of 50 periods (at least 0.25 s): generous enough for a loaded PC, still a fraction of a second
+        return open_robot(endpoint, arm, dt=1.0 / control_rate, watchdog=max(0.25, 50.0 / control_rate))
 
     return make
 
@@ -78,6 +76,7 @@ def track(
     progress: bool = False,
     realtime: bool = False,
     render: bool = False,
+    plan_from_robot: bool = False,
 ) -> dict[str, Any]:
     """Track a planned move with Eq. 28 and report the tracking error and torques.
 
@@ -93,12 +92,19 @@ def track(
         if bad.any():
             j = int(np.argmax(bad))
             raise ValueError(f"{name}: {arm.joint_names[j]} = {q[j]:.4f} rad is outside [{lo[j]:.4f}, {hi[j]:.4f}]")
-    path = plan([q0, q1], profile=profile, vmax=d.velocity_limits, amax=d.acceleration_limits, duration=duration)
+    factory = robot_factory or sim_robot_factory(payload_kg=payload_kg)
+    arm.dynamics.model_with_payload(payload_kg if model_payload_kg is None else model_payload_kg)  # built before
+    robot = factory(arm, q0, control_rate)  # a real arm's watchdog runs from here: keep the set-up short
+    try:
+        if plan_from_robot:  # a real arm is where its encoders say: plan from there
+            q0 = np.clip(robot.read().q, lo, hi)
+        path = plan([q0, q1], profile=profile, vmax=d.velocity_limits, amax=d.acceleration_limits, duration=duration)
+    except BaseException:
+        robot.close()
+        raise
     t_end = path.duration + hold
     ticks = int(round(t_end * control_rate))
     traj = path.sample(control_rate)
-    factory = robot_factory or sim_robot_factory(payload_kg=payload_kg)
-    robot = factory(arm, q0, control_rate)
     kp, kd = gains_for_bandwidth(bandwidth)
     mp = payload_kg if model_payload_kg is None else model_payload_kg
     ctrl = ComputedTorque(arm, reference_from(traj), kp, kd, payload_kg=mp, coriolis=coriolis)
