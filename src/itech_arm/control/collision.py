@@ -246,6 +246,7 @@ class CollisionMonitor(Controller):
         self.detector.reset()
         self._last = None
         self._hold = None
+        self._tripped_at = None
         self.detections = []
         self.reacting = False
 

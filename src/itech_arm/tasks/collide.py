@@ -80,7 +80,7 @@ class _Shifted(Controller):
         return self.inner.update(state._replace(t=state.t - self.t0))
 
 
-class Sequence_(Controller):
+class Segments(Controller):
     """Segments run one after another: ``(start tick, controller)`` pairs, sorted."""
 
     def __init__(self, segments: list[tuple[int, Controller]], dt: float) -> None:
@@ -199,7 +199,7 @@ def writing_session(
     qd_all = np.vstack(qd_parts)
     qdd_all = np.vstack(qdd_parts)
     ticks = len(qd_all) if target is None else min(len(qd_all), target)
-    return Session(Sequence_(segs, 1 / RATE), ticks, qd_all, qdd_all, np.asarray(recordings[0]["q"][0]), labels)
+    return Session(Segments(segs, 1 / RATE), ticks, qd_all, qdd_all, np.asarray(recordings[0]["q"][0]), labels)
 
 
 @dataclass(frozen=True)
