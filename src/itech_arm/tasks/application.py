@@ -152,8 +152,8 @@ def apply(
     ``tilt`` (rad) turns the plate about its vertical axis, ``tilt_rate`` (rad/s) keeps turning it during the
     task (up to 20 deg); the controller is told the taught normal, and with ``estimate_normal`` it estimates the
     normal from the measured force direction."""
-    if learned.kind != "stage2" or "f_learned" not in learned:
-        raise ValueError("apply needs a learned recording (the output of `itech-arm learn`)")
+    if learned.kind not in ("stage2", "one_stage") or "f_learned" not in learned:
+        raise ValueError("apply needs a learned recording (the output of `itech-arm learn` or `teach --one-stage`)")
     rate = learned.rate
     pc = _plate_from(learned.parameters)
     normal = pc.normal()
