@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from itech_arm.arm import Arm
 from itech_arm.control.actuation import FrictionCompensation, TorqueLimits
@@ -84,11 +84,6 @@ class ToolCompensation:
                 c0 * tx + c1 * ty + c2 * tz - (px * gy - py * gx),
             ]
         )
-
-
-def wrench_in_frame0(w_sensor: FloatArray, R_s: FloatArray) -> FloatArray:
-    """A sensor-frame wrench ``[f; t]`` (moments about the sensor origin) expressed in frame 0."""
-    return np.concatenate([R_s @ w_sensor[:3], R_s @ w_sensor[3:]])
 
 
 @dataclass(frozen=True)
@@ -279,13 +274,3 @@ class Stage2(Controller):
             self.last_contact = Fs
             tau -= ts.sensor_jacobian().T @ Fs  # the sensor reads what the world applies to the pen: cancel it
         return Command(Mode.TORQUE, self.limits(tau + self.friction(state.qd)))
-
-
-def contact_normal_force(
-    arm: Arm, q: FloatArray, wrench: FloatArray, normal: ArrayLike, comp: ToolCompensation
-) -> float:
-    """The normal contact force (N, compression positive) from one sensor reading: the pen's weight removed,
-    the force the plate applies to the pen (towards the robot) projected on ``-normal``."""
-    R_s = arm.frame_pose(q, "ft_sensor")[:3, :3]
-    f = R_s @ comp.external(wrench, R_s)[:3]
-    return float(-np.asarray(normal, dtype=np.float64) @ f)

@@ -33,7 +33,7 @@ from itech_arm.tasks.recording import Recording
 from itech_arm.tasks.records import timeseries, write_timeseries
 from itech_arm.tasks.rundir import prepare_out, run_info, save_figure, write_json
 from itech_arm.tasks.runner import Log, run
-from itech_arm.tasks.teaching import _plate_from
+from itech_arm.tasks.teaching import plate_from_parameters
 
 FloatArray = NDArray[np.float64]
 
@@ -155,7 +155,7 @@ def apply(
     if learned.kind not in ("stage2", "one_stage") or "f_learned" not in learned:
         raise ValueError("apply needs a learned recording (the output of `itech-arm learn` or `teach --one-stage`)")
     rate = learned.rate
-    pc = _plate_from(learned.parameters)
+    pc = plate_from_parameters(learned.parameters)
     normal = pc.normal()
     ref = TaskReference.from_joints(arm, learned["t"], learned["q"], learned["qd"])
     contact = identify_contact(arm, learned, normal)

@@ -31,7 +31,7 @@ from itech_arm.control.teaching import (
 from itech_arm.sim import PlateConfig, SceneConfig, SimRobot
 from itech_arm.tasks import plots
 from itech_arm.tasks.demos import Demonstration, HandPlan, Timing, schedule
-from itech_arm.tasks.recording import Journal, Recording, journal_hook, load, save
+from itech_arm.tasks.recording import Journal, Recording, journal_hook, save
 from itech_arm.tasks.records import timeseries, write_timeseries
 from itech_arm.tasks.rundir import prepare_out, run_info, save_figure, write_json
 from itech_arm.tasks.runner import Log, run
@@ -60,7 +60,7 @@ def learned_force_error(f_true: FloatArray, f_learned: FloatArray, threshold: fl
     }
 
 
-def _plate_from(params: dict[str, Any]) -> PlateConfig:
+def plate_from_parameters(params: dict[str, Any]) -> PlateConfig:
     p = params.get("plate", {})
     base = PlateConfig()
     return PlateConfig(
@@ -255,7 +255,7 @@ def learn(
     if demo.kind != "stage1":
         raise ValueError(f"learn needs a stage-1 demonstration, got a {demo.kind} recording")
     rate = demo.rate
-    plate = _plate_from(demo.parameters)
+    plate = plate_from_parameters(demo.parameters)
     ref = TaskReference.from_joints(arm, demo["t"], demo["q"], demo["qd"])
     sim = SimRobot(arm, SceneConfig(plate=plate), control_rate=rate, q0=demo["q"][0], seed=seed)
     sim.reset(demo["q"][0], demo["qd"][0])
@@ -422,8 +422,3 @@ def study(
         o / "study.json", {**summary, "run": run_info("study teaching", Ks=list(Ks), stiffnesses=list(stiffnesses))}
     )
     return summary
-
-
-def load_demo(path: str | Path) -> Recording:
-    """Load a stage-1 demonstration from a run directory or file (see :mod:`itech_arm.tasks.recording`)."""
-    return load(path)
