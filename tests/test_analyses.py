@@ -227,8 +227,10 @@ def test_bisection_on_affine_checks(a: float, b: float, c: float) -> None:
     res = largest_payload(lambda m: np.array([a + b * m, c * (a + b * m)]), ceiling_kg=1e4, tol_kg=1e-6)
     s = max(1.0, c)
     want = (1 / s - a) / b if a * s <= 1 else 0.0
-    if want <= 0:
+    if a * s > 1:
         assert res.unloaded_over and res.payload_kg == 0.0
+    elif want <= 0:  # exactly at the limit unloaded (utilisation 1 is within it): nothing to spare
+        assert res.payload_kg == 0.0 and not res.unloaded_over
     else:
         assert want - 1e-6 <= res.payload_kg <= want <= res.failing_kg  # type: ignore[operator]
         assert res.limiting_joint == (1 if c > 1 else 0)
