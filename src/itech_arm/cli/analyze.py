@@ -200,8 +200,7 @@ def cmd_torque(args: argparse.Namespace) -> int:
         over = [f"{j['joint']}: {k}" for j in d["joints"] for k, ok in j["checks"].items() if not ok]
         if over:
             lines.append("not met: " + "; ".join(over))
-        if "files" in d:
-            lines.append("wrote " + ", ".join(d["files"]))
+        lines += common.wrote(d)
         return "\n".join(lines)
 
     common.emit(args, data, text)
@@ -264,8 +263,7 @@ def payload_text(d: dict[str, Any]) -> str:
         paper = "" if r["paper"] is None else f"{r['paper']:g}"
         lines.append(f"{r['figure']} [{r['unit']}]".ljust(width) + paper.rjust(7) + "".join(cells))
     lines.append("(in parentheses: the joint that limits the payload; >= marks the search ceiling, --ceiling)")
-    if "files" in d:
-        lines.append("wrote " + ", ".join(d["files"]))
+    lines += common.wrote(d)
     return "\n".join(lines)
 
 
@@ -301,8 +299,7 @@ def cmd_workspace(args: argparse.Namespace) -> int:
             + ", ".join(f"{k} {100 * v:.2f}%" for k, v in ns.items())
             + f"; the theta5 limits keep |cos theta5| >= {d['cos_theta5_at_limits']:.3f}",
         ]
-        if "files" in d:
-            lines.append("wrote " + ", ".join(d["files"]))
+        lines += common.wrote(d)
         return "\n".join(lines)
 
     common.emit(args, data, text)

@@ -108,8 +108,7 @@ def cmd_apply(args: argparse.Namespace) -> int:
             f"hybrid control on a {d['plate']['kind']} plate ({d['strokes']} strokes, probe {d['probe_s']:g} s):",
             common.table(["metric", "ours", "target"], rows),
         ]
-        if "files" in d:
-            lines.append("wrote " + ", ".join(d["files"]))
+        lines += common.wrote(d)
         return "\n".join(lines)
 
     common.emit(args, data, text)
@@ -139,8 +138,7 @@ def cmd_impedance(args: argparse.Namespace) -> int:
             f"second (target 2 mm), max {d['max_error_mm']:.3f} mm; in contact {100 * d['contact_fraction']:.1f}%,"
             f" mean force {d['mean_force']:.2f} N"
         ]
-        if "files" in d:
-            lines.append("wrote " + ", ".join(d["files"]))
+        lines += common.wrote(d)
         return "\n".join(lines)
 
     common.emit(args, data, text)

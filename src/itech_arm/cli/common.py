@@ -65,6 +65,11 @@ def table(header: Sequence[str], rows: Sequence[Sequence[Any]], fmt: str = "{:>1
     return "\n".join(lines)
 
 
+def wrote(d: dict[str, Any]) -> list[str]:
+    """The "wrote FILES" line of a run's text output (none if the run wrote nothing)."""
+    return ["wrote " + ", ".join(d["files"])] if d.get("files") else []
+
+
 def fail(msg: str) -> None:
     """Print one error line to stderr."""
     print(f"itech-arm: error: {msg}", file=sys.stderr)

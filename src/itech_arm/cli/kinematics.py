@@ -223,8 +223,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
             f"{d['profile']} plan: {d['duration']:.4f} s, {d['samples']} samples at {d['rate']:g} Hz",
             common.table(["", "peak qd", "vmax", "peak qdd", "amax"], rows),
         ]
-        if "files" in d:
-            lines.append("wrote " + ", ".join(d["files"]))
+        lines += common.wrote(d)
         return "\n".join(lines)
 
     common.emit(args, data, text)

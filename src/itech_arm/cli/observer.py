@@ -333,8 +333,7 @@ def cmd_teach_one_stage(args: argparse.Namespace) -> int:
             )
         if "sweep" in d:
             lines.append(f"  degradation study: {len(d['sweep']['rows'])} runs in {args.out}/sweep")
-        if "files" in d:
-            lines.append("wrote " + ", ".join(d["files"]))
+        lines += common.wrote(d)
         return "\n".join(lines)
 
     common.emit(args, data, text)

@@ -131,8 +131,7 @@ def cmd_track(args: argparse.Namespace) -> int:
             f"real-time factor {d['realtime_factor']:.0f}x",
             common.table(["", "RMS [mrad]", "peak tau", "limit", "saturated"], rows),
         ]
-        if "files" in d:
-            lines.append("wrote " + ", ".join(d["files"]))
+        lines += common.wrote(d)
         return "\n".join(lines)
 
     common.emit(args, data, text)

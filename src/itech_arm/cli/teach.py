@@ -138,8 +138,7 @@ def cmd_teach(args: argparse.Namespace) -> int:
             f"{d['mean_force_in_strokes']:.2f} N (operator presses {d['planned_force']:.2f} N), peak "
             f"{d['peak_force']:.2f} N; real-time factor {d['realtime_factor']:.1f}x"
         ]
-        if "files" in d:
-            lines.append("wrote " + ", ".join(d["files"]))
+        lines += common.wrote(d)
         return "\n".join(lines)
 
     common.emit(args, data, text)
@@ -171,8 +170,7 @@ def cmd_learn(args: argparse.Namespace) -> int:
             f"{d['normal_tracking_rms_um']:.1f} um RMS at {d['contact_stiffness']:,.0f} N/m; "
             f"real-time factor {d['realtime_factor']:.1f}x"
         ]
-        if "files" in d:
-            lines.append("wrote " + ", ".join(d["files"]))
+        lines += common.wrote(d)
         return "\n".join(lines)
 
     common.emit(args, data, text)
