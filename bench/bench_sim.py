@@ -18,8 +18,8 @@ import numpy as np
 from itech_arm import Arm
 from itech_arm.control import ComputedTorque, gains_for_bandwidth, reference_from
 from itech_arm.robot import Command, Controller, Mode, State
+from itech_arm.run.loop import Log, run
 from itech_arm.sim import PlateConfig, SceneConfig, SimRobot, Sine
-from itech_arm.tasks.runner import Log, run
 from itech_arm.trajectory import plan
 
 SECONDS = 5.0

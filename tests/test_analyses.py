@@ -32,7 +32,7 @@ from itech_arm.dynamics.model import friction_torque
 from itech_arm.kinematics.chain import tool_inertias
 from itech_arm.kinematics.workspace import grid_volumes, manipulability, reachable_workspace, tool_points
 from itech_arm.model.description import ArmDescription
-from itech_arm.tasks.analyses import payload_run, torque_run
+from itech_arm.tasks.analyze import payload_run, torque_run
 from itech_arm.trajectory.profiles import plan
 
 ARM = Arm.default()

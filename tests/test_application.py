@@ -15,10 +15,10 @@ from itech_arm.cli.main import main
 from itech_arm.control.hybrid import ReferenceUpdate, condition_reference, selection_matrices, unit_step
 from itech_arm.control.impedance import modification_gains
 from itech_arm.control.surface import ContactModel, SurfaceObserver
-from itech_arm.tasks.application import apply, metrics_for
-from itech_arm.tasks.demos import word
-from itech_arm.tasks.impedance import impedance_run
-from itech_arm.tasks.teaching import learn, teach
+from itech_arm.tasks.apply import apply, metrics_for
+from itech_arm.tasks.demonstrations import word
+from itech_arm.tasks.impedance_circle import impedance_run
+from itech_arm.tasks.two_stage import learn, teach
 
 ARM = Arm.default()
 

@@ -15,8 +15,8 @@ from hw_fixtures import line, needs_socat
 from itech_arm import Arm
 from itech_arm.cli.main import main
 from itech_arm.hardware.netft import NetFTEmulator
-from itech_arm.tasks.live import parse_ft_url, teach_live
-from itech_arm.tasks.recording import load
+from itech_arm.run.demo_file import load
+from itech_arm.tasks.live_teaching import parse_ft_url, teach_live
 
 ARM = Arm.default()
 

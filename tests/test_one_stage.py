@@ -12,9 +12,9 @@ from itech_arm import Arm
 from itech_arm.cli.main import main
 from itech_arm.control.one_stage import ObserverGuidance, deadband
 from itech_arm.dynamics.observer import MomentumObserver
-from itech_arm.tasks import recording
-from itech_arm.tasks.demos import word
-from itech_arm.tasks.one_stage import model_error, teach_one_stage, with_friction
+from itech_arm.run import demo_file as recording
+from itech_arm.tasks.demonstrations import word
+from itech_arm.tasks.one_stage_teaching import model_error, teach_one_stage, with_friction
 
 
 @pytest.fixture(scope="module")

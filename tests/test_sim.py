@@ -15,7 +15,7 @@ from hypothesis.extra.numpy import arrays
 from itech_arm import Arm
 from itech_arm.robot import Command
 from itech_arm.sim import PlateConfig, Ramp, SceneConfig, SensorConfig, SimRobot, Sine, build_mjcf
-from itech_arm.tasks.sim_track import track
+from itech_arm.tasks.track import track
 
 ARM = Arm.default()
 NOISELESS = SensorConfig(force_noise=0.0, torque_noise=0.0)

@@ -15,10 +15,10 @@ from itech_arm import Arm
 from itech_arm.cli.main import main
 from itech_arm.control.teaching import Stage1, Stage1Gains, ToolCompensation
 from itech_arm.robot import State
+from itech_arm.run import demo_file as recording
 from itech_arm.sim import PlateConfig
-from itech_arm.tasks import recording
-from itech_arm.tasks.demos import from_csv, from_svg, star, word
-from itech_arm.tasks.teaching import learn, learned_force_error, teach
+from itech_arm.tasks.demonstrations import from_csv, from_svg, star, word
+from itech_arm.tasks.two_stage import learn, learned_force_error, teach
 
 ARM = Arm.default()
 
@@ -154,7 +154,7 @@ def test_journal_loses_at_most_the_last_second(tmp_path: Path) -> None:
 
 
 def test_ctrl_c_during_teaching_leaves_a_recoverable_journal(tmp_path: Path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
-    import itech_arm.tasks.teaching as teaching_task
+    import itech_arm.tasks.two_stage as teaching_task
 
     real_run = teaching_task.run
 

@@ -133,7 +133,7 @@ def _progress(args: argparse.Namespace) -> bool:
 def _pose(values: list[float] | None, deg: bool) -> Any:
     if values is None:
         return None
-    from itech_arm.tasks.kinematics import pose_from_args
+    from itech_arm.tasks.arm_queries import pose_from_args
 
     zyx = [math.radians(v) for v in values[3:]] if deg else values[3:]
     return pose_from_args(values[:3], zyx, None)
@@ -141,7 +141,7 @@ def _pose(values: list[float] | None, deg: bool) -> Any:
 
 def cmd_torque(args: argparse.Namespace) -> int:
     from itech_arm.dynamics.analysis import most_extended_pose
-    from itech_arm.tasks.analyses import joint_target, torque_run
+    from itech_arm.tasks.analyze import joint_target, torque_run
 
     arm = common.load_arm(args)
     if args.q_from is None and args.pose_from is None:
@@ -210,7 +210,7 @@ def cmd_torque(args: argparse.Namespace) -> int:
 
 
 def cmd_payload(args: argparse.Namespace) -> int:
-    from itech_arm.tasks.analyses import payload_run
+    from itech_arm.tasks.analyze import payload_run
 
     starts = None if args.q_from is None else [np.array(common.angles(q, args.deg, "--from")) for q in args.q_from]
     profiles: Any = tuple(dict.fromkeys(args.profile or PROFILES))  # argparse checked the choices
@@ -237,7 +237,7 @@ def cmd_payload(args: argparse.Namespace) -> int:
 
 
 def payload_text(d: dict[str, Any]) -> str:
-    """The paper-vs-ours table of :func:`~itech_arm.tasks.analyses.payload_run` as text."""
+    """The paper-vs-ours table of :func:`~itech_arm.tasks.analyze.payload_run` as text."""
     labels = [r["label"] for r in d["readings"]]
     width = max(len(r["figure"]) + len(r["unit"]) + 3 for r in d["paper"])
     cw = max(17, *(len(x) for x in labels))
@@ -268,7 +268,7 @@ def payload_text(d: dict[str, Any]) -> str:
 
 
 def cmd_workspace(args: argparse.Namespace) -> int:
-    from itech_arm.tasks.analyses import workspace_run
+    from itech_arm.tasks.analyze import workspace_run
 
     data = workspace_run(
         common.load_arm(args),

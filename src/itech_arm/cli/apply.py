@@ -77,8 +77,8 @@ def register(sub: Any) -> None:
 
 
 def cmd_apply(args: argparse.Namespace) -> int:
-    from itech_arm.tasks.application import apply
-    from itech_arm.tasks.recording import load
+    from itech_arm.run.demo_file import load
+    from itech_arm.tasks.apply import apply
 
     arm = common.load_arm(args)
     rec = load(args.learned_dir)
@@ -117,7 +117,7 @@ def cmd_apply(args: argparse.Namespace) -> int:
 
 
 def cmd_impedance(args: argparse.Namespace) -> int:
-    from itech_arm.tasks.impedance import impedance_run
+    from itech_arm.tasks.impedance_circle import impedance_run
 
     data = impedance_run(
         common.load_arm(args),

@@ -43,7 +43,7 @@ def angles(values: Sequence[float] | None, deg: bool, what: str = "q") -> list[f
 def emit(args: argparse.Namespace, data: Any, text: Callable[[Any], str]) -> None:
     """Print ``data`` as JSON with ``--json``, else as ``text(data)``."""
     if getattr(args, "json", False):
-        from itech_arm.tasks.rundir import to_jsonable
+        from itech_arm.run.rundir import to_jsonable
 
         print(json.dumps(to_jsonable(data), indent=2))
     else:

@@ -101,7 +101,7 @@ def _deg(values: list[float], deg: bool) -> list[float]:
 
 
 def cmd_model(args: argparse.Namespace) -> int:
-    from itech_arm.tasks.kinematics import model_summary
+    from itech_arm.tasks.arm_queries import model_summary
 
     data = model_summary(common.load_arm(args))
 
@@ -130,7 +130,7 @@ def cmd_model(args: argparse.Namespace) -> int:
 
 
 def cmd_fk(args: argparse.Namespace) -> int:
-    from itech_arm.tasks.kinematics import fk_report
+    from itech_arm.tasks.arm_queries import fk_report
 
     q = common.angles(args.q, args.deg)
     assert q is not None  # argparse requires 6 values
@@ -159,7 +159,7 @@ def cmd_fk(args: argparse.Namespace) -> int:
 
 
 def cmd_ik(args: argparse.Namespace) -> int:
-    from itech_arm.tasks.kinematics import ik_report, pose_from_args
+    from itech_arm.tasks.arm_queries import ik_report, pose_from_args
 
     pose = args.pose
     zyx = None
@@ -192,7 +192,7 @@ def cmd_ik(args: argparse.Namespace) -> int:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    from itech_arm.tasks.kinematics import plan_run
+    from itech_arm.tasks.arm_queries import plan_run
 
     wps = [
         common.angles(args.q_from, args.deg),
@@ -231,7 +231,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
 
 def cmd_export_urdf(args: argparse.Namespace) -> int:
-    from itech_arm.tasks.kinematics import export_urdf
+    from itech_arm.tasks.arm_queries import export_urdf
 
     text = export_urdf(common.load_arm(args), args.file)
     if args.file is None:

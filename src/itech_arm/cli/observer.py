@@ -279,8 +279,8 @@ def cmd_teach_one_stage(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from itech_arm.sim import PlateConfig
-    from itech_arm.tasks.demos import resolve
-    from itech_arm.tasks.one_stage import compare, sweep, teach_one_stage
+    from itech_arm.tasks.demonstrations import resolve
+    from itech_arm.tasks.one_stage_teaching import compare, sweep, teach_one_stage
 
     if args.ft:
         raise ValueError("--one-stage runs in simulation; live teaching (--ft) is two-stage")

@@ -79,20 +79,20 @@ def register_export(esub: Any) -> None:
 
 
 def cmd_track(args: argparse.Namespace) -> int:
-    from itech_arm.tasks.sim_track import track
+    from itech_arm.tasks.track import track
 
     arm = common.load_arm(args)
     q_from = common.angles(args.q_from, args.deg, "--from")
     q_to = common.angles(args.q_to, args.deg, "--to")
     factory = None
     if args.backend == "hardware":
-        from itech_arm.tasks.sim_track import hardware_robot_factory
+        from itech_arm.tasks.track import hardware_robot_factory
 
         if args.render or args.plate != "none" or args.payload:
             raise ValueError("--render, --plate and --payload are for the simulator backend")
         factory = hardware_robot_factory(args.mdport)
     elif args.plate != "none" or args.payload:
-        from itech_arm.tasks.sim_track import sim_robot_factory
+        from itech_arm.tasks.track import sim_robot_factory
 
         factory = sim_robot_factory(args.plate, args.payload)
     data = track(
@@ -152,7 +152,7 @@ def cmd_view(args: argparse.Namespace) -> int:  # pragma: no cover - needs a dis
 
 
 def cmd_export_mjcf(args: argparse.Namespace) -> int:
-    from itech_arm.tasks.render import export_mjcf
+    from itech_arm.run.video import export_mjcf
 
     text = export_mjcf(common.load_arm(args), args.file, plate=not args.no_plate)
     if args.file is None:

@@ -120,12 +120,12 @@ def cmd_teach(args: argparse.Namespace) -> int:
         return observer_cli.cmd_teach_one_stage(args)
     arm = common.load_arm(args)
     if args.ft:
-        from itech_arm.tasks.live import teach_live
+        from itech_arm.tasks.live_teaching import teach_live
 
         data = teach_live(arm, args.ft, plate=_plate(args), duration=args.duration, out=args.out)
     else:
-        from itech_arm.tasks.demos import resolve
-        from itech_arm.tasks.teaching import teach
+        from itech_arm.tasks.demonstrations import resolve
+        from itech_arm.tasks.two_stage import teach
 
         demo = resolve(args.demo, text=args.text, size=args.size, force=args.force)
         _, data = teach(
@@ -146,8 +146,8 @@ def cmd_teach(args: argparse.Namespace) -> int:
 
 
 def cmd_learn(args: argparse.Namespace) -> int:
-    from itech_arm.tasks.recording import load
-    from itech_arm.tasks.teaching import learn
+    from itech_arm.run.demo_file import load
+    from itech_arm.tasks.two_stage import learn
 
     arm = common.load_arm(args)
     rec = load(args.demo_dir)
@@ -178,8 +178,8 @@ def cmd_learn(args: argparse.Namespace) -> int:
 
 
 def cmd_study_teaching(args: argparse.Namespace) -> int:
-    from itech_arm.tasks.demos import resolve
-    from itech_arm.tasks.teaching import study
+    from itech_arm.tasks.demonstrations import resolve
+    from itech_arm.tasks.two_stage import study
 
     arm = common.load_arm(args)
     demo = resolve(args.demo, text=args.text)
@@ -212,7 +212,7 @@ def cmd_study_teaching(args: argparse.Namespace) -> int:
 
 
 def cmd_study_normal(args: argparse.Namespace) -> int:
-    from itech_arm.tasks.recording import load
+    from itech_arm.run.demo_file import load
     from itech_arm.tasks.studies import study_normal
 
     data = study_normal(common.load_arm(args), load(args.learned_dir), out=args.out, progress=not args.json)

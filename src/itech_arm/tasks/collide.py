@@ -39,15 +39,15 @@ from itech_arm.control.computed_torque import ComputedTorque, gains_for_bandwidt
 from itech_arm.control.teaching import Stage2, TaskReference
 from itech_arm.dynamics.observer import MomentumObserver
 from itech_arm.robot import Command, Controller, State
+from itech_arm.run import plots
+from itech_arm.run.demo_file import Recording
+from itech_arm.run.loop import Log, run
+from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_csv, write_json
 from itech_arm.sim import PlateConfig, SceneConfig, SimRobot
 from itech_arm.sim.current import CurrentSensing, CurrentSensor
 from itech_arm.sim.external import ExternalTorque, link_point, push_link
-from itech_arm.tasks import plots
-from itech_arm.tasks.demos import Demonstration, star, word
-from itech_arm.tasks.recording import Recording
-from itech_arm.tasks.rundir import prepare_out, run_info, save_figure, write_csv, write_json
-from itech_arm.tasks.runner import Log, run
-from itech_arm.tasks.teaching import teach
+from itech_arm.tasks.demonstrations import Demonstration, star, word
+from itech_arm.tasks.two_stage import teach
 from itech_arm.trajectory.profiles import quintic
 
 FloatArray = NDArray[np.float64]

@@ -16,12 +16,12 @@ from typing import Any
 import numpy as np
 
 from itech_arm.arm import Arm
-from itech_arm.tasks.application import apply
-from itech_arm.tasks.demos import word
-from itech_arm.tasks.impedance import impedance_run
-from itech_arm.tasks.recording import load
-from itech_arm.tasks.rundir import prepare_out, run_info, write_json
-from itech_arm.tasks.teaching import learn, teach
+from itech_arm.run.demo_file import load
+from itech_arm.run.rundir import prepare_out, run_info, write_json
+from itech_arm.tasks.apply import apply
+from itech_arm.tasks.demonstrations import word
+from itech_arm.tasks.impedance_circle import impedance_run
+from itech_arm.tasks.two_stage import learn, teach
 
 
 def demo(
@@ -95,10 +95,10 @@ def summary_table(d: dict[str, Any]) -> str:
 
 def _picture(arm: Arm, o: Path) -> Path:
     """The arm at the end of the moving-plate run, with the ink it left on the plate."""
+    from itech_arm.run.rundir import read_csv
+    from itech_arm.run.timeseries import BASE_COLUMNS  # noqa: F401 - the columns are documented there
+    from itech_arm.run.video import render_still
     from itech_arm.sim import SceneConfig
-    from itech_arm.tasks.records import BASE_COLUMNS  # noqa: F401 - the columns are documented there
-    from itech_arm.tasks.render import render_still
-    from itech_arm.tasks.rundir import read_csv
 
     cols, data = read_csv(o / "apply" / "timeseries.csv")
     idx = {c: i for i, c in enumerate(cols)}

@@ -43,12 +43,12 @@ from itech_arm.dynamics.identification import (
 from itech_arm.files import atomic_open
 from itech_arm.model.description import ArmDescription, load_description
 from itech_arm.model.writer import write_description
+from itech_arm.run import plots
+from itech_arm.run.loop import Log, run
+from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_csv, write_json
+from itech_arm.run.timeseries import timeseries, write_timeseries
 from itech_arm.sim import SceneConfig, SimRobot
 from itech_arm.sim.current import CurrentSensing, CurrentSensor
-from itech_arm.tasks import plots
-from itech_arm.tasks.records import timeseries, write_timeseries
-from itech_arm.tasks.rundir import prepare_out, run_info, save_figure, write_csv, write_json
-from itech_arm.tasks.runner import Log, run
 from itech_arm.trajectory.excitation import FourierTrajectory, fit_to_limits
 
 FloatArray = NDArray[np.float64]

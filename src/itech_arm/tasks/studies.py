@@ -8,11 +8,11 @@ from pathlib import Path
 from typing import Any
 
 from itech_arm.arm import Arm
-from itech_arm.tasks.application import apply
-from itech_arm.tasks.demos import Demonstration, star, word
-from itech_arm.tasks.recording import Recording
-from itech_arm.tasks.rundir import prepare_out, run_info, write_json
-from itech_arm.tasks.teaching import learn, teach
+from itech_arm.run.demo_file import Recording
+from itech_arm.run.rundir import prepare_out, run_info, write_json
+from itech_arm.tasks.apply import apply
+from itech_arm.tasks.demonstrations import Demonstration, star, word
+from itech_arm.tasks.two_stage import learn, teach
 
 REGIONS = {"centre": (0.0, 0.0), "upper left": (-0.07, 0.07), "lower right": (0.07, -0.07)}
 

@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from itech_arm.arm import Arm
 from itech_arm.robot import State
-from itech_arm.tasks.demos import HandPlan
+from itech_arm.tasks.demonstrations import HandPlan
 
 FloatArray = NDArray[np.float64]
 
@@ -55,7 +55,7 @@ class VirtualOperator:
         self.wrench = np.zeros((len(plan.t), 6))
 
     def __call__(self, k: int, state: State) -> None:
-        """The ``before`` hook of :func:`itech_arm.tasks.runner.run`: apply the hand's wrench for tick ``k``."""
+        """The ``before`` hook of :func:`itech_arm.run.loop.run`: apply the hand's wrench for tick ``k``."""
         g, plan, n = self.gains, self.plan, self.n
         i = min(k, len(plan.t) - 1)
         m, d = self.model, self.data

@@ -10,7 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from itech_arm.arm import Arm
-from itech_arm.tasks.runner import Log
+from itech_arm.run.loop import Log
 
 FloatArray = NDArray[np.float64]
 

@@ -26,14 +26,14 @@ from itech_arm.arm import Arm
 from itech_arm.control.hybrid import ForceGains, Hybrid, condition_reference
 from itech_arm.control.surface import ContactModel
 from itech_arm.control.teaching import TaskReference
+from itech_arm.run import plots
+from itech_arm.run.demo_file import Recording
+from itech_arm.run.loop import Log, run
+from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_json
+from itech_arm.run.timeseries import timeseries, write_timeseries
 from itech_arm.sim import SceneConfig, SimRobot
 from itech_arm.sim.plate import PlateMotion, Sine, Still
-from itech_arm.tasks import plots
-from itech_arm.tasks.recording import Recording
-from itech_arm.tasks.records import timeseries, write_timeseries
-from itech_arm.tasks.rundir import prepare_out, run_info, save_figure, write_json
-from itech_arm.tasks.runner import Log, run
-from itech_arm.tasks.teaching import plate_from_parameters
+from itech_arm.tasks.two_stage import plate_from_parameters
 
 FloatArray = NDArray[np.float64]
 

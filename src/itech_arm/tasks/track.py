@@ -12,10 +12,10 @@ from numpy.typing import NDArray
 from itech_arm.arm import Arm
 from itech_arm.control.computed_torque import ComputedTorque, gains_for_bandwidth, reference_from
 from itech_arm.robot import Robot
-from itech_arm.tasks import plots
-from itech_arm.tasks.records import timeseries, write_timeseries
-from itech_arm.tasks.rundir import prepare_out, run_info, write_json
-from itech_arm.tasks.runner import Log, run
+from itech_arm.run import plots
+from itech_arm.run.loop import Log, run
+from itech_arm.run.rundir import prepare_out, run_info, write_json
+from itech_arm.run.timeseries import timeseries, write_timeseries
 from itech_arm.trajectory.profiles import Profile, plan
 
 FloatArray = NDArray[np.float64]
@@ -156,7 +156,7 @@ def track(
         )
         metrics["files"] = [str(o / f) for f in ("timeseries.csv", "metrics.json", "tracking.png")]
         if render:
-            from itech_arm.tasks.render import render_video
+            from itech_arm.run.video import render_video
 
             scene = getattr(robot, "scene", None)
             if scene is None:

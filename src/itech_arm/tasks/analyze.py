@@ -43,8 +43,8 @@ from itech_arm.dynamics.analysis import (
 from itech_arm.files import write_text
 from itech_arm.kinematics.workspace import Workspace, manipulability, reachable_workspace
 from itech_arm.model.description import ArmDescription
-from itech_arm.tasks import plots
-from itech_arm.tasks.rundir import prepare_out, run_info, save_figure, write_csv, write_json
+from itech_arm.run import plots
+from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_csv, write_json
 from itech_arm.trajectory.profiles import PROFILES, Profile, Trajectory, plan
 
 FloatArray = NDArray[np.float64]

@@ -21,8 +21,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from itech_arm.arm import Arm
-from itech_arm.tasks.rundir import write_csv
-from itech_arm.tasks.runner import Log
+from itech_arm.run.loop import Log
+from itech_arm.run.rundir import write_csv
 
 FloatArray = NDArray[np.float64]
 
@@ -59,5 +59,5 @@ def timeseries(
 
 
 def write_timeseries(path: str | Path, columns: list[str], data: FloatArray) -> Path:
-    """Write the table atomically (see :func:`itech_arm.tasks.rundir.write_csv`)."""
+    """Write the table atomically (see :func:`itech_arm.run.rundir.write_csv`)."""
     return write_csv(path, columns, data)

@@ -19,11 +19,11 @@ from numpy.typing import NDArray
 from itech_arm.arm import Arm
 from itech_arm.control.teaching import Stage1, Stage1Gains
 from itech_arm.robot import State
+from itech_arm.run.demo_file import Journal, Recording, journal_hook, save
+from itech_arm.run.loop import Log, run
+from itech_arm.run.rundir import prepare_out, run_info, write_json
+from itech_arm.run.timeseries import timeseries, write_timeseries
 from itech_arm.sim import PlateConfig, SceneConfig, SimRobot
-from itech_arm.tasks.recording import Journal, Recording, journal_hook, save
-from itech_arm.tasks.records import timeseries, write_timeseries
-from itech_arm.tasks.rundir import prepare_out, run_info, write_json
-from itech_arm.tasks.runner import Log, run
 
 FloatArray = NDArray[np.float64]
 

@@ -10,7 +10,7 @@ force during the same demonstration: the learned reference is the sensed normal 
 stage 2's is. One session, no replay.
 
 :func:`compare` runs both pipelines on the same demonstrations in the same simulated world and reports the
-paper's learned-force error (mean relative error above 1 N, :func:`~itech_arm.tasks.teaching.learned_force_error`),
+paper's learned-force error (mean relative error above 1 N, :func:`~itech_arm.tasks.two_stage.learned_force_error`),
 what the demonstration achieved (contact in strokes, path lag, the operator's hand force), the time a person
 spends, and :func:`sweep` how the one-stage result degrades with model error, current noise and joint friction.
 """
@@ -31,16 +31,16 @@ from itech_arm.control.teaching import Stage1Gains, ToolCompensation
 from itech_arm.dynamics.observer import FirstOrder, MomentumObserver
 from itech_arm.model.description import ArmDescription, Link
 from itech_arm.model.writer import with_inertial
+from itech_arm.run import plots
+from itech_arm.run.demo_file import Recording, save
+from itech_arm.run.loop import Log, run
+from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_json
+from itech_arm.run.timeseries import timeseries, write_timeseries
 from itech_arm.sim import PlateConfig, SceneConfig, SimRobot
 from itech_arm.sim.current import CurrentSensing, CurrentSensor
 from itech_arm.sim.external import ExternalTorque, link_body
-from itech_arm.tasks import plots
-from itech_arm.tasks.demos import Demonstration, HandPlan, Timing, schedule
-from itech_arm.tasks.recording import Recording, save
-from itech_arm.tasks.records import timeseries, write_timeseries
-from itech_arm.tasks.rundir import prepare_out, run_info, save_figure, write_json
-from itech_arm.tasks.runner import Log, run
-from itech_arm.tasks.teaching import _zero_phase, learn, learned_force_error, normal_forces, teach
+from itech_arm.tasks.demonstrations import Demonstration, HandPlan, Timing, schedule
+from itech_arm.tasks.two_stage import _zero_phase, learn, learned_force_error, normal_forces, teach
 from itech_arm.tasks.virtual_operator import HandGains, VirtualOperator
 
 FloatArray = NDArray[np.float64]
@@ -336,8 +336,8 @@ def _plot_observer(
 def two_stage(
     truth: Arm, demo: Demonstration, *, plate: PlateConfig | None = None, K: float = 1.0, seed: int = 0
 ) -> dict[str, Any]:
-    """The paper's pipeline on the same world: stage 1 (:func:`~itech_arm.tasks.teaching.teach`) and stage 2
-    (:func:`~itech_arm.tasks.teaching.learn`). Both run with the simulated arm's own description as their
+    """The paper's pipeline on the same world: stage 1 (:func:`~itech_arm.tasks.two_stage.teach`) and stage 2
+    (:func:`~itech_arm.tasks.two_stage.learn`). Both run with the simulated arm's own description as their
     model, the best case for the two-stage pipeline (it has no identified model to lean on)."""
     rec, m1 = teach(truth, demo, plate=plate, seed=seed)
     _, m2 = learn(truth, rec, K=K, seed=seed + 1)

@@ -14,8 +14,8 @@ from itech_arm.files import write_text
 from itech_arm.kinematics.euler import matrix_from_zyx, zyx_from_matrix
 from itech_arm.kinematics.inverse import branch_of
 from itech_arm.kinematics.urdf import to_urdf
-from itech_arm.tasks import plots
-from itech_arm.tasks.rundir import prepare_out, run_info, write_csv, write_json
+from itech_arm.run import plots
+from itech_arm.run.rundir import prepare_out, run_info, write_csv, write_json
 from itech_arm.trajectory.profiles import Profile, plan
 
 FloatArray = NDArray[np.float64]

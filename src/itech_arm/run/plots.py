@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from numpy.typing import NDArray
 
-from itech_arm.tasks.rundir import save_figure
+from itech_arm.run.rundir import save_figure
 
 
 def figure(rows: int = 1, cols: int = 1, size: tuple[float, float] = (9.0, 6.0)) -> tuple[Any, Any]:

@@ -28,13 +28,13 @@ from itech_arm.control.teaching import (
     TaskReference,
     ToolCompensation,
 )
+from itech_arm.run import plots
+from itech_arm.run.demo_file import Journal, Recording, journal_hook, save
+from itech_arm.run.loop import Log, run
+from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_json
+from itech_arm.run.timeseries import timeseries, write_timeseries
 from itech_arm.sim import PlateConfig, SceneConfig, SimRobot
-from itech_arm.tasks import plots
-from itech_arm.tasks.demos import Demonstration, HandPlan, Timing, schedule
-from itech_arm.tasks.recording import Journal, Recording, journal_hook, save
-from itech_arm.tasks.records import timeseries, write_timeseries
-from itech_arm.tasks.rundir import prepare_out, run_info, save_figure, write_json
-from itech_arm.tasks.runner import Log, run
+from itech_arm.tasks.demonstrations import Demonstration, HandPlan, Timing, schedule
 from itech_arm.tasks.virtual_operator import HandGains, VirtualOperator
 
 FloatArray = NDArray[np.float64]

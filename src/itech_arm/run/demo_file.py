@@ -11,7 +11,7 @@ Format (``demo.npz``, a NumPy zip archive, version 1 or 2):
   (stage 2's recorded contact force, the learned reference), ``hand (N, 6)`` (the virtual operator's wrench,
   frame 0), ``plan_p (N, 3)``, ``plan_w (N,)``, ``plan_force (N,)``, ``stroke (N,)``.
 
-Version 2 adds the kind ``one_stage`` (:mod:`itech_arm.tasks.one_stage`): motion and contact force recorded in
+Version 2 adds the kind ``one_stage`` (:mod:`itech_arm.tasks.one_stage_teaching`): motion and contact force recorded in
 one demonstration, the operator's force estimated by the momentum observer. Its recording carries the taught
 ``q``, ``qd`` and the learned ``f_learned`` like a stage-2 one, plus ``residual (N, 6)`` Nm (the observer's
 estimate of the external joint torque) and ``tau_measured (N, 6)`` Nm (the drivers' current readings). A file
@@ -261,8 +261,8 @@ def recover(journal: str | Path) -> Recording:
 
 
 def journal_hook(journal: Journal | None, log: Any, every: int = 1000) -> Callable[[int, Any, Any], None]:
-    """An ``after`` hook for :func:`itech_arm.tasks.runner.run` that hands the journal the last ``every`` ticks
-    of ``log`` (a :class:`~itech_arm.tasks.runner.Log`) each time that many have been logged; the journal then
+    """An ``after`` hook for :func:`itech_arm.run.loop.run` that hands the journal the last ``every`` ticks
+    of ``log`` (a :class:`~itech_arm.run.loop.Log`) each time that many have been logged; the journal then
     flushes at its own interval (one second)."""
 
     def after(k: int, _state: Any, _command: Any) -> None:

@@ -19,12 +19,12 @@ from numpy.typing import NDArray
 from itech_arm.arm import Arm
 from itech_arm.control.impedance import Impedance, ImpedanceGains
 from itech_arm.kinematics.euler import zyx_from_matrix
+from itech_arm.run import plots
+from itech_arm.run.loop import Log, run
+from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_json
+from itech_arm.run.timeseries import timeseries, write_timeseries
 from itech_arm.sim import PlateConfig, SceneConfig, SimRobot
 from itech_arm.sim.plate import PlateMotion, Sine, Still
-from itech_arm.tasks import plots
-from itech_arm.tasks.records import timeseries, write_timeseries
-from itech_arm.tasks.rundir import prepare_out, run_info, save_figure, write_json
-from itech_arm.tasks.runner import Log, run
 from itech_arm.trajectory.profiles import quintic
 
 FloatArray = NDArray[np.float64]
