@@ -33,12 +33,13 @@ from numpy.typing import NDArray
 
 from itech_arm.kinematics.chain import sensor_placement, tool_inertias
 from itech_arm.kinematics.dh import link_transform
+from itech_arm.kinematics.shapes import PEN_TIP_RADIUS as _PEN_TIP_RADIUS
+from itech_arm.kinematics.shapes import link_capsules as _link_shapes
 from itech_arm.model.description import ArmDescription
 
 FloatArray = NDArray[np.float64]
 
 # Rotation from frame 0 to a plate frame whose y axis is the plate normal: identity (the normal is y0).
-_PEN_TIP_RADIUS = 0.0015
 
 
 @dataclass(frozen=True)
@@ -121,19 +122,6 @@ def _inertial(parent: ET.Element, inertia: pin.Inertia) -> None:
         mass=_fmt(inertia.mass),
         fullinertia=_fmt([I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]),
     )
-
-
-# Visual/collision capsules per link, in link coordinates: (from, to, radius).
-def _link_shapes(desc: ArmDescription) -> list[list[tuple[tuple[float, ...], tuple[float, ...], float]]]:
-    LA, LF = desc.LA, desc.LF
-    return [
-        [((0, 0, -0.045), (0, 0, 0.045), 0.045)],  # shoulder yoke
-        [((0, 0, 0), (0, -0.07, 0), 0.04)],  # along axis 3 (-y2)
-        [((0, 0, -LA + 0.06), (0, 0, -0.045), 0.035), ((0, -0.045, 0), (0, 0.045, 0), 0.04)],  # upper arm + elbow
-        [((0, 0, 0), (0, -0.07, 0), 0.035)],  # along axis 5 (-y4)
-        [((0, 0, -LF + 0.06), (0, 0, -0.04), 0.03), ((0, -0.04, 0), (0, 0.04, 0), 0.035)],  # forearm + wrist
-        [((0, 0, 0), (0, -(desc.sensor.offset - 0.005), 0), 0.03)],  # hand flange to the sensor
-    ]
 
 
 def build_mjcf(desc: ArmDescription, config: SceneConfig | None = None) -> str:
