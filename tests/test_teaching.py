@@ -194,8 +194,8 @@ def test_demonstrations(tmp_path: Path) -> None:
     ds = from_svg(svg, height=0.02)
     lo, hi = ds.bounds()
     assert len(ds.strokes) == 2 and hi[1] - lo[1] == pytest.approx(0.02, rel=0.05)
-    with pytest.raises(ValueError, match="letters"):
-        word("I?")
+    with pytest.raises(ValueError, match="not in font"):
+        word("I€")
     (tmp_path / "e.csv").write_text("x,y\n1,2\n")
     with pytest.raises(ValueError, match="columns u, v"):
         from_csv(tmp_path / "e.csv")

@@ -290,7 +290,7 @@ def cmd_teach_one_stage(args: argparse.Namespace) -> int:
     if not args.stiffness > 0 or args.damping < 0:
         raise ValueError("--stiffness must be positive and --damping not negative")
     plate = replace(PlateConfig(), stiffness=args.stiffness, damping=args.damping)
-    demo = resolve(args.demo, text=args.text, size=args.size, force=args.force)
+    demo = resolve(args.demo, text=args.text, size=args.size, force=args.force, font=args.font)
     sens = _sensing(args)
     _, data = teach_one_stage(
         truth,

@@ -27,6 +27,9 @@ def register(sub: Any) -> None:
     p.add_argument("--out", metavar="DIR", default="runs/teach", help="run directory (default runs/teach)")
     p.add_argument("--demo", default="word", metavar="WHAT", help="word (default), star, or a .csv / .svg path")
     p.add_argument("--text", default="ITECH", help="the word, written in separate letters (default ITECH)")
+    p.add_argument(
+        "--font", default="futural", help="Hershey face of --text (default futural; e.g. rowmans, scripts, timesr)"
+    )
     p.add_argument("--size", type=float, metavar="M", help="letter height or star radius (m)")
     p.add_argument("--force", type=float, default=2.5, metavar="N", help="the operator's press force (N)")
     p.add_argument("--stiffness", type=float, default=10_000.0, metavar="N_M", help="contact stiffness (N/m)")
@@ -127,7 +130,7 @@ def cmd_teach(args: argparse.Namespace) -> int:
         from itech_arm.tasks.demonstrations import resolve
         from itech_arm.tasks.two_stage import teach
 
-        demo = resolve(args.demo, text=args.text, size=args.size, force=args.force)
+        demo = resolve(args.demo, text=args.text, size=args.size, force=args.force, font=args.font)
         _, data = teach(
             arm, demo, plate=_plate(args), seed=args.seed, out=args.out, progress=not args.json, realtime=args.realtime
         )

@@ -2,18 +2,20 @@
 
 A :class:`Demonstration` is a sequence of strokes on the plate, each a polyline in plate coordinates (u to the
 right along z0, v up along -x0 for the shipped plate; metres) with the force the operator presses with. Shipped:
-a word in separate letters (strokes in contact, moves in the air between them) and a star (Fig. 9); a user's own
-path from CSV or SVG. :func:`schedule` turns one into the operator's plan over time: where the hand pulls the
-pen, and how hard it presses.
+any text in a Hershey single-stroke face, letter by letter (strokes in contact, moves in the air between them),
+and a star (Fig. 9); a user's own path from CSV or SVG. :func:`schedule` turns one into the operator's plan over
+time: where the hand pulls the pen, and how hard it presses.
 """
 
 from __future__ import annotations
 
 import csv
+import functools
 import itertools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -23,35 +25,145 @@ from itech_arm.trajectory.profiles import quintic
 
 FloatArray = NDArray[np.float64]
 
-# A single-stroke font: each letter one continuous polyline in a 0..1 (width) x 0..1 (height) box.
-_FONT: dict[str, list[tuple[float, float]]] = {
-    "I": [(0.5, 1.0), (0.5, 0.0)],
-    "T": [(0.0, 1.0), (1.0, 1.0), (0.5, 1.0), (0.5, 0.0)],
-    "E": [(1.0, 1.0), (0.0, 1.0), (0.0, 0.5), (0.7, 0.5), (0.0, 0.5), (0.0, 0.0), (1.0, 0.0)],
-    "C": [
-        (math.cos(a) * 0.5 + 0.5, math.sin(a) * 0.5 + 0.5) for a in np.linspace(math.radians(40), math.radians(320), 15)
-    ],
-    "H": [(0.0, 1.0), (0.0, 0.0), (0.0, 0.5), (1.0, 0.5), (1.0, 1.0), (1.0, 0.0)],
-    "A": [(0.0, 0.0), (0.5, 1.0), (1.0, 0.0), (0.75, 0.5), (0.25, 0.5)],
-    "L": [(0.0, 1.0), (0.0, 0.0), (1.0, 0.0)],
-    "M": [(0.0, 0.0), (0.0, 1.0), (0.5, 0.4), (1.0, 1.0), (1.0, 0.0)],
-    "N": [(0.0, 0.0), (0.0, 1.0), (1.0, 0.0), (1.0, 1.0)],
-    "O": [
-        (math.cos(a) * 0.5 + 0.5, math.sin(a) * 0.5 + 0.5)
-        for a in np.linspace(math.pi / 2, math.pi / 2 + 2 * math.pi, 25)
-    ],
-    "R": [(0.0, 0.0), (0.0, 1.0), (0.8, 1.0), (1.0, 0.8), (1.0, 0.65), (0.8, 0.5), (0.0, 0.5), (1.0, 0.0)],
-    "V": [(0.0, 1.0), (0.5, 0.0), (1.0, 1.0)],
-    "W": [(0.0, 1.0), (0.25, 0.0), (0.5, 0.6), (0.75, 0.0), (1.0, 1.0)],
-    "Z": [(0.0, 1.0), (1.0, 1.0), (0.0, 0.0), (1.0, 0.0)],
-    "K": [(0.0, 1.0), (0.0, 0.0), (0.0, 0.4), (1.0, 1.0), (0.3, 0.6), (1.0, 0.0)],
-    "U": [
-        (0.0, 1.0),
-        (0.0, 0.3),
-        *[(0.5 + 0.5 * math.cos(a), 0.3 + 0.3 * math.sin(a)) for a in np.linspace(math.pi, 2 * math.pi, 9)],
-        (1.0, 1.0),
-    ],
-}
+# Text is written in the Hershey fonts (A. V. Hershey, U.S. National Bureau of Standards, 1967; the .jhf format
+# by James Hurt), single-stroke engraving faces, as shipped by the PyPI package Hershey-Fonts.
+DEFAULT_FONT = "futural"  # Hershey's simplex roman: one line per stroke, the plainest hand
+_JOIN_TOL = 0.5  # font units (a letter is 21 tall): a stroke's end this close to another stroke touches it
+
+
+def fonts() -> tuple[str, ...]:
+    """The Hershey faces ``word`` and ``--font`` choose among (``futural`` first, the default).
+
+    >>> fonts()[0], "scripts" in fonts(), len(fonts())
+    ('futural', True, 32)
+    """
+    from HersheyFonts import HersheyFonts
+
+    return tuple(HersheyFonts().default_font_names)
+
+
+@functools.lru_cache(maxsize=4)
+def _font(name: str) -> Any:
+    from HersheyFonts import HersheyFonts
+
+    if name not in fonts():
+        raise ValueError(f"font {name!r} is not a Hershey face; choose one of: {', '.join(fonts())}")
+    f = HersheyFonts()
+    f.load_default_font(name)
+    return f
+
+
+def _join(strokes: list[FloatArray], tol: float = _JOIN_TOL) -> list[FloatArray]:
+    """The font's strokes of one glyph as few continuous pen paths: strokes that touch or cross (within
+    ``tol``, font units) become one path that retraces the least length (an open route inspection: the odd
+    nodes left over once two are chosen as the path's ends are paired along shortest paths, then an Euler
+    path). Strokes that do not touch stay separate. Each path starts where the font's first stroke of it does.
+
+    >>> paths = _join([np.array([[0.0, 0.0], [0.0, 21.0]]), np.array([[-7.0, 21.0], [7.0, 21.0]])])  # a T
+    >>> len(paths), float(np.linalg.norm(np.diff(paths[0], axis=0), axis=1).sum())  # one path, 7 retraced
+    (1, 42.0)
+    """
+    import networkx as nx
+
+    segs = [(a, b) for s in strokes for a, b in itertools.pairwise(s) if np.linalg.norm(b - a) > 1e-9]
+    if not segs:
+        return [s[:1].copy() for s in strokes[:1]] if strokes else []
+    A = np.array([a for a, _ in segs])
+    D = np.array([b for _, b in segs]) - A
+    eps = 1e-9
+    # a stroke's end on (or within tol of) another segment: a T-junction, cut there (and bridged if off it)
+    P = np.vstack([A, A + D])
+    T = np.einsum("ijk,ik->ij", P[None, :, :] - A[:, None, :], D) / np.einsum("ik,ik->i", D, D)[:, None]
+    feet = A[:, None, :] + T[..., None] * D[:, None, :]
+    off = np.linalg.norm(P[None, :, :] - feet, axis=2)
+    touch = (T > eps) & (T < 1 - eps) & (off <= tol)
+    # proper crossings of two segments: cut both
+    cross = D[:, None, 0] * D[None, :, 1] - D[:, None, 1] * D[None, :, 0]
+    W = A[None, :, :] - A[:, None, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        Tc = (W[..., 0] * D[None, :, 1] - W[..., 1] * D[None, :, 0]) / cross
+        Uc = (W[..., 0] * D[:, None, 1] - W[..., 1] * D[:, None, 0]) / cross
+    crossing = (np.abs(cross) > 1e-12) & (Tc > eps) & (Tc < 1 - eps) & (Uc > eps) & (Uc < 1 - eps)
+    nodes: list[FloatArray] = []
+    index: dict[tuple[float, float], int] = {}
+
+    def node(p: FloatArray) -> int:
+        key = (round(float(p[0]), 6) + 0.0, round(float(p[1]), 6) + 0.0)
+        if key not in index:
+            index[key] = len(nodes)
+            nodes.append(np.asarray(p, dtype=np.float64))
+        return index[key]
+
+    G = nx.MultiGraph()
+
+    def edge(m: int, n: int) -> None:
+        if m != n:
+            G.add_edge(m, n, length=float(np.linalg.norm(nodes[m] - nodes[n])))
+
+    for i in range(len(segs)):
+        ts = sorted({0.0, 1.0, *T[i, touch[i]].tolist(), *Tc[i, crossing[i]].tolist()})
+        for m, n in itertools.pairwise([node(A[i] + t * D[i]) for t in ts]):
+            edge(m, n)
+        for k in np.flatnonzero(touch[i] & (off[i] > 1e-6)):
+            edge(node(P[k]), node(feet[i, k]))
+    first = [node(a) for a, _ in segs]  # where the font's strokes start, in its order
+    paths: list[tuple[int, FloatArray]] = []
+    for comp in nx.connected_components(G):
+        H = nx.MultiGraph(G.subgraph(comp))
+        origin = min((k for k, n in enumerate(first) if n in comp), default=0)
+        start = first[origin]
+        odd = [n for n in H if H.degree(n) % 2]
+        if len(odd) > 2:
+            K = nx.Graph()
+            dist = {n: nx.single_source_dijkstra(H, n, weight="length") for n in odd}
+            for m, n in itertools.combinations(odd, 2):
+                K.add_edge(m, n, weight=dist[m][0][n])
+            for n in odd:
+                K.add_edge(n, "end0", weight=0.0)
+                K.add_edge(n, "end1", weight=0.0)
+            free = []
+            for m, n in nx.min_weight_matching(K):
+                if isinstance(m, str) or isinstance(n, str):
+                    free.append(n if isinstance(m, str) else m)
+                    continue
+                route = dist[m][1][n]
+                for x, y in itertools.pairwise(route):
+                    H.add_edge(x, y, length=float(np.linalg.norm(nodes[x] - nodes[y])))
+            odd = free
+        if odd:
+            start = min(odd, key=lambda n: float(np.linalg.norm(nodes[n] - nodes[start])))
+        walk = [start] + [v for _, v in nx.eulerian_path(H, source=start)]
+        paths.append((origin, np.array([nodes[n] for n in walk])))
+    return [p for _, p in sorted(paths, key=lambda x: x[0])]
+
+
+def lettering(text: str, font: str = DEFAULT_FONT, spacing: float = 0.3) -> tuple[list[list[FloatArray]], float]:
+    """Pen paths of ``text`` in a Hershey face, per character (spaces give none), in font units with y up and
+    the baseline at 0, ``spacing`` cap heights of extra space after each character; and the cap height.
+
+    >>> letters, cap = lettering("IT")
+    >>> [len(p) for p in letters], cap
+    ([1, 1], 21.0)
+    """
+    f = _font(font)
+    glyphs = f.all_glyphs
+    missing = sorted(
+        {c for c in text if c != " " and (c not in glyphs or not any(len(s) >= 2 for s in glyphs[c].strokes))}
+    )
+    if missing:
+        raise ValueError(
+            f"word: {', '.join(map(repr, missing))} not in font {font!r} (most faces have printable ASCII)"
+        )
+    out: list[list[FloatArray]] = []
+    x = 0.0
+    cap = None
+    for c in text:
+        g = glyphs[c]
+        cap = cap or float(g.base_line - g.cap_line)
+        strokes = [np.array([(x - g.left_offset + px, -py) for px, py in s], dtype=np.float64) for s in g.strokes]
+        out.append(_join([s for s in strokes if len(s)]) if c != " " else [])
+        x += g.char_width + spacing * (cap or 21.0)
+    return out, cap or 21.0
 
 
 @dataclass(frozen=True)
@@ -86,28 +198,33 @@ class Demonstration:
         return Demonstration(self.name, tuple(Stroke(s.points + shift, s.force) for s in self.strokes))
 
 
-def word(text: str = "ITECH", height: float = 0.03, force: float = 2.5, spacing: float = 0.4) -> Demonstration:
-    """A word in separate letters (one stroke each) of ``height`` (m), letters ``0.7 height`` wide and
-    ``spacing * height`` apart, pressed with ``force`` (N), centred on the plate.
+def word(
+    text: str = "ITECH",
+    height: float = 0.03,
+    force: float = 2.5,
+    spacing: float = 0.3,
+    font: str = DEFAULT_FONT,
+) -> Demonstration:
+    """A word (any printable ASCII text) in a Hershey face, capitals ``height`` (m) tall, each letter's strokes
+    joined into as few continuous pen paths as touch (a T, an E, an H: one each; an i: two), the letters
+    advanced by the font's widths plus ``spacing * height``, pressed with ``force`` (N), centred on the plate.
 
     >>> d = word("IT")
     >>> len(d.strokes), round(d.strokes[0].length, 3)
     (2, 0.03)
+    >>> len(word("ITECH").strokes), len(word("Hi!").strokes)
+    (5, 5)
     """
-    if not text or not all(c.upper() in _FONT or c == " " for c in text):
-        known = "".join(sorted(_FONT))
-        raise ValueError(f"word: letters must be among {known} (or spaces), got {text!r}")
-    if not (0.005 <= height <= 0.2) or not (0 < force <= 30):
-        raise ValueError("word: height must be 5-200 mm and force 0-30 N")
-    w = 0.7 * height
-    strokes = []
-    x = 0.0
-    for c in text.upper():
-        if c != " ":
-            pts = np.array(_FONT[c]) * [w, height] + [x, 0.0]
-            strokes.append(Stroke(_densify(pts, height / 20), force))
-        x += w + spacing * height
-    return Demonstration(f"word {text}", tuple(strokes)).placed()
+    if not (0.005 <= height <= 0.2):
+        raise ValueError(f"word: height must be 5-200 mm, got {height * 1000:g} mm")
+    if not (0 < force <= 30):
+        raise ValueError(f"word: force must be above 0 and at most 30 N, got {force:g} N")
+    if not text.strip():
+        raise ValueError(f"word: nothing to write in {text!r}")
+    letters, cap = lettering(text, font, spacing)
+    s = height / cap
+    strokes = [Stroke(_densify(p * s, height / 20), force) for paths in letters for p in paths if len(p) >= 2]
+    return Demonstration(f"word {text}" + ("" if font == DEFAULT_FONT else f" ({font})"), tuple(strokes)).placed()
 
 
 def star(radius: float = 0.06, force: float = 2.5, center: tuple[float, float] = (0.0, 0.0)) -> Demonstration:
@@ -328,20 +445,25 @@ def schedule(
     )
 
 
-def shipped(name: str, size: float | None = None, force: float = 2.5, text: str = "ITECH") -> Demonstration:
-    """A shipped demonstration by name: ``word`` (letter height ``size``, default 30 mm) or ``star`` (radius
-    ``size``, default 60 mm)."""
+def shipped(
+    name: str, size: float | None = None, force: float = 2.5, text: str = "ITECH", font: str = DEFAULT_FONT
+) -> Demonstration:
+    """A shipped demonstration by name: ``word`` (letter height ``size``, default 30 mm, in Hershey face
+    ``font``) or ``star`` (radius ``size``, default 60 mm)."""
     if name == "word":
-        return word(text, height=size or 0.03, force=force)
+        return word(text, height=size or 0.03, force=force, font=font)
     if name == "star":
         return star(radius=size or 0.06, force=force)
     raise ValueError(f"unknown demonstration {name!r}; choose word or star, or give a CSV or SVG file")
 
 
-def resolve(spec: str, *, text: str = "ITECH", size: float | None = None, force: float = 2.5) -> Demonstration:
-    """A demonstration from the command line: ``word``, ``star``, or a ``.csv`` / ``.svg`` file."""
+def resolve(
+    spec: str, *, text: str = "ITECH", size: float | None = None, force: float = 2.5, font: str = DEFAULT_FONT
+) -> Demonstration:
+    """A demonstration from the command line: ``word`` (``text`` in Hershey face ``font``), ``star``, or a
+    ``.csv`` / ``.svg`` file."""
     if spec in ("word", "star"):
-        return shipped(spec, size=size, force=force, text=text)
+        return shipped(spec, size=size, force=force, text=text, font=font)
     p = Path(spec)
     if p.suffix.lower() == ".csv":
         return from_csv(p, force=force)
