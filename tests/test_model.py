@@ -108,3 +108,125 @@ def test_not_toml_and_missing_file(tmp_path: Path) -> None:
 def test_shipped_file_is_plain_toml() -> None:
     doc = tomllib.loads(shipped_text())
     assert doc["format"] == 1 and len(doc["joint"]) == 6 and len(doc["link"]) == 6
+
+
+# --- every key known, every number in its range with its unit (issue 14, item 1) ------------------------------
+
+
+def _leaves(doc: object, path: tuple[object, ...] = ()):  # type: ignore[no-untyped-def]
+    """Every numeric leaf of a parsed document, as a path of keys and indices."""
+    if isinstance(doc, dict):
+        for k, v in doc.items():
+            yield from _leaves(v, (*path, k))
+    elif isinstance(doc, list):
+        for i, v in enumerate(doc):
+            yield from _leaves(v, (*path, i))
+    elif isinstance(doc, int | float) and not isinstance(doc, bool) and path != ("format",):
+        yield path
+
+
+def _field(path: tuple[object, ...]) -> str:
+    """The field name our messages use: ``joint[2].friction.coulomb``, ``home.q[1]``."""
+    out = ""
+    for k in path:
+        if isinstance(k, int):
+            out += f"[{k + 1}]" if out in ("joint", "link") else f"[{k}]"
+        else:
+            out += f".{k}" if out else str(k)
+    return out
+
+
+def _set(doc: dict, path: tuple[object, ...], value: object) -> dict:  # type: ignore[type-arg]
+    import copy
+
+    new = copy.deepcopy(doc)
+    node = new
+    for k in path[:-1]:
+        node = node[k]  # type: ignore[index]
+    node[path[-1]] = value  # type: ignore[index]
+    return new
+
+
+LEAVES = list(_leaves(tomllib.loads(shipped_text())))
+
+
+@pytest.mark.parametrize("path", LEAVES, ids=_field)
+def test_every_number_out_of_range_is_named_with_value_range_and_unit(path: tuple[object, ...]) -> None:
+    from itech_arm.model.description import parse_description
+
+    doc = tomllib.loads(shipped_text())
+    for bad in (1e13, math.inf, "12"):
+        with pytest.raises(DescriptionError) as exc:
+            parse_description(_set(doc, path, bad), "arm.toml")
+        msg = str(exc.value)
+        assert msg.startswith(f"arm.toml: {_field(path)}: ") and "\n" not in msg, msg
+        assert repr(bad) in msg, msg
+        if bad == 1e13:
+            assert "must be " in msg and (" between " in msg or " positive and at most " in msg), msg
+
+
+def test_units_are_named() -> None:
+    from itech_arm.model.description import parse_description
+
+    doc = tomllib.loads(shipped_text())
+    cases = {
+        ("geometry", "LA"): "must be positive and at most 5 m, got -0.24 m",
+        ("link", 1, "mass"): "must be positive and at most 1000 kg, got 0.0 kg",
+        ("joint", 0, "friction", "viscous"): "must be between 0 and 10,000 Nm s/rad, got -1.0 Nm s/rad",
+        ("actuator", "ec90_cpl20", "rotor_inertia"): "must be between 0 and 10 kg m^2, got -1.0 kg m^2",
+        ("actuator", "ec90_cpl20", "encoder_counts"): "must be a whole number, positive and at most 2,147,483,648 "
+        "counts per motor turn, got 8192.5 counts per motor turn",
+        ("driver", "max_current"): "must be positive and at most 1000 A, got 0.0 A",
+    }
+    values = {("geometry", "LA"): -0.24, ("link", 1, "mass"): 0.0, ("actuator", "ec90_cpl20", "encoder_counts"): 8192.5}
+    for path, want in cases.items():
+        with pytest.raises(DescriptionError) as exc:
+            parse_description(_set(doc, path, values.get(path, -1.0 if "current" not in path[-1] else 0.0)), "a")
+        assert str(exc.value) == f"a: {_field(path)}: {want}"
+
+
+@pytest.mark.parametrize(
+    ("path", "key", "message"),
+    [
+        ((), "jiont", "a: unknown key 'jiont' (did you mean 'joint'?)"),
+        (("geometry",), "LX", "a: geometry: unknown key 'LX' (known: LA, LF, LE)"),
+        (("link", 1), "mas", "a: link[2]: unknown key 'mas' (did you mean 'mass'?)"),
+        (("joint", 2), "frction", "a: joint[3]: unknown key 'frction' (did you mean 'friction'?)"),
+        (("joint", 0, "dh"), "alfa", "a: joint[1].dh: unknown key 'alfa' (did you mean 'alpha'?)"),
+        (("joint", 0, "limits"), "uper", "a: joint[1].limits: unknown key 'uper' (did you mean 'upper'?)"),
+        (("joint", 0, "friction"), "colomb", "a: joint[1].friction: unknown key 'colomb' (did you mean 'coulomb'?)"),
+        (
+            ("actuator", "ec60_cpl17"),
+            "rotor_intertia",
+            "a: actuator.ec60_cpl17: unknown key 'rotor_intertia' (did you mean 'rotor_inertia'?)",
+        ),
+        (("sensor",), "ofset", "a: sensor: unknown key 'ofset' (did you mean 'offset'?)"),
+        (("pen",), "radios", "a: pen: unknown key 'radios' (did you mean 'radius'?)"),
+        (("tool",), "rpy_deg", "a: tool: unknown key 'rpy_deg' (did you mean 'rpy'?)"),
+        (("mounting",), "gravity", "a: mounting: unknown key 'gravity' (did you mean 'gravity_body'?)"),
+        (("home",), "qq", "a: home: unknown key 'qq' (did you mean 'q'?)"),
+        (("driver",), "voltage", "a: driver: unknown key 'voltage' (did you mean 'supply_voltage'?)"),
+    ],
+)
+def test_unknown_keys_are_refused_with_the_closest_known_name(path: tuple[object, ...], key: str, message: str) -> None:
+    from itech_arm.model.description import parse_description
+
+    doc = tomllib.loads(shipped_text())
+    node = doc
+    for k in path:
+        node = node[k]  # type: ignore[index]
+    node[key] = 1.0  # type: ignore[index]
+    with pytest.raises(DescriptionError) as exc:
+        parse_description(doc, "a")
+    assert str(exc.value) == message
+
+
+def test_written_descriptions_still_load() -> None:
+    """The writer (identification, perturbed arms) writes only keys the reader knows."""
+    from itech_arm.model.writer import dump_description, perturbed
+
+    d = perturbed(load_description(), 0.2, seed=3)
+    from itech_arm.model.description import parse_description
+
+    again = parse_description(tomllib.loads(dump_description(d)), "w")
+    assert again.links[1].mass == d.links[1].mass

@@ -19,9 +19,10 @@ example ``arm.toml: joint[2].limits.lower: expected a number, got 'abc'``.
 
 from __future__ import annotations
 
+import difflib
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -227,6 +228,89 @@ class ArmDescription:
         return T
 
 
+@dataclass(frozen=True)
+class Bound:
+    """The allowed values of a numeric field: ``lo`` to ``hi`` in ``unit`` (``lo`` itself excluded when
+    ``lo_open``), whole numbers only when ``integer``. Wide: they catch typos and sign slips, not design choices."""
+
+    unit: str
+    lo: float
+    hi: float
+    lo_open: bool = False
+    integer: bool = False
+
+    def describe(self) -> str:
+        """The range in words, e.g. ``positive and at most 5 m``.
+
+        >>> Bound("m", 0.0, 5.0, lo_open=True).describe(), Bound("Nm", 0.0, 1e4).describe()
+        ('positive and at most 5 m', 'between 0 and 10,000 Nm')
+        """
+        u = f" {self.unit}" if self.unit else ""
+        if self.lo == 0 and self.lo_open:
+            text = f"positive and at most {_num(self.hi)}{u}"
+        else:
+            text = f"between {_num(self.lo)} and {_num(self.hi)}{u}"
+        return ("a whole number, " if self.integer else "") + text
+
+    def __contains__(self, x: float) -> bool:
+        above = x > self.lo if self.lo_open else x >= self.lo
+        return above and x <= self.hi and (not self.integer or float(x).is_integer())
+
+
+def _num(x: float) -> str:
+    return f"{x:,.0f}" if float(x).is_integer() and abs(x) >= 1e4 else f"{x:.6g}"
+
+
+_TURN = 2 * math.pi
+LENGTH = Bound("m", 0.0, 5.0, lo_open=True)  # LA, LF, LE
+POSITION = Bound("m", -5.0, 5.0)  # DH a and d, centres of mass, tool translation, mounting position
+ANGLE = Bound("rad", -_TURN, _TURN)  # DH alpha, joint limits, tool rpy, home pose
+LINK_MASS = Bound("kg", 0.0, 1000.0, lo_open=True)
+PART_MASS = Bound("kg", 0.0, 100.0)  # sensor, pen (0: massless)
+INERTIA = Bound("kg m^2", -100.0, 100.0)  # products may be negative; the tensor is checked as a whole
+COULOMB = Bound("Nm", 0.0, 10_000.0)
+VISCOUS = Bound("Nm s/rad", 0.0, 10_000.0)
+RATIO = Bound("motor turns per joint turn", 0.0, 100_000.0, lo_open=True)
+TORQUE = Bound("Nm", 0.0, 100_000.0, lo_open=True)
+TORQUE_CONSTANT = Bound("Nm/A", 0.0, 100.0, lo_open=True)
+ROTOR_INERTIA = Bound("kg m^2", 0.0, 10.0)
+VELOCITY = Bound("rad/s", 0.0, 1000.0, lo_open=True)
+ACCELERATION = Bound("rad/s^2", 0.0, 100_000.0, lo_open=True)
+ENCODER = Bound("counts per motor turn", 0.0, 2.0**31, lo_open=True, integer=True)
+SENSOR_OFFSET = Bound("m", 0.0, 1.0)
+SENSOR_SIZE = Bound("m", 0.0, 1.0, lo_open=True)
+FORCE_RANGE = Bound("N", 0.0, 100_000.0, lo_open=True)
+TORQUE_RANGE = Bound("Nm", 0.0, 10_000.0, lo_open=True)
+FORCE_NOISE = Bound("N", 0.0, 100.0)
+TORQUE_NOISE = Bound("Nm", 0.0, 10.0)
+COUNTS_PER_FORCE = Bound("counts/N", 0.0, 1e12, lo_open=True)
+COUNTS_PER_TORQUE = Bound("counts/Nm", 0.0, 1e12, lo_open=True)
+PEN_RADIUS = Bound("m", 0.0, 0.1, lo_open=True)
+ROTATION_ENTRY = Bound("", -1.0 - 1e-9, 1.0 + 1e-9)
+GRAVITY = Bound("m/s^2", -100.0, 100.0)
+VOLTAGE = Bound("V", 0.0, 1000.0, lo_open=True)
+CURRENT = Bound("A", 0.0, 1000.0, lo_open=True)
+
+# The keys each table may hold: anything else is a typo (or a field this version does not know) and is refused.
+_KEYS: dict[str, tuple[str, ...]] = {
+    "": ("format", "name", "geometry", "actuator", "joint", "link", "tool", "sensor", "pen", "mounting", "home",
+         "driver"),
+    "geometry": ("LA", "LF", "LE"),
+    "actuator": tuple(f.name for f in fields(Actuator) if f.name != "key"),
+    "joint": ("name", "dh", "limits", "actuator", "friction"),
+    "dh": ("alpha", "a", "d"),
+    "limits": ("lower", "upper"),
+    "friction": ("coulomb", "viscous"),
+    "link": tuple(f.name for f in fields(Link)),
+    "tool": ("translation", "rpy"),
+    "sensor": tuple(f.name for f in fields(Sensor)),
+    "pen": tuple(f.name for f in fields(Pen)),
+    "mounting": tuple(f.name for f in fields(Mounting)),
+    "home": ("q",),
+    "driver": tuple(f.name for f in fields(Driver)),
+}  # fmt: skip
+
+
 class _Reader:
     """Typed access to a parsed TOML document with errors that name the file and the field."""
 
@@ -235,7 +319,18 @@ class _Reader:
         self.lengths = lengths or {}
 
     def fail(self, field: str, problem: str) -> DescriptionError:
-        return DescriptionError(f"{self.source}: {field}: {problem}")
+        return DescriptionError(f"{self.source}: {field}: {problem}" if field else f"{self.source}: {problem}")
+
+    def keys(self, table: Any, field: str, kind: str) -> None:
+        """Refuse keys that ``kind`` tables do not have, naming the closest known one."""
+        if not isinstance(table, dict):
+            raise self.fail(field, "expected a table")
+        known = _KEYS[kind]
+        for key in table:
+            if key not in known:
+                close = difflib.get_close_matches(key, known, n=1, cutoff=0.6)
+                hint = f"did you mean {close[0]!r}?" if close else f"known: {', '.join(known)}"
+                raise self.fail(field, f"unknown key {key!r} ({hint})")
 
     def get(self, table: dict[str, Any], key: str, field: str) -> Any:
         if not isinstance(table, dict):
@@ -244,50 +339,39 @@ class _Reader:
             raise self.fail(f"{field}.{key}" if field else key, "missing")
         return table[key]
 
-    def number(
-        self,
-        table: dict[str, Any],
-        key: str,
-        field: str,
-        *,
-        positive: bool = False,
-        nonneg: bool = False,
-        allow_length: bool = False,
-    ) -> float:
+    def number(self, table: dict[str, Any], key: str, field: str, bound: Bound, *, allow_length: bool = False) -> float:
         name = f"{field}.{key}" if field else key
         value = self.get(table, key, field)
-        return self.as_number(value, name, positive=positive, nonneg=nonneg, allow_length=allow_length)
+        return self.as_number(value, name, bound, allow_length=allow_length)
 
-    def as_number(
-        self, value: Any, name: str, *, positive: bool = False, nonneg: bool = False, allow_length: bool = False
-    ) -> float:
-        sign = 1.0
+    def as_number(self, value: Any, name: str, bound: Bound, *, allow_length: bool = False) -> float:
+        unit = f" {bound.unit}" if bound.unit else ""
         if allow_length and isinstance(value, str):
-            key = value.strip()
+            sign, key = 1.0, value.strip()
             if key.startswith("-"):
                 sign, key = -1.0, key[1:].strip()
             if key not in self.lengths:
                 raise self.fail(name, f"unknown length {value!r} (known: {', '.join(sorted(self.lengths))})")
-            return sign * self.lengths[key]
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise self.fail(name, f"expected a number, got {value!r}")
-        x = float(value)
+            x = sign * self.lengths[key]
+        elif isinstance(value, bool) or not isinstance(value, int | float):
+            raise self.fail(name, f"expected a number in{unit or ' plain units'}, got {value!r}")
+        else:
+            x = float(value)
         if not math.isfinite(x):
-            raise self.fail(name, f"must be finite, got {value!r}")
-        if positive and x <= 0:
-            raise self.fail(name, f"must be positive, got {value!r}")
-        if nonneg and x < 0:
-            raise self.fail(name, f"must not be negative, got {value!r}")
+            raise self.fail(name, f"must be a finite number{unit}, got {value!r}")
+        if x not in bound:
+            raise self.fail(name, f"must be {bound.describe()}, got {value!r}{unit}")
         return x
 
     def vector(
-        self, table: dict[str, Any], key: str, field: str, n: int, *, allow_length: bool = False
+        self, table: dict[str, Any], key: str, field: str, n: int, bound: Bound, *, allow_length: bool = False
     ) -> tuple[float, ...]:
         name = f"{field}.{key}" if field else key
         value = self.get(table, key, field)
         if not isinstance(value, list) or len(value) != n:
-            raise self.fail(name, f"expected a list of {n} numbers, got {value!r}")
-        return tuple(self.as_number(v, f"{name}[{i}]", allow_length=allow_length) for i, v in enumerate(value))
+            unit = f" ({bound.unit})" if bound.unit else ""
+            raise self.fail(name, f"expected a list of {n} numbers{unit}, got {value!r}")
+        return tuple(self.as_number(v, f"{name}[{i}]", bound, allow_length=allow_length) for i, v in enumerate(value))
 
     def string(self, table: dict[str, Any], key: str, field: str) -> str:
         value = self.get(table, key, field)
@@ -295,31 +379,34 @@ class _Reader:
             raise self.fail(f"{field}.{key}" if field else key, f"expected a non-empty string, got {value!r}")
         return value
 
-    def table(self, table: dict[str, Any], key: str, field: str = "") -> dict[str, Any]:
+    def table(self, table: dict[str, Any], key: str, field: str = "", kind: str | None = None) -> dict[str, Any]:
         value = self.get(table, key, field)
+        name = f"{field}.{key}" if field else key
         if not isinstance(value, dict):
-            raise self.fail(f"{field}.{key}" if field else key, "expected a table")
+            raise self.fail(name, "expected a table")
+        self.keys(value, name, kind or key)
         return value
 
 
 def _actuator(r: _Reader, key: str, t: dict[str, Any]) -> Actuator:
     f = f"actuator.{key}"
+    r.keys(t, f, "actuator")
     a = Actuator(
         key=key,
         motor=r.string(t, "motor", f),
         gear=r.string(t, "gear", f),
-        ratio=r.number(t, "ratio", f, positive=True),
-        motor_continuous_torque=r.number(t, "motor_continuous_torque", f, positive=True),
-        motor_peak_torque=r.number(t, "motor_peak_torque", f, positive=True),
-        torque_constant=r.number(t, "torque_constant", f, positive=True),
-        rotor_inertia=r.number(t, "rotor_inertia", f, nonneg=True),
-        gear_rated_torque=r.number(t, "gear_rated_torque", f, positive=True),
-        gear_repeated_peak_torque=r.number(t, "gear_repeated_peak_torque", f, positive=True),
-        gear_momentary_peak_torque=r.number(t, "gear_momentary_peak_torque", f, positive=True),
-        torque_limit=r.number(t, "torque_limit", f, positive=True),
-        velocity_limit=r.number(t, "velocity_limit", f, positive=True),
-        acceleration_limit=r.number(t, "acceleration_limit", f, positive=True),
-        encoder_counts=int(r.number(t, "encoder_counts", f, positive=True)),
+        ratio=r.number(t, "ratio", f, RATIO),
+        motor_continuous_torque=r.number(t, "motor_continuous_torque", f, TORQUE),
+        motor_peak_torque=r.number(t, "motor_peak_torque", f, TORQUE),
+        torque_constant=r.number(t, "torque_constant", f, TORQUE_CONSTANT),
+        rotor_inertia=r.number(t, "rotor_inertia", f, ROTOR_INERTIA),
+        gear_rated_torque=r.number(t, "gear_rated_torque", f, TORQUE),
+        gear_repeated_peak_torque=r.number(t, "gear_repeated_peak_torque", f, TORQUE),
+        gear_momentary_peak_torque=r.number(t, "gear_momentary_peak_torque", f, TORQUE),
+        torque_limit=r.number(t, "torque_limit", f, TORQUE),
+        velocity_limit=r.number(t, "velocity_limit", f, VELOCITY),
+        acceleration_limit=r.number(t, "acceleration_limit", f, ACCELERATION),
+        encoder_counts=int(r.number(t, "encoder_counts", f, ENCODER)),
     )
     if a.torque_limit > a.gear_repeated_peak_torque:
         raise r.fail(
@@ -340,17 +427,26 @@ def _inertia_ok(values: tuple[float, ...]) -> bool:
 
 
 def parse_description(doc: dict[str, Any], source: str) -> ArmDescription:
-    """Validate a parsed description document and build an :class:`ArmDescription`."""
+    """Validate a parsed description document and build an :class:`ArmDescription`.
+
+    Every key must be one the format knows (a typo is named with the closest known key), every number lies in
+    its field's range (:class:`Bound`), and the whole is consistent (limits ordered, home within them,
+    physical inertias, torque limits within the gears' ratings). The first problem raises
+    :class:`DescriptionError` as one line: ``file: field: problem``.
+    """
     r = _Reader(source)
+    r.keys(doc, "", "")
     fmt = r.get(doc, "format", "")
     if fmt != FORMAT_VERSION:
         raise r.fail("format", f"unsupported format {fmt!r}; this version reads format {FORMAT_VERSION}")
     name = r.string(doc, "name", "")
     geo = r.table(doc, "geometry")
-    lengths = {k: r.number(geo, k, "geometry", positive=True) for k in ("LA", "LF", "LE")}
+    lengths = {k: r.number(geo, k, "geometry", LENGTH) for k in ("LA", "LF", "LE")}
     r.lengths = lengths
 
-    acts_t = r.table(doc, "actuator")
+    acts_t = r.get(doc, "actuator", "")
+    if not isinstance(acts_t, dict) or not acts_t:
+        raise r.fail("actuator", "expected [actuator.NAME] tables, one per kind of drive")
     actuators = {k: _actuator(r, k, v) for k, v in acts_t.items()}
 
     joints_t = r.get(doc, "joint", "")
@@ -359,18 +455,19 @@ def parse_description(doc: dict[str, Any], source: str) -> ArmDescription:
     joints: list[Joint] = []
     for i, jt in enumerate(joints_t):
         f = f"joint[{i + 1}]"
+        r.keys(jt, f, "joint")
         dh_t = r.table(jt, "dh", f)
         dh = DHRow(
-            alpha=r.number(dh_t, "alpha", f"{f}.dh"),
-            a=r.number(dh_t, "a", f"{f}.dh", allow_length=True),
-            d=r.number(dh_t, "d", f"{f}.dh", allow_length=True),
+            alpha=r.number(dh_t, "alpha", f"{f}.dh", ANGLE),
+            a=r.number(dh_t, "a", f"{f}.dh", POSITION, allow_length=True),
+            d=r.number(dh_t, "d", f"{f}.dh", POSITION, allow_length=True),
         )
         lim = r.table(jt, "limits", f)
-        lo, hi = r.number(lim, "lower", f"{f}.limits"), r.number(lim, "upper", f"{f}.limits")
+        lo, hi = r.number(lim, "lower", f"{f}.limits", ANGLE), r.number(lim, "upper", f"{f}.limits", ANGLE)
         if not lo < hi:
-            raise r.fail(f"{f}.limits", f"lower ({lo}) must be below upper ({hi})")
+            raise r.fail(f"{f}.limits", f"lower ({lo}) must be below upper ({hi}) rad")
         if hi - lo > 2 * math.pi + 1e-9:
-            raise r.fail(f"{f}.limits", f"range {hi - lo:.4f} rad exceeds one turn")
+            raise r.fail(f"{f}.limits", f"range {hi - lo:.4f} rad exceeds one turn ({2 * math.pi:.4f} rad)")
         akey = r.string(jt, "actuator", f)
         if akey not in actuators:
             raise r.fail(f"{f}.actuator", f"unknown actuator {akey!r} (defined: {', '.join(actuators)})")
@@ -382,8 +479,8 @@ def parse_description(doc: dict[str, Any], source: str) -> ArmDescription:
                 lower=lo,
                 upper=hi,
                 actuator=actuators[akey],
-                coulomb=r.number(fr, "coulomb", f"{f}.friction", nonneg=True),
-                viscous=r.number(fr, "viscous", f"{f}.friction", nonneg=True),
+                coulomb=r.number(fr, "coulomb", f"{f}.friction", COULOMB),
+                viscous=r.number(fr, "viscous", f"{f}.friction", VISCOUS),
             )
         )
     if len({j.name for j in joints}) != 6:
@@ -395,66 +492,73 @@ def parse_description(doc: dict[str, Any], source: str) -> ArmDescription:
     links: list[Link] = []
     for i, lt in enumerate(links_t):
         f = f"link[{i + 1}]"
-        inertia = r.vector(lt, "inertia", f, 6)
+        r.keys(lt, f, "link")
+        inertia = r.vector(lt, "inertia", f, 6, INERTIA)
         if not _inertia_ok(inertia):
-            raise r.fail(f"{f}.inertia", "not a physical inertia tensor (needs positive semi-definite, triangle rule)")
-        com = r.vector(lt, "com", f, 3)
+            raise r.fail(
+                f"{f}.inertia",
+                f"not a physical inertia tensor (positive semi-definite, triangle rule), got {list(inertia)} kg m^2",
+            )
+        com = r.vector(lt, "com", f, 3, POSITION)
         links.append(
             Link(
                 name=r.string(lt, "name", f),
-                mass=r.number(lt, "mass", f, positive=True),
+                mass=r.number(lt, "mass", f, LINK_MASS),
                 com=(com[0], com[1], com[2]),
                 inertia=(inertia[0], inertia[1], inertia[2], inertia[3], inertia[4], inertia[5]),
             )
         )
 
     tool = r.table(doc, "tool")
-    tt = r.vector(tool, "translation", "tool", 3, allow_length=True)
-    trpy = r.vector(tool, "rpy", "tool", 3)
+    tt = r.vector(tool, "translation", "tool", 3, POSITION, allow_length=True)
+    trpy = r.vector(tool, "rpy", "tool", 3, ANGLE)
 
     st = r.table(doc, "sensor")
-    fr3 = r.vector(st, "force_range", "sensor", 3)
-    tr3 = r.vector(st, "torque_range", "sensor", 3)
+    fr3 = r.vector(st, "force_range", "sensor", 3, FORCE_RANGE)
+    tr3 = r.vector(st, "torque_range", "sensor", 3, TORQUE_RANGE)
     sensor = Sensor(
         model=r.string(st, "model", "sensor"),
-        offset=r.number(st, "offset", "sensor", nonneg=True),
-        mass=r.number(st, "mass", "sensor", nonneg=True),
-        diameter=r.number(st, "diameter", "sensor", positive=True),
-        height=r.number(st, "height", "sensor", positive=True),
+        offset=r.number(st, "offset", "sensor", SENSOR_OFFSET),
+        mass=r.number(st, "mass", "sensor", PART_MASS),
+        diameter=r.number(st, "diameter", "sensor", SENSOR_SIZE),
+        height=r.number(st, "height", "sensor", SENSOR_SIZE),
         force_range=(fr3[0], fr3[1], fr3[2]),
         torque_range=(tr3[0], tr3[1], tr3[2]),
-        force_noise=r.number(st, "force_noise", "sensor", nonneg=True),
-        torque_noise=r.number(st, "torque_noise", "sensor", nonneg=True),
-        counts_per_force=r.number(st, "counts_per_force", "sensor", positive=True),
-        counts_per_torque=r.number(st, "counts_per_torque", "sensor", positive=True),
+        force_noise=r.number(st, "force_noise", "sensor", FORCE_NOISE),
+        torque_noise=r.number(st, "torque_noise", "sensor", TORQUE_NOISE),
+        counts_per_force=r.number(st, "counts_per_force", "sensor", COUNTS_PER_FORCE),
+        counts_per_torque=r.number(st, "counts_per_torque", "sensor", COUNTS_PER_TORQUE),
     )
     pt = r.table(doc, "pen")
-    pen = Pen(mass=r.number(pt, "mass", "pen", nonneg=True), radius=r.number(pt, "radius", "pen", positive=True))
+    pen = Pen(mass=r.number(pt, "mass", "pen", PART_MASS), radius=r.number(pt, "radius", "pen", PEN_RADIUS))
 
     mt = r.table(doc, "mounting")
     rot_v = r.get(mt, "rotation", "mounting")
     if not (
         isinstance(rot_v, list) and len(rot_v) == 3 and all(isinstance(row, list) and len(row) == 3 for row in rot_v)
     ):
-        raise r.fail("mounting.rotation", "expected a 3x3 list of numbers")
+        raise r.fail("mounting.rotation", f"expected a 3x3 list of numbers, got {rot_v!r}")
     rot = np.array(
-        [[r.as_number(x, f"mounting.rotation[{i}][{k}]") for k, x in enumerate(row)] for i, row in enumerate(rot_v)]
+        [
+            [r.as_number(x, f"mounting.rotation[{i}][{k}]", ROTATION_ENTRY) for k, x in enumerate(row)]
+            for i, row in enumerate(rot_v)
+        ]
     )
     if not np.allclose(rot.T @ rot, np.eye(3), atol=1e-9) or np.linalg.det(rot) < 0:
         raise r.fail("mounting.rotation", "not a rotation matrix (orthonormal, determinant +1)")
-    mpos = r.vector(mt, "position", "mounting", 3)
-    g = r.vector(mt, "gravity_body", "mounting", 3)
+    mpos = r.vector(mt, "position", "mounting", 3, POSITION)
+    g = r.vector(mt, "gravity_body", "mounting", 3, GRAVITY)
     mounting = Mounting(position=(mpos[0], mpos[1], mpos[2]), rotation=rot, gravity_body=(g[0], g[1], g[2]))
 
-    home = r.vector(r.table(doc, "home"), "q", "home", 6)
+    home = r.vector(r.table(doc, "home"), "q", "home", 6, ANGLE)
     for i, (qh, j) in enumerate(zip(home, joints, strict=True)):
         if not j.lower <= qh <= j.upper:
-            raise r.fail(f"home.q[{i}]", f"{qh} is outside joint {j.name}'s limits [{j.lower}, {j.upper}]")
+            raise r.fail(f"home.q[{i}]", f"{qh} rad is outside joint {j.name}'s limits [{j.lower}, {j.upper}] rad")
 
     dt = r.table(doc, "driver")
     driver = Driver(
-        supply_voltage=r.number(dt, "supply_voltage", "driver", positive=True),
-        max_current=r.number(dt, "max_current", "driver", positive=True),
+        supply_voltage=r.number(dt, "supply_voltage", "driver", VOLTAGE),
+        max_current=r.number(dt, "max_current", "driver", CURRENT),
     )
     desc = ArmDescription(
         name=name,
@@ -473,7 +577,11 @@ def parse_description(doc: dict[str, Any], source: str) -> ArmDescription:
         driver=driver,
     )
     if desc.pen_length <= 0:
-        raise r.fail("sensor.offset", "the sensor does not leave room for a pen before the tool point (LE)")
+        raise r.fail(
+            "sensor.offset",
+            f"{sensor.offset} m plus the sensor's height {sensor.height} m leaves no room for a pen before the tool "
+            f"point (LE = {desc.LE} m)",
+        )
     return desc
 
 
