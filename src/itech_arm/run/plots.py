@@ -14,6 +14,51 @@ from numpy.typing import NDArray
 
 from itech_arm.run.rundir import save_figure
 
+# Six markers, so curves stay apart where they coincide (joints that move alike); line styles stay free for meaning.
+MARKERS = ("o", "s", "^", "v", "D", "P", "X", "*")
+_MARK_EVERY = 0.12  # marker spacing along a curve, as a fraction of the axes' diagonal
+
+
+def curve_style(k: int, n: int = 6) -> dict[str, Any]:
+    """Colour, marker and staggered marker positions of curve ``k`` of ``n`` drawn in one panel: curve k's markers
+    sit ``k / n`` of a marker spacing further along than curve 0's, so identical curves still show every one.
+
+    >>> s = curve_style(1)
+    >>> s["color"], s["marker"], s["markevery"][1]
+    ('C1', 's', 0.12)
+    """
+    return {
+        "color": f"C{k % 10}",
+        "marker": MARKERS[k % len(MARKERS)],
+        "markersize": 4,
+        "markevery": (_MARK_EVERY * (k % max(n, 1)) / max(n, 1), _MARK_EVERY),
+    }
+
+
+def equal_axes(ax: Any, min_span: float) -> None:
+    """Equal scales on both axes of a path plot, each spanning at least ``min_span`` (data units), centred on what
+    is drawn; the panel keeps its size (``adjustable="datalim"``), so a path that is a line or a point (the letter
+    I) does not shrink the panel to nothing. Keeps an inverted axis inverted.
+
+    >>> fig, ax = figure()
+    >>> _ = ax[0, 0].plot([0.0, 0.0], [0.0, 30.0])  # a vertical stroke: zero width
+    >>> equal_axes(ax[0, 0], 20.0)
+    >>> x0, x1 = ax[0, 0].get_xlim()
+    >>> x1 - x0 >= 20.0
+    True
+    """
+    lim = ax.dataLim
+    if not (np.isfinite([lim.x0, lim.x1, lim.y0, lim.y1]).all() and lim.x1 >= lim.x0 and lim.y1 >= lim.y0):
+        return
+    margin = 1.05
+    for (lo, hi), setter, inverted in (
+        ((lim.x0, lim.x1), ax.set_xlim, ax.xaxis_inverted()),
+        ((lim.y0, lim.y1), ax.set_ylim, ax.yaxis_inverted()),
+    ):
+        c, half = (lo + hi) / 2, margin * max(hi - lo, min_span) / 2
+        setter((c + half, c - half) if inverted else (c - half, c + half))
+    ax.set_aspect("equal", adjustable="datalim")
+
 
 def figure(rows: int = 1, cols: int = 1, size: tuple[float, float] = (9.0, 6.0)) -> tuple[Any, Any]:
     """A new figure and its axes."""
@@ -32,7 +77,7 @@ def joint_plot(
     for k, (label, unit, values) in enumerate(series):
         ax = axes[k, 0]
         for j in range(values.shape[1]):
-            (line,) = ax.plot(t, values[:, j], label=f"joint {j + 1}")
+            (line,) = ax.plot(t, values[:, j], label=f"joint {j + 1}", **curve_style(j, values.shape[1]))
             if limits and limits[k] is not None:
                 lo, hi = limits[k]  # type: ignore[misc]
                 ax.axhline(hi[j], color=line.get_color(), ls=":", lw=0.8)

@@ -200,15 +200,16 @@ def _write_timeseries(path: Path, p: TorqueProfile) -> None:
 def _torque_plot(path: Path, p: TorqueProfile, r: Ratings, title: str) -> None:
     fig, axes = plots.figure(3, 1, (9.5, 8.5))
     for j in range(6):
-        (line,) = axes[0, 0].plot(p.t, p.tau[:, j], label=f"joint {j + 1}")
+        style = plots.curve_style(j)
+        (line,) = axes[0, 0].plot(p.t, p.tau[:, j], label=f"joint {j + 1}", **style)
         c = line.get_color()
         axes[0, 0].plot(p.t, p.tau_gear[:, j], color=c, ls="--", lw=0.8)
         for s in (-1, 1):
             axes[0, 0].axhline(s * r.torque_limit[j], color=c, ls=":", lw=0.8)
-        axes[1, 0].plot(p.t, p.qd[:, j], color=c)
+        axes[1, 0].plot(p.t, p.qd[:, j], **style)
         for s in (-1, 1):
             axes[1, 0].axhline(s * r.velocity_limit[j], color=c, ls=":", lw=0.8)
-        axes[2, 0].plot(p.t, p.power[:, j], color=c)
+        axes[2, 0].plot(p.t, p.power[:, j], **style)
     axes[0, 0].set_ylabel("torque [Nm]\n(solid joint, dashed gear)")
     axes[1, 0].set_ylabel("speed [rad/s]")
     axes[2, 0].set_ylabel("power [W]")
@@ -634,7 +635,7 @@ def _workspace_plot(path: Path, arm: Arm, ws: Workspace, wn: FloatArray) -> None
     fig, axes = plots.figure(2, 2, (12.0, 10.0))
     order = np.argsort(-wn)  # draw the low-manipulability points last, on top
     for ax, (i, j), slab, title in (
-        (axes[0, 0], (2, 0), 1, "side: slice y0 = 0, x0 down"),
+        (axes[0, 0], (2, 0), 1, "side: slice y0 = 0, x0 pointing down"),
         (axes[0, 1], (2, 1), 0, "top: slice x0 = 0, y0 forward"),
     ):
         k = int(np.floor((0.0 - ws.origin[slab]) / voxel))
@@ -652,7 +653,7 @@ def _workspace_plot(path: Path, arm: Arm, ws: Workspace, wn: FloatArray) -> None
         ax.plot(r * np.cos(th), r * np.sin(th), "r--", lw=0.8, label="wrist point at theta4 = 0 (|W| = LA + LF)")
         ax.plot([0, 1.1 * r], [0, 0], "m--", lw=1.2, label="theta2 = 0: upper arm on axis 1 (z0)")
         ax.set_xlim(ext[0], ext[1])
-        ax.set_ylim(ext[2], ext[3])
+        ax.set_ylim((ext[3], ext[2]) if j == 0 else (ext[2], ext[3]))  # x0 points down: draw it downwards
         ax.set_aspect("equal")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7, loc="lower left")

@@ -272,7 +272,7 @@ def _plot_fig9(
     a.set_xlabel("Z position [mm]")
     a.set_ylabel("X position [mm]")
     a.invert_yaxis()
-    a.set_aspect("equal")
+    plots.equal_axes(a, min_span=20.0)
     a.grid(True, alpha=0.3)
     a.legend(fontsize=8)
     a.set_title(

@@ -895,7 +895,7 @@ def _write_false_alarms(o: Path, m: dict[str, Any], log: Log, ml: MonitorLog, ev
     nb = k // w
     env = ratio[: nb * w].reshape(nb, w, 6).max(axis=1)
     for j in range(6):
-        a.plot(np.arange(nb) + 0.5, env[:, j], lw=0.8, label=f"joint {j + 1}")
+        a.plot(np.arange(nb) + 0.5, env[:, j], lw=0.8, label=f"joint {j + 1}", **plots.curve_style(j))
     a.axhline(1.0, color="r", lw=1.0, label="alarm")
     a.set_ylabel("max |r - sensor| / threshold per s")
     a.set_title(

@@ -216,7 +216,7 @@ def _plot_stage1(arm: Arm, rec: Recording, plan: HandPlan, path: Path) -> None:
     )
     a.set_xlabel("z0 [mm]")
     a.set_ylabel("-x0 (up) [mm]")
-    a.set_aspect("equal")
+    plots.equal_axes(a, min_span=20.0)
     a.legend(fontsize=8)
     a.set_title("stage 1: the path the arm followed")
     b = ax[0, 1]
