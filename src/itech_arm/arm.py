@@ -27,7 +27,7 @@ from itech_arm.checks import joint_vector
 from itech_arm.kinematics import euler
 from itech_arm.kinematics.chain import build_model
 from itech_arm.kinematics.forward import fk_frames as _fk_frames
-from itech_arm.kinematics.inverse import check_pose, ik_all_batch, ik_rows, select
+from itech_arm.kinematics.inverse import LimitViolation, check_pose, ik_all_batch, ik_rows, limit_violations, select
 from itech_arm.kinematics.jacobian import SingularityReport, singularity_report
 from itech_arm.kinematics.numeric import ik_dls
 from itech_arm.model.description import ArmDescription, load_description
@@ -108,6 +108,18 @@ class Arm:
     def gravity(self) -> FloatArray:
         """Gravity in frame 0 (m/s^2)."""
         return self.description.mounting.gravity
+
+    def check_limits(self, q: ArrayLike, tol: float = 0.0) -> list[LimitViolation]:
+        """The joints of ``q`` (rad) outside their limits (beyond ``tol``), each with its value, limits and how far
+        past them it is (``excess``, rad; positive above the upper limit); empty when every joint fits.
+
+        >>> arm = Arm.default()
+        >>> arm.check_limits(arm.home)
+        []
+        >>> [(v.name, round(v.excess, 4)) for v in arm.check_limits([0, 0, 0, 1.5708, 0, 0])]  # theta2 = 0
+        [('shoulder2', -0.0873)]
+        """
+        return limit_violations(_q6(q), self._lo, self._hi, self._names, tol)
 
     # --- forward kinematics -------------------------------------------------------------------------
     def fk(self, q: ArrayLike) -> FloatArray:

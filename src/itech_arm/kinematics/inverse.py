@@ -18,6 +18,7 @@ Branches are indexed ``b = 4 [s4 < 0] + 2 [c5 < 0] + [s2 < 0]``: the signs chose
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -389,6 +390,47 @@ def branch_of(q: ArrayLike) -> int:
     return int(4 * (math.sin(qa[3]) < 0) + 2 * (math.cos(qa[4]) < 0) + (math.sin(qa[1]) < 0))
 
 
+@dataclass(frozen=True)
+class LimitViolation:
+    """A joint outside its limits: index (0-based), name, the value and the limits (rad), and ``excess`` (rad),
+    how far past the nearer limit it is: positive above ``upper``, negative below ``lower``."""
+
+    joint: int
+    name: str
+    value: float
+    lower: float
+    upper: float
+    excess: float
+
+    def __str__(self) -> str:
+        side = "above" if self.excess > 0 else "below"
+        bound = self.upper if self.excess > 0 else self.lower
+        return (
+            f"{self.name} at {self.value:.4f} rad is {abs(self.excess):.4f} rad {side} its limit {bound:.4f} rad "
+            f"(limits [{self.lower:.4f}, {self.upper:.4f}])"
+        )
+
+
+def limit_violations(
+    q: ArrayLike, lower: ArrayLike, upper: ArrayLike, names: tuple[str, ...] | None = None, tol: float = 0.0
+) -> list[LimitViolation]:
+    """The joints of ``q`` (rad) outside ``[lower - tol, upper + tol]``, in joint order (empty when all fit).
+    Angles are taken as given, not wrapped by 2 pi: a joint's coordinate is what its encoder and its limits use.
+
+    >>> [str(v) for v in limit_violations([0.0, 3.0], [-1.0, -1.0], [1.0, 2.5], ("a", "b"))]
+    ['b at 3.0000 rad is 0.5000 rad above its limit 2.5000 rad (limits [-1.0000, 2.5000])']
+    """
+    qa, lo, hi = (np.asarray(x, dtype=np.float64) for x in (q, lower, upper))
+    out = []
+    for j in range(len(qa)):
+        x = float(qa[j])
+        if x > hi[j] + tol or x < lo[j] - tol:
+            excess = x - float(hi[j]) if x > hi[j] else x - float(lo[j])
+            name = names[j] if names else f"joint {j + 1}"
+            out.append(LimitViolation(j, name, x, float(lo[j]), float(hi[j]), excess))
+    return out
+
+
 def wrap_into_limits(Q: ArrayLike, lower: ArrayLike, upper: ArrayLike, tol: float = 1e-9) -> FloatArray:
     """Shift each angle by a multiple of 2 pi into ``[lower, upper]`` (the paper's wtopi, generalised).
 
@@ -433,9 +475,22 @@ def select(
     singular = np.asarray((s2 < 1e-7) | (s4 < 1e-7))
     ok = inside & ~singular
     if not ok.any():
-        if (inside & singular).any() or (valid & singular).all():
-            which = "shoulder (theta2 = 0 or pi)" if (s2[valid] < 1e-7).any() else "elbow (theta4 = 0 or pi)"
-            raise UnreachableError("singular", f"singular: the pose needs the {which}; solutions form a continuum")
+        sb = valid & singular
+        if sb.any():  # the pose lies on a singular surface: that is the reason, whatever limits it also breaks
+            shoulder = bool((s2[sb] < 1e-7).any())
+            which = "shoulder (theta2 = 0 or pi)" if shoulder else "elbow (theta4 = 0 or pi)"
+            k = 1 if shoulder else 3
+            vals = Q[sb, k]
+            extra = ""
+            if not ((vals >= lower[k]) & (vals <= upper[k])).any():
+                kname = names[k] if names else f"joint {k + 1}"
+                extra = (
+                    f"; {kname}'s limits [{float(lower[k]):.4f}, {float(upper[k]):.4f}] rad keep it out "
+                    f"(theta{k + 1} = {float(vals[0]):.4f} rad)"
+                )
+            raise UnreachableError(
+                "singular", f"singular: the pose needs the {which}; solutions form a continuum{extra}"
+            )
         # Report the branch closest to fitting: the smallest total violation.
         viol = np.where(valid[:, None], np.maximum(lower - Q, 0) + np.maximum(Q - upper, 0), np.inf)
         # angles may wrap: measure the violation after the best 2 pi shift
