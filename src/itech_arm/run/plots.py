@@ -37,27 +37,34 @@ def curve_style(k: int, n: int = 6) -> dict[str, Any]:
 
 def equal_axes(ax: Any, min_span: float) -> None:
     """Equal scales on both axes of a path plot, each spanning at least ``min_span`` (data units), centred on what
-    is drawn; the panel keeps its size (``adjustable="datalim"``), so a path that is a line or a point (the letter
-    I) does not shrink the panel to nothing. Keeps an inverted axis inverted.
+    is drawn, the view widened along one axis to the panel's own proportions: the panel keeps its size, so a
+    path that is a line or a point (the letter I) no longer shrinks it to nothing. Keeps an inverted axis
+    inverted. (``adjustable="box"``: if the layout changes later, the panel shrinks a little rather than the
+    view cutting off data.)
 
     >>> fig, ax = figure()
     >>> _ = ax[0, 0].plot([0.0, 0.0], [0.0, 30.0])  # a vertical stroke: zero width
     >>> equal_axes(ax[0, 0], 20.0)
     >>> x0, x1 = ax[0, 0].get_xlim()
-    >>> x1 - x0 >= 20.0
+    >>> bool(x1 - x0 >= 20.0)
     True
     """
     lim = ax.dataLim
     if not (np.isfinite([lim.x0, lim.x1, lim.y0, lim.y1]).all() and lim.x1 >= lim.x0 and lim.y1 >= lim.y0):
         return
-    margin = 1.05
-    for (lo, hi), setter, inverted in (
-        ((lim.x0, lim.x1), ax.set_xlim, ax.xaxis_inverted()),
-        ((lim.y0, lim.y1), ax.set_ylim, ax.yaxis_inverted()),
+    pos = ax.get_position()
+    ratio = (pos.width * ax.figure.get_figwidth()) / max(pos.height * ax.figure.get_figheight(), 1e-9)  # W / H
+    sx, sy = max(1.05 * (lim.x1 - lim.x0), min_span), max(1.05 * (lim.y1 - lim.y0), min_span)
+    if sx / sy < ratio:
+        sx = sy * ratio
+    else:
+        sy = sx / ratio
+    for c, half, setter, inverted in (
+        ((lim.x0 + lim.x1) / 2, sx / 2, ax.set_xlim, ax.xaxis_inverted()),
+        ((lim.y0 + lim.y1) / 2, sy / 2, ax.set_ylim, ax.yaxis_inverted()),
     ):
-        c, half = (lo + hi) / 2, margin * max(hi - lo, min_span) / 2
         setter((c + half, c - half) if inverted else (c - half, c + half))
-    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_aspect("equal", adjustable="box")
 
 
 def figure(rows: int = 1, cols: int = 1, size: tuple[float, float] = (9.0, 6.0)) -> tuple[Any, Any]:

@@ -55,9 +55,10 @@ def _font(name: str) -> Any:
 
 def _join(strokes: list[FloatArray], tol: float = _JOIN_TOL) -> list[FloatArray]:
     """The font's strokes of one glyph as few continuous pen paths: strokes that touch or cross (within
-    ``tol``, font units) become one path that retraces the least length (an open route inspection: the odd
-    nodes left over once two are chosen as the path's ends are paired along shortest paths, then an Euler
-    path). Strokes that do not touch stay separate. Each path starts where the font's first stroke of it does.
+    ``tol``, font units) become one path. Each path begins where a person begins a letter, at its topmost end
+    (the leftmost of equals; a closed shape where the font's stroke does), and retraces the least length from
+    there (an open route inspection: the other odd nodes, all but the path's far end, paired along shortest
+    routes; then an Euler path). Strokes that do not touch stay separate.
 
     >>> paths = _join([np.array([[0.0, 0.0], [0.0, 21.0]]), np.array([[-7.0, 21.0], [7.0, 21.0]])])  # a T
     >>> len(paths), float(np.linalg.norm(np.diff(paths[0], axis=0), axis=1).sum())  # one path, 7 retraced
@@ -113,25 +114,21 @@ def _join(strokes: list[FloatArray], tol: float = _JOIN_TOL) -> list[FloatArray]
         origin = min((k for k, n in enumerate(first) if n in comp), default=0)
         start = first[origin]
         odd = [n for n in H if H.degree(n) % 2]
-        if len(odd) > 2:
+        if odd:  # begin where a person does: the topmost end, the leftmost of equals
+            start = min(odd, key=lambda n: (-round(float(nodes[n][1]), 6), float(nodes[n][0])))
+        rest = [n for n in odd if n != start]
+        if len(rest) > 1:  # pair all but one of the others (the path's far end) along shortest routes
             K = nx.Graph()
-            dist = {n: nx.single_source_dijkstra(H, n, weight="length") for n in odd}
-            for m, n in itertools.combinations(odd, 2):
+            dist = {n: nx.single_source_dijkstra(H, n, weight="length") for n in rest}
+            for m, n in itertools.combinations(rest, 2):
                 K.add_edge(m, n, weight=dist[m][0][n])
-            for n in odd:
-                K.add_edge(n, "end0", weight=0.0)
-                K.add_edge(n, "end1", weight=0.0)
-            free = []
+            for n in rest:
+                K.add_edge(n, "end", weight=0.0)
             for m, n in nx.min_weight_matching(K):
-                if isinstance(m, str) or isinstance(n, str):
-                    free.append(n if isinstance(m, str) else m)
+                if "end" in (m, n):
                     continue
-                route = dist[m][1][n]
-                for x, y in itertools.pairwise(route):
+                for x, y in itertools.pairwise(dist[m][1][n]):
                     H.add_edge(x, y, length=float(np.linalg.norm(nodes[x] - nodes[y])))
-            odd = free
-        if odd:
-            start = min(odd, key=lambda n: float(np.linalg.norm(nodes[n] - nodes[start])))
         walk = [start] + [v for _, v in nx.eulerian_path(H, source=start)]
         paths.append((origin, np.array([nodes[n] for n in walk])))
     return [p for _, p in sorted(paths, key=lambda x: x[0])]
