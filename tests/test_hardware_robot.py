@@ -18,13 +18,13 @@ from itech_arm.hardware import (
     HardwareRobot,
     NetFTEmulator,
     open_robot,
-    run_loop,
 )
 from itech_arm.hardware import registers as regmap
 from itech_arm.hardware.emulator import CONTROL_ID, FaultKind
 from itech_arm.hardware.netft import NetFT
 from itech_arm.hardware.registers import FaultBits
 from itech_arm.robot import Command, Controller, Mode, State
+from itech_arm.run.loop import run_for
 from itech_arm.trajectory.profiles import plan
 
 pytestmark = needs_socat
@@ -61,7 +61,7 @@ def test_position_streaming_tracks_a_plan(ln: Line) -> None:
         q0 = r.read().q
         q1 = q0 + np.array([0.3, -0.3, 0.3, 0.4, 0.3, -0.3])
         path = plan([q0, q1], vmax=D.velocity_limits * 0.4, amax=D.acceleration_limits * 0.4)
-        log = run_loop(r, Track(path), path.duration + 0.3)
+        log = run_for(r, Track(path), path.duration + 0.3)
         ref = np.array([reference_from(path)(t)[0] for t in log.t])
         err = np.abs(log.q - ref).max(axis=0)
         # the arm follows within a couple of cycles of latency (references reach the drives one period late);
@@ -76,7 +76,7 @@ def test_position_streaming_tracks_a_plan(ln: Line) -> None:
         assert r.mode == Mode.POSITION
         # go back for the next test
         back = plan([r.read().q, REST], vmax=D.velocity_limits * 0.5, amax=D.acceleration_limits * 0.5)
-        run_loop(r, Track(back), back.duration + 0.2)
+        run_for(r, Track(back), back.duration + 0.2)
 
 
 def test_computed_torque_runs_unchanged_through_current_mode(ln: Line) -> None:
@@ -85,7 +85,7 @@ def test_computed_torque_runs_unchanged_through_current_mode(ln: Line) -> None:
         q1 = q0 + np.array([0.25, -0.25, 0.25, 0.3, 0.25, 0.25])
         path = plan([q0, q1], vmax=D.velocity_limits * 0.3, amax=D.acceleration_limits * 0.3)
         ct = ComputedTorque(ARM, reference_from(path), *gains_for_bandwidth([12.0] * 6), friction=True)
-        log = run_loop(r, ct, path.duration + 1.0)
+        log = run_for(r, ct, path.duration + 1.0)
         assert r.mode == Mode.TORQUE
         ref = np.array([reference_from(path)(t)[0] for t in log.t])
         err = np.abs(log.q - ref)
@@ -93,7 +93,7 @@ def test_computed_torque_runs_unchanged_through_current_mode(ln: Line) -> None:
         assert np.abs(log.q[-1] - q1).max() < 0.01
         assert np.all(np.abs(r.current) <= r.current_limit + 1e-9)
         back = plan([r.read().q, REST], vmax=D.velocity_limits * 0.5, amax=D.acceleration_limits * 0.5)
-        run_loop(r, Track(back), back.duration + 0.2)
+        run_for(r, Track(back), back.duration + 0.2)
         assert r.mode == Mode.POSITION
 
 
@@ -113,7 +113,7 @@ def test_clamps_act_before_the_bus(ln: Line) -> None:
         r.write(Command.position(r.read().q))  # (and replaced before it was sent)
         assert r.saturation.torque.sum() == 6
         assert np.all(r.tau_max <= D.torque_limits) and np.all(r.tau_max > 0)
-        run_loop(r, Track(plan([r.read().q, REST], vmax=D.velocity_limits * 0.5, amax=D.acceleration_limits)), 1.5)
+        run_for(r, Track(plan([r.read().q, REST], vmax=D.velocity_limits * 0.5, amax=D.acceleration_limits)), 1.5)
 
 
 def test_nan_command_trips_the_emergency_stop(ln: Line) -> None:

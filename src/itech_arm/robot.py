@@ -14,6 +14,11 @@ Conventions (SI units):
   tool side applies to the sensor. With the tool at rest and nothing touching it the sensor reads the tool's
   weight (the bias is whatever the last software bias removed).
 * Commands follow the Keler driver's modes (torque is the research extension; see the hardware backend).
+
+What a controller did at a tick (its sensed contact wrench, observer residual, thresholds, reference) is its
+:attr:`Controller.diagnostics` record: a fixed set of named numbers, declared once with :func:`diagnostics`,
+overwritten in place every tick, and copied by the control loop (:func:`itech_arm.run.loop.run`) into one
+preallocated row of its log. No per-tick objects, and nothing a controller keeps only for plots.
 """
 
 from __future__ import annotations
@@ -80,6 +85,33 @@ class Saturation:
     position: NDArray[np.int64] = field(default_factory=lambda: np.zeros(6, dtype=np.int64))
 
 
+Record = NDArray[np.void]
+"""A diagnostics record: a 0-d numpy structured array of float64 fields (see :func:`diagnostics`)."""
+
+
+def diagnostics(**fields: int) -> Record:
+    """A controller's per-tick diagnostics record, zeroed: one float64 field per name, of ``size`` values
+    (1: a scalar). The controller assigns its fields every tick (``self.diagnostics["residual"] = r``); the
+    loop logs the whole record in one copy.
+
+    >>> rec = diagnostics(residual=6, force_mode=1)
+    >>> rec["residual"] = np.arange(6.0); rec["force_mode"] = 1.0
+    >>> rec["residual"].tolist(), float(rec["force_mode"])
+    ([0.0, 1.0, 2.0, 3.0, 4.0, 5.0], 1.0)
+    >>> rec.dtype.names
+    ('residual', 'force_mode')
+    """
+    for name, size in fields.items():
+        if size < 1:
+            raise ValueError(f"diagnostics field {name!r} needs a size of at least 1, got {size}")
+    dtype = np.dtype([(name, np.float64, (size,)) if size > 1 else (name, np.float64) for name, size in fields.items()])
+    return np.zeros((), dtype=dtype)
+
+
+NO_DIAGNOSTICS: Record = diagnostics()
+"""The record of a controller that reports nothing beyond its command."""
+
+
 class Robot(abc.ABC):
     """A 6-joint arm with a wrist F/T sensor, driven at a fixed control period ``dt`` (s)."""
 
@@ -97,6 +129,11 @@ class Robot(abc.ABC):
     def step(self) -> None:
         """Advance to the next control tick."""
 
+    def exchange_time(self) -> float:
+        """Wall-clock seconds the last :meth:`step` spent exchanging commands and states with the arm (the
+        bus round trip on the hardware; 0 where there is no bus). The loop logs it per tick: the timing hook."""
+        return 0.0
+
     def close(self) -> None:  # noqa: B027 - optional hook
         """Release the backend's resources (stop motors, close ports)."""
 
@@ -108,7 +145,13 @@ class Robot(abc.ABC):
 
 
 class Controller(abc.ABC):
-    """A control law: from a measured :class:`State` to a :class:`Command`, once per control period."""
+    """A control law: from a measured :class:`State` to a :class:`Command`, once per control period.
+
+    ``diagnostics`` is the record the controller fills every tick (see :func:`diagnostics`); the default
+    reports nothing. A wrapper that runs another controller shares the inner one's record.
+    """
+
+    diagnostics: Record = NO_DIAGNOSTICS
 
     @abc.abstractmethod
     def update(self, state: State) -> Command:

@@ -24,7 +24,6 @@ from itech_arm.hardware.robot import (
     HardwareError,
     HardwareRobot,
     open_robot,
-    run_loop,
 )
 
 __all__ = [
@@ -49,5 +48,4 @@ __all__ = [
     "NetFTTimeoutError",
     "WrenchSource",
     "open_robot",
-    "run_loop",
 ]

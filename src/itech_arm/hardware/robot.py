@@ -27,9 +27,8 @@ without one it is zero.
 from __future__ import annotations
 
 import contextlib
-import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -56,7 +55,7 @@ from itech_arm.hardware.registers import (
     Statusword,
     span,
 )
-from itech_arm.robot import Command, Controller, Mode, Robot, Saturation
+from itech_arm.robot import Command, Mode, Robot, Saturation
 from itech_arm.robot import State as RobotState
 
 FloatArray = NDArray[np.float64]
@@ -415,6 +414,11 @@ class HardwareRobot(Robot):
         if self.estop_reason is None:
             self._supervise(failed)
 
+    def exchange_time(self) -> float:
+        """Seconds the last :meth:`step` spent on its exchange with the drives (the control loop's timing hook)."""
+        ex = self.stats.exchange_s
+        return ex[-1] if ex else 0.0
+
     def _supervise(self, failed: Sequence[int]) -> None:
         for k in range(6):
             if k in failed:
@@ -502,63 +506,6 @@ def open_robot(mdport: str | None, arm: Arm | None = None, **kwargs: Any) -> Har
     """A :class:`HardwareRobot` on ``mdport`` (endpoint), enabled and holding still; the entry point for
     ``itech-arm sim track --backend hardware --mdport ENDPOINT``."""
     return HardwareRobot(mdport, arm if arm is not None else Arm.default(), **kwargs)
-
-
-@dataclass
-class LoopLog:
-    """What :func:`run_loop` recorded, one row per tick: time (s), q (rad), qd (rad/s), the command's values,
-    and the exchange duration (s)."""
-
-    t: FloatArray
-    q: FloatArray
-    qd: FloatArray
-    command: FloatArray
-    exchange_s: FloatArray
-    overruns: int
-    missed: int
-    saturation: Saturation
-
-
-def run_loop(
-    robot: Robot,
-    controller: Controller,
-    duration: float,
-    *,
-    on_tick: Callable[[RobotState, Command], None] | None = None,
-) -> LoopLog:
-    """Run ``controller`` on ``robot`` for ``duration`` seconds: read, update, write, step, every period.
-
-    Works on any :class:`~itech_arm.robot.Robot`; with a :class:`HardwareRobot` the timing and the bus counters
-    are logged too. Stops (and re-raises) on the first error; the robot is left to its owner to close.
-    """
-    n = max(1, int(math.ceil(duration / robot.dt)))
-    t = np.zeros(n)
-    q = np.zeros((n, 6))
-    qd = np.zeros((n, 6))
-    cmd = np.zeros((n, 6))
-    ex = np.zeros(n)
-    k = 0
-    for k in range(n):
-        s = robot.read()
-        c = controller.update(s)
-        robot.write(c)
-        t[k], q[k], qd[k], cmd[k] = s.t, s.q, s.qd, c.value
-        if on_tick is not None:
-            on_tick(s, c)
-        robot.step()
-        if isinstance(robot, HardwareRobot) and robot.stats.exchange_s:
-            ex[k] = robot.stats.exchange_s[-1]
-    hw = robot if isinstance(robot, HardwareRobot) else None
-    return LoopLog(
-        t[: k + 1],
-        q[: k + 1],
-        qd[: k + 1],
-        cmd[: k + 1],
-        ex[: k + 1],
-        hw.stats.overruns if hw else 0,
-        hw.stats.missed if hw else 0,
-        hw.saturation if hw else Saturation(),
-    )
 
 
 def drive_status(client: MdportClient, devices: Sequence[int]) -> list[dict[str, Any]]:
