@@ -89,7 +89,8 @@ def main() -> int:
         )
     )
 
-    from itech_arm.control.teaching import Stage1, Stage2, TaskReference
+    from itech_arm.control.reference import TaskReference
+    from itech_arm.control.teaching import Stage1, Stage2
 
     rows.append(
         (

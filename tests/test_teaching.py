@@ -13,7 +13,8 @@ import pytest
 
 from itech_arm import Arm
 from itech_arm.cli.main import main
-from itech_arm.control.teaching import Stage1, Stage1Gains, ToolCompensation
+from itech_arm.control.compensation import ToolCompensation
+from itech_arm.control.teaching import Stage1, Stage1Gains
 from itech_arm.robot import State
 from itech_arm.run import demo_file as recording
 from itech_arm.sim import PlateConfig
@@ -82,7 +83,8 @@ def test_stage2_learns_the_force_and_stiffer_is_better(demo_I) -> None:  # type:
 
 def test_stage2_without_contact_compensation_is_worse(demo_I) -> None:  # type: ignore[no-untyped-def]
     rec, _, _ = demo_I
-    from itech_arm.control.teaching import Stage2, TaskReference
+    from itech_arm.control.reference import TaskReference
+    from itech_arm.control.teaching import Stage2
 
     ref = TaskReference.from_joints(ARM, rec["t"][:10], rec["q"][:10], rec["qd"][:10])
     with pytest.raises(ValueError, match="law"):

@@ -33,7 +33,7 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from itech_arm.arm import Arm
-from itech_arm.control.teaching import ToolCompensation
+from itech_arm.control.compensation import ToolCompensation
 from itech_arm.dynamics.observer import FirstOrder, MomentumObserver
 from itech_arm.robot import Command, Controller, Mode, State
 

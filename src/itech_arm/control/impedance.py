@@ -25,8 +25,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from itech_arm.arm import Arm
 from itech_arm.control.actuation import FrictionCompensation, TorqueLimits
+from itech_arm.control.compensation import ToolCompensation
 from itech_arm.control.task_space import TaskSpace
-from itech_arm.control.teaching import ToolCompensation
 from itech_arm.robot import Command, Controller, Mode, State
 
 FloatArray = NDArray[np.float64]

@@ -11,6 +11,7 @@ than numpy's per-call overhead.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
@@ -116,3 +117,23 @@ class TaskSpace:
         D = pin.crba(m, d, q)
         J = pin.computeFrameJacobian(m, d, q, self.tool_frame, pin.LOCAL_WORLD_ALIGNED)
         return np.asarray(np.linalg.inv(J @ np.linalg.solve(D, J.T)), dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class Stage2Gains:
+    """Nominal stage-2 gains (K = 1): task-space natural frequencies (rad/s) for position and orientation and an
+    integral corner; ``K`` scales stiffness and integral gain, the derivative gain with sqrt(K) so that the damping
+    ratio is the same at every K (our reading of the paper's "stiffness" K = 0.1-1)."""
+
+    omega_p: float = 40.0
+    omega_o: float = 30.0
+    zeta: float = 1.0
+    integral: float = 0.1  # K_I = integral * omega^3
+
+    def matrices(self, K: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Diagonal K_P (1/s^2), K_D (1/s), K_I (1/s^3) for the 6 task coordinates at stiffness scale ``K``."""
+        w = np.array([self.omega_p] * 3 + [self.omega_o] * 3)
+        kp = K * w * w
+        kd = np.sqrt(K) * 2.0 * self.zeta * w
+        ki = K * self.integral * w**3
+        return kp, kd, ki

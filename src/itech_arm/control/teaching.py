@@ -9,12 +9,13 @@ K, with virtual damping and gravity compensation:
 Stage 2 (:class:`Stage2`, Eq. 30-33): the arm replays the recorded motion stiffly, in task space with ZYX Euler
 angles, and the measured contact force is fed back through J^T; the now-free sensor records the contact force.
 
-Both read only the encoders, the wrist sensor and the clock.
+Both read only the encoders, the wrist sensor and the clock. The pieces they share with the other controllers
+live in modules of their own: the pen's weight removed from the sensor's reading (:mod:`.compensation`), the
+taught motion as a task-space reference (:mod:`.reference`), the task-space gains (:mod:`.task_space`).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,67 +24,15 @@ from numpy.typing import NDArray
 
 from itech_arm.arm import Arm
 from itech_arm.control.actuation import FrictionCompensation, TorqueLimits
-from itech_arm.control.task_space import TaskSpace
-from itech_arm.kinematics import euler
-from itech_arm.kinematics.chain import tool_inertias
+from itech_arm.control.compensation import ToolCompensation
+from itech_arm.control.reference import TaskReference
+from itech_arm.control.task_space import Stage2Gains, TaskSpace
 from itech_arm.robot import Command, Controller, Mode, State
 
 FloatArray = NDArray[np.float64]
-TWO_PI = 2.0 * math.pi
-
-
-class ToolCompensation:
-    """The pen's weight as the wrist sensor sees it, to subtract from readings (sensor frame, N and Nm).
-
-    The pen (mass m, centre of mass c in the sensor frame) hangs on the sensor: at rest the sensor reads
-    ``f = R_s^T m g`` and ``t = c x f``, with ``R_s`` the sensor's orientation in frame 0 from the encoders.
-
-    >>> arm = Arm.default()
-    >>> comp = ToolCompensation(arm)
-    >>> w = comp.weight_wrench(arm.frame_pose(arm.home, "ft_sensor")[:3, :3])
-    >>> round(float(np.linalg.norm(w[:3])), 4)  # 30 g of pen
-    0.2943
-    """
-
-    def __init__(self, arm: Arm, extra_mass: float = 0.0) -> None:
-        d = arm.description
-        (_, _, _), (mp, cp, _) = tool_inertias(d)
-        from itech_arm.kinematics.chain import sensor_placement
-
-        Ts = sensor_placement(d)
-        self.mass = mp + extra_mass
-        self.com = Ts[:3, :3].T @ (cp - Ts[:3, 3])  # in the sensor frame
-        self.gravity = arm.gravity
-        self._mg = (self.mass * self.gravity).tolist()
-        self._c = self.com.tolist()
-
-    def weight_wrench(self, R_s: FloatArray) -> FloatArray:
-        """The reading the pen's weight alone produces, sensor frame (6,)."""
-        f = R_s.T @ (self.mass * self.gravity)
-        return np.concatenate([f, np.cross(self.com, f)])
-
-    def external(self, wrench: FloatArray, R_s: FloatArray) -> FloatArray:
-        """The reading with the pen's weight removed: what the world applies to the pen (sensor frame)."""
-        return np.asarray(wrench - self.weight_wrench(R_s), dtype=np.float64)
-
-    def external_frame0(self, wrench: FloatArray, R_s: FloatArray) -> FloatArray:
-        """:meth:`external` expressed in frame 0 (moments about the sensor origin), in one pass of scalar code:
-        ``f = R_s f_s - m g``, ``t = R_s t_s - (R_s c) x m g``."""
-        (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = R_s.tolist()
-        fx, fy, fz, tx, ty, tz = wrench.tolist()
-        gx, gy, gz = self._mg
-        cx, cy, cz = self._c
-        px, py, pz = a0 * cx + a1 * cy + a2 * cz, b0 * cx + b1 * cy + b2 * cz, c0 * cx + c1 * cy + c2 * cz
-        return np.array(
-            [
-                a0 * fx + a1 * fy + a2 * fz - gx,
-                b0 * fx + b1 * fy + b2 * fz - gy,
-                c0 * fx + c1 * fy + c2 * fz - gz,
-                a0 * tx + a1 * ty + a2 * tz - (py * gz - pz * gy),
-                b0 * tx + b1 * ty + b2 * tz - (pz * gx - px * gz),
-                c0 * tx + c1 * ty + c2 * tz - (px * gy - py * gx),
-            ]
-        )
+# TaskReference, ToolCompensation and Stage2Gains moved to .reference, .compensation and .task_space; still
+# importable from here for control/hybrid.py until the contact branch imports them from their modules
+__all__ = ["Stage1", "Stage1Gains", "Stage2", "Stage2Gains", "TaskReference", "ToolCompensation"]
 
 
 @dataclass(frozen=True)
@@ -145,68 +94,6 @@ class Stage1(Controller):
         tau -= g.Kv * qd  # virtual damping
         tau += pin.computeGeneralizedGravity(m, d, q)
         return Command(Mode.TORQUE, self.limits(tau + self.friction(qd)))  # friction compensation, limits
-
-
-@dataclass(frozen=True)
-class TaskReference:
-    """A task-space reference sampled at the control rate: tool position (m) and ZYX angles (rad), their rates
-    and accelerations, frame 0, from the stage-1 recording through forward kinematics."""
-
-    t: FloatArray
-    x: FloatArray  # (N, 6): p, phi
-    xd: FloatArray  # (N, 6): p_dot, phi_dot
-    xdd: FloatArray  # (N, 6)
-    q: FloatArray  # (N, 6): the recorded joint angles (a warm start for nothing but plots)
-
-    @staticmethod
-    def from_joints(arm: Arm, t: FloatArray, q: FloatArray, qd: FloatArray) -> TaskReference:
-        """x = f(q), x_dot = J_A(q) qd, x_ddot by differentiating x_dot (central differences)."""
-        n = len(t)
-        x = np.empty((n, 6))
-        xd = np.empty((n, 6))
-        T = arm.fk_batch(q)
-        x[:, :3] = T[:, :3, 3]
-        x[:, 3:] = np.unwrap(euler.zyx_from_matrix(T[:, :3, :3]), axis=0)
-        for k in range(n):
-            xd[k] = arm.jacobian_analytic(q[k]) @ qd[k]
-        xdd = np.asarray(np.gradient(xd, t, axis=0), dtype=np.float64) if n > 1 else np.zeros_like(xd)
-        return TaskReference(t, x, xd, xdd, q)
-
-    def at(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """The sample nearest to time ``t`` (the reference is sampled at the control rate), held at the ends."""
-        t0, rate, last = self._index
-        k = int((t - t0) * rate + 0.5)
-        k = 0 if k < 0 else (last if k > last else k)
-        return self.x[k], self.xd[k], self.xdd[k]
-
-    @property
-    def _index(self) -> tuple[float, float, int]:
-        idx = self.__dict__.get("_idx")
-        if idx is None:
-            rate = 1.0 / float(self.t[1] - self.t[0]) if len(self.t) > 1 else 1.0
-            idx = (float(self.t[0]), rate, len(self.t) - 1)
-            object.__setattr__(self, "_idx", idx)
-        return idx
-
-
-@dataclass(frozen=True)
-class Stage2Gains:
-    """Nominal stage-2 gains (K = 1): task-space natural frequencies (rad/s) for position and orientation and an
-    integral corner; ``K`` scales stiffness and integral gain, the derivative gain with sqrt(K) so that the damping
-    ratio is the same at every K (our reading of the paper's "stiffness" K = 0.1-1)."""
-
-    omega_p: float = 40.0
-    omega_o: float = 30.0
-    zeta: float = 1.0
-    integral: float = 0.1  # K_I = integral * omega^3
-
-    def matrices(self, K: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Diagonal K_P (1/s^2), K_D (1/s), K_I (1/s^3) for the 6 task coordinates at stiffness scale ``K``."""
-        w = np.array([self.omega_p] * 3 + [self.omega_o] * 3)
-        kp = K * w * w
-        kd = np.sqrt(K) * 2.0 * self.zeta * w
-        ki = K * self.integral * w**3
-        return kp, kd, ki
 
 
 class Stage2(Controller):

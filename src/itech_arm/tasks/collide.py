@@ -36,7 +36,8 @@ from itech_arm.control.collision import (
     slow_mask,
 )
 from itech_arm.control.computed_torque import ComputedTorque, gains_for_bandwidth
-from itech_arm.control.teaching import Stage2, TaskReference
+from itech_arm.control.reference import TaskReference
+from itech_arm.control.teaching import Stage2
 from itech_arm.dynamics.observer import MomentumObserver
 from itech_arm.robot import Command, Controller, State
 from itech_arm.run import plots

@@ -26,8 +26,9 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from itech_arm.arm import Arm
+from itech_arm.control.compensation import ToolCompensation
 from itech_arm.control.one_stage import ObserverGuidance
-from itech_arm.control.teaching import Stage1Gains, ToolCompensation
+from itech_arm.control.teaching import Stage1Gains
 from itech_arm.dynamics.observer import FirstOrder, MomentumObserver
 from itech_arm.model.description import ArmDescription, Link
 from itech_arm.model.writer import with_inertial

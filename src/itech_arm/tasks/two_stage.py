@@ -20,14 +20,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from itech_arm.arm import Arm
-from itech_arm.control.teaching import (
-    Stage1,
-    Stage1Gains,
-    Stage2,
-    Stage2Gains,
-    TaskReference,
-    ToolCompensation,
-)
+from itech_arm.control.compensation import ToolCompensation
+from itech_arm.control.reference import TaskReference
+from itech_arm.control.task_space import Stage2Gains
+from itech_arm.control.teaching import Stage1, Stage1Gains, Stage2
 from itech_arm.run import plots
 from itech_arm.run.demo_file import Journal, Recording, journal_hook, save
 from itech_arm.run.loop import Log, run

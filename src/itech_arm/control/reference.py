@@ -1,0 +1,56 @@
+"""The taught motion as a task-space reference: the pose vector ``x = [p; phi]`` (tool position and ZYX
+Euler angles, frame 0), its rates and accelerations, sampled at the control rate (stage 2, hybrid control)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from itech_arm.arm import Arm
+from itech_arm.kinematics import euler
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class TaskReference:
+    """A task-space reference sampled at the control rate: tool position (m) and ZYX angles (rad), their rates
+    and accelerations, frame 0, from the stage-1 recording through forward kinematics."""
+
+    t: FloatArray
+    x: FloatArray  # (N, 6): p, phi
+    xd: FloatArray  # (N, 6): p_dot, phi_dot
+    xdd: FloatArray  # (N, 6)
+    q: FloatArray  # (N, 6): the recorded joint angles (a warm start for nothing but plots)
+
+    @staticmethod
+    def from_joints(arm: Arm, t: FloatArray, q: FloatArray, qd: FloatArray) -> TaskReference:
+        """x = f(q), x_dot = J_A(q) qd, x_ddot by differentiating x_dot (central differences)."""
+        n = len(t)
+        x = np.empty((n, 6))
+        xd = np.empty((n, 6))
+        T = arm.fk_batch(q)
+        x[:, :3] = T[:, :3, 3]
+        x[:, 3:] = np.unwrap(euler.zyx_from_matrix(T[:, :3, :3]), axis=0)
+        for k in range(n):
+            xd[k] = arm.jacobian_analytic(q[k]) @ qd[k]
+        xdd = np.asarray(np.gradient(xd, t, axis=0), dtype=np.float64) if n > 1 else np.zeros_like(xd)
+        return TaskReference(t, x, xd, xdd, q)
+
+    def at(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The sample nearest to time ``t`` (the reference is sampled at the control rate), held at the ends."""
+        t0, rate, last = self._index
+        k = int((t - t0) * rate + 0.5)
+        k = 0 if k < 0 else (last if k > last else k)
+        return self.x[k], self.xd[k], self.xdd[k]
+
+    @property
+    def _index(self) -> tuple[float, float, int]:
+        idx = self.__dict__.get("_idx")
+        if idx is None:
+            rate = 1.0 / float(self.t[1] - self.t[0]) if len(self.t) > 1 else 1.0
+            idx = (float(self.t[0]), rate, len(self.t) - 1)
+            object.__setattr__(self, "_idx", idx)
+        return idx
