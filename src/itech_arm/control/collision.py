@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 from itech_arm.arm import Arm
 from itech_arm.control.compensation import ToolCompensation
 from itech_arm.dynamics.observer import FirstOrder, MomentumObserver
-from itech_arm.robot import Command, Controller, Mode, State
+from itech_arm.robot import Command, Controller, Mode, State, diagnostics
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -164,7 +164,7 @@ class CollisionDetector:
     def __init__(self, thresholds: Thresholds) -> None:
         self.thresholds = thresholds
         self.detection: Detection | None = None
-        self.last_threshold = np.zeros(6)
+        self.threshold = np.zeros(6)  # Nm: the thresholds of the latest check
 
     def reset(self) -> None:
         """Re-arm."""
@@ -173,7 +173,7 @@ class CollisionDetector:
     def check(self, t: float, residual: FloatArray, qdd_ref: FloatArray, slow: BoolArray) -> bool:
         """True from the first tick where any joint's residual exceeds its threshold (latched)."""
         th = self.thresholds.at(qdd_ref, slow)
-        self.last_threshold = th
+        self.threshold = th
         if self.detection is None:
             over = np.abs(residual) > th
             if over.any():
@@ -191,6 +191,9 @@ class CollisionMonitor(Controller):
     wrist sensor's share (its joint torques, filtered like the residual), the thresholds for the reference's
     acceleration and slowness (``reference(t) -> (qdd_ref, slow)``), and then either ``inner``'s command or the
     reaction. Reads encoders, currents, the wrist sensor and time only.
+
+    Diagnostics per tick (6,) Nm each: the observer's ``residual``, the wrist sensor's filtered ``sensor_torque``,
+    the ``unexplained`` residual (their difference) and the ``threshold`` it was compared with.
     """
 
     def __init__(
@@ -234,9 +237,7 @@ class CollisionMonitor(Controller):
         self._hold: FloatArray | None = None
         self._tripped_at: float | None = None
         self.detections: list[Detection] = []
-        self.unexplained = np.zeros(6)
-        self.residual = np.zeros(6)
-        self.sensor_torque = np.zeros(6)
+        self.diagnostics = diagnostics(residual=6, sensor_torque=6, unexplained=6, threshold=6)
         self.reacting = False
 
     def reset(self) -> None:
@@ -262,11 +263,12 @@ class CollisionMonitor(Controller):
             s = self.filter.update(J.T @ F)
         else:
             s = np.zeros(6)
-        self.residual, self.sensor_torque = r, s
-        self.unexplained = r - s
+        unexplained = r - s
         qdd_ref, slow = self.reference(state.t)
         was = self.detector.detection
-        hit = self.detector.check(state.t, self.unexplained, qdd_ref, slow)
+        hit = self.detector.check(state.t, unexplained, qdd_ref, slow)
+        d = self.diagnostics
+        d["residual"], d["sensor_torque"], d["unexplained"], d["threshold"] = r, s, unexplained, self.detector.threshold
         if hit and was is None and self.detector.detection is not None:
             self.detections.append(self.detector.detection)
             self._tripped_at = state.t
@@ -279,7 +281,7 @@ class CollisionMonitor(Controller):
             and self.rearm is not None
             and self._tripped_at is not None
             and state.t - self._tripped_at >= self.rearm
-            and not (np.abs(self.unexplained) > self.detector.last_threshold).any()
+            and not (np.abs(unexplained) > self.detector.threshold).any()
         ):
             self.detector.reset()
         if self.reacting:

@@ -68,3 +68,24 @@ class ToolCompensation:
                 c0 * tx + c1 * ty + c2 * tz - (px * gy - py * gx),
             ]
         )
+
+
+def normal_forces(arm: Arm, q: FloatArray, wrench: FloatArray, normal: FloatArray) -> FloatArray:
+    """The normal contact force (N, compression positive) the wrist sensor measured at every sample: the pen's
+    weight removed, the force the plate applies to the pen projected on ``-normal`` (frame 0).
+
+    ``q`` (N, 6) rad are the encoders, ``wrench`` (N, 6) the sensor's readings (sensor frame), ``normal`` (3,)
+    the plate's normal, away from the robot.
+
+    >>> arm = Arm.default()
+    >>> R_s = arm.frame_pose(arm.home, "ft_sensor")[:3, :3]
+    >>> push = ToolCompensation(arm).weight_wrench(R_s) + np.r_[R_s.T @ [0.0, -2.0, 0.0], 0, 0, 0]
+    >>> normal_forces(arm, arm.home[None], push[None], np.array([0.0, 1.0, 0.0])).round(9).tolist()
+    [2.0]
+    """
+    comp = ToolCompensation(arm)
+    out = np.empty(len(q))
+    for k in range(len(q)):
+        R_s = arm.frame_pose(q[k], "ft_sensor")[:3, :3]
+        out[k] = -normal @ (R_s @ comp.external(wrench[k], R_s)[:3])
+    return out

@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from itech_arm.arm import Arm
 from itech_arm.control.actuation import TorqueLimits
-from itech_arm.robot import Command, Controller, Mode, State
+from itech_arm.robot import Command, Controller, Mode, State, diagnostics
 
 FloatArray = NDArray[np.float64]
 Reference = Callable[[float], tuple[FloatArray, FloatArray, FloatArray]]
@@ -94,6 +94,8 @@ class ComputedTorque(Controller):
         payload_kg: the payload the model assumes at the tool point.
         coriolis: include ``C qd`` in the feedforward.
         friction: add the description's friction model as feedforward on ``qd_ref``.
+
+    Diagnostics per tick: the reference it tracked, ``q_ref``, ``qd_ref``, ``qdd_ref`` (6,) (rad, rad/s, rad/s^2).
     """
 
     def __init__(
@@ -118,11 +120,11 @@ class ComputedTorque(Controller):
         self.limits = TorqueLimits(arm)
         self.saturation = self.limits.saturation
         self._zero = np.zeros(6)
-        self.last_reference: tuple[FloatArray, FloatArray, FloatArray] | None = None
+        self.diagnostics = diagnostics(q_ref=6, qd_ref=6, qdd_ref=6)
 
     def update(self, state: State) -> Command:
         q_ref, qd_ref, qdd_ref = self.reference(state.t)
-        self.last_reference = (q_ref, qd_ref, qdd_ref)
+        self._report(q_ref, qd_ref, qdd_ref)
         a = qdd_ref + self.kp * (q_ref - state.q) + self.kd * (qd_ref - state.qd)
         # One RNEA call: with zero velocity it returns D(q) a + g(q), exactly Eq. 28; with the measured
         # velocity it adds C(q, qd) qd (the full computed torque).
@@ -130,6 +132,10 @@ class ComputedTorque(Controller):
         if self.friction:
             tau = tau + self.arm.dynamics.friction_torque(qd_ref)
         return Command(Mode.TORQUE, self._saturate(tau))
+
+    def _report(self, q_ref: FloatArray, qd_ref: FloatArray, qdd_ref: FloatArray) -> None:
+        d = self.diagnostics
+        d["q_ref"], d["qd_ref"], d["qdd_ref"] = q_ref, qd_ref, qdd_ref
 
     def _saturate(self, tau: FloatArray) -> FloatArray:
         return self.limits(tau)
@@ -140,7 +146,7 @@ class PDGravity(ComputedTorque):
 
     def update(self, state: State) -> Command:
         q_ref, qd_ref, qdd_ref = self.reference(state.t)
-        self.last_reference = (q_ref, qd_ref, qdd_ref)
+        self._report(q_ref, qd_ref, qdd_ref)
         tau = (
             self.kp * (q_ref - state.q)
             + self.kd * (qd_ref - state.qd)

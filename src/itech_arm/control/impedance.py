@@ -27,7 +27,7 @@ from itech_arm.arm import Arm
 from itech_arm.control.actuation import FrictionCompensation, TorqueLimits
 from itech_arm.control.compensation import ToolCompensation
 from itech_arm.control.task_space import TaskSpace
-from itech_arm.robot import Command, Controller, Mode, State
+from itech_arm.robot import Command, Controller, Mode, State, diagnostics
 
 FloatArray = NDArray[np.float64]
 TaskRef = Callable[[float], tuple[FloatArray, FloatArray]]
@@ -83,7 +83,10 @@ class ImpedanceGains:
 
 class Impedance(Controller):
     """Eq. 41 with the modified references of Fig. 10: ``tau = J^T (K_1 dX + K_2 dX_dot) + g(q)``, plus the
-    description's friction model as compensation (the real arm's harmonic drives would otherwise dominate)."""
+    description's friction model as compensation (the real arm's harmonic drives would otherwise dominate).
+
+    Diagnostics per tick: ``contact_wrench`` (6,), the sensed wrench F (N, Nm; frame 0, pen's weight removed).
+    """
 
     def __init__(self, arm: Arm, reference: TaskRef, gains: ImpedanceGains, *, friction: float = 1.0) -> None:
         self.arm = arm
@@ -94,7 +97,7 @@ class Impedance(Controller):
         self.limits = TorqueLimits(arm)
         self.saturation = self.limits.saturation
         self.friction = FrictionCompensation(arm, friction)
-        self.last_F = np.zeros(6)
+        self.diagnostics = diagnostics(contact_wrench=6)
 
     def update(self, state: State) -> Command:
         ts, g = self.ts, self.g
@@ -102,7 +105,7 @@ class Impedance(Controller):
         ts.update(state.q, state.qd, x_ref[3:])
         F = self.comp.external_frame0(state.wrench, ts.sensor_rotation())  # frame 0, moments about the sensor
         # the sensor reads what the world applies to the pen; the environment pushes back against the motion
-        self.last_F = F
+        self.diagnostics["contact_wrench"] = F
         x_mod = x_ref + g.KF1 * F  # X_mod = X_ref - K_F1 F_env, with F_env = -F (the pen's push on the plate)
         xd_mod = xd_ref + g.KF2 * F
         gamma = g.K1 * (x_mod - ts.x) + g.K2 * (xd_mod - ts.x_dot)

@@ -31,7 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 from itech_arm.arm import Arm
 from itech_arm.control.teaching import Stage1Gains
 from itech_arm.dynamics.observer import MomentumObserver
-from itech_arm.robot import Command, Controller, Mode, Saturation, State
+from itech_arm.robot import Command, Controller, Mode, Saturation, State, diagnostics
 
 FloatArray = NDArray[np.float64]
 
@@ -55,6 +55,9 @@ class ObserverGuidance(Controller):
         gains: :class:`~itech_arm.control.teaching.Stage1Gains` (the same defaults as stage 1).
         band: deadband on the residual (Nm), a scalar or per joint.
         dt: control period (s).
+
+    Diagnostics per tick: ``residual`` (6,) Nm, the observer's estimate of the external joint torque, and
+    ``measured_torque`` (6,) Nm, the drivers' report it was computed from.
     """
 
     def __init__(
@@ -82,8 +85,7 @@ class ObserverGuidance(Controller):
         self._fc = np.array([j.coulomb for j in arm.description.joints]) * self.gains.friction
         self._fv = np.array([j.viscous for j in arm.description.joints]) * self.gains.friction
         self._last: FloatArray | None = None
-        self.last_residual = np.zeros(6)
-        self.last_measured = np.zeros(6)
+        self.diagnostics = diagnostics(residual=6, measured_torque=6)
 
     def reset(self) -> None:
         self._integral[:] = 0.0
@@ -97,9 +99,9 @@ class ObserverGuidance(Controller):
             tau_meas = self.measure(g_q)  # first tick: nothing applied yet; the observer only stores
         else:
             tau_meas = self.measure(self._last)
-        self.last_measured = tau_meas
+        self.diagnostics["measured_torque"] = tau_meas
         r = self.observer.update(q, qd, tau_meas)
-        self.last_residual = r
+        self.diagnostics["residual"] = r
         tau_k = deadband(r, self.band)
         g = self.gains
         tau = g.K * tau_k

@@ -39,15 +39,26 @@ class TaskReference:
         xdd = np.asarray(np.gradient(xd, t, axis=0), dtype=np.float64) if n > 1 else np.zeros_like(xd)
         return TaskReference(t, x, xd, xdd, q)
 
-    def at(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """The sample nearest to time ``t`` (the reference is sampled at the control rate), held at the ends."""
+    def index(self, t: float) -> int:
+        """The sample nearest to time ``t`` (s): the reference is sampled at the control rate and held at its
+        ends.
+
+        >>> ref = TaskReference(np.arange(4) * 0.001, *(np.zeros((4, 6)),) * 4)
+        >>> ref.index(0.0016), ref.index(-1.0), ref.index(9.0)
+        (2, 0, 3)
+        """
         t0, rate, last = self._index
         k = int((t - t0) * rate + 0.5)
-        k = 0 if k < 0 else (last if k > last else k)
+        return 0 if k < 0 else (last if k > last else k)
+
+    def at(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(x, x_dot, x_ddot)`` at the sample nearest to time ``t`` (see :meth:`index`)."""
+        k = self.index(t)
         return self.x[k], self.xd[k], self.xdd[k]
 
     @property
     def _index(self) -> tuple[float, float, int]:
+        """``(t0, rate, last)``, computed once (control/hybrid.py reads it until it calls :meth:`index`)."""
         idx = self.__dict__.get("_idx")
         if idx is None:
             rate = 1.0 / float(self.t[1] - self.t[0]) if len(self.t) > 1 else 1.0

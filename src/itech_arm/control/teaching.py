@@ -27,7 +27,7 @@ from itech_arm.control.actuation import FrictionCompensation, TorqueLimits
 from itech_arm.control.compensation import ToolCompensation
 from itech_arm.control.reference import TaskReference
 from itech_arm.control.task_space import Stage2Gains, TaskSpace
-from itech_arm.robot import Command, Controller, Mode, State
+from itech_arm.robot import Command, Controller, Mode, State, diagnostics
 
 FloatArray = NDArray[np.float64]
 # TaskReference, ToolCompensation and Stage2Gains moved to .reference, .compensation and .task_space; still
@@ -63,6 +63,8 @@ class Stage1(Controller):
     are the joint torques the operator's wrench produces (the moment arms at each instant). Inertia and Coriolis
     are not compensated (the paper's choice). Friction is compensated with the description's friction model at the
     measured joint rate (the real arm would use its identified friction) so that guiding does not stall.
+
+    Diagnostics per tick: ``sensed_wrench`` (6,), ``F_k`` (N, Nm; frame 0, moments about the sensor origin).
     """
 
     def __init__(self, arm: Arm, gains: Stage1Gains | None = None, payload_kg: float = 0.0, dt: float = 1e-3) -> None:
@@ -77,14 +79,14 @@ class Stage1(Controller):
         self.limits = TorqueLimits(arm)
         self.saturation = self.limits.saturation
         self.friction = FrictionCompensation(arm, self.gains.friction)
-        self.last_Fk = np.zeros(6)
+        self.diagnostics = diagnostics(sensed_wrench=6)
 
     def update(self, state: State) -> Command:
         m, d = self.model, self.data
         q, qd = state.q, state.qd
         J = pin.computeFrameJacobian(m, d, q, self.sensor_frame, pin.LOCAL_WORLD_ALIGNED)
         Fk = self.tool.external_frame0(state.wrench, d.oMf[self.sensor_frame].rotation)
-        self.last_Fk = Fk
+        self.diagnostics["sensed_wrench"] = Fk
         g = self.gains
         tau_k = J.T @ Fk  # Eq. 29: the operator's wrench as joint torques
         tau = g.K * tau_k  # scaled by the force sensitivity K
@@ -107,6 +109,9 @@ class Stage2(Controller):
     (task-space computed torque): the PID sets the task acceleration, ``qdd = J^-1 (a - Jdot qd)``,
     ``tau = D qdd + C qd + g + J^T F_s``. ``F_s`` is the measured contact wrench (pen weight removed), which
     actively compensates the contact force acting on the motion.
+
+    Diagnostics per tick: ``contact_wrench`` (6,), ``F_s`` (N, Nm; frame 0, moments about the sensor origin;
+    zeros without ``compensate_contact``).
     """
 
     def __init__(
@@ -140,7 +145,7 @@ class Stage2(Controller):
         self._dt = float(reference.t[1] - reference.t[0]) if len(reference.t) > 1 else 1e-3
         self.friction = FrictionCompensation(arm, friction)
         self._Lambda0 = self.ts.operational_inertia(reference.q[0])  # for the pid law
-        self.last_contact = np.zeros(6)
+        self.diagnostics = diagnostics(contact_wrench=6)
 
     def reset(self) -> None:
         self._integral[:] = 0.0
@@ -158,6 +163,6 @@ class Stage2(Controller):
             tau = ts.euler_force_torque(pid, self._Lambda0)  # Eq. 32 form: gamma = H^-T (PID), tau = J^T gamma + g
         if self.compensate_contact:
             Fs = self.comp.external_frame0(state.wrench, ts.sensor_rotation())
-            self.last_contact = Fs
+            self.diagnostics["contact_wrench"] = Fs
             tau -= ts.sensor_jacobian().T @ Fs  # the sensor reads what the world applies to the pen: cancel it
         return Command(Mode.TORQUE, self.limits(tau + self.friction(state.qd)))

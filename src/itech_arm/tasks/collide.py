@@ -296,9 +296,6 @@ def monitor(
             ml.push_force[k] = a * on.magnitude
 
     def after(k: int, _s: State, _c: Command) -> None:
-        ml.residual[k] = mon.residual
-        ml.unexplained[k] = mon.unexplained
-        ml.threshold[k] = det.last_threshold
         split = ext()
         ml.true_external[k] = split[0]
         ml.true_elsewhere[k] = split[0] - split[1]
@@ -306,6 +303,10 @@ def monitor(
             ml.obstacle_force[k] = ext.obstacle_force()
 
     stats = run(sim, mon, n, log=log, before=before, after=after, progress=progress, label=label)
+    k = log.n
+    ml.residual[:k] = log.diagnostic("residual")
+    ml.unexplained[:k] = log.diagnostic("unexplained")
+    ml.threshold[:k] = log.diagnostic("threshold")
     return log, ml, mon, stats.realtime_factor
 
 

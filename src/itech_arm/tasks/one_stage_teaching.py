@@ -126,8 +126,6 @@ def teach_one_stage(
     TRUE = np.zeros((n, 2, 6))
 
     def after(k: int, _s: Any, _c: Any) -> None:
-        R[k] = ctrl.last_residual
-        TM[k] = ctrl.last_measured
         TRUE[k] = ext()
 
     try:
@@ -145,6 +143,8 @@ def teach_one_stage(
     finally:
         operator.release()
     k = log.n
+    R[:k] = log.diagnostic("residual")
+    TM[:k] = log.diagnostic("measured_torque")
     normal = plate.normal()
     f_raw = normal_forces(truth, log.q[:k], log.wrench[:k], normal)
     f_learned = _zero_phase(f_raw, rate, filter_hz)
