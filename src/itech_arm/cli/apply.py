@@ -117,16 +117,14 @@ def cmd_apply(args: argparse.Namespace) -> int:
 
 
 def cmd_impedance(args: argparse.Namespace) -> int:
-    from itech_arm.tasks.impedance_circle import impedance_run
+    from itech_arm.tasks.impedance_circle import CircleSetup, impedance_run
 
+    setup = CircleSetup(
+        args.plate, args.radius, args.period, args.duration, stiffness=args.stiffness, damping=args.damping
+    )
     data = impedance_run(
         common.load_arm(args),
-        plate=args.plate,
-        radius=args.radius,
-        period=args.period,
-        duration=args.duration,
-        stiffness=args.stiffness,
-        damping=args.damping,
+        setup,
         out=args.out,
         progress=not args.json,
         realtime=args.realtime,

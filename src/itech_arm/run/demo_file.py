@@ -194,6 +194,7 @@ class Journal:
         self._write_block(json.dumps(meta).encode())
         self._pending: dict[str, list[NDArray[Any]]] = {}
         self._last = time.monotonic()
+        self.rows = 0  # samples handed to the journal so far (all of them are on disk after close)
 
     def _write_block(self, payload: bytes) -> None:
         self._f.write(_MAGIC + struct.pack("<II", len(payload), zlib.crc32(payload)) + payload)
@@ -202,6 +203,8 @@ class Journal:
         """Queue rows (arrays of equal first dimension); flush if ``interval`` has passed."""
         for k, v in rows.items():
             self._pending.setdefault(k, []).append(np.asarray(v))
+        if "t" in rows:
+            self.rows += len(rows["t"])
         if time.monotonic() - self._last >= self.interval:
             self.flush()
 
@@ -250,14 +253,57 @@ def recover(journal: str | Path) -> Recording:
         raise DemoFileError(f"{j}: the session was interrupted before its first second was flushed")
     n = min(a.shape[0] for a in arrays.values())
     arrays = {k: v[:n] for k, v in arrays.items()}
+    planned = meta.get("planned_samples")
+    recovery = {"samples": n, "planned_samples": planned, "torn_bytes": len(data) - i, "journal": str(j)}
     rec = Recording(
         str(meta.get("kind", "stage1")),
         float(meta.get("rate", 0.0)),
         arrays,
-        {**meta.get("parameters", {}), "recovered_from_journal": True},
+        {**meta.get("parameters", {}), "recovered_from_journal": True, "recovery": recovery},
     )
     validate(rec, str(j))
     return rec
+
+
+def recovery_note(rec: Recording) -> str | None:
+    """One line on a recording rebuilt from its journal: how much it keeps and how much of the planned
+    session was lost (None for a recording read from its final file).
+
+    >>> rec = Recording("stage1", 1000.0, {"t": np.arange(2000) / 1000.0}, {"recovered_from_journal": True,
+    ...     "recovery": {"samples": 2000, "planned_samples": 5300, "journal": "demo.npz.journal"}})
+    >>> recovery_note(rec)
+    'recovered from the journal demo.npz.journal: 2.0 s kept of the 5.3 s planned (3.3 s lost)'
+    """
+    if not rec.parameters.get("recovered_from_journal"):
+        return None
+    info = rec.parameters.get("recovery", {})
+    kept = rec.n / rec.rate
+    where = f" {info['journal']}" if info.get("journal") else ""
+    planned = info.get("planned_samples")
+    if planned:
+        lost = max(0.0, planned / rec.rate - kept)
+        total = planned / rec.rate
+        return f"recovered from the journal{where}: {kept:.1f} s kept of the {total:.1f} s planned ({lost:.1f} s lost)"
+    return f"recovered from the journal{where}: {kept:.1f} s kept (the session's planned length is not recorded)"
+
+
+def stroke_count(rec: Recording | dict[str, NDArray[Any]], threshold: float = 0.5) -> int:
+    """The strokes of a demonstration, counted one way for teaching and application alike: the planned strokes
+    (distinct ``stroke`` ids >= 0) where the recording carries them, else the runs of samples where the force
+    (``f_learned``, or else the true ``f_contact``) exceeds ``threshold`` N.
+
+    >>> stroke_count({"stroke": np.array([-1, 0, 0, -1, 1, 1, -1])})
+    2
+    >>> stroke_count({"f_contact": np.array([0.0, 1.0, 1.0, 0.0, 2.0, 0.0])})
+    2
+    """
+    arrays = rec.arrays if isinstance(rec, Recording) else rec
+    if "stroke" in arrays:
+        ids = np.asarray(arrays["stroke"])
+        return int(len(np.unique(ids[ids >= 0])))
+    f = arrays["f_learned"] if "f_learned" in arrays else arrays["f_contact"]
+    on = np.concatenate([[False], np.nan_to_num(np.asarray(f, dtype=np.float64)) > threshold, [False]])
+    return int(np.count_nonzero(on[1:] & ~on[:-1]))
 
 
 def journal_hook(journal: Journal | None, log: Any, every: int = 1000) -> Callable[[int, Any, Any], None]:

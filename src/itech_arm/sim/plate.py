@@ -1,14 +1,19 @@
 """Prescribed motions of the writing plate along its normal: still, a sinusoid, a ramp, or a user function.
 
 Each motion gives the plate's displacement ``y(t)`` (m) and rate ``yd(t)`` (m/s) along the normal. The paper
-moves the plate sinusoidally with 30 mm amplitude at 2 rad/s (Section 5.1.3).
+moves the plate sinusoidally with 30 mm amplitude at 2 rad/s (Section 5.1.3). A motion's name (the command
+line's ``still``, ``sine``) becomes a motion in :func:`motion_from_name` only, and a recorded run's plate is
+rebuilt by :func:`plate_from_parameters`.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import Any
+
+from itech_arm.sim.scene import PlateConfig
 
 
 class PlateMotion:
@@ -110,12 +115,51 @@ class Custom(PlateMotion):
         return y, (float(self.f(t + h)) - float(self.f(t - h))) / (2 * h)
 
 
-def motion_from_name(name: str, **kw: float) -> PlateMotion:
-    """``still`` | ``sine`` | ``ramp`` with keyword parameters (for the command line)."""
+MOTIONS = ("still", "sine", "ramp")
+
+
+def motion_from_name(name: str, **parameters: float | None) -> PlateMotion:
+    """The one place a plate motion's name becomes a motion: ``still`` | ``sine`` | ``ramp`` with the keyword
+    parameters of :class:`Sine` or :class:`Ramp`. A sine's amplitude must be 0-100 mm and its frequency
+    0-20 rad/s (the plate's travel and the spring's bandwidth).
+
+    >>> motion_from_name("sine", amplitude=0.02).describe()["amplitude"]
+    0.02
+    >>> motion_from_name("wobble")
+    Traceback (most recent call last):
+    ...
+    ValueError: unknown plate motion 'wobble'; choose still, sine or ramp
+    """
     if name == "still":
         return Still()
     if name == "sine":
-        return Sine(**kw)
+        sine = Sine(**parameters)  # type: ignore[arg-type]
+        if not (math.isfinite(sine.amplitude) and 0.0 <= sine.amplitude <= 0.1):
+            raise ValueError(f"plate sine amplitude must be 0-100 mm, got {sine.amplitude * 1e3:g} mm")
+        if not (math.isfinite(sine.omega) and 0.0 < sine.omega <= 20.0):
+            raise ValueError(f"plate sine frequency must be within 0-20 rad/s, got {sine.omega:g} rad/s")
+        return sine
     if name == "ramp":
-        return Ramp(**kw)
-    raise ValueError(f"unknown plate motion {name!r}; choose still, sine or ramp")
+        return Ramp(**parameters)  # type: ignore[arg-type]
+    raise ValueError(f"unknown plate motion {name!r}; choose {', '.join(MOTIONS[:-1])} or {MOTIONS[-1]}")
+
+
+def plate_from_parameters(params: Mapping[str, Any]) -> PlateConfig:
+    """The plate a run was made with, from its recorded parameters (``params["plate"]``, as a recording's
+    ``parameters`` hold it); the defaults of :class:`~itech_arm.sim.scene.PlateConfig` for what is missing.
+
+    >>> plate_from_parameters({"plate": {"stiffness": 2000.0}}).stiffness
+    2000.0
+    """
+    p = params.get("plate", {})
+    base = PlateConfig()
+    return PlateConfig(
+        center=tuple(p.get("center", base.center)),
+        tilt=tuple(p.get("tilt", base.tilt)),
+        half_size=tuple(p.get("half_size", base.half_size)),
+        thickness=float(p.get("thickness", base.thickness)),
+        stiffness=float(p.get("stiffness", base.stiffness)),
+        damping=float(p.get("damping", base.damping)),
+        surface_mass=float(p.get("surface_mass", base.surface_mass)),
+        contact_timeconst=float(p.get("contact_timeconst", base.contact_timeconst)),
+    )

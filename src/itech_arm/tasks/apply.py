@@ -32,8 +32,7 @@ from itech_arm.run.loop import Log, run
 from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_json
 from itech_arm.run.timeseries import timeseries, write_timeseries
 from itech_arm.sim import SceneConfig, SimRobot
-from itech_arm.sim.plate import PlateMotion, Sine, Still
-from itech_arm.tasks.two_stage import plate_from_parameters
+from itech_arm.sim.plate import PlateMotion, Sine, Still, plate_from_parameters
 
 FloatArray = NDArray[np.float64]
 

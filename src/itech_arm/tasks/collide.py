@@ -48,7 +48,7 @@ from itech_arm.sim import PlateConfig, SceneConfig, SimRobot
 from itech_arm.sim.current import CurrentSensing, CurrentSensor
 from itech_arm.sim.external import ExternalTorque, link_point, push_link
 from itech_arm.tasks.demonstrations import Demonstration, star, word
-from itech_arm.tasks.two_stage import teach
+from itech_arm.tasks.two_stage import TeachSetup, teach
 from itech_arm.trajectory.profiles import quintic
 
 FloatArray = NDArray[np.float64]
@@ -151,7 +151,8 @@ def _move(arm: Arm, q0: FloatArray, q1: FloatArray, speed: float) -> tuple[Contr
 
 def record_demos(truth: Arm, demos: Sequence[tuple[str, object]], plate: PlateConfig, seed: int = 0) -> list[Recording]:
     """Stage-1 recordings of ``demos`` in the simulated world (the operator writes each once)."""
-    return [teach(truth, _demo(kind, arg), plate=plate, seed=seed + i)[0] for i, (kind, arg) in enumerate(demos)]
+    setups = [TeachSetup(_demo(kind, arg), plate=plate, seed=seed + i) for i, (kind, arg) in enumerate(demos)]
+    return [teach(truth, s)[0] for s in setups]
 
 
 def writing_session(

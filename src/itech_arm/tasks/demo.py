@@ -20,8 +20,8 @@ from itech_arm.run.demo_file import load
 from itech_arm.run.rundir import prepare_out, run_info, write_json
 from itech_arm.tasks.apply import apply
 from itech_arm.tasks.demonstrations import word
-from itech_arm.tasks.impedance_circle import impedance_run
-from itech_arm.tasks.two_stage import learn, teach
+from itech_arm.tasks.impedance_circle import CircleSetup, impedance_run
+from itech_arm.tasks.two_stage import LearnSetup, TeachSetup, learn, teach
 
 
 def demo(
@@ -30,12 +30,12 @@ def demo(
     """Run the demo; returns the summary (also written to ``out/summary.json``)."""
     o = prepare_out(out)
     t0 = time.perf_counter()
-    rec1, m1 = teach(arm, word(text), out=o / "teach", progress=progress)
-    _, m2 = learn(arm, rec1, K=1.0, out=o / "learn", progress=progress)
-    _, m2b = learn(arm, rec1, K=0.1, out=o / "learn_K0.1", progress=progress)
+    rec1, m1 = teach(arm, TeachSetup(word(text)), out=o / "teach", progress=progress)
+    _, m2 = learn(arm, rec1, LearnSetup(K=1.0), out=o / "learn", progress=progress)
+    _, m2b = learn(arm, rec1, LearnSetup(K=0.1), out=o / "learn_K0.1", progress=progress)
     learned = load(o / "learn" / "learned.npz")
     m3 = apply(arm, learned, plate="sine", probe=5.0, out=o / "apply", progress=progress)
-    m4 = impedance_run(arm, plate="sine", out=o / "impedance", progress=progress)
+    m4 = impedance_run(arm, CircleSetup(plate="sine"), out=o / "impedance", progress=progress)
     files = [
         str(o / "teach" / "stage1.png"),
         str(o / "learn" / "learning.png"),

@@ -10,6 +10,7 @@ the RMS position error between the circle and the pen over time (Fig. 12), in th
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from itech_arm.arm import Arm
+from itech_arm.checks import Range
 from itech_arm.control.impedance import Impedance, ImpedanceGains
 from itech_arm.kinematics.euler import zyx_from_matrix
 from itech_arm.run import plots
@@ -24,7 +26,8 @@ from itech_arm.run.loop import Log, run
 from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_json
 from itech_arm.run.timeseries import timeseries, write_timeseries
 from itech_arm.sim import PlateConfig, SceneConfig, SimRobot
-from itech_arm.sim.plate import PlateMotion, Sine, Still
+from itech_arm.sim.plate import PlateMotion, motion_from_name
+from itech_arm.tasks.ranges import RATE
 from itech_arm.trajectory.profiles import quintic
 
 FloatArray = NDArray[np.float64]
@@ -67,45 +70,98 @@ def circle_reference(
     return ref, p_start + depth0 * n
 
 
+RADIUS = Range(0.005, 0.15, "m")
+PERIOD = Range(0.5, 60.0, "s")
+DURATION = Range(1.0, 600.0, "s", lo_open=True)
+DESIRED_STIFFNESS = Range(0.0, 1e6, "N/m", lo_open=True)
+DESIRED_DAMPING = Range(0.0, 1e5, "N s/m")
+DEPTH = Range(0.0, 0.1, "m")
+
+
+@dataclass(frozen=True)
+class CircleSetup:
+    """The impedance study: the plate's motion (``still`` or ``sine``, with its amplitude (m) and frequency
+    (rad/s) between ``plate_start`` and ``plate_stop`` s), the circle's radius (m) and period (s), the run's
+    length (s), the desired normal stiffness (N/m) and damping (N s/m) of the first-order impedance, the pen's
+    reference depth behind the plate's rest surface (m) and the control rate (Hz). Checked when made."""
+
+    plate: str = "sine"
+    radius: float = 0.04
+    period: float = 4.0
+    duration: float = 16.0
+    plate_start: float = 4.0
+    plate_stop: float = 12.0
+    amplitude: float = 0.030
+    omega: float = 2.0
+    stiffness: float = 80.0
+    damping: float = 40.0
+    press_depth: float = 0.040
+    rate: float = 1000.0
+
+    def __post_init__(self) -> None:
+        if self.plate not in ("still", "sine"):
+            raise ValueError(f"the impedance study's plate is still or sine, got {self.plate!r}")
+        RADIUS.check(self.radius, "circle radius")
+        PERIOD.check(self.period, "circle period")
+        DURATION.check(self.duration, "run length")
+        DESIRED_STIFFNESS.check(self.stiffness, "desired normal stiffness")
+        DESIRED_DAMPING.check(self.damping, "desired normal damping")
+        DEPTH.check(self.press_depth, "pen depth behind the plate")
+        RATE.check(self.rate, "control rate")
+        self.motion()  # the plate motion's own checks
+
+    def motion(self) -> PlateMotion:
+        """The plate's motion along its normal."""
+        if self.plate == "still":
+            return motion_from_name("still")
+        return motion_from_name(
+            "sine", amplitude=self.amplitude, omega=self.omega, start=self.plate_start, stop=self.plate_stop
+        )
+
+
 def impedance_run(
     arm: Arm,
+    setup: CircleSetup | None = None,
     *,
-    plate: str = "sine",
-    radius: float = 0.04,
-    period: float = 4.0,
-    duration: float = 16.0,
-    plate_start: float = 4.0,
-    plate_stop: float = 12.0,
-    amplitude: float = 0.030,
-    omega: float = 2.0,
-    stiffness: float = 80.0,
-    damping: float = 40.0,
-    press_depth: float = 0.040,
-    rate: float = 1000.0,
     out: str | Path | None = None,
     progress: bool = False,
     realtime: bool = False,
 ) -> dict[str, Any]:
-    """Draw the circle on the plate under impedance control; return the metrics (and write the run directory)."""
-    if not (0.005 <= radius <= 0.15 and 0.5 <= period <= 60 and 1.0 < duration <= 600):
-        raise ValueError("radius must be 5-150 mm, period 0.5-60 s and duration 1-600 s")
+    """Draw the circle on the plate under impedance control; return the metrics (and write the run directory:
+    ``timeseries.csv``, ``metrics.json``, ``fig11.png``, ``fig12.png``)."""
+    setup = setup or CircleSetup()
+    o = prepare_out(out) if out is not None else None
     pc = PlateConfig()
-    motion: PlateMotion = (
-        Still() if plate == "still" else Sine(amplitude=amplitude, omega=omega, start=plate_start, stop=plate_stop)
-    )
-    if plate not in ("still", "sine"):
-        raise ValueError(f"--plate {plate!r}: choose still or sine")
+    sim, ctrl, ref = build_circle(arm, setup, pc)
+    n = int(round(setup.duration * setup.rate))
+    log = Log.allocate(n)
+    stats = run(sim, ctrl, n, log=log, progress=progress, realtime=realtime, label=f"impedance ({setup.plate} plate)")
+    m, X_ref, extra = measure_circle(arm, setup, pc, log, ref)
+    m["torque_saturated_ticks"] = ctrl.saturation.torque.tolist()
+    m["realtime_factor"] = stats.realtime_factor
+    if o is not None:
+        m["files"] = write_circle(o, arm, setup, log, X_ref, extra, m)
+    return m
+
+
+def build_circle(arm: Arm, setup: CircleSetup, pc: PlateConfig) -> tuple[SimRobot, Impedance, Any]:
+    """The world (the pen in front of the circle's start on the plate, which moves) and Eq. 41 with the
+    modified references of Fig. 10, compliant along the plate normal."""
     R_tool = arm.fk(arm.home)[:3, :3]
-    ref, p0 = circle_reference(pc, R_tool, radius, period, 1.0, press_depth)
+    ref, p0 = circle_reference(pc, R_tool, setup.radius, setup.period, 1.0, setup.press_depth)
     T0 = np.eye(4)
     T0[:3, :3], T0[:3, 3] = R_tool, p0
     q0 = arm.ik(T0)
-    sim = SimRobot(arm, SceneConfig(plate=pc), control_rate=rate, plate_motion=motion, q0=q0)
-    gains = ImpedanceGains.compliant_along(1, stiffness, damping)
-    ctrl = Impedance(arm, ref, gains)
-    n = int(round(duration * rate))
-    log = Log.allocate(n)
-    stats = run(sim, ctrl, n, log=log, progress=progress, realtime=realtime, label=f"impedance ({plate} plate)")
+    sim = SimRobot(arm, SceneConfig(plate=pc), control_rate=setup.rate, plate_motion=setup.motion(), q0=q0)
+    gains = ImpedanceGains.compliant_along(1, setup.stiffness, setup.damping)
+    return sim, Impedance(arm, ref, gains), ref
+
+
+def measure_circle(
+    arm: Arm, setup: CircleSetup, pc: PlateConfig, log: Log, ref: Any
+) -> tuple[dict[str, Any], FloatArray, dict[str, FloatArray]]:
+    """The RMS error between the circle and the pen in the plate's plane after the first second (Fig. 12),
+    contact and force; also the reference path and the per-tick error columns."""
     k = log.n
     t = log.t[:k]
     P = arm.fk_batch(log.q[:k])[:, :3, 3]
@@ -114,32 +170,44 @@ def impedance_run(
     Pt = np.eye(3) - np.outer(nrm, nrm)
     e_plane = np.linalg.norm((P - X_ref) @ Pt, axis=1)
     after = t >= 1.0
-    win = int(0.5 * rate)
+    win = int(0.5 * setup.rate)
     rms_t = np.sqrt(np.convolve(e_plane**2, np.ones(win) / win, mode="same"))
     fc = log.contact_force[:k]
+    gains = ImpedanceGains.compliant_along(1, setup.stiffness, setup.damping)
     m: dict[str, Any] = {
-        "plate": motion.describe(),
-        "radius": radius,
-        "period": period,
-        "impedance": {"stiffness": stiffness, "damping": damping, "KF1": gains.KF1.tolist(), "KF2": gains.KF2.tolist()},
+        "plate": setup.motion().describe(),
+        "radius": setup.radius,
+        "period": setup.period,
+        "impedance": {
+            "stiffness": setup.stiffness,
+            "damping": setup.damping,
+            "KF1": gains.KF1.tolist(),
+            "KF2": gains.KF2.tolist(),
+        },
         "rms_error_mm": float(np.sqrt(np.mean(e_plane[after] ** 2)) * 1e3),
         "max_error_mm": float(e_plane[after].max() * 1e3),
         "contact_fraction": float((fc[after] > 0.05).mean()),
         "mean_force": float(fc[after].mean()),
         "max_force": float(fc[after].max()),
-        "torque_saturated_ticks": ctrl.saturation.torque.tolist(),
-        "realtime_factor": stats.realtime_factor,
         "target_rms_error_mm": 2.0,
     }
-    if out is not None:
-        o = prepare_out(out)
-        cols, data = timeseries(arm, log, x_ref=X_ref, extra={"error_plane": e_plane, "error_rms_window": rms_t})
-        write_timeseries(o / "timeseries.csv", cols, data)
-        _plot_fig12(t, rms_t, log.plate_y[:k], fc, o / "fig12.png", m)
-        _plot_fig11(P, X_ref, fc, o / "fig11.png")
-        write_json(o / "metrics.json", {**m, "run": run_info("impedance", plate=plate, radius=radius, period=period)})
-        m["files"] = [str(o / f) for f in ("timeseries.csv", "metrics.json", "fig11.png", "fig12.png")]
-    return m
+    return m, X_ref, {"error_plane": e_plane, "error_rms_window": rms_t}
+
+
+def write_circle(
+    o: Path, arm: Arm, setup: CircleSetup, log: Log, X_ref: FloatArray, extra: dict[str, FloatArray], m: dict[str, Any]
+) -> list[str]:
+    """``timeseries.csv``, ``metrics.json``, ``fig11.png`` and ``fig12.png`` in ``o``."""
+    k = log.n
+    cols, data = timeseries(arm, log, x_ref=X_ref, extra=extra)
+    write_timeseries(o / "timeseries.csv", cols, data)
+    P = arm.fk_batch(log.q[:k])[:, :3, 3]
+    fc = log.contact_force[:k]
+    _plot_fig12(log.t[:k], extra["error_rms_window"], log.plate_y[:k], fc, o / "fig12.png", m)
+    _plot_fig11(P, X_ref, fc, o / "fig11.png")
+    params = {"plate": setup.plate, "radius": setup.radius, "period": setup.period}
+    write_json(o / "metrics.json", {**m, "run": run_info("impedance", **params)})
+    return [str(o / f) for f in ("timeseries.csv", "metrics.json", "fig11.png", "fig12.png")]
 
 
 def _plot_fig12(

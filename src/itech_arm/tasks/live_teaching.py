@@ -8,7 +8,7 @@ exactly as in simulated teaching. The loop is paced to the wall clock.
 
 from __future__ import annotations
 
-from dataclasses import asdict
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 from urllib.parse import urlparse
@@ -17,13 +17,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from itech_arm.arm import Arm
+from itech_arm.checks import Range
 from itech_arm.control.teaching import Stage1, Stage1Gains
 from itech_arm.robot import State
-from itech_arm.run.demo_file import Journal, Recording, journal_hook, save
-from itech_arm.run.loop import Log, run
+from itech_arm.run.demo_file import Recording, save, stroke_count
 from itech_arm.run.rundir import prepare_out, run_info, write_json
 from itech_arm.run.timeseries import timeseries, write_timeseries
-from itech_arm.sim import PlateConfig, SceneConfig, SimRobot
+from itech_arm.sim import PlateConfig, SimRobot
+from itech_arm.tasks.ranges import CONTACT_DAMPING, CONTACT_STIFFNESS, RATE
+from itech_arm.tasks.teaching_session import TeachingSession, teaching_world
 
 FloatArray = NDArray[np.float64]
 
@@ -44,7 +46,7 @@ def parse_ft_url(url: str) -> tuple[str, int]:
     """
     u = urlparse(url)
     if u.scheme != "udp" or not u.hostname:
-        raise ValueError(f"--ft {url!r}: expected udp://HOST[:PORT]")
+        raise ValueError(f"F/T sensor address {url!r}: expected udp://HOST[:PORT]")
     return u.hostname, u.port or 49152
 
 
@@ -64,79 +66,97 @@ def open_wrench_source(url: str) -> WrenchSource:
     return ft
 
 
+DURATION = Range(0.0, 3600.0, "s", lo_open=True)
+
+
+@dataclass(frozen=True)
+class LiveSetup:
+    """Live teaching: the Net F/T's address (``udp://HOST[:PORT]``), the plate, the session's length (s), the
+    control rate (Hz) and the stage-1 gains. Checked when made."""
+
+    url: str
+    plate: PlateConfig = field(default_factory=PlateConfig)
+    duration: float = 30.0
+    rate: float = 1000.0
+    gains: Stage1Gains = field(default_factory=Stage1Gains.default)
+
+    def __post_init__(self) -> None:
+        parse_ft_url(self.url)
+        DURATION.check(self.duration, "session length")
+        RATE.check(self.rate, "control rate")
+        CONTACT_STIFFNESS.check(self.plate.stiffness, "contact stiffness")
+        CONTACT_DAMPING.check(self.plate.damping, "contact damping")
+
+
+class LiveHand:
+    """The operator's hand is the live sensor: each tick its latest reading, turned from the sensor's frame into
+    frame 0 through the simulated sensor's pose, is applied to the simulated pen (and recorded, frame 0)."""
+
+    def __init__(self, arm: Arm, sim: SimRobot, source: WrenchSource, ticks: int) -> None:
+        import pinocchio as pin
+
+        self._fk = pin.framesForwardKinematics
+        self.sim = sim
+        self.source = source
+        self.model, self.data = arm.model, arm.model.createData()
+        self.sensor = arm.model.getFrameId("ft_sensor")
+        self.wrench = np.zeros((ticks, 6))
+
+    def __call__(self, k: int, state: State) -> None:
+        w = self.source.read()
+        self._fk(self.model, self.data, state.q)
+        T = self.data.oMf[self.sensor]
+        f0, t0 = T.rotation @ w[:3], T.rotation @ w[3:]
+        self.wrench[k, :3], self.wrench[k, 3:] = f0, t0
+        self.sim.apply_hand_wrench(f0, t0, T.translation)
+
+    def release(self) -> None:
+        """Let go of the pen and close the sensor's stream."""
+        self.sim.apply_hand_wrench(np.zeros(3))
+        self.source.close()
+
+
 def teach_live(
     arm: Arm,
-    url: str,
+    setup: LiveSetup,
     *,
-    plate: PlateConfig | None = None,
-    duration: float = 30.0,
-    rate: float = 1000.0,
-    gains: Stage1Gains | None = None,
     out: str | Path | None = None,
     source: WrenchSource | None = None,
     realtime: bool = True,
 ) -> dict[str, Any]:
-    """Stage 1 with a live operator: ``duration`` seconds, the wrench from the Net F/T at ``url``."""
-    plate = plate or PlateConfig()
-    src = source or open_wrench_source(url)
-    sim = SimRobot(arm, SceneConfig(plate=plate), control_rate=rate, q0=arm.home)
-    ctrl = Stage1(arm, gains)
-    n = int(round(duration * rate))
-    log = Log.allocate(n)
-    hand = np.zeros((n, 6))
-    sensor = arm.model.getFrameId("ft_sensor")
-    model, data = arm.model, arm.model.createData()
-    import pinocchio as pin
-
-    def before(k: int, s: State) -> None:
-        w = src.read()
-        pin.framesForwardKinematics(model, data, s.q)
-        T = data.oMf[sensor]
-        f0, t0 = T.rotation @ w[:3], T.rotation @ w[3:]
-        hand[k, :3], hand[k, 3:] = f0, t0
-        sim.apply_hand_wrench(f0, t0, T.translation)
-
-    params = {"stage": 1, "live": url, "plate": asdict(plate), "plate_motion": {"kind": "still"}, "rate": rate}
-    journal = None
-    o = None
-    if out is not None:
-        o = prepare_out(out)
-        journal = Journal(o / "demo.npz", {"kind": "stage1", "rate": rate, "parameters": params})
-
-    after = journal_hook(journal, log, every=int(rate))
-
-    try:
-        stats = run(
-            sim, ctrl, n, log=log, before=before, after=after, realtime=realtime, progress=True, label="live teaching"
-        )
-    finally:
-        src.close()
-        if journal is not None:
-            journal.close()
-    k = log.n
-    arrays = {
-        "t": log.t[:k].copy(),
-        "q": log.q[:k].copy(),
-        "qd": log.qd[:k].copy(),
-        "wrench": log.wrench[:k].copy(),
-        "f_contact": log.contact_force[:k].copy(),
-        "plate_y": log.plate_y[:k].copy(),
-        "hand": hand[:k].copy(),
+    """Stage 1 with a live operator: ``setup.duration`` seconds, the wrench from the Net F/T at ``setup.url``
+    (or from ``source``, anything with ``read()`` and ``close()``)."""
+    o = prepare_out(out) if out is not None else None
+    params = {
+        "stage": 1,
+        "live": setup.url,
+        "plate": asdict(setup.plate),
+        "plate_motion": {"kind": "still"},
+        "rate": setup.rate,
     }
-    rec = Recording("stage1", rate, arrays, params)
+    n = int(round(setup.duration * setup.rate))
+    src = source or open_wrench_source(setup.url)
+    sim = teaching_world(arm, setup.plate, setup.rate)
+    hand = LiveHand(arm, sim, src, n)
+    session = TeachingSession.open(
+        sim, Stage1(arm, setup.gains), hand, n, journal=o / "demo.npz" if o else None, parameters=params
+    )
+    stats = session.run(realtime=realtime, progress=True, label="live teaching")
+    k = session.log.n
+    rec = Recording("stage1", setup.rate, {**session.arrays(), "hand": hand.wrench[:k].copy()}, params)
     fc = rec["f_contact"]
     metrics: dict[str, Any] = {
         "duration": rec.duration,
-        "strokes": 0,
+        "strokes": stroke_count(rec),
         "mean_force_in_strokes": float(fc[fc > 0.05].mean()) if (fc > 0.05).any() else 0.0,
         "planned_force": float("nan"),
         "peak_force": float(fc.max()),
-        "hand_force_peak": float(np.linalg.norm(hand[:k, :3], axis=1).max()),
+        "hand_force_peak": float(np.linalg.norm(hand.wrench[:k, :3], axis=1).max()),
         "realtime_factor": stats.realtime_factor,
     }
     if o is not None:
         save(o / "demo.npz", rec)
-        cols, dat = timeseries(arm, log)
+        cols, dat = timeseries(arm, session.log)
         write_timeseries(o / "timeseries.csv", cols, dat)
         write_json(o / "metrics.json", {**metrics, "run": run_info("teach --ft", **params)})
         metrics["files"] = [str(o / f) for f in ("demo.npz", "timeseries.csv", "metrics.json")]

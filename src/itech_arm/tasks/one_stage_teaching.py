@@ -17,7 +17,7 @@ spends, and :func:`sweep` how the one-stage result degrades with model error, cu
 
 from __future__ import annotations
 
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +26,8 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from itech_arm.arm import Arm
-from itech_arm.control.compensation import ToolCompensation
+from itech_arm.checks import Range
+from itech_arm.control.compensation import ToolCompensation, normal_forces
 from itech_arm.control.one_stage import ObserverGuidance
 from itech_arm.control.teaching import Stage1Gains
 from itech_arm.dynamics.observer import FirstOrder, MomentumObserver
@@ -34,20 +35,24 @@ from itech_arm.model.description import ArmDescription, Link
 from itech_arm.model.writer import with_inertial
 from itech_arm.run import plots
 from itech_arm.run.demo_file import Recording, save
-from itech_arm.run.loop import Log, run
+from itech_arm.run.loop import Log
 from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_json
 from itech_arm.run.timeseries import timeseries, write_timeseries
-from itech_arm.sim import PlateConfig, SceneConfig, SimRobot
+from itech_arm.sim import PlateConfig, SimRobot
 from itech_arm.sim.current import CurrentSensing, CurrentSensor
 from itech_arm.sim.external import ExternalTorque, link_body
 from itech_arm.tasks.demonstrations import Demonstration, HandPlan, Timing, schedule
-from itech_arm.tasks.two_stage import _zero_phase, learn, learned_force_error, normal_forces, teach
+from itech_arm.tasks.ranges import FILTER
+from itech_arm.tasks.teaching_session import TeachingSession, teaching_world
+from itech_arm.tasks.two_stage import LearnSetup, TeachSetup, _zero_phase, learn, learned_force_error, teach
 from itech_arm.tasks.virtual_operator import HandGains, VirtualOperator
 
 FloatArray = NDArray[np.float64]
 HANDLE = 0.03  # m from the wrist point along the tool axis: a handle on the hand flange, before the sensor
 OBSERVER_GAIN = 100.0  # rad/s
 BAND = 0.1  # Nm: the residual's deadband
+DEADBAND = Range(0.0, 10.0, "Nm")
+OBSERVER = Range(0.0, 1000.0, "rad/s", lo_open=True, hi_open=True)
 
 
 class FlangeHand:
@@ -80,21 +85,42 @@ def _grip(desc: ArmDescription) -> float:
     return float(desc.LE - HANDLE)
 
 
+@dataclass(frozen=True)
+class OneStageSetup:
+    """One-stage teaching: the demonstration, the plate, the guiding gains (stage 1's), the observer's deadband
+    (Nm) and gain (rad/s), the operator's hand (default: holding the flange handle), timing, the drivers'
+    current sensing, the learned force's low-pass (Hz; None keeps it raw), the control rate (Hz) and the
+    simulator's seed. Checked when made."""
+
+    demo: Demonstration
+    plate: PlateConfig = field(default_factory=PlateConfig)
+    gains: Stage1Gains = field(default_factory=Stage1Gains.default)
+    band: float = BAND
+    observer_gain: float = OBSERVER_GAIN
+    hand: HandGains | None = None
+    timing: Timing = field(default_factory=Timing)
+    sensing: CurrentSensing = field(default_factory=CurrentSensing)
+    filter_hz: float | None = 40.0
+    rate: float = 1000.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        TeachSetup(self.demo, self.plate, self.gains, rate=self.rate, seed=self.seed)  # the same checks as stage 1
+        DEADBAND.check(self.band, "the observer's deadband")
+        OBSERVER.check(self.observer_gain, "the observer's gain")
+        if self.filter_hz is not None:
+            FILTER.check(self.filter_hz, "low-pass of the learned force")
+
+    def hand_gains(self, truth: Arm) -> HandGains:
+        """The operator's hand: as given, or holding the handle on the flange of ``truth``."""
+        return self.hand if self.hand is not None else HandGains(grip=_grip(truth.description))
+
+
 def teach_one_stage(
     truth: Arm,
     model: Arm,
-    demo: Demonstration,
+    setup: OneStageSetup,
     *,
-    plate: PlateConfig | None = None,
-    gains: Stage1Gains | None = None,
-    band: float = BAND,
-    observer_gain: float = OBSERVER_GAIN,
-    hand: HandGains | None = None,
-    timing: Timing | None = None,
-    sensing: CurrentSensing | None = None,
-    filter_hz: float | None = 40.0,
-    rate: float = 1000.0,
-    seed: int = 0,
     out: str | Path | None = None,
     progress: bool = False,
     realtime: bool = False,
@@ -105,134 +131,148 @@ def teach_one_stage(
     ``one_stage`` recording and the metrics; with ``out`` writes ``demo.npz``, ``timeseries.csv``,
     ``metrics.json``, ``one_stage.png`` (forces) and ``observer.png`` (the estimate against the truth).
     """
-    plate = plate or PlateConfig()
-    gains = gains or Stage1Gains.default()
-    sens = sensing or CurrentSensing()
-    tm = timing or Timing()
-    hand_gains = hand or HandGains(grip=_grip(truth.description))
-    q0 = truth.home
-    T0 = truth.fk(q0)
-    plan = schedule(demo, plate, T0[:3, 3], T0[:3, :3], rate, tm)
-    sim = SimRobot(truth, SceneConfig(plate=plate), control_rate=rate, q0=q0, seed=seed)
-    operator = VirtualOperator(truth, plan, FlangeHand(sim), hand_gains)
-    sensor = CurrentSensor(truth.description, sens, seed=seed + 5)
-    obs = MomentumObserver(model.description, observer_gain, 1.0 / rate)
-    ctrl = ObserverGuidance(model, obs, sensor.measure, gains, band, 1.0 / rate)
-    n = len(plan.t)
-    log = Log.allocate(n)
-    ext = ExternalTorque(sim)
-    R = np.zeros((n, 6))
-    TM = np.zeros((n, 6))
-    TRUE = np.zeros((n, 2, 6))
+    o = prepare_out(out) if out is not None else None
+    session, plan = build_one_stage(truth, model, setup)
+    ext = ExternalTorque(session.sim)
+    TRUE = np.zeros((session.ticks, 2, 6))
 
     def after(k: int, _s: Any, _c: Any) -> None:
         TRUE[k] = ext()
 
-    try:
-        stats = run(
-            sim,
-            ctrl,
-            n,
-            log=log,
-            before=operator,
-            after=after,
-            progress=progress,
-            realtime=realtime,
-            label="teach (one stage)",
-        )
-    finally:
-        operator.release()
+    stats = session.run(progress=progress, realtime=realtime, label="teach (one stage)", after=after)
+    rec, metrics, est = measure_one_stage(truth, model, setup, session, plan, TRUE)
+    metrics["torque_saturated_ticks"] = session.controller.saturation.torque.tolist()  # type: ignore[attr-defined]
+    metrics["realtime_factor"] = stats.realtime_factor
+    if o is not None:
+        metrics["files"] = write_one_stage(o, truth, session.log, rec, plan, TRUE, est, metrics)
+    return rec, metrics
+
+
+def build_one_stage(truth: Arm, model: Arm, setup: OneStageSetup) -> tuple[TeachingSession, HandPlan]:
+    """The session: the operator's plan, the world (``truth``), the operator's hand on the flange, the
+    drivers' current sensing and the observer-driven guidance on ``model``."""
+    rate = setup.rate
+    T0 = truth.fk(truth.home)
+    plan = schedule(setup.demo, setup.plate, T0[:3, 3], T0[:3, :3], rate, setup.timing)
+    sim = teaching_world(truth, setup.plate, rate, seed=setup.seed)
+    operator = VirtualOperator(truth, plan, FlangeHand(sim), setup.hand_gains(truth))
+    sensor = CurrentSensor(truth.description, setup.sensing, seed=setup.seed + 5)
+    obs = MomentumObserver(model.description, setup.observer_gain, 1.0 / rate)
+    ctrl = ObserverGuidance(model, obs, sensor.measure, setup.gains, setup.band, 1.0 / rate)
+    return TeachingSession.open(sim, ctrl, operator, len(plan.t)), plan
+
+
+def measure_one_stage(
+    truth: Arm,
+    model: Arm,
+    setup: OneStageSetup,
+    session: TeachingSession,
+    plan: HandPlan,
+    TRUE: FloatArray,
+) -> tuple[Recording, dict[str, Any], dict[str, FloatArray]]:
+    """The ``one_stage`` recording, the paper's learned-force error, what the demonstration achieved and how
+    well the observer estimated the operator (and the estimated wrenches at the tool and the handle)."""
+    log = session.log
     k = log.n
-    R[:k] = log.diagnostic("residual")
-    TM[:k] = log.diagnostic("measured_torque")
-    normal = plate.normal()
-    f_raw = normal_forces(truth, log.q[:k], log.wrench[:k], normal)
-    f_learned = _zero_phase(f_raw, rate, filter_hz)
+    rate = setup.rate
+    R = log.diagnostic("residual")
+    TM = log.diagnostic("measured_torque")
+    hand: VirtualOperator = session.hand  # type: ignore[assignment]
+    f_raw = normal_forces(truth, log.q[:k], log.wrench[:k], setup.plate.normal())
+    f_learned = _zero_phase(f_raw, rate, setup.filter_hz)
     f_true = log.contact_force[:k].copy()
     err = learned_force_error(f_true, f_learned)
+    hand_gains = setup.hand_gains(truth)
+    sens = setup.sensing
     params = {
         "stage": "one_stage",
         "arm": truth.description.source,
         "model": model.description.source,
-        "demonstration": demo.name,
-        "plate": asdict(plate),
+        "demonstration": setup.demo.name,
+        "plate": asdict(setup.plate),
         "plate_motion": {"kind": "still"},
-        "stage1_gains": {"K": gains.K.tolist(), "Kv": gains.Kv.tolist(), "friction": gains.friction},
-        "observer": {"gain": observer_gain, "band": band},
+        "stage1_gains": {"K": setup.gains.K.tolist(), "Kv": setup.gains.Kv.tolist(), "friction": setup.gains.friction},
+        "observer": {"gain": setup.observer_gain, "band": setup.band},
         "current_sensing": {"noise_A": sens.noise, "lsb_A": sens.lsb},
         "hand": asdict(hand_gains),
-        "timing": asdict(tm),
+        "timing": asdict(setup.timing),
         "rate": rate,
-        "seed": seed,
-        "filter_hz": filter_hz,
+        "seed": setup.seed,
+        "filter_hz": setup.filter_hz,
     }
     arrays: dict[str, NDArray[Any]] = {
-        "t": log.t[:k].copy(),
-        "q": log.q[:k].copy(),
-        "qd": log.qd[:k].copy(),
-        "wrench": log.wrench[:k].copy(),
+        **session.arrays(),
         "f_contact": f_true,
-        "plate_y": log.plate_y[:k].copy(),
         "f_learned": f_learned,
         "f_learned_raw": f_raw,
         "q_stage2": log.q[:k].copy(),  # the motion during which the force was learned: the same one here
-        "residual": R[:k].copy(),
-        "tau_measured": TM[:k].copy(),
-        "hand": operator.wrench[:k].copy(),
+        "residual": R.copy(),
+        "tau_measured": TM.copy(),
+        "hand": hand.wrench[:k].copy(),
         "plan_p": plan.p[:k].copy(),
         "plan_w": plan.w[:k].copy(),
         "plan_force": plan.force[:k].copy(),
         "stroke": plan.stroke[:k].copy(),
     }
     rec = Recording("one_stage", rate, arrays, params)
-    est = _estimates(model, log.q[:k], log.wrench[:k], R[:k], observer_gain, 1.0 / rate)
+    est = _estimates(model, log.q[:k], log.wrench[:k], R, setup.observer_gain, 1.0 / rate)
     metrics: dict[str, Any] = {
         "mean_relative_error": err["mean_relative"],
         "sum_relative_error": err["sum_relative"],
         "rms_error_N": err["rms"],
         "samples_above_1N": err["samples"],
-        **demonstration_metrics(truth, log, plan, operator.wrench[:k]),
+        **demonstration_metrics(truth, log, plan, hand.wrench[:k]),
         "observer_error_rms_Nm": np.sqrt(np.mean((R[1:k] - TRUE[: k - 1, 0]) ** 2, axis=0)).tolist(),
         "hand_force_estimate_rms_error_N": float(
-            np.sqrt(np.mean(np.sum((est["hand"][1:, :3] - operator.wrench[: k - 1, :3]) ** 2, axis=1)))
+            np.sqrt(np.mean(np.sum((est["hand"][1:, :3] - hand.wrench[: k - 1, :3]) ** 2, axis=1)))
         ),
         "operator_time_s": rec.duration,
         "session_time_s": rec.duration,
-        "torque_saturated_ticks": ctrl.saturation.torque.tolist(),
-        "realtime_factor": stats.realtime_factor,
     }
-    if out is not None:
-        o = prepare_out(out)
-        save(o / "demo.npz", rec)
-        extra = {"f_learned": f_learned, "f_learned_raw": f_raw}
-        extra.update({f"r{i + 1}": R[:k, i] for i in range(6)})
-        extra.update({f"tau_ext_true{i + 1}": TRUE[:k, 0, i] for i in range(6)})
-        extra.update({f"tau_meas{i + 1}": TM[:k, i] for i in range(6)})
-        for name, j in (("F_tool_est", est["tool"]), ("F_hand_est", est["hand"])):
-            extra.update({f"{name}_{a}": j[:, i] for i, a in enumerate(("fx", "fy", "fz", "mx", "my", "mz"))})
-        cols, data = timeseries(truth, log, x_ref=plan.p[:k], extra=extra)
-        write_timeseries(o / "timeseries.csv", cols, data)
-        _plot_forces(rec, f_learned, err["mean_relative"], o / "one_stage.png")
-        _plot_observer(log.t[:k], R[:k], TRUE[:k, 0], est["hand"], operator.wrench[:k], o / "observer.png")
-        write_json(
-            o / "metrics.json",
-            {
-                **metrics,
-                "columns": {
-                    "f_contact": "true contact force (N)",
-                    "f_learned": "learned force: the wrist sensor's normal force, filtered (N)",
-                    "r1..r6": "momentum observer residual (Nm): estimated external joint torque",
-                    "tau_ext_true1..6": "simulator's true external joint torque (Nm), one tick later than r",
-                    "F_tool_est_*": "(J_tool^T)^+ r: the external wrench at the tool point, frame 0 (N, Nm)",
-                    "F_hand_est_*": "the operator's wrench at the handle from r minus the sensor's share (N, Nm)",
-                },
-                "run": run_info("teach --one-stage", **params),
+    return rec, metrics, est
+
+
+def write_one_stage(
+    o: Path,
+    truth: Arm,
+    log: Log,
+    rec: Recording,
+    plan: HandPlan,
+    TRUE: FloatArray,
+    est: dict[str, FloatArray],
+    metrics: dict[str, Any],
+) -> list[str]:
+    """``demo.npz``, ``timeseries.csv``, ``metrics.json``, ``one_stage.png`` and ``observer.png`` in ``o``."""
+    k = rec.n
+    R, TM = rec["residual"], rec["tau_measured"]
+    f_learned = rec["f_learned"]
+    save(o / "demo.npz", rec)
+    extra = {"f_learned": f_learned, "f_learned_raw": rec["f_learned_raw"]}
+    extra.update({f"r{i + 1}": R[:k, i] for i in range(6)})
+    extra.update({f"tau_ext_true{i + 1}": TRUE[:k, 0, i] for i in range(6)})
+    extra.update({f"tau_meas{i + 1}": TM[:k, i] for i in range(6)})
+    for name, j in (("F_tool_est", est["tool"]), ("F_hand_est", est["hand"])):
+        extra.update({f"{name}_{a}": j[:, i] for i, a in enumerate(("fx", "fy", "fz", "mx", "my", "mz"))})
+    cols, data = timeseries(truth, log, x_ref=plan.p[:k], extra=extra)
+    write_timeseries(o / "timeseries.csv", cols, data)
+    _plot_forces(rec, f_learned, metrics["mean_relative_error"], o / "one_stage.png")
+    _plot_observer(log.t[:k], R[:k], TRUE[:k, 0], est["hand"], rec["hand"], o / "observer.png")
+    write_json(
+        o / "metrics.json",
+        {
+            **metrics,
+            "columns": {
+                "f_contact": "true contact force (N)",
+                "f_learned": "learned force: the wrist sensor's normal force, filtered (N)",
+                "r1..r6": "momentum observer residual (Nm): estimated external joint torque",
+                "tau_ext_true1..6": "simulator's true external joint torque (Nm), one tick later than r",
+                "F_tool_est_*": "(J_tool^T)^+ r: the external wrench at the tool point, frame 0 (N, Nm)",
+                "F_hand_est_*": "the operator's wrench at the handle from r minus the sensor's share (N, Nm)",
             },
-        )
-        metrics["files"] = [
-            str(o / f) for f in ("demo.npz", "timeseries.csv", "metrics.json", "one_stage.png", "observer.png")
-        ]
-    return rec, metrics
+            "run": run_info("teach --one-stage", **rec.parameters),
+        },
+    )
+    return [str(o / f) for f in ("demo.npz", "timeseries.csv", "metrics.json", "one_stage.png", "observer.png")]
 
 
 def _estimates(arm: Arm, Q: FloatArray, W: FloatArray, R: FloatArray, gain: float, dt: float) -> dict[str, FloatArray]:
@@ -340,8 +380,8 @@ def two_stage(
     """The paper's pipeline on the same world: stage 1 (:func:`~itech_arm.tasks.two_stage.teach`) and stage 2
     (:func:`~itech_arm.tasks.two_stage.learn`). Both run with the simulated arm's own description as their
     model, the best case for the two-stage pipeline (it has no identified model to lean on)."""
-    rec, m1 = teach(truth, demo, plate=plate, seed=seed)
-    _, m2 = learn(truth, rec, K=K, seed=seed + 1)
+    rec, m1 = teach(truth, TeachSetup(demo, plate=plate or PlateConfig(), seed=seed))
+    _, m2 = learn(truth, rec, LearnSetup(K=K, seed=seed + 1))
     return {
         "mean_relative_error": m2["mean_relative_error"],
         "sum_relative_error": m2["sum_relative_error"],
@@ -406,9 +446,8 @@ def compare(
     rows = []
     for i, demo in enumerate(demos):
         two = two_stage(truth, demo, seed=10 * i)
-        _, one = teach_one_stage(
-            truth, model, demo, sensing=sensing, seed=10 * i, out=o / f"one_stage_{i}", progress=progress
-        )
+        setup = OneStageSetup(demo, sensing=sensing or CurrentSensing(), seed=10 * i)
+        _, one = teach_one_stage(truth, model, setup, out=o / f"one_stage_{i}", progress=progress)
         rows.append({"demonstration": demo.name, "two_stage": two, "one_stage": {k: one[k] for k in _KEYS}})
     summary = {"rows": rows, "truth": truth.description.source, "model": model.description.source}
     _plot_compare(rows, o / "compare.png")
@@ -439,7 +478,7 @@ def sweep(
         cases += [(f"inertia {e:+.0%}", e, Arm(model_error(mdl.description, e)), base_sensing) for e in inertia_errors]
         cases += [(f"noise {x * 1e3:g} mA", 0.0, mdl, replace(base_sensing, noise=x)) for x in noises]
         for label, e, m_arm, sens in cases:
-            _, r = teach_one_stage(world, m_arm, demo, sensing=sens, progress=progress)
+            _, r = teach_one_stage(world, m_arm, OneStageSetup(demo, sensing=sens), progress=progress)
             rows.append(
                 {
                     "friction_scale": fs,

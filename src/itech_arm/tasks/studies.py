@@ -12,7 +12,7 @@ from itech_arm.run.demo_file import Recording
 from itech_arm.run.rundir import prepare_out, run_info, write_json
 from itech_arm.tasks.apply import apply
 from itech_arm.tasks.demonstrations import Demonstration, star, word
-from itech_arm.tasks.two_stage import learn, teach
+from itech_arm.tasks.two_stage import LearnSetup, TeachSetup, learn, teach
 
 REGIONS = {"centre": (0.0, 0.0), "upper left": (-0.07, 0.07), "lower right": (0.07, -0.07)}
 
@@ -37,8 +37,8 @@ def study_regions(
                     raise ValueError(f"unknown region {region!r}; choose among {', '.join(REGIONS)}")
                 demo = _shape(shape, size).placed(REGIONS[region])
                 tag = f"{shape}_{size}_{region.replace(' ', '_')}"
-                rec, _ = teach(arm, demo, progress=progress)
-                learned, m2 = learn(arm, rec, K=1.0, out=o / tag / "learn", progress=progress)
+                rec, _ = teach(arm, TeachSetup(demo), progress=progress)
+                learned, m2 = learn(arm, rec, LearnSetup(K=1.0), out=o / tag / "learn", progress=progress)
                 m3 = apply(arm, learned, plate="sine", probe=5.0, out=o / tag / "apply", progress=progress)
                 rows.append(
                     {

@@ -6,13 +6,15 @@ follows under Eq. 29; the encoders are recorded (and, for evaluation, the true c
 replays the recorded motion stiffly under the same conditions (Eq. 30-33) and the wrist sensor, now free of the
 operator, records the contact force: the learned force reference.
 
-The learned-force error is reported as the paper does: the mean relative error between the learned force and
-the true stage-1 force over the samples where the true force exceeds 1 N.
+Each stage is a setup (:class:`TeachSetup`, :class:`LearnSetup`: everything it runs with, checked when made)
+and one function shaped build -> run -> measure -> write. The learned-force error is reported as the paper
+does: the mean relative error between the learned force and the true stage-1 force over the samples where the
+true force exceeds 1 N.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -20,20 +22,94 @@ import numpy as np
 from numpy.typing import NDArray
 
 from itech_arm.arm import Arm
-from itech_arm.control.compensation import ToolCompensation
+from itech_arm.control.compensation import normal_forces
 from itech_arm.control.reference import TaskReference
 from itech_arm.control.task_space import Stage2Gains
 from itech_arm.control.teaching import Stage1, Stage1Gains, Stage2
 from itech_arm.run import plots
-from itech_arm.run.demo_file import Journal, Recording, journal_hook, save
+from itech_arm.run.demo_file import Recording, save, stroke_count
 from itech_arm.run.loop import Log, run
 from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_json
 from itech_arm.run.timeseries import timeseries, write_timeseries
 from itech_arm.sim import PlateConfig, SceneConfig, SimRobot
+from itech_arm.sim.plate import plate_from_parameters
 from itech_arm.tasks.demonstrations import Demonstration, HandPlan, Timing, schedule
+from itech_arm.tasks.ranges import CONTACT_DAMPING, CONTACT_STIFFNESS, FILTER, RATE, SEED, STIFFNESS_SCALE
+from itech_arm.tasks.teaching_session import TeachingSession, teaching_world
 from itech_arm.tasks.virtual_operator import HandGains, VirtualOperator
 
 FloatArray = NDArray[np.float64]
+
+LAWS = ("ct", "pid")
+CONTACT_FORCE = 1.0  # N: the paper's error counts samples above it, and a demonstration must reach it
+
+
+def _check_plate(plate: PlateConfig) -> None:
+    CONTACT_STIFFNESS.check(plate.stiffness, "contact stiffness")
+    CONTACT_DAMPING.check(plate.damping, "contact damping")
+
+
+def _check_run(rate: float, seed: int) -> None:
+    RATE.check(rate, "control rate")
+    SEED.check(seed, "seed")
+
+
+@dataclass(frozen=True)
+class TeachSetup:
+    """Stage 1: the demonstration the virtual operator writes, the plate, the stage-1 gains (Eq. 29), the
+    hand's impedance and timing, the control rate (Hz) and the simulator's seed. Checked when made."""
+
+    demo: Demonstration
+    plate: PlateConfig = field(default_factory=PlateConfig)
+    gains: Stage1Gains = field(default_factory=Stage1Gains.default)
+    hand: HandGains = field(default_factory=HandGains)
+    timing: Timing = field(default_factory=Timing)
+    rate: float = 1000.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        _check_plate(self.plate)
+        _check_run(self.rate, self.seed)
+        if not self.demo.strokes:
+            raise ValueError(f"demonstration {self.demo.name!r} has no strokes")
+
+    def parameters(self, arm: Arm) -> dict[str, Any]:
+        """The run's record of its setup (``metrics.json`` and the demonstration file)."""
+        g = self.gains
+        return {
+            "stage": 1,
+            "arm": arm.description.source,
+            "demonstration": self.demo.name,
+            "plate": asdict(self.plate),
+            "plate_motion": {"kind": "still"},
+            "stage1_gains": {"K": g.K.tolist(), "Kv": g.Kv.tolist(), "friction": g.friction},
+            "hand": asdict(self.hand),
+            "timing": asdict(self.timing),
+            "rate": self.rate,
+            "seed": self.seed,
+            "sensor": {"noise": [arm.description.sensor.force_noise, arm.description.sensor.torque_noise]},
+        }
+
+
+@dataclass(frozen=True)
+class LearnSetup:
+    """Stage 2: the stiffness scale ``K`` of the replay, its law (``ct``: task-space computed torque; ``pid``:
+    the paper's PID), the nominal gains, the zero-phase low-pass of the learned force (Hz; None keeps it raw)
+    and the simulator's seed. Checked when made."""
+
+    K: float = 1.0
+    law: str = "ct"
+    gains: Stage2Gains = field(default_factory=Stage2Gains)
+    filter_hz: float | None = 40.0
+    seed: int = 1
+
+    def __post_init__(self) -> None:
+        STIFFNESS_SCALE.check(self.K, "stage-2 stiffness scale K")
+        if self.law not in LAWS:
+            raise ValueError(f"stage-2 law must be one of {', '.join(LAWS)}, got {self.law!r}")
+        if self.filter_hz is not None:
+            FILTER.check(self.filter_hz, "low-pass of the learned force")
+        SEED.check(self.seed, "seed")
 
 
 def learned_force_error(f_true: FloatArray, f_learned: FloatArray, threshold: float = 1.0) -> dict[str, float]:
@@ -56,127 +132,73 @@ def learned_force_error(f_true: FloatArray, f_learned: FloatArray, threshold: fl
     }
 
 
-def plate_from_parameters(params: dict[str, Any]) -> PlateConfig:
-    p = params.get("plate", {})
-    base = PlateConfig()
-    return PlateConfig(
-        center=tuple(p.get("center", base.center)),
-        tilt=tuple(p.get("tilt", base.tilt)),
-        half_size=tuple(p.get("half_size", base.half_size)),
-        thickness=float(p.get("thickness", base.thickness)),
-        stiffness=float(p.get("stiffness", base.stiffness)),
-        damping=float(p.get("damping", base.damping)),
-        surface_mass=float(p.get("surface_mass", base.surface_mass)),
-        contact_timeconst=float(p.get("contact_timeconst", base.contact_timeconst)),
-    )
+def check_learnable(demo: Recording) -> None:
+    """Refuse what stage 2 cannot learn from: a recording that is not a stage-1 demonstration, or one whose
+    true contact force never reaches 1 N (the pen never pressed on the plate: there is no force to learn).
+    A recording without the true force (NaN, from the real arm) is accepted."""
+    if demo.kind != "stage1":
+        raise ValueError(f"learn needs a stage-1 demonstration, got a {demo.kind} recording")
+    fc = np.asarray(demo["f_contact"], dtype=np.float64)
+    known = fc[np.isfinite(fc)]
+    if len(known) and not (known > CONTACT_FORCE).any():
+        raise ValueError(
+            f"the demonstration never presses on the plate (true contact force at most {known.max():.2f} N, "
+            f"below {CONTACT_FORCE:g} N): there is no contact force to learn"
+        )
 
 
-def normal_forces(arm: Arm, q: FloatArray, wrench: FloatArray, normal: FloatArray) -> FloatArray:
-    """The normal contact force (N, compression positive) measured by the wrist sensor at every sample: the
-    pen's weight removed, the force the plate applies to the pen projected on ``-normal``."""
-    comp = ToolCompensation(arm)
-    out = np.empty(len(q))
-    for k in range(len(q)):
-        R_s = arm.frame_pose(q[k], "ft_sensor")[:3, :3]
-        out[k] = -normal @ (R_s @ comp.external(wrench[k], R_s)[:3])
-    return out
-
-
+# --- stage 1 --------------------------------------------------------------------------------------------------
 def teach(
-    arm: Arm,
-    demo: Demonstration,
-    *,
-    plate: PlateConfig | None = None,
-    gains: Stage1Gains | None = None,
-    hand: HandGains | None = None,
-    timing: Timing | None = None,
-    rate: float = 1000.0,
-    seed: int = 0,
-    out: str | Path | None = None,
-    progress: bool = False,
-    realtime: bool = False,
+    arm: Arm, setup: TeachSetup, *, out: str | Path | None = None, progress: bool = False, realtime: bool = False
 ) -> tuple[Recording, dict[str, Any]]:
-    """Stage 1 in simulation: the virtual operator writes ``demo``; the arm follows under Eq. 29.
+    """Stage 1 in simulation: the virtual operator writes ``setup.demo``; the arm follows under Eq. 29.
 
     Returns the recording and the metrics; with ``out`` writes ``demo.npz`` (crash-safe, journalled),
     ``timeseries.csv``, ``metrics.json`` and ``stage1.png``.
     """
-    plate = plate or PlateConfig()
-    gains = gains or Stage1Gains.default()
-    hand_gains = hand or HandGains()
-    tm = timing or Timing()
-    q0 = arm.home
-    T0 = arm.fk(q0)
-    plan = schedule(demo, plate, T0[:3, 3], T0[:3, :3], rate, tm)
-    sim = SimRobot(arm, SceneConfig(plate=plate), control_rate=rate, q0=q0, seed=seed)
-    operator = VirtualOperator(arm, plan, sim, hand_gains)
-    ctrl = Stage1(arm, gains)
-    n = len(plan.t)
-    log = Log.allocate(n)
-    params = {
-        "stage": 1,
-        "arm": arm.description.source,
-        "demonstration": demo.name,
-        "plate": asdict(plate),
-        "plate_motion": {"kind": "still"},
-        "stage1_gains": {"K": gains.K.tolist(), "Kv": gains.Kv.tolist(), "friction": gains.friction},
-        "hand": asdict(hand_gains),
-        "timing": asdict(tm),
-        "rate": rate,
-        "seed": seed,
-        "sensor": {"noise": [arm.description.sensor.force_noise, arm.description.sensor.torque_noise]},
-    }
-    journal = None
-    o = None
-    if out is not None:
-        o = prepare_out(out)
-        journal = Journal(o / "demo.npz", {"kind": "stage1", "rate": rate, "parameters": params})
+    o = prepare_out(out) if out is not None else None
+    params = setup.parameters(arm)
+    session, plan = build_stage1(arm, setup, journal=o / "demo.npz" if o else None, parameters=params)
+    stats = session.run(progress=progress, realtime=realtime, label="teach (stage 1)")
+    rec = stage1_recording(session, plan, params)
+    metrics = stage1_metrics(arm, rec, plan, stats.realtime_factor, session.controller)
+    if o is not None:
+        metrics["files"] = write_stage1(o, arm, session.log, rec, plan, metrics)
+    return rec, metrics
 
-    after = journal_hook(journal, log, every=int(rate))
 
-    try:
-        stats = run(
-            sim,
-            ctrl,
-            n,
-            log=log,
-            before=operator,
-            after=after,
-            progress=progress,
-            realtime=realtime,
-            label="teach (stage 1)",
-        )
-    finally:
-        operator.release()
-        if journal is not None:
-            journal.close()
-    k = log.n
+def build_stage1(
+    arm: Arm, setup: TeachSetup, *, journal: Path | None = None, parameters: dict[str, Any] | None = None
+) -> tuple[TeachingSession, HandPlan]:
+    """The stage-1 session: the operator's plan, the world, the virtual operator and Eq. 29."""
+    T0 = arm.fk(arm.home)
+    plan = schedule(setup.demo, setup.plate, T0[:3, 3], T0[:3, :3], setup.rate, setup.timing)
+    sim = teaching_world(arm, setup.plate, setup.rate, seed=setup.seed)
+    operator = VirtualOperator(arm, plan, sim, setup.hand)
+    session = TeachingSession.open(
+        sim, Stage1(arm, setup.gains), operator, len(plan.t), journal=journal, parameters=parameters
+    )
+    return session, plan
+
+
+def stage1_recording(session: TeachingSession, plan: HandPlan, params: dict[str, Any]) -> Recording:
+    """The demonstration file's contents after stage 1: the session's arrays, the operator's wrench and plan."""
+    k = session.log.n
+    hand: VirtualOperator = session.hand  # type: ignore[assignment]
     arrays: dict[str, NDArray[Any]] = {
-        "t": log.t[:k].copy(),
-        "q": log.q[:k].copy(),
-        "qd": log.qd[:k].copy(),
-        "wrench": log.wrench[:k].copy(),
-        "f_contact": log.contact_force[:k].copy(),
-        "plate_y": log.plate_y[:k].copy(),
-        "hand": operator.wrench[:k].copy(),
+        **session.arrays(),
+        "hand": hand.wrench[:k].copy(),
         "plan_p": plan.p[:k].copy(),
         "plan_w": plan.w[:k].copy(),
         "plan_force": plan.force[:k].copy(),
         "stroke": plan.stroke[:k].copy(),
     }
-    rec = Recording("stage1", rate, arrays, params)
-    metrics = _stage1_metrics(arm, rec, plan, stats.realtime_factor, ctrl.saturation.torque)
-    if o is not None:
-        save(o / "demo.npz", rec)
-        cols, data = timeseries(arm, log, x_ref=plan.p[:k], extra={"f_plan": plan.force[:k] * (plan.w[:k] > 0.5)})
-        write_timeseries(o / "timeseries.csv", cols, data)
-        _plot_stage1(arm, rec, plan, o / "stage1.png")
-        write_json(o / "metrics.json", {**metrics, "run": run_info("teach", **params)})
-        metrics["files"] = [str(o / f) for f in ("demo.npz", "timeseries.csv", "metrics.json", "stage1.png")]
-    return rec, metrics
+    return Recording("stage1", session.rate, arrays, params)
 
 
-def _stage1_metrics(arm: Arm, rec: Recording, plan: HandPlan, rtf: float, sat: NDArray[np.int64]) -> dict[str, Any]:
+def stage1_metrics(arm: Arm, rec: Recording, plan: HandPlan, rtf: float, ctrl: Any) -> dict[str, Any]:
+    """What the demonstration achieved: contact force in strokes against the operator's, contact outside them,
+    the in-plane path lag behind the operator's plan, the operator's peak hand force."""
     fc = rec["f_contact"]
     stroke = rec["stroke"] >= 0
     pressing = rec["plan_w"] > 0.99
@@ -184,7 +206,7 @@ def _stage1_metrics(arm: Arm, rec: Recording, plan: HandPlan, rtf: float, sat: N
     lag = np.linalg.norm((P - plan.p[: rec.n]) @ (np.eye(3) - np.outer(plan.normal, plan.normal)), axis=1)
     return {
         "duration": rec.duration,
-        "strokes": int(rec["stroke"].max()) + 1,
+        "strokes": stroke_count(rec),
         "mean_force_in_strokes": float(fc[pressing].mean()) if pressing.any() else 0.0,
         "planned_force": float(rec["plan_force"][pressing].mean()) if pressing.any() else 0.0,
         "peak_force": float(fc.max()),
@@ -192,9 +214,20 @@ def _stage1_metrics(arm: Arm, rec: Recording, plan: HandPlan, rtf: float, sat: N
         "contact_outside_strokes": float((fc[~stroke] > 0.05).mean()),
         "hand_path_lag_rms_mm": float(np.sqrt(np.mean(lag**2)) * 1e3),
         "hand_force_peak": float(np.linalg.norm(rec["hand"][:, :3], axis=1).max()),
-        "torque_saturated_ticks": sat.tolist(),
+        "torque_saturated_ticks": ctrl.saturation.torque.tolist(),
         "realtime_factor": rtf,
     }
+
+
+def write_stage1(o: Path, arm: Arm, log: Log, rec: Recording, plan: HandPlan, metrics: dict[str, Any]) -> list[str]:
+    """``demo.npz``, ``timeseries.csv``, ``metrics.json``, ``stage1.png`` in ``o``; returns their paths."""
+    k = rec.n
+    save(o / "demo.npz", rec)
+    cols, data = timeseries(arm, log, x_ref=plan.p[:k], extra={"f_plan": plan.force[:k] * (plan.w[:k] > 0.5)})
+    write_timeseries(o / "timeseries.csv", cols, data)
+    _plot_stage1(arm, rec, plan, o / "stage1.png")
+    write_json(o / "metrics.json", {**metrics, "run": run_info("teach", **rec.parameters)})
+    return [str(o / f) for f in ("demo.npz", "timeseries.csv", "metrics.json", "stage1.png")]
 
 
 def _plot_stage1(arm: Arm, rec: Recording, plan: HandPlan, path: Path) -> None:
@@ -228,56 +261,73 @@ def _plot_stage1(arm: Arm, rec: Recording, plan: HandPlan, path: Path) -> None:
     save_figure(fig, path)
 
 
+# --- stage 2 --------------------------------------------------------------------------------------------------
 def learn(
     arm: Arm,
     demo: Recording,
+    setup: LearnSetup | None = None,
     *,
-    K: float = 1.0,
-    law: str = "ct",
-    gains: Stage2Gains | None = None,
-    filter_hz: float | None = 40.0,
-    seed: int = 1,
     out: str | Path | None = None,
     progress: bool = False,
     realtime: bool = False,
 ) -> tuple[Recording, dict[str, Any]]:
-    """Stage 2: replay ``demo`` stiffly (stiffness scale ``K``) under the same conditions and record the
+    """Stage 2: replay ``demo`` stiffly (stiffness scale ``setup.K``) under the same conditions and record the
     contact force the wrist sensor measures: the learned reference (zero-phase low-pass filtered at
-    ``filter_hz``, offline; None keeps it raw).
+    ``setup.filter_hz``, offline; None keeps it raw).
 
     Returns the learned recording (its ``q``, ``qd`` are the taught motion; ``f_learned`` the learned force;
     ``f_contact`` the true stage-1 force) and the metrics, with the paper's error.
     """
-    if demo.kind != "stage1":
-        raise ValueError(f"learn needs a stage-1 demonstration, got a {demo.kind} recording")
-    rate = demo.rate
+    setup = setup or LearnSetup()
+    check_learnable(demo)
+    o = prepare_out(out) if out is not None else None
     plate = plate_from_parameters(demo.parameters)
+    sim, ctrl = build_stage2(arm, demo, setup, plate)
+    log = Log.allocate(demo.n)
+    stats = run(
+        sim, ctrl, demo.n, log=log, progress=progress, realtime=realtime, label=f"learn (stage 2, K={setup.K:g})"
+    )
+    rec, metrics = measure_stage2(arm, demo, setup, plate, log)
+    metrics.update(
+        {"torque_saturated_ticks": ctrl.saturation.torque.tolist(), "realtime_factor": stats.realtime_factor}
+    )
+    if o is not None:
+        metrics["files"] = write_stage2(o, arm, demo, rec, log, metrics)
+    return rec, metrics
+
+
+def build_stage2(arm: Arm, demo: Recording, setup: LearnSetup, plate: PlateConfig) -> tuple[SimRobot, Stage2]:
+    """The stage-2 world (the demonstration's plate, the arm where the demonstration started) and Eq. 30-33."""
     ref = TaskReference.from_joints(arm, demo["t"], demo["q"], demo["qd"])
-    sim = SimRobot(arm, SceneConfig(plate=plate), control_rate=rate, q0=demo["q"][0], seed=seed)
+    sim = SimRobot(arm, SceneConfig(plate=plate), control_rate=demo.rate, q0=demo["q"][0], seed=setup.seed)
     sim.reset(demo["q"][0], demo["qd"][0])
-    ctrl = Stage2(arm, ref, K, gains, law=law)
-    n = demo.n
-    log = Log.allocate(n)
-    stats = run(sim, ctrl, n, log=log, progress=progress, realtime=realtime, label=f"learn (stage 2, K={K:g})")
+    return sim, Stage2(arm, ref, setup.K, setup.gains, law=setup.law)
+
+
+def measure_stage2(
+    arm: Arm, demo: Recording, setup: LearnSetup, plate: PlateConfig, log: Log
+) -> tuple[Recording, dict[str, Any]]:
+    """The learned recording and the paper's error of the learned force against the true stage-1 force."""
     k = log.n
+    rate = demo.rate
     normal = plate.normal()
     f_raw = normal_forces(arm, log.q[:k], log.wrench[:k], normal)
-    f_learned = _zero_phase(f_raw, rate, filter_hz)
+    f_learned = _zero_phase(f_raw, rate, setup.filter_hz)
     f_true = demo["f_contact"][:k]
-    err = learned_force_error(f_true, f_learned)
-    err_raw = learned_force_error(f_true, f_raw)
+    err = learned_force_error(f_true, f_learned, CONTACT_FORCE)
+    err_raw = learned_force_error(f_true, f_raw, CONTACT_FORCE)
     P2 = arm.fk_batch(log.q[:k])[:, :3, 3]
     P1 = arm.fk_batch(demo["q"][:k])[:, :3, 3]
     dn = (P2 - P1) @ normal
-    pressing = f_true > 1.0
+    pressing = f_true > CONTACT_FORCE
     params = {
         **demo.parameters,
         "stage": 2,
-        "K": K,
-        "law": law,
-        "stage2_gains": asdict(gains or Stage2Gains()),
-        "filter_hz": filter_hz,
-        "seed2": seed,
+        "K": setup.K,
+        "law": setup.law,
+        "stage2_gains": asdict(setup.gains),
+        "filter_hz": setup.filter_hz,
+        "seed2": setup.seed,
     }
     arrays: dict[str, NDArray[Any]] = {
         "t": demo["t"][:k].copy(),
@@ -297,8 +347,8 @@ def learn(
             arrays[name] = demo[name][:k].copy()
     rec = Recording("stage2", rate, arrays, params)
     metrics: dict[str, Any] = {
-        "K": K,
-        "law": law,
+        "K": setup.K,
+        "law": setup.law,
         "contact_stiffness": plate.stiffness,
         "contact_damping": plate.damping,
         "mean_relative_error": err["mean_relative"],
@@ -308,34 +358,38 @@ def learn(
         "mean_relative_error_unfiltered": err_raw["mean_relative"],
         "normal_tracking_rms_um": float(np.sqrt(np.mean(dn[pressing] ** 2)) * 1e6) if pressing.any() else 0.0,
         "position_tracking_rms_mm": float(np.sqrt(np.mean(np.sum((P2 - P1) ** 2, axis=1))) * 1e3),
-        "torque_saturated_ticks": ctrl.saturation.torque.tolist(),
-        "realtime_factor": stats.realtime_factor,
     }
-    if out is not None:
-        o = prepare_out(out)
-        save(o / "learned.npz", rec)
-        cols, data = timeseries(
-            arm, log, q_ref=demo["q"][:k], x_ref=P1, extra={"f_learned": f_learned, "f_learned_raw": f_raw}
-        )
-        cols[cols.index("f_contact")] = "f_contact_stage2"
-        cols.append("f_contact")
-        data = np.hstack([data, f_true[:, None]])
-        write_timeseries(o / "timeseries.csv", cols, data)
-        plot_fig8(demo["t"][:k], f_true, f_learned, o / "learning.png", K, err["mean_relative"], plate.stiffness)
-        write_json(
-            o / "metrics.json",
-            {
-                **metrics,
-                "columns": {
-                    "f_contact": "true stage-1 contact force (N)",
-                    "f_learned": "stage-2 learned force, filtered (N)",
-                    "f_contact_stage2": "true stage-2 contact force (N)",
-                },
-                "run": run_info("learn", **params),
-            },
-        )
-        metrics["files"] = [str(o / f) for f in ("learned.npz", "timeseries.csv", "metrics.json", "learning.png")]
     return rec, metrics
+
+
+def write_stage2(o: Path, arm: Arm, demo: Recording, rec: Recording, log: Log, metrics: dict[str, Any]) -> list[str]:
+    """``learned.npz``, ``timeseries.csv``, ``metrics.json``, ``learning.png`` (Fig. 8) in ``o``."""
+    k = rec.n
+    save(o / "learned.npz", rec)
+    P1 = arm.fk_batch(demo["q"][:k])[:, :3, 3]
+    f_true, f_learned = rec["f_contact"], rec["f_learned"]
+    cols, data = timeseries(
+        arm, log, q_ref=demo["q"][:k], x_ref=P1, extra={"f_learned": f_learned, "f_learned_raw": rec["f_learned_raw"]}
+    )
+    cols[cols.index("f_contact")] = "f_contact_stage2"
+    cols.append("f_contact")
+    data = np.hstack([data, f_true[:, None]])
+    write_timeseries(o / "timeseries.csv", cols, data)
+    K, stiffness = metrics["K"], metrics["contact_stiffness"]
+    plot_fig8(demo["t"][:k], f_true, f_learned, o / "learning.png", K, metrics["mean_relative_error"], stiffness)
+    write_json(
+        o / "metrics.json",
+        {
+            **metrics,
+            "columns": {
+                "f_contact": "true stage-1 contact force (N)",
+                "f_learned": "stage-2 learned force, filtered (N)",
+                "f_contact_stage2": "true stage-2 contact force (N)",
+            },
+            "run": run_info("learn", **rec.parameters),
+        },
+    )
+    return [str(o / f) for f in ("learned.npz", "timeseries.csv", "metrics.json", "learning.png")]
 
 
 def _zero_phase(x: FloatArray, rate: float, cutoff: float | None) -> FloatArray:
@@ -382,17 +436,19 @@ def study(
 ) -> dict[str, Any]:
     """Section 5.1.4: teach once per contact stiffness, learn at every K; one run directory per pair, and a
     summary (``study.json``, ``study.png``)."""
+    teach_setups = [TeachSetup(demo, plate=replace(PlateConfig(), stiffness=s)) for s in stiffnesses]
+    learn_setups = [LearnSetup(K=K, law=law) for K in Ks]  # every setup checked before the first run
     o = prepare_out(out)
     rows: list[dict[str, Any]] = []
-    for s in stiffnesses:
-        plate = replace(PlateConfig(), stiffness=s)
-        rec, m1 = teach(arm, demo, plate=plate, out=o / f"stage1_{s:.0f}", progress=progress)
-        for K in Ks:
-            _, m2 = learn(arm, rec, K=K, law=law, out=o / f"stage2_{s:.0f}_K{K:g}", progress=progress)
+    for ts in teach_setups:
+        s = ts.plate.stiffness
+        rec, m1 = teach(arm, ts, out=o / f"stage1_{s:.0f}", progress=progress)
+        for ls in learn_setups:
+            _, m2 = learn(arm, rec, ls, out=o / f"stage2_{s:.0f}_K{ls.K:g}", progress=progress)
             rows.append(
                 {
                     "stiffness": s,
-                    "K": K,
+                    "K": ls.K,
                     "mean_relative_error": m2["mean_relative_error"],
                     "mean_relative_error_unfiltered": m2["mean_relative_error_unfiltered"],
                     "normal_tracking_rms_um": m2["normal_tracking_rms_um"],

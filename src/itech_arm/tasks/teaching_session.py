@@ -1,0 +1,140 @@
+"""One teaching session in simulation: the recipe two-stage (:mod:`.two_stage`), one-stage
+(:mod:`.one_stage_teaching`) and live teaching (:mod:`.live_teaching`) share.
+
+A session is the simulated world (the arm at home, the plate), a *hand* that guides the pen every tick (the
+virtual operator, the operator's hand on the flange, or a live F/T sensor), the guiding controller (stage 1 or
+the observer's guidance), the loop's log and, when the session is written to a run directory, the journal that
+keeps it if the session is cut short. :meth:`TeachingSession.run` runs it, always lets go of the pen and closes
+the journal; Ctrl-C becomes :class:`SessionInterrupted`, which says what was kept.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from itech_arm.arm import Arm
+from itech_arm.robot import Command, Controller, State
+from itech_arm.run.demo_file import Journal, journal_hook
+from itech_arm.run.loop import Log, RunStats, run
+from itech_arm.sim import PlateConfig, SceneConfig, SimRobot
+
+FloatArray = NDArray[np.float64]
+
+
+class Hand(Protocol):
+    """What guides the pen: called before the controller every tick (the loop's ``before`` hook), then let go."""
+
+    def __call__(self, k: int, state: State) -> None: ...
+
+    def release(self) -> None: ...
+
+
+class SessionInterrupted(KeyboardInterrupt):
+    """A teaching session stopped by Ctrl-C: how long it ran, how much of it the journal keeps (s) and where."""
+
+    def __init__(self, ran_s: float, kept_s: float, planned_s: float, journal: Path | None) -> None:
+        super().__init__(f"interrupted after {ran_s:.1f} s of {planned_s:.1f} s")
+        self.ran_s = ran_s
+        self.kept_s = kept_s
+        self.planned_s = planned_s
+        self.journal = journal
+
+
+def teaching_world(arm: Arm, plate: PlateConfig, rate: float, *, seed: int = 0) -> SimRobot:
+    """The simulated world of a teaching session: ``arm`` at its home pose in front of ``plate``, controlled
+    at ``rate`` (Hz)."""
+    return SimRobot(arm, SceneConfig(plate=plate), control_rate=rate, q0=arm.home, seed=seed)
+
+
+@dataclass
+class TeachingSession:
+    """A built session (see the module docstring); :meth:`open` makes one."""
+
+    sim: SimRobot
+    controller: Controller
+    hand: Hand
+    ticks: int
+    log: Log
+    journal: Journal | None = None
+
+    @staticmethod
+    def open(
+        sim: SimRobot,
+        controller: Controller,
+        hand: Hand,
+        ticks: int,
+        *,
+        journal: Path | None = None,
+        kind: str = "stage1",
+        parameters: dict[str, Any] | None = None,
+    ) -> TeachingSession:
+        """A session of ``ticks`` control periods; with ``journal`` (the demonstration file's path) the session
+        is journalled as it runs, a recording of ``kind`` with ``parameters``."""
+        j = None
+        if journal is not None:
+            meta = {"kind": kind, "rate": 1.0 / sim.dt, "parameters": parameters or {}, "planned_samples": ticks}
+            j = Journal(journal, meta)
+        return TeachingSession(sim, controller, hand, ticks, Log.allocate(ticks), j)
+
+    @property
+    def rate(self) -> float:
+        """The control rate (Hz)."""
+        return 1.0 / self.sim.dt
+
+    def run(
+        self,
+        *,
+        progress: bool = False,
+        realtime: bool = False,
+        label: str = "teach",
+        after: Any = None,
+    ) -> RunStats:
+        """Run the whole session (``after(k, state, command)`` each tick, besides the journal's own hook)."""
+        keep = journal_hook(self.journal, self.log, every=int(round(self.rate)))
+
+        def after_tick(k: int, s: State, c: Command) -> None:
+            keep(k, s, c)
+            if after is not None:
+                after(k, s, c)
+
+        try:
+            return run(
+                self.sim,
+                self.controller,
+                self.ticks,
+                log=self.log,
+                before=self.hand,
+                after=after_tick,
+                progress=progress,
+                realtime=realtime,
+                label=label,
+            )
+        except KeyboardInterrupt as exc:
+            self._close()
+            kept = self.journal.rows / self.rate if self.journal is not None else 0.0
+            where = self.journal.path if self.journal is not None else None
+            raise SessionInterrupted(self.log.n / self.rate, kept, self.ticks / self.rate, where) from exc
+        finally:
+            self._close()
+
+    def _close(self) -> None:
+        self.hand.release()
+        if self.journal is not None:
+            self.journal.close()
+
+    def arrays(self) -> dict[str, NDArray[Any]]:
+        """The recording's required arrays from the log (copies): ``t, q, qd, wrench, f_contact, plate_y``."""
+        log, k = self.log, self.log.n
+        return {
+            "t": log.t[:k].copy(),
+            "q": log.q[:k].copy(),
+            "qd": log.qd[:k].copy(),
+            "wrench": log.wrench[:k].copy(),
+            "f_contact": log.contact_force[:k].copy(),
+            "plate_y": log.plate_y[:k].copy(),
+        }
