@@ -9,14 +9,14 @@ from collections.abc import Sequence
 
 from itech_arm.cli import analyze as analyze_cli
 from itech_arm.cli import apply as apply_cli
+from itech_arm.cli import arm as arm_cli
 from itech_arm.cli import common
 from itech_arm.cli import hardware as hardware_cli
-from itech_arm.cli import kinematics as kinematics_cli
-from itech_arm.cli import observer as observer_cli
+from itech_arm.cli import identify as identify_cli
 from itech_arm.cli import sim as sim_cli
 from itech_arm.cli import teach as teach_cli
 
-GROUPS = (kinematics_cli, analyze_cli, sim_cli, teach_cli, apply_cli, hardware_cli, observer_cli)
+GROUPS = (arm_cli, analyze_cli, sim_cli, teach_cli, apply_cli, hardware_cli, identify_cli)
 
 
 def build_parser() -> argparse.ArgumentParser:

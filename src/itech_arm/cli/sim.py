@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from itech_arm.cli import common
-from itech_arm.cli import observer as observer_cli
+from itech_arm.cli import identify as observer_cli
 
 
 def register(sub: Any) -> None:

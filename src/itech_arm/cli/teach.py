@@ -7,7 +7,7 @@ from dataclasses import replace
 from typing import Any
 
 from itech_arm.cli import common
-from itech_arm.cli import observer as observer_cli
+from itech_arm.cli import identify as observer_cli
 
 STAGES = """Teaching takes two stages because the arm has one force sensor, at the wrist, and cannot be back-driven
 by hand. Stage 1 (teach): the operator guides the pen; the arm follows the wrench the sensor measures (Eq. 29),
