@@ -19,15 +19,11 @@ LIMITS = ("torque_limit", "driver", "gear_repeated_peak", "gear_momentary_peak")
 
 def _add_config(p: argparse.ArgumentParser, flag: str, what: str, default: str) -> None:
     g = p.add_mutually_exclusive_group()
-    g.add_argument(f"--{flag}", dest=f"q_{flag}", nargs=6, type=float, metavar="Q", help=f"{what} joint angles")
-    g.add_argument(
-        f"--{flag}-pose",
-        dest=f"pose_{flag}",
-        nargs=6,
-        type=float,
-        metavar=("X", "Y", "Z", "ALPHA", "BETA", "GAMMA"),
-        help=f"{what} tool pose: position (m) and ZYX angles, solved by the closed-form IK (default: {default})",
-    )
+    common.add_values(g, f"--{flag}", dest=f"q_{flag}", help=f"{what} joint angles (default: {default})")
+    common.add_values(
+        g, f"--{flag}-pose", dest=f"pose_{flag}", what="values (X Y Z ALPHA BETA GAMMA)", metavar="V",
+        help=f"{what} tool pose: position X Y Z (m) and ZYX angles, solved by the closed-form IK",
+    )  # fmt: skip
 
 
 def _add_torque_options(p: argparse.ArgumentParser) -> None:
@@ -60,9 +56,7 @@ def register(sub: Any) -> None:
         "when a joint exceeds its torque limit, its gear's repeated peak torque or its speed limit.",
     )
     _add_config(t, "from", "start", "the most extended pose within the limits, (0, 5, 0, 5, 0, 0) deg")
-    t.add_argument(
-        "--via", nargs=6, type=float, action="append", default=[], metavar="Q", help="a via point (repeatable)"
-    )
+    common.add_values(t, "--via", append=True, default=[], help="a via point (repeatable)")
     _add_config(t, "to", "end", "the home pose")
     t.add_argument("--profile", choices=PROFILES, default="cubic", help="motion profile (default cubic, Eq. 26)")
     t.add_argument("--duration", type=float, help="duration of each segment (s); default: the minimum")
@@ -93,8 +87,8 @@ def register(sub: Any) -> None:
         "--masses", choices=MASSES, action="append", help="mass reading (repeatable; default both): "
         "given = the module masses, paper_total = scaled to 7.2 kg",
     )  # fmt: skip
-    y.add_argument(
-        "--from", dest="q_from", nargs=6, type=float, action="append", metavar="Q",
+    common.add_values(
+        y, "--from", dest="q_from", append=True,
         help="a start pose (repeatable; default: the most extended pose within the limits, with theta1 = 0 and "
         "turned about the arm's axis to theta1 = 175 deg, so that the moves lower and raise the arm)",
     )  # fmt: skip

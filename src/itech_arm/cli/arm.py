@@ -1,4 +1,4 @@
-"""``itech-arm model | fk | ik | plan | export urdf``."""
+"""``itech-arm model | fk | ik | plan | export urdf|mjcf``: the arm, its kinematics, planning and exports."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from itech_arm.cli import common
+from itech_arm.tasks.ranges import DURATION_PLAN, RATE_PLAN
 
 
 def register(sub: Any) -> None:
@@ -28,7 +29,7 @@ def register(sub: Any) -> None:
         help="forward kinematics: tool pose at joint angles",
         description="Tool pose in frame 0 (Eq. 1-4) at six joint angles, with the singularity report.",
     )
-    p.add_argument("q", nargs=6, type=float, metavar="Q", help="joint angles q1..q6 (rad, or deg with --deg)")
+    common.add_values(p, "q", help="joint angles q1..q6 (rad, or deg with --deg)")
     p.add_argument("--deg", action="store_true", help="angles in degrees")
     common.add_arm(p)
     common.add_json(p)
@@ -42,16 +43,13 @@ def register(sub: Any) -> None:
         "code 3 when the pose is out of reach, outside the limits or singular.",
     )
     g = p.add_mutually_exclusive_group(required=True)
-    g.add_argument(
-        "--pose",
-        nargs=6,
-        type=float,
-        metavar=("X", "Y", "Z", "ALPHA", "BETA", "GAMMA"),
-        help="position (m) and ZYX Euler angles (rad, or deg with --deg) in frame 0",
-    )
-    g.add_argument("--matrix", nargs=16, type=float, metavar="M", help="the 4x4 tool pose, row-major")
-    p.add_argument("--all", action="store_true", help="print all 8 branches")
-    p.add_argument("--near", nargs=6, type=float, metavar="Q", help="previous joint angles for the least-motion choice")
+    common.add_values(
+        g, "--pose", what="values (X Y Z ALPHA BETA GAMMA)", metavar="V",
+        help="position X Y Z (m) and ZYX Euler angles ALPHA BETA GAMMA (rad, or deg with --deg) in frame 0",
+    )  # fmt: skip
+    common.add_values(g, "--matrix", count=16, what="matrix entries", metavar="M", help="the 4x4 tool pose, row-major")
+    p.add_argument("--all", action="store_true", help="print all 8 branches (exit code 3 when none exists)")
+    common.add_values(p, "--near", help="previous joint angles for the least-motion choice (default: home)")
     p.add_argument("--deg", action="store_true", help="angles (input and output) in degrees")
     common.add_arm(p)
     common.add_json(p)
@@ -63,16 +61,19 @@ def register(sub: Any) -> None:
         description="Plan a synchronised joint-space path through waypoints (all joints finish "
         "together; the slowest sets the time) within the velocity and acceleration limits.",
     )
-    p.add_argument("--from", dest="q_from", nargs=6, type=float, required=True, metavar="Q", help="start angles")
+    common.add_values(p, "--from", dest="q_from", required=True, help="start angles (rad, or deg with --deg)")
+    common.add_values(p, "--via", append=True, default=[], help="a via point (repeatable)")
+    common.add_values(p, "--to", dest="q_to", required=True, help="end angles")
+    p.add_argument("--profile", choices=("cubic", "trapezoid", "quintic"), default="cubic", help="motion profile")
     p.add_argument(
-        "--via", nargs=6, type=float, action="append", default=[], metavar="Q", help="a via point (repeatable)"
+        "--rate", type=common.number(RATE_PLAN, "sample rate"), default=1000.0, metavar="HZ", help="sample rate (Hz)"
     )
-    p.add_argument("--to", dest="q_to", nargs=6, type=float, required=True, metavar="Q", help="end angles")
-    p.add_argument("--profile", choices=("cubic", "trapezoid", "quintic"), default="cubic")
-    p.add_argument("--rate", type=float, default=1000.0, help="sample rate (Hz), default 1000")
-    p.add_argument("--duration", type=float, help="duration of each segment (s); default: the minimum")
-    p.add_argument("--deg", action="store_true", help="angles in degrees")
-    p.add_argument("--out", metavar="DIR", help="write plan.csv, plan.png and metrics.json here")
+    p.add_argument(
+        "--duration", type=common.number(DURATION_PLAN, "segment duration"), metavar="S",
+        help="duration of each segment (s); default: the minimum within the limits",
+    )  # fmt: skip
+    p.add_argument("--deg", action="store_true", help="angles in degrees (input and the printed table)")
+    common.add_out(p, None, "plan.csv, plan.png and metrics.json")
     common.add_arm(p)
     common.add_json(p)
     p.set_defaults(func=cmd_plan)
@@ -91,9 +92,15 @@ def register(sub: Any) -> None:
     pu.add_argument("file", nargs="?", metavar="FILE", help="output file (default: stdout)")
     common.add_arm(pu)
     pu.set_defaults(func=cmd_export_urdf)
-    from itech_arm.cli.sim import register_export
-
-    register_export(esub)
+    pm = esub.add_parser(
+        "mjcf",
+        help="MJCF: the MuJoCo scene (arm, F/T sensor, pen, plate)",
+        description="Write the MuJoCo scene generated from the description file (to FILE, or stdout).",
+    )
+    pm.add_argument("file", nargs="?", metavar="FILE", help="output file (default: stdout)")
+    pm.add_argument("--no-plate", action="store_true", help="the arm alone")
+    common.add_arm(pm)
+    pm.set_defaults(func=cmd_export_mjcf)
 
 
 def _deg(values: list[float], deg: bool) -> list[float]:
@@ -134,7 +141,8 @@ def cmd_fk(args: argparse.Namespace) -> int:
 
     q = common.angles(args.q, args.deg)
     assert q is not None  # argparse requires 6 values
-    data = fk_report(common.load_arm(args), q)
+    arm = common.load_arm(args)
+    data = fk_report(arm, q)
 
     def text(d: dict[str, Any]) -> str:
         T = np.array(d["tool"]["matrix"])
@@ -151,11 +159,25 @@ def cmd_fk(args: argparse.Namespace) -> int:
                 "\n".join("  " + "  ".join(f"{v:10.6f}" for v in row) for row in T),
                 f"branch {d['branch']}; |det J| = {s['manipulability']:.3e}, cond(J) = {s['condition']:.3g}"
                 + (f"; near-singular: {', '.join(near)}" if near else ""),
+                *_outside_limits(arm, d["q"], args.deg),
             ]
         )
 
     common.emit(args, data, text)
     return common.EXIT_OK
+
+
+def _outside_limits(arm: Any, q: list[float], deg: bool) -> list[str]:
+    """A line per joint outside its limits (fk answers anywhere; the arm cannot go there)."""
+    lo, hi = arm.joint_limits
+    f = math.degrees if deg else float
+    unit = "deg" if deg else "rad"
+    return [
+        f"outside the joint limits: {arm.joint_names[j]} = {f(q[j]):.4f} {unit}, limits "
+        f"[{f(lo[j]):.4f}, {f(hi[j]):.4f}] {unit}"
+        for j in range(6)
+        if not lo[j] - 1e-12 <= q[j] <= hi[j] + 1e-12
+    ]
 
 
 def cmd_ik(args: argparse.Namespace) -> int:
@@ -188,6 +210,8 @@ def cmd_ik(args: argparse.Namespace) -> int:
         )
 
     common.emit(args, data, text)
+    if "branches" in data and all(b["q"] is None for b in data["branches"]):
+        return common.EXIT_UNREACHABLE  # no branch reaches the pose
     return common.EXIT_OK
 
 
@@ -208,25 +232,37 @@ def cmd_plan(args: argparse.Namespace) -> int:
         out=args.out,
     )
 
-    def text(d: dict[str, Any]) -> str:
+    f = math.degrees if args.deg else float
+    unit = "deg" if args.deg else "rad"
+
+    def lines(d: dict[str, Any]) -> list[str]:
         rows = [
             [
                 f"joint {j + 1}",
-                d["peak_velocity"][j],
-                d["velocity_limit"][j],
-                d["peak_acceleration"][j],
-                d["acceleration_limit"][j],
+                f(d["peak_velocity"][j]),
+                f(d["velocity_limit"][j]),
+                f(d["peak_acceleration"][j]),
+                f(d["acceleration_limit"][j]),
             ]
             for j in range(6)
         ]
-        lines = [
+        head = ["", f"peak qd [{unit}/s]", f"vmax [{unit}/s]", f"peak qdd [{unit}/s^2]", f"amax [{unit}/s^2]"]
+        return [
             f"{d['profile']} plan: {d['duration']:.4f} s, {d['samples']} samples at {d['rate']:g} Hz",
-            common.table(["", "peak qd", "vmax", "peak qdd", "amax"], rows),
+            common.table(head, rows),
         ]
-        lines += common.wrote(d)
-        return "\n".join(lines)
 
-    common.emit(args, data, text)
+    return common.finish(args, data, lines)
+
+
+def cmd_export_mjcf(args: argparse.Namespace) -> int:
+    from itech_arm.run.video import export_mjcf
+
+    text = export_mjcf(common.load_arm(args), args.file, plate=not args.no_plate)
+    if args.file is None:
+        print(text, end="")
+    else:
+        print(f"wrote {args.file}")
     return common.EXIT_OK
 
 

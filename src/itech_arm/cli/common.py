@@ -1,34 +1,152 @@
-"""Shared command-line plumbing: options, output (text or ``--json``), exit codes."""
+"""Shared command-line plumbing: the parser (one-line errors, defaults in every help), options checked before
+any work starts (numbers within their range, joint counts, writable output folders), output (text or
+``--json``) and exit codes.
+
+Every command's handler parses, checks, calls one task and ends with :func:`finish`: the text or JSON, and
+the exit code its targets give. Messages here phrase the flags; the tasks below speak in domain words.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
 import math
+import os
 import sys
+import tempfile
 from collections.abc import Callable, Sequence
-from typing import Any
+from pathlib import Path
+from typing import Any, NoReturn
+
+from itech_arm.checks import Range
 
 # Exit codes: 0 success; 1 the run finished but missed a target or failed at run time; 2 bad input or usage;
 # 3 a pose or path is unreachable; 130 interrupted (Ctrl-C).
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_UNREACHABLE, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 
-def add_arm(p: argparse.ArgumentParser) -> None:
+class UsageError(ValueError):
+    """A command line that cannot run (exit code 2); the message is one line."""
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """Help with every option's default, unless its help text already gives it."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        default = action.default
+        if (
+            "default" in text
+            or default is None
+            or default is False
+            or default is argparse.SUPPRESS
+            or action.option_strings == []
+            or isinstance(action, argparse._HelpAction | argparse._VersionAction)
+        ):
+            return text
+        shown = " ".join(map(str, default)) if isinstance(default, list | tuple) else default
+        return f"{text} (default: {shown})" if text else f"default: {shown}"
+
+
+class Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line (a :class:`UsageError`, exit code 2) instead of the usage
+    text, and whose help shows defaults; its subcommands' parsers are of the same kind."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        if kwargs.get("formatter_class") in (None, argparse.HelpFormatter):
+            kwargs["formatter_class"] = HelpFormatter
+        elif kwargs.get("formatter_class") is argparse.RawDescriptionHelpFormatter:
+            kwargs["formatter_class"] = RawDescriptionHelpFormatter
+        super().__init__(*args, **kwargs)
+
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(f"{self.prog}: {message} (see --help)")
+
+
+class RawDescriptionHelpFormatter(HelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """Descriptions kept as written, defaults shown."""
+
+
+# --- options --------------------------------------------------------------------------------------------------
+def add_arm(p: argparse.ArgumentParser, what: str = "arm description file (TOML)") -> None:
     """``--arm FILE``: a description file instead of the shipped I-TECH arm."""
-    p.add_argument("--arm", metavar="FILE", help="arm description file (TOML); default: the shipped I-TECH arm")
+    p.add_argument("--arm", metavar="FILE", help=f"{what}; default: the shipped I-TECH arm")
 
 
 def add_json(p: argparse.ArgumentParser) -> None:
     """``--json``: machine-readable output on stdout."""
-    p.add_argument("--json", action="store_true", help="print machine-readable JSON instead of text")
+    p.add_argument("--json", action="store_true", help="print machine-readable JSON (SI units) instead of text")
 
 
-def load_arm(args: argparse.Namespace) -> Any:
-    """The arm named by ``--arm`` (or the default)."""
-    from itech_arm.arm import Arm
+def add_out(p: argparse.ArgumentParser, default: str | None, writes: str = "the run's files") -> None:
+    """``--out DIR``: the run directory (checked for writability before the run starts)."""
+    where = f"default {default}" if default else "default: none written"
+    p.add_argument("--out", metavar="DIR", default=default, help=f"run directory for {writes} ({where})")
 
-    return Arm.from_file(args.arm) if getattr(args, "arm", None) else Arm.default()
+
+def add_realtime(p: argparse.ArgumentParser) -> None:
+    """``--realtime``: pace the simulation to the wall clock."""
+    p.add_argument("--realtime", action="store_true", help="pace the simulation to the wall clock")
+
+
+def number(allowed: Range, what: str) -> Callable[[str], float]:
+    """An argparse ``type``: a number within ``allowed``; the error names the value, the range and the unit.
+
+    >>> number(Range(0.0, 30.0, "N", lo_open=True), "press force")("-1")
+    Traceback (most recent call last):
+    ...
+    argparse.ArgumentTypeError: press force must be above 0 and at most 30 N, got -1 N
+    """
+
+    def parse(text: str) -> float:
+        try:
+            x = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{what} must be a number ({allowed.describe()}), got {text!r}") from None
+        try:
+            allowed.check(int(x) if allowed.integer and x.is_integer() else x, what)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+        return int(x) if allowed.integer else x
+
+    parse.__name__ = what  # argparse names the type in some messages
+    return parse
+
+
+class _Values(argparse.Action):
+    """``nargs="+"`` with an exact count: the error says how many values were given and how many are needed."""
+
+    def __init__(self, *args: Any, count: int = 6, what: str = "joint angles", **kwargs: Any) -> None:
+        self.count, self.what = count, what
+        super().__init__(*args, **kwargs)
+
+    def __call__(self, parser: Any, namespace: Any, values: Any, option_string: str | None = None) -> None:
+        vals = list(values)
+        if len(vals) != self.count:
+            name = option_string or self.metavar or self.dest
+            raise UsageError(f"{parser.prog}: {name} needs {self.count} {self.what}, got {len(vals)}")
+        setattr(namespace, self.dest, vals)
+
+
+class _AppendValues(_Values):
+    """:class:`_Values`, repeatable: a list of lists."""
+
+    def __call__(self, parser: Any, namespace: Any, values: Any, option_string: str | None = None) -> None:
+        vals = list(values)
+        if len(vals) != self.count:
+            name = option_string or self.dest
+            raise UsageError(f"{parser.prog}: {name} needs {self.count} {self.what}, got {len(vals)}")
+        setattr(namespace, self.dest, [*(getattr(namespace, self.dest, None) or []), vals])
+
+
+def add_values(
+    p: Any, *flags: str, count: int = 6, what: str = "joint angles", append: bool = False, **kwargs: Any
+) -> None:
+    """An option (or positional) of exactly ``count`` numbers; a wrong count is one line saying how many were
+    given and how many are needed. ``append`` makes it repeatable (a list of lists)."""
+    kwargs.setdefault("type", float)
+    kwargs.setdefault("metavar", "Q")
+    p.add_argument(*flags, nargs="+", action=_AppendValues if append else _Values, count=count, what=what, **kwargs)
 
 
 def angles(values: Sequence[float] | None, deg: bool, what: str = "q") -> list[float] | None:
@@ -40,6 +158,29 @@ def angles(values: Sequence[float] | None, deg: bool, what: str = "q") -> list[f
     return [math.radians(v) for v in values] if deg else list(values)
 
 
+def check_writable(out: str | Path, flag: str = "--out") -> None:
+    """Make sure a run directory can be written before the run starts: it is created (with its parents) and a
+    file is made and removed in it; a one-line ``UsageError`` says why not."""
+    p = Path(out)
+    if p.exists() and not p.is_dir():
+        raise UsageError(f"{flag} {p}: exists and is not a directory")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+        fd, name = tempfile.mkstemp(prefix=".itech-arm-write-test.", dir=p)
+        os.close(fd)
+        os.unlink(name)
+    except OSError as exc:
+        raise UsageError(f"{flag} {p}: cannot write there ({exc.strerror or exc})") from None
+
+
+def load_arm(args: argparse.Namespace) -> Any:
+    """The arm named by ``--arm`` (or the default)."""
+    from itech_arm.arm import Arm
+
+    return Arm.from_file(args.arm) if getattr(args, "arm", None) else Arm.default()
+
+
+# --- output ---------------------------------------------------------------------------------------------------
 def emit(args: argparse.Namespace, data: Any, text: Callable[[Any], str]) -> None:
     """Print ``data`` as JSON with ``--json``, else as ``text(data)``."""
     if getattr(args, "json", False):
@@ -48,6 +189,23 @@ def emit(args: argparse.Namespace, data: Any, text: Callable[[Any], str]) -> Non
         print(json.dumps(to_jsonable(data), indent=2))
     else:
         print(text(data))
+
+
+def finish(
+    args: argparse.Namespace, data: dict[str, Any], lines: Callable[[dict[str, Any]], list[str]], ok: bool = True
+) -> int:
+    """The end of every command: print ``data`` (JSON, or ``lines(data)`` then the "wrote FILES" line) and
+    return the exit code, :data:`EXIT_FAILED` when a target was missed (``ok`` False)."""
+    emit(args, data, lambda d: "\n".join([*lines(d), *wrote(d)]))
+    return EXIT_OK if ok else EXIT_FAILED
+
+
+def targets(rows: Sequence[tuple[str, float, float | None]]) -> tuple[str, bool]:
+    """A "metric / ours / target" table of figures that must stay at or below their targets (None: no target),
+    and whether every target is met (a NaN never meets one)."""
+    table_rows = [[name, value, "-" if bound is None else bound] for name, value, bound in rows]
+    ok = all(bound is None or (math.isfinite(value) and value <= bound) for _, value, bound in rows)
+    return table(["metric", "ours", "target"], table_rows), ok
 
 
 def table(header: Sequence[str], rows: Sequence[Sequence[Any]], fmt: str = "{:>10.4f}") -> str:
@@ -65,6 +223,15 @@ def table(header: Sequence[str], rows: Sequence[Sequence[Any]], fmt: str = "{:>1
     return "\n".join(lines)
 
 
+def plural(n: int, word: str) -> str:
+    """``1 stroke``, ``2 strokes``.
+
+    >>> plural(1, "stroke"), plural(0, "stroke")
+    ('1 stroke', '0 strokes')
+    """
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
+
 def wrote(d: dict[str, Any]) -> list[str]:
     """The "wrote FILES" line of a run's text output (none if the run wrote nothing)."""
     return ["wrote " + ", ".join(d["files"])] if d.get("files") else []
@@ -73,3 +240,46 @@ def wrote(d: dict[str, Any]) -> list[str]:
 def fail(msg: str) -> None:
     """Print one error line to stderr."""
     print(f"itech-arm: error: {msg}", file=sys.stderr)
+
+
+def note(msg: str) -> None:
+    """Print one line of information to stderr (stdout stays the result)."""
+    print(f"itech-arm: {msg}", file=sys.stderr)
+
+
+# --- the simulated arm and its model (sim excite, sim collide, teach --one-stage) ---------------------------------
+def add_current_noise(p: argparse.ArgumentParser) -> None:
+    """``--current-noise MA``: the drivers' current sensing noise."""
+    from itech_arm.tasks.ranges import CURRENT_NOISE
+
+    p.add_argument(
+        "--current-noise",
+        type=number(CURRENT_NOISE, "current noise"),
+        default=10.0,
+        metavar="MA",
+        help="the drivers' current sensing noise (mA)",
+    )
+
+
+def add_truth_model(p: argparse.ArgumentParser) -> None:
+    """``--truth FILE`` (the simulated arm) and ``--model FILE`` (the one the controllers and observer use)."""
+    p.add_argument("--truth", metavar="FILE", help="the simulated arm's description (default: --arm)")
+    p.add_argument("--model", metavar="FILE", help="the model's description, e.g. identified.toml (default: --truth)")
+
+
+def current_sensing(args: argparse.Namespace) -> Any:
+    """The drivers' current sensing with ``--current-noise``."""
+    from itech_arm.sim.current import CurrentSensing
+
+    return CurrentSensing(noise=args.current_noise * 1e-3)
+
+
+def truth_and_model(args: argparse.Namespace) -> tuple[Any, Any]:
+    """The simulated arm (``--truth``, else ``--arm``, else the shipped arm) and the model (``--model``, else
+    the simulated arm)."""
+    from itech_arm.arm import Arm
+
+    base = getattr(args, "arm", None)
+    truth = Arm.from_file(args.truth) if args.truth else (Arm.from_file(base) if base else Arm.default())
+    model = Arm.from_file(args.model) if args.model else truth
+    return truth, model

@@ -1,11 +1,21 @@
-"""``itech-arm``: entry point. Each command group lives in its own module and registers its subcommands."""
+"""``itech-arm``: entry point. Each command lives in the module named after it and registers its subcommands:
+:mod:`.arm` (model, fk, ik, plan, export), :mod:`.analyze`, :mod:`.sim` (track, view, excite, collide),
+:mod:`.teach` (teach, learn), :mod:`.study`, :mod:`.apply` (apply, impedance, demo), :mod:`.identify`,
+:mod:`.hardware` (driver, driver-sim, mdport, ft-sim, ft).
+
+The exit codes are the README's: 0 ok, 1 a run failed or missed its target, 2 bad input, 3 unreachable,
+130 interrupted. Every error is one line on stderr.
+"""
 
 from __future__ import annotations
 
 import argparse
 import os
 import sys
+import warnings
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
 from itech_arm.cli import analyze as analyze_cli
 from itech_arm.cli import apply as apply_cli
@@ -14,16 +24,17 @@ from itech_arm.cli import common
 from itech_arm.cli import hardware as hardware_cli
 from itech_arm.cli import identify as identify_cli
 from itech_arm.cli import sim as sim_cli
+from itech_arm.cli import study as study_cli
 from itech_arm.cli import teach as teach_cli
 
-GROUPS = (arm_cli, analyze_cli, sim_cli, teach_cli, apply_cli, hardware_cli, identify_cli)
+GROUPS = (arm_cli, analyze_cli, sim_cli, teach_cli, study_cli, apply_cli, hardware_cli, identify_cli)
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser."""
     from itech_arm import __version__
 
-    p = argparse.ArgumentParser(
+    p = common.Parser(
         prog="itech-arm",
         description="The I-TECH 6-DOF humanoid arm: kinematics, dynamics, simulation, kinesthetic teaching, "
         "force control and the hardware path.",
@@ -35,31 +46,54 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _warning(message: Any, category: Any, filename: str, lineno: int, file: Any = None, line: Any = None) -> None:
+    """Warnings (numpy's among them) as one line without a source path."""
+    print(f"itech-arm: warning: {message}", file=sys.stderr)
+
+
+def _interrupted(exc: KeyboardInterrupt) -> None:
+    """What Ctrl-C kept, and the command that carries on from it."""
+    from itech_arm.tasks.teaching_session import SessionInterrupted
+
+    if isinstance(exc, SessionInterrupted) and exc.journal is not None:
+        run_dir = exc.journal.parent
+        common.fail(
+            f"interrupted after {exc.ran_s:.1f} s of the {exc.planned_s:.1f} s session; the journal {exc.journal} "
+            f"keeps {exc.kept_s:.1f} s: `itech-arm learn {run_dir}` learns from it, or run the command again"
+        )
+    else:
+        common.fail("interrupted: nothing was kept (a run writes its files when it finishes); run the command again")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code (see :mod:`itech_arm.cli.common`)."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
     from itech_arm.kinematics.inverse import UnreachableError
 
-    try:
-        code = args.func(args)
-    except UnreachableError as exc:
-        common.fail(str(exc))
-        return common.EXIT_UNREACHABLE
-    except (ValueError, FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError) as exc:
-        common.fail(str(exc))
-        return common.EXIT_USAGE
-    except KeyboardInterrupt:
-        common.fail("interrupted")
-        return common.EXIT_INTERRUPTED
-    except OSError as exc:
-        common.fail(str(exc))
-        return common.EXIT_FAILED
-    except Exception as exc:  # a bug: one line for the user, the traceback with ITECH_ARM_DEBUG=1
-        if os.environ.get("ITECH_ARM_DEBUG"):
-            raise
-        common.fail(f"internal error: {type(exc).__name__}: {exc} (set ITECH_ARM_DEBUG=1 for the traceback)")
-        return common.EXIT_FAILED
+    with warnings.catch_warnings():
+        warnings.showwarning = _warning
+        try:
+            args = build_parser().parse_args(argv)
+            out = getattr(args, "out", None)
+            if out is not None and isinstance(out, str | Path) and getattr(args, "checks_out", True):
+                common.check_writable(out)
+            code = args.func(args)
+        except UnreachableError as exc:
+            common.fail(str(exc))
+            return common.EXIT_UNREACHABLE
+        except (ValueError, FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError) as exc:
+            common.fail(str(exc))
+            return common.EXIT_USAGE
+        except KeyboardInterrupt as exc:
+            _interrupted(exc)
+            return common.EXIT_INTERRUPTED
+        except OSError as exc:
+            common.fail(str(exc))
+            return common.EXIT_FAILED
+        except Exception as exc:  # a bug: one line for the user, the traceback with ITECH_ARM_DEBUG=1
+            if os.environ.get("ITECH_ARM_DEBUG"):
+                raise
+            common.fail(f"internal error: {type(exc).__name__}: {exc} (set ITECH_ARM_DEBUG=1 for the traceback)")
+            return common.EXIT_FAILED
     return int(code or 0)
 
 

@@ -1,43 +1,66 @@
-"""``itech-arm teach | learn | study teaching``: two-stage kinesthetic teaching in simulation."""
+"""``itech-arm teach | learn``: kinesthetic teaching in simulation (two-stage, one-stage, or with a live F/T
+sensor) and stage 2, the learned force."""
 
 from __future__ import annotations
 
 import argparse
 from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
+from itech_arm.checks import Range
 from itech_arm.cli import common
-from itech_arm.cli import identify as observer_cli
+from itech_arm.tasks.ranges import (
+    CONTACT_DAMPING,
+    CONTACT_STIFFNESS,
+    FILTER,
+    PRESS_FORCE,
+    SEED,
+    STIFFNESS_SCALE,
+)
 
 STAGES = """Teaching takes two stages because the arm has one force sensor, at the wrist, and cannot be back-driven
 by hand. Stage 1 (teach): the operator guides the pen; the arm follows the wrench the sensor measures (Eq. 29),
 and the encoders record the motion. Stage 2 (learn): the arm replays that motion stiffly under the same
 conditions (Eq. 30-33) and the now-free sensor records the contact force: the learned force reference."""
 
+SIZE = Range(0.005, 0.2, "m")
+SESSION = Range(0.0, 3600.0, "s", lo_open=True)
+DEADBAND = Range(0.0, 10.0, "Nm")
+OBSERVER_GAIN = Range(0.0, 1000.0, "rad/s", lo_open=True, hi_open=True)
+
 
 def register(sub: Any) -> None:
-    """Add this group's subcommands."""
+    """Add ``teach`` and ``learn``."""
     p = sub.add_parser(
         "teach",
-        help="stage 1: guide the arm through a demonstration (virtual operator or live F/T)",
+        help="stage 1: guide the arm through a demonstration (virtual operator, live F/T, or one stage)",
         description=STAGES + "\n\nThis command runs stage 1. Writes demo.npz (the demonstration file), "
         "timeseries.csv, metrics.json and stage1.png into --out.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--out", metavar="DIR", default="runs/teach", help="run directory (default runs/teach)")
-    p.add_argument("--demo", default="word", metavar="WHAT", help="word (default), star, or a .csv / .svg path")
-    p.add_argument("--text", default="ITECH", help="the word, written in separate letters (default ITECH)")
-    p.add_argument("--size", type=float, metavar="M", help="letter height or star radius (m)")
-    p.add_argument("--force", type=float, default=2.5, metavar="N", help="the operator's press force (N)")
-    p.add_argument("--stiffness", type=float, default=10_000.0, metavar="N_M", help="contact stiffness (N/m)")
-    p.add_argument("--damping", type=float, default=100.0, metavar="NS_M", help="contact damping (N s/m)")
+    common.add_out(p, "runs/teach", "demo.npz, timeseries.csv, metrics.json and the plots")
+    p.add_argument("--demo", default="word", metavar="WHAT", help="word, star, or a .csv / .svg path")
+    p.add_argument("--text", default="ITECH", help="the word, written in separate letters")
+    p.add_argument(
+        "--size", type=common.number(SIZE, "letter height or star radius"), metavar="M",
+        help="letter height or star radius (m); default: the demonstration's own",
+    )  # fmt: skip
+    p.add_argument(
+        "--force", type=common.number(PRESS_FORCE, "press force"), default=2.5, metavar="N",
+        help="the operator's press force (N)",
+    )  # fmt: skip
+    _add_contact(p)
     p.add_argument("--ft", metavar="URL", help="live operator: an ATI Net F/T sensor, udp://HOST[:PORT]")
-    p.add_argument("--duration", type=float, default=30.0, help="live teaching: session length (s)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--duration", type=common.number(SESSION, "session length"), default=30.0, metavar="S",
+        help="live teaching: session length (s)",
+    )  # fmt: skip
+    p.add_argument("--seed", type=common.number(SEED, "seed"), default=0, metavar="N", help="the simulator's seed")
     p.add_argument("--realtime", action="store_true", help="pace to the wall clock (always on with --ft)")
     common.add_arm(p)
     common.add_json(p)
-    observer_cli.add_teach_arguments(p)
+    _add_one_stage(p)
     p.set_defaults(func=cmd_teach)
 
     p = sub.add_parser(
@@ -45,219 +68,167 @@ def register(sub: Any) -> None:
         help="stage 2: replay a demonstration stiffly and learn its contact force",
         description=STAGES + "\n\nThis command runs stage 2 on DEMO_DIR (a teach run directory). Writes "
         "learned.npz, timeseries.csv (f_contact: the true stage-1 force; f_learned: the learned one), "
-        "metrics.json and learning.png (Fig. 8) into --out.",
+        "metrics.json and learning.png (Fig. 8) into --out. A demonstration that never pressed on the plate "
+        "is refused (exit code 2); one recovered from its journal is said so.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("demo_dir", metavar="DEMO_DIR", help="a teach run directory (or its demo.npz)")
-    p.add_argument("--k", type=float, default=1.0, metavar="K", help="stage-2 stiffness scale (1 = nominal gains)")
+    p.add_argument(
+        "--k", type=common.number(STIFFNESS_SCALE, "stage-2 stiffness scale"), default=1.0, metavar="K",
+        help="stage-2 stiffness scale (1 = nominal gains)",
+    )  # fmt: skip
     p.add_argument("--law", choices=("ct", "pid"), default="ct", help="task-space computed torque or the plain PID")
-    p.add_argument("--filter", type=float, default=40.0, metavar="HZ", help="zero-phase low-pass of the learned force")
-    p.add_argument("--out", metavar="DIR", default="runs/learn", help="run directory (default runs/learn)")
-    p.add_argument("--realtime", action="store_true")
+    p.add_argument(
+        "--filter", type=common.number(FILTER, "low-pass"), default=40.0, metavar="HZ",
+        help="zero-phase low-pass of the learned force (Hz)",
+    )  # fmt: skip
+    common.add_out(p, "runs/learn", "learned.npz, timeseries.csv, metrics.json and learning.png")
+    common.add_realtime(p)
     common.add_arm(p)
     common.add_json(p)
     p.set_defaults(func=cmd_learn)
 
-    p = sub.add_parser(
-        "study",
-        help="studies: the teaching study of Section 5.1.4 (Fig. 8)",
-        description="Parameter studies that reproduce the paper's figures.",
+
+def _add_contact(p: argparse.ArgumentParser) -> None:
+    """``--stiffness`` and ``--damping`` of the pen-plate contact."""
+    p.add_argument(
+        "--stiffness", type=common.number(CONTACT_STIFFNESS, "contact stiffness"), default=10_000.0, metavar="N_M",
+        help="contact stiffness (N/m)",
+    )  # fmt: skip
+    p.add_argument(
+        "--damping", type=common.number(CONTACT_DAMPING, "contact damping"), default=100.0, metavar="NS_M",
+        help="contact damping (N s/m)",
+    )  # fmt: skip
+
+
+def _add_one_stage(p: argparse.ArgumentParser) -> None:
+    """The ``--one-stage`` options of ``itech-arm teach``."""
+    g = p.add_argument_group(
+        "one-stage teaching",
+        "--one-stage: the operator holds a handle on the hand flange; the arm follows the momentum observer's "
+        "estimate of the operator's force (identified model, motor currents) and the wrist sensor records the "
+        "contact force in the same session. Writes demo.npz (kind one_stage), timeseries.csv, metrics.json, "
+        "one_stage.png and observer.png.",
     )
-    ssub = p.add_subparsers(dest="study", metavar="STUDY", required=True)
-    t = ssub.add_parser(
-        "teaching",
-        help="learned-force error against the stage-2 stiffness K",
-        description=STAGES + "\n\nTeach once per contact stiffness, learn at every K, report the mean "
-        "relative error of the learned force (samples above 1 N), as the paper's Section 5.1.4.",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    t.add_argument("--k", type=float, nargs="+", default=[0.1, 0.2, 0.5, 1.0], metavar="K")
-    t.add_argument("--stiffness", type=float, nargs="+", default=[10_000.0, 2_000.0], metavar="N_M")
-    t.add_argument("--demo", default="word", metavar="WHAT")
-    t.add_argument("--text", default="ITECH")
-    t.add_argument("--law", choices=("ct", "pid"), default="ct")
-    t.add_argument("--out", metavar="DIR", default="runs/study_teaching")
-    common.add_arm(t)
-    common.add_json(t)
-    t.set_defaults(func=cmd_study_teaching)
-    nrm = ssub.add_parser(
-        "normal",
-        help="an unknown surface normal: known against estimated, tilted plates",
-        description="Beyond the paper: the plate tilted by 20 deg, and tilting slowly during the "
-        "task; the hybrid controller told the taught normal against the one that estimates it from "
-        "the measured force direction.",
-    )
-    nrm.add_argument("learned_dir", metavar="LEARNED_DIR", help="a learn run directory")
-    nrm.add_argument("--out", metavar="DIR", default="runs/study_normal")
-    common.add_arm(nrm)
-    common.add_json(nrm)
-    nrm.set_defaults(func=cmd_study_normal)
-    reg = ssub.add_parser(
-        "regions",
-        help="shapes of several sizes in several regions of the workspace",
-        description="Section 5.1.4: the word and the star, small and large, in the centre and two "
-        "corners of the plate; each taught, learned (K = 1) and written on the moving plate.",
-    )
-    reg.add_argument("--shapes", nargs="+", default=["word", "star"], choices=["word", "star"])
-    reg.add_argument("--sizes", nargs="+", default=["small", "large"], choices=["small", "large"])
-    reg.add_argument("--regions", nargs="+", default=["centre", "upper left", "lower right"])
-    reg.add_argument("--out", metavar="DIR", default="runs/study_regions")
-    common.add_arm(reg)
-    common.add_json(reg)
-    reg.set_defaults(func=cmd_study_regions)
+    g.add_argument("--one-stage", action="store_true", help="teach motion and force in one session")
+    common.add_truth_model(g)  # type: ignore[arg-type]
+    g.add_argument(
+        "--band", type=common.number(DEADBAND, "deadband"), default=0.1, metavar="NM",
+        help="deadband on the observer's residual (Nm)",
+    )  # fmt: skip
+    g.add_argument(
+        "--observer-gain", type=common.number(OBSERVER_GAIN, "observer gain"), default=100.0, metavar="RAD_S",
+        help="the observer's gain K_O (rad/s)",
+    )  # fmt: skip
+    common.add_current_noise(g)  # type: ignore[arg-type]
+    g.add_argument("--compare", action="store_true", help="also the two-stage pipeline on the same demonstrations")
+    g.add_argument("--sweep", action="store_true", help="degradation with friction, model error, current noise")
 
 
 def _plate(args: argparse.Namespace) -> Any:
     from itech_arm.sim import PlateConfig
 
-    if not args.stiffness > 0 or args.damping < 0:
-        raise ValueError("--stiffness must be positive and --damping not negative")
     return replace(PlateConfig(), stiffness=args.stiffness, damping=args.damping)
+
+
+def _demo(args: argparse.Namespace) -> Any:
+    from itech_arm.tasks.demonstrations import resolve
+
+    return resolve(args.demo, text=args.text, size=args.size, force=args.force)
 
 
 def cmd_teach(args: argparse.Namespace) -> int:
     if args.one_stage:
-        return observer_cli.cmd_teach_one_stage(args)
+        return cmd_teach_one_stage(args)
     arm = common.load_arm(args)
     if args.ft:
-        from itech_arm.tasks.live_teaching import teach_live
+        from itech_arm.tasks.live_teaching import LiveSetup, teach_live
 
-        data = teach_live(arm, args.ft, plate=_plate(args), duration=args.duration, out=args.out)
+        data = teach_live(arm, LiveSetup(args.ft, _plate(args), args.duration), out=args.out)
     else:
-        from itech_arm.tasks.demonstrations import resolve
-        from itech_arm.tasks.two_stage import teach
+        from itech_arm.tasks.two_stage import TeachSetup, teach
 
-        demo = resolve(args.demo, text=args.text, size=args.size, force=args.force)
-        _, data = teach(
-            arm, demo, plate=_plate(args), seed=args.seed, out=args.out, progress=not args.json, realtime=args.realtime
-        )
+        setup = TeachSetup(_demo(args), plate=_plate(args), seed=args.seed)
+        _, data = teach(arm, setup, out=args.out, progress=not args.json, realtime=args.realtime)
 
-    def text(d: dict[str, Any]) -> str:
-        lines = [
-            f"stage 1: {d['duration']:.1f} s, {d.get('strokes', 0)} strokes; contact force in strokes "
-            f"{d['mean_force_in_strokes']:.2f} N (operator presses {d['planned_force']:.2f} N), peak "
+    def lines(d: dict[str, Any]) -> list[str]:
+        return [
+            f"stage 1: {d['duration']:.1f} s, {common.plural(d.get('strokes', 0), 'stroke')}; contact force in "
+            f"strokes {d['mean_force_in_strokes']:.2f} N (operator presses {d['planned_force']:.2f} N), peak "
             f"{d['peak_force']:.2f} N; real-time factor {d['realtime_factor']:.1f}x"
         ]
-        lines += common.wrote(d)
-        return "\n".join(lines)
 
-    common.emit(args, data, text)
-    return common.EXIT_OK
+    return common.finish(args, data, lines)
 
 
 def cmd_learn(args: argparse.Namespace) -> int:
-    from itech_arm.run.demo_file import load
-    from itech_arm.tasks.two_stage import learn
+    from itech_arm.run.demo_file import load, recovery_note
+    from itech_arm.tasks.two_stage import LearnSetup, learn
 
     arm = common.load_arm(args)
     rec = load(args.demo_dir)
-    _, data = learn(
-        arm,
-        rec,
-        K=args.k,
-        law=args.law,
-        filter_hz=args.filter,
-        out=args.out,
-        progress=not args.json,
-        realtime=args.realtime,
-    )
+    note = recovery_note(rec)
+    if note is not None:
+        common.note(note)
+    setup = LearnSetup(K=args.k, law=args.law, filter_hz=args.filter)
+    _, data = learn(arm, rec, setup, out=args.out, progress=not args.json, realtime=args.realtime)
+    if note is not None:
+        data["recovered"] = note
 
-    def text(d: dict[str, Any]) -> str:
-        lines = [
+    def lines(d: dict[str, Any]) -> list[str]:
+        return [
             f"stage 2 (K = {d['K']:g}, {d['law']}): learned-force mean relative error "
             f"{100 * d['mean_relative_error']:.2f}% over {d['samples_above_1N']} samples above 1 N "
             f"(unfiltered {100 * d['mean_relative_error_unfiltered']:.2f}%); normal tracking "
             f"{d['normal_tracking_rms_um']:.1f} um RMS at {d['contact_stiffness']:,.0f} N/m; "
             f"real-time factor {d['realtime_factor']:.1f}x"
         ]
-        lines += common.wrote(d)
-        return "\n".join(lines)
 
-    common.emit(args, data, text)
-    return common.EXIT_OK
+    return common.finish(args, data, lines)
 
 
-def cmd_study_teaching(args: argparse.Namespace) -> int:
-    from itech_arm.tasks.demonstrations import resolve
-    from itech_arm.tasks.two_stage import study
+def cmd_teach_one_stage(args: argparse.Namespace) -> int:
+    from itech_arm.tasks.one_stage_teaching import OneStageSetup, compare, sweep, teach_one_stage
 
-    arm = common.load_arm(args)
-    demo = resolve(args.demo, text=args.text)
-    if any(k <= 0 for k in args.k) or any(s <= 0 for s in args.stiffness):
-        raise ValueError("--k and --stiffness values must be positive")
-    data = study(
-        arm,
-        demo,
-        Ks=tuple(args.k),
-        stiffnesses=tuple(args.stiffness),
-        law=args.law,
-        out=args.out,
-        progress=not args.json,
+    if args.ft:
+        raise common.UsageError("--one-stage runs in simulation; live teaching (--ft) is two-stage")
+    truth, model = common.truth_and_model(args)
+    sens = common.current_sensing(args)
+    setup = OneStageSetup(
+        _demo(args),
+        plate=_plate(args),
+        band=args.band,
+        observer_gain=args.observer_gain,
+        sensing=sens,
+        seed=args.seed,
     )
-
-    def text(d: dict[str, Any]) -> str:
-        rows = [
-            [f"{r['stiffness']:,.0f}", r["K"], 100 * r["mean_relative_error"], r["normal_tracking_rms_um"]]
-            for r in d["rows"]
-        ]
-        return (
-            f"teaching study ({d['demonstration']}, {d['law']}): mean relative error of the learned force\n"
-            + common.table(["N/m", "K", "error [%]", "normal [um]"], rows)
-            + "\npaper: 4% at K = 0.1 (units not given); wrote "
-            + str(args.out)
+    _, data = teach_one_stage(truth, model, setup, out=args.out, progress=not args.json, realtime=args.realtime)
+    if args.compare:
+        data["compare"] = compare(
+            truth, model, [setup.demo], out=Path(args.out) / "compare", sensing=sens, progress=not args.json
         )
+    if args.sweep:
+        data["sweep"] = sweep(truth, model, setup.demo, out=Path(args.out) / "sweep", progress=not args.json)
 
-    common.emit(args, data, text)
-    return common.EXIT_OK
-
-
-def cmd_study_normal(args: argparse.Namespace) -> int:
-    from itech_arm.run.demo_file import load
-    from itech_arm.tasks.studies import study_normal
-
-    data = study_normal(common.load_arm(args), load(args.learned_dir), out=args.out, progress=not args.json)
-
-    def text(d: dict[str, Any]) -> str:
-        rows = [
-            [r["case"], r["normal"], r["inplane_rms_mm"], r["force_rms_error_pct"], r["recontact_peak_ratio"]]
-            for r in d["rows"]
+    def lines(d: dict[str, Any]) -> list[str]:
+        out = [
+            f"one-stage teaching: {d['duration']:.1f} s; learned-force mean relative error "
+            f"{100 * d['mean_relative_error']:.2f}% (> 1 N); contact in strokes "
+            f"{100 * d['contact_fraction_in_strokes']:.0f}% at {d['mean_force_in_strokes']:.2f} N (operator presses "
+            f"{d['planned_force']:.2f} N); path lag {d['hand_path_lag_rms_mm']:.1f} mm RMS; operator's hand force "
+            f"peak {d['hand_force_peak']:.1f} N"
         ]
-        return "unknown surface normal (targets: 1 mm, 10%, 2x):\n" + common.table(
-            ["plate", "normal", "plane [mm]", "force [%]", "peak [x]"], rows
-        )
+        for r in d.get("compare", {}).get("rows", []):
+            a, b = r["two_stage"], r["one_stage"]
+            out.append(
+                f"  {r['demonstration']}: two-stage {100 * a['mean_relative_error']:.2f}% error, "
+                f"{100 * a['contact_fraction_in_strokes']:.0f}% contact, {a['hand_path_lag_rms_mm']:.1f} mm lag, "
+                f"{a['session_time_s']:.0f} s session | one-stage {100 * b['mean_relative_error']:.2f}%, "
+                f"{100 * b['contact_fraction_in_strokes']:.0f}%, {b['hand_path_lag_rms_mm']:.1f} mm, "
+                f"{b['session_time_s']:.0f} s"
+            )
+        if "sweep" in d:
+            out.append(f"  degradation study: {len(d['sweep']['rows'])} runs in {args.out}/sweep")
+        return out
 
-    common.emit(args, data, text)
-    return common.EXIT_OK
-
-
-def cmd_study_regions(args: argparse.Namespace) -> int:
-    from itech_arm.tasks.studies import study_regions
-
-    data = study_regions(
-        common.load_arm(args),
-        out=args.out,
-        sizes=tuple(args.sizes),
-        regions=tuple(args.regions),
-        shapes=tuple(args.shapes),
-        progress=not args.json,
-    )
-
-    def text(d: dict[str, Any]) -> str:
-        rows = [
-            [
-                r["shape"],
-                r["size"],
-                r["region"],
-                r["learned_error_pct"],
-                r["inplane_rms_mm"],
-                r["force_rms_error_pct"],
-                r["recontact_peak_ratio"],
-            ]
-            for r in d["rows"]
-        ]
-        return "shapes, sizes and regions (moving plate, probe 5 s):\n" + common.table(
-            ["shape", "size", "region", "learned [%]", "plane [mm]", "force [%]", "peak [x]"], rows
-        )
-
-    common.emit(args, data, text)
-    return common.EXIT_OK
+    return common.finish(args, data, lines)

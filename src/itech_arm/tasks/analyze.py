@@ -43,8 +43,8 @@ from itech_arm.dynamics.analysis import (
 from itech_arm.files import write_text
 from itech_arm.kinematics.workspace import Workspace, manipulability, reachable_workspace
 from itech_arm.model.description import ArmDescription
-from itech_arm.run import plots
 from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_csv, write_json
+from itech_arm.tasks.ranges import check_in_limits
 from itech_arm.trajectory.profiles import PROFILES, Profile, Trajectory, plan
 
 FloatArray = NDArray[np.float64]
@@ -65,19 +65,6 @@ def _bar(total: int, desc: str, enabled: bool) -> Iterator[Any]:
 
     with tqdm(total=total, desc=desc, disable=not enabled, leave=False, unit="step") as bar:
         yield bar
-
-
-def check_in_limits(arm: Arm, qs: Sequence[FloatArray], what: str = "waypoint") -> None:
-    """Raise a one-line ValueError if a configuration is outside the joint limits."""
-    lo, hi = arm.joint_limits
-    for k, w in enumerate(qs):
-        bad = (w < lo - 1e-12) | (w > hi + 1e-12)
-        if bad.any():
-            j = int(np.argmax(bad))
-            raise ValueError(
-                f"{what} {k + 1}: {arm.joint_names[j]} = {w[j]:.6f} rad ({math.degrees(w[j]):.4f} deg) is outside "
-                f"[{lo[j]:.6f}, {hi[j]:.6f}] rad"
-            )
 
 
 def joint_target(arm: Arm, q: ArrayLike | None, pose: FloatArray | None, near: ArrayLike | None = None) -> FloatArray:
@@ -198,6 +185,8 @@ def _write_timeseries(path: Path, p: TorqueProfile) -> None:
 
 
 def _torque_plot(path: Path, p: TorqueProfile, r: Ratings, title: str) -> None:
+    from itech_arm.run import plots  # matplotlib only when a plot is written
+
     fig, axes = plots.figure(3, 1, (9.5, 8.5))
     for j in range(6):
         (line,) = axes[0, 0].plot(p.t, p.tau[:, j], label=f"joint {j + 1}")
@@ -516,6 +505,8 @@ def _payload_plot(path: Path, result: dict[str, Any]) -> None:
     rds = result["readings"]
     labels = [r["label"] for r in rds]
     profs = result["profiles"]
+    from itech_arm.run import plots  # matplotlib only when a plot is written
+
     fig, axes = plots.figure(1, 3, (15.0, 4.8))
     x = np.arange(len(rds))
     ax = axes[0, 0]
@@ -576,7 +567,7 @@ def workspace_run(
     d = arm.description
     lo, hi = arm.joint_limits
     if not (isinstance(samples, int) and samples > 0):
-        raise ValueError(f"--samples must be a positive integer, got {samples!r}")
+        raise ValueError(f"the workspace's uniform samples must be a positive whole number, got {samples!r}")
     with _bar(0, "workspace rounds", progress) as bar:
         ws = reachable_workspace(
             d.dh, d.tool_transform(), lo, hi, voxel=voxel, samples=samples, seed=seed,
@@ -631,6 +622,8 @@ def _workspace_plot(path: Path, arm: Arm, ws: Workspace, wn: FloatArray) -> None
     d = arm.description
     lo, hi = arm.joint_limits
     P, voxel = ws.points, ws.voxel
+    from itech_arm.run import plots  # matplotlib only when a plot is written
+
     fig, axes = plots.figure(2, 2, (12.0, 10.0))
     order = np.argsort(-wn)  # draw the low-manipulability points last, on top
     for ax, (i, j), slab, title in (

@@ -14,8 +14,8 @@ from itech_arm.files import write_text
 from itech_arm.kinematics.euler import matrix_from_zyx, zyx_from_matrix
 from itech_arm.kinematics.inverse import branch_of
 from itech_arm.kinematics.urdf import to_urdf
-from itech_arm.run import plots
 from itech_arm.run.rundir import prepare_out, run_info, write_csv, write_json
+from itech_arm.tasks.ranges import DURATION_PLAN, RATE_PLAN, check_in_limits
 from itech_arm.trajectory.profiles import Profile, plan
 
 FloatArray = NDArray[np.float64]
@@ -96,10 +96,10 @@ def pose_from_args(position: ArrayLike | None, zyx: ArrayLike | None, matrix: Ar
     if matrix is not None:
         M = np.asarray(matrix, dtype=np.float64)
         if M.size != 16:
-            raise ValueError(f"--matrix needs 16 numbers (row-major 4x4), got {M.size}")
+            raise ValueError(f"a target pose matrix needs 16 numbers (row-major 4x4), got {M.size}")
         return M.reshape(4, 4)
     if position is None:
-        raise ValueError("give the target as --pose X Y Z ALPHA BETA GAMMA or --matrix (16 numbers)")
+        raise ValueError("give the target pose as a position and ZYX angles, or as a 4x4 matrix")
     T = np.eye(4)
     T[:3, 3] = np.asarray(position, dtype=np.float64)
     T[:3, :3] = matrix_from_zyx(np.zeros(3) if zyx is None else np.asarray(zyx, dtype=np.float64))
@@ -144,13 +144,10 @@ def plan_run(
     """Plan a synchronised joint path, sample it and (with ``out``) write ``plan.csv`` and ``plan.png``."""
     d = arm.description
     lo, hi = arm.joint_limits
-    for k, w in enumerate(waypoints):
-        bad = (w < lo - 1e-12) | (w > hi + 1e-12)
-        if bad.any():
-            j = int(np.argmax(bad))
-            raise ValueError(
-                f"waypoint {k + 1}: {arm.joint_names[j]} = {w[j]:.4f} rad is outside [{lo[j]:.4f}, {hi[j]:.4f}]"
-            )
+    check_in_limits(arm, waypoints)
+    RATE_PLAN.check(rate, "sample rate")
+    if duration is not None:
+        DURATION_PLAN.check(duration, "segment duration")
     path = plan(waypoints, profile=profile, vmax=d.velocity_limits, amax=d.acceleration_limits, duration=duration)
     traj = path.sample(rate)
     vmax, amax = d.velocity_limits, d.acceleration_limits
@@ -171,6 +168,8 @@ def plan_run(
             ["t"] + [f"q{i}" for i in range(1, 7)] + [f"qd{i}" for i in range(1, 7)] + [f"qdd{i}" for i in range(1, 7)]
         )
         write_csv(o / "plan.csv", cols, np.column_stack([traj.t, traj.q, traj.qd, traj.qdd]))
+        from itech_arm.run import plots  # matplotlib only when a plot is written
+
         plots.joint_plot(
             o / "plan.png",
             traj.t,

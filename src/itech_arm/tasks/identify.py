@@ -71,7 +71,7 @@ def load_segment(path: str | Path) -> tuple[dict[str, Any], dict[str, FloatArray
     is missing, of another format or incomplete."""
     p = Path(path)
     if not p.is_file():
-        raise ValueError(f"{p}: no such file (run `itech-arm sim excite --out DIR` first)")
+        raise ValueError(f"{p}: no such file (an excitation run writes it)")
     try:
         with np.load(p, allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
@@ -150,7 +150,7 @@ def excite(
     Returns the metrics (also written to ``metrics.json``).
     """
     if periods < 1 or not (2.0 <= period <= 120.0):
-        raise ValueError("excitation: --periods must be >= 1 and --period between 2 and 120 s")
+        raise ValueError(f"excitation: at least 1 period of 2-120 s, got {periods} of {period:g} s")
     o = prepare_out(out)
     sens = sensing or CurrentSensing()
     desc = arm.description
@@ -240,20 +240,29 @@ def excite(
 
 
 def identify_run(
-    run_dir: str | Path, *, cutoff: float = 15.0, decimate: int = 10, out: str | Path | None = None
+    run_dir: str | Path,
+    *,
+    cutoff: float = 15.0,
+    decimate: int = 10,
+    out: str | Path | None = None,
+    nominal: ArmDescription | None = None,
 ) -> dict[str, Any]:
     """Identify from ``RUN_DIR/excitation.npz``, write ``RUN_DIR/identified.toml``, validate on
-    ``RUN_DIR/validation.npz``; results in ``out`` (default ``RUN_DIR/identify``)."""
+    ``RUN_DIR/validation.npz``; results in ``out`` (default ``RUN_DIR/identify``). ``nominal`` is the
+    description the fit starts from and is compared with (default ``RUN_DIR/nominal.toml``)."""
     rd = Path(run_dir)
     if not rd.is_dir():
-        raise ValueError(f"{rd}: not a run directory (make one with `itech-arm sim excite --out {rd}`)")
-    if not (rd / "nominal.toml").is_file():
+        raise ValueError(f"{rd}: not a run directory (an excitation run makes one)")
+    if nominal is None and not (rd / "nominal.toml").is_file():
         raise ValueError(f"{rd}: no nominal.toml (not an excitation run directory)")
-    nominal = load_description(rd / "nominal.toml")
+    nominal = nominal if nominal is not None else load_description(rd / "nominal.toml")
     _, fit = load_segment(rd / "excitation.npz")
     _, val = load_segment(rd / "validation.npz")
     if not (0.5 <= cutoff <= 200.0) or decimate < 1:
-        raise ValueError("--cutoff must be 0.5-200 Hz and --decimate at least 1")
+        raise ValueError(
+            f"identification: the low-pass must be 0.5-200 Hz and the decimation at least 1, got {cutoff:g} Hz "
+            f"and {decimate}"
+        )
     bp = base_parameters(nominal)
     data = prepare(fit["t"], fit["q"], fit["qd"], fit["tau_measured"], cutoff=cutoff, decimate=decimate)
     ident = identify(nominal, data, base=bp)

@@ -1,9 +1,20 @@
 """The allowed ranges of the numbers several tasks take, each once: the task setups check their fields with
-them (in domain words), and the command line checks its flags with the same ranges before any work starts."""
+them (in domain words), and the command line checks its flags with the same ranges before any work starts;
+and the joint-limit check of configurations a task is given."""
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
 from itech_arm.checks import Range
+
+if TYPE_CHECKING:
+    from itech_arm.arm import Arm
 
 RATE = Range(100.0, 20_000.0, "Hz")  # control rate
 SEED = Range(0, 2**32 - 1, "", integer=True)  # the simulator's random seed
@@ -13,3 +24,18 @@ PRESS_FORCE = Range(0.0, 30.0, "N", lo_open=True)  # the operator's press force 
 STIFFNESS_SCALE = Range(0.0, 100.0, "", lo_open=True)  # stage 2's K (dimensionless)
 FILTER = Range(0.0, 10_000.0, "Hz", lo_open=True)  # a zero-phase low-pass
 CURRENT_NOISE = Range(0.0, 1000.0, "mA")  # the drivers' current sensing noise
+RATE_PLAN = Range(1.0, 100_000.0, "Hz")  # a planned path's sample rate
+DURATION_PLAN = Range(0.0, 3600.0, "s", lo_open=True)  # a planned segment's duration
+
+
+def check_in_limits(arm: Arm, qs: Sequence[NDArray[np.float64]], what: str = "waypoint") -> None:
+    """Raise a one-line ValueError if a configuration is outside the joint limits."""
+    lo, hi = arm.joint_limits
+    for k, w in enumerate(qs):
+        bad = (w < lo - 1e-12) | (w > hi + 1e-12)
+        if bad.any():
+            j = int(np.argmax(bad))
+            raise ValueError(
+                f"{what} {k + 1}: {arm.joint_names[j]} = {w[j]:.6f} rad ({math.degrees(w[j]):.4f} deg) is outside "
+                f"[{lo[j]:.6f}, {hi[j]:.6f}] rad"
+            )

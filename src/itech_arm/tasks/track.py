@@ -17,7 +17,7 @@ from itech_arm.robot import Robot
 from itech_arm.run.loop import Log, RunStats, run
 from itech_arm.run.rundir import prepare_out, run_info, write_json
 from itech_arm.run.timeseries import timeseries, write_timeseries
-from itech_arm.tasks.ranges import RATE
+from itech_arm.tasks.ranges import RATE, check_in_limits
 from itech_arm.trajectory.profiles import PROFILES, Profile, plan
 
 FloatArray = NDArray[np.float64]
@@ -107,15 +107,6 @@ class TrackSetup:
         return self.payload_kg if self.model_payload_kg is None else self.model_payload_kg
 
 
-def check_in_limits(arm: Arm, q: FloatArray, name: str) -> None:
-    """A one-line ValueError when ``q`` (rad) is outside the joint limits."""
-    lo, hi = arm.joint_limits
-    bad = (q < lo - 1e-12) | (q > hi + 1e-12)
-    if bad.any():
-        j = int(np.argmax(bad))
-        raise ValueError(f"{name}: {arm.joint_names[j]} = {q[j]:.4f} rad is outside [{lo[j]:.4f}, {hi[j]:.4f}]")
-
-
 def track(
     arm: Arm,
     setup: TrackSetup | None = None,
@@ -138,8 +129,7 @@ def track(
     d = arm.description
     q0 = arm.home if setup.q_from is None else setup.q_from
     q1 = default_target(arm) if setup.q_to is None else setup.q_to
-    check_in_limits(arm, q0, "start")
-    check_in_limits(arm, q1, "target")
+    check_in_limits(arm, [q0, q1], "start and target")
     o = prepare_out(out) if out is not None else None
     lo, hi = arm.joint_limits
     rate = setup.control_rate

@@ -1,0 +1,156 @@
+"""``itech-arm study teaching | normal | regions``: the paper's parameter studies, and beyond."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from itech_arm.cli import common
+from itech_arm.cli.teach import STAGES
+from itech_arm.tasks.ranges import CONTACT_STIFFNESS, STIFFNESS_SCALE
+
+REGIONS = ("centre", "upper left", "lower right")
+
+
+def register(sub: Any) -> None:
+    """Add ``study`` and its studies."""
+    p = sub.add_parser(
+        "study",
+        help="studies: the teaching study of Section 5.1.4 (Fig. 8)",
+        description="Parameter studies that reproduce the paper's figures.",
+    )
+    ssub = p.add_subparsers(dest="study", metavar="STUDY", required=True)
+    t = ssub.add_parser(
+        "teaching",
+        help="learned-force error against the stage-2 stiffness K",
+        description=STAGES + "\n\nTeach once per contact stiffness, learn at every K, report the mean "
+        "relative error of the learned force (samples above 1 N), as the paper's Section 5.1.4.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    t.add_argument(
+        "--k", type=common.number(STIFFNESS_SCALE, "stage-2 stiffness scale"), nargs="+",
+        default=[0.1, 0.2, 0.5, 1.0], metavar="K", help="stage-2 stiffness scales to learn at",
+    )  # fmt: skip
+    t.add_argument(
+        "--stiffness", type=common.number(CONTACT_STIFFNESS, "contact stiffness"), nargs="+",
+        default=[10_000.0, 2_000.0], metavar="N_M", help="contact stiffnesses to teach on (N/m)",
+    )  # fmt: skip
+    t.add_argument("--demo", default="word", metavar="WHAT", help="word, star, or a .csv / .svg path")
+    t.add_argument("--text", default="ITECH", help="the word, written in separate letters")
+    t.add_argument("--law", choices=("ct", "pid"), default="ct", help="stage 2's law: computed torque or the PID")
+    common.add_out(t, "runs/study_teaching", "study.json, study.png and a run directory per case")
+    common.add_arm(t)
+    common.add_json(t)
+    t.set_defaults(func=cmd_study_teaching)
+    nrm = ssub.add_parser(
+        "normal",
+        help="an unknown surface normal: known against estimated, tilted plates",
+        description="Beyond the paper: the plate tilted by 20 deg, and tilting slowly during the "
+        "task; the hybrid controller told the taught normal against the one that estimates it from "
+        "the measured force direction.",
+    )
+    nrm.add_argument("learned_dir", metavar="LEARNED_DIR", help="a learn run directory")
+    common.add_out(nrm, "runs/study_normal", "study_normal.json and a run directory per case")
+    common.add_arm(nrm)
+    common.add_json(nrm)
+    nrm.set_defaults(func=cmd_study_normal)
+    reg = ssub.add_parser(
+        "regions",
+        help="shapes of several sizes in several regions of the workspace",
+        description="Section 5.1.4: the word and the star, small and large, in the centre and two "
+        "corners of the plate; each taught, learned (K = 1) and written on the moving plate.",
+    )
+    reg.add_argument("--shapes", nargs="+", default=["word", "star"], choices=["word", "star"], help="shapes")
+    reg.add_argument("--sizes", nargs="+", default=["small", "large"], choices=["small", "large"], help="sizes")
+    reg.add_argument(
+        "--regions", nargs="+", default=["centre", "upper left", "lower right"], choices=list(REGIONS),
+        help="regions of the plate",
+    )  # fmt: skip
+    common.add_out(reg, "runs/study_regions", "study_regions.json and a run directory per case")
+    common.add_arm(reg)
+    common.add_json(reg)
+    reg.set_defaults(func=cmd_study_regions)
+
+
+def cmd_study_teaching(args: argparse.Namespace) -> int:
+    from itech_arm.tasks.demonstrations import resolve
+    from itech_arm.tasks.two_stage import study
+
+    arm = common.load_arm(args)
+    demo = resolve(args.demo, text=args.text)
+    data = study(
+        arm,
+        demo,
+        Ks=tuple(args.k),
+        stiffnesses=tuple(args.stiffness),
+        law=args.law,
+        out=args.out,
+        progress=not args.json,
+    )
+
+    def text(d: dict[str, Any]) -> str:
+        rows = [
+            [f"{r['stiffness']:,.0f}", r["K"], 100 * r["mean_relative_error"], r["normal_tracking_rms_um"]]
+            for r in d["rows"]
+        ]
+        return (
+            f"teaching study ({d['demonstration']}, {d['law']}): mean relative error of the learned force\n"
+            + common.table(["N/m", "K", "error [%]", "normal [um]"], rows)
+            + "\npaper: 4% at K = 0.1 (units not given); wrote "
+            + str(args.out)
+        )
+
+    common.emit(args, data, text)
+    return common.EXIT_OK
+
+
+def cmd_study_normal(args: argparse.Namespace) -> int:
+    from itech_arm.run.demo_file import load
+    from itech_arm.tasks.studies import study_normal
+
+    data = study_normal(common.load_arm(args), load(args.learned_dir), out=args.out, progress=not args.json)
+
+    def text(d: dict[str, Any]) -> str:
+        rows = [
+            [r["case"], r["normal"], r["inplane_rms_mm"], r["force_rms_error_pct"], r["recontact_peak_ratio"]]
+            for r in d["rows"]
+        ]
+        return "unknown surface normal (targets: 1 mm, 10%, 2x):\n" + common.table(
+            ["plate", "normal", "plane [mm]", "force [%]", "peak [x]"], rows
+        )
+
+    common.emit(args, data, text)
+    return common.EXIT_OK
+
+
+def cmd_study_regions(args: argparse.Namespace) -> int:
+    from itech_arm.tasks.studies import study_regions
+
+    data = study_regions(
+        common.load_arm(args),
+        out=args.out,
+        sizes=tuple(args.sizes),
+        regions=tuple(args.regions),
+        shapes=tuple(args.shapes),
+        progress=not args.json,
+    )
+
+    def text(d: dict[str, Any]) -> str:
+        rows = [
+            [
+                r["shape"],
+                r["size"],
+                r["region"],
+                r["learned_error_pct"],
+                r["inplane_rms_mm"],
+                r["force_rms_error_pct"],
+                r["recontact_peak_ratio"],
+            ]
+            for r in d["rows"]
+        ]
+        return "shapes, sizes and regions (moving plate, probe 5 s):\n" + common.table(
+            ["shape", "size", "region", "learned [%]", "plane [mm]", "force [%]", "peak [x]"], rows
+        )
+
+    common.emit(args, data, text)
+    return common.EXIT_OK
