@@ -17,8 +17,8 @@ from itech_arm.control.impedance import modification_gains
 from itech_arm.control.surface import ContactModel, SurfaceObserver
 from itech_arm.tasks.apply import apply, metrics_for
 from itech_arm.tasks.demonstrations import word
-from itech_arm.tasks.impedance_circle import impedance_run
-from itech_arm.tasks.two_stage import learn, teach
+from itech_arm.tasks.impedance_circle import CircleSetup, impedance_run
+from itech_arm.tasks.two_stage import LearnSetup, TeachSetup, learn, teach
 
 ARM = Arm.default()
 
@@ -26,8 +26,8 @@ ARM = Arm.default()
 @pytest.fixture(scope="module")
 def learned_IT(tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped-def]
     out = tmp_path_factory.mktemp("learn_IT")
-    rec, _ = teach(ARM, word("IT"))
-    learned, _ = learn(ARM, rec, K=1.0, out=out)
+    rec, _ = teach(ARM, TeachSetup(word("IT")))
+    learned, _ = learn(ARM, rec, LearnSetup(K=1.0), out=out)
     return learned, out
 
 
@@ -142,7 +142,7 @@ def test_impedance_gains_give_the_desired_stiffness() -> None:
 
 
 def test_impedance_circle_on_the_moving_plate(tmp_path: Path) -> None:
-    m = impedance_run(ARM, plate="sine", duration=8.0, plate_start=2.0, plate_stop=6.0, out=tmp_path)
+    m = impedance_run(ARM, CircleSetup(plate="sine", duration=8.0, plate_start=2.0, plate_stop=6.0), out=tmp_path)
     assert m["rms_error_mm"] < 2.0
     assert m["contact_fraction"] > 0.95
     header = (tmp_path / "timeseries.csv").read_text().splitlines()[0].split(",")

@@ -16,7 +16,7 @@ from itech_arm import Arm
 from itech_arm.cli.main import main
 from itech_arm.hardware.netft import NetFTEmulator
 from itech_arm.run.demo_file import load
-from itech_arm.tasks.live_teaching import parse_ft_url, teach_live
+from itech_arm.tasks.live_teaching import LiveSetup, parse_ft_url, teach_live
 
 ARM = Arm.default()
 
@@ -60,7 +60,7 @@ def test_live_teaching_follows_a_real_udp_sensor(tmp_path: Path) -> None:
 
     with NetFTEmulator(ARM.description.sensor, port=0, wrench=wrench) as emu:
         emu.start()
-        m = teach_live(ARM, f"udp://127.0.0.1:{emu.port}", duration=1.5, out=tmp_path)
+        m = teach_live(ARM, LiveSetup(f"udp://127.0.0.1:{emu.port}", duration=1.5), out=tmp_path)
     rec = load(tmp_path)
     assert rec.kind == "stage1" and rec.n == 1500
     p = ARM.fk_batch(rec["q"])[:, :3, 3]

@@ -24,6 +24,7 @@ from itech_arm.dynamics.identification import (
     Regressor,
     base_parameters,
     condition_number,
+    excitation_limits,
     identify,
     optimise_excitation,
     parameter_vector,
@@ -111,9 +112,24 @@ def test_fourier_excitation_starts_at_rest_and_stays_in_its_limits(seed: int, om
     np.testing.assert_allclose(tr.evaluate(np.array([tr.period]))[0][0], q[0], atol=1e-9)  # periodic
 
 
+def _condition(tr: FourierTrajectory, samples: int = 30) -> float:
+    """The base regressor's condition number over one period, computed here, apart from the optimiser."""
+    q, qd, qdd = tr.evaluate(np.linspace(0.0, tr.period, samples, endpoint=False))
+    return condition_number(BASE.columns(Regressor(DESC).stack(q, qd, qdd)))
+
+
 def test_optimisation_lowers_the_condition_number() -> None:
-    _, rec = optimise_excitation(DESC, base=BASE, candidates=3, iterations=1, samples=30, seed=2)
-    assert rec["condition"] <= rec["condition_random_best"]
+    """The optimised excitation is better conditioned than random excitations of the same kind drawn by the
+    test itself (the optimiser's own record cannot show that: its random best is its own starting point)."""
+    tr, rec = optimise_excitation(DESC, base=BASE, candidates=3, iterations=5, samples=30, seed=2)
+    lim = excitation_limits(DESC)
+    rng = np.random.default_rng(123)
+    c = (lim.lower + lim.upper) / 2
+    random = [
+        _condition(fit_to_limits(FourierTrajectory.from_free(tr.omega, c, *rng.standard_normal((2, 6, 4))), lim))
+        for _ in range(5)
+    ]
+    assert _condition(tr) < 0.8 * min(random), (_condition(tr), random)
     assert math.isfinite(rec["condition"]) and rec["condition"] < 1e4
     with pytest.raises(ValueError, match="at least 2 harmonics"):
         optimise_excitation(DESC, harmonics=1)

@@ -190,7 +190,14 @@ def test_jacobian_against_finite_differences(q: np.ndarray) -> None:
         np.testing.assert_allclose(J[:3, i], (Tp[:3, 3] - Tm[:3, 3]) / (2 * h), atol=1e-8)
         w = pin.log3(Tp[:3, :3] @ Tm[:3, :3].T) / (2 * h)  # angular velocity in frame 0
         np.testing.assert_allclose(J[3:, i], w, atol=1e-7)
-    assert np.allclose(T, arm.fk(q))
+    # the Arm shares one Pinocchio data between calls: results at q must not depend on what came before
+    JA = arm.jacobian_analytic(q)
+    arm.jacobian(q + 0.5)
+    arm.fk(q - 0.3)
+    np.testing.assert_allclose(arm.fk(q), fk_numpy(d.dh, d.tool_transform(), q), atol=1e-12)
+    np.testing.assert_allclose(arm.jacobian(q), J, atol=1e-12)
+    np.testing.assert_allclose(arm.jacobian_analytic(q), JA, atol=1e-12)
+    np.testing.assert_allclose(T, fk_numpy(d.dh, d.tool_transform(), q), atol=1e-12)
 
 
 @given(angles)

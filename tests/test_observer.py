@@ -9,7 +9,6 @@ import pytest
 from itech_arm import Arm
 from itech_arm.control.computed_torque import ComputedTorque, gains_for_bandwidth
 from itech_arm.dynamics.observer import FirstOrder, MomentumObserver
-from itech_arm.robot import Command
 from itech_arm.sim import SceneConfig, SimRobot
 from itech_arm.sim.current import CurrentSensing, CurrentSensor
 from itech_arm.sim.external import ExternalTorque, link_point, push_link
@@ -155,4 +154,6 @@ def test_command_with_observer_on_hardware_shaped_state(arm: Arm) -> None:
         r = obs.update(q, np.zeros(6), g + np.array([1.0, 0, 0, 0, 0, 0]))
     # holding still while the motors push 1 Nm more than gravity needs: something outside pushes back
     assert r[0] < 0 and abs(r[0]) < 1.0
-    assert Command.torque(g).mode.value == "torque"
+    for _ in range(1000):  # 20 time constants: the residual settles on the external torque, -1 Nm on joint 1
+        r = obs.update(q, np.zeros(6), g + np.array([1.0, 0, 0, 0, 0, 0]))
+    np.testing.assert_allclose(r, [-1.0, 0, 0, 0, 0, 0], atol=1e-6)

@@ -14,7 +14,7 @@ from itech_arm.control.one_stage import ObserverGuidance, deadband
 from itech_arm.dynamics.observer import MomentumObserver
 from itech_arm.run import demo_file as recording
 from itech_arm.tasks.demonstrations import word
-from itech_arm.tasks.one_stage_teaching import model_error, teach_one_stage, with_friction
+from itech_arm.tasks.one_stage_teaching import OneStageSetup, model_error, teach_one_stage, with_friction
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +25,7 @@ def low_friction(arm: Arm) -> Arm:
 @pytest.fixture(scope="module")
 def taught(low_friction: Arm, tmp_path_factory: pytest.TempPathFactory) -> tuple[recording.Recording, dict, Path]:  # type: ignore[type-arg]
     out = tmp_path_factory.mktemp("one_stage")
-    rec, m = teach_one_stage(low_friction, low_friction, word("I"), out=out)
+    rec, m = teach_one_stage(low_friction, low_friction, OneStageSetup(word("I")), out=out)
     return rec, m, out
 
 
@@ -68,8 +68,8 @@ def test_one_stage_file_is_version_2_and_round_trips(
 def test_static_friction_hides_the_operator_from_the_observer(arm: Arm, low_friction: Arm) -> None:
     """The physical limit: a joint stuck in its harmonic drive's friction holds the operator's torque and
     neither the currents nor the encoders change, so guiding from the observer degrades with friction."""
-    _, full = teach_one_stage(arm, arm, word("I"))
-    _, low = teach_one_stage(low_friction, low_friction, word("I"))
+    _, full = teach_one_stage(arm, arm, OneStageSetup(word("I")))
+    _, low = teach_one_stage(low_friction, low_friction, OneStageSetup(word("I")))
     assert full["contact_fraction_in_strokes"] < low["contact_fraction_in_strokes"] - 0.15
     assert full["hand_path_lag_rms_mm"] > 1.5 * low["hand_path_lag_rms_mm"]
     assert full["hand_force_peak"] > 2.0 * low["hand_force_peak"]  # the operator must break the friction by hand

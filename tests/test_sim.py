@@ -15,7 +15,7 @@ from hypothesis.extra.numpy import arrays
 from itech_arm import Arm
 from itech_arm.robot import Command
 from itech_arm.sim import PlateConfig, Ramp, SceneConfig, SensorConfig, SimRobot, Sine, build_mjcf
-from itech_arm.tasks.track import track
+from itech_arm.tasks.track import TrackSetup, track
 
 ARM = Arm.default()
 NOISELESS = SensorConfig(force_noise=0.0, torque_noise=0.0)
@@ -191,13 +191,12 @@ def test_driver_modes() -> None:
 
 
 def test_cubic_move_under_computed_torque_tracks_below_1_mrad() -> None:
-    m = track(ARM, profile="cubic")
+    m = track(ARM, TrackSetup(profile="cubic"))
     assert m["rms_error_mrad"] < 1.0
-    assert sum(m["torque_saturated_ticks"]) == 0
-    assert m["realtime_factor"] > 1.0
+    assert sum(m["torque_saturated_ticks"]) == 0  # (its speed is measured in bench/bench_sim.py, not asserted)
 
 
 def test_payload_model_error_shows(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    ok = track(ARM, payload_kg=2.0, model_payload_kg=2.0)
-    wrong = track(ARM, payload_kg=2.0, model_payload_kg=0.0)
+    ok = track(ARM, TrackSetup(payload_kg=2.0, model_payload_kg=2.0))
+    wrong = track(ARM, TrackSetup(payload_kg=2.0, model_payload_kg=0.0))
     assert wrong["rms_error_mrad"] > 1.5 * ok["rms_error_mrad"]

@@ -19,7 +19,7 @@ from itech_arm.robot import State
 from itech_arm.run import demo_file as recording
 from itech_arm.sim import PlateConfig
 from itech_arm.tasks.demonstrations import from_csv, from_svg, star, word
-from itech_arm.tasks.two_stage import learn, learned_force_error, teach
+from itech_arm.tasks.two_stage import LearnSetup, TeachSetup, learn, teach
 
 ARM = Arm.default()
 
@@ -27,7 +27,7 @@ ARM = Arm.default()
 @pytest.fixture(scope="module")
 def demo_I(tmp_path_factory: pytest.TempPathFactory) -> tuple[recording.Recording, dict, Path]:  # type: ignore[type-arg]
     out = tmp_path_factory.mktemp("teach_I")
-    rec, m = teach(ARM, word("IT"), out=out)
+    rec, m = teach(ARM, TeachSetup(word("IT")), out=out)
     return rec, m, out
 
 
@@ -74,7 +74,7 @@ def test_stage2_learns_the_force_and_stiffer_is_better(demo_I) -> None:  # type:
     rec, _, _ = demo_I
     errs = {}
     for K in (0.1, 1.0):
-        _, m = learn(ARM, rec, K=K)
+        _, m = learn(ARM, rec, LearnSetup(K=K))
         errs[K] = m["mean_relative_error"]
         assert sum(m["torque_saturated_ticks"]) == 0
     assert errs[1.0] <= 0.04  # the paper's 4%
@@ -82,15 +82,42 @@ def test_stage2_learns_the_force_and_stiffer_is_better(demo_I) -> None:  # type:
 
 
 def test_stage2_without_contact_compensation_is_worse(demo_I) -> None:  # type: ignore[no-untyped-def]
+    """Eq. 30-33 feed the measured contact force back through J^T; without it the contact pushes the replay off
+    the taught motion, and the learned force is further from the true one."""
     rec, _, _ = demo_I
     from itech_arm.control.reference import TaskReference
     from itech_arm.control.teaching import Stage2
 
+    _, with_comp = learn(ARM, rec, LearnSetup(K=0.2))
+    _, without = learn(ARM, rec, LearnSetup(K=0.2, compensate_contact=False))
+    assert without["normal_tracking_rms_um"] > 1.25 * with_comp["normal_tracking_rms_um"]
+    assert without["mean_relative_error"] > with_comp["mean_relative_error"]
     ref = TaskReference.from_joints(ARM, rec["t"][:10], rec["q"][:10], rec["qd"][:10])
     with pytest.raises(ValueError, match="law"):
         Stage2(ARM, ref, 1.0, law="nope")
     with pytest.raises(ValueError, match="positive"):
         Stage2(ARM, ref, 0.0)
+
+
+def test_stage1_and_stage2_read_only_what_the_arm_measures(demo_I) -> None:  # type: ignore[no-untyped-def]
+    """Replayed offline from the logged measurements alone (time, encoders, wrist sensor), fresh controllers
+    give exactly the commands they gave in the closed loop: they read no simulator truth."""
+    from itech_arm.control.reference import TaskReference
+    from itech_arm.control.teaching import Stage2
+    from itech_arm.run.loop import Log, run
+    from itech_arm.sim import SceneConfig, SimRobot
+
+    rec, _, _ = demo_I
+    n = 400
+    ref = TaskReference.from_joints(ARM, rec["t"][:n], rec["q"][:n], rec["qd"][:n])
+    for make in (lambda: Stage1(ARM), lambda: Stage2(ARM, ref, 1.0)):
+        sim = SimRobot(ARM, SceneConfig(), q0=rec["q"][0])
+        log = Log.allocate(n)
+        run(sim, make(), n, log=log)
+        replay = make()
+        for k in range(n):
+            cmd = replay.update(State(log.t[k], log.q[k], log.qd[k], log.wrench[k]))
+            np.testing.assert_array_equal(cmd.value, log.command[k])
 
 
 def test_learn_writes_fig8_and_columns(demo_I, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
@@ -101,7 +128,9 @@ def test_learn_writes_fig8_and_columns(demo_I, tmp_path: Path) -> None:  # type:
     header = (tmp_path / "timeseries.csv").read_text().splitlines()[0].split(",")
     data = np.loadtxt(tmp_path / "timeseries.csv", delimiter=",", skiprows=1)
     fc, fl = data[:, header.index("f_contact")], data[:, header.index("f_learned")]
-    assert learned_force_error(fc, fl)["mean_relative"] == pytest.approx(m["mean_relative_error"], rel=1e-5)
+    above = fc > 1.0  # the paper's metric, written out here: mean |learned - true| / true where true > 1 N
+    assert above.sum() == m["samples_above_1N"] > 100
+    assert np.mean(np.abs(fl[above] - fc[above]) / fc[above]) == pytest.approx(m["mean_relative_error"], rel=1e-5)
     assert (tmp_path / "learning.png").read_bytes()[:4] == b"\x89PNG"
     learned = recording.load(tmp_path / "learned.npz")
     assert learned.kind == "stage2" and "f_learned" in learned
@@ -156,7 +185,7 @@ def test_journal_loses_at_most_the_last_second(tmp_path: Path) -> None:
 
 
 def test_ctrl_c_during_teaching_leaves_a_recoverable_journal(tmp_path: Path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
-    import itech_arm.tasks.two_stage as teaching_task
+    import itech_arm.tasks.teaching_session as teaching_task
 
     real_run = teaching_task.run
 
@@ -173,7 +202,7 @@ def test_ctrl_c_during_teaching_leaves_a_recoverable_journal(tmp_path: Path, mon
 
     monkeypatch.setattr(teaching_task, "run", interrupted)
     with pytest.raises(KeyboardInterrupt):
-        teach(ARM, word("I"), out=tmp_path)
+        teach(ARM, TeachSetup(word("I")), out=tmp_path)
     assert not (tmp_path / "demo.npz").exists()
     rec = recording.load(tmp_path)
     assert 2000 <= rec.n <= 2501
@@ -214,8 +243,8 @@ def test_softer_contact_gives_smaller_force_error_for_the_same_tracking(demo_I) 
     """The learned-force error is about stiffness x normal tracking error: on a 2,000 N/m contact the same
     controller learns the force more accurately."""
     rec, _, _ = demo_I
-    soft, _ = teach(ARM, word("IT"), plate=replace(PlateConfig(), stiffness=2_000.0))
-    _, m_soft = learn(ARM, soft, K=0.2)
-    _, m_hard = learn(ARM, rec, K=0.2)
+    soft, _ = teach(ARM, TeachSetup(word("IT"), plate=replace(PlateConfig(), stiffness=2_000.0)))
+    _, m_soft = learn(ARM, soft, LearnSetup(K=0.2))
+    _, m_hard = learn(ARM, rec, LearnSetup(K=0.2))
     assert m_soft["mean_relative_error"] < m_hard["mean_relative_error"]
     assert math.isfinite(m_soft["normal_tracking_rms_um"])

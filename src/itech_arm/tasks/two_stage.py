@@ -94,14 +94,16 @@ class TeachSetup:
 @dataclass(frozen=True)
 class LearnSetup:
     """Stage 2: the stiffness scale ``K`` of the replay, its law (``ct``: task-space computed torque; ``pid``:
-    the paper's PID), the nominal gains, the zero-phase low-pass of the learned force (Hz; None keeps it raw)
-    and the simulator's seed. Checked when made."""
+    the paper's PID), the nominal gains, the zero-phase low-pass of the learned force (Hz; None keeps it raw),
+    the simulator's seed, and whether the measured contact force is fed back through J^T (Eq. 30-33 do; off
+    only to show what it is worth). Checked when made."""
 
     K: float = 1.0
     law: str = "ct"
     gains: Stage2Gains = field(default_factory=Stage2Gains)
     filter_hz: float | None = 40.0
     seed: int = 1
+    compensate_contact: bool = True
 
     def __post_init__(self) -> None:
         STIFFNESS_SCALE.check(self.K, "stage-2 stiffness scale K")
@@ -301,7 +303,7 @@ def build_stage2(arm: Arm, demo: Recording, setup: LearnSetup, plate: PlateConfi
     ref = TaskReference.from_joints(arm, demo["t"], demo["q"], demo["qd"])
     sim = SimRobot(arm, SceneConfig(plate=plate), control_rate=demo.rate, q0=demo["q"][0], seed=setup.seed)
     sim.reset(demo["q"][0], demo["qd"][0])
-    return sim, Stage2(arm, ref, setup.K, setup.gains, law=setup.law)
+    return sim, Stage2(arm, ref, setup.K, setup.gains, law=setup.law, compensate_contact=setup.compensate_contact)
 
 
 def measure_stage2(
@@ -328,6 +330,7 @@ def measure_stage2(
         "stage2_gains": asdict(setup.gains),
         "filter_hz": setup.filter_hz,
         "seed2": setup.seed,
+        "compensate_contact": setup.compensate_contact,
     }
     arrays: dict[str, NDArray[Any]] = {
         "t": demo["t"][:k].copy(),
