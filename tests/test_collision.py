@@ -13,6 +13,8 @@ from itech_arm.cli.main import main
 from itech_arm.control.collision import CollisionDetector, Thresholds, accel_band, slow_mask
 from itech_arm.sim import PlateConfig
 from itech_arm.tasks import collide as col
+from itech_arm.tasks.collision_replay import alarms
+from itech_arm.tasks.collision_sessions import record_demos
 
 
 def _thresholds(arm: Arm) -> Thresholds:
@@ -79,7 +81,7 @@ def test_rigid_obstacle_is_detected_at_once(arm: Arm, tmp_path: Path) -> None:
 
 @pytest.fixture(scope="module")
 def writing(arm: Arm) -> tuple[list[object], Thresholds]:
-    recs = col.record_demos(arm, [("word", "IT")], PlateConfig(), seed=0)
+    recs = record_demos(arm, [("word", "IT")], PlateConfig(), seed=0)
     th, info, _ = col.calibrate(arm, arm, recs, seed=5, margin=3.0)  # a short calibration: a wide margin
     assert info["duration_s"] > 5.0 and max(info["slow_fraction"]) > 0.1
     return recs, th
@@ -91,7 +93,7 @@ def test_writing_is_explained_by_the_wrist_sensor_and_raises_no_alarm(
     recs, th = writing
     assert (th.stick > th.base).any()  # joints that stick need the wide band
     m, log, ml, quiet = col.false_alarms(arm, arm, recs, th, minutes=0.4, seed=77)  # type: ignore[arg-type]
-    assert col.alarms(quiet, th) == []  # the offline evaluation agrees with the monitor
+    assert alarms(quiet, th) == []  # the offline evaluation agrees with the monitor
     assert m["false_alarms"] == 0 and m["pen_contact_fraction"] > 0.2
     assert max(m["max_residual_over_threshold"]) < 1.0
     # the pen's contact is in the residual, and the wrist sensor's share takes it out
@@ -107,7 +109,7 @@ def test_writing_is_explained_by_the_wrist_sensor_and_raises_no_alarm(
 def test_pushes_of_20N_are_detected_within_20ms(arm: Arm, writing: tuple[list[object], Thresholds]) -> None:
     recs, th = writing
     m, _, _, _, dets, trace = col.impacts(arm, arm, recs, th, count=6, force=20.0, seed=3)  # type: ignore[arg-type]
-    assert [int(round(d.t * 1000)) for d in dets] == col.alarms(trace, th)  # offline = online
+    assert [int(round(d.t * 1000)) for d in dets] == alarms(trace, th)  # offline = online
     assert m["pushes"] == 6 and m["false_alarms_outside_pushes"] == 0
     assert m["within_20ms"] >= 5  # a push on joints that all stick in their friction can go unseen
     assert m["delay_ms_median"] < 10.0
