@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -235,6 +236,159 @@ def _worst(results: list[dict[str, Any]]) -> dict[str, Any]:
     return {**results[k], "start": k}
 
 
+def _check_payload_inputs(
+    profiles: Sequence[str], points: Sequence[str], masses: Sequence[str], limit: str, payload_kg: float, stroke: float
+) -> None:
+    """The payload analysis's choices and numbers, checked before any work (one-line ``ValueError``)."""
+    if limit not in LIMIT_KINDS:
+        raise ValueError(f"unknown limit {limit!r}; choose one of {', '.join(LIMIT_KINDS)}")
+    for p in profiles:
+        if p not in PROFILES:
+            raise ValueError(f"unknown profile {p!r}; choose one of {', '.join(PROFILES)}")
+    for pt in points:
+        if pt not in PAYLOAD_POINTS:
+            raise ValueError(f"unknown payload point {pt!r}; choose one of {', '.join(PAYLOAD_POINTS)}")
+    for mk in masses:
+        if mk not in MASS_READINGS:
+            raise ValueError(f"unknown mass reading {mk!r}; choose one of {', '.join(MASS_READINGS)}")
+    if not profiles or not points or not masses:
+        raise ValueError("give at least one profile, one payload point and one mass reading")
+    if not (math.isfinite(payload_kg) and payload_kg >= 0):
+        raise ValueError(f"payload must be a finite number of kg >= 0, got {payload_kg!r}")
+    if not (math.isfinite(stroke) and 0 < stroke <= 2 * math.pi):
+        raise ValueError(f"stroke must be an angle in (0, 360] deg, got {math.degrees(stroke)!r} deg")
+
+
+@dataclass(frozen=True)
+class _PayloadMoves:
+    """The moves of the payload analysis, sampled once for every reading: from each start pose, each joint
+    alone ``stroke`` and back, and all joints together (rest to rest, minimum time within vmax and amax)."""
+
+    starts: list[FloatArray]
+    one_to: list[list[FloatArray]]  # [start][joint]: the target of the joint's own move
+    all_to: list[FloatArray]  # [start]: the target of the move of every joint
+    trajs: dict[tuple[str, int, int | None], Trajectory]  # (profile, start, joint or None for all)
+
+    @staticmethod
+    def plan(
+        arm: Arm, starts: list[FloatArray], stroke: float, profiles: Sequence[Profile], rate: float
+    ) -> _PayloadMoves:
+        d = arm.description
+        lo, hi, vmax, amax = d.lower, d.upper, d.velocity_limits, d.acceleration_limits
+        one_to = [[move_target(q0, stroke, lo, hi, [j]) for j in range(6)] for q0 in starts]
+        all_to = [move_target(q0, stroke, lo, hi, range(6)) for q0 in starts]
+        trajs: dict[tuple[str, int, int | None], Trajectory] = {}
+        for prof in profiles:
+            for s, q0 in enumerate(starts):
+                for j in range(6):
+                    trajs[prof, s, j] = sample_segments(
+                        plan([q0, one_to[s][j], q0], profile=prof, vmax=vmax, amax=amax), rate
+                    )
+                trajs[prof, s, None] = sample_segments(
+                    plan([q0, all_to[s], q0], profile=prof, vmax=vmax, amax=amax), rate
+                )
+        return _PayloadMoves(starts, one_to, all_to, trajs)
+
+
+@dataclass(frozen=True)
+class _PayloadStudy:
+    """The three payload figures of one reading (a :class:`LoadModel`), each the worst over the start poses."""
+
+    names: Sequence[str]
+    moves: _PayloadMoves
+    ratings: Ratings
+    limit: LimitKind
+    payload_kg: float
+    ceiling_kg: float
+    tol_kg: float
+
+    def search(self, check: Any) -> PayloadLimit:
+        return largest_payload(check, ceiling_kg=self.ceiling_kg, tol_kg=self.tol_kg)
+
+    def sizing(self, load: LoadModel, amax: FloatArray) -> list[dict[str, Any]]:
+        """Per joint, the sizing envelope ``|g_j| + D_jj amax_j`` at each start: the torque at the payload and
+        the largest payload within the limit."""
+        lim = self.ratings.limit(self.limit)
+        out = []
+        for j in range(6):
+            cases = []
+            for q0 in self.moves.starts:
+                res = self.search(accelerating_utilisation(load, q0, j, float(amax[j]), float(lim[j])))
+                load.set_payload(self.payload_kg)
+                cases.append(
+                    {
+                        "torque_at_payload": accelerating_torque(load, q0, j, float(amax[j])),
+                        **_limit_dict(res, self.names),
+                    }
+                )
+            out.append({"joint": self.names[j], **_worst(cases)})
+        return out
+
+    def one_joint(self, load: LoadModel, prof: str, bar: Any) -> list[dict[str, Any]]:
+        """Each joint moving alone: the largest payload with only it checked and with every joint checked."""
+        rows = []
+        for j in range(6):
+            moves = []
+            for s in range(len(self.moves.starts)):
+                traj = self.moves.trajs[prof, s, j]
+                pt_tau = load.payload_torques(traj)
+                own = self.search(trajectory_utilisation(pt_tau, self.ratings, self.limit, [j]))
+                every = self.search(trajectory_utilisation(pt_tau, self.ratings, self.limit))
+                moves.append(
+                    {
+                        "to": self.moves.one_to[s][j].tolist(),
+                        "duration": float(traj.t[-1]),
+                        "moving_joint_only": _limit_dict(own, self.names),
+                        "every_joint": _limit_dict(every, self.names),
+                        "peak_torque_at_payload": TorqueMetrics.of(pt_tau.at(self.payload_kg)).peak_torque.tolist(),
+                    }
+                )
+                bar.update()
+            rows.append(
+                {
+                    "joint": self.names[j],
+                    "moves": moves,
+                    "moving_joint_only": _worst([m["moving_joint_only"] for m in moves]),
+                    "every_joint": _worst([m["every_joint"] for m in moves]),
+                }
+            )
+        return rows
+
+    def all_joints(self, load: LoadModel, prof: str, bar: Any) -> dict[str, Any]:
+        """Every joint moving together: the largest payload, and the peak torques at the payload, at the paper's
+        3.5 kg and at the largest payload."""
+        moves = []
+        for s in range(len(self.moves.starts)):
+            traj = self.moves.trajs[prof, s, None]
+            pt_tau = load.payload_torques(traj)
+            every = self.search(trajectory_utilisation(pt_tau, self.ratings, self.limit))
+            peaks = {
+                key: TorqueMetrics.of(pt_tau.at(m)).peak_torque.tolist()
+                for key, m in (
+                    ("payload", self.payload_kg),
+                    ("paper_payload", PAPER_ALL_JOINTS_PAYLOAD),
+                    ("largest", every.payload_kg),
+                )
+            }
+            moves.append(
+                {
+                    "to": self.moves.all_to[s].tolist(),
+                    "duration": float(traj.t[-1]),
+                    "every_joint": _limit_dict(every, self.names),
+                    "peak_torque": peaks,
+                }
+            )
+            bar.update()
+        return {
+            "moves": moves,
+            "every_joint": _worst([m["every_joint"] for m in moves]),
+            "peak_torque": {
+                key: np.max([m["peak_torque"][key] for m in moves], axis=0).tolist()
+                for key in ("payload", "paper_payload")
+            },
+        }
+
+
 def payload_run(
     arm: Arm,
     *,
@@ -271,49 +425,21 @@ def payload_run(
     ``out``: ``metrics.json``, ``payload.csv`` (one row per case) and ``payload.png``.
     """
     d0 = arm.description
-    names = arm.joint_names
-    if limit not in LIMIT_KINDS:
-        raise ValueError(f"unknown limit {limit!r}; choose one of {', '.join(LIMIT_KINDS)}")
-    for p in profiles:
-        if p not in PROFILES:
-            raise ValueError(f"unknown profile {p!r}; choose one of {', '.join(PROFILES)}")
-    for pt in points:
-        if pt not in PAYLOAD_POINTS:
-            raise ValueError(f"unknown payload point {pt!r}; choose one of {', '.join(PAYLOAD_POINTS)}")
-    if not profiles or not points or not masses:
-        raise ValueError("give at least one profile, one payload point and one mass reading")
-    if not (math.isfinite(payload_kg) and payload_kg >= 0):
-        raise ValueError(f"payload must be a finite number of kg >= 0, got {payload_kg!r}")
-    if not (math.isfinite(stroke) and 0 < stroke <= 2 * math.pi):
-        raise ValueError(f"stroke must be an angle in (0, 360] deg, got {math.degrees(stroke)!r} deg")
-    descs = {m: _reading_desc(d0, m) for m in masses}
+    _check_payload_inputs(profiles, points, masses, limit, payload_kg, stroke)
     q_starts = extended_starts(d0) if starts is None else [np.asarray(q, dtype=np.float64) for q in starts]
     if not q_starts:
         raise ValueError("give at least one start pose")
     check_in_limits(arm, q_starts, "start pose")
     q_stretched = most_extended_pose(d0, within_limits=False)
-    lo, hi = d0.lower, d0.upper
-    vmax, amax = d0.velocity_limits, d0.acceleration_limits
+    moves = _PayloadMoves.plan(arm, q_starts, stroke, profiles, rate)
     ratings = Ratings.of(d0)
     lim = ratings.limit(limit)
-    one_to = [[move_target(q0, stroke, lo, hi, [j]) for j in range(6)] for q0 in q_starts]
-    all_to = [move_target(q0, stroke, lo, hi, range(6)) for q0 in q_starts]
-    trajs: dict[tuple[str, int, int | None], Trajectory] = {}
-    for prof in profiles:
-        for s, q0 in enumerate(q_starts):
-            for j in range(6):
-                path = plan([q0, one_to[s][j], q0], profile=prof, vmax=vmax, amax=amax)
-                trajs[prof, s, j] = sample_segments(path, rate)
-            trajs[prof, s, None] = sample_segments(plan([q0, all_to[s], q0], profile=prof, vmax=vmax, amax=amax), rate)
-
-    def search(check: Any) -> PayloadLimit:
-        return largest_payload(check, ceiling_kg=ceiling_kg, tol_kg=tol_kg)
-
+    study = _PayloadStudy(arm.joint_names, moves, ratings, limit, payload_kg, ceiling_kg, tol_kg)
     readings: list[dict[str, Any]] = []
-    ns = len(q_starts)
-    with _bar(len(masses) * len(points) * len(profiles) * ns * 7, "payload", progress) as bar:
+    total = len(masses) * len(points) * len(profiles) * len(q_starts) * 7
+    with _bar(total, "payload", progress) as bar:
         for mk in masses:
-            desc = descs[mk]
+            desc = _reading_desc(d0, mk)
             for pt in points:
                 load = LoadModel(desc, point=pt, armature=armature, friction=friction, payload_kg=payload_kg)
                 rd: dict[str, Any] = {
@@ -325,80 +451,10 @@ def payload_run(
                         "stretched": load.gravity_torque(q_stretched).tolist(),
                         "starts": [load.gravity_torque(q0).tolist() for q0 in q_starts],
                     },
+                    "sizing": study.sizing(load, d0.acceleration_limits),
+                    "one_joint": {prof: study.one_joint(load, prof, bar) for prof in profiles},
+                    "all_joints": {prof: study.all_joints(load, prof, bar) for prof in profiles},
                 }
-                sizing = []
-                for j in range(6):
-                    cases = []
-                    for q0 in q_starts:
-                        res = search(accelerating_utilisation(load, q0, j, float(amax[j]), float(lim[j])))
-                        load.set_payload(payload_kg)
-                        cases.append(
-                            {
-                                "torque_at_payload": accelerating_torque(load, q0, j, float(amax[j])),
-                                **_limit_dict(res, names),
-                            }
-                        )
-                    sizing.append({"joint": names[j], **_worst(cases)})
-                rd["sizing"] = sizing
-                rd["one_joint"], rd["all_joints"] = {}, {}
-                for prof in profiles:
-                    rows = []
-                    for j in range(6):
-                        moves = []
-                        for s in range(ns):
-                            pt_tau = load.payload_torques(trajs[prof, s, j])
-                            own = search(trajectory_utilisation(pt_tau, ratings, limit, [j]))
-                            every = search(trajectory_utilisation(pt_tau, ratings, limit))
-                            moves.append(
-                                {
-                                    "to": one_to[s][j].tolist(),
-                                    "duration": float(trajs[prof, s, j].t[-1]),
-                                    "moving_joint_only": _limit_dict(own, names),
-                                    "every_joint": _limit_dict(every, names),
-                                    "peak_torque_at_payload": TorqueMetrics.of(
-                                        pt_tau.at(payload_kg)
-                                    ).peak_torque.tolist(),
-                                }
-                            )
-                            bar.update()
-                        rows.append(
-                            {
-                                "joint": names[j],
-                                "moves": moves,
-                                "moving_joint_only": _worst([m["moving_joint_only"] for m in moves]),
-                                "every_joint": _worst([m["every_joint"] for m in moves]),
-                            }
-                        )
-                    rd["one_joint"][prof] = rows
-                    moves = []
-                    for s in range(ns):
-                        pt_tau = load.payload_torques(trajs[prof, s, None])
-                        every = search(trajectory_utilisation(pt_tau, ratings, limit))
-                        peaks = {
-                            key: TorqueMetrics.of(pt_tau.at(m)).peak_torque.tolist()
-                            for key, m in (
-                                ("payload", payload_kg),
-                                ("paper_payload", PAPER_ALL_JOINTS_PAYLOAD),
-                                ("largest", every.payload_kg),
-                            )
-                        }
-                        moves.append(
-                            {
-                                "to": all_to[s].tolist(),
-                                "duration": float(trajs[prof, s, None].t[-1]),
-                                "every_joint": _limit_dict(every, names),
-                                "peak_torque": peaks,
-                            }
-                        )
-                        bar.update()
-                    rd["all_joints"][prof] = {
-                        "moves": moves,
-                        "every_joint": _worst([m["every_joint"] for m in moves]),
-                        "peak_torque": {
-                            key: np.max([m["peak_torque"][key] for m in moves], axis=0).tolist()
-                            for key in ("payload", "paper_payload")
-                        },
-                    }
                 readings.append(rd)
 
     result: dict[str, Any] = {
@@ -416,7 +472,7 @@ def payload_run(
         "ceiling_kg": ceiling_kg,
         "starts": [q.tolist() for q in q_starts],
         "stretched": q_stretched.tolist(),
-        "joint_names": list(names),
+        "joint_names": list(arm.joint_names),
         "readings": readings,
     }
     result["paper"] = paper_comparison(result)
