@@ -206,14 +206,14 @@ class SimRobot(Robot):
         arm_j = [jid(f"joint{i}") for i in range(1, 7)]
         has_plate = self.scene.plate is not None
         drive = jid("plate_drive") if has_plate else -1
-        spring = jid("plate_spring") if has_plate else -1
+        spring = jid("plate_spring") if has_plate else -1  # absent with the direct contact
         tip = int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "pen_tip"))
         return _Ids(
             qpos=np.array([m.jnt_qposadr[j] for j in arm_j]),
             qvel=np.array([m.jnt_dofadr[j] for j in arm_j]),
             drive_qpos=int(m.jnt_qposadr[drive]) if has_plate else -1,
             drive_qvel=int(m.jnt_dofadr[drive]) if has_plate else -1,
-            spring_qpos=int(m.jnt_qposadr[spring]) if has_plate else -1,
+            spring_qpos=int(m.jnt_qposadr[spring]) if spring >= 0 else -1,
             tool_site=int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "tool")),
             frame0_site=int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "frame0")),
             pen_body=int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "pen")),
@@ -318,11 +318,14 @@ class SimRobot(Robot):
         y, yd = self.plate_motion.state(self.t)
         fc = self.contact_force()
         p_tool = self._R_B0.T @ (d.site_xpos[self._ids.tool_site] - self._p_B0)
-        surface = y + (float(d.qpos[self._ids.spring_qpos]) if self._ids.spring_qpos >= 0 else 0.0)
         pen = 0.0
         if self.scene.plate is not None:
             n = self.scene.plate.normal()
             pen = float(n @ (p_tool - np.asarray(self.scene.plate.center))) - y
+        if self._ids.spring_qpos >= 0:  # a surface body: where its spring holds it
+            surface = y + float(d.qpos[self._ids.spring_qpos])
+        else:  # the direct contact: the surface gives way by the penetration while pressed
+            surface = y + max(pen, 0.0) if fc > 0.0 else y
         return Truth(self.t, fc, y, yd, surface, p_tool, pen)
 
     def contact_force(self) -> float:

@@ -13,12 +13,25 @@ the mounting pose of the description file. Names other tools rely on:
   moved along the plate normal by the prescribed motion (slide joint ``plate_drive``), and the body ``plate``,
   the writing surface, held to the base by the slide joint ``plate_spring``.
 
-Contact model: the paper models the surface as a spring. Here the spring is literal: the surface body is
-held by a linear spring-damper of the configured stiffness (N/m) and damping (N s/m) along its normal
-(``plate_spring``'s ``stiffness`` and ``damping``), and the pen tip meets it through a stiff frictionless
-MuJoCo contact (condim 1, solref time constant ``contact_timeconst``). The rigid contact's own compliance
-(about 2e6 N/m for a 0.5 kg surface) is in series with the spring: a press of force F deflects the surface by
-F / stiffness plus a few micrometres. ``penetration`` is therefore measured from the surface's rest plane.
+Contact model: the paper models the surface as a spring-damper between pen and plate, and so does the scene, in
+one of two ways (``PlateConfig.surface_mass``):
+
+* ``surface_mass = 0`` (default), a direct contact: the pen tip meets the plate through a MuJoCo contact pair
+  whose soft-constraint parameters are set so that its force is the configured ``stiffness`` (N/m) times the
+  penetration plus ``damping`` (N s/m) times its rate, with nothing in between. MuJoCo's soft contact is defined
+  in acceleration space, ``f = (K d x + B v - a0) / (A + R)`` with the impedance ``d``, the true inverse inertia
+  ``A`` and the regulariser ``R = (1 - d) / d * A0`` (``A0`` from the bodies' ``invweight0``, a model
+  constant); with a small constant impedance (``d = contact_impedance``, 0.001) ``R`` dominates and the force is
+  ``d^2 K x / ((1 - d) A0) + d B v / ((1 - d) A0)`` to within ``d A / A0`` (about 0.1%): :func:`build_mjcf`
+  compiles the model once to read ``A0`` and writes ``solref = (-K d^2, -B d)`` for the wanted N/m and N s/m.
+  The force does not depend on the arm's configuration or its effective mass, and the physics step is free.
+* ``surface_mass > 0``: the plate's surface is a body of that mass held by a linear spring-damper of the configured
+  stiffness and damping along its normal (slide joint ``plate_spring``), met by the pen through a stiff
+  frictionless contact (time constant ``contact_timeconst``, at least two physics steps). Meeting the pen stops
+  that mass rigidly, a force of about ``surface_mass x closing speed`` per millisecond of contact time before the
+  spring has moved; a light surface (0.02 kg) needs a 0.25 ms physics step to resolve it.
+
+``penetration`` is measured from the surface's rest plane.
 """
 
 from __future__ import annotations
@@ -56,8 +69,11 @@ class PlateConfig:
     thickness: float = 0.01
     stiffness: float = 10_000.0  # N/m, the paper's spring model
     damping: float = 100.0  # N s/m
-    surface_mass: float = 0.5  # kg, the moving surface held by the spring
-    contact_timeconst: float = 0.002  # s, the stiff pen-plate contact in series with the spring
+    # kg: 0, the pen meets the spring-damper directly; > 0, a surface body of this mass held by the spring-damper
+    # and met through a stiff contact (its momentum is stopped rigidly at touch-down)
+    surface_mass: float = 0.0
+    contact_timeconst: float = 0.002  # s, the stiff pen-surface contact of a surface body (>= 2 physics steps)
+    contact_impedance: float = 0.001  # MuJoCo impedance d of the direct contact (the smaller, the closer to k x + c v)
     tilt_rate: float = 0.0  # rad/s: the plate turns about its vertical axis during the task (0: fixed tilt)
     tilt_max: float = 0.35  # rad, where a tilting plate stops
 
@@ -78,7 +94,7 @@ class SceneConfig:
     """Everything the generated scene depends on besides the arm description."""
 
     plate: PlateConfig | None = field(default_factory=PlateConfig)
-    timestep: float = 0.001  # s, physics step
+    timestep: float = 0.001  # s, physics step (a surface body needs one that resolves it, see PlateConfig)
     friction: bool = True  # joint Coulomb and viscous friction (off for dynamics cross-checks)
     obstacle: tuple[float, float, float] | None = None  # a fixed sphere's centre in frame 0 (collision studies)
     obstacle_radius: float = 0.03
@@ -348,23 +364,25 @@ def build_mjcf(desc: ArmDescription, config: SceneConfig | None = None) -> str:
             ET.SubElement(tb, "joint", name="plate_tilt", type="hinge", axis="1 0 0")
             parent_body = tb
         plate = ET.SubElement(parent_body, "body", name="plate")
-        ET.SubElement(
-            plate,
-            "inertial",
-            pos=_fmt([0, pc.thickness / 2, 0]),
-            mass=_fmt(pc.surface_mass),
-            diaginertia="0.01 0.01 0.01",
-        )
-        ET.SubElement(
-            plate,
-            "joint",
-            name="plate_spring",
-            type="slide",
-            axis="0 1 0",
-            stiffness=_fmt(pc.stiffness),
-            damping=_fmt(pc.damping),
-            springref="0",
-        )
+        direct = pc.surface_mass <= 0.0
+        if not direct:  # a surface body on the spring-damper, met through a stiff contact
+            ET.SubElement(
+                plate,
+                "inertial",
+                pos=_fmt([0, pc.thickness / 2, 0]),
+                mass=_fmt(pc.surface_mass),
+                diaginertia=_fmt([pc.surface_mass * 0.02] * 3),
+            )
+            ET.SubElement(
+                plate,
+                "joint",
+                name="plate_spring",
+                type="slide",
+                axis="0 1 0",
+                stiffness=_fmt(pc.stiffness),
+                damping=_fmt(pc.damping),
+                springref="0",
+            )
         ET.SubElement(
             plate,
             "geom",
@@ -374,7 +392,7 @@ def build_mjcf(desc: ArmDescription, config: SceneConfig | None = None) -> str:
             pos=_fmt([0, pc.thickness / 2, 0]),
             material="plate",
             contype="0",
-            conaffinity="1",
+            conaffinity="0" if direct else "1",  # the direct contact is the explicit pair below
             condim="1",
             mass="0",
             solref=_fmt([pc.contact_timeconst, 1.0]),
@@ -426,5 +444,47 @@ def build_mjcf(desc: ArmDescription, config: SceneConfig | None = None) -> str:
     ET.SubElement(sens, "force", name="ft_force", site="ft_sensor")
     ET.SubElement(sens, "torque", name="ft_torque", site="ft_sensor")
     ET.SubElement(sens, "touch", name="tip_touch", site="pen_tip")  # ground truth: normal contact force
+    if cfg.plate is not None and cfg.plate.surface_mass <= 0.0:
+        _direct_contact(root, cfg.plate)
     ET.indent(root, space="  ")
     return ET.tostring(root, encoding="unicode") + "\n"
+
+
+def direct_contact_solref(stiffness: float, damping: float, impedance: float, a0: float) -> tuple[float, float]:
+    """MuJoCo ``solref`` (negative: direct stiffness and damping) of a contact with constant impedance ``d`` that
+    exerts ``stiffness`` (N/m) x penetration + ``damping`` (N s/m) x its rate. MuJoCo's soft contact gives
+    ``f = (K d x + B v - a_0) / (A + R)``, ``K = -solref[0] / d^2``, ``B = -solref[1] / d``, ``R = (1 - d) / d * a0``
+    (``a0`` the contact's ``invweight0`` sum, 1/kg); with ``R >> A`` the force is ``-solref[0] x / ((1 - d) a0)``
+    ``- solref[1] v / ((1 - d) a0)``.
+
+    >>> direct_contact_solref(10_000.0, 100.0, 0.001, 0.5)
+    (-4995.0, -49.95)
+    """
+    s = (1.0 - impedance) * a0
+    return -stiffness * s, -damping * s
+
+
+def _direct_contact(root: ET.Element, pc: PlateConfig) -> None:
+    """The pen tip - plate contact pair with the direct spring-damper (see the module docstring): compile the scene
+    once for the bodies' ``invweight0``, then write the calibrated ``solref``."""
+    import mujoco
+
+    d = pc.contact_impedance
+    if not 1e-4 <= d <= 0.1:
+        raise ValueError(f"the contact impedance must be within 0.0001-0.1, got {d}")
+    contact = ET.SubElement(root, "contact")
+    pair = ET.SubElement(
+        contact,
+        "pair",
+        name="pen_plate",
+        geom1="pen_tip",
+        geom2="plate",
+        condim="1",
+        solref=_fmt([-1.0, -1.0]),
+        solimp=_fmt([d, d, 0.001, 0.5, 2.0]),
+    )
+    model = mujoco.MjModel.from_xml_string(ET.tostring(root, encoding="unicode"))
+    pen = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "pen"))
+    plate = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "plate"))
+    a0 = float(model.body_invweight0[pen, 0] + model.body_invweight0[plate, 0])
+    pair.set("solref", _fmt(direct_contact_solref(pc.stiffness, pc.damping, d, a0)))

@@ -1,0 +1,75 @@
+"""The pen-plate contact is the paper's spring-damper: a pen driven onto the plate at a known speed meets the
+analytic answer from the first millisecond on (no rigid impact of an intermediate mass)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from itech_arm import Arm
+from itech_arm.robot import Command
+from itech_arm.sim import PlateConfig, SceneConfig, SensorConfig, SimRobot
+
+ARM = Arm.default()
+NOISELESS = SensorConfig(force_noise=0.0, torque_noise=0.0)
+
+
+def spring_damper_force(t: np.ndarray, v: float, mass: float, k: float, c: float) -> np.ndarray:
+    """A mass ``mass`` meeting a spring-damper ``k``, ``c`` at speed ``v`` at t = 0: ``m x'' + c x' + k x = 0``,
+    ``x(0) = 0``, ``x'(0) = v``; the force ``k x + c x'`` (N) while it pushes (underdamped closed form)."""
+    wn = math.sqrt(k / mass)
+    z = c / (2.0 * math.sqrt(k * mass))
+    wd = wn * math.sqrt(1.0 - z * z)
+    e = np.exp(-z * wn * t)
+    x = v / wd * e * np.sin(wd * t)
+    xd = v * e * (np.cos(wd * t) - z * wn / wd * np.sin(wd * t))
+    return np.where(t > 0, np.maximum(k * x + c * xd, 0.0), 0.0)
+
+
+def drive_onto_plate(v: float, plate: PlateConfig, timestep: float = 0.001) -> tuple[float, np.ndarray, np.ndarray]:
+    """The arm coasting (gravity and Coriolis compensated, no joint friction) with its tool moving at ``v`` along
+    the plate normal from 0.4 mm before the surface; returns the tool's effective mass along the normal, the
+    time since touch-down and the true contact force of every tick."""
+    T = ARM.fk(ARM.home)
+    gap = 0.0004
+    T[1, 3] = plate.center[1] - gap
+    q0 = ARM.ik(T)
+    J = ARM.jacobian(q0)
+    qd0 = np.linalg.solve(J, np.array([0.0, v, 0.0, 0.0, 0.0, 0.0]))
+    D = ARM.mass_matrix(q0)
+    mass = 1.0 / float(J[1] @ np.linalg.solve(D, J[1]))
+    sim = SimRobot(ARM, SceneConfig(plate=plate, friction=False, timestep=timestep), sensor=NOISELESS, q0=q0)
+    sim.reset(q0, qd0)
+    t, f = [], []
+    for _ in range(int(0.25 / sim.dt)):
+        s = sim.read()
+        sim.write(Command.torque(ARM.inverse_dynamics(s.q, s.qd, np.zeros(6))))
+        t.append(sim.t)  # the contact force of this step is computed from the state at its start
+        sim.step()
+        f.append(sim.contact_force())
+    return mass, np.array(t) - gap / v, np.array(f)
+
+
+@pytest.mark.parametrize("v", [0.01, 0.03, 0.06])
+def test_a_pen_driven_onto_the_plate_meets_the_analytic_spring_damper(v: float) -> None:
+    plate = PlateConfig(center=(0.24, 0.40, 0.0))
+    mass, t, f = drive_onto_plate(v, plate)
+    fa = spring_damper_force(t, v, mass, plate.stiffness, plate.damping)
+    # the touch-down (50 ms; later the arm's configuration, hence its effective mass, has changed)
+    on = (t > 1e-6) & (t < 0.05)  # (at t = 0 itself the pen touches with no force yet)
+    np.testing.assert_allclose(f[on], fa[on], rtol=0.01, atol=0.01)
+    first = int(np.argmax(t > 1e-6))  # the first millisecond: c v + k v t, not a rigid impact
+    assert f[first] == pytest.approx(plate.damping * v + plate.stiffness * v * t[first], rel=0.02)
+    assert f.max() == pytest.approx(fa.max(), rel=0.03)
+
+
+def test_a_heavy_surface_body_is_a_rigid_impact() -> None:
+    """The old scene (a 0.5 kg surface body on the spring) stopped that mass rigidly in the first millisecond:
+    about 0.55 N per mm/s of closing speed, several times the spring-damper's c v."""
+    v = 0.03
+    plate = PlateConfig(center=(0.24, 0.40, 0.0), surface_mass=0.5)
+    _, t, f = drive_onto_plate(v, plate)
+    first = int(np.argmax(f > 0))
+    assert f[first : first + 2].max() > 3.0 * plate.damping * v
