@@ -70,6 +70,6 @@ def test_a_heavy_surface_body_is_a_rigid_impact() -> None:
     about 0.55 N per mm/s of closing speed, several times the spring-damper's c v."""
     v = 0.03
     plate = PlateConfig(center=(0.24, 0.40, 0.0), surface_mass=0.5)
-    _, t, f = drive_onto_plate(v, plate)
+    _, _, f = drive_onto_plate(v, plate)
     first = int(np.argmax(f > 0))
     assert f[first : first + 2].max() > 3.0 * plate.damping * v
