@@ -1,28 +1,49 @@
 """Adaptive hybrid force/position control (Section 5.1.2, Fig. 7; Eq. 34-38).
 
 Surface friction is neglected, so the contact force is normal to the plate: force control is needed only along
-the plate normal (the task frame's y axis); x, z and the orientation track the taught positions and velocities.
-Which law runs along y switches with the learned reference force f_r and the measured force f_s (Eq. 36-37):
+the plate normal (the task frame's y axis); x, z and the orientation track the taught positions and velocities
+(Eq. 34-35, :func:`selection_matrices`). Which law runs along y switches with the learned reference force f_r and
+the measured force f_s (Eq. 36-37, :func:`unit_step`):
 
     S'22 = u(f_r) OR u(f_s)      (force control)
     S22  = NOR(u(f_r), u(f_s))   (position control)
 
 so letters are written under force control, moves between letters happen under position control, a receding
 plate is approached under force control and a plate that hits the pen between letters is pushed off under
-force control with f_r = 0 (the paper's case analysis). ``u`` is a unit step with a small threshold (the sensor's
-noise would otherwise flip it).
+force control with f_r = 0 (the paper's case analysis). Between letters, the taught height above the plate is
+kept relative to where the plate is: the reference update of Eq. 38 (:class:`ReferenceUpdate`, the paper's
+integral form), or by default the surface observer's prediction (:mod:`itech_arm.control.surface`).
 
-Along the normal, the force law commands the pen's penetration into the surface: the surface position predicted
-by :class:`~itech_arm.control.surface.SurfaceObserver` plus ``(f_r + PID(f_r - f_s)) / k`` (k the contact
-stiffness); in position mode the taught height above the plate is kept relative to the predicted surface, which
-is the reference update of Eq. 38 with the plate's motion predicted instead of integrated (Eq. 38 itself is
-available, ``reference_update="eq38"``). The task-space computed torque of :class:`TaskSpace` turns the
-resulting accelerations into joint torques, and the measured contact force is compensated through J^T.
+**The force law** (:meth:`Hybrid.force_law`) runs while the pen touches. The contact is the identified
+spring-damper ``f = k delta + c delta_dot``, so a force is a penetration; the law is a PD on the penetration
+that places the contact's closed loop at ``omega`` rad/s (critically damped), plus a slow integral of the force
+error, with the plate's acceleration as feedforward once the observer has a model of it:
+
+    a_n = s_ddot + omega^2 (delta_cmd - delta_p) + 2 zeta omega (delta_dot_cmd - delta_dot_p),
+    delta_cmd = (f_cmd - c delta_dot_cmd) / k,   delta_dot_cmd = f_r_dot / k
+
+The penetration and its rate are not taken from the latest force reading alone: the observer carries the
+measured ones across the sensor's delay with what the encoders saw the pen do and what the surface did, and the
+law rolls them forward over the command's delay with the accelerations already sent (``delta_p``,
+``delta_dot_p``): a Smith-predictor structure whose model is the identified contact and the surface observer.
+At a first touch at closing speed v the rate term asks for more than the motors have, and the joint torques
+saturate: the pen brakes with all the authority it has, which is what bounds the impact (docs/contact.md).
+
+**The position law** (:meth:`Hybrid.position_law`) is the task-space PID of stage 2 (computed torque), on the
+in-plane coordinates and the orientation always, and along the normal between letters.
+
+**Before the plate is known** nothing is assumed about where it is: the normal axis is compliant (a soft
+spring to the taught height, so that the pen is never a stiff obstacle in a moving plate's way), and at the
+first touch-down point of the task the task's clock stops while the pen creeps towards the plate at
+``creep_speed`` until it feels it (:class:`Phase`). Once touched, the pen keeps a light contact until the first
+stroke begins.
 """
 
 from __future__ import annotations
 
+import enum
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,6 +68,15 @@ def unit_step(f: float, threshold: float = 0.0) -> int:
     return 1 if f > threshold else 0
 
 
+def force_selected(f_r: float, f_s: float, threshold: float = 0.0) -> int:
+    """Eq. 37: ``S'22 = u(f_r) OR u(f_s)``, the normal under force control (1) or position control (0).
+
+    >>> force_selected(2.5, 0.0), force_selected(0.0, 3.0), force_selected(0.0, 0.0)
+    (1, 1, 0)
+    """
+    return unit_step(f_r, threshold) | unit_step(f_s, threshold)
+
+
 def selection_matrices(f_r: float, f_s: float, threshold: float = 0.0) -> tuple[FloatArray, FloatArray]:
     """Eq. 34-37: ``S = diag(1, S22, 1, 1, 1, 1)`` (position control) and ``S' = diag(0, S'22, 0, 0, 0, 0)``
     (force control), ``S'22 = u(f_r) OR u(f_s)``, ``S22 = NOR(u(f_r), u(f_s))``; ``S + S' = I``.
@@ -57,9 +87,8 @@ def selection_matrices(f_r: float, f_s: float, threshold: float = 0.0) -> tuple[
     >>> np.diag(selection_matrices(0.0, 0.0)[0]).tolist()  # free motion between letters: position control
     [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
     """
-    force = unit_step(f_r, threshold) | unit_step(f_s, threshold)  # Eq. 37
     S = np.eye(6)
-    S[1, 1] = float(1 - force)  # Eq. 36: NOR
+    S[1, 1] = float(1 - force_selected(f_r, f_s, threshold))  # Eq. 36: NOR
     return S, np.eye(6) - S  # Eq. 35: S' = I - S
 
 
@@ -81,26 +110,51 @@ class ReferenceUpdate:
         self.f_threshold = f_threshold
         self.offset = 0.0
 
-    def update(self, e_y: float, f_s: float) -> float:
-        """One tick with the normal position error ``e_y`` (m) and the measured force ``f_s`` (N)."""
-        self.offset -= e_y * unit_step(f_s, self.f_threshold) * unit_step(abs(e_y), self.eps) * self.dt
+    def update(self, e_y: float, f_s: float, dt: float | None = None) -> float:
+        """One tick (of ``dt`` s, the nominal period if None) with the normal position error ``e_y`` (m) and the
+        measured force ``f_s`` (N)."""
+        h = self.dt if dt is None else dt
+        self.offset -= e_y * unit_step(f_s, self.f_threshold) * unit_step(abs(e_y), self.eps) * h
         return self.offset
 
 
 @dataclass(frozen=True)
 class ForceGains:
-    """The force law along the normal, as a commanded penetration: proportional and derivative (s) and integral
-    (1/s) gains on the force error (dimensionless after division by the contact stiffness), the switching
-    threshold (N), and the most the integral may add (N)."""
+    """The normal axis: the force law (``omega`` rad/s, damping ratio ``zeta``, integral ``ki`` 1/s up to
+    ``integral_limit`` N), the switching threshold of Eq. 36-37 (N), and the approach to a plate about which
+    nothing is known yet: a compliant normal axis (``hover_omega`` rad/s), a creep at ``creep_speed`` (m/s) at the
+    first touch-down point, at most ``approach_timeout`` s, and the least force held for ``touch_hold`` s after
+    the first touch (N). ``approach_speed`` (m/s): how fast the pen looks beyond the predicted surface when a
+    stroke's contact is expected and not felt."""
 
-    kp: float = 0.3
-    kd: float = 0.01
-    ki: float = 15.0
-    threshold: float = 0.15
-    integral_limit: float = 5.0
-    approach_speed: float = 0.040  # m/s, towards a plate that is expected but not felt (and not predicted)
-    omega: float = 60.0  # rad/s, the force loop's bandwidth while touching
+    omega: float = 60.0
     zeta: float = 1.0
+    ki: float = 15.0
+    integral_limit: float = 5.0
+    threshold: float = 0.15
+    hover_omega: float = 4.0
+    creep_speed: float = 0.008
+    approach_timeout: float = 12.0
+    touch_force: float = 1.0
+    touch_hold: float = 0.3
+    approach_speed: float = 0.008
+
+
+@dataclass(frozen=True)
+class Delays:
+    """What the controller assumes of its loop's delays (s): how much older the wrist sensor's reading is than
+    the encoders', and how long a command takes to reach the drives."""
+
+    sensor: float = 0.0
+    command: float = 0.0
+
+
+class Phase(enum.IntEnum):
+    """Where the task is: the plate never touched (hover, approach) or found (contact)."""
+
+    HOVER = 0  # the surface is unknown: the taught motion with a compliant normal axis
+    APPROACH = 1  # at the first touch-down point, the task's clock stopped: creeping towards the plate
+    CONTACT = 2  # the plate has been touched: hybrid control, Eq. 34-38
 
 
 class Hybrid(Controller):
@@ -109,12 +163,16 @@ class Hybrid(Controller):
     Args:
         arm: the arm.
         reference: the taught motion in task space (from the stage-1 encoders).
-        f_ref: the learned force reference, one value per control tick (N).
+        f_ref: the learned force reference, one value per reference sample (N).
         contact: the contact model the controller assumes (identified from the learning run).
         gains: position gains (the stage-2 nominal gains by default) and ``K``, their stiffness scale.
-        force: the force law's gains.
+        force: the normal axis's gains.
         reference_update: ``"predict"`` (the surface observer, default) or ``"eq38"`` (the paper's update).
         eps: Eq. 38's dead band (m).
+        estimate_normal: follow the measured force direction as the plate's normal (beyond the paper).
+        delays: the loop's delays the controller accounts for.
+        dt: the nominal control period (s; default: the reference's sampling); the time actually elapsed is used.
+        max_ticks: room in the traces (default: the reference plus the longest approach).
     """
 
     def __init__(
@@ -132,146 +190,237 @@ class Hybrid(Controller):
         payload_kg: float = 0.0,
         estimate_normal: bool = False,
         normal_time_constant: float = 0.3,
+        delays: Delays | None = None,
+        dt: float | None = None,
+        max_ticks: int | None = None,
     ) -> None:
         if reference_update not in ("predict", "eq38"):
-            raise ValueError(f"reference_update must be 'predict' or 'eq38', got {reference_update!r}")
+            raise ValueError(f"the reference update must be 'predict' or 'eq38', got {reference_update!r}")
         self.arm = arm
-        self.ref = reference
+        self.reference = reference
         self.f_ref = np.asarray(f_ref, dtype=np.float64)
         if self.f_ref.shape != reference.t.shape:
-            raise ValueError("f_ref must have one value per reference sample")
+            raise ValueError("the force reference must have one value per reference sample")
         self.contact = contact
-        self.n = np.asarray(contact.normal, dtype=np.float64)
-        self._n0 = self.n.copy()
-        self.Pt = np.eye(3) - np.outer(self.n, self.n)
+        self.normal = np.asarray(contact.normal, dtype=np.float64).copy()
+        self.taught_normal = self.normal.copy()
+        self.plane_projector = np.eye(3) - np.outer(self.normal, self.normal)
         self.kp, self.kd, self.ki = (gains or Stage2Gains()).matrices(K)
-        self.fg = force or ForceGains()
-        self.mode = reference_update
+        self.gains = force or ForceGains()
+        self.reference_update = reference_update
         self.estimate_normal = estimate_normal
-        self._mag_prev = 0.0
+        self.delays = delays or Delays()
         self._normal_gain = 1.0 / max(normal_time_constant, 1e-6)
-        self.ts = TaskSpace(arm, payload_kg)
-        self.comp = ToolCompensation(arm, payload_kg)
-        dt = float(reference.t[1] - reference.t[0])
-        self.dt = dt
-        self.observer = SurfaceObserver(contact, dt)
-        self.eq38 = ReferenceUpdate(eps, dt, self.fg.threshold)
+        self._force_magnitude_prev = 0.0
+        self.task_space = TaskSpace(arm, payload_kg)
+        self.tool = ToolCompensation(arm, payload_kg)
+        self.dt = float(reference.t[1] - reference.t[0]) if dt is None else float(dt)
+        self.observer = SurfaceObserver(contact, self.dt, sensor_delay=self.delays.sensor)
+        self.eq38 = ReferenceUpdate(eps, self.dt, self.gains.threshold)
         self.limits = TorqueLimits(arm)
         self.saturation = self.limits.saturation
         self.friction = FrictionCompensation(arm)
-        self._integral = np.zeros(6)
-        self._fi = 0.0  # the force law's integral (N)
-        self._e_prev = 0.0
-        self._approach = 0.0  # m, how far the pen has advanced looking for a plate it has not felt yet
-        self._f_lp = 0.0
-        self._F_max = np.array([30.0, 30.0, 30.0, 3.0, 3.0, 3.0])
-        self._lp = 1.0 - np.exp(-2 * np.pi * 25.0 * dt)
-        taught_y = reference.x[:, :3] @ self.n
-        self._h_taught = taught_y - contact.y0  # the taught height relative to the (still) plate's surface
-        self._fr_dot = np.gradient(self.f_ref, reference.t)
-        # what the controller did, for plots and metrics (one value per tick, filled as it runs)
-        n = len(reference.t)
-        self.trace_force_mode = np.zeros(n, dtype=np.int8)
-        self.trace_f_s = np.zeros(n)
-        self.trace_surface = np.zeros(n)
-        self.trace_y_cmd = np.zeros(n)
+        self.wrench_limit = np.array([30.0, 30.0, 30.0, 3.0, 3.0, 3.0])  # an impact must not become a torque kick
+        self._plane_integral = np.zeros(6)
+        self.force_integral = 0.0  # N
+        self._approach_extra = 0.0  # m, how far beyond the predicted surface the pen looks for an unfelt stroke
+        self._inflight: deque[float] = deque(maxlen=max(1, int(math.ceil(self.delays.command / self.dt - 1e-9))))
+        taught_y = reference.x[:, :3] @ self.normal
+        self.taught_height = taught_y - contact.y0  # the taught height above the (still) plate's surface
+        self.f_ref_rate = np.gradient(self.f_ref, reference.t)
+        above = np.flatnonzero(self.f_ref > self.gains.threshold)
+        self.first_touch_index = int(above[0]) if len(above) else len(self.f_ref) - 1
+        # the task's clock and phase
+        self.phase = Phase.HOVER
+        self.task_time = float(reference.t[0])
+        self._t_prev: float | None = None
+        self.approach_start = math.inf
+        self.first_touch_time = math.inf
+        self.tick = 0
+        # what the controller did, one value per control tick (for plots and metrics)
+        n = max_ticks or len(reference.t) + int(self.gains.approach_timeout / self.dt) + 2
+        self.trace_index = np.zeros(n, dtype=np.int64)  # the reference sample in use
+        self.trace_phase = np.zeros(n, dtype=np.int8)
+        self.trace_force_mode = np.zeros(n, dtype=np.int8)  # S'22 (Eq. 37)
+        self.trace_f_s = np.zeros(n)  # the measured normal force (N)
+        self.trace_f_cmd = np.zeros(n)  # the force the law asked for (N)
+        self.trace_surface = np.zeros(n)  # the surface prediction (m)
+        self.trace_y_cmd = np.zeros(n)  # the normal position command (m)
         self.trace_normal = np.zeros((n, 3))
 
+    # --- Controller interface ---------------------------------------------------------------------------
     def reset(self) -> None:
-        self._integral[:] = 0.0
-        self._fi = 0.0
+        self._plane_integral[:] = 0.0
+        self.force_integral = 0.0
+
+    @property
+    def finished(self) -> bool:
+        """True once the task's clock has reached the end of the reference."""
+        return self.task_time >= float(self.reference.t[-1])
 
     def update(self, state: State) -> Command:
-        ts, n, fg = self.ts, self.n, self.fg
-        t0, rate, last = self.ref._index
-        k = int((state.t - t0) * rate + 0.5)
-        k = 0 if k < 0 else (last if k > last else k)
-        x_ref, xd_ref, xdd_ref = self.ref.x[k], self.ref.xd[k], self.ref.xdd[k]
+        t = state.t
+        h = self.dt if self._t_prev is None else min(max(t - self._t_prev, 1e-6), 0.05)
+        if self._t_prev is not None and self.phase is not Phase.APPROACH:
+            self.task_time += h  # the task's clock (stopped while the pen looks for the plate)
+        self._t_prev = t
+        g = self.gains
+        ref = self.reference
+        k = ref.index(self.task_time)
+        x_ref, xd_ref, xdd_ref = ref.x[k], ref.xd[k], ref.xdd[k]
+        ts = self.task_space
         ts.update(state.q, state.qd, x_ref[3:])
-        Fs = self.comp.external_frame0(state.wrench, ts.sensor_rotation())
-        np.clip(Fs, -self._F_max, self._F_max, out=Fs)  # an impact must not become a torque kick
-        if self.estimate_normal:
-            n = self._update_normal(Fs)
-        f_s = -float(n @ Fs[:3])  # the plate pushes the pen towards the robot: compression positive
+        F = self.tool.external_frame0(state.wrench, ts.sensor_rotation())
+        np.clip(F, -self.wrench_limit, self.wrench_limit, out=F)
+        n = self._update_normal(F, h) if self.estimate_normal else self.normal
+        f_s = -float(n @ F[:3])  # the plate pushes the pen towards the robot: compression positive
         f_r = float(self.f_ref[k])
         p = ts.x[:3]
         y = float(n @ p)
-        self.observer.observe(state.t, y, f_s)
-        s, s_dot, s_ddot = self.observer.predict(state.t)
-        force_mode = unit_step(f_r, fg.threshold) | unit_step(f_s, fg.threshold)  # Eq. 37: S'22
-        c = self.contact
-        y_taught = c.y0 + float(self._h_taught[k])
-        eq38 = self.eq38.update(y_taught + self.eq38.offset - y, f_s)  # Eq. 38 runs while in contact
-        f_prev = self._f_lp
-        self._f_lp += self._lp * (f_s - self._f_lp)  # the force for the D term, low-passed (sensor noise)
-        f_rate = (self._f_lp - f_prev) / self.dt
-        if force_mode:
-            e_f = f_r - self._f_lp
-            if f_s > fg.threshold or self.observer.confident:
-                self._approach = 0.0
-            else:  # force expected, nothing felt yet and no model of the plate: advance to find it
-                self._approach += fg.approach_speed * self.dt
-            self._fi = min(max(self._fi + fg.ki * (f_r - f_s) * self.dt, -fg.integral_limit), fg.integral_limit)
-            de = (e_f - self._e_prev) / self.dt
-            self._e_prev = e_f
-            f_cmd = max(f_r + fg.kp * (f_r - f_s) + fg.kd * de + self._fi, -fg.integral_limit)
-            y_cmd = c.y0 + s + self._approach + f_cmd / c.stiffness
-            yd_cmd = s_dot + float(self._fr_dot[k]) / c.stiffness
-            ydd_cmd = s_ddot
-        else:
-            self._fi *= 0.99  # the integral fades between letters
-            self._e_prev = 0.0
-            self._approach = 0.0
-            offset = s if self.mode == "predict" else eq38
+        yd = float(n @ ts.x_dot[:3])
+        self.observer.observe(t, y, yd, f_s, p)
+        touching = unit_step(f_s, g.threshold)
+        self._advance_phase(t, k, touching)
+        force_mode = force_selected(f_r, f_s, g.threshold)  # Eq. 37
+        s, s_dot, s_ddot = self.observer.predict(t)
+        y_taught = self.contact.y0 + float(self.taught_height[k])
+        eq38 = self.eq38.update(y_taught + self.eq38.offset - y, f_s, h)  # Eq. 38 runs while in contact
+        f_cmd = 0.0
+        if self.phase is not Phase.CONTACT:  # nothing known of the plate: compliant
+            a_n, y_cmd = self.compliant_law(k, y, yd)
+        elif touching:  # S'22 = 1 and the contact felt: the force law
+            f_cmd = self.force_target(t, k, f_r, f_s, h)
+            a_n = self.force_law(f_cmd, k, s_ddot)
+            y_cmd = self.contact.y0 + s + f_cmd / self.contact.stiffness
+        elif force_mode:  # S'22 = 1, contact expected and not felt: towards the predicted surface, and beyond
+            self._approach_extra += g.approach_speed * h
+            f_cmd = f_r
+            y_cmd = self.contact.y0 + s + self._approach_extra + f_r / self.contact.stiffness
+            a_n = self.normal_position_law(y_cmd, s_dot, s_ddot if self.observer.confident else 0.0, y, yd)
+        else:  # S22 = 1: position control, the taught height above where the plate is (Eq. 38 or predicted)
+            self._approach_extra = 0.0
+            self.force_integral *= 0.99  # the integral fades between letters
+            offset = s if self.reference_update == "predict" else eq38
             y_cmd = y_taught + offset
-            yd_cmd = float(n @ xd_ref[:3]) + (s_dot if self.mode == "predict" else 0.0)
-            ydd_cmd = float(n @ xdd_ref[:3]) + (s_ddot if self.mode == "predict" else 0.0)
-        # the normal component replaced, the in-plane components and the orientation as taught (S and S')
-        xr = x_ref.copy()
-        xdr = xd_ref.copy()
-        xddr = xdd_ref.copy()
-        xr[:3] = self.Pt @ x_ref[:3] + n * y_cmd
-        xdr[:3] = self.Pt @ xd_ref[:3] + n * yd_cmd
-        xddr[:3] = self.Pt @ xdd_ref[:3] + n * ydd_cmd
-        e = xr - ts.x
-        self._integral += e * self.dt
-        self._integral[:3] -= n * float(n @ self._integral[:3]) * (1.0 if force_mode else 0.0)
-        a = xddr + self.kp * e + self.kd * (xdr - ts.x_dot) + self.ki * self._integral
-        if force_mode and f_s > fg.threshold:
-            # touching: the force law sets the normal acceleration directly, the penetration being measured by the
-            # force itself (delta = f / k): a_n = s_ddot + w^2 (f_cmd - f) / k - 2 zeta w f_dot / k
-            wf = fg.omega
-            # (the plate's acceleration as feedforward only from a fitted model: the tracker's is measured through
-            # the pen itself, and feeding it back makes the contact chatter)
-            ff = s_ddot if self.observer.confident else 0.0
-            a_n = ff + (wf * wf * (f_cmd - self._f_lp) - 2.0 * fg.zeta * wf * f_rate) / c.stiffness
-            a[:3] += n * (a_n - float(n @ a[:3]))
+            yd_cmd = float(n @ xd_ref[:3]) + (s_dot if self.reference_update == "predict" else 0.0)
+            ydd_cmd = float(n @ xdd_ref[:3]) + (s_ddot if self.reference_update == "predict" else 0.0)
+            a_n = self.normal_position_law(y_cmd, yd_cmd, ydd_cmd, y, yd)
+        if touching:
+            self._approach_extra = 0.0
+        a = self.position_law(x_ref, xd_ref, xdd_ref, n, h)
+        a[:3] += n * a_n  # S and S': the normal from its own law, everything else from the position law
         tau = ts.torque(a)
-        tau -= ts.sensor_jacobian().T @ Fs  # compensate the contact force acting on the motion
+        tau -= ts.sensor_jacobian().T @ F  # compensate the contact force acting on the motion
         tau = self.limits(tau + self.friction(state.qd))
-        self.trace_force_mode[k] = force_mode
-        self.trace_f_s[k] = f_s
-        self.trace_surface[k] = s
-        self.trace_y_cmd[k] = y_cmd
-        self.trace_normal[k] = n
+        self._inflight.append(a_n)
+        self._trace(k, force_mode, f_s, f_cmd, s, y_cmd, n)
         return Command(Mode.TORQUE, tau)
 
-    def _update_normal(self, Fs: FloatArray) -> FloatArray:
+    # --- the laws -----------------------------------------------------------------------------------------
+    def position_law(
+        self, x_ref: FloatArray, xd_ref: FloatArray, xdd_ref: FloatArray, n: FloatArray, h: float
+    ) -> FloatArray:
+        """The task acceleration of the position-controlled coordinates (S of Eq. 34): the stage-2 PID on the
+        in-plane position and the orientation, the normal component removed (its law adds it)."""
+        ts = self.task_space
+        e = x_ref - ts.x
+        ed = xd_ref - ts.x_dot
+        a = xdd_ref.copy()
+        e[:3] -= n * float(n @ e[:3])
+        ed[:3] -= n * float(n @ ed[:3])
+        a[:3] -= n * float(n @ a[:3])
+        self._plane_integral += e * h
+        return a + self.kp * e + self.kd * ed + self.ki * self._plane_integral
+
+    def normal_position_law(self, y_cmd: float, yd_cmd: float, ydd_cmd: float, y: float, yd: float) -> float:
+        """The normal acceleration (m/s^2) under position control (S22 = 1): the stage-2 PD gains."""
+        return ydd_cmd + float(self.kp[0]) * (y_cmd - y) + float(self.kd[0]) * (yd_cmd - yd)
+
+    def compliant_law(self, k: int, y: float, yd: float) -> tuple[float, float]:
+        """While nothing is known of the plate: a soft spring to the taught height (``hover_omega``), and at the
+        first touch-down point a creep at ``creep_speed`` towards the plate. Returns the normal acceleration and
+        the normal position aimed at."""
+        g = self.gains
+        w = g.hover_omega
+        if self.phase is Phase.APPROACH:
+            return 2.0 * w * (g.creep_speed - yd), y
+        ref = self.reference
+        y_cmd = self.contact.y0 + float(self.taught_height[k])
+        n = self.normal
+        yd_cmd = float(n @ ref.xd[k, :3])
+        return float(n @ ref.xdd[k, :3]) + w * w * (y_cmd - y) + 2.0 * w * (yd_cmd - yd), y_cmd
+
+    def force_target(self, t: float, k: int, f_r: float, f_s: float, h: float) -> float:
+        """The force the law aims at (N): the reference plus the integral of the force error; right after the
+        first touch, and until the first stroke begins, at least ``touch_force`` (a light contact, kept)."""
+        g = self.gains
+        target = f_r
+        if k < self.first_touch_index or t - self.first_touch_time < g.touch_hold:
+            target = max(target, g.touch_force)
+        else:
+            lim = g.integral_limit
+            self.force_integral = min(max(self.force_integral + g.ki * (target - f_s) * h, -lim), lim)
+        return max(target + self.force_integral, 0.0)
+
+    def force_law(self, f_cmd: float, k: int, s_ddot: float) -> float:
+        """The normal acceleration (m/s^2) that brings the force to ``f_cmd`` (N): a PD on the penetration,
+        predicted across the loop's delays (see the module docstring)."""
+        c = self.contact
+        g = self.gains
+        ob = self.observer
+        ff = s_ddot if ob.confident else 0.0  # the plate's acceleration, from its model only
+        d, v = ob.penetration, ob.penetration_rate
+        dt = self.dt
+        if self.delays.command > 0.0:  # roll forward over the commands already on their way
+            for a_j in self._inflight:
+                v += (a_j - ff) * dt
+                d += v * dt
+        v_cmd = float(self.f_ref_rate[k]) / c.stiffness
+        d_cmd = (f_cmd - c.damping * v_cmd) / c.stiffness
+        w = g.omega
+        return ff + w * w * (d_cmd - d) + 2.0 * g.zeta * w * (v_cmd - v)
+
+    # --- internals ----------------------------------------------------------------------------------
+    def _advance_phase(self, t: float, k: int, touching: int) -> None:
+        if self.phase is Phase.HOVER and k >= self.first_touch_index:
+            self.phase = Phase.APPROACH
+            self.approach_start = t
+        if self.phase is not Phase.CONTACT and touching:
+            self.phase = Phase.CONTACT
+            self.first_touch_time = t
+        elif self.phase is Phase.APPROACH and t - self.approach_start > self.gains.approach_timeout:
+            self.phase = Phase.CONTACT  # no plate within reach: carry on (every stroke will count as missed)
+
+    def _trace(self, k: int, force_mode: int, f_s: float, f_cmd: float, s: float, y_cmd: float, n: FloatArray) -> None:
+        i = self.tick
+        if i < len(self.trace_index):
+            self.trace_index[i] = k
+            self.trace_phase[i] = int(self.phase)
+            self.trace_force_mode[i] = force_mode
+            self.trace_f_s[i] = f_s
+            self.trace_f_cmd[i] = f_cmd
+            self.trace_surface[i] = s
+            self.trace_y_cmd[i] = y_cmd
+            self.trace_normal[i] = n
+        self.tick = i + 1
+
+    def _update_normal(self, F: FloatArray, h: float) -> FloatArray:
         """Beyond the paper (its Section 5.1.4 names it future work): with surface friction neglected the contact
         force is normal to the plate, so its measured direction is the plate's normal. While the pen presses
-        with more than 1 N, the estimate follows that direction through a first-order filter, and the selection
+        with more than 1.5 N, the estimate follows that direction through a first-order filter, and the selection
         frame (force control along it, position control across it) turns with it."""
-        f = Fs[:3]
-        mag = float(np.sqrt(f @ f))
-        quiet = abs(mag - self._mag_prev) < 30.0 * self.dt  # impacts carry the pen's inertia: skip them
-        self._mag_prev = mag
-        if mag > 1.5 and quiet:
-            n = self.n + (self._normal_gain * self.dt) * (-f / mag - self.n)
+        f = F[:3]
+        magnitude = float(np.sqrt(f @ f))
+        quiet = abs(magnitude - self._force_magnitude_prev) < 30.0 * h  # impacts carry the pen's inertia: skip
+        self._force_magnitude_prev = magnitude
+        if magnitude > 1.5 and quiet:
+            n = self.normal + (self._normal_gain * h) * (-f / magnitude - self.normal)
             n = n / float(np.sqrt(n @ n))
-            if float(n @ self._n0) > math.cos(math.radians(35.0)):  # never further than 35 deg from the taught one
-                self.n = n
-                self.Pt = np.eye(3) - np.outer(self.n, self.n)
-        return self.n
+            if float(n @ self.taught_normal) > math.cos(math.radians(35.0)):  # within 35 deg of the taught one
+                self.normal = n
+                self.plane_projector = np.eye(3) - np.outer(n, n)
+                self.observer.set_normal(n)
+        return self.normal
 
 
 def condition_reference(f: ArrayLike, rate: float, max_rate: float = 25.0) -> FloatArray:

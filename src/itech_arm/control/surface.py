@@ -1,17 +1,26 @@
-"""Where is the plate? An observer of the writing surface from what the arm measures.
+"""Where is the plate? The contact and the writing surface, observed from what the arm measures.
 
 While the pen touches the plate, the surface lies behind the pen tip by the contact's penetration, and the
 penetration follows from the measured normal force through the contact's spring-damper model
-(``f = k delta + c delta_dot``, inverted as a first-order filter). So every tick in contact gives a sample of the
-surface's position along its normal, from the encoders (tool position) and the wrist sensor (force):
+(``f = k delta + c delta_dot``, inverted as a first-order filter; ``k``, ``c`` identified from the learning run by
+:func:`identify_contact`). So every tick in contact gives a sample of the surface's position along its normal,
+from the encoders (tool position) and the wrist sensor (force):
 
     s = n . p_tool - delta(f_s) - y0
 
 (``y0`` the surface's rest position along the normal). The samples are fitted by least squares to a drift plus
 a sinusoid of estimated frequency, ``s(t) = a + b (t - t_m) + c sin(w t) + d cos(w t)``, which covers a still
-plate, a ramp and the paper's sinusoidal plate (30 mm at 2 rad/s) without being told which; until enough of a
-period has been seen, a straight line through the latest samples is extrapolated for a short horizon. The
-prediction lets the pen keep its clearance from a moving plate between letters and meet it at matched speed.
+plate, a ramp and the paper's sinusoidal plate without being told which. The model is trusted only while it
+predicts: its frequency is chosen on held-out samples, and once trusted every new sample is compared with its
+prediction; when that residual grows (a plate that is not one sinusoid, a plate that changed its motion) the
+observer drops the model and falls back to a model-free tracker of the surface (position, rate, acceleration),
+extrapolated for at most ``horizon`` s after the pen leaves the surface.
+
+**Delays.** The wrist sensor's reading may be older than the encoders' (``sensor_delay``: a UDP stream, a
+filter). The observer aligns each force sample with the tool position of its own time, and gives the contact's
+state now (:attr:`SurfaceObserver.penetration`, :attr:`SurfaceObserver.penetration_rate`) as the measured
+penetration carried forward by what the encoders saw the pen do since, minus what the surface did (its
+tracked rate and acceleration): a prediction across the delay from the identified contact and the surface model.
 
 Only encoder, sensor and clock values enter: it runs unchanged on the real arm.
 """
@@ -19,10 +28,13 @@ Only encoder, sensor and clock values enter: it runs unchanged on the real arm.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+
+from itech_arm.arm import Arm
 
 FloatArray = NDArray[np.float64]
 TWO_PI = 2.0 * math.pi
@@ -60,115 +72,237 @@ class ContactModel:
         )
 
 
+def identify_contact(arm: Arm, t: FloatArray, q: FloatArray, f: FloatArray, normal: FloatArray) -> ContactModel:
+    """The contact's stiffness, damping and rest position from a run on a still plate (the learning run: stage 2
+    replays the motion stiffly and the sensor measures the force): least squares of the measured normal force
+    ``f`` (N) on the tool's normal position (from the encoders ``q`` through forward kinematics) and its rate.
+
+    >>> arm = Arm.default()
+    >>> q = np.repeat(arm.home[None], 200, axis=0); t = np.arange(200) * 1e-3
+    >>> y = arm.fk_batch(q)[:, 1, 3]; q[:, 0] += np.linspace(0.0, 4e-3, 200)   # the pen moves into the plate
+    >>> d = arm.fk_batch(q)[:, 1, 3] - y[0]                                     # by up to a millimetre
+    >>> cm = identify_contact(arm, t, q, 8000.0 * np.abs(d), np.array([0, np.sign(d[-1]), 0]))
+    >>> round(cm.stiffness)
+    8000
+    """
+    P = arm.fk_batch(q)[:, :3, 3]
+    y = P @ normal
+    yd = np.gradient(y, t)
+    return ContactModel.identify(y, yd, f, normal)
+
+
 class SurfaceObserver:
     """Samples the surface while in contact and predicts it (``predict(t) -> (s, s_dot, s_ddot)``, metres from
-    the rest position along the normal). ``confident`` tells whether a sinusoid fit is in use."""
+    the rest position along the normal). ``confident`` tells whether the sinusoid model is in use, ``mode`` names
+    the source of the prediction (``"model"``, ``"tracker"``, ``"none"`` before any contact).
+
+    Args:
+        contact: the identified contact.
+        dt: the nominal control period (s); each :meth:`observe` uses the time actually elapsed.
+        sensor_delay: how much older the force reading is than the encoders' (s).
+        max_residual: the model is trusted while it predicts held-out samples to this RMS (m).
+        horizon: how long after contact the tracker's extrapolation is used (s); then the surface is held.
+    """
 
     def __init__(
         self,
         contact: ContactModel,
         dt: float,
         *,
+        sensor_delay: float = 0.0,
         f_min: float = 0.3,
-        sample_every: int = 10,
+        sample_every: float = 0.01,
         window: float = 8.0,
         refit_every: float = 0.2,
         omegas: tuple[float, float] = (0.3, 8.0),
         max_residual: float = 150e-6,
-        settle: int = 60,
+        settle: float = 0.06,
         f_sample: float = 0.5,
         max_force_rate: float = 30.0,
         tracker_bandwidth: float = 30.0,
+        horizon: float = 1.0,
     ) -> None:
-        self.max_residual = max_residual
-        self.settle = settle
-        self.f_sample = f_sample
-        self.max_force_rate = max_force_rate
-        self._f_lp = 0.0
-        self._lp = 1.0 - math.exp(-2 * math.pi * 20.0 * dt)
         self.c = contact
         self.dt = dt
+        self.sensor_delay = sensor_delay
         self.f_min = f_min
         self.sample_every = sample_every
         self.window = window
         self.refit_every = refit_every
         self.omega_range = omegas
-        self._delta = 0.0
-        self._k = 0
-        self._ts: list[float] = []
-        self._ss: list[float] = []
+        self.max_residual = max_residual
+        self.settle = settle
+        self.f_sample = f_sample
+        self.max_force_rate = max_force_rate
+        self.horizon = horizon
+        wt = tracker_bandwidth
+        self._tracker_gains = (3.0 * wt, 3.0 * wt * wt, wt**3)  # a triple pole at -w_t
+        # the contact, at the sensor's time
+        self.measured_penetration = 0.0  # m, from the force through the spring-damper model
+        self.measured_rate = 0.0  # m/s
+        self._f_prev = 0.0
+        self._t_prev = -math.inf
+        self._contact_since = math.inf
+        # the contact now (delay compensated)
+        self.penetration = 0.0
+        self.penetration_rate = 0.0
+        self.ever_touched = False
+        self.touching = False
+        self.first_touch_time = math.inf
+        # the tracker (surface position, rate, acceleration at the sensor's time) and the encoders' history
+        self._trk = (0.0, 0.0, 0.0)
+        self._trk_t = -math.inf
+        self._tracking = False
+        self._history: deque[tuple[float, float, float]] = deque(maxlen=4096)
+        # the samples and the model
+        self._sample_t: list[float] = []
+        self._sample_p: list[FloatArray] = []
+        self._sample_n: list[FloatArray] = []
+        self._next_sample = -math.inf
         self._last_fit = -math.inf
+        self.normal = np.asarray(contact.normal, dtype=np.float64).copy()
         self.model: tuple[float, ...] | None = None  # (a, b, t_m, c, d, w)
-        self.line: tuple[float, float, float] | None = None  # (s0, rate, t0)
         self.omega: float | None = None
         self.residual = math.inf
         self.prediction_error = math.inf
         self.confident = False
+        self.online_residual = 0.0  # m, RMS of new samples against the model's prediction (exponential, 0.5 s)
+        self.fallbacks = 0  # times the model stopped predicting and was dropped
         self.now = 0.0
-        self._t_now = -math.inf
-        # a third-order tracker of the surface (position, rate, acceleration) with a triple pole at -w_t
-        wt = tracker_bandwidth
-        self._gains = (3.0 * wt, 3.0 * wt * wt, wt**3)
-        self._trk = (0.0, 0.0, 0.0)
-        self._tracking = False
 
-    @property
-    def touching(self) -> bool:
-        """True if the last tick was in contact."""
-        return self._k > 0
-
-    def observe(self, t: float, y: float, f: float) -> None:
-        """One tick: tool normal position ``y`` (m, frame 0) and measured normal force ``f`` (N)."""
+    # --- per tick ---------------------------------------------------------------------------------------
+    def observe(self, t: float, y: float, yd: float, f: float, p: FloatArray | None = None) -> None:
+        """One tick: the tool's normal position ``y`` (m, frame 0) and rate ``yd`` (m/s) from the encoders now,
+        the measured normal force ``f`` (N, ``sensor_delay`` old) and the tool position ``p`` (3, frame 0; for the
+        surface samples of a plate whose normal is being estimated)."""
         c = self.c
-        f_prev = self._f_lp
-        self._f_lp += self._lp * (f - self._f_lp)
-        f_rate = (self._f_lp - f_prev) / self.dt
-        dt = self.dt
-        ts, tv, ta = self._trk
+        h = t - self._t_prev if self._t_prev > -math.inf else self.dt
+        h = min(max(h, 1e-6), 0.05)
+        self._t_prev = t
+        self._history.append((t, y, yd))
+        ts = t - self.sensor_delay  # the force's own time
+        y_s, yd_s = self._encoders_at(ts)
+        f_rate = (f - self._f_prev) / h
+        self._f_prev = f
+        trk_s, trk_v, trk_a = self._trk
         if f > self.f_min:
-            ts, tv = ts + dt * tv + 0.5 * dt * dt * ta, tv + dt * ta  # the tracker's prediction step
-            # penetration from the force through k delta + c delta_dot = f (implicit Euler: stable at any k dt / c)
-            a = dt / max(c.damping, 1e-9)
-            self._delta = (self._delta + a * f) / (1.0 + a * c.stiffness)
-            self._k += 1
-            self.now = y - self._delta - c.y0  # the surface right now, while touching it
-            self._t_now = t
-            if not self._tracking:
-                ts, tv, ta = self.now, 0.0, 0.0  # a fresh contact: the surface is here
+            # penetration from the force through k delta + c delta_dot = f (implicit Euler: stable at any k h / c)
+            a = h / max(c.damping, 1e-9)
+            if not self.touching:
+                self._contact_since = ts
+                self.measured_penetration = 0.0
+            delta = (self.measured_penetration + a * f) / (1.0 + a * c.stiffness)
+            rate = (f - c.stiffness * delta) / max(c.damping, 1e-9)
+            self.measured_penetration, self.measured_rate = delta, rate
+            surface = y_s - delta - c.y0  # the surface at the sensor's time
+            surface_rate = yd_s - rate
+            self.now = surface
+            if not self._tracking:  # a fresh contact: the surface is here, moving at the rate the force tells
+                trk_s, trk_v, trk_a = surface, surface_rate, 0.0
                 self._tracking = True
-            r = self.now - ts
-            l1, l2, l3 = self._gains
-            ts, tv, ta = ts + dt * l1 * r, tv + dt * l2 * r, ta + dt * l3 * r
-            # keep samples once the contact has settled (the force-to-penetration filter lags a fresh impact)
+            else:
+                trk_s, trk_v = trk_s + h * trk_v + 0.5 * h * h * trk_a, trk_v + h * trk_a
+                r = surface - trk_s
+                l1, l2, l3 = self._tracker_gains
+                trk_s, trk_v, trk_a = trk_s + h * l1 * r, trk_v + h * l2 * r, trk_a + h * l3 * r
+            self._trk_t = ts
+            self.touching = True
+            if not self.ever_touched:
+                self.ever_touched = True
+                self.first_touch_time = ts
+            # the contact now: the measured penetration carried across the sensor's delay by the encoders and the
+            # surface's tracked motion
+            tau = t - ts
+            self.penetration = delta + (y - y_s) - trk_v * tau - 0.5 * trk_a * tau * tau
+            self.penetration_rate = rate + (yd - yd_s) - trk_a * tau
             quiet = abs(f_rate) < self.max_force_rate  # quasi-static: the spring-damper inversion holds
-            if self._k > self.settle and f > self.f_sample and quiet and self._k % self.sample_every == 0:
-                self._ts.append(t)
-                self._ss.append(self.now)
+            settled = ts - self._contact_since > self.settle
+            if settled and f > self.f_sample and quiet and ts >= self._next_sample:
+                self._add_sample(ts, surface, y, p)
         else:
-            self._delta = 0.0
-            self._k = 0
-            self._tracking = False  # contact lost: the tracker holds its last estimate (no extrapolation)
-        self._trk = (ts, tv, ta)
+            self.touching = False
+            self._tracking = False
+            self.measured_penetration = self.measured_rate = 0.0
+            self.penetration = self.penetration_rate = 0.0
+        self._trk = (trk_s, trk_v, trk_a)
         every = self.refit_every * (2.5 if self.confident else 1.0)  # a locked model needs refreshing less often
-        if t - self._last_fit >= every and len(self._ts) >= 5:
-            self._fit(t)
+        if t - self._last_fit >= every and len(self._sample_t) >= 5:
+            self._fit(ts)
             self._last_fit = t
 
+    def set_normal(self, n: FloatArray) -> None:
+        """The normal the controller now uses (unit, frame 0): samples taken under a different one are dropped
+        from the fit when it has turned by more than half a degree."""
+        self.normal = np.asarray(n, dtype=np.float64).copy()
+
+    def predict(self, t: float) -> tuple[float, float, float]:
+        """Surface displacement (m), rate (m/s) and acceleration (m/s^2) along the normal at ``t``; zero before
+        any contact."""
+        if self.confident and self.model is not None:
+            a, b, tm, c, d, w = self.model
+            sw, cw = math.sin(w * t), math.cos(w * t)
+            return (a + b * (t - tm) + c * sw + d * cw, b + w * (c * cw - d * sw), -w * w * (c * sw + d * cw))
+        if not self.ever_touched:
+            return 0.0, 0.0, 0.0
+        s, v, acc = self._trk
+        dt = t - self._trk_t
+        if dt <= self.horizon:  # the tracker, extrapolated (while touching: across the sensor's delay)
+            return s + v * dt + 0.5 * acc * dt * dt, v + acc * dt, acc
+        hz = self.horizon  # beyond its horizon the extrapolation is not trusted: hold where it ended
+        return s + v * hz + 0.5 * acc * hz * hz, 0.0, 0.0
+
+    @property
+    def mode(self) -> str:
+        """Where the prediction comes from: ``"model"``, ``"tracker"`` or ``"none"``."""
+        if self.confident:
+            return "model"
+        return "tracker" if self.ever_touched else "none"
+
+    # --- internals ----------------------------------------------------------------------------------
+    def _encoders_at(self, t: float) -> tuple[float, float]:
+        """The tool's normal position and rate at ``t`` (the newest history entry at or before it)."""
+        hist = self._history
+        if self.sensor_delay <= 0.0:
+            _, y, yd = hist[-1]
+            return y, yd
+        for tk, y, yd in reversed(hist):
+            if tk <= t + 1e-9:
+                return y, yd
+        _, y, yd = hist[0]
+        return y, yd
+
+    def _add_sample(self, ts: float, surface: float, y: float, p: FloatArray | None) -> None:
+        """Keep the surface at ``ts`` as a point under the pen (tool now at ``y`` along the normal, ``p`` in 3-D),
+        3-D so that a re-estimated normal can re-project it."""
+        self._next_sample = ts + self.sample_every
+        n = self.normal
+        point = (np.asarray(p, dtype=np.float64) if p is not None else n * y) - n * (y - self.c.y0 - surface)
+        self._sample_t.append(ts)
+        self._sample_p.append(point)
+        self._sample_n.append(n)
+        if self.confident and self.model is not None:  # does the model still predict the new samples?
+            e = surface - self.predict(ts)[0]
+            g = min(1.0, self.sample_every / 0.5)
+            self.online_residual = math.sqrt((1.0 - g) * self.online_residual**2 + g * e * e)
+            if self.online_residual > 2.0 * self.max_residual:
+                self.confident = False
+                self.fallbacks += 1
+                self.online_residual = 0.0
+                self._last_fit = -math.inf
+
     def _fit(self, t: float) -> None:
-        while self._ts and self._ts[0] < t - self.window:
-            self._ts.pop(0)
-            self._ss.pop(0)
-        T = np.array(self._ts)
-        S = np.array(self._ss)
-        if len(T) < 5:
+        while self._sample_t and self._sample_t[0] < t - self.window:
+            self._sample_t.pop(0)
+            self._sample_p.pop(0)
+            self._sample_n.pop(0)
+        n = self.normal
+        cos_limit = math.cos(math.radians(0.5))
+        keep = [i for i, m in enumerate(self._sample_n) if float(m @ n) >= cos_limit]  # taken under this normal
+        if len(keep) < 5:
+            self.confident = False
             return
-        # a straight line through the last 0.3 s of contact, for short extrapolation
-        recent = T >= T[-1] - 0.3
-        if recent.sum() >= 3:
-            b, a = np.polyfit(T[recent] - T[-1], S[recent], 1)
-            self.line = (float(a), float(b), float(T[-1]))
-        else:
-            self.line = (float(S[-1]), 0.0, float(T[-1]))
+        T = np.array([self._sample_t[i] for i in keep])
+        S = np.array([self._sample_p[i] for i in keep]) @ n - self.c.y0
         span = float(T[-1] - T[0])
         if span < 1.0 or len(T) < 40:
             self.confident = False
@@ -217,7 +351,8 @@ class SurfaceObserver:
     def _held_out_many(
         ws: FloatArray, T: FloatArray, S: FloatArray, tm: float, train: NDArray[np.bool_], test: NDArray[np.bool_]
     ) -> list[float]:
-        """:func:`held_out` for many frequencies at once: the 4x4 normal equations of every candidate, batched."""
+        """The held-out prediction error for many frequencies at once: the 4x4 normal equations of every
+        candidate, batched."""
         if not test.any():
             return [0.0] * len(ws)
         Tr, Te = T[train], T[test]
@@ -250,17 +385,63 @@ class SurfaceObserver:
         self.residual = float(np.sqrt(np.mean(res**2)))
         self.prediction_error = pred_err
         amp = math.hypot(x[2], x[3])
-        # trust the sinusoid when it predicted held-out samples to a fraction of a millimetre and the samples span
-        # enough of its period (or the plate barely moves)
-        self.confident = pred_err < self.max_residual and (amp < 0.5e-3 or span * w > 0.6 * TWO_PI)
+        # trust the sinusoid when it predicted held-out samples to a fraction of a millimetre, fits all of them as
+        # well, and the samples span enough of its period (or the plate barely moves)
+        was = self.confident
+        self.confident = (
+            pred_err < self.max_residual
+            and self.residual < self.max_residual
+            and (amp < 0.5e-3 or span * w > 0.6 * TWO_PI)
+        )
+        if self.confident and not was:
+            self.online_residual = 0.0
 
-    def predict(self, t: float) -> tuple[float, float, float]:
-        """Surface displacement (m), rate (m/s) and acceleration (m/s^2) along the normal at ``t``; zero before
-        any contact."""
-        if self.confident and self.model is not None:
-            a, b, tm, c, d, w = self.model
-            sw, cw = math.sin(w * t), math.cos(w * t)
-            return (a + b * (t - tm) + c * sw + d * cw, b + w * (c * cw - d * sw), -w * w * (c * sw + d * cw))
-        if self._tracking:  # touching: the tracker
-            return self._trk
-        return self._trk[0], 0.0, 0.0  # not touching and no model: the last surface seen, held
+
+def normal_authority(arm: Arm, q: FloatArray, normal: FloatArray) -> tuple[float, float]:
+    """What the motors can do along the plate normal at rest at ``q``: the tool's effective mass there,
+    ``m = 1 / (n^T J D^-1 J^T n)`` (kg), and the largest deceleration of a pen moving into the plate (m/s^2):
+    every joint at its torque limit in the sign that helps, gravity held, ``sum_i |w_i| tau_max,i + w . g`` with
+    ``w = D^-1 J^T n`` (the other coordinates are left to move as they will: an upper bound on any controller).
+
+    >>> arm = Arm.default()
+    >>> m, a = normal_authority(arm, arm.home, np.array([0.0, 1.0, 0.0]))
+    >>> m > 50 and a > 1
+    True
+    """
+    J = arm.jacobian(q)[:3]
+    D = arm.mass_matrix(q)
+    w = np.linalg.solve(D, J.T @ np.asarray(normal, dtype=np.float64))
+    mass = 1.0 / float(J.T.dot(np.asarray(normal, dtype=np.float64)) @ w)
+    g = arm.gravity_torque(q)
+    brake = float(np.abs(w) @ arm.description.torque_limits + w @ g)
+    return mass, max(brake, 1e-3)
+
+
+def first_touch_bound(
+    closing_speed: float, contact: ContactModel, mass: float, authority: float, reaction: float, h: float = 1e-5
+) -> float:
+    """The least peak force (N) any controller can reach when the pen meets the plate at ``closing_speed`` (m/s)
+    through the spring-damper ``contact``, reacting after ``reaction`` s with all its ``authority`` (m/s^2) on a
+    tool of effective ``mass`` (kg): the relative motion ``x'' = -f / m`` during the reaction and
+    ``x'' = -f / m - authority`` after it, ``f = max(k x + c x', 0)``, until the relative speed is zero; braking
+    at full authority minimises the penetration and its rate at every instant, hence the force. (The plate's own
+    acceleration is taken as zero.)
+
+    >>> cm = ContactModel(10_000.0, 100.0, 0.4)
+    >>> round(first_touch_bound(0.06, cm, 120.0, 3.6, 0.001), 1)  # 60 mm/s, 1 ms of reaction
+    7.3
+    >>> round(first_touch_bound(0.06, cm, 120.0, 3.6, 0.0), 1) < 7.3   # each ms of reaction costs about k v dt
+    True
+    """
+    k, c = contact.stiffness, contact.damping
+    x, v, t, peak = 0.0, float(closing_speed), 0.0, 0.0
+    if v <= 0.0:
+        return 0.0
+    while v > 0.0 and t < 1.0:
+        f = max(k * x + c * v, 0.0)
+        peak = max(peak, f)
+        a = -f / mass - (authority if t >= reaction else 0.0)
+        v += a * h
+        x += v * h
+        t += h
+    return peak

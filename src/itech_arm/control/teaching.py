@@ -172,11 +172,20 @@ class TaskReference:
         xdd = np.asarray(np.gradient(xd, t, axis=0), dtype=np.float64) if n > 1 else np.zeros_like(xd)
         return TaskReference(t, x, xd, xdd, q)
 
-    def at(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """The sample nearest to time ``t`` (the reference is sampled at the control rate), held at the ends."""
+    def index(self, t: float) -> int:
+        """The index of the sample nearest to time ``t`` (s), held at the ends.
+
+        >>> ref = TaskReference(np.arange(4) * 0.001, *(np.zeros((4, 6)),) * 4)
+        >>> ref.index(0.0012), ref.index(-1.0), ref.index(9.0)
+        (1, 0, 3)
+        """
         t0, rate, last = self._index
         k = int((t - t0) * rate + 0.5)
-        k = 0 if k < 0 else (last if k > last else k)
+        return 0 if k < 0 else (last if k > last else k)
+
+    def at(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The sample nearest to time ``t`` (the reference is sampled at the control rate), held at the ends."""
+        k = self.index(t)
         return self.x[k], self.xd[k], self.xdd[k]
 
     @property
@@ -233,6 +242,7 @@ class Stage2(Controller):
         compensate_contact: bool = True,
         friction: float = 1.0,
         payload_kg: float = 0.0,
+        dt: float | None = None,
     ) -> None:
         if law not in ("ct", "pid"):
             raise ValueError(f"stage-2 law must be 'ct' or 'pid', got {law!r}")
@@ -250,7 +260,9 @@ class Stage2(Controller):
         self.limits = TorqueLimits(arm)
         self.saturation = self.limits.saturation
         self._integral = np.zeros(6)
-        self._dt = float(reference.t[1] - reference.t[0]) if len(reference.t) > 1 else 1e-3
+        if dt is None:  # the control period: the reference's sampling unless told otherwise
+            dt = float(reference.t[1] - reference.t[0]) if len(reference.t) > 1 else 1e-3
+        self._dt = dt
         self.friction = FrictionCompensation(arm, friction)
         self._Lambda0 = self.ts.operational_inertia(reference.q[0])  # for the pid law
         self.last_contact = np.zeros(6)

@@ -1,4 +1,5 @@
-"""Prescribed motions of the writing plate along its normal: still, a sinusoid, a ramp, or a user function.
+"""Prescribed motions of the writing plate along its normal: still, a sinusoid, a sum of sinusoids, a ramp, a
+recorded motion replayed from a CSV file, or a user function.
 
 Each motion gives the plate's displacement ``y(t)`` (m) and rate ``yd(t)`` (m/s) along the normal. The paper
 moves the plate sinusoidally with 30 mm amplitude at 2 rad/s (Section 5.1.3).
@@ -8,7 +9,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
 
 
 class PlateMotion:
@@ -93,6 +98,115 @@ class Ramp(PlateMotion):
 
     def describe(self) -> dict[str, object]:
         return {"kind": "ramp", "rate": self.rate, "start": self.start, "duration": self.duration}
+
+
+@dataclass(frozen=True)
+class SumOfSines(PlateMotion):
+    """``y = sum_i a_i (sin(w_i t + p_i) - sin(p_i))``: several sinusoids at once (a plate that is not one
+    sinusoid), starting at rest position like :class:`Sine`.
+
+    >>> m = SumOfSines(amplitudes=(0.02, 0.01), omegas=(1.0, 3.1))
+    >>> y, yd = m.state(0.0); round(y, 6), round(yd, 6)  # at rest position, moving at 20 + 31 mm/s
+    (0.0, 0.051)
+    """
+
+    amplitudes: tuple[float, ...] = (0.02, 0.01)
+    omegas: tuple[float, ...] = (1.3, 3.1)
+    phases: tuple[float, ...] = field(default=())
+
+    def state(self, t: float) -> tuple[float, float]:
+        y = yd = 0.0
+        for i, (a, w) in enumerate(zip(self.amplitudes, self.omegas, strict=True)):
+            p = self.phases[i] if i < len(self.phases) else 0.0
+            y += a * (math.sin(w * t + p) - math.sin(p))
+            yd += a * w * math.cos(w * t + p)
+        return y, yd
+
+    def describe(self) -> dict[str, object]:
+        return {
+            "kind": "sum_of_sines",
+            "amplitudes": list(self.amplitudes),
+            "omegas": list(self.omegas),
+            "phases": list(self.phases),
+        }
+
+
+class Recorded(PlateMotion):
+    """A recorded motion replayed: samples ``t`` (s, increasing) and ``y`` (m, the displacement along the normal,
+    the quantity of the timeseries' ``plate_y``), linearly interpolated and held at the ends; the rate is the
+    slope of the segment.
+
+    >>> m = Recorded([0.0, 1.0, 2.0], [0.0, 0.01, 0.0])
+    >>> m.state(0.5), m.state(1.5), m.state(5.0)
+    ((0.005, 0.01), (0.005, -0.01), (0.0, 0.0))
+    """
+
+    def __init__(
+        self, t: NDArray[np.float64] | list[float], y: NDArray[np.float64] | list[float], source: str = ""
+    ) -> None:
+        T = np.asarray(t, dtype=np.float64)
+        Y = np.asarray(y, dtype=np.float64)
+        if T.ndim != 1 or T.shape != Y.shape or len(T) < 2:
+            raise ValueError("a recorded plate motion needs at least two samples of t and y")
+        if not (np.isfinite(T).all() and np.isfinite(Y).all()):
+            raise ValueError("a recorded plate motion must not contain NaN or infinite values")
+        if not (np.diff(T) > 0).all():
+            raise ValueError("a recorded plate motion's times must increase strictly")
+        if np.abs(Y).max() > 0.2:
+            raise ValueError(f"a recorded plate motion moves {np.abs(Y).max() * 1e3:.0f} mm: more than 200 mm")
+        self.t = T
+        self.y = Y
+        self.source = source
+        self._slope = np.diff(Y) / np.diff(T)
+
+    @staticmethod
+    def from_csv(path: str | Path) -> Recorded:
+        """Read a CSV with a header naming columns ``t`` (s) and ``y`` (m); other columns are ignored."""
+        p = Path(path)
+        try:
+            lines = p.read_text().splitlines()
+        except OSError as e:
+            raise ValueError(f"{p}: cannot read the plate motion ({e.strerror})") from None
+        if not lines:
+            raise ValueError(f"{p}: empty file")
+        header = [h.strip() for h in lines[0].split(",")]
+        if "t" not in header or "y" not in header:
+            raise ValueError(f"{p}: needs a header with columns t (s) and y (m), got {', '.join(header)}")
+        it, iy = header.index("t"), header.index("y")
+        T: list[float] = []
+        Y: list[float] = []
+        for i, line in enumerate(lines[1:], start=2):
+            if not line.strip():
+                continue
+            cells = line.split(",")
+            try:
+                T.append(float(cells[it]))
+                Y.append(float(cells[iy]))
+            except (ValueError, IndexError):
+                raise ValueError(f"{p}: line {i}: t and y must be numbers") from None
+        try:
+            return Recorded(np.array(T), np.array(Y), source=str(p))
+        except ValueError as e:
+            raise ValueError(f"{p}: {e}") from None
+
+    def state(self, t: float) -> tuple[float, float]:
+        T = self.t
+        if t <= T[0]:
+            return float(self.y[0]), 0.0
+        if t >= T[-1]:
+            return float(self.y[-1]), 0.0
+        i = int(np.searchsorted(T, t, side="right")) - 1
+        v = float(self._slope[i])
+        return float(self.y[i] + v * (t - T[i])), v
+
+    def describe(self) -> dict[str, object]:
+        return {
+            "kind": "recorded",
+            "source": self.source,
+            "samples": len(self.t),
+            "duration": float(self.t[-1] - self.t[0]),
+            "peak_speed": float(np.abs(self._slope).max()),
+        }
 
 
 class Custom(PlateMotion):

@@ -2,20 +2,32 @@
 control (``itech-arm apply``), and the figures the paper shows (Fig. 9: the reference and the response in the
 plate's plane; the normal force against the learned reference).
 
-Metrics (task frame, SI; "stroke samples" are those where the reference force exceeds 0.5 N):
+Every sample of the run counts. Metrics (task frame, SI; the true contact force; "stroke samples" are the taught
+task's samples where the reference force exceeds 0.5 N; a "contact" begins where the true force rises above
+0.05 N):
 
-* ``inplane_rms_mm``: RMS distance in the plate's plane between the tool and its reference over stroke samples;
-* ``force_rms_error_pct``: RMS of (true contact force - reference) over stroke samples, in % of the mean
-  reference there (a stroke that never finds the plate counts fully against it);
-* ``recontact_peak_ratio``: per stroke, the largest true force in the 0.3 s after the pen first touches, over the
-  stroke's mean reference; the worst stroke is reported;
-* ``out_of_contact_pct``: stroke samples with no contact (true force below 0.05 N).
+* whole run: ``peak_force_N`` (approach, hover, probe, strokes, lifts, retreat), ``inplane_rms_all_mm``,
+  ``torque_saturation_s`` (per joint);
+* the first touch (``first_touch``): its peak (the largest force in the 0.3 s after the first contact begins),
+  the closing speed at it (the tool's normal speed minus the plate's, the tick before), the time the task's
+  clock stood still looking for the plate (``approach_s``), and the least peak any controller could reach:
+  the impact's at that speed with one control period of reaction (``impact_bound_N``,
+  :func:`~itech_arm.control.surface.first_touch_bound`) or the force it is asked to press with in that window,
+  whichever is larger (``bound_N``);
+* every later contact (touch-downs, and strikes of a hovering pen): its peak over the reference of the stroke it
+  leads into (``later_contact_peak_ratio``, the worst);
+* strokes: ``inplane_rms_mm``, ``force_rms_error_pct`` (RMS of true force minus reference, in % of the mean
+  reference; a stroke that never finds the plate counts fully against it), ``recontact_peak_ratio`` (per stroke,
+  the largest force in the 0.3 s after the pen first touches in it, over the stroke's mean reference),
+  ``out_of_contact_pct`` and ``out_of_contact_s``.
+
+``targets`` lists every target with its value and whether it is met; ``targets_met`` is all of them.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -23,41 +35,44 @@ import numpy as np
 from numpy.typing import NDArray
 
 from itech_arm.arm import Arm
-from itech_arm.control.hybrid import ForceGains, Hybrid, condition_reference
-from itech_arm.control.surface import ContactModel
+from itech_arm.control.hybrid import Delays, ForceGains, Hybrid, Phase, condition_reference
+from itech_arm.control.surface import ContactModel, first_touch_bound, identify_contact, normal_authority
 from itech_arm.control.teaching import TaskReference
+from itech_arm.robot import Robot
 from itech_arm.run import plots
 from itech_arm.run.demo_file import Recording
 from itech_arm.run.loop import Log, run
 from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_json
 from itech_arm.run.timeseries import timeseries, write_timeseries
 from itech_arm.sim import SceneConfig, SimRobot
-from itech_arm.sim.plate import PlateMotion, Sine, Still
+from itech_arm.sim.bus import Bus, BusTiming
+from itech_arm.sim.plate import PlateMotion, Recorded, Sine, Still, SumOfSines
 from itech_arm.tasks.two_stage import plate_from_parameters
 
 FloatArray = NDArray[np.float64]
+STROKE_THRESHOLD = 0.5  # N: a stroke sample's reference force
+CONTACT_THRESHOLD = 0.05  # N: the true force of a contact
+PEAK_WINDOW = 0.3  # s after a contact begins
 
 
-def plate_motion(name: str, amplitude: float = 0.030, omega: float = 2.0) -> PlateMotion:
-    """``still`` or ``sine`` (the paper's 30 mm at 2 rad/s by default)."""
+def plate_motion(name: str, amplitude: float = 0.030, omega: float = 2.0, phase: float = 0.0) -> PlateMotion:
+    """``still``, ``sine`` (the paper's 30 mm at 2 rad/s by default, starting at its rest position with the
+    given phase of its velocity), ``sines`` (two sinusoids: ``amplitude`` at ``omega`` and half of it at 2.3 times
+    the frequency) or the path of a CSV file with columns ``t`` (s) and ``y`` (m) (a recorded motion, replayed)."""
     if name == "still":
         return Still()
-    if name == "sine":
+    if name in ("sine", "sines"):
         if not (0 <= amplitude <= 0.1 and 0 < omega <= 20):
-            raise ValueError("--amplitude must be 0-100 mm and --omega 0-20 rad/s")
-        return Sine(amplitude=amplitude, omega=omega)
-    raise ValueError(f"--plate {name!r}: choose still or sine")
-
-
-def identify_contact(arm: Arm, learned: Recording, normal: FloatArray) -> ContactModel:
-    """The contact's stiffness, damping and rest position from the learning run (the plate was still):
-    least squares of the measured force on the tool's normal position and rate."""
-    q2 = learned["q_stage2"]
-    P = arm.fk_batch(q2)[:, :3, 3]
-    y = P @ normal
-    yd = np.gradient(y, learned["t"])
-    f = learned["f_learned_raw"] if "f_learned_raw" in learned else learned["f_learned"]
-    return ContactModel.identify(y, yd, f, normal)
+            raise ValueError(
+                f"the plate's amplitude must be 0-100 mm and its frequency 0-20 rad/s, got "
+                f"{amplitude * 1e3:g} mm and {omega:g} rad/s"
+            )
+        if name == "sine":
+            return Sine(amplitude=amplitude, omega=omega, phase=phase)
+        return SumOfSines(amplitudes=(amplitude, amplitude / 2), omegas=(omega, 2.3 * omega), phases=(phase, 0.0))
+    if name.lower().endswith(".csv"):
+        return Recorded.from_csv(name)
+    raise ValueError(f"plate motion {name!r}: choose still, sine, sines or a .csv file")
 
 
 def with_probe(
@@ -67,7 +82,7 @@ def with_probe(
     s pressing with ``force`` (N), so that the surface observer has seen the plate before the task writes on it.
     Returns the extended reference, force reference and the mask of the taught samples."""
     dt = float(ref.t[1] - ref.t[0])
-    k0 = int(np.argmax(f_ref > 0.5))  # the first taught contact
+    k0 = int(np.argmax(f_ref > STROKE_THRESHOLD))  # the first taught contact
     m = int(round(duration / dt))
     ramp = np.minimum(np.minimum(np.arange(m), np.arange(m)[::-1]) * max_rate * dt, force)
     fx = np.concatenate([f_ref[:k0], ramp, f_ref[k0:]])
@@ -82,6 +97,25 @@ def with_probe(
     return TaskReference(t, x, xd, xdd, q), fx, task
 
 
+@dataclass(frozen=True)
+class FirstTouch:
+    """What a first touch needs for its bound: the contact (true), and at the touch the tool's effective mass
+    (kg) and braking authority (m/s^2) along the normal, the reaction time allowed (s) and the force the touch
+    is asked to settle at (N)."""
+
+    contact: ContactModel
+    mass: float
+    authority: float
+    reaction: float
+    press: float = 0.0
+
+
+def _runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
+    """``[start, end)`` of every run of True."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
 def metrics_for(
     t: FloatArray,
     p: FloatArray,
@@ -89,40 +123,115 @@ def metrics_for(
     f: FloatArray,
     f_ref: FloatArray,
     normal: FloatArray,
-    stroke_threshold: float = 0.5,
+    *,
+    task: NDArray[np.bool_] | None = None,
+    closing_speed: FloatArray | None = None,
+    first_touch: FirstTouch | None = None,
+    approach_s: float = 0.0,
+    saturation_ticks: NDArray[np.int64] | None = None,
+    force_rms_target_pct: float = 10.0,
 ) -> dict[str, Any]:
-    """The application metrics (see the module docstring). ``normal`` is the plate's true normal, (3,) or one
-    per sample (N, 3) for a plate that tilts."""
-    s = f_ref > stroke_threshold
+    """The application metrics and targets over every sample (see the module docstring). Per sample: time
+    ``t``, tool position ``p`` and its reference ``p_ref`` (m), true contact force ``f`` and reference ``f_ref``
+    (N), the plate's true normal (3,) or (N, 3), the taught task's samples ``task`` (False: a probe), the relative
+    normal speed of tool and plate ``closing_speed`` (m/s, into the plate positive)."""
+    n_s = len(t)
+    dt = float(np.median(np.diff(t))) if n_s > 1 else 1e-3
+    task = np.ones(n_s, dtype=bool) if task is None else task
+    s = (f_ref > STROKE_THRESHOLD) & task
     nrm = np.broadcast_to(np.asarray(normal, dtype=np.float64), p.shape)
     diff = p - p_ref
     d = diff - nrm * np.sum(diff * nrm, axis=1, keepdims=True)  # the in-plane part, in the plate's own plane
-    inplane = float(np.sqrt(np.mean(np.sum(d[s] ** 2, axis=1)))) if s.any() else 0.0
+    d2 = np.sum(d**2, axis=1)
+    inplane = float(np.sqrt(np.mean(d2[s]))) if s.any() else 0.0
     mean_ref = float(f_ref[s].mean()) if s.any() else 0.0
     frms = float(np.sqrt(np.mean((f[s] - f_ref[s]) ** 2))) if s.any() else 0.0
-    # strokes: runs of consecutive stroke samples
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], s.astype(np.int8), [0]])))
-    peaks = []
-    dt = float(t[1] - t[0]) if len(t) > 1 else 1e-3
-    for a, b in zip(edges[::2], edges[1::2], strict=True):
-        touch = np.flatnonzero(f[a:b] > 0.05)
+    window = max(1, int(round(PEAK_WINDOW / dt)))
+    strokes = _runs(s)
+    stroke_peaks = []
+    for a, b in strokes:  # the stroke figure: the first touch within each stroke
+        touch = np.flatnonzero(f[a:b] > CONTACT_THRESHOLD)
         if len(touch) == 0:
-            peaks.append(float("inf"))
+            stroke_peaks.append(float("inf"))
             continue
         i0 = a + int(touch[0])
-        w = f[i0 : min(b, i0 + int(0.3 / dt))]
-        peaks.append(float(w.max() / max(f_ref[a:b].mean(), 1e-9)))
-    return {
+        stroke_peaks.append(float(f[i0 : min(b, i0 + window)].max() / max(f_ref[a:b].mean(), 1e-9)))
+    # every contact of the run
+    contacts = _runs(f > CONTACT_THRESHOLD)
+    first: dict[str, Any] = {"touched": bool(contacts)}
+    later: list[dict[str, float]] = []
+    for j, (a, _) in enumerate(contacts):
+        peak = float(f[a : a + window].max())
+        v = float(closing_speed[max(a - 1, 0)]) if closing_speed is not None else float("nan")
+        if j == 0:
+            first.update(time_s=float(t[a]), peak_N=peak, closing_speed_mm_s=1e3 * v, approach_s=approach_s)
+            if first_touch is not None and math.isfinite(v):
+                ft = first_touch
+                impact = first_touch_bound(max(v, 0.0), ft.contact, ft.mass, ft.authority, ft.reaction)
+                # the least peak: the impact's, or the force the touch is asked to press with, if more
+                bound = max(impact, float(f_ref[a : a + window].max()), ft.press)
+                first.update(
+                    impact_bound_N=impact,
+                    bound_N=bound,
+                    bound_ratio=peak / bound if bound > 0 else float("inf"),
+                    bound_reaction_ms=1e3 * ft.reaction,
+                    authority_m_s2=ft.authority,
+                    effective_mass_kg=ft.mass,
+                )
+            continue
+        ahead = [(sa, sb) for sa, sb in strokes if sb > a]  # the stroke this contact leads into (or the last one)
+        sa, sb = ahead[0] if ahead else (strokes[-1] if strokes else (a, a + 1))
+        ref = float(f_ref[sa:sb].mean()) if strokes else mean_ref
+        later.append({"time_s": float(t[a]), "peak_N": peak, "ratio": peak / max(ref, 1e-9), "closing_mm_s": 1e3 * v})
+    worst = max(later, key=lambda c: c["ratio"]) if later else None
+    i_peak = int(np.argmax(f)) if n_s else 0
+    sat = np.zeros(6, dtype=np.int64) if saturation_ticks is None else np.asarray(saturation_ticks)
+    m: dict[str, Any] = {
         "inplane_rms_mm": inplane * 1e3,
-        "inplane_rms_all_mm": float(np.sqrt(np.mean(np.sum(d**2, axis=1)))) * 1e3,
+        "inplane_rms_all_mm": float(np.sqrt(np.mean(d2))) * 1e3 if n_s else 0.0,
         "force_rms_error_N": frms,
         "mean_reference_N": mean_ref,
         "force_rms_error_pct": 100.0 * frms / mean_ref if mean_ref > 0 else 0.0,
-        "recontact_peak_ratio": max(peaks) if peaks else 0.0,
-        "recontact_peaks": peaks,
-        "out_of_contact_pct": 100.0 * float((f[s] < 0.05).mean()) if s.any() else 0.0,
-        "strokes": len(peaks),
+        "recontact_peak_ratio": max(stroke_peaks) if stroke_peaks else 0.0,
+        "recontact_peaks": stroke_peaks,
+        "out_of_contact_pct": 100.0 * float((f[s] < CONTACT_THRESHOLD).mean()) if s.any() else 0.0,
+        "out_of_contact_s": float((f[s] < CONTACT_THRESHOLD).sum()) * dt,
+        "strokes": len(strokes),
+        "peak_force_N": float(f[i_peak]) if n_s else 0.0,
+        "peak_force_time_s": float(t[i_peak]) if n_s else 0.0,
+        "first_touch": first,
+        "contacts": len(contacts),
+        "later_contact_peak_ratio": worst["ratio"] if worst else 0.0,
+        "later_contact_worst": worst,
+        "torque_saturation_s": (sat * dt).tolist(),
+        "duration_s": float(t[-1] - t[0]) + dt if n_s else 0.0,
     }
+    m["targets"] = _targets(m, force_rms_target_pct, float(f_ref[s].max()) if s.any() else 0.0)
+    m["targets_met"] = all(v["met"] for v in m["targets"].values())
+    return m
+
+
+def _targets(m: dict[str, Any], force_rms_pct: float, largest_ref: float) -> dict[str, dict[str, Any]]:
+    """Every target of the application stage, its value and whether it is met."""
+    ft = m["first_touch"]
+    peak_first = ft.get("peak_N", float("inf")) if ft["touched"] else float("inf")
+    rows: list[tuple[str, float, float]] = [
+        ("inplane_rms_mm", m["inplane_rms_mm"], 1.0),
+        ("force_rms_error_pct", m["force_rms_error_pct"], force_rms_pct),
+        ("recontact_peak_ratio", m["recontact_peak_ratio"], 2.0),
+        ("later_contact_peak_ratio", m["later_contact_peak_ratio"], 2.0),
+        ("first_touch_peak_N", peak_first, 10.0),
+        ("first_touch_bound_ratio", ft.get("bound_ratio", float("inf")) if ft["touched"] else float("inf"), 1.5),
+        ("approach_s", ft.get("approach_s", float("inf")) if ft["touched"] else float("inf"), 10.0),
+        # no contact anywhere above the first touch's limit or twice the largest stroke reference
+        ("peak_force_N", m["peak_force_N"], max(10.0, 2.0 * largest_ref)),
+    ]
+    return {name: {"value": v, "limit": lim, "met": bool(v <= lim)} for name, v, lim in rows}
+
+
+def missed_targets(m: dict[str, Any]) -> list[str]:
+    """The names of the targets a run missed."""
+    return [name for name, v in m["targets"].items() if not v["met"]]
 
 
 def apply(
@@ -132,6 +241,8 @@ def apply(
     plate: str = "sine",
     amplitude: float = 0.030,
     omega: float = 2.0,
+    phase: float = 0.0,
+    motion: PlateMotion | None = None,
     reference_update: str = "predict",
     force: ForceGains | None = None,
     max_rate: float = 25.0,
@@ -141,52 +252,114 @@ def apply(
     tilt: float = 0.0,
     tilt_rate: float = 0.0,
     estimate_normal: bool = False,
+    bus: BusTiming | None = None,
     out: str | Path | None = None,
     progress: bool = False,
     realtime: bool = False,
 ) -> dict[str, Any]:
-    """Write the taught task with hybrid control on the ``plate`` (still or sine); returns the metrics and, with
-    ``out``, writes timeseries.csv (``x z x_ref z_ref f_ref f_contact`` among the standard columns),
-    metrics.json, fig9.png (the plate plane) and force.png.
+    """Write the taught task with hybrid control on the ``plate`` (see :func:`plate_motion`, or ``motion``);
+    returns the metrics and, with ``out``, writes timeseries.csv (``x z x_ref z_ref f_ref f_contact`` among the
+    standard columns), metrics.json, fig9.png (the plate plane) and force.png.
 
     ``tilt`` (rad) turns the plate about its vertical axis, ``tilt_rate`` (rad/s) keeps turning it during the
     task (up to 20 deg); the controller is told the taught normal, and with ``estimate_normal`` it estimates the
-    normal from the measured force direction."""
+    normal from the measured force direction. ``bus``: the control rate and the delays of the sensor stream and
+    the commands (:class:`~itech_arm.sim.bus.Bus`; the controller is told the nominal delays)."""
     if learned.kind not in ("stage2", "one_stage") or "f_learned" not in learned:
-        raise ValueError("apply needs a learned recording (the output of `itech-arm learn` or `teach --one-stage`)")
+        raise ValueError("apply needs a learned recording (the output of learn, or of one-stage teaching)")
+    if not (0.0 <= probe <= 60.0):
+        raise ValueError(f"the probe must last 0-60 s, got {probe:g} s")
     rate = learned.rate
     pc = plate_from_parameters(learned.parameters)
-    normal = pc.normal()
+    taught_normal = pc.normal()
     ref = TaskReference.from_joints(arm, learned["t"], learned["q"], learned["qd"])
-    contact = identify_contact(arm, learned, normal)
+    q_id = learned["q_stage2"] if "q_stage2" in learned else learned["q"]
+    f_id = learned["f_learned_raw"] if "f_learned_raw" in learned else learned["f_learned"]
+    contact = identify_contact(arm, learned["t"], q_id, f_id, taught_normal)
     f_ref = condition_reference(learned["f_learned"], rate, max_rate)
     task = np.ones(learned.n, dtype=bool)  # the samples of the taught task (False: the probe)
     if probe > 0:
         ref, f_ref, task = with_probe(ref, f_ref, probe, probe_force, max_rate)
-    motion = plate_motion(plate, amplitude, omega)
+    motion = motion or plate_motion(plate, amplitude, omega, phase)
     pc_run = replace(pc, tilt=(pc.tilt[0] + tilt, pc.tilt[1]), tilt_rate=tilt_rate, tilt_max=math.radians(20.0))
-    sim = SimRobot(
-        arm, SceneConfig(plate=pc_run), control_rate=rate, plate_motion=motion, q0=learned["q"][0], seed=seed
+    scene = SceneConfig(plate=pc_run)
+    timing = bus or BusTiming(rate=rate)
+    sim = SimRobot(arm, scene, control_rate=1.0 / scene.timestep, plate_motion=motion, q0=learned["q"][0], seed=seed)
+    robot: Robot = sim if timing.ideal and sim.dt == 1.0 / timing.rate else Bus(sim, timing)
+    dt = robot.dt
+    gains = force or ForceGains()
+    # the delays the controller accounts for: the sensor's own (one physics step) and the bus's, jitter halved
+    delays = Delays(
+        sensor=scene.timestep + timing.ft_delay + timing.jitter / 2,
+        command=timing.command_delay + timing.jitter / 2,
     )
+    ticks = int(math.ceil((float(ref.t[-1] - ref.t[0]) + gains.approach_timeout) / dt)) + 2
     ctrl = Hybrid(
-        arm, ref, f_ref, contact, force=force, reference_update=reference_update, estimate_normal=estimate_normal
+        arm,
+        ref,
+        f_ref,
+        contact,
+        force=gains,
+        reference_update=reference_update,
+        estimate_normal=estimate_normal,
+        delays=delays,
+        dt=dt,
+        max_ticks=ticks,
     )
-    n = len(ref.t)
-    log = Log.allocate(n)
-    true_normal = np.zeros((n, 3))
+    log = Log.allocate(ticks)
+    true_normal = np.zeros((ticks, 3))
+    plate_rate = np.zeros(ticks)
 
-    def after(k: int, _s: Any, _c: Any) -> None:
+    def after(k: int, _s: Any, _c: Any) -> None:  # simulator truth, for evaluation only
         true_normal[k] = sim.plate_normal()
+        plate_rate[k] = motion.state(sim.t)[1]
 
+    label = f"apply ({motion.describe()['kind']} plate)"
     stats = run(
-        sim, ctrl, n, log=log, after=after, progress=progress, realtime=realtime, label=f"apply ({plate} plate)"
+        robot,
+        ctrl,
+        ticks,
+        log=log,
+        after=after,
+        stop=lambda _k, _s: ctrl.finished,
+        progress=progress,
+        realtime=realtime,
+        label=label,
     )
     k = log.n
+    idx = ctrl.trace_index[:k]
     normal = true_normal[:k]
     P = arm.fk_batch(log.q[:k])[:, :3, 3]
-    P_ref = ref.x[:k, :3]
-    w = task[:k]
-    m = metrics_for(log.t[:k][w], P[w], P_ref[w], log.contact_force[:k][w], f_ref[:k][w], normal[w])
+    P_ref = ref.x[idx, :3]
+    V = np.einsum("nij,nj->ni", np.array([arm.jacobian(q)[:3] for q in log.q[:k]]), log.qd[:k])
+    closing = np.sum(V * normal, axis=1) - plate_rate[:k]
+    first_touch = None
+    touched = np.flatnonzero(log.contact_force[:k] > CONTACT_THRESHOLD)
+    if len(touched):
+        i0 = max(int(touched[0]) - 1, 0)
+        mass, authority = normal_authority(arm, log.q[i0], normal[i0])
+        first_touch = FirstTouch(ContactModel(pc.stiffness, pc.damping, 0.0), mass, authority, dt, gains.touch_force)
+    approach = 0.0
+    if math.isfinite(ctrl.approach_start):
+        approach = (
+            ctrl.first_touch_time if math.isfinite(ctrl.first_touch_time) else log.t[k - 1]
+        ) - ctrl.approach_start
+    kind = motion.describe()["kind"]
+    m = metrics_for(
+        log.t[:k],
+        P,
+        P_ref,
+        log.contact_force[:k],
+        f_ref[idx],
+        normal,
+        task=task[idx],
+        closing_speed=closing,
+        first_touch=first_touch,
+        approach_s=float(approach),
+        saturation_ticks=ctrl.saturation.torque,
+        force_rms_target_pct=10.0 if kind in ("still", "sine") else 15.0,
+    )
+    ob = ctrl.observer
     m.update(
         {
             "plate": motion.describe(),
@@ -195,17 +368,24 @@ def apply(
             "tilt_deg": math.degrees(tilt),
             "tilt_rate_deg_s": math.degrees(tilt_rate),
             "estimate_normal": estimate_normal,
-            "normal_error_deg_final": float(np.degrees(np.arccos(np.clip(ctrl.n @ normal[-1], -1.0, 1.0)))),
+            "normal_error_deg_final": float(np.degrees(np.arccos(np.clip(ctrl.normal @ normal[-1], -1.0, 1.0)))),
+            "bus": timing.as_dict(),
             "contact_identified": {"stiffness": contact.stiffness, "damping": contact.damping, "y0": contact.y0},
-            "contact_true": {"stiffness": pc.stiffness, "damping": pc.damping},
+            "contact_true": {
+                "stiffness": pc.stiffness,
+                "damping": pc.damping,
+                "surface_mass": pc.surface_mass,
+                "physics_step_ms": 1e3 * scene.timestep,
+            },
             "surface_observer": {
-                "omega": ctrl.observer.omega,
-                "residual_um": ctrl.observer.residual * 1e6,
-                "confident": ctrl.observer.confident,
+                "omega": ob.omega,
+                "residual_um": ob.residual * 1e6,
+                "confident": ob.confident,
+                "mode": ob.mode,
+                "fallbacks": ob.fallbacks,
             },
             "torque_saturated_ticks": ctrl.saturation.torque.tolist(),
             "realtime_factor": stats.realtime_factor,
-            "targets": {"inplane_rms_mm": 1.0, "force_rms_error_pct": 10.0, "recontact_peak_ratio": 2.0},
         }
     )
     if out is not None:
@@ -213,34 +393,40 @@ def apply(
         cols, data = timeseries(
             arm,
             log,
-            q_ref=ref.q[:k],
+            q_ref=ref.q[idx],
             x_ref=P_ref,
             extra={
-                "f_ref": f_ref[:k],
+                "f_ref": f_ref[idx],
                 "f_measured": ctrl.trace_f_s[:k],
+                "f_command": ctrl.trace_f_cmd[:k],
                 "force_mode": ctrl.trace_force_mode[:k].astype(np.float64),
+                "phase": ctrl.trace_phase[:k].astype(np.float64),
                 "surface_estimate": ctrl.trace_surface[:k],
-                "task": task[:k].astype(np.float64),
+                "task": task[idx].astype(np.float64),
+                "closing_speed": closing,
             },
         )
         write_timeseries(o / "timeseries.csv", cols, data)
-        _plot_fig9(P, P_ref, log.contact_force[:k], f_ref[:k], o / "fig9.png", m)
-        _plot_force(
-            log.t[:k],
-            log.contact_force[:k],
-            f_ref[:k],
-            log.plate_y[:k],
-            ctrl.trace_surface[:k],
-            ctrl.trace_force_mode[:k],
-            o / "force.png",
-            m,
-        )
+        _plot_fig9(P, P_ref, log.contact_force[:k], f_ref[idx], task[idx], o / "fig9.png", m)
+        _plot_force(log.t[:k], log.contact_force[:k], f_ref[idx], log.plate_y[:k], ctrl, k, o / "force.png", m)
         write_json(
             o / "metrics.json",
             {
                 **m,
+                "columns": {
+                    "f_ref": "the learned reference in use that tick (N)",
+                    "f_measured": "the controller's normal force from the wrist sensor (N)",
+                    "f_command": "the force the force law aimed at (N; 0 under position control)",
+                    "phase": "0 hover, 1 approach (the task's clock stopped), 2 contact",
+                    "task": "1 taught task, 0 probe",
+                    "closing_speed": "true normal speed of the tool into the plate, relative to it (m/s)",
+                },
                 "run": run_info(
-                    "apply", plate_motion=plate, reference_update=reference_update, learned=learned.parameters
+                    "apply",
+                    plate_motion=motion.describe(),
+                    reference_update=reference_update,
+                    bus=timing.as_dict(),
+                    learned=learned.parameters,
                 ),
             },
         )
@@ -249,26 +435,47 @@ def apply(
 
 
 def _plot_fig9(
-    P: FloatArray, P_ref: FloatArray, f: FloatArray, f_ref: FloatArray, path: Path, m: dict[str, Any]
+    P: FloatArray,
+    P_ref: FloatArray,
+    f: FloatArray,
+    f_ref: FloatArray,
+    task: NDArray[np.bool_],
+    path: Path,
+    m: dict[str, Any],
 ) -> None:
     fig, ax = plots.figure(1, 1, (9.0, 5.0))
     a = ax[0, 0]
-    ink_ref = f_ref > 0.5
+    ink_ref = (f_ref > STROKE_THRESHOLD) & task
     a.plot(
         np.where(ink_ref, P_ref[:, 2], np.nan) * 1e3,
         np.where(ink_ref, P_ref[:, 0], np.nan) * 1e3,
         color="0.65",
         lw=3.0,
-        label="reference (taught)",
+        label="reference (taught strokes)",
     )
-    ink = f > 0.05
+    ink = (f > CONTACT_THRESHOLD) & task
     a.plot(
         np.where(ink, P[:, 2], np.nan) * 1e3,
         np.where(ink, P[:, 0], np.nan) * 1e3,
         "b",
         lw=1.0,
-        label="response (in contact)",
+        label="response (in contact, task)",
     )
+    probe = (f > CONTACT_THRESHOLD) & ~task
+    if probe.any():
+        a.plot(
+            P[probe, 2] * 1e3,
+            P[probe, 0] * 1e3,
+            "o",
+            color="darkorange",
+            ms=5,
+            mfc="none",
+            label="probe (in contact, before the task)",
+        )
+    ft = m["first_touch"]
+    if ft.get("touched"):
+        i = int(np.argmax(f > CONTACT_THRESHOLD))
+        a.plot(P[i, 2] * 1e3, P[i, 0] * 1e3, "rx", ms=9, mew=2, label=f"first touch ({ft['peak_N']:.1f} N)")
     a.set_xlabel("Z position [mm]")
     a.set_ylabel("X position [mm]")
     a.invert_yaxis()
@@ -276,8 +483,9 @@ def _plot_fig9(
     a.grid(True, alpha=0.3)
     a.legend(fontsize=8)
     a.set_title(
-        f"hybrid control, plate {m['plate']['kind']}: in-plane RMS {m['inplane_rms_mm']:.3f} mm, "
-        f"force RMS {m['force_rms_error_pct']:.1f}%"
+        f"hybrid control, plate {m['plate']['kind']}: strokes in-plane RMS {m['inplane_rms_mm']:.3f} mm, "
+        f"force RMS {m['force_rms_error_pct']:.1f}%; whole run in-plane {m['inplane_rms_all_mm']:.2f} mm",
+        fontsize=9,
     )
     fig.tight_layout()
     save_figure(fig, path)
@@ -288,25 +496,41 @@ def _plot_force(
     f: FloatArray,
     f_ref: FloatArray,
     plate_y: FloatArray,
-    surface: FloatArray,
-    mode: NDArray[np.int8],
+    ctrl: Hybrid,
+    k: int,
     path: Path,
     m: dict[str, Any],
 ) -> None:
-    fig, ax = plots.figure(2, 1, (10.0, 6.0))
+    fig, ax = plots.figure(2, 1, (10.0, 6.5))
     a = ax[0, 0]
     a.plot(t, f_ref, "k", lw=1.2, label="learned reference")
     a.plot(t, f, "r", lw=0.8, label="true contact force")
+    mode = ctrl.trace_force_mode[:k]
     a.fill_between(t, 0, np.where(mode > 0, 0.3, 0.0), color="0.85", label="force control (S'22 = 1)")
+    waiting = ctrl.trace_phase[:k] != int(Phase.CONTACT)
+    a.fill_between(t, 0, np.where(waiting, -0.3, 0.0), color="lightblue", label="plate unknown (hover, approach)")
+    a.plot(m["peak_force_time_s"], m["peak_force_N"], "kv", ms=7, label=f"whole-run peak {m['peak_force_N']:.1f} N")
+    ft = m["first_touch"]
+    if ft.get("touched"):
+        a.plot(
+            ft["time_s"],
+            ft["peak_N"],
+            "bo",
+            mfc="none",
+            ms=8,
+            label=f"first touch {ft['peak_N']:.1f} N at {ft['closing_speed_mm_s']:.0f} mm/s "
+            f"(bound {ft.get('bound_N', float('nan')):.1f} N)",
+        )
     a.set_ylabel("normal force [N]")
-    a.legend(fontsize=8, loc="upper right")
+    a.legend(fontsize=7, loc="upper right")
     a.set_title(
-        f"re-contact peak {m['recontact_peak_ratio']:.2f}x the reference; out of contact "
-        f"{m['out_of_contact_pct']:.1f}% of stroke time"
+        f"whole run: peak {m['peak_force_N']:.1f} N, worst later contact {m['later_contact_peak_ratio']:.2f}x; "
+        f"strokes: re-contact {m['recontact_peak_ratio']:.2f}x, out of contact {m['out_of_contact_pct']:.1f}%",
+        fontsize=9,
     )
     b = ax[1, 0]
     b.plot(t, plate_y * 1e3, "k", lw=1.0, label="plate (true)")
-    b.plot(t, surface * 1e3, "g--", lw=1.0, label="surface estimate (controller)")
+    b.plot(t, ctrl.trace_surface[:k] * 1e3, "g--", lw=1.0, label="surface estimate (controller)")
     b.set_ylabel("plate displacement [mm]")
     b.set_xlabel("time [s]")
     b.legend(fontsize=8)
