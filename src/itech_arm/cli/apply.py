@@ -3,9 +3,48 @@
 from __future__ import annotations
 
 import argparse
+import math
 from typing import Any
 
 from itech_arm.cli import common
+
+
+def add_bus(p: argparse.ArgumentParser) -> None:
+    """``--rate --ft-delay --command-delay --jitter``: the control loop as the bus and the sensor stream make it."""
+    g = p.add_argument_group("bus and sensor timing (the physics keeps its own step)")
+    g.add_argument("--rate", type=float, default=1000.0, metavar="HZ", help="control rate (default 1000 Hz)")
+    g.add_argument("--ft-delay", type=float, default=0.0, metavar="MS", help="wrist-sensor reading delay (ms)")
+    g.add_argument("--command-delay", type=float, default=0.0, metavar="MS", help="command delivery delay (ms)")
+    g.add_argument(
+        "--jitter", type=float, default=0.0, metavar="MS", help="each cycle's delays up to this much more (ms)"
+    )
+
+
+def bus_timing(args: argparse.Namespace, seed: int = 0) -> Any:
+    """The :class:`~itech_arm.sim.bus.BusTiming` of the options of :func:`add_bus` (bad values: one line)."""
+    from itech_arm.sim.bus import BusTiming
+
+    for flag, v in (
+        ("--rate", args.rate),
+        ("--ft-delay", args.ft_delay),
+        ("--command-delay", args.command_delay),
+        ("--jitter", args.jitter),
+    ):
+        if not math.isfinite(v) or v < 0:
+            raise ValueError(f"{flag} must be a non-negative number, got {v:g}")
+    if not args.rate > 0:
+        raise ValueError("--rate must be positive")
+    if 1000.0 % args.rate > 1e-9 and abs(1000.0 % args.rate - args.rate) > 1e-9:
+        raise ValueError(f"--rate {args.rate:g}: must divide the 1 kHz physics rate (1000, 500, 250, 200, ... Hz)")
+    if max(args.ft_delay, args.command_delay) + args.jitter > 500.0:
+        raise ValueError("--ft-delay/--command-delay plus --jitter must be at most 500 ms")
+    return BusTiming(
+        rate=args.rate,
+        ft_delay=args.ft_delay * 1e-3,
+        command_delay=args.command_delay * 1e-3,
+        jitter=args.jitter * 1e-3,
+        seed=seed,
+    )
 
 
 def register(sub: Any) -> None:
@@ -16,13 +55,23 @@ def register(sub: Any) -> None:
         description="Replay a learned task (the output of `itech-arm learn`) with adaptive hybrid "
         "force/position control (Eq. 34-38): force control along the plate normal while writing, "
         "position control between letters, the plate's motion predicted from what the arm measured in "
-        "contact. Writes timeseries.csv (x z x_ref z_ref f_ref f_contact ...), metrics.json, fig9.png "
-        "and force.png. Exit code 1 if a target is missed.",
+        "contact. Nothing is known of the plate before the pen touches it: the pen approaches it compliantly. "
+        "Every sample counts: the whole-run peak force, the first touch (its peak, closing speed and "
+        "the computed bound), every later contact, the strokes' figures. Writes timeseries.csv "
+        "(x z x_ref z_ref f_ref f_contact ...), metrics.json, fig9.png and force.png. Exit code 1 if any "
+        "target is missed.",
     )
     p.add_argument("learned_dir", metavar="LEARNED_DIR", help="a learn run directory (or its learned.npz)")
-    p.add_argument("--plate", choices=("still", "sine"), default="sine", help="plate motion (default: sine)")
+    p.add_argument(
+        "--plate",
+        default="sine",
+        metavar="MOTION",
+        help="plate motion: still, sine (default), sines (two sinusoids) or FILE.csv (columns t [s], y [m]: "
+        "a recorded normal motion, replayed)",
+    )
     p.add_argument("--amplitude", type=float, default=0.030, metavar="M", help="sine amplitude (default 30 mm)")
     p.add_argument("--omega", type=float, default=2.0, metavar="RAD_S", help="sine frequency (default 2 rad/s)")
+    p.add_argument("--phase", type=float, default=0.0, metavar="RAD", help="phase of the sine's velocity at t = 0")
     p.add_argument(
         "--probe",
         type=float,
@@ -36,6 +85,13 @@ def register(sub: Any) -> None:
         default="predict",
         help="reference update between letters: the surface predictor, or the paper's Eq. 38",
     )
+    p.add_argument("--tilt", type=float, default=0.0, metavar="DEG", help="plate tilted about its vertical axis")
+    p.add_argument(
+        "--tilt-rate", type=float, default=0.0, metavar="DEG_S", help="plate tilting during the task (up to 20 deg)"
+    )
+    p.add_argument("--estimate-normal", action="store_true", help="estimate the plate normal from the force direction")
+    p.add_argument("--seed", type=int, default=2, help="sensor noise and jitter seed")
+    add_bus(p)
     p.add_argument("--out", metavar="DIR", default="runs/apply")
     p.add_argument("--realtime", action="store_true")
     common.add_arm(p)
@@ -76,44 +132,171 @@ def register(sub: Any) -> None:
     p.set_defaults(func=cmd_demo)
 
 
+def apply_rows(d: dict[str, Any]) -> list[list[Any]]:
+    """The apply summary's table rows: every figure beside its target."""
+    ft = d["first_touch"]
+    tg = d["targets"]
+
+    def mark(name: str) -> str:
+        return "ok" if tg[name]["met"] else "MISSED"
+
+    rows: list[list[Any]] = [
+        ["strokes: in-plane RMS [mm]", d["inplane_rms_mm"], tg["inplane_rms_mm"]["limit"], mark("inplane_rms_mm")],
+        [
+            "strokes: force RMS [% of ref]",
+            d["force_rms_error_pct"],
+            tg["force_rms_error_pct"]["limit"],
+            mark("force_rms_error_pct"),
+        ],
+        ["strokes: re-contact peak [x ref]", d["recontact_peak_ratio"], 2.0, mark("recontact_peak_ratio")],
+        ["strokes: out of contact [s]", d["out_of_contact_s"], "-", ""],
+        ["whole run: peak force [N]", d["peak_force_N"], tg["peak_force_N"]["limit"], mark("peak_force_N")],
+        ["whole run: later contacts [x ref]", d["later_contact_peak_ratio"], 2.0, mark("later_contact_peak_ratio")],
+        ["whole run: in-plane RMS [mm]", d["inplane_rms_all_mm"], "-", ""],
+    ]
+    if ft["touched"]:
+        rows += [
+            ["first touch: peak [N]", ft["peak_N"], 10.0, mark("first_touch_peak_N")],
+            ["first touch: closing speed [mm/s]", ft["closing_speed_mm_s"], "-", ""],
+            ["first touch: bound [N]", ft.get("bound_N", float("nan")), "-", ""],
+            ["first touch: peak / bound", ft.get("bound_ratio", float("nan")), 1.5, mark("first_touch_bound_ratio")],
+            ["first touch: approach [s]", ft["approach_s"], 10.0, mark("approach_s")],
+        ]
+    else:
+        rows.append(["first touch", "never", "-", "MISSED"])
+    sat = d["torque_saturation_s"]
+    rows.append(["torque saturation [s], joints 1-6", " ".join(f"{x:.3f}" for x in sat), "-", ""])
+    return rows
+
+
+def figure_table(rows: list[list[Any]]) -> str:
+    """Rows of (figure, ours, target, mark) as aligned text."""
+
+    def cell(v: Any) -> str:
+        if isinstance(v, float):
+            return f"{v:.3f}" if abs(v) < 100 else f"{v:.1f}"
+        return str(v)
+
+    w = max(len(r[0]) for r in rows)
+    cells = [[cell(x) for x in r[1:]] for r in rows]
+    w1 = max(max(len(c[0]) for c in cells), 4)
+    w2 = max(max(len(c[1]) for c in cells), 6)
+    lines = [f"{'':{w}}  {'ours':>{w1}}  {'target':>{w2}}"]
+    lines += [f"{r[0]:{w}}  {c[0]:>{w1}}  {c[1]:>{w2}}  {c[2]}".rstrip() for r, c in zip(rows, cells, strict=True)]
+    return "\n".join(lines)
+
+
 def cmd_apply(args: argparse.Namespace) -> int:
     from itech_arm.run.demo_file import load
-    from itech_arm.tasks.apply import apply
+    from itech_arm.tasks.apply import apply, missed_targets, plate_motion
 
     arm = common.load_arm(args)
     rec = load(args.learned_dir)
     if args.probe < 0:
         raise ValueError("--probe must not be negative")
+    if not (-90.0 < args.tilt < 90.0) or not math.isfinite(args.tilt_rate):
+        raise ValueError("--tilt must be within -90..90 deg and --tilt-rate a number")
+    try:
+        motion = plate_motion(args.plate, args.amplitude, args.omega, args.phase)
+    except ValueError as e:
+        raise ValueError(f"--plate: {e}") from None
     data = apply(
         arm,
         rec,
-        plate=args.plate,
-        amplitude=args.amplitude,
-        omega=args.omega,
+        motion=motion,
         probe=args.probe,
         reference_update=args.update,
+        tilt=math.radians(args.tilt),
+        tilt_rate=math.radians(args.tilt_rate),
+        estimate_normal=args.estimate_normal,
+        bus=bus_timing(args, args.seed),
+        seed=args.seed,
         out=args.out,
         progress=not args.json,
         realtime=args.realtime,
     )
 
     def text(d: dict[str, Any]) -> str:
-        rows = [
-            ["in-plane RMS [mm]", d["inplane_rms_mm"], 1.0],
-            ["force RMS [% of ref]", d["force_rms_error_pct"], 10.0],
-            ["re-contact peak [x ref]", d["recontact_peak_ratio"], 2.0],
-            ["out of contact [%]", d["out_of_contact_pct"], "-"],
-        ]
         lines = [
-            f"hybrid control on a {d['plate']['kind']} plate ({d['strokes']} strokes, probe {d['probe_s']:g} s):",
-            common.table(["metric", "ours", "target"], rows),
+            f"hybrid control on a {d['plate']['kind']} plate ({d['strokes']} strokes, probe {d['probe_s']:g} s; "
+            f"control {d['bus']['rate_hz']:g} Hz, F/T delay {d['bus']['ft_delay_ms']:g} ms, command delay "
+            f"{d['bus']['command_delay_ms']:g} ms, jitter {d['bus']['jitter_ms']:g} ms):",
+            figure_table(apply_rows(d)),
         ]
+        missed = missed_targets(d)
+        lines.append("every target met" if not missed else "missed: " + ", ".join(missed))
         lines += common.wrote(d)
         return "\n".join(lines)
 
     common.emit(args, data, text)
-    ok = data["inplane_rms_mm"] <= 1.0 and data["force_rms_error_pct"] <= 10.0 and data["recontact_peak_ratio"] <= 2.0
-    return common.EXIT_OK if ok or args.plate == "still" else common.EXIT_FAILED
+    return common.EXIT_OK if not missed_targets(data) else common.EXIT_FAILED
+
+
+def register_study(ssub: Any) -> None:
+    """``study contact``: the contact sweep (registered under ``study``)."""
+    p = ssub.add_parser(
+        "contact",
+        help="the contact controller on plates it knows nothing about, and across bus delays",
+        description="Teach and learn the word and the star once (K = 1), then write them with hybrid control on "
+        "many plates and loop timings, one independent case each: --sweep plates (sinusoids 10-40 mm, 0.5-4 "
+        "rad/s, up to 60 mm/s, four phases, no probe), delays (F/T and command delays 0-8 ms, 500 and 250 Hz, "
+        "the bus-like case) or plates-extra (two sinusoids, tilted and tilting plates with the normal "
+        "estimated). Writes study_contact_SWEEP.json with every case's figures and targets and the worst of "
+        "each. Exit code 1 if any case misses a target.",
+    )
+    p.add_argument("--sweep", choices=("plates", "delays", "plates-extra"), default="plates")
+    p.add_argument("--shapes", nargs="+", choices=("word", "star"), default=["word", "star"])
+    p.add_argument("--workers", type=int, default=1, metavar="N", help="cases in parallel processes (default 1)")
+    p.add_argument("--limit", type=int, metavar="N", help="run only the first N cases")
+    p.add_argument("--out", metavar="DIR", default="runs/study_contact")
+    common.add_arm(p)
+    common.add_json(p)
+    p.set_defaults(func=cmd_study_contact)
+
+
+def cmd_study_contact(args: argparse.Namespace) -> int:
+    from itech_arm.tasks.contact_study import cases_for, study_contact
+
+    if args.workers < 1:
+        raise ValueError("--workers must be at least 1")
+    cases = cases_for(args.sweep, args.shapes)
+    if args.limit is not None:
+        if args.limit < 1:
+            raise ValueError("--limit must be at least 1")
+        cases = cases[: args.limit]
+
+    def say(r: dict[str, Any]) -> None:
+        if not args.json:
+            miss = ", ".join(r["missed"]) or "every target met"
+            print(
+                f"{r['case']['name']}: first touch {r['first_touch_peak_N']:.1f} N at "
+                f"{r['first_touch_closing_mm_s']:.0f} mm/s ({r['first_touch_bound_ratio']:.2f}x bound), later "
+                f"{r['later_contact_peak_ratio']:.2f}x, force {r['force_rms_error_pct']:.1f}%, plane "
+                f"{r['inplane_rms_mm']:.3f} mm; {miss}",
+                flush=True,
+            )
+
+    data = study_contact(
+        common.load_arm(args),
+        out=args.out,
+        sweep=args.sweep,
+        shapes=args.shapes,
+        cases=cases,
+        workers=args.workers,
+        arm_file=args.arm,
+        progress=not args.json,
+        on_case=say,
+    )
+
+    def text(d: dict[str, Any]) -> str:
+        lines = [f"{d['cases_meeting_every_target']} of {d['cases']} cases meet every target; the worst:"]
+        for key, w in d["worst"].items():
+            if w is not None:
+                lines.append(f"  {key}: {w['value']:.3f} ({w['case']})")
+        return "\n".join(lines)
+
+    common.emit(args, data, text)
+    return common.EXIT_OK if data["cases_meeting_every_target"] == data["cases"] else common.EXIT_FAILED
 
 
 def cmd_impedance(args: argparse.Namespace) -> int:
@@ -150,4 +333,4 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
     data = demo(common.load_arm(args), out=args.out, text=args.text, render=not args.no_render, progress=not args.json)
     common.emit(args, data, summary_table)
-    return common.EXIT_OK
+    return common.EXIT_OK if data["targets_met"] else common.EXIT_FAILED

@@ -6,6 +6,7 @@ import argparse
 from dataclasses import replace
 from typing import Any
 
+from itech_arm.cli import apply as apply_cli
 from itech_arm.cli import common
 from itech_arm.cli import observer as observer_cli
 
@@ -54,6 +55,7 @@ def register(sub: Any) -> None:
     p.add_argument("--filter", type=float, default=40.0, metavar="HZ", help="zero-phase low-pass of the learned force")
     p.add_argument("--out", metavar="DIR", default="runs/learn", help="run directory (default runs/learn)")
     p.add_argument("--realtime", action="store_true")
+    apply_cli.add_bus(p)
     common.add_arm(p)
     common.add_json(p)
     p.set_defaults(func=cmd_learn)
@@ -105,6 +107,7 @@ def register(sub: Any) -> None:
     common.add_arm(reg)
     common.add_json(reg)
     reg.set_defaults(func=cmd_study_regions)
+    apply_cli.register_study(ssub)
 
 
 def _plate(args: argparse.Namespace) -> Any:
@@ -157,6 +160,7 @@ def cmd_learn(args: argparse.Namespace) -> int:
         K=args.k,
         law=args.law,
         filter_hz=args.filter,
+        bus=apply_cli.bus_timing(args),
         out=args.out,
         progress=not args.json,
         realtime=args.realtime,

@@ -47,6 +47,7 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from itech_arm.arm import Arm
@@ -137,6 +138,7 @@ class ForceGains:
     approach_timeout: float = 12.0
     touch_force: float = 1.0
     touch_hold: float = 0.3
+    brake_time: float = 0.1
     approach_speed: float = 0.008
 
 
@@ -224,6 +226,7 @@ class Hybrid(Controller):
         self._plane_integral = np.zeros(6)
         self.force_integral = 0.0  # N
         self._approach_extra = 0.0  # m, how far beyond the predicted surface the pen looks for an unfelt stroke
+        self._hover_y: float | None = None  # m, the normal position aimed at while the plate is unknown
         self._inflight: deque[float] = deque(maxlen=max(1, int(math.ceil(self.delays.command / self.dt - 1e-9))))
         taught_y = reference.x[:, :3] @ self.normal
         self.taught_height = taught_y - contact.y0  # the taught height above the (still) plate's surface
@@ -311,7 +314,10 @@ class Hybrid(Controller):
         a[:3] += n * a_n  # S and S': the normal from its own law, everything else from the position law
         tau = ts.torque(a)
         tau -= ts.sensor_jacobian().T @ F  # compensate the contact force acting on the motion
-        tau = self.limits(tau + self.friction(state.qd))
+        wanted = tau + self.friction(state.qd)
+        tau = self.limits(wanted)
+        if tau is not wanted:  # clipped at the actuators' limits: what the pen will actually do along the normal
+            a_n += self._achieved(tau - wanted, n)
         self._inflight.append(a_n)
         self._trace(k, force_mode, f_s, f_cmd, s, y_cmd, n)
         return Command(Mode.TORQUE, tau)
@@ -337,27 +343,34 @@ class Hybrid(Controller):
         return ydd_cmd + float(self.kp[0]) * (y_cmd - y) + float(self.kd[0]) * (yd_cmd - yd)
 
     def compliant_law(self, k: int, y: float, yd: float) -> tuple[float, float]:
-        """While nothing is known of the plate: a soft spring to the taught height (``hover_omega``), and at the
-        first touch-down point a creep at ``creep_speed`` towards the plate. Returns the normal acceleration and
-        the normal position aimed at."""
+        """While nothing is known of the plate: a soft spring (``hover_omega``) to the taught height, towards
+        which the aim moves no faster than ``creep_speed`` in the plate's direction; at the first touch-down point
+        a creep at ``creep_speed`` towards the plate. Returns the normal acceleration and the normal position
+        aimed at."""
         g = self.gains
         w = g.hover_omega
         if self.phase is Phase.APPROACH:
             return 2.0 * w * (g.creep_speed - yd), y
         ref = self.reference
-        y_cmd = self.contact.y0 + float(self.taught_height[k])
         n = self.normal
-        yd_cmd = float(n @ ref.xd[k, :3])
-        return float(n @ ref.xdd[k, :3]) + w * w * (y_cmd - y) + 2.0 * w * (yd_cmd - yd), y_cmd
+        goal = self.contact.y0 + float(self.taught_height[k])
+        # the taught height, but never moving towards the plate faster than the creep
+        if self._hover_y is None:
+            self._hover_y = y
+        h = self.dt
+        rate = max(min((goal - self._hover_y) / h, g.creep_speed), float(n @ ref.xd[k, :3]) - 1.0)
+        self._hover_y += rate * h
+        return w * w * (self._hover_y - y) + 2.0 * w * (rate - yd), self._hover_y
 
     def force_target(self, t: float, k: int, f_r: float, f_s: float, h: float) -> float:
         """The force the law aims at (N): the reference plus the integral of the force error; right after the
         first touch, and until the first stroke begins, at least ``touch_force`` (a light contact, kept)."""
         g = self.gains
         target = f_r
-        if k < self.first_touch_index or t - self.first_touch_time < g.touch_hold:
+        since = t - self.first_touch_time
+        if k < self.first_touch_index or since < g.touch_hold:
             target = max(target, g.touch_force)
-        else:
+        if since > g.brake_time:  # (not while the first touch is braked: its overshoot would wind it up)
             lim = g.integral_limit
             self.force_integral = min(max(self.force_integral + g.ki * (target - f_s) * h, -lim), lim)
         return max(target + self.force_integral, 0.0)
@@ -370,17 +383,26 @@ class Hybrid(Controller):
         ob = self.observer
         ff = s_ddot if ob.confident else 0.0  # the plate's acceleration, from its model only
         d, v = ob.penetration, ob.penetration_rate
-        dt = self.dt
-        if self.delays.command > 0.0:  # roll forward over the commands already on their way
-            for a_j in self._inflight:
-                v += (a_j - ff) * dt
-                d += v * dt
+        tau_c = self.delays.command
+        if tau_c > 0.0:  # roll forward over the commands already on their way, each for the time it will act
+            dt = self.dt
+            first = tau_c - (len(self._inflight) - 1) * dt  # the oldest acts for what remains of the delay
+            for j, a_j in enumerate(self._inflight):
+                h = dt if j else max(min(first, dt), 0.0)
+                d += v * h + 0.5 * (a_j - ff) * h * h
+                v += (a_j - ff) * h
         v_cmd = float(self.f_ref_rate[k]) / c.stiffness
         d_cmd = (f_cmd - c.damping * v_cmd) / c.stiffness
         w = g.omega
         return ff + w * w * (d_cmd - d) + 2.0 * g.zeta * w * (v_cmd - v)
 
     # --- internals ----------------------------------------------------------------------------------
+    def _achieved(self, dtau: FloatArray, n: FloatArray) -> float:
+        """The normal acceleration (m/s^2) a torque change ``dtau`` adds: ``n . J D^-1 dtau``."""
+        ts = self.task_space
+        D = pin.crba(ts.model, ts.data, ts.q)
+        return float(n @ (ts.J[:3] @ np.linalg.solve(D, dtau)))
+
     def _advance_phase(self, t: float, k: int, touching: int) -> None:
         if self.phase is Phase.HOVER and k >= self.first_touch_index:
             self.phase = Phase.APPROACH

@@ -260,14 +260,21 @@ class SurfaceObserver:
 
     # --- internals ----------------------------------------------------------------------------------
     def _encoders_at(self, t: float) -> tuple[float, float]:
-        """The tool's normal position and rate at ``t`` (the newest history entry at or before it)."""
+        """The tool's normal position and rate at ``t``, interpolated in the history."""
         hist = self._history
         if self.sensor_delay <= 0.0:
             _, y, yd = hist[-1]
             return y, yd
-        for tk, y, yd in reversed(hist):
+        later = hist[-1]
+        for entry in reversed(hist):
+            tk = entry[0]
             if tk <= t + 1e-9:
-                return y, yd
+                span = later[0] - tk
+                if span <= 1e-9:
+                    return entry[1], entry[2]
+                w = (t - tk) / span
+                return entry[1] + w * (later[1] - entry[1]), entry[2] + w * (later[2] - entry[2])
+            later = entry
         _, y, yd = hist[0]
         return y, yd
 

@@ -18,7 +18,7 @@ import numpy as np
 from itech_arm.arm import Arm
 from itech_arm.run.demo_file import load
 from itech_arm.run.rundir import prepare_out, run_info, write_json
-from itech_arm.tasks.apply import apply
+from itech_arm.tasks.apply import apply, missed_targets
 from itech_arm.tasks.demonstrations import word
 from itech_arm.tasks.impedance_circle import impedance_run
 from itech_arm.tasks.two_stage import learn, teach
@@ -60,8 +60,28 @@ def demo(
             "spikes with P, none with PD",
             f"{m3['recontact_peak_ratio']:.2f}x ref (target 2x)",
         ],
+        [
+            "hybrid, whole run: peak contact force",
+            "not given",
+            f"{m3['peak_force_N']:.1f} N at {m3['peak_force_time_s']:.2f} s (target {_limit(m3, 'peak_force_N')} N)",
+        ],
+        [
+            "hybrid, whole run: first touch",
+            "not given",
+            _first_touch(m3),
+        ],
+        [
+            "hybrid, whole run: later contacts",
+            "not given",
+            f"{m3['later_contact_peak_ratio']:.2f}x ref (target 2x)",
+        ],
         ["impedance circle: RMS after 1 s", "small (Fig. 12)", f"{m4['rms_error_mm']:.3f} mm (target 2 mm)"],
     ]
+    missed = [f"apply: {name}" for name in missed_targets(m3)]
+    if not m2["mean_relative_error"] <= 0.04:
+        missed.append("stage 2: learned-force error at K = 1 (target 4%)")
+    if not m4["rms_error_mm"] <= 2.0:
+        missed.append("impedance: RMS error (target 2 mm)")
     summary: dict[str, Any] = {
         "word": text,
         "rows": [{"figure": r[0], "paper": r[1], "ours": r[2]} for r in rows],
@@ -72,6 +92,8 @@ def demo(
         "impedance": m4,
         "wall_time_s": time.perf_counter() - t0,
         "files": files,
+        "missed": missed,
+        "targets_met": not missed,
     }
     write_json(o / "summary.json", {**summary, "run": run_info("demo", text=text)})
     return summary
@@ -89,8 +111,23 @@ def summary_table(d: dict[str, Any]) -> str:
         f"{'-' * w0}  {'-' * w1}  {'-' * 30}",
     ]
     lines += [f"{r['figure']:{w0}}  {r['paper']:{w1}}  {r['ours']}" for r in d["rows"]]
+    lines += ["", "every target met" if d["targets_met"] else "MISSED: " + "; ".join(d["missed"])]
     lines += ["", "wrote " + ", ".join(d["files"])]
     return "\n".join(lines)
+
+
+def _limit(m: dict[str, Any], name: str) -> str:
+    return f"{m['targets'][name]['limit']:g}"
+
+
+def _first_touch(m: dict[str, Any]) -> str:
+    ft = m["first_touch"]
+    if not ft["touched"]:
+        return "never touched the plate"
+    return (
+        f"{ft['peak_N']:.1f} N at {ft['closing_speed_mm_s']:.0f} mm/s, bound {ft['bound_N']:.1f} N "
+        f"(target 10 N, 1.5x bound)"
+    )
 
 
 def _picture(arm: Arm, o: Path) -> Path:

@@ -28,12 +28,14 @@ from itech_arm.control.teaching import (
     TaskReference,
     ToolCompensation,
 )
+from itech_arm.robot import Robot
 from itech_arm.run import plots
 from itech_arm.run.demo_file import Journal, Recording, journal_hook, save
 from itech_arm.run.loop import Log, run
 from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_json
 from itech_arm.run.timeseries import timeseries, write_timeseries
 from itech_arm.sim import PlateConfig, SceneConfig, SimRobot
+from itech_arm.sim.bus import Bus, BusTiming
 from itech_arm.tasks.demonstrations import Demonstration, HandPlan, Timing, schedule
 from itech_arm.tasks.virtual_operator import HandGains, VirtualOperator
 
@@ -241,6 +243,7 @@ def learn(
     gains: Stage2Gains | None = None,
     filter_hz: float | None = 40.0,
     seed: int = 1,
+    bus: BusTiming | None = None,
     out: str | Path | None = None,
     progress: bool = False,
     realtime: bool = False,
@@ -248,6 +251,10 @@ def learn(
     """Stage 2: replay ``demo`` stiffly (stiffness scale ``K``) under the same conditions and record the
     contact force the wrist sensor measures: the learned reference (zero-phase low-pass filtered at
     ``filter_hz``, offline; None keeps it raw).
+
+    ``bus``: the control rate and the delays of the sensor stream and the commands
+    (:class:`~itech_arm.sim.bus.Bus`); the recorded force is put back on the time it was measured at (its
+    nominal delay, jitter halved) and resampled onto the demonstration's samples.
 
     Returns the learned recording (its ``q``, ``qd`` are the taught motion; ``f_learned`` the learned force;
     ``f_contact`` the true stage-1 force) and the metrics, with the paper's error.
@@ -257,14 +264,18 @@ def learn(
     rate = demo.rate
     plate = plate_from_parameters(demo.parameters)
     ref = TaskReference.from_joints(arm, demo["t"], demo["q"], demo["qd"])
+    timing = bus or BusTiming(rate=rate)
     sim = SimRobot(arm, SceneConfig(plate=plate), control_rate=rate, q0=demo["q"][0], seed=seed)
     sim.reset(demo["q"][0], demo["qd"][0])
-    ctrl = Stage2(arm, ref, K, gains, law=law)
-    n = demo.n
+    robot: Robot = sim if timing.ideal else Bus(sim, timing)
+    ctrl = Stage2(arm, ref, K, gains, law=law, dt=robot.dt)
+    n = int(round(demo.duration / robot.dt)) if not timing.ideal else demo.n
     log = Log.allocate(n)
-    stats = run(sim, ctrl, n, log=log, progress=progress, realtime=realtime, label=f"learn (stage 2, K={K:g})")
-    k = log.n
+    stats = run(robot, ctrl, n, log=log, progress=progress, realtime=realtime, label=f"learn (stage 2, K={K:g})")
     normal = plate.normal()
+    if not timing.ideal:  # back onto the demonstration's samples, the force on the time it was measured at
+        log = _resampled(log, demo["t"], timing.ft_delay + timing.jitter / 2)
+    k = log.n
     f_raw = normal_forces(arm, log.q[:k], log.wrench[:k], normal)
     f_learned = _zero_phase(f_raw, rate, filter_hz)
     f_true = demo["f_contact"][:k]
@@ -282,6 +293,7 @@ def learn(
         "stage2_gains": asdict(gains or Stage2Gains()),
         "filter_hz": filter_hz,
         "seed2": seed,
+        "bus": timing.as_dict(),
     }
     arrays: dict[str, NDArray[Any]] = {
         "t": demo["t"][:k].copy(),
@@ -314,6 +326,7 @@ def learn(
         "position_tracking_rms_mm": float(np.sqrt(np.mean(np.sum((P2 - P1) ** 2, axis=1))) * 1e3),
         "torque_saturated_ticks": ctrl.saturation.torque.tolist(),
         "realtime_factor": stats.realtime_factor,
+        "bus": timing.as_dict(),
     }
     if out is not None:
         o = prepare_out(out)
@@ -340,6 +353,30 @@ def learn(
         )
         metrics["files"] = [str(o / f) for f in ("learned.npz", "timeseries.csv", "metrics.json", "learning.png")]
     return rec, metrics
+
+
+def _resampled(log: Log, t: FloatArray, sensor_delay: float) -> Log:
+    """A log taken at another control rate, linearly interpolated onto the times ``t``; the wrench read at time
+    ``t_k`` put back on ``t_k - sensor_delay``, when it was measured."""
+    k = log.n
+    lt = log.t[:k]
+
+    def onto(x: FloatArray, shift: float = 0.0) -> FloatArray:
+        if x.ndim == 1:
+            return np.interp(t, lt - shift, x[:k])
+        return np.stack([np.interp(t, lt - shift, x[:k, j]) for j in range(x.shape[1])], axis=1)
+
+    out = Log(
+        t.copy(),
+        onto(log.q),
+        onto(log.qd),
+        onto(log.command),
+        onto(log.wrench, sensor_delay),
+        onto(log.contact_force),
+        onto(log.plate_y),
+    )
+    out.n = len(t)
+    return out
 
 
 def _zero_phase(x: FloatArray, rate: float, cutoff: float | None) -> FloatArray:
