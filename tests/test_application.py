@@ -12,10 +12,14 @@ from hypothesis import strategies as st
 
 from itech_arm import Arm
 from itech_arm.cli.main import main
-from itech_arm.control.hybrid import ReferenceUpdate, condition_reference, selection_matrices, unit_step
+from itech_arm.control.hybrid import Hybrid, ReferenceUpdate, condition_reference, selection_matrices, unit_step
 from itech_arm.control.impedance import modification_gains
 from itech_arm.control.surface import ContactModel, SurfaceObserver
-from itech_arm.tasks.apply import apply, metrics_for
+from itech_arm.control.teaching import TaskReference
+from itech_arm.robot import Command, Robot, State
+from itech_arm.sim import SceneConfig, SimRobot, Sine
+from itech_arm.sim.bus import BusTiming
+from itech_arm.tasks.apply import FirstTouch, apply, metrics_for, missed_targets
 from itech_arm.tasks.demonstrations import word
 from itech_arm.tasks.impedance_circle import impedance_run
 from itech_arm.tasks.two_stage import learn, teach
@@ -70,9 +74,10 @@ def test_surface_observer_finds_a_sinusoidal_plate() -> None:
     for k in range(8000):
         t = k * 0.001
         s = 0.02 * np.sin(1.7 * t + 0.3)
+        sd = 0.02 * 1.7 * np.cos(1.7 * t + 0.3)
         touching = (k // 1500) % 2 == 0  # in contact 1.5 s out of 3: the gaps between letters
         f = 2.5 + rng.normal(0, 0.03) if touching else 0.0
-        ob.observe(t, 0.40 + s + 2.5 / 10_000.0, f)
+        ob.observe(t, 0.40 + s + 2.5 / 10_000.0, sd, f)
     assert ob.confident and ob.omega == pytest.approx(1.7, rel=0.01)
     t = 9.0  # a prediction into a gap
     s, sd, _ = ob.predict(t)
@@ -168,3 +173,150 @@ def test_estimated_normal_keeps_the_targets_on_a_tilted_plate(learned_IT) -> Non
     assert est["normal_error_deg_final"] < 1.0 and known["normal_error_deg_final"] == pytest.approx(20.0, abs=0.1)
     assert known["inplane_rms_mm"] > 1.0  # told the wrong normal, the pen slides across the tilted plate
     assert est["inplane_rms_mm"] < 1.0 and est["force_rms_error_pct"] < 12.0
+
+
+def _quiet_run(n: int = 8000) -> dict[str, np.ndarray]:
+    """A crafted run that meets every target: two strokes pressed exactly as referenced, a gentle first touch."""
+    t = np.arange(n) * 0.001
+    f_ref = np.where(((t > 2.0) & (t < 3.5)) | ((t > 5.0) & (t < 6.5)), 2.5, 0.0)
+    f = f_ref.copy()
+    closing = np.zeros(n)
+    closing[1990:2000] = 0.004  # the first touch at 4 mm/s
+    return {"t": t, "p": np.zeros((n, 3)), "f": f, "f_ref": f_ref, "closing": closing}
+
+
+def _metrics(r: dict[str, np.ndarray]) -> dict:  # type: ignore[type-arg]
+    ft = FirstTouch(ContactModel(10_000.0, 100.0, 0.0), 120.0, 3.6, 0.001, press=1.0)
+    return metrics_for(
+        r["t"], r["p"], r["p"], r["f"], r["f_ref"], np.array([0, 1.0, 0]), closing_speed=r["closing"], first_touch=ft
+    )
+
+
+def test_a_spike_during_the_approach_is_counted() -> None:
+    """The stroke figures cannot see a spike before the first stroke (its reference is zero there): the
+    whole-run figures must, and the run must fail."""
+    quiet = _metrics(_quiet_run())
+    assert quiet["targets_met"], missed_targets(quiet)
+    r = _quiet_run()
+    r["f"][1000:1057] = 34.0  # 57 ms at 34 N while hovering, 1 s before the first stroke (f_ref = 0)
+    r["closing"][998:1000] = 0.045
+    m = _metrics(r)
+    for name in ("inplane_rms_mm", "force_rms_error_pct", "recontact_peak_ratio", "out_of_contact_pct"):
+        assert m[name] == quiet[name]  # the stroke figures are blind to it
+    assert m["peak_force_N"] == pytest.approx(34.0) and m["peak_force_time_s"] == pytest.approx(1.0)
+    assert m["first_touch"]["peak_N"] == pytest.approx(34.0)
+    assert m["first_touch"]["closing_speed_mm_s"] == pytest.approx(45.0)
+    assert {"peak_force_N", "first_touch_peak_N", "first_touch_bound_ratio"} <= set(missed_targets(m))
+    assert not m["targets_met"]
+
+
+class MeasuredOnly(Robot):
+    """A robot that exposes only what the real arm measures: read, write, step (no truth channels)."""
+
+    def __init__(self, inner: SimRobot) -> None:
+        self._inner = inner
+        self.dt = inner.dt
+
+    def read(self) -> State:
+        return self._inner.read()
+
+    def write(self, command: Command) -> None:
+        self._inner.write(command)
+
+    def step(self) -> None:
+        self._inner.step()
+
+
+def test_hybrid_and_the_surface_observer_read_no_simulator_truth(learned_IT) -> None:  # type: ignore[no-untyped-def]
+    from itech_arm.run.loop import Log, run
+
+    learned, _ = learned_IT
+    arm = ARM
+    ref = TaskReference.from_joints(arm, learned["t"], learned["q"], learned["qd"])
+    f_ref = condition_reference(learned["f_learned"], 1000.0)
+    cm = ContactModel(10_000.0, 100.0, 0.40)
+    n = 6000  # through the first touch and the first stroke's beginning
+
+    def commands(robot_of: type | None) -> np.ndarray:
+        sim = SimRobot(arm, SceneConfig(), plate_motion=Sine(), q0=learned["q"][0], seed=4)
+        robot: Robot = sim if robot_of is None else robot_of(sim)
+        if robot_of is not None:  # poison the truth: any use of it would change the run or raise
+            sim.truth = None  # type: ignore[assignment, method-assign]
+            sim.contact_force = None  # type: ignore[assignment, method-assign]
+            sim.plate_displacement = None  # type: ignore[assignment, method-assign]
+            sim.plate_normal = None  # type: ignore[assignment, method-assign]
+        ctrl = Hybrid(arm, ref, f_ref, cm)
+        log = Log.allocate(n)
+        run(robot, ctrl, n, log=log)
+        assert ctrl.observer.ever_touched
+        return log.command[: log.n].copy()
+
+    np.testing.assert_array_equal(commands(None), commands(MeasuredOnly))
+
+
+def test_the_observer_drops_a_model_that_stops_predicting() -> None:
+    cm = ContactModel(10_000.0, 100.0, 0.40)
+    ob = SurfaceObserver(cm, 0.001)
+    rng = np.random.default_rng(1)
+    dropped_at = None
+    for k in range(16000):
+        t = k * 0.001
+        if t < 8.0:  # one sinusoid: the model locks
+            s, sd = 0.02 * np.sin(2.0 * t), 0.04 * np.cos(2.0 * t)
+        else:  # then a second one joins in: the model stops predicting
+            s = 0.02 * np.sin(2.0 * t) + 0.01 * np.sin(4.7 * (t - 8.0))
+            sd = 0.04 * np.cos(2.0 * t) + 0.047 * np.cos(4.7 * (t - 8.0))
+        ob.observe(t, 0.40 + s + 2.5e-4, sd, 2.5 + rng.normal(0, 0.03))
+        if t == 7.5:
+            assert ob.confident and ob.mode == "model"
+        if t > 8.0 and dropped_at is None and not ob.confident:
+            dropped_at = t
+    assert dropped_at is not None and dropped_at < 8.5  # noticed within half a second
+    assert ob.fallbacks >= 1
+    s_pred, _, _ = ob.predict(16.0)  # the tracker follows the surface while touching
+    assert s_pred == pytest.approx(0.02 * np.sin(32.0) + 0.01 * np.sin(4.7 * 8.0), abs=2e-4)
+
+
+def test_first_touch_of_an_unknown_moving_plate_without_a_probe(learned_IT) -> None:  # type: ignore[no-untyped-def]
+    learned, _ = learned_IT
+    m = apply(ARM, learned, plate="sine", probe=0.0)
+    ft = m["first_touch"]
+    assert ft["touched"] and ft["peak_N"] <= 10.0 and ft["bound_ratio"] <= 1.5 and ft["approach_s"] <= 10.0
+    assert m["later_contact_peak_ratio"] <= 2.0 and m["peak_force_N"] <= 10.0
+    assert m["inplane_rms_mm"] < 1.0 and m["force_rms_error_pct"] < 10.0
+
+
+def test_hybrid_through_a_bus_of_250_hz_with_delays_and_jitter(learned_IT) -> None:  # type: ignore[no-untyped-def]
+    learned, _ = learned_IT
+    bus = BusTiming(rate=250.0, ft_delay=0.002, command_delay=0.002, jitter=0.001, seed=1)
+    m = apply(ARM, learned, plate="sine", probe=5.0, bus=bus)
+    assert m["bus"]["rate_hz"] == 250.0
+    assert m["inplane_rms_mm"] < 1.0 and m["force_rms_error_pct"] < 10.0
+    assert m["later_contact_peak_ratio"] <= 2.0 and m["recontact_peak_ratio"] <= 2.0
+    assert m["first_touch"]["bound_ratio"] <= 1.5
+
+
+def test_apply_replays_a_recorded_plate_motion(learned_IT, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:  # type: ignore[no-untyped-def]
+    _, learn_dir = learned_IT
+    t = np.arange(0.0, 40.0, 0.01)
+    y = 0.02 * np.sin(1.3 * t) + 0.01 * np.sin(3.0 * t)  # two sinusoids: up to 56 mm/s
+    csv = tmp_path / "plate.csv"
+    csv.write_text("t,y\n" + "\n".join(f"{a:.3f},{b:.6f}" for a, b in zip(t, y, strict=True)) + "\n")
+    code = main(["apply", str(learn_dir), "--plate", str(csv), "--out", str(tmp_path / "o"), "--json"])
+    d = json.loads(capsys.readouterr().out)
+    assert d["plate"]["kind"] == "recorded" and d["targets"]["force_rms_error_pct"]["limit"] == 15.0
+    assert d["force_rms_error_pct"] <= 15.0 and d["inplane_rms_mm"] <= 1.0
+    assert code == (0 if d["targets_met"] else 1)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time,pos\n0,0\n")
+    assert main(["apply", str(learn_dir), "--plate", str(bad), "--out", str(tmp_path / "b")]) == 2
+    assert "columns t (s) and y (m)" in capsys.readouterr().err
+
+
+def test_a_tilted_moving_plate_with_the_normal_estimated(learned_IT) -> None:  # type: ignore[no-untyped-def]
+    import math
+
+    learned, _ = learned_IT
+    m = apply(ARM, learned, plate="sine", probe=5.0, tilt=math.radians(20.0), estimate_normal=True)
+    assert m["normal_error_deg_final"] < 1.0
+    assert m["inplane_rms_mm"] < 1.0 and m["force_rms_error_pct"] < 10.0 and m["later_contact_peak_ratio"] <= 2.0

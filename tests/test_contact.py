@@ -1,5 +1,6 @@
 """The pen-plate contact is the paper's spring-damper: a pen driven onto the plate at a known speed meets the
-analytic answer from the first millisecond on (no rigid impact of an intermediate mass)."""
+analytic answer from the first millisecond on (no rigid impact of an intermediate mass); the first touch's
+bound; the bus that delays readings and commands."""
 
 from __future__ import annotations
 
@@ -7,10 +8,13 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from itech_arm import Arm
-from itech_arm.robot import Command
+from itech_arm.robot import Command, Robot, State
 from itech_arm.sim import PlateConfig, SceneConfig, SensorConfig, SimRobot
+from itech_arm.sim.bus import Bus, BusTiming
 
 ARM = Arm.default()
 NOISELESS = SensorConfig(force_noise=0.0, torque_noise=0.0)
@@ -73,3 +77,78 @@ def test_a_heavy_surface_body_is_a_rigid_impact() -> None:
     _, _, f = drive_onto_plate(v, plate)
     first = int(np.argmax(f > 0))
     assert f[first : first + 2].max() > 3.0 * plate.damping * v
+
+
+def test_the_first_touch_bound_without_authority_is_the_passive_impact() -> None:
+    """With no motor authority the bound is the spring-damper stopping the tool's mass on its own."""
+    from itech_arm.control.surface import ContactModel, first_touch_bound
+
+    cm = ContactModel(10_000.0, 100.0, 0.4)
+    t = np.linspace(0.0, 0.3, 30001)
+    passive = spring_damper_force(t, 0.03, 120.0, cm.stiffness, cm.damping).max()
+    assert first_touch_bound(0.03, cm, 120.0, 0.0, 0.0) == pytest.approx(passive, rel=0.01)
+    # braking helps, reacting late costs about k v per second of delay
+    fast = first_touch_bound(0.03, cm, 120.0, 3.0, 0.001)
+    slow = first_touch_bound(0.03, cm, 120.0, 3.0, 0.005)
+    assert fast < passive and slow - fast == pytest.approx(cm.stiffness * 0.03 * 0.004, rel=0.25)
+
+
+class Clockwork(Robot):
+    """A robot whose every reading is its own time (so a reading's age shows), and which records when each
+    command reached it: a real implementation of the interface, to look through the bus with."""
+
+    def __init__(self, dt: float = 0.001) -> None:
+        self.dt = dt
+        self.t = 0.0
+        self.applied: list[tuple[float, float]] = []  # (time, command value)
+
+    def read(self) -> State:
+        v = np.full(6, self.t)
+        return State(self.t, v.copy(), v.copy(), v.copy())
+
+    def write(self, command: Command) -> None:
+        if not self.applied or self.applied[-1][1] != command.value[0]:
+            self.applied.append((self.t, float(command.value[0])))
+
+    def step(self) -> None:
+        self.t = round(self.t + self.dt, 9)
+
+
+@settings(max_examples=20, deadline=None)
+@given(
+    st.sampled_from([1000.0, 500.0, 250.0]),
+    st.integers(0, 6),
+    st.integers(0, 6),
+    st.integers(0, 2),
+)
+def test_the_bus_delays_readings_and_commands_and_never_errs_fast(rate: float, ft_ms: int, cmd_ms: int, jit_ms: int) -> None:
+    timing = BusTiming(rate=rate, ft_delay=ft_ms * 1e-3, command_delay=cmd_ms * 1e-3, jitter=jit_ms * 1e-3, seed=3)
+    inner = Clockwork()
+    bus = Bus(inner, timing)
+    assert bus.dt == pytest.approx(1.0 / rate)
+    sent: list[tuple[float, float]] = []
+    for k in range(200):
+        s = bus.read()
+        age = s.t - s.wrench[0]
+        if s.t > 0.02:  # (at the start there is no older sample yet)
+            assert ft_ms * 1e-3 - 1e-9 <= age <= (ft_ms + jit_ms + 1) * 1e-3 + 1e-9
+        np.testing.assert_allclose(s.q, s.t)  # the encoders are not delayed
+        bus.write(Command.torque(np.full(6, float(k))))
+        sent.append((s.t, float(k)))
+        bus.step()
+    times = dict((v, t) for t, v in inner.applied)
+    for t_sent, v in sent[:-10]:
+        if v in times:  # (a command overtaken within one inner period by the next is never applied: fine)
+            lag = times[v] - t_sent
+            assert cmd_ms * 1e-3 - 1e-9 <= lag <= (cmd_ms + jit_ms + 1) * 1e-3 + 1e-9
+    applied = [v for _, v in inner.applied]
+    assert applied == sorted(applied)  # delivered in the order sent
+
+
+def test_bad_bus_timing_is_one_clear_line() -> None:
+    with pytest.raises(ValueError, match="control rate"):
+        BusTiming(rate=0.0)
+    with pytest.raises(ValueError, match="ft delay must be 0-500 ms"):
+        BusTiming(ft_delay=-0.001)
+    with pytest.raises(ValueError, match="whole number"):
+        Bus(Clockwork(0.001), BusTiming(rate=300.0))

@@ -125,8 +125,9 @@ class ForceGains:
     ``integral_limit`` N), the switching threshold of Eq. 36-37 (N), and the approach to a plate about which
     nothing is known yet: a compliant normal axis (``hover_omega`` rad/s), a creep at ``creep_speed`` (m/s) at the
     first touch-down point, at most ``approach_timeout`` s, and the least force held for ``touch_hold`` s after
-    the first touch (N). ``approach_speed`` (m/s): how fast the pen looks beyond the predicted surface when a
-    stroke's contact is expected and not felt."""
+    the first touch (N), whose first ``brake_time`` s leave the force integral alone. ``approach_speed`` (m/s):
+    how fast the pen looks beyond the predicted surface when a stroke's contact is expected and not felt
+    (``search_speed`` where the surface observer has no model)."""
 
     omega: float = 60.0
     zeta: float = 1.0
@@ -140,6 +141,7 @@ class ForceGains:
     touch_hold: float = 0.3
     brake_time: float = 0.1
     approach_speed: float = 0.008
+    search_speed: float = 0.02
 
 
 @dataclass(frozen=True)
@@ -296,7 +298,8 @@ class Hybrid(Controller):
             a_n = self.force_law(f_cmd, k, s_ddot)
             y_cmd = self.contact.y0 + s + f_cmd / self.contact.stiffness
         elif force_mode:  # S'22 = 1, contact expected and not felt: towards the predicted surface, and beyond
-            self._approach_extra += g.approach_speed * h
+            # (faster where no model predicts the plate: the surface held is only where it was last seen)
+            self._approach_extra += (g.approach_speed if self.observer.confident else g.search_speed) * h
             f_cmd = f_r
             y_cmd = self.contact.y0 + s + self._approach_extra + f_r / self.contact.stiffness
             a_n = self.normal_position_law(y_cmd, s_dot, s_ddot if self.observer.confident else 0.0, y, yd)

@@ -10,7 +10,8 @@ from the encoders (tool position) and the wrist sensor (force):
 
 (``y0`` the surface's rest position along the normal). The samples are fitted by least squares to a drift plus
 a sinusoid of estimated frequency, ``s(t) = a + b (t - t_m) + c sin(w t) + d cos(w t)``, which covers a still
-plate, a ramp and the paper's sinusoidal plate without being told which. The model is trusted only while it
+plate, a ramp and the paper's sinusoidal plate without being told which; when one sinusoid does not predict, a
+second one is tried (its frequency chosen the same way). The model is trusted only while it
 predicts: its frequency is chosen on held-out samples, and once trusted every new sample is compared with its
 prediction; when that residual grows (a plate that is not one sinusoid, a plate that changed its motion) the
 observer drops the model and falls back to a model-free tracker of the surface (position, rate, acceleration),
@@ -29,6 +30,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -102,6 +104,7 @@ class SurfaceObserver:
         sensor_delay: how much older the force reading is than the encoders' (s).
         max_residual: the model is trusted while it predicts held-out samples to this RMS (m).
         horizon: how long after contact the tracker's extrapolation is used (s); then the surface is held.
+        margin: how far beyond the range of surface positions seen a prediction may go (m).
     """
 
     def __init__(
@@ -120,7 +123,8 @@ class SurfaceObserver:
         f_sample: float = 0.5,
         max_force_rate: float = 30.0,
         tracker_bandwidth: float = 30.0,
-        horizon: float = 1.0,
+        horizon: float = 0.3,
+        margin: float = 0.01,
     ) -> None:
         self.c = contact
         self.dt = dt
@@ -135,6 +139,8 @@ class SurfaceObserver:
         self.f_sample = f_sample
         self.max_force_rate = max_force_rate
         self.horizon = horizon
+        self.margin = margin
+        self._seen = (math.inf, -math.inf)  # the lowest and highest surface seen (m)
         wt = tracker_bandwidth
         self._tracker_gains = (3.0 * wt, 3.0 * wt * wt, wt**3)  # a triple pole at -w_t
         # the contact, at the sensor's time
@@ -162,6 +168,7 @@ class SurfaceObserver:
         self._last_fit = -math.inf
         self.normal = np.asarray(contact.normal, dtype=np.float64).copy()
         self.model: tuple[float, ...] | None = None  # (a, b, t_m, c, d, w)
+        self.second: tuple[float, float, float] | None = None  # (c2, d2, w2): a second sinusoid, if one is needed
         self.omega: float | None = None
         self.residual = math.inf
         self.prediction_error = math.inf
@@ -197,6 +204,7 @@ class SurfaceObserver:
             surface = y_s - delta - c.y0  # the surface at the sensor's time
             surface_rate = yd_s - rate
             self.now = surface
+            self._seen = (min(self._seen[0], surface), max(self._seen[1], surface))
             if not self._tracking:  # a fresh contact: the surface is here, moving at the rate the force tells
                 trk_s, trk_v, trk_a = surface, surface_rate, 0.0
                 self._tracking = True
@@ -237,11 +245,23 @@ class SurfaceObserver:
 
     def predict(self, t: float) -> tuple[float, float, float]:
         """Surface displacement (m), rate (m/s) and acceleration (m/s^2) along the normal at ``t``; zero before
-        any contact."""
+        any contact. Never further than ``margin`` beyond where the surface has been seen."""
+        s, v, acc = self._predict(t)
+        lo, hi = self._seen
+        if s < lo - self.margin or s > hi + self.margin:
+            return min(max(s, lo - self.margin), hi + self.margin), 0.0, 0.0
+        return s, v, acc
+
+    def _predict(self, t: float) -> tuple[float, float, float]:
         if self.confident and self.model is not None:
             a, b, tm, c, d, w = self.model
             sw, cw = math.sin(w * t), math.cos(w * t)
-            return (a + b * (t - tm) + c * sw + d * cw, b + w * (c * cw - d * sw), -w * w * (c * sw + d * cw))
+            s, v, acc = a + b * (t - tm) + c * sw + d * cw, b + w * (c * cw - d * sw), -w * w * (c * sw + d * cw)
+            if self.second is not None:  # a second sinusoid
+                c2, d2, w2 = self.second
+                sw, cw = math.sin(w2 * t), math.cos(w2 * t)
+                s, v, acc = s + c2 * sw + d2 * cw, v + w2 * (c2 * cw - d2 * sw), acc - w2 * w2 * (c2 * sw + d2 * cw)
+            return s, v, acc
         if not self.ever_touched:
             return 0.0, 0.0, 0.0
         s, v, acc = self._trk
@@ -329,6 +349,9 @@ class SurfaceObserver:
             x, *_ = np.linalg.lstsq(A[train], S[train], rcond=None)
             return float(np.sqrt(np.mean((A[test] @ x - S[test]) ** 2))) if test.any() else 0.0
 
+        if self.confident and self.second is not None and self.omega is not None:  # two sinusoids, locked
+            self._fit_two(T, S, tm, span, train, test, self.omega, local=True)
+            return
         errs = self._held_out_many(np.asarray(cands, dtype=np.float64), T, S, tm, train, test)
         i = int(np.argmin(errs))
         if self.confident:  # tracking a locked model: the local candidates suffice
@@ -353,6 +376,107 @@ class SurfaceObserver:
         if errs[i] < pred_err:
             w, pred_err = float(cands[i]), errs[i]
         self._accept(T, S, tm, span, w, pred_err)
+        if not self.confident and pred_err >= self.max_residual:  # not one sinusoid: try two
+            self._fit_two(T, S, tm, span, train, test, w, local=False)
+
+    def _fit_two(
+        self,
+        T: FloatArray,
+        S: FloatArray,
+        tm: float,
+        span: float,
+        train: NDArray[np.bool_],
+        test: NDArray[np.bool_],
+        w1: float,
+        *,
+        local: bool,
+    ) -> None:
+        """A drift plus two sinusoids: the first frequency ``w1`` (from the one-sinusoid fit, or the locked one),
+        the second chosen on held-out samples (a scan, or around the locked one), both refined once."""
+
+        def basis(ws: tuple[float, float], tt: FloatArray) -> FloatArray:
+            return np.column_stack(
+                [
+                    np.ones_like(tt),
+                    tt - tm,
+                    np.sin(ws[0] * tt),
+                    np.cos(ws[0] * tt),
+                    np.sin(ws[1] * tt),
+                    np.cos(ws[1] * tt),
+                ]
+            )
+
+        def held_out(ws: tuple[float, float]) -> float:
+            if abs(ws[0] - ws[1]) < 0.05 * ws[0]:
+                return math.inf
+            A = basis(ws, T)
+            x, *_ = np.linalg.lstsq(A[train], S[train], rcond=None)
+            return float(np.sqrt(np.mean((A[test] @ x - S[test]) ** 2))) if test.any() else 0.0
+
+        if local and self.second is not None:
+            w2s = self.second[2] * np.array([0.97, 0.985, 1.0, 1.015, 1.03])
+        else:
+            w2s = np.geomspace(self.omega_range[0], self.omega_range[1], 60)
+        best = min(((w1, float(w2)) for w2 in w2s), key=held_out)
+        if not local:  # golden-section refinement of each frequency in turn, between the scan's neighbours
+            step = float(w2s[1] / w2s[0]) if len(w2s) > 1 else 1.03
+            for which, ratio in ((1, step), (0, 1.02), (1, 1.01)):
+                best = self._golden(held_out, best, which, ratio)
+        err = held_out(best)
+        A = basis(best, T)
+        x, *_ = np.linalg.lstsq(A, S, rcond=None)
+        res = A @ x - S
+        residual = float(np.sqrt(np.mean(res**2)))
+        slow = min(best)
+        amplitudes = math.hypot(x[2], x[3]) + math.hypot(x[4], x[5])
+        seen = float(S.max() - S.min())
+        ok = (
+            err < self.max_residual
+            and residual < self.max_residual
+            and span * slow > 0.6 * TWO_PI
+            and amplitudes < seen + 2e-3  # no two large sinusoids cancelling each other within the window
+        )
+        if ok and not self.touching and not self.confident:  # adopt a new model only where it agrees with now
+            x_now = basis(best, np.array([t_now := float(T[-1])]))[0] @ x
+            ok = abs(float(x_now) - self._predict(t_now)[0]) < 2e-3
+        if ok:
+            was = self.confident
+            self.omega = best[0]
+            self.model = (float(x[0]), float(x[1]), tm, float(x[2]), float(x[3]), best[0])
+            self.second = (float(x[4]), float(x[5]), best[1])
+            self.residual = residual
+            self.prediction_error = err
+            self.confident = True
+            if not was:
+                self.online_residual = 0.0
+        else:
+            self.second = None
+            self.confident = False
+
+    @staticmethod
+    def _golden(
+        cost: Callable[[tuple[float, float]], float], ws: tuple[float, float], which: int, ratio: float
+    ) -> tuple[float, float]:
+        """Minimise ``cost`` over frequency ``which`` of ``ws`` within a factor ``ratio`` (golden section)."""
+
+        def at(w: float) -> tuple[float, float]:
+            return (w, ws[1]) if which == 0 else (ws[0], w)
+
+        lo, hi = ws[which] / ratio, ws[which] * ratio
+        g = (math.sqrt(5.0) - 1.0) / 2.0
+        a, b = hi - g * (hi - lo), lo + g * (hi - lo)
+        fa, fb = cost(at(a)), cost(at(b))
+        for _ in range(14):
+            if fa < fb:
+                hi, b, fb = b, a, fa
+                a = hi - g * (hi - lo)
+                fa = cost(at(a))
+            else:
+                lo, a, fa = a, b, fb
+                b = lo + g * (hi - lo)
+                fb = cost(at(b))
+        cand = at(a) if fa < fb else at(b)
+        return cand if cost(cand) < cost(ws) else ws
 
     @staticmethod
     def _held_out_many(
@@ -389,6 +513,7 @@ class SurfaceObserver:
             res = (A @ x - S)[keep]
         self.omega = w
         self.model = (float(x[0]), float(x[1]), tm, float(x[2]), float(x[3]), w)
+        self.second = None
         self.residual = float(np.sqrt(np.mean(res**2)))
         self.prediction_error = pred_err
         amp = math.hypot(x[2], x[3])

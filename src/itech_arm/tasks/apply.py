@@ -310,8 +310,10 @@ def apply(
     true_normal = np.zeros((ticks, 3))
     plate_rate = np.zeros(ticks)
 
+    fixed_normal = sim.plate_normal() if tilt_rate == 0.0 else None
+
     def after(k: int, _s: Any, _c: Any) -> None:  # simulator truth, for evaluation only
-        true_normal[k] = sim.plate_normal()
+        true_normal[k] = sim.plate_normal() if fixed_normal is None else fixed_normal
         plate_rate[k] = motion.state(sim.t)[1]
 
     label = f"apply ({motion.describe()['kind']} plate)"
@@ -331,7 +333,7 @@ def apply(
     normal = true_normal[:k]
     P = arm.fk_batch(log.q[:k])[:, :3, 3]
     P_ref = ref.x[idx, :3]
-    V = np.einsum("nij,nj->ni", np.array([arm.jacobian(q)[:3] for q in log.q[:k]]), log.qd[:k])
+    V = np.asarray(np.gradient(P, log.t[:k], axis=0), dtype=np.float64) if k > 1 else np.zeros_like(P)
     closing = np.sum(V * normal, axis=1) - plate_rate[:k]
     first_touch = None
     touched = np.flatnonzero(log.contact_force[:k] > CONTACT_THRESHOLD)
