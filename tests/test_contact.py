@@ -121,7 +121,9 @@ class Clockwork(Robot):
     st.integers(0, 6),
     st.integers(0, 2),
 )
-def test_the_bus_delays_readings_and_commands_and_never_errs_fast(rate: float, ft_ms: int, cmd_ms: int, jit_ms: int) -> None:
+def test_the_bus_delays_readings_and_commands_and_never_errs_fast(
+    rate: float, ft_ms: int, cmd_ms: int, jit_ms: int
+) -> None:
     timing = BusTiming(rate=rate, ft_delay=ft_ms * 1e-3, command_delay=cmd_ms * 1e-3, jitter=jit_ms * 1e-3, seed=3)
     inner = Clockwork()
     bus = Bus(inner, timing)

@@ -137,7 +137,7 @@ class ForceGains:
     hover_omega: float = 4.0
     creep_speed: float = 0.008
     approach_timeout: float = 12.0
-    touch_force: float = 1.0
+    touch_force: float = 1.5
     touch_hold: float = 0.3
     brake_time: float = 0.1
     approach_speed: float = 0.008
@@ -235,6 +235,8 @@ class Hybrid(Controller):
         self.f_ref_rate = np.gradient(self.f_ref, reference.t)
         above = np.flatnonzero(self.f_ref > self.gains.threshold)
         self.first_touch_index = int(above[0]) if len(above) else len(self.f_ref) - 1
+        pressing = np.flatnonzero(self.f_ref >= self.gains.touch_force)  # the first press at the touch force
+        self.first_press_index = int(pressing[0]) if len(pressing) else self.first_touch_index
         # the task's clock and phase
         self.phase = Phase.HOVER
         self.task_time = float(reference.t[0])
@@ -286,6 +288,8 @@ class Hybrid(Controller):
         self.observer.observe(t, y, yd, f_s, p)
         touching = unit_step(f_s, g.threshold)
         self._advance_phase(t, k, touching)
+        if self.phase is Phase.CONTACT and k < self.first_press_index:
+            f_r = max(f_r, g.touch_force)  # once found, the plate is kept in light contact until the first press
         force_mode = force_selected(f_r, f_s, g.threshold)  # Eq. 37
         s, s_dot, s_ddot = self.observer.predict(t)
         y_taught = self.contact.y0 + float(self.taught_height[k])
@@ -371,7 +375,7 @@ class Hybrid(Controller):
         g = self.gains
         target = f_r
         since = t - self.first_touch_time
-        if k < self.first_touch_index or since < g.touch_hold:
+        if k < self.first_press_index or since < g.touch_hold:
             target = max(target, g.touch_force)
         if since > g.brake_time:  # (not while the first touch is braked: its overshoot would wind it up)
             lim = g.integral_limit

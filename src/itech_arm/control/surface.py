@@ -234,7 +234,9 @@ class SurfaceObserver:
             self.penetration = self.penetration_rate = 0.0
         self._trk = (trk_s, trk_v, trk_a)
         every = self.refit_every * (2.5 if self.confident else 1.0)  # a locked model needs refreshing less often
-        if t - self._last_fit >= every and len(self._sample_t) >= 5:
+        # refit only while touching: nothing new arrives in between, and a refit there would move the prediction
+        # under a pen that is about to come down on it
+        if self.touching and t - self._last_fit >= every and len(self._sample_t) >= 5:
             self._fit(ts)
             self._last_fit = t
 
