@@ -235,7 +235,12 @@ class Hybrid(Controller):
         self.f_ref_rate = np.gradient(self.f_ref, reference.t)
         above = np.flatnonzero(self.f_ref > self.gains.threshold)
         self.first_touch_index = int(above[0]) if len(above) else len(self.f_ref) - 1
-        pressing = np.flatnonzero(self.f_ref >= self.gains.touch_force)  # the first press at the touch force
+        # the light contact kept after the first touch: the touch force, or less if the first stroke asks for less
+        stroke = self.f_ref > 0.5
+        first = int(np.argmax(stroke)) if stroke.any() else 0
+        end = first + (int(np.argmin(stroke[first:])) if not stroke[first:].all() else len(stroke) - first)
+        self.touch_force = min(self.gains.touch_force, float(self.f_ref[first:end].mean())) if stroke.any() else 0.0
+        pressing = np.flatnonzero(self.f_ref >= self.touch_force)  # the first press at the touch force
         self.first_press_index = int(pressing[0]) if len(pressing) else self.first_touch_index
         # the task's clock and phase
         self.phase = Phase.HOVER
@@ -289,7 +294,7 @@ class Hybrid(Controller):
         touching = unit_step(f_s, g.threshold)
         self._advance_phase(t, k, touching)
         if self.phase is Phase.CONTACT and k < self.first_press_index:
-            f_r = max(f_r, g.touch_force)  # once found, the plate is kept in light contact until the first press
+            f_r = max(f_r, self.touch_force)  # once found, the plate is kept in light contact until the first press
         force_mode = force_selected(f_r, f_s, g.threshold)  # Eq. 37
         s, s_dot, s_ddot = self.observer.predict(t)
         y_taught = self.contact.y0 + float(self.taught_height[k])
@@ -376,7 +381,7 @@ class Hybrid(Controller):
         target = f_r
         since = t - self.first_touch_time
         if k < self.first_press_index or since < g.touch_hold:
-            target = max(target, g.touch_force)
+            target = max(target, self.touch_force)
         if since > g.brake_time:  # (not while the first touch is braked: its overshoot would wind it up)
             lim = g.integral_limit
             self.force_integral = min(max(self.force_integral + g.ki * (target - f_s) * h, -lim), lim)

@@ -340,7 +340,7 @@ def apply(
     if len(touched):
         i0 = max(int(touched[0]) - 1, 0)
         mass, authority = normal_authority(arm, log.q[i0], normal[i0])
-        first_touch = FirstTouch(ContactModel(pc.stiffness, pc.damping, 0.0), mass, authority, dt, gains.touch_force)
+        first_touch = FirstTouch(ContactModel(pc.stiffness, pc.damping, 0.0), mass, authority, dt, ctrl.touch_force)
     approach = 0.0
     if math.isfinite(ctrl.approach_start):
         approach = (
