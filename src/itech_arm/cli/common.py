@@ -89,6 +89,38 @@ def add_realtime(p: argparse.ArgumentParser) -> None:
     p.add_argument("--realtime", action="store_true", help="pace the simulation to the wall clock")
 
 
+def add_bus(p: argparse.ArgumentParser) -> None:
+    """``--rate --ft-delay --command-delay --jitter``: the control loop as the bus and the sensor stream make it."""
+    from itech_arm.tasks.ranges import BUS_DELAY, BUS_RATE
+
+    g = p.add_argument_group("bus and sensor timing (the physics keeps its own 1 ms step)")
+    g.add_argument(
+        "--rate", type=number(BUS_RATE, "control rate"), default=1000.0, metavar="HZ",
+        help="control rate, a divisor of 1000 Hz (1000, 500, 250, 200, ...)",
+    )  # fmt: skip
+    for flag, what in (
+        ("--ft-delay", "wrist-sensor reading delay"),
+        ("--command-delay", "command delivery delay"),
+        ("--jitter", "each cycle's delays up to this much more"),
+    ):
+        g.add_argument(flag, type=number(BUS_DELAY, what), default=0.0, metavar="MS", help=f"{what} (ms)")
+
+
+def bus_timing(args: argparse.Namespace, seed: int = 0) -> Any:
+    """The :class:`~itech_arm.sim.bus.BusTiming` of the options of :func:`add_bus` (bad values: one line)."""
+    from itech_arm.sim.bus import BusTiming
+
+    if abs(1000.0 / args.rate - round(1000.0 / args.rate)) > 1e-9:
+        raise UsageError(f"--rate {args.rate:g} Hz must divide the 1 kHz physics rate (1000, 500, 250, 200, ... Hz)")
+    return BusTiming(
+        rate=args.rate,
+        ft_delay=args.ft_delay * 1e-3,
+        command_delay=args.command_delay * 1e-3,
+        jitter=args.jitter * 1e-3,
+        seed=seed,
+    )
+
+
 def number(allowed: Range, what: str) -> Callable[[str], float]:
     """An argparse ``type``: a number within ``allowed``; the error names the value, the range and the unit.
 

@@ -85,6 +85,7 @@ def register(sub: Any) -> None:
     )  # fmt: skip
     common.add_out(p, "runs/learn", "learned.npz, timeseries.csv, metrics.json and learning.png")
     common.add_realtime(p)
+    common.add_bus(p)
     common.add_arm(p)
     common.add_json(p)
     p.set_defaults(func=cmd_learn)
@@ -171,7 +172,7 @@ def cmd_learn(args: argparse.Namespace) -> int:
     note = recovery_note(rec)
     if note is not None:
         common.note(note)
-    setup = LearnSetup(K=args.k, law=args.law, filter_hz=args.filter)
+    setup = LearnSetup(K=args.k, law=args.law, filter_hz=args.filter, bus=common.bus_timing(args))
     _, data = learn(arm, rec, setup, out=args.out, progress=not args.json, realtime=args.realtime)
     if note is not None:
         data["recovered"] = note

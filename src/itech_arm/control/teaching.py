@@ -125,6 +125,7 @@ class Stage2(Controller):
         compensate_contact: bool = True,
         friction: float = 1.0,
         payload_kg: float = 0.0,
+        dt: float | None = None,
     ) -> None:
         if law not in ("ct", "pid"):
             raise ValueError(f"stage-2 law must be 'ct' or 'pid', got {law!r}")
@@ -142,7 +143,9 @@ class Stage2(Controller):
         self.limits = TorqueLimits(arm)
         self.saturation = self.limits.saturation
         self._integral = np.zeros(6)
-        self._dt = float(reference.t[1] - reference.t[0]) if len(reference.t) > 1 else 1e-3
+        if dt is None:  # the control period: the reference's sampling unless told otherwise
+            dt = float(reference.t[1] - reference.t[0]) if len(reference.t) > 1 else 1e-3
+        self._dt = dt
         self.friction = FrictionCompensation(arm, friction)
         self._Lambda0 = self.ts.operational_inertia(reference.q[0])  # for the pid law
         self.diagnostics = diagnostics(contact_wrench=6)

@@ -26,12 +26,14 @@ from itech_arm.control.compensation import normal_forces
 from itech_arm.control.reference import TaskReference
 from itech_arm.control.task_space import Stage2Gains
 from itech_arm.control.teaching import Stage1, Stage1Gains, Stage2
+from itech_arm.robot import Robot
 from itech_arm.run import plots
 from itech_arm.run.demo_file import Recording, save, stroke_count
 from itech_arm.run.loop import Log, run
 from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_json
 from itech_arm.run.timeseries import timeseries, write_timeseries
 from itech_arm.sim import PlateConfig, SceneConfig, SimRobot
+from itech_arm.sim.bus import Bus, BusTiming
 from itech_arm.sim.plate import plate_from_parameters
 from itech_arm.tasks.demonstrations import Demonstration, HandPlan, Timing, schedule
 from itech_arm.tasks.ranges import CONTACT_DAMPING, CONTACT_STIFFNESS, FILTER, RATE, SEED, STIFFNESS_SCALE
@@ -95,8 +97,9 @@ class TeachSetup:
 class LearnSetup:
     """Stage 2: the stiffness scale ``K`` of the replay, its law (``ct``: task-space computed torque; ``pid``:
     the paper's PID), the nominal gains, the zero-phase low-pass of the learned force (Hz; None keeps it raw),
-    the simulator's seed, and whether the measured contact force is fed back through J^T (Eq. 30-33 do; off
-    only to show what it is worth). Checked when made."""
+    the simulator's seed, whether the measured contact force is fed back through J^T (Eq. 30-33 do; off
+    only to show what it is worth), and the bus between the controller and the arm (control rate, sensor and
+    command delays, jitter; None: the demonstration's rate, no delay). Checked when made."""
 
     K: float = 1.0
     law: str = "ct"
@@ -104,6 +107,7 @@ class LearnSetup:
     filter_hz: float | None = 40.0
     seed: int = 1
     compensate_contact: bool = True
+    bus: BusTiming | None = None
 
     def __post_init__(self) -> None:
         STIFFNESS_SCALE.check(self.K, "stage-2 stiffness scale K")
@@ -277,6 +281,10 @@ def learn(
     contact force the wrist sensor measures: the learned reference (zero-phase low-pass filtered at
     ``setup.filter_hz``, offline; None keeps it raw).
 
+    ``setup.bus``: the control rate and the delays of the sensor stream and the commands
+    (:class:`~itech_arm.sim.bus.Bus`); the recorded force is put back on the time it was measured at (its
+    nominal delay, jitter halved) and resampled onto the demonstration's samples.
+
     Returns the learned recording (its ``q``, ``qd`` are the taught motion; ``f_learned`` the learned force;
     ``f_contact`` the true stage-1 force) and the metrics, with the paper's error.
     """
@@ -284,11 +292,13 @@ def learn(
     check_learnable(demo)
     o = prepare_out(out) if out is not None else None
     plate = plate_from_parameters(demo.parameters)
-    sim, ctrl = build_stage2(arm, demo, setup, plate)
-    log = Log.allocate(demo.n)
-    stats = run(
-        sim, ctrl, demo.n, log=log, progress=progress, realtime=realtime, label=f"learn (stage 2, K={setup.K:g})"
-    )
+    robot, ctrl = build_stage2(arm, demo, setup, plate)
+    timing = setup.bus or BusTiming(rate=demo.rate)
+    n = demo.n if timing.ideal else int(round(demo.duration / robot.dt))
+    log = Log.allocate(n)
+    stats = run(robot, ctrl, n, log=log, progress=progress, realtime=realtime, label=f"learn (stage 2, K={setup.K:g})")
+    if not timing.ideal:  # back onto the demonstration's samples, the force on the time it was measured at
+        log = _resampled(log, demo["t"], timing.ft_delay + timing.jitter / 2)
     rec, metrics = measure_stage2(arm, demo, setup, plate, log)
     metrics.update(
         {"torque_saturated_ticks": ctrl.saturation.torque.tolist(), "realtime_factor": stats.realtime_factor}
@@ -298,21 +308,29 @@ def learn(
     return rec, metrics
 
 
-def build_stage2(arm: Arm, demo: Recording, setup: LearnSetup, plate: PlateConfig) -> tuple[SimRobot, Stage2]:
-    """The stage-2 world (the demonstration's plate, the arm where the demonstration started) and Eq. 30-33."""
+def build_stage2(arm: Arm, demo: Recording, setup: LearnSetup, plate: PlateConfig) -> tuple[Robot, Stage2]:
+    """The stage-2 world (the demonstration's plate, the arm where the demonstration started; behind the bus
+    model when ``setup.bus`` has delays or another rate) and Eq. 30-33."""
     ref = TaskReference.from_joints(arm, demo["t"], demo["q"], demo["qd"])
+    timing = setup.bus or BusTiming(rate=demo.rate)
     sim = SimRobot(arm, SceneConfig(plate=plate), control_rate=demo.rate, q0=demo["q"][0], seed=setup.seed)
     sim.reset(demo["q"][0], demo["qd"][0])
-    return sim, Stage2(arm, ref, setup.K, setup.gains, law=setup.law, compensate_contact=setup.compensate_contact)
+    robot: Robot = sim if timing.ideal else Bus(sim, timing)
+    ctrl = Stage2(
+        arm, ref, setup.K, setup.gains, law=setup.law, compensate_contact=setup.compensate_contact, dt=robot.dt
+    )
+    return robot, ctrl
 
 
 def measure_stage2(
     arm: Arm, demo: Recording, setup: LearnSetup, plate: PlateConfig, log: Log
 ) -> tuple[Recording, dict[str, Any]]:
-    """The learned recording and the paper's error of the learned force against the true stage-1 force."""
-    k = log.n
+    """The learned recording and the paper's error of the learned force against the true stage-1 force (``log``
+    on the demonstration's samples: see :func:`_resampled`)."""
     rate = demo.rate
+    timing = setup.bus or BusTiming(rate=rate)
     normal = plate.normal()
+    k = log.n
     f_raw = normal_forces(arm, log.q[:k], log.wrench[:k], normal)
     f_learned = _zero_phase(f_raw, rate, setup.filter_hz)
     f_true = demo["f_contact"][:k]
@@ -331,6 +349,7 @@ def measure_stage2(
         "filter_hz": setup.filter_hz,
         "seed2": setup.seed,
         "compensate_contact": setup.compensate_contact,
+        "bus": timing.as_dict(),
     }
     arrays: dict[str, NDArray[Any]] = {
         "t": demo["t"][:k].copy(),
@@ -361,6 +380,7 @@ def measure_stage2(
         "mean_relative_error_unfiltered": err_raw["mean_relative"],
         "normal_tracking_rms_um": float(np.sqrt(np.mean(dn[pressing] ** 2)) * 1e6) if pressing.any() else 0.0,
         "position_tracking_rms_mm": float(np.sqrt(np.mean(np.sum((P2 - P1) ** 2, axis=1))) * 1e3),
+        "bus": timing.as_dict(),
     }
     return rec, metrics
 
@@ -393,6 +413,30 @@ def write_stage2(o: Path, arm: Arm, demo: Recording, rec: Recording, log: Log, m
         },
     )
     return [str(o / f) for f in ("learned.npz", "timeseries.csv", "metrics.json", "learning.png")]
+
+
+def _resampled(log: Log, t: FloatArray, sensor_delay: float) -> Log:
+    """A log taken at another control rate, linearly interpolated onto the times ``t``; the wrench read at time
+    ``t_k`` put back on ``t_k - sensor_delay``, when it was measured."""
+    k = log.n
+    lt = log.t[:k]
+
+    def onto(x: FloatArray, shift: float = 0.0) -> FloatArray:
+        if x.ndim == 1:
+            return np.interp(t, lt - shift, x[:k])
+        return np.stack([np.interp(t, lt - shift, x[:k, j]) for j in range(x.shape[1])], axis=1)
+
+    out = Log(
+        t.copy(),
+        onto(log.q),
+        onto(log.qd),
+        onto(log.command),
+        onto(log.wrench, sensor_delay),
+        onto(log.contact_force),
+        onto(log.plate_y),
+    )
+    out.n = len(t)
+    return out
 
 
 def _zero_phase(x: FloatArray, rate: float, cutoff: float | None) -> FloatArray:
