@@ -97,34 +97,72 @@ def register(sub: Any) -> None:
     p.add_argument("--control-id", type=int, default=247, help="the control device's id, 0 for none (default 247)")
     p.add_argument("--rate", type=float, default=1000.0, help="the drives' loop rate (Hz, default 1000)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random faults")
+    pace = p.add_mutually_exclusive_group()
+    pace.add_argument(
+        "--paced",
+        dest="paced",
+        action="store_true",
+        default=True,
+        help="pace the line as a real one at --baud: every frame takes its character times (11 bits) and ends "
+        "with the silent gap t3.5 (the default)",
+    )
+    pace.add_argument("--instant", dest="paced", action="store_false", help="pass frames at once (a pty's speed)")
+    p.add_argument("--gap-ms", type=float, help="the silent gap when paced (ms; default the spec's t3.5, 1.75 ms "
+                   "above 19200 baud)")
     common.add_arm(p)
     p.set_defaults(func=cmd_driver_sim)
 
     # --- mdport ---------------------------------------------------------------------------------------------
     p = sub.add_parser(
         "mdport",
-        help="the gatekeeper daemon: owns the serial port, serves clients over ZeroMQ (or: mdport stats)",
+        help="the gatekeeper daemon: owns the serial port, serves clients over ZeroMQ (or: mdport stats | keys)",
         description="Own the RS485 line and serve Modbus transactions to any number of clients over ZeroMQ, "
-        "fairly, with a priority lane for real-time streams. Binds ipc:// or loopback only unless "
-        "--allow-remote. Stops on SIGINT/SIGTERM. `itech-arm mdport stats` queries a running one.",
+        "fairly, with a priority lane for real-time streams. Refuses broadcasts and writes to the drives' guarded "
+        "registers (limits, watchdog, scalings, flash) unless --maintenance. ipc:// peers must run as this user "
+        "(or --allow-uid); tcp:// needs CURVE keys (--curve-secret, --curve-clients) and, off loopback, "
+        "--allow-remote. Stops on SIGINT/SIGTERM. `itech-arm mdport stats` queries a running one, "
+        "`itech-arm mdport keys DIR` makes CURVE certificates.",
     )
     p.add_argument("--serial", metavar="PORT", help="the serial port (or a pyserial URL such as socket://H:P)")
     p.add_argument("--baud", type=int, default=1_000_000, help="baud rate (default 1000000)")
     p.add_argument("--parity", choices=("N", "E", "O"), default="N", help="parity (default N)")
     p.add_argument("--bind", metavar="ENDPOINT", help="ZeroMQ endpoint (default: $ITECH_ARM_MDPORT or ipc)")
-    p.add_argument("--allow-remote", action="store_true", help="allow binding a non-loopback interface")
-    p.add_argument("--timeout", type=float, default=0.05, help="one try on the bus (s, default 0.05)")
-    p.add_argument("--retries", type=int, default=1, help="further tries after a timeout (default 1)")
-    p.add_argument("--quiet", type=float, help="silence required after a timeout (s, default: the timeout)")
-    p.add_argument("--wait-for-port", action="store_true", help="start even if the port is not there yet")
-    msub = p.add_subparsers(dest="mdport_command", metavar="[stats]")
+    p.add_argument(
+        "--maintenance",
+        action="store_true",
+        help="commissioning: allow broadcasts and writes to guarded registers and the emulator's control device",
+    )
+    p.add_argument("--allow-uid", type=int, action="append", default=[], metavar="UID",
+                   help="another user allowed to connect over ipc (repeatable)")
+    p.add_argument("--curve-secret", metavar="FILE", help="the server's CURVE certificate (*.key_secret), for tcp")
+    p.add_argument("--curve-clients", metavar="DIR", help="directory of the authorised clients' public certificates")
+    p.add_argument("--allow-remote", action="store_true", help="allow binding a non-loopback interface (with CURVE)")
+    p.add_argument("--timeout", type=float, default=0.02,
+                   help="one try on the bus beyond the frames' own time (s, default 0.02, at most 0.25)")
+    p.add_argument("--device-timeout", action="append", default=[], metavar="ID=S",
+                   help="another timeout for one device (repeatable)")
+    p.add_argument("--retries", type=int, default=1, help="further tries after a timeout (default 1, at most 3)")
+    p.add_argument("--quiet", type=float, help="silence required after a failed try (s, default: the timeout)")
+    p.add_argument("--max-request", type=float, default=1.0,
+                   help="the longest deadline a request may have (s, default 1)")
+    p.add_argument("--wait-for-port", action="store_true", help="start even if the port is not there (or busy) yet")
+    msub = p.add_subparsers(dest="mdport_command", metavar="[stats | keys]")
     pst = msub.add_parser(
         "stats",
         help="statistics of a running mdport",
-        description="Uptime, port state, counts by outcome, bus-time percentiles, per device and per client.",
+        description="Uptime, port state, write policy, counts by outcome, bus-time percentiles, per device and "
+        "per client.",
     )
     _add_mdport(pst)
     common.add_json(pst)
+    pk = msub.add_parser(
+        "keys",
+        help="make CURVE certificates for a tcp endpoint",
+        description="Write a server and a client certificate pair into DIR (0700) and DIR/clients/ holding the "
+        "client's public key: mdport --curve-secret DIR/server.key_secret --curve-clients DIR/clients; clients: "
+        "ITECH_ARM_MDPORT_CURVE=DIR/client.key_secret:DIR/server.key",
+    )
+    pk.add_argument("directory", metavar="DIR")
     p.set_defaults(func=cmd_mdport)
 
     # --- Net F/T --------------------------------------------------------------------------------------------
@@ -243,6 +281,8 @@ def cmd_driver_sim(args: argparse.Namespace) -> int:
         faults=faults,
         control_id=args.control_id,
         seed=args.seed,
+        paced=args.paced,
+        gap=None if args.gap_ms is None else args.gap_ms / 1000.0,
     )
     return common.EXIT_OK
 
@@ -250,11 +290,31 @@ def cmd_driver_sim(args: argparse.Namespace) -> int:
 # --- mdport ---------------------------------------------------------------------------------------------------
 
 
+def _device_timeouts(items: list[str]) -> dict[int, float]:
+    out: dict[int, float] = {}
+    for item in items:
+        dev, sep, val = item.partition("=")
+        try:
+            out[int(dev)] = float(val)
+        except ValueError:
+            raise ValueError(f"--device-timeout expects ID=SECONDS, got {item!r}") from None
+        if not sep:
+            raise ValueError(f"--device-timeout expects ID=SECONDS, got {item!r}")
+    return out
+
+
 def cmd_mdport(args: argparse.Namespace) -> int:
     from itech_arm.hardware.endpoint import default_endpoint
 
     if args.mdport_command == "stats":
         return _mdport_stats(args)
+    if args.mdport_command == "keys":
+        from itech_arm.hardware.access import make_keys
+
+        files = make_keys(args.directory)
+        for k, v in files.items():
+            print(f"{k}: {v}")
+        return common.EXIT_OK
     from itech_arm.hardware.mdport import MdportConfig, run_mdport
 
     if not args.serial:
@@ -268,16 +328,38 @@ def cmd_mdport(args: argparse.Namespace) -> int:
         timeout=args.timeout,
         retries=args.retries,
         quiet=args.quiet,
+        device_timeouts=_device_timeouts(args.device_timeout),
+        max_request=args.max_request,
+        maintenance=args.maintenance,
+        allow_uids=tuple(args.allow_uid),
+        curve_secret=args.curve_secret,
+        curve_clients=args.curve_clients,
         wait_for_port=args.wait_for_port,
     )
-    cfg.validate()
+    try:
+        cfg.validate()
+    except ValueError as exc:
+        hint = ""
+        text = str(exc)
+        if "CURVE" in text:
+            hint = " (--curve-secret FILE --curve-clients DIR; `itech-arm mdport keys DIR` makes them)"
+        elif "remote binding" in text:
+            hint = " (--allow-remote)"
+        raise ValueError(text + hint) from None
     if "://" not in args.serial:
         import os
 
         if not os.path.exists(args.serial) and not args.wait_for_port:
             raise FileNotFoundError(f"serial port {args.serial} does not exist (pass --wait-for-port to wait)")
     _logging()
-    run_mdport(cfg, announce=_announce)
+    try:
+        run_mdport(cfg, announce=_announce)
+    except OSError as exc:
+        from itech_arm.hardware.serial_line import PortBusyError
+
+        if isinstance(exc, PortBusyError) or "can wait for it" in str(exc):
+            raise OSError(f"{exc}; --wait-for-port waits for it") from None
+        raise
     return common.EXIT_OK
 
 
@@ -290,10 +372,13 @@ def _mdport_stats(args: argparse.Namespace) -> int:
     def text(d: dict[str, Any]) -> str:
         tm = d["transaction_ms"]
         lines = [
-            f"mdport on {d['bind']}: {d['serial']} at {d['baud']} baud, port {'up' if d['port_up'] else 'DOWN'} "
+            f"mdport on {d['bind']}: {d['serial']} at {d['baud']} baud, port {d['port_state'].upper()} "
             f"(lost {d['port_losses']}x, back {d['reconnects']}x), up {d['uptime_s']:.1f} s",
-            f"timeout {d['timeout_ms']:g} ms, retries {d['retries']}, quiet {d['quiet_ms']:g} ms; "
+            f"timeout {d['timeout_ms']:g} ms, retries {d['retries']}, quiet {d['quiet_ms']:g} ms "
+            f"(one transaction holds the line {d['worst_transaction_ms']:g} ms at most); "
             f"queued {d['queued']} (max {d['queue_max']})",
+            f"write policy: {d['write_policy']}; peers: {d['authentication']}, accepted {d['peers']['accepted']}, "
+            f"refused {sum(d['peers']['refused'].values())}",
             "counts: " + ", ".join(f"{k} {v}" for k, v in sorted(d["counts"].items())),
             f"transaction time: p50 {tm['p50']} ms, p99 {tm['p99']} ms, max {tm['max']} ms ({tm['samples']} samples)",
             f"{'device':>7}  {'transactions':>12}  {'mean ms':>8}  outcomes",
@@ -301,7 +386,7 @@ def _mdport_stats(args: argparse.Namespace) -> int:
         for dev, s in d["devices"].items():
             outcomes = ", ".join(f"{k} {v}" for k, v in sorted(s["by_status"].items()))
             lines.append(f"{dev:>7}  {s['transactions']:>12}  {s['mean_ms'] or 0:>8.3f}  {outcomes}")
-        lines.append(f"clients: {len(d['clients'])}")
+        lines.append(f"clients: {len(d['clients'])} ({d['clients_expired']} expired)")
         return "\n".join(lines)
 
     common.emit(args, data, text)

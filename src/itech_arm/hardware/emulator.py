@@ -37,6 +37,7 @@ import logging
 import os
 import random
 import signal
+import struct
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -49,12 +50,15 @@ import numpy as np
 from itech_arm.hardware import registers as regmap
 from itech_arm.hardware.firmware import DriveLine
 from itech_arm.hardware.plant import default_start, make_plant
+from itech_arm.hardware.policy import EMULATOR_CONTROL_ID
+from itech_arm.hardware.rtu import FrameSplitter, LineTiming, spec_gap
 from itech_arm.model.description import ArmDescription
 
-CONTROL_ID = 247
+CONTROL_ID = EMULATOR_CONTROL_ID
 CONTROL_MAGIC = 0x454D
 CONTROL_SIZE = 16 * 16
 _WRITE_FCS = (6, 16, 23)
+SUPPORTED_FCS = (3, 4, 6, 16, 23)  # what a Keler drive implements; every other function answers exception 01
 
 log = logging.getLogger("itech_arm.driver_sim")
 
@@ -155,6 +159,8 @@ class DriverEmulator:
         self.served = 0
         self.turnaround_us = 0.0
         self.unknown_ids = 0
+        self.noise_frames = 0
+        self.baud = 1_000_000
         self._flash = flash
 
     # --- flash ---------------------------------------------------------------------------------------------
@@ -265,86 +271,149 @@ class DriverEmulator:
             )
         return out
 
-    def handler_class(self, disconnected: Callable[[], None]) -> type:
-        """A pymodbus request handler that answers only for our ids and applies the line faults."""
-        from pymodbus.exceptions import ModbusIOException
-        from pymodbus.pdu import ExceptionResponse
+    # --- the Modbus slave ----------------------------------------------------------------------------------
+    def check_address(self, dev: int, pdu: bytes) -> int:
+        """The exception code (02 or 03) for a well-formed request whose addresses or values the device refuses,
+        before anything is executed (an FC23 is checked whole: its read and its write); 0 if it may run."""
+        fc = pdu[0]
+        reads: list[tuple[int, int]] = []
+        write: tuple[int, list[int]] | None = None
+        if fc in (3, 4):
+            reads.append(_u16(pdu, 1, 2))
+        elif fc == 6:
+            write = (_u16(pdu, 1, 2)[0], [_u16(pdu, 1, 2)[1]])
+        elif fc == 16:
+            write = (_u16(pdu, 1, 1)[0], list(_u16(pdu, 6, len(pdu[6:]) // 2)))
+        elif fc == 23:
+            reads.append(_u16(pdu, 1, 2))
+            write = (_u16(pdu, 5, 1)[0], list(_u16(pdu, 10, len(pdu[10:]) // 2)))
+        for a, n in reads:
+            if a + n > 0x10000:
+                return 2
+            if dev == self.control_id:
+                if a + n > CONTROL_SIZE:
+                    return 2
+            elif self.line.by_id[dev].check_read(a, n):
+                return 2
+        if write is not None:
+            a, words = write
+            if a + len(words) > 0x10000:
+                return 2
+            if dev == self.control_id:
+                if a < 6 or a + len(words) > CONTROL_SIZE:
+                    return 2
+            elif code := self.line.by_id[dev].check_write(a, words):
+                return code
+        return 0
+
+    def handler_class(self, disconnected: Callable[[], None], timing: LineTiming | None) -> type:
+        """A pymodbus request handler that frames by the spec's silent gap, answers only for our ids, checks
+        each request as the application protocol orders it, paces the line (``timing``; None: instant) and
+        applies the line faults."""
+        from pymodbus.pdu import DecodePDU, ExceptionResponse
         from pymodbus.server.requesthandler import ServerRequestHandler
-        from pymodbus.transaction import TransactionManager
 
         em = self
+        gap = timing.gap if timing is not None else spec_gap(self.baud)
+        decoder = DecodePDU(is_server=True)
 
         class Handler(ServerRequestHandler):
             tasks: ClassVar[set[asyncio.Task[None]]] = set()
 
+            def __init__(self, *args: Any) -> None:
+                super().__init__(*args)
+                self.splitter = FrameSplitter(gap)
+                self.line_free = 0.0  # loop time at which the line is free again (paced)
+                self.gap_timer: asyncio.TimerHandle | None = None
+
             def callback_data(self, data: bytes, addr: tuple[Any, ...] | None = None) -> int:
-                # On a real line the silent gaps separate frames; on a pty two requests can arrive in one read
-                # (a broadcast and the next request), and pymodbus's RTU framer would take the whole buffer for
-                # the first. So cut complete requests off one at a time.
+                now = self.loop.time()
+                for adu, t_first in self.splitter.feed(data, now):
+                    self._frame(adu, t_first)
+                if self.splitter.buf:
+                    if self.gap_timer is not None:
+                        self.gap_timer.cancel()
+                    self.gap_timer = self.loop.call_later(gap, self._at_gap)
+                em.noise_frames = self.splitter.dropped
+                return len(data)
+
+            def _at_gap(self) -> None:
+                self.gap_timer = None
+                if self.loop.time() - self.splitter.t_last < gap * 0.99:
+                    self.gap_timer = self.loop.call_later(gap, self._at_gap)
+                    return
+                t_first = self.splitter.t_first
+                adu = self.splitter.at_gap()
+                em.noise_frames = self.splitter.dropped
+                if adu is not None:
+                    self._frame(adu, t_first)
+
+            def _frame(self, adu: bytes, t_first: float) -> None:
+                """A complete frame (CRC checked): answer it, if it is for us, when the line allows."""
+                dev, fc = adu[0], adu[1]
+                ours = dev in em.ids or (em.control_id and dev == em.control_id)
+                if dev != 0 and not ours:
+                    em.unknown_ids += 1
+                    return  # nobody on the line has this id
+                if fc == 0 or fc >= 0x80:
+                    return  # not a function code at all
+                if dev != 0 and dev != em.control_id:
+                    fault = em.fault_of(dev)
+                    if fault.kind == FaultKind.GONE or (fault.kind == FaultKind.DROP and em._chance(fault.param)):
+                        return
+                t_ready = self.loop.time()
+                if timing is not None:  # the request's characters, then the silence that ends it
+                    t_ready = max(t_first, self.line_free) + len(adu) * timing.char_s + timing.gap
+                    self.line_free = t_ready
+                task = asyncio.ensure_future(self._handle(adu, t_ready))
+                Handler.tasks.add(task)
+                task.add_done_callback(Handler.tasks.discard)
+
+            async def _handle(self, adu: bytes, t_ready: float) -> None:
+                # the drive acts on the request at once; only its answer waits for the line (one timer, not two)
                 t_rx = time.perf_counter()
-                used = 0
-                while used < len(data):
-                    n = request_length(data[used:])
-                    if n == 0:  # incomplete: wait for the rest
-                        break
-                    if n < 0:  # not a request we can size: let pymodbus's framer hunt through the rest
-                        return used + self._frame(data[used:], addr, t_rx)
-                    self._frame(data[used : used + n], addr, t_rx)
-                    used += n
-                return used
-
-            def _frame(self, data: bytes, addr: tuple[Any, ...] | None, t_rx: float) -> int:
-                try:
-                    used = int(TransactionManager.callback_data(self, data, addr))
-                except ModbusIOException as exc:  # a frame we cannot decode (unknown function code)
-                    if exc.dev_id in em.ids:
-                        fcode = 0 if exc.fcode is None else exc.fcode
-                        self._reply(ExceptionResponse(fcode, exception_code=1, device_id=exc.dev_id), t_rx)
-                    return len(data)
-                pdu = self.last_pdu
-                if pdu is not None:
-                    task = asyncio.ensure_future(self._handle(pdu, t_rx))
-                    Handler.tasks.add(task)
-                    task.add_done_callback(Handler.tasks.discard)
-                return used
-
-            async def _handle(self, pdu: Any, t_rx: float) -> None:
-                dev = int(pdu.dev_id)
-                if dev == 0:  # broadcast: every drive executes writes, nobody answers
-                    if pdu.function_code in _WRITE_FCS:
+                dev, pdu_bytes = adu[0], adu[1:-2]
+                fc = pdu_bytes[0]
+                code = check_request(pdu_bytes)
+                if dev == 0:  # broadcast: writes only, every drive executes them, nobody answers
+                    if code == 0 and fc in (6, 16):
+                        pdu = decoder.decode(pdu_bytes)
                         for i in sorted(em.ids):
-                            if em.fault_of(i).kind not in (FaultKind.GONE, FaultKind.DROP):
+                            if em.fault_of(i).kind in (FaultKind.GONE, FaultKind.DROP):
+                                continue
+                            if pdu is not None and not em.check_address(i, pdu_bytes):
                                 with contextlib.suppress(Exception):
                                     await pdu.datastore_update(self.server.context, i)
                     return
-                if dev != em.control_id and dev not in em.ids:
-                    em.unknown_ids += 1
-                    return  # nobody on the line has this id
-                fault = em.fault_of(dev) if dev != em.control_id else LineFault()
-                if fault.kind == FaultKind.GONE:
-                    return
-                if fault.kind == FaultKind.DROP and em._chance(fault.param):
-                    return
-                try:
-                    response = await pdu.datastore_update(self.server.context, dev)
-                except Exception:  # a bug in the emulator must not look like silence
-                    log.exception("drive %d failed on a request", dev)
-                    response = ExceptionResponse(pdu.function_code, 4)
-                response.transaction_id = pdu.transaction_id
+                if code == 0:
+                    code = em.check_address(dev, pdu_bytes)
+                response: Any
+                if code:
+                    response = ExceptionResponse(fc, code, device_id=dev)
+                else:
+                    pdu = decoder.decode(pdu_bytes)
+                    if pdu is None:
+                        response = ExceptionResponse(fc, 3, device_id=dev)
+                    else:
+                        pdu.dev_id = dev
+                        try:
+                            response = await pdu.datastore_update(self.server.context, dev)
+                        except Exception:  # a bug in the emulator must not look like silence
+                            log.exception("device %d failed on a request", dev)
+                            response = ExceptionResponse(fc, 4)
                 response.dev_id = dev
-                if fault.kind == FaultKind.LATE:
-                    packet = self.framer.buildFrame(response)
-                    self.loop.call_later(max(fault.param, 1) / 1000.0, self._send_raw, packet)
-                    return
+                packet = self.framer.buildFrame(response)
+                fault = em.fault_of(dev) if dev != em.control_id else LineFault()
                 if fault.kind == FaultKind.BAD_CRC and em._chance(fault.param):
-                    bad = bytearray(self.framer.buildFrame(response))
+                    bad = bytearray(packet)
                     bad[-1] ^= 0x5A
-                    self._send_raw(bytes(bad))
-                    return
-                self._reply(response, t_rx)
-
-            def _reply(self, response: Any, t_rx: float) -> None:
-                self._send_raw(self.framer.buildFrame(response))
+                    packet = bytes(bad)
+                late = max(fault.param, 1) / 1000.0 if fault.kind == FaultKind.LATE else 0.0
+                t_send = max(self.loop.time(), t_ready) + late
+                if timing is not None:  # the answer's characters (their last one arrives then), then a silence
+                    t_send += len(packet) * timing.char_s
+                    self.line_free = t_send + timing.gap
+                self.loop.call_at(t_send, self._send_raw, packet)
                 em.served += 1
                 em.turnaround_us += (time.perf_counter() - t_rx) * 1e6
 
@@ -366,9 +435,14 @@ class DriverEmulator:
         tcp: tuple[str, int] | None = None,
         stop: asyncio.Event | None = None,
         ready: Callable[[], None] | None = None,
+        paced: bool = True,
+        gap: float | None = None,
     ) -> None:
-        """Serve until ``stop`` is set. On a serial port that goes away (pty removed, adapter unplugged) the
-        emulator waits for it to come back and listens again."""
+        """Serve until ``stop`` is set. ``paced``: each frame takes its character times (11 bits) at ``baud``
+        and every frame ends with the silent gap (``gap`` s; default the spec's t3.5, 1.75 ms above 19200
+        baud), so a master sees a real line's rate and latency; otherwise bytes pass at once (a pty's speed).
+        On a serial port that goes away (pty removed, adapter unplugged) the emulator waits for it to come
+        back and listens again."""
         from pymodbus.framer import FramerType
         from pymodbus.server import ModbusSerialServer, ModbusTcpServer
 
@@ -376,7 +450,9 @@ class DriverEmulator:
         stop = stop or asyncio.Event()
         tick = asyncio.ensure_future(self._tick(stop))
         lost = asyncio.Event()
-        handler = self.handler_class(lost.set)
+        self.baud = baud
+        timing = LineTiming(baud, gap_s=spec_gap(baud) if gap is None else gap) if paced else None
+        handler = self.handler_class(lost.set, timing)
         devices = self.devices()
         announced = False
         try:
@@ -422,25 +498,36 @@ class DriverEmulator:
             await asyncio.sleep(0.005)
 
 
-def request_length(data: bytes) -> int:
-    """Length of the RTU request at the start of ``data``: 0 if more bytes are needed, -1 if its function code
-    does not tell (then the framer's own hunting takes over).
+def check_request(pdu: bytes) -> int:
+    """The exception code a slave answers for a request PDU (function code and data) by the first two checks of
+    the Modbus application protocol, 0 if it passes them: 01 for a function this drive does not implement
+    (everything but 3, 4, 6, 16 and 23), 03 for a quantity outside its range or a byte count that does not
+    match. Addresses are checked next, by the device (:meth:`DriverEmulator.check_address`).
 
-    >>> [request_length(bytes.fromhex(h)) for h in ("0103005000068000", "011000", "012b00")]
-    [8, 0, -1]
+    >>> [check_request(bytes.fromhex(h)) for h in ("0300500006", "0300500000", "03005000 7e", "14", "0500010000")]
+    [0, 3, 3, 1, 1]
     """
-    if len(data) < 2:
-        return 0
-    fc = data[1]
-    if fc in (1, 2, 3, 4, 5, 6):
-        n = 8
-    elif fc in (15, 16):
-        n = 9 + data[6] if len(data) > 6 else 0
-    elif fc == 23:
-        n = 13 + data[10] if len(data) > 10 else 0
-    else:
-        return -1
-    return n if n and len(data) >= n else 0
+    fc = pdu[0]
+    if fc not in SUPPORTED_FCS:
+        return 1
+    n = len(pdu)
+    if fc in (3, 4):
+        return 0 if n == 5 and 1 <= _u16(pdu, 3, 1)[0] <= 125 else 3
+    if fc == 6:
+        return 0 if n == 5 else 3
+    if fc == 16:
+        if n < 6:
+            return 3
+        count, bc = _u16(pdu, 3, 1)[0], pdu[5]
+        return 0 if 1 <= count <= 123 and bc == 2 * count and n == 6 + bc else 3
+    if n < 10:
+        return 3
+    rc, wc, bc = _u16(pdu, 3, 1)[0], _u16(pdu, 7, 1)[0], pdu[9]
+    return 0 if 1 <= rc <= 125 and 1 <= wc <= 121 and bc == 2 * wc and n == 10 + bc else 3
+
+
+def _u16(data: bytes, offset: int, n: int) -> tuple[int, ...]:
+    return struct.unpack_from(f">{n}H", data, offset)
 
 
 def _u32(v: int) -> list[int]:
@@ -464,13 +551,17 @@ def run_driver_sim(
     baud: int,
     tcp: tuple[str, int] | None,
     announce: Callable[[str], None] | None = None,
+    paced: bool = True,
+    gap: float | None = None,
     **kwargs: Any,
 ) -> None:
     """Run the emulator in the foreground until SIGINT or SIGTERM (the ``driver-sim`` command)."""
     if (serial is None) == (tcp is None):
-        raise ValueError("give exactly one of --serial PORT or --tcp HOST:PORT")
+        raise ValueError("the emulator needs exactly one of a serial port or a TCP address")
     if serial is not None and not os.path.exists(serial) and "://" not in serial:
         raise FileNotFoundError(f"serial port {serial} does not exist")
+    if gap is not None and not 0 <= gap <= 1:
+        raise ValueError(f"the silent gap must be within 0..1 s, got {gap:g}")
 
     async def main() -> None:
         em = DriverEmulator(desc, **kwargs)
@@ -481,10 +572,13 @@ def run_driver_sim(
         where = serial if serial is not None else f"tcp {tcp[0]}:{tcp[1]}" if tcp else ""
         ids = ",".join(str(i) for i in sorted(em.ids))
 
+        g = spec_gap(baud) if gap is None else gap
+        line = f"paced at {baud} baud, gap {g * 1e3:g} ms" if paced else "instant (unpaced)"
+
         def ready() -> None:
             if announce is not None:
-                announce(f"driver-sim: drives {ids} on {where} (control device {em.control_id or 'off'})")
+                announce(f"driver-sim: drives {ids} on {where}, {line} (control device {em.control_id or 'off'})")
 
-        await em.serve(serial=serial, baud=baud, tcp=tcp, stop=stop, ready=ready)
+        await em.serve(serial=serial, baud=baud, tcp=tcp, stop=stop, ready=ready, paced=paced, gap=gap)
 
     asyncio.run(main())

@@ -72,7 +72,7 @@ class MdportBusyError(MdportError):
 
 
 class MdportExpiredError(MdportError):
-    """The request waited in mdport's queue longer than its ``max_wait`` and was dropped unsent."""
+    """The request's deadline passed before this transaction could be sent; it was dropped unsent."""
 
     status = Status.EXPIRED
 
@@ -84,9 +84,22 @@ class MdportSkippedError(MdportError):
 
 
 class MdportUnavailableError(MdportError):
-    """No reply from mdport at all (not running, or shutting down)."""
+    """No reply from mdport at all: "mdport unreachable" (not running, killed, hung, or not to be trusted)."""
+
+    status = Status.UNREACHABLE
+
+
+class MdportShuttingDownError(MdportUnavailableError):
+    """mdport answered that it is stopping; nothing more was sent."""
 
     status = Status.SHUTTING_DOWN
+
+
+class MdportPermissionError(MdportError, PermissionError):
+    """mdport's write policy refused the request: a guarded register, a broadcast or the emulator's control
+    device, outside maintenance mode; or a peer mdport does not trust. Nothing was sent."""
+
+    status = Status.FORBIDDEN
 
 
 _BY_STATUS: dict[Status, type[MdportError]] = {
@@ -101,6 +114,8 @@ _BY_STATUS: dict[Status, type[MdportError]] = {
         MdportExpiredError,
         MdportSkippedError,
         MdportUnavailableError,
+        MdportShuttingDownError,
+        MdportPermissionError,
     )
 }
 _BY_STATUS[Status.INTERNAL] = MdportError
@@ -129,13 +144,16 @@ def error_for(status: Status, t: Transaction | None, *, exception_code: int = 0,
         Status.BAD_REQUEST: "bad request",
         Status.PORT_DOWN: "mdport's serial port is not open (adapter unplugged?)",
         Status.BUSY: "too many requests queued for this client",
-        Status.EXPIRED: "dropped unsent: waited in mdport's queue longer than allowed",
+        Status.EXPIRED: "dropped unsent: the request's deadline passed first",
         Status.SKIPPED: "not sent: an earlier transaction of the batch failed",
         Status.SHUTTING_DOWN: "mdport is shutting down",
+        Status.FORBIDDEN: "refused by mdport's write policy",
+        Status.UNREACHABLE: "mdport unreachable",
         Status.INTERNAL: "mdport internal error",
     }.get(status, f"failed ({status.name})")
     if detail:
-        text = f"{text}: {detail}" if status in (Status.BAD_REQUEST, Status.INTERNAL) else f"{text} ({detail})"
+        colon = (Status.BAD_REQUEST, Status.INTERNAL, Status.FORBIDDEN, Status.UNREACHABLE)
+        text = f"{text}: {detail}" if status in colon else f"{text} ({detail})"
     cls = _BY_STATUS.get(status, MdportError)
     device = t.device if t is not None else None
     if cls is MdportModbusError:

@@ -7,14 +7,24 @@ them on one plant, advanced in fixed steps of the drives' loop period up to the 
 Loops (SI units at the motor inside, register units outside):
 
 * position (modes 8 and 1): ``w_ref = Kp e + Ki int(e) + w_ff``, e the position error in motor radians;
-* speed (modes 8, 9 and 1): ``i_ref = Kv (w_ref - w) + Ki_v int(w_ref - w) + i_ff``, with anti-windup;
+* speed (modes 8, 9 and 1): ``i_ref = Kv (w_ref - w) + Ki_v int(w_ref - w) + i_ff``.
+
+Both integrators are clamped (the position integral to what the speed limit allows, the speed integral to the
+current limit) and stop integrating while their loop's output is saturated in the error's direction
+(conditional integration): a drive held off its reference (the pen pushed by a plate) does not wind up and throw
+the arm when the obstacle gives way. Both modes fault on following error: the position modes when |demand -
+actual| exceeds ``following_error_window``, the speed mode when the position the speed reference implies
+(its integral) and the actual position differ by as much.
 * current (mode 10): ``i_ref = target_current``; open-loop speed (mode -1): motor voltage
   ``V = k_e w_ref`` (clipped to the supply), current ``(V - k_e w) / R``.
 
 The current loop itself is taken as ideal (the motor current equals its reference within a step); its gains are
 stored and saved like the others but do not shape the emulated response. Every current is clipped to
 ``current_limit`` (statusword bit 11 reports it). Quick stop and fault reaction brake through the speed loop to
-zero speed; quick stop then holds (CiA 402 quick-stop option 6), a fault then switches the motor off.
+zero speed; quick stop then holds (CiA 402 quick-stop option 6), a fault then switches the motor off. Drives
+fitted with a **holding brake** (``holding_torque`` > 0: the gravity-loaded joints, see
+:func:`~itech_arm.hardware.plant.holding_torques`) engage it whenever the motor is not powered (switched off,
+fault, after a fault reaction or a shutdown), so the arm holds where it stopped instead of falling.
 
 >>> from itech_arm.model import load_description
 >>> d = load_description()
@@ -30,7 +40,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from itech_arm.hardware.plant import Plant
+from itech_arm.hardware.plant import Plant, holding_torques
 from itech_arm.hardware.registers import (
     BY_ADDRESS,
     DEVICE_TYPE,
@@ -71,6 +81,7 @@ class KelerFirmware:
         flash: saved persistent registers (raw) to boot with, e.g. from the previous run's flash file.
         on_save: called with the persistent registers (raw) when the master saves them to flash.
         resistance: winding resistance (ohm) of the open-loop speed model.
+        holding_torque: the holding brake's torque at the joint (Nm); 0: no brake.
     """
 
     def __init__(
@@ -82,8 +93,10 @@ class KelerFirmware:
         flash: dict[str, int] | None = None,
         on_save: Callable[[int, dict[str, int]], None] | None = None,
         resistance: float = DEFAULT_RESISTANCE,
+        holding_torque: float = 0.0,
     ) -> None:
         self.node_id = node_id
+        self.holding_torque = holding_torque
         self.joint = joint
         self.max_current = driver.max_current
         self.supply = driver.supply_voltage
@@ -126,37 +139,54 @@ class KelerFirmware:
     def read_raw(self, name: str) -> int:
         return self.raw[name]
 
-    def read_words(self, address: int, count: int) -> list[int]:
-        """Words of ``count`` registers from ``address`` (the measured ones as of the last :meth:`sense`).
-        Raises ValueError for an address outside the map (the server answers exception 02)."""
-        out: list[int] = []
-        a = address
-        end = address + count
+    def check_read(self, address: int, count: int) -> int:
+        """0 if ``count`` registers from ``address`` can be read, else the Modbus exception code (2: a gap in
+        the map, or the end inside a 32-bit register)."""
+        a, end = address, address + count
         while a < end:
             r = BY_ADDRESS.get(a)
             if r is None:
-                raise ValueError(f"no register at {a:#06x}")
-            words = [0] * r.words if r.access == "W" else encode(r, self.raw[r.name])
-            out.extend(words)
+                return ILLEGAL_ADDRESS
             a += r.words
-        if len(out) != count:
-            raise ValueError("request ends inside a 32-bit register")
+        return 0 if a == end else ILLEGAL_ADDRESS
+
+    def read_words(self, address: int, count: int) -> list[int]:
+        """Words of ``count`` registers from ``address`` (the measured ones as of the last :meth:`sense`).
+        Raises ValueError for an address outside the map (the server answers exception 02)."""
+        if self.check_read(address, count):
+            raise ValueError(f"no register run of {count} at {address:#06x}")
+        out: list[int] = []
+        a = address
+        while a < address + count:
+            r = BY_ADDRESS[a]
+            out.extend([0] * r.words if r.access == "W" else encode(r, self.raw[r.name]))
+            a += r.words
         return out
 
-    def write_words(self, address: int, words: Sequence[int], t: float) -> int:
-        """Apply a write; returns 0, or the Modbus exception code (nothing is written then)."""
+    def _parse_write(self, address: int, words: Sequence[int]) -> tuple[int, dict[str, int]]:
         values: dict[str, int] = {}
         a, k = address, 0
         while k < len(words):
             r = BY_ADDRESS.get(a)
             if r is None or not r.writable or k + r.words > len(words):
-                return ILLEGAL_ADDRESS
+                return ILLEGAL_ADDRESS, {}
             values[r.name] = decode(r, words[k : k + r.words])
             a += r.words
             k += r.words
         for name, v in values.items():
             if not self._valid(name, v):
-                return ILLEGAL_VALUE
+                return ILLEGAL_VALUE, {}
+        return 0, values
+
+    def check_write(self, address: int, words: Sequence[int]) -> int:
+        """0 if the write would be accepted, else its Modbus exception code; changes nothing."""
+        return self._parse_write(address, words)[0]
+
+    def write_words(self, address: int, words: Sequence[int], t: float) -> int:
+        """Apply a write; returns 0, or the Modbus exception code (nothing is written then)."""
+        code, values = self._parse_write(address, words)
+        if code:
+            return code
         if any(a in _COMMAND_ADDRESSES for a in range(address, address + len(words))):
             self._t_ref = t
         cw = values.pop("controlword", None)
@@ -305,19 +335,30 @@ class KelerFirmware:
         self._status()
         return self._i * self._phys_kt * self._phys_ratio
 
+    @property
+    def powered(self) -> bool:
+        """The motor is under current control (enabled, quick stop, fault reaction)."""
+        return self.state in (State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE, State.FAULT_REACTION_ACTIVE)
+
+    @property
+    def brake_torque(self) -> float:
+        """The holding brake's torque now (Nm at the joint): engaged whenever the motor is not powered."""
+        return 0.0 if self.powered else self.holding_torque
+
     def _supervise(self, t: float) -> None:
         if self.injected and not self.faults & self.injected:
             self.fault(self.injected, t)
         s = self.state
         if s == State.OPERATION_ENABLED:
             wd = self.raw["watchdog_timeout"] / 1000.0
+            win = self.raw["following_error_window"]
             if wd > 0 and t - self._t_ref > wd:
                 self.fault(FaultBits.WATCHDOG, t)
-            elif self.mode in (OpMode.CYCLIC_POSITION, OpMode.CUBIC_MOVE):
-                win = self.raw["following_error_window"]
+            elif self.mode in (OpMode.CYCLIC_POSITION, OpMode.CUBIC_MOVE, OpMode.CYCLIC_VELOCITY):
                 if win and abs(self._p_dem - self._pos_counts) > win:
                     self.fault(FaultBits.FOLLOWING_ERROR, t)
-            elif self.mode != OpMode.NONE:
+            if self.state == State.OPERATION_ENABLED and self.mode not in (OpMode.NONE, OpMode.CYCLIC_POSITION,
+                                                                          OpMode.CUBIC_MOVE):
                 lo, hi = self.raw["position_limit_min"], self.raw["position_limit_max"]
                 if lo < hi and not lo <= self._pos_counts <= hi:
                     self.fault(FaultBits.POSITION_LIMIT, t)
@@ -343,7 +384,9 @@ class KelerFirmware:
             v = max(-self.supply, min(self.supply, ke * self._limit_speed(w_ff)))
             return (v - self._phys_kt * self._w) / self.resistance
         if m == OpMode.CYCLIC_VELOCITY:
-            return self._speed_loop(self._limit_speed(w_ff), i_ff, dt)
+            w_ref = self._limit_speed(w_ff)
+            self._p_dem += w_ref * dt * self._counts_per_motor_rad()  # where the reference says it should be
+            return self._speed_loop(w_ref, i_ff, dt)
         if m == OpMode.CYCLIC_POSITION:
             target, clipped = self._clamp_target(self.raw["target_position"])
             self.limit_active |= clipped
@@ -365,7 +408,12 @@ class KelerFirmware:
         e = (self._p_dem - self._pos_counts) / self._counts_per_motor_rad()
         kp = self.raw["position_kp"] * REGISTERS["position_kp"].scale
         ki = self.raw["position_ki"] * REGISTERS["position_ki"].scale
-        self._int_p += e * dt
+        w_max = self.raw["velocity_limit"] * RPM
+        w_un = kp * e + ki * self._int_p + w_ff
+        if ki > 0 and not (abs(w_un) >= w_max and w_un * e > 0):  # conditional integration
+            self._int_p += e * dt
+            lim = w_max / ki  # the integral alone never asks for more than the speed limit
+            self._int_p = max(-lim, min(lim, self._int_p))
         return self._speed_loop(self._limit_speed(kp * e + ki * self._int_p + w_ff), i_ff, dt)
 
     def _limit_speed(self, w: float) -> float:
@@ -380,8 +428,10 @@ class KelerFirmware:
         ki = self.raw["velocity_ki"] * REGISTERS["velocity_ki"].scale
         lim = self.raw["current_limit"] * REGISTERS["current_limit"].scale
         e = w_ref - self._w
-        self._int_v += ki * e * dt
-        self._int_v = max(-lim, min(lim, self._int_v))  # anti-windup: the integral alone never exceeds the limit
+        i_un = kv * e + self._int_v + i_ff
+        if not (abs(i_un) >= lim and i_un * e > 0):  # conditional integration: no wind-up at the current limit
+            self._int_v += ki * e * dt
+        self._int_v = max(-lim, min(lim, self._int_v))  # the integral alone never exceeds the limit
         return kv * e + self._int_v + i_ff
 
     def _status(self) -> None:
@@ -447,6 +497,7 @@ def _clip32(v: int) -> int:
 
 class DriveLine:
     """Six drives (ids ``ids``) on one plant, advanced in steps of ``dt`` (s) up to the time asked for.
+    ``holding_torque``: each drive's brake (Nm; default :func:`~itech_arm.hardware.plant.holding_torques`).
 
     Every bus access calls :meth:`advance_to` with the present time first, so the emulated world is as far along
     as the wall clock, whether or not the master keeps talking (the watchdog relies on it).
@@ -461,6 +512,7 @@ class DriveLine:
         dt: float = 1e-3,
         flash: dict[int, dict[str, int]] | None = None,
         on_save: Callable[[int, dict[str, int]], None] | None = None,
+        holding_torque: Sequence[float] | None = None,
     ) -> None:
         if len(ids) != 6:
             raise ValueError("a Keler line has one drive per joint: 6 ids")
@@ -469,12 +521,14 @@ class DriveLine:
         self.dt = dt
         self.t = 0.0
         flash = flash or {}
+        brakes = holding_torques(desc) if holding_torque is None else np.asarray(holding_torque, dtype=np.float64)
         self.drives = [
-            KelerFirmware(i, j, desc.driver, flash=flash.get(i), on_save=on_save)
-            for i, j in zip(ids, desc.joints, strict=True)
+            KelerFirmware(i, j, desc.driver, flash=flash.get(i), on_save=on_save, holding_torque=float(b))
+            for i, j, b in zip(ids, desc.joints, brakes, strict=True)
         ]
         self.by_id = {d.node_id: d for d in self.drives}
         self._tau = np.zeros(6)
+        self._brake = np.zeros(6)
         self._sense()
 
     def _sense(self) -> None:
@@ -490,9 +544,11 @@ class DriveLine:
             self.t = t - 10_000 * self.dt
             n = 10_000
         tau = self._tau
+        brake = self._brake
         for _ in range(n):
             self.t += self.dt
             for k, d in enumerate(self.drives):
                 tau[k] = d.control(self.t, self.dt)
-            self.plant.step(tau, self.dt)
+                brake[k] = d.brake_torque
+            self.plant.step(tau, self.dt, brake)
             self._sense()

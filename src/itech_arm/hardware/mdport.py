@@ -1,70 +1,99 @@
 """``itech-arm mdport``: the gatekeeper that owns the RS485 line and serves many programs over ZeroMQ.
 
-The paper's mdport (SPEC.md section 2) was C++ on libmodbus; this one is Python on pymodbus's asyncio serial
-client, with the same job: take Modbus requests from any number of programs, put them on the one serial line one
-at a time, and send each reply back to the program that asked. On top of that:
+The paper's mdport (SPEC.md section 2) was C++ on libmodbus; this one is Python on pymodbus's RTU framer and
+PDU codecs, with the same job: take Modbus requests from any number of programs, put them on the one serial
+line one at a time, and send each reply back to the program that asked. Its parts:
 
-* **Fair queueing.** Each client (ZeroMQ identity) has its own queue; queues are served round robin, so a chatty
-  program cannot starve a quiet one. Requests flagged *priority* (real-time streams such as
-  :class:`~itech_arm.hardware.robot.HardwareRobot`'s control cycle) go in a lane served first, but never more than
-  ``priority_burst`` in a row while ordinary work waits. A request is a batch of transactions run back to back;
-  a priority request may carry ``max_wait`` and is dropped unsent when it queued longer (a stale reference is
-  worse than none).
-* **Timeouts that do not mix replies up.** pymodbus runs with ``retries=0`` and the request's own timeout;
-  mdport retries itself. RTU frames carry no transaction id, so after a timeout mdport waits until the line has
-  been quiet for ``quiet`` seconds and discards whatever arrived before sending anything else.
-* **Clear errors, never a dead daemon.** Timeout, bad frame (bytes came back but no valid frame: CRC), Modbus
-  exception, malformed request, queue full, port down: each is an error reply to the asking client only.
-* **The adapter may come and go.** When the port disappears every request fails fast with "port down"; mdport
-  retries opening it every ``reconnect_interval`` and carries on when it is back.
-* **Statistics** per device and per client, bus-time percentiles (``itech-arm mdport stats``).
-* Binds ipc:// or loopback only, unless ``allow_remote`` (:func:`~itech_arm.hardware.endpoint.check_bind`).
+* the transport (:mod:`itech_arm.hardware.serial_line`): the port held exclusively, one transaction at a time;
+* the scheduler (:mod:`itech_arm.hardware.scheduler`): fair queues, the priority lane, preemption between
+  transactions;
+* the statistics (:mod:`itech_arm.hardware.statistics`);
+* who may connect (:mod:`itech_arm.hardware.access`) and what they may write (:mod:`itech_arm.hardware.policy`).
+
+This module ties them to a ZeroMQ ROUTER socket and sets the rules no client can change:
+
+* **The daemon sets timeouts and retries**, per device (capped at :data:`TIMEOUT_CAP`, :data:`RETRIES_CAP`);
+  a request may only ask for less. One transaction therefore holds the line for at most
+  :attr:`MdportConfig.worst_transaction` seconds, and that is all another client can delay a control cycle by.
+* **Deadlines.** Every request has one (its own, or :attr:`MdportConfig.max_request` at most); a transaction
+  that could not be finished before it is not started: the rest of the request is answered "expired", never
+  sent late. A client that gave up never sees its write executed afterwards.
+* **Work for vanished clients is dropped**: before each transaction mdport checks (at most every
+  ``probe_interval``) that the asking client is still connected; if not, everything it queued is discarded.
+* **Bounded input**: messages over :data:`~itech_arm.hardware.protocol.MAX_MESSAGE` bytes are cut off by
+  ZeroMQ (ZMQ_MAXMSGSIZE), at most :data:`~itech_arm.hardware.protocol.MAX_BATCH` transactions per request,
+  ``queue_limit`` queued requests per client, a client table that expires.
+* **Errors are replies, never a dead daemon**: timeout, bad frame, Modbus exception, malformed or forbidden
+  request, queue full, expired, port down or busy: each an error reply to the asking client only. DEALER and
+  REQ clients both get their replies (the routing envelope is kept).
+* **The adapter may come and go**: requests fail fast with "port down"; mdport retries opening the port every
+  ``reconnect_interval`` and carries on when it is back. A port held by another program is "busy", not lost.
 """
 
 from __future__ import annotations
 
 import asyncio
-import collections
 import contextlib
 import json
 import logging
 import os
 import signal
+import stat
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import zmq
 
-from itech_arm.hardware.endpoint import check_bind, ipc_path
+from itech_arm.hardware import policy
+from itech_arm.hardware.access import ZAP_DOMAIN, ZAP_ENDPOINT, CurveKeys, PeerPolicy, load_public_keys
+from itech_arm.hardware.endpoint import check_bind, ipc_path, is_tcp, private_directory
+from itech_arm.hardware.errors import describe
 from itech_arm.hardware.protocol import (
     DEFAULT_RETRIES,
     FLAG_STOP_ON_ERROR,
+    MAX_MESSAGE,
     OP_PING,
     OP_STATS,
     OP_TRANSACT,
     ProtocolError,
-    Request,
     Result,
     Status,
     Transaction,
     decode_request,
     encode_reply,
+    encode_request,
     peek_req_id,
 )
+from itech_arm.hardware.rtu import LineTiming, request_bytes, response_bytes, spec_gap
+from itech_arm.hardware.scheduler import Job, Scheduler
+from itech_arm.hardware.serial_line import PortBusyError, RtuMaster, SerialLine
+from itech_arm.hardware.statistics import ClientStats, Stats
 
 log = logging.getLogger("itech_arm.mdport")
+
+TIMEOUT_CAP = 0.25  # s: the longest a device may be given to answer one try
+RETRIES_CAP = 3
+QUIET_CAP = 0.25  # s
+MAX_REQUEST_CAP = 5.0  # s: the longest deadline a request may have
 
 
 @dataclass
 class MdportConfig:
     """mdport's settings. Times in seconds.
 
-    ``timeout``: one try on the bus; ``retries``: further tries (requests may ask for others); ``quiet``: the
-    silence required after a timeout before the line is used again (default: ``timeout``); ``queue_limit``:
-    requests queued per client; ``priority_burst``: priority requests served in a row while others wait;
-    ``broadcast_delay``: the pause after a broadcast (the drives execute it without answering).
+    ``timeout``: one try on the bus beyond the frames' own time on the line; ``device_timeouts``: per device id,
+    instead; ``retries``: further tries; ``quiet``: the silence required after a failed try before the line is
+    used again (default: the timeout); ``max_request``: the deadline of a request that names none, and the
+    longest one may name; ``maintenance``: lift the write policy (commissioning); ``allow_uids``: uids besides
+    mdport's own that may connect over ipc; ``curve_secret`` / ``curve_clients``: the server's CURVE
+    certificate (``*.key_secret``) and a directory of the authorised clients' public ones, required for tcp;
+    ``queue_limit``: requests queued per client; ``priority_burst``: priority requests served in a row while
+    others wait; ``broadcast_delay``: the pause after a broadcast (the drives execute it without answering);
+    ``client_expiry``, ``max_clients``: the client table's bounds; ``probe_interval``: how often a served
+    client's presence is checked.
     """
 
     serial: str
@@ -73,52 +102,61 @@ class MdportConfig:
     parity: str = "N"
     stopbits: int = 1
     allow_remote: bool = False
-    timeout: float = 0.05
+    timeout: float = 0.02
     retries: int = 1
     quiet: float | None = None
+    device_timeouts: dict[int, float] = field(default_factory=dict)
+    max_request: float = 1.0
+    maintenance: bool = False
+    allow_uids: tuple[int, ...] = ()
+    curve_secret: str | None = None
+    curve_clients: str | None = None
     queue_limit: int = 256
     priority_burst: int = 8
     reconnect_interval: float = 0.5
     broadcast_delay: float = 0.002
     wait_for_port: bool = False
+    client_expiry: float = 60.0
+    max_clients: int = 256
+    probe_interval: float = 0.005
+    control_id: int = policy.EMULATOR_CONTROL_ID
+
+    @property
+    def quiet_s(self) -> float:
+        return self.timeout if self.quiet is None else self.quiet
+
+    def device_timeout(self, device: int) -> float:
+        return self.device_timeouts.get(device, self.timeout)
+
+    @property
+    def worst_transaction(self) -> float:
+        """The longest one transaction can hold the line (s): every try timing out, each followed by the quiet
+        wait, for the largest frames at this baud."""
+        frames = LineTiming(self.baud, gap_s=spec_gap(self.baud)).transaction_s(request_bytes(16, 0, 123), 255)
+        slowest = max([self.timeout, *self.device_timeouts.values()])
+        return (self.retries + 1) * (slowest + frames + self.quiet_s)
 
     def validate(self) -> None:
-        check_bind(self.bind, self.allow_remote)
+        check_bind(self.bind, self.allow_remote, curve=self.curve_secret is not None)
+        if is_tcp(self.bind) and not self.curve_clients:
+            raise ValueError("a tcp endpoint needs the authorised clients' CURVE public keys as well")
         if self.baud <= 0:
             raise ValueError(f"baud rate must be positive, got {self.baud}")
         if self.parity not in ("N", "E", "O"):
             raise ValueError(f"parity must be N, E or O, got {self.parity!r}")
-        if not 0 < self.timeout <= 65:
-            raise ValueError(f"timeout must be in (0, 65] s, got {self.timeout}")
-        if not 0 <= self.retries < DEFAULT_RETRIES:
-            raise ValueError(f"retries must be 0..254, got {self.retries}")
-        if self.quiet is not None and not 0 <= self.quiet <= 10:
-            raise ValueError(f"quiet must be in [0, 10] s, got {self.quiet}")
-        if self.queue_limit < 1 or self.priority_burst < 1:
-            raise ValueError("queue_limit and priority_burst must be at least 1")
-
-
-@dataclass
-class _Job:
-    ident: bytes
-    req: Request
-    t_in: float  # time.monotonic() when it arrived
-    t_perf: float = 0.0  # time.perf_counter() when it arrived
-
-
-@dataclass
-class _DeviceStats:
-    transactions: int = 0
-    by_status: collections.Counter[str] = field(default_factory=collections.Counter)
-    bus_s: float = 0.0
-
-
-@dataclass
-class _ClientStats:
-    requests: int = 0
-    transactions: int = 0
-    errors: int = 0
-    last_seen: float = 0.0
+        for what, t in [("timeout", self.timeout), *((f"device {d} timeout", v) for d, v in self.device_timeouts.items())]:
+            if not 0 < t <= TIMEOUT_CAP:
+                raise ValueError(f"{what} must be in (0, {TIMEOUT_CAP:g}] s, got {t:g}")
+        if any(not 1 <= d <= 247 for d in self.device_timeouts):
+            raise ValueError("per-device timeouts need device ids 1..247")
+        if not 0 <= self.retries <= RETRIES_CAP:
+            raise ValueError(f"retries must be 0..{RETRIES_CAP}, got {self.retries}")
+        if self.quiet is not None and not 0 <= self.quiet <= QUIET_CAP:
+            raise ValueError(f"quiet time must be in [0, {QUIET_CAP:g}] s, got {self.quiet:g}")
+        if not 0 < self.max_request <= MAX_REQUEST_CAP:
+            raise ValueError(f"the longest request deadline must be in (0, {MAX_REQUEST_CAP:g}] s")
+        if self.queue_limit < 1 or self.priority_burst < 1 or self.max_clients < 1:
+            raise ValueError("queue limit, priority burst and client table size must be at least 1")
 
 
 class Mdport:
@@ -127,467 +165,371 @@ class Mdport:
     def __init__(self, config: MdportConfig) -> None:
         config.validate()
         self.cfg = config
-        self.quiet = config.timeout if config.quiet is None else config.quiet
-        self._lanes: tuple[collections.OrderedDict[bytes, collections.deque[_Job]], ...] = (
-            collections.OrderedDict(),  # normal
-            collections.OrderedDict(),  # priority
-        )
+        self.line = SerialLine(config.serial, baud=config.baud, parity=config.parity, stopbits=config.stopbits)
+        self.master: RtuMaster | None = None
+        self.sched = Scheduler(queue_limit=config.queue_limit, priority_burst=config.priority_burst)
+        self.stats = Stats(client_expiry=config.client_expiry, max_clients=config.max_clients)
+        curve_clients = load_public_keys(config.curve_clients) if config.curve_clients else frozenset()
+        self.peers = PeerPolicy.for_this_user(config.allow_uids, curve_clients)
+        self.curve = CurveKeys.load(config.curve_secret) if config.curve_secret else None
         self._wake = asyncio.Event()
-        self._streak = 0
-        self._queued = 0
         self._stopping = False
-        self._client: Any = None
-        self._port_up = False
-        self._rx_bytes = 0
-        self._last_rx = 0.0
-        self._t_tx = 0.0
-        self._line_wait = 0.0  # time spent waiting for the line (sent -> answered), for the benchmark
-        self.t_start = time.monotonic()
-        self.devices: dict[int, _DeviceStats] = collections.defaultdict(_DeviceStats)
-        self.clients: dict[bytes, _ClientStats] = collections.defaultdict(_ClientStats)
-        self.counts: collections.Counter[str] = collections.Counter()
-        self.bus_times: collections.deque[float] = collections.deque(maxlen=4096)
-        self.timing: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=2048)
-        self.queue_max = 0
+        self.port_state = "absent"
         self.port_losses = 0
+        self.port_busy = 0
         self.reconnects = 0
         self.last_port_error = ""
+        self.dropped_for_gone = 0  # transactions never sent because their client had vanished
+        self._ctx: zmq.Context[zmq.Socket[bytes]] | None = None
         self._sock: zmq.Socket[bytes] | None = None
+        self._zap: zmq.Socket[bytes] | None = None
 
     # --- the serial side -----------------------------------------------------------------------------------
-    def _trace(self, sending: bool, data: bytes) -> bytes:
-        if sending:
-            self._t_tx = time.perf_counter()
-        else:
-            self._rx_bytes = len(data)
-            self._last_rx = time.perf_counter()
-        return data
-
-    @staticmethod
-    async def _fast_io(client: Any) -> None:
-        """Shorten pymodbus's serial transport on both sides: frames are written to the port at once (pymodbus
-        defers every write to the loop's next turn through add_writer) and answers are read with one
-        ``os.read`` (pyserial's read adds a select call). Falls back to the deferred write when the OS buffer
-        is full; a read error or end of file closes the transport, which is how a vanished adapter shows."""
-        for _ in range(3):  # let the transport's setup (scheduled with call_soon) register its reader first
-            await asyncio.sleep(0)
-        tr = client.ctx.transport
-        ser = getattr(tr, "sync_serial", None)
-        if ser is None or getattr(tr, "force_poll", True):
-            return
-        deferred = tr.write
-
-        def write(data: bytes) -> None:
-            if not tr.intern_write_buffer and tr.sync_serial is not None:
-                try:
-                    n = tr.sync_serial.write(data) or 0
-                except (BlockingIOError, InterruptedError):
-                    n = 0
-                except OSError as exc:  # serial.SerialException: the adapter went away
-                    tr.close(exc=exc)
-                    return
-                if n >= len(data):
-                    return
-                data = data[n:]
-            deferred(data)
-
-        tr.write = write
+    def _open_port(self, loop: asyncio.AbstractEventLoop) -> bool:
+        was = self.port_state
         try:
-            fd = ser.fileno()
-        except Exception:  # pyserial URL handlers without a file descriptor keep pymodbus's reader
-            return
-        loop = tr.async_loop
-        proto = tr.intern_protocol
-
-        def read_ready() -> None:
-            try:
-                data = os.read(fd, 1024)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError as exc:
-                tr.close(exc=exc)
-                return
-            if not data:
-                tr.close(exc=ConnectionError("the serial port was closed"))
-                return
-            proto.data_received(data)
-
-        loop.remove_reader(fd)
-        loop.add_reader(fd, read_ready)
-
-    def _make_client(self) -> Any:
-        from pymodbus.client import AsyncModbusSerialClient
-
-        return AsyncModbusSerialClient(
-            self.cfg.serial,
-            baudrate=self.cfg.baud,
-            parity=self.cfg.parity,
-            stopbits=self.cfg.stopbits,
-            timeout=max(self.cfg.timeout, 1.0),
-            retries=0,
-            reconnect_delay=0,
-            trace_packet=self._trace,
-        )
-
-    async def _open(self) -> bool:
-        if self._client is not None:
-            with contextlib.suppress(Exception):
-                self._client.close()
-        self._client = self._make_client()
-        self._client.ctx.comm_params.timeout_connect = 1.0
-        self._client.set_max_no_responses(1 << 30)  # never close the line because one device is silent
-        ok = bool(await self._client.connect())
-        if ok:
-            await self._fast_io(self._client)
-            if not self._port_up and self.port_losses:
-                self.reconnects += 1
-                log.warning("serial port %s is back", self.cfg.serial)
-            self._port_up = True
-        return ok
+            self.line.open(loop)
+        except PortBusyError as exc:
+            if was != "busy":
+                log.warning("%s", exc)
+                self.port_busy += 1
+            self.port_state, self.last_port_error = "busy", str(exc)
+            return False
+        except OSError as exc:
+            if was == "up":
+                self.port_losses += 1
+            self.port_state = "lost" if was in ("up", "lost") else "absent"
+            self.last_port_error = str(exc)
+            return False
+        if was in ("lost", "busy") or (was == "absent" and self.port_losses):
+            self.reconnects += 1
+            log.warning("serial port %s is back", self.cfg.serial)
+        self.port_state = "up"
+        return True
 
     async def _watch_port(self, stop: asyncio.Event) -> None:
+        loop = asyncio.get_running_loop()
         while not stop.is_set():
             await asyncio.sleep(self.cfg.reconnect_interval)
-            if self._client is not None and self._client.connected:
+            if self.line.up:
                 continue
-            if self._port_up:
-                self._port_up = False
+            if self.port_state == "up":
                 self.port_losses += 1
-                self.last_port_error = f"lost at {time.strftime('%H:%M:%S')}"
-                log.warning("serial port %s lost; retrying every %g s", self.cfg.serial, self.cfg.reconnect_interval)
-            with contextlib.suppress(Exception):
-                await self._open()
-
-    async def _flush(self) -> None:
-        """After a timeout: wait for ``quiet`` seconds of silence on the line (at most 10x that), then drop
-        everything received, so a late answer is never taken for the next one."""
-        t_end = time.perf_counter() + 10 * self.quiet + 0.001
-        since = time.perf_counter()
-        while True:
-            now = time.perf_counter()
-            left = max(self._last_rx, since) + self.quiet - now
-            if left <= 0 or now >= t_end:
-                break
-            await asyncio.sleep(left)
-        if self._client is not None:
-            self._client.ctx.recv_buffer = b""
-
-    @staticmethod
-    def _pdu(t: Transaction) -> Any:
-        """The pymodbus request PDU of a transaction."""
-        from pymodbus.pdu import register_message as rm
-
-        if t.fc == 3:
-            return rm.ReadHoldingRegistersRequest(address=t.address, count=t.count, dev_id=t.device)
-        if t.fc == 4:
-            return rm.ReadInputRegistersRequest(address=t.address, count=t.count, dev_id=t.device)
-        if t.fc == 6:
-            return rm.WriteSingleRegisterRequest(address=t.write_address, registers=list(t.values), dev_id=t.device)
-        if t.fc == 16:
-            return rm.WriteMultipleRegistersRequest(address=t.write_address, registers=list(t.values), dev_id=t.device)
-        return rm.ReadWriteMultipleRegistersRequest(
-            read_address=t.address,
-            read_count=t.count,
-            write_address=t.write_address,
-            write_registers=list(t.values),
-            dev_id=t.device,
-        )
-
-    async def _one(self, t: Transaction, timeout: float) -> Any:
-        """One request and its answer through pymodbus's transaction manager (framer, PDU codecs, transport),
-        without its ``execute`` wrapper: mdport serialises the line itself, retries itself and needs neither
-        the lock nor ``asyncio.wait_for`` per request. Returns the response PDU, or None for a broadcast;
-        raises TimeoutError."""
-        ctx = self._client.ctx
-        if not ctx.transport:
-            raise ConnectionError("not connected")
-        pdu = self._pdu(t)
-        loop = asyncio.get_running_loop()
-        fut: asyncio.Future[Any] = loop.create_future()
-        ctx.response_future = fut
-        ctx.recv_buffer = b""
-        ctx.pdu_send(pdu)
-        if t.device == 0:
-            fut.cancel()
-            return None
-        handle = loop.call_later(timeout, _expire, fut)
-        try:
-            return await fut
-        finally:
-            handle.cancel()
-
-    async def transact(self, t: Transaction, timeout: float, retries: int) -> Result:
-        """One transaction on the bus, with ``retries`` further tries after a timeout or a bad frame."""
-        status = Status.TIMEOUT
-        for _ in range(retries + 1):
-            c = self._client
-            if c is None or not c.connected:
-                return Result(Status.PORT_DOWN)
-            self._rx_bytes = 0
-            self._t_tx = self._last_rx = 0.0
-            try:
-                rsp = await self._one(t, timeout)
-            except TimeoutError:
-                status = Status.BAD_FRAME if self._rx_bytes else Status.TIMEOUT
-                await self._flush()
-                continue
-            except OSError:  # ConnectionError and serial errors: the port went away
-                return Result(Status.PORT_DOWN)
-            if self._last_rx > self._t_tx > 0:
-                self._line_wait += self._last_rx - self._t_tx  # from the frame written to the answer read
-            if t.device == 0:
-                await asyncio.sleep(self.cfg.broadcast_delay)
-                return Result(Status.OK)
-            if rsp.isError():
-                code = int(getattr(rsp, "exception_code", 0))
-                return Result(Status.MODBUS_EXCEPTION, code)
-            if t.fc in (3, 4, 23):
-                regs = tuple(int(v) for v in rsp.registers)
-                if len(regs) != t.count:
-                    status = Status.BAD_FRAME
-                    await self._flush()
-                    continue
-                return Result(Status.OK, 0, regs)
-            return Result(Status.OK)
-        return Result(status)
+                self.port_state = "lost"
+                self.last_port_error = f"lost at {time.strftime('%H:%M:%S')}: {self.line.lost or 'closed'}"
+                log.warning("serial port %s lost (%s); retrying every %g s", self.cfg.serial, self.line.lost,
+                            self.cfg.reconnect_interval)
+            self._open_port(loop)
 
     # --- the ZeroMQ side ------------------------------------------------------------------------------------
-    def _reply(self, ident: bytes, data: bytes) -> None:
+    def _send(self, envelope: list[bytes], data: bytes) -> bool:
+        """Send to a client; False if it is gone (ROUTER_MANDATORY: unroutable)."""
         assert self._sock is not None
-        with contextlib.suppress(zmq.ZMQError):  # a vanished client (ROUTER drops it) or a full pipe
-            self._sock.send_multipart([ident, data], zmq.NOBLOCK)
+        try:
+            self._sock.send_multipart([*envelope, data], zmq.NOBLOCK)
+        except zmq.Again:  # its pipe is full: it does not read; the reply is dropped, the client is not
+            return True
+        except zmq.ZMQError as exc:
+            if exc.errno == zmq.EHOSTUNREACH:
+                return False
+            raise
+        return True
+
+    def _reply(self, job_or_env: Job | list[bytes], data: bytes) -> None:
+        env = job_or_env.envelope if isinstance(job_or_env, Job) else job_or_env
+        if not self._send(env, data):
+            self._gone(env[0])
+
+    def _gone(self, ident: bytes) -> None:
+        jobs = self.sched.drop_client(ident)
+        for j in jobs:
+            self.dropped_for_gone += len(j.req.transactions) - len(j.results)
+        if jobs:
+            self.stats.counts["dropped_requests"] += len(jobs)
+
+    def _present(self, job: Job) -> bool:
+        """Is the client of ``job`` still connected? (An empty message, which clients ignore; ROUTER_MANDATORY
+        makes it fail at once for an identity whose connection is gone.)"""
+        now = time.perf_counter()
+        if now - job.t_probe < self.cfg.probe_interval:
+            return True
+        job.t_probe = now
+        return self._send([job.ident], b"")
 
     def _readable(self) -> None:
-        """Drain the ROUTER socket (its FD is edge-triggered) and handle every request at once."""
+        """Drain the ROUTER and ZAP sockets (their FDs are edge-triggered) and handle every message at once."""
+        zap = self._zap
+        while zap is not None and int(zap.getsockopt(zmq.EVENTS)) & zmq.POLLIN:
+            try:
+                zap.send_multipart(self.peers.handle(zap.recv_multipart(zmq.NOBLOCK)))
+            except zmq.Again:
+                break
         sock = self._sock
         assert sock is not None
         while int(sock.getsockopt(zmq.EVENTS)) & zmq.POLLIN:
             try:
-                frames = sock.recv_multipart(zmq.NOBLOCK)
+                frames = sock.recv_multipart(zmq.NOBLOCK, copy=False)
             except zmq.Again:
                 break
             if len(frames) >= 2:
-                self._handle(frames[0], frames[-1])
+                self._handle(frames)
 
-    def _handle(self, ident: bytes, data: bytes) -> None:
-        cs = self.clients[ident]
+    def _handle(self, frames: list[zmq.Frame]) -> None:
+        ident = frames[0].bytes
+        middle = [f.bytes for f in frames[1:-1]]
+        data = frames[-1].bytes
+        now = time.monotonic()
+        new = ident not in self.stats.clients
+        cs = self.stats.client(ident, now)
         cs.requests += 1
-        cs.last_seen = time.monotonic()
+        if new:
+            with contextlib.suppress(Exception):
+                cs.peer = str(frames[-1].get("Peer-Address"))
+        envelope = [ident, *middle]
+        if any(middle):  # only a REQ socket's empty delimiter may sit between identity and message
+            self._bad(envelope, cs, data, "one message frame per request (or a REQ socket's envelope)")
+            return
         try:
             req = decode_request(data)
         except ProtocolError as exc:
-            self.counts["bad_request"] += 1
-            cs.errors += 1
-            self._reply(ident, encode_reply(0, Status.BAD_REQUEST, peek_req_id(data), [], str(exc)))
+            self._bad(envelope, cs, data, str(exc))
             return
         if req.op == OP_PING:
-            self._reply(ident, encode_reply(OP_PING, Status.OK, req.req_id, []))
+            self._reply(envelope, encode_reply(OP_PING, Status.OK, req.req_id, []))
             return
         if req.op == OP_STATS:
-            self._reply(ident, encode_reply(OP_STATS, Status.OK, req.req_id, [], json.dumps(self.stats())))
+            self._reply(envelope, encode_reply(OP_STATS, Status.OK, req.req_id, [], json.dumps(self.stats_dict())))
             return
+        n = len(req.transactions)
         problems = [(k, p) for k, t in enumerate(req.transactions) if (p := t.validate())]
         if problems:
             k, p = problems[0]
-            self.counts["bad_request"] += 1
-            cs.errors += 1
-            msg = f"transaction {k + 1} of {len(req.transactions)}: {p}"
-            self._reply(ident, encode_reply(OP_TRANSACT, Status.BAD_REQUEST, req.req_id, [], msg))
+            self._bad(envelope, cs, data, f"transaction {k + 1} of {n}: {p}", req.req_id)
             return
+        for k, t in enumerate(req.transactions):
+            why = policy.refusal(t, maintenance=self.cfg.maintenance, control_id=self.cfg.control_id)
+            if why:
+                self.stats.counts["forbidden"] += 1
+                cs.errors += 1
+                msg = f"transaction {k + 1} of {n} ({describe(t)}): {why}"
+                self._reply(envelope, encode_reply(OP_TRANSACT, Status.FORBIDDEN, req.req_id, [], msg))
+                return
         if self._stopping:
-            self._reply(ident, encode_reply(OP_TRANSACT, Status.SHUTTING_DOWN, req.req_id, [], "mdport is stopping"))
+            self._reply(envelope, encode_reply(OP_TRANSACT, Status.SHUTTING_DOWN, req.req_id, [], "mdport is stopping"))
             return
-        lane = self._lanes[1 if req.priority else 0]
-        q = lane.get(ident)
-        if q is None:
-            q = lane[ident] = collections.deque()
-        if len(q) >= self.cfg.queue_limit:
-            self.counts["busy"] += 1
+        limit = self.cfg.max_request
+        wait = min(req.deadline_ms / 1000.0, limit) if req.deadline_ms else limit
+        job = Job(ident, envelope, req, now, time.perf_counter(), now + wait)
+        refused = self.sched.add(job)
+        if refused:
+            self.stats.counts["busy"] += 1
             cs.errors += 1
-            msg = f"{len(q)} requests already queued (limit {self.cfg.queue_limit})"
-            self._reply(ident, encode_reply(OP_TRANSACT, Status.BUSY, req.req_id, [], msg))
+            self._reply(envelope, encode_reply(OP_TRANSACT, Status.BUSY, req.req_id, [], refused))
             return
-        q.append(_Job(ident, req, time.monotonic(), time.perf_counter()))
-        self._queued += 1
-        self.queue_max = max(self.queue_max, self._queued)
         self._wake.set()
 
-    def _pick(self) -> _Job | None:
-        normal, prio = self._lanes
-        if prio and (not normal or self._streak < self.cfg.priority_burst):
-            lane = prio
-            self._streak += 1
-        elif normal:
-            lane = normal
-            self._streak = 0
+    def _bad(self, envelope: list[bytes], cs: ClientStats, data: bytes, msg: str, req_id: int | None = None) -> None:
+        self.stats.counts["bad_request"] += 1
+        cs.errors += 1
+        rid = peek_req_id(data) if req_id is None else req_id
+        self._reply(envelope, encode_reply(0 if req_id is None else OP_TRANSACT, Status.BAD_REQUEST, rid, [], msg))
+
+    # --- serving ---------------------------------------------------------------------------------------------
+    def _limits(self, job: Job, t: Transaction) -> tuple[float, int, float]:
+        """Timeout (with the frames' time on the line), retries and the worst case (s) of ``t`` for ``job``."""
+        dev = self.cfg.device_timeout(t.device)
+        req = job.req
+        timeout = min(dev, req.timeout_ms / 1000.0) if req.timeout_ms else dev
+        retries = self.cfg.retries if req.retries == DEFAULT_RETRIES else min(req.retries, self.cfg.retries)
+        n_req = request_bytes(t.fc, t.count, len(t.values))
+        n_rsp = response_bytes(t.fc, t.count, len(t.values)) if t.device else 0
+        frames = LineTiming(self.cfg.baud, gap_s=spec_gap(self.cfg.baud)).transaction_s(n_req, n_rsp)
+        timeout += frames
+        return timeout, retries, (retries + 1) * (timeout + self.cfg.quiet_s)
+
+    async def _step(self, job: Job) -> bool:
+        """Advance ``job`` by one transaction; False when its client is gone (the job is dropped)."""
+        req = job.req
+        t = req.transactions[len(job.results)]
+        cs = self.stats.clients.get(job.ident)
+        if not self._present(job):
+            self._gone(job.ident)
+            self.dropped_for_gone += len(req.transactions) - len(job.results)
+            self.stats.counts["dropped_requests"] += 1
+            return False
+        if not job.results:
+            job.t_start = time.perf_counter()
+            job.line0 = self.master.line_wait if self.master else 0.0
+        if job.failed and req.flags & FLAG_STOP_ON_ERROR:
+            job.results.append(Result(Status.SKIPPED))
+            return True
+        if t.device in job.silent:  # it did not answer this request before: do not spend another timeout on it
+            job.results.append(Result(Status.SKIPPED))
+            job.failed = True
+            return True
+        timeout, retries, worst = self._limits(job, t)
+        if time.monotonic() + worst > job.deadline:
+            job.results.append(Result(Status.EXPIRED))
+            job.failed = True
+            self.stats.counts["expired"] += 1
+            return True
+        t0 = time.perf_counter()
+        if self.master is None or not self.line.up:
+            r = Result(Status.PORT_DOWN)
         else:
-            return None
-        ident, q = next(iter(lane.items()))
-        job = q.popleft()
-        self._queued -= 1
-        del lane[ident]
-        if q:
-            lane[ident] = q  # to the back of the round
-        return job
+            r = await self.master.transact(t, timeout, retries, self.cfg.quiet_s)
+        self.stats.transaction(t.device, r.status, time.perf_counter() - t0, cs)
+        job.results.append(r)
+        if r.status != Status.OK:
+            job.failed = True
+            if r.status == Status.TIMEOUT:
+                job.silent.add(t.device)
+        return True
+
+    def _finish(self, job: Job) -> None:
+        req = job.req
+        self.stats.counts["priority_requests" if job.priority else "requests"] += 1
+        bad = [r.status for r in job.results if r.status != Status.OK]
+        overall = bad[0] if bad else Status.OK
+        msg = ""
+        if Status.EXPIRED in bad:
+            waited = (time.monotonic() - job.t_in) * 1e3
+            msg = f"deadline {(job.deadline - job.t_in) * 1e3:.0f} ms after arrival, {waited:.1f} ms passed"
+        self._reply(job, encode_reply(OP_TRANSACT, overall, req.req_id, job.results, msg))
+        line = (self.master.line_wait if self.master else 0.0) - job.line0
+        t_end = time.perf_counter()
+        self.stats.request_timing(max(0.0, job.t_start - job.t_perf), line, t_end - job.t_perf)
 
     async def _work(self, stop: asyncio.Event) -> None:
         while not stop.is_set():
-            job = self._pick()
+            job = self.sched.pick()
             if job is None:
                 self._wake.clear()
                 await self._wake.wait()
                 continue
-            await self._serve(job)
+            self._inflight = job
+            alive = True
+            if job.priority:
+                while alive and not job.done:
+                    alive = await self._step(job)
+            else:
+                alive = await self._step(job)
+            self._inflight = None
+            if alive:
+                if job.done:
+                    self._finish(job)
+                else:
+                    self.sched.resume(job)
             self._readable()  # sending may have consumed the FD's edge: look for requests now
 
-    async def _serve(self, job: _Job) -> None:
-        req = job.req
-        cs = self.clients[job.ident]
-        n = len(req.transactions)
-        if req.max_wait_ms and (time.monotonic() - job.t_in) * 1000.0 > req.max_wait_ms:
-            self.counts["expired"] += 1
-            cs.errors += 1
-            waited = (time.monotonic() - job.t_in) * 1000.0
-            expired = [Result(Status.EXPIRED)] * n
-            msg = f"waited {waited:.1f} ms in the queue, limit {req.max_wait_ms} ms"
-            self._reply(job.ident, encode_reply(OP_TRANSACT, Status.EXPIRED, req.req_id, expired, msg))
-            return
-        timeout = req.timeout_ms / 1000.0 if req.timeout_ms else self.cfg.timeout
-        retries = self.cfg.retries if req.retries == DEFAULT_RETRIES else req.retries
-        results: list[Result] = []
-        failed = False
-        t_start = time.perf_counter()
-        line0 = self._line_wait
-        try:
-            for t in req.transactions:
-                if failed and req.flags & FLAG_STOP_ON_ERROR:
-                    results.append(Result(Status.SKIPPED))
-                    continue
-                t0 = time.perf_counter()
-                r = await self.transact(t, timeout, retries)
-                dt = time.perf_counter() - t0
-                results.append(r)
-                ds = self.devices[t.device]
-                ds.transactions += 1
-                ds.by_status[r.status.name.lower()] += 1
-                ds.bus_s += dt
-                self.bus_times.append(dt)
-                self.counts[r.status.name.lower()] += 1
-                cs.transactions += 1
-                if r.status != Status.OK:
-                    failed = True
-                    cs.errors += 1
-        except asyncio.CancelledError:  # stopping in the middle of a batch: say so for the rest of it
-            results += [Result(Status.SHUTTING_DOWN)] * (n - len(results))
-            self._reply(
-                job.ident, encode_reply(OP_TRANSACT, Status.SHUTTING_DOWN, req.req_id, results, "mdport stopped")
-            )
-            raise
-        self.counts["priority_requests" if req.priority else "requests"] += 1
-        overall = Status.OK if not failed else next(r.status for r in results if r.status != Status.OK)
-        self._reply(job.ident, encode_reply(OP_TRANSACT, overall, req.req_id, results))
-        t_end = time.perf_counter()
-        # where a request's time went: queued, on the line, and mdport's own work (everything else)
-        self.timing.append((t_start - job.t_perf, self._line_wait - line0, t_end - job.t_perf))
+    async def _housekeeping(self, stop: asyncio.Event) -> None:
+        while not stop.is_set():
+            await asyncio.sleep(1.0)
+            self.stats.expire(time.monotonic())
 
     # --- statistics -----------------------------------------------------------------------------------------
-    def stats(self) -> dict[str, Any]:
+    def stats_dict(self) -> dict[str, Any]:
         """Everything ``itech-arm mdport stats`` shows."""
-        times = sorted(self.bus_times)
-
-        def pct(p: float) -> float | None:
-            return round(times[min(len(times) - 1, int(p * len(times)))] * 1e3, 3) if times else None
-
-        now = time.monotonic()
+        c = self.cfg
         return {
-            "uptime_s": round(now - self.t_start, 3),
-            "serial": self.cfg.serial,
-            "baud": self.cfg.baud,
-            "bind": self.cfg.bind,
-            "port_up": bool(self._client is not None and self._client.connected),
+            **self.stats.as_dict(),
+            "serial": c.serial,
+            "baud": c.baud,
+            "bind": c.bind,
+            "maintenance": c.maintenance,
+            "write_policy": "off (maintenance mode)" if c.maintenance else "guarded registers, broadcasts and the "
+            "emulator's control device refused",
+            "port_up": self.line.up,
+            "port_state": self.port_state,
             "port_losses": self.port_losses,
+            "port_busy": self.port_busy,
             "reconnects": self.reconnects,
-            "timeout_ms": self.cfg.timeout * 1e3,
-            "retries": self.cfg.retries,
-            "quiet_ms": self.quiet * 1e3,
-            "queued": self._queued,
-            "queue_max": self.queue_max,
-            "counts": dict(self.counts),
-            "line_wait_s": round(self._line_wait, 6),
-            "cpu_s": round(time.process_time(), 6),
-            "cpu_user_s": round(os.times().user, 3),
-            "cpu_system_s": round(os.times().system, 3),
-            "transaction_ms": {"p50": pct(0.5), "p99": pct(0.99), "max": pct(1.0), "samples": len(times)},
-            "request_us": self._timing(),
-            "devices": {
-                str(d): {
-                    "transactions": s.transactions,
-                    "by_status": dict(s.by_status),
-                    "mean_ms": round(s.bus_s / s.transactions * 1e3, 3) if s.transactions else None,
-                }
-                for d, s in sorted(self.devices.items())
-            },
-            "clients": {
-                ident.hex(): {
-                    "requests": c.requests,
-                    "transactions": c.transactions,
-                    "errors": c.errors,
-                    "idle_s": round(now - c.last_seen, 3),
-                }
-                for ident, c in self.clients.items()
-            },
-        }
-
-    def _timing(self) -> dict[str, float | None]:
-        """Medians (us) over the last requests: queued, on the line, mdport's own (arrival to reply sent,
-        less queue and line), and the whole stay."""
-        if not self.timing:
-            return {"queued": None, "line": None, "own": None, "total": None}
-        q = sorted(x[0] for x in self.timing)
-        ln = sorted(x[1] for x in self.timing)
-        own = sorted(x[2] - x[0] - x[1] for x in self.timing)
-        tot = sorted(x[2] for x in self.timing)
-        m = len(q) // 2
-        return {
-            "queued": round(q[m] * 1e6, 1),
-            "line": round(ln[m] * 1e6, 1),
-            "own": round(own[m] * 1e6, 1),
-            "total": round(tot[m] * 1e6, 1),
+            "last_port_error": self.last_port_error,
+            "timeout_ms": c.timeout * 1e3,
+            "device_timeouts_ms": {str(d): v * 1e3 for d, v in sorted(c.device_timeouts.items())},
+            "retries": c.retries,
+            "quiet_ms": c.quiet_s * 1e3,
+            "worst_transaction_ms": round(c.worst_transaction * 1e3, 3),
+            "max_request_ms": c.max_request * 1e3,
+            "queued": self.sched.queued,
+            "queue_max": self.sched.queue_max,
+            "dropped_for_gone": self.dropped_for_gone,
+            "line_wait_s": round(self.master.line_wait if self.master else 0.0, 6),
+            "peers": {"accepted": self.peers.accepted, "refused": dict(self.peers.refused)},
+            "allowed_uids": sorted(self.peers.uids),
+            "authentication": "curve" if self.curve else "uid (SO_PEERCRED)" if ipc_path(c.bind) else "in-process",
         }
 
     # --- life cycle ----------------------------------------------------------------------------------------
+    def _bind(self) -> Path | None:
+        """Set up the ROUTER (and the ZAP handler) and bind; returns the ipc socket file, if any."""
+        ctx = self._ctx = zmq.Context()
+        zap = self._zap = ctx.socket(zmq.REP)
+        zap.setsockopt(zmq.LINGER, 0)
+        zap.bind(ZAP_ENDPOINT)
+        s = self._sock = ctx.socket(zmq.ROUTER)
+        s.setsockopt(zmq.LINGER, 0)
+        s.setsockopt(zmq.RCVHWM, 10000)
+        s.setsockopt(zmq.SNDHWM, 10000)
+        s.setsockopt(zmq.ROUTER_MANDATORY, 1)
+        s.setsockopt(zmq.MAXMSGSIZE, MAX_MESSAGE)
+        s.setsockopt(zmq.ZAP_DOMAIN, ZAP_DOMAIN)
+        if self.curve is not None:
+            s.setsockopt(zmq.CURVE_SERVER, 1)
+            s.setsockopt(zmq.CURVE_SECRETKEY, self.curve.secret)
+            s.setsockopt(zmq.CURVE_PUBLICKEY, self.curve.public)
+        path = ipc_path(self.cfg.bind)
+        shared = bool(self.cfg.allow_uids)
+        try:
+            if path is not None:
+                private_directory(path.parent, shared=shared)
+                _claim_ipc(path, ctx)
+            old = os.umask(0o111 if shared else 0o177)
+            try:
+                s.bind(self.cfg.bind)
+            finally:
+                os.umask(old)
+            if path is not None:
+                os.chmod(path, 0o666 if shared else 0o600)
+        except zmq.ZMQError as exc:
+            self._close_sockets()
+            raise OSError(f"cannot bind {self.cfg.bind}: {exc}") from None
+        except BaseException:
+            self._close_sockets()
+            raise
+        return path
+
+    def _close_sockets(self) -> None:
+        for sock in (self._sock, self._zap):
+            if sock is not None:
+                sock.close()
+        if self._ctx is not None:
+            self._ctx.term()
+        self._sock = self._zap = None
+        self._ctx = None
+
     async def run(self, stop: asyncio.Event, ready: Callable[[], None] | None = None) -> None:
         """Open the port, bind, serve until ``stop``; then answer what is queued with "shutting down"."""
-        logging.getLogger("pymodbus").setLevel(logging.CRITICAL)
-        if not await self._open():
-            if not self.cfg.wait_for_port:
-                raise OSError(f"cannot open serial port {self.cfg.serial} (pass --wait-for-port to wait for it)")
-            log.warning(
-                "serial port %s not there yet; retrying every %g s", self.cfg.serial, self.cfg.reconnect_interval
-            )
-            self._port_up = True  # so that the watcher counts it as lost and keeps retrying
-        ctx: zmq.Context[zmq.Socket[bytes]] = zmq.Context.instance()
-        self._sock = ctx.socket(zmq.ROUTER)
-        self._sock.setsockopt(zmq.LINGER, 0)
-        self._sock.setsockopt(zmq.RCVHWM, 10000)
-        self._sock.setsockopt(zmq.SNDHWM, 10000)
-        path = ipc_path(self.cfg.bind)
-        if path is not None:
-            _claim_ipc(path)
-        try:
-            self._sock.bind(self.cfg.bind)
-        except zmq.ZMQError as exc:
-            self._sock.close()
-            if self._client is not None:
-                self._client.close()
-            raise OSError(f"cannot bind {self.cfg.bind}: {exc}") from None
         loop = asyncio.get_running_loop()
-        fd = int(self._sock.getsockopt(zmq.FD))
-        loop.add_reader(fd, self._readable)
+        self.master = RtuMaster(self.line, broadcast_delay=self.cfg.broadcast_delay)
+        if not self._open_port(loop):
+            if not self.cfg.wait_for_port:
+                if self.port_state == "busy":
+                    raise PortBusyError(self.last_port_error)
+                raise OSError(f"{self.last_port_error} (mdport can wait for it)")
+            log.warning("serial port %s not usable yet (%s); retrying every %g s", self.cfg.serial,
+                        self.last_port_error, self.cfg.reconnect_interval)
+        self._inflight: Job | None = None
+        path = self._bind()
+        assert self._sock is not None and self._zap is not None
+        fds = [int(self._sock.getsockopt(zmq.FD)), int(self._zap.getsockopt(zmq.FD))]
+        for fd in fds:
+            loop.add_reader(fd, self._readable)
         loop.call_soon(self._readable)
         tasks = [
             asyncio.ensure_future(self._work(stop)),
             asyncio.ensure_future(self._watch_port(stop)),
+            asyncio.ensure_future(self._housekeeping(stop)),
         ]
         if ready is not None:
             ready()
@@ -599,46 +541,43 @@ class Mdport:
                     raise d.exception()  # type: ignore[misc]
         finally:
             self._stopping = True
-            loop.remove_reader(fd)
+            for fd in fds:
+                loop.remove_reader(fd)
             for t in tasks:
                 t.cancel()
             for t in tasks:
                 with contextlib.suppress(asyncio.CancelledError, Exception):
                     await t
-            for lane in self._lanes:
-                for q in lane.values():
-                    for job in q:
-                        results = [Result(Status.SHUTTING_DOWN)] * len(job.req.transactions)
-                        self._reply(
-                            job.ident,
-                            encode_reply(OP_TRANSACT, Status.SHUTTING_DOWN, job.req.req_id, results, "mdport stopped"),
-                        )
-                lane.clear()
-            self._sock.close()
-            if self._client is not None:
-                self._client.close()
+            pending = self.sched.drain()
+            if self._inflight is not None and self._inflight not in pending:
+                pending.insert(0, self._inflight)
+            for job in pending:
+                n = len(job.req.transactions)
+                results = job.results + [Result(Status.SHUTTING_DOWN)] * (n - len(job.results))
+                with contextlib.suppress(Exception):
+                    self._reply(job, encode_reply(OP_TRANSACT, Status.SHUTTING_DOWN, job.req.req_id, results,
+                                                  "mdport stopped"))
+            self._close_sockets()
+            self.line.close()
             if path is not None:
                 with contextlib.suppress(OSError):
                     path.unlink()
 
 
-def _expire(fut: asyncio.Future[Any]) -> None:
-    if not fut.done():
-        fut.set_exception(TimeoutError())
-
-
-def _claim_ipc(path: Any) -> None:
-    """Refuse to steal a live daemon's socket; remove a stale one left by a crash."""
-    if not path.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
+def _claim_ipc(path: Path, ctx: zmq.Context[zmq.Socket[bytes]]) -> None:
+    """Refuse a foreign or live socket file; remove a stale one of ours left by a crash."""
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
         return
-    ctx: zmq.Context[zmq.Socket[bytes]] = zmq.Context.instance()
+    if not stat.S_ISSOCK(st.st_mode):
+        raise PermissionError(f"{path} exists and is not a socket: refusing to replace it")
+    if st.st_uid != os.geteuid():
+        raise PermissionError(f"{path} belongs to uid {st.st_uid}: refusing to take over someone else's socket")
     probe = ctx.socket(zmq.DEALER)
     probe.setsockopt(zmq.LINGER, 0)
     try:
         probe.connect(f"ipc://{path}")
-        from itech_arm.hardware.protocol import encode_request
-
         probe.send(encode_request(1, [], op=OP_PING))
         alive = bool(probe.poll(300))
     finally:
@@ -651,6 +590,7 @@ def _claim_ipc(path: Any) -> None:
 def run_mdport(config: MdportConfig, announce: Callable[[str], None] | None = None) -> None:
     """Run mdport in the foreground until SIGINT or SIGTERM (the ``itech-arm mdport`` command)."""
     config.validate()
+    logging.getLogger("pymodbus").setLevel(logging.CRITICAL)
 
     async def main() -> None:
         md = Mdport(config)
@@ -661,9 +601,10 @@ def run_mdport(config: MdportConfig, announce: Callable[[str], None] | None = No
 
         def ready() -> None:
             if announce is not None:
+                mode = "MAINTENANCE MODE (write policy off)" if config.maintenance else "write policy on"
                 announce(
                     f"mdport: {config.serial} at {config.baud} baud, serving {config.bind} "
-                    f"(timeout {config.timeout * 1e3:g} ms, retries {config.retries})"
+                    f"(timeout {config.timeout * 1e3:g} ms, retries {config.retries}, {mode})"
                 )
 
         await md.run(stop, ready)

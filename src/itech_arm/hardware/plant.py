@@ -10,7 +10,8 @@ Two plants, both built from the arm's description:
 
 Coulomb friction is applied as a velocity-limited impulse each step (it removes at most the speed it would
 reverse), so sticking is exact and the integration stays stable with the stiff friction of harmonic drives.
-Mechanical end stops sit :data:`END_STOP_MARGIN` outside the description's joint limits.
+A holding brake acts the same way, as extra Coulomb friction while it is engaged. Mechanical end stops sit
+:data:`END_STOP_MARGIN` outside the description's joint limits.
 """
 
 from __future__ import annotations
@@ -35,8 +36,26 @@ class Plant(Protocol):
     q: FloatArray
     qd: FloatArray
 
-    def step(self, tau: FloatArray, dt: float) -> None:
-        """Advance by ``dt`` (s) under joint torques ``tau`` (Nm)."""
+    def step(self, tau: FloatArray, dt: float, brake: FloatArray | None = None) -> None:
+        """Advance by ``dt`` (s) under joint torques ``tau`` (Nm), with the holding brakes' torques ``brake``."""
+
+
+def holding_torques(desc: ArmDescription, samples: int = 500) -> FloatArray:
+    """The holding brake of each joint (Nm at the joint) [ASSUMED: the description gives none]: a brake rated
+    at the joint's torque limit on every joint whose gravity load can exceed its Coulomb friction somewhere in
+    its range (the gravity-loaded joints, 1-4 on the I-TECH arm); none where friction alone holds the link.
+
+    >>> from itech_arm.model import load_description
+    >>> (holding_torques(load_description()) > 0).tolist()
+    [True, True, True, True, False, False]
+    """
+    from itech_arm.dynamics.model import Dynamics
+
+    dyn = Dynamics(desc)
+    rng = np.random.default_rng(0)
+    g = np.max([np.abs(dyn.gravity_torque(rng.uniform(desc.lower, desc.upper))) for _ in range(samples)], axis=0)
+    fc = np.array([j.coulomb for j in desc.joints])
+    return np.where(g > fc, desc.torque_limits, 0.0)
 
 
 class _FrictionStops:
@@ -47,8 +66,11 @@ class _FrictionStops:
         self.lo = desc.lower - END_STOP_MARGIN
         self.hi = desc.upper + END_STOP_MARGIN
 
-    def finish(self, q: FloatArray, v_free: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
-        dv = self.fc * dt * self.inv_j
+    def finish(
+        self, q: FloatArray, v_free: FloatArray, dt: float, brake: FloatArray | None = None
+    ) -> tuple[FloatArray, FloatArray]:
+        fc = self.fc if brake is None else self.fc + brake
+        dv = fc * dt * self.inv_j
         v = np.sign(v_free) * np.maximum(np.abs(v_free) - dv, 0.0)
         q_new = q + v * dt
         low, high = q_new < self.lo, q_new > self.hi
@@ -69,9 +91,9 @@ class JointPlant:
         self.inertia = np.diag(Dynamics(desc).mass_matrix(self.q)).copy()
         self._f = _FrictionStops(desc, self.inertia)
 
-    def step(self, tau: FloatArray, dt: float) -> None:
+    def step(self, tau: FloatArray, dt: float, brake: FloatArray | None = None) -> None:
         v_free = self.qd + dt * (tau - self._f.b * self.qd) * self._f.inv_j
-        self.q, self.qd = self._f.finish(self.q, v_free, dt)
+        self.q, self.qd = self._f.finish(self.q, v_free, dt, brake)
 
 
 class ArmPlant:
@@ -89,9 +111,9 @@ class ArmPlant:
         self.qd = np.zeros(6)
         self._f = _FrictionStops(desc, np.diag(pin.crba(self.model, self.data, self.q)).copy())
 
-    def step(self, tau: FloatArray, dt: float) -> None:
+    def step(self, tau: FloatArray, dt: float, brake: FloatArray | None = None) -> None:
         qdd = self._pin.aba(self.model, self.data, self.q, self.qd, tau - self._f.b * self.qd)
-        self.q, self.qd = self._f.finish(self.q, self.qd + dt * np.asarray(qdd), dt)
+        self.q, self.qd = self._f.finish(self.q, self.qd + dt * np.asarray(qdd), dt, brake)
 
 
 def default_start(kind: str, desc: ArmDescription) -> FloatArray:

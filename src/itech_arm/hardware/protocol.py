@@ -6,15 +6,18 @@ requests in flight and matches replies by ``req_id``. Every message is one ZeroM
 Request::
 
     magic 'M' u8 | version u8 | op u8 | flags u8 | req_id u32 | timeout_ms u16 | retries u8 | n u8
-    | max_wait_ms u16 | n x transaction
+    | deadline_ms u16 | n x transaction
 
     transaction: fc u8 | device u8 | address u16 | count u16 | write_address u16 | nvalues u16 | nvalues x u16
 
 ``op``: :data:`OP_TRANSACT` (run the n transactions in order, back to back), :data:`OP_STATS` (n = 0; the reply
 carries JSON), :data:`OP_PING`. ``flags``: :data:`FLAG_PRIORITY` (the real-time lane), :data:`FLAG_STOP_ON_ERROR`
-(skip the rest of a batch after a failed transaction). ``timeout_ms`` 0 and ``retries`` 255 mean the daemon's
-defaults. ``max_wait_ms``: drop the request unexecuted if it waited longer than this in the queue (0 = no
-limit): a stale real-time reference is better not sent at all.
+(skip the rest of a batch after a failed transaction). The daemon sets each device's timeout and retries;
+``timeout_ms`` and ``retries`` may only ask for less (0 and 255: the daemon's). ``deadline_ms``: counted from
+the request's arrival, no transaction of it is started that could not be finished by then (0 = the daemon's
+longest); the rest is answered "expired", never sent late: a client that gave up must not see its write
+executed afterwards, and a stale real-time reference is better not sent at all. At most :data:`MAX_BATCH`
+transactions, :data:`MAX_MESSAGE` bytes.
 
 Per function code: 3 and 4 read ``count`` registers from ``address``; 6 writes one value at ``write_address``;
 16 writes the values at ``write_address``; 23 writes the values at ``write_address`` and then reads ``count``
@@ -41,7 +44,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 MAGIC = 0x4D
-VERSION = 1
+VERSION = 2
 OP_TRANSACT, OP_STATS, OP_PING = 1, 2, 3
 FLAG_PRIORITY = 0x01
 FLAG_STOP_ON_ERROR = 0x02
@@ -53,6 +56,7 @@ FUNCTION_CODES = (3, 4, 6, 16, 23)
 
 _REQ_HEAD = struct.Struct(">BBBBIHBBH")
 _TXN_HEAD = struct.Struct(">BBHHHH")
+MAX_MESSAGE = _REQ_HEAD.size + MAX_BATCH * (_TXN_HEAD.size + 2 * 123)  # the largest valid request (bytes)
 _REP_HEAD = struct.Struct(">BBBBIB")
 _RES_HEAD = struct.Struct(">BBH")
 
@@ -67,10 +71,12 @@ class Status(enum.IntEnum):
     BAD_REQUEST = 4  # malformed or invalid request (nothing was sent)
     PORT_DOWN = 5  # the serial port is not open (adapter unplugged); nothing was sent
     BUSY = 6  # the client's queue is full
-    EXPIRED = 7  # waited in the queue longer than max_wait_ms; not sent
+    EXPIRED = 7  # its deadline passed before it could be sent; not sent
     SKIPPED = 8  # not sent: an earlier transaction of a stop-on-error batch failed
     INTERNAL = 9
     SHUTTING_DOWN = 10
+    FORBIDDEN = 11  # refused by mdport's write policy (guarded register, broadcast, emulator control device)
+    UNREACHABLE = 12  # (client side only) no reply from mdport at all
 
 
 @dataclass(frozen=True)
@@ -119,7 +125,7 @@ class Request:
     flags: int = 0
     timeout_ms: int = 0
     retries: int = DEFAULT_RETRIES
-    max_wait_ms: int = 0
+    deadline_ms: int = 0
     transactions: list[Transaction] = field(default_factory=list)
 
     @property
@@ -159,13 +165,13 @@ def encode_request(
     flags: int = 0,
     timeout_ms: int = 0,
     retries: int = DEFAULT_RETRIES,
-    max_wait_ms: int = 0,
+    deadline_ms: int = 0,
 ) -> bytes:
     """Encode a request (the client side). Raises ProtocolError for values the format cannot carry."""
     if len(transactions) > MAX_BATCH:
         raise ProtocolError(f"at most {MAX_BATCH} transactions per request, got {len(transactions)}")
     try:
-        parts = [_REQ_HEAD.pack(MAGIC, VERSION, op, flags, req_id, timeout_ms, retries, len(transactions), max_wait_ms)]
+        parts = [_REQ_HEAD.pack(MAGIC, VERSION, op, flags, req_id, timeout_ms, retries, len(transactions), deadline_ms)]
         for t in transactions:
             parts.append(_TXN_HEAD.pack(t.fc, t.device, t.address, t.count, t.write_address, len(t.values)))
             if t.values:
@@ -179,13 +185,17 @@ def decode_request(data: bytes) -> Request:
     """Decode a request (the daemon side). Raises ProtocolError naming what is wrong."""
     if len(data) < _REQ_HEAD.size:
         raise ProtocolError(f"request too short ({len(data)} bytes, the header alone is {_REQ_HEAD.size})")
-    magic, version, op, flags, req_id, timeout_ms, retries, n, max_wait = _REQ_HEAD.unpack_from(data)
+    if len(data) > MAX_MESSAGE:
+        raise ProtocolError(f"request of {len(data)} bytes, the largest valid one is {MAX_MESSAGE}")
+    magic, version, op, flags, req_id, timeout_ms, retries, n, deadline = _REQ_HEAD.unpack_from(data)
     if magic != MAGIC:
         raise ProtocolError(f"not an mdport request (magic byte {magic:#04x})")
     if version != VERSION:
         raise ProtocolError(f"protocol version {version} not supported (this mdport speaks {VERSION})")
     if op not in (OP_TRANSACT, OP_STATS, OP_PING):
         raise ProtocolError(f"unknown operation {op}")
+    if n > MAX_BATCH:
+        raise ProtocolError(f"{n} transactions in one request, at most {MAX_BATCH}")
     off = _REQ_HEAD.size
     txns: list[Transaction] = []
     for k in range(n):
@@ -202,7 +212,7 @@ def decode_request(data: bytes) -> Request:
         raise ProtocolError(f"{len(data) - off} stray bytes after the last transaction")
     if op == OP_TRANSACT and not txns:
         raise ProtocolError("a transact request needs at least one transaction")
-    return Request(op, req_id, flags, timeout_ms, retries, max_wait, txns)
+    return Request(op, req_id, flags, timeout_ms, retries, deadline, txns)
 
 
 def peek_req_id(data: bytes) -> int:

@@ -20,6 +20,8 @@ Conventions:
   velocities motor rpm, currents amperes: the drive knows its motor, not the arm. :class:`JointScaling` turns
   them into joint radians, rad/s and Nm from the drive's ``encoder_counts``, ``gear_ratio`` and
   ``torque_constant``, whose defaults come from the arm's description file.
+* ``guarded`` registers (limits, watchdog, scalings, flash commands: :data:`GUARDED`) are written only through an
+  mdport in maintenance mode.
 * ``persistent`` registers are saved to flash by writing ``SAVE_SIGNATURE`` to ``store_parameters`` and
   survive a power cycle; ``restore_defaults`` with ``LOAD_SIGNATURE`` brings back the factory values.
 
@@ -67,6 +69,7 @@ class Register:
     group: str
     description: str
     persistent: bool = False
+    guarded: bool = False
 
     @property
     def words(self) -> int:
@@ -103,6 +106,7 @@ class Register:
             "unit": self.unit,
             "group": self.group,
             "persistent": self.persistent,
+            "guarded": self.guarded,
             "description": self.description,
         }
 
@@ -118,7 +122,28 @@ def _r(
     description: str,
     persistent: bool = False,
 ) -> Register:
-    return Register(name, address, type, access, scale, unit, group, description, persistent)
+    return Register(name, address, type, access, scale, unit, group, description, persistent, name in GUARDED)
+
+
+# Registers that bound what the drive will do or change what its numbers mean, and the flash commands. mdport
+# refuses writes to them unless it runs in maintenance mode (commissioning): a client that could lower the
+# watchdog, raise a limit or rescale the encoder could defeat every safety check above it.
+GUARDED = frozenset(
+    {
+        "encoder_counts",
+        "gear_ratio",
+        "torque_constant",
+        "current_limit",
+        "velocity_limit",
+        "watchdog_timeout",
+        "following_error_window",
+        "position_limit_min",
+        "position_limit_max",
+        "home_offset",
+        "store_parameters",
+        "restore_defaults",
+    }
+)
 
 
 # fmt: off

@@ -7,7 +7,11 @@ tool's true pose; it is for evaluation and plots, never for control.
 
 Commands follow the Keler driver's modes: torque, closed-loop position (with velocity feedforward),
 closed-loop speed and open-loop speed. The driver loops run inside MuJoCo at the physics rate as actuator
-gain/bias terms (implicit in velocity, hence stable), with the torque clamped at each actuator's limit.
+gain/bias terms (implicit in velocity, hence stable), with the torque clamped at each actuator's limit. As on
+the drives, the integral terms are clamped (their torque never exceeds the actuator's limit) and the position
+and speed modes fault on following error (|reference - measured| beyond ``following_error_window`` rad; in
+speed mode the reference integrated to a position): the drive then holds where it is, and ``write`` raises
+:class:`DriveFault` until :meth:`SimRobot.reset_fault`.
 
 Timing: ``read()`` at tick k returns the encoders at t_k and the sensor values MuJoCo computed during the last
 physics step (one physics step old, like a sensor sampled before the servo update).
@@ -28,6 +32,11 @@ from itech_arm.sim.plate import PlateMotion, Still
 from itech_arm.sim.scene import SceneConfig, build_mjcf
 
 FloatArray = NDArray[np.float64]
+FOLLOWING_ERROR_WINDOW = 0.2  # rad at the joint, as the drives' factory following_error_window
+
+
+class DriveFault(OSError):
+    """A simulated drive faulted (following error); it holds position until the fault is reset."""
 
 
 @dataclass(frozen=True)
@@ -144,8 +153,11 @@ class SimRobot(Robot):
         gains: DriverGains | None = None,
         q0: ArrayLike | None = None,
         seed: int = 0,
+        following_error_window: float = FOLLOWING_ERROR_WINDOW,
     ) -> None:
         self.arm = arm or Arm.default()
+        self.following_error_window = following_error_window
+        self.fault: str | None = None
         self.scene = scene or SceneConfig()
         if not control_rate > 0 or not math.isfinite(control_rate):
             raise ValueError(f"control rate must be a positive number of Hz, got {control_rate}")
@@ -184,6 +196,11 @@ class SimRobot(Robot):
         self._ki_over_kp = self.gains.position_ki / self.gains.position_kp
         self._kiv_over_kv = self.gains.velocity_ki / self.gains.velocity_kv
         self._integral = np.zeros(6)
+        self._q_dem = np.zeros(6)  # speed mode: the position its references integrate to
+        # integral clamps: the integral term's torque never exceeds the actuator's limit
+        with np.errstate(divide="ignore"):
+            self._int_lim_p = np.where(self.gains.position_ki > 0, self._tau_max / self.gains.position_ki, np.inf)
+            self._int_lim_v = np.where(self.gains.velocity_ki > 0, self._tau_max / self.gains.velocity_ki, np.inf)
         self._R_B0 = d.mounting.rotation.copy()
         self._p_B0 = np.asarray(d.mounting.position, dtype=np.float64)
         self._ids = self._find_ids()
@@ -235,6 +252,7 @@ class SimRobot(Robot):
         if qd0 is not None:
             self.data.qvel[self._ids.qvel] = np.asarray(qd0, dtype=np.float64)
         self.t = 0.0
+        self.fault = None
         self._set_plate(0.0)
         self._mode = None
         self._set_mode(Mode.TORQUE)
@@ -268,6 +286,8 @@ class SimRobot(Robot):
         n2 = float(v @ v)
         if not math.isfinite(n2):
             raise ValueError(f"{mode.value} command contains NaN or infinite values")
+        if self.fault is not None:
+            raise DriveFault(self.fault)
         if mode is not self._mode:
             self._set_mode(mode)
         d = self.data
@@ -279,8 +299,10 @@ class SimRobot(Robot):
             lo, hi = self._lo, self._hi
             q_ref = np.clip(v, lo, hi)
             self.saturation.position += q_ref != v
+            e = q_ref - d.qpos[:6]
+            self._following(e)
             # the driver's integral term, at the control rate: removes the static error of gravity and friction
-            self._integral += (q_ref - d.qpos[:6]) * self.dt
+            self._integral = np.clip(self._integral + e * self.dt, -self._int_lim_p, self._int_lim_p)
             ctrl = q_ref + self._ki_over_kp * self._integral
             if command.qd_ref is not None:
                 ctrl += self._kv_over_kp * command.qd_ref
@@ -290,7 +312,10 @@ class SimRobot(Robot):
             qd_ref = np.clip(v, -vmax, vmax)
             self.saturation.velocity += qd_ref != v
             if mode is Mode.VELOCITY:  # the closed speed loop is PI; open loop has no feedback at all
-                self._integral += (qd_ref - d.qvel[:6]) * self.dt
+                self._q_dem += qd_ref * self.dt
+                self._following(self._q_dem - d.qpos[:6])
+                lim = self._int_lim_v
+                self._integral = np.clip(self._integral + (qd_ref - d.qvel[:6]) * self.dt, -lim, lim)
                 qd_ref = qd_ref + self._kiv_over_kv * self._integral
             d.ctrl[:6] = qd_ref
 
@@ -310,6 +335,29 @@ class SimRobot(Robot):
                 d.qvel[self._tilt_v] = ad
             mujoco.mj_step(m, d)
         self.t = t + self.dt
+
+    def _following(self, e: FloatArray) -> None:
+        """Fault like a drive on following error: hold where the arm is, and raise."""
+        w = self.following_error_window
+        if not w or float(np.max(np.abs(e))) <= w:
+            return
+        k = int(np.argmax(np.abs(e)))
+        self.fault = (
+            f"joint {k + 1} drive faulted: following error {abs(float(e[k])):.3f} rad exceeds the {w:g} rad window "
+            f"in {self._mode.value if self._mode else 'position'} mode (the drive holds; reset the fault to go on)"
+        )
+        self._hold()
+        raise DriveFault(self.fault)
+
+    def _hold(self) -> None:
+        """The faulted drives hold the present position (position loop, no integral, no feedforward)."""
+        self._set_mode(Mode.POSITION)
+        self.data.ctrl[:6] = self.data.qpos[:6]
+
+    def reset_fault(self) -> None:
+        """Clear a drive fault (the drives go on holding until the next command)."""
+        self.fault = None
+        self._integral = np.zeros(6)
 
     # --- simulator only -----------------------------------------------------------------------------
     def truth(self) -> Truth:
@@ -391,6 +439,7 @@ class SimRobot(Robot):
         if mode is self._mode:
             return
         self._integral = np.zeros(6)
+        self._q_dem = self.data.qpos[:6].copy()
         m = self.model
         g = self.gains
         gain = m.actuator_gainprm
