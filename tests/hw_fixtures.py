@@ -1,5 +1,9 @@
 """Shared helpers of the hardware tests: a pty pair with the driver emulator on one end and mdport on the other,
-all real processes, torn down at the end."""
+all real processes, torn down at the end.
+
+The emulator runs ``--instant`` unless a test asks for the paced line (the line's pacing has tests of its own);
+mdport runs with its write policy on unless ``maintenance`` (the tests that inject faults through the emulator's
+control device need it, as a commissioning engineer would)."""
 
 from __future__ import annotations
 
@@ -40,13 +44,18 @@ def line(
     sim_args: tuple[str, ...] = (),
     md_args: tuple[str, ...] = ("--timeout", "0.1", "--retries", "0"),
     with_mdport: bool = True,
+    maintenance: bool = False,
+    paced: bool = False,
 ) -> Iterator[Line]:
     directory.mkdir(parents=True, exist_ok=True)
+    directory.chmod(0o700)
     endpoint = f"ipc://{directory}/mdport.ipc"
+    sim_extra = () if paced else ("--instant",)
+    md_extra = ("--maintenance",) if maintenance else ()
     with ExitStack() as stack:
         pty = stack.enter_context(SocatPair(directory))
-        sim = stack.enter_context(Daemon.driver_sim(pty.a, *sim_args))
-        md = stack.enter_context(Daemon.mdport(pty.b, endpoint, *md_args)) if with_mdport else None
+        sim = stack.enter_context(Daemon.driver_sim(pty.a, *sim_extra, *sim_args))
+        md = stack.enter_context(Daemon.mdport(pty.b, endpoint, *md_extra, *md_args)) if with_mdport else None
         yield Line(pty, sim, md, endpoint, directory)
 
 

@@ -2,7 +2,9 @@
 
 Nothing here is mocked: the emulator is the pymodbus RTU server of ``itech-arm driver-sim``, mdport is
 ``itech-arm mdport``, the clients are :class:`MdportClient` s. Faults are switched through the emulator's
-control device. The soak test's length is ``ITECH_ARM_SOAK_S`` seconds (default 60, the issue's figure).
+control device, so this module's mdport runs in maintenance mode (the write policy has tests of its own in
+test_hardware_safety.py). The soak test's length is ``ITECH_ARM_SOAK_S`` seconds (default 60, the issue's
+figure).
 """
 
 from __future__ import annotations
@@ -50,7 +52,7 @@ SOAK_S = float(os.environ.get("ITECH_ARM_SOAK_S", "60"))
 
 @pytest.fixture(scope="module")
 def ln(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Line]:
-    with line(tmp_path_factory.mktemp("line")) as lnx:
+    with line(tmp_path_factory.mktemp("line"), maintenance=True) as lnx:
         yield lnx
 
 
@@ -75,10 +77,10 @@ def test_identity_exceptions_and_bad_requests(ln: Line) -> None:
     s = ctx.socket(zmq.DEALER)
     s.setsockopt(zmq.LINGER, 0)
     s.connect(ln.endpoint)
-    s.send(b"\x4d\x01\x01\x00\x00\x00\x00\x2a garbage")
+    s.send(b"\x4d\x02\x01\x00\x00\x00\x00\x2a garbage")
     assert s.poll(3000)
     rep = decode_reply(s.recv())
-    assert rep.status == Status.BAD_REQUEST and rep.req_id == 42 and "truncated" in rep.message
+    assert rep.status == Status.BAD_REQUEST and rep.req_id == 42 and "transactions in one request" in rep.message
     s.close()
     with ln.client() as c:
         assert c.read_registers(5, NODE, 1) == [5]
@@ -210,17 +212,17 @@ def test_faults_give_clear_errors_while_others_are_served(ln: Line) -> None:
     assert ln.md is not None and ln.md.alive()
 
 
-def test_client_killed_mid_request(ln: Line, tmp_path: Path) -> None:
+def test_client_killed_mid_request_is_dropped(ln: Line, tmp_path: Path) -> None:
     script = tmp_path / "victim.py"
     script.write_text(
         "import sys\n"
         "from itech_arm.hardware.client import MdportClient, read\n"
         "c = MdportClient(sys.argv[1], timeout=2.0)\n"
         "print('go', flush=True)\n"
-        "c.transact([read(4, 2, 1)] * 20)\n"  # drive 4 answers late: this takes a few seconds
+        "c.transact([read(4, 2, 1)] * 60)\n"  # drive 4 answers late: this takes a few seconds
     )
     with ln.client() as c:
-        set_fault(c, 4, FaultKind.LATE, 200)
+        set_fault(c, 4, FaultKind.LATE, 60)  # within mdport's 100 ms: slow answers, not timeouts
         victim = subprocess.Popen([sys.executable, str(script), ln.endpoint], stdout=subprocess.PIPE)
         try:
             assert victim.stdout is not None and victim.stdout.readline().strip() == b"go"
@@ -233,11 +235,10 @@ def test_client_killed_mid_request(ln: Line, tmp_path: Path) -> None:
                 victim.kill()
                 victim.wait()
         set_fault(c, 4, FaultKind.NONE)
-        # mdport finishes (or drops) the dead client's batch and keeps serving everyone else
-        t0 = time.monotonic()
+        # mdport drops the dead client's batch and keeps serving everyone else
         assert c.read_registers(1, NODE, 1) == [1]
-        assert time.monotonic() - t0 < 10
         assert [c.read_registers(d, NODE, 1)[0] for d in range(1, 7)] == [1, 2, 3, 4, 5, 6]
+        assert wait_for(lambda: c.stats()["dropped_for_gone"] > 0, 5.0)
     assert ln.md is not None and ln.md.alive()
 
 
@@ -293,8 +294,8 @@ def test_rtu_over_tcp(tmp_path: Path) -> None:
     port = free_port()
     ep = f"ipc://{tmp_path}/md.ipc"
     with (
-        Daemon(["driver-sim", "--tcp", f"127.0.0.1:{port}"]),
-        Daemon.mdport(f"socket://127.0.0.1:{port}", ep),
+        Daemon(["driver-sim", "--tcp", f"127.0.0.1:{port}"]),  # paced as a 1 Mbaud line
+        Daemon.mdport(f"socket://127.0.0.1:{port}", ep, "--timeout", "0.25"),
         MdportClient(ep) as c,
     ):
         assert c.read_registers(6, 0, 3) == [regmap.DEVICE_TYPE, 0x0103, 6]
@@ -303,7 +304,7 @@ def test_rtu_over_tcp(tmp_path: Path) -> None:
 def test_daemon_lifecycle_and_refusals(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["mdport", "--serial", "/dev/null", "--bind", "tcp://0.0.0.0:5999"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "refusing to bind" in err and "--allow-remote" in err
+    assert err.count("\n") == 1 and "refusing to bind" in err and "without CURVE keys" in err and "--curve" in err
     assert main(["mdport", "--serial", str(tmp_path / "nope"), "--bind", "ipc:///tmp/x"]) == 2
     assert "does not exist" in capsys.readouterr().err
     assert main(["driver-sim", "--serial", str(tmp_path / "nope")]) == 2
@@ -326,13 +327,14 @@ def test_daemon_lifecycle_and_refusals(tmp_path: Path, capsys: pytest.CaptureFix
 
 
 def test_mdport_answers_pending_requests_on_shutdown(tmp_path: Path) -> None:
-    with line(tmp_path, sim_args=("--fault", "2:late:300")) as lx:
+    md_args = ("--timeout", "0.25", "--retries", "0", "--max-request", "5")
+    with line(tmp_path, sim_args=("--fault", "2:late:80"), md_args=md_args) as lx:
         results: list[object] = []
 
         def slow() -> None:
-            with lx.client(timeout=0.5, reply_timeout=10.0) as c:
+            with lx.client(reply_timeout=5.0) as c:
                 try:
-                    results.append(c.transact([read(2, NODE, 1)] * 10))
+                    results.append(c.transact([read(2, NODE, 1)] * 40))
                 except MdportError as exc:
                     results.append(exc)
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -33,9 +35,9 @@ txn = st.builds(
 def test_request_round_trip(
     req_id: int, txns: list[protocol.Transaction], flags: int, tmo: int, retries: int, wait: int
 ) -> None:
-    data = protocol.encode_request(req_id, txns, flags=flags, timeout_ms=tmo, retries=retries, max_wait_ms=wait)
+    data = protocol.encode_request(req_id, txns, flags=flags, timeout_ms=tmo, retries=retries, deadline_ms=wait)
     r = protocol.decode_request(data)
-    assert (r.req_id, r.flags, r.timeout_ms, r.retries, r.max_wait_ms, r.transactions) == (
+    assert (r.req_id, r.flags, r.timeout_ms, r.retries, r.deadline_ms, r.transactions) == (
         req_id,
         flags,
         tmo,
@@ -111,28 +113,45 @@ def test_errors_name_device_and_transaction() -> None:
     assert isinstance(b, MdportBadRequestError) and isinstance(b, ValueError)
 
 
-@pytest.mark.parametrize(
-    "ep",
-    [
-        "ipc:///tmp/x",
-        "inproc://a",
-        "tcp://127.0.0.1:5555",
-        "tcp://127.8.0.1:1",
-        "tcp://[::1]:5555",
-        "tcp://localhost:1",
-    ],
-)
-def test_bind_allows_local(ep: str) -> None:
+@pytest.mark.parametrize("ep", ["ipc:///tmp/x", "inproc://a"])
+def test_bind_allows_local_sockets(ep: str) -> None:
     check_bind(ep)
 
 
-@pytest.mark.parametrize(
-    "ep", ["tcp://0.0.0.0:5555", "tcp://*:5555", "tcp://eth0:5555", "tcp://192.168.1.5:1", "pgm://x"]
-)
-def test_bind_refuses_remote_unless_allowed(ep: str) -> None:
-    with pytest.raises(ValueError, match="refusing"):
+@pytest.mark.parametrize("ep", ["tcp://127.0.0.1:5555", "tcp://127.8.0.1:1", "tcp://[::1]:5555", "tcp://localhost:1"])
+def test_bind_tcp_needs_curve_keys_even_on_loopback(ep: str) -> None:
+    with pytest.raises(ValueError, match="without CURVE keys"):
         check_bind(ep)
-    check_bind(ep, allow_remote=True)
+    check_bind(ep, curve=True)
+
+
+@pytest.mark.parametrize("ep", ["tcp://0.0.0.0:5555", "tcp://*:5555", "tcp://eth0:5555", "tcp://192.168.1.5:1"])
+def test_bind_refuses_remote_unless_allowed_and_keyed(ep: str) -> None:
+    with pytest.raises(ValueError, match="refusing"):
+        check_bind(ep, curve=True)
+    with pytest.raises(ValueError, match="without CURVE keys"):
+        check_bind(ep, allow_remote=True)  # no key, no bind
+    check_bind(ep, allow_remote=True, curve=True)
+
+
+@pytest.mark.parametrize("ep", ["ipc://@mdport", "pgm://eth0;239.1.1.1:5555", "udp://127.0.0.1:5"])
+def test_bind_refuses_abstract_sockets_and_unauthenticated_transports(ep: str) -> None:
+    with pytest.raises(ValueError, match="refusing"):
+        check_bind(ep, allow_remote=True, curve=True)
+
+
+def test_request_size_and_batch_are_capped() -> None:
+    t = protocol.Transaction(16, 1, write_address=0, values=(0,) * 123)
+    big = protocol.encode_request(1, [t] * protocol.MAX_BATCH)
+    assert len(big) == protocol.MAX_MESSAGE and protocol.decode_request(big).transactions == [t] * 64
+    with pytest.raises(protocol.ProtocolError, match="at most 64"):
+        protocol.encode_request(1, [t] * 65)
+    head = bytearray(protocol.encode_request(1, [protocol.Transaction(3, 1, 0, 1)]))
+    head[11] = 65  # n, forged
+    with pytest.raises(protocol.ProtocolError, match="65 transactions in one request, at most 64"):
+        protocol.decode_request(bytes(head))
+    with pytest.raises(protocol.ProtocolError, match="the largest valid one"):
+        protocol.decode_request(big + b"\0")
 
 
 def test_default_endpoint_env(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -140,4 +159,6 @@ def test_default_endpoint_env(monkeypatch: pytest.MonkeyPatch) -> None:
     assert default_endpoint() == "tcp://127.0.0.1:7000"
     monkeypatch.delenv("ITECH_ARM_MDPORT")
     monkeypatch.setenv("XDG_RUNTIME_DIR", "/run/user/5")
-    assert default_endpoint().startswith("ipc:///run/user/5/itech-arm-mdport")
+    assert default_endpoint() == "ipc:///run/user/5/itech-arm-mdport/mdport"
+    monkeypatch.delenv("XDG_RUNTIME_DIR")
+    assert default_endpoint().endswith(f"/itech-arm-mdport-{os.getuid()}/mdport")

@@ -71,6 +71,7 @@ def register(sub: Any) -> None:
     )
     _add_mdport(ps)
     ps.add_argument("--devices", type=_ids, default=[1, 2, 3, 4, 5, 6], metavar="IDS", help="default 1-6")
+    ps.add_argument("--wait", type=float, default=3.0, help="give up after this long (s, default 3)")
     common.add_json(ps)
     ps.set_defaults(func=cmd_driver_status)
 
@@ -107,8 +108,9 @@ def register(sub: Any) -> None:
         "with the silent gap t3.5 (the default)",
     )
     pace.add_argument("--instant", dest="paced", action="store_false", help="pass frames at once (a pty's speed)")
-    p.add_argument("--gap-ms", type=float, help="the silent gap when paced (ms; default the spec's t3.5, 1.75 ms "
-                   "above 19200 baud)")
+    p.add_argument(
+        "--gap-ms", type=float, help="the silent gap when paced (ms; default the spec's t3.5, 1.75 ms above 19200 baud)"
+    )
     common.add_arm(p)
     p.set_defaults(func=cmd_driver_sim)
 
@@ -132,19 +134,35 @@ def register(sub: Any) -> None:
         action="store_true",
         help="commissioning: allow broadcasts and writes to guarded registers and the emulator's control device",
     )
-    p.add_argument("--allow-uid", type=int, action="append", default=[], metavar="UID",
-                   help="another user allowed to connect over ipc (repeatable)")
+    p.add_argument(
+        "--allow-uid",
+        type=int,
+        action="append",
+        default=[],
+        metavar="UID",
+        help="another user allowed to connect over ipc (repeatable)",
+    )
     p.add_argument("--curve-secret", metavar="FILE", help="the server's CURVE certificate (*.key_secret), for tcp")
     p.add_argument("--curve-clients", metavar="DIR", help="directory of the authorised clients' public certificates")
     p.add_argument("--allow-remote", action="store_true", help="allow binding a non-loopback interface (with CURVE)")
-    p.add_argument("--timeout", type=float, default=0.02,
-                   help="one try on the bus beyond the frames' own time (s, default 0.02, at most 0.25)")
-    p.add_argument("--device-timeout", action="append", default=[], metavar="ID=S",
-                   help="another timeout for one device (repeatable)")
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=0.02,
+        help="one try on the bus beyond the frames' own time (s, default 0.02, at most 0.25)",
+    )
+    p.add_argument(
+        "--device-timeout",
+        action="append",
+        default=[],
+        metavar="ID=S",
+        help="another timeout for one device (repeatable)",
+    )
     p.add_argument("--retries", type=int, default=1, help="further tries after a timeout (default 1, at most 3)")
     p.add_argument("--quiet", type=float, help="silence required after a failed try (s, default: the timeout)")
-    p.add_argument("--max-request", type=float, default=1.0,
-                   help="the longest deadline a request may have (s, default 1)")
+    p.add_argument(
+        "--max-request", type=float, default=5.0, help="the longest deadline a request may have (s, default 5)"
+    )
     p.add_argument("--wait-for-port", action="store_true", help="start even if the port is not there (or busy) yet")
     msub = p.add_subparsers(dest="mdport_command", metavar="[stats | keys]")
     pst = msub.add_parser(
@@ -224,7 +242,7 @@ def cmd_driver_registers(args: argparse.Namespace) -> int:
             addr = f"{r['address']:#06x}" + ("+1" if r["words"] == 2 else "  ")
             lines.append(
                 f"{addr:>8}  {r['name']:<27}{r['access']:<7}{r['type']:<6}{r['scale']:>8g}  {r['unit']:<10}"
-                f"{r['description']}{' [saved]' if r['persistent'] else ''}"
+                f"{r['description']}{' [saved]' if r['persistent'] else ''}{' [guarded]' if r['guarded'] else ''}"
             )
         return "\n".join(lines)
 
@@ -233,11 +251,31 @@ def cmd_driver_registers(args: argparse.Namespace) -> int:
 
 
 def cmd_driver_status(args: argparse.Namespace) -> int:
+    import time
+
     from itech_arm.hardware.client import MdportClient
+    from itech_arm.hardware.errors import MdportError, MdportUnavailableError
     from itech_arm.hardware.robot import drive_status
 
-    with MdportClient(args.mdport, reply_timeout=3.0) as c:
-        data = drive_status(c, args.devices)
+    if not 0 < args.wait <= 60:
+        raise ValueError(f"--wait must be in (0, 60] s, got {args.wait:g}")
+    t_end = time.monotonic() + args.wait
+    with MdportClient(args.mdport, reply_timeout=args.wait) as c:
+        try:
+            try:
+                c.ping(reply_timeout=min(0.3, args.wait))
+            except MdportUnavailableError as exc:
+                if "no reply within" not in str(exc):
+                    raise
+                print(f"driver status: waiting for mdport at {c.endpoint} (up to {args.wait:g} s)", file=sys.stderr)
+                c.ping(reply_timeout=max(0.05, t_end - time.monotonic()))
+            data = drive_status(c, args.devices, wait=max(0.1, t_end - time.monotonic()))
+        except MdportUnavailableError as exc:
+            common.fail(str(exc))
+            return common.EXIT_UNREACHABLE
+        except MdportError as exc:
+            common.fail(str(exc))
+            return common.EXIT_FAILED
 
     def text(rows: list[dict[str, Any]]) -> str:
         out = [
@@ -246,7 +284,7 @@ def cmd_driver_status(args: argparse.Namespace) -> int:
         ]
         for r in rows:
             if "error" in r:
-                out.append(f"{r['device']:>3}  {r['error']}")
+                out.append(f"{r['device']:>3}  (no status: see the error below)")
                 continue
             out.append(
                 f"{r['device']:>3}  {r['firmware']:<9}{r['state']:<23}{r['mode']:>5}  {r['q']:>10.5f}  "
@@ -255,6 +293,8 @@ def cmd_driver_status(args: argparse.Namespace) -> int:
         return "\n".join(out)
 
     common.emit(args, data, text)
+    for err in dict.fromkeys(r["error"] for r in data if "error" in r):  # each distinct error once
+        common.fail(err)
     return common.EXIT_OK if all("error" not in r for r in data) else common.EXIT_FAILED
 
 

@@ -59,7 +59,7 @@ from itech_arm.hardware.protocol import (
     encode_request,
 )
 
-GRACE = 0.05  # s the client waits beyond a request's deadline for the reply's trip back
+GRACE = 0.02  # s the client waits beyond a request's deadline for the reply's trip back
 _EVENTS = zmq.EVENT_DISCONNECTED | zmq.EVENT_HANDSHAKE_SUCCEEDED | zmq.EVENT_HANDSHAKE_FAILED_AUTH
 _EVENTS |= zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL | zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL
 
@@ -284,21 +284,22 @@ class MdportClient(_Base):
         while True:
             left = end - time.monotonic()
             ready = dict(self._poller.poll(max(0, int(left * 1000)) if left > 0 else 0))
+            if self._sock in ready:  # replies first: one sent just before the connection closed still counts
+                while self._sock.poll(0):
+                    msg = self._sock.recv()
+                    if not msg:
+                        continue  # mdport's liveness probe
+                    try:
+                        reply = decode_reply(msg)
+                    except ProtocolError as exc:
+                        raise MdportError(f"garbled reply from mdport at {self.endpoint}: {exc}") from None
+                    if reply.req_id == req_id:
+                        return reply
+                    # a reply to an earlier request this client gave up on: dropped
             if self._monitor in ready:
                 self._drain_events()
                 if self._lost or self._refused:
                     raise self._unreachable()
-            if self._sock in ready:
-                msg = self._sock.recv()
-                if not msg:
-                    continue  # mdport's liveness probe
-                try:
-                    reply = decode_reply(msg)
-                except ProtocolError as exc:
-                    raise MdportError(f"garbled reply from mdport at {self.endpoint}: {exc}") from None
-                if reply.req_id == req_id:
-                    return reply
-                continue  # a reply to an earlier request this client gave up on: drop it
             if not ready and left <= 0:
                 raise self._unreachable(wait)
 

@@ -276,7 +276,7 @@ class DriverEmulator:
         """The exception code (02 or 03) for a well-formed request whose addresses or values the device refuses,
         before anything is executed (an FC23 is checked whole: its read and its write); 0 if it may run."""
         fc = pdu[0]
-        reads: list[tuple[int, int]] = []
+        reads: list[tuple[int, ...]] = []
         write: tuple[int, list[int]] | None = None
         if fc in (3, 4):
             reads.append(_u16(pdu, 1, 2))
@@ -321,7 +321,7 @@ class DriverEmulator:
             tasks: ClassVar[set[asyncio.Task[None]]] = set()
 
             def __init__(self, *args: Any) -> None:
-                super().__init__(*args)
+                super().__init__(*args)  # type: ignore[no-untyped-call]
                 self.splitter = FrameSplitter(gap)
                 self.line_free = 0.0  # loop time at which the line is free again (paced)
                 self.gap_timer: asyncio.TimerHandle | None = None

@@ -43,7 +43,11 @@ def default_endpoint() -> str:
     if env:
         return env
     runtime = os.environ.get("XDG_RUNTIME_DIR")
-    d = Path(runtime) / "itech-arm-mdport" if runtime else Path(tempfile.gettempdir()) / f"itech-arm-mdport-{os.getuid()}"
+    d = (
+        Path(runtime) / "itech-arm-mdport"
+        if runtime
+        else Path(tempfile.gettempdir()) / f"itech-arm-mdport-{os.getuid()}"
+    )
     return f"ipc://{d / SOCKET_NAME}"
 
 

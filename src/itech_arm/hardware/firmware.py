@@ -354,11 +354,17 @@ class KelerFirmware:
             win = self.raw["following_error_window"]
             if wd > 0 and t - self._t_ref > wd:
                 self.fault(FaultBits.WATCHDOG, t)
-            elif self.mode in (OpMode.CYCLIC_POSITION, OpMode.CUBIC_MOVE, OpMode.CYCLIC_VELOCITY):
-                if win and abs(self._p_dem - self._pos_counts) > win:
-                    self.fault(FaultBits.FOLLOWING_ERROR, t)
-            if self.state == State.OPERATION_ENABLED and self.mode not in (OpMode.NONE, OpMode.CYCLIC_POSITION,
-                                                                          OpMode.CUBIC_MOVE):
+            elif (
+                self.mode in (OpMode.CYCLIC_POSITION, OpMode.CUBIC_MOVE, OpMode.CYCLIC_VELOCITY)
+                and win
+                and abs(self._p_dem - self._pos_counts) > win
+            ):
+                self.fault(FaultBits.FOLLOWING_ERROR, t)
+            if self.state == State.OPERATION_ENABLED and self.mode not in (
+                OpMode.NONE,
+                OpMode.CYCLIC_POSITION,
+                OpMode.CUBIC_MOVE,
+            ):
                 lo, hi = self.raw["position_limit_min"], self.raw["position_limit_max"]
                 if lo < hi and not lo <= self._pos_counts <= hi:
                     self.fault(FaultBits.POSITION_LIMIT, t)

@@ -77,7 +77,7 @@ log = logging.getLogger("itech_arm.mdport")
 TIMEOUT_CAP = 0.25  # s: the longest a device may be given to answer one try
 RETRIES_CAP = 3
 QUIET_CAP = 0.25  # s
-MAX_REQUEST_CAP = 5.0  # s: the longest deadline a request may have
+MAX_REQUEST_CAP = 30.0  # s: the longest deadline a request may have
 
 
 @dataclass
@@ -106,13 +106,13 @@ class MdportConfig:
     retries: int = 1
     quiet: float | None = None
     device_timeouts: dict[int, float] = field(default_factory=dict)
-    max_request: float = 1.0
+    max_request: float = 5.0
     maintenance: bool = False
     allow_uids: tuple[int, ...] = ()
     curve_secret: str | None = None
     curve_clients: str | None = None
     queue_limit: int = 256
-    priority_burst: int = 8
+    priority_burst: int = 2
     reconnect_interval: float = 0.5
     broadcast_delay: float = 0.002
     wait_for_port: bool = False
@@ -130,8 +130,8 @@ class MdportConfig:
 
     @property
     def worst_transaction(self) -> float:
-        """The longest one transaction can hold the line (s): every try timing out, each followed by the quiet
-        wait, for the largest frames at this baud."""
+        """The longest one transaction can hold up the next (s): every try timing out, each followed by the
+        quiet wait, for the largest frames at this baud."""
         frames = LineTiming(self.baud, gap_s=spec_gap(self.baud)).transaction_s(request_bytes(16, 0, 123), 255)
         slowest = max([self.timeout, *self.device_timeouts.values()])
         return (self.retries + 1) * (slowest + frames + self.quiet_s)
@@ -144,7 +144,10 @@ class MdportConfig:
             raise ValueError(f"baud rate must be positive, got {self.baud}")
         if self.parity not in ("N", "E", "O"):
             raise ValueError(f"parity must be N, E or O, got {self.parity!r}")
-        for what, t in [("timeout", self.timeout), *((f"device {d} timeout", v) for d, v in self.device_timeouts.items())]:
+        for what, t in [
+            ("timeout", self.timeout),
+            *((f"device {d} timeout", v) for d, v in self.device_timeouts.items()),
+        ]:
             if not 0 < t <= TIMEOUT_CAP:
                 raise ValueError(f"{what} must be in (0, {TIMEOUT_CAP:g}] s, got {t:g}")
         if any(not 1 <= d <= 247 for d in self.device_timeouts):
@@ -180,6 +183,7 @@ class Mdport:
         self.reconnects = 0
         self.last_port_error = ""
         self.dropped_for_gone = 0  # transactions never sent because their client had vanished
+        self._inflight: Job | None = None
         self._ctx: zmq.Context[zmq.Socket[bytes]] | None = None
         self._sock: zmq.Socket[bytes] | None = None
         self._zap: zmq.Socket[bytes] | None = None
@@ -217,8 +221,12 @@ class Mdport:
                 self.port_losses += 1
                 self.port_state = "lost"
                 self.last_port_error = f"lost at {time.strftime('%H:%M:%S')}: {self.line.lost or 'closed'}"
-                log.warning("serial port %s lost (%s); retrying every %g s", self.cfg.serial, self.line.lost,
-                            self.cfg.reconnect_interval)
+                log.warning(
+                    "serial port %s lost (%s); retrying every %g s",
+                    self.cfg.serial,
+                    self.line.lost,
+                    self.cfg.reconnect_interval,
+                )
             self._open_port(loop)
 
     # --- the ZeroMQ side ------------------------------------------------------------------------------------
@@ -336,7 +344,9 @@ class Mdport:
 
     # --- serving ---------------------------------------------------------------------------------------------
     def _limits(self, job: Job, t: Transaction) -> tuple[float, int, float]:
-        """Timeout (with the frames' time on the line), retries and the worst case (s) of ``t`` for ``job``."""
+        """Timeout (with the frames' time on the line), retries and the longest ``t`` can take to be answered
+        (s): every try timing out, the quiet waits between tries and, if the last transaction failed, before
+        the first."""
         dev = self.cfg.device_timeout(t.device)
         req = job.req
         timeout = min(dev, req.timeout_ms / 1000.0) if req.timeout_ms else dev
@@ -345,7 +355,8 @@ class Mdport:
         n_rsp = response_bytes(t.fc, t.count, len(t.values)) if t.device else 0
         frames = LineTiming(self.cfg.baud, gap_s=spec_gap(self.cfg.baud)).transaction_s(n_req, n_rsp)
         timeout += frames
-        return timeout, retries, (retries + 1) * (timeout + self.cfg.quiet_s)
+        before = self.master.quiet_left(self.cfg.quiet_s) if self.master is not None else 0.0
+        return timeout, retries, before + (retries + 1) * timeout + retries * self.cfg.quiet_s
 
     async def _step(self, job: Job) -> bool:
         """Advance ``job`` by one transaction; False when its client is gone (the job is dropped)."""
@@ -437,8 +448,9 @@ class Mdport:
             "baud": c.baud,
             "bind": c.bind,
             "maintenance": c.maintenance,
-            "write_policy": "off (maintenance mode)" if c.maintenance else "guarded registers, broadcasts and the "
-            "emulator's control device refused",
+            "write_policy": "off (maintenance mode)"
+            if c.maintenance
+            else "guarded registers, broadcasts and the emulator's control device refused",
             "port_up": self.line.up,
             "port_state": self.port_state,
             "port_losses": self.port_losses,
@@ -517,9 +529,12 @@ class Mdport:
                 if self.port_state == "busy":
                     raise PortBusyError(self.last_port_error)
                 raise OSError(f"{self.last_port_error} (mdport can wait for it)")
-            log.warning("serial port %s not usable yet (%s); retrying every %g s", self.cfg.serial,
-                        self.last_port_error, self.cfg.reconnect_interval)
-        self._inflight: Job | None = None
+            log.warning(
+                "serial port %s not usable yet (%s); retrying every %g s",
+                self.cfg.serial,
+                self.last_port_error,
+                self.cfg.reconnect_interval,
+            )
         path = self._bind()
         assert self._sock is not None and self._zap is not None
         fds = [int(self._sock.getsockopt(zmq.FD)), int(self._zap.getsockopt(zmq.FD))]
@@ -555,8 +570,9 @@ class Mdport:
                 n = len(job.req.transactions)
                 results = job.results + [Result(Status.SHUTTING_DOWN)] * (n - len(job.results))
                 with contextlib.suppress(Exception):
-                    self._reply(job, encode_reply(OP_TRANSACT, Status.SHUTTING_DOWN, job.req.req_id, results,
-                                                  "mdport stopped"))
+                    self._reply(
+                        job, encode_reply(OP_TRANSACT, Status.SHUTTING_DOWN, job.req.req_id, results, "mdport stopped")
+                    )
             self._close_sockets()
             self.line.close()
             if path is not None:

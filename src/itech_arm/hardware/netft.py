@@ -17,8 +17,20 @@ so gaps are lost packets and a step back is a record overtaken on the way; it wr
         w = ft.read()                         # latest wrench (6,): fx fy fz (N), tx ty tz (Nm), bias removed
 
 ``read()`` returns the newest record (a record overtaken by a newer one is counted and ignored, never
-returned) and raises :class:`NetFTTimeoutError` when nothing arrived for ``timeout`` seconds. The object is a
-wrench source for :class:`~itech_arm.hardware.robot.HardwareRobot` (anything with ``read() -> (6,)``).
+returned) and raises :class:`NetFTTimeoutError` when nothing acceptable arrived for ``timeout`` seconds. The
+object is a wrench source for :class:`~itech_arm.hardware.robot.HardwareRobot` (anything with ``read() -> (6,)``).
+
+The client doubts every datagram (UDP carries no authentication, a sensor may restart, a gauge may saturate):
+
+* only datagrams from the sensor's address reach it (the socket is connected), and only 36-byte ones decode;
+* a record whose status word is not 0 (the sensor reports a fault or saturation) or whose wrench lies outside
+  the sensor's range (the description's ``force_range`` / ``torque_range``) is rejected, never returned;
+* the sequence number must move forward by a plausible step (:data:`MAX_STEP`); a record far ahead or far
+  behind is not believed on its own: only when :data:`CONFIRM` records in a row continue from it (a sensor
+  restart, or a real jump) does the client re-anchor on the new numbering, so one forged sequence number
+  changes nothing and a restart blinds it for a few records, not for as long as the old stream had run;
+* :meth:`NetFT.stats` counts received, lost (dropped on the way), reordered, duplicated and rejected datagrams
+  (by reason) and re-anchorings.
 """
 
 from __future__ import annotations
@@ -51,6 +63,9 @@ CMD_BIAS = 0x0042  # set the sensor's software bias
 REQUEST = struct.Struct(">HHI")
 RECORD = struct.Struct(">IIIiiiiii")
 _WRAP = 1 << 32
+MAX_STEP = 4096  # records: the largest forward step believed at once (0.6 s of loss at 7 kHz)
+REORDER_WINDOW = 256  # records: how far back a late record still counts as reordered
+CONFIRM = 3  # consecutive records that make a new numbering believed
 
 
 class WrenchSource(Protocol):
@@ -109,16 +124,23 @@ def decode_request(data: bytes) -> tuple[int, int]:
 
 
 class SequenceTracker:
-    """Lost and reordered records from ``rdt_sequence``, modulo 2**32.
+    """Lost, reordered and implausible records from ``rdt_sequence``, modulo 2**32.
 
-    A record newer than the last accepted one is accepted, and the gap counts as lost; an older one (or a
-    repeat) is rejected and counted as reordered, and if it filled a gap, that record is no longer lost.
+    A record up to :data:`MAX_STEP` ahead of the last accepted one is accepted, and the gap counts as lost; one
+    up to :data:`REORDER_WINDOW` behind (or a repeat) is rejected and counted as reordered (or duplicate), and
+    if it filled a gap, that record is no longer lost. Anything else is a discontinuity: rejected, and held as a
+    candidate anchor; when :data:`CONFIRM` records in a row follow on from the candidate, the tracker re-anchors
+    there (a sensor restart or a real jump) and counts it in ``reanchors``.
 
     >>> s = SequenceTracker()
     >>> [s.accept(x) for x in (2**32 - 2, 2**32 - 1, 1, 0)]
     [True, True, True, False]
     >>> s.lost, s.reordered
     (0, 1)
+    >>> [s.accept(x) for x in (2, 2**31, 3, 4000, 7000)]  # one forged number far ahead changes nothing
+    [True, False, True, True, True]
+    >>> [s.accept(x) for x in (0, 1, 2, 3)], s.reanchors   # the sensor restarted: believed after 3 records
+    ([False, False, True, True], 1)
     """
 
     def __init__(self) -> None:
@@ -127,6 +149,10 @@ class SequenceTracker:
         self.lost = 0
         self.reordered = 0
         self.duplicates = 0
+        self.implausible = 0
+        self.reanchors = 0
+        self._candidate: int | None = None
+        self._streak = 0
 
     def accept(self, seq: int) -> bool:
         self.received += 1
@@ -137,13 +163,26 @@ class SequenceTracker:
         if d == 0:
             self.duplicates += 1
             return False
-        if d < _WRAP // 2:
+        if d <= MAX_STEP:
             self.lost += d - 1
             self.last = seq
             return True
-        self.reordered += 1
-        if self.lost > 0:
-            self.lost -= 1
+        if _WRAP - d <= REORDER_WINDOW:
+            self.reordered += 1
+            if self.lost > 0:
+                self.lost -= 1
+            return False
+        # a discontinuity: believe it only when the records that follow agree
+        if self._candidate is not None and 0 < (seq - self._candidate) % _WRAP <= CONFIRM:
+            self._streak += 1
+            self._candidate = seq
+        else:
+            self._candidate, self._streak = seq, 1
+        if self._streak >= CONFIRM:
+            self.last, self._candidate, self._streak = seq, None, 0
+            self.reanchors += 1
+            return True
+        self.implausible += 1
         return False
 
 
@@ -166,6 +205,8 @@ class NetFT:
         host, port: the sensor (UDP).
         counts_per_force, counts_per_torque: its calibration (default: the arm description's sensor).
         timeout: how old the newest record may be before :meth:`read` raises (s).
+        force_range, torque_range: the sensor's range per axis (N, Nm; default the description's); a record
+            beyond it is rejected.
     """
 
     def __init__(
@@ -176,13 +217,20 @@ class NetFT:
         counts_per_force: float | None = None,
         counts_per_torque: float | None = None,
         timeout: float = 0.5,
+        force_range: Sequence[float] | None = None,
+        torque_range: Sequence[float] | None = None,
     ) -> None:
-        if counts_per_force is None or counts_per_torque is None:
+        if counts_per_force is None or counts_per_torque is None or force_range is None or torque_range is None:
             from itech_arm.model.description import load_description
 
             s = load_description().sensor
             counts_per_force = s.counts_per_force if counts_per_force is None else counts_per_force
             counts_per_torque = s.counts_per_torque if counts_per_torque is None else counts_per_torque
+            force_range = s.force_range if force_range is None else force_range
+            torque_range = s.torque_range if torque_range is None else torque_range
+        rng = np.array([*force_range, *torque_range], dtype=np.float64)
+        if rng.shape != (6,) or not np.all(rng > 0):
+            raise ValueError("the sensor's force and torque ranges need 3 positive values each")
         if not (counts_per_force > 0 and counts_per_torque > 0):
             raise ValueError("counts per force and per torque must be positive")
         if not timeout > 0:
@@ -190,6 +238,7 @@ class NetFT:
         self.host, self.port = host, port
         self.timeout = timeout
         self._scale = np.array([1.0 / counts_per_force] * 3 + [1.0 / counts_per_torque] * 3)
+        self.range = rng
         try:
             self._sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_DGRAM)
             self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
@@ -199,7 +248,10 @@ class NetFT:
         self._sock.settimeout(0.05)
         self.tracker = SequenceTracker()
         self.bias_value = np.zeros(6)
-        self.status_errors = 0
+        self.rejected_size = 0  # datagrams that are not a 36-byte record
+        self.rejected_status = 0  # records whose status word reports a problem
+        self.rejected_range = 0  # records beyond the sensor's range
+        self.last_status = 0
         self._latest: Reading | None = None
         self._cond = threading.Condition()
         self._running = False
@@ -210,7 +262,13 @@ class NetFT:
     def from_sensor(host: str, sensor: Sensor, port: int = RDT_PORT, **kwargs: Any) -> NetFT:
         """With the calibration of a description's ``[sensor]``."""
         return NetFT(
-            host, port, counts_per_force=sensor.counts_per_force, counts_per_torque=sensor.counts_per_torque, **kwargs
+            host,
+            port,
+            counts_per_force=sensor.counts_per_force,
+            counts_per_torque=sensor.counts_per_torque,
+            force_range=sensor.force_range,
+            torque_range=sensor.torque_range,
+            **kwargs,
         )
 
     # --- streaming ---------------------------------------------------------------------------------------
@@ -254,12 +312,18 @@ class NetFT:
             try:
                 rec = Record.decode(data)
             except ValueError:
+                self.rejected_size += 1
+                continue
+            if rec.status:  # the sensor says this reading is not to be trusted
+                self.rejected_status += 1
+                self.last_status = rec.status
+                continue
+            w = np.asarray(rec.counts, dtype=np.float64) * self._scale
+            if np.any(np.abs(w) > self.range):
+                self.rejected_range += 1
                 continue
             if not self.tracker.accept(rec.rdt_sequence):
                 continue
-            if rec.status:
-                self.status_errors += 1
-            w = np.asarray(rec.counts, dtype=np.float64) * self._scale
             with self._cond:
                 self._latest = Reading(t, rec.rdt_sequence, rec.ft_sequence, rec.status, w)  # before the bias
                 self._cond.notify_all()
@@ -279,11 +343,20 @@ class NetFT:
                 left = deadline - time.monotonic()
                 if left <= 0:
                     raise NetFTTimeoutError(
-                        f"no data from the Net F/T at {self.host}:{self.port} for {wait:g} s "
-                        "(address, port, or streaming not started?)"
+                        f"no data from the Net F/T at {self.host}:{self.port} for {wait:g} s {self._why_none()}"
                     )
                 self._cond.wait(left)
             return self._biased(self._latest)
+
+    def _why_none(self) -> str:
+        bad = []
+        if self.rejected_status:
+            bad.append(f"{self.rejected_status} with a fault status (last {self.last_status:#010x})")
+        if self.rejected_range:
+            bad.append(f"{self.rejected_range} beyond the sensor's range")
+        if bad:
+            return "(records rejected so far: " + ", ".join(bad) + ")"
+        return "(address, port, or streaming not started?)"
 
     def read(self) -> FloatArray:
         """The newest wrench ``[fx, fy, fz, tx, ty, tz]`` (N, Nm), bias removed."""
@@ -327,15 +400,23 @@ class NetFT:
     def clear_bias(self) -> None:
         self.bias_value = np.zeros(6)
 
-    def accounting(self) -> dict[str, int]:
-        """Records received, accepted-order gaps (lost), overtaken (reordered), repeats, non-zero statuses."""
+    def stats(self) -> dict[str, int]:
+        """Datagrams received and what became of them: lost on the way (gaps in the numbering), reordered,
+        duplicated; rejected for their size, their status word, their range or an implausible sequence number;
+        and how often the client re-anchored on a new numbering."""
         t = self.tracker
+        rejected = self.rejected_size + self.rejected_status + self.rejected_range + t.implausible
         return {
-            "received": t.received,
+            "received": t.received + self.rejected_size + self.rejected_status + self.rejected_range,
             "lost": t.lost,
             "reordered": t.reordered,
             "duplicates": t.duplicates,
-            "status_errors": self.status_errors,
+            "rejected": rejected,
+            "rejected_size": self.rejected_size,
+            "rejected_status": self.rejected_status,
+            "rejected_range": self.rejected_range,
+            "rejected_sequence": t.implausible,
+            "reanchors": t.reanchors,
         }
 
     def close(self) -> None:
@@ -524,7 +605,7 @@ def run_ft_sim(
 ) -> None:
     """The ``ft-sim`` command: serve until SIGINT or SIGTERM."""
     if not all(math.isfinite(w) for w in wrench):
-        raise ValueError("--wrench values must be finite")
+        raise ValueError("the emulated wrench must be finite")
     em = NetFTEmulator(
         sensor,
         host=host,
@@ -556,7 +637,7 @@ def run_ft_sim(
 def read_summary(sensor: Sensor, *, host: str, port: int, samples: int, bias: bool, timeout: float) -> dict[str, Any]:
     """The ``ft read`` command: stream ``samples`` records and summarise them."""
     if samples < 1:
-        raise ValueError(f"--samples must be at least 1, got {samples}")
+        raise ValueError(f"the number of samples must be at least 1, got {samples}")
     with NetFT.from_sensor(host, sensor, port, timeout=timeout) as ft:
         ft.start()
         biased = None
@@ -564,7 +645,7 @@ def read_summary(sensor: Sensor, *, host: str, port: int, samples: int, bias: bo
             biased = ft.bias(samples)
         recs = ft.collect(samples, timeout)
         ft.stop()
-        acc = ft.accounting()
+        acc = ft.stats()
     mean = np.mean([r.wrench for r in recs], axis=0)
     return {
         "host": host,
@@ -575,6 +656,7 @@ def read_summary(sensor: Sensor, *, host: str, port: int, samples: int, bias: bo
         "bias": biased,
         "lost": acc["lost"],
         "reordered": acc["reordered"],
+        "rejected": acc["rejected"],
         "status": recs[-1].status,
         "first_sequence": recs[0].rdt_sequence,
         "last_sequence": recs[-1].rdt_sequence,

@@ -1,5 +1,12 @@
 """``HardwareRobot``: the :class:`~itech_arm.robot.Robot` interface on the real arm (or its emulator), over mdport.
 
+Life cycle, as ros2_control's hardware components: the constructor does no bus I/O; :meth:`HardwareRobot.
+configure` reads every drive's identity and configuration and refuses wrong scalings or unsafe limits (the
+drives' watchdog off or too long, following-error detection off, position or speed limits wider than the
+joint's); :meth:`HardwareRobot.activate` enables the drives holding still; :meth:`HardwareRobot.deactivate`
+quick-stops them and switches the motors off (the holding brakes of the gravity-loaded joints engage);
+:meth:`HardwareRobot.close` deactivates and releases the client. :func:`open_robot` configures and activates.
+
 Every control period is one mdport request in the priority lane: one FC23 transaction per drive that writes
 the drive's command block (controlword, position, velocity and current references) and reads back its state
 block (statusword, position, velocity, current). So ``step()`` = wait for the next tick, then exchange; the
@@ -15,10 +22,15 @@ feedforward), ``VELOCITY`` and ``VELOCITY_OPEN_LOOP`` cyclic speed (modes 9 and 
   out of its limits; torques are clipped to the smaller of the joint's torque limit and what the drive's current
   limit allows. Every clip is counted in :attr:`HardwareRobot.saturation`.
 * a non-finite command, a measured joint outside its limits (by ``limit_tolerance``) or faster than 1.5 times
-  its velocity limit, a drive fault, or ``max_missed`` failed cycles in a row trigger the software **emergency
-  stop**: a broadcast quick stop at once, then quick stop in every later cycle until :meth:`reset_estop`; the
-  command of the controller is ignored meanwhile, and the error is raised from ``step()``.
-* each drive's own watchdog (set to ``watchdog`` s) stops it if the cycles stop coming.
+  its velocity limit, a drive fault, a drive leaving "operation enabled", ``max_missed`` failed cycles in a row,
+  mdport unreachable, or a safety register that changed under the robot trigger the software **emergency
+  stop**: a quick stop to every drive at once, then quick stop in every later cycle until :meth:`reset_estop`;
+  the controller's command is ignored meanwhile, and the error is raised from ``step()``.
+* the safety registers (limits, watchdog, scalings, home offset) of every drive are read back at least once a
+  second, one drive per cycle, and compared with what :meth:`configure` read.
+* each drive's own watchdog stops it (and its brake holds it) if the cycles stop coming; each cycle's request
+  carries a deadline short enough that the robot itself notices a silent or hung mdport within one watchdog
+  period, and a dropped connection (mdport killed) at once.
 
 The wrench comes from ``wrench_source`` (anything with ``read() -> (6,)``, e.g. :class:`~itech_arm.hardware.NetFT`);
 without one it is zero.
@@ -38,8 +50,8 @@ from numpy.typing import NDArray
 
 from itech_arm.arm import Arm
 from itech_arm.hardware import registers as regmap
-from itech_arm.hardware.client import MdportClient, check, read, read_write, write
-from itech_arm.hardware.errors import MdportError, error_for
+from itech_arm.hardware.client import GRACE, MdportClient, check, read, read_write, write
+from itech_arm.hardware.errors import MdportError, MdportUnavailableError, error_for
 from itech_arm.hardware.netft import WrenchSource
 from itech_arm.hardware.protocol import Result, Status, Transaction
 from itech_arm.hardware.registers import (
@@ -67,8 +79,9 @@ ID_ADDR, ID_COUNT = span(IDENTITY_BLOCK)
 CFG_ADDR, CFG_COUNT = span(CONFIG_BLOCK)
 DIAG_ADDR, DIAG_COUNT = span(regmap.DIAGNOSTIC_BLOCK)
 MODE_ADDR = REGISTERS["modes_of_operation"].address
-WATCHDOG_ADDR = REGISTERS["watchdog_timeout"].address
 CONTROLWORD_ADDR = REGISTERS["controlword"].address
+MAX_WATCHDOG = 0.5  # s: the longest drive watchdog accepted by default
+SAFETY_CHECK_PERIOD = 1.0  # s: every drive's safety registers are read back at least this often
 
 _MODES = {
     Mode.POSITION: OpMode.CYCLIC_POSITION,
@@ -90,6 +103,10 @@ class EmergencyStopError(HardwareError):
     """The software emergency stop tripped (the message says why)."""
 
 
+class SafetyRegisterError(EmergencyStopError):
+    """A drive's safety register changed while the robot ran (or could not be read back); emergency-stopped."""
+
+
 @dataclass
 class CycleStats:
     """Counters of the control cycles."""
@@ -98,7 +115,13 @@ class CycleStats:
     missed: int = 0  # cycles with at least one failed drive transaction
     overruns: int = 0  # ticks that started later than one period after they were due
     ignored_commands: int = 0  # commands dropped while emergency-stopped
+    safety_checks: int = 0  # safety-register read-backs that matched
     exchange_s: list[float] = field(default_factory=list)  # the last 10,000 exchange durations
+
+
+def _describe_raw(name: str, raw: int) -> str:
+    r = REGISTERS[name]
+    return f"{regmap.from_raw(r, raw):g} {r.unit}".rstrip()
 
 
 class HardwareRobot(Robot):
@@ -107,18 +130,21 @@ class HardwareRobot(Robot):
     Args:
         mdport: an endpoint (string, or None for the default) or an open :class:`MdportClient`.
         arm: the arm (description: limits, actuators, driver).
-        dt: control period (s). One RS485 line at 1 Mbaud carries about 300 full cycles per second.
+        dt: control period (s). One RS485 line at 1 Mbaud carries about 40 full cycles per second with the
+            spec's 1.75 ms silent gaps (300 with 3.5-character gaps).
         devices: the drives' Modbus ids, joint 1 first.
         wrench_source: the wrist sensor, or None.
-        watchdog: the drives' command watchdog (s); default ``max(0.1, 20 dt, (max_missed + 1)(bus_timeout + dt))``,
-            so that a silent drive makes the robot stop on missed cycles before the others' watchdogs fire.
-        bus_timeout: one transaction's timeout on the bus (s).
+        watchdog: the longest drive watchdog accepted (s); the drives' own ``watchdog_timeout`` is a guarded
+            register, set at commissioning. Off (0) is always refused.
+        bus_timeout: one transaction's timeout on the bus (s; mdport may keep a shorter one).
         max_missed: failed cycles in a row before the emergency stop.
         position_margin: how far inside the joint limits position references are kept (rad).
         limit_tolerance: how far outside its limits a measured joint may be before the emergency stop (rad).
         velocity_scale: fraction of the description's velocity limits used as the clamp.
-        reply_timeout: how long a cycle may wait for mdport (s).
-        hold_on_close: leave the drives holding (quick stop active) on :meth:`close` instead of unpowered.
+        reply_timeout: the deadline of the set-up and shut-down requests (s).
+        hold_on_close: leave the drives holding under power (quick stop active) on :meth:`deactivate` instead of
+            switched off on their brakes.
+        safety_check_period: how often every drive's safety registers are read back (s).
     """
 
     def __init__(
@@ -137,23 +163,30 @@ class HardwareRobot(Robot):
         velocity_scale: float = 1.0,
         reply_timeout: float = 2.0,
         hold_on_close: bool = False,
+        safety_check_period: float = SAFETY_CHECK_PERIOD,
     ) -> None:
         if not 0.0005 <= dt <= 1.0:
-            raise ValueError(f"dt must be within 0.5 ms .. 1 s, got {dt}")
+            raise ValueError(f"control period must be within 0.5 ms .. 1 s, got {dt}")
         if len(devices) != 6 or len(set(devices)) != 6 or any(not 1 <= d <= 247 for d in devices):
             raise ValueError(f"devices must be 6 distinct ids in 1..247, got {list(devices)}")
         if not 0 < velocity_scale <= 1.0:
-            raise ValueError(f"velocity_scale must be in (0, 1], got {velocity_scale}")
+            raise ValueError(f"velocity scale must be in (0, 1], got {velocity_scale}")
+        if max_missed < 1:
+            raise ValueError(f"max_missed must be at least 1, got {max_missed}")
+        if not 0 < safety_check_period <= 10:
+            raise ValueError(f"the safety check period must be in (0, 10] s, got {safety_check_period}")
         self.arm = arm
         self.desc = arm.description
         self.dt = dt
         self.devices = tuple(devices)
         self.wrench_source = wrench_source
+        self.max_watchdog = MAX_WATCHDOG if watchdog is None else watchdog
         self.max_missed = max_missed
         self.position_margin = position_margin
         self.limit_tolerance = limit_tolerance
         self.reply_timeout = reply_timeout
         self.hold_on_close = hold_on_close
+        self.safety_check_period = safety_check_period
         self._own_client = not isinstance(mdport, MdportClient)
         self.client = (
             MdportClient(mdport, timeout=bus_timeout, retries=0, reply_timeout=reply_timeout)
@@ -166,26 +199,25 @@ class HardwareRobot(Robot):
         self.saturation = Saturation()
         self.stats = CycleStats()
         self.estop_reason: str | None = None
+        self.configured = False
         self._missed_in_row = 0
         self._enabled = False
         self._closed = False
-        try:
-            # the drives' watchdog must outlast the cycles the robot itself tolerates missing
-            wd = max(0.1, 20 * dt, (max_missed + 1) * (bus_timeout + dt)) if watchdog is None else watchdog
-            self._configure(wd)
-            self._enable()
-        except BaseException:
-            self._release()
-            raise
+        self._q = np.zeros(6)
+        self._qd = np.zeros(6)
+        self._current = np.zeros(6)
+        self._status = [0] * 6
 
-    # --- start-up -------------------------------------------------------------------------------------------
+    # --- configure: read and check, no motion -----------------------------------------------------------------
     def _run(self, txns: Sequence[Transaction], what: str) -> list[list[int]]:
         try:
             return check(self.client.transact(txns, reply_timeout=self.reply_timeout), txns)
         except MdportError as exc:
             raise HardwareError(f"{what}: {exc}") from None
 
-    def _configure(self, watchdog: float) -> None:
+    def configure(self) -> HardwareRobot:
+        """Read every drive's identity and configuration; refuse wrong scalings and unsafe limits; keep the
+        safety registers as the baseline the running robot compares against. No motion."""
         ids = self.devices
         txns = [read(d, ID_ADDR, ID_COUNT) for d in ids] + [read(d, CFG_ADDR, CFG_COUNT) for d in ids]
         words = self._run(txns, "reading the drives' identity and configuration")
@@ -193,6 +225,8 @@ class HardwareRobot(Robot):
         self.scaling: list[JointScaling] = []
         self.current_limit = np.zeros(6)
         self.firmware: list[str] = []
+        self.baseline: list[list[int]] = []
+        watchdogs = []
         for k, d in enumerate(ids):
             ident = regmap.unpack(words[k], IDENTITY_BLOCK)
             cfg = regmap.unpack(words[6 + k], CONFIG_BLOCK)
@@ -201,42 +235,58 @@ class HardwareRobot(Robot):
                 continue
             self.firmware.append(f"{ident['firmware_version'] >> 8}.{ident['firmware_version'] & 0xFF}")
             problems += [f"device {d}: {p}" for p in regmap.check_drive_config(self.desc, k, cfg)]
+            problems += [f"device {d}: {p}" for p in self._unsafe(k, cfg)]
             self.scaling.append(JointScaling.from_registers(cfg))
             self.current_limit[k] = regmap.from_raw(REGISTERS["current_limit"], cfg["current_limit"])
+            self.baseline.append(list(words[6 + k]))
+            watchdogs.append(cfg["watchdog_timeout"] / 1000.0)
         if problems:
-            raise HardwareError("refusing to drive the arm with wrong scalings: " + "; ".join(problems))
+            raise HardwareError("refusing to drive the arm: " + "; ".join(problems))
         self.nm_per_amp = np.array([s.nm_per_amp for s in self.scaling])
         self.tau_max = np.minimum(self.desc.torque_limits, self.current_limit * self.nm_per_amp)
-        wd = max(1, min(65535, round(watchdog * 1000)))
-        self._run([write(d, WATCHDOG_ADDR, [wd]) for d in ids], "setting the drives' watchdog")
+        self.watchdog = min(watchdogs)
+        # a silent or hung mdport must be noticed before the drives' watchdog fires: max_missed cycles, each
+        # waiting its deadline, the trip back and a period, fit in one watchdog period
+        budget = self.watchdog / self.max_missed - GRACE - self.dt
+        self.cycle_deadline = max(0.002, min(self.reply_timeout, budget))
+        self._check_next = 0
+        self._check_due = time.monotonic()
+        self._check_ok = [time.monotonic()] * 6
+        self.configured = True
+        return self
 
-    def _exchange_raw(self, words: list[list[int]], mode_writes: Sequence[Transaction] = ()) -> list[Result]:
-        txns = list(mode_writes) + [
-            read_write(d, STATE_ADDR, STATE_COUNT, CMD_ADDR, w) for d, w in zip(self.devices, words, strict=True)
-        ]
-        try:
-            results = self.client.transact(txns, priority=True, reply_timeout=self.reply_timeout)
-        except MdportError as exc:
-            return [Result(exc.status if isinstance(exc.status, Status) else Status.INTERNAL)] * len(txns)
-        return results[len(mode_writes) :]
-
-    def _read_states(self) -> list[dict[str, int]]:
-        words = self._run([read(d, STATE_ADDR, STATE_COUNT) for d in self.devices], "reading the drives' state")
-        return [regmap.unpack(w, STATE_BLOCK) for w in words]
-
-    def _words(self, cw: int, pos: Sequence[int], vel: Sequence[int], cur: Sequence[int]) -> list[list[int]]:
+    def _unsafe(self, k: int, cfg: dict[str, int]) -> list[str]:
+        """What makes drive ``k``'s safety configuration unacceptable (empty if nothing)."""
+        j = self.desc.joints[k]
         out = []
-        for k in range(6):
+        wd = cfg["watchdog_timeout"] / 1000.0
+        if wd <= 0:
+            out.append(f"joint {k + 1} ({j.name}): the drive's watchdog is off: it would not stop if the commands stop")
+        elif wd > self.max_watchdog:
             out.append(
-                regmap.pack(
-                    {"controlword": cw, "target_position": pos[k], "target_velocity": vel[k], "target_current": cur[k]},
-                    COMMAND_BLOCK,
-                )
+                f"joint {k + 1} ({j.name}): watchdog {wd * 1e3:g} ms is longer than the accepted "
+                f"{self.max_watchdog * 1e3:g} ms"
+            )
+        if cfg["following_error_window"] <= 0:
+            out.append(f"joint {k + 1} ({j.name}): following-error detection is off")
+        want = regmap.factory_raw(j, self.desc.driver)
+        if (
+            cfg["position_limit_min"] < want["position_limit_min"]
+            or cfg["position_limit_max"] > want["position_limit_max"]
+        ):
+            out.append(f"joint {k + 1} ({j.name}): the drive's position limits reach beyond the joint's")
+        if cfg["velocity_limit"] > want["velocity_limit"]:
+            out.append(
+                f"joint {k + 1} ({j.name}): velocity_limit {cfg['velocity_limit']} rpm is above the joint's "
+                f"{want['velocity_limit']} rpm"
             )
         return out
 
-    def _enable(self) -> None:
+    # --- activate: enable, holding still ----------------------------------------------------------------------
+    def activate(self) -> HardwareRobot:
         """Fault reset where needed, then shutdown -> enable operation in cyclic position, holding still."""
+        if not self.configured:
+            self.configure()
         ids = self.devices
         states = self._read_states()
         faulted = [d for d, s in zip(ids, states, strict=True) if Statusword.state_of(s["statusword"]) == State.FAULT]
@@ -251,7 +301,7 @@ class HardwareRobot(Robot):
         zeros = [0] * 6
         deadline = time.monotonic() + 1.0
         while True:
-            res = self._exchange_raw(self._words(Controlword.ENABLE_OPERATION_CMD, pos, zeros, zeros))
+            res = self._exchange_raw(self._words(Controlword.ENABLE_OPERATION_CMD, pos, zeros, zeros), ())
             bad = [
                 (d, r)
                 for d, r in zip(ids, res, strict=True)
@@ -277,15 +327,42 @@ class HardwareRobot(Robot):
         self._t_start = self._t0 = time.monotonic()
         self._tick = 0
         self._t = 0.0
+        return self
 
     # --- state ----------------------------------------------------------------------------------------------
+    def _exchange_raw(
+        self, words: list[list[int]], extra: Sequence[Transaction], *, deadline: float | None = None
+    ) -> list[Result]:
+        """One priority request: ``extra`` transactions, then one FC23 per drive. Returns every result; a
+        request that failed as a whole gives each transaction that failure."""
+        txns = list(extra) + [
+            read_write(d, STATE_ADDR, STATE_COUNT, CMD_ADDR, w) for d, w in zip(self.devices, words, strict=True)
+        ]
+        wait = self.reply_timeout if deadline is None else deadline
+        try:
+            return self.client.transact(txns, priority=True, reply_timeout=wait)
+        except MdportUnavailableError:
+            raise
+        except MdportError as exc:
+            return [Result(exc.status if isinstance(exc.status, Status) else Status.INTERNAL)] * len(txns)
+
+    def _read_states(self) -> list[dict[str, int]]:
+        words = self._run([read(d, STATE_ADDR, STATE_COUNT) for d in self.devices], "reading the drives' state")
+        return [regmap.unpack(w, STATE_BLOCK) for w in words]
+
+    def _words(self, cw: int, pos: Sequence[int], vel: Sequence[int], cur: Sequence[int]) -> list[list[int]]:
+        out = []
+        for k in range(6):
+            out.append(
+                regmap.pack(
+                    {"controlword": cw, "target_position": pos[k], "target_velocity": vel[k], "target_current": cur[k]},
+                    COMMAND_BLOCK,
+                )
+            )
+        return out
+
     def _apply_states(self, results: Sequence[Result]) -> list[int]:
         """Decode the state blocks; returns the indices of the drives whose transaction failed."""
-        if not hasattr(self, "_q"):
-            self._q = np.zeros(6)
-            self._qd = np.zeros(6)
-            self._current = np.zeros(6)
-            self._status = [0] * 6
         failed = []
         for k, r in enumerate(results):
             if r.status != Status.OK:
@@ -320,6 +397,8 @@ class HardwareRobot(Robot):
 
     def write(self, command: Command) -> None:
         """Check, clip and queue the command for the next cycle (see the module docstring)."""
+        if not self._enabled:
+            raise HardwareError("the robot is not active (activate() it first)")
         v = np.asarray(command.value, dtype=np.float64)
         if v.shape != (6,):
             raise ValueError(f"command needs 6 joint values, got shape {v.shape}")
@@ -371,10 +450,47 @@ class HardwareRobot(Robot):
         self._next_mode = command.mode
 
     # --- the cycle ------------------------------------------------------------------------------------------
+    def _safety_read(self) -> tuple[int, Transaction] | None:
+        """The read-back of one drive's safety registers to add to this cycle, when one is due."""
+        now = time.monotonic()
+        if now < self._check_due:
+            return None
+        k = self._check_next
+        return k, read(self.devices[k], CFG_ADDR, CFG_COUNT)
+
+    def _check_safety(self, k: int, r: Result) -> None:
+        now = time.monotonic()
+        if r.status == Status.OK:
+            got = list(r.values)
+            if got != self.baseline[k]:
+                was = regmap.unpack(self.baseline[k], CONFIG_BLOCK)
+                now_v = regmap.unpack(got, CONFIG_BLOCK)
+                changed = [
+                    f"{n} changed from {_describe_raw(n, was[n])} to {_describe_raw(n, now_v[n])}"
+                    for n in CONFIG_BLOCK
+                    if was[n] != now_v[n]
+                ]
+                d = self.devices[k]
+                self.estop(f"drive {d} ({self.desc.joints[k].name}): {', '.join(changed)} while the robot ran")
+                raise SafetyRegisterError(f"emergency stop: {self.estop_reason}")
+            self.stats.safety_checks += 1
+            self._check_ok[k] = now
+            self._check_next = (k + 1) % 6
+            self._check_due = now + self.safety_check_period / 6
+        elif now - self._check_ok[k] > 2 * self.safety_check_period:
+            d = self.devices[k]
+            why = error_for(r.status, None, exception_code=r.exception_code)
+            self.estop(
+                f"drive {d}'s safety registers could not be read back for {2 * self.safety_check_period:g} s ({why})"
+            )
+            raise SafetyRegisterError(f"emergency stop: {self.estop_reason}")
+
     def step(self) -> None:
         """Wait for the next tick, then exchange commands and states with every drive in one request."""
         if self._closed:
             raise HardwareError("the robot is closed")
+        if not self._enabled:
+            raise HardwareError("the robot is not active (activate() it first)")
         self._tick += 1
         due = self._t0 + self._tick * self.dt
         now = time.monotonic()
@@ -383,37 +499,57 @@ class HardwareRobot(Robot):
         elif now > due + self.dt:
             self.stats.overruns += 1
             self._t0 = now - self._tick * self.dt  # re-anchor: do not try to catch up
-        mode_writes: list[Transaction] = []
+        extra: list[Transaction] = []
         if self.estop_reason is not None:
             words = self._hold_words(Controlword.QUICK_STOP_CMD)
         else:
             words = self._pending
             nm = self._next_mode
             if nm != self._mode:
-                mode_writes = [write(d, MODE_ADDR, [int(_MODES[nm])]) for d in self.devices]
+                extra = [write(d, MODE_ADDR, [int(_MODES[nm])]) for d in self.devices]
                 self._mode = nm
+        check_k = None
+        if self.estop_reason is None and (sr := self._safety_read()) is not None:
+            check_k = sr[0]
+            extra.append(sr[1])
         t0 = time.perf_counter()
-        results = self._exchange_raw(words, mode_writes)
+        try:
+            results = self._exchange_raw(words, extra, deadline=self.cycle_deadline)
+        except MdportUnavailableError as exc:
+            results = [Result(Status.UNREACHABLE)] * (len(extra) + 6)
+            lost = "connection was lost" in str(exc) or "refused" in str(exc)
+            self._note_missed(results[len(extra) :], f"{exc}", at_once=lost)
+            return
         ex = self.stats.exchange_s
         ex.append(time.perf_counter() - t0)
         if len(ex) > 10_000:
             del ex[:5_000]
         self.stats.cycles += 1
         self._t = time.monotonic() - self._t_start
-        failed = self._apply_states(results)
+        drive_results = results[len(extra) :]
+        failed = self._apply_states(drive_results)
         if failed:
-            self.stats.missed += 1
-            self._missed_in_row += 1
-            if self._missed_in_row >= self.max_missed and self.estop_reason is None:
-                k = failed[0]
-                r = results[k]
-                why = error_for(r.status, None, exception_code=r.exception_code)
-                self.estop(f"{self._missed_in_row} cycles in a row failed (drive {self.devices[k]}: {why})")
-                raise EmergencyStopError(f"emergency stop: {self.estop_reason}")
+            # name the drive that failed first of its own accord (not one dropped for the deadline after it)
+            own = [k for k in failed if drive_results[k].status not in (Status.EXPIRED, Status.SKIPPED)]
+            k = (own or failed)[0]
+            r = drive_results[k]
+            self._note_missed(
+                drive_results, f"drive {self.devices[k]}: {error_for(r.status, None, exception_code=r.exception_code)}"
+            )
         else:
             self._missed_in_row = 0
         if self.estop_reason is None:
             self._supervise(failed)
+            if check_k is not None:
+                self._check_safety(check_k, results[len(extra) - 1])
+
+    def _note_missed(self, results: Sequence[Result], why: str, at_once: bool = False) -> None:
+        self.stats.missed += 1
+        self._missed_in_row += 1
+        if self.estop_reason is None and (at_once or self._missed_in_row >= self.max_missed):
+            n = self._missed_in_row
+            self.estop(why if at_once else f"{n} cycles in a row failed ({why})")
+            raise EmergencyStopError(f"emergency stop: {self.estop_reason}")
 
     def _supervise(self, failed: Sequence[int]) -> None:
         for k in range(6):
@@ -454,54 +590,67 @@ class HardwareRobot(Robot):
 
     # --- emergency stop -------------------------------------------------------------------------------------
     def estop(self, reason: str = "requested") -> None:
-        """Emergency stop: a broadcast quick stop now, quick stop in every later cycle, commands ignored."""
+        """Emergency stop: a quick stop to every drive now (one priority request), quick stop in every later
+        cycle, commands ignored. If mdport is gone, the drives' watchdogs stop them and their brakes hold."""
         if self.estop_reason is None:
             self.estop_reason = reason
         if not self._enabled:
             return
-        # one frame stops every drive; each drive's own cycle confirms it at the next step. If the bus is gone,
-        # the drives' watchdogs stop them.
+        txns = [write(d, CONTROLWORD_ADDR, [Controlword.QUICK_STOP_CMD]) for d in self.devices]
         with contextlib.suppress(MdportError):
-            self.client.transact(
-                [write(0, CONTROLWORD_ADDR, [Controlword.QUICK_STOP_CMD])], priority=True, reply_timeout=0.5
-            )
+            self.client.transact(txns, priority=True, reply_timeout=self.cycle_deadline)
 
     def reset_estop(self) -> None:
         """Leave the emergency stop: re-enable every drive holding its present position."""
         self.estop_reason = None
         self._missed_in_row = 0
-        self._enable()
+        self.activate()
 
     @property
     def estopped(self) -> bool:
         return self.estop_reason is not None
 
-    # --- shutdown -------------------------------------------------------------------------------------------
+    # --- deactivate and close -------------------------------------------------------------------------------
+    def deactivate(self) -> None:
+        """Quick stop (brake to rest under power), then switch every motor off so the holding brakes of the
+        gravity-loaded joints engage (unless ``hold_on_close``: the drives stay in quick stop, holding under
+        power). Quick and quiet when mdport is gone: the drives' watchdog does the same on its own."""
+        if not self._enabled:
+            return
+        self._enabled = False
+        wait = min(self.reply_timeout, 0.5)
+        try:
+            self._exchange_raw(self._hold_words(Controlword.QUICK_STOP_CMD), (), deadline=wait)
+            time.sleep(0.05)
+            if not self.hold_on_close:
+                self._exchange_raw(self._hold_words(Controlword.DISABLE_VOLTAGE), (), deadline=wait)
+        except MdportError:
+            pass
+
     def _release(self) -> None:
         if self._own_client:
             self.client.close()
 
     def close(self) -> None:
-        """Quick stop (brake to rest), then switch every motor off (disable voltage) unless ``hold_on_close``
-        (then the drives stay in quick stop, holding under power), and release the client."""
+        """:meth:`deactivate`, then release the client."""
         if self._closed:
             return
         self._closed = True
         try:
-            if self._enabled:
-                self._exchange_raw(self._hold_words(Controlword.QUICK_STOP_CMD))
-                time.sleep(0.05)
-                if not self.hold_on_close:
-                    self._exchange_raw(self._hold_words(Controlword.DISABLE_VOLTAGE))
+            self.deactivate()
         finally:
-            self._enabled = False
             self._release()
 
 
 def open_robot(mdport: str | None, arm: Arm | None = None, **kwargs: Any) -> HardwareRobot:
-    """A :class:`HardwareRobot` on ``mdport`` (endpoint), enabled and holding still; the entry point for
-    ``itech-arm sim track --backend hardware --mdport ENDPOINT``."""
-    return HardwareRobot(mdport, arm if arm is not None else Arm.default(), **kwargs)
+    """A :class:`HardwareRobot` on ``mdport`` (endpoint), configured and active, holding still; the entry point
+    for ``itech-arm sim track --backend hardware --mdport ENDPOINT``."""
+    robot = HardwareRobot(mdport, arm if arm is not None else Arm.default(), **kwargs)
+    try:
+        return robot.configure().activate()
+    except BaseException:
+        robot.close()
+        raise
 
 
 @dataclass
@@ -561,41 +710,50 @@ def run_loop(
     )
 
 
-def drive_status(client: MdportClient, devices: Sequence[int]) -> list[dict[str, Any]]:
-    """Identity, state, mode, faults and measurements of each drive, in joint units (``driver status``)."""
-    out: list[dict[str, Any]] = []
+def drive_status(client: MdportClient, devices: Sequence[int], wait: float = 3.0) -> list[dict[str, Any]]:
+    """Identity, state, mode, faults and measurements of each drive, in joint units (``driver status``): one
+    request for every drive, answered within ``wait`` s. A drive that fails has ``error`` (its message)."""
     mode_addr = REGISTERS["modes_of_operation_display"].address
+    per = 4
+    txns: list[Transaction] = []
     for d in devices:
-        txns = [
+        txns += [
             read(d, ID_ADDR, ID_COUNT),
             read(d, CFG_ADDR, CFG_COUNT),
             read(d, mode_addr, 1),
             read(d, STATE_ADDR, STATE_COUNT + DIAG_COUNT),
         ]
-        try:
-            w = check(client.transact(txns, stop_on_error=True), txns)
-        except MdportError as exc:
-            out.append({"device": d, "error": str(exc)})
-            continue
-        ident = regmap.unpack(w[0], IDENTITY_BLOCK)
-        cfg = regmap.unpack(w[1], CONFIG_BLOCK)
-        st = regmap.unpack(w[3], STATE_BLOCK + regmap.DIAGNOSTIC_BLOCK)
-        sc = JointScaling.from_registers(cfg)
-        mode = regmap.decode(REGISTERS["modes_of_operation_display"], w[2])
-        out.append(
-            {
-                "device": d,
-                "device_type": ident["device_type"],
-                "firmware": f"{ident['firmware_version'] >> 8}.{ident['firmware_version'] & 0xFF}",
-                "state": Statusword.state_of(st["statusword"]).value,
-                "statusword": st["statusword"],
-                "mode": mode,
-                "q": sc.position_from_raw(st["position_actual"]),
-                "qd": sc.velocity_from_raw(st["velocity_actual"]),
-                "current": regmap.from_raw(REGISTERS["current_actual"], st["current_actual"]),
-                "faults": FaultBits(st["fault_bits"]).describe(),
-                "error_code": st["error_code"],
-                "bus_voltage": regmap.from_raw(REGISTERS["bus_voltage"], st["bus_voltage"]),
-            }
-        )
+    out: list[dict[str, Any]] = []
+    for k in range(0, len(txns), 60):  # a request holds at most 64 transactions
+        chunk = txns[k : k + 60]
+        results = client.transact(chunk, reply_timeout=wait)
+        for j in range(0, len(chunk), per):
+            d = chunk[j].device
+            try:
+                w = check(results[j : j + per], chunk[j : j + per])
+            except MdportError as exc:
+                out.append({"device": d, "error": str(exc)})
+                continue
+            ident = regmap.unpack(w[0], IDENTITY_BLOCK)
+            cfg = regmap.unpack(w[1], CONFIG_BLOCK)
+            st = regmap.unpack(w[3], STATE_BLOCK + regmap.DIAGNOSTIC_BLOCK)
+            sc = JointScaling.from_registers(cfg)
+            mode = regmap.decode(REGISTERS["modes_of_operation_display"], w[2])
+            out.append(
+                {
+                    "device": d,
+                    "device_type": ident["device_type"],
+                    "firmware": f"{ident['firmware_version'] >> 8}.{ident['firmware_version'] & 0xFF}",
+                    "state": Statusword.state_of(st["statusword"]).value,
+                    "statusword": st["statusword"],
+                    "mode": mode,
+                    "q": sc.position_from_raw(st["position_actual"]),
+                    "qd": sc.velocity_from_raw(st["velocity_actual"]),
+                    "current": regmap.from_raw(REGISTERS["current_actual"], st["current_actual"]),
+                    "faults": FaultBits(st["fault_bits"]).describe(),
+                    "error_code": st["error_code"],
+                    "bus_voltage": regmap.from_raw(REGISTERS["bus_voltage"], st["bus_voltage"]),
+                    "watchdog_ms": cfg["watchdog_timeout"],
+                }
+            )
     return out

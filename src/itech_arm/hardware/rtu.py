@@ -154,8 +154,9 @@ class FrameSplitter:
     checks is cut off at once; anything else waits for the gap and is then judged whole.
 
     :meth:`feed` returns the frames completed, each with the time its first bytes arrived; :meth:`at_gap` (call
-    it once ``gap`` has passed with nothing new) the rest of the burst as one frame, or None. Noise or a truncated frame is thereby dropped at
-    the next silence, and the next request is read cleanly (resynchronisation).
+    it once ``gap`` has passed with nothing new) the rest of the burst as one frame, or None. Noise or a
+    truncated frame is thereby dropped at the next silence, and the next request is read cleanly
+    (resynchronisation).
 
     >>> fs = FrameSplitter(0.00175)
     >>> fs.feed(bytes.fromhex("010300"), 0.0)                 # a truncated request ...

@@ -4,7 +4,8 @@
   program cannot starve a quiet one; at most ``queue_limit`` requests wait per client.
 * **A priority lane** for real-time streams (:class:`~itech_arm.hardware.robot.HardwareRobot`'s control cycle):
   its requests run whole, back to back, ahead of ordinary work, but never more than ``priority_burst`` in a
-  row while ordinary work waits.
+  row while ordinary work waits (then one ordinary transaction goes: the priority lane may fill the line, but
+  cannot starve everyone else).
 * **Preemption between transactions.** An ordinary request is served one transaction at a time, and waiting
   priority work goes first between two of its transactions: however long another client's batch is, a
   control cycle waits for at most the one transaction on the line.
@@ -56,7 +57,7 @@ class Scheduler:
     """The queues. :meth:`add` a job, :meth:`pick` the next one to advance (a priority job is run whole, an
     ordinary one by one transaction, then handed back with :meth:`resume` unless it is done)."""
 
-    def __init__(self, *, queue_limit: int = 256, priority_burst: int = 8) -> None:
+    def __init__(self, *, queue_limit: int = 256, priority_burst: int = 2) -> None:
         self.queue_limit = queue_limit
         self.priority_burst = priority_burst
         self.normal: Lane = collections.OrderedDict()

@@ -186,6 +186,8 @@ class RtuMaster:
         self._fut: asyncio.Future[None] | None = None
         line.on_data = self._data
         self.line_wait = 0.0  # seconds between a frame written and its answer read, summed (for the benchmark)
+        self.dirty = False  # a try failed: the line must be quiet before the next frame goes out
+        self._t_fail = 0.0  # perf_counter of the last failed try
 
     def _data(self) -> None:
         if self._fut is not None and not self._fut.done():
@@ -227,10 +229,17 @@ class RtuMaster:
         """The request ADU (device id, PDU, CRC) of ``t``."""
         return bytes(self._framer.buildFrame(self.pdu(t)))
 
+    def quiet_left(self, quiet: float) -> float:
+        """How long (s) the line must still stay quiet before the next frame, after a failed try (0 if none)."""
+        if not self.dirty:
+            return 0.0
+        return max(0.0, max(self.line.last_rx, self._t_fail) + quiet - time.perf_counter())
+
     async def flush(self, quiet: float) -> None:
-        """Wait for ``quiet`` seconds of silence on the line (at most 10x that), then drop everything received."""
+        """Wait until the line has been silent for ``quiet`` seconds since the failed try (at most 10x that), then
+        drop everything received."""
         t_end = time.perf_counter() + 10 * quiet + 0.001
-        since = time.perf_counter()
+        since = self._t_fail
         while self.line.up:
             now = time.perf_counter()
             left = max(self.line.last_rx, since) + quiet - now
@@ -291,9 +300,14 @@ class RtuMaster:
             await self._until(left)
 
     async def transact(self, t: Transaction, timeout: float, retries: int, quiet: float) -> Result:
-        """One transaction, with up to ``retries`` further tries after a timeout or a garbled answer."""
+        """One transaction, with up to ``retries`` further tries after a timeout or a garbled answer. After a
+        failed try the line must be quiet for ``quiet`` s before the next frame: that wait comes before the next
+        try, or before the next transaction (so a failure is reported without waiting for it)."""
         r = Result(Status.TIMEOUT)
         for _ in range(retries + 1):
+            if self.dirty:
+                await self.flush(quiet)
+                self.dirty = False
             if not self.line.up:
                 return Result(Status.PORT_DOWN)
             try:
@@ -302,5 +316,6 @@ class RtuMaster:
                 return Result(Status.PORT_DOWN)
             if r.status not in (Status.TIMEOUT, Status.BAD_FRAME):
                 return r
-            await self.flush(quiet)
+            self.dirty = True
+            self._t_fail = time.perf_counter()
         return r

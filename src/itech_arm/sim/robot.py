@@ -11,7 +11,7 @@ gain/bias terms (implicit in velocity, hence stable), with the torque clamped at
 the drives, the integral terms are clamped (their torque never exceeds the actuator's limit) and the position
 and speed modes fault on following error (|reference - measured| beyond ``following_error_window`` rad; in
 speed mode the reference integrated to a position): the drive then holds where it is, and ``write`` raises
-:class:`DriveFault` until :meth:`SimRobot.reset_fault`.
+:class:`DriveFaultError` until :meth:`SimRobot.reset_fault`.
 
 Timing: ``read()`` at tick k returns the encoders at t_k and the sensor values MuJoCo computed during the last
 physics step (one physics step old, like a sensor sampled before the servo update).
@@ -35,7 +35,7 @@ FloatArray = NDArray[np.float64]
 FOLLOWING_ERROR_WINDOW = 0.2  # rad at the joint, as the drives' factory following_error_window
 
 
-class DriveFault(OSError):
+class DriveFaultError(OSError):
     """A simulated drive faulted (following error); it holds position until the fault is reset."""
 
 
@@ -287,7 +287,7 @@ class SimRobot(Robot):
         if not math.isfinite(n2):
             raise ValueError(f"{mode.value} command contains NaN or infinite values")
         if self.fault is not None:
-            raise DriveFault(self.fault)
+            raise DriveFaultError(self.fault)
         if mode is not self._mode:
             self._set_mode(mode)
         d = self.data
@@ -347,7 +347,7 @@ class SimRobot(Robot):
             f"in {self._mode.value if self._mode else 'position'} mode (the drive holds; reset the fault to go on)"
         )
         self._hold()
-        raise DriveFault(self.fault)
+        raise DriveFaultError(self.fault)
 
     def _hold(self) -> None:
         """The faulted drives hold the present position (position loop, no integral, no feedforward)."""
