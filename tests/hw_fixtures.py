@@ -42,7 +42,7 @@ def line(
     directory: Path,
     *,
     sim_args: tuple[str, ...] = (),
-    md_args: tuple[str, ...] = ("--timeout", "0.1", "--retries", "0"),
+    md_args: tuple[str, ...] = ("--timeout", "0.1", "--retries", "0", "--quiet", "0.02"),
     with_mdport: bool = True,
     maintenance: bool = False,
     paced: bool = False,

@@ -214,16 +214,134 @@ def test_save_and_restore_flash() -> None:
     assert get(fw2, "position_kp") == fw2.factory["position_kp"]
 
 
-def test_arm_plant_rests_unpowered_and_computed_torque_holds() -> None:
+def test_arm_plant_rests_unpowered_and_the_brakes_hold_it_elsewhere() -> None:
     from itech_arm.hardware.plant import REST_POSE
 
     ln = line("arm", np.array(REST_POSE))
     ln.advance_to(1.0)
     assert np.abs(ln.plant.q - np.array(REST_POSE)).max() < 1e-9  # friction holds it with motors off
-    ln2 = line("arm")  # the home pose is not a rest pose: the forearm sinks
-    ln2.advance_to(1.0)
-    assert abs(ln2.plant.q[3] - DESC.home[3]) > 0.05
-    assert math.isfinite(float(ln2.plant.q.sum()))
+    held = line("arm")  # the home pose is not a rest pose, but the holding brakes of joints 1-4 are engaged
+    held.advance_to(1.0)
+    assert np.abs(held.plant.q - np.array(DESC.home)).max() < 1e-9
+    assert [fw.brake_torque > 0 for fw in held.drives] == [True] * 4 + [False] * 2
+    q = np.array(DESC.home)
+    free = DriveLine(DESC, ArmPlant(DESC, q), holding_torque=[0.0] * 6)  # the same arm without brakes falls
+    free.advance_to(1.0)
+    assert abs(free.plant.q[3] - DESC.home[3]) > 0.05
+    assert math.isfinite(float(free.plant.q.sum()))
+
+
+def _fault_on_the_move(brakes: bool) -> tuple[DriveLine, np.ndarray]:
+    """The arm enabled at home in cyclic current mode holding itself against gravity, then its watchdog trips."""
+    from itech_arm.dynamics.model import Dynamics
+
+    q = np.array(DESC.home)
+    ln = DriveLine(DESC, ArmPlant(DESC, q), holding_torque=None if brakes else [0.0] * 6)
+    enable(ln, OpMode.CYCLIC_CURRENT)
+    g = Dynamics(DESC).gravity_torque(q)
+    for fw, gk, j in zip(ln.drives, g, DESC.joints, strict=True):
+        amps = gk / (j.actuator.torque_constant * j.actuator.ratio)
+        assert put(fw, ln.t, watchdog_timeout=100, target_current=round(amps * 1000)) == 0
+    ln.advance_to(ln.t + 0.05)
+    assert np.abs(ln.plant.q - q).max() < 0.01  # holding itself
+    ln.advance_to(ln.t + 1.5)  # no more references: the watchdog trips after 0.1 s
+    assert all(fw.state == State.FAULT for fw in ln.drives)
+    return ln, q
+
+
+def test_fault_reaction_quick_stops_then_the_brakes_hold() -> None:
+    ln, q = _fault_on_the_move(brakes=True)
+    assert np.abs(ln.plant.q - q).max() < 0.02  # stopped where it was, not fallen
+    assert all(get(fw, "fault_bits") & FaultBits.WATCHDOG for fw in ln.drives)
+    free, _ = _fault_on_the_move(brakes=False)  # without the brakes the same fault drops the forearm
+    assert np.abs(free.plant.q - q).max() > 0.1
+
+
+def test_position_integral_is_clamped_while_the_arm_is_held_off() -> None:
+    """A position loop with integral action pushed off its reference (a plate in the way) must not wind up:
+    when the obstacle gives way the arm goes to the reference, it is not thrown past it."""
+    ln = line()
+    enable(ln, OpMode.CYCLIC_POSITION)
+    fw = ln.drives[2]
+    sc = regmap.JointScaling.from_actuator(DESC.joints[2].actuator)
+    q0 = DESC.home[2]
+    put(fw, ln.t, watchdog_timeout=0, following_error_window=0, position_ki=2000)  # Ki 20 /s^2
+    target = sc.position_to_raw(q0 + 0.05)
+    for _ in range(3000):  # 3 s held at q0 by an obstacle while the reference is 0.05 rad away
+        put(fw, ln.t, target_position=target)
+        ln.plant.q[2], ln.plant.qd[2] = q0, 0.0
+        ln.advance_to(ln.t + 1e-3)
+    w_max = get(fw, "velocity_limit") * 2 * math.pi / 60
+    assert abs(fw._int_p) * 20.0 <= w_max + 1e-9  # the integral alone asks for at most the speed limit
+    assert abs(fw._int_v) <= get(fw, "current_limit") / 1000 + 1e-9
+    peak = q0
+    for _ in range(2000):  # released
+        put(fw, ln.t, target_position=target)
+        ln.advance_to(ln.t + 1e-3)
+        peak = max(peak, float(ln.plant.q[2]))
+    assert peak - (q0 + 0.05) < 0.05  # the overshoot stays below the step itself
+
+
+def test_speed_mode_faults_on_following_error() -> None:
+    ln = line()
+    enable(ln, OpMode.CYCLIC_VELOCITY)
+    fw = ln.drives[1]
+    sc = regmap.JointScaling.from_actuator(DESC.joints[1].actuator)
+    put(fw, ln.t, watchdog_timeout=0, following_error_window=sc.position_to_raw(0.02))
+    for _ in range(200):  # asked to turn at 0.5 rad/s, but held still
+        put(fw, ln.t, target_velocity=sc.velocity_to_raw(0.5))
+        ln.plant.q[1], ln.plant.qd[1] = DESC.home[1], 0.0
+        ln.advance_to(ln.t + 1e-3)
+        if fw.state != State.OPERATION_ENABLED:
+            break
+    assert fw.state in (State.FAULT_REACTION_ACTIVE, State.FAULT)
+    assert get(fw, "fault_bits") & FaultBits.FOLLOWING_ERROR and get(fw, "error_code") == 0x8611
+    assert 0.02 / 0.5 <= ln.t < 0.02 / 0.5 + 0.02  # when the implied position was 0.02 rad away
+    other = ln.drives[3]  # a free joint following its speed reference does not fault
+    assert other.state == State.OPERATION_ENABLED
+
+
+def test_simulator_drive_modes_clamp_and_fault_like_the_drives() -> None:
+    from itech_arm import Arm
+    from itech_arm.robot import Command
+    from itech_arm.sim import SimRobot
+    from itech_arm.sim.robot import DriveFaultError
+
+    arm = Arm.default()
+    sim = SimRobot(arm, control_rate=500.0)
+    q = sim.read().q
+    # the position mode's integral is clamped: held 0.15 rad off its reference (inside the 0.2 rad window) for 2 s
+    ref = q.copy()
+    ref[2] += 0.15
+    tau_lim = arm.description.torque_limits
+    for _ in range(1000):
+        sim.write(Command.position(ref))
+        sim.data.qpos[2] = q[2]
+        sim.data.qvel[2] = 0.0
+        sim.step()
+    assert np.all(np.abs(sim.gains.position_ki * sim._integral) <= tau_lim + 1e-9)
+    far = q.copy()
+    far[1] += 0.5  # a 0.5 rad step: the following error exceeds the 0.2 rad window
+    with pytest.raises(DriveFaultError, match=r"joint 2 drive faulted: following error"):
+        for _ in range(50):
+            sim.write(Command.position(far))
+            sim.step()
+    with pytest.raises(DriveFaultError):
+        sim.write(Command.position(q))  # stays faulted, holding, until reset
+    held = sim.read().q
+    for _ in range(200):
+        sim.step()
+    assert np.abs(sim.read().q - held).max() < 0.02
+    sim.reset_fault()
+    sim.write(Command.position(sim.read().q))
+    v = np.zeros(6)
+    v[4] = 1.0  # speed mode: a joint held still while asked to turn faults once 0.2 rad behind
+    with pytest.raises(DriveFaultError, match=r"joint 5 .*velocity mode"):
+        for _ in range(500):
+            sim.write(Command.velocity(v))
+            sim.data.qpos[4] = held[4]
+            sim.data.qvel[4] = 0.0
+            sim.step()
 
 
 def test_flash_file_survives_an_emulator_restart(tmp_path: Path) -> None:

@@ -1,8 +1,11 @@
-"""HardwareRobot over mdport against the emulated arm (gravity, coupling, friction), all real processes: the
-project's controllers run unchanged; limits, clamps and the emergency stop act before the bus."""
+"""HardwareRobot over mdport against the emulated arm (gravity, coupling, friction, holding brakes), all real
+processes: the project's controllers run unchanged; limits, clamps and the emergency stop act before the bus; the
+arm holds when anything fails. The module's mdport runs in maintenance mode (faults are injected through the
+emulator's control device); test_hardware_safety.py drives the robot through a default one."""
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
 
 import numpy as np
@@ -36,12 +39,23 @@ DT = 0.005
 
 @pytest.fixture(scope="module")
 def ln(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Line]:
-    with line(tmp_path_factory.mktemp("arm"), sim_args=("--plant", "arm")) as lnx:
+    with line(tmp_path_factory.mktemp("arm"), sim_args=("--plant", "arm"), maintenance=True) as lnx:
+        commission(lnx)
         yield lnx
 
 
+WATCHDOG_MS = 500  # this rig's drives are commissioned with a 0.5 s watchdog: the CI machine is shared and slow
+
+
+def commission(ln: Line) -> None:
+    """Set the drives' watchdog (a guarded register: only this maintenance-mode mdport may)."""
+    with ln.client() as c:
+        for d in range(1, 7):
+            c.write_register(d, regmap.REGISTERS["watchdog_timeout"].address, WATCHDOG_MS)
+
+
 def robot(ln: Line, **kw: object) -> HardwareRobot:
-    args: dict[str, object] = {"dt": DT, "hold_on_close": True, "bus_timeout": 0.1, **kw}
+    args: dict[str, object] = {"dt": DT, "hold_on_close": True, "bus_timeout": 0.05, **kw}
     return open_robot(ln.endpoint, ARM, **args)  # type: ignore[arg-type]
 
 
@@ -150,11 +164,10 @@ def test_drive_fault_stops_everything(ln: Line) -> None:
 
 
 def test_watchdog_stops_a_forgotten_arm(ln: Line) -> None:
-    with robot(ln, watchdog=0.1) as r:
+    with robot(ln) as r:
         r.step()
-        import time
-
-        time.sleep(0.4)  # the control loop "hangs"
+        assert r.watchdog == pytest.approx(WATCHDOG_MS / 1000)  # read back at configure
+        time.sleep(WATCHDOG_MS / 1000 + 0.3)  # the control loop "hangs"
         with pytest.raises(DriveFaultError, match="watchdog"):
             r.step()
         r.reset_estop()
@@ -180,7 +193,7 @@ def test_refuses_wrong_scaling(ln: Line) -> None:
         a = regmap.REGISTERS["gear_ratio"].address
         c.write_register(2, a, 10000)
         try:
-            with pytest.raises(HardwareError, match=r"wrong scalings.*gear_ratio = 100.*says 160"):
+            with pytest.raises(HardwareError, match=r"refusing to drive the arm.*gear_ratio = 100.*says 160"):
                 robot(ln)
         finally:
             c.write_register(2, a, 16000)

@@ -175,8 +175,10 @@ class _Base:
         priority: bool,
         stop_on_error: bool,
         deadline: float,
+        timeout: float | None = None,
     ) -> tuple[int, bytes]:
         self._next = (self._next + 1) & 0xFFFFFFFF
+        timeout_ms = self.timeout_ms if timeout is None else max(1, min(65535, round(timeout * 1000)))
         flags = (FLAG_PRIORITY if priority else 0) | (FLAG_STOP_ON_ERROR if stop_on_error else 0)
         try:
             data = encode_request(
@@ -184,7 +186,7 @@ class _Base:
                 txns,
                 op=op,
                 flags=flags,
-                timeout_ms=self.timeout_ms,
+                timeout_ms=timeout_ms,
                 retries=self.retries,
                 deadline_ms=max(1, min(65535, round(deadline * 1000))),
             )
@@ -254,11 +256,12 @@ class MdportClient(_Base):
         priority: bool = False,
         stop_on_error: bool = False,
         reply_timeout: float | None = None,
+        timeout: float | None = None,
     ) -> list[Result]:
         """Run ``transactions`` back to back on the bus; one :class:`Result` each (errors are not raised here:
         see :func:`check`). ``priority`` puts the request in the real-time lane; ``reply_timeout`` (s) is its
-        deadline (default: the client's)."""
-        reply = self._call(OP_TRANSACT, transactions, priority, stop_on_error, reply_timeout)
+        deadline (default: the client's); ``timeout`` asks for a shorter bus timeout than the client's."""
+        reply = self._call(OP_TRANSACT, transactions, priority, stop_on_error, reply_timeout, timeout)
         return self._overall(reply, transactions)
 
     def _drain_events(self) -> None:
@@ -272,10 +275,11 @@ class MdportClient(_Base):
         priority: bool = False,
         stop_on_error: bool = False,
         reply_timeout: float | None = None,
+        timeout: float | None = None,
     ) -> Reply:
         self._connect()
         wait = self.reply_timeout if reply_timeout is None else reply_timeout
-        req_id, data = self._request(op, txns, priority, stop_on_error, wait)
+        req_id, data = self._request(op, txns, priority, stop_on_error, wait, timeout)
         self._drain_events()
         if self._lost or self._refused:
             raise self._unreachable()

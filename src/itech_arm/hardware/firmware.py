@@ -69,6 +69,8 @@ FAULT_REACTION_TIME = 0.1  # s of braking before the motor is switched off
 DEFAULT_RESISTANCE = 0.5  # ohm, winding resistance of the open-loop speed model [ASSUMED]
 TARGET_WINDOW = 200  # counts: "target reached" in the position modes
 PERSISTENT = tuple(r.name for r in BY_ADDRESS.values() if r.persistent)
+_RPM_RAW = RPM * REGISTERS["velocity_actual"].scale  # rad/s per raw velocity unit
+_AMP_RAW = REGISTERS["current_actual"].scale  # A per raw current unit (current_limit uses the same)
 _COMMAND_ADDRESSES = range(REGISTERS["controlword"].address, REGISTERS["target_current"].address + 1)
 
 
@@ -137,6 +139,7 @@ class KelerFirmware:
 
     # --- registers ---------------------------------------------------------------------------------------
     def read_raw(self, name: str) -> int:
+        self._publish()
         return self.raw[name]
 
     def check_read(self, address: int, count: int) -> int:
@@ -155,6 +158,7 @@ class KelerFirmware:
         Raises ValueError for an address outside the map (the server answers exception 02)."""
         if self.check_read(address, count):
             raise ValueError(f"no register run of {count} at {address:#06x}")
+        self._publish()
         out: list[int] = []
         a = address
         while a < address + count:
@@ -317,23 +321,29 @@ class KelerFirmware:
         self._pos_counts = q * self._phys_ratio * self._phys_counts_per_rad + self.raw["home_offset"]
         counts_per_s = qd * self._phys_ratio * self._phys_counts_per_rad
         self._w = counts_per_s / self._counts_per_motor_rad()
-        self.raw["position_actual"] = _clip32(round(self._pos_counts))
-        self.raw["velocity_actual"] = _clip32(round(self._w / RPM / REGISTERS["velocity_actual"].scale))
-        self.raw["time_ms"] = int(t * 1000.0) & 0xFFFF
+
+    def _publish(self) -> None:
+        """Bring the measured registers up to date (done when they are read, not every loop period)."""
+        raw = self.raw
+        raw["position_actual"] = _clip32(round(self._pos_counts))
+        raw["velocity_actual"] = _clip32(round(self._w / _RPM_RAW))
+        raw["time_ms"] = int(self._t * 1000.0) & 0xFFFF
+        raw["current_actual"] = max(-32768, min(32767, round(self._i / _AMP_RAW)))
+        raw["following_error"] = _clip32(round(self._p_dem - self._pos_counts))
+        self._status()
 
     def control(self, t: float, dt: float) -> float:
         """One loop period from the last :meth:`sense`: the joint torque (Nm) the motor applies."""
         self._supervise(t)
         self.limit_active = False
         i_ref = self._current_reference(dt)
-        lim = self.raw["current_limit"] * REGISTERS["current_limit"].scale
-        if abs(i_ref) > lim:
-            self.limit_active = True
-        self._i = max(-lim, min(lim, i_ref))
-        self.raw["current_actual"] = max(-32768, min(32767, round(self._i / REGISTERS["current_actual"].scale)))
-        self.raw["following_error"] = _clip32(round(self._p_dem - self._pos_counts))
-        self._status()
-        return self._i * self._phys_kt * self._phys_ratio
+        lim = self.raw["current_limit"] * _AMP_RAW
+        if i_ref > lim:
+            self.limit_active, i_ref = True, lim
+        elif i_ref < -lim:
+            self.limit_active, i_ref = True, -lim
+        self._i = i_ref
+        return i_ref * self._phys_kt * self._phys_ratio
 
     @property
     def powered(self) -> bool:

@@ -185,6 +185,7 @@ class HardwareRobot(Robot):
         self.position_margin = position_margin
         self.limit_tolerance = limit_tolerance
         self.reply_timeout = reply_timeout
+        self.bus_timeout = bus_timeout
         self.hold_on_close = hold_on_close
         self.safety_check_period = safety_check_period
         self._own_client = not isinstance(mdport, MdportClient)
@@ -249,6 +250,8 @@ class HardwareRobot(Robot):
         # waiting its deadline, the trip back and a period, fit in one watchdog period
         budget = self.watchdog / self.max_missed - GRACE - self.dt
         self.cycle_deadline = max(0.002, min(self.reply_timeout, budget))
+        # one transaction must fit in a cycle's deadline with room for the others
+        self.cycle_timeout = min(self.bus_timeout, 0.5 * self.cycle_deadline)
         self._check_next = 0
         self._check_due = time.monotonic()
         self._check_ok = [time.monotonic()] * 6
@@ -339,8 +342,9 @@ class HardwareRobot(Robot):
             read_write(d, STATE_ADDR, STATE_COUNT, CMD_ADDR, w) for d, w in zip(self.devices, words, strict=True)
         ]
         wait = self.reply_timeout if deadline is None else deadline
+        timeout = None if deadline is None else self.cycle_timeout
         try:
-            return self.client.transact(txns, priority=True, reply_timeout=wait)
+            return self.client.transact(txns, priority=True, reply_timeout=wait, timeout=timeout)
         except MdportUnavailableError:
             raise
         except MdportError as exc:
@@ -598,7 +602,7 @@ class HardwareRobot(Robot):
             return
         txns = [write(d, CONTROLWORD_ADDR, [Controlword.QUICK_STOP_CMD]) for d in self.devices]
         with contextlib.suppress(MdportError):
-            self.client.transact(txns, priority=True, reply_timeout=self.cycle_deadline)
+            self.client.transact(txns, priority=True, reply_timeout=self.cycle_deadline, timeout=self.cycle_timeout)
 
     def reset_estop(self) -> None:
         """Leave the emergency stop: re-enable every drive holding its present position."""
