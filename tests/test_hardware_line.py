@@ -80,7 +80,7 @@ def test_identity_exceptions_and_bad_requests(ln: Line) -> None:
     s.send(b"\x4d\x02\x01\x00\x00\x00\x00\x2a garbage")
     assert s.poll(3000)
     rep = decode_reply(s.recv())
-    assert rep.status == Status.BAD_REQUEST and rep.req_id == 42 and "transactions in one request" in rep.message
+    assert rep.status == Status.BAD_REQUEST and rep.req_id == 42 and "too short" in rep.message
     s.close()
     with ln.client() as c:
         assert c.read_registers(5, NODE, 1) == [5]

@@ -254,7 +254,7 @@ def cmd_driver_status(args: argparse.Namespace) -> int:
     import time
 
     from itech_arm.hardware.client import MdportClient
-    from itech_arm.hardware.errors import MdportError, MdportUnavailableError
+    from itech_arm.hardware.errors import MdportError, MdportPermissionError, MdportUnavailableError
     from itech_arm.hardware.robot import drive_status
 
     if not 0 < args.wait <= 60:
@@ -270,6 +270,8 @@ def cmd_driver_status(args: argparse.Namespace) -> int:
                 print(f"driver status: waiting for mdport at {c.endpoint} (up to {args.wait:g} s)", file=sys.stderr)
                 c.ping(reply_timeout=max(0.05, t_end - time.monotonic()))
             data = drive_status(c, args.devices, wait=max(0.1, t_end - time.monotonic()))
+        except MdportPermissionError:
+            raise  # not to be trusted, or refused: exit code 2
         except MdportUnavailableError as exc:
             common.fail(str(exc))
             return common.EXIT_UNREACHABLE

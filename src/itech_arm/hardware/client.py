@@ -145,9 +145,7 @@ class _Base:
         except PermissionError as exc:
             raise MdportPermissionError(str(exc)) from None
         except OSError as exc:  # nothing listens there
-            raise MdportUnavailableError(
-                f"mdport unreachable at {self.endpoint}: {exc.strerror or exc} (is `itech-arm mdport` running?)"
-            ) from None
+            raise MdportUnavailableError(f"mdport unreachable: {exc} (is `itech-arm mdport` running?)") from None
         try:
             self._sock.connect(self.endpoint)
         except zmq.ZMQError as exc:
@@ -189,6 +187,7 @@ class _Base:
                 timeout_ms=timeout_ms,
                 retries=self.retries,
                 deadline_ms=max(1, min(65535, round(deadline * 1000))),
+                sent_us=time.monotonic_ns() // 1000,
             )
         except ProtocolError as exc:
             raise error_for(Status.BAD_REQUEST, None, detail=str(exc)) from None

@@ -184,6 +184,7 @@ class Mdport:
         self.last_port_error = ""
         self.dropped_for_gone = 0  # transactions never sent because their client had vanished
         self._inflight: Job | None = None
+        self._local = not is_tcp(config.bind)  # ipc/inproc peers share this host's monotonic clock
         self._ctx: zmq.Context[zmq.Socket[bytes]] | None = None
         self._sock: zmq.Socket[bytes] | None = None
         self._zap: zmq.Socket[bytes] | None = None
@@ -257,7 +258,10 @@ class Mdport:
 
     def _present(self, job: Job) -> bool:
         """Is the client of ``job`` still connected? (An empty message, which clients ignore; ROUTER_MANDATORY
-        makes it fail at once for an identity whose connection is gone.)"""
+        makes it fail at once for an identity whose connection is gone.) A REQ socket is not probed: it would
+        take the probe for a malformed reply and drop the connection; it has one request at a time anyway."""
+        if len(job.envelope) > 1:
+            return True
         now = time.perf_counter()
         if now - job.t_probe < self.cfg.probe_interval:
             return True
@@ -327,14 +331,30 @@ class Mdport:
             return
         limit = self.cfg.max_request
         wait = min(req.deadline_ms / 1000.0, limit) if req.deadline_ms else limit
-        job = Job(ident, envelope, req, now, time.perf_counter(), now + wait)
+        t_ref = now
+        if req.sent_us and self._local:  # the client's clock is ours: count from when it sent the request
+            sent = req.sent_us / 1e6
+            if now - 60.0 <= sent <= now + 0.001:
+                t_ref = min(now, sent)
+        job = Job(ident, envelope, req, now, time.perf_counter(), t_ref + wait)
         refused = self.sched.add(job)
         if refused:
             self.stats.counts["busy"] += 1
             cs.errors += 1
             self._reply(envelope, encode_reply(OP_TRANSACT, Status.BUSY, req.req_id, [], refused))
             return
+        asyncio.get_running_loop().call_at(job.deadline, self._expire_queued, job)
         self._wake.set()
+
+    def _expire_queued(self, job: Job) -> None:
+        """A queued request whose deadline passed before it was picked: answered "expired" now, never sent."""
+        if not self.sched.remove(job):
+            return
+        self.stats.counts["expired"] += len(job.req.transactions)
+        results = [Result(Status.EXPIRED)] * len(job.req.transactions)
+        waited = (time.monotonic() - job.t_in) * 1e3
+        msg = f"deadline passed while queued ({waited:.1f} ms in the queue)"
+        self._reply(job, encode_reply(OP_TRANSACT, Status.EXPIRED, job.req.req_id, results, msg))
 
     def _bad(self, envelope: list[bytes], cs: ClientStats, data: bytes, msg: str, req_id: int | None = None) -> None:
         self.stats.counts["bad_request"] += 1
@@ -535,7 +555,11 @@ class Mdport:
                 self.last_port_error,
                 self.cfg.reconnect_interval,
             )
-        path = self._bind()
+        try:
+            path = self._bind()
+        except BaseException:
+            self.line.close()
+            raise
         assert self._sock is not None and self._zap is not None
         fds = [int(self._sock.getsockopt(zmq.FD)), int(self._zap.getsockopt(zmq.FD))]
         for fd in fds:

@@ -6,7 +6,7 @@ requests in flight and matches replies by ``req_id``. Every message is one ZeroM
 Request::
 
     magic 'M' u8 | version u8 | op u8 | flags u8 | req_id u32 | timeout_ms u16 | retries u8 | n u8
-    | deadline_ms u16 | n x transaction
+    | deadline_ms u16 | sent_us u64 | n x transaction
 
     transaction: fc u8 | device u8 | address u16 | count u16 | write_address u16 | nvalues u16 | nvalues x u16
 
@@ -14,8 +14,9 @@ Request::
 carries JSON), :data:`OP_PING`. ``flags``: :data:`FLAG_PRIORITY` (the real-time lane), :data:`FLAG_STOP_ON_ERROR`
 (skip the rest of a batch after a failed transaction). The daemon sets each device's timeout and retries;
 ``timeout_ms`` and ``retries`` may only ask for less (0 and 255: the daemon's). ``deadline_ms``: counted from
-the request's arrival, no transaction of it is started that could not be finished by then (0 = the daemon's
-longest); the rest is answered "expired", never sent late: a client that gave up must not see its write
+when the client sent it (``sent_us``, its ``CLOCK_MONOTONIC`` in microseconds, believed from clients on the
+same host) or else from its arrival, no transaction of it is started that could not be finished by then (0 =
+the daemon's longest); the rest is answered "expired", never sent late: a client that gave up must not see its write
 executed afterwards, and a stale real-time reference is better not sent at all. At most :data:`MAX_BATCH`
 transactions, :data:`MAX_MESSAGE` bytes.
 
@@ -54,7 +55,7 @@ READ_FCS = (3, 4)
 WRITE_FCS = (6, 16)
 FUNCTION_CODES = (3, 4, 6, 16, 23)
 
-_REQ_HEAD = struct.Struct(">BBBBIHBBH")
+_REQ_HEAD = struct.Struct(">BBBBIHBBHQ")
 _TXN_HEAD = struct.Struct(">BBHHHH")
 MAX_MESSAGE = _REQ_HEAD.size + MAX_BATCH * (_TXN_HEAD.size + 2 * 123)  # the largest valid request (bytes)
 _REP_HEAD = struct.Struct(">BBBBIB")
@@ -127,6 +128,7 @@ class Request:
     retries: int = DEFAULT_RETRIES
     deadline_ms: int = 0
     transactions: list[Transaction] = field(default_factory=list)
+    sent_us: int = 0
 
     @property
     def priority(self) -> bool:
@@ -166,12 +168,17 @@ def encode_request(
     timeout_ms: int = 0,
     retries: int = DEFAULT_RETRIES,
     deadline_ms: int = 0,
+    sent_us: int = 0,
 ) -> bytes:
     """Encode a request (the client side). Raises ProtocolError for values the format cannot carry."""
     if len(transactions) > MAX_BATCH:
         raise ProtocolError(f"at most {MAX_BATCH} transactions per request, got {len(transactions)}")
     try:
-        parts = [_REQ_HEAD.pack(MAGIC, VERSION, op, flags, req_id, timeout_ms, retries, len(transactions), deadline_ms)]
+        parts = [
+            _REQ_HEAD.pack(
+                MAGIC, VERSION, op, flags, req_id, timeout_ms, retries, len(transactions), deadline_ms, sent_us
+            )
+        ]
         for t in transactions:
             parts.append(_TXN_HEAD.pack(t.fc, t.device, t.address, t.count, t.write_address, len(t.values)))
             if t.values:
@@ -187,7 +194,7 @@ def decode_request(data: bytes) -> Request:
         raise ProtocolError(f"request too short ({len(data)} bytes, the header alone is {_REQ_HEAD.size})")
     if len(data) > MAX_MESSAGE:
         raise ProtocolError(f"request of {len(data)} bytes, the largest valid one is {MAX_MESSAGE}")
-    magic, version, op, flags, req_id, timeout_ms, retries, n, deadline = _REQ_HEAD.unpack_from(data)
+    magic, version, op, flags, req_id, timeout_ms, retries, n, deadline, sent = _REQ_HEAD.unpack_from(data)
     if magic != MAGIC:
         raise ProtocolError(f"not an mdport request (magic byte {magic:#04x})")
     if version != VERSION:
@@ -212,7 +219,7 @@ def decode_request(data: bytes) -> Request:
         raise ProtocolError(f"{len(data) - off} stray bytes after the last transaction")
     if op == OP_TRANSACT and not txns:
         raise ProtocolError("a transact request needs at least one transaction")
-    return Request(op, req_id, flags, timeout_ms, retries, deadline, txns)
+    return Request(op, req_id, flags, timeout_ms, retries, deadline, txns, sent)
 
 
 def peek_req_id(data: bytes) -> int:

@@ -110,6 +110,18 @@ class Scheduler:
         finds no priority work."""
         self.current = job
 
+    def remove(self, job: Job) -> bool:
+        """Take a job out of its queue before it started (its deadline passed); False if it is not queued."""
+        lane = self.prio if job.priority else self.normal
+        q = lane.get(job.ident)
+        if q is None or job not in q:
+            return False
+        q.remove(job)
+        self.queued -= 1
+        if not q:
+            del lane[job.ident]
+        return True
+
     def drop_client(self, ident: bytes) -> list[Job]:
         """Remove every job of ``ident`` (queued or in progress); returns them."""
         out: list[Job] = []

@@ -20,6 +20,7 @@ import contextlib
 import errno
 import fcntl
 import os
+import select
 import termios
 import time
 from collections.abc import Callable
@@ -61,6 +62,12 @@ def _busy_message(port: str, why: str) -> str:
     return f"serial port {port} is busy: held by {by} ({why})"
 
 
+def _hung_up(fd: int) -> bool:
+    p = select.poll()
+    p.register(fd, select.POLLIN | select.POLLHUP | select.POLLERR)
+    return any(ev & (select.POLLHUP | select.POLLERR | select.POLLNVAL) for _, ev in p.poll(0))
+
+
 class SerialLine:
     """One serial port, opened exclusively; bytes received are appended to :attr:`rx` by the event loop."""
 
@@ -75,6 +82,7 @@ class SerialLine:
         self.lost: str | None = None  # why the port was lost, once it was
         self._ser: Any = None
         self._fd = -1
+        self._is_url = False
         self._loop: asyncio.AbstractEventLoop | None = None
 
     @property
@@ -119,6 +127,7 @@ class SerialLine:
         with contextlib.suppress(Exception):
             ser.reset_input_buffer()
         self._ser, self._fd, self._loop = ser, fd, loop
+        self._is_url = is_url
         self.rx.clear()
         self.lost = None
         loop.add_reader(fd, self._readable)
@@ -132,7 +141,10 @@ class SerialLine:
             self._lose(f"read failed: {exc.strerror or exc}")
             return
         if not data:
-            self._lose("the port was closed (end of file)")
+            # On a socket that is the end. On a tty an empty read is not: another program that opened it (as
+            # root, past the exclusive mode) may have taken the bytes first; only a hang-up means it is gone.
+            if self._is_url or _hung_up(self._fd):
+                self._lose("the port was closed (end of file or hang-up)")
             return
         self.rx += data
         self.last_rx = time.perf_counter()
