@@ -1,5 +1,6 @@
-"""Debian's mbpoll (libmodbus) as the master against the driver emulator on a socat pty: our RTU framing, silence
-for absent ids and the bad-CRC fault, checked by code we did not write."""
+"""Debian's mbpoll (libmodbus) as the master against the driver emulator on a socat pty, the line paced at
+115200 baud: our RTU framing, the exception codes, silence for absent ids and the bad-CRC fault, checked by code
+we did not write."""
 
 from __future__ import annotations
 
@@ -20,7 +21,10 @@ R = regmap.REGISTERS
 @pytest.fixture(scope="module")
 def ln(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Line]:
     with line(
-        tmp_path_factory.mktemp("mbpoll"), sim_args=("--baud", "115200", "--fault", "5:crc"), with_mdport=False
+        tmp_path_factory.mktemp("mbpoll"),
+        sim_args=("--baud", "115200", "--fault", "5:crc"),
+        with_mdport=False,
+        paced=True,
     ) as lnx:
         yield lnx
 
@@ -72,3 +76,15 @@ def test_mbpoll_sees_exceptions_silence_and_bad_crc(ln: Line) -> None:
     assert code != 0 and "timed out" in out
     code, out = mbpoll(ln, 5, "-t", "4", "-r", "0", "-c", "1")  # drive 5 garbles its CRC
     assert code != 0 and "CRC" in out, out
+
+
+def test_mbpoll_sees_illegal_function_and_illegal_value(ln: Line) -> None:
+    for table in ("0", "1"):  # coils (FC1) and discrete inputs (FC2): a Keler drive has neither
+        code, out = mbpoll(ln, 2, "-t", table, "-r", "0", "-c", "1")
+        assert code != 0 and "Illegal function" in out, out
+    code, out = mbpoll(ln, 2, "-t", "0", "-r", "0", write=1)  # FC5 write coil
+    assert code != 0 and "Illegal function" in out, out
+    code, out = mbpoll(ln, 2, "-t", "4", "-r", str(R["current_limit"].address), write=9000)  # 9 A > 5 A
+    assert code != 0 and "Illegal data value" in out, out
+    code, out = mbpoll(ln, 2, "-t", "4", "-r", "0", "-c", "3")  # and the drive still answers
+    assert code == 0 and values(out) == {0: regmap.DEVICE_TYPE, 1: 0x0103, 2: 2}

@@ -73,7 +73,7 @@ def test_reads_scaled_wrench_and_bias() -> None:
         ft.bias_device()  # the sensor's own bias (command 0x0042)
         time.sleep(0.05)
         assert np.allclose(ft.next(timeout=1.0).wrench, 0.0, atol=1e-6)
-        acc = ft.accounting()
+        acc = ft.stats()
         assert acc["lost"] == 0 and acc["reordered"] == 0 and acc["received"] > 50
 
 
@@ -96,7 +96,7 @@ def test_lost_and_reordered_records_over_udp() -> None:
         done = wait_until(lambda: bool(em.commands) and em._remaining == 0, 60.0)
         assert done, f"the emulator sent only {em.sent} of {n} (commands {em.commands})"
         time.sleep(0.2)  # the last datagrams in flight
-        acc = ft.accounting()
+        acc = ft.stats()
         last = ft.reading(timeout=2.0).rdt_sequence
     assert n - 1 <= em.sent + em.dropped <= n  # every record was sent once or dropped (one may still be held)
     assert em.dropped > 50 and em.reordered > 50  # the emulator really did both (5% of 3000 each)
@@ -139,3 +139,58 @@ def test_ft_commands_over_udp(capsys: pytest.CaptureFixture[str]) -> None:
         assert main(["ft", "read", "--port", str(port), "--samples", "5", "--timeout", "0.2"]) == 1
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "no new data from the Net F/T" in err
+
+
+def _forge(em: NetFTEmulator, rec: Record) -> None:
+    """A datagram that looks as if the sensor sent it (from its own address and port)."""
+    em._sock.sendto(rec.encode(), em._peer)
+
+
+def test_implausible_records_are_rejected_and_counted() -> None:
+    """The issue's forged record (Fz = 2147.5 N) and a fault status are never returned; both are counted."""
+    with NetFTEmulator(SENSOR, port=0, rate=1000, wrench=W).start() as em, NetFT("127.0.0.1", em.port) as ft:
+        first = ft.reading(timeout=2.0)
+        seq = (first.rdt_sequence + 3) % 2**32
+        _forge(em, Record(seq, 0, 0, (0, 0, 2**31 - 1, 0, 0, 0)))  # beyond the Mini45's 580 N
+        _forge(em, Record(seq + 1, 0, 0x80000000, (1, 2, 3, 4, 5, 6)))  # the sensor reports a fault
+        time.sleep(0.2)
+        worst = max(abs(ft.read()[2]) for _ in range(50))
+        st = ft.stats()
+        assert worst < 20.0 and np.allclose(ft.read(), W, atol=1e-6)
+        assert st["rejected_range"] == 1 and st["rejected_status"] == 1 and st["rejected"] >= 2
+        em.status = 0x40000000  # now every record carries a fault status
+        time.sleep(ft.timeout + 0.1)
+        with pytest.raises(NetFTTimeoutError, match="with a fault status"):
+            ft.reading(timeout=0.3)
+        em.status = 0
+        assert np.allclose(ft.next(timeout=2.0).wrench, W, atol=1e-6)  # believed again once healthy
+
+
+def test_one_forged_sequence_number_changes_nothing() -> None:
+    with NetFTEmulator(SENSOR, port=0, rate=1000, wrench=W).start() as em, NetFT("127.0.0.1", em.port) as ft:
+        r = ft.reading(timeout=2.0)
+        _forge(em, Record((r.rdt_sequence + 2**31) % 2**32, 0, 0, (0,) * 6))  # a wild jump, plausible values
+        time.sleep(0.05)
+        fresh = ft.collect(20, timeout=2.0)  # the real stream goes on being accepted
+        assert all(np.allclose(x.wrench, W, atol=1e-6) for x in fresh)
+        st = ft.stats()
+        assert st["rejected_sequence"] == 1 and st["reanchors"] == 0
+
+
+def test_a_sensor_restart_is_followed_within_a_few_records() -> None:
+    """The sensor reboots (its numbering restarts at 0) after a long run: the client re-anchors at once,
+    instead of being blind for as long as the old stream had run."""
+    with (
+        NetFTEmulator(SENSOR, port=0, rate=2000, wrench=W, start_sequence=3_000_000).start() as em,
+        NetFT("127.0.0.1", em.port) as ft,
+    ):
+        ft.reading(timeout=2.0)
+        em.rdt_sequence = 0  # restart
+        t0 = time.monotonic()
+        r = ft.next(timeout=2.0)
+        while r.rdt_sequence > 1_000_000:
+            r = ft.next(timeout=2.0)
+        took = time.monotonic() - t0
+        st = ft.stats()
+    assert r.rdt_sequence < 100 and st["reanchors"] == 1 and st["rejected_sequence"] <= 3
+    assert took < 0.5  # a few records at 2 kHz, not the 25 minutes the old stream had run

@@ -5,8 +5,11 @@ emulator's control device); test_hardware_safety.py drives the robot through a d
 
 from __future__ import annotations
 
+import json
+import signal
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,6 +23,7 @@ from itech_arm.hardware import (
     HardwareError,
     HardwareRobot,
     NetFTEmulator,
+    SafetyRegisterError,
     open_robot,
     run_loop,
 )
@@ -209,3 +213,158 @@ def test_wrench_from_the_net_ft(ln: Line) -> None:
         assert np.allclose(r.read().wrench, w, atol=1e-6)
     with robot(ln) as r:
         assert np.all(r.read().wrench == 0.0)
+
+
+def _positions(ln: Line) -> np.ndarray:
+    """Joint angles read straight off the drives (not through the robot)."""
+    with ln.client() as c:
+        out = []
+        for k, d in enumerate(range(1, 7)):
+            raw = regmap.decode(regmap.REGISTERS["position_actual"], c.read_registers(d, 0x51, 2))
+            out.append(regmap.JointScaling.from_actuator(D.joints[k].actuator).position_from_raw(raw))
+    return np.array(out)
+
+
+LOADED = np.array([0.3, 1.2, 0.4, 1.12, 0.2, 0.1])  # the issue's pose: joint 4 at 1.12 rad, gravity-loaded
+
+
+def _go(r: HardwareRobot, q: np.ndarray) -> None:
+    path = plan([r.read().q, q], vmax=D.velocity_limits * 0.5, amax=D.acceleration_limits * 0.5)
+    run_loop(r, Track(path), path.duration + 0.3)
+
+
+def test_close_holds_the_arm_on_its_brakes(ln: Line) -> None:
+    r = robot(ln, hold_on_close=False)
+    try:
+        _go(r, LOADED)
+    finally:
+        r.close()  # quick stop, then the motors off: the brakes of joints 1-4 engage
+    q0 = _positions(ln)
+    time.sleep(1.5)
+    q1 = _positions(ln)
+    assert np.abs(q1 - q0).max() < 2e-3, q1 - q0  # held; the issue saw joint 4 fall from 1.12 to 0.04 rad
+    assert abs(q1[3] - 1.12) < 0.02
+    with robot(ln) as r2:  # and the next run starts without a fault
+        _go(r2, REST)
+
+
+def test_watchdog_trip_holds_the_arm(ln: Line) -> None:
+    r = robot(ln)
+    try:
+        _go(r, LOADED)
+        time.sleep(WATCHDOG_MS / 1000 + 1.0)  # the loop "hangs": the drives' watchdog trips, brake, motor off
+        q = _positions(ln)
+        with ln.client() as c:
+            states = [regmap.Statusword.state_of(c.read_registers(d, 0x50, 1)[0]) for d in range(1, 7)]
+        assert all(s == regmap.State.FAULT for s in states), states
+        assert np.abs(q - LOADED).max() < 0.03, q - LOADED  # where it stopped, not fallen
+        with pytest.raises(DriveFaultError, match="watchdog"):
+            r.step()
+        r.reset_estop()
+        _go(r, REST)
+    finally:
+        r.close()
+
+
+def test_a_safety_register_changed_under_the_robot_stops_it(ln: Line) -> None:
+    a = regmap.REGISTERS["watchdog_timeout"].address
+    with robot(ln) as r, ln.client() as c:
+        r.step()
+        c.write_register(3, a, 100)  # someone (through a maintenance-mode mdport) lowers drive 3's watchdog
+        t0 = time.monotonic()
+        try:
+            with pytest.raises(
+                SafetyRegisterError, match=r"drive 3 \(\w+\): watchdog_timeout changed from 500 ms to 100 ms"
+            ):
+                for _ in range(1000):
+                    r.write(Command.position(r.read().q))
+                    r.step()
+            assert time.monotonic() - t0 <= r.safety_check_period + 0.5  # checked at least once a second
+            assert r.stats.safety_checks > 0 and r.estopped
+        finally:
+            c.write_register(3, a, WATCHDOG_MS)
+        r.reset_estop()
+
+
+def test_unsafe_configuration_is_refused(ln: Line) -> None:
+    a = regmap.REGISTERS["watchdog_timeout"].address
+    with ln.client() as c:
+        c.write_register(2, a, 0)
+        try:
+            with pytest.raises(HardwareError, match=r"device 2: joint 2 \(\w+\): the drive's watchdog is off"):
+                robot(ln)
+        finally:
+            c.write_register(2, a, WATCHDOG_MS)
+    with pytest.raises(HardwareError, match="watchdog 500 ms is longer than the accepted 250 ms"):
+        robot(ln, watchdog=0.25)
+
+
+def test_configure_and_activate_are_separate_steps(ln: Line, tmp_path: Path) -> None:
+    r = HardwareRobot(f"ipc://{tmp_path}/nobody-here", ARM)  # no bus I/O in the constructor
+    with pytest.raises(HardwareError, match="mdport unreachable"):
+        r.configure()
+    r.close()
+    r = HardwareRobot(ln.endpoint, ARM, dt=DT, hold_on_close=True, bus_timeout=0.05)
+    try:
+        r.configure()
+        assert r.configured and r.firmware == ["1.3"] * 6
+        with ln.client() as c:  # configured, not active: nothing was enabled
+            assert all(
+                regmap.Statusword.state_of(c.read_registers(d, 0x50, 1)[0]) != regmap.State.OPERATION_ENABLED
+                for d in range(1, 7)
+            )
+        with pytest.raises(HardwareError, match="not active"):
+            r.step()
+        r.activate()
+        r.step()
+        r.deactivate()
+        r.activate()
+        r.step()
+    finally:
+        r.close()
+
+
+def _stopping_time(lx: Line, sig: int) -> tuple[float, str, HardwareRobot]:
+    r = open_robot(lx.endpoint, ARM, dt=0.01, bus_timeout=0.05)
+    for _ in range(10):
+        r.write(Command.position(r.read().q))
+        r.step()
+    assert lx.md is not None
+    t0 = time.monotonic()
+    lx.md.signal(sig)
+    try:
+        for _ in range(1000):
+            r.write(Command.position(r.read().q))
+            r.step()
+    except EmergencyStopError as exc:
+        return time.monotonic() - t0, str(exc), r
+    raise AssertionError("the robot did not stop")
+
+
+def _commissioned(tmp_path: Path) -> tuple[str, ...]:
+    """Emulator arguments for drives commissioned (in their flash) with this rig's watchdog."""
+    flash = tmp_path / "flash.json"
+    flash.write_text(json.dumps({str(i): {"watchdog_timeout": WATCHDOG_MS} for i in range(1, 7)}))
+    return ("--plant", "arm", "--flash", str(flash))
+
+
+def test_mdport_death_stops_the_task_within_one_watchdog_period(tmp_path: Path) -> None:
+    with line(tmp_path, sim_args=_commissioned(tmp_path)) as lx:  # a default mdport, write policy on
+        took, msg, r = _stopping_time(lx, signal.SIGKILL)
+        t_close = time.monotonic()
+        r.close()
+        assert time.monotonic() - t_close < 1.0  # no long waits on a dead mdport
+        assert took <= r.watchdog, took
+        assert "mdport unreachable" in msg and "connection was lost" in msg
+        print(f"\nstopped {took * 1e3:.1f} ms after mdport was killed (watchdog {r.watchdog * 1e3:g} ms)")
+
+
+def test_a_hung_mdport_stops_the_task_within_one_watchdog_period(tmp_path: Path) -> None:
+    with line(tmp_path, sim_args=_commissioned(tmp_path)) as lx:
+        took, msg, r = _stopping_time(lx, signal.SIGSTOP)
+        assert lx.md is not None
+        lx.md.signal(signal.SIGCONT)
+        r.close()
+        assert took <= r.watchdog + r.dt, took
+        assert "mdport unreachable" in msg and "no reply within" in msg
+        print(f"\nstopped {took * 1e3:.1f} ms after mdport hung (watchdog {r.watchdog * 1e3:g} ms)")

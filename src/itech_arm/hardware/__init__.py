@@ -25,6 +25,7 @@ from itech_arm.hardware.robot import (
     EmergencyStopError,
     HardwareError,
     HardwareRobot,
+    SafetyRegisterError,
     open_robot,
     run_loop,
 )
@@ -51,6 +52,7 @@ __all__ = [
     "NetFT",
     "NetFTEmulator",
     "NetFTTimeoutError",
+    "SafetyRegisterError",
     "WrenchSource",
     "open_robot",
     "run_loop",

@@ -363,15 +363,19 @@ class NetFT:
         return self.reading().wrench.copy()
 
     def next(self, after: int | None = None, timeout: float | None = None) -> Reading:
-        """The first record newer than ``after`` (an rdt_sequence; default: the newest now)."""
+        """The first record newer than ``after`` (an rdt_sequence; default: the newest now); after the client
+        re-anchored on a new numbering (a sensor restart), the first record of the new numbering."""
         if not self._streaming:
             self.start()
         base = after if after is not None else (self._latest.rdt_sequence if self._latest else None)
+        epoch = self.tracker.reanchors
         wait = self.timeout if timeout is None else timeout
         deadline = time.monotonic() + wait
         with self._cond:
             while self._latest is None or (
-                base is not None and not 0 < (self._latest.rdt_sequence - base) % _WRAP < _WRAP // 2
+                self.tracker.reanchors == epoch
+                and base is not None
+                and not 0 < (self._latest.rdt_sequence - base) % _WRAP < _WRAP // 2
             ):
                 left = deadline - time.monotonic()
                 if left <= 0:
