@@ -1,7 +1,8 @@
 """Shared helpers of the hardware tests: a pty pair with the driver emulator on one end and mdport on the other,
 all real processes, torn down at the end.
 
-The emulator runs ``--instant`` unless a test asks for the paced line (the line's pacing has tests of its own);
+The emulator runs ``--instant`` unless a test asks for the paced line (the line's pacing has tests of its own),
+its drive loops at 500 Hz (``--rate``; a later ``--rate`` in ``sim_args`` wins);
 mdport runs with its write policy on unless ``maintenance`` (the tests that inject faults through the emulator's
 control device need it, as a commissioning engineer would)."""
 
@@ -50,7 +51,8 @@ def line(
     directory.mkdir(parents=True, exist_ok=True)
     directory.chmod(0o700)
     endpoint = f"ipc://{directory}/mdport.ipc"
-    sim_extra = () if paced else ("--instant",)
+    # the drives' loops at 500 Hz: half the emulator's CPU of the default 1 kHz, on a machine the tests share
+    sim_extra = ("--rate", "500") + (() if paced else ("--instant",))
     md_extra = ("--maintenance",) if maintenance else ()
     with ExitStack() as stack:
         pty = stack.enter_context(SocatPair(directory))

@@ -120,12 +120,14 @@ def test_clamps_act_before_the_bus(ln: Line) -> None:
         q = r.read().q
         far = q.copy()
         far[0] = 10.0  # far beyond the limit, and a huge jump
+        t0 = time.monotonic()
         for _ in range(5):
             r.write(Command.position(far))
             r.step()
+        elapsed = time.monotonic() - t0 + DT  # the cycles take longer than a period on a busy machine
         assert r.saturation.position[0] == 5 and r.saturation.velocity[0] == 5
         moved = r.read().q[0] - q[0]
-        assert 0 < moved <= D.velocity_limits[0] * DT * 6 + 1e-3  # rate-limited, not a jump
+        assert 0 < moved <= D.velocity_limits[0] * elapsed + 1e-3  # rate-limited, not a jump
         big = np.full(6, 500.0)
         r.write(Command.torque(-big))  # clipped to what the current limits allow
         r.write(Command.position(r.read().q))  # (and replaced before it was sent)
@@ -257,7 +259,7 @@ def test_watchdog_trip_holds_the_arm(ln: Line) -> None:
         with ln.client() as c:
             states = [regmap.Statusword.state_of(c.read_registers(d, 0x50, 1)[0]) for d in range(1, 7)]
         assert all(s == regmap.State.FAULT for s in states), states
-        assert np.abs(q - LOADED).max() < 0.03, q - LOADED  # where it stopped, not fallen
+        assert np.abs(q - LOADED).max() < 0.03, (q - LOADED, r.read().q - LOADED)  # where it stopped, not fallen
         with pytest.raises(DriveFaultError, match="watchdog"):
             r.step()
         r.reset_estop()

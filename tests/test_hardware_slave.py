@@ -45,7 +45,7 @@ class Master:
 
 @pytest.fixture(scope="module")
 def ln(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Line]:
-    with line(tmp_path_factory.mktemp("slave"), with_mdport=False) as lnx:
+    with line(tmp_path_factory.mktemp("slave"), sim_args=("--rate", "100"), with_mdport=False) as lnx:
         yield lnx
 
 

@@ -246,12 +246,12 @@ class HardwareRobot(Robot):
         self.nm_per_amp = np.array([s.nm_per_amp for s in self.scaling])
         self.tau_max = np.minimum(self.desc.torque_limits, self.current_limit * self.nm_per_amp)
         self.watchdog = min(watchdogs)
-        # a silent or hung mdport must be noticed before the drives' watchdog fires: max_missed cycles, each
-        # waiting its deadline, the trip back and a period, fit in one watchdog period
-        budget = self.watchdog / self.max_missed - GRACE - self.dt
-        self.cycle_deadline = max(0.002, min(self.reply_timeout, budget))
-        # one transaction must fit in a cycle's deadline with room for the others
-        self.cycle_timeout = min(self.bus_timeout, 0.5 * self.cycle_deadline)
+        # the robot must notice a silent or hung mdport before the drives' watchdog fires: every cycle's
+        # deadline ends no later than one watchdog period (less a period and the reply's trip) after the last
+        # complete cycle, and the robot stops as soon as that budget is spent
+        self.budget = max(0.004, self.watchdog - 2 * self.dt - GRACE)
+        self.cycle_deadline = min(self.reply_timeout, self.budget)
+        self.cycle_timeout = min(self.bus_timeout, 0.5 * self.budget)
         self._check_next = 0
         self._check_due = time.monotonic()
         self._check_ok = [time.monotonic()] * 6
@@ -291,11 +291,17 @@ class HardwareRobot(Robot):
         if not self.configured:
             self.configure()
         ids = self.devices
-        states = self._read_states()
-        faulted = [d for d, s in zip(ids, states, strict=True) if Statusword.state_of(s["statusword"]) == State.FAULT]
-        if faulted:
-            self._run([write(d, CONTROLWORD_ADDR, [0]) for d in faulted], "fault reset")
-            self._run([write(d, CONTROLWORD_ADDR, [Controlword.FAULT_RESET_CMD]) for d in faulted], "fault reset")
+        t_end = time.monotonic() + 1.0
+        while True:  # wait out a fault reaction in progress, then reset every faulted drive
+            st = [Statusword.state_of(s["statusword"]) for s in self._read_states()]
+            reacting = [d for d, x in zip(ids, st, strict=True) if x == State.FAULT_REACTION_ACTIVE]
+            faulted = [d for d, x in zip(ids, st, strict=True) if x == State.FAULT]
+            if faulted:
+                self._run([write(d, CONTROLWORD_ADDR, [0]) for d in faulted], "fault reset")
+                self._run([write(d, CONTROLWORD_ADDR, [Controlword.FAULT_RESET_CMD]) for d in faulted], "fault reset")
+            if not reacting or time.monotonic() > t_end:
+                break
+            time.sleep(0.02)
         self._run([write(d, MODE_ADDR, [int(OpMode.CYCLIC_POSITION)]) for d in ids], "selecting cyclic position")
         self._mode = self._next_mode = Mode.POSITION
         self._run([write(d, CONTROLWORD_ADDR, [Controlword.SHUTDOWN]) for d in ids], "shutdown (ready to switch on)")
@@ -324,6 +330,7 @@ class HardwareRobot(Robot):
                 raise HardwareError(f"drive {d} did not enable: it is in '{Statusword.state_of(sw).value}'")
             time.sleep(0.01)
         self._enabled = True
+        self._fail_since: float | None = None  # start of the first of the failed cycles in a row
         self._apply_states(res)
         self._q_ref = self._q.copy()
         self._pending = self._hold_words()
@@ -517,12 +524,20 @@ class HardwareRobot(Robot):
             check_k = sr[0]
             extra.append(sr[1])
         t0 = time.perf_counter()
+        t_cycle = time.monotonic()
+        if self._fail_since is None:
+            deadline = self.cycle_deadline
+        else:  # cycles have been failing: what is left of the budget since the first of them
+            deadline = max(0.002, min(self.cycle_deadline, self._fail_since + self.budget - t_cycle))
         try:
-            results = self._exchange_raw(words, extra, deadline=self.cycle_deadline)
+            results = self._exchange_raw(words, extra, deadline=deadline)
         except MdportUnavailableError as exc:
             results = [Result(Status.UNREACHABLE)] * (len(extra) + 6)
             lost = "connection was lost" in str(exc) or "refused" in str(exc)
-            self._note_missed(results[len(extra) :], f"{exc}", at_once=lost)
+            if self._fail_since is None:
+                self._fail_since = t_cycle
+            spent = time.monotonic() >= self._fail_since + self.budget
+            self._note_missed(results[len(extra) :], f"{exc}", at_once=lost or spent, reachable=False)
             return
         ex = self.stats.exchange_s
         ex.append(time.perf_counter() - t0)
@@ -537,22 +552,28 @@ class HardwareRobot(Robot):
             own = [k for k in failed if drive_results[k].status not in (Status.EXPIRED, Status.SKIPPED)]
             k = (own or failed)[0]
             r = drive_results[k]
-            self._note_missed(
-                drive_results, f"drive {self.devices[k]}: {error_for(r.status, None, exception_code=r.exception_code)}"
-            )
+            why = f"drive {self.devices[k]}: {error_for(r.status, None, exception_code=r.exception_code)}"
+            if self._fail_since is None:
+                self._fail_since = t_cycle
+            spent = time.monotonic() >= self._fail_since + self.budget
+            if spent:
+                why = f"no complete cycle for {self.budget * 1e3:.0f} ms, the drives' watchdog is near ({why})"
+            self._note_missed(drive_results, why, at_once=spent)
         else:
             self._missed_in_row = 0
+            self._fail_since = None
         if self.estop_reason is None:
             self._supervise(failed)
             if check_k is not None:
                 self._check_safety(check_k, results[len(extra) - 1])
 
-    def _note_missed(self, results: Sequence[Result], why: str, at_once: bool = False) -> None:
+    def _note_missed(self, results: Sequence[Result], why: str, at_once: bool = False, reachable: bool = True) -> None:
         self.stats.missed += 1
         self._missed_in_row += 1
         if self.estop_reason is None and (at_once or self._missed_in_row >= self.max_missed):
             n = self._missed_in_row
-            self.estop(why if at_once else f"{n} cycles in a row failed ({why})")
+            # without mdport there is nobody to send the quick stop to: the drives' watchdogs stop them
+            self.estop(why if at_once else f"{n} cycles in a row failed ({why})", send=reachable)
             raise EmergencyStopError(f"emergency stop: {self.estop_reason}")
 
     def _supervise(self, failed: Sequence[int]) -> None:
@@ -593,12 +614,12 @@ class HardwareRobot(Robot):
         return f"{FaultBits(d['fault_bits']).describe()} (error code {d['error_code']:#06x})"
 
     # --- emergency stop -------------------------------------------------------------------------------------
-    def estop(self, reason: str = "requested") -> None:
+    def estop(self, reason: str = "requested", *, send: bool = True) -> None:
         """Emergency stop: a quick stop to every drive now (one priority request), quick stop in every later
         cycle, commands ignored. If mdport is gone, the drives' watchdogs stop them and their brakes hold."""
         if self.estop_reason is None:
             self.estop_reason = reason
-        if not self._enabled:
+        if not self._enabled or not send:
             return
         txns = [write(d, CONTROLWORD_ADDR, [Controlword.QUICK_STOP_CMD]) for d in self.devices]
         with contextlib.suppress(MdportError):
