@@ -21,7 +21,13 @@ controlword, position, velocity, current references) and reading the state block
 
 Two placements are measured: "any CPU" (the scheduler's choice) and "pinned" (client and mdport on CPU 0, socat
 and the emulator on CPU 1), because on a virtual machine a wake-up across CPUs costs tens of microseconds and
-each mdport transaction involves several (client <-> ZeroMQ I/O threads <-> mdport).
+each mdport transaction involves several (client <-> ZeroMQ I/O threads <-> mdport). Those rounds run the
+emulator ``--instant`` (a pty's speed).
+
+A last table runs :class:`~itech_arm.hardware.HardwareRobot` as fast as it can go through mdport against
+``driver-sim --paced`` at 1,000,000 baud (every frame takes its 11-bit characters and ends with the silent gap),
+with the spec's t3.5 of 1.75 ms and with a 3.5-character gap: the control rate a real line allows, measured
+(``--paced-only`` runs just that table).
 """
 
 from __future__ import annotations
@@ -145,7 +151,7 @@ def measure(tmp: Path, rounds: int, n_single: int, n_cycles: int, pin: bool) -> 
     pty.start()
     if cpu_line:
         os.sched_setaffinity(pty.proc.pid, cpu_line)  # type: ignore[union-attr]
-    sim = Daemon.driver_sim(pty.a, cpu=cpu_line).start()
+    sim = Daemon.driver_sim(pty.a, "--instant", cpu=cpu_line).start()
     try:
         for _ in range(rounds):
             d = direct(pty.b, n_single, n_cycles)
@@ -190,6 +196,51 @@ def measure(tmp: Path, rounds: int, n_single: int, n_cycles: int, pin: bool) -> 
     }
 
 
+def paced_robot(tmp: Path, gap_ms: float | None, seconds: float) -> dict[str, float]:
+    """HardwareRobot holding still as fast as it can cycle, on a paced 1 Mbaud line: cycles per second."""
+    from itech_arm import Arm
+    from itech_arm.hardware import open_robot
+    from itech_arm.robot import Command
+
+    import json
+
+    flash = tmp / "paced-flash.json"  # drives commissioned with a 0.5 s watchdog: this machine is shared
+    flash.write_text(json.dumps({str(i): {"watchdog_timeout": 500} for i in DRIVES}))
+    extra = ("--flash", str(flash)) + (() if gap_ms is None else ("--gap-ms", str(gap_ms)))
+    ep = f"ipc://{tmp}/paced-mdport.ipc"
+    with (
+        SocatPair(tmp, "paced") as pty,
+        Daemon.driver_sim(pty.a, "--paced", "--baud", "1000000", *extra),
+        Daemon.mdport(pty.b, ep, "--timeout", "0.1"),  # generous: the emulator shares this machine
+        open_robot(ep, Arm.default(), dt=0.0005, bus_timeout=0.1) as r,
+    ):
+        for _ in range(20):
+            r.write(Command.position(r.read().q))
+            r.step()
+        n0, t0 = r.stats.cycles, time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            r.write(Command.position(r.read().q))
+            r.step()
+        rate = (r.stats.cycles - n0) / (time.perf_counter() - t0)
+        ex = sorted(r.stats.exchange_s[-(r.stats.cycles - n0) :])
+    return {"rate": rate, "exchange_ms": ex[len(ex) // 2] * 1e3, "exchange_p99_ms": ex[int(0.99 * len(ex))] * 1e3}
+
+
+def paced_table(seconds: float) -> str:
+    rows: list[tuple[str, ...]] = [
+        ("1,000,000 baud, paced line", "bus limit [cycles/s]", "HardwareRobot [cycles/s]", "exchange median / p99 [ms]")
+    ]
+    with tempfile.TemporaryDirectory(prefix="itech-bench-paced-") as tmp:
+        for name, gap_ms in (("spec t3.5 = 1.75 ms", None), ("3.5 characters = 38.5 us", 0.0385)):
+            timing = LineTiming(1_000_000, gap_s=1.75e-3 if gap_ms is None else gap_ms / 1000)
+            limit = 1 / cycle_bus_time(timing, 6, CMD_N, ST_N)
+            m = paced_robot(Path(tmp), gap_ms, seconds)
+            rows.append(
+                (name, f"{limit:.0f}", f"{m['rate']:.1f}", f"{m['exchange_ms']:.2f} / {m['exchange_p99_ms']:.2f}")
+            )
+    return table(rows)
+
+
 def table(rows: list[tuple[str, ...]]) -> str:
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     out = []
@@ -206,7 +257,11 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--rounds", type=int, default=5, help="alternating direct/mdport rounds per placement")
     ap.add_argument("--quick", action="store_true", help="fewer samples (a smoke run)")
+    ap.add_argument("--paced-only", action="store_true", help="only the paced-line HardwareRobot table")
     args = ap.parse_args(argv)
+    if args.paced_only:
+        print(paced_table(3.0 if args.quick else 10.0))
+        return 0
     n_single, n_cycles = (200, 100) if args.quick else (600, 300)
     rounds = 2 if args.quick else args.rounds
 
@@ -290,6 +345,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{c}: fraction of the bus limit {'met' if sw_ok else 'NOT met'}, "
             f"added latency {'met' if lat_ok else 'NOT met'}"
         )
+    print(paced_table(3.0 if args.quick else 10.0))
     print(f"load average (1, 5, 15 min) before: {load0}, after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0
 

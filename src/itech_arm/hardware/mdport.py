@@ -16,8 +16,10 @@ This module ties them to a ZeroMQ ROUTER socket and sets the rules no client can
   a request may only ask for less. One transaction therefore holds the line for at most
   :attr:`MdportConfig.worst_transaction` seconds, and that is all another client can delay a control cycle by.
 * **Deadlines.** Every request has one (its own, or :attr:`MdportConfig.max_request` at most); a transaction
-  that could not be finished before it is not started: the rest of the request is answered "expired", never
-  sent late. A client that gave up never sees its write executed afterwards.
+  that could not be finished before it is not started (when the time left does not cover every retry, one try
+  shortened to end by the deadline goes, if at least its frames and :data:`MIN_TRY` fit): the rest of the
+  request is answered "expired", never sent late. A client that gave up never sees its write executed
+  afterwards.
 * **Work for vanished clients is dropped**: before each transaction mdport checks (at most every
   ``probe_interval``) that the asking client is still connected; if not, everything it queued is discarded.
 * **Bounded input**: messages over :data:`~itech_arm.hardware.protocol.MAX_MESSAGE` bytes are cut off by
@@ -78,6 +80,7 @@ TIMEOUT_CAP = 0.25  # s: the longest a device may be given to answer one try
 RETRIES_CAP = 3
 QUIET_CAP = 0.25  # s
 MAX_REQUEST_CAP = 30.0  # s: the longest deadline a request may have
+MIN_TRY = 0.002  # s beyond the frames' time: the shortest try worth starting before a deadline
 
 
 @dataclass
@@ -363,10 +366,9 @@ class Mdport:
         self._reply(envelope, encode_reply(0 if req_id is None else OP_TRANSACT, Status.BAD_REQUEST, rid, [], msg))
 
     # --- serving ---------------------------------------------------------------------------------------------
-    def _limits(self, job: Job, t: Transaction) -> tuple[float, int, float]:
-        """Timeout (with the frames' time on the line), retries and the longest ``t`` can take to be answered
-        (s): every try timing out, the quiet waits between tries and, if the last transaction failed, before
-        the first."""
+    def _limits(self, job: Job, t: Transaction) -> tuple[float, int, float, float]:
+        """Timeout (with the frames' time on the line), retries, the quiet wait still owed after the last
+        failure, and the frames' own time (s) of ``t`` for ``job``."""
         dev = self.cfg.device_timeout(t.device)
         req = job.req
         timeout = min(dev, req.timeout_ms / 1000.0) if req.timeout_ms else dev
@@ -374,9 +376,8 @@ class Mdport:
         n_req = request_bytes(t.fc, t.count, len(t.values))
         n_rsp = response_bytes(t.fc, t.count, len(t.values)) if t.device else 0
         frames = LineTiming(self.cfg.baud, gap_s=spec_gap(self.cfg.baud)).transaction_s(n_req, n_rsp)
-        timeout += frames
         before = self.master.quiet_left(self.cfg.quiet_s) if self.master is not None else 0.0
-        return timeout, retries, before + (retries + 1) * timeout + retries * self.cfg.quiet_s
+        return timeout + frames, retries, before, frames
 
     async def _step(self, job: Job) -> bool:
         """Advance ``job`` by one transaction; False when its client is gone (the job is dropped)."""
@@ -398,12 +399,16 @@ class Mdport:
             job.results.append(Result(Status.SKIPPED))
             job.failed = True
             return True
-        timeout, retries, worst = self._limits(job, t)
-        if time.monotonic() + worst > job.deadline:
-            job.results.append(Result(Status.EXPIRED))
-            job.failed = True
-            self.stats.counts["expired"] += 1
-            return True
+        timeout, retries, before, frames = self._limits(job, t)
+        worst = before + (retries + 1) * timeout + retries * self.cfg.quiet_s
+        left = job.deadline - time.monotonic()
+        if worst > left:  # not enough time for every try: one try, shortened to end by the deadline, or none
+            timeout, retries = left - before, 0
+            if timeout < frames + MIN_TRY:
+                job.results.append(Result(Status.EXPIRED))
+                job.failed = True
+                self.stats.counts["expired"] += 1
+                return True
         t0 = time.perf_counter()
         if self.master is None or not self.line.up:
             r = Result(Status.PORT_DOWN)

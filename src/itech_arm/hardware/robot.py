@@ -327,7 +327,9 @@ class HardwareRobot(Robot):
                         f"enabling drive {d}: {error_for(r.status, None, exception_code=r.exception_code)}"
                     )
                 sw = regmap.unpack(list(r.values), STATE_BLOCK)["statusword"]
-                raise HardwareError(f"drive {d} did not enable: it is in '{Statusword.state_of(sw).value}'")
+                st = Statusword.state_of(sw)
+                why = f" ({self._fault_detail(ids.index(d))})" if st == State.FAULT else ""
+                raise HardwareError(f"drive {d} did not enable: it is in '{st.value}'{why}")
             time.sleep(0.01)
         self._enabled = True
         self._fail_since: float | None = None  # start of the first of the failed cycles in a row
@@ -349,7 +351,7 @@ class HardwareRobot(Robot):
             read_write(d, STATE_ADDR, STATE_COUNT, CMD_ADDR, w) for d, w in zip(self.devices, words, strict=True)
         ]
         wait = self.reply_timeout if deadline is None else deadline
-        timeout = None if deadline is None else self.cycle_timeout
+        timeout = None if deadline is None else min(self.cycle_timeout, deadline)
         try:
             return self.client.transact(txns, priority=True, reply_timeout=wait, timeout=timeout)
         except MdportUnavailableError:
