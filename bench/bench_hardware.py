@@ -198,11 +198,11 @@ def measure(tmp: Path, rounds: int, n_single: int, n_cycles: int, pin: bool) -> 
 
 def paced_robot(tmp: Path, gap_ms: float | None, seconds: float) -> dict[str, float]:
     """HardwareRobot holding still as fast as it can cycle, on a paced 1 Mbaud line: cycles per second."""
+    import json
+
     from itech_arm import Arm
     from itech_arm.hardware import open_robot
     from itech_arm.robot import Command
-
-    import json
 
     flash = tmp / "paced-flash.json"  # drives commissioned with a 0.5 s watchdog: this machine is shared
     flash.write_text(json.dumps({str(i): {"watchdog_timeout": 500} for i in DRIVES}))

@@ -293,9 +293,9 @@ class HardwareRobot(Robot):
         ids = self.devices
         t_end = time.monotonic() + 1.0
         while True:  # wait out a fault reaction in progress, then reset every faulted drive
-            st = [Statusword.state_of(s["statusword"]) for s in self._read_states()]
-            reacting = [d for d, x in zip(ids, st, strict=True) if x == State.FAULT_REACTION_ACTIVE]
-            faulted = [d for d, x in zip(ids, st, strict=True) if x == State.FAULT]
+            now_st = [Statusword.state_of(s["statusword"]) for s in self._read_states()]
+            reacting = [d for d, x in zip(ids, now_st, strict=True) if x == State.FAULT_REACTION_ACTIVE]
+            faulted = [d for d, x in zip(ids, now_st, strict=True) if x == State.FAULT]
             if faulted:
                 self._run([write(d, CONTROLWORD_ADDR, [0]) for d in faulted], "fault reset")
                 self._run([write(d, CONTROLWORD_ADDR, [Controlword.FAULT_RESET_CMD]) for d in faulted], "fault reset")
