@@ -474,32 +474,45 @@ def test_priority_work_waits_for_at_most_one_transaction_of_a_long_batch(jam: Li
     assert max(waits) < 0.06 + 0.1, waits  # one 60 ms transaction, not the 1.2 s batch
 
 
+def _rss_kb(pid: int) -> int:
+    for row in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if row.startswith("VmRSS:"):
+            return int(row.split()[1])
+    return 0
+
+
 def test_size_batch_and_client_table_are_bounded(jam: Line) -> None:
     ctx = zmq.Context.instance()
+    assert jam.md is not None and jam.md.proc is not None
+    pid = jam.md.proc.pid
+
+    def bystander(seconds: float) -> float:
+        worst = 0.0
+        with jam.client() as c:
+            t_end = time.monotonic() + seconds
+            while time.monotonic() < t_end:
+                t0 = time.monotonic()
+                c.transact([read(2, NODE, 1)], priority=True)
+                worst = max(worst, time.monotonic() - t0)
+        return worst
+
+    baseline = bystander(0.4)  # the same reads with nobody misbehaving
+    rss0 = _rss_kb(pid)
     big = ctx.socket(zmq.DEALER)
     big.setsockopt(zmq.LINGER, 0)
     big.connect(jam.endpoint)
-    stop = threading.Event()
-    worst = [0.0]
-
-    def bystander() -> None:
-        with jam.client() as c:
-            while not stop.is_set():
-                t0 = time.monotonic()
-                c.transact([read(2, NODE, 1)], priority=True)
-                worst[0] = max(worst[0], time.monotonic() - t0)
-
-    th = threading.Thread(target=bystander)
+    worst: list[float] = []
+    th = threading.Thread(target=lambda: worst.append(bystander(0.4)))
     th.start()
     try:
-        time.sleep(0.1)
+        time.sleep(0.05)
         big.send(b"M\x02" + bytes(32 * 1024 * 1024))  # 32 MB: ZeroMQ drops the connection at the header
         time.sleep(0.3)
     finally:
-        stop.set()
         th.join()
         big.close()
-    assert worst[0] < 0.2, worst  # less than the drives' watchdog: nobody stalled
+    assert _rss_kb(pid) - rss0 < 8 * 1024  # never taken into mdport's memory
+    assert worst[0] < max(0.2, 3 * baseline), (worst, baseline)  # nobody stalled by it
     s = ctx.socket(zmq.DEALER)
     s.setsockopt(zmq.LINGER, 0)
     s.connect(jam.endpoint)

@@ -128,22 +128,21 @@ def _r(
 # Registers that bound what the drive will do or change what its numbers mean, and the flash commands. mdport
 # refuses writes to them unless it runs in maintenance mode (commissioning): a client that could lower the
 # watchdog, raise a limit or rescale the encoder could defeat every safety check above it.
-GUARDED = frozenset(
-    {
-        "encoder_counts",
-        "gear_ratio",
-        "torque_constant",
-        "current_limit",
-        "velocity_limit",
-        "watchdog_timeout",
-        "following_error_window",
-        "position_limit_min",
-        "position_limit_max",
-        "home_offset",
-        "store_parameters",
-        "restore_defaults",
-    }
+# The configuration block, read back by HardwareRobot at start and every second.
+CONFIG_BLOCK = (
+    "encoder_counts",
+    "gear_ratio",
+    "torque_constant",
+    "current_limit",
+    "velocity_limit",
+    "watchdog_timeout",
+    "following_error_window",
+    "position_limit_min",
+    "position_limit_max",
+    "home_offset",
+    "profile_time",
 )
+GUARDED = frozenset(CONFIG_BLOCK) - {"profile_time"} | {"store_parameters", "restore_defaults"}
 
 
 # fmt: off
@@ -218,19 +217,6 @@ COMMAND_BLOCK = ("controlword", "target_position", "target_velocity", "target_cu
 STATE_BLOCK = ("statusword", "position_actual", "velocity_actual", "current_actual")
 DIAGNOSTIC_BLOCK = ("fault_bits", "error_code", "bus_voltage", "following_error", "time_ms")
 IDENTITY_BLOCK = ("device_type", "firmware_version", "node_id")
-CONFIG_BLOCK = (
-    "encoder_counts",
-    "gear_ratio",
-    "torque_constant",
-    "current_limit",
-    "velocity_limit",
-    "watchdog_timeout",
-    "following_error_window",
-    "position_limit_min",
-    "position_limit_max",
-    "home_offset",
-    "profile_time",
-)
 
 
 def _check_map() -> None:
