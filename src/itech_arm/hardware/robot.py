@@ -320,6 +320,17 @@ class HardwareRobot(Robot):
             ]
             if not bad:
                 break
+            refault = [
+                d
+                for d, r in bad
+                if r.status == Status.OK
+                and Statusword.state_of(regmap.unpack(list(r.values), STATE_BLOCK)["statusword"]) == State.FAULT
+            ]
+            if refault and time.monotonic() <= deadline:  # a fault on the way (a watchdog on a stalled machine)
+                self._run([write(d, CONTROLWORD_ADDR, [0]) for d in refault], "fault reset")
+                self._run([write(d, CONTROLWORD_ADDR, [Controlword.FAULT_RESET_CMD]) for d in refault], "fault reset")
+                self._run([write(d, CONTROLWORD_ADDR, [Controlword.SHUTDOWN]) for d in refault], "shutdown")
+                continue
             if time.monotonic() > deadline:
                 d, r = bad[0]
                 if r.status != Status.OK:
