@@ -498,19 +498,17 @@ def test_size_batch_and_client_table_are_bounded(jam: Line) -> None:
 
     baseline = bystander(0.4)  # the same reads with nobody misbehaving
     rss0 = _rss_kb(pid)
-    big = ctx.socket(zmq.DEALER)
-    big.setsockopt(zmq.LINGER, 0)
-    big.connect(jam.endpoint)
     worst: list[float] = []
-    th = threading.Thread(target=lambda: worst.append(bystander(0.4)))
+    th = threading.Thread(target=lambda: worst.append(bystander(0.6)))
     th.start()
     try:
         time.sleep(0.05)
-        big.send(b"M\x02" + bytes(32 * 1024 * 1024))  # 32 MB: ZeroMQ drops the connection at the header
-        time.sleep(0.3)
+        # another program sends 32 MB (ZeroMQ drops its connection at the frame header)
+        code = "import sys, time, zmq\ns = zmq.Context().socket(zmq.DEALER)\ns.connect(sys.argv[1])\n"
+        code += "s.send(b'M\\x02' + bytes(32 << 20))\ntime.sleep(0.3)\n"
+        subprocess.run([sys.executable, "-c", code, jam.endpoint], timeout=30, check=True)
     finally:
         th.join()
-        big.close()
     assert _rss_kb(pid) - rss0 < 8 * 1024  # never taken into mdport's memory
     assert worst[0] < max(0.2, 3 * baseline), (worst, baseline)  # nobody stalled by it
     s = ctx.socket(zmq.DEALER)
