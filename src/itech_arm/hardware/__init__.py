@@ -27,7 +27,6 @@ from itech_arm.hardware.robot import (
     HardwareRobot,
     SafetyRegisterError,
     open_robot,
-    run_loop,
 )
 
 __all__ = [
@@ -55,5 +54,4 @@ __all__ = [
     "SafetyRegisterError",
     "WrenchSource",
     "open_robot",
-    "run_loop",
 ]

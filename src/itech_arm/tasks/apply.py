@@ -32,8 +32,7 @@ from itech_arm.run.loop import Log, run
 from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_json
 from itech_arm.run.timeseries import timeseries, write_timeseries
 from itech_arm.sim import SceneConfig, SimRobot
-from itech_arm.sim.plate import PlateMotion, Sine, Still
-from itech_arm.tasks.two_stage import plate_from_parameters
+from itech_arm.sim.plate import PlateMotion, Sine, Still, plate_from_parameters
 
 FloatArray = NDArray[np.float64]
 
@@ -272,7 +271,7 @@ def _plot_fig9(
     a.set_xlabel("Z position [mm]")
     a.set_ylabel("X position [mm]")
     a.invert_yaxis()
-    a.set_aspect("equal")
+    plots.equal_axes(a, min_span=20.0)
     a.grid(True, alpha=0.3)
     a.legend(fontsize=8)
     a.set_title(
