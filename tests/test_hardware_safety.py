@@ -47,7 +47,16 @@ NOBODY = 65534
 
 
 def as_nobody(fn: object, *args: object, timeout: float = 10.0) -> str:
-    """Run ``fn(*args) -> str`` in a forked child that has dropped to uid/gid nobody; its result (or the error)."""
+    """Run ``fn(*args) -> str`` in a forked child that has dropped to uid/gid nobody; its result (or the error).
+    A child that hangs (forking a multi-threaded test process can deadlock it, rarely) is killed and run again."""
+    for _ in range(3):
+        out = _as_nobody_once(fn, args, timeout)
+        if out:
+            return out
+    return out
+
+
+def _as_nobody_once(fn: object, args: tuple[object, ...], timeout: float) -> str:
     r, w = os.pipe()
     pid = os.fork()
     if pid == 0:  # the child: only modules already imported are usable once it is nobody
