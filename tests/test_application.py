@@ -14,12 +14,12 @@ from itech_arm import Arm
 from itech_arm.cli.main import main
 from itech_arm.control.hybrid import Hybrid, ReferenceUpdate, condition_reference, selection_matrices, unit_step
 from itech_arm.control.impedance import modification_gains
+from itech_arm.control.reference import TaskReference
 from itech_arm.control.surface import ContactModel, SurfaceObserver
-from itech_arm.control.teaching import TaskReference
 from itech_arm.robot import Command, Robot, State
-from itech_arm.sim import SceneConfig, SimRobot, Sine
+from itech_arm.sim import SceneConfig, SimRobot, Sine, Still
 from itech_arm.sim.bus import BusTiming
-from itech_arm.tasks.apply import FirstTouch, apply, metrics_for, missed_targets
+from itech_arm.tasks.apply import ApplySetup, FirstTouch, apply, metrics_for, missed_targets
 from itech_arm.tasks.demonstrations import word
 from itech_arm.tasks.impedance_circle import CircleSetup, impedance_run
 from itech_arm.tasks.two_stage import LearnSetup, TeachSetup, learn, teach
@@ -107,7 +107,7 @@ def test_metrics_count_a_missed_stroke_fully() -> None:
 
 def test_hybrid_on_a_still_plate(learned_IT, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     learned, _ = learned_IT
-    m = apply(ARM, learned, plate="still", probe=0.0, out=tmp_path)
+    m = apply(ARM, learned, ApplySetup(Still()), out=tmp_path)
     assert m["inplane_rms_mm"] < 1.0
     assert m["force_rms_error_pct"] < 15.0
     assert m["out_of_contact_pct"] < 2.0
@@ -119,7 +119,7 @@ def test_hybrid_on_a_still_plate(learned_IT, tmp_path: Path) -> None:  # type: i
 
 def test_hybrid_follows_the_moving_plate_after_the_probe(learned_IT) -> None:  # type: ignore[no-untyped-def]
     learned, _ = learned_IT
-    m = apply(ARM, learned, plate="sine", probe=5.0)
+    m = apply(ARM, learned, ApplySetup(probe=5.0))
     assert m["surface_observer"]["confident"]
     assert m["surface_observer"]["omega"] == pytest.approx(2.0, rel=0.01)
     assert m["inplane_rms_mm"] < 1.0
@@ -130,8 +130,8 @@ def test_hybrid_follows_the_moving_plate_after_the_probe(learned_IT) -> None:  #
 
 def test_eq38_alone_is_worse_than_prediction_on_the_moving_plate(learned_IT) -> None:  # type: ignore[no-untyped-def]
     learned, _ = learned_IT
-    eq38 = apply(ARM, learned, plate="sine", probe=5.0, reference_update="eq38")
-    pred = apply(ARM, learned, plate="sine", probe=5.0, reference_update="predict")
+    eq38 = apply(ARM, learned, ApplySetup(probe=5.0, reference_update="eq38"))
+    pred = apply(ARM, learned, ApplySetup(probe=5.0, reference_update="predict"))
     assert pred["force_rms_error_pct"] < eq38["force_rms_error_pct"]
 
 
@@ -168,8 +168,8 @@ def test_estimated_normal_keeps_the_targets_on_a_tilted_plate(learned_IT) -> Non
     import math
 
     learned, _ = learned_IT
-    known = apply(ARM, learned, plate="still", probe=5.0, tilt=math.radians(20.0))
-    est = apply(ARM, learned, plate="still", probe=5.0, tilt=math.radians(20.0), estimate_normal=True)
+    known = apply(ARM, learned, ApplySetup(Still(), probe=5.0, tilt=math.radians(20.0)))
+    est = apply(ARM, learned, ApplySetup(Still(), probe=5.0, tilt=math.radians(20.0), estimate_normal=True))
     assert est["normal_error_deg_final"] < 1.0 and known["normal_error_deg_final"] == pytest.approx(20.0, abs=0.1)
     assert known["inplane_rms_mm"] > 1.0  # told the wrong normal, the pen slides across the tilted plate
     assert est["inplane_rms_mm"] < 1.0 and est["force_rms_error_pct"] < 12.0
@@ -279,7 +279,7 @@ def test_the_observer_drops_a_model_that_stops_predicting() -> None:
 
 def test_first_touch_of_an_unknown_moving_plate_without_a_probe(learned_IT) -> None:  # type: ignore[no-untyped-def]
     learned, _ = learned_IT
-    m = apply(ARM, learned, plate="sine", probe=0.0)
+    m = apply(ARM, learned, ApplySetup())
     ft = m["first_touch"]
     assert ft["touched"] and ft["peak_N"] <= 10.0 and ft["bound_ratio"] <= 1.5 and ft["approach_s"] <= 10.0
     assert m["later_contact_peak_ratio"] <= 2.0 and m["peak_force_N"] <= 10.0
@@ -289,7 +289,7 @@ def test_first_touch_of_an_unknown_moving_plate_without_a_probe(learned_IT) -> N
 def test_hybrid_through_a_bus_of_250_hz_with_delays_and_jitter(learned_IT) -> None:  # type: ignore[no-untyped-def]
     learned, _ = learned_IT
     bus = BusTiming(rate=250.0, ft_delay=0.002, command_delay=0.002, jitter=0.001, seed=1)
-    m = apply(ARM, learned, plate="sine", probe=5.0, bus=bus)
+    m = apply(ARM, learned, ApplySetup(probe=5.0, bus=bus))
     assert m["bus"]["rate_hz"] == 250.0
     assert m["inplane_rms_mm"] < 1.0 and m["force_rms_error_pct"] < 10.0
     assert m["later_contact_peak_ratio"] <= 2.0 and m["recontact_peak_ratio"] <= 2.0
@@ -317,6 +317,29 @@ def test_a_tilted_moving_plate_with_the_normal_estimated(learned_IT) -> None:  #
     import math
 
     learned, _ = learned_IT
-    m = apply(ARM, learned, plate="sine", probe=5.0, tilt=math.radians(20.0), estimate_normal=True)
+    m = apply(ARM, learned, ApplySetup(probe=5.0, tilt=math.radians(20.0), estimate_normal=True))
     assert m["normal_error_deg_final"] < 1.0
     assert m["inplane_rms_mm"] < 1.0 and m["force_rms_error_pct"] < 10.0 and m["later_contact_peak_ratio"] <= 2.0
+
+
+def test_the_apply_setup_is_checked_when_made_in_domain_words() -> None:
+    import math
+
+    for kwargs, words in (
+        ({"probe": -1.0}, "the probe must be 0-60 s, got -1 s"),
+        ({"tilt": math.radians(95.0)}, "the plate's tilt must be above -90 and below 90 deg"),
+        ({"reference_update": "magic"}, "the reference update must be predict or eq38"),
+        ({"probe_force": 0.0}, "the probe's press force must be above 0"),
+        ({"seed": -3}, "the simulator's seed must be"),
+    ):
+        with pytest.raises(ValueError, match="^" + words.replace("(", r"\(").replace(")", r"\)")) as e:
+            ApplySetup(**kwargs)  # type: ignore[arg-type]
+        assert "--" not in str(e.value)  # no flag names below the command line
+
+
+def test_the_command_line_checks_the_plate_as_the_plate_does() -> None:
+    from itech_arm.sim import plate
+    from itech_arm.tasks import ranges
+
+    assert ranges.PLATE_AMPLITUDE == plate.SINE_AMPLITUDE and ranges.PLATE_FREQUENCY == plate.SINE_FREQUENCY
+    assert ranges.PLATE_PHASE == plate.SINE_PHASE

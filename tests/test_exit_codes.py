@@ -197,3 +197,108 @@ def test_commands_that_use_the_arm_take_arm(capsys: pytest.CaptureFixture[str]) 
     have = {path for path, a in _options(parser) if "--arm" in a.option_strings}
     for cmd in (("sim", "collide"), ("identify",), ("sim", "excite"), ("teach",), ("learn",), ("fk",), ("ik",)):
         assert cmd in have, cmd
+
+
+# --- apply, impedance, demo: 0, 1 and 2 each --------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def learned_I(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The letter I, taught and learned (K = 1) on the still plate: the shortest task apply can write."""
+    from itech_arm import Arm
+    from itech_arm.tasks.demonstrations import word
+    from itech_arm.tasks.two_stage import LearnSetup, TeachSetup, learn, teach
+
+    arm = Arm.default()
+    out = tmp_path_factory.mktemp("learned_I")
+    rec, _ = teach(arm, TeachSetup(word("I")))
+    learn(arm, rec, LearnSetup(K=1.0), out=out)
+    return out
+
+
+@pytest.mark.parametrize(
+    ("argv", "words"),
+    [
+        (["apply", "LEARNED", "--probe", "-1"], ["probe duration must be 0-60 s, got -1 s"]),
+        (["apply", "LEARNED", "--amplitude", "0.5"], ["plate sine amplitude", "0-0.1 m, got 0.5 m"]),
+        (["apply", "LEARNED", "--tilt", "95"], ["plate tilt", "deg, got 95 deg"]),
+        (["apply", "LEARNED", "--rate", "300"], ["must divide the 1 kHz physics rate"]),
+        (["apply", "LEARNED", "--plate", "wobble"], ["--plate wobble", "unknown plate motion"]),
+        (["impedance", "--radius", "1"], ["circle radius must be 0.005-0.15 m, got 1 m"]),
+        (["impedance", "--duration", "nan"], ["run length", "got nan"]),
+        (["demo", "--text", " "], ["the demo's word must not be empty"]),
+        (["study", "contact", "--workers", "0"], ["worker processes", "got 0"]),
+    ],
+)
+def test_apply_impedance_demo_bad_input_exits_2(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, learned_I: Path, argv: list[str], words: list[str]
+) -> None:
+    argv = [str(learned_I) if a == "LEARNED" else a for a in argv]
+    code, out, err = run(capsys, *argv, "--out", str(tmp_path / "o"))
+    assert code == 2 and out == "" and err.count("\n") == 1, err
+    for w in words:
+        assert w in err, (w, err)
+
+
+def test_apply_exits_0_when_every_target_is_met_and_1_when_one_is_missed(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, learned_I: Path
+) -> None:
+    code, out, _ = run(capsys, "apply", str(learned_I), "--plate", "still", "--probe", "0", "--out",
+                       str(tmp_path / "ok"), "--json")  # fmt: skip
+    d = json.loads(out)
+    assert code == 0 and d["targets_met"] and d["strokes"] == 1
+    # a plate swinging at 200 mm/s (100 mm at 2 rad/s, beyond the 60 mm/s the targets cover) strikes the pen
+    # far above 10 N: the first-touch target is missed
+    code, out, _ = run(capsys, "apply", str(learned_I), "--amplitude", "0.1", "--omega", "2", "--probe", "0",
+                       "--out", str(tmp_path / "fast"))  # fmt: skip
+    assert code == 1 and "first_touch_peak_N" in out.split("missed: ")[1]
+
+
+def test_impedance_exits_0_when_the_rms_target_is_met_and_1_when_missed(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    code, out, _ = run(capsys, "impedance", "--plate", "still", "--duration", "2", "--out", str(tmp_path / "a"))
+    assert code == 0 and "RMS error after 1 s [mm]" in out
+    # a 150 mm circle in half a second is beyond the arm: the RMS target (2 mm) is missed
+    code, out, _ = run(capsys, "impedance", "--plate", "still", "--duration", "2", "--period", "0.5",
+                       "--radius", "0.15", "--out", str(tmp_path / "b"), "--json")  # fmt: skip
+    assert code == 1 and json.loads(out)["rms_error_mm"] > 2.0
+
+
+def test_demo_exits_0_when_every_target_is_met_and_1_when_one_is_missed(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    import itech_arm.tasks.demo as demo_task
+    from itech_arm.sim import Sine
+
+    done: dict[str, list[Any]] = {}
+
+    def kept(name: str) -> Any:  # each stage's real result, kept for the second demo
+        real = getattr(demo_task, name)
+
+        def stage(*a: Any, **kw: Any) -> Any:
+            if done.get(name):
+                return done[name].pop(0)
+            result = real(*a, **kw)
+            done.setdefault("_" + name, []).append(result)
+            return result
+
+        monkeypatch.setattr(demo_task, name, stage)
+
+    for name in ("teach", "learn", "impedance_run"):
+        kept(name)
+    code, out, _ = run(capsys, "demo", "--text", "I", "--no-render", "--out", str(tmp_path / "ok"), "--json")
+    d = json.loads(out)
+    assert code == 0 and d["targets_met"] and d["missed"] == []
+    # the same demo (its teaching, learning and impedance runs as they came out), the word now written on a
+    # plate swinging at 200 mm/s (the real run): the first-touch target is missed and the demo exits 1
+    for name in ("teach", "learn", "impedance_run"):
+        done[name] = list(done["_" + name])
+    real_apply = demo_task.apply
+
+    def fast(arm: Any, learned: Any, setup: Any, **kw: Any) -> Any:
+        from dataclasses import replace
+
+        return real_apply(arm, learned, replace(setup, plate=Sine(amplitude=0.1, omega=2.0)), **kw)
+
+    monkeypatch.setattr(demo_task, "apply", fast)
+    code, out, _ = run(capsys, "demo", "--text", "I", "--no-render", "--out", str(tmp_path / "fast"))
+    assert code == 1 and "MISSED: " in out and "apply: first_touch_peak_N" in out

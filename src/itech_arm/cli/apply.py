@@ -7,6 +7,23 @@ import math
 from typing import Any
 
 from itech_arm.cli import common
+from itech_arm.tasks.ranges import (
+    CIRCLE_PERIOD,
+    CIRCLE_RADIUS,
+    DESIRED_DAMPING,
+    DESIRED_STIFFNESS,
+    IMPEDANCE_DURATION,
+    PLATE_AMPLITUDE,
+    PLATE_FREQUENCY,
+    PLATE_PHASE,
+    PROBE,
+    SEED,
+    TILT,
+    TILT_RATE,
+)
+
+REFERENCE_UPDATES = ("predict", "eq38")  # tasks.apply.REFERENCE_UPDATES (not imported here: start-up stays short)
+IMPEDANCE_RMS_TARGET_MM = 2.0  # the impedance circle's RMS error after the first second
 
 
 def register(sub: Any) -> None:
@@ -31,28 +48,40 @@ def register(sub: Any) -> None:
         help="plate motion: still, sine (default), sines (two sinusoids) or FILE.csv (columns t [s], y [m]: "
         "a recorded normal motion, replayed)",
     )
-    p.add_argument("--amplitude", type=float, default=0.030, metavar="M", help="sine amplitude (default 30 mm)")
-    p.add_argument("--omega", type=float, default=2.0, metavar="RAD_S", help="sine frequency (default 2 rad/s)")
-    p.add_argument("--phase", type=float, default=0.0, metavar="RAD", help="phase of the sine's velocity at t = 0")
     p.add_argument(
-        "--probe",
-        type=float,
-        default=5.0,
-        metavar="S",
-        help="touch and follow the plate this long before the first stroke (default 5 s; 0: none)",
-    )
+        "--amplitude", type=common.number(PLATE_AMPLITUDE, "plate sine amplitude"), default=0.030, metavar="M",
+        help="the plate's sine amplitude (m)",
+    )  # fmt: skip
+    p.add_argument(
+        "--omega", type=common.number(PLATE_FREQUENCY, "plate sine frequency"), default=2.0, metavar="RAD_S",
+        help="the plate's sine frequency (rad/s)",
+    )  # fmt: skip
+    p.add_argument(
+        "--phase", type=common.number(PLATE_PHASE, "plate sine phase"), default=0.0, metavar="RAD",
+        help="phase of the sine's velocity at t = 0 (rad)",
+    )  # fmt: skip
+    p.add_argument(
+        "--probe", type=common.number(PROBE, "probe duration"), default=5.0, metavar="S",
+        help="touch and follow the plate this long before the first stroke (s; 0: none)",
+    )  # fmt: skip
     p.add_argument(
         "--update",
-        choices=("predict", "eq38"),
+        choices=REFERENCE_UPDATES,
         default="predict",
         help="reference update between letters: the surface predictor, or the paper's Eq. 38",
     )
-    p.add_argument("--tilt", type=float, default=0.0, metavar="DEG", help="plate tilted about its vertical axis")
     p.add_argument(
-        "--tilt-rate", type=float, default=0.0, metavar="DEG_S", help="plate tilting during the task (up to 20 deg)"
-    )
+        "--tilt", type=common.number(TILT, "plate tilt"), default=0.0, metavar="DEG",
+        help="plate tilted about its vertical axis (deg)",
+    )  # fmt: skip
+    p.add_argument(
+        "--tilt-rate", type=common.number(TILT_RATE, "plate tilt rate"), default=0.0, metavar="DEG_S",
+        help="plate tilting during the task, up to 20 deg (deg/s)",
+    )  # fmt: skip
     p.add_argument("--estimate-normal", action="store_true", help="estimate the plate normal from the force direction")
-    p.add_argument("--seed", type=int, default=2, help="sensor noise and jitter seed")
+    p.add_argument(
+        "--seed", type=common.number(SEED, "seed"), default=2, metavar="N", help="sensor noise and jitter seed"
+    )
     common.add_bus(p)
     common.add_out(p, "runs/apply", "timeseries.csv, metrics.json, fig9.png and force.png")
     common.add_realtime(p)
@@ -71,11 +100,26 @@ def register(sub: Any) -> None:
         "--plate", choices=("still", "sine"), default="sine",
         help="still, or sine: 30 mm at 2 rad/s from 4 s to 12 s (Fig. 12's start and stop)",
     )  # fmt: skip
-    p.add_argument("--radius", type=float, default=0.04, metavar="M", help="the circle's radius (m)")
-    p.add_argument("--period", type=float, default=4.0, metavar="S", help="time for one circle (s)")
-    p.add_argument("--duration", type=float, default=16.0, metavar="S", help="length of the run (s)")
-    p.add_argument("--stiffness", type=float, default=80.0, metavar="N_M", help="desired normal stiffness K")
-    p.add_argument("--damping", type=float, default=40.0, metavar="NS_M", help="desired normal damping D")
+    p.add_argument(
+        "--radius", type=common.number(CIRCLE_RADIUS, "circle radius"), default=0.04, metavar="M",
+        help="the circle's radius (m)",
+    )  # fmt: skip
+    p.add_argument(
+        "--period", type=common.number(CIRCLE_PERIOD, "circle period"), default=4.0, metavar="S",
+        help="time for one circle (s)",
+    )  # fmt: skip
+    p.add_argument(
+        "--duration", type=common.number(IMPEDANCE_DURATION, "run length"), default=16.0, metavar="S",
+        help="length of the run (s)",
+    )  # fmt: skip
+    p.add_argument(
+        "--stiffness", type=common.number(DESIRED_STIFFNESS, "desired normal stiffness"), default=80.0,
+        metavar="N_M", help="desired normal stiffness K (N/m)",
+    )  # fmt: skip
+    p.add_argument(
+        "--damping", type=common.number(DESIRED_DAMPING, "desired normal damping"), default=40.0,
+        metavar="NS_M", help="desired normal damping D (N s/m)",
+    )  # fmt: skip
     common.add_out(p, "runs/impedance", "timeseries.csv, metrics.json, fig11.png and fig12.png")
     common.add_realtime(p)
     common.add_arm(p)
@@ -153,22 +197,16 @@ def figure_table(rows: list[list[Any]]) -> str:
 
 def cmd_apply(args: argparse.Namespace) -> int:
     from itech_arm.run.demo_file import load
-    from itech_arm.tasks.apply import apply, missed_targets, plate_motion
+    from itech_arm.tasks.apply import ApplySetup, apply, missed_targets, plate_motion
 
     arm = common.load_arm(args)
     rec = load(args.learned_dir)
-    if args.probe < 0:
-        raise ValueError("--probe must not be negative")
-    if not (-90.0 < args.tilt < 90.0) or not math.isfinite(args.tilt_rate):
-        raise ValueError("--tilt must be within -90..90 deg and --tilt-rate a number")
     try:
         motion = plate_motion(args.plate, args.amplitude, args.omega, args.phase)
     except ValueError as e:
-        raise ValueError(f"--plate: {e}") from None
-    data = apply(
-        arm,
-        rec,
-        motion=motion,
+        raise common.UsageError(f"--plate {args.plate}: {e}") from None
+    setup = ApplySetup(
+        motion,
         probe=args.probe,
         reference_update=args.update,
         tilt=math.radians(args.tilt),
@@ -176,25 +214,21 @@ def cmd_apply(args: argparse.Namespace) -> int:
         estimate_normal=args.estimate_normal,
         bus=common.bus_timing(args, args.seed),
         seed=args.seed,
-        out=args.out,
-        progress=not args.json,
-        realtime=args.realtime,
     )
+    data = apply(arm, rec, setup, out=args.out, progress=not args.json, realtime=args.realtime)
 
-    def text(d: dict[str, Any]) -> str:
-        lines = [
-            f"hybrid control on a {d['plate']['kind']} plate ({d['strokes']} strokes, probe {d['probe_s']:g} s; "
-            f"control {d['bus']['rate_hz']:g} Hz, F/T delay {d['bus']['ft_delay_ms']:g} ms, command delay "
-            f"{d['bus']['command_delay_ms']:g} ms, jitter {d['bus']['jitter_ms']:g} ms):",
-            figure_table(apply_rows(d)),
-        ]
+    def lines(d: dict[str, Any]) -> list[str]:
+        bus = d["bus"]
         missed = missed_targets(d)
-        lines.append("every target met" if not missed else "missed: " + ", ".join(missed))
-        lines += common.wrote(d)
-        return "\n".join(lines)
+        return [
+            f"hybrid control on a {d['plate']['kind']} plate ({common.plural(d['strokes'], 'stroke')}, probe "
+            f"{d['probe_s']:g} s; control {bus['rate_hz']:g} Hz, F/T delay {bus['ft_delay_ms']:g} ms, command delay "
+            f"{bus['command_delay_ms']:g} ms, jitter {bus['jitter_ms']:g} ms):",
+            figure_table(apply_rows(d)),
+            "every target met" if not missed else "missed: " + ", ".join(missed),
+        ]
 
-    common.emit(args, data, text)
-    return common.EXIT_OK if not missed_targets(data) else common.EXIT_FAILED
+    return common.finish(args, data, lines, ok=not missed_targets(data))
 
 
 def cmd_impedance(args: argparse.Namespace) -> int:
@@ -203,30 +237,25 @@ def cmd_impedance(args: argparse.Namespace) -> int:
     setup = CircleSetup(
         args.plate, args.radius, args.period, args.duration, stiffness=args.stiffness, damping=args.damping
     )
-    data = impedance_run(
-        common.load_arm(args),
-        setup,
-        out=args.out,
-        progress=not args.json,
-        realtime=args.realtime,
+    data = impedance_run(common.load_arm(args), setup, out=args.out, progress=not args.json, realtime=args.realtime)
+    table, ok = common.targets(
+        [
+            ("RMS error after 1 s [mm]", data["rms_error_mm"], IMPEDANCE_RMS_TARGET_MM),
+            ("largest error [mm]", data["max_error_mm"], None),
+            ("in contact [%]", 100 * data["contact_fraction"], None),
+            ("mean force [N]", data["mean_force"], None),
+        ]
     )
 
-    def text(d: dict[str, Any]) -> str:
-        lines = [
-            f"impedance circle on a {d['plate']['kind']} plate: RMS error {d['rms_error_mm']:.3f} mm after the first "
-            f"second (target 2 mm), max {d['max_error_mm']:.3f} mm; in contact {100 * d['contact_fraction']:.1f}%,"
-            f" mean force {d['mean_force']:.2f} N"
-        ]
-        lines += common.wrote(d)
-        return "\n".join(lines)
+    def lines(d: dict[str, Any]) -> list[str]:
+        return [f"impedance circle on a {d['plate']['kind']} plate:", table]
 
-    common.emit(args, data, text)
-    return common.EXIT_OK if data["rms_error_mm"] <= 2.0 else common.EXIT_FAILED
+    return common.finish(args, data, lines, ok=ok)
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from itech_arm.tasks.demo import demo, summary_table
+    from itech_arm.tasks.demo import DemoSetup, demo, summary_table
 
-    data = demo(common.load_arm(args), out=args.out, text=args.text, render=not args.no_render, progress=not args.json)
-    common.emit(args, data, summary_table)
-    return common.EXIT_OK if data["targets_met"] else common.EXIT_FAILED
+    data = demo(common.load_arm(args), DemoSetup(args.text, render=not args.no_render), out=args.out,
+                progress=not args.json)  # fmt: skip
+    return common.finish(args, data, lambda d: [summary_table(d)], ok=data["targets_met"])

@@ -5,11 +5,14 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from itech_arm.checks import Range
 from itech_arm.cli import common
 from itech_arm.cli.teach import STAGES
 from itech_arm.tasks.ranges import CONTACT_STIFFNESS, STIFFNESS_SCALE
 
 REGIONS = ("centre", "upper left", "lower right")
+WORKERS = Range(1, 256, "", integer=True)  # processes running a study's cases
+CASE_LIMIT = Range(1, 100_000, "", integer=True)
 
 
 def register(sub: Any) -> None:
@@ -171,8 +174,18 @@ def _register_contact(ssub: Any) -> None:
     )
     p.add_argument("--sweep", choices=("plates", "delays", "plates-extra"), default="plates", help="which sweep to run")
     p.add_argument("--shapes", nargs="+", choices=("word", "star"), default=["word", "star"], help="the taught shapes")
-    p.add_argument("--workers", type=int, default=1, metavar="N", help="cases in parallel processes (default 1)")
-    p.add_argument("--limit", type=int, metavar="N", help="run only the first N cases")
+    p.add_argument(
+        "--workers", type=common.number(WORKERS, "worker processes"), default=1, metavar="N",
+        help="cases in parallel processes",
+    )  # fmt: skip
+    p.add_argument(
+        "--limit", type=common.number(CASE_LIMIT, "case count"), metavar="N",
+        help="run only the first N cases (of those --case selects); default: all",
+    )  # fmt: skip
+    p.add_argument(
+        "--case", action="append", metavar="TEXT",
+        help="run only the cases whose name contains TEXT (repeatable: any of them); default: all",
+    )  # fmt: skip
     common.add_out(p, "runs/study_contact", "study_contact_SWEEP.json, the learned tasks and a run per case")
     common.add_arm(p)
     common.add_json(p)
@@ -182,12 +195,12 @@ def _register_contact(ssub: Any) -> None:
 def cmd_study_contact(args: argparse.Namespace) -> int:
     from itech_arm.tasks.contact_study import cases_for, study_contact
 
-    if args.workers < 1:
-        raise ValueError("--workers must be at least 1")
     cases = cases_for(args.sweep, args.shapes)
+    if args.case:
+        cases = [c for c in cases if any(text in c.name for text in args.case)]
+        if not cases:
+            raise common.UsageError(f"--case {' '.join(args.case)}: no case of the {args.sweep} sweep is named so")
     if args.limit is not None:
-        if args.limit < 1:
-            raise ValueError("--limit must be at least 1")
         cases = cases[: args.limit]
 
     def say(r: dict[str, Any]) -> None:

@@ -52,10 +52,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from itech_arm.arm import Arm
 from itech_arm.control.actuation import FrictionCompensation, TorqueLimits
+from itech_arm.control.compensation import ToolCompensation
+from itech_arm.control.reference import TaskReference
 from itech_arm.control.surface import ContactModel, SurfaceObserver
-from itech_arm.control.task_space import TaskSpace
-from itech_arm.control.teaching import Stage2Gains, TaskReference, ToolCompensation
-from itech_arm.robot import Command, Controller, Mode, State
+from itech_arm.control.task_space import Stage2Gains, TaskSpace
+from itech_arm.robot import Command, Controller, Mode, State, diagnostics
 
 FloatArray = NDArray[np.float64]
 
@@ -176,7 +177,11 @@ class Hybrid(Controller):
         estimate_normal: follow the measured force direction as the plate's normal (beyond the paper).
         delays: the loop's delays the controller accounts for.
         dt: the nominal control period (s; default: the reference's sampling); the time actually elapsed is used.
-        max_ticks: room in the traces (default: the reference plus the longest approach).
+
+    Diagnostics per tick (:attr:`diagnostics`): ``reference_index`` (the reference sample in use), ``phase``
+    (:class:`Phase`), ``force_mode`` (S'22 of Eq. 37), ``f_measured`` (the normal force from the wrist sensor, N),
+    ``f_command`` (the force the force law aimed at, N; 0 under position control), ``surface`` (the surface
+    prediction, m), ``y_command`` (the normal position aimed at, m) and ``normal`` (3,) (the normal in use).
     """
 
     def __init__(
@@ -196,7 +201,6 @@ class Hybrid(Controller):
         normal_time_constant: float = 0.3,
         delays: Delays | None = None,
         dt: float | None = None,
-        max_ticks: int | None = None,
     ) -> None:
         if reference_update not in ("predict", "eq38"):
             raise ValueError(f"the reference update must be 'predict' or 'eq38', got {reference_update!r}")
@@ -248,17 +252,10 @@ class Hybrid(Controller):
         self._t_prev: float | None = None
         self.approach_start = math.inf
         self.first_touch_time = math.inf
-        self.tick = 0
-        # what the controller did, one value per control tick (for plots and metrics)
-        n = max_ticks or len(reference.t) + int(self.gains.approach_timeout / self.dt) + 2
-        self.trace_index = np.zeros(n, dtype=np.int64)  # the reference sample in use
-        self.trace_phase = np.zeros(n, dtype=np.int8)
-        self.trace_force_mode = np.zeros(n, dtype=np.int8)  # S'22 (Eq. 37)
-        self.trace_f_s = np.zeros(n)  # the measured normal force (N)
-        self.trace_f_cmd = np.zeros(n)  # the force the law asked for (N)
-        self.trace_surface = np.zeros(n)  # the surface prediction (m)
-        self.trace_y_cmd = np.zeros(n)  # the normal position command (m)
-        self.trace_normal = np.zeros((n, 3))
+        # what the controller did, one record per control tick (for plots and metrics)
+        self.diagnostics = diagnostics(
+            reference_index=1, phase=1, force_mode=1, f_measured=1, f_command=1, surface=1, y_command=1, normal=3
+        )
 
     # --- Controller interface ---------------------------------------------------------------------------
     def reset(self) -> None:
@@ -331,7 +328,7 @@ class Hybrid(Controller):
         if tau is not wanted:  # clipped at the actuators' limits: what the pen will actually do along the normal
             a_n += self._achieved(tau - wanted, n)
         self._inflight.append(a_n)
-        self._trace(k, force_mode, f_s, f_cmd, s, y_cmd, n)
+        self._record(k, force_mode, f_s, f_cmd, s, y_cmd, n)
         return Command(Mode.TORQUE, tau)
 
     # --- the laws -----------------------------------------------------------------------------------------
@@ -425,18 +422,16 @@ class Hybrid(Controller):
         elif self.phase is Phase.APPROACH and t - self.approach_start > self.gains.approach_timeout:
             self.phase = Phase.CONTACT  # no plate within reach: carry on (every stroke will count as missed)
 
-    def _trace(self, k: int, force_mode: int, f_s: float, f_cmd: float, s: float, y_cmd: float, n: FloatArray) -> None:
-        i = self.tick
-        if i < len(self.trace_index):
-            self.trace_index[i] = k
-            self.trace_phase[i] = int(self.phase)
-            self.trace_force_mode[i] = force_mode
-            self.trace_f_s[i] = f_s
-            self.trace_f_cmd[i] = f_cmd
-            self.trace_surface[i] = s
-            self.trace_y_cmd[i] = y_cmd
-            self.trace_normal[i] = n
-        self.tick = i + 1
+    def _record(self, k: int, force_mode: int, f_s: float, f_cmd: float, s: float, y_cmd: float, n: FloatArray) -> None:
+        d = self.diagnostics
+        d["reference_index"] = k
+        d["phase"] = int(self.phase)
+        d["force_mode"] = force_mode
+        d["f_measured"] = f_s
+        d["f_command"] = f_cmd
+        d["surface"] = s
+        d["y_command"] = y_cmd
+        d["normal"] = n
 
     def _update_normal(self, F: FloatArray, h: float) -> FloatArray:
         """Beyond the paper (its Section 5.1.4 names it future work): with surface friction neglected the contact

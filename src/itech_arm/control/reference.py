@@ -58,7 +58,7 @@ class TaskReference:
 
     @property
     def _index(self) -> tuple[float, float, int]:
-        """``(t0, rate, last)``, computed once (control/hybrid.py reads it until it calls :meth:`index`)."""
+        """``(t0, rate, last)``, computed once."""
         idx = self.__dict__.get("_idx")
         if idx is None:
             rate = 1.0 / float(self.t[1] - self.t[0]) if len(self.t) > 1 else 1.0

@@ -30,9 +30,6 @@ from itech_arm.control.task_space import Stage2Gains, TaskSpace
 from itech_arm.robot import Command, Controller, Mode, State, diagnostics
 
 FloatArray = NDArray[np.float64]
-# TaskReference, ToolCompensation and Stage2Gains moved to .reference, .compensation and .task_space; still
-# importable from here for control/hybrid.py until the contact branch imports them from their modules
-__all__ = ["Stage1", "Stage1Gains", "Stage2", "Stage2Gains", "TaskReference", "ToolCompensation"]
 
 
 @dataclass(frozen=True)

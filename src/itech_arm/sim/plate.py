@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from itech_arm.checks import Range
 from itech_arm.sim.scene import PlateConfig
 
 
@@ -230,6 +231,9 @@ class Custom(PlateMotion):
 
 
 MOTIONS = ("still", "sine", "sines", "ramp")
+SINE_AMPLITUDE = Range(0.0, 0.1, "m")  # the plate's travel
+SINE_FREQUENCY = Range(0.0, 20.0, "rad/s", lo_open=True)  # within the spring's bandwidth
+SINE_PHASE = Range(unit="rad")  # any finite phase
 
 
 def motion_from_name(name: str, **parameters: float | None) -> PlateMotion:
@@ -238,8 +242,8 @@ def motion_from_name(name: str, **parameters: float | None) -> PlateMotion:
 
     ``sine`` takes :class:`Sine`'s ``amplitude`` (m), ``omega`` (rad/s) and ``phase`` (rad); ``sines`` is two
     sinusoids, ``amplitude`` at ``omega`` and half of it at 2.3 times the frequency (a smooth motion that is not
-    one sinusoid); ``ramp`` takes :class:`Ramp`'s fields. A sine's amplitude must be 0-100 mm and its frequency
-    0-20 rad/s (the plate's travel and the spring's bandwidth).
+    one sinusoid); ``ramp`` takes :class:`Ramp`'s fields. A sine's amplitude must be 0-0.1 m and its frequency
+    0-20 rad/s (the plate's travel and the spring's bandwidth: :data:`SINE_AMPLITUDE`, :data:`SINE_FREQUENCY`).
 
     >>> motion_from_name("sine", amplitude=0.02).describe()["amplitude"]
     0.02
@@ -252,13 +256,9 @@ def motion_from_name(name: str, **parameters: float | None) -> PlateMotion:
     if name == "still":
         return Still()
     if name in ("sine", "sines"):
-        amplitude = float(given.get("amplitude", 0.030))
-        omega = float(given.get("omega", 2.0))
-        phase = float(given.get("phase", 0.0))
-        if not (math.isfinite(amplitude) and 0.0 <= amplitude <= 0.1):
-            raise ValueError(f"plate sine amplitude must be 0-100 mm, got {amplitude * 1e3:g} mm")
-        if not (math.isfinite(omega) and 0.0 < omega <= 20.0):
-            raise ValueError(f"plate sine frequency must be within 0-20 rad/s, got {omega:g} rad/s")
+        amplitude = SINE_AMPLITUDE.check(float(given.get("amplitude", 0.030)), "the plate's sine amplitude")
+        omega = SINE_FREQUENCY.check(float(given.get("omega", 2.0)), "the plate's sine frequency")
+        phase = SINE_PHASE.check(float(given.get("phase", 0.0)), "the plate's sine phase")
         if name == "sine":
             return Sine(amplitude=amplitude, omega=omega, phase=phase)
         return SumOfSines(amplitudes=(amplitude, amplitude / 2), omegas=(omega, 2.3 * omega), phases=(phase, 0.0))

@@ -27,7 +27,7 @@ task's samples where the reference force exceeds 0.5 N; a "contact" begins where
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -36,17 +36,18 @@ from numpy.typing import NDArray
 
 from itech_arm.arm import Arm
 from itech_arm.control.hybrid import Delays, ForceGains, Hybrid, Phase, condition_reference
+from itech_arm.control.reference import TaskReference
 from itech_arm.control.surface import ContactModel, first_touch_bound, identify_contact, normal_authority
-from itech_arm.control.teaching import TaskReference
 from itech_arm.robot import Robot
 from itech_arm.run import plots
-from itech_arm.run.demo_file import Recording
-from itech_arm.run.loop import Log, run
+from itech_arm.run.demo_file import Recording, stroke_count
+from itech_arm.run.loop import Log, RunStats, run
 from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_json
 from itech_arm.run.timeseries import timeseries, write_timeseries
-from itech_arm.sim import SceneConfig, SimRobot
+from itech_arm.sim import PlateConfig, SceneConfig, SimRobot
 from itech_arm.sim.bus import Bus, BusTiming
-from itech_arm.sim.plate import PlateMotion, motion_from_name, plate_from_parameters
+from itech_arm.sim.plate import PlateMotion, Sine, motion_from_name, plate_from_parameters
+from itech_arm.tasks.ranges import PROBE, PROBE_FORCE, REFERENCE_RATE, SEED, TILT, TILT_RATE
 
 FloatArray = NDArray[np.float64]
 STROKE_THRESHOLD = 0.5  # N: a stroke sample's reference force
@@ -116,11 +117,14 @@ def metrics_for(
     approach_s: float = 0.0,
     saturation_ticks: NDArray[np.int64] | None = None,
     force_rms_target_pct: float = 10.0,
+    n_strokes: int | None = None,
 ) -> dict[str, Any]:
     """The application metrics and targets over every sample (see the module docstring). Per sample: time
     ``t``, tool position ``p`` and its reference ``p_ref`` (m), true contact force ``f`` and reference ``f_ref``
     (N), the plate's true normal (3,) or (N, 3), the taught task's samples ``task`` (False: a probe), the relative
-    normal speed of tool and plate ``closing_speed`` (m/s, into the plate positive)."""
+    normal speed of tool and plate ``closing_speed`` (m/s, into the plate positive); ``n_strokes``: the task's
+    stroke count to report (:func:`~itech_arm.run.demo_file.stroke_count`; default the runs of stroke
+    samples)."""
     n_s = len(t)
     dt = float(np.median(np.diff(t))) if n_s > 1 else 1e-3
     task = np.ones(n_s, dtype=bool) if task is None else task
@@ -182,7 +186,7 @@ def metrics_for(
         "recontact_peaks": stroke_peaks,
         "out_of_contact_pct": 100.0 * float((f[s] < CONTACT_THRESHOLD).mean()) if s.any() else 0.0,
         "out_of_contact_s": float((f[s] < CONTACT_THRESHOLD).sum()) * dt,
-        "strokes": len(strokes),
+        "strokes": len(strokes) if n_strokes is None else n_strokes,
         "peak_force_N": float(f[i_peak]) if n_s else 0.0,
         "peak_force_time_s": float(t[i_peak]) if n_s else 0.0,
         "first_touch": first,
@@ -220,150 +224,199 @@ def missed_targets(m: dict[str, Any]) -> list[str]:
     return [name for name, v in m["targets"].items() if not v["met"]]
 
 
-def apply(
-    arm: Arm,
-    learned: Recording,
-    *,
-    plate: str = "sine",
-    amplitude: float = 0.030,
-    omega: float = 2.0,
-    phase: float = 0.0,
-    motion: PlateMotion | None = None,
-    reference_update: str = "predict",
-    force: ForceGains | None = None,
-    max_rate: float = 25.0,
-    probe: float = 0.0,
-    probe_force: float = 2.5,
-    seed: int = 2,
-    tilt: float = 0.0,
-    tilt_rate: float = 0.0,
-    estimate_normal: bool = False,
-    bus: BusTiming | None = None,
-    out: str | Path | None = None,
-    progress: bool = False,
-    realtime: bool = False,
-) -> dict[str, Any]:
-    """Write the taught task with hybrid control on the ``plate`` (see :func:`plate_motion`, or ``motion``);
-    returns the metrics and, with ``out``, writes timeseries.csv (``x z x_ref z_ref f_ref f_contact`` among the
-    standard columns), metrics.json, fig9.png (the plate plane) and force.png.
+REFERENCE_UPDATES = ("predict", "eq38")
 
-    ``tilt`` (rad) turns the plate about its vertical axis, ``tilt_rate`` (rad/s) keeps turning it during the
-    task (up to 20 deg); the controller is told the taught normal, and with ``estimate_normal`` it estimates the
-    normal from the measured force direction. ``bus``: the control rate and the delays of the sensor stream and
-    the commands (:class:`~itech_arm.sim.bus.Bus`; the controller is told the nominal delays)."""
+
+@dataclass(frozen=True)
+class ApplySetup:
+    """The application stage's run: the plate's motion along its normal (the paper's 30 mm at 2 rad/s by
+    default; :func:`plate_motion` names them), the probe before the first stroke (s; 0: none) and its press (N),
+    how the reference between letters follows the plate (``predict``: the surface observer; ``eq38``: the
+    paper's update), the normal axis's gains, the learned reference's largest rate of change (N/s), the plate's
+    tilt about its vertical axis (rad) and its tilting rate during the task (rad/s, up to 20 deg), whether the
+    controller estimates the normal from the force direction, the loop's timing (None: the recording's rate, no
+    delays) and the simulator's seed (sensor noise, jitter). Checked when made."""
+
+    plate: PlateMotion = field(default_factory=Sine)
+    probe: float = 0.0
+    probe_force: float = 2.5
+    reference_update: str = "predict"
+    force: ForceGains = field(default_factory=ForceGains)
+    reference_rate: float = 25.0
+    tilt: float = 0.0
+    tilt_rate: float = 0.0
+    estimate_normal: bool = False
+    bus: BusTiming | None = None
+    seed: int = 2
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.plate, PlateMotion):
+            raise ValueError(f"the plate's motion must be a plate motion, got {type(self.plate).__name__}")
+        PROBE.check(self.probe, "the probe")
+        PROBE_FORCE.check(self.probe_force, "the probe's press force")
+        if self.reference_update not in REFERENCE_UPDATES:
+            raise ValueError(
+                f"the reference update must be {' or '.join(REFERENCE_UPDATES)}, got {self.reference_update!r}"
+            )
+        REFERENCE_RATE.check(self.reference_rate, "the learned force's rate limit")
+        TILT.check(math.degrees(self.tilt) if math.isfinite(self.tilt) else self.tilt, "the plate's tilt")
+        TILT_RATE.check(
+            math.degrees(self.tilt_rate) if math.isfinite(self.tilt_rate) else self.tilt_rate, "the plate's tilt rate"
+        )
+        SEED.check(self.seed, "the simulator's seed")
+
+
+@dataclass
+class _Application:
+    """What :func:`build` makes of a setup: the robot (the simulator, behind the bus model unless the loop is
+    ideal), the controller and what the measurement needs."""
+
+    sim: SimRobot
+    robot: Robot
+    controller: Hybrid
+    reference: TaskReference
+    f_ref: FloatArray
+    task: NDArray[np.bool_]
+    contact: ContactModel
+    plate: PlateConfig
+    timing: BusTiming
+    ticks: int
+    strokes: int
+
+
+def build(arm: Arm, learned: Recording, setup: ApplySetup) -> _Application:
+    """The simulated plate and arm, the bus, and the hybrid controller on the learned task: the contact
+    identified from the learning run, the reference conditioned and (with a probe) extended."""
     if learned.kind not in ("stage2", "one_stage") or "f_learned" not in learned:
         raise ValueError("apply needs a learned recording (the output of learn, or of one-stage teaching)")
-    if not (0.0 <= probe <= 60.0):
-        raise ValueError(f"the probe must last 0-60 s, got {probe:g} s")
     rate = learned.rate
     pc = plate_from_parameters(learned.parameters)
-    taught_normal = pc.normal()
     ref = TaskReference.from_joints(arm, learned["t"], learned["q"], learned["qd"])
     q_id = learned["q_stage2"] if "q_stage2" in learned else learned["q"]
     f_id = learned["f_learned_raw"] if "f_learned_raw" in learned else learned["f_learned"]
-    contact = identify_contact(arm, learned["t"], q_id, f_id, taught_normal)
-    f_ref = condition_reference(learned["f_learned"], rate, max_rate)
+    contact = identify_contact(arm, learned["t"], q_id, f_id, pc.normal())
+    f_ref = condition_reference(learned["f_learned"], rate, setup.reference_rate)
     task = np.ones(learned.n, dtype=bool)  # the samples of the taught task (False: the probe)
-    if probe > 0:
-        ref, f_ref, task = with_probe(ref, f_ref, probe, probe_force, max_rate)
-    motion = motion or plate_motion(plate, amplitude, omega, phase)
-    pc_run = replace(pc, tilt=(pc.tilt[0] + tilt, pc.tilt[1]), tilt_rate=tilt_rate, tilt_max=math.radians(20.0))
+    if setup.probe > 0:
+        ref, f_ref, task = with_probe(ref, f_ref, setup.probe, setup.probe_force, setup.reference_rate)
+    pc_run = replace(
+        pc, tilt=(pc.tilt[0] + setup.tilt, pc.tilt[1]), tilt_rate=setup.tilt_rate, tilt_max=math.radians(20.0)
+    )
     scene = SceneConfig(plate=pc_run)
-    timing = bus or BusTiming(rate=rate)
-    sim = SimRobot(arm, scene, control_rate=1.0 / scene.timestep, plate_motion=motion, q0=learned["q"][0], seed=seed)
+    timing = setup.bus or BusTiming(rate=rate)
+    sim = SimRobot(
+        arm, scene, control_rate=1.0 / scene.timestep, plate_motion=setup.plate, q0=learned["q"][0], seed=setup.seed
+    )
     robot: Robot = sim if timing.ideal and sim.dt == 1.0 / timing.rate else Bus(sim, timing)
-    dt = robot.dt
-    gains = force or ForceGains()
+    gains = setup.force
     # the delays the controller accounts for: the sensor's own (one physics step) and the bus's, jitter halved
     delays = Delays(
         sensor=scene.timestep + timing.ft_delay + timing.jitter / 2,
         command=timing.command_delay + timing.jitter / 2,
     )
-    ticks = int(math.ceil((float(ref.t[-1] - ref.t[0]) + gains.approach_timeout) / dt)) + 2
+    ticks = int(math.ceil((float(ref.t[-1] - ref.t[0]) + gains.approach_timeout) / robot.dt)) + 2
     ctrl = Hybrid(
         arm,
         ref,
         f_ref,
         contact,
         force=gains,
-        reference_update=reference_update,
-        estimate_normal=estimate_normal,
+        reference_update=setup.reference_update,
+        estimate_normal=setup.estimate_normal,
         delays=delays,
-        dt=dt,
-        max_ticks=ticks,
+        dt=robot.dt,
     )
-    log = Log.allocate(ticks)
-    true_normal = np.zeros((ticks, 3))
-    plate_rate = np.zeros(ticks)
+    return _Application(sim, robot, ctrl, ref, f_ref, task, contact, pc, timing, ticks, stroke_count(learned))
 
-    fixed_normal = sim.plate_normal() if tilt_rate == 0.0 else None
+
+@dataclass
+class _Truth:
+    """Simulator truth per tick, for evaluation only: the plate's normal and its normal rate (m/s)."""
+
+    normal: FloatArray
+    plate_rate: FloatArray
+
+
+def _run(a: _Application, setup: ApplySetup, progress: bool, realtime: bool) -> tuple[Log, _Truth, RunStats]:
+    """The loop, until the task's clock reaches the end of the reference (or the approach times out)."""
+    sim, ctrl, motion = a.sim, a.controller, setup.plate
+    log = Log.allocate(a.ticks)
+    truth = _Truth(np.zeros((a.ticks, 3)), np.zeros(a.ticks))
+    fixed_normal = sim.plate_normal() if setup.tilt_rate == 0.0 else None
 
     def after(k: int, _s: Any, _c: Any) -> None:  # simulator truth, for evaluation only
-        true_normal[k] = sim.plate_normal() if fixed_normal is None else fixed_normal
-        plate_rate[k] = motion.state(sim.t)[1]
+        truth.normal[k] = sim.plate_normal() if fixed_normal is None else fixed_normal
+        truth.plate_rate[k] = motion.state(sim.t)[1]
 
-    label = f"apply ({motion.describe()['kind']} plate)"
     stats = run(
-        robot,
+        a.robot,
         ctrl,
-        ticks,
+        a.ticks,
         log=log,
         after=after,
         stop=lambda _k, _s: ctrl.finished,
         progress=progress,
         realtime=realtime,
-        label=label,
+        label=f"apply ({motion.describe()['kind']} plate)",
     )
     k = log.n
-    idx = ctrl.trace_index[:k]
-    normal = true_normal[:k]
-    P = arm.fk_batch(log.q[:k])[:, :3, 3]
-    P_ref = ref.x[idx, :3]
-    V = np.asarray(np.gradient(P, log.t[:k], axis=0), dtype=np.float64) if k > 1 else np.zeros_like(P)
-    closing = np.sum(V * normal, axis=1) - plate_rate[:k]
+    return log.trimmed(), _Truth(truth.normal[:k], truth.plate_rate[:k]), stats
+
+
+def measure(arm: Arm, a: _Application, setup: ApplySetup, log: Log, truth: _Truth, stats: RunStats) -> dict[str, Any]:
+    """The metrics of a run (the module docstring) and its record: the plate, the bus, the contact identified
+    against the true one, the surface observer's state."""
+    ctrl, pc = a.controller, a.plate
+    idx = log.diagnostic("reference_index").astype(np.int64)
+    normal = truth.normal
+    P = arm.fk_batch(log.q)[:, :3, 3]
+    V = np.asarray(np.gradient(P, log.t, axis=0), dtype=np.float64) if log.n > 1 else np.zeros_like(P)
+    closing = np.sum(V * normal, axis=1) - truth.plate_rate
     first_touch = None
-    touched = np.flatnonzero(log.contact_force[:k] > CONTACT_THRESHOLD)
+    touched = np.flatnonzero(log.contact_force > CONTACT_THRESHOLD)
     if len(touched):
         i0 = max(int(touched[0]) - 1, 0)
         mass, authority = normal_authority(arm, log.q[i0], normal[i0])
-        first_touch = FirstTouch(ContactModel(pc.stiffness, pc.damping, 0.0), mass, authority, dt, ctrl.touch_force)
+        first_touch = FirstTouch(
+            ContactModel(pc.stiffness, pc.damping, 0.0), mass, authority, a.robot.dt, ctrl.touch_force
+        )
     approach = 0.0
     if math.isfinite(ctrl.approach_start):
-        approach = (
-            ctrl.first_touch_time if math.isfinite(ctrl.first_touch_time) else log.t[k - 1]
-        ) - ctrl.approach_start
-    kind = motion.describe()["kind"]
+        end = ctrl.first_touch_time if math.isfinite(ctrl.first_touch_time) else log.t[-1]
+        approach = end - ctrl.approach_start
+    kind = setup.plate.describe()["kind"]
     m = metrics_for(
-        log.t[:k],
+        log.t,
         P,
-        P_ref,
-        log.contact_force[:k],
-        f_ref[idx],
+        a.reference.x[idx, :3],
+        log.contact_force,
+        a.f_ref[idx],
         normal,
-        task=task[idx],
+        task=a.task[idx],
         closing_speed=closing,
         first_touch=first_touch,
         approach_s=float(approach),
         saturation_ticks=ctrl.saturation.torque,
         force_rms_target_pct=10.0 if kind in ("still", "sine") else 15.0,
+        n_strokes=a.strokes,
     )
     ob = ctrl.observer
     m.update(
         {
-            "plate": motion.describe(),
-            "reference_update": reference_update,
-            "probe_s": probe,
-            "tilt_deg": math.degrees(tilt),
-            "tilt_rate_deg_s": math.degrees(tilt_rate),
-            "estimate_normal": estimate_normal,
+            "plate": setup.plate.describe(),
+            "reference_update": setup.reference_update,
+            "probe_s": setup.probe,
+            "tilt_deg": math.degrees(setup.tilt),
+            "tilt_rate_deg_s": math.degrees(setup.tilt_rate),
+            "estimate_normal": setup.estimate_normal,
             "normal_error_deg_final": float(np.degrees(np.arccos(np.clip(ctrl.normal @ normal[-1], -1.0, 1.0)))),
-            "bus": timing.as_dict(),
-            "contact_identified": {"stiffness": contact.stiffness, "damping": contact.damping, "y0": contact.y0},
+            "bus": a.timing.as_dict(),
+            "contact_identified": {"stiffness": a.contact.stiffness, "damping": a.contact.damping, "y0": a.contact.y0},
             "contact_true": {
                 "stiffness": pc.stiffness,
                 "damping": pc.damping,
                 "surface_mass": pc.surface_mass,
-                "physics_step_ms": 1e3 * scene.timestep,
+                "physics_step_ms": 1e3 * a.sim.scene.timestep,
             },
             "surface_observer": {
                 "omega": ob.omega,
@@ -376,49 +429,89 @@ def apply(
             "realtime_factor": stats.realtime_factor,
         }
     )
-    if out is not None:
-        o = prepare_out(out)
-        cols, data = timeseries(
-            arm,
-            log,
-            q_ref=ref.q[idx],
-            x_ref=P_ref,
-            extra={
-                "f_ref": f_ref[idx],
-                "f_measured": ctrl.trace_f_s[:k],
-                "f_command": ctrl.trace_f_cmd[:k],
-                "force_mode": ctrl.trace_force_mode[:k].astype(np.float64),
-                "phase": ctrl.trace_phase[:k].astype(np.float64),
-                "surface_estimate": ctrl.trace_surface[:k],
-                "task": task[idx].astype(np.float64),
-                "closing_speed": closing,
-            },
-        )
-        write_timeseries(o / "timeseries.csv", cols, data)
-        _plot_fig9(P, P_ref, log.contact_force[:k], f_ref[idx], task[idx], o / "fig9.png", m)
-        _plot_force(log.t[:k], log.contact_force[:k], f_ref[idx], log.plate_y[:k], ctrl, k, o / "force.png", m)
-        write_json(
-            o / "metrics.json",
-            {
-                **m,
-                "columns": {
-                    "f_ref": "the learned reference in use that tick (N)",
-                    "f_measured": "the controller's normal force from the wrist sensor (N)",
-                    "f_command": "the force the force law aimed at (N; 0 under position control)",
-                    "phase": "0 hover, 1 approach (the task's clock stopped), 2 contact",
-                    "task": "1 taught task, 0 probe",
-                    "closing_speed": "true normal speed of the tool into the plate, relative to it (m/s)",
-                },
-                "run": run_info(
-                    "apply",
-                    plate_motion=motion.describe(),
-                    reference_update=reference_update,
-                    bus=timing.as_dict(),
-                    learned=learned.parameters,
-                ),
-            },
-        )
-        m["files"] = [str(o / f) for f in ("timeseries.csv", "metrics.json", "fig9.png", "force.png")]
+    return m
+
+
+COLUMNS = {
+    "f_ref": "the learned reference in use that tick (N)",
+    "f_measured": "the controller's normal force from the wrist sensor (N)",
+    "f_command": "the force the force law aimed at (N; 0 under position control)",
+    "phase": "0 hover, 1 approach (the task's clock stopped), 2 contact",
+    "task": "1 taught task, 0 probe",
+    "closing_speed": "true normal speed of the tool into the plate, relative to it (m/s)",
+}
+
+
+def write(
+    o: Path,
+    arm: Arm,
+    a: _Application,
+    setup: ApplySetup,
+    log: Log,
+    truth: _Truth,
+    m: dict[str, Any],
+    learned: Recording,
+) -> list[str]:
+    """timeseries.csv, metrics.json, fig9.png and force.png into ``o``; returns their paths."""
+    idx = log.diagnostic("reference_index").astype(np.int64)
+    P = arm.fk_batch(log.q)[:, :3, 3]
+    P_ref = a.reference.x[idx, :3]
+    f_ref, task = a.f_ref[idx], a.task[idx]
+    V = np.asarray(np.gradient(P, log.t, axis=0), dtype=np.float64) if log.n > 1 else np.zeros_like(P)
+    cols, data = timeseries(
+        arm,
+        log,
+        q_ref=a.reference.q[idx],
+        x_ref=P_ref,
+        extra={
+            "f_ref": f_ref,
+            "f_measured": log.diagnostic("f_measured"),
+            "f_command": log.diagnostic("f_command"),
+            "force_mode": log.diagnostic("force_mode"),
+            "phase": log.diagnostic("phase"),
+            "surface_estimate": log.diagnostic("surface"),
+            "task": task.astype(np.float64),
+            "closing_speed": np.sum(V * truth.normal, axis=1) - truth.plate_rate,
+        },
+    )
+    write_timeseries(o / "timeseries.csv", cols, data)
+    _plot_fig9(P, P_ref, log.contact_force, f_ref, task, o / "fig9.png", m)
+    _plot_force(log, f_ref, o / "force.png", m)
+    run_record = run_info(
+        "apply",
+        plate_motion=setup.plate.describe(),
+        reference_update=setup.reference_update,
+        bus=a.timing.as_dict(),
+        learned=learned.parameters,
+    )
+    write_json(o / "metrics.json", {**m, "columns": COLUMNS, "run": run_record})
+    return [str(o / f) for f in ("timeseries.csv", "metrics.json", "fig9.png", "force.png")]
+
+
+def apply(
+    arm: Arm,
+    learned: Recording,
+    setup: ApplySetup | None = None,
+    *,
+    out: str | Path | None = None,
+    progress: bool = False,
+    realtime: bool = False,
+) -> dict[str, Any]:
+    """Write the taught task with hybrid control as ``setup`` says (:class:`ApplySetup`; its defaults: the
+    paper's moving plate, no probe): build -> run -> measure -> write. Returns the metrics and, with ``out``,
+    writes timeseries.csv (``x z x_ref z_ref f_ref f_contact`` among the standard columns), metrics.json,
+    fig9.png (the plate plane) and force.png.
+
+    With a tilt the controller is told the taught normal, and with ``estimate_normal`` it estimates the normal
+    from the measured force direction; behind a bus it is told the nominal delays
+    (:class:`~itech_arm.sim.bus.Bus`)."""
+    setup = setup or ApplySetup()
+    o = prepare_out(out) if out is not None else None  # checked before the run
+    a = build(arm, learned, setup)
+    log, truth, stats = _run(a, setup, progress, realtime)
+    m = measure(arm, a, setup, log, truth, stats)
+    if o is not None:
+        m["files"] = write(o, arm, a, setup, log, truth, m, learned)
     return m
 
 
@@ -479,23 +572,15 @@ def _plot_fig9(
     save_figure(fig, path)
 
 
-def _plot_force(
-    t: FloatArray,
-    f: FloatArray,
-    f_ref: FloatArray,
-    plate_y: FloatArray,
-    ctrl: Hybrid,
-    k: int,
-    path: Path,
-    m: dict[str, Any],
-) -> None:
+def _plot_force(log: Log, f_ref: FloatArray, path: Path, m: dict[str, Any]) -> None:
+    t, f = log.t, log.contact_force
     fig, ax = plots.figure(2, 1, (10.0, 6.5))
     a = ax[0, 0]
     a.plot(t, f_ref, "k", lw=1.2, label="learned reference")
     a.plot(t, f, "r", lw=0.8, label="true contact force")
-    mode = ctrl.trace_force_mode[:k]
+    mode = log.diagnostic("force_mode")
     a.fill_between(t, 0, np.where(mode > 0, 0.3, 0.0), color="0.85", label="force control (S'22 = 1)")
-    waiting = ctrl.trace_phase[:k] != int(Phase.CONTACT)
+    waiting = log.diagnostic("phase") != int(Phase.CONTACT)
     a.fill_between(t, 0, np.where(waiting, -0.3, 0.0), color="lightblue", label="plate unknown (hover, approach)")
     a.plot(m["peak_force_time_s"], m["peak_force_N"], "kv", ms=7, label=f"whole-run peak {m['peak_force_N']:.1f} N")
     ft = m["first_touch"]
@@ -517,8 +602,8 @@ def _plot_force(
         fontsize=9,
     )
     b = ax[1, 0]
-    b.plot(t, plate_y * 1e3, "k", lw=1.0, label="plate (true)")
-    b.plot(t, ctrl.trace_surface[:k] * 1e3, "g--", lw=1.0, label="surface estimate (controller)")
+    b.plot(t, log.plate_y * 1e3, "k", lw=1.0, label="plate (true)")
+    b.plot(t, log.diagnostic("surface") * 1e3, "g--", lw=1.0, label="surface estimate (controller)")
     b.set_ylabel("plate displacement [mm]")
     b.set_xlabel("time [s]")
     b.legend(fontsize=8)

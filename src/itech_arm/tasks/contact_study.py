@@ -31,7 +31,7 @@ from itech_arm.run.demo_file import load
 from itech_arm.run.rundir import prepare_out, run_info, write_json
 from itech_arm.sim.bus import BusTiming
 from itech_arm.sim.plate import PlateMotion, Sine, SumOfSines
-from itech_arm.tasks.apply import apply, missed_targets
+from itech_arm.tasks.apply import ApplySetup, apply, missed_targets
 from itech_arm.tasks.demonstrations import star, word
 from itech_arm.tasks.two_stage import LearnSetup, TeachSetup, learn, teach
 
@@ -70,6 +70,18 @@ class ContactCase:
     def bus(self) -> BusTiming:
         """The loop's timing."""
         return BusTiming(self.rate, self.ft_delay, self.command_delay, self.jitter, seed=self.seed)
+
+    def setup(self) -> ApplySetup:
+        """The application run of this case."""
+        return ApplySetup(
+            self.motion(),
+            probe=self.probe,
+            tilt=self.tilt,
+            tilt_rate=self.tilt_rate,
+            estimate_normal=self.estimate_normal,
+            bus=self.bus(),
+            seed=self.seed,
+        )
 
 
 def plate_cases(shapes: Sequence[str] = SHAPES, phases: int = 4) -> list[ContactCase]:
@@ -172,17 +184,7 @@ def run_case(case: ContactCase, root: str | Path, arm_file: str | None = None) -
     """Run one case on the learned task under ``root``; returns its figures and targets (a picklable dict)."""
     arm = Arm.from_file(arm_file) if arm_file else Arm.default()
     learned = load(learned_path(root, case.shape))
-    m = apply(
-        arm,
-        learned,
-        motion=case.motion(),
-        probe=case.probe,
-        tilt=case.tilt,
-        tilt_rate=case.tilt_rate,
-        estimate_normal=case.estimate_normal,
-        bus=case.bus(),
-        seed=case.seed,
-    )
+    m = apply(arm, learned, case.setup())
     ft = m["first_touch"]
     return {
         "case": asdict(case),

@@ -10,31 +10,44 @@
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from itech_arm.arm import Arm
-from itech_arm.run.demo_file import load
 from itech_arm.run.rundir import prepare_out, run_info, write_json
-from itech_arm.tasks.apply import apply, missed_targets
+from itech_arm.tasks.apply import ApplySetup, apply, missed_targets
 from itech_arm.tasks.demonstrations import word
 from itech_arm.tasks.impedance_circle import CircleSetup, impedance_run
 from itech_arm.tasks.two_stage import LearnSetup, TeachSetup, learn, teach
 
 
-def demo(
-    arm: Arm, *, out: str | Path, text: str = "ITECH", render: bool = True, progress: bool = False
-) -> dict[str, Any]:
-    """Run the demo; returns the summary (also written to ``out/summary.json``)."""
+@dataclass(frozen=True)
+class DemoSetup:
+    """The demo: the word taught (any text of the Hershey face), and whether to render the picture of the arm
+    writing (OpenGL). Checked when made."""
+
+    text: str = "ITECH"
+    render: bool = True
+
+    def __post_init__(self) -> None:
+        if not self.text.strip():
+            raise ValueError("the demo's word must not be empty")
+
+
+def demo(arm: Arm, setup: DemoSetup | None = None, *, out: str | Path, progress: bool = False) -> dict[str, Any]:
+    """Run the demo (teach, learn at K = 1 and 0.1, apply on the moving plate, the impedance circle); returns
+    the summary (also written to ``out/summary.json``)."""
+    setup = setup or DemoSetup()
+    text = setup.text
     o = prepare_out(out)
     t0 = time.perf_counter()
     rec1, m1 = teach(arm, TeachSetup(word(text)), out=o / "teach", progress=progress)
-    _, m2 = learn(arm, rec1, LearnSetup(K=1.0), out=o / "learn", progress=progress)
+    learned, m2 = learn(arm, rec1, LearnSetup(K=1.0), out=o / "learn", progress=progress)
     _, m2b = learn(arm, rec1, LearnSetup(K=0.1), out=o / "learn_K0.1", progress=progress)
-    learned = load(o / "learn" / "learned.npz")
-    m3 = apply(arm, learned, plate="sine", probe=5.0, out=o / "apply", progress=progress)
+    m3 = apply(arm, learned, ApplySetup(probe=5.0), out=o / "apply", progress=progress)
     m4 = impedance_run(arm, CircleSetup(plate="sine"), out=o / "impedance", progress=progress)
     files = [
         str(o / "teach" / "stage1.png"),
@@ -43,7 +56,7 @@ def demo(
         str(o / "apply" / "force.png"),
         str(o / "impedance" / "fig12.png"),
     ]
-    if render:
+    if setup.render:
         files.append(str(_picture(arm, o)))
     rows = [
         [

@@ -27,7 +27,14 @@ from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_json
 from itech_arm.run.timeseries import timeseries, write_timeseries
 from itech_arm.sim import PlateConfig, SceneConfig, SimRobot
 from itech_arm.sim.plate import PlateMotion, motion_from_name
-from itech_arm.tasks.ranges import RATE
+from itech_arm.tasks.ranges import (
+    CIRCLE_PERIOD,
+    CIRCLE_RADIUS,
+    DESIRED_DAMPING,
+    DESIRED_STIFFNESS,
+    IMPEDANCE_DURATION,
+    RATE,
+)
 from itech_arm.trajectory.profiles import quintic
 
 FloatArray = NDArray[np.float64]
@@ -70,11 +77,7 @@ def circle_reference(
     return ref, p_start + depth0 * n
 
 
-RADIUS = Range(0.005, 0.15, "m")
-PERIOD = Range(0.5, 60.0, "s")
-DURATION = Range(1.0, 600.0, "s", lo_open=True)
-DESIRED_STIFFNESS = Range(0.0, 1e6, "N/m", lo_open=True)
-DESIRED_DAMPING = Range(0.0, 1e5, "N s/m")
+RADIUS, PERIOD, DURATION = CIRCLE_RADIUS, CIRCLE_PERIOD, IMPEDANCE_DURATION  # (tasks/ranges.py: the CLI's too)
 DEPTH = Range(0.0, 0.1, "m")
 
 

@@ -28,6 +28,23 @@ FILTER = Range(0.0, 10_000.0, "Hz", lo_open=True)  # a zero-phase low-pass
 CURRENT_NOISE = Range(0.0, 1000.0, "mA")  # the drivers' current sensing noise
 RATE_PLAN = Range(1.0, 100_000.0, "Hz")  # a planned path's sample rate
 DURATION_PLAN = Range(0.0, 3600.0, "s", lo_open=True)  # a planned segment's duration
+# the plate's sine (apply, study contact; the same ranges as sim.plate's SINE_AMPLITUDE/FREQUENCY/PHASE, which
+# check the motion itself: the command line checks its flags here without loading the simulator)
+PLATE_AMPLITUDE = Range(0.0, 0.1, "m")
+PLATE_FREQUENCY = Range(0.0, 20.0, "rad/s", lo_open=True)
+PLATE_PHASE = Range(unit="rad")
+# the application stage (apply, study contact, study normal, demo)
+PROBE = Range(0.0, 60.0, "s")  # how long the probe follows the plate before the first stroke
+PROBE_FORCE = Range(0.0, 10.0, "N", lo_open=True)  # the probe's press
+REFERENCE_RATE = Range(0.0, 1000.0, "N/s", lo_open=True)  # the learned reference's rate of change, clipped
+TILT = Range(-90.0, 90.0, "deg", lo_open=True, hi_open=True)  # the plate turned about its vertical axis
+TILT_RATE = Range(-10.0, 10.0, "deg/s")  # the plate turning during the task (up to 20 deg)
+# the impedance study (impedance, demo)
+CIRCLE_RADIUS = Range(0.005, 0.15, "m")
+CIRCLE_PERIOD = Range(0.5, 60.0, "s")
+IMPEDANCE_DURATION = Range(1.0, 600.0, "s", lo_open=True)
+DESIRED_STIFFNESS = Range(0.0, 1e6, "N/m", lo_open=True)
+DESIRED_DAMPING = Range(0.0, 1e5, "N s/m")
 
 
 def check_in_limits(arm: Arm, qs: Sequence[NDArray[np.float64]], what: str = "waypoint") -> None:

@@ -10,7 +10,8 @@ from typing import Any
 from itech_arm.arm import Arm
 from itech_arm.run.demo_file import Recording
 from itech_arm.run.rundir import prepare_out, run_info, write_json
-from itech_arm.tasks.apply import apply
+from itech_arm.sim.plate import Still
+from itech_arm.tasks.apply import ApplySetup, apply
 from itech_arm.tasks.demonstrations import Demonstration, star, word
 from itech_arm.tasks.two_stage import LearnSetup, TeachSetup, learn, teach
 
@@ -39,7 +40,7 @@ def study_regions(
                 tag = f"{shape}_{size}_{region.replace(' ', '_')}"
                 rec, _ = teach(arm, TeachSetup(demo), progress=progress)
                 learned, m2 = learn(arm, rec, LearnSetup(K=1.0), out=o / tag / "learn", progress=progress)
-                m3 = apply(arm, learned, plate="sine", probe=5.0, out=o / tag / "apply", progress=progress)
+                m3 = apply(arm, learned, ApplySetup(probe=5.0), out=o / tag / "apply", progress=progress)
                 rows.append(
                     {
                         "shape": shape,
@@ -78,17 +79,8 @@ def study_normal(arm: Arm, learned: Recording, *, out: str | Path, progress: boo
     for name, tilt, rate in cases:
         for est in (False, True):
             tag = f"{'tilt' if rate == 0 else 'tilting'}_{'estimated' if est else 'known'}"
-            m = apply(
-                arm,
-                learned,
-                plate="still",
-                probe=5.0,
-                tilt=tilt,
-                tilt_rate=rate,
-                estimate_normal=est,
-                out=o / tag,
-                progress=progress,
-            )
+            setup = ApplySetup(Still(), probe=5.0, tilt=tilt, tilt_rate=rate, estimate_normal=est)
+            m = apply(arm, learned, setup, out=o / tag, progress=progress)
             rows.append(
                 {
                     "case": name,
