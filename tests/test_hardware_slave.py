@@ -127,7 +127,7 @@ def test_noise_then_silence_then_requests_are_answered(m: Master, noise: bytes) 
     answered (the issue saw the next two ignored)."""
     m.ser.reset_input_buffer()
     m.raw(noise)
-    time.sleep(0.01)  # much more than t3.5
+    time.sleep(0.1)  # much more than t3.5 (and a pty keeps no timing: the slave must have read the noise alone)
     for dev in (1, 2):
         got = m.ask(bytes([dev, 3, 0, 2, 0, 1]), 7)
         assert got == frame(bytes([dev, 3, 2, 0, dev])), (noise.hex(), dev, got.hex())

@@ -50,7 +50,7 @@ from numpy.typing import NDArray
 from itech_arm.arm import Arm
 from itech_arm.hardware import registers as regmap
 from itech_arm.hardware.client import GRACE, MdportClient, check, read, read_write, write
-from itech_arm.hardware.errors import MdportError, MdportUnavailableError, error_for
+from itech_arm.hardware.errors import MdportError, MdportTimeoutError, MdportUnavailableError, error_for
 from itech_arm.hardware.netft import WrenchSource
 from itech_arm.hardware.protocol import Result, Status, Transaction
 from itech_arm.hardware.registers import (
@@ -209,11 +209,19 @@ class HardwareRobot(Robot):
         self._status = [0] * 6
 
     # --- configure: read and check, no motion -----------------------------------------------------------------
-    def _run(self, txns: Sequence[Transaction], what: str) -> list[list[int]]:
-        try:
-            return check(self.client.transact(txns, reply_timeout=self.reply_timeout), txns)
-        except MdportError as exc:
-            raise HardwareError(f"{what}: {exc}") from None
+    def _run(self, txns: Sequence[Transaction], what: str, attempts: int = 3) -> list[list[int]]:
+        """Run a set-up or shut-down batch (reads and idempotent writes). A frame lost on the line (no answer
+        in time) is asked again, up to ``attempts`` times in all, as a master does while commissioning; any
+        other failure, or the last timeout, is a :class:`HardwareError` naming the step."""
+        for attempt in range(attempts):
+            try:
+                return check(self.client.transact(txns, reply_timeout=self.reply_timeout), txns)
+            except MdportTimeoutError as exc:
+                if attempt == attempts - 1:
+                    raise HardwareError(f"{what}: {exc} (asked {attempts} times)") from None
+            except MdportError as exc:
+                raise HardwareError(f"{what}: {exc}") from None
+        raise AssertionError("unreachable")
 
     def configure(self) -> HardwareRobot:
         """Read every drive's identity and configuration; refuse wrong scalings and unsafe limits; keep the
