@@ -15,11 +15,6 @@ import pytest
 from itech_arm.cli.main import build_parser, main
 from itech_arm.run import demo_file
 
-FAMILIES_OF_MINE = (
-    "model", "fk", "ik", "plan", "export", "analyze", "sim", "teach", "learn", "study", "identify", "apply",
-    "impedance", "demo",
-)  # fmt: skip
-
 
 def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
     code = main(list(argv))
@@ -181,11 +176,11 @@ def _options(parser: Any, path: tuple[str, ...] = ()) -> list[tuple[tuple[str, .
 def test_every_option_has_help_and_shows_its_default() -> None:
     parser = build_parser()
     for path, action in _options(parser):
-        if not path or path[0] not in FAMILIES_OF_MINE:
+        if not path:
             continue
         where = f"{' '.join(path)} {action.option_strings[0]}"
         assert action.help, f"{where} has no help text"
-        if action.default not in (None, False):
+        if action.default is not None and not isinstance(action.default, bool) and action.default != []:
             sub = parser
             for name in path:
                 sub = next(a for a in sub._actions if a.__class__.__name__ == "_SubParsersAction").choices[name]

@@ -38,7 +38,8 @@ class HelpFormatter(argparse.HelpFormatter):
         if (
             "default" in text
             or default is None
-            or default is False
+            or isinstance(default, bool)  # a switch: its help says what it does
+            or (isinstance(default, list | tuple) and not default)  # repeatable, none given
             or default is argparse.SUPPRESS
             or action.option_strings == []
             or isinstance(action, argparse._HelpAction | argparse._VersionAction)

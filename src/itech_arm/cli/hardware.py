@@ -197,7 +197,7 @@ def register(sub: Any) -> None:
     p.add_argument("--noise", action="store_true", help="add the sensor noise of the description")
     p.add_argument("--drop", type=float, default=0.0, help="probability of losing a record (0..1)")
     p.add_argument("--reorder", type=float, default=0.0, help="probability of swapping a record with the next")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the noise, losses and swaps")
     common.add_arm(p)
     p.set_defaults(func=cmd_ft_sim)
 
