@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from itech_arm.checks import joint_vector
@@ -28,15 +27,16 @@ from itech_arm.kinematics import euler
 from itech_arm.kinematics.chain import build_model
 from itech_arm.kinematics.forward import fk_frames as _fk_frames
 from itech_arm.kinematics.inverse import LimitViolation, check_pose, ik_all_batch, ik_rows, limit_violations, select
-from itech_arm.kinematics.jacobian import SingularityReport, singularity_report
+from itech_arm.kinematics.jacobian import SingularityReport, jacobian_from_frames, singularity_report
 from itech_arm.kinematics.numeric import ik_dls
 from itech_arm.model.description import ArmDescription, load_description
 
 if TYPE_CHECKING:
+    import pinocchio as pin
+
     from itech_arm.dynamics.model import Dynamics
 
 FloatArray = NDArray[np.float64]
-_LWA = pin.LOCAL_WORLD_ALIGNED
 
 
 _q6 = joint_vector
@@ -52,16 +52,34 @@ class Arm:
 
     def __init__(self, description: ArmDescription) -> None:
         self.description = description
-        self.model = build_model(description)
-        self.data = self.model.createData()
-        self.tool_frame = self.model.getFrameId("tool")
-        self.sensor_frame = self.model.getFrameId("ft_sensor")
         self._T_tool = description.tool_transform()
         self._lo = description.lower
         self._hi = description.upper
         self._names = tuple(j.name for j in description.joints)
         self.LA, self.LF, self.LE = description.LA, description.LF, description.LE
         self._closed_form = self._has_itech_structure()
+
+    # --- the Pinocchio model, built on first use (the closed forms below need only numpy) ------------
+    @cached_property
+    def model(self) -> pin.Model:
+        """The kinematic and inertial Pinocchio model (frames ``frame0``, ``link1``..``link6``, ``ft_sensor``,
+        ``tool``), built on first use so that commands needing only the closed forms start quickly."""
+        return build_model(self.description)
+
+    @cached_property
+    def data(self) -> pin.Data:
+        """Pinocchio's workspace for :attr:`model`."""
+        return self.model.createData()
+
+    @cached_property
+    def tool_frame(self) -> int:
+        """Id of the tool frame E in :attr:`model`."""
+        return int(self.model.getFrameId("tool"))
+
+    @cached_property
+    def sensor_frame(self) -> int:
+        """Id of the wrist sensor's frame in :attr:`model`."""
+        return int(self.model.getFrameId("ft_sensor"))
 
     # --- construction -------------------------------------------------------------------------------
     @classmethod
@@ -129,6 +147,8 @@ class Arm:
         >>> np.round(T[:3, 3], 5) + 0.0  # stretched along +x0: LA + LF + LE
         array([0.60531, 0.     , 0.     ])
         """
+        import pinocchio as pin
+
         qa = _q6(q)
         pin.framesForwardKinematics(self.model, self.data, qa)
         return np.asarray(self.data.oMf[self.tool_frame].homogeneous)
@@ -146,6 +166,8 @@ class Arm:
 
     def frame_pose(self, q: ArrayLike, frame: str) -> FloatArray:
         """Pose (4x4, frame 0) of a named Pinocchio frame: ``frame0``, ``link1``..``link6``, ``ft_sensor``, ``tool``."""
+        import pinocchio as pin
+
         qa = _q6(q)
         fid = self.model.getFrameId(frame)
         if fid >= len(self.model.frames):
@@ -213,7 +235,10 @@ class Arm:
         >>> np.round(J[3:, 0], 3) + 0.0  # joint 1 turns about z0
         array([0., 0., 1.])
         """
-        J: FloatArray = pin.computeFrameJacobian(self.model, self.data, _q6(q), self.tool_frame, _LWA)
+        import pinocchio as pin
+
+        frame = pin.LOCAL_WORLD_ALIGNED
+        J: FloatArray = pin.computeFrameJacobian(self.model, self.data, _q6(q), self.tool_frame, frame)
         return J
 
     def jacobian_analytic(self, q: ArrayLike) -> FloatArray:
@@ -240,7 +265,8 @@ class Arm:
         """Which of shoulder (theta2), elbow (theta4) and wrist (theta5) is near-singular at ``q``, with the
         manipulability |det J| and the condition number of J. ``threshold`` applies to |sin|, |sin|, |cos|."""
         qa = _q6(q)
-        return singularity_report(qa, self.jacobian(qa), self.LA, self.LF, threshold)
+        J = jacobian_from_frames(self.fk_frames(qa))  # the closed form: no Pinocchio model needed
+        return singularity_report(qa, J, self.LA, self.LF, threshold)
 
     # --- dynamics (Eq. 27; itech_arm.dynamics wraps Pinocchio) ----------------------------------------
     @cached_property

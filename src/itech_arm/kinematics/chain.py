@@ -11,12 +11,16 @@ Frames added: ``frame0`` (the shoulder centre, Pinocchio's universe), ``link1`` 
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import pinocchio as pin
 from numpy.typing import NDArray
 
 from itech_arm.kinematics.dh import link_transform
 from itech_arm.model.description import ArmDescription
+
+if TYPE_CHECKING:
+    import pinocchio as pin
 
 FloatArray = NDArray[np.float64]
 
@@ -62,6 +66,8 @@ def build_model(
     >>> m.nq, [f.name for f in m.frames][-2:]
     (6, ['ft_sensor', 'tool'])
     """
+    import pinocchio as pin  # here, not at import: the closed-form commands start without it
+
     if not np.isfinite(payload_kg) or payload_kg < 0:
         raise ValueError(f"payload_kg must be a finite number >= 0, got {payload_kg!r}")
     model = pin.Model()

@@ -6,11 +6,15 @@ frame and ``J`` the tool Jacobian in the tool frame, clamping to the joint limit
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import pinocchio as pin
 from numpy.typing import NDArray
 
 from itech_arm.kinematics.inverse import UnreachableError
+
+if TYPE_CHECKING:
+    import pinocchio as pin
 
 FloatArray = NDArray[np.float64]
 
@@ -34,6 +38,8 @@ def ik_dls(
     Raises :class:`UnreachableError` (reason ``"out_of_reach"``) if it does not converge to the tolerances
     (metres and radians) within ``max_iter`` iterations.
     """
+    import pinocchio as pin
+
     target = pin.SE3(T[:3, :3].copy(), T[:3, 3].copy())
     q = np.clip(np.asarray(q0, dtype=np.float64).copy(), lower, upper)
     lam2 = damping * damping

@@ -78,8 +78,8 @@ def pose_dict(T: FloatArray) -> dict[str, Any]:
 def fk_report(arm: Arm, q: ArrayLike) -> dict[str, Any]:
     """Tool pose, wrist point and singularity report at ``q`` (rad)."""
     qa = np.asarray(q, dtype=np.float64)
-    T = arm.fk(qa)
-    frames = arm.fk_frames(qa)
+    frames = arm.fk_frames(qa)  # the closed form (Eq. 1-4), numpy only
+    T = frames[7]
     out = {
         "q": qa.tolist(),
         "tool": pose_dict(T),
