@@ -6,6 +6,7 @@ made to raise what a failing run raises, and the test checks the command's answe
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -118,6 +119,20 @@ def test_a_run_that_fails_exits_1(capsys: pytest.CaptureFixture[str], monkeypatc
     for argv in (["fk", *["0.5"] * 6], ["sim", "track"]):
         code, _, err = run(capsys, *argv)
         assert code == 1 and "the bus went away" in err
+
+
+# --- 141: the reader closed the pipe -------------------------------------------------------------------------
+def test_a_closed_pipe_ends_the_command_quietly() -> None:
+    """`itech-arm fk ... | head -0`: no error message, no traceback, the shell's 141 (128 + SIGPIPE)."""
+    import subprocess
+    import sys
+
+    r, w = os.pipe()
+    os.close(r)  # the reader is gone before the command writes
+    cmd = [sys.executable, "-m", "itech_arm.cli.main", "fk", "0", "1.5708", "0", "0.5", "0", "0"]
+    proc = subprocess.run(cmd, stdout=w, stderr=subprocess.PIPE, text=True, check=False)
+    os.close(w)
+    assert proc.returncode == 141 and proc.stderr == "", proc.stderr
 
 
 # --- 130: interrupted -----------------------------------------------------------------------------------------

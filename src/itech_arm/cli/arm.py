@@ -150,13 +150,13 @@ def cmd_fk(args: argparse.Namespace) -> int:
         near = [n for n in ("shoulder", "elbow", "wrist") if s[n]]
         return "\n".join(
             [
-                "tool position (m, frame 0): " + "  ".join(f"{v:.6f}" for v in d["tool"]["position"]),
+                "tool position (m, frame 0): " + "  ".join(common.fixed(v) for v in d["tool"]["position"]),
                 "tool ZYX angles ("
                 + ("deg" if args.deg else "rad")
                 + "): "
-                + "  ".join(f"{v:.6f}" for v in _deg(d["tool"]["zyx"], args.deg)),
+                + "  ".join(common.fixed(v) for v in _deg(d["tool"]["zyx"], args.deg)),
                 "T_E^0 =",
-                "\n".join("  " + "  ".join(f"{v:10.6f}" for v in row) for row in T),
+                "\n".join("  " + "  ".join(common.fixed(v, 6, 10) for v in row) for row in T),
                 f"branch {d['branch']}; |det J| = {s['manipulability']:.3e}, cond(J) = {s['condition']:.3g}"
                 + (f"; near-singular: {', '.join(near)}" if near else ""),
                 *_outside_limits(arm, d["q"], args.deg),
@@ -205,7 +205,7 @@ def cmd_ik(args: argparse.Namespace) -> int:
             )
         return (
             f"q ({unit}): "
-            + "  ".join(f"{v:.6f}" for v in _deg(d["q"], args.deg))
+            + "  ".join(common.fixed(v) for v in _deg(d["q"], args.deg))
             + f"   (branch {d['branch']}, position error {d['error_m']:.1e} m)"
         )
 

@@ -23,10 +23,21 @@ from itech_arm.checks import Range
 # Exit codes: 0 success; 1 the run finished but missed a target or failed at run time; 2 bad input or usage;
 # 3 a pose or path is unreachable; 130 interrupted (Ctrl-C).
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_UNREACHABLE, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE, as shell tools exit when their reader closes the pipe
 
 
 class UsageError(ValueError):
     """A command line that cannot run (exit code 2); the message is one line."""
+
+
+def fixed(value: float, digits: int = 6, width: int = 0) -> str:
+    """``value`` in fixed point, never as ``-0.000000``: a value that rounds to zero prints as zero.
+
+    >>> fixed(-4e-9), fixed(-0.0), fixed(-1.5e-3, 2), fixed(0.25, 3, 8)
+    ('0.000000', '0.000000', '0.00', '   0.250')
+    """
+    v = round(float(value), digits) + 0.0  # + 0.0 turns -0.0 into 0.0
+    return f"{v:{width}.{digits}f}"
 
 
 class HelpFormatter(argparse.HelpFormatter):

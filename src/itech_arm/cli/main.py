@@ -10,6 +10,7 @@ The exit codes are the README's: 0 ok, 1 a run failed or missed its target, 2 ba
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 import warnings
@@ -86,6 +87,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         except KeyboardInterrupt as exc:
             _interrupted(exc)
             return common.EXIT_INTERRUPTED
+        except BrokenPipeError:  # the reader left (`itech-arm plan ... | head`): stop quietly, as a shell tool does
+            _discard_stdout()
+            return common.EXIT_BROKEN_PIPE
         except OSError as exc:
             common.fail(str(exc))
             return common.EXIT_FAILED
@@ -95,6 +99,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             common.fail(f"internal error: {type(exc).__name__}: {exc} (set ITECH_ARM_DEBUG=1 for the traceback)")
             return common.EXIT_FAILED
     return int(code or 0)
+
+
+def _discard_stdout() -> None:
+    """Point stdout at /dev/null so that Python's final flush does not fail again on the closed pipe."""
+    with contextlib.suppress(OSError, ValueError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
 
 
 if __name__ == "__main__":  # pragma: no cover
