@@ -124,9 +124,8 @@ def summary_table(d: dict[str, Any]) -> str:
         f"{'-' * w0}  {'-' * w1}  {'-' * 30}",
     ]
     lines += [f"{r['figure']:{w0}}  {r['paper']:{w1}}  {r['ours']}" for r in d["rows"]]
-    lines += ["", "every target met" if d["targets_met"] else "MISSED: " + "; ".join(d["missed"])]
-    lines += ["", "wrote " + ", ".join(d["files"])]
-    return "\n".join(lines)
+    lines += ["", "every target met" if d["targets_met"] else "MISSED: " + "; ".join(d["missed"]), ""]
+    return "\n".join(lines)  # (the "wrote FILES" line is the command's, after this table)
 
 
 def _limit(m: dict[str, Any], name: str) -> str:
