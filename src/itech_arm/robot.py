@@ -44,7 +44,10 @@ class Mode(enum.Enum):
 
 
 class State(NamedTuple):
-    """What the arm measures at one control tick (a tuple: cheap to make a thousand times a second)."""
+    """What the arm measures at one control tick (a tuple: cheap to make a thousand times a second).
+
+    Like a ros2_control state interface, the arrays may be the backend's own buffers, overwritten at its next
+    :meth:`Robot.step` (the simulator's are): read them during the tick, copy what you keep beyond it."""
 
     t: float
     q: FloatArray
@@ -110,6 +113,23 @@ def diagnostics(**fields: int) -> Record:
 
 NO_DIAGNOSTICS: Record = diagnostics()
 """The record of a controller that reports nothing beyond its command."""
+
+TICK = np.dtype(
+    [
+        ("t", np.float64),
+        ("q", np.float64, (6,)),
+        ("qd", np.float64, (6,)),
+        ("wrench", np.float64, (6,)),
+        ("command", np.float64, (6,)),
+        ("contact_force", np.float64),
+        ("plate_y", np.float64),
+        ("exchange_s", np.float64),
+    ]
+)
+"""One tick of a run as the loop logs it: what :meth:`Robot.read` measured (s, rad, rad/s, N and Nm), the
+command's value as written, the simulator's truth where there is one (contact force N, plate displacement m;
+zero on the arm) and the bus time (s). A backend that keeps its tick in such a record (``robot.record``, a 0-d
+array of this dtype, filled by ``read``/``write``/``step``) is logged with one copy per tick."""
 
 
 class Robot(abc.ABC):

@@ -6,10 +6,12 @@ simulator's ``step`` integrates the physics (``realtime=True`` paces it to the w
 ``step`` waits for its tick and exchanges with the drives, and reports that exchange's duration through
 :meth:`~itech_arm.robot.Robot.exchange_time`, the timing hook the loop logs each tick (``Log.exchange_s``).
 
-Logging goes into preallocated arrays (no per-tick Python lists or objects): the encoders, the command, the
-wrench, the exchange time, the simulator's truth where the backend has it, and the controller's diagnostics
-record (:attr:`~itech_arm.robot.Controller.diagnostics`) as one structured row per tick. Derived quantities
-(tool pose, references) are computed afterwards, vectorised.
+Logging goes into preallocated arrays (no per-tick Python lists or objects): one :data:`~itech_arm.robot.TICK`
+row per tick (the encoders, the command, the wrench, the exchange time, the simulator's truth where the backend
+has it) and the controller's diagnostics record (:attr:`~itech_arm.robot.Controller.diagnostics`) as one
+structured row. A backend that keeps its tick in a record (``robot.record``, as the simulator does) is logged
+with one copy; otherwise the row is filled field by field. Derived quantities (tool pose, references) are
+computed afterwards, vectorised.
 """
 
 from __future__ import annotations
@@ -22,59 +24,64 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from itech_arm.robot import NO_DIAGNOSTICS, Command, Controller, Robot, State
+from itech_arm.robot import NO_DIAGNOSTICS, TICK, Command, Controller, Robot, State
 
 FloatArray = NDArray[np.float64]
 
 
 @dataclass
 class Log:
-    """Per-tick records of a run: time (s), encoders (rad, rad/s), commands, wrench (N, Nm), the exchange
-    time (s, 0 on the simulator), (simulator only) the true contact force (N) and plate displacement (m), and
-    the controller's diagnostics (a structured array, one row per tick: ``log.diagnostics["residual"]``)."""
+    """Per-tick records of a run, one :data:`~itech_arm.robot.TICK` row per tick (``rows``): time (s), encoders
+    (rad, rad/s), commands, wrench (N, Nm), the exchange time (s, 0 on the simulator), (simulator only) the true
+    contact force (N) and plate displacement (m); and the controller's diagnostics (a structured array, one row
+    per tick: ``log.diagnostics["residual"]``). ``log.q`` and the others are views of the rows' fields."""
 
-    t: FloatArray
-    q: FloatArray
-    qd: FloatArray
-    command: FloatArray
-    wrench: FloatArray
-    contact_force: FloatArray
-    plate_y: FloatArray
+    rows: NDArray[np.void]
     n: int = 0
     extra: dict[str, FloatArray] = field(default_factory=dict)
-    exchange_s: FloatArray = field(default_factory=lambda: np.zeros(0))
     diagnostics: NDArray[np.void] = field(default_factory=lambda: np.zeros(0, NO_DIAGNOSTICS.dtype))
 
     @staticmethod
     def allocate(n: int) -> Log:
         """Room for ``n`` ticks."""
-        return Log(
-            t=np.zeros(n),
-            q=np.zeros((n, 6)),
-            qd=np.zeros((n, 6)),
-            command=np.zeros((n, 6)),
-            wrench=np.zeros((n, 6)),
-            contact_force=np.zeros(n),
-            plate_y=np.zeros(n),
-            exchange_s=np.zeros(n),
-        )
+        return Log(np.zeros(n, dtype=TICK))
+
+    @property
+    def t(self) -> FloatArray:
+        return self.rows["t"]  # type: ignore[no-any-return]
+
+    @property
+    def q(self) -> FloatArray:
+        return self.rows["q"]  # type: ignore[no-any-return]
+
+    @property
+    def qd(self) -> FloatArray:
+        return self.rows["qd"]  # type: ignore[no-any-return]
+
+    @property
+    def command(self) -> FloatArray:
+        return self.rows["command"]  # type: ignore[no-any-return]
+
+    @property
+    def wrench(self) -> FloatArray:
+        return self.rows["wrench"]  # type: ignore[no-any-return]
+
+    @property
+    def contact_force(self) -> FloatArray:
+        return self.rows["contact_force"]  # type: ignore[no-any-return]
+
+    @property
+    def plate_y(self) -> FloatArray:
+        return self.rows["plate_y"]  # type: ignore[no-any-return]
+
+    @property
+    def exchange_s(self) -> FloatArray:
+        return self.rows["exchange_s"]  # type: ignore[no-any-return]
 
     def trimmed(self) -> Log:
         """The filled part only."""
         k = self.n
-        return Log(
-            self.t[:k],
-            self.q[:k],
-            self.qd[:k],
-            self.command[:k],
-            self.wrench[:k],
-            self.contact_force[:k],
-            self.plate_y[:k],
-            k,
-            {name: v[:k] for name, v in self.extra.items()},
-            self.exchange_s[:k],
-            self.diagnostics[:k],
-        )
+        return Log(self.rows[:k], k, {name: v[:k] for name, v in self.extra.items()}, self.diagnostics[:k])
 
     def diagnostic(self, name: str) -> FloatArray:
         """One field of the controller's diagnostics over the filled ticks, ``(n,)`` or ``(n, size)``."""
@@ -130,14 +137,17 @@ def run(
     True. With a :class:`~itech_arm.sim.SimRobot`, the contact force and plate position are logged too. Stops
     (and re-raises) on the first error; the robot is left to its owner to close.
     """
+    diag = controller.diagnostics
+    rows = log.rows if log is not None else None
+    if log is not None and diag.dtype.names:
+        log.diagnostics = np.zeros(len(rows), dtype=diag.dtype)  # type: ignore[arg-type]
+    diags = log.diagnostics if log is not None and diag.dtype.names else None
+    record = getattr(robot, "record", None)
+    if record is not None and record.dtype != TICK:
+        record = None
+    # without a record (the real arm): the tick assembled field by field, and the simulator's truth if it has any
     sim_truth = getattr(robot, "contact_force", None)
     plate = getattr(robot, "plate_displacement", None)
-    diag = controller.diagnostics
-    if log is not None and len(log.exchange_s) < len(log.t):
-        log.exchange_s = np.zeros(len(log.t))
-    if log is not None and diag.dtype.names:
-        log.diagnostics = np.zeros(len(log.t), dtype=diag.dtype)
-    logs_diag = log is not None and bool(diag.dtype.names)
     bar = None
     if progress and ticks * robot.dt > 5.0:  # a bar only on runs longer than a few seconds
         from tqdm import tqdm
@@ -154,29 +164,29 @@ def run(
                 before(k, s)
             cmd = update(s)
             write(cmd)
-            if log is not None:
-                log.t[k] = s.t
-                log.q[k] = s.q
-                log.qd[k] = s.qd
-                log.command[k] = cmd.value
-                log.wrench[k] = s.wrench
-                if sim_truth is not None:
-                    log.contact_force[k] = sim_truth()
-                    log.plate_y[k] = plate()  # type: ignore[misc]
-                if logs_diag:
-                    log.diagnostics[k] = diag
-                log.n = k + 1
+            if rows is not None:
+                if record is not None:
+                    rows[k] = record  # the backend's tick, command included: one copy
+                else:
+                    row = rows[k]
+                    row["t"], row["q"], row["qd"], row["wrench"], row["command"] = s.t, s.q, s.qd, s.wrench, cmd.value
+                    if sim_truth is not None:
+                        row["contact_force"] = sim_truth()
+                        row["plate_y"] = plate()  # type: ignore[misc]
+                if diags is not None:
+                    diags[k] = diag
+                log.n = k + 1  # type: ignore[union-attr]
             if after is not None:
                 after(k, s, cmd)
             if stop is not None and stop(k, s):
                 step()
-                if log is not None:
-                    log.exchange_s[k] = exchange()
+                if rows is not None and record is None:
+                    rows[k]["exchange_s"] = exchange()
                 k += 1
                 break
             step()
-            if log is not None:
-                log.exchange_s[k] = exchange()
+            if rows is not None and record is None:
+                rows[k]["exchange_s"] = exchange()
             if bar is not None and k % 1000 == 999:
                 bar.update(1000)
             if realtime:

@@ -13,7 +13,12 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+from numpy.typing import NDArray
+
 from itech_arm.sim.scene import PlateConfig
+
+FloatArray = NDArray[np.float64]
 
 
 class PlateMotion:
@@ -22,6 +27,12 @@ class PlateMotion:
     def state(self, t: float) -> tuple[float, float]:
         """Displacement and rate at time ``t`` (s)."""
         raise NotImplementedError
+
+    def states(self, t: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """:meth:`state` at many times at once (the simulator fills its physics steps ahead in blocks);
+        motions with a closed form override it with array arithmetic."""
+        yy = np.array([self.state(float(x)) for x in np.ravel(t)], dtype=np.float64).reshape(-1, 2)
+        return yy[:, 0].reshape(np.shape(t)), yy[:, 1].reshape(np.shape(t))
 
     def describe(self) -> dict[str, object]:
         """Parameters, for run records."""
@@ -38,6 +49,9 @@ class Still(PlateMotion):
 
     def state(self, t: float) -> tuple[float, float]:
         return 0.0, 0.0
+
+    def states(self, t: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return np.zeros(np.shape(t)), np.zeros(np.shape(t))
 
 
 @dataclass(frozen=True)
@@ -65,6 +79,26 @@ class Sine(PlateMotion):
         y = a * (math.sin(s) - math.sin(self.phase))
         yd = a * w * math.cos(s) if (self.stop is None or t < self.stop) else 0.0
         return y, yd
+
+    def states(self, t: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """:meth:`state` over an array of times.
+
+        >>> m = Sine(stop=1.0)
+        >>> tt = np.array([-1.0, 0.3, 0.9, 1.5])
+        >>> y, yd = m.states(tt)
+        >>> bool(np.allclose(np.c_[y, yd], [m.state(float(x)) for x in tt], rtol=0, atol=1e-15))
+        True
+        """
+        t = np.asarray(t, dtype=np.float64)
+        a, w = self.amplitude, self.omega
+        te = t if self.stop is None else np.minimum(t, self.stop)
+        s = w * (te - self.start) + self.phase
+        y = a * (np.sin(s) - math.sin(self.phase))
+        yd = a * w * np.cos(s)
+        if self.stop is not None:
+            yd = np.where(t < self.stop, yd, 0.0)
+        before = t <= self.start
+        return np.where(before, 0.0, y), np.where(before, 0.0, yd)
 
     def describe(self) -> dict[str, object]:
         return {
@@ -95,6 +129,13 @@ class Ramp(PlateMotion):
         if t >= self.start + self.duration:
             return self.rate * self.duration, 0.0
         return self.rate * (t - self.start), self.rate
+
+    def states(self, t: FloatArray) -> tuple[FloatArray, FloatArray]:
+        t = np.asarray(t, dtype=np.float64)
+        moving = (t > self.start) & (t < self.start + self.duration)
+        held = self.rate * self.duration if math.isfinite(self.duration) else 0.0  # (never reached when endless)
+        y = np.where(t <= self.start, 0.0, np.where(moving, self.rate * (t - self.start), held))
+        return y, np.where(moving, self.rate, 0.0)
 
     def describe(self) -> dict[str, object]:
         return {"kind": "ramp", "rate": self.rate, "start": self.start, "duration": self.duration}

@@ -11,6 +11,11 @@ gain/bias terms (implicit in velocity, hence stable), with the torque clamped at
 
 Timing: ``read()`` at tick k returns the encoders at t_k and the sensor values MuJoCo computed during the last
 physics step (one physics step old, like a sensor sampled before the servo update).
+
+Data path: the robot keeps its tick in one record (:attr:`SimRobot.record`, :data:`~itech_arm.robot.TICK`) that
+``read`` returns views of, ``write`` fills with the command and ``step`` refills in one compiled call
+(:mod:`itech_arm.sim.stepping`: the physics steps, the plate's prescribed motion, the sensor model), so the loop
+logs a tick with one copy. The plate's motion and the sensor noise are drawn ahead in blocks.
 """
 
 from __future__ import annotations
@@ -23,7 +28,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from itech_arm.arm import Arm
-from itech_arm.robot import Command, Mode, Robot, Saturation, State
+from itech_arm.robot import TICK, Command, Mode, Robot, Saturation, State
+from itech_arm.sim import stepping
 from itech_arm.sim.plate import PlateMotion, Still
 from itech_arm.sim.scene import SceneConfig, build_mjcf
 
@@ -130,6 +136,9 @@ class SimRobot(Robot):
     ...     sim.step()
     >>> round(sim.read().t, 3)
     0.01
+
+    ``compiled=False`` runs the same data path through MuJoCo's Python bindings and numpy (slower; the reference
+    the compiled kernels of :mod:`itech_arm.sim.stepping` are tested against).
     """
 
     def __init__(
@@ -144,6 +153,7 @@ class SimRobot(Robot):
         gains: DriverGains | None = None,
         q0: ArrayLike | None = None,
         seed: int = 0,
+        compiled: bool = True,
     ) -> None:
         self.arm = arm or Arm.default()
         self.scene = scene or SceneConfig()
@@ -179,7 +189,6 @@ class SimRobot(Robot):
         self._noise_k = 4096
         self._lo, self._hi = self.arm.joint_limits
         self._vmax = d.velocity_limits
-        self._tau_screen = float(self._tau_max.min() ** 2)
         self._kv_over_kp = self.gains.position_kv / self.gains.position_kp
         self._ki_over_kp = self.gains.position_ki / self.gains.position_kp
         self._kiv_over_kv = self.gains.velocity_ki / self.gains.velocity_kv
@@ -193,6 +202,20 @@ class SimRobot(Robot):
         self._tilt_v = int(self.model.jnt_dofadr[tid]) if tid >= 0 else -1
         self._mode: Mode | None = None
         self._hand = np.zeros(6)
+        # the data path: the tick record and its float64 view, MuJoCo's arrays and addresses, blocks drawn ahead
+        self.compiled = compiled  # False: the same path through the Python bindings (what the kernels are tested on)
+        self._buf = np.zeros(stepping.BUFFER)  # the tick record, then the sensor's range and the torque limits
+        self._buf[stepping.RANGE : stepping.RANGE + 6] = self._range
+        self._buf[stepping.TAU_MAX : stepping.TAU_MAX + 6] = self._tau_max
+        self.record = self._buf[: stepping.RANGE].view(TICK).reshape(())
+        self._q = self._buf[stepping.Q : stepping.Q + 6]
+        self._qd = self._buf[stepping.QD : stepping.QD + 6]
+        self._w = self._buf[stepping.W : stepping.W + 6]
+        self._fresh = False  # the record's wrench was sampled by the last step and not read yet
+        drive = (self._drive_q, self._drive_v) if self._moving_plate else (-1, -1)
+        self._where = stepping.where(self.model, self.data, drive, (self._tilt_q, self._tilt_v))
+        self._plate = np.zeros((0, self.substeps, 4))
+        self._plate_j = 0
         self.t = 0.0
         self.reset(q0)
 
@@ -240,21 +263,37 @@ class SimRobot(Robot):
         self._set_mode(Mode.TORQUE)
         self.data.ctrl[:] = 0.0
         mujoco.mj_forward(self.model, self.data)
+        self._buf[: stepping.RANGE] = 0.0
+        self._buf[stepping.FC] = self.contact_force()
+        self._buf[stepping.PY] = self.plate_displacement()
+        self._fresh = False
+        self._plate_j = len(self._plate)  # the plate's motion is drawn ahead again from t = 0
 
     # --- Robot interface --------------------------------------------------------------------------------
     def read(self) -> State:
-        """Time (s), encoders (rad, rad/s) and the wrist wrench (N, Nm; sensor frame; bias, noise, range)."""
+        """Time (s), encoders (rad, rad/s) and the wrist wrench (N, Nm; sensor frame; bias, noise, range).
+
+        The arrays are views of :attr:`record`, valid until the next :meth:`step`. Each read samples the sensor
+        once: the first read after a step takes the sample the step drew, a second one samples again."""
+        if self._fresh:
+            self._fresh = False
+            self._noise_k += 1
+            return State(self.t, self._q, self._qd, self._w)
         d = self.data
         k = self._noise_k
         if k >= 4096:
             self._refill_noise()
             k = 0
         self._noise_k = k + 1
+        self._buf[stepping.T] = self.t
+        self._q[:] = d.qpos[:6]
+        self._qd[:] = d.qvel[:6]
         # MuJoCo's sensor gives the force of the parent on the child; ATI's the tool side's on the sensor.
-        w = self._noise[k] - d.sensordata[:6]
-        np.minimum(w, self._range, out=w)
-        np.maximum(w, self._nrange, out=w)
-        return State(self.t, d.qpos[:6].copy(), d.qvel[:6].copy(), w)
+        if self.compiled:
+            stepping.sense(self._where, self._noise, k, self._buf)
+        else:
+            stepping.sense_plain(d, self._noise, k, self._buf)
+        return State(self.t, self._q, self._qd, self._w)
 
     def _refill_noise(self) -> None:
         """4096 rows of sensor noise with the bias already added."""
@@ -265,16 +304,23 @@ class SimRobot(Robot):
         mode, v = command.mode, command.value
         if v.shape != (6,):
             raise ValueError(f"{mode.value} command must have 6 values, got shape {v.shape}")
+        if mode is Mode.TORQUE and self._mode is Mode.TORQUE:  # the tick's path: one compiled call
+            if self.compiled:
+                ok = stepping.write_torque(v, self._where, self._buf, self.saturation.torque)
+            else:
+                ok = stepping.write_torque_plain(v, self.data, self._buf, self.saturation.torque)
+            if not ok:
+                raise ValueError("torque command contains NaN or infinite values")
+            return
         n2 = float(v @ v)
         if not math.isfinite(n2):
             raise ValueError(f"{mode.value} command contains NaN or infinite values")
         if mode is not self._mode:
             self._set_mode(mode)
         d = self.data
+        self._buf[stepping.CMD : stepping.CMD + 6] = v
         if mode is Mode.TORQUE:
-            if n2 > self._tau_screen:  # only then can a joint be over its limit (MuJoCo clamps the force)
-                self.saturation.torque += np.abs(v) > self._tau_max
-            d.ctrl[:6] = v
+            stepping.write_torque_plain(v, d, self._buf, self.saturation.torque)
         elif mode is Mode.POSITION:
             lo, hi = self._lo, self._hi
             q_ref = np.clip(v, lo, hi)
@@ -296,20 +342,34 @@ class SimRobot(Robot):
 
     def step(self) -> None:
         """Advance one control period (``substeps`` physics steps), moving the plate as prescribed."""
-        m, d = self.model, self.data
-        t, n = self.t, self.substeps
-        h = self.dt / n
-        for k in range(n):
-            if self._moving_plate:
-                y, yd = self.plate_motion.state(t + k * h)
-                d.qpos[self._drive_q] = y
-                d.qvel[self._drive_v] = yd
-            if self._tilt_q >= 0:
-                a, ad = self.plate_tilt(t + k * h)
-                d.qpos[self._tilt_q] = a
-                d.qvel[self._tilt_v] = ad
-            mujoco.mj_step(m, d)
-        self.t = t + self.dt
+        j = self._plate_j
+        if j >= len(self._plate):
+            self._draw_plate()
+            j = 0
+        self._plate_j = j + 1
+        k = self._noise_k
+        if k >= 4096:
+            self._refill_noise()
+            k = self._noise_k = 0
+        self.t = t = self.t + self.dt
+        if self.compiled:
+            stepping.advance(self._where, self._plate, j, self._noise, k, self._buf, t)
+        else:
+            stepping.advance_plain(self.model, self.data, self._where, self._plate, j, self._noise, k, self._buf, t)
+        self._fresh = True
+
+    def _draw_plate(self, ticks: int = 1024) -> None:
+        """The plate's joints at every physics step of the next ``ticks`` control periods, from the current
+        time: ``(y, y_dot, tilt, tilt_rate)`` per step (the times summed tick by tick, as the clock is)."""
+        n, h = self.substeps, self.dt / self.substeps
+        starts = np.add.accumulate(np.r_[self.t, np.full(ticks - 1, self.dt)])
+        times = starts[:, None] + np.arange(n) * h
+        block = np.zeros((ticks, n, 4))
+        if self._moving_plate:
+            block[:, :, 0], block[:, :, 1] = self.plate_motion.states(times)
+        if self._tilt_q >= 0:
+            block[:, :, 2:] = np.array([self.plate_tilt(float(x)) for x in times.ravel()]).reshape(ticks, n, 2)
+        self._plate = block
 
     # --- simulator only -----------------------------------------------------------------------------
     def truth(self) -> Truth:

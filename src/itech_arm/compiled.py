@@ -1,0 +1,41 @@
+"""Compiled per-tick algebra: numba's ``njit`` with the project's settings, typed for mypy.
+
+A control tick is a few dozen multiply-adds on 6-vectors and 3x3 matrices. From Python every numpy call on
+arrays that small costs more than its arithmetic (0.5-2 us each, measured in docs/speed.md), so a controller
+written as numpy expressions spends its tick in call overhead. A :func:`kernel` does one tick's algebra in one
+compiled call: plain loops over scalars, with the equation numbers of the Python it replaces. Every kernel has a
+test against that plain numpy version, to 1e-12.
+
+Settings: ``cache=True`` (compiled once per machine into ``__pycache__``, or numba's user-wide cache where the
+package is read-only, and loaded by every later process), no ``fastmath`` (IEEE arithmetic in source order, so
+kernel and plain version agree to rounding), ``error_model="numpy"`` (a division by zero gives inf or NaN, as
+numpy does, instead of raising). The first compiled call of a process pays numba's start-up (about 1 s here,
+once); ``NUMBA_DISABLE_JIT=1`` runs every kernel as the plain Python it is written in. (A kernel defined
+interactively, outside a file, is compiled without the cache.)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, TypeVar, cast
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def kernel(f: F) -> F:
+    """``f`` compiled by numba (nopython, cached); called like ``f`` with the same arrays and numbers.
+
+    >>> import numpy as np
+    >>> @kernel
+    ... def dot6(a, b):
+    ...     s = 0.0
+    ...     for i in range(6):
+    ...         s += a[i] * b[i]
+    ...     return s
+    >>> dot6(np.arange(6.0), np.ones(6))
+    15.0
+    """
+    import numba
+
+    from_a_file = not f.__code__.co_filename.startswith("<")  # a doctest or a console has nowhere to cache
+    return cast(F, numba.njit(cache=from_a_file, error_model="numpy")(f))
