@@ -53,7 +53,7 @@ def _hold(arm: Arm, sim: SimRobot, obs: MomentumObserver, ticks: int, push: tupl
         R[k] = obs.update(s.q, s.qd, cmd.value if last is None else last)
         sim.write(cmd)
         sim.step()
-        last = cmd.value
+        last = cmd.value.copy()  # the controller's array is overwritten at its next update
         T[k] = ext()[0]
     return R, T
 
@@ -90,7 +90,7 @@ def test_tool_wrench_estimate_recovers_a_push_on_the_pen(arm: Arm) -> None:
         obs.update(s.q, s.qd, cmd.value if last is None else last)
         sim.write(cmd)
         sim.step()
-        last = cmd.value
+        last = cmd.value.copy()  # the controller's array is overwritten at its next update
     s = sim.read()
     w = obs.tool_wrench(s.q)
     np.testing.assert_allclose(w[:3], f, atol=0.05 * np.linalg.norm(f))
@@ -124,7 +124,7 @@ def test_friction_compensation_removes_friction_from_the_residual(arm: Arm) -> N
         R1[k], R0[k], QD[k] = with_f.update(s.q, s.qd, m), without.update(s.q, s.qd, m), s.qd
         sim.write(cmd)
         sim.step()
-        last = cmd.value
+        last = cmd.value.copy()  # the controller's array is overwritten at its next update
     moving = np.abs(QD) > 0.05  # per joint: away from its reversals, where it may stick
     moving[:100] = False
     assert (moving.sum(axis=0) > 300).all()

@@ -57,7 +57,8 @@ class State(NamedTuple):
 
 class Command(NamedTuple):
     """One control period's command. ``value`` is tau, q_ref or qd_ref by ``mode``; ``qd_ref`` is the
-    optional velocity feedforward of a position command."""
+    optional velocity feedforward of a position command. A controller may return its own buffer (the same
+    array every tick, overwritten at its next update): copy what you keep beyond the tick."""
 
     mode: Mode
     value: FloatArray

@@ -291,7 +291,7 @@ class CollisionMonitor(Controller):
             if cmd.mode is not Mode.TORQUE:
                 raise ValueError("the collision monitor needs a torque-mode inner controller")
             tau = cmd.value
-        self._last = tau
+        self._last = tau.copy()  # (an inner controller's command array is its own, overwritten next tick)
         return Command(Mode.TORQUE, tau)
 
     def _react(self, q: FloatArray, qd: FloatArray, g: FloatArray) -> FloatArray:

@@ -11,9 +11,28 @@ import numpy as np
 from numpy.typing import NDArray
 
 from itech_arm.arm import Arm
+from itech_arm.compiled import kernel
 from itech_arm.kinematics.chain import tool_inertias
 
 FloatArray = NDArray[np.float64]
+
+
+@kernel
+def external_frame0(wrench: FloatArray, R_s: FloatArray, tool: FloatArray, out: FloatArray) -> None:
+    """The sensor's reading with the pen's weight removed, in frame 0 with moments about the sensor origin:
+    ``f = R_s f_s - m g``, ``t = R_s t_s - (R_s c) x m g`` (``tool`` = ``[m g; c]``: the weight in frame 0, N,
+    and the centre of mass in the sensor frame, m; :attr:`ToolCompensation.packed`)."""
+    gx, gy, gz, cx, cy, cz = tool[0], tool[1], tool[2], tool[3], tool[4], tool[5]
+    px = R_s[0, 0] * cx + R_s[0, 1] * cy + R_s[0, 2] * cz
+    py = R_s[1, 0] * cx + R_s[1, 1] * cy + R_s[1, 2] * cz
+    pz = R_s[2, 0] * cx + R_s[2, 1] * cy + R_s[2, 2] * cz
+    f0, f1, f2, t0, t1, t2 = wrench[0], wrench[1], wrench[2], wrench[3], wrench[4], wrench[5]
+    out[0] = R_s[0, 0] * f0 + R_s[0, 1] * f1 + R_s[0, 2] * f2 - gx
+    out[1] = R_s[1, 0] * f0 + R_s[1, 1] * f1 + R_s[1, 2] * f2 - gy
+    out[2] = R_s[2, 0] * f0 + R_s[2, 1] * f1 + R_s[2, 2] * f2 - gz
+    out[3] = R_s[0, 0] * t0 + R_s[0, 1] * t1 + R_s[0, 2] * t2 - (py * gz - pz * gy)
+    out[4] = R_s[1, 0] * t0 + R_s[1, 1] * t1 + R_s[1, 2] * t2 - (pz * gx - px * gz)
+    out[5] = R_s[2, 0] * t0 + R_s[2, 1] * t1 + R_s[2, 2] * t2 - (px * gy - py * gx)
 
 
 class ToolCompensation:
@@ -38,8 +57,7 @@ class ToolCompensation:
         self.mass = mp + extra_mass
         self.com = Ts[:3, :3].T @ (cp - Ts[:3, 3])  # in the sensor frame
         self.gravity = arm.gravity
-        self._mg = (self.mass * self.gravity).tolist()
-        self._c = self.com.tolist()
+        self.packed = np.r_[self.mass * self.gravity, self.com]  # for the kernels: [m g (frame 0); c (sensor)]
 
     def weight_wrench(self, R_s: FloatArray) -> FloatArray:
         """The reading the pen's weight alone produces, sensor frame (6,)."""
@@ -51,23 +69,16 @@ class ToolCompensation:
         return np.asarray(wrench - self.weight_wrench(R_s), dtype=np.float64)
 
     def external_frame0(self, wrench: FloatArray, R_s: FloatArray) -> FloatArray:
-        """:meth:`external` expressed in frame 0 (moments about the sensor origin), in one pass of scalar code:
-        ``f = R_s f_s - m g``, ``t = R_s t_s - (R_s c) x m g``."""
-        (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = R_s.tolist()
-        fx, fy, fz, tx, ty, tz = wrench.tolist()
-        gx, gy, gz = self._mg
-        cx, cy, cz = self._c
-        px, py, pz = a0 * cx + a1 * cy + a2 * cz, b0 * cx + b1 * cy + b2 * cz, c0 * cx + c1 * cy + c2 * cz
-        return np.array(
-            [
-                a0 * fx + a1 * fy + a2 * fz - gx,
-                b0 * fx + b1 * fy + b2 * fz - gy,
-                c0 * fx + c1 * fy + c2 * fz - gz,
-                a0 * tx + a1 * ty + a2 * tz - (py * gz - pz * gy),
-                b0 * tx + b1 * ty + b2 * tz - (pz * gx - px * gz),
-                c0 * tx + c1 * ty + c2 * tz - (px * gy - py * gx),
-            ]
-        )
+        """:meth:`external` expressed in frame 0 (moments about the sensor origin), in one compiled pass
+        (:func:`external_frame0`): ``f = R_s f_s - m g``, ``t = R_s t_s - (R_s c) x m g``."""
+        out = np.empty(6)
+        external_frame0(wrench, R_s, self.packed, out)
+        return out
+
+    def external_frame0_plain(self, wrench: FloatArray, R_s: FloatArray) -> FloatArray:
+        """:meth:`external_frame0` in numpy: the reference the kernel is tested against."""
+        mg = self.mass * self.gravity
+        return np.concatenate([R_s @ wrench[:3] - mg, R_s @ wrench[3:] - np.cross(R_s @ self.com, mg)])
 
 
 def normal_forces(arm: Arm, q: FloatArray, wrench: FloatArray, normal: FloatArray) -> FloatArray:

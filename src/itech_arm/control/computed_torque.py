@@ -14,16 +14,65 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from itech_arm.arm import Arm
+from itech_arm.compiled import kernel
 from itech_arm.control.actuation import TorqueLimits
 from itech_arm.robot import Command, Controller, Mode, State, diagnostics
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 Reference = Callable[[float], tuple[FloatArray, FloatArray, FloatArray]]
+
+
+class SampledReference:
+    """A sampled :class:`~itech_arm.trajectory.profiles.Trajectory` as a reference ``t -> (q_ref, qd_ref,
+    qdd_ref)``: linear interpolation between samples, held at the ends (zero rates there), O(1) when the samples
+    are uniform. Callable like any reference; :class:`ComputedTorque` looks it up inside its compiled tick
+    (:func:`sample_reference`) from the packed ``samples`` ``[q, qd, qdd]`` (N, 18)."""
+
+    def __init__(self, t: FloatArray, q: FloatArray, qd: FloatArray, qdd: FloatArray) -> None:
+        self.t = np.ascontiguousarray(t, dtype=np.float64)
+        self.samples = np.ascontiguousarray(np.hstack([q, qd, qdd]), dtype=np.float64)
+        dts = np.diff(self.t)
+        self.uniform = len(dts) > 0 and bool(np.allclose(dts[:-1], dts[0], rtol=1e-9, atol=1e-12))
+        self.rate = 1.0 / float(dts[0]) if len(dts) else 1.0
+
+    def __call__(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        out = np.empty(18)
+        sample_reference(self.t, self.samples, self.uniform, self.rate, t, out)
+        return out[:6], out[6:12], out[12:]
+
+
+@kernel
+def sample_reference(
+    ts: FloatArray, samples: FloatArray, uniform: bool, rate: float, t: float, out: FloatArray
+) -> None:
+    """``[q_ref, qd_ref, qdd_ref]`` at ``t`` into ``out`` (18,): linear interpolation between the samples
+    (exact at them), the first and last held with zero rates outside."""
+    last = len(ts) - 1
+    if uniform:  # O(1) lookup; exact at the samples
+        x = (t - ts[0]) * rate
+        k = int(x)
+        w = x - k
+        if w > 1.0 - 1e-9:
+            k, w = k + 1, 0.0
+    else:
+        k = int(np.searchsorted(ts, t, side="right")) - 1
+        w = (t - ts[k]) / (ts[k + 1] - ts[k]) if 0 <= k < last else 0.0
+    if k < 0 or k >= last:
+        row = 0 if k < 0 else last
+        for i in range(6):
+            out[i] = samples[row, i]
+        out[6:] = 0.0
+    elif w < 1e-9:
+        out[:] = samples[k]
+    else:
+        for i in range(18):
+            out[i] = samples[k, i] + w * (samples[k + 1, i] - samples[k, i])
 
 
 def reference_from(path: object) -> Reference:
     """A reference ``t -> (q_ref, qd_ref, qdd_ref)`` from a :class:`JointPath` (exact) or a sampled
-    :class:`Trajectory` (linear interpolation, held at the ends)."""
+    :class:`Trajectory` (a :class:`SampledReference`: linear interpolation, held at the ends)."""
     from itech_arm.trajectory.profiles import JointPath, Trajectory
 
     if isinstance(path, JointPath):
@@ -35,36 +84,7 @@ def reference_from(path: object) -> Reference:
 
         return ref_path
     if isinstance(path, Trajectory):
-        tr = path
-        zero = np.zeros(6)
-        dts = np.diff(tr.t)
-        uniform = len(dts) > 0 and bool(np.allclose(dts[:-1], dts[0], rtol=1e-9, atol=1e-12))
-        rate = 1.0 / dts[0] if len(dts) else 1.0
-        last = len(tr.t) - 1
-
-        def ref_traj(t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-            if uniform:  # O(1) lookup; exact at the samples
-                x = (t - tr.t[0]) * rate
-                k = int(x)
-                w = x - k
-                if w > 1.0 - 1e-9:
-                    k, w = k + 1, 0.0
-            else:
-                k = int(np.searchsorted(tr.t, t, side="right")) - 1
-                w = (t - tr.t[k]) / (tr.t[k + 1] - tr.t[k]) if 0 <= k < last else 0.0
-            if k < 0:
-                return tr.q[0], zero, zero
-            if k >= last:
-                return tr.q[last], zero, zero
-            if w < 1e-9:
-                return tr.q[k], tr.qd[k], tr.qdd[k]
-            return (
-                tr.q[k] + w * (tr.q[k + 1] - tr.q[k]),
-                tr.qd[k] + w * (tr.qd[k + 1] - tr.qd[k]),
-                tr.qdd[k] + w * (tr.qdd[k + 1] - tr.qdd[k]),
-            )
-
-        return ref_traj
+        return SampledReference(path.t, path.q, path.qd, path.qdd)
     raise TypeError(f"cannot make a reference from {type(path).__name__}")
 
 
@@ -78,6 +98,49 @@ def gains_for_bandwidth(omega: ArrayLike, zeta: float = 1.0) -> tuple[FloatArray
     """
     w = np.broadcast_to(np.asarray(omega, dtype=np.float64), (6,)).copy()
     return w * w, 2.0 * zeta * w
+
+
+# ComputedTorque's buffer: the reference it tracked [q_ref, qd_ref, qdd_ref] (its diagnostics record), the
+# commanded acceleration, the command; its parameters: Kp, Kd, friction (b, fc, v_eps; flag), torque limits
+REF, ACC, OUT, CT_BUFFER = 0, 18, 24, 30
+KP, KD, FRICTION, VISCOUS, COULOMB, V_EPS, TAU_MAX, UNIFORM, RATE, CT_PARAMETERS = 0, 6, 12, 13, 19, 25, 26, 32, 33, 34
+
+
+@kernel
+def eq28_acceleration(q: FloatArray, qd: FloatArray, p: FloatArray, buf: FloatArray) -> None:
+    """Eq. 28's commanded acceleration ``a = qdd_ref + Kp (q_ref - q) + Kd (qd_ref - qd)`` into ``buf[ACC:]``
+    from the reference in ``buf[REF:]``."""
+    for i in range(6):
+        e = buf[REF + i] - q[i]
+        e_dot = buf[REF + 6 + i] - qd[i]
+        buf[ACC + i] = buf[REF + 12 + i] + p[KP + i] * e + p[KD + i] * e_dot
+
+
+@kernel
+def eq28_sampled(
+    ts: FloatArray, samples: FloatArray, t: float, q: FloatArray, qd: FloatArray, p: FloatArray, buf: FloatArray
+) -> None:
+    """The reference looked up at ``t`` (:func:`sample_reference`; ``p[UNIFORM]``, ``p[RATE]`` its sampling) and
+    Eq. 28's acceleration, in one call."""
+    sample_reference(ts, samples, p[UNIFORM] != 0.0, p[RATE], t, buf[REF : REF + 18])
+    eq28_acceleration(q, qd, p, buf)
+
+
+@kernel
+def eq28_torque(tau: FloatArray, p: FloatArray, buf: FloatArray, saturated: IntArray) -> None:
+    """The command: ``tau`` (``D a + g`` from RNEA, with ``C qd`` for the full computed torque), plus the
+    description's friction ``b qd_ref + fc tanh(qd_ref / v_eps)`` when ``p[FRICTION]``, clipped at the
+    actuators' limits (each clipped joint counted) into ``buf[OUT:]``."""
+    for i in range(6):
+        x = tau[i]
+        if p[FRICTION] != 0.0:
+            v = buf[REF + 6 + i]
+            x = x + (p[VISCOUS + i] * v + p[COULOMB + i] * np.tanh(v / p[V_EPS]))
+        m = p[TAU_MAX + i]
+        if abs(x) > m:
+            saturated[i] += 1
+            x = m if x > 0.0 else -m
+        buf[OUT + i] = x
 
 
 class ComputedTorque(Controller):
@@ -94,6 +157,12 @@ class ComputedTorque(Controller):
         payload_kg: the payload the model assumes at the tool point.
         coriolis: include ``C qd`` in the feedforward.
         friction: add the description's friction model as feedforward on ``qd_ref``.
+        compiled: the tick's algebra in compiled kernels (:func:`eq28_sampled`, :func:`eq28_torque`); False
+            runs :meth:`update_plain`, the numpy they are tested against.
+
+    Per tick: the reference (looked up inside the kernel when it is a :class:`SampledReference`), one RNEA call
+    on the controller's Pinocchio model, one kernel for friction and limits. The command's array is the
+    controller's own, overwritten next tick.
 
     Diagnostics per tick: the reference it tracked, ``q_ref``, ``qd_ref``, ``qdd_ref`` (6,) (rad, rad/s, rad/s^2).
     """
@@ -108,6 +177,7 @@ class ComputedTorque(Controller):
         payload_kg: float = 0.0,
         coriolis: bool = False,
         friction: bool = False,
+        compiled: bool = True,
     ) -> None:
         self.arm = arm
         self.reference = reference
@@ -117,17 +187,48 @@ class ComputedTorque(Controller):
         self.data = self.model.createData()
         self.coriolis = coriolis
         self.friction = friction
+        self.compiled = compiled
         self.limits = TorqueLimits(arm)
         self.saturation = self.limits.saturation
         self._zero = np.zeros(6)
-        self.diagnostics = diagnostics(q_ref=6, qd_ref=6, qdd_ref=6)
+        self._buf = np.zeros(CT_BUFFER)
+        self.diagnostics = self._buf[REF : REF + 18].view(diagnostics(q_ref=6, qd_ref=6, qdd_ref=6).dtype).reshape(())
+        self._ref = self._buf[REF : REF + 18]
+        self._a = self._buf[ACC : ACC + 6]
+        self._command = Command(Mode.TORQUE, self._buf[OUT : OUT + 6])
+        desc = arm.description
+        p = np.zeros(CT_PARAMETERS)
+        p[KP : KP + 6], p[KD : KD + 6], p[FRICTION] = self.kp, self.kd, float(friction)
+        p[VISCOUS : VISCOUS + 6] = [j.viscous for j in desc.joints]
+        p[COULOMB : COULOMB + 6] = [j.coulomb for j in desc.joints]
+        p[V_EPS] = 1e-3  # dynamics.model.friction_torque's smoothing of the Coulomb sign
+        p[TAU_MAX : TAU_MAX + 6] = self.limits.tau_max
+        if isinstance(reference, SampledReference):
+            p[UNIFORM], p[RATE] = float(reference.uniform), reference.rate
+        self._p = p
 
     def update(self, state: State) -> Command:
+        if not self.compiled:
+            return self.update_plain(state)
+        ref, buf = self.reference, self._buf
+        if isinstance(ref, SampledReference):
+            eq28_sampled(ref.t, ref.samples, state.t, state.q, state.qd, self._p, buf)
+        else:
+            q_ref, qd_ref, qdd_ref = ref(state.t)
+            r = self._ref
+            r[:6], r[6:12], r[12:] = q_ref, qd_ref, qdd_ref
+            eq28_acceleration(state.q, state.qd, self._p, buf)
+        # One RNEA call: with zero velocity it returns D(q) a + g(q), exactly Eq. 28; with the measured
+        # velocity it adds C(q, qd) qd (the full computed torque).
+        tau = pin.rnea(self.model, self.data, state.q, state.qd if self.coriolis else self._zero, self._a)
+        eq28_torque(tau, self._p, buf, self.saturation.torque)
+        return self._command
+
+    def update_plain(self, state: State) -> Command:
+        """Eq. 28 in numpy (what the compiled :meth:`update` is tested against)."""
         q_ref, qd_ref, qdd_ref = self.reference(state.t)
         self._report(q_ref, qd_ref, qdd_ref)
         a = qdd_ref + self.kp * (q_ref - state.q) + self.kd * (qd_ref - state.qd)
-        # One RNEA call: with zero velocity it returns D(q) a + g(q), exactly Eq. 28; with the measured
-        # velocity it adds C(q, qd) qd (the full computed torque).
         tau = pin.rnea(self.model, self.data, state.q, state.qd if self.coriolis else self._zero, a)
         if self.friction:
             tau = tau + self.arm.dynamics.friction_torque(qd_ref)

@@ -21,16 +21,58 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from itech_arm.arm import Arm
-from itech_arm.control.actuation import FrictionCompensation, TorqueLimits
-from itech_arm.control.compensation import ToolCompensation
+from itech_arm.compiled import kernel
+from itech_arm.control import task_space
+from itech_arm.control.actuation import FrictionCompensation, TorqueLimits, actuate, actuation_parameters
+from itech_arm.control.compensation import ToolCompensation, external_frame0
 from itech_arm.control.task_space import TaskSpace
 from itech_arm.robot import Command, Controller, Mode, State, diagnostics
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 TaskRef = Callable[[float], tuple[FloatArray, FloatArray]]
+
+# Impedance's buffer: F (its diagnostics record), the command; its parameters: K_1, K_2, K_F1, K_F2, the tool,
+# the actuation
+IM_F, IM_OUT, IM_BUFFER = 0, 6, 12
+IM_K1, IM_K2, IM_KF1, IM_KF2, IM_RTS, IM_TOOL, IM_ACT = 0, 6, 12, 18, 24, 33, 39
+
+
+@kernel
+def eq41_torque(
+    x_ref: FloatArray, xd_ref: FloatArray, qd: FloatArray, wrench: FloatArray, J: FloatArray, p_tool: FloatArray,
+    R: FloatArray, g: FloatArray, p: FloatArray, ts: FloatArray, buf: FloatArray, saturated: IntArray,
+) -> None:  # fmt: skip
+    """Fig. 10 and Eq. 41: the sensed wrench ``F`` (pen's weight removed, frame 0) into ``buf[IM_F:]``, the
+    modified references ``X_mod = X_ref + K_F1 F``, ``X_dot_mod = X_dot_ref + K_F2 F`` (``F`` is what the world
+    applies to the pen: the environment's push is ``-F``), ``gamma = K_1 (X_mod - X) + K_2 (X_dot_mod - X_dot)``
+    with ``X = [p; phi]`` (:func:`~itech_arm.control.task_space.task_state`, Euler branch nearest ``x_ref``),
+    ``tau = J^T w(gamma) + g(q)`` (the orientation part through ``T^-T``, Eq. 32:
+    :func:`~itech_arm.control.task_space.euler_wrench`), then friction compensation and the torque limits into
+    ``buf[IM_OUT:]``."""
+    R_s = np.empty((3, 3))  # the sensor's orientation, from the tool's
+    task_space.sensor_rotation(R, p[IM_RTS : IM_RTS + 9].reshape(3, 3), R_s)
+    F = buf[IM_F : IM_F + 6]
+    external_frame0(wrench, R_s, p[IM_TOOL : IM_TOOL + 6], F)
+    task_space.task_state(J, p_tool, R, qd, x_ref[3:6], True, ts)
+    gamma = np.empty(6)
+    for i in range(6):
+        x_mod = x_ref[i] + p[IM_KF1 + i] * F[i]
+        xd_mod = xd_ref[i] + p[IM_KF2 + i] * F[i]
+        gamma[i] = p[IM_K1 + i] * (x_mod - ts[task_space.X + i]) + p[IM_K2 + i] * (xd_mod - ts[task_space.XD + i])
+    w = np.empty(6)
+    task_space.euler_wrench(gamma, ts, R, w)
+    tau = np.empty(6)
+    for j in range(6):
+        acc = 0.0
+        for i in range(6):
+            acc += J[i, j] * w[i]
+        tau[j] = acc + g[j]
+    actuate(tau, qd, p[IM_ACT:], saturated, buf[IM_OUT : IM_OUT + 6])
 
 
 def modification_gains(K_d: ArrayLike, D_d: ArrayLike, K1: ArrayLike, K2: ArrayLike) -> tuple[FloatArray, FloatArray]:
@@ -88,26 +130,52 @@ class Impedance(Controller):
     Diagnostics per tick: ``contact_wrench`` (6,), the sensed wrench F (N, Nm; frame 0, pen's weight removed).
     """
 
-    def __init__(self, arm: Arm, reference: TaskRef, gains: ImpedanceGains, *, friction: float = 1.0) -> None:
+    def __init__(
+        self, arm: Arm, reference: TaskRef, gains: ImpedanceGains, *, friction: float = 1.0, compiled: bool = True
+    ) -> None:
         self.arm = arm
         self.reference = reference
         self.g = gains
-        self.ts = TaskSpace(arm)
+        self.compiled = compiled
+        self.ts = TaskSpace(arm, compiled=compiled)
         self.comp = ToolCompensation(arm)
         self.limits = TorqueLimits(arm)
         self.saturation = self.limits.saturation
         self.friction = FrictionCompensation(arm, friction)
-        self.diagnostics = diagnostics(contact_wrench=6)
+        self._buf = np.zeros(IM_BUFFER)
+        self.diagnostics = self._buf[IM_F : IM_F + 6].view(diagnostics(contact_wrench=6).dtype).reshape(())
+        self._command = Command(Mode.TORQUE, self._buf[IM_OUT : IM_OUT + 6])
+        g = gains
+        self._p = np.r_[
+            g.K1, g.K2, g.KF1, g.KF2, self.ts.R_ts.ravel(), self.comp.packed,
+            actuation_parameters(self.friction, self.limits),
+        ]  # fmt: skip
+        self._g = self.ts.data.g  # a view of Pinocchio's data
 
     def update(self, state: State) -> Command:
+        if not self.compiled:
+            return self.update_plain(state)
+        ts = self.ts
+        m, d, q = ts.model, ts.data, state.q
+        x_ref, xd_ref = self.reference(state.t)
+        J = pin.computeFrameJacobian(m, d, q, ts.tool_frame, pin.LOCAL_WORLD_ALIGNED)  # (and the tool's placement)
+        pin.computeGeneralizedGravity(m, d, q)
+        eq41_torque(
+            x_ref, xd_ref, state.qd, state.wrench, J, ts.p, ts.R, self._g, self._p, ts._buf, self._buf,
+            self.saturation.torque,
+        )  # fmt: skip
+        return self._command
+
+    def update_plain(self, state: State) -> Command:
+        """Eq. 41 in numpy (what the compiled :meth:`update` is tested against)."""
         ts, g = self.ts, self.g
         x_ref, xd_ref = self.reference(state.t)
         ts.update(state.q, state.qd, x_ref[3:])
-        F = self.comp.external_frame0(state.wrench, ts.sensor_rotation())  # frame 0, moments about the sensor
+        F = self.comp.external_frame0_plain(state.wrench, ts.sensor_rotation())  # frame 0, moments about the sensor
         # the sensor reads what the world applies to the pen; the environment pushes back against the motion
         self.diagnostics["contact_wrench"] = F
         x_mod = x_ref + g.KF1 * F  # X_mod = X_ref - K_F1 F_env, with F_env = -F (the pen's push on the plate)
         xd_mod = xd_ref + g.KF2 * F
         gamma = g.K1 * (x_mod - ts.x) + g.K2 * (xd_mod - ts.x_dot)
         tau = ts.euler_force_torque(gamma, np.eye(6))  # Eq. 41 (orientation via T^-T, Eq. 32) + g(q)
-        return Command(Mode.TORQUE, self.limits(tau + self.friction(state.qd)))
+        return Command(Mode.TORQUE, self.limits(tau + self.friction.plain(state.qd)))

@@ -57,6 +57,15 @@ class TaskReference:
         return self.x[k], self.xd[k], self.xdd[k]
 
     @property
+    def samples(self) -> FloatArray:
+        """``[x, x_dot, x_ddot]`` packed per sample (N, 18), made once: what a compiled tick looks up."""
+        packed = self.__dict__.get("_samples")
+        if packed is None:
+            packed = np.ascontiguousarray(np.hstack([self.x, self.xd, self.xdd]), dtype=np.float64)
+            object.__setattr__(self, "_samples", packed)
+        return packed
+
+    @property
     def _index(self) -> tuple[float, float, int]:
         """``(t0, rate, last)``, computed once (control/hybrid.py reads it until it calls :meth:`index`)."""
         idx = self.__dict__.get("_idx")

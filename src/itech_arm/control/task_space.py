@@ -4,8 +4,12 @@ position and ZYX Euler angles, frame 0), and the task-space computed-torque map.
 One :meth:`TaskSpace.update` per tick evaluates Pinocchio once and gives: ``x``, ``x_dot = H^-1 [p_dot;
 omega_body]`` (Eq. 30, 33), the tool and sensor Jacobians, and :meth:`TaskSpace.torque` turns a commanded
 Euler-space acceleration into joint torques, ``qdd = J^-1 ([p_ddot; R T(phi) phi_ddot] - Jdot qd)``,
-``tau = D qdd + C qd + g`` (Eq. 27 through RNEA). Scalar Python does the 3x3 algebra: for one tick it is faster
-than numpy's per-call overhead.
+``tau = D qdd + C qd + g`` (Eq. 27 through RNEA). The algebra between the Pinocchio calls is compiled
+(:func:`task_state`, :func:`joint_acceleration`, :func:`euler_wrench`, :func:`sensor_wrench_torque`); each has
+its plain numpy version beside it (``*_plain``), and ``TaskSpace(..., compiled=False)`` runs on those.
+
+Pinocchio's results are read through views of its own data (the frames' placements, ``data.g``), taken once:
+they are overwritten by the next evaluation, as are :attr:`TaskSpace.x` and :attr:`TaskSpace.x_dot`.
 """
 
 from __future__ import annotations
@@ -18,88 +22,212 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from itech_arm.arm import Arm
+from itech_arm.compiled import kernel
+from itech_arm.kinematics import euler
 
 FloatArray = NDArray[np.float64]
 TWO_PI = 2.0 * math.pi
+
+# TaskSpace's buffer: x (6), x_dot (6), sin/cos of beta and gamma (4)
+X, XD, TRIG, TASK = 0, 6, 12, 16
+
+
+@kernel
+def task_state(
+    J: FloatArray, p: FloatArray, R: FloatArray, qd: FloatArray, phi_near: FloatArray, near: bool, buf: FloatArray
+) -> None:
+    """``x = [p; phi]`` with ``phi`` the ZYX angles of ``R`` (alpha and gamma shifted by 2 pi to the branch
+    nearest ``phi_near`` if ``near``), and ``x_dot = H^-1 [p_dot; omega_body]`` (Eq. 30, 33) from the tool's
+    geometric Jacobian ``J`` (frame 0) and the joint rates, into ``buf[X:]``, ``buf[XD:]``; sin and cos of beta
+    and gamma into ``buf[TRIG:]`` (for Eq. 31)."""
+    r00, r01, r02 = R[0, 0], R[0, 1], R[0, 2]
+    r10, r11, r12 = R[1, 0], R[1, 1], R[1, 2]
+    r20, r21, r22 = R[2, 0], R[2, 1], R[2, 2]
+    al = math.atan2(r10, r00)
+    be = math.asin(max(-1.0, min(1.0, -r20)))
+    ga = math.atan2(r21, r22)
+    if near:
+        al += TWO_PI * round((phi_near[0] - al) / TWO_PI)
+        ga += TWO_PI * round((phi_near[2] - ga) / TWO_PI)
+    sb, cb, sg, cg = math.sin(be), math.cos(be), math.sin(ga), math.cos(ga)
+    v0 = v1 = v2 = wx = wy = wz = 0.0
+    for j in range(6):
+        v0 += J[0, j] * qd[j]
+        v1 += J[1, j] * qd[j]
+        v2 += J[2, j] * qd[j]
+        wx += J[3, j] * qd[j]
+        wy += J[4, j] * qd[j]
+        wz += J[5, j] * qd[j]
+    bx = r00 * wx + r10 * wy + r20 * wz  # omega in the tool frame
+    by = r01 * wx + r11 * wy + r21 * wz
+    bz = r02 * wx + r12 * wy + r22 * wz
+    u = (sg * by + cg * bz) / cb
+    buf[X], buf[X + 1], buf[X + 2], buf[X + 3], buf[X + 4], buf[X + 5] = p[0], p[1], p[2], al, be, ga
+    buf[XD], buf[XD + 1], buf[XD + 2] = v0, v1, v2
+    buf[XD + 3], buf[XD + 4], buf[XD + 5] = u, cg * by - sg * bz, bx + u * sb  # Eq. 30, 33
+    buf[TRIG], buf[TRIG + 1], buf[TRIG + 2], buf[TRIG + 3] = sb, cb, sg, cg
+
+
+def task_state_plain(
+    J: FloatArray, p: FloatArray, R: FloatArray, qd: FloatArray, phi_near: FloatArray, near: bool, buf: FloatArray
+) -> None:
+    """:func:`task_state` in numpy (``kinematics.euler``'s Eq. 30-33)."""
+    phi = euler.zyx_from_matrix(R)
+    if near:
+        phi[0] += TWO_PI * round((float(phi_near[0]) - phi[0]) / TWO_PI)
+        phi[2] += TWO_PI * round((float(phi_near[2]) - phi[2]) / TWO_PI)
+    v = J @ qd
+    buf[X : X + 3], buf[X + 3 : X + 6] = p, phi
+    buf[XD : XD + 3] = v[:3]
+    buf[XD + 3 : XD + 6] = euler.euler_rate_matrix_inv(phi) @ (R.T @ v[3:])  # Eq. 33
+    buf[TRIG : TRIG + 4] = math.sin(phi[1]), math.cos(phi[1]), math.sin(phi[2]), math.cos(phi[2])
+
+
+@kernel
+def joint_acceleration(
+    a_euler: FloatArray, buf: FloatArray, R: FloatArray, bias: FloatArray, J: FloatArray, qdd: FloatArray
+) -> None:
+    """``qdd = J^-1 ([p_ddot; R T(phi) phi_ddot] - Jdot qd)``: the commanded Euler-space acceleration as a body
+    angular acceleration (Eq. 31, the ``T(phi)`` of ``buf[TRIG:]``, with ``T_dot phi_dot`` left out as the
+    paper does), in frame 0, less the tool's bias acceleration ``Jdot qd`` (``bias``), through J^-1."""
+    sb, cb, sg, cg = buf[TRIG], buf[TRIG + 1], buf[TRIG + 2], buf[TRIG + 3]
+    ea, eb, eg = a_euler[3], a_euler[4], a_euler[5]
+    ox = -sb * ea + eg
+    oy = sg * cb * ea + cg * eb
+    oz = cg * cb * ea - sg * eb
+    a = np.empty(6)
+    for i in range(3):
+        a[i] = a_euler[i] - bias[i]
+        a[3 + i] = R[i, 0] * ox + R[i, 1] * oy + R[i, 2] * oz - bias[3 + i]
+    qdd[:] = np.linalg.solve(J, a)
+
+
+def joint_acceleration_plain(
+    a_euler: FloatArray, buf: FloatArray, R: FloatArray, bias: FloatArray, J: FloatArray, qdd: FloatArray
+) -> None:
+    """:func:`joint_acceleration` in numpy."""
+    sb, cb, sg, cg = buf[TRIG : TRIG + 4]
+    T = np.array([[-sb, 0.0, 1.0], [sg * cb, cg, 0.0], [cg * cb, -sg, 0.0]])  # Eq. 31
+    a = np.r_[a_euler[:3], R @ (T @ a_euler[3:])] - bias
+    qdd[:] = np.linalg.solve(J, a)
+
+
+@kernel
+def euler_wrench(gamma: FloatArray, buf: FloatArray, R: FloatArray, w: FloatArray) -> None:
+    """The paper's Euler-space generalised force ``gamma = [f; gamma_phi]`` as a wrench in frame 0: the
+    orientation part turned into a body moment by ``T(phi)^-T`` (Eq. 32, closed form), then by ``R``."""
+    sb, cb, sg, cg = buf[TRIG], buf[TRIG + 1], buf[TRIG + 2], buf[TRIG + 3]
+    g0, g1, g2 = gamma[3], gamma[4], gamma[5]
+    m0 = g2
+    m1 = (sg / cb) * g0 + cg * g1 + (sg * sb / cb) * g2
+    m2 = (cg / cb) * g0 - sg * g1 + (cg * sb / cb) * g2
+    for i in range(3):
+        w[i] = gamma[i]
+        w[3 + i] = R[i, 0] * m0 + R[i, 1] * m1 + R[i, 2] * m2
+
+
+def euler_wrench_plain(gamma: FloatArray, buf: FloatArray, R: FloatArray, w: FloatArray) -> None:
+    """:func:`euler_wrench` in numpy (Eq. 32 by a linear solve)."""
+    phi = np.array([0.0, math.atan2(buf[TRIG], buf[TRIG + 1]), math.atan2(buf[TRIG + 2], buf[TRIG + 3])])
+    w[:3], w[3:] = gamma[:3], R @ np.linalg.solve(euler.euler_rate_matrix(phi).T, gamma[3:])
+
+
+@kernel
+def sensor_rotation(R: FloatArray, R_ts: FloatArray, R_s: FloatArray) -> None:
+    """``R_s = R R_ts``: the sensor's orientation in frame 0 from the tool's (same body; ``R_ts`` constant)."""
+    for i in range(3):
+        for j in range(3):
+            R_s[i, j] = R[i, 0] * R_ts[0, j] + R[i, 1] * R_ts[1, j] + R[i, 2] * R_ts[2, j]
+
+
+@kernel
+def sensor_wrench_torque(J: FloatArray, R_s: FloatArray, c_tool: FloatArray, F: FloatArray, tau: FloatArray) -> None:
+    """``tau += J_s^T F``: the joint torques of a wrench ``F = [f; m]`` (frame 0, moment about the sensor origin)
+    from the tool's Jacobian ``J`` alone. Sensor and tool sit on the same body, so ``J_s^T F = J^T [f; m + r x f]``
+    with ``r = p_s - p_tool = -R_s c_tool`` (``c_tool``: the tool point in the sensor frame): the moment moved
+    to the tool point."""
+    rx = -(R_s[0, 0] * c_tool[0] + R_s[0, 1] * c_tool[1] + R_s[0, 2] * c_tool[2])
+    ry = -(R_s[1, 0] * c_tool[0] + R_s[1, 1] * c_tool[1] + R_s[1, 2] * c_tool[2])
+    rz = -(R_s[2, 0] * c_tool[0] + R_s[2, 1] * c_tool[1] + R_s[2, 2] * c_tool[2])
+    f0, f1, f2 = F[0], F[1], F[2]
+    m0 = F[3] + (ry * f2 - rz * f1)
+    m1 = F[4] + (rz * f0 - rx * f2)
+    m2 = F[5] + (rx * f1 - ry * f0)
+    for j in range(6):
+        tau[j] += J[0, j] * f0 + J[1, j] * f1 + J[2, j] * f2 + J[3, j] * m0 + J[4, j] * m1 + J[5, j] * m2
+
+
+def sensor_wrench_torque_plain(J_s: FloatArray, F: FloatArray, tau: FloatArray) -> None:
+    """:func:`sensor_wrench_torque` in numpy, from the sensor's own Jacobian: ``tau += J_s^T F``."""
+    tau += J_s.T @ F
 
 
 class TaskSpace:
     """Per-tick task-space kinematics and dynamics of the tool (frame E) on a Pinocchio model of the arm."""
 
-    def __init__(self, arm: Arm, payload_kg: float = 0.0) -> None:
+    def __init__(self, arm: Arm, payload_kg: float = 0.0, *, compiled: bool = True) -> None:
         self.arm = arm
         self.model = arm.dynamics.model_with_payload(payload_kg)
-        self.data = self.model.createData()
+        self.data = d = self.model.createData()
         self.tool_frame = self.model.getFrameId("tool")
         self.sensor_frame = self.model.getFrameId("ft_sensor")
+        self.compiled = compiled
         self._zero = np.zeros(6)
         self.q = self._zero
         self.qd = self._zero
-        self.x = np.zeros(6)
-        self.x_dot = np.zeros(6)
+        self._buf = np.zeros(TASK)
+        self._buf[TRIG + 1] = self._buf[TRIG + 3] = 1.0
+        self.x = self._buf[X : X + 6]
+        self.x_dot = self._buf[XD : XD + 6]
         self.J = np.zeros((6, 6))
-        self.R = np.eye(3)
-        self._rows = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
-        self._trig = (0.0, 1.0, 0.0, 1.0)
+        # views of Pinocchio's own frame placements (updated by every evaluation)
+        self.R = d.oMf[self.tool_frame].rotation
+        self.p = d.oMf[self.tool_frame].translation
+        self.R_s = d.oMf[self.sensor_frame].rotation
+        placement = self.model.frames[self.sensor_frame].placement.actInv(self.model.frames[self.tool_frame].placement)
+        self.c_tool = np.array(placement.translation)  # the tool point in the sensor frame (same body)
+        self.R_ts = np.ascontiguousarray(placement.rotation.T)  # the sensor's orientation in the tool frame
+        self._qdd = np.zeros(6)
+        self._w = np.zeros(6)
+
+    def evaluate(self, q: FloatArray, qd: FloatArray) -> None:
+        """Pinocchio's part of :meth:`update`: placements, velocities and bias accelerations (qdd = 0) of every
+        joint, their Jacobians, the frames, and the tool's Jacobian (``J``, frame 0)."""
+        m, d = self.model, self.data
+        self.q, self.qd = q, qd
+        pin.forwardKinematics(m, d, q, qd, self._zero)
+        pin.computeJointJacobians(m, d)
+        pin.updateFramePlacements(m, d)
+        self.J = pin.getFrameJacobian(m, d, self.tool_frame, pin.LOCAL_WORLD_ALIGNED)
 
     def update(self, q: FloatArray, qd: FloatArray, phi_near: FloatArray | None = None) -> None:
         """Evaluate the kinematics at ``(q, qd)``; Euler angles on the branch nearest ``phi_near`` (alpha, gamma
         shifted by 2 pi)."""
+        self.evaluate(q, qd)
+        near = phi_near is not None
+        state = task_state if self.compiled else task_state_plain
+        state(self.J, self.p, self.R, qd, phi_near if phi_near is not None else self._zero, near, self._buf)
+
+    def bias_acceleration(self) -> FloatArray:
+        """``Jdot qd`` of the tool (frame 0, classical: m/s^2 and rad/s^2), valid after :meth:`update`."""
         m, d = self.model, self.data
-        self.q, self.qd = q, qd
-        pin.forwardKinematics(m, d, q, qd, self._zero)
-        pin.computeJointJacobians(m, d, q)
-        pin.updateFramePlacements(m, d)
-        self.J = J = pin.getFrameJacobian(m, d, self.tool_frame, pin.LOCAL_WORLD_ALIGNED)
-        oMt = d.oMf[self.tool_frame]
-        p = oMt.translation
-        self.R = oMt.rotation
-        rows = self.R.tolist()
-        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rows
-        self._rows = rows  # type: ignore[assignment]
-        al = math.atan2(r10, r00)
-        be = math.asin(max(-1.0, min(1.0, -r20)))
-        ga = math.atan2(r21, r22)
-        if phi_near is not None:
-            al += TWO_PI * round((float(phi_near[0]) - al) / TWO_PI)
-            ga += TWO_PI * round((float(phi_near[2]) - ga) / TWO_PI)
-        sb, cb, sg, cg = math.sin(be), math.cos(be), math.sin(ga), math.cos(ga)
-        self._trig = (sb, cb, sg, cg)
-        v = (J @ qd).tolist()
-        wx, wy, wz = v[3], v[4], v[5]
-        bx = r00 * wx + r10 * wy + r20 * wz  # omega in the tool frame
-        by = r01 * wx + r11 * wy + r21 * wz
-        bz = r02 * wx + r12 * wy + r22 * wz
-        u = (sg * by + cg * bz) / cb
-        self.x = np.array([p[0], p[1], p[2], al, be, ga])
-        self.x_dot = np.array([v[0], v[1], v[2], u, cg * by - sg * bz, bx + u * sb])  # Eq. 30, 33
+        return np.asarray(
+            pin.getFrameClassicalAcceleration(m, d, self.tool_frame, pin.LOCAL_WORLD_ALIGNED).vector, dtype=np.float64
+        )
 
     def torque(self, a_euler: FloatArray) -> FloatArray:
         """Joint torques (Nm) that give the Euler-space acceleration ``a_euler`` = [p_ddot; phi_ddot]:
         ``omega_dot_body = T(phi) phi_ddot`` (Eq. 31), then ``qdd = J^-1 (a - Jdot qd)`` and RNEA."""
-        m, d = self.model, self.data
-        sb, cb, sg, cg = self._trig
-        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self._rows
-        a0, a1, a2, ea, eb, eg = a_euler.tolist()
-        ox = -sb * ea + eg
-        oy = sg * cb * ea + cg * eb
-        oz = cg * cb * ea - sg * eb
-        a = np.array(
-            [a0, a1, a2, r00 * ox + r01 * oy + r02 * oz, r10 * ox + r11 * oy + r12 * oz, r20 * ox + r21 * oy + r22 * oz]
-        )
-        a -= pin.getFrameClassicalAcceleration(m, d, self.tool_frame, pin.LOCAL_WORLD_ALIGNED).vector
-        return np.asarray(pin.rnea(m, d, self.q, self.qd, np.linalg.solve(self.J, a)), dtype=np.float64)
+        accel = joint_acceleration if self.compiled else joint_acceleration_plain
+        accel(a_euler, self._buf, self.R, self.bias_acceleration(), self.J, self._qdd)
+        return np.asarray(pin.rnea(self.model, self.data, self.q, self.qd, self._qdd), dtype=np.float64)
 
     def euler_force_torque(self, gamma: FloatArray, Lambda: FloatArray) -> FloatArray:
         """The paper's PID form: an Euler-space generalised force ``gamma`` (orientation part turned into a body
         moment by ``T^-T``, Eq. 32), scaled by the operational inertia ``Lambda``, through ``J^T``, plus g(q)."""
-        from itech_arm.kinematics import euler
-
-        m, d = self.model, self.data
-        phi = self.x[3:]
-        mb = np.linalg.solve(euler.euler_rate_matrix(phi).T, gamma[3:])
-        w = np.concatenate([gamma[:3], self.R @ mb])
-        return np.asarray(self.J.T @ (Lambda @ w) + pin.computeGeneralizedGravity(m, d, self.q), dtype=np.float64)
+        (euler_wrench if self.compiled else euler_wrench_plain)(gamma, self._buf, self.R, self._w)
+        g = pin.computeGeneralizedGravity(self.model, self.data, self.q)
+        return np.asarray(self.J.T @ (Lambda @ self._w) + g, dtype=np.float64)
 
     def sensor_jacobian(self) -> FloatArray:
         """Geometric Jacobian of the sensor origin, frame 0 (valid after :meth:`update`)."""
@@ -108,8 +236,8 @@ class TaskSpace:
         )
 
     def sensor_rotation(self) -> FloatArray:
-        """The sensor frame's orientation in frame 0 (valid after :meth:`update`)."""
-        return np.asarray(self.data.oMf[self.sensor_frame].rotation, dtype=np.float64)
+        """The sensor frame's orientation in frame 0 (valid after :meth:`update`; a view of Pinocchio's data)."""
+        return self.R_s  # type: ignore[no-any-return]
 
     def operational_inertia(self, q: FloatArray) -> FloatArray:
         """``Lambda = (J D^-1 J^T)^-1`` at ``q`` (kg, kg m^2)."""

@@ -12,6 +12,10 @@ angles, and the measured contact force is fed back through J^T; the now-free sen
 Both read only the encoders, the wrist sensor and the clock. The pieces they share with the other controllers
 live in modules of their own: the pen's weight removed from the sensor's reading (:mod:`.compensation`), the
 taught motion as a task-space reference (:mod:`.reference`), the task-space gains (:mod:`.task_space`).
+
+Each tick is a few Pinocchio calls on the controller's own model with the algebra between them compiled
+(:func:`eq29_torque`; :func:`eq30_33_acceleration` and :func:`stage2_torque`); ``update_plain`` is the same law
+in numpy, the reference the kernels are tested against (``compiled=False`` runs it).
 """
 
 from __future__ import annotations
@@ -23,13 +27,16 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from itech_arm.arm import Arm
-from itech_arm.control.actuation import FrictionCompensation, TorqueLimits
-from itech_arm.control.compensation import ToolCompensation
+from itech_arm.compiled import kernel
+from itech_arm.control import task_space
+from itech_arm.control.actuation import FrictionCompensation, TorqueLimits, actuate, actuation_parameters
+from itech_arm.control.compensation import ToolCompensation, external_frame0
 from itech_arm.control.reference import TaskReference
 from itech_arm.control.task_space import Stage2Gains, TaskSpace
 from itech_arm.robot import Command, Controller, Mode, State, diagnostics
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 # TaskReference, ToolCompensation and Stage2Gains moved to .reference, .compensation and .task_space; still
 # importable from here for control/hybrid.py until the contact branch imports them from their modules
 __all__ = ["Stage1", "Stage1Gains", "Stage2", "Stage2Gains", "TaskReference", "ToolCompensation"]
@@ -55,6 +62,38 @@ class Stage1Gains:
         )
 
 
+# Stage1's buffer: F_k (its diagnostics record), the integral, the command; its parameters: K, K_v, K_i (with a
+# flag), leak, dt, the tool ([m g; c], compensation.py), the actuation (actuation.py)
+S1_FK, S1_INTEGRAL, S1_OUT, S1_BUFFER = 0, 6, 12, 18
+S1_K, S1_KV, S1_KI, S1_HAS_KI, S1_LEAK, S1_DT, S1_TOOL, S1_ACT = 0, 6, 12, 18, 19, 20, 21, 27
+
+
+@kernel
+def eq29_torque(
+    J: FloatArray, R_s: FloatArray, wrench: FloatArray, qd: FloatArray, g: FloatArray, p: FloatArray,
+    buf: FloatArray, saturated: IntArray,
+) -> None:  # fmt: skip
+    """Eq. 29 with the gains of Fig. 4: ``tau = K (J_s^T F_k) [+ int(K_i J_s^T F_k - leak) dt] - K_v qd + g(q)``,
+    then friction compensation and the torque limits; ``F_k`` (the sensed wrench, pen's weight removed, frame 0)
+    into ``buf[S1_FK:]``, the command into ``buf[S1_OUT:]``."""
+    Fk = buf[S1_FK : S1_FK + 6]
+    external_frame0(wrench, R_s, p[S1_TOOL : S1_TOOL + 6], Fk)
+    tau = np.empty(6)
+    for j in range(6):
+        tau_k = 0.0  # Eq. 29: the operator's wrench as joint torques, (J_s^T F_k)_j
+        for i in range(6):
+            tau_k += J[i, j] * Fk[i]
+        x = p[S1_K + j] * tau_k  # scaled by the force sensitivity K
+        if p[S1_HAS_KI] != 0.0:
+            integral = buf[S1_INTEGRAL + j]
+            integral += (p[S1_KI + j] * tau_k - p[S1_LEAK] * integral) * p[S1_DT]
+            buf[S1_INTEGRAL + j] = integral
+            x += integral
+        x -= p[S1_KV + j] * qd[j]  # virtual damping
+        tau[j] = x + g[j]
+    actuate(tau, qd, p[S1_ACT:], saturated, buf[S1_OUT : S1_OUT + 6])
+
+
 class Stage1(Controller):
     """Eq. 29 with the gains of Fig. 4: ``tau = K (J_s^T F_k) - K_v qd + g(q) + friction compensation``.
 
@@ -67,9 +106,16 @@ class Stage1(Controller):
     Diagnostics per tick: ``sensed_wrench`` (6,), ``F_k`` (N, Nm; frame 0, moments about the sensor origin).
     """
 
-    def __init__(self, arm: Arm, gains: Stage1Gains | None = None, payload_kg: float = 0.0, dt: float = 1e-3) -> None:
+    def __init__(
+        self,
+        arm: Arm,
+        gains: Stage1Gains | None = None,
+        payload_kg: float = 0.0,
+        dt: float = 1e-3,
+        *,
+        compiled: bool = True,
+    ) -> None:
         self.arm = arm
-        self._integral = np.zeros(6)
         self._dt = dt
         self.gains = gains or Stage1Gains.default()
         self.model = arm.dynamics.model_with_payload(payload_kg)
@@ -79,13 +125,34 @@ class Stage1(Controller):
         self.limits = TorqueLimits(arm)
         self.saturation = self.limits.saturation
         self.friction = FrictionCompensation(arm, self.gains.friction)
-        self.diagnostics = diagnostics(sensed_wrench=6)
+        self.compiled = compiled
+        self._buf = np.zeros(S1_BUFFER)
+        self.diagnostics = self._buf[S1_FK : S1_FK + 6].view(diagnostics(sensed_wrench=6).dtype).reshape(())
+        self._integral = self._buf[S1_INTEGRAL : S1_INTEGRAL + 6]
+        self._command = Command(Mode.TORQUE, self._buf[S1_OUT : S1_OUT + 6])
+        g = self.gains
+        self._p = np.r_[
+            g.K, g.Kv, g.Ki if g.Ki is not None else np.zeros(6), float(g.Ki is not None), g.leak, dt,
+            self.tool.packed, actuation_parameters(self.friction, self.limits),
+        ]  # fmt: skip
+        self._R_s = self.data.oMf[self.sensor_frame].rotation  # views of Pinocchio's data, updated by each call
+        self._g = self.data.g
 
     def update(self, state: State) -> Command:
+        if not self.compiled:
+            return self.update_plain(state)
+        m, d = self.model, self.data
+        J = pin.computeFrameJacobian(m, d, state.q, self.sensor_frame, pin.LOCAL_WORLD_ALIGNED)
+        pin.computeGeneralizedGravity(m, d, state.q)
+        eq29_torque(J, self._R_s, state.wrench, state.qd, self._g, self._p, self._buf, self.saturation.torque)
+        return self._command
+
+    def update_plain(self, state: State) -> Command:
+        """Eq. 29 in numpy (what the compiled :meth:`update` is tested against)."""
         m, d = self.model, self.data
         q, qd = state.q, state.qd
         J = pin.computeFrameJacobian(m, d, q, self.sensor_frame, pin.LOCAL_WORLD_ALIGNED)
-        Fk = self.tool.external_frame0(state.wrench, d.oMf[self.sensor_frame].rotation)
+        Fk = self.tool.external_frame0_plain(state.wrench, d.oMf[self.sensor_frame].rotation)
         self.diagnostics["sensed_wrench"] = Fk
         g = self.gains
         tau_k = J.T @ Fk  # Eq. 29: the operator's wrench as joint torques
@@ -95,7 +162,63 @@ class Stage1(Controller):
             tau += self._integral
         tau -= g.Kv * qd  # virtual damping
         tau += pin.computeGeneralizedGravity(m, d, q)
-        return Command(Mode.TORQUE, self.limits(tau + self.friction(qd)))  # friction compensation, limits
+        return Command(Mode.TORQUE, self.limits(tau + self.friction.plain(qd)))  # friction compensation, limits
+
+
+# Stage2's buffer: F_s (its diagnostics record), the integral of the task error, qdd, the command; its parameters:
+# K_P, K_D, K_I, dt, the reference's (t0, rate, last), compensate_contact, the tool, the actuation
+S2_FS, S2_INTEGRAL, S2_QDD, S2_OUT, S2_BUFFER = 0, 6, 12, 18, 24
+S2_KP, S2_KD, S2_KI, S2_DT, S2_T0, S2_RATE, S2_LAST, S2_COMPENSATE, S2_CTOOL, S2_RTS, S2_TOOL, S2_ACT = (
+    0, 6, 12, 18, 19, 20, 21, 22, 23, 26, 35, 41,
+)  # fmt: skip
+
+
+@kernel
+def eq30_33_acceleration(
+    t: float, qd: FloatArray, J: FloatArray, p_tool: FloatArray, R: FloatArray, bias: FloatArray,
+    samples: FloatArray, p: FloatArray, ts: FloatArray, buf: FloatArray,
+) -> None:  # fmt: skip
+    """Stage 2's law up to the joint accelerations: the reference sample nearest ``t`` (``samples``: [x, x_dot,
+    x_ddot] per tick), the pose vector and its rate (:func:`~itech_arm.control.task_space.task_state`, Eq. 30,
+    33, Euler branch nearest the reference's), the task error ``dx = x_ref - x`` and its integral, the PID
+    acceleration ``a = x_ddot_ref + K_P dx + K_D (x_dot_ref - x_dot) + K_I int dx`` and ``qdd = J^-1 ([p_ddot;
+    R T(phi) phi_ddot] - Jdot qd)`` (Eq. 31) into ``buf[S2_QDD:]``."""
+    k = int((t - p[S2_T0]) * p[S2_RATE] + 0.5)
+    last = int(p[S2_LAST])
+    k = 0 if k < 0 else (last if k > last else k)
+    task_space.task_state(J, p_tool, R, qd, samples[k, 3:6], True, ts)
+    a = np.empty(6)
+    for i in range(6):
+        e = samples[k, i] - ts[task_space.X + i]
+        integral = buf[S2_INTEGRAL + i] + e * p[S2_DT]
+        buf[S2_INTEGRAL + i] = integral
+        pid = p[S2_KP + i] * e + p[S2_KD + i] * (samples[k, 6 + i] - ts[task_space.XD + i]) + p[S2_KI + i] * integral
+        a[i] = samples[k, 12 + i] + pid  # the PID sets the task acceleration
+    task_space.joint_acceleration(a, ts, R, bias, J, buf[S2_QDD : S2_QDD + 6])
+
+
+@kernel
+def stage2_torque(
+    tau: FloatArray, wrench: FloatArray, qd: FloatArray, J: FloatArray, R: FloatArray, p: FloatArray,
+    buf: FloatArray, saturated: IntArray,
+) -> None:  # fmt: skip
+    """The command from RNEA's ``tau = D qdd + C qd + g``: the measured contact wrench ``F_s`` (pen's weight
+    removed, frame 0, into ``buf[S2_FS:]``; the sensor's orientation from the tool's ``R``) cancelled through the
+    sensor's Jacobian, ``tau - J_s^T F_s``, then friction compensation and the torque limits into
+    ``buf[S2_OUT:]``."""
+    out = np.empty(6)
+    for i in range(6):
+        out[i] = tau[i]
+    if p[S2_COMPENSATE] != 0.0:
+        R_s = np.empty((3, 3))
+        task_space.sensor_rotation(R, p[S2_RTS : S2_RTS + 9].reshape(3, 3), R_s)
+        Fs = buf[S2_FS : S2_FS + 6]
+        external_frame0(wrench, R_s, p[S2_TOOL : S2_TOOL + 6], Fs)
+        JsF = np.zeros(6)
+        task_space.sensor_wrench_torque(J, R_s, p[S2_CTOOL : S2_CTOOL + 3], Fs, JsF)
+        for i in range(6):
+            out[i] -= JsF[i]  # the sensor reads what the world applies to the pen: cancel it
+    actuate(out, qd, p[S2_ACT:], saturated, buf[S2_OUT : S2_OUT + 6])
 
 
 class Stage2(Controller):
@@ -125,6 +248,7 @@ class Stage2(Controller):
         compensate_contact: bool = True,
         friction: float = 1.0,
         payload_kg: float = 0.0,
+        compiled: bool = True,
     ) -> None:
         if law not in ("ct", "pid"):
             raise ValueError(f"stage-2 law must be 'ct' or 'pid', got {law!r}")
@@ -137,20 +261,44 @@ class Stage2(Controller):
         self.kp, self.kd, self.ki = self.gains.matrices(K)
         self.law = law
         self.compensate_contact = compensate_contact
-        self.ts = TaskSpace(arm, payload_kg)
+        self.compiled = compiled
+        self.ts = TaskSpace(arm, payload_kg, compiled=compiled)
         self.comp = ToolCompensation(arm, payload_kg)
         self.limits = TorqueLimits(arm)
         self.saturation = self.limits.saturation
-        self._integral = np.zeros(6)
+        self._buf = np.zeros(S2_BUFFER)
+        self._integral = self._buf[S2_INTEGRAL : S2_INTEGRAL + 6]
         self._dt = float(reference.t[1] - reference.t[0]) if len(reference.t) > 1 else 1e-3
         self.friction = FrictionCompensation(arm, friction)
         self._Lambda0 = self.ts.operational_inertia(reference.q[0])  # for the pid law
-        self.diagnostics = diagnostics(contact_wrench=6)
+        self.diagnostics = self._buf[S2_FS : S2_FS + 6].view(diagnostics(contact_wrench=6).dtype).reshape(())
+        self._qdd = self._buf[S2_QDD : S2_QDD + 6]
+        self._zero = np.zeros(6)
+        self._command = Command(Mode.TORQUE, self._buf[S2_OUT : S2_OUT + 6])
+        t0, rate, last = reference._index
+        self._p = np.r_[
+            self.kp, self.kd, self.ki, self._dt, t0, rate, last, float(compensate_contact), self.ts.c_tool,
+            self.ts.R_ts.ravel(), self.comp.packed, actuation_parameters(self.friction, self.limits),
+        ]  # fmt: skip
 
     def reset(self) -> None:
         self._integral[:] = 0.0
 
     def update(self, state: State) -> Command:
+        if not self.compiled or self.law != "ct":
+            return self.update_plain(state)
+        ts = self.ts
+        m, d, q, qd = ts.model, ts.data, state.q, state.qd
+        pin.forwardKinematics(m, d, q, qd, self._zero)  # joint velocities and bias accelerations (qdd = 0)
+        J = pin.computeFrameJacobian(m, d, q, ts.tool_frame, pin.LOCAL_WORLD_ALIGNED)  # (and the tool's placement)
+        bias = pin.getFrameClassicalAcceleration(m, d, ts.tool_frame, pin.LOCAL_WORLD_ALIGNED).vector  # Jdot qd
+        eq30_33_acceleration(state.t, qd, J, ts.p, ts.R, bias, self.ref.samples, self._p, ts._buf, self._buf)
+        tau = pin.rnea(m, d, q, qd, self._qdd)  # D qdd + C qd + g: the model's dynamics
+        stage2_torque(tau, state.wrench, qd, J, ts.R, self._p, self._buf, self.saturation.torque)
+        return self._command
+
+    def update_plain(self, state: State) -> Command:
+        """Eq. 30-33 in numpy (what the compiled :meth:`update` is tested against; the ``pid`` law runs here)."""
         ts = self.ts
         x_ref, xd_ref, xdd_ref = self.ref.at(state.t)
         ts.update(state.q, state.qd, x_ref[3:])
@@ -162,7 +310,7 @@ class Stage2(Controller):
         else:
             tau = ts.euler_force_torque(pid, self._Lambda0)  # Eq. 32 form: gamma = H^-T (PID), tau = J^T gamma + g
         if self.compensate_contact:
-            Fs = self.comp.external_frame0(state.wrench, ts.sensor_rotation())
+            Fs = self.comp.external_frame0_plain(state.wrench, ts.sensor_rotation())
             self.diagnostics["contact_wrench"] = Fs
             tau -= ts.sensor_jacobian().T @ Fs  # the sensor reads what the world applies to the pen: cancel it
-        return Command(Mode.TORQUE, self.limits(tau + self.friction(state.qd)))
+        return Command(Mode.TORQUE, self.limits(tau + self.friction.plain(state.qd)))

@@ -48,35 +48,35 @@ class Log:
 
     @property
     def t(self) -> FloatArray:
-        return self.rows["t"]  # type: ignore[no-any-return]
+        return self.rows["t"]
 
     @property
     def q(self) -> FloatArray:
-        return self.rows["q"]  # type: ignore[no-any-return]
+        return self.rows["q"]
 
     @property
     def qd(self) -> FloatArray:
-        return self.rows["qd"]  # type: ignore[no-any-return]
+        return self.rows["qd"]
 
     @property
     def command(self) -> FloatArray:
-        return self.rows["command"]  # type: ignore[no-any-return]
+        return self.rows["command"]
 
     @property
     def wrench(self) -> FloatArray:
-        return self.rows["wrench"]  # type: ignore[no-any-return]
+        return self.rows["wrench"]
 
     @property
     def contact_force(self) -> FloatArray:
-        return self.rows["contact_force"]  # type: ignore[no-any-return]
+        return self.rows["contact_force"]
 
     @property
     def plate_y(self) -> FloatArray:
-        return self.rows["plate_y"]  # type: ignore[no-any-return]
+        return self.rows["plate_y"]
 
     @property
     def exchange_s(self) -> FloatArray:
-        return self.rows["exchange_s"]  # type: ignore[no-any-return]
+        return self.rows["exchange_s"]
 
     def trimmed(self) -> Log:
         """The filled part only."""
@@ -157,44 +157,69 @@ def run(
     t_wall0 = time.perf_counter()
     k = 0
     read, write, step, update, exchange = robot.read, robot.write, robot.step, controller.update, robot.exchange_time
+    fused = getattr(robot, "tick", None)
+    last = getattr(robot, "last_tick", None)
+    if fused is None or last is None or last.dtype != TICK or after is not None or stop is not None or realtime:
+        fused = None
     try:
-        for k in range(ticks):
+        if fused is not None:  # the backend's write-step-read in one call; the tick it did logged with one copy
             s = read()
-            if before is not None:
-                before(k, s)
-            cmd = update(s)
-            write(cmd)
-            if rows is not None:
-                if record is not None:
-                    rows[k] = record  # the backend's tick, command included: one copy
-                else:
-                    row = rows[k]
-                    row["t"], row["q"], row["qd"], row["wrench"], row["command"] = s.t, s.q, s.qd, s.wrench, cmd.value
-                    if sim_truth is not None:
-                        row["contact_force"] = sim_truth()
-                        row["plate_y"] = plate()  # type: ignore[misc]
-                if diags is not None:
-                    diags[k] = diag
-                log.n = k + 1  # type: ignore[union-attr]
-            if after is not None:
-                after(k, s, cmd)
-            if stop is not None and stop(k, s):
+            for k in range(ticks):
+                if before is not None:
+                    before(k, s)
+                s = fused(update(s))
+                if rows is not None:
+                    rows[k] = last
+                    if diags is not None:
+                        diags[k] = diag
+                    log.n = k + 1  # type: ignore[union-attr]
+                if bar is not None and k % 1000 == 999:
+                    bar.update(1000)
+            k = ticks
+        else:  # the tick by its steps (hooks after the write, pacing, the real arm)
+            for k in range(ticks):
+                s = read()
+                if before is not None:
+                    before(k, s)
+                cmd = update(s)
+                write(cmd)
+                if rows is not None:
+                    if record is not None:
+                        rows[k] = record  # the backend's tick, command included: one copy
+                    else:
+                        row = rows[k]
+                        row["t"], row["q"], row["qd"], row["wrench"], row["command"] = (
+                            s.t,
+                            s.q,
+                            s.qd,
+                            s.wrench,
+                            cmd.value,
+                        )
+                        if sim_truth is not None:
+                            row["contact_force"] = sim_truth()
+                            row["plate_y"] = plate()  # type: ignore[misc]
+                    if diags is not None:
+                        diags[k] = diag
+                    log.n = k + 1  # type: ignore[union-attr]
+                if after is not None:
+                    after(k, s, cmd)
+                if stop is not None and stop(k, s):
+                    step()
+                    if rows is not None and record is None:
+                        rows[k]["exchange_s"] = exchange()
+                    k += 1
+                    break
                 step()
                 if rows is not None and record is None:
                     rows[k]["exchange_s"] = exchange()
-                k += 1
-                break
-            step()
-            if rows is not None and record is None:
-                rows[k]["exchange_s"] = exchange()
-            if bar is not None and k % 1000 == 999:
-                bar.update(1000)
-            if realtime:
-                lag = (k + 1) * dt - (time.perf_counter() - t_wall0)
-                if lag > 0:
-                    time.sleep(lag)
-        else:
-            k = ticks
+                if bar is not None and k % 1000 == 999:
+                    bar.update(1000)
+                if realtime:
+                    lag = (k + 1) * dt - (time.perf_counter() - t_wall0)
+                    if lag > 0:
+                        time.sleep(lag)
+            else:
+                k = ticks
     finally:
         if bar is not None:
             bar.close()

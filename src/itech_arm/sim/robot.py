@@ -34,6 +34,8 @@ from itech_arm.sim.plate import PlateMotion, Still
 from itech_arm.sim.scene import SceneConfig, build_mjcf
 
 FloatArray = NDArray[np.float64]
+_TORQUE = Mode.TORQUE
+_state = tuple.__new__
 
 
 @dataclass(frozen=True)
@@ -185,8 +187,6 @@ class SimRobot(Robot):
         self._range = np.array([*fr, *tr])
         self._bias = np.asarray(sc.bias, dtype=np.float64)
         self._nrange = -self._range
-        self._noise = np.empty((0, 6))
-        self._noise_k = 4096
         self._lo, self._hi = self.arm.joint_limits
         self._vmax = d.velocity_limits
         self._kv_over_kp = self.gains.position_kv / self.gains.position_kp
@@ -204,18 +204,21 @@ class SimRobot(Robot):
         self._hand = np.zeros(6)
         # the data path: the tick record and its float64 view, MuJoCo's arrays and addresses, blocks drawn ahead
         self.compiled = compiled  # False: the same path through the Python bindings (what the kernels are tested on)
-        self._buf = np.zeros(stepping.BUFFER)  # the tick record, then the sensor's range and the torque limits
+        self._buf = np.zeros(stepping.buffer_size(self.substeps))  # the data path's one buffer (stepping.py)
         self._buf[stepping.RANGE : stepping.RANGE + 6] = self._range
         self._buf[stepping.TAU_MAX : stepping.TAU_MAX + 6] = self._tau_max
-        self.record = self._buf[: stepping.RANGE].view(TICK).reshape(())
+        self._buf[stepping.DT] = self.dt
+        self.record = self._buf[: stepping.RANGE].view(TICK).reshape(())  # this tick, as read and commanded
+        self.last_tick = self._buf[stepping.LAST : stepping.LAST + stepping.RANGE].view(TICK).reshape(())
         self._q = self._buf[stepping.Q : stepping.Q + 6]
         self._qd = self._buf[stepping.QD : stepping.QD + 6]
         self._w = self._buf[stepping.W : stepping.W + 6]
         self._fresh = False  # the record's wrench was sampled by the last step and not read yet
         drive = (self._drive_q, self._drive_v) if self._moving_plate else (-1, -1)
-        self._where = stepping.where(self.model, self.data, drive, (self._tilt_q, self._tilt_v))
-        self._plate = np.zeros((0, self.substeps, 4))
-        self._plate_j = 0
+        self._where = w = stepping.where(self.model, self.data, drive, (self._tilt_q, self._tilt_v), self.substeps)
+        self._plate = self._buf[w[stepping.PLATE] : w[stepping.NOISE]].reshape(stepping.PLATE_TICKS, self.substeps, 4)
+        self._noise = self._buf[w[stepping.NOISE] :].reshape(stepping.NOISE_ROWS, 6)
+        self._refill_noise()
         self.t = 0.0
         self.reset(q0)
 
@@ -267,7 +270,7 @@ class SimRobot(Robot):
         self._buf[stepping.FC] = self.contact_force()
         self._buf[stepping.PY] = self.plate_displacement()
         self._fresh = False
-        self._plate_j = len(self._plate)  # the plate's motion is drawn ahead again from t = 0
+        self._draw_plate()  # the plate's motion drawn ahead again from t = 0
 
     # --- Robot interface --------------------------------------------------------------------------------
     def read(self) -> State:
@@ -277,39 +280,33 @@ class SimRobot(Robot):
         once: the first read after a step takes the sample the step drew, a second one samples again."""
         if self._fresh:
             self._fresh = False
-            self._noise_k += 1
-            return State(self.t, self._q, self._qd, self._w)
+            return _state(State, (self.t, self._q, self._qd, self._w))  # (State(...) without its Python-level __new__)
         d = self.data
-        k = self._noise_k
-        if k >= 4096:
-            self._refill_noise()
-            k = 0
-        self._noise_k = k + 1
         self._buf[stepping.T] = self.t
         self._q[:] = d.qpos[:6]
         self._qd[:] = d.qvel[:6]
         # MuJoCo's sensor gives the force of the parent on the child; ATI's the tool side's on the sensor.
-        if self.compiled:
-            stepping.sense(self._where, self._noise, k, self._buf)
-        else:
-            stepping.sense_plain(d, self._noise, k, self._buf)
+        sense = (
+            stepping.sense(self._where, self._buf) if self.compiled else stepping.sense_plain(d, self._where, self._buf)
+        )
+        if sense:
+            self._refill_noise()
         return State(self.t, self._q, self._qd, self._w)
 
     def _refill_noise(self) -> None:
         """4096 rows of sensor noise with the bias already added."""
-        self._noise = self._rng.standard_normal((4096, 6)) * self._noise_std + self._bias
+        self._noise[:] = self._rng.standard_normal((stepping.NOISE_ROWS, 6)) * self._noise_std + self._bias
+        self._buf[stepping.NOISE_ROW] = 0
 
     def write(self, command: Command) -> None:
         """Apply ``command`` during the coming control period (torques clamped at the actuator limits)."""
         mode, v = command.mode, command.value
+        if self._fast_path(command) and stepping.write_torque(v, self._where, self._buf, self.saturation.torque):
+            return  # the tick's path: one compiled call
         if v.shape != (6,):
             raise ValueError(f"{mode.value} command must have 6 values, got shape {v.shape}")
-        if mode is Mode.TORQUE and self._mode is Mode.TORQUE:  # the tick's path: one compiled call
-            if self.compiled:
-                ok = stepping.write_torque(v, self._where, self._buf, self.saturation.torque)
-            else:
-                ok = stepping.write_torque_plain(v, self.data, self._buf, self.saturation.torque)
-            if not ok:
+        if mode is Mode.TORQUE and self._mode is Mode.TORQUE and not self.compiled:
+            if not stepping.write_torque_plain(v, self.data, self._buf, self.saturation.torque):
                 raise ValueError("torque command contains NaN or infinite values")
             return
         n2 = float(v @ v)
@@ -342,34 +339,59 @@ class SimRobot(Robot):
 
     def step(self) -> None:
         """Advance one control period (``substeps`` physics steps), moving the plate as prescribed."""
-        j = self._plate_j
-        if j >= len(self._plate):
-            self._draw_plate()
-            j = 0
-        self._plate_j = j + 1
-        k = self._noise_k
-        if k >= 4096:
-            self._refill_noise()
-            k = self._noise_k = 0
-        self.t = t = self.t + self.dt
+        self.t += self.dt
         if self.compiled:
-            stepping.advance(self._where, self._plate, j, self._noise, k, self._buf, t)
+            refill = stepping.advance(self._where, self._buf)
         else:
-            stepping.advance_plain(self.model, self.data, self._where, self._plate, j, self._noise, k, self._buf, t)
+            refill = stepping.advance_plain(self.model, self.data, self._where, self._buf)
         self._fresh = True
+        if refill:
+            self._refill(refill)
 
-    def _draw_plate(self, ticks: int = 1024) -> None:
-        """The plate's joints at every physics step of the next ``ticks`` control periods, from the current
-        time: ``(y, y_dot, tilt, tilt_rate)`` per step (the times summed tick by tick, as the clock is)."""
-        n, h = self.substeps, self.dt / self.substeps
+    def tick(self, command: Command) -> State:
+        """:meth:`write`, :meth:`step`, :meth:`read`: one control period in one call (a torque command: one
+        compiled call), the tick just done kept in :attr:`last_tick` for the loop to log."""
+        if self._fast_path(command):
+            refill = stepping.tick(command.value, self._where, self._buf, self.saturation.torque)
+            if refill >= 0:
+                self.t += self.dt
+                self._fresh = False  # this tick's sample is the one returned
+                if refill:
+                    self._refill(refill)
+                return _state(State, (self.t, self._q, self._qd, self._w))
+        self.write(command)  # (a refused command: write says why)
+        self.step()
+        return self.read()
+
+    def _fast_path(self, command: Command) -> bool:
+        """A torque command, in torque mode, as a 1-D array: the compiled kernels take it as it is."""
+        v = command.value
+        return (
+            command.mode is _TORQUE
+            and self._mode is _TORQUE
+            and self.compiled
+            and type(v) is np.ndarray
+            and v.ndim == 1
+        )
+
+    def _refill(self, which: int) -> None:
+        if which & stepping.REFILL_PLATE:
+            self._draw_plate()
+        if which & stepping.REFILL_NOISE:
+            self._refill_noise()
+
+    def _draw_plate(self) -> None:
+        """The plate's joints at every physics step of the next ticks, from the current time: ``(y, y_dot, tilt,
+        tilt_rate)`` per step (the tick times summed period by period, as the clock is)."""
+        ticks, n, h = stepping.PLATE_TICKS, self.substeps, self.dt / self.substeps
         starts = np.add.accumulate(np.r_[self.t, np.full(ticks - 1, self.dt)])
         times = starts[:, None] + np.arange(n) * h
-        block = np.zeros((ticks, n, 4))
+        block = self._plate
         if self._moving_plate:
             block[:, :, 0], block[:, :, 1] = self.plate_motion.states(times)
         if self._tilt_q >= 0:
             block[:, :, 2:] = np.array([self.plate_tilt(float(x)) for x in times.ravel()]).reshape(ticks, n, 2)
-        self._plate = block
+        self._buf[stepping.PLATE_ROW] = 0
 
     # --- simulator only -----------------------------------------------------------------------------
     def truth(self) -> Truth:
