@@ -1,0 +1,248 @@
+"""The compiled per-tick kernels against the plain numpy they replace, to 1e-12 (issue 16).
+
+Each controller runs once in closed loop on the simulator; the states it saw (perturbed, so that every branch
+is taken: saturation, contact, the Euler branch) are replayed into a compiled and a plain (``compiled=False``)
+instance, which must give the same commands and diagnostics. The simulator's data path (one compiled call per
+tick, MuJoCo stepped from numba) must give the same records as the same path through the Python bindings, and
+the loop's fused path the same log as its step-by-step path.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from itech_arm import Arm
+from itech_arm.control import ComputedTorque, gains_for_bandwidth, reference_from
+from itech_arm.control import task_space as ts_mod
+from itech_arm.control.actuation import (
+    FrictionCompensation,
+    TorqueLimits,
+    actuate,
+    actuate_plain,
+    actuation_parameters,
+)
+from itech_arm.control.compensation import ToolCompensation
+from itech_arm.control.impedance import Impedance, ImpedanceGains
+from itech_arm.control.reference import TaskReference
+from itech_arm.control.teaching import Stage1, Stage2
+from itech_arm.kinematics import euler
+from itech_arm.robot import Command, Controller, State
+from itech_arm.run.loop import Log, run
+from itech_arm.sim import PlateConfig, SceneConfig, SensorConfig, SimRobot, Sine
+from itech_arm.trajectory import plan
+
+ARM = Arm.default()
+TICKS = 500
+finite = st.floats(-50.0, 50.0, allow_nan=False)
+vec6 = arrays(np.float64, 6, elements=finite)
+
+
+def _pressing(compiled: bool = True, motion: Sine | None = None, sensor: SensorConfig | None = None) -> SimRobot:
+    """The pen half a millimetre into the plate, which moves (1 mm at 2 rad/s unless told)."""
+    T = ARM.fk(ARM.home)
+    T[1, 3] = 0.4005
+    return SimRobot(
+        ARM,
+        SceneConfig(plate=PlateConfig()),
+        plate_motion=motion or Sine(amplitude=0.001, omega=2.0),
+        sensor=sensor,
+        q0=ARM.ik(T),
+        seed=3,
+        compiled=compiled,
+    )
+
+
+def _reference() -> TaskReference:
+    t = np.arange(TICKS + 1) / 1000.0
+    q0 = _pressing().read().q.copy()
+    w = np.arange(1, 7)
+    Q = q0[None] + 0.02 * np.sin(np.outer(t, w))
+    return TaskReference.from_joints(ARM, t, Q, 0.02 * np.cos(np.outer(t, w)) * w)
+
+
+def _replay_agrees(make: Callable[[bool], Controller], scale_noise: float = 0.5) -> None:
+    sim = _pressing()
+    log = Log.allocate(TICKS)
+    run(sim, make(True), TICKS, log=log)
+    fast, plain = make(True), make(False)
+    rng = np.random.default_rng(7)
+    for k in range(TICKS):
+        s = State(
+            float(log.t[k]),
+            log.q[k] + rng.normal(0.0, 1e-3, 6),
+            log.qd[k] + rng.normal(0.0, 1e-2, 6),
+            log.wrench[k] + rng.normal(0.0, scale_noise, 6),
+        )
+        a = fast.update(s).value.copy()
+        b = plain.update(s).value
+        scale = max(1.0, float(np.abs(b).max()))
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * scale, err_msg=f"tick {k}")
+        for name in fast.diagnostics.dtype.names or ():
+            np.testing.assert_allclose(fast.diagnostics[name], plain.diagnostics[name], rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(fast.saturation.torque, plain.saturation.torque)  # type: ignore[attr-defined]
+
+
+def test_eq28_kernels_equal_plain() -> None:
+    q = _pressing().read().q.copy()
+    path = plan([q, q + 0.2], vmax=ARM.description.velocity_limits, amax=ARM.description.acceleration_limits)
+    kp, kd = gains_for_bandwidth(50.0)
+    for reference in (reference_from(path.sample(1000.0)), reference_from(path)):
+        for friction in (False, True):
+            for coriolis in (False, True):
+                _replay_agrees(
+                    lambda c, r=reference, f=friction, co=coriolis: ComputedTorque(
+                        ARM, r, kp, kd, friction=f, coriolis=co, compiled=c
+                    )
+                )
+
+
+def test_eq29_kernel_equals_plain() -> None:
+    _replay_agrees(lambda c: Stage1(ARM, compiled=c))
+
+
+@pytest.mark.parametrize("compensate", [True, False])
+def test_eq30_33_kernels_equal_plain(compensate: bool) -> None:
+    ref = _reference()
+    _replay_agrees(lambda c: Stage2(ARM, ref, 1.0, compensate_contact=compensate, compiled=c))
+
+
+def test_eq41_kernel_equals_plain() -> None:
+    x0 = _reference().x[0]
+    gains = ImpedanceGains.compliant_along()
+    _replay_agrees(lambda c: Impedance(ARM, lambda t: (x0, np.zeros(6)), gains, compiled=c))
+
+
+def test_simulator_data_path_compiled_equals_bindings() -> None:
+    """One compiled call per tick (MuJoCo's mj_step through its C API) steps exactly as the Python bindings do:
+    the same records, bit for bit, over torque commands, the fused tick and a second read between steps."""
+    noisy = SensorConfig(force_noise=0.05, torque_noise=0.002)
+    sims = [_pressing(c, Sine(amplitude=0.03, omega=2.0), noisy) for c in (True, False)]
+    g = ARM.gravity_torque(sims[0].read().q)
+    sims[1].read()
+    for k in range(1500):  # past the plate's block of 1024 ticks: it is drawn again
+        for s in sims:
+            tau = g + 2.0 * np.sin(0.01 * k)
+            if k % 3 == 0:
+                s.tick(Command.torque(tau))
+            else:
+                s.write(Command.torque(tau))
+                s.step()
+            if k % 7 == 0:
+                s.read()
+        np.testing.assert_array_equal(sims[0].record, sims[1].record, err_msg=f"tick {k}")
+        np.testing.assert_array_equal(sims[0].last_tick, sims[1].last_tick)
+    np.testing.assert_array_equal(sims[0].saturation.torque, sims[1].saturation.torque)
+    assert sims[0].truth().plate_y == sims[1].truth().plate_y != 0.0
+
+
+def test_fused_loop_logs_what_the_step_by_step_loop_logs() -> None:
+    logs = []
+    for after in (None, lambda k, s, c: None):  # an after-hook forces read, write, log, step one by one
+        sim = _pressing()
+        log = Log.allocate(TICKS)
+        run(sim, Stage1(ARM), TICKS, log=log, after=after)
+        logs.append(log)
+    np.testing.assert_array_equal(logs[0].rows, logs[1].rows)
+    np.testing.assert_array_equal(logs[0].diagnostics, logs[1].diagnostics)
+    assert logs[0].n == logs[1].n == TICKS
+
+
+def test_a_refused_command_stops_the_fused_tick_before_the_physics() -> None:
+    sim = _pressing()
+    before = sim.record.copy()
+    with pytest.raises(ValueError, match="NaN"):
+        sim.tick(Command.torque(np.full(6, np.nan)))
+    np.testing.assert_array_equal(sim.record["q"], before["q"])
+    assert sim.t == 0.0
+
+
+# --- the shared pieces, on wide inputs ---------------------------------------------------------------------------
+def _rotation(a: float, b: float, c: float) -> np.ndarray:
+    return euler.matrix_from_zyx(np.array([a, b, c]))
+
+
+angles = st.tuples(*(st.floats(-math.pi, math.pi),) * 3)
+
+
+@settings(max_examples=60, deadline=None)
+@given(angles, vec6)
+def test_external_frame0_kernel_equals_plain(phi: tuple[float, float, float], wrench: np.ndarray) -> None:
+    comp = ToolCompensation(ARM, 0.3)
+    R = np.asfortranarray(_rotation(*phi))  # Pinocchio's rotations are column-major views
+    np.testing.assert_allclose(comp.external_frame0(wrench, R), comp.external_frame0_plain(wrench, R), atol=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(vec6, arrays(np.float64, 6, elements=st.floats(-3.0, 3.0)), st.floats(0.0, 1.0))
+def test_actuate_kernel_equals_plain(tau: np.ndarray, qd: np.ndarray, fraction: float) -> None:
+    tau = tau * 3.0
+    act = actuation_parameters(FrictionCompensation(ARM, fraction), TorqueLimits(ARM))
+    out_a, out_b = np.empty(6), np.empty(6)
+    sat_a, sat_b = np.zeros(6, np.int64), np.zeros(6, np.int64)
+    actuate(tau, qd, act, sat_a, out_a)
+    actuate_plain(tau, qd, act, sat_b, out_b)
+    np.testing.assert_allclose(out_a, out_b, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(sat_a, sat_b)
+
+
+joint_states = st.tuples(
+    arrays(np.float64, 6, elements=st.floats(-1.5, 1.5)), arrays(np.float64, 6, elements=st.floats(-2.0, 2.0))
+)
+
+
+@settings(max_examples=40, deadline=None)
+@given(joint_states, arrays(np.float64, 3, elements=st.floats(-12.0, 12.0)), vec6, vec6)
+def test_task_space_kernels_equal_plain(
+    qs: tuple[np.ndarray, np.ndarray], phi_near: np.ndarray, a_euler: np.ndarray, F: np.ndarray
+) -> None:
+    """Eq. 30-33 (pose vector and its rate), Eq. 31 (joint accelerations), Eq. 32 (Euler-space force as a
+    wrench) and the sensor wrench through the tool's Jacobian, compiled against numpy."""
+    dq, qd = qs
+    q = np.clip(ARM.home + dq, *ARM.joint_limits)
+    ts = ts_mod.TaskSpace(ARM)
+    ts.evaluate(q, qd)
+    bias = ts.bias_acceleration()
+    if abs(math.cos(math.asin(max(-1.0, min(1.0, -float(ts.R[2, 0])))))) < 1e-3 or np.linalg.cond(ts.J) > 1e6:
+        return  # the Euler representation or the arm is singular here: neither version is meaningful
+    bufs = [np.zeros(ts_mod.TASK), np.zeros(ts_mod.TASK)]
+    ts_mod.task_state(ts.J, ts.p, ts.R, qd, phi_near, True, bufs[0])
+    ts_mod.task_state_plain(ts.J, ts.p, ts.R, qd, phi_near, True, bufs[1])
+    np.testing.assert_allclose(bufs[0], bufs[1], rtol=1e-12, atol=1e-12)
+    qdd = [np.zeros(6), np.zeros(6)]
+    ts_mod.joint_acceleration(a_euler, bufs[0], ts.R, bias, ts.J, qdd[0])
+    ts_mod.joint_acceleration_plain(a_euler, bufs[1], ts.R, bias, ts.J, qdd[1])
+    np.testing.assert_allclose(qdd[0], qdd[1], rtol=1e-10, atol=1e-12 * max(1.0, float(np.abs(qdd[1]).max())))
+    w = [np.zeros(6), np.zeros(6)]
+    ts_mod.euler_wrench(a_euler, bufs[0], ts.R, w[0])
+    ts_mod.euler_wrench_plain(a_euler, bufs[1], ts.R, w[1])
+    np.testing.assert_allclose(w[0], w[1], rtol=1e-12, atol=1e-12 * max(1.0, float(np.abs(w[1]).max())))
+    tau = [np.zeros(6), np.zeros(6)]
+    R_s = np.zeros((3, 3))
+    ts_mod.sensor_rotation(ts.R, ts.R_ts, R_s)
+    pin.updateFramePlacements(ts.model, ts.data)
+    np.testing.assert_allclose(R_s, ts.R_s, atol=1e-14)
+    ts_mod.sensor_wrench_torque(ts.J, R_s, ts.c_tool, F, tau[0])
+    ts_mod.sensor_wrench_torque_plain(ts.sensor_jacobian(), F, tau[1])
+    np.testing.assert_allclose(tau[0], tau[1], rtol=0, atol=1e-12 * max(1.0, float(np.abs(tau[1]).max())))
+
+
+def test_sampled_reference_interpolates_and_holds() -> None:
+    q = ARM.home
+    path = plan([q, q + 0.3], vmax=ARM.description.velocity_limits, amax=ARM.description.acceleration_limits)
+    tr = path.sample(1000.0)
+    ref = reference_from(tr)
+    for t in np.linspace(tr.t[0], tr.t[-2], 97):  # (the last interval may be shorter: it is held as the rest)
+        got = np.concatenate(ref(float(t)))
+        want = np.concatenate([[np.interp(t, tr.t, col) for col in x.T] for x in (tr.q, tr.qd, tr.qdd)])
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    after = ref(float(tr.t[-1]) + 1.0)
+    np.testing.assert_array_equal(after[0], tr.q[-1])
+    assert not after[1].any() and not after[2].any()
