@@ -15,7 +15,10 @@ import pytest
 from itech_arm.cli.main import build_parser, main
 from itech_arm.run import demo_file
 
-FAMILIES_OF_MINE = ("model", "fk", "ik", "plan", "export", "analyze", "sim", "teach", "learn", "study", "identify")
+FAMILIES_OF_MINE = (
+    "model", "fk", "ik", "plan", "export", "analyze", "sim", "teach", "learn", "study", "identify", "apply",
+    "impedance", "demo",
+)  # fmt: skip
 
 
 def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:

@@ -1,9 +1,15 @@
-"""HardwareRobot over mdport against the emulated arm (gravity, coupling, friction), all real processes: the
-project's controllers run unchanged; limits, clamps and the emergency stop act before the bus."""
+"""HardwareRobot over mdport against the emulated arm (gravity, coupling, friction, holding brakes), all real
+processes: the project's controllers run unchanged; limits, clamps and the emergency stop act before the bus; the
+arm holds when anything fails. The module's mdport runs in maintenance mode (faults are injected through the
+emulator's control device); test_hardware_safety.py drives the robot through a default one."""
 
 from __future__ import annotations
 
+import json
+import signal
+import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,6 +23,7 @@ from itech_arm.hardware import (
     HardwareError,
     HardwareRobot,
     NetFTEmulator,
+    SafetyRegisterError,
     open_robot,
 )
 from itech_arm.hardware import registers as regmap
@@ -36,12 +43,23 @@ DT = 0.005
 
 @pytest.fixture(scope="module")
 def ln(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Line]:
-    with line(tmp_path_factory.mktemp("arm"), sim_args=("--plant", "arm")) as lnx:
+    with line(tmp_path_factory.mktemp("arm"), sim_args=("--plant", "arm"), maintenance=True) as lnx:
+        commission(lnx)
         yield lnx
 
 
+WATCHDOG_MS = 500  # this rig's drives are commissioned with a 0.5 s watchdog: the CI machine is shared and slow
+
+
+def commission(ln: Line) -> None:
+    """Set the drives' watchdog (a guarded register: only this maintenance-mode mdport may)."""
+    with ln.client() as c:
+        for d in range(1, 7):
+            c.write_register(d, regmap.REGISTERS["watchdog_timeout"].address, WATCHDOG_MS)
+
+
 def robot(ln: Line, **kw: object) -> HardwareRobot:
-    args: dict[str, object] = {"dt": DT, "hold_on_close": True, "bus_timeout": 0.1, **kw}
+    args: dict[str, object] = {"dt": DT, "hold_on_close": True, "bus_timeout": 0.05, **kw}
     return open_robot(ln.endpoint, ARM, **args)  # type: ignore[arg-type]
 
 
@@ -102,12 +120,14 @@ def test_clamps_act_before_the_bus(ln: Line) -> None:
         q = r.read().q
         far = q.copy()
         far[0] = 10.0  # far beyond the limit, and a huge jump
+        t0 = time.monotonic()
         for _ in range(5):
             r.write(Command.position(far))
             r.step()
+        elapsed = time.monotonic() - t0 + DT  # the cycles take longer than a period on a busy machine
         assert r.saturation.position[0] == 5 and r.saturation.velocity[0] == 5
         moved = r.read().q[0] - q[0]
-        assert 0 < moved <= D.velocity_limits[0] * DT * 6 + 1e-3  # rate-limited, not a jump
+        assert 0 < moved <= D.velocity_limits[0] * elapsed + 1e-3  # rate-limited, not a jump
         big = np.full(6, 500.0)
         r.write(Command.torque(-big))  # clipped to what the current limits allow
         r.write(Command.position(r.read().q))  # (and replaced before it was sent)
@@ -150,11 +170,10 @@ def test_drive_fault_stops_everything(ln: Line) -> None:
 
 
 def test_watchdog_stops_a_forgotten_arm(ln: Line) -> None:
-    with robot(ln, watchdog=0.1) as r:
+    with robot(ln) as r:
         r.step()
-        import time
-
-        time.sleep(0.4)  # the control loop "hangs"
+        assert r.watchdog == pytest.approx(WATCHDOG_MS / 1000)  # read back at configure
+        time.sleep(WATCHDOG_MS / 1000 + 0.3)  # the control loop "hangs"
         with pytest.raises(DriveFaultError, match="watchdog"):
             r.step()
         r.reset_estop()
@@ -180,7 +199,7 @@ def test_refuses_wrong_scaling(ln: Line) -> None:
         a = regmap.REGISTERS["gear_ratio"].address
         c.write_register(2, a, 10000)
         try:
-            with pytest.raises(HardwareError, match=r"wrong scalings.*gear_ratio = 100.*says 160"):
+            with pytest.raises(HardwareError, match=r"refusing to drive the arm.*gear_ratio = 100.*says 160"):
                 robot(ln)
         finally:
             c.write_register(2, a, 16000)
@@ -196,3 +215,158 @@ def test_wrench_from_the_net_ft(ln: Line) -> None:
         assert np.allclose(r.read().wrench, w, atol=1e-6)
     with robot(ln) as r:
         assert np.all(r.read().wrench == 0.0)
+
+
+def _positions(ln: Line) -> np.ndarray:
+    """Joint angles read straight off the drives (not through the robot)."""
+    with ln.client() as c:
+        out = []
+        for k, d in enumerate(range(1, 7)):
+            raw = regmap.decode(regmap.REGISTERS["position_actual"], c.read_registers(d, 0x51, 2))
+            out.append(regmap.JointScaling.from_actuator(D.joints[k].actuator).position_from_raw(raw))
+    return np.array(out)
+
+
+LOADED = np.array([0.3, 1.2, 0.4, 1.12, 0.2, 0.1])  # the issue's pose: joint 4 at 1.12 rad, gravity-loaded
+
+
+def _go(r: HardwareRobot, q: np.ndarray) -> None:
+    path = plan([r.read().q, q], vmax=D.velocity_limits * 0.5, amax=D.acceleration_limits * 0.5)
+    run_for(r, Track(path), path.duration + 0.3)
+
+
+def test_close_holds_the_arm_on_its_brakes(ln: Line) -> None:
+    r = robot(ln, hold_on_close=False)
+    try:
+        _go(r, LOADED)
+    finally:
+        r.close()  # quick stop, then the motors off: the brakes of joints 1-4 engage
+    q0 = _positions(ln)
+    time.sleep(1.5)
+    q1 = _positions(ln)
+    assert np.abs(q1 - q0).max() < 2e-3, q1 - q0  # held; the issue saw joint 4 fall from 1.12 to 0.04 rad
+    assert abs(q1[3] - 1.12) < 0.02
+    with robot(ln) as r2:  # and the next run starts without a fault
+        _go(r2, REST)
+
+
+def test_watchdog_trip_holds_the_arm(ln: Line) -> None:
+    r = robot(ln)
+    try:
+        _go(r, LOADED)
+        time.sleep(WATCHDOG_MS / 1000 + 1.0)  # the loop "hangs": the drives' watchdog trips, brake, motor off
+        q = _positions(ln)
+        with ln.client() as c:
+            states = [regmap.Statusword.state_of(c.read_registers(d, 0x50, 1)[0]) for d in range(1, 7)]
+        assert all(s == regmap.State.FAULT for s in states), states
+        assert np.abs(q - LOADED).max() < 0.03, (q - LOADED, r.read().q - LOADED)  # where it stopped, not fallen
+        with pytest.raises(DriveFaultError, match="watchdog"):
+            r.step()
+        r.reset_estop()
+        _go(r, REST)
+    finally:
+        r.close()
+
+
+def test_a_safety_register_changed_under_the_robot_stops_it(ln: Line) -> None:
+    a = regmap.REGISTERS["watchdog_timeout"].address
+    with robot(ln) as r, ln.client() as c:
+        r.step()
+        c.write_register(3, a, 100)  # someone (through a maintenance-mode mdport) lowers drive 3's watchdog
+        t0 = time.monotonic()
+        try:
+            with pytest.raises(
+                SafetyRegisterError, match=r"drive 3 \(\w+\): watchdog_timeout changed from 500 ms to 100 ms"
+            ):
+                for _ in range(1000):
+                    r.write(Command.position(r.read().q))
+                    r.step()
+            assert time.monotonic() - t0 <= r.safety_check_period + 0.5  # checked at least once a second
+            assert r.stats.safety_checks > 0 and r.estopped
+        finally:
+            c.write_register(3, a, WATCHDOG_MS)
+        r.reset_estop()
+
+
+def test_unsafe_configuration_is_refused(ln: Line) -> None:
+    a = regmap.REGISTERS["watchdog_timeout"].address
+    with ln.client() as c:
+        c.write_register(2, a, 0)
+        try:
+            with pytest.raises(HardwareError, match=r"device 2: joint 2 \(\w+\): the drive's watchdog is off"):
+                robot(ln)
+        finally:
+            c.write_register(2, a, WATCHDOG_MS)
+    with pytest.raises(HardwareError, match="watchdog 500 ms is longer than the accepted 250 ms"):
+        robot(ln, watchdog=0.25)
+
+
+def test_configure_and_activate_are_separate_steps(ln: Line, tmp_path: Path) -> None:
+    r = HardwareRobot(f"ipc://{tmp_path}/nobody-here", ARM)  # no bus I/O in the constructor
+    with pytest.raises(HardwareError, match="mdport unreachable"):
+        r.configure()
+    r.close()
+    r = HardwareRobot(ln.endpoint, ARM, dt=DT, hold_on_close=True, bus_timeout=0.05)
+    try:
+        r.configure()
+        assert r.configured and r.firmware == ["1.3"] * 6
+        with ln.client() as c:  # configured, not active: nothing was enabled
+            assert all(
+                regmap.Statusword.state_of(c.read_registers(d, 0x50, 1)[0]) != regmap.State.OPERATION_ENABLED
+                for d in range(1, 7)
+            )
+        with pytest.raises(HardwareError, match="not active"):
+            r.step()
+        r.activate()
+        r.step()
+        r.deactivate()
+        r.activate()
+        r.step()
+    finally:
+        r.close()
+
+
+def _stopping_time(lx: Line, sig: int) -> tuple[float, str, HardwareRobot]:
+    r = open_robot(lx.endpoint, ARM, dt=0.01, bus_timeout=0.05)
+    for _ in range(10):
+        r.write(Command.position(r.read().q))
+        r.step()
+    assert lx.md is not None
+    t0 = time.monotonic()
+    lx.md.signal(sig)
+    try:
+        for _ in range(1000):
+            r.write(Command.position(r.read().q))
+            r.step()
+    except EmergencyStopError as exc:
+        return time.monotonic() - t0, str(exc), r
+    raise AssertionError("the robot did not stop")
+
+
+def _commissioned(tmp_path: Path) -> tuple[str, ...]:
+    """Emulator arguments for drives commissioned (in their flash) with this rig's watchdog."""
+    flash = tmp_path / "flash.json"
+    flash.write_text(json.dumps({str(i): {"watchdog_timeout": WATCHDOG_MS} for i in range(1, 7)}))
+    return ("--plant", "arm", "--flash", str(flash))
+
+
+def test_mdport_death_stops_the_task_within_one_watchdog_period(tmp_path: Path) -> None:
+    with line(tmp_path, sim_args=_commissioned(tmp_path)) as lx:  # a default mdport, write policy on
+        took, msg, r = _stopping_time(lx, signal.SIGKILL)
+        t_close = time.monotonic()
+        r.close()
+        assert time.monotonic() - t_close < 1.0  # no long waits on a dead mdport
+        assert took <= r.watchdog, took
+        assert "mdport unreachable" in msg and "connection was lost" in msg
+        print(f"\nstopped {took * 1e3:.1f} ms after mdport was killed (watchdog {r.watchdog * 1e3:g} ms)")
+
+
+def test_a_hung_mdport_stops_the_task_within_one_watchdog_period(tmp_path: Path) -> None:
+    with line(tmp_path, sim_args=_commissioned(tmp_path)) as lx:
+        took, msg, r = _stopping_time(lx, signal.SIGSTOP)
+        assert lx.md is not None
+        lx.md.signal(signal.SIGCONT)
+        r.close()
+        assert took <= r.watchdog + r.dt, took
+        assert "mdport unreachable" in msg and "no reply within" in msg
+        print(f"\nstopped {took * 1e3:.1f} ms after mdport hung (watchdog {r.watchdog * 1e3:g} ms)")

@@ -70,6 +70,7 @@ def register(sub: Any) -> None:
     common.add_arm(reg)
     common.add_json(reg)
     reg.set_defaults(func=cmd_study_regions)
+    _register_contact(ssub)
 
 
 def cmd_study_teaching(args: argparse.Namespace) -> int:
@@ -154,3 +155,70 @@ def cmd_study_regions(args: argparse.Namespace) -> int:
 
     common.emit(args, data, text)
     return common.EXIT_OK
+
+
+def _register_contact(ssub: Any) -> None:
+    """``study contact``: the contact sweep."""
+    p = ssub.add_parser(
+        "contact",
+        help="the contact controller on plates it knows nothing about, and across bus delays",
+        description="Teach and learn the word and the star once (K = 1), then write them with hybrid control on "
+        "many plates and loop timings, one independent case each: --sweep plates (sinusoids 10-40 mm, 0.5-4 "
+        "rad/s, up to 60 mm/s, four phases, no probe), delays (F/T and command delays 0-8 ms, 500 and 250 Hz, "
+        "the bus-like case) or plates-extra (two sinusoids, tilted and tilting plates with the normal "
+        "estimated). Writes study_contact_SWEEP.json with every case's figures and targets and the worst of "
+        "each. Exit code 1 if any case misses a target.",
+    )
+    p.add_argument("--sweep", choices=("plates", "delays", "plates-extra"), default="plates", help="which sweep to run")
+    p.add_argument("--shapes", nargs="+", choices=("word", "star"), default=["word", "star"], help="the taught shapes")
+    p.add_argument("--workers", type=int, default=1, metavar="N", help="cases in parallel processes (default 1)")
+    p.add_argument("--limit", type=int, metavar="N", help="run only the first N cases")
+    common.add_out(p, "runs/study_contact", "study_contact_SWEEP.json, the learned tasks and a run per case")
+    common.add_arm(p)
+    common.add_json(p)
+    p.set_defaults(func=cmd_study_contact)
+
+
+def cmd_study_contact(args: argparse.Namespace) -> int:
+    from itech_arm.tasks.contact_study import cases_for, study_contact
+
+    if args.workers < 1:
+        raise ValueError("--workers must be at least 1")
+    cases = cases_for(args.sweep, args.shapes)
+    if args.limit is not None:
+        if args.limit < 1:
+            raise ValueError("--limit must be at least 1")
+        cases = cases[: args.limit]
+
+    def say(r: dict[str, Any]) -> None:
+        if not args.json:
+            miss = ", ".join(r["missed"]) or "every target met"
+            print(
+                f"{r['case']['name']}: first touch {r['first_touch_peak_N']:.1f} N at "
+                f"{r['first_touch_closing_mm_s']:.0f} mm/s ({r['first_touch_bound_ratio']:.2f}x bound), later "
+                f"{r['later_contact_peak_ratio']:.2f}x, force {r['force_rms_error_pct']:.1f}%, plane "
+                f"{r['inplane_rms_mm']:.3f} mm; {miss}",
+                flush=True,
+            )
+
+    data = study_contact(
+        common.load_arm(args),
+        out=args.out,
+        sweep=args.sweep,
+        shapes=args.shapes,
+        cases=cases,
+        workers=args.workers,
+        arm_file=args.arm,
+        progress=not args.json,
+        on_case=say,
+    )
+
+    def text(d: dict[str, Any]) -> str:
+        lines = [f"{d['cases_meeting_every_target']} of {d['cases']} cases meet every target; the worst:"]
+        for key, w in d["worst"].items():
+            if w is not None:
+                lines.append(f"  {key}: {w['value']:.3f} ({w['case']})")
+        return "\n".join(lines)
+
+    common.emit(args, data, text)
+    return common.EXIT_OK if data["cases_meeting_every_target"] == data["cases"] else common.EXIT_FAILED

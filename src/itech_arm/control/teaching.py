@@ -248,6 +248,7 @@ class Stage2(Controller):
         compensate_contact: bool = True,
         friction: float = 1.0,
         payload_kg: float = 0.0,
+        dt: float | None = None,
         compiled: bool = True,
     ) -> None:
         if law not in ("ct", "pid"):
@@ -268,7 +269,9 @@ class Stage2(Controller):
         self.saturation = self.limits.saturation
         self._buf = np.zeros(S2_BUFFER)
         self._integral = self._buf[S2_INTEGRAL : S2_INTEGRAL + 6]
-        self._dt = float(reference.t[1] - reference.t[0]) if len(reference.t) > 1 else 1e-3
+        if dt is None:  # the control period: the reference's sampling unless told otherwise
+            dt = float(reference.t[1] - reference.t[0]) if len(reference.t) > 1 else 1e-3
+        self._dt = dt
         self.friction = FrictionCompensation(arm, friction)
         self._Lambda0 = self.ts.operational_inertia(reference.q[0])  # for the pid law
         self.diagnostics = self._buf[S2_FS : S2_FS + 6].view(diagnostics(contact_wrench=6).dtype).reshape(())

@@ -46,6 +46,22 @@ class Log:
         """Room for ``n`` ticks."""
         return Log(np.zeros(n, dtype=TICK))
 
+    @staticmethod
+    def of(**fields: FloatArray) -> Log:
+        """A filled log from arrays of the :data:`~itech_arm.robot.TICK` fields (``t=..., q=..., ...``; those
+        not given are zero), e.g. a log resampled onto other times.
+
+        >>> log = Log.of(t=np.array([0.0, 0.5]), contact_force=np.array([0.0, 2.0]))
+        >>> log.n, log.contact_force.tolist(), log.q.shape
+        (2, [0.0, 2.0], (2, 6))
+        """
+        n = len(fields["t"])
+        log = Log.allocate(n)
+        for name, values in fields.items():
+            log.rows[name] = values
+        log.n = n
+        return log
+
     @property
     def t(self) -> FloatArray:
         return self.rows["t"]

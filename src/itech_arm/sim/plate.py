@@ -1,8 +1,9 @@
-"""Prescribed motions of the writing plate along its normal: still, a sinusoid, a ramp, or a user function.
+"""Prescribed motions of the writing plate along its normal: still, a sinusoid, a sum of sinusoids, a ramp, a
+recorded motion replayed from a CSV file, or a user function.
 
 Each motion gives the plate's displacement ``y(t)`` (m) and rate ``yd(t)`` (m/s) along the normal. The paper
 moves the plate sinusoidally with 30 mm amplitude at 2 rad/s (Section 5.1.3). A motion's name (the command
-line's ``still``, ``sine``) becomes a motion in :func:`motion_from_name` only, and a recorded run's plate is
+line's ``still``, ``sine``, a CSV file) becomes a motion in :func:`motion_from_name` only, and a recorded run's plate is
 rebuilt by :func:`plate_from_parameters`.
 """
 
@@ -10,7 +11,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -141,6 +143,115 @@ class Ramp(PlateMotion):
         return {"kind": "ramp", "rate": self.rate, "start": self.start, "duration": self.duration}
 
 
+@dataclass(frozen=True)
+class SumOfSines(PlateMotion):
+    """``y = sum_i a_i (sin(w_i t + p_i) - sin(p_i))``: several sinusoids at once (a plate that is not one
+    sinusoid), starting at rest position like :class:`Sine`.
+
+    >>> m = SumOfSines(amplitudes=(0.02, 0.01), omegas=(1.0, 3.1))
+    >>> y, yd = m.state(0.0); round(y, 6), round(yd, 6)  # at rest position, moving at 20 + 31 mm/s
+    (0.0, 0.051)
+    """
+
+    amplitudes: tuple[float, ...] = (0.02, 0.01)
+    omegas: tuple[float, ...] = (1.3, 3.1)
+    phases: tuple[float, ...] = field(default=())
+
+    def state(self, t: float) -> tuple[float, float]:
+        y = yd = 0.0
+        for i, (a, w) in enumerate(zip(self.amplitudes, self.omegas, strict=True)):
+            p = self.phases[i] if i < len(self.phases) else 0.0
+            y += a * (math.sin(w * t + p) - math.sin(p))
+            yd += a * w * math.cos(w * t + p)
+        return y, yd
+
+    def describe(self) -> dict[str, object]:
+        return {
+            "kind": "sum_of_sines",
+            "amplitudes": list(self.amplitudes),
+            "omegas": list(self.omegas),
+            "phases": list(self.phases),
+        }
+
+
+class Recorded(PlateMotion):
+    """A recorded motion replayed: samples ``t`` (s, increasing) and ``y`` (m, the displacement along the normal,
+    the quantity of the timeseries' ``plate_y``), linearly interpolated and held at the ends; the rate is the
+    slope of the segment.
+
+    >>> m = Recorded([0.0, 1.0, 2.0], [0.0, 0.01, 0.0])
+    >>> m.state(0.5), m.state(1.5), m.state(5.0)
+    ((0.005, 0.01), (0.005, -0.01), (0.0, 0.0))
+    """
+
+    def __init__(
+        self, t: NDArray[np.float64] | list[float], y: NDArray[np.float64] | list[float], source: str = ""
+    ) -> None:
+        T = np.asarray(t, dtype=np.float64)
+        Y = np.asarray(y, dtype=np.float64)
+        if T.ndim != 1 or T.shape != Y.shape or len(T) < 2:
+            raise ValueError("a recorded plate motion needs at least two samples of t and y")
+        if not (np.isfinite(T).all() and np.isfinite(Y).all()):
+            raise ValueError("a recorded plate motion must not contain NaN or infinite values")
+        if not (np.diff(T) > 0).all():
+            raise ValueError("a recorded plate motion's times must increase strictly")
+        if np.abs(Y).max() > 0.2:
+            raise ValueError(f"a recorded plate motion moves {np.abs(Y).max() * 1e3:.0f} mm: more than 200 mm")
+        self.t = T
+        self.y = Y
+        self.source = source
+        self._slope = np.diff(Y) / np.diff(T)
+
+    @staticmethod
+    def from_csv(path: str | Path) -> Recorded:
+        """Read a CSV with a header naming columns ``t`` (s) and ``y`` (m); other columns are ignored."""
+        p = Path(path)
+        try:
+            lines = p.read_text().splitlines()
+        except OSError as e:
+            raise ValueError(f"{p}: cannot read the plate motion ({e.strerror})") from None
+        if not lines:
+            raise ValueError(f"{p}: empty file")
+        header = [h.strip() for h in lines[0].split(",")]
+        if "t" not in header or "y" not in header:
+            raise ValueError(f"{p}: needs a header with columns t (s) and y (m), got {', '.join(header)}")
+        it, iy = header.index("t"), header.index("y")
+        T: list[float] = []
+        Y: list[float] = []
+        for i, line in enumerate(lines[1:], start=2):
+            if not line.strip():
+                continue
+            cells = line.split(",")
+            try:
+                T.append(float(cells[it]))
+                Y.append(float(cells[iy]))
+            except (ValueError, IndexError):
+                raise ValueError(f"{p}: line {i}: t and y must be numbers") from None
+        try:
+            return Recorded(np.array(T), np.array(Y), source=str(p))
+        except ValueError as e:
+            raise ValueError(f"{p}: {e}") from None
+
+    def state(self, t: float) -> tuple[float, float]:
+        T = self.t
+        if t <= T[0]:
+            return float(self.y[0]), 0.0
+        if t >= T[-1]:
+            return float(self.y[-1]), 0.0
+        i = int(np.searchsorted(T, t, side="right")) - 1
+        v = float(self._slope[i])
+        return float(self.y[i] + v * (t - T[i])), v
+
+    def describe(self) -> dict[str, object]:
+        return {
+            "kind": "recorded",
+            "source": self.source,
+            "samples": len(self.t),
+            "duration": float(self.t[-1] - self.t[0]),
+            "peak_speed": float(np.abs(self._slope).max()),
+        }
+
+
 class Custom(PlateMotion):
     """A user function ``f(t) -> y`` (m); the rate is a central difference of ``f`` unless ``rate`` is given."""
 
@@ -156,12 +267,16 @@ class Custom(PlateMotion):
         return y, (float(self.f(t + h)) - float(self.f(t - h))) / (2 * h)
 
 
-MOTIONS = ("still", "sine", "ramp")
+MOTIONS = ("still", "sine", "sines", "ramp")
 
 
 def motion_from_name(name: str, **parameters: float | None) -> PlateMotion:
-    """The one place a plate motion's name becomes a motion: ``still`` | ``sine`` | ``ramp`` with the keyword
-    parameters of :class:`Sine` or :class:`Ramp`. A sine's amplitude must be 0-100 mm and its frequency
+    """The one place a plate motion's name becomes a motion: ``still`` | ``sine`` | ``sines`` | ``ramp`` with
+    keyword parameters, or the path of a CSV file (a recorded motion, :meth:`Recorded.from_csv`).
+
+    ``sine`` takes :class:`Sine`'s ``amplitude`` (m), ``omega`` (rad/s) and ``phase`` (rad); ``sines`` is two
+    sinusoids, ``amplitude`` at ``omega`` and half of it at 2.3 times the frequency (a smooth motion that is not
+    one sinusoid); ``ramp`` takes :class:`Ramp`'s fields. A sine's amplitude must be 0-100 mm and its frequency
     0-20 rad/s (the plate's travel and the spring's bandwidth).
 
     >>> motion_from_name("sine", amplitude=0.02).describe()["amplitude"]
@@ -169,20 +284,27 @@ def motion_from_name(name: str, **parameters: float | None) -> PlateMotion:
     >>> motion_from_name("wobble")
     Traceback (most recent call last):
     ...
-    ValueError: unknown plate motion 'wobble'; choose still, sine or ramp
+    ValueError: unknown plate motion 'wobble'; choose still, sine, sines, ramp or a .csv file
     """
+    given = {k: v for k, v in parameters.items() if v is not None}
     if name == "still":
         return Still()
-    if name == "sine":
-        sine = Sine(**parameters)  # type: ignore[arg-type]
-        if not (math.isfinite(sine.amplitude) and 0.0 <= sine.amplitude <= 0.1):
-            raise ValueError(f"plate sine amplitude must be 0-100 mm, got {sine.amplitude * 1e3:g} mm")
-        if not (math.isfinite(sine.omega) and 0.0 < sine.omega <= 20.0):
-            raise ValueError(f"plate sine frequency must be within 0-20 rad/s, got {sine.omega:g} rad/s")
-        return sine
+    if name in ("sine", "sines"):
+        amplitude = float(given.get("amplitude", 0.030))
+        omega = float(given.get("omega", 2.0))
+        phase = float(given.get("phase", 0.0))
+        if not (math.isfinite(amplitude) and 0.0 <= amplitude <= 0.1):
+            raise ValueError(f"plate sine amplitude must be 0-100 mm, got {amplitude * 1e3:g} mm")
+        if not (math.isfinite(omega) and 0.0 < omega <= 20.0):
+            raise ValueError(f"plate sine frequency must be within 0-20 rad/s, got {omega:g} rad/s")
+        if name == "sine":
+            return Sine(amplitude=amplitude, omega=omega, phase=phase)
+        return SumOfSines(amplitudes=(amplitude, amplitude / 2), omegas=(omega, 2.3 * omega), phases=(phase, 0.0))
     if name == "ramp":
-        return Ramp(**parameters)  # type: ignore[arg-type]
-    raise ValueError(f"unknown plate motion {name!r}; choose {', '.join(MOTIONS[:-1])} or {MOTIONS[-1]}")
+        return Ramp(**given)
+    if name.lower().endswith(".csv"):
+        return Recorded.from_csv(name)
+    raise ValueError(f"unknown plate motion {name!r}; choose {', '.join(MOTIONS)} or a .csv file")
 
 
 def plate_from_parameters(params: Mapping[str, Any]) -> PlateConfig:
@@ -193,14 +315,9 @@ def plate_from_parameters(params: Mapping[str, Any]) -> PlateConfig:
     2000.0
     """
     p = params.get("plate", {})
-    base = PlateConfig()
-    return PlateConfig(
-        center=tuple(p.get("center", base.center)),
-        tilt=tuple(p.get("tilt", base.tilt)),
-        half_size=tuple(p.get("half_size", base.half_size)),
-        thickness=float(p.get("thickness", base.thickness)),
-        stiffness=float(p.get("stiffness", base.stiffness)),
-        damping=float(p.get("damping", base.damping)),
-        surface_mass=float(p.get("surface_mass", base.surface_mass)),
-        contact_timeconst=float(p.get("contact_timeconst", base.contact_timeconst)),
-    )
+    given: dict[str, Any] = {}
+    for f in fields(PlateConfig):
+        if f.name in p:
+            v = p[f.name]
+            given[f.name] = tuple(v) if isinstance(v, (list, tuple)) else float(v)
+    return PlateConfig(**given)

@@ -17,6 +17,8 @@ if TYPE_CHECKING:
     from itech_arm.arm import Arm
 
 RATE = Range(100.0, 20_000.0, "Hz")  # control rate
+BUS_RATE = Range(0.0, 1000.0, "Hz", lo_open=True)  # a control rate behind the bus model (the physics runs at 1 kHz)
+BUS_DELAY = Range(0.0, 500.0, "ms")  # a delay of the sensor stream or of the commands, or their jitter
 SEED = Range(0, 2**32 - 1, "", integer=True)  # the simulator's random seed
 CONTACT_STIFFNESS = Range(0.0, 1e7, "N/m", lo_open=True)  # the pen-plate spring
 CONTACT_DAMPING = Range(0.0, 1e5, "N s/m")
