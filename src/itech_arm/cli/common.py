@@ -84,6 +84,37 @@ def add_out(p: argparse.ArgumentParser, default: str | None, writes: str = "the 
     p.add_argument("--out", metavar="DIR", default=default, help=f"run directory for {writes} ({where})")
 
 
+def add_parallel(p: argparse.ArgumentParser) -> None:
+    """``--workers N`` and ``--cluster ADDRESS``: where a study's cases run (:mod:`itech_arm.run.cases`)."""
+    from itech_arm.run.cases import default_workers
+    from itech_arm.tasks.ranges import WORKERS
+
+    g = p.add_argument_group("where the cases run (the results are the same)")
+    g.add_argument(
+        "--workers", type=number(WORKERS, "worker processes"), default=None, metavar="N",
+        help=f"cases in N parallel processes (default: every core, {default_workers()} here; 1: one after another)",
+    )  # fmt: skip
+    g.add_argument(
+        "--cluster", metavar="ADDRESS", default=None,
+        help="run the cases on a Dask cluster, its scheduler's address (e.g. tcp://10.0.0.5:8786; default: this "
+        "machine); docs/speed.md says how",
+    )  # fmt: skip
+
+
+def run_study(study: Callable[[], Any]) -> Any:
+    """Call a study; a cluster that does not answer is one line and exit code 3 (see :func:`finish`)."""
+    from itech_arm.run.cases import ClusterUnreachableError
+
+    try:
+        return study()
+    except ClusterUnreachableError as exc:
+        raise ServiceUnreachableError(str(exc)) from None
+
+
+class ServiceUnreachableError(Exception):
+    """A cluster (or another service a command needs) does not answer: exit code 3."""
+
+
 def add_realtime(p: argparse.ArgumentParser) -> None:
     """``--realtime``: pace the simulation to the wall clock."""
     p.add_argument("--realtime", action="store_true", help="pace the simulation to the wall clock")

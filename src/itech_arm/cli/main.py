@@ -53,9 +53,16 @@ def _warning(message: Any, category: Any, filename: str, lineno: int, file: Any 
 
 def _interrupted(exc: KeyboardInterrupt) -> None:
     """What Ctrl-C kept, and the command that carries on from it."""
+    from itech_arm.run.cases import StudyInterrupted
     from itech_arm.tasks.teaching_session import SessionInterrupted
 
-    if isinstance(exc, SessionInterrupted) and exc.journal is not None:
+    if isinstance(exc, StudyInterrupted):
+        kept = f"; {exc.summary} sums them up" if exc.summary is not None else ""
+        common.fail(
+            f"interrupted: {len(exc.done)} of {exc.total} cases finished and their run directories are complete"
+            f"{kept}; the others were stopped (run the command again for them)"
+        )
+    elif isinstance(exc, SessionInterrupted) and exc.journal is not None:
         run_dir = exc.journal.parent
         common.fail(
             f"interrupted after {exc.ran_s:.1f} s of the {exc.planned_s:.1f} s session; the journal {exc.journal} "
@@ -77,7 +84,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             if out is not None and isinstance(out, str | Path) and getattr(args, "checks_out", True):
                 common.check_writable(out)
             code = args.func(args)
-        except UnreachableError as exc:
+        except (UnreachableError, common.ServiceUnreachableError) as exc:
             common.fail(str(exc))
             return common.EXIT_UNREACHABLE
         except (ValueError, FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError) as exc:

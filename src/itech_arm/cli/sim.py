@@ -175,6 +175,7 @@ def _register_excite_collide(ssub: Any) -> None:
     )  # fmt: skip
     common.add_current_noise(c)
     c.add_argument("--seed", type=common.number(SEED, "seed"), default=0, metavar="N", help="random seed")
+    common.add_parallel(c)
     common.add_arm(c, "the simulated arm's description when --truth is not given")
     common.add_json(c)
     c.set_defaults(func=cmd_collide)
@@ -302,20 +303,24 @@ def cmd_collide(args: argparse.Namespace) -> int:
             th = Thresholds.from_dict(json.loads(Path(args.thresholds).read_text(encoding="utf-8")))
         except (OSError, json.JSONDecodeError) as exc:
             raise ValueError(f"--thresholds {args.thresholds}: cannot read: {exc}") from None
-    data = study(
-        truth,
-        model,
-        out=args.out,
-        reaction=args.reaction,
-        stiffness=args.stiffness or None,
-        thresholds=th,
-        margin=args.margin,
-        impact_count=args.impacts,
-        impact_force=args.impact_force,
-        false_alarm_minutes=args.false_alarm_minutes,
-        sensing=common.current_sensing(args),
-        seed=args.seed,
-        progress=not args.json,
+    data = common.run_study(
+        lambda: study(
+            truth,
+            model,
+            out=args.out,
+            reaction=args.reaction,
+            stiffness=args.stiffness or None,
+            thresholds=th,
+            margin=args.margin,
+            impact_count=args.impacts,
+            impact_force=args.impact_force,
+            false_alarm_minutes=args.false_alarm_minutes,
+            sensing=common.current_sensing(args),
+            seed=args.seed,
+            progress=not args.json,
+            workers=args.workers,
+            cluster=args.cluster,
+        )
     )
 
     def lines(d: dict[str, Any]) -> list[str]:

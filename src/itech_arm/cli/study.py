@@ -38,6 +38,7 @@ def register(sub: Any) -> None:
     t.add_argument("--demo", default="word", metavar="WHAT", help="word, star, or a .csv / .svg path")
     t.add_argument("--text", default="ITECH", help="the word, written in separate letters")
     t.add_argument("--law", choices=("ct", "pid"), default="ct", help="stage 2's law: computed torque or the PID")
+    common.add_parallel(t)
     common.add_out(t, "runs/study_teaching", "study.json, study.png and a run directory per case")
     common.add_arm(t)
     common.add_json(t)
@@ -50,6 +51,7 @@ def register(sub: Any) -> None:
         "the measured force direction.",
     )
     nrm.add_argument("learned_dir", metavar="LEARNED_DIR", help="a learn run directory")
+    common.add_parallel(nrm)
     common.add_out(nrm, "runs/study_normal", "study_normal.json and a run directory per case")
     common.add_arm(nrm)
     common.add_json(nrm)
@@ -66,6 +68,7 @@ def register(sub: Any) -> None:
         "--regions", nargs="+", default=["centre", "upper left", "lower right"], choices=list(REGIONS),
         help="regions of the plate",
     )  # fmt: skip
+    common.add_parallel(reg)
     common.add_out(reg, "runs/study_regions", "study_regions.json and a run directory per case")
     common.add_arm(reg)
     common.add_json(reg)
@@ -79,14 +82,18 @@ def cmd_study_teaching(args: argparse.Namespace) -> int:
 
     arm = common.load_arm(args)
     demo = resolve(args.demo, text=args.text)
-    data = study(
-        arm,
-        demo,
-        Ks=tuple(args.k),
-        stiffnesses=tuple(args.stiffness),
-        law=args.law,
-        out=args.out,
-        progress=not args.json,
+    data = common.run_study(
+        lambda: study(
+            arm,
+            demo,
+            Ks=tuple(args.k),
+            stiffnesses=tuple(args.stiffness),
+            law=args.law,
+            out=args.out,
+            progress=not args.json,
+            workers=args.workers,
+            cluster=args.cluster,
+        )
     )
 
     def text(d: dict[str, Any]) -> str:
@@ -109,7 +116,12 @@ def cmd_study_normal(args: argparse.Namespace) -> int:
     from itech_arm.run.demo_file import load
     from itech_arm.tasks.studies import study_normal
 
-    data = study_normal(common.load_arm(args), load(args.learned_dir), out=args.out, progress=not args.json)
+    arm, learned = common.load_arm(args), load(args.learned_dir)
+    data = common.run_study(
+        lambda: study_normal(
+            arm, learned, out=args.out, progress=not args.json, workers=args.workers, cluster=args.cluster
+        )
+    )
 
     def text(d: dict[str, Any]) -> str:
         rows = [
@@ -127,13 +139,18 @@ def cmd_study_normal(args: argparse.Namespace) -> int:
 def cmd_study_regions(args: argparse.Namespace) -> int:
     from itech_arm.tasks.studies import study_regions
 
-    data = study_regions(
-        common.load_arm(args),
-        out=args.out,
-        sizes=tuple(args.sizes),
-        regions=tuple(args.regions),
-        shapes=tuple(args.shapes),
-        progress=not args.json,
+    arm = common.load_arm(args)
+    data = common.run_study(
+        lambda: study_regions(
+            arm,
+            out=args.out,
+            sizes=tuple(args.sizes),
+            regions=tuple(args.regions),
+            shapes=tuple(args.shapes),
+            progress=not args.json,
+            workers=args.workers,
+            cluster=args.cluster,
+        )
     )
 
     def text(d: dict[str, Any]) -> str:

@@ -16,9 +16,10 @@ computed afterwards, vectorised.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -122,6 +123,25 @@ class RunStats:
 
 
 TickHook = Callable[[int, State], None]
+_tick_sink: Callable[[int], None] | None = None  # where runs report their ticks instead of a bar (a study's)
+
+
+def report_ticks(sink: Callable[[int], None] | None) -> None:
+    """From now on every :func:`run` in this process reports its progress as ``sink(ticks)`` (every 1000
+    ticks) instead of drawing a bar of its own: a study's one bar (:mod:`itech_arm.run.cases`). None: bars."""
+    global _tick_sink
+    _tick_sink = sink
+
+
+@contextlib.contextmanager
+def reporting_ticks(sink: Callable[[int], None] | None) -> Iterator[None]:
+    """:func:`report_ticks` for the duration of a ``with`` block."""
+    before = _tick_sink
+    report_ticks(sink)
+    try:
+        yield
+    finally:
+        report_ticks(before)
 
 
 def ticks_for(duration: float, dt: float) -> int:
@@ -165,10 +185,12 @@ def run(
     sim_truth = getattr(robot, "contact_force", None)
     plate = getattr(robot, "plate_displacement", None)
     bar = None
-    if progress and ticks * robot.dt > 5.0:  # a bar only on runs longer than a few seconds
+    report = _tick_sink
+    if report is None and progress and ticks * robot.dt > 5.0:  # a bar only on runs longer than a few seconds
         from tqdm import tqdm
 
         bar = tqdm(total=ticks, desc=label, unit="tick", unit_scale=True, leave=False, mininterval=0.5)
+        report = bar.update
     dt = robot.dt
     t_wall0 = time.perf_counter()
     k = 0
@@ -189,8 +211,8 @@ def run(
                     if diags is not None:
                         diags[k] = diag
                     log.n = k + 1  # type: ignore[union-attr]
-                if bar is not None and k % 1000 == 999:
-                    bar.update(1000)
+                if report is not None and k % 1000 == 999:
+                    report(1000)
             k = ticks
         else:  # the tick by its steps (hooks after the write, pacing, the real arm)
             for k in range(ticks):
@@ -228,8 +250,8 @@ def run(
                 step()
                 if rows is not None and record is None:
                     rows[k]["exchange_s"] = exchange()
-                if bar is not None and k % 1000 == 999:
-                    bar.update(1000)
+                if report is not None and k % 1000 == 999:
+                    report(1000)
                 if realtime:
                     lag = (k + 1) * dt - (time.perf_counter() - t_wall0)
                     if lag > 0:

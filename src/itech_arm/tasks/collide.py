@@ -39,7 +39,9 @@ from itech_arm.control.collision import (
     slow_mask,
 )
 from itech_arm.dynamics.observer import MomentumObserver
+from itech_arm.model.description import ArmDescription
 from itech_arm.robot import Command, State
+from itech_arm.run.cases import Case, StudyInterrupted, arm_of, run_study
 from itech_arm.run.demo_file import Recording
 from itech_arm.run.loop import Log, run
 from itech_arm.run.rundir import prepare_out, run_info, write_json
@@ -54,13 +56,14 @@ from itech_arm.tasks.collision_sessions import (
     SESSION_DEMOS,
     Push,
     Session,
+    demo_setups,
     move_for,
     obstacle_move,
     place_obstacle,
     random_pushes,
-    record_demos,
     writing_session,
 )
+from itech_arm.tasks.two_stage import TeachSetup, teach
 from itech_arm.trajectory.profiles import quintic
 
 OBSERVER_GAIN = 150.0  # rad/s: 63% of a step in 6.7 ms
@@ -382,71 +385,171 @@ def study(
     sensing: CurrentSensing | None = None,
     seed: int = 0,
     progress: bool = False,
+    workers: int | None = 1,
+    cluster: str | None = None,
 ) -> dict[str, Any]:
     """``itech-arm sim collide``: calibrate the thresholds (unless given) on a writing session, run the obstacle
     scenario with ``reaction``, ``impact_count`` test pushes of ``impact_force`` N, and a collision-free session
-    of ``false_alarm_minutes``; one run directory with a subdirectory per part and a summary ``metrics.json``."""
+    of ``false_alarm_minutes``; one run directory with a subdirectory per part and a summary ``metrics.json``.
+
+    The parts are cases (:func:`~itech_arm.run.cases.run_cases`, ``workers`` processes or a Dask ``cluster``):
+    each demonstration taught, the calibration, then the obstacle, the pushes and the quiet session side by side."""
     o = prepare_out(out)
     plate = PlateConfig()
+    t_desc, m_desc = truth.description, model.description
+    cases: list[Case] = []
+    if thresholds is None:
+        cal_setups = demo_setups(CALIBRATION_DEMOS, plate, seed=seed)
+        cases += [Case(f"calibration_demo_{i}", demo_case, (t_desc, s)) for i, s in enumerate(cal_setups)]
+        needs = tuple(c.key for c in cases)
+        cases.append(Case("thresholds", calibrate_case, (t_desc, m_desc, margin, sensing, seed + 100), needs=needs))
+    else:
+        cases.append(Case("thresholds", given_thresholds, (thresholds,)))
+    cases.append(
+        Case(
+            "collision",
+            collision_case,
+            (t_desc, m_desc, reaction, stiffness, sensing, seed + 400),
+            needs=("thresholds",),
+            out=o / "collision",
+        )
+    )
+    session: tuple[str, ...] = ()
+    if impact_count > 0 or false_alarm_minutes > 0:
+        setups = demo_setups(SESSION_DEMOS, plate, seed=seed + 50)
+        cases += [Case(f"session_demo_{i}", demo_case, (t_desc, s)) for i, s in enumerate(setups)]
+        session = tuple(f"session_demo_{i}" for i in range(len(setups)))
+    if impact_count > 0:
+        pushes_args = (t_desc, m_desc, impact_count, impact_force, sensing, seed + 300)
+        cases.append(Case("impacts", impacts_case, pushes_args, needs=("thresholds", *session), out=o / "impacts"))
+    if false_alarm_minutes > 0:
+        quiet_args = (t_desc, m_desc, false_alarm_minutes, sensing, seed + 200)
+        cases.append(
+            Case("false_alarms", false_alarms_case, quiet_args, needs=("thresholds", *session), out=o / "false_alarms")
+        )
+
+    def summarize(done: dict[str, Any], stop: StudyInterrupted | None) -> dict[str, Any]:
+        return _collide_summary(o, model, reaction, stiffness, impact_count, false_alarm_minutes, seed, done, stop)
+
+    where = {"workers": workers, "cluster": cluster, "progress": progress}
+    return run_study(cases, summarize, label="sim collide", **where)
+
+
+def demo_case(truth: ArmDescription, setup: TeachSetup) -> Recording:
+    """A demonstration taught in the simulated world (one case of the study)."""
+    return teach(arm_of(truth), setup)[0]
+
+
+def given_thresholds(thresholds: Thresholds) -> tuple[Thresholds, None, None]:
+    """Thresholds given by the user, as the calibration case would give them (no calibration figures)."""
+    return thresholds, None, None
+
+
+def calibrate_case(
+    truth: ArmDescription,
+    model: ArmDescription,
+    margin: float,
+    sensing: CurrentSensing | None,
+    seed: int,
+    *recordings: Recording,
+) -> tuple[Thresholds, dict[str, Any], Trace]:
+    """:func:`calibrate` as a case, on the demonstrations it needs."""
+    return calibrate(arm_of(truth), arm_of(model), recordings, margin=margin, sensing=sensing, seed=seed)
+
+
+def collision_case(
+    truth: ArmDescription,
+    model: ArmDescription,
+    reaction: str,
+    stiffness: float | None,
+    sensing: CurrentSensing | None,
+    seed: int,
+    calibrated: tuple[Thresholds, Any, Any],
+    *,
+    out: Path,
+) -> dict[str, Any]:
+    """The obstacle scenario (:func:`collide`) as a case."""
+    return collide(
+        arm_of(truth), arm_of(model), calibrated[0], reaction=reaction, stiffness=stiffness, sensing=sensing,
+        seed=seed, out=out,
+    )  # fmt: skip
+
+
+def impacts_case(
+    truth: ArmDescription,
+    model: ArmDescription,
+    count: int,
+    force: float,
+    sensing: CurrentSensing | None,
+    seed: int,
+    calibrated: tuple[Thresholds, Any, Any],
+    *recordings: Recording,
+    out: Path,
+) -> tuple[dict[str, Any], Trace, list[Push]]:
+    """The test pushes (:func:`impacts`) as a case: their files written into ``out``; the figures, the trace and
+    the pushes returned (for the trade-off)."""
+    im, log, ml, pushes, dets, trace = impacts(
+        arm_of(truth), arm_of(model), recordings, calibrated[0], count=count, force=force, sensing=sensing, seed=seed
+    )
+    write_impacts(prepare_out(out), im, log, ml, pushes, dets)
+    return im, trace, pushes
+
+
+def false_alarms_case(
+    truth: ArmDescription,
+    model: ArmDescription,
+    minutes: float,
+    sensing: CurrentSensing | None,
+    seed: int,
+    calibrated: tuple[Thresholds, Any, Any],
+    *recordings: Recording,
+    out: Path,
+) -> tuple[dict[str, Any], Trace]:
+    """The collision-free session (:func:`false_alarms`) as a case: files into ``out``; figures and trace back."""
+    fa, log, ml, quiet = false_alarms(
+        arm_of(truth), arm_of(model), recordings, calibrated[0], minutes=minutes, sensing=sensing, seed=seed
+    )
+    write_false_alarms(prepare_out(out), fa, log, ml)
+    return fa, quiet
+
+
+def _collide_summary(
+    o: Path,
+    model: Arm,
+    reaction: str,
+    stiffness: float | None,
+    impact_count: int,
+    false_alarm_minutes: float,
+    seed: int,
+    done: dict[str, Any],
+    stop: StudyInterrupted | None,
+) -> dict[str, Any]:
+    """``thresholds.json``, the trade-off (with calibration, pushes and quiet session all run) and
+    ``metrics.json`` from the parts that ran."""
     summary: dict[str, Any] = {"reaction": reaction, "obstacle_stiffness": stiffness, "files": []}
     cal_trace: Trace | None = None
-    if thresholds is None:
-        recs = record_demos(truth, CALIBRATION_DEMOS, plate, seed=seed)
-        thresholds, cal, cal_trace = calibrate(
-            truth, model, recs, margin=margin, sensing=sensing, seed=seed + 100, progress=progress
-        )
-        summary["calibration"] = cal
-    write_json(o / "thresholds.json", thresholds.to_dict())
-    summary["thresholds"] = thresholds.to_dict()
-    summary["files"].append(str(o / "thresholds.json"))
-    col = collide(
-        truth,
-        model,
-        thresholds,
-        reaction=reaction,
-        stiffness=stiffness,
-        sensing=sensing,
-        seed=seed + 400,
-        out=o / "collision",
-        progress=progress,
-    )
-    summary["collision"] = {k: v for k, v in col.items() if k != "files"}
-    summary["files"] += col.get("files", [])
-    session_recs: list[Recording] | None = None
-    if impact_count > 0 or false_alarm_minutes > 0:
-        session_recs = record_demos(truth, SESSION_DEMOS, plate, seed=seed + 50)
+    if "thresholds" in done:
+        thresholds, cal, cal_trace = done["thresholds"]
+        if cal is not None:
+            summary["calibration"] = cal
+        write_json(o / "thresholds.json", thresholds.to_dict())
+        summary["thresholds"] = thresholds.to_dict()
+        summary["files"].append(str(o / "thresholds.json"))
+    if "collision" in done:
+        col = done["collision"]
+        summary["collision"] = {k: v for k, v in col.items() if k != "files"}
+        summary["files"] += col.get("files", [])
     pushed: tuple[Trace, list[Push]] | None = None
-    quiet: Trace | None = None
-    if impact_count > 0 and session_recs is not None:
-        im, log, ml, pushes, dets, trace = impacts(
-            truth,
-            model,
-            session_recs,
-            thresholds,
-            count=impact_count,
-            force=impact_force,
-            sensing=sensing,
-            seed=seed + 300,
-            progress=progress,
-        )
-        io = prepare_out(o / "impacts")
-        write_impacts(io, im, log, ml, pushes, dets)
+    if "impacts" in done:
+        im, trace, pushes = done["impacts"]
         pushed = (trace, pushes)
+        io = o / "impacts"
         summary["impacts"] = {k: v for k, v in im.items() if k != "rows"}
         summary["files"] += [str(io / f) for f in ("pushes.csv", "metrics.json", "impacts.png")]
-    if false_alarm_minutes > 0 and session_recs is not None:
-        fa, log, ml, quiet = false_alarms(
-            truth,
-            model,
-            session_recs,
-            thresholds,
-            minutes=false_alarm_minutes,
-            sensing=sensing,
-            seed=seed + 200,
-            progress=progress,
-        )
-        fo = prepare_out(o / "false_alarms")
-        write_false_alarms(fo, fa, log, ml)
+    quiet: Trace | None = None
+    if "false_alarms" in done:
+        fa, quiet = done["false_alarms"]
+        fo = o / "false_alarms"
         summary["false_alarms"] = fa
         summary["files"] += [str(fo / f) for f in ("timeseries.csv", "metrics.json", "false_alarms.png")]
     if cal_trace is not None and quiet is not None and pushed is not None:
@@ -461,6 +564,9 @@ def study(
         if false_alarm_minutes < 10
         else summary.get("false_alarms", {}).get("false_alarms") == 0,
     }
+    if stop is not None:
+        summary["interrupted"] = {"cases_done": len(done), "cases": stop.total}
+        stop.summary = o / "metrics.json"
     write_json(o / "metrics.json", {**summary, "run": run_info("sim collide", reaction=reaction, seed=seed)})
     summary["files"].append(str(o / "metrics.json"))
     return summary

@@ -100,10 +100,14 @@ def move(arm: Arm, q0: FloatArray, q1: FloatArray, speed: float) -> tuple[Contro
     return ComputedTorque(arm, ref, kp, kd, coriolis=True, friction=True), qd, qdd, n
 
 
+def demo_setups(demos: Sequence[tuple[str, object]], plate: PlateConfig, seed: int = 0) -> list[TeachSetup]:
+    """The stage-1 setups of ``demos`` (seeds ``seed``, ``seed + 1``, ...)."""
+    return [TeachSetup(_demo(kind, arg), plate=plate, seed=seed + i) for i, (kind, arg) in enumerate(demos)]
+
+
 def record_demos(truth: Arm, demos: Sequence[tuple[str, object]], plate: PlateConfig, seed: int = 0) -> list[Recording]:
     """Stage-1 recordings of ``demos`` in the simulated world (the operator writes each once)."""
-    setups = [TeachSetup(_demo(kind, arg), plate=plate, seed=seed + i) for i, (kind, arg) in enumerate(demos)]
-    return [teach(truth, s)[0] for s in setups]
+    return [teach(truth, s)[0] for s in demo_setups(demos, plate, seed)]
 
 
 def writing_session(

@@ -28,6 +28,7 @@ FILTER = Range(0.0, 10_000.0, "Hz", lo_open=True)  # a zero-phase low-pass
 CURRENT_NOISE = Range(0.0, 1000.0, "mA")  # the drivers' current sensing noise
 RATE_PLAN = Range(1.0, 100_000.0, "Hz")  # a planned path's sample rate
 DURATION_PLAN = Range(0.0, 3600.0, "s", lo_open=True)  # a planned segment's duration
+WORKERS = Range(1, 4096, "", integer=True)  # a study's worker processes
 
 
 def check_in_limits(arm: Arm, qs: Sequence[NDArray[np.float64]], what: str = "waypoint") -> None:

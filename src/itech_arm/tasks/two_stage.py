@@ -26,8 +26,10 @@ from itech_arm.control.compensation import normal_forces
 from itech_arm.control.reference import TaskReference
 from itech_arm.control.task_space import Stage2Gains
 from itech_arm.control.teaching import Stage1, Stage1Gains, Stage2
+from itech_arm.model.description import ArmDescription
 from itech_arm.robot import Robot
 from itech_arm.run import plots
+from itech_arm.run.cases import Case, StudyInterrupted, arm_of, run_study
 from itech_arm.run.demo_file import Recording, save, stroke_count
 from itech_arm.run.loop import Log, run
 from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_json
@@ -469,6 +471,18 @@ def plot_fig8(
     save_figure(fig, path)
 
 
+def teach_case(description: ArmDescription, setup: TeachSetup, *, out: Path) -> tuple[Recording, dict[str, Any]]:
+    """Stage 1 as one case of a study (:class:`~itech_arm.run.cases.Case`: the arm by its description)."""
+    return teach(arm_of(description), setup, out=out)
+
+
+def learn_case(
+    description: ArmDescription, setup: LearnSetup, taught: tuple[Recording, dict[str, Any]], *, out: Path
+) -> dict[str, Any]:
+    """Stage 2 as one case of a study, on the recording of the stage-1 case it needs."""
+    return learn(arm_of(description), taught[0], setup, out=out)[1]
+
+
 def study(
     arm: Arm,
     demo: Demonstration,
@@ -478,26 +492,59 @@ def study(
     law: str = "ct",
     out: str | Path,
     progress: bool = False,
+    workers: int | None = 1,
+    cluster: str | None = None,
 ) -> dict[str, Any]:
     """Section 5.1.4: teach once per contact stiffness, learn at every K; one run directory per pair, and a
-    summary (``study.json``, ``study.png``)."""
+    summary (``study.json``, ``study.png``). The runs are cases (:func:`~itech_arm.run.cases.run_cases`): in
+    ``workers`` processes (None: every core) or on a Dask ``cluster``, each stage 2 as soon as its stage 1 is
+    done, with the same results as one after another. Ctrl-C writes the summary of the finished pairs."""
     teach_setups = [TeachSetup(demo, plate=replace(PlateConfig(), stiffness=s)) for s in stiffnesses]
     learn_setups = [LearnSetup(K=K, law=law) for K in Ks]  # every setup checked before the first run
     o = prepare_out(out)
-    rows: list[dict[str, Any]] = []
+    desc = arm.description
+    cases = []
     for ts in teach_setups:
         s = ts.plate.stiffness
-        rec, m1 = teach(arm, ts, out=o / f"stage1_{s:.0f}", progress=progress)
+        cases.append(Case(f"stage1_{s:.0f}", teach_case, (desc, ts), out=o / f"stage1_{s:.0f}"))
         for ls in learn_setups:
-            _, m2 = learn(arm, rec, ls, out=o / f"stage2_{s:.0f}_K{ls.K:g}", progress=progress)
+            name = f"stage2_{s:.0f}_K{ls.K:g}"
+            cases.append(Case(name, learn_case, (desc, ls), needs=(f"stage1_{s:.0f}",), out=o / name))
+    return run_study(
+        cases,
+        lambda done, stop: _teaching_summary(o, demo, law, Ks, stiffnesses, done, stop),
+        workers=workers,
+        cluster=cluster,
+        progress=progress,
+        label="study teaching",
+    )
+
+
+def _teaching_summary(
+    o: Path,
+    demo: Demonstration,
+    law: str,
+    Ks: tuple[float, ...],
+    stiffnesses: tuple[float, ...],
+    done: dict[str, Any],
+    interrupted: StudyInterrupted | None = None,
+) -> dict[str, Any]:
+    """``study.json`` and ``study.png`` from the pairs that ran (all of them unless ``interrupted``)."""
+    rows: list[dict[str, Any]] = []
+    for s in stiffnesses:
+        taught = done.get(f"stage1_{s:.0f}")
+        for K in Ks:
+            m2 = done.get(f"stage2_{s:.0f}_K{K:g}")
+            if taught is None or m2 is None:
+                continue
             rows.append(
                 {
                     "stiffness": s,
-                    "K": ls.K,
+                    "K": K,
                     "mean_relative_error": m2["mean_relative_error"],
                     "mean_relative_error_unfiltered": m2["mean_relative_error_unfiltered"],
                     "normal_tracking_rms_um": m2["normal_tracking_rms_um"],
-                    "stage1_peak_force": m1["peak_force"],
+                    "stage1_peak_force": taught[1]["peak_force"],
                 }
             )
     fig, ax = plots.figure(1, 1, (7.0, 4.5))
@@ -514,7 +561,10 @@ def study(
     a.set_title(f"learned-force error against stiffness ({demo.name})")
     fig.tight_layout()
     save_figure(fig, o / "study.png")
-    summary = {"demonstration": demo.name, "law": law, "rows": rows}
+    summary: dict[str, Any] = {"demonstration": demo.name, "law": law, "rows": rows}
+    if interrupted is not None:
+        summary["interrupted"] = {"cases_done": len(interrupted.done), "cases": interrupted.total}
+        interrupted.summary = o / "study.json"
     write_json(
         o / "study.json", {**summary, "run": run_info("study teaching", Ks=list(Ks), stiffnesses=list(stiffnesses))}
     )
