@@ -80,6 +80,7 @@ def test_ctrl_c_stops_every_worker_and_keeps_what_finished(tmp_path: Path) -> No
             if time.monotonic() > deadline:
                 return
             time.sleep(0.05)
+        time.sleep(0.5)  # (the quick case's result on its way back)
         _thread.interrupt_main()
 
     threading.Thread(target=press_ctrl_c, daemon=True).start()

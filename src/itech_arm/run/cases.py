@@ -21,12 +21,14 @@ are written atomically), so the caller writes a partial summary and exits 130.
 
 from __future__ import annotations
 
+import importlib
 import multiprocessing as mp
 import os
 import pickle
 import queue
 import shutil
 import signal
+import sys
 import tempfile
 import time
 from collections.abc import Callable, Sequence
@@ -106,11 +108,13 @@ def run_cases(
     progress: bool = False,
     label: str = "study",
     timings: dict[str, Timing] | None = None,
+    preload: Sequence[str] = (),
 ) -> dict[str, Any]:
     """Run every case; returns ``{key: result}`` in the cases' order. ``workers``: processes on this machine
     (None: every core; 1: this process); ``cluster``: a Dask scheduler's address (then ``workers`` is ignored).
     A failing case stops the study and its error is raised; Ctrl-C raises :class:`StudyInterrupted`.
-    ``timings``, if given, receives each case's :class:`Timing`.
+    ``timings``, if given, receives each case's :class:`Timing`; ``preload``: modules the cases import lazily
+    (``scipy.signal``), imported once before the workers start instead of once in each.
 
     >>> import operator
     >>> cs = [Case("a", operator.add, (1, 2)), Case("b", operator.mul, (10,), needs=("a",))]
@@ -125,7 +129,7 @@ def run_cases(
         elif (workers or default_workers()) <= 1 or width(cases) <= 1:  # (a chain gains nothing from processes)
             done = _serial(cases, bar, times)
         else:
-            done = _in_processes(cases, min(workers or default_workers(), len(cases)), bar, times)
+            done = _in_processes(cases, min(workers or default_workers(), len(cases)), bar, times, preload)
     return {c.key: done[c.key] for c in cases}
 
 
@@ -136,7 +140,7 @@ def run_study(
 ) -> T:
     """:func:`run_cases`, then ``summarize(results, None)``; on Ctrl-C ``summarize(finished, interrupted)`` (it
     writes the partial summary and may set ``interrupted.summary``) before :class:`StudyInterrupted` goes on.
-    ``where``: :func:`run_cases`'s ``workers``, ``cluster``, ``progress``, ``label``."""
+    ``where``: :func:`run_cases`'s ``workers``, ``cluster``, ``progress``, ``label``, ``preload``."""
     try:
         done = run_cases(cases, **where)
     except StudyInterrupted as stop:
@@ -250,12 +254,20 @@ def _alive(pid: int) -> bool:
         return True
 
 
-def _context() -> Any:
-    """Fresh, single-threaded worker processes: a fork server that has imported the simulator and the
-    controllers once (where the platform has one), else spawned interpreters."""
-    if "forkserver" in mp.get_all_start_methods():
+def _context(modules: Sequence[str]) -> Any:
+    """Where the workers come from. On Linux, forked from this process once it has imported ``modules`` (the
+    cases' own and the study's ``preload``): every worker starts with the simulator, the controllers, and what
+    they import lazily, already loaded, at no CPU cost of its own (this process has no threads but the progress
+    bar's monitor, and the workers never draw a bar). Elsewhere a fork server that imports ``modules`` once, or
+    spawned interpreters."""
+    methods = mp.get_all_start_methods()
+    if sys.platform == "linux" and "fork" in methods:
+        for m in modules:
+            importlib.import_module(m)
+        return mp.get_context("fork")
+    if "forkserver" in methods:
         ctx = mp.get_context("forkserver")
-        ctx.set_forkserver_preload(["itech_arm.tasks.two_stage", "itech_arm.tasks.collide", "itech_arm.run.cases"])
+        ctx.set_forkserver_preload(list(modules))
         return ctx
     return mp.get_context("spawn")
 
@@ -264,8 +276,10 @@ class WorkerDiedError(RuntimeError):
     """A worker process ended while it ran a case (killed, out of memory, a crash in compiled code)."""
 
 
-def _in_processes(cases: Sequence[Case], workers: int, bar: _Bar, times: dict[str, Timing]) -> dict[str, Any]:
-    ctx = _context()
+def _in_processes(
+    cases: Sequence[Case], workers: int, bar: _Bar, times: dict[str, Timing], preload: Sequence[str]
+) -> dict[str, Any]:
+    ctx = _context(sorted({c.fn.__module__ for c in cases} | {__name__, *preload}))
     counter = ctx.Value("q", 0)
     started_q = ctx.SimpleQueue()
     finished: queue.Queue[tuple[str, bool, Any]] = queue.Queue()
@@ -311,6 +325,10 @@ def _in_processes(cases: Sequence[Case], workers: int, bar: _Bar, times: dict[st
             bar.case_done()
             start_ready()
     except KeyboardInterrupt:
+        while not finished.empty():  # (cases that finished while this process looked elsewhere)
+            key, ok, result = finished.get()
+            if ok:
+                done[key], times[key] = result
         pool.terminate()
         raise StudyInterrupted(done, len(cases)) from None
     except BaseException:
@@ -359,8 +377,6 @@ def relocated(value: Any, old: str, new: str) -> Any:
 
 
 def _on_cluster(cases: Sequence[Case], address: str, bar: _Bar, times: dict[str, Timing]) -> dict[str, Any]:
-    import importlib
-
     try:
         dask: Any = importlib.import_module("distributed")
     except ImportError as exc:  # the optional extra

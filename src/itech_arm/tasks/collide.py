@@ -431,7 +431,7 @@ def study(
     def summarize(done: dict[str, Any], stop: StudyInterrupted | None) -> dict[str, Any]:
         return _collide_summary(o, model, reaction, stiffness, impact_count, false_alarm_minutes, seed, done, stop)
 
-    where = {"workers": workers, "cluster": cluster, "progress": progress}
+    where = {"workers": workers, "cluster": cluster, "progress": progress, "preload": ("scipy.ndimage",)}
     return run_study(cases, summarize, label="sim collide", **where)
 
 

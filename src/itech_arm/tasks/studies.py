@@ -52,7 +52,7 @@ def study_regions(
         write_json(o / "study_regions.json", {**summary, "run": run_info("study regions")})
         return summary
 
-    where = {"workers": workers, "cluster": cluster, "progress": progress}
+    where = {"workers": workers, "cluster": cluster, "progress": progress, "preload": ("scipy.signal",)}
     return run_study(cases, summarize, label="study regions", **where)
 
 

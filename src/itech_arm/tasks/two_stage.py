@@ -517,6 +517,7 @@ def study(
         cluster=cluster,
         progress=progress,
         label="study teaching",
+        preload=("scipy.signal",),  # (stage 2's zero-phase filter)
     )
 
 
