@@ -45,6 +45,7 @@ CIRCLE_PERIOD = Range(0.5, 60.0, "s")
 IMPEDANCE_DURATION = Range(1.0, 600.0, "s", lo_open=True)
 DESIRED_STIFFNESS = Range(0.0, 1e6, "N/m", lo_open=True)
 DESIRED_DAMPING = Range(0.0, 1e5, "N s/m")
+WORKERS = Range(1, 4096, "", integer=True)  # a study's worker processes
 
 
 def check_in_limits(arm: Arm, qs: Sequence[NDArray[np.float64]], what: str = "waypoint") -> None:
