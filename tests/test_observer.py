@@ -9,10 +9,16 @@ import pytest
 from itech_arm import Arm
 from itech_arm.control.computed_torque import ComputedTorque, gains_for_bandwidth
 from itech_arm.dynamics.observer import FirstOrder, MomentumObserver
-from itech_arm.sim import SceneConfig, SimRobot
+from itech_arm.sim import SceneConfig, Sensing, SimRobot
 from itech_arm.sim.current import CurrentSensing, CurrentSensor
 from itech_arm.sim.external import ExternalTorque, link_point, push_link
 from itech_arm.trajectory.excitation import FourierTrajectory, Limits, fit_to_limits
+
+# The observer's equations, checked on exact encoders (Sensing.ideal()): with the realistic default (whole counts,
+# the drive's 4 ms velocity estimate) a computed-torque hold at 30 rad/s limit-cycles by about one count, the
+# estimated rate is off by about 2 mrad/s RMS, and the residual (K = 100 /s) carries about 1 Nm of it (measured:
+# 3.9 against 4.8 Nm on joint 1 at the end of the first test); test_sensing measures the realistic case.
+EXACT = Sensing.ideal()
 
 
 def _point_jacobian(arm: Arm, q: np.ndarray, joint: int, p: np.ndarray) -> np.ndarray:
@@ -24,7 +30,7 @@ def _point_jacobian(arm: Arm, q: np.ndarray, joint: int, p: np.ndarray) -> np.nd
 
 
 def test_true_external_torque_is_jacobian_transpose_of_the_push(arm: Arm) -> None:
-    sim = SimRobot(arm, SceneConfig(plate=None), q0=arm.home)
+    sim = SimRobot(arm, SceneConfig(plate=None), q0=arm.home, sensing=EXACT)
     f = np.array([3.0, -20.0, 7.0])
     p = link_point(sim, 5, [0.0, 0.0, -0.1])
     push_link(sim, 5, f, p)
@@ -59,7 +65,7 @@ def _hold(arm: Arm, sim: SimRobot, obs: MomentumObserver, ticks: int, push: tupl
 
 
 def test_residual_is_a_first_order_filter_of_the_external_torque(arm: Arm) -> None:
-    sim = SimRobot(arm, SceneConfig(plate=None, friction=False), q0=arm.home)
+    sim = SimRobot(arm, SceneConfig(plate=None, friction=False), q0=arm.home, sensing=EXACT)
     K = 100.0
     obs = MomentumObserver(arm.description, K, sim.dt, friction=False)
     k0 = 200
@@ -75,7 +81,7 @@ def test_residual_is_a_first_order_filter_of_the_external_torque(arm: Arm) -> No
 
 
 def test_tool_wrench_estimate_recovers_a_push_on_the_pen(arm: Arm) -> None:
-    sim = SimRobot(arm, SceneConfig(plate=None, friction=False), q0=arm.home)
+    sim = SimRobot(arm, SceneConfig(plate=None, friction=False), q0=arm.home, sensing=EXACT)
     obs = MomentumObserver(arm.description, 100.0, sim.dt, friction=False)
     f = np.array([4.0, -6.0, 2.0])
     tool = arm.fk(arm.home)[:3, 3]
@@ -108,7 +114,7 @@ def test_friction_compensation_removes_friction_from_the_residual(arm: Arm) -> N
         q, qd, qdd = tr.evaluate(np.array([t]))
         return q[0], qd[0], qdd[0]
 
-    sim = SimRobot(arm, SceneConfig(plate=None), q0=tr.start())
+    sim = SimRobot(arm, SceneConfig(plate=None), q0=tr.start(), sensing=EXACT)
     kp, kd = gains_for_bandwidth(20.0)
     ctrl = ComputedTorque(arm, ref, kp, kd, coriolis=True, friction=True)
     with_f = MomentumObserver(arm.description, 100.0, sim.dt)

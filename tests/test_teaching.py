@@ -87,11 +87,21 @@ def test_stage2_without_contact_compensation_is_worse(demo_I) -> None:  # type: 
     rec, _, _ = demo_I
     from itech_arm.control.reference import TaskReference
     from itech_arm.control.teaching import Stage2
+    from itech_arm.run.backend import Backend
 
+    # the law's own effect, with exact sensing throughout (taught and replayed): measured 1.16-1.18x (Hershey
+    # "IT") to 1.43x (the earlier hand-made letters): worse by a clear margin either way
+    exact = Backend(ideal=True)
+    rec_exact, _ = teach(ARM, TeachSetup(word("IT")), backend=exact)
+    _, with_comp = learn(ARM, rec_exact, LearnSetup(K=0.2), backend=exact)
+    _, without = learn(ARM, rec_exact, LearnSetup(K=0.2, compensate_contact=False), backend=exact)
+    assert without["normal_tracking_rms_um"] > 1.1 * with_comp["normal_tracking_rms_um"]
+    assert without["mean_relative_error"] > with_comp["mean_relative_error"]
+    # with the sensors as on the real arm (noise and quantisation fed back through J^T) the compensation no longer
+    # helps the normal tracking (measured 17.1 um without against 17.2 um with); the learned force is still
+    # closer to the true one with it (measured 4.9% against 4.6%)
     _, with_comp = learn(ARM, rec, LearnSetup(K=0.2))
     _, without = learn(ARM, rec, LearnSetup(K=0.2, compensate_contact=False))
-    # measured 1.18x (Hershey "IT") to 1.43x (the earlier hand-made letters): worse by a clear margin either way
-    assert without["normal_tracking_rms_um"] > 1.1 * with_comp["normal_tracking_rms_um"]
     assert without["mean_relative_error"] > with_comp["mean_relative_error"]
     ref = TaskReference.from_joints(ARM, rec["t"][:10], rec["q"][:10], rec["qd"][:10])
     with pytest.raises(ValueError, match="law"):

@@ -293,6 +293,15 @@ def cmd_workspace(args: argparse.Namespace) -> int:
             + ", ".join(f"{k} {100 * v:.2f}%" for k, v in ns.items())
             + f"; the theta5 limits keep |cos theta5| >= {d['cos_theta5_at_limits']:.3f}",
         ]
+        r = d["encoder_resolution"]
+        w = r["worst_case_um"]
+        lines.append(
+            f"tool-point resolution of the encoders (one count on every joint, the worst case; "
+            f"{r['configurations']:,} configurations): median {w['50%']:.1f} um, 95% {w['95%']:.1f} um, "
+            f"max {w['max']:.1f} um; at home {r['home_worst_case_um']:.1f} um (one count = "
+            + ", ".join(f"{x:.2f}" for x in r["joint_count_urad"])
+            + " urad at joints 1-6)"
+        )
         lines += common.wrote(d)
         return "\n".join(lines)
 

@@ -56,6 +56,7 @@ def register(sub: Any) -> None:
     common.add_bus(p)
     common.add_out(p, "runs/apply", "timeseries.csv, metrics.json, fig9.png and force.png")
     common.add_realtime(p)
+    common.add_backend(p)
     common.add_arm(p)
     common.add_json(p)
     p.set_defaults(func=cmd_apply)
@@ -76,8 +77,13 @@ def register(sub: Any) -> None:
     p.add_argument("--duration", type=float, default=16.0, metavar="S", help="length of the run (s)")
     p.add_argument("--stiffness", type=float, default=80.0, metavar="N_M", help="desired normal stiffness K")
     p.add_argument("--damping", type=float, default=40.0, metavar="NS_M", help="desired normal damping D")
+    p.add_argument(
+        "--rate", type=float, default=None, metavar="HZ",
+        help="control rate (default 1000 Hz in the simulator, whose physics keeps 1 kHz; 200 Hz on hardware)",
+    )  # fmt: skip
     common.add_out(p, "runs/impedance", "timeseries.csv, metrics.json, fig11.png and fig12.png")
     common.add_realtime(p)
+    common.add_backend(p)
     common.add_arm(p)
     common.add_json(p)
     p.set_defaults(func=cmd_impedance)
@@ -92,6 +98,7 @@ def register(sub: Any) -> None:
     p.add_argument("--out", metavar="DIR", default="runs/demo", help="run directory (default runs/demo)")
     p.add_argument("--text", default="ITECH", help="the word to teach (default ITECH)")
     p.add_argument("--no-render", action="store_true", help="skip the rendered picture (no OpenGL needed)")
+    common.add_backend(p)
     common.add_arm(p)
     common.add_json(p)
     p.set_defaults(func=cmd_demo)
@@ -179,6 +186,7 @@ def cmd_apply(args: argparse.Namespace) -> int:
         out=args.out,
         progress=not args.json,
         realtime=args.realtime,
+        backend=common.backend(args),
     )
 
     def text(d: dict[str, Any]) -> str:
@@ -200,8 +208,9 @@ def cmd_apply(args: argparse.Namespace) -> int:
 def cmd_impedance(args: argparse.Namespace) -> int:
     from itech_arm.tasks.impedance_circle import CircleSetup, impedance_run
 
+    rate = args.rate or (200.0 if args.backend == "hardware" else 1000.0)
     setup = CircleSetup(
-        args.plate, args.radius, args.period, args.duration, stiffness=args.stiffness, damping=args.damping
+        args.plate, args.radius, args.period, args.duration, stiffness=args.stiffness, damping=args.damping, rate=rate
     )
     data = impedance_run(
         common.load_arm(args),
@@ -209,6 +218,7 @@ def cmd_impedance(args: argparse.Namespace) -> int:
         out=args.out,
         progress=not args.json,
         realtime=args.realtime,
+        backend=common.backend(args),
     )
 
     def text(d: dict[str, Any]) -> str:
@@ -227,6 +237,13 @@ def cmd_impedance(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     from itech_arm.tasks.demo import demo, summary_table
 
-    data = demo(common.load_arm(args), out=args.out, text=args.text, render=not args.no_render, progress=not args.json)
+    data = demo(
+        common.load_arm(args),
+        out=args.out,
+        text=args.text,
+        render=not args.no_render,
+        progress=not args.json,
+        backend=common.backend(args),
+    )
     common.emit(args, data, summary_table)
     return common.EXIT_OK if data["targets_met"] else common.EXIT_FAILED

@@ -279,6 +279,50 @@ def note(msg: str) -> None:
     print(f"itech-arm: {msg}", file=sys.stderr)
 
 
+# --- where the robot comes from, and what its sensors report ----------------------------------------------------
+def add_sensing(p: argparse.ArgumentParser) -> None:
+    """``--ideal``: exact sensing in the simulator (for comparison with the realistic default)."""
+    p.add_argument(
+        "--ideal",
+        action="store_true",
+        help="exact sensing in the simulator: true joint angles and rates, a wrist sensor without offset, drift "
+        "or noise, no motor-current noise (default: as on the real arm: encoder counts, the drive's velocity "
+        "estimate, the Mini45's offset, drift and noise, current noise)",
+    )
+
+
+def add_backend(p: argparse.ArgumentParser, *, ft: bool = True) -> None:
+    """``--backend sim|hardware --mdport ENDPOINT --ft udp://HOST[:PORT]`` and ``--ideal``: where the robot comes
+    from (:func:`backend`). ``ft=False``: the command has its own ``--ft`` (teach's live operator), which on the
+    hardware backend is the arm's wrist sensor."""
+    g = p.add_argument_group("backend (where the robot comes from)")
+    g.add_argument(
+        "--backend", choices=("sim", "hardware"), default="sim",
+        help="the simulator, or the arm (real or emulated drives) through the mdport gatekeeper",
+    )  # fmt: skip
+    g.add_argument("--mdport", metavar="ENDPOINT", help="mdport endpoint for --backend hardware (default: per user)")
+    if ft:
+        g.add_argument(
+            "--ft", metavar="URL", help="the wrist sensor for --backend hardware: a Net F/T, udp://HOST[:PORT]"
+        )
+    add_sensing(g)  # type: ignore[arg-type]
+
+
+def backend(args: argparse.Namespace) -> Any:
+    """The :class:`~itech_arm.run.backend.Backend` of the command line's options (bad combinations: one line)."""
+    from itech_arm.run.backend import Backend
+
+    kind = getattr(args, "backend", "sim") or "sim"
+    ideal = bool(getattr(args, "ideal", False))
+    if kind == "hardware":
+        if ideal:
+            raise UsageError("--ideal is for the simulator (--backend sim); the hardware's sensors are what they are")
+        return Backend("hardware", mdport=getattr(args, "mdport", None), ft=getattr(args, "ft", None))
+    if getattr(args, "mdport", None):
+        raise UsageError("--mdport is for --backend hardware")
+    return Backend(ideal=ideal)
+
+
 # --- the simulated arm and its model (sim excite, sim collide, teach --one-stage) ---------------------------------
 def add_current_noise(p: argparse.ArgumentParser) -> None:
     """``--current-noise MA``: the drivers' current sensing noise."""

@@ -77,8 +77,7 @@ def register(sub: Any) -> None:
     common.add_out(t, "runs/track", "timeseries.csv, metrics.json and tracking.png")
     t.add_argument("--render", action="store_true", help="also render run.mp4 (offscreen)")
     common.add_realtime(t)
-    t.add_argument("--backend", choices=("sim", "hardware"), default="sim", help="the simulator or the real arm")
-    t.add_argument("--mdport", metavar="ENDPOINT", help="mdport endpoint for --backend hardware")
+    common.add_backend(t, ft=False)
     common.add_arm(t)
     common.add_json(t)
     t.set_defaults(func=cmd_track)
@@ -132,6 +131,7 @@ def _register_excite_collide(ssub: Any) -> None:
         help="L-BFGS-B iterations",
     )  # fmt: skip
     common.add_current_noise(e)
+    common.add_sensing(e)
     e.add_argument("--seed", type=common.number(SEED, "seed"), default=0, metavar="N", help="random seed")
     common.add_arm(e)
     common.add_json(e)
@@ -174,6 +174,7 @@ def _register_excite_collide(ssub: Any) -> None:
         help="calibration margin over the largest collision-free residual",
     )  # fmt: skip
     common.add_current_noise(c)
+    common.add_backend(c)
     c.add_argument("--seed", type=common.number(SEED, "seed"), default=0, metavar="N", help="random seed")
     common.add_arm(c, "the simulated arm's description when --truth is not given")
     common.add_json(c)
@@ -181,22 +182,15 @@ def _register_excite_collide(ssub: Any) -> None:
 
 
 def cmd_track(args: argparse.Namespace) -> int:
-    from itech_arm.tasks.track import TrackSetup, track
+    from itech_arm.tasks.track import TrackSetup, backend_factory, track
 
     arm = common.load_arm(args)
     q_from = common.angles(args.q_from, args.deg, "--from")
     q_to = common.angles(args.q_to, args.deg, "--to")
-    factory = None
-    if args.backend == "hardware":
-        from itech_arm.tasks.track import hardware_robot_factory
-
-        if args.render or args.plate != "none" or args.payload:
-            raise ValueError("--render, --plate and --payload are for the simulator backend")
-        factory = hardware_robot_factory(args.mdport)
-    elif args.plate != "none" or args.payload:
-        from itech_arm.tasks.track import sim_robot_factory
-
-        factory = sim_robot_factory(args.plate, args.payload)
+    hardware = args.backend == "hardware"
+    if hardware and args.render:
+        raise ValueError("--render is for the simulator backend")
+    factory = backend_factory(common.backend(args), args.plate, args.payload)
     setup = TrackSetup(
         q_from=None if q_from is None else np.array(q_from),
         q_to=None if q_to is None else np.array(q_to),
@@ -206,7 +200,7 @@ def cmd_track(args: argparse.Namespace) -> int:
         duration=args.duration,
         bandwidth=args.bandwidth,
         coriolis=args.coriolis,
-        control_rate=args.rate or (200.0 if args.backend == "hardware" else 1000.0),
+        control_rate=args.rate or (200.0 if hardware else 1000.0),
     )
     data = track(
         arm,
@@ -216,7 +210,7 @@ def cmd_track(args: argparse.Namespace) -> int:
         progress=not args.json,
         realtime=args.realtime,
         render=args.render,
-        plan_from_robot=args.backend == "hardware",
+        plan_from_robot=hardware,
     )
 
     def lines(d: dict[str, Any]) -> list[str]:
@@ -277,6 +271,7 @@ def cmd_excite(args: argparse.Namespace) -> int:
         sensing=common.current_sensing(args),
         seed=args.seed,
         progress=not args.json,
+        backend=common.backend(args),
     )
 
     def lines(d: dict[str, Any]) -> list[str]:
@@ -316,17 +311,22 @@ def cmd_collide(args: argparse.Namespace) -> int:
         sensing=common.current_sensing(args),
         seed=args.seed,
         progress=not args.json,
+        backend=common.backend(args),
     )
 
     def lines(d: dict[str, Any]) -> list[str]:
         c = d["collision"]
         delay = "not detected" if c["delay_ms"] is None else f"{c['delay_ms']:.0f} ms after contact"
         at = c["force_at_detection_N"]
+        if c.get("truth_missing"):  # hardware: what the monitor saw, nothing about the obstacle itself
+            seen = "no detection" if c["detected_s"] is None else f"a detection at {c['detected_s']:.3f} s"
+            delay = f"{seen} (joints {c['detection_joints']}); the obstacle's force and onset are not known"
         out = [
             f"obstacle on the forearm: detected {delay} (contact force then {at:.1f} N); reaction "
             f"{c['reaction']}: peak {c['peak_force_N']:.1f} N, final {c['final_force_N']:.1f} N"
             if at is not None
-            else f"obstacle on the forearm: {delay}; peak {c['peak_force_N']:.1f} N"
+            else f"obstacle on the forearm: {delay}"
+            + (f"; peak {c['peak_force_N']:.1f} N" if c["peak_force_N"] is not None else "")
         ]
         if "impacts" in d:
             i = d["impacts"]

@@ -59,6 +59,7 @@ def register(sub: Any) -> None:
     )  # fmt: skip
     p.add_argument("--seed", type=common.number(SEED, "seed"), default=0, metavar="N", help="the simulator's seed")
     p.add_argument("--realtime", action="store_true", help="pace to the wall clock (always on with --ft)")
+    common.add_backend(p, ft=False)
     common.add_arm(p)
     common.add_json(p)
     _add_one_stage(p)
@@ -86,6 +87,7 @@ def register(sub: Any) -> None:
     common.add_out(p, "runs/learn", "learned.npz, timeseries.csv, metrics.json and learning.png")
     common.add_realtime(p)
     common.add_bus(p)
+    common.add_backend(p)
     common.add_arm(p)
     common.add_json(p)
     p.set_defaults(func=cmd_learn)
@@ -143,7 +145,7 @@ def cmd_teach(args: argparse.Namespace) -> int:
     if args.one_stage:
         return cmd_teach_one_stage(args)
     arm = common.load_arm(args)
-    if args.ft:
+    if args.ft and args.backend == "sim":  # a live operator's hand on the simulated arm
         from itech_arm.tasks.live_teaching import LiveSetup, teach_live
 
         data = teach_live(arm, LiveSetup(args.ft, _plate(args), args.duration), out=args.out)
@@ -151,9 +153,18 @@ def cmd_teach(args: argparse.Namespace) -> int:
         from itech_arm.tasks.two_stage import TeachSetup, teach
 
         setup = TeachSetup(_demo(args), plate=_plate(args), seed=args.seed)
-        _, data = teach(arm, setup, out=args.out, progress=not args.json, realtime=args.realtime)
+        _, data = teach(
+            arm, setup, out=args.out, progress=not args.json, realtime=args.realtime, backend=common.backend(args)
+        )
 
     def lines(d: dict[str, Any]) -> list[str]:
+        if d.get("truth_missing"):  # hardware: what the sensors saw
+            return [
+                f"stage 1 on the arm: {d['duration']:.1f} s guided by hand; wrist-sensor normal force in the planned "
+                f"strokes {d['mean_force_in_strokes']:.2f} N, peak {d['peak_force']:.2f} N (no truth on hardware: "
+                + ", ".join(d["truth_missing"])
+                + ")"
+            ]
         return [
             f"stage 1: {d['duration']:.1f} s, {common.plural(d.get('strokes', 0), 'stroke')}; contact force in "
             f"strokes {d['mean_force_in_strokes']:.2f} N (operator presses {d['planned_force']:.2f} N), peak "
@@ -173,11 +184,20 @@ def cmd_learn(args: argparse.Namespace) -> int:
     if note is not None:
         common.note(note)
     setup = LearnSetup(K=args.k, law=args.law, filter_hz=args.filter, bus=common.bus_timing(args))
-    _, data = learn(arm, rec, setup, out=args.out, progress=not args.json, realtime=args.realtime)
+    _, data = learn(
+        arm, rec, setup, out=args.out, progress=not args.json, realtime=args.realtime, backend=common.backend(args)
+    )
     if note is not None:
         data["recovered"] = note
 
     def lines(d: dict[str, Any]) -> list[str]:
+        if d.get("truth_missing"):  # hardware: the learned force is what the sensor saw; its error is unknown
+            f = d["learned_force_N"]
+            return [
+                f"stage 2 on the arm (K = {d['K']:g}, {d['law']}): learned force {f['mean_above_1N']:.2f} N mean over "
+                f"{f['samples_above_1N']} samples above 1 N, peak {f['max']:.2f} N; position tracking "
+                f"{d['position_tracking_rms_mm']:.2f} mm RMS (the error against the true force needs the truth)"
+            ]
         return [
             f"stage 2 (K = {d['K']:g}, {d['law']}): learned-force mean relative error "
             f"{100 * d['mean_relative_error']:.2f}% over {d['samples_above_1N']} samples above 1 N "
@@ -192,8 +212,8 @@ def cmd_learn(args: argparse.Namespace) -> int:
 def cmd_teach_one_stage(args: argparse.Namespace) -> int:
     from itech_arm.tasks.one_stage_teaching import OneStageSetup, compare, sweep, teach_one_stage
 
-    if args.ft:
-        raise common.UsageError("--one-stage runs in simulation; live teaching (--ft) is two-stage")
+    if args.ft and args.backend == "sim":
+        raise common.UsageError("--one-stage has no live operator (--ft on the simulator); that is two-stage")
     truth, model = common.truth_and_model(args)
     sens = common.current_sensing(args)
     setup = OneStageSetup(
@@ -204,7 +224,9 @@ def cmd_teach_one_stage(args: argparse.Namespace) -> int:
         sensing=sens,
         seed=args.seed,
     )
-    _, data = teach_one_stage(truth, model, setup, out=args.out, progress=not args.json, realtime=args.realtime)
+    _, data = teach_one_stage(
+        truth, model, setup, out=args.out, progress=not args.json, realtime=args.realtime, backend=common.backend(args)
+    )
     if args.compare:
         data["compare"] = compare(
             truth, model, [setup.demo], out=Path(args.out) / "compare", sensing=sens, progress=not args.json

@@ -49,7 +49,7 @@ import numpy as np
 
 from itech_arm.hardware import registers as regmap
 from itech_arm.hardware.firmware import DriveLine
-from itech_arm.hardware.plant import default_start, make_plant
+from itech_arm.hardware.plant import Plant, WorldPlant, default_start, make_plant
 from itech_arm.hardware.policy import EMULATOR_CONTROL_ID
 from itech_arm.hardware.rtu import FrameSplitter, LineTiming, spec_gap
 from itech_arm.model.description import ArmDescription
@@ -115,7 +115,15 @@ class DriverEmulator:
 
     Args:
         desc: the arm (actuators, limits, driver).
-        plant: ``"joints"`` or ``"arm"`` (see :mod:`itech_arm.hardware.plant`).
+        plant: ``"joints"`` or ``"arm"`` (see :mod:`itech_arm.hardware.plant`), or a plant object; a
+            :class:`~itech_arm.hardware.plant.WorldPlant` (the hardware-in-the-loop scene) also gets its wrist
+            sensor served as a Net F/T stream (``ft``) and its scenario commands on a UDP socket (``scenario``).
+        max_catch_up: at most this many loop periods per bus access (None: all that are due); a slower machine
+            then slows the emulated world down instead of delaying the line (see
+            :meth:`~itech_arm.hardware.firmware.DriveLine.advance_to`).
+        ft: ``(host, port)`` of the wrist sensor's Net F/T stream (a world plant only; port 0: any free one).
+        ft_rate: its records per second.
+        scenario: ``(host, port)`` of the scenario socket (a world plant only; port 0: any free one).
         ids: the drives' Modbus ids, joint 1 first.
         q0: initial joint angles (rad); default: the home pose (``joints``) or a rest pose where gravity does not
             overcome friction (``arm``). The drives boot homed: position_actual is the true joint angle.
@@ -130,7 +138,7 @@ class DriverEmulator:
         self,
         desc: ArmDescription,
         *,
-        plant: str = "joints",
+        plant: str | Plant = "joints",
         ids: tuple[int, ...] = (1, 2, 3, 4, 5, 6),
         q0: np.ndarray | None = None,
         dt: float = 1e-3,
@@ -138,16 +146,32 @@ class DriverEmulator:
         faults: dict[int, LineFault] | None = None,
         control_id: int = CONTROL_ID,
         seed: int = 0,
+        max_catch_up: int | None = None,
+        ft: tuple[str, int] | None = None,
+        ft_rate: float = 1000.0,
+        scenario: tuple[str, int] | None = None,
     ) -> None:
         if control_id in ids:
             raise ValueError(f"control device id {control_id} clashes with a drive id")
         self.desc = desc
         self.flash_file = Path(flash_file) if flash_file else None
         flash = self._load_flash()
-        q = default_start(plant, desc) if q0 is None else np.array(q0, dtype=np.float64)
-        if q.shape != (6,) or not np.all((desc.lower - 0.05 <= q) & (q <= desc.upper + 0.05)):
-            raise ValueError(f"start pose {q.tolist()} must be 6 angles within the joint limits")
-        self.line = DriveLine(desc, make_plant(plant, desc, q), ids=ids, dt=dt, flash=flash, on_save=self._save)
+        if isinstance(plant, str):
+            q = default_start(plant, desc) if q0 is None else np.array(q0, dtype=np.float64)
+            if q.shape != (6,) or not np.all((desc.lower - 0.05 <= q) & (q <= desc.upper + 0.05)):
+                raise ValueError(f"start pose {q.tolist()} must be 6 angles within the joint limits")
+            the_plant: Plant = make_plant(plant, desc, q)
+        else:
+            the_plant = plant
+        self.line = DriveLine(
+            desc, the_plant, ids=ids, dt=dt, flash=flash, on_save=self._save, max_catch_up=max_catch_up
+        )
+        self.world: WorldPlant | None = the_plant if hasattr(the_plant, "command") else None  # type: ignore[assignment]
+        self.ft_address = ft
+        self.ft_rate = ft_rate
+        self.scenario_address = scenario
+        self.ft_server: Any = None
+        self.scenario_port: int | None = None
         self.ids = frozenset(ids)
         self.control_id = control_id
         self.faults: dict[int, LineFault] = dict(faults or {})
@@ -448,6 +472,7 @@ class DriverEmulator:
 
         logging.getLogger("pymodbus").setLevel(logging.CRITICAL)
         stop = stop or asyncio.Event()
+        world_transport = await self._serve_world()
         tick = asyncio.ensure_future(self._tick(stop))
         lost = asyncio.Event()
         self.baud = baud
@@ -490,6 +515,47 @@ class DriverEmulator:
             tick.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await tick
+            if world_transport is not None:
+                world_transport.close()
+            if self.ft_server is not None:
+                self.ft_server.close()
+            if self.world is not None:
+                self.world.close()
+
+    async def _serve_world(self) -> Any:
+        """A world plant's wrist sensor (a Net F/T stream in a thread of its own) and its scenario socket (JSON
+        datagrams, each answered, carried out in this loop between bus requests)."""
+        world = self.world
+        if world is None:
+            return None
+        from itech_arm.hardware.netft import NetFTEmulator
+
+        host, port = self.ft_address or ("127.0.0.1", 0)
+        self.ft_server = NetFTEmulator(
+            self.desc.sensor, host=host, port=port, rate=self.ft_rate, wrench=lambda _t: world.wrench().tolist()
+        ).start()
+        em, w = self, world
+
+        class Scenario(asyncio.DatagramProtocol):
+            def connection_made(self, transport: Any) -> None:
+                self.transport = transport
+
+            def datagram_received(self, data: bytes, addr: Any) -> None:
+                try:
+                    msg = json.loads(data.decode())
+                    if not isinstance(msg, dict):
+                        raise ValueError("a scenario command is a JSON object")
+                    em.line.advance_to(em.now())
+                    reply = w.command(msg, em.line.t)
+                except Exception as exc:  # a bad command is answered, never the end of the emulator
+                    reply = {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
+                self.transport.sendto(json.dumps(reply).encode(), addr)
+
+        loop = asyncio.get_running_loop()
+        sh, sp = self.scenario_address or ("127.0.0.1", 0)
+        transport, _ = await loop.create_datagram_endpoint(Scenario, local_addr=(sh, sp))
+        self.scenario_port = int(transport.get_extra_info("sockname")[1])
+        return transport
 
     async def _tick(self, stop: asyncio.Event) -> None:
         """Keep the emulated world moving when nobody talks to it (the watchdog must fire on time)."""
@@ -577,7 +643,13 @@ def run_driver_sim(
 
         def ready() -> None:
             if announce is not None:
-                announce(f"driver-sim: drives {ids} on {where}, {line} (control device {em.control_id or 'off'})")
+                world = ""
+                if em.world is not None:
+                    fh, fp = em.ft_server.host, em.ft_server.port
+                    world = f"; wrist sensor udp://{fh}:{fp}; scenario udp://127.0.0.1:{em.scenario_port}"
+                announce(
+                    f"driver-sim: drives {ids} on {where}, {line} (control device {em.control_id or 'off'}){world}"
+                )
 
         await em.serve(serial=serial, baud=baud, tcp=tcp, stop=stop, ready=ready, paced=paced, gap=gap)
 

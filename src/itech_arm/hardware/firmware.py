@@ -18,6 +18,10 @@ actual| exceeds ``following_error_window``, the speed mode when the position the
 * current (mode 10): ``i_ref = target_current``; open-loop speed (mode -1): motor voltage
   ``V = k_e w_ref`` (clipped to the supply), current ``(V - k_e w) / R``.
 
+The encoder is counted in whole counts and the speed every loop uses is the drive's estimate from them: the
+windowed difference of :class:`~itech_arm.kinematics.encoders.VelocityEstimator` (4 ms), the same estimator the
+simulator reports, so a controller sees the same quantisation and lag on either backend.
+
 The current loop itself is taken as ideal (the motor current equals its reference within a step); its gains are
 stored and saved like the others but do not shape the emulated response. Every current is clipped to
 ``current_limit`` (statusword bit 11 reports it). Quick stop and fault reaction brake through the speed loop to
@@ -58,6 +62,7 @@ from itech_arm.hardware.registers import (
     encode,
     factory_raw,
 )
+from itech_arm.kinematics.encoders import VelocityEstimator
 from itech_arm.model.description import ArmDescription, Driver, Joint
 
 # Modbus exception codes the firmware answers with
@@ -84,6 +89,7 @@ class KelerFirmware:
         on_save: called with the persistent registers (raw) when the master saves them to flash.
         resistance: winding resistance (ohm) of the open-loop speed model.
         holding_torque: the holding brake's torque at the joint (Nm); 0: no brake.
+        period: the loop period (s): how often :meth:`sense` samples the encoder for the velocity estimate.
     """
 
     def __init__(
@@ -96,6 +102,7 @@ class KelerFirmware:
         on_save: Callable[[int, dict[str, int]], None] | None = None,
         resistance: float = DEFAULT_RESISTANCE,
         holding_torque: float = 0.0,
+        period: float = 1e-3,
     ) -> None:
         self.node_id = node_id
         self.holding_torque = holding_torque
@@ -130,7 +137,9 @@ class KelerFirmware:
         self._t_ref = 0.0  # time of the last write to the command block
         self._t_fault = 0.0
         self._pos_counts = 0.0  # position_actual as a float (raw count + home offset)
-        self._w = 0.0  # motor speed (rad/s)
+        self._w = 0.0  # motor speed (rad/s), as the drive estimates it from the counts
+        self._speed = VelocityEstimator(1.0, period)  # counts per second from the encoder's counts
+        self._speed_started = False
         self._i = 0.0  # motor current (A)
         self._p_dem = 0.0  # position demand (counts)
         self._int_p = 0.0
@@ -315,11 +324,23 @@ class KelerFirmware:
         return max(self.raw["encoder_counts"], 1) / (2.0 * math.pi)
 
     # --- one loop period ---------------------------------------------------------------------------------
+    def restart_speed_estimate(self) -> None:
+        """Start the velocity estimate afresh at the next :meth:`sense` (the encoder was re-homed)."""
+        self._speed_started = False
+
     def sense(self, q: float, qd: float, t: float) -> None:
-        """Read the encoder (joint angle ``q`` rad and rate ``qd`` rad/s of the physical joint) at time ``t``."""
+        """Count the encoder at time ``t`` (the physical joint at angle ``q`` rad; its rate ``qd`` rad/s only
+        starts the velocity estimate on the first call) and estimate the speed from the counts."""
         self._t = t
-        self._pos_counts = q * self._phys_ratio * self._phys_counts_per_rad + self.raw["home_offset"]
-        counts_per_s = qd * self._phys_ratio * self._phys_counts_per_rad
+        k = self._phys_ratio * self._phys_counts_per_rad
+        counts = float(round(q * k))
+        if not self._speed_started:
+            self._speed.reset(counts, qd * k * self._speed.window / self._speed.periods)
+            self._speed_started = True
+            counts_per_s = float(self._speed.value)
+        else:
+            counts_per_s = float(self._speed.update(counts))
+        self._pos_counts = counts + self.raw["home_offset"]
         self._w = counts_per_s / self._counts_per_motor_rad()
 
     def _publish(self) -> None:
@@ -529,6 +550,7 @@ class DriveLine:
         flash: dict[int, dict[str, int]] | None = None,
         on_save: Callable[[int, dict[str, int]], None] | None = None,
         holding_torque: Sequence[float] | None = None,
+        max_catch_up: int | None = None,
     ) -> None:
         if len(ids) != 6:
             raise ValueError("a Keler line has one drive per joint: 6 ids")
@@ -536,10 +558,13 @@ class DriveLine:
         self.plant = plant
         self.dt = dt
         self.t = 0.0
+        self.max_catch_up = max_catch_up
+        self.lag = 0.0  # s the emulated world has fallen behind the wall clock (max_catch_up)
+        self._generation = getattr(plant, "generation", 0)
         flash = flash or {}
         brakes = holding_torques(desc) if holding_torque is None else np.asarray(holding_torque, dtype=np.float64)
         self.drives = [
-            KelerFirmware(i, j, desc.driver, flash=flash.get(i), on_save=on_save, holding_torque=float(b))
+            KelerFirmware(i, j, desc.driver, flash=flash.get(i), on_save=on_save, holding_torque=float(b), period=dt)
             for i, j, b in zip(ids, desc.joints, brakes, strict=True)
         ]
         self.by_id = {d.node_id: d for d in self.drives}
@@ -548,14 +573,26 @@ class DriveLine:
         self._sense()
 
     def _sense(self) -> None:
+        g = getattr(self.plant, "generation", 0)
+        if g != self._generation:  # the plant was set anew: the encoders re-home, the estimates restart
+            self._generation = g
+            for d in self.drives:
+                d.restart_speed_estimate()
         for k, d in enumerate(self.drives):
             d.sense(float(self.plant.q[k]), float(self.plant.qd[k]), self.t)
 
     def advance_to(self, t: float) -> None:
-        """Run whole loop periods until the emulated time reaches ``t`` (s); at most 10 s at once."""
-        n = int((t - self.t) / self.dt + 1e-6)
+        """Run whole loop periods until the emulated time reaches ``t`` (s); at most 10 s at once. With
+        ``max_catch_up`` at most that many periods per call: a machine too slow for real time then slows the
+        emulated world down (its clock, the drives' ``time_ms``, falls behind the wall clock by :attr:`lag`)
+        instead of making every bus request wait for a backlog."""
+        n = int((t - self.lag - self.t) / self.dt + 1e-6)
         if n <= 0:
             return
+        cap = self.max_catch_up
+        if cap is not None and n > cap:
+            self.lag += (n - cap) * self.dt
+            n = cap
         if n > 10_000:  # a stalled process: skip ahead rather than compute a backlog
             self.t = t - 10_000 * self.dt
             n = 10_000

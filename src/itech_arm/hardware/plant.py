@@ -40,6 +40,28 @@ class Plant(Protocol):
         """Advance by ``dt`` (s) under joint torques ``tau`` (Nm), with the holding brakes' torques ``brake``."""
 
 
+class WorldPlant(Plant, Protocol):
+    """A plant with a world around the arm (the hardware-in-the-loop scene: pen, plate, contact, an operator),
+    defined here and implemented above the backends (:mod:`itech_arm.run.hil`), so that the drive emulation
+    never imports a simulator. The emulator serves its wrist sensor as a Net F/T stream and its scenario
+    commands on a socket of their own, between bus requests (one thread touches the plant).
+
+    ``generation`` changes whenever the plant's state is set anew (a scenario loaded: the arm placed at its start
+    pose), so the drives restart their velocity estimate instead of seeing the jump as motion.
+    """
+
+    generation: int
+
+    def wrench(self) -> FloatArray:
+        """The wrist sensor's reading now (N, Nm; sensor frame, ATI sign convention)."""
+
+    def command(self, message: dict[str, object], t: float) -> dict[str, object]:
+        """Carry out one scenario command (JSON-like) at the drives' time ``t`` (s); returns the answer."""
+
+    def close(self) -> None:
+        """Write what the plant still holds (its truth log) and release it."""
+
+
 def holding_torques(desc: ArmDescription, samples: int = 500) -> FloatArray:
     """The holding brake of each joint (Nm at the joint) [ASSUMED: the description gives none]: a brake rated
     at the joint's torque limit on every joint whose gravity load can exceed its Coulomb friction somewhere in

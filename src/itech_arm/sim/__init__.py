@@ -10,7 +10,7 @@ if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
     os.environ.setdefault("MUJOCO_GL", "osmesa")
 
 from itech_arm.sim.plate import Custom, PlateMotion, Ramp, Sine, Still
-from itech_arm.sim.robot import DriverGains, SensorConfig, SimRobot, Truth
+from itech_arm.sim.robot import DriverGains, Sensing, SensorConfig, SimRobot, Truth
 from itech_arm.sim.scene import PlateConfig, SceneConfig, build_mjcf
 
 __all__ = [
@@ -20,6 +20,7 @@ __all__ = [
     "PlateMotion",
     "Ramp",
     "SceneConfig",
+    "Sensing",
     "SensorConfig",
     "SimRobot",
     "Sine",

@@ -15,6 +15,22 @@ speed mode the reference integrated to a position): the drive then holds where i
 
 Timing: ``read()`` at tick k returns the encoders at t_k and the sensor values MuJoCo computed during the last
 physics step (one physics step old, like a sensor sampled before the servo update).
+
+Sensing as on the real arm, by default (:class:`Sensing`; :meth:`Sensing.ideal` switches all of it off):
+
+* encoder positions rounded to whole counts of each joint's motor encoder (``encoder_counts`` per motor
+  revolution times the gear ratio: 4.8 urad on joints 1-2, 7.7 urad on joints 3-6);
+* joint rates estimated from those counts as the drive does (:class:`~itech_arm.kinematics.encoders.
+  VelocityEstimator`, the same windowed difference the drive emulation of :mod:`itech_arm.hardware.firmware`
+  uses: 4 ms, sampled every physics step; 1.2-1.9 mrad/s resolution, 2 ms lag);
+* the wrist sensor with a zero offset (bias) of an unbiased sensor, a slow drift and white noise
+  (:meth:`SensorConfig.mini45`): a task must tare it before it relies on it;
+* the drive loops inside MuJoCo act on the true joint state (their own quantisation, 5-8 urad, is below
+  anything those loops resolve); motor-current noise is :mod:`itech_arm.sim.current`'s, applied where a task
+  reads currents.
+
+The clock may start before zero (``start < 0``): time before zero is a pre-roll (taring the sensor) in which the
+plate stays at its rest position; the plate's motion and the task begin at t = 0.
 """
 
 from __future__ import annotations
@@ -27,6 +43,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from itech_arm.arm import Arm
+from itech_arm.kinematics.encoders import VELOCITY_WINDOW, VelocityEstimator, counts_per_radian
 from itech_arm.robot import Command, Mode, Robot, Saturation, State
 from itech_arm.sim.plate import PlateMotion, Still
 from itech_arm.sim.scene import SceneConfig, build_mjcf
@@ -39,11 +56,27 @@ class DriveFaultError(OSError):
     """A simulated drive faulted (following error); it holds position until the fault is reset."""
 
 
+# The wrist sensor's zero offset before taring and its slow drift [ASSUMED: ATI gives neither for the Mini45; an
+# unbiased silicon strain-gauge sensor reads an offset of about 1% of its range, and its zero wanders with
+# temperature over minutes, which is why ATI asks users to re-bias before each task]
+BIAS_FORCE, BIAS_TORQUE = 2.0, 0.05  # N, Nm: one standard deviation of the zero offset per axis
+DRIFT_FORCE, DRIFT_TORQUE = 0.05, 0.002  # N, Nm: one standard deviation of the drift per axis
+DRIFT_PERIODS = (60.0, 170.0, 470.0)  # s: the drift is a sum of slow sinusoids with these periods
+RECORD_RATE = 7000.0  # Hz: the Net F/T's internal sample rate [DATASHEET: ATI Net F/T, up to 7000 records/s]
+FILTER_HZ = 52.0  # Hz: the Net F/T low-pass setting the realistic sensor uses [ASSUMED: a user's choice]
+
+
 @dataclass(frozen=True)
 class SensorConfig:
-    """The simulated wrist sensor: bias (added to every reading), noise (std per axis) and range (clipping).
+    """The simulated wrist sensor: bias (added to every reading), noise (std per axis), range (clipping) and
+    a slow drift (std per axis; a sum of sinusoids with periods of minutes, random phases by the seed), and the
+    Net F/T's own low-pass filter (``filter_hz``; None: off, the reading is the newest record with its noise).
 
-    ``None`` for noise and range take the description file's values (ATI Mini45 SI-290-10 by default).
+    ``None`` for noise and range take the description file's values (ATI Mini45 SI-290-10 by default). The noise
+    is per record of the Net F/T's internal :data:`RECORD_RATE` stream; with the filter on, a reading is the
+    filtered stream (the true wrench through a first-order low-pass at ``filter_hz``, and the records' noise
+    through the same filter), so its noise is smaller and it lags by about ``1 / (2 pi filter_hz)``.
+    :meth:`mini45` is the sensor as delivered: a zero offset, drift and noise (the default of :class:`Sensing`).
     """
 
     bias: tuple[float, float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
@@ -51,6 +84,65 @@ class SensorConfig:
     torque_noise: float | None = None  # Nm
     force_range: tuple[float, float, float] | None = None
     torque_range: tuple[float, float, float] | None = None
+    force_drift: float = 0.0  # N
+    torque_drift: float = 0.0  # Nm
+    filter_hz: float | None = None  # the Net F/T's own low-pass filter (Hz); None: off
+
+    @staticmethod
+    def mini45(seed: int = 0) -> SensorConfig:
+        """An unbiased Mini45 as a task meets it: a zero offset drawn per axis (std :data:`BIAS_FORCE` N,
+        :data:`BIAS_TORQUE` Nm), a slow drift (std :data:`DRIFT_FORCE` N, :data:`DRIFT_TORQUE` Nm) and the
+        description's noise [ASSUMED offset and drift, see above].
+
+        >>> b = SensorConfig.mini45(seed=1).bias
+        >>> len(b), SensorConfig.mini45(seed=1).bias == b, SensorConfig.mini45(seed=2).bias == b
+        (6, True, False)
+        """
+        rng = np.random.default_rng([seed, 0x4D3435])
+        sd = np.array([BIAS_FORCE] * 3 + [BIAS_TORQUE] * 3)
+        b = rng.standard_normal(6) * sd
+        return SensorConfig(
+            bias=tuple(float(x) for x in b),  # type: ignore[arg-type]
+            force_drift=DRIFT_FORCE,
+            torque_drift=DRIFT_TORQUE,
+            filter_hz=FILTER_HZ,
+        )
+
+
+@dataclass(frozen=True)
+class Sensing:
+    """What the simulated arm's sensors report besides the truth (see the module docstring): encoder
+    quantisation, the drive's velocity estimate over ``velocity_window`` s (0: MuJoCo's exact rate) and the
+    wrist sensor (None: :meth:`SensorConfig.mini45` with the robot's seed). :meth:`ideal` is exact sensing.
+
+    >>> Sensing.ideal().exact, Sensing().exact
+    (True, False)
+    """
+
+    encoders: bool = True
+    velocity_window: float = VELOCITY_WINDOW
+    sensor: SensorConfig | None = None
+
+    @staticmethod
+    def ideal() -> Sensing:
+        """Exact sensing, for comparison: true joint angles and rates, a wrist sensor without offset, drift or
+        noise."""
+        return Sensing(encoders=False, velocity_window=0.0, sensor=SensorConfig(force_noise=0.0, torque_noise=0.0))
+
+    @property
+    def exact(self) -> bool:
+        """No quantisation, no estimate, and a sensor without offset, drift or noise."""
+        s = self.sensor
+        return (
+            not self.encoders
+            and self.velocity_window == 0.0
+            and s is not None
+            and not any(s.bias)
+            and s.force_noise == 0.0
+            and s.torque_noise == 0.0
+            and s.force_drift == 0.0
+            and s.torque_drift == 0.0
+        )
 
 
 @dataclass(frozen=True)
@@ -154,6 +246,8 @@ class SimRobot(Robot):
         q0: ArrayLike | None = None,
         seed: int = 0,
         following_error_window: float = FOLLOWING_ERROR_WINDOW,
+        sensing: Sensing | None = None,
+        start: float = 0.0,
     ) -> None:
         self.arm = arm or Arm.default()
         self.following_error_window = following_error_window
@@ -178,7 +272,10 @@ class SimRobot(Robot):
         self._tau_max = self.arm.description.torque_limits
         self._rng = np.random.default_rng(seed)
         d = self.arm.description
-        sc = sensor or SensorConfig()
+        self.sensing = sensing or Sensing()
+        # an explicit sensor wins over the sensing's; the sensing's default is a Mini45 as delivered
+        sc = sensor or self.sensing.sensor or SensorConfig.mini45(seed)
+        self.sensor_config = sc
         fn = d.sensor.force_noise if sc.force_noise is None else sc.force_noise
         tn = d.sensor.torque_noise if sc.torque_noise is None else sc.torque_noise
         self._noise_std = np.array([fn, fn, fn, tn, tn, tn])
@@ -187,8 +284,38 @@ class SimRobot(Robot):
         self._range = np.array([*fr, *tr])
         self._bias = np.asarray(sc.bias, dtype=np.float64)
         self._nrange = -self._range
+        drift = np.array([sc.force_drift] * 3 + [sc.torque_drift] * 3)
+        self._drift_on = bool(drift.any())
+        nper = len(DRIFT_PERIODS)
+        drng = np.random.default_rng([seed, 0x6472])
+        self._drift_w = (2.0 * math.pi / np.array(DRIFT_PERIODS))[:, None]
+        self._drift_phase = drng.uniform(0.0, 2.0 * math.pi, (nper, 6))
+        self._drift_amp = np.broadcast_to(drift * math.sqrt(2.0 / nper), (nper, 6)).copy()  # sum's std = drift
+        self._drift = np.zeros(6)
+        self._drift_next = -math.inf
+        # the encoders: counts, and the drive's velocity estimate from them, sampled every physics step
+        self._cpr = counts_per_radian(d)
+        self._quantise = self.sensing.encoders
+        vw = self.sensing.velocity_window
+        self._estimator = VelocityEstimator(self._cpr, self.dt / self.substeps, vw) if vw > 0 else None
+        self._measured = self._quantise or self._estimator is not None
+        self._q_meas = np.zeros(6)
+        # the Net F/T's low-pass: the true wrench and the records' noise through a first-order filter
+        fc = sc.filter_hz
+        self._ft_filter = fc is not None and fc > 0
+        self._ft_sig = np.zeros(6)
+        self._ft_noise = np.zeros(6)
+        if self._ft_filter:
+            assert fc is not None
+            h = self.dt / self.substeps
+            a1 = math.exp(-2.0 * math.pi * fc / RECORD_RATE)
+            self._ft_std = self._noise_std * math.sqrt((1.0 - a1) / (1.0 + a1))  # the filtered records' noise
+            self._ft_a = math.exp(-2.0 * math.pi * fc * h)
+            self._ft_b = math.sqrt(1.0 - self._ft_a**2)
+            self._ft_alpha = 1.0 - self._ft_a
         self._noise = np.empty((0, 6))
         self._noise_k = 4096
+        self._noise_std_safe = np.where(self._noise_std > 0, self._noise_std, 1.0)
         self._lo, self._hi = self.arm.joint_limits
         self._vmax = d.velocity_limits
         self._tau_screen = float(self._tau_max.min() ** 2)
@@ -211,7 +338,7 @@ class SimRobot(Robot):
         self._mode: Mode | None = None
         self._hand = np.zeros(6)
         self.t = 0.0
-        self.reset(q0)
+        self.reset(q0, start=start)
 
     # --- set-up ---------------------------------------------------------------------------------------
     def _find_ids(self) -> _Ids:
@@ -239,8 +366,11 @@ class SimRobot(Robot):
             touch=-1,
         )
 
-    def reset(self, q0: ArrayLike | None = None, qd0: ArrayLike | None = None) -> None:
-        """Back to t = 0 at ``q0`` (home if None), at rest, with no command (zero torque)."""
+    def reset(self, q0: ArrayLike | None = None, qd0: ArrayLike | None = None, start: float = 0.0) -> None:
+        """Back to t = ``start`` (s; below 0: a pre-roll before the task's t = 0, the plate at rest) at ``q0``
+        (home if None), moving at ``qd0`` (at rest if None), with no command (zero torque)."""
+        if not (math.isfinite(start) and start <= 0.0):
+            raise ValueError(f"the clock must start at or before 0 s, got {start}")
         mujoco.mj_resetData(self.model, self.data)
         q = self.arm.home if q0 is None else np.asarray(q0, dtype=np.float64)
         lo, hi = self.arm.joint_limits
@@ -251,13 +381,24 @@ class SimRobot(Robot):
         self.data.qpos[self._ids.qpos] = q
         if qd0 is not None:
             self.data.qvel[self._ids.qvel] = np.asarray(qd0, dtype=np.float64)
-        self.t = 0.0
+        self.t = float(start)
         self.fault = None
         self._set_plate(0.0)
         self._mode = None
         self._set_mode(Mode.TORQUE)
         self.data.ctrl[:] = 0.0
         mujoco.mj_forward(self.model, self.data)
+        self._drift_next = -math.inf
+        if self._ft_filter:
+            self._ft_sig = -self.data.sensordata[:6].copy()
+            self._ft_noise = self._rng.standard_normal(6) * self._ft_std
+        if self._measured:
+            c = self.data.qpos[:6] * self._cpr
+            self._q_meas = np.round(c) / self._cpr if self._quantise else c / self._cpr
+            if self._estimator is not None:
+                h = self.dt / self.substeps
+                cq = np.round(c) if self._quantise else c
+                self._estimator.reset(cq, self.data.qvel[:6] * self._cpr * h)
 
     # --- Robot interface --------------------------------------------------------------------------------
     def read(self) -> State:
@@ -269,10 +410,44 @@ class SimRobot(Robot):
             k = 0
         self._noise_k = k + 1
         # MuJoCo's sensor gives the force of the parent on the child; ATI's the tool side's on the sensor.
-        w = self._noise[k] - d.sensordata[:6]
+        if self._ft_filter:
+            w = self._ft_sig + self._ft_noise + self._bias
+        else:
+            w = self._noise[k] - d.sensordata[:6]
+        if self._drift_on:
+            t = self.t
+            if t >= self._drift_next:  # slow: evaluated every 10 ms
+                self._drift = (self._drift_amp * np.sin(self._drift_w * t + self._drift_phase)).sum(axis=0)
+                self._drift_next = t + 0.01
+            w += self._drift
         np.minimum(w, self._range, out=w)
         np.maximum(w, self._nrange, out=w)
+        if self._measured:
+            est = self._estimator
+            qd = est.value.copy() if est is not None else d.qvel[:6].copy()
+            return State(self.t, self._q_meas.copy(), qd, w)
         return State(self.t, d.qpos[:6].copy(), d.qvel[:6].copy(), w)
+
+    def _sense(self) -> None:
+        """Sample the sensors after a physics step: the encoder counts and the drive's velocity estimate from
+        them, the Net F/T's filter."""
+        if self._ft_filter:
+            self._ft_sig += self._ft_alpha * (-self.data.sensordata[:6] - self._ft_sig)
+            k = self._noise_k
+            if k >= 4096:
+                self._refill_noise()
+                k = 0
+            self._noise_k = k + 1
+            self._ft_noise *= self._ft_a
+            self._ft_noise += self._ft_b * self._ft_std * (self._noise[k] - self._bias) / self._noise_std_safe
+        if not self._measured:
+            return
+        c = self.data.qpos[:6] * self._cpr
+        if self._quantise:
+            c = np.round(c)
+        self._q_meas = c / self._cpr
+        if self._estimator is not None:
+            self._estimator.update(c)
 
     def _refill_noise(self) -> None:
         """4096 rows of sensor noise with the bias already added."""
@@ -324,17 +499,24 @@ class SimRobot(Robot):
         m, d = self.model, self.data
         t, n = self.t, self.substeps
         h = self.dt / n
+        sense = self._measured or self._ft_filter
         for k in range(n):
+            tk = t + k * h
+            if tk < 0.0:  # the pre-roll: the plate at rest
+                tk = 0.0
             if self._moving_plate:
-                y, yd = self.plate_motion.state(t + k * h)
+                y, yd = self.plate_motion.state(tk)
                 d.qpos[self._drive_q] = y
                 d.qvel[self._drive_v] = yd
             if self._tilt_q >= 0:
-                a, ad = self.plate_tilt(t + k * h)
+                a, ad = self.plate_tilt(tk)
                 d.qpos[self._tilt_q] = a
                 d.qvel[self._tilt_v] = ad
             mujoco.mj_step(m, d)
-        self.t = t + self.dt
+            if sense:
+                self._sense()
+        t += self.dt
+        self.t = 0.0 if abs(t) < 1e-9 else t  # a pre-roll ends exactly at the task's t = 0
 
     def _following(self, e: FloatArray) -> None:
         """Fault like a drive on following error: hold where the arm is, and raise."""
@@ -363,7 +545,7 @@ class SimRobot(Robot):
     def truth(self) -> Truth:
         """Ground truth for evaluation: contact force, plate motion, true tool position (frame 0)."""
         d = self.data
-        y, yd = self.plate_motion.state(self.t)
+        y, yd = self.plate_motion.state(max(self.t, 0.0))
         fc = self.contact_force()
         p_tool = self._R_B0.T @ (d.site_xpos[self._ids.tool_site] - self._p_B0)
         pen = 0.0
@@ -375,6 +557,12 @@ class SimRobot(Robot):
         else:  # the direct contact: the surface gives way by the penetration while pressed
             surface = y + max(pen, 0.0) if fc > 0.0 else y
         return Truth(self.t, fc, y, yd, surface, p_tool, pen)
+
+    def sensor_offset(self) -> FloatArray:
+        """The wrist sensor's true zero offset now, its bias plus its drift (sensor frame, N and Nm): what a tare
+        should find (for evaluation)."""
+        drift = (self._drift_amp * np.sin(self._drift_w * self.t + self._drift_phase)).sum(axis=0)
+        return np.asarray(self._bias + drift, dtype=np.float64)
 
     def contact_force(self) -> float:
         """The normal force (N) between the pen tip and the plate, from the ``tip_touch`` sensor (computed in
@@ -427,7 +615,7 @@ class SimRobot(Robot):
         pc = self.scene.plate
         if pc is None:
             return np.array([0.0, 1.0, 0.0])
-        a = self.plate_tilt(self.t)[0]
+        a = self.plate_tilt(max(self.t, 0.0))[0]
         Rx = np.array([[1.0, 0.0, 0.0], [0.0, math.cos(a), -math.sin(a)], [0.0, math.sin(a), math.cos(a)]])
         return np.asarray(pc.rotation() @ Rx @ np.array([0.0, 1.0, 0.0]), dtype=np.float64)
 

@@ -661,6 +661,7 @@ def workspace_run(
             "wrist (theta5 = +-90 deg)": float(np.mean(c5 < near_singular)),
         },
         "cos_theta5_at_limits": float(min(abs(math.cos(lo[4])), abs(math.cos(hi[4])))),
+        "encoder_resolution": encoder_resolution(arm, Q, seed=seed),
     }
     if out is not None:
         o = prepare_out(out)
@@ -671,6 +672,32 @@ def workspace_run(
         )
         result["files"] = [str(o / f) for f in ("metrics.json", "workspace.png")]
     return result
+
+
+def encoder_resolution(arm: Arm, Q: FloatArray, *, samples: int = 20_000, seed: int = 0) -> dict[str, Any]:
+    """The tool point's resolution from the motor encoders across the workspace (the paper's Section 8.2): at
+    each of up to ``samples`` configurations of ``Q``, the tool displacement of one count on each joint
+    (:func:`~itech_arm.kinematics.encoders.tool_resolution`) and their sum (every joint off by one count, the
+    worst case); quantiles over the configurations (um), at the home pose, and each joint's count at the joint
+    (urad)."""
+    from itech_arm.kinematics.encoders import counts_per_radian, tool_resolution
+
+    d = arm.description
+    cpr = counts_per_radian(d)
+    rng = np.random.default_rng(seed + 8)
+    pick = Q if len(Q) <= samples else Q[rng.choice(len(Q), samples, replace=False)]
+    per = tool_resolution(d.dh, d.tool_transform(), pick, cpr)
+    worst = per.sum(axis=1)
+    home = tool_resolution(d.dh, d.tool_transform(), [d.home], cpr)[0]
+    return {
+        "configurations": len(pick),
+        "joint_count_urad": (1e6 / cpr).tolist(),
+        "worst_case_um": {f"{p}%": float(np.percentile(worst, p)) * 1e6 for p in (5, 50, 95)}
+        | {"max": float(worst.max()) * 1e6},
+        "per_joint_median_um": (np.median(per, axis=0) * 1e6).tolist(),
+        "home_um": (home * 1e6).tolist(),
+        "home_worst_case_um": float(home.sum()) * 1e6,
+    }
 
 
 def _workspace_plot(path: Path, arm: Arm, ws: Workspace, wn: FloatArray) -> None:

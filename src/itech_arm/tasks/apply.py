@@ -38,14 +38,14 @@ from itech_arm.arm import Arm
 from itech_arm.control.hybrid import Delays, ForceGains, Hybrid, Phase, condition_reference
 from itech_arm.control.surface import ContactModel, first_touch_bound, identify_contact, normal_authority
 from itech_arm.control.teaching import TaskReference
-from itech_arm.robot import Robot
 from itech_arm.run import plots
+from itech_arm.run.backend import Backend, open_robot
 from itech_arm.run.demo_file import Recording
 from itech_arm.run.loop import Log, run
 from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_json
 from itech_arm.run.timeseries import timeseries, write_timeseries
-from itech_arm.sim import SceneConfig, SimRobot
-from itech_arm.sim.bus import Bus, BusTiming
+from itech_arm.sim import SceneConfig
+from itech_arm.sim.bus import BusTiming
 from itech_arm.sim.plate import PlateMotion, motion_from_name, plate_from_parameters
 
 FloatArray = NDArray[np.float64]
@@ -242,6 +242,7 @@ def apply(
     out: str | Path | None = None,
     progress: bool = False,
     realtime: bool = False,
+    backend: Backend | None = None,
 ) -> dict[str, Any]:
     """Write the taught task with hybrid control on the ``plate`` (see :func:`plate_motion`, or ``motion``);
     returns the metrics and, with ``out``, writes timeseries.csv (``x z x_ref z_ref f_ref f_contact`` among the
@@ -270,8 +271,11 @@ def apply(
     pc_run = replace(pc, tilt=(pc.tilt[0] + tilt, pc.tilt[1]), tilt_rate=tilt_rate, tilt_max=math.radians(20.0))
     scene = SceneConfig(plate=pc_run)
     timing = bus or BusTiming(rate=rate)
-    sim = SimRobot(arm, scene, control_rate=1.0 / scene.timestep, plate_motion=motion, q0=learned["q"][0], seed=seed)
-    robot: Robot = sim if timing.ideal and sim.dt == 1.0 / timing.rate else Bus(sim, timing)
+    opened = open_robot(
+        backend, arm, scene, rate=rate, q0=learned["q"][0], plate_motion=motion, seed=seed, bus=timing,
+        physics_rate=1.0 / scene.timestep,
+    )  # fmt: skip
+    robot, sim = opened.robot, opened.sim
     dt = robot.dt
     gains = force or ForceGains()
     # the delays the controller accounts for: the sensor's own (one physics step) and the bus's, jitter halved
@@ -296,24 +300,27 @@ def apply(
     true_normal = np.zeros((ticks, 3))
     plate_rate = np.zeros(ticks)
 
-    fixed_normal = sim.plate_normal() if tilt_rate == 0.0 else None
+    # hardware: the plate is where it was taught, its motion unknown (the task's figures say so)
+    fixed_normal = pc_run.normal() if sim is None else sim.plate_normal() if tilt_rate == 0.0 else None
 
     def after(k: int, _s: Any, _c: Any) -> None:  # simulator truth, for evaluation only
-        true_normal[k] = sim.plate_normal() if fixed_normal is None else fixed_normal
-        plate_rate[k] = motion.state(sim.t)[1]
+        true_normal[k] = fixed_normal if fixed_normal is not None or sim is None else sim.plate_normal()
+        plate_rate[k] = motion.state(sim.t)[1] if sim is not None else 0.0
 
     label = f"apply ({motion.describe()['kind']} plate)"
-    stats = run(
-        robot,
-        ctrl,
-        ticks,
-        log=log,
-        after=after,
-        stop=lambda _k, _s: ctrl.finished,
-        progress=progress,
-        realtime=realtime,
-        label=label,
-    )
+    with opened:
+        stats = run(
+            robot,
+            ctrl,
+            ticks,
+            log=log,
+            after=after,
+            stop=lambda _k, _s: ctrl.finished,
+            progress=progress,
+            realtime=realtime,
+            label=label,
+        )
+    opened.sensed_truth(arm, log, pc_run.normal())  # hardware: the force figures are the sensor's
     k = log.n
     idx = ctrl.trace_index[:k]
     normal = true_normal[:k]
@@ -374,6 +381,9 @@ def apply(
             },
             "torque_saturated_ticks": ctrl.saturation.torque.tolist(),
             "realtime_factor": stats.realtime_factor,
+            "tare": opened.tare.as_dict() if opened.tare is not None else None,
+            "backend": (backend or Backend()).as_dict(),
+            "truth_missing": opened.missing("contact_force", "plate", "tool_pose"),
         }
     )
     if out is not None:

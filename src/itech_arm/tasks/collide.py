@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -40,11 +40,12 @@ from itech_arm.control.collision import (
 )
 from itech_arm.dynamics.observer import MomentumObserver
 from itech_arm.robot import Command, State
+from itech_arm.run.backend import Backend, open_robot
 from itech_arm.run.demo_file import Recording
 from itech_arm.run.loop import Log, run
 from itech_arm.run.rundir import prepare_out, run_info, write_json
-from itech_arm.sim import PlateConfig, SceneConfig, SimRobot
-from itech_arm.sim.current import CurrentSensing, CurrentSensor
+from itech_arm.sim import PlateConfig, SceneConfig
+from itech_arm.sim.current import CurrentSensing
 from itech_arm.sim.external import ExternalTorque, link_point, push_link
 from itech_arm.tasks.collision_replay import Trace, tradeoff
 from itech_arm.tasks.collision_report import plot_tradeoff, write_false_alarms, write_impacts, write_monitor
@@ -93,27 +94,35 @@ def monitor(
     obstacle: tuple[float, float, float] | None = None,
     plate: PlateConfig | None = None,
     sensing: CurrentSensing | None = None,
+    backend: Backend | None = None,
     gain: float = OBSERVER_GAIN,
     obstacle_stiffness: float | None = 3000.0,
     seed: int = 0,
     progress: bool = False,
     label: str = "monitor",
 ) -> tuple[Log, MonitorLog, CollisionMonitor, float]:
-    """Run ``session`` on the simulated ``truth`` arm under a :class:`CollisionMonitor` on ``model``.
+    """Run ``session`` on the simulated ``truth`` arm (or on ``backend``'s hardware: the obstacle and any push
+    are then the real ones, ``pushes`` must be empty and the true external torques stay zero) under a
+    :class:`CollisionMonitor` on ``model``.
 
     ``thresholds=None`` never triggers (for calibration). Returns the standard log, the monitor's log, the
     monitor (its ``detections``) and the real-time factor.
     """
     plate = plate if plate is not None else PlateConfig()
     scene = SceneConfig(plate=plate, obstacle=obstacle, obstacle_stiffness=obstacle_stiffness)
-    sim = SimRobot(truth, scene, control_rate=RATE, q0=session.q0, seed=seed)
-    ext = ExternalTorque(sim)
+    b = backend or Backend()
+    if not b.simulated and pushes:
+        raise ValueError("pushes on the arm are simulated; on hardware a person pushes (impacts need the simulator)")
+    opened = open_robot(
+        replace(b, truth=truth) if b.simulated else b, model, scene, rate=RATE, q0=session.q0, seed=seed
+    )
+    robot, sim = opened.robot, opened.sim
     th = thresholds or Thresholds(np.full(6, np.inf), np.zeros(6), np.zeros(6))
     obs = MomentumObserver(model.description, gain, 1 / RATE)
     det = CollisionDetector(th)
-    sensor = CurrentSensor(truth.description, sensing, seed=seed + 11)
+    measure = opened.torque_sensor(model, b.current_sensing(sensing or CurrentSensing()), seed=seed + 11)
     mon = CollisionMonitor(
-        model, session.controller, obs, det, sensor.measure, session.reference(th), reaction=reaction, rearm=rearm
+        model, session.controller, obs, det, measure, session.reference(th), reaction=reaction, rearm=rearm
     )
     n = session.ticks
     log = Log.allocate(n)
@@ -130,6 +139,7 @@ def monitor(
     cur: list[Any] = [0, None, np.zeros(3)]  # next push, the push on, its direction in frame 0
 
     def before(k: int, s: State) -> None:
+        assert sim is not None
         t = s.t
         on: Push | None = cur[1]
         if on is not None and t >= on.t0 + on.duration:
@@ -145,14 +155,21 @@ def monitor(
             push_link(sim, on.link, a * on.magnitude * cur[2], link_point(sim, on.link, on.local))
             ml.push_force[k] = a * on.magnitude
 
-    def after(k: int, _s: State, _c: Command) -> None:
-        split = ext()
-        ml.true_external[k] = split[0]
-        ml.true_elsewhere[k] = split[0] - split[1]
-        if obstacle is not None:
-            ml.obstacle_force[k] = ext.obstacle_force()
+    after = None
+    if sim is not None:  # simulator truth, for evaluation only
+        ext = ExternalTorque(sim)
 
-    stats = run(sim, mon, n, log=log, before=before, after=after, progress=progress, label=label)
+        def after(k: int, _s: State, _c: Command) -> None:
+            split = ext()
+            ml.true_external[k] = split[0]
+            ml.true_elsewhere[k] = split[0] - split[1]
+            if obstacle is not None:
+                ml.obstacle_force[k] = ext.obstacle_force()
+
+    with opened:
+        hooks = {"before": before, "after": after} if sim is not None else {}
+        stats = run(robot, mon, n, log=log, progress=progress, label=label, **hooks)  # type: ignore[arg-type]
+    opened.sensed_truth(model, log, plate.normal())  # hardware: the pen's contact force is the sensor's
     k = log.n
     ml.residual[:k] = log.diagnostic("residual")
     ml.unexplained[:k] = log.diagnostic("unexplained")
@@ -168,6 +185,7 @@ def calibrate(
     margin: float = 1.5,
     inertia_uncertainty: float = 0.02,
     sensing: CurrentSensing | None = None,
+    backend: Backend | None = None,
     seed: int = 100,
     progress: bool = False,
 ) -> tuple[Thresholds, dict[str, Any], Trace]:
@@ -176,7 +194,7 @@ def calibrate(
     session = writing_session(model, recordings, seed=seed)
     proto = Thresholds(np.zeros(6), np.zeros(6), np.zeros(6))
     log, ml, _, rtf = monitor(
-        truth, model, session, None, sensing=sensing, seed=seed, progress=progress, label="calibrate"
+        truth, model, session, None, sensing=sensing, backend=backend, seed=seed, progress=progress, label="calibrate"
     )
     n = log.n
     slow = slow_mask(session.qd_ref[:n], RATE, proto.slow, proto.window)
@@ -213,13 +231,22 @@ def false_alarms(
     *,
     minutes: float = 10.0,
     sensing: CurrentSensing | None = None,
+    backend: Backend | None = None,
     seed: int = 200,
     progress: bool = False,
 ) -> tuple[dict[str, Any], Log, MonitorLog, Trace]:
     """A collision-free writing session of ``minutes``: every detection is a false alarm."""
     session = writing_session(model, recordings, minutes=minutes, seed=seed)
     log, ml, mon, rtf = monitor(
-        truth, model, session, thresholds, sensing=sensing, seed=seed, progress=progress, label="false alarms"
+        truth,
+        model,
+        session,
+        thresholds,
+        sensing=sensing,
+        backend=backend,
+        seed=seed,
+        progress=progress,
+        label="false alarms",
     )
     n = log.n
     skip = int(0.05 * RATE)
@@ -251,6 +278,7 @@ def impacts(
     count: int = 20,
     force: float = 20.0,
     sensing: CurrentSensing | None = None,
+    backend: Backend | None = None,
     seed: int = 300,
     progress: bool = False,
 ) -> tuple[dict[str, Any], Log, MonitorLog, list[Push], list[Detection], Trace]:
@@ -259,7 +287,16 @@ def impacts(
     session = writing_session(model, recordings, minutes=max(0.5, count * 2.5 / 60.0), seed=seed)
     pushes = random_pushes(session.ticks / RATE, count, force, seed)
     log, ml, mon, rtf = monitor(
-        truth, model, session, thresholds, pushes=pushes, sensing=sensing, seed=seed, progress=progress, label="impacts"
+        truth,
+        model,
+        session,
+        thresholds,
+        pushes=pushes,
+        sensing=sensing,
+        backend=backend,
+        seed=seed,
+        progress=progress,
+        label="impacts",
     )
     rows = []
     used: set[int] = set()
@@ -308,6 +345,7 @@ def collide(
     reaction: str = "stop",
     stiffness: float | None = 3000.0,
     sensing: CurrentSensing | None = None,
+    backend: Backend | None = None,
     seed: int = 400,
     out: str | Path | None = None,
     progress: bool = False,
@@ -333,6 +371,7 @@ def collide(
         plate=None,
         obstacle_stiffness=stiffness,
         sensing=sensing,
+        backend=backend,
         seed=seed,
         progress=progress,
         label="collide",
@@ -359,7 +398,12 @@ def collide(
         "final_force_N": float(f[-1]),
         "alarm_before_contact": bool(det is not None and onset is not None and det.t < onset),
         "realtime_factor": rtf,
+        "backend": (backend or Backend()).as_dict(),
     }
+    if backend is not None and not backend.simulated:  # no obstacle force without the simulator
+        for name in ("force_at_detection_N", "peak_force_N", "final_force_N", "alarm_before_contact"):
+            metrics[name] = None
+        metrics["truth_missing"] = {"obstacle": "the true obstacle force and contact onset (no delay, no force)"}
     if out is not None:
         o = prepare_out(out)
         write_monitor(o, model, log, ml, mon.detections, f"collision, reaction {reaction}", metrics)
@@ -380,12 +424,17 @@ def study(
     impact_force: float = 20.0,
     false_alarm_minutes: float = 0.0,
     sensing: CurrentSensing | None = None,
+    backend: Backend | None = None,
     seed: int = 0,
     progress: bool = False,
 ) -> dict[str, Any]:
     """``itech-arm sim collide``: calibrate the thresholds (unless given) on a writing session, run the obstacle
     scenario with ``reaction``, ``impact_count`` test pushes of ``impact_force`` N, and a collision-free session
-    of ``false_alarm_minutes``; one run directory with a subdirectory per part and a summary ``metrics.json``."""
+    of ``false_alarm_minutes``; one run directory with a subdirectory per part and a summary ``metrics.json``.
+    On hardware the test pushes are a person's (``impact_count`` must be 0) and the obstacle is whatever stands
+    in the forearm's way; the figures that need the truth are None (``truth_missing``)."""
+    if backend is not None and not backend.simulated and impact_count:
+        raise ValueError("the test pushes are simulated: on hardware give 0 impacts (a person may push the arm)")
     o = prepare_out(out)
     plate = PlateConfig()
     summary: dict[str, Any] = {"reaction": reaction, "obstacle_stiffness": stiffness, "files": []}
@@ -393,7 +442,7 @@ def study(
     if thresholds is None:
         recs = record_demos(truth, CALIBRATION_DEMOS, plate, seed=seed)
         thresholds, cal, cal_trace = calibrate(
-            truth, model, recs, margin=margin, sensing=sensing, seed=seed + 100, progress=progress
+            truth, model, recs, margin=margin, sensing=sensing, backend=backend, seed=seed + 100, progress=progress
         )
         summary["calibration"] = cal
     write_json(o / "thresholds.json", thresholds.to_dict())
@@ -406,6 +455,7 @@ def study(
         reaction=reaction,
         stiffness=stiffness,
         sensing=sensing,
+        backend=backend,
         seed=seed + 400,
         out=o / "collision",
         progress=progress,
@@ -426,6 +476,7 @@ def study(
             count=impact_count,
             force=impact_force,
             sensing=sensing,
+            backend=backend,
             seed=seed + 300,
             progress=progress,
         )
@@ -442,6 +493,7 @@ def study(
             thresholds,
             minutes=false_alarm_minutes,
             sensing=sensing,
+            backend=backend,
             seed=seed + 200,
             progress=progress,
         )

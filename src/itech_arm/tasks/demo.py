@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from itech_arm.arm import Arm
+from itech_arm.run.backend import Backend
 from itech_arm.run.demo_file import load
 from itech_arm.run.rundir import prepare_out, run_info, write_json
 from itech_arm.tasks.apply import apply, missed_targets
@@ -25,17 +26,25 @@ from itech_arm.tasks.two_stage import LearnSetup, TeachSetup, learn, teach
 
 
 def demo(
-    arm: Arm, *, out: str | Path, text: str = "ITECH", render: bool = True, progress: bool = False
+    arm: Arm,
+    *,
+    out: str | Path,
+    text: str = "ITECH",
+    render: bool = True,
+    progress: bool = False,
+    backend: Backend | None = None,
 ) -> dict[str, Any]:
-    """Run the demo; returns the summary (also written to ``out/summary.json``)."""
+    """Run the demo on ``backend`` (default: the simulator with realistic sensing); returns the summary (also
+    written to ``out/summary.json``)."""
     o = prepare_out(out)
     t0 = time.perf_counter()
-    rec1, m1 = teach(arm, TeachSetup(word(text)), out=o / "teach", progress=progress)
-    _, m2 = learn(arm, rec1, LearnSetup(K=1.0), out=o / "learn", progress=progress)
-    _, m2b = learn(arm, rec1, LearnSetup(K=0.1), out=o / "learn_K0.1", progress=progress)
+    b = backend
+    rec1, m1 = teach(arm, TeachSetup(word(text)), out=o / "teach", progress=progress, backend=b)
+    _, m2 = learn(arm, rec1, LearnSetup(K=1.0), out=o / "learn", progress=progress, backend=b)
+    _, m2b = learn(arm, rec1, LearnSetup(K=0.1), out=o / "learn_K0.1", progress=progress, backend=b)
     learned = load(o / "learn" / "learned.npz")
-    m3 = apply(arm, learned, plate="sine", probe=5.0, out=o / "apply", progress=progress)
-    m4 = impedance_run(arm, CircleSetup(plate="sine"), out=o / "impedance", progress=progress)
+    m3 = apply(arm, learned, plate="sine", probe=5.0, out=o / "apply", progress=progress, backend=b)
+    m4 = impedance_run(arm, CircleSetup(plate="sine"), out=o / "impedance", progress=progress, backend=b)
     files = [
         str(o / "teach" / "stage1.png"),
         str(o / "learn" / "learning.png"),
@@ -49,10 +58,10 @@ def demo(
         [
             "stage 1: operator's peak force [N]",
             "10-15 to back-drive by hand",
-            f"{m1['hand_force_peak']:.1f} (active guiding)",
+            _known(m1["hand_force_peak"], "{:.1f} (active guiding)"),
         ],
-        ["stage 2: learned-force error, K = 0.1", "4%", f"{100 * m2b['mean_relative_error']:.2f}%"],
-        ["stage 2: learned-force error, K = 1", "falls as K rises", f"{100 * m2['mean_relative_error']:.2f}%"],
+        ["stage 2: learned-force error, K = 0.1", "4%", _known(m2b["mean_relative_error"], "{:.2%}")],
+        ["stage 2: learned-force error, K = 1", "falls as K rises", _known(m2["mean_relative_error"], "{:.2%}")],
         ["hybrid, moving plate: in-plane RMS", "small (Fig. 9)", f"{m3['inplane_rms_mm']:.3f} mm (target 1 mm)"],
         ["hybrid, moving plate: force RMS", "not given", f"{m3['force_rms_error_pct']:.1f}% (target 10%)"],
         [
@@ -78,12 +87,15 @@ def demo(
         ["impedance circle: RMS after 1 s", "small (Fig. 12)", f"{m4['rms_error_mm']:.3f} mm (target 2 mm)"],
     ]
     missed = [f"apply: {name}" for name in missed_targets(m3)]
-    if not m2["mean_relative_error"] <= 0.04:
+    if m2["mean_relative_error"] is None:
+        missed.append("stage 2: learned-force error at K = 1 not measured (it needs the true contact force)")
+    elif not m2["mean_relative_error"] <= 0.04:
         missed.append("stage 2: learned-force error at K = 1 (target 4%)")
     if not m4["rms_error_mm"] <= 2.0:
         missed.append("impedance: RMS error (target 2 mm)")
     summary: dict[str, Any] = {
         "word": text,
+        "backend": (backend or Backend()).as_dict(),
         "rows": [{"figure": r[0], "paper": r[1], "ours": r[2]} for r in rows],
         "stage1": m1,
         "stage2": m2,
@@ -114,6 +126,15 @@ def summary_table(d: dict[str, Any]) -> str:
     lines += ["", "every target met" if d["targets_met"] else "MISSED: " + "; ".join(d["missed"])]
     lines += ["", "wrote " + ", ".join(d["files"])]
     return "\n".join(lines)
+
+
+def _known(value: float | None, fmt: str) -> str:
+    """A figure, or why there is none (on hardware the figures that need the simulator's truth are None).
+
+    >>> _known(0.0123, "{:.2%}"), _known(None, "{:.2%}")
+    ('1.23%', 'not known (no truth on hardware)')
+    """
+    return "not known (no truth on hardware)" if value is None else fmt.format(value)
 
 
 def _limit(m: dict[str, Any], name: str) -> str:

@@ -44,10 +44,11 @@ from itech_arm.files import atomic_open
 from itech_arm.model.description import ArmDescription, load_description
 from itech_arm.model.writer import write_description
 from itech_arm.run import plots
+from itech_arm.run.backend import Backend, open_robot
 from itech_arm.run.loop import Log, run
 from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_csv, write_json
 from itech_arm.run.timeseries import timeseries, write_timeseries
-from itech_arm.sim import SceneConfig, SimRobot
+from itech_arm.sim import SceneConfig
 from itech_arm.sim.current import CurrentSensing, CurrentSensor
 from itech_arm.trajectory.excitation import FourierTrajectory, fit_to_limits
 
@@ -98,9 +99,11 @@ def _track(
     seed: int,
     progress: bool,
     label: str,
+    backend: Backend | None = None,
 ) -> tuple[Log, dict[str, Any]]:
     rate = 1000.0
-    sim = SimRobot(truth, SceneConfig(plate=None), control_rate=rate, q0=tr.start(), seed=seed)
+    b = (backend or Backend()).with_truth(truth)  # no wrist sensor read: no tare
+    sim = open_robot(b, arm, SceneConfig(plate=None), rate=rate, q0=tr.start(), seed=seed, sense_wrench=False).robot
 
     def ref(t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
         q, qd, qdd = tr.evaluate(np.array([t]))
@@ -143,16 +146,18 @@ def excite(
     bandwidth: float = 20.0,
     seed: int = 0,
     progress: bool = False,
+    backend: Backend | None = None,
 ) -> dict[str, Any]:
     """Run the excitation and the validation trajectory on the simulated arm and write the run directory.
 
-    ``arm`` is the nominal model (the controller's); ``truth`` the simulator's arm (default: the nominal one).
+    ``arm`` is the nominal model (the controller's); ``truth`` the simulator's arm (default: the nominal one);
+    ``backend`` the simulator's sensing (realistic encoders and current noise unless ideal).
     Returns the metrics (also written to ``metrics.json``).
     """
     if periods < 1 or not (2.0 <= period <= 120.0):
         raise ValueError(f"excitation: at least 1 period of 2-120 s, got {periods} of {period:g} s")
     o = prepare_out(out)
-    sens = sensing or CurrentSensing()
+    sens = (backend or Backend()).current_sensing(sensing or CurrentSensing())
     desc = arm.description
     true_desc = truth or desc
     true_arm = Arm(true_desc)
@@ -174,8 +179,10 @@ def excite(
         lim,
     )
     sensor = CurrentSensor(true_desc, sens, seed=seed + 7)
-    log_fit, m_fit = _track(arm, true_arm, tr, periods * period, bandwidth, sensor, seed, progress, "excite")
-    log_val, m_val = _track(arm, true_arm, val, 2 * val.period, bandwidth, sensor, seed + 1, progress, "validate")
+    log_fit, m_fit = _track(arm, true_arm, tr, periods * period, bandwidth, sensor, seed, progress, "excite", backend)
+    log_val, m_val = _track(
+        arm, true_arm, val, 2 * val.period, bandwidth, sensor, seed + 1, progress, "validate", backend
+    )
     meta_common = {
         "format": RUN_FORMAT,
         "version": RUN_VERSION,

@@ -22,10 +22,12 @@ from itech_arm.checks import Range
 from itech_arm.control.impedance import Impedance, ImpedanceGains
 from itech_arm.kinematics.euler import zyx_from_matrix
 from itech_arm.run import plots
+from itech_arm.run.backend import Backend, Opened, open_robot
 from itech_arm.run.loop import Log, run
 from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_json
 from itech_arm.run.timeseries import timeseries, write_timeseries
-from itech_arm.sim import PlateConfig, SceneConfig, SimRobot
+from itech_arm.sim import PlateConfig, SceneConfig
+from itech_arm.sim.bus import BusTiming
 from itech_arm.sim.plate import PlateMotion, motion_from_name
 from itech_arm.tasks.ranges import RATE
 from itech_arm.trajectory.profiles import quintic
@@ -126,35 +128,49 @@ def impedance_run(
     out: str | Path | None = None,
     progress: bool = False,
     realtime: bool = False,
+    backend: Backend | None = None,
 ) -> dict[str, Any]:
-    """Draw the circle on the plate under impedance control; return the metrics (and write the run directory:
-    ``timeseries.csv``, ``metrics.json``, ``fig11.png``, ``fig12.png``)."""
+    """Draw the circle on the plate under impedance control on ``backend`` (the wrist sensor tared first, the
+    pen free); return the metrics (and write the run directory: ``timeseries.csv``, ``metrics.json``,
+    ``fig11.png``, ``fig12.png``)."""
     setup = setup or CircleSetup()
     o = prepare_out(out) if out is not None else None
     pc = PlateConfig()
-    sim, ctrl, ref = build_circle(arm, setup, pc)
+    opened, ctrl, ref = build_circle(arm, setup, pc, backend)
     n = int(round(setup.duration * setup.rate))
     log = Log.allocate(n)
-    stats = run(sim, ctrl, n, log=log, progress=progress, realtime=realtime, label=f"impedance ({setup.plate} plate)")
+    with opened:
+        label = f"impedance ({setup.plate} plate)"
+        stats = run(opened.robot, ctrl, n, log=log, progress=progress, realtime=realtime, label=label)
+    opened.sensed_truth(arm, log, pc.normal())  # hardware: the force figures are the sensor's
     m, X_ref, extra = measure_circle(arm, setup, pc, log, ref)
     m["torque_saturated_ticks"] = ctrl.saturation.torque.tolist()
     m["realtime_factor"] = stats.realtime_factor
+    m["tare"] = opened.tare.as_dict() if opened.tare is not None else None
+    m["backend"] = (backend or Backend()).as_dict()
+    m["truth_missing"] = opened.missing("contact_force", "plate", "tool_pose")
     if o is not None:
         m["files"] = write_circle(o, arm, setup, log, X_ref, extra, m)
     return m
 
 
-def build_circle(arm: Arm, setup: CircleSetup, pc: PlateConfig) -> tuple[SimRobot, Impedance, Any]:
-    """The world (the pen in front of the circle's start on the plate, which moves) and Eq. 41 with the
-    modified references of Fig. 10, compliant along the plate normal."""
+def build_circle(
+    arm: Arm, setup: CircleSetup, pc: PlateConfig, backend: Backend | None = None
+) -> tuple[Opened, Impedance, Any]:
+    """The world from ``backend`` (the pen in front of the circle's start on the plate, which moves; the sensor
+    tared) and Eq. 41 with the modified references of Fig. 10, compliant along the plate normal."""
     R_tool = arm.fk(arm.home)[:3, :3]
     ref, p0 = circle_reference(pc, R_tool, setup.radius, setup.period, 1.0, setup.press_depth)
     T0 = np.eye(4)
     T0[:3, :3], T0[:3, 3] = R_tool, p0
     q0 = arm.ik(T0)
-    sim = SimRobot(arm, SceneConfig(plate=pc), control_rate=setup.rate, plate_motion=setup.motion(), q0=q0)
+    scene = SceneConfig(plate=pc)
+    opened = open_robot(
+        backend, arm, scene, rate=setup.rate, q0=q0, plate_motion=setup.motion(), bus=BusTiming(rate=setup.rate),
+        physics_rate=1.0 / scene.timestep,
+    )  # fmt: skip
     gains = ImpedanceGains.compliant_along(1, setup.stiffness, setup.damping)
-    return sim, Impedance(arm, ref, gains), ref
+    return opened, Impedance(arm, ref, gains), ref
 
 
 def measure_circle(

@@ -11,7 +11,6 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
-from urllib.parse import urlparse
 
 import numpy as np
 from numpy.typing import NDArray
@@ -20,6 +19,8 @@ from itech_arm.arm import Arm
 from itech_arm.checks import Range
 from itech_arm.control.teaching import Stage1, Stage1Gains
 from itech_arm.robot import State
+from itech_arm.run.backend import open_wrench_source as open_ft
+from itech_arm.run.backend import parse_ft_url
 from itech_arm.run.demo_file import Recording, save, stroke_count
 from itech_arm.run.rundir import prepare_out, run_info, write_json
 from itech_arm.run.timeseries import timeseries, write_timeseries
@@ -38,32 +39,10 @@ class WrenchSource(Protocol):
     def close(self) -> None: ...
 
 
-def parse_ft_url(url: str) -> tuple[str, int]:
-    """``udp://HOST[:PORT]`` -> (host, port); the Net F/T's RDT port 49152 by default.
-
-    >>> parse_ft_url("udp://192.168.1.1")
-    ('192.168.1.1', 49152)
-    """
-    u = urlparse(url)
-    if u.scheme != "udp" or not u.hostname:
-        raise ValueError(f"F/T sensor address {url!r}: expected udp://HOST[:PORT]")
-    return u.hostname, u.port or 49152
-
-
 def open_wrench_source(url: str) -> WrenchSource:
-    """The Net F/T client of the hardware backend, streaming from ``url`` (its software bias taken at start,
-    with the sensor unloaded)."""
-    from itech_arm.hardware.netft import NetFT
-
-    host, port = parse_ft_url(url)
-    ft = NetFT(host, port)
-    try:
-        ft.start()
-        ft.bias()
-    except BaseException:
-        ft.close()
-        raise
-    return ft
+    """The live operator's Net F/T, streaming from ``url`` (:func:`~itech_arm.run.backend.open_wrench_source`),
+    its software bias taken at start with the sensor unloaded."""
+    return open_ft(url, bias=True)  # type: ignore[no-any-return]
 
 
 DURATION = Range(0.0, 3600.0, "s", lo_open=True)
@@ -135,11 +114,12 @@ def teach_live(
         "rate": setup.rate,
     }
     n = int(round(setup.duration * setup.rate))
+    world = teaching_world(arm, setup.plate, setup.rate)  # built and tared first: the operator's stream is live
     src = source or open_wrench_source(setup.url)
-    sim = teaching_world(arm, setup.plate, setup.rate)
-    hand = LiveHand(arm, sim, src, n)
+    assert world.sim is not None
+    hand = LiveHand(arm, world.sim, src, n)
     session = TeachingSession.open(
-        sim, Stage1(arm, setup.gains), hand, n, journal=o / "demo.npz" if o else None, parameters=params
+        world, Stage1(arm, setup.gains), hand, n, journal=o / "demo.npz" if o else None, parameters=params
     )
     stats = session.run(realtime=realtime, progress=True, label="live teaching")
     k = session.log.n

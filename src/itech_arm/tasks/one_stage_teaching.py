@@ -34,22 +34,24 @@ from itech_arm.dynamics.observer import FirstOrder, MomentumObserver
 from itech_arm.model.description import ArmDescription, Link
 from itech_arm.model.writer import with_inertial
 from itech_arm.run import plots
+from itech_arm.run.backend import Backend
 from itech_arm.run.demo_file import Recording, save
 from itech_arm.run.loop import Log
 from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_json
 from itech_arm.run.timeseries import timeseries, write_timeseries
 from itech_arm.sim import PlateConfig, SimRobot
-from itech_arm.sim.current import CurrentSensing, CurrentSensor
+from itech_arm.sim.current import CurrentSensing
 from itech_arm.sim.external import ExternalTorque, link_body
 from itech_arm.tasks.demonstrations import Demonstration, HandPlan, Timing, schedule
 from itech_arm.tasks.ranges import FILTER
-from itech_arm.tasks.teaching_session import TeachingSession, teaching_world
+from itech_arm.tasks.teaching_session import Hand, PersonHand, TeachingSession, teaching_world
 from itech_arm.tasks.two_stage import LearnSetup, TeachSetup, _zero_phase, learn, learned_force_error, teach
 from itech_arm.tasks.virtual_operator import HandGains, VirtualOperator
 
 FloatArray = NDArray[np.float64]
 HANDLE = 0.03  # m from the wrist point along the tool axis: a handle on the hand flange, before the sensor
 OBSERVER_GAIN = 100.0  # rad/s
+LEARNED_ERRORS = ("mean_relative_error", "sum_relative_error", "rms_error_N")  # against the true contact force
 BAND = 0.1  # Nm: the residual's deadband
 DEADBAND = Range(0.0, 10.0, "Nm")
 OBSERVER = Range(0.0, 1000.0, "rad/s", lo_open=True, hi_open=True)
@@ -124,23 +126,45 @@ def teach_one_stage(
     out: str | Path | None = None,
     progress: bool = False,
     realtime: bool = False,
+    backend: Backend | None = None,
 ) -> tuple[Recording, dict[str, Any]]:
     """One demonstration records the motion and the contact force (see the module docstring).
 
-    ``truth`` is the simulated arm, ``model`` the one the controller and the observer use. Returns the
+    ``truth`` is the simulated arm, ``model`` the one the controller and the observer use; ``backend`` the
+    simulator's sensing (its ``truth`` is replaced by ``truth``), or the hardware: a person guides the arm by its
+    flange, the observer takes the drives' currents, and the figures that need the truth (the observer's and
+    the learned force's errors, the plan) are None and listed in ``truth_missing``. Returns the
     ``one_stage`` recording and the metrics; with ``out`` writes ``demo.npz``, ``timeseries.csv``,
     ``metrics.json``, ``one_stage.png`` (forces) and ``observer.png`` (the estimate against the truth).
     """
     o = prepare_out(out) if out is not None else None
-    session, plan = build_one_stage(truth, model, setup)
-    ext = ExternalTorque(session.sim)
+    session, plan = build_one_stage(truth, model, setup, backend)
+    world = session.world
+    assert world is not None
     TRUE = np.zeros((session.ticks, 2, 6))
+    after = None
+    if session.sim is not None:
+        ext = ExternalTorque(session.sim)
 
-    def after(k: int, _s: Any, _c: Any) -> None:
-        TRUE[k] = ext()
+        def after(k: int, _s: Any, _c: Any) -> None:
+            TRUE[k] = ext()
 
-    stats = session.run(progress=progress, realtime=realtime, label="teach (one stage)", after=after)
+    try:
+        stats = session.run(progress=progress, realtime=realtime, label="teach (one stage)", after=after)
+    finally:
+        session.close_robot()
+    world.sensed_truth(model, session.log, setup.plate.normal())  # hardware: the contact force is the sensor's
     rec, metrics, est = measure_one_stage(truth, model, setup, session, plan, TRUE)
+    metrics["truth_missing"] = missing = world.missing("contact_force", "plate", "tool_pose", "operator")
+    if missing:
+        for name in (
+            *LEARNED_ERRORS,
+            "observer_error_rms_Nm",
+            "hand_force_estimate_rms_error_N",
+            "hand_path_lag_rms_mm",
+        ):
+            metrics[name] = None
+    metrics["backend"] = (backend or Backend()).as_dict()
     metrics["torque_saturated_ticks"] = session.controller.saturation.torque.tolist()  # type: ignore[attr-defined]
     metrics["realtime_factor"] = stats.realtime_factor
     if o is not None:
@@ -148,18 +172,24 @@ def teach_one_stage(
     return rec, metrics
 
 
-def build_one_stage(truth: Arm, model: Arm, setup: OneStageSetup) -> tuple[TeachingSession, HandPlan]:
+def build_one_stage(
+    truth: Arm, model: Arm, setup: OneStageSetup, backend: Backend | None = None
+) -> tuple[TeachingSession, HandPlan]:
     """The session: the operator's plan, the world (``truth``), the operator's hand on the flange, the
     drivers' current sensing and the observer-driven guidance on ``model``."""
     rate = setup.rate
     T0 = truth.fk(truth.home)
     plan = schedule(setup.demo, setup.plate, T0[:3, 3], T0[:3, :3], rate, setup.timing)
-    sim = teaching_world(truth, setup.plate, rate, seed=setup.seed)
-    operator = VirtualOperator(truth, plan, FlangeHand(sim), setup.hand_gains(truth))
-    sensor = CurrentSensor(truth.description, setup.sensing, seed=setup.seed + 5)
+    b = backend or Backend()
+    world = teaching_world(model, setup.plate, rate, seed=setup.seed, backend=b.with_truth(truth))
+    sim = world.sim
+    operator: Hand = PersonHand(len(plan.t))  # hardware: a person guides the arm by its flange
+    if sim is not None:
+        operator = VirtualOperator(truth, plan, FlangeHand(sim), setup.hand_gains(truth))
+    measure = world.torque_sensor(model, b.current_sensing(setup.sensing), seed=setup.seed + 5)
     obs = MomentumObserver(model.description, setup.observer_gain, 1.0 / rate)
-    ctrl = ObserverGuidance(model, obs, sensor.measure, setup.gains, setup.band, 1.0 / rate)
-    return TeachingSession.open(sim, ctrl, operator, len(plan.t)), plan
+    ctrl = ObserverGuidance(model, obs, measure, setup.gains, setup.band, 1.0 / rate)
+    return TeachingSession.open(world, ctrl, operator, len(plan.t)), plan
 
 
 def measure_one_stage(
@@ -177,7 +207,7 @@ def measure_one_stage(
     rate = setup.rate
     R = log.diagnostic("residual")
     TM = log.diagnostic("measured_torque")
-    hand: VirtualOperator = session.hand  # type: ignore[assignment]
+    hand: VirtualOperator | PersonHand = session.hand  # type: ignore[assignment]
     f_raw = normal_forces(truth, log.q[:k], log.wrench[:k], setup.plate.normal())
     f_learned = _zero_phase(f_raw, rate, setup.filter_hz)
     f_true = log.contact_force[:k].copy()

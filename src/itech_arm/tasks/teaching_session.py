@@ -18,9 +18,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from itech_arm.arm import Arm
-from itech_arm.robot import Command, Controller, State
+from itech_arm.robot import Command, Controller, Robot, State
+from itech_arm.run.backend import Backend, Opened, open_robot
 from itech_arm.run.demo_file import Journal, journal_hook
 from itech_arm.run.loop import Log, RunStats, run
+from itech_arm.run.tare import TareResult
 from itech_arm.sim import PlateConfig, SceneConfig, SimRobot
 
 FloatArray = NDArray[np.float64]
@@ -34,6 +36,21 @@ class Hand(Protocol):
     def release(self) -> None: ...
 
 
+class PersonHand:
+    """The operator on a real arm: a person guides the pen through the wrist sensor, so nothing is applied here
+    and the hand's own wrench is not known apart from the sensor's reading (``wrench`` stays zero, ``ticks``
+    rows, like :class:`~itech_arm.tasks.virtual_operator.VirtualOperator`'s)."""
+
+    def __init__(self, ticks: int) -> None:
+        self.wrench = np.zeros((ticks, 6))
+
+    def __call__(self, k: int, state: State) -> None:
+        return None
+
+    def release(self) -> None:
+        return None
+
+
 class SessionInterrupted(KeyboardInterrupt):
     """A teaching session stopped by Ctrl-C: how long it ran, how much of it the journal keeps (s) and where."""
 
@@ -45,26 +62,33 @@ class SessionInterrupted(KeyboardInterrupt):
         self.journal = journal
 
 
-def teaching_world(arm: Arm, plate: PlateConfig, rate: float, *, seed: int = 0) -> SimRobot:
-    """The simulated world of a teaching session: ``arm`` at its home pose in front of ``plate``, controlled
-    at ``rate`` (Hz)."""
-    return SimRobot(arm, SceneConfig(plate=plate), control_rate=rate, q0=arm.home, seed=seed)
+def teaching_world(
+    arm: Arm, plate: PlateConfig, rate: float, *, seed: int = 0, backend: Backend | None = None
+) -> Opened:
+    """The world of a teaching session from ``backend`` (:func:`~itech_arm.run.backend.open_robot`): the arm at
+    its home pose in front of ``plate``, controlled at ``rate`` (Hz), its wrist sensor tared with the pen free
+    before the operator takes it (``arm`` is the controller's model)."""
+    return open_robot(backend, arm, SceneConfig(plate=plate), rate=rate, q0=arm.home, seed=seed)
 
 
 @dataclass
 class TeachingSession:
-    """A built session (see the module docstring); :meth:`open` makes one."""
+    """A built session (see the module docstring); :meth:`open` makes one. ``robot`` is what the loop runs on
+    (the world, its sensor tared), ``sim`` the simulator behind it (the virtual operator's hand acts on it)."""
 
-    sim: SimRobot
+    sim: SimRobot | None
     controller: Controller
     hand: Hand
     ticks: int
     log: Log
     journal: Journal | None = None
+    robot: Robot | None = None
+    tare: TareResult | None = None
+    world: Opened | None = None
 
     @staticmethod
     def open(
-        sim: SimRobot,
+        world: Opened,
         controller: Controller,
         hand: Hand,
         ticks: int,
@@ -74,17 +98,29 @@ class TeachingSession:
         parameters: dict[str, Any] | None = None,
     ) -> TeachingSession:
         """A session of ``ticks`` control periods; with ``journal`` (the demonstration file's path) the session
-        is journalled as it runs, a recording of ``kind`` with ``parameters``."""
+        is journalled as it runs, a recording of ``kind`` with ``parameters``. Without a simulator (hardware) the
+        hand must be a person's (:class:`PersonHand`)."""
+        if world.sim is None and not isinstance(hand, PersonHand):
+            raise ValueError("a virtual operator's hand acts on the simulator; on hardware a person guides the arm")
         j = None
         if journal is not None:
-            meta = {"kind": kind, "rate": 1.0 / sim.dt, "parameters": parameters or {}, "planned_samples": ticks}
+            rate = 1.0 / world.robot.dt
+            meta = {"kind": kind, "rate": rate, "parameters": parameters or {}, "planned_samples": ticks}
             j = Journal(journal, meta)
-        return TeachingSession(sim, controller, hand, ticks, Log.allocate(ticks), j)
+        log = Log.allocate(ticks)
+        return TeachingSession(world.sim, controller, hand, ticks, log, j, world.robot, world.tare, world)
+
+    def close_robot(self) -> None:
+        """Release the backend (on hardware: the arm holds, then its brakes; the sensor's stream stops)."""
+        if self.world is not None:
+            self.world.close()
 
     @property
     def rate(self) -> float:
         """The control rate (Hz)."""
-        return 1.0 / self.sim.dt
+        robot = self.robot if self.robot is not None else self.sim
+        assert robot is not None
+        return 1.0 / robot.dt
 
     def run(
         self,
@@ -102,9 +138,11 @@ class TeachingSession:
             if after is not None:
                 after(k, s, c)
 
+        robot = self.robot if self.robot is not None else self.sim
+        assert robot is not None
         try:
             return run(
-                self.sim,
+                robot,
                 self.controller,
                 self.ticks,
                 log=self.log,

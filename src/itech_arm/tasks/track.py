@@ -14,6 +14,7 @@ from itech_arm.arm import Arm
 from itech_arm.checks import Range, joint_vector
 from itech_arm.control.computed_torque import ComputedTorque, gains_for_bandwidth, reference_from
 from itech_arm.robot import Robot
+from itech_arm.run.backend import Backend, open_robot
 from itech_arm.run.loop import Log, RunStats, run
 from itech_arm.run.rundir import prepare_out, run_info, write_json
 from itech_arm.run.timeseries import timeseries, write_timeseries
@@ -32,30 +33,26 @@ def default_target(arm: Arm) -> FloatArray:
     return np.asarray(np.clip(arm.home + DEFAULT_MOVE, lo + 0.05, hi - 0.05), dtype=np.float64)
 
 
-def sim_robot_factory(plate: str = "none", payload_kg: float = 0.0) -> RobotFactory:
-    """Make a :class:`~itech_arm.sim.SimRobot` at ``q0`` with the given plate motion and payload."""
+def backend_factory(backend: Backend | None = None, plate: str = "none", payload_kg: float = 0.0) -> RobotFactory:
+    """Make the arm of ``backend`` (:func:`~itech_arm.run.backend.open_robot`; the wrist sensor is not read, no
+    tare): in the simulator at ``q0`` with the given plate motion and payload; on hardware where it stands (the
+    move is planned from there, see :func:`track`'s ``plan_from_robot``), the plate and payload being real."""
+    b = backend or Backend()
+    if b.kind == "hardware" and (plate != "none" or payload_kg):
+        raise ValueError("the plate and the payload are the simulator's; on hardware they are what is mounted")
 
     def make(arm: Arm, q0: FloatArray, control_rate: float) -> Robot:
-        from itech_arm.sim import SceneConfig, SimRobot
+        from itech_arm.sim import SceneConfig
         from itech_arm.sim.plate import motion_from_name
 
+        if b.kind == "hardware":
+            return open_robot(
+                b.without_sensor(), arm, SceneConfig(plate=None), rate=control_rate, q0=q0, sense_wrench=False,
+                move=False,
+            ).robot  # fmt: skip
         scene = SceneConfig(plate=None if plate == "none" else SceneConfig().plate, payload_kg=payload_kg)
         motion = None if plate == "none" else motion_from_name(plate)
-        return SimRobot(arm, scene, control_rate=control_rate, plate_motion=motion, q0=q0)
-
-    return make
-
-
-def hardware_robot_factory(endpoint: str | None) -> RobotFactory:
-    """Make a :class:`~itech_arm.hardware.HardwareRobot` on the mdport gatekeeper at ``endpoint`` (None: the
-    default per-user endpoint). The arm must already be at the start configuration: the hardware is never
-    teleported, so the move is planned from where the encoders say it is."""
-
-    def make(arm: Arm, q0: FloatArray, control_rate: float) -> Robot:
-        from itech_arm.hardware import open_robot
-
-        # a watchdog of 50 periods (at least 0.25 s): generous enough for a loaded PC, still a fraction of a second
-        return open_robot(endpoint, arm, dt=1.0 / control_rate, watchdog=max(0.25, 50.0 / control_rate))
+        return open_robot(b, arm, scene, rate=control_rate, q0=q0, plate_motion=motion, sense_wrench=False).robot
 
     return make
 
@@ -133,7 +130,7 @@ def track(
     o = prepare_out(out) if out is not None else None
     lo, hi = arm.joint_limits
     rate = setup.control_rate
-    factory = robot_factory or sim_robot_factory(payload_kg=setup.payload_kg)
+    factory = robot_factory or backend_factory(payload_kg=setup.payload_kg)
     arm.dynamics.model_with_payload(setup.model_payload)  # built before the robot opens
     robot = factory(arm, q0, rate)  # a real arm's watchdog runs from here: keep the set-up short
     try:

@@ -26,18 +26,18 @@ from itech_arm.control.compensation import normal_forces
 from itech_arm.control.reference import TaskReference
 from itech_arm.control.task_space import Stage2Gains
 from itech_arm.control.teaching import Stage1, Stage1Gains, Stage2
-from itech_arm.robot import Robot
 from itech_arm.run import plots
+from itech_arm.run.backend import Backend, Opened, open_robot
 from itech_arm.run.demo_file import Recording, save, stroke_count
 from itech_arm.run.loop import Log, run
 from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_json
 from itech_arm.run.timeseries import timeseries, write_timeseries
-from itech_arm.sim import PlateConfig, SceneConfig, SimRobot
-from itech_arm.sim.bus import Bus, BusTiming
+from itech_arm.sim import PlateConfig, SceneConfig
+from itech_arm.sim.bus import BusTiming
 from itech_arm.sim.plate import plate_from_parameters
 from itech_arm.tasks.demonstrations import Demonstration, HandPlan, Timing, schedule
 from itech_arm.tasks.ranges import CONTACT_DAMPING, CONTACT_STIFFNESS, FILTER, RATE, SEED, STIFFNESS_SCALE
-from itech_arm.tasks.teaching_session import TeachingSession, teaching_world
+from itech_arm.tasks.teaching_session import Hand, PersonHand, TeachingSession, teaching_world
 from itech_arm.tasks.virtual_operator import HandGains, VirtualOperator
 
 FloatArray = NDArray[np.float64]
@@ -155,34 +155,61 @@ def check_learnable(demo: Recording) -> None:
 
 # --- stage 1 --------------------------------------------------------------------------------------------------
 def teach(
-    arm: Arm, setup: TeachSetup, *, out: str | Path | None = None, progress: bool = False, realtime: bool = False
+    arm: Arm,
+    setup: TeachSetup,
+    *,
+    out: str | Path | None = None,
+    progress: bool = False,
+    realtime: bool = False,
+    backend: Backend | None = None,
 ) -> tuple[Recording, dict[str, Any]]:
-    """Stage 1 in simulation: the virtual operator writes ``setup.demo``; the arm follows under Eq. 29.
+    """Stage 1: the virtual operator writes ``setup.demo``; the arm follows under Eq. 29 (on ``backend``,
+    :func:`~itech_arm.run.backend.open_robot`; the wrist sensor tared first). On hardware a person guides the arm
+    for the plan's duration; the recording and the figures are then what the sensors saw (``truth_missing``).
 
     Returns the recording and the metrics; with ``out`` writes ``demo.npz`` (crash-safe, journalled),
     ``timeseries.csv``, ``metrics.json`` and ``stage1.png``.
     """
     o = prepare_out(out) if out is not None else None
-    params = setup.parameters(arm)
-    session, plan = build_stage1(arm, setup, journal=o / "demo.npz" if o else None, parameters=params)
-    stats = session.run(progress=progress, realtime=realtime, label="teach (stage 1)")
+    params = {**setup.parameters(arm), "backend": (backend or Backend()).as_dict()}
+    session, plan = build_stage1(arm, setup, journal=o / "demo.npz" if o else None, parameters=params, backend=backend)
+    try:
+        stats = session.run(progress=progress, realtime=realtime, label="teach (stage 1)")
+    finally:
+        session.close_robot()
+    world = session.world
+    assert world is not None
+    hardware = session.sim is None
+    world.sensed_truth(arm, session.log, setup.plate.normal())  # hardware: the force figures are the sensor's
     rec = stage1_recording(session, plan, params)
     metrics = stage1_metrics(arm, rec, plan, stats.realtime_factor, session.controller)
+    if hardware:  # a person's intent is not known: no plan to compare with, no hand force apart from the sensor's
+        metrics.update({"hand_path_lag_rms_mm": None, "planned_force": None, "hand_force_peak": None})
+    metrics["tare"] = session.tare.as_dict() if session.tare is not None else None
+    metrics["backend"] = params["backend"]
+    metrics["truth_missing"] = world.missing("contact_force", "plate", "tool_pose", "operator")
     if o is not None:
         metrics["files"] = write_stage1(o, arm, session.log, rec, plan, metrics)
     return rec, metrics
 
 
 def build_stage1(
-    arm: Arm, setup: TeachSetup, *, journal: Path | None = None, parameters: dict[str, Any] | None = None
+    arm: Arm,
+    setup: TeachSetup,
+    *,
+    journal: Path | None = None,
+    parameters: dict[str, Any] | None = None,
+    backend: Backend | None = None,
 ) -> tuple[TeachingSession, HandPlan]:
-    """The stage-1 session: the operator's plan, the world, the virtual operator and Eq. 29."""
+    """The stage-1 session: the operator's plan, the world (from ``backend``), the virtual operator and Eq. 29."""
     T0 = arm.fk(arm.home)
     plan = schedule(setup.demo, setup.plate, T0[:3, 3], T0[:3, :3], setup.rate, setup.timing)
-    sim = teaching_world(arm, setup.plate, setup.rate, seed=setup.seed)
-    operator = VirtualOperator(arm, plan, sim, setup.hand)
+    world = teaching_world(arm, setup.plate, setup.rate, seed=setup.seed, backend=backend)
+    operator: Hand = (
+        VirtualOperator(arm, plan, world.sim, setup.hand) if world.sim is not None else PersonHand(len(plan.t))
+    )
     session = TeachingSession.open(
-        sim, Stage1(arm, setup.gains), operator, len(plan.t), journal=journal, parameters=parameters
+        world, Stage1(arm, setup.gains), operator, len(plan.t), journal=journal, parameters=parameters
     )
     return session, plan
 
@@ -190,7 +217,7 @@ def build_stage1(
 def stage1_recording(session: TeachingSession, plan: HandPlan, params: dict[str, Any]) -> Recording:
     """The demonstration file's contents after stage 1: the session's arrays, the operator's wrench and plan."""
     k = session.log.n
-    hand: VirtualOperator = session.hand  # type: ignore[assignment]
+    hand: VirtualOperator | PersonHand = session.hand  # type: ignore[assignment]
     arrays: dict[str, NDArray[Any]] = {
         **session.arrays(),
         "hand": hand.wrench[:k].copy(),
@@ -276,10 +303,11 @@ def learn(
     out: str | Path | None = None,
     progress: bool = False,
     realtime: bool = False,
+    backend: Backend | None = None,
 ) -> tuple[Recording, dict[str, Any]]:
-    """Stage 2: replay ``demo`` stiffly (stiffness scale ``setup.K``) under the same conditions and record the
-    contact force the wrist sensor measures: the learned reference (zero-phase low-pass filtered at
-    ``setup.filter_hz``, offline; None keeps it raw).
+    """Stage 2 (on ``backend``, the wrist sensor tared first, the pen free): replay ``demo`` stiffly (stiffness
+    scale ``setup.K``) under the same conditions and record the contact force the wrist sensor measures: the
+    learned reference (zero-phase low-pass filtered at ``setup.filter_hz``, offline; None keeps it raw).
 
     ``setup.bus``: the control rate and the delays of the sensor stream and the commands
     (:class:`~itech_arm.sim.bus.Bus`); the recorded force is put back on the time it was measured at (its
@@ -292,34 +320,63 @@ def learn(
     check_learnable(demo)
     o = prepare_out(out) if out is not None else None
     plate = plate_from_parameters(demo.parameters)
-    robot, ctrl = build_stage2(arm, demo, setup, plate)
+    opened, ctrl = build_stage2(arm, demo, setup, plate, backend)
+    robot = opened.robot
     timing = setup.bus or BusTiming(rate=demo.rate)
     n = demo.n if timing.ideal else int(round(demo.duration / robot.dt))
     log = Log.allocate(n)
-    stats = run(robot, ctrl, n, log=log, progress=progress, realtime=realtime, label=f"learn (stage 2, K={setup.K:g})")
+    with opened:
+        label = f"learn (stage 2, K={setup.K:g})"
+        stats = run(robot, ctrl, n, log=log, progress=progress, realtime=realtime, label=label)
+    opened.sensed_truth(arm, log, plate.normal())  # hardware: the stage-2 force is the sensor's
     if not timing.ideal:  # back onto the demonstration's samples, the force on the time it was measured at
         log = _resampled(log, demo["t"], timing.ft_delay + timing.jitter / 2)
     rec, metrics = measure_stage2(arm, demo, setup, plate, log)
+    missing = opened.missing("contact_force", "plate")
+    if missing:  # no truth on hardware: the learned force is what the sensor saw, its error is not known
+        for name in ("mean_relative_error", "sum_relative_error", "rms_error_N", "mean_relative_error_unfiltered"):
+            metrics[name] = None
+        f = rec["f_learned"]
+        above = f > CONTACT_FORCE
+        metrics["learned_force_N"] = {
+            "mean_above_1N": float(f[above].mean()) if above.any() else 0.0,
+            "max": float(f.max()),
+            "samples_above_1N": int(above.sum()),
+        }
     metrics.update(
-        {"torque_saturated_ticks": ctrl.saturation.torque.tolist(), "realtime_factor": stats.realtime_factor}
+        {
+            "torque_saturated_ticks": ctrl.saturation.torque.tolist(),
+            "realtime_factor": stats.realtime_factor,
+            "tare": opened.tare.as_dict() if opened.tare is not None else None,
+            "backend": (backend or Backend()).as_dict(),
+            "truth_missing": missing,
+        }
     )
     if o is not None:
         metrics["files"] = write_stage2(o, arm, demo, rec, log, metrics)
     return rec, metrics
 
 
-def build_stage2(arm: Arm, demo: Recording, setup: LearnSetup, plate: PlateConfig) -> tuple[Robot, Stage2]:
-    """The stage-2 world (the demonstration's plate, the arm where the demonstration started; behind the bus
-    model when ``setup.bus`` has delays or another rate) and Eq. 30-33."""
+def build_stage2(
+    arm: Arm, demo: Recording, setup: LearnSetup, plate: PlateConfig, backend: Backend | None = None
+) -> tuple[Opened, Stage2]:
+    """The stage-2 world from ``backend`` (the demonstration's plate, the arm where the demonstration started;
+    behind the bus model when ``setup.bus`` has delays or another rate; the sensor tared) and Eq. 30-33."""
     ref = TaskReference.from_joints(arm, demo["t"], demo["q"], demo["qd"])
-    timing = setup.bus or BusTiming(rate=demo.rate)
-    sim = SimRobot(arm, SceneConfig(plate=plate), control_rate=demo.rate, q0=demo["q"][0], seed=setup.seed)
-    sim.reset(demo["q"][0], demo["qd"][0])
-    robot: Robot = sim if timing.ideal else Bus(sim, timing)
-    ctrl = Stage2(
-        arm, ref, setup.K, setup.gains, law=setup.law, compensate_contact=setup.compensate_contact, dt=robot.dt
+    opened = open_robot(
+        backend,
+        arm,
+        SceneConfig(plate=plate),
+        rate=demo.rate,
+        q0=demo["q"][0],
+        qd0=demo["qd"][0],
+        seed=setup.seed,
+        bus=setup.bus,
     )
-    return robot, ctrl
+    ctrl = Stage2(
+        arm, ref, setup.K, setup.gains, law=setup.law, compensate_contact=setup.compensate_contact, dt=opened.robot.dt
+    )
+    return opened, ctrl
 
 
 def measure_stage2(

@@ -1,0 +1,325 @@
+"""One way to get a robot: the factory every task opens its arm through, above both backends.
+
+A task says what world it needs (the plate, its motion, where the arm starts, the control rate, the bus) and
+the :class:`Backend` decides what answers:
+
+* ``sim`` (default): :class:`~itech_arm.sim.SimRobot`, the arm ``truth`` (default: the controller's own
+  description) with realistic sensing (quantised encoders, the drive's velocity estimate, a wrist sensor with
+  offset, drift and noise), or exact sensing with ``ideal``; behind the bus model (:class:`~itech_arm.sim.bus.Bus`)
+  when the task's timing has a slower rate or delays.
+* ``hardware``: :class:`~itech_arm.hardware.HardwareRobot` on the mdport gatekeeper at ``mdport`` (the real arm,
+  or the emulated drives of ``driver-sim``), its wrist sensor the ATI Net F/T at ``ft`` (``udp://HOST[:PORT]``).
+  The arm is never teleported: it is moved to the task's start pose first (:func:`move_to`, a rest-to-rest
+  quintic at :data:`APPROACH_SPEED`), and it starts at rest whatever the task asked for. The plate, its motion
+  and the bus are the real ones; there is no simulator, so no truth (:attr:`Opened.sim` is None): tasks then
+  report what the sensors saw and list what is missing (:data:`MISSING_ON_HARDWARE`).
+
+Whatever answers, the wrist sensor is tared first (:func:`~itech_arm.run.tare.tare`, the pen free) unless the
+task says it does not read the sensor, and the task gets an :class:`Opened`: the robot the loop runs on, the
+simulator where there is one (for the task's evaluation and its virtual operator only), and the tare.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Any
+from urllib.parse import urlparse
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from itech_arm.arm import Arm
+from itech_arm.control.compensation import normal_forces
+from itech_arm.robot import Command, Robot
+from itech_arm.run.loop import Log
+from itech_arm.run.tare import TARE_S, Tared, TareResult, tare
+from itech_arm.sim import PlateMotion, SceneConfig, Sensing, SimRobot
+from itech_arm.sim.bus import Bus, BusTiming
+from itech_arm.sim.current import CurrentSensing, CurrentSensor
+
+FloatArray = NDArray[np.float64]
+KINDS = ("sim", "hardware")
+APPROACH_SPEED = 0.25  # rad/s: the fastest joint's mean speed on the move to a task's start pose (hardware)
+# the simulator's truth that a real arm does not have (what a task's figures fall back on: the sensors)
+MISSING_ON_HARDWARE = {
+    "contact_force": "the true pen-plate contact force (force figures are the wrist sensor's, the pen's weight "
+    "removed, along the plate normal)",
+    "plate": "the plate's true position and motion (the plate_y column is 0)",
+    "tool_pose": "the true tool pose (positions are the encoders through the model's kinematics)",
+    "operator": "the operator's intent (a person guides the arm; no plan to compare with)",
+}
+
+
+@dataclass(frozen=True)
+class Backend:
+    """Where a task's robot comes from (see the module docstring): the kind, exact sensing (``ideal``, the
+    simulator only) and the simulated arm (``truth``; None: the controller's own description).
+
+    >>> Backend().describe(), Backend(ideal=True).describe()
+    ('simulator, realistic sensing', 'simulator, ideal sensing')
+    """
+
+    kind: str = "sim"
+    ideal: bool = False
+    truth: Arm | None = None
+    mdport: str | None = None
+    ft: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"unknown backend {self.kind!r}; choose one of {', '.join(KINDS)}")
+        if self.kind == "hardware":
+            if self.ideal or self.truth is not None:
+                raise ValueError("ideal sensing and a simulated arm's truth are the simulator's, not the hardware's")
+            if self.ft is not None:
+                parse_ft_url(self.ft)
+        elif self.mdport is not None or self.ft is not None:
+            raise ValueError("an mdport endpoint and a Net F/T address are for the hardware backend")
+
+    @property
+    def simulated(self) -> bool:
+        """The backend has a simulator (and its truth) behind it."""
+        return self.kind == "sim"
+
+    def with_truth(self, truth: Arm | None) -> Backend:
+        """The simulator running ``truth`` as the simulated arm; the hardware as it is (its arm is the truth)."""
+        return replace(self, truth=truth) if self.simulated else self
+
+    def without_sensor(self) -> Backend:
+        """The same backend for a task that never reads the wrist sensor (no Net F/T needed)."""
+        return replace(self, ft=None)
+
+    def sensing(self) -> Sensing:
+        """The simulator's sensing: realistic, or exact with ``ideal``."""
+        return Sensing.ideal() if self.ideal else Sensing()
+
+    def current_sensing(self, sensing: CurrentSensing) -> CurrentSensing:
+        """The drivers' current sensing a task asked for, or none at all with ``ideal``."""
+        return CurrentSensing(noise=0.0, lsb=0.0) if self.ideal else sensing
+
+    def simulated_arm(self, arm: Arm) -> Arm:
+        """The arm the simulator runs: ``truth``, else the controller's ``arm``."""
+        return self.truth if self.truth is not None else arm
+
+    def describe(self) -> str:
+        """One line for reports."""
+        if self.kind == "hardware":
+            return f"hardware: mdport {self.mdport or '(default endpoint)'}, wrist sensor {self.ft or 'none'}"
+        where = "simulator" + (f" of {self.truth.description.source}" if self.truth is not None else "")
+        return f"{where}, {'ideal' if self.ideal else 'realistic'} sensing"
+
+    def as_dict(self) -> dict[str, Any]:
+        """For run records."""
+        if self.kind == "hardware":
+            return {"kind": self.kind, "mdport": self.mdport, "ft": self.ft}
+        return {
+            "kind": self.kind,
+            "sensing": "ideal" if self.ideal else "realistic",
+            "truth": self.truth.description.source if self.truth is not None else None,
+        }
+
+
+@dataclass
+class Opened:
+    """What :func:`open_robot` gives a task: ``robot`` (the loop runs on it), the simulator behind it (None on
+    a real arm; evaluation and the virtual operator only) and the tare taken (None without one)."""
+
+    robot: Robot
+    sim: SimRobot | None
+    tare: TareResult | None
+    sensor: Any = None  # the Net F/T client (hardware), closed with the robot
+
+    def close(self) -> None:
+        """Release the robot (on hardware: hold, then brakes) and the sensor's stream."""
+        try:
+            self.robot.close()
+        finally:
+            if self.sensor is not None:
+                self.sensor.close()
+
+    def __enter__(self) -> Opened:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def missing(self, *what: str) -> dict[str, str]:
+        """The truth a task's evaluation would use that this backend lacks (empty with a simulator): the
+        entries of :data:`MISSING_ON_HARDWARE` named in ``what``."""
+        return {} if self.sim is not None else {w: MISSING_ON_HARDWARE[w] for w in what}
+
+    def torque_sensor(self, arm: Arm, sensing: CurrentSensing, seed: int = 0) -> Callable[[FloatArray], FloatArray]:
+        """The drivers' report of the joint torques (Nm) applied for the last command (``measure(tau)``, as
+        :class:`~itech_arm.control.one_stage.ObserverGuidance` and the collision monitor take it): in the
+        simulator :class:`~itech_arm.sim.current.CurrentSensor` of the simulated arm with ``sensing``; on hardware
+        the drives' ``current_actual`` of the last cycle times ``k_t`` and the gear ratio of ``arm``."""
+        if self.sim is not None:
+            return CurrentSensor(self.sim.arm.description, sensing, seed=seed).measure
+        robot = self.robot
+        gain = np.array([j.actuator.torque_constant * j.actuator.ratio for j in arm.description.joints])
+
+        def measure(_tau: FloatArray) -> FloatArray:
+            return np.asarray(robot.current * gain, dtype=np.float64)  # type: ignore[attr-defined]
+
+        return measure
+
+    def sensed_truth(self, arm: Arm, log: Log, normal: ArrayLike) -> None:
+        """Without a simulator, put the wrist sensor's normal force (the pen's weight removed, along ``normal``,
+        :func:`~itech_arm.control.compensation.normal_forces`) where the log keeps the true contact force, so the
+        task's figures are what the sensor saw (its :meth:`missing` says so); with one, nothing changes."""
+        if self.sim is not None or log.n == 0:
+            return
+        k = log.n
+        log.contact_force[:k] = normal_forces(arm, log.q[:k], log.wrench[:k], np.asarray(normal, dtype=np.float64))
+
+
+def open_robot(
+    backend: Backend | None,
+    arm: Arm,
+    scene: SceneConfig,
+    *,
+    rate: float,
+    q0: ArrayLike,
+    qd0: ArrayLike | None = None,
+    plate_motion: PlateMotion | None = None,
+    seed: int = 0,
+    bus: BusTiming | None = None,
+    physics_rate: float | None = None,
+    sense_wrench: bool = True,
+    payload_kg: float = 0.0,
+    move: bool = True,
+) -> Opened:
+    """The robot a task runs on: the world ``scene`` (its plate moving by ``plate_motion``) with the arm at
+    ``q0`` (rad; moving at ``qd0``), controlled at ``rate`` Hz, or at the rate of ``bus`` with its delays; the
+    simulator steps at ``physics_rate`` (default ``rate``). With ``sense_wrench`` the wrist sensor is tared
+    before the task's clock starts, with the tool's weight of ``arm`` (the controller's model) and
+    ``payload_kg``. On hardware the arm is first moved to ``q0`` (unless not ``move``: the task plans from where
+    it stands) and starts at rest; ``qd0``, ``plate_motion``, ``seed`` and ``physics_rate`` are the simulator's."""
+    backend = backend or Backend()
+    if backend.kind == "hardware":
+        return _open_hardware(
+            backend, arm, rate=rate, q0=q0 if move else None, bus=bus, sense_wrench=sense_wrench, payload_kg=payload_kg
+        )
+    physics = physics_rate or rate
+    sim = SimRobot(
+        backend.simulated_arm(arm),
+        scene,
+        control_rate=physics,
+        plate_motion=plate_motion,
+        q0=q0,
+        seed=seed,
+        sensing=backend.sensing(),
+        start=-TARE_S if sense_wrench else 0.0,
+    )
+    if qd0 is not None:
+        sim.reset(q0, qd0, start=-TARE_S if sense_wrench else 0.0)
+    direct = bus is None or (bus.ideal and abs(sim.dt * bus.rate - 1.0) < 1e-9)
+    robot: Robot = sim if direct or bus is None else Bus(sim, bus)
+    if not sense_wrench:
+        return Opened(robot, sim, None)
+    tared = tare(robot, arm, payload_kg=payload_kg)
+    return Opened(tared, sim, tared.tare)
+
+
+def parse_ft_url(url: str) -> tuple[str, int]:
+    """``udp://HOST[:PORT]`` -> (host, port); the Net F/T's RDT port 49152 by default.
+
+    >>> parse_ft_url("udp://192.168.1.1"), parse_ft_url("udp://127.0.0.1:5000")
+    (('192.168.1.1', 49152), ('127.0.0.1', 5000))
+    """
+    u = urlparse(url)
+    try:
+        port = u.port
+    except ValueError:
+        port = -1
+    if u.scheme != "udp" or not u.hostname or port == -1:
+        raise ValueError(f"F/T sensor address {url!r}: expected udp://HOST[:PORT]")
+    return u.hostname, port or 49152
+
+
+def open_wrench_source(url: str, *, bias: bool = False) -> Any:
+    """The Net F/T client streaming from ``url`` (``udp://HOST[:PORT]``); with ``bias`` its software bias is
+    taken at once (the sensor unloaded). Tasks leave it unbiased and :func:`~itech_arm.run.tare.tare` it."""
+    from itech_arm.hardware.netft import NetFT
+
+    host, port = parse_ft_url(url)
+    ft = NetFT(host, port)
+    try:
+        ft.start()
+        ft.next(timeout=2.0)  # streaming: fail here, with the address, rather than in the first tick
+        if bias:
+            ft.bias()
+    except BaseException:
+        ft.close()
+        raise
+    return ft
+
+
+def move_to(robot: Robot, q: ArrayLike, speed: float = APPROACH_SPEED) -> float:
+    """Move ``robot`` from where its encoders say it is to ``q`` (rad) and come to rest there: a rest-to-rest
+    quintic under joint position control, the slowest joint setting the time (the fastest joint's mean speed
+    ``speed`` rad/s, at least 0.5 s), then a quarter second's hold. Returns the move's duration (s).
+
+    >>> from itech_arm.sim import SimRobot, SceneConfig
+    >>> sim = SimRobot(Arm.default(), SceneConfig(plate=None))
+    >>> T = move_to(sim, sim.arm.home + 0.1)
+    >>> round(T, 2), bool(np.abs(sim.read().q - (sim.arm.home + 0.1)).max() < 2e-3)
+    (0.5, True)
+    """
+    from itech_arm.trajectory.profiles import quintic
+
+    q1 = np.asarray(q, dtype=np.float64)
+    q0 = robot.read().q.copy()
+    T = max(0.5, float(np.abs(q1 - q0).max()) / speed)
+    n = int(math.ceil(T / robot.dt))
+    hold = int(math.ceil(0.25 / robot.dt))
+    for k in range(1, n + hold + 1):
+        qk, qdk, _ = quintic(q0, q1, T, min(k * robot.dt, T))
+        robot.write(Command.position(qk, qdk))
+        robot.step()
+    return T
+
+
+def _open_hardware(
+    backend: Backend,
+    arm: Arm,
+    *,
+    rate: float,
+    q0: ArrayLike | None,
+    bus: BusTiming | None,
+    sense_wrench: bool,
+    payload_kg: float,
+) -> Opened:
+    """:func:`open_robot` on the real arm (or the emulated drives): see the module docstring."""
+    from itech_arm.hardware import open_robot as open_hardware
+
+    if bus is not None and not (bus.ft_delay == 0.0 and bus.command_delay == 0.0 and bus.jitter == 0.0):
+        raise ValueError("bus delays and jitter are the simulator's model of a bus; on hardware the real bus sets them")
+    hz = bus.rate if bus is not None else rate
+    if sense_wrench and backend.ft is None:
+        raise ValueError("this task reads the wrist sensor: give the Net F/T's address (--ft udp://HOST[:PORT])")
+    ft = open_wrench_source(backend.ft) if sense_wrench and backend.ft is not None else None
+    try:
+        # a watchdog of 50 periods (at least 0.25 s): generous enough for a loaded PC, still a fraction of a second
+        robot = open_hardware(backend.mdport, arm, dt=1.0 / hz, wrench_source=ft, watchdog=max(0.25, 50.0 / hz))
+    except BaseException:
+        if ft is not None:
+            ft.close()
+        raise
+    opened = Opened(robot, None, None, ft)
+    try:
+        if q0 is not None:
+            move_to(robot, q0)
+        result = tare(robot, arm, payload_kg=payload_kg).tare if sense_wrench else None
+        # the task's clock starts now (the tare's last tick); the drives' own clock keeps running
+        return Opened(Tared(robot, result, t0=robot.read().t), None, result, ft)
+    except BaseException:
+        opened.close()
+        raise
+
+
+def tare_of(robot: Robot) -> TareResult | None:
+    """The tare a robot from :func:`open_robot` was given (None if none)."""
+    return robot.tare if isinstance(robot, Tared) else None

@@ -1,0 +1,172 @@
+"""Sensing as on the real arm (issue 12, point 4): encoder counts, the drive's velocity estimate from them (the
+same on the simulator and the drive emulation), a wrist sensor with offset, drift and noise that every task
+tares before use, ``--ideal`` on every simulation command, and the encoders' tool-point resolution."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from itech_arm import Arm
+from itech_arm.cli.main import build_parser
+from itech_arm.control.compensation import ToolCompensation
+from itech_arm.hardware.firmware import DriveLine
+from itech_arm.hardware.plant import JointPlant
+from itech_arm.kinematics.encoders import VelocityEstimator, counts_per_radian, quantise
+from itech_arm.robot import Command
+from itech_arm.run.backend import Backend, open_robot
+from itech_arm.run.tare import tare
+from itech_arm.sim import SceneConfig, Sensing, SensorConfig, SimRobot
+
+ARM = Arm.default()
+CPR = counts_per_radian(ARM.description)
+
+
+def _weight(q: np.ndarray) -> np.ndarray:
+    return ToolCompensation(ARM).weight_wrench(ARM.frame_pose(q, "ft_sensor")[:3, :3])
+
+
+def test_simulated_encoders_count_and_estimate_the_rate_as_the_drive_does() -> None:
+    sim = SimRobot(ARM, SceneConfig(plate=None))
+    exact = SimRobot(ARM, SceneConfig(plate=None), sensing=Sensing.ideal())
+    counts = []
+    for k in range(60):  # falling under gravity, unpowered
+        for r in (sim, exact):
+            r.write(Command.torque(np.zeros(6)))
+            r.step()
+        s, e = sim.read(), exact.read()
+        c = s.q * CPR
+        assert np.allclose(c, np.round(c), atol=1e-6)  # whole counts
+        assert np.all(np.abs(s.q - e.q) <= 0.5 / CPR + 1e-12)  # rounded to the nearest count
+        assert np.array_equal(e.q, exact.data.qpos[:6])  # --ideal: the true angles and rates
+        assert np.array_equal(e.qd, exact.data.qvel[:6])
+        counts.append(np.round(c))
+        if k >= 4:  # the windowed difference over 4 ms, exactly
+            assert np.allclose(s.qd, (counts[-1] - counts[-5]) / (CPR * 0.004), atol=1e-9)
+    # the same motion (zero torque either way); the estimate, a mean over the last 4 ms, lags the falling arm
+    e, s = exact.read(), sim.read()
+    j = int(np.argmax(np.abs(e.qd)))
+    assert abs(e.qd[j]) > abs(s.qd[j]) + 1e-3
+
+
+@settings(max_examples=30, deadline=None)
+@given(rate=st.floats(-3.0, 3.0), window=st.sampled_from([0.001, 0.002, 0.004, 0.008]))
+def test_the_estimator_reads_a_steady_rate_to_one_count_per_window(rate: float, window: float) -> None:
+    cpr = 208_608.0
+    est = VelocityEstimator(cpr, 0.001, window)
+    est.reset(0.0)
+    v = 0.0
+    for k in range(1, 40):
+        v = float(est.update(float(np.round(rate * k * 1e-3 * cpr))))
+    assert abs(v - rate) <= 1.0 / (cpr * est.window) + 1e-12
+
+
+def test_the_drive_emulation_reports_the_same_estimate() -> None:
+    """The drives' velocity_actual is the windowed difference of their counts (the simulator's estimator)."""
+    desc = ARM.description
+    plant = JointPlant(desc, np.array(desc.home))
+    plant.qd[:] = 0.3
+    line = DriveLine(desc, plant, dt=1e-3)
+    est = VelocityEstimator(CPR[0], 1e-3)
+    est.reset(float(np.round(plant.q[0] * CPR[0])), 0.3 * CPR[0] * 1e-3)
+    fw = line.drives[0]
+    for k in range(1, 30):
+        line.advance_to(k * 1e-3)
+        v = est.update(float(np.round(plant.q[0] * CPR[0])))
+        motor_rad_s = fw.read_raw("velocity_actual") * 0.01 * 2 * np.pi / 60.0
+        assert motor_rad_s / desc.joints[0].actuator.ratio == pytest.approx(v, abs=2e-4)  # register's 0.01 rpm
+    assert quantise(plant.q, CPR)[0] == pytest.approx(fw.read_raw("position_actual") / CPR[0], abs=1e-12)
+
+
+def test_the_wrist_sensor_has_an_offset_and_a_tare_removes_it() -> None:
+    bias = (4.0, -3.0, 2.5, 0.08, -0.06, 0.04)
+    sim = SimRobot(ARM, SceneConfig(plate=None), sensor=SensorConfig(bias=bias), start=-0.2)
+    q = sim.read().q
+    raw = np.mean([sim.read().wrench for _ in range(200)], axis=0)
+    assert np.allclose(raw - _weight(q), bias, atol=0.05)  # an unbiased sensor does not read the pen's weight
+    robot = tare(sim, ARM)
+    assert sim.t == 0.0  # the tare took the pre-roll; the task's clock starts now
+    assert np.allclose(robot.tare.offset, bias, atol=0.05)
+    after = np.mean([robot.read().wrench for _ in range(200)], axis=0)
+    assert np.allclose(after, _weight(robot.read().q), atol=0.03)  # the pen's weight, and nothing else
+
+
+def test_the_default_sensor_is_a_mini45_as_delivered_and_ideal_is_exact() -> None:
+    real = SimRobot(ARM, SceneConfig(plate=None), seed=3)
+    sc = real.sensor_config
+    assert sc == SensorConfig.mini45(3)
+    assert np.linalg.norm(sc.bias[:3]) > 0.5 and sc.force_drift > 0  # never zero: a task must tare
+    ws = []
+    for _ in range(2000):  # held by gravity compensation: the readings' spread is the filtered noise
+        real.write(Command.torque(ARM.gravity_torque(real.read().q)))
+        real.step()
+        ws.append(real.read().wrench)
+    # the 7 kHz records' noise (1/8 N) through the Net F/T's 52 Hz low-pass
+    a1 = np.exp(-2 * np.pi * 52.0 / 7000.0)
+    expect = ARM.description.sensor.force_noise * np.sqrt((1 - a1) / (1 + a1))
+    assert np.array(ws)[200:, 0].std() == pytest.approx(expect, rel=0.25)
+    ideal = SimRobot(ARM, SceneConfig(plate=None), sensing=Sensing.ideal())
+    w = ideal.read().wrench
+    assert np.array_equal(w, ideal.read().wrench)  # no noise
+    assert not ideal.sensor_offset().any()  # no offset, no drift
+
+
+def test_the_drift_is_slow_and_within_its_size() -> None:
+    sim = SimRobot(
+        ARM,
+        SceneConfig(plate=None),
+        sensor=SensorConfig(force_noise=0.0, torque_noise=0.0, force_drift=0.05, torque_drift=0.002),
+    )
+    drift = []
+    for t in np.arange(0.0, 300.0, 0.5):
+        sim.t = float(t)
+        sim._drift_next = -np.inf  # evaluate at this time
+        drift.append(sim.read().wrench)
+    d = np.array(drift)
+    d -= d.mean(axis=0)
+    assert 0.01 < d[:, 0].std() < 0.1
+    assert np.abs(np.diff(d[:, 0])).max() < 0.01  # at most 10 mN in half a second: a drift, not noise
+
+
+def test_tasks_tare_the_sensor_with_the_pen_free() -> None:
+    opened = open_robot(None, ARM, SceneConfig(), rate=1000.0, q0=ARM.home, seed=5)
+    assert opened.tare is not None and opened.sim is not None
+    assert np.allclose(opened.tare.offset, opened.sim.sensor_offset(), atol=0.03)  # bias and drift
+    assert opened.tare.motion < 3e-3  # held (the position loop sags ~1 mrad under gravity before its integral acts)
+    assert opened.sim.t == 0.0
+    ideal = open_robot(Backend(ideal=True), ARM, SceneConfig(), rate=1000.0, q0=ARM.home)
+    assert ideal.tare is not None and np.allclose(ideal.tare.offset, 0.0, atol=0.02)
+
+
+SIMULATION_COMMANDS = (
+    ["teach"],
+    ["learn"],
+    ["apply"],
+    ["impedance"],
+    ["demo"],
+    ["sim", "track"],
+    ["sim", "excite"],
+    ["sim", "collide"],
+)
+
+
+@pytest.mark.parametrize("cmd", SIMULATION_COMMANDS, ids=" ".join)
+def test_every_simulation_command_takes_ideal(cmd: list[str]) -> None:
+    parser = build_parser()
+    sub = parser
+    for word in cmd:
+        sub = next(a for a in sub._actions if a.__class__.__name__ == "_SubParsersAction").choices[word]  # type: ignore[attr-defined]
+    assert any("--ideal" in a.option_strings for a in sub._actions)
+
+
+def test_analyze_workspace_reports_the_encoders_tool_resolution() -> None:
+    from itech_arm.tasks.analyze import encoder_resolution
+
+    rng = np.random.default_rng(0)
+    lo, hi = ARM.joint_limits
+    r = encoder_resolution(ARM, rng.uniform(lo, hi, (500, 6)))
+    w = r["worst_case_um"]
+    assert 0 < w["5%"] <= w["50%"] <= w["95%"] <= w["max"] < 20.0  # a few um: the encoders are not the limit
+    assert r["joint_count_urad"][0] == pytest.approx(2e6 * np.pi / (8192 * 160))
