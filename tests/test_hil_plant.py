@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hw_fixtures import needs_socat
 from itech_arm import Arm
 from itech_arm.run.hil_plant import load_truth, motion_from_description
 from itech_arm.sim import PlateConfig, Sine
@@ -54,3 +55,44 @@ def test_a_scenario_carries_only_the_motions_it_can_rebuild() -> None:
     assert motion_from_description(Sine(amplitude=0.02).describe()) == Sine(amplitude=0.02)
     with pytest.raises(ValueError, match="cannot carry"):
         motion_from_description({"kind": "recorded"})
+
+
+@needs_socat
+def test_driver_sim_serves_the_scene_behind_the_drives(tmp_path: Path) -> None:
+    """``driver-sim --plant scene``: the drives on a pty, the wrist sensor as Net F/T RDT over UDP, the scenario
+    socket answering, and a truth log written when the scenario stops."""
+    import json
+    import re
+    import socket
+
+    from hw_fixtures import line
+    from itech_arm.hardware.netft import NetFT
+
+    with line(tmp_path / "line", sim_args=("--plant", "scene")) as ln:
+        announce = ln.sim.lines[0]
+        ft_port = int(re.search(r"wrist sensor udp://127\.0\.0\.1:(\d+)", announce).group(1))  # type: ignore[union-attr]
+        sc_port = int(re.search(r"scenario udp://127\.0\.0\.1:(\d+)", announce).group(1))  # type: ignore[union-attr]
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.settimeout(5.0)
+
+            def ask(msg: dict[str, object]) -> dict[str, object]:
+                s.sendto(json.dumps(msg).encode(), ("127.0.0.1", sc_port))
+                return json.loads(s.recv(65536).decode())  # type: ignore[no-any-return]
+
+            truth = tmp_path / "truth.npz"
+            load = {"cmd": "load", "plate": asdict(PlateConfig()), "motion": Sine(amplitude=0.01).describe(),
+                    "q0": list(ARM.home), "truth": str(truth)}  # fmt: skip
+            assert ask(load)["ok"]
+            assert ask({"cmd": "start"})["ok"]
+            with NetFT("127.0.0.1", ft_port) as ft:
+                ft.start()
+                w = np.mean([r.wrench for r in ft.collect(50, timeout=5.0)], axis=0)
+            status = ask({"cmd": "status"})
+            assert status["ok"] and status["started"] and int(status["rows"]) > 0  # type: ignore[call-overload]
+            assert ask({"cmd": "stop"})["truth"] == str(truth)
+            assert not ask({"cmd": "dance"})["ok"]  # a bad command is answered, never the end of the emulator
+        assert ln.sim.alive()
+    # the pen's weight (about 0.3 N with its holder) seen by the Mini45 with its offset, as a user meets it
+    assert 0.05 < np.linalg.norm(w[:3]) < 20.0
+    log = load_truth(truth)
+    assert len(log["t"]) > 10 and np.ptp(log["plate_y"]) > 0.0

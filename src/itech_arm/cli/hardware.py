@@ -89,10 +89,20 @@ def register(sub: Any) -> None:
     p.add_argument("--baud", type=int, default=1_000_000, help="baud rate (default 1000000)")
     p.add_argument(
         "--plant",
-        choices=("joints", "arm"),
+        choices=("joints", "arm", "scene"),
         default="joints",
-        help="independent joints, or the arm with gravity and coupling (default joints)",
+        help="independent joints, the arm with gravity and coupling, or the whole MuJoCo scene (pen, plate, "
+        "contact, virtual operator; its wrist sensor a Net F/T stream, its scenario on a UDP socket) "
+        "(default joints)",
     )
+    p.add_argument(
+        "--ft-port", type=int, default=0, metavar="PORT",
+        help="--plant scene: the wrist sensor's Net F/T port on 127.0.0.1 (default 0: any free one, announced)",
+    )  # fmt: skip
+    p.add_argument(
+        "--scenario-port", type=int, default=0, metavar="PORT",
+        help="--plant scene: the scenario socket's UDP port on 127.0.0.1 (default 0: any free one, announced)",
+    )  # fmt: skip
     p.add_argument("--fault", action="append", default=[], metavar="SPEC", help="a line fault (repeatable)")
     p.add_argument("--flash", metavar="FILE", help="JSON file holding the drives' saved parameters")
     p.add_argument("--control-id", type=int, default=247, help="the control device's id, 0 for none (default 247)")
@@ -310,14 +320,26 @@ def cmd_driver_sim(args: argparse.Namespace) -> int:
     if not 0 <= args.control_id <= 247:
         raise ValueError(f"--control-id must be 0..247, got {args.control_id}")
     faults = dict(LineFault.parse(f) for f in args.fault)
+    arm = common.load_arm(args)
+    plant: Any = args.plant
+    world: dict[str, Any] = {}
+    if plant == "scene":  # the scene plant lives above the backends: the command line puts it together
+        from itech_arm.tasks.hil import scene_plant
+
+        for flag, port in (("--ft-port", args.ft_port), ("--scenario-port", args.scenario_port)):
+            if not 0 <= port <= 65535:
+                raise ValueError(f"{flag} must be 0..65535, got {port}")
+        plant = scene_plant(arm, dt=1.0 / args.rate)
+        # a machine too slow for real time slows the emulated world rather than the line (10 periods a request)
+        world = {"ft": ("127.0.0.1", args.ft_port), "scenario": ("127.0.0.1", args.scenario_port), "max_catch_up": 10}
     _logging()
     run_driver_sim(
-        common.load_arm(args).description,
+        arm.description,
         serial=args.serial,
         baud=args.baud,
         tcp=args.tcp,
         announce=_announce,
-        plant=args.plant,
+        plant=plant,
         dt=1.0 / args.rate,
         flash_file=args.flash,
         faults=faults,
@@ -325,6 +347,7 @@ def cmd_driver_sim(args: argparse.Namespace) -> int:
         seed=args.seed,
         paced=args.paced,
         gap=None if args.gap_ms is None else args.gap_ms / 1000.0,
+        **world,
     )
     return common.EXIT_OK
 

@@ -142,7 +142,7 @@ class ScenePlant:
         if brake is not None and np.any(brake != self._brake):
             self._brake = np.array(brake, dtype=np.float64)
             sim.model.dof_frictionloss[sim._ids.qvel] = self._coulomb + self._brake
-        t_scn = self._t - self.motion.t0
+        t_scn = self.sim.t - self.motion.t0  # the simulator's clock: it restarts at 0 with every scenario
         if self.operator is not None and t_scn >= 0.0:
             k = int(t_scn / self._plan_dt)
             self.operator(k, State(t_scn, self.q, self.qd, self._wrench))
@@ -169,7 +169,7 @@ class ScenePlant:
             self._load(message)
             return {"ok": True, "t": self._t}
         if cmd == "start":
-            self.motion.t0 = self._t
+            self.motion.t0 = self.sim.t
             return {"ok": True, "t": self._t, "drive_time": t}
         if cmd == "stop":
             path = self._flush()
