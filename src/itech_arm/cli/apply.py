@@ -17,6 +17,7 @@ from itech_arm.tasks.ranges import (
     PLATE_FREQUENCY,
     PLATE_PHASE,
     PROBE,
+    RATE,
     SEED,
     TILT,
     TILT_RATE,
@@ -85,6 +86,7 @@ def register(sub: Any) -> None:
     common.add_bus(p)
     common.add_out(p, "runs/apply", "timeseries.csv, metrics.json, fig9.png and force.png")
     common.add_realtime(p)
+    common.add_backend(p)
     common.add_arm(p)
     common.add_json(p)
     p.set_defaults(func=cmd_apply)
@@ -120,8 +122,13 @@ def register(sub: Any) -> None:
         "--damping", type=common.number(DESIRED_DAMPING, "desired normal damping"), default=40.0,
         metavar="NS_M", help="desired normal damping D (N s/m)",
     )  # fmt: skip
+    p.add_argument(
+        "--rate", type=common.number(RATE, "control rate"), default=None, metavar="HZ",
+        help="control rate (default 1000 Hz in the simulator, whose physics keeps 1 kHz; 200 Hz on hardware)",
+    )  # fmt: skip
     common.add_out(p, "runs/impedance", "timeseries.csv, metrics.json, fig11.png and fig12.png")
     common.add_realtime(p)
+    common.add_backend(p)
     common.add_arm(p)
     common.add_json(p)
     p.set_defaults(func=cmd_impedance)
@@ -136,6 +143,7 @@ def register(sub: Any) -> None:
     p.add_argument("--out", metavar="DIR", default="runs/demo", help="run directory (default runs/demo)")
     p.add_argument("--text", default="ITECH", help="the word to teach (default ITECH)")
     p.add_argument("--no-render", action="store_true", help="skip the rendered picture (no OpenGL needed)")
+    common.add_backend(p)
     common.add_arm(p)
     common.add_json(p)
     p.set_defaults(func=cmd_demo)
@@ -215,7 +223,9 @@ def cmd_apply(args: argparse.Namespace) -> int:
         bus=common.bus_timing(args, args.seed),
         seed=args.seed,
     )
-    data = apply(arm, rec, setup, out=args.out, progress=not args.json, realtime=args.realtime)
+    data = apply(
+        arm, rec, setup, out=args.out, progress=not args.json, realtime=args.realtime, backend=common.backend(args)
+    )
 
     def lines(d: dict[str, Any]) -> list[str]:
         bus = d["bus"]
@@ -234,10 +244,14 @@ def cmd_apply(args: argparse.Namespace) -> int:
 def cmd_impedance(args: argparse.Namespace) -> int:
     from itech_arm.tasks.impedance_circle import CircleSetup, impedance_run
 
+    rate = args.rate or (200.0 if args.backend == "hardware" else 1000.0)
     setup = CircleSetup(
-        args.plate, args.radius, args.period, args.duration, stiffness=args.stiffness, damping=args.damping
+        args.plate, args.radius, args.period, args.duration, stiffness=args.stiffness, damping=args.damping, rate=rate
     )
-    data = impedance_run(common.load_arm(args), setup, out=args.out, progress=not args.json, realtime=args.realtime)
+    data = impedance_run(
+        common.load_arm(args), setup, out=args.out, progress=not args.json, realtime=args.realtime,
+        backend=common.backend(args),
+    )  # fmt: skip
     table, ok = common.targets(
         [
             ("RMS error after 1 s [mm]", data["rms_error_mm"], IMPEDANCE_RMS_TARGET_MM),
@@ -256,6 +270,8 @@ def cmd_impedance(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     from itech_arm.tasks.demo import DemoSetup, demo, summary_table
 
-    data = demo(common.load_arm(args), DemoSetup(args.text, render=not args.no_render), out=args.out,
-                progress=not args.json)  # fmt: skip
+    data = demo(
+        common.load_arm(args), DemoSetup(args.text, render=not args.no_render), out=args.out,
+        progress=not args.json, backend=common.backend(args),
+    )  # fmt: skip
     return common.finish(args, data, lambda d: [summary_table(d)], ok=data["targets_met"])

@@ -20,6 +20,22 @@ Data path: the robot keeps its tick in one record (:attr:`SimRobot.record`, :dat
 ``read`` returns views of, ``write`` fills with the command and ``step`` refills in one compiled call
 (:mod:`itech_arm.sim.stepping`: the physics steps, the plate's prescribed motion, the sensor model), so the loop
 logs a tick with one copy. The plate's motion and the sensor noise are drawn ahead in blocks.
+
+Sensing as on the real arm, by default (:class:`Sensing`; :meth:`Sensing.ideal` switches all of it off):
+
+* encoder positions rounded to whole counts of each joint's motor encoder (``encoder_counts`` per motor
+  revolution times the gear ratio: 4.8 urad on joints 1-2, 7.7 urad on joints 3-6);
+* joint rates estimated from those counts as the drive does (:class:`~itech_arm.kinematics.encoders.
+  VelocityEstimator`, the same windowed difference the drive emulation of :mod:`itech_arm.hardware.firmware`
+  uses: 4 ms, sampled every control period; 1.2-1.9 mrad/s resolution, 2 ms lag);
+* the wrist sensor with a zero offset (bias) of an unbiased sensor, a slow drift and white noise
+  (:meth:`SensorConfig.mini45`): a task must tare it before it relies on it;
+* the drive loops inside MuJoCo act on the true joint state (their own quantisation, 5-8 urad, is below
+  anything those loops resolve); motor-current noise is :mod:`itech_arm.sim.current`'s, applied where a task
+  reads currents.
+
+The clock may start before zero (``start < 0``): time before zero is a pre-roll (taring the sensor) in which the
+plate stays at its rest position; the plate's motion and the task begin at t = 0.
 """
 
 from __future__ import annotations
@@ -32,6 +48,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from itech_arm.arm import Arm
+from itech_arm.kinematics.encoders import VELOCITY_WINDOW, VelocityEstimator, counts_per_radian
 from itech_arm.robot import TICK, Command, Mode, Robot, Saturation, State
 from itech_arm.sim import stepping
 from itech_arm.sim.plate import PlateMotion, Still
@@ -47,11 +64,27 @@ class DriveFaultError(OSError):
     """A simulated drive faulted (following error); it holds position until the fault is reset."""
 
 
+# The wrist sensor's zero offset before taring and its slow drift [ASSUMED: ATI gives neither for the Mini45; an
+# unbiased silicon strain-gauge sensor reads an offset of about 1% of its range, and its zero wanders with
+# temperature over minutes, which is why ATI asks users to re-bias before each task]
+BIAS_FORCE, BIAS_TORQUE = 2.0, 0.05  # N, Nm: one standard deviation of the zero offset per axis
+DRIFT_FORCE, DRIFT_TORQUE = 0.05, 0.002  # N, Nm: one standard deviation of the drift per axis
+DRIFT_PERIODS = (60.0, 170.0, 470.0)  # s: the drift is a sum of slow sinusoids with these periods
+RECORD_RATE = 7000.0  # Hz: the Net F/T's internal sample rate [DATASHEET: ATI Net F/T, up to 7000 records/s]
+FILTER_HZ = 52.0  # Hz: the Net F/T low-pass setting the realistic sensor uses [ASSUMED: a user's choice]
+
+
 @dataclass(frozen=True)
 class SensorConfig:
-    """The simulated wrist sensor: bias (added to every reading), noise (std per axis) and range (clipping).
+    """The simulated wrist sensor: bias (added to every reading), noise (std per axis), range (clipping) and
+    a slow drift (std per axis; a sum of sinusoids with periods of minutes, random phases by the seed), and the
+    Net F/T's own low-pass filter (``filter_hz``; None: off, the reading is the newest record with its noise).
 
-    ``None`` for noise and range take the description file's values (ATI Mini45 SI-290-10 by default).
+    ``None`` for noise and range take the description file's values (ATI Mini45 SI-290-10 by default). The noise
+    is per record of the Net F/T's internal :data:`RECORD_RATE` stream; with the filter on, a reading is the
+    filtered stream (the true wrench through a first-order low-pass at ``filter_hz``, and the records' noise
+    through the same filter), so its noise is smaller and it lags by about ``1 / (2 pi filter_hz)``.
+    :meth:`mini45` is the sensor as delivered: a zero offset, drift and noise (the default of :class:`Sensing`).
     """
 
     bias: tuple[float, float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
@@ -59,6 +92,65 @@ class SensorConfig:
     torque_noise: float | None = None  # Nm
     force_range: tuple[float, float, float] | None = None
     torque_range: tuple[float, float, float] | None = None
+    force_drift: float = 0.0  # N
+    torque_drift: float = 0.0  # Nm
+    filter_hz: float | None = None  # the Net F/T's own low-pass filter (Hz); None: off
+
+    @staticmethod
+    def mini45(seed: int = 0) -> SensorConfig:
+        """An unbiased Mini45 as a task meets it: a zero offset drawn per axis (std :data:`BIAS_FORCE` N,
+        :data:`BIAS_TORQUE` Nm), a slow drift (std :data:`DRIFT_FORCE` N, :data:`DRIFT_TORQUE` Nm) and the
+        description's noise [ASSUMED offset and drift, see above].
+
+        >>> b = SensorConfig.mini45(seed=1).bias
+        >>> len(b), SensorConfig.mini45(seed=1).bias == b, SensorConfig.mini45(seed=2).bias == b
+        (6, True, False)
+        """
+        rng = np.random.default_rng([seed, 0x4D3435])
+        sd = np.array([BIAS_FORCE] * 3 + [BIAS_TORQUE] * 3)
+        b = rng.standard_normal(6) * sd
+        return SensorConfig(
+            bias=tuple(float(x) for x in b),  # type: ignore[arg-type]
+            force_drift=DRIFT_FORCE,
+            torque_drift=DRIFT_TORQUE,
+            filter_hz=FILTER_HZ,
+        )
+
+
+@dataclass(frozen=True)
+class Sensing:
+    """What the simulated arm's sensors report besides the truth (see the module docstring): encoder
+    quantisation, the drive's velocity estimate over ``velocity_window`` s (0: MuJoCo's exact rate) and the
+    wrist sensor (None: :meth:`SensorConfig.mini45` with the robot's seed). :meth:`ideal` is exact sensing.
+
+    >>> Sensing.ideal().exact, Sensing().exact
+    (True, False)
+    """
+
+    encoders: bool = True
+    velocity_window: float = VELOCITY_WINDOW
+    sensor: SensorConfig | None = None
+
+    @staticmethod
+    def ideal() -> Sensing:
+        """Exact sensing, for comparison: true joint angles and rates, a wrist sensor without offset, drift or
+        noise."""
+        return Sensing(encoders=False, velocity_window=0.0, sensor=SensorConfig(force_noise=0.0, torque_noise=0.0))
+
+    @property
+    def exact(self) -> bool:
+        """No quantisation, no estimate, and a sensor without offset, drift or noise."""
+        s = self.sensor
+        return (
+            not self.encoders
+            and self.velocity_window == 0.0
+            and s is not None
+            and not any(s.bias)
+            and s.force_noise == 0.0
+            and s.torque_noise == 0.0
+            and s.force_drift == 0.0
+            and s.torque_drift == 0.0
+        )
 
 
 @dataclass(frozen=True)
@@ -166,6 +258,8 @@ class SimRobot(Robot):
         seed: int = 0,
         following_error_window: float = FOLLOWING_ERROR_WINDOW,
         compiled: bool = True,
+        sensing: Sensing | None = None,
+        start: float = 0.0,
     ) -> None:
         self.arm = arm or Arm.default()
         self.following_error_window = following_error_window
@@ -190,7 +284,10 @@ class SimRobot(Robot):
         self._tau_max = self.arm.description.torque_limits
         self._rng = np.random.default_rng(seed)
         d = self.arm.description
-        sc = sensor or SensorConfig()
+        self.sensing = sensing or Sensing()
+        # an explicit sensor wins over the sensing's; the sensing's default is a Mini45 as delivered
+        sc = sensor or self.sensing.sensor or SensorConfig.mini45(seed)
+        self.sensor_config = sc
         fn = d.sensor.force_noise if sc.force_noise is None else sc.force_noise
         tn = d.sensor.torque_noise if sc.torque_noise is None else sc.torque_noise
         self._noise_std = np.array([fn, fn, fn, tn, tn, tn])
@@ -199,6 +296,36 @@ class SimRobot(Robot):
         self._range = np.array([*fr, *tr])
         self._bias = np.asarray(sc.bias, dtype=np.float64)
         self._nrange = -self._range
+        drift = np.array([sc.force_drift] * 3 + [sc.torque_drift] * 3)
+        self._drift_on = bool(drift.any())
+        nper = len(DRIFT_PERIODS)
+        drng = np.random.default_rng([seed, 0x6472])
+        self._drift_w = (2.0 * math.pi / np.array(DRIFT_PERIODS))[:, None]
+        self._drift_phase = drng.uniform(0.0, 2.0 * math.pi, (nper, 6))
+        self._drift_amp = np.broadcast_to(drift * math.sqrt(2.0 / nper), (nper, 6)).copy()  # sum's std = drift
+        self._drift = np.zeros(6)
+        self._drift_next = -math.inf
+        # the encoders: counts, and the drive's velocity estimate from them, sampled every control period
+        self._cpr = counts_per_radian(d)
+        self._quantise = self.sensing.encoders
+        vw = self.sensing.velocity_window
+        self._estimator = VelocityEstimator(self._cpr, self.dt, vw) if vw > 0 else None
+        self._measured = self._quantise or self._estimator is not None
+        # the Net F/T's low-pass: the true wrench and the records' noise through a first-order filter
+        fc = sc.filter_hz
+        self._ft_filter = fc is not None and fc > 0
+        self._ft_sig = np.zeros(6)
+        self._ft_noise = np.zeros(6)
+        if self._ft_filter:
+            assert fc is not None
+            h = self.dt  # sampled once per control period
+            a1 = math.exp(-2.0 * math.pi * fc / RECORD_RATE)
+            self._ft_std = self._noise_std * math.sqrt((1.0 - a1) / (1.0 + a1))  # the filtered records' noise
+            self._ft_a = math.exp(-2.0 * math.pi * fc * h)
+            self._ft_b = math.sqrt(1.0 - self._ft_a**2)
+            self._ft_alpha = 1.0 - self._ft_a
+        self._ft_rng = np.random.default_rng([seed, 0x4E4654])  # the filtered records' noise
+        self._realistic = self._measured or self._ft_filter or self._drift_on  # else: the compiled path's sample
         self._lo, self._hi = self.arm.joint_limits
         self._vmax = d.velocity_limits
         self._kv_over_kp = self.gains.position_kv / self.gains.position_kp
@@ -237,7 +364,7 @@ class SimRobot(Robot):
         self._noise = self._buf[w[stepping.NOISE] :].reshape(stepping.NOISE_ROWS, 6)
         self._refill_noise()
         self.t = 0.0
-        self.reset(q0)
+        self.reset(q0, start=start)
 
     # --- set-up ---------------------------------------------------------------------------------------
     def _find_ids(self) -> _Ids:
@@ -265,8 +392,11 @@ class SimRobot(Robot):
             touch=-1,
         )
 
-    def reset(self, q0: ArrayLike | None = None, qd0: ArrayLike | None = None) -> None:
-        """Back to t = 0 at ``q0`` (home if None), at rest, with no command (zero torque)."""
+    def reset(self, q0: ArrayLike | None = None, qd0: ArrayLike | None = None, start: float = 0.0) -> None:
+        """Back to t = ``start`` (s; below 0: a pre-roll before the task's t = 0, the plate at rest) at ``q0``
+        (home if None), moving at ``qd0`` (at rest if None), with no command (zero torque)."""
+        if not (math.isfinite(start) and start <= 0.0):
+            raise ValueError(f"the clock must start at or before 0 s, got {start}")
         mujoco.mj_resetData(self.model, self.data)
         q = self.arm.home if q0 is None else np.asarray(q0, dtype=np.float64)
         lo, hi = self.arm.joint_limits
@@ -277,7 +407,7 @@ class SimRobot(Robot):
         self.data.qpos[self._ids.qpos] = q
         if qd0 is not None:
             self.data.qvel[self._ids.qvel] = np.asarray(qd0, dtype=np.float64)
-        self.t = 0.0
+        self.t = float(start)
         self.fault = None
         self._set_plate(0.0)
         self._mode = None
@@ -289,14 +419,28 @@ class SimRobot(Robot):
         self._buf[stepping.PY] = self.plate_displacement()
         self._fresh = False
         self._draw_plate()  # the plate's motion drawn ahead again from t = 0
+        self._drift_next = -math.inf
+        if self._ft_filter:
+            self._ft_sig = -self.data.sensordata[:6].copy()
+            self._ft_noise = self._rng.standard_normal(6) * self._ft_std
+        if self._estimator is not None:
+            c = self.data.qpos[:6] * self._cpr
+            cq = np.round(c) if self._quantise else c
+            self._estimator.reset(cq, self.data.qvel[:6] * self._cpr * self.dt)
+        if self._realistic:
+            self._buf[stepping.T] = self.t
+            self._w[:] = -self.data.sensordata[:6] + self._bias
+            self._measure(sample=False)
+            self._fresh = True  # the first read returns the measured record
 
     # --- Robot interface --------------------------------------------------------------------------------
     def read(self) -> State:
         """Time (s), encoders (rad, rad/s) and the wrist wrench (N, Nm; sensor frame; bias, noise, range).
 
-        The arrays are views of :attr:`record`, valid until the next :meth:`step`. Each read samples the sensor
-        once: the first read after a step takes the sample the step drew, a second one samples again."""
-        if self._fresh:
+        The arrays are views of :attr:`record`, valid until the next :meth:`step`. With exact sensing each read
+        samples the sensor once (the first read after a step takes the sample the step drew, a second one samples
+        again); with realistic sensing the sensors are sampled once per control period, after the physics."""
+        if self._fresh or self._realistic:  # realistic: the sensors sampled after the last step (or at reset)
             self._fresh = False
             return _state(State, (self.t, self._q, self._qd, self._w))  # (State(...) without its Python-level __new__)
         d = self.data
@@ -364,7 +508,7 @@ class SimRobot(Robot):
 
     def step(self) -> None:
         """Advance one control period (``substeps`` physics steps), moving the plate as prescribed."""
-        self.t += self.dt
+        self._advance_clock()
         if self.compiled:
             refill = stepping.advance(self._where, self._buf)
         else:
@@ -372,6 +516,8 @@ class SimRobot(Robot):
         self._fresh = True
         if refill:
             self._refill(refill)
+        if self._realistic:
+            self._measure()
 
     def tick(self, command: Command) -> State:
         """:meth:`write`, :meth:`step`, :meth:`read`: one control period in one call (a torque command: one
@@ -379,10 +525,12 @@ class SimRobot(Robot):
         if self._fast_path(command):
             refill = stepping.tick(command.value, self._where, self._buf, self.saturation.torque)
             if refill >= 0:
-                self.t += self.dt
+                self._advance_clock()
                 self._fresh = False  # this tick's sample is the one returned
                 if refill:
                     self._refill(refill)
+                if self._realistic:
+                    self._measure()
                 return _state(State, (self.t, self._q, self._qd, self._w))
         self.write(command)  # (a refused command: write says why)
         self.step()
@@ -410,13 +558,56 @@ class SimRobot(Robot):
         tilt_rate)`` per step (the tick times summed period by period, as the clock is)."""
         ticks, n, h = stepping.PLATE_TICKS, self.substeps, self.dt / self.substeps
         starts = np.add.accumulate(np.r_[self.t, np.full(ticks - 1, self.dt)])
-        times = starts[:, None] + np.arange(n) * h
+        times = np.maximum(starts[:, None] + np.arange(n) * h, 0.0)  # a pre-roll (t < 0): the plate at rest
         block = self._plate
         if self._moving_plate:
             block[:, :, 0], block[:, :, 1] = self.plate_motion.states(times)
         if self._tilt_q >= 0:
             block[:, :, 2:] = np.array([self.plate_tilt(float(x)) for x in times.ravel()]).reshape(ticks, n, 2)
         self._buf[stepping.PLATE_ROW] = 0
+
+    def _advance_clock(self) -> None:
+        """One control period on; a pre-roll ends exactly at the task's t = 0."""
+        t = self.t + self.dt
+        self.t = 0.0 if abs(t) < 1e-9 else t
+        self._buf[stepping.T] = self.t
+
+    def _measure(self, sample: bool = True) -> None:
+        """Realistic sensing (the module docstring), once per control period after the physics (``sample``;
+        False: the sensors as they stand, at reset): the record's encoders become whole counts, its rates the
+        drive's estimate from them, its wrench the Net F/T's filtered stream (the true wrench and the records'
+        noise through its low-pass) plus the zero offset and the drift, clipped at the range. The true values
+        stay in MuJoCo's data (and the truth methods)."""
+        d = self.data
+        if self._measured:
+            c = d.qpos[:6] * self._cpr
+            if self._quantise:
+                c = np.round(c)
+            self._q[:] = c / self._cpr
+            est = self._estimator
+            if est is not None:
+                if sample:
+                    est.update(c)
+                self._qd[:] = est.value
+            else:
+                self._qd[:] = d.qvel[:6]
+        if self._ft_filter:
+            if sample:
+                self._ft_sig += self._ft_alpha * (-d.sensordata[:6] - self._ft_sig)
+                self._ft_noise *= self._ft_a
+                self._ft_noise += self._ft_b * self._ft_std * self._ft_rng.standard_normal(6)
+            w = self._ft_sig + self._ft_noise + self._bias
+        else:
+            w = self._w.copy()  # the compiled path's sample: the true wrench, its noise and offset
+        if self._drift_on:
+            t = self.t
+            if t >= self._drift_next:  # slow: evaluated every 10 ms
+                self._drift = (self._drift_amp * np.sin(self._drift_w * t + self._drift_phase)).sum(axis=0)
+                self._drift_next = t + 0.01
+            w += self._drift
+        np.minimum(w, self._range, out=w)
+        np.maximum(w, self._nrange, out=w)
+        self._w[:] = w
 
     def _following(self, e: FloatArray) -> None:
         """Fault like a drive on following error: hold where the arm is, and raise."""
@@ -445,7 +636,7 @@ class SimRobot(Robot):
     def truth(self) -> Truth:
         """Ground truth for evaluation: contact force, plate motion, true tool position (frame 0)."""
         d = self.data
-        y, yd = self.plate_motion.state(self.t)
+        y, yd = self.plate_motion.state(max(self.t, 0.0))
         fc = self.contact_force()
         p_tool = self._R_B0.T @ (d.site_xpos[self._ids.tool_site] - self._p_B0)
         pen = 0.0
@@ -457,6 +648,12 @@ class SimRobot(Robot):
         else:  # the direct contact: the surface gives way by the penetration while pressed
             surface = y + max(pen, 0.0) if fc > 0.0 else y
         return Truth(self.t, fc, y, yd, surface, p_tool, pen)
+
+    def sensor_offset(self) -> FloatArray:
+        """The wrist sensor's true zero offset now, its bias plus its drift (sensor frame, N and Nm): what a tare
+        should find (for evaluation)."""
+        drift = (self._drift_amp * np.sin(self._drift_w * self.t + self._drift_phase)).sum(axis=0)
+        return np.asarray(self._bias + drift, dtype=np.float64)
 
     def contact_force(self) -> float:
         """The normal force (N) between the pen tip and the plate, from the ``tip_touch`` sensor (computed in
@@ -509,7 +706,7 @@ class SimRobot(Robot):
         pc = self.scene.plate
         if pc is None:
             return np.array([0.0, 1.0, 0.0])
-        a = self.plate_tilt(self.t)[0]
+        a = self.plate_tilt(max(self.t, 0.0))[0]
         Rx = np.array([[1.0, 0.0, 0.0], [0.0, math.cos(a), -math.sin(a)], [0.0, math.sin(a), math.cos(a)]])
         return np.asarray(pc.rotation() @ Rx @ np.array([0.0, 1.0, 0.0]), dtype=np.float64)
 

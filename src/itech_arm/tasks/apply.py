@@ -40,12 +40,13 @@ from itech_arm.control.reference import TaskReference
 from itech_arm.control.surface import ContactModel, first_touch_bound, identify_contact, normal_authority
 from itech_arm.robot import Robot
 from itech_arm.run import plots
+from itech_arm.run.backend import Backend, Opened, open_robot
 from itech_arm.run.demo_file import Recording, stroke_count
 from itech_arm.run.loop import Log, RunStats, run
 from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_json
 from itech_arm.run.timeseries import timeseries, write_timeseries
 from itech_arm.sim import PlateConfig, SceneConfig, SimRobot
-from itech_arm.sim.bus import Bus, BusTiming
+from itech_arm.sim.bus import BusTiming
 from itech_arm.sim.plate import PlateMotion, Sine, motion_from_name, plate_from_parameters
 from itech_arm.tasks.ranges import PROBE, PROBE_FORCE, REFERENCE_RATE, SEED, TILT, TILT_RATE
 
@@ -268,10 +269,12 @@ class ApplySetup:
 
 @dataclass
 class _Application:
-    """What :func:`build` makes of a setup: the robot (the simulator, behind the bus model unless the loop is
-    ideal), the controller and what the measurement needs."""
+    """What :func:`build` makes of a setup: the robot from the backend (the simulator behind the bus model
+    unless the loop is ideal, or the real arm), the simulator where there is one (evaluation only), the
+    controller and what the measurement needs."""
 
-    sim: SimRobot
+    opened: Opened
+    sim: SimRobot | None
     robot: Robot
     controller: Hybrid
     reference: TaskReference
@@ -279,14 +282,16 @@ class _Application:
     task: NDArray[np.bool_]
     contact: ContactModel
     plate: PlateConfig
+    plate_run: PlateConfig
     timing: BusTiming
     ticks: int
     strokes: int
 
 
-def build(arm: Arm, learned: Recording, setup: ApplySetup) -> _Application:
-    """The simulated plate and arm, the bus, and the hybrid controller on the learned task: the contact
-    identified from the learning run, the reference conditioned and (with a probe) extended."""
+def build(arm: Arm, learned: Recording, setup: ApplySetup, backend: Backend | None = None) -> _Application:
+    """The robot from ``backend`` (default: the simulated plate and arm behind the bus; the wrist sensor tared),
+    and the hybrid controller on the learned task: the contact identified from the learning run, the reference
+    conditioned and (with a probe) extended."""
     if learned.kind not in ("stage2", "one_stage") or "f_learned" not in learned:
         raise ValueError("apply needs a learned recording (the output of learn, or of one-stage teaching)")
     rate = learned.rate
@@ -304,10 +309,11 @@ def build(arm: Arm, learned: Recording, setup: ApplySetup) -> _Application:
     )
     scene = SceneConfig(plate=pc_run)
     timing = setup.bus or BusTiming(rate=rate)
-    sim = SimRobot(
-        arm, scene, control_rate=1.0 / scene.timestep, plate_motion=setup.plate, q0=learned["q"][0], seed=setup.seed
-    )
-    robot: Robot = sim if timing.ideal and sim.dt == 1.0 / timing.rate else Bus(sim, timing)
+    opened = open_robot(
+        backend, arm, scene, rate=rate, q0=learned["q"][0], plate_motion=setup.plate, seed=setup.seed, bus=timing,
+        physics_rate=1.0 / scene.timestep,
+    )  # fmt: skip
+    robot, sim = opened.robot, opened.sim
     gains = setup.force
     # the delays the controller accounts for: the sensor's own (one physics step) and the bus's, jitter halved
     delays = Delays(
@@ -326,7 +332,9 @@ def build(arm: Arm, learned: Recording, setup: ApplySetup) -> _Application:
         delays=delays,
         dt=robot.dt,
     )
-    return _Application(sim, robot, ctrl, ref, f_ref, task, contact, pc, timing, ticks, stroke_count(learned))
+    return _Application(
+        opened, sim, robot, ctrl, ref, f_ref, task, contact, pc, pc_run, timing, ticks, stroke_count(learned)
+    )
 
 
 @dataclass
@@ -342,28 +350,39 @@ def _run(a: _Application, setup: ApplySetup, progress: bool, realtime: bool) -> 
     sim, ctrl, motion = a.sim, a.controller, setup.plate
     log = Log.allocate(a.ticks)
     truth = _Truth(np.zeros((a.ticks, 3)), np.zeros(a.ticks))
-    fixed_normal = sim.plate_normal() if setup.tilt_rate == 0.0 else None
+    # hardware: the plate is where it was taught, its motion unknown (the task's figures say so)
+    fixed_normal = a.plate_run.normal() if sim is None else sim.plate_normal() if setup.tilt_rate == 0.0 else None
 
     def after(k: int, _s: Any, _c: Any) -> None:  # simulator truth, for evaluation only
-        truth.normal[k] = sim.plate_normal() if fixed_normal is None else fixed_normal
-        truth.plate_rate[k] = motion.state(sim.t)[1]
+        truth.normal[k] = fixed_normal if fixed_normal is not None or sim is None else sim.plate_normal()
+        truth.plate_rate[k] = motion.state(sim.t)[1] if sim is not None else 0.0
 
-    stats = run(
-        a.robot,
-        ctrl,
-        a.ticks,
-        log=log,
-        after=after,
-        stop=lambda _k, _s: ctrl.finished,
-        progress=progress,
-        realtime=realtime,
-        label=f"apply ({motion.describe()['kind']} plate)",
-    )
+    with a.opened:
+        stats = run(
+            a.robot,
+            ctrl,
+            a.ticks,
+            log=log,
+            after=after,
+            stop=lambda _k, _s: ctrl.finished,
+            progress=progress,
+            realtime=realtime,
+            label=f"apply ({motion.describe()['kind']} plate)",
+        )
+    a.opened.sensed_truth(ctrl.arm, log, a.plate_run.normal())  # hardware: the force figures are the sensor's
     k = log.n
     return log.trimmed(), _Truth(truth.normal[:k], truth.plate_rate[:k]), stats
 
 
-def measure(arm: Arm, a: _Application, setup: ApplySetup, log: Log, truth: _Truth, stats: RunStats) -> dict[str, Any]:
+def measure(
+    arm: Arm,
+    a: _Application,
+    setup: ApplySetup,
+    log: Log,
+    truth: _Truth,
+    stats: RunStats,
+    backend: Backend | None = None,
+) -> dict[str, Any]:
     """The metrics of a run (the module docstring) and its record: the plate, the bus, the contact identified
     against the true one, the surface observer's state."""
     ctrl, pc = a.controller, a.plate
@@ -416,7 +435,7 @@ def measure(arm: Arm, a: _Application, setup: ApplySetup, log: Log, truth: _Trut
                 "stiffness": pc.stiffness,
                 "damping": pc.damping,
                 "surface_mass": pc.surface_mass,
-                "physics_step_ms": 1e3 * a.sim.scene.timestep,
+                "physics_step_ms": 1e3 * a.sim.scene.timestep if a.sim is not None else None,
             },
             "surface_observer": {
                 "omega": ob.omega,
@@ -427,6 +446,9 @@ def measure(arm: Arm, a: _Application, setup: ApplySetup, log: Log, truth: _Trut
             },
             "torque_saturated_ticks": ctrl.saturation.torque.tolist(),
             "realtime_factor": stats.realtime_factor,
+            "tare": a.opened.tare.as_dict() if a.opened.tare is not None else None,
+            "backend": (backend or Backend()).as_dict(),
+            "truth_missing": a.opened.missing("contact_force", "plate", "tool_pose"),
         }
     )
     return m
@@ -496,6 +518,7 @@ def apply(
     out: str | Path | None = None,
     progress: bool = False,
     realtime: bool = False,
+    backend: Backend | None = None,
 ) -> dict[str, Any]:
     """Write the taught task with hybrid control as ``setup`` says (:class:`ApplySetup`; its defaults: the
     paper's moving plate, no probe): build -> run -> measure -> write. Returns the metrics and, with ``out``,
@@ -504,12 +527,14 @@ def apply(
 
     With a tilt the controller is told the taught normal, and with ``estimate_normal`` it estimates the normal
     from the measured force direction; behind a bus it is told the nominal delays
-    (:class:`~itech_arm.sim.bus.Bus`)."""
+    (:class:`~itech_arm.sim.bus.Bus`). ``backend`` says what robot answers (:mod:`itech_arm.run.backend`;
+    default: the simulator with realistic sensing); without a simulator the force figures are the wrist
+    sensor's and ``truth_missing`` says what is missing."""
     setup = setup or ApplySetup()
     o = prepare_out(out) if out is not None else None  # checked before the run
-    a = build(arm, learned, setup)
+    a = build(arm, learned, setup, backend)
     log, truth, stats = _run(a, setup, progress, realtime)
-    m = measure(arm, a, setup, log, truth, stats)
+    m = measure(arm, a, setup, log, truth, stats, backend)
     if o is not None:
         m["files"] = write(o, arm, a, setup, log, truth, m, learned)
     return m

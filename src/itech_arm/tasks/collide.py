@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -41,12 +41,13 @@ from itech_arm.control.collision import (
 from itech_arm.dynamics.observer import MomentumObserver
 from itech_arm.model.description import ArmDescription
 from itech_arm.robot import Command, State
+from itech_arm.run.backend import Backend, open_robot
 from itech_arm.run.cases import Case, StudyInterrupted, arm_of, run_study
 from itech_arm.run.demo_file import Recording
 from itech_arm.run.loop import Log, run
 from itech_arm.run.rundir import prepare_out, run_info, write_json
-from itech_arm.sim import PlateConfig, SceneConfig, SimRobot
-from itech_arm.sim.current import CurrentSensing, CurrentSensor
+from itech_arm.sim import PlateConfig, SceneConfig
+from itech_arm.sim.current import CurrentSensing
 from itech_arm.sim.external import ExternalTorque, link_point, push_link
 from itech_arm.tasks.collision_replay import Trace, tradeoff
 from itech_arm.tasks.collision_report import plot_tradeoff, write_false_alarms, write_impacts, write_monitor
@@ -96,27 +97,35 @@ def monitor(
     obstacle: tuple[float, float, float] | None = None,
     plate: PlateConfig | None = None,
     sensing: CurrentSensing | None = None,
+    backend: Backend | None = None,
     gain: float = OBSERVER_GAIN,
     obstacle_stiffness: float | None = 3000.0,
     seed: int = 0,
     progress: bool = False,
     label: str = "monitor",
 ) -> tuple[Log, MonitorLog, CollisionMonitor, float]:
-    """Run ``session`` on the simulated ``truth`` arm under a :class:`CollisionMonitor` on ``model``.
+    """Run ``session`` on the simulated ``truth`` arm (or on ``backend``'s hardware: the obstacle and any push
+    are then the real ones, ``pushes`` must be empty and the true external torques stay zero) under a
+    :class:`CollisionMonitor` on ``model``.
 
     ``thresholds=None`` never triggers (for calibration). Returns the standard log, the monitor's log, the
     monitor (its ``detections``) and the real-time factor.
     """
     plate = plate if plate is not None else PlateConfig()
     scene = SceneConfig(plate=plate, obstacle=obstacle, obstacle_stiffness=obstacle_stiffness)
-    sim = SimRobot(truth, scene, control_rate=RATE, q0=session.q0, seed=seed)
-    ext = ExternalTorque(sim)
+    b = backend or Backend()
+    if not b.simulated and pushes:
+        raise ValueError("pushes on the arm are simulated; on hardware a person pushes (impacts need the simulator)")
+    opened = open_robot(
+        replace(b, truth=truth) if b.simulated else b, model, scene, rate=RATE, q0=session.q0, seed=seed
+    )
+    robot, sim = opened.robot, opened.sim
     th = thresholds or Thresholds(np.full(6, np.inf), np.zeros(6), np.zeros(6))
     obs = MomentumObserver(model.description, gain, 1 / RATE)
     det = CollisionDetector(th)
-    sensor = CurrentSensor(truth.description, sensing, seed=seed + 11)
+    measure = opened.torque_sensor(model, b.current_sensing(sensing or CurrentSensing()), seed=seed + 11)
     mon = CollisionMonitor(
-        model, session.controller, obs, det, sensor.measure, session.reference(th), reaction=reaction, rearm=rearm
+        model, session.controller, obs, det, measure, session.reference(th), reaction=reaction, rearm=rearm
     )
     n = session.ticks
     log = Log.allocate(n)
@@ -133,6 +142,7 @@ def monitor(
     cur: list[Any] = [0, None, np.zeros(3)]  # next push, the push on, its direction in frame 0
 
     def before(k: int, s: State) -> None:
+        assert sim is not None
         t = s.t
         on: Push | None = cur[1]
         if on is not None and t >= on.t0 + on.duration:
@@ -148,14 +158,21 @@ def monitor(
             push_link(sim, on.link, a * on.magnitude * cur[2], link_point(sim, on.link, on.local))
             ml.push_force[k] = a * on.magnitude
 
-    def after(k: int, _s: State, _c: Command) -> None:
-        split = ext()
-        ml.true_external[k] = split[0]
-        ml.true_elsewhere[k] = split[0] - split[1]
-        if obstacle is not None:
-            ml.obstacle_force[k] = ext.obstacle_force()
+    after = None
+    if sim is not None:  # simulator truth, for evaluation only
+        ext = ExternalTorque(sim)
 
-    stats = run(sim, mon, n, log=log, before=before, after=after, progress=progress, label=label)
+        def after(k: int, _s: State, _c: Command) -> None:
+            split = ext()
+            ml.true_external[k] = split[0]
+            ml.true_elsewhere[k] = split[0] - split[1]
+            if obstacle is not None:
+                ml.obstacle_force[k] = ext.obstacle_force()
+
+    with opened:
+        hooks = {"before": before, "after": after} if sim is not None else {}
+        stats = run(robot, mon, n, log=log, progress=progress, label=label, **hooks)  # type: ignore[arg-type]
+    opened.sensed_truth(model, log, plate.normal())  # hardware: the pen's contact force is the sensor's
     k = log.n
     ml.residual[:k] = log.diagnostic("residual")
     ml.unexplained[:k] = log.diagnostic("unexplained")
@@ -171,6 +188,7 @@ def calibrate(
     margin: float = 1.5,
     inertia_uncertainty: float = 0.02,
     sensing: CurrentSensing | None = None,
+    backend: Backend | None = None,
     seed: int = 100,
     progress: bool = False,
 ) -> tuple[Thresholds, dict[str, Any], Trace]:
@@ -179,7 +197,7 @@ def calibrate(
     session = writing_session(model, recordings, seed=seed)
     proto = Thresholds(np.zeros(6), np.zeros(6), np.zeros(6))
     log, ml, _, rtf = monitor(
-        truth, model, session, None, sensing=sensing, seed=seed, progress=progress, label="calibrate"
+        truth, model, session, None, sensing=sensing, backend=backend, seed=seed, progress=progress, label="calibrate"
     )
     n = log.n
     slow = slow_mask(session.qd_ref[:n], RATE, proto.slow, proto.window)
@@ -216,13 +234,22 @@ def false_alarms(
     *,
     minutes: float = 10.0,
     sensing: CurrentSensing | None = None,
+    backend: Backend | None = None,
     seed: int = 200,
     progress: bool = False,
 ) -> tuple[dict[str, Any], Log, MonitorLog, Trace]:
     """A collision-free writing session of ``minutes``: every detection is a false alarm."""
     session = writing_session(model, recordings, minutes=minutes, seed=seed)
     log, ml, mon, rtf = monitor(
-        truth, model, session, thresholds, sensing=sensing, seed=seed, progress=progress, label="false alarms"
+        truth,
+        model,
+        session,
+        thresholds,
+        sensing=sensing,
+        backend=backend,
+        seed=seed,
+        progress=progress,
+        label="false alarms",
     )
     n = log.n
     skip = int(0.05 * RATE)
@@ -254,6 +281,7 @@ def impacts(
     count: int = 20,
     force: float = 20.0,
     sensing: CurrentSensing | None = None,
+    backend: Backend | None = None,
     seed: int = 300,
     progress: bool = False,
 ) -> tuple[dict[str, Any], Log, MonitorLog, list[Push], list[Detection], Trace]:
@@ -262,7 +290,16 @@ def impacts(
     session = writing_session(model, recordings, minutes=max(0.5, count * 2.5 / 60.0), seed=seed)
     pushes = random_pushes(session.ticks / RATE, count, force, seed)
     log, ml, mon, rtf = monitor(
-        truth, model, session, thresholds, pushes=pushes, sensing=sensing, seed=seed, progress=progress, label="impacts"
+        truth,
+        model,
+        session,
+        thresholds,
+        pushes=pushes,
+        sensing=sensing,
+        backend=backend,
+        seed=seed,
+        progress=progress,
+        label="impacts",
     )
     rows = []
     used: set[int] = set()
@@ -311,6 +348,7 @@ def collide(
     reaction: str = "stop",
     stiffness: float | None = 3000.0,
     sensing: CurrentSensing | None = None,
+    backend: Backend | None = None,
     seed: int = 400,
     out: str | Path | None = None,
     progress: bool = False,
@@ -336,6 +374,7 @@ def collide(
         plate=None,
         obstacle_stiffness=stiffness,
         sensing=sensing,
+        backend=backend,
         seed=seed,
         progress=progress,
         label="collide",
@@ -362,7 +401,12 @@ def collide(
         "final_force_N": float(f[-1]),
         "alarm_before_contact": bool(det is not None and onset is not None and det.t < onset),
         "realtime_factor": rtf,
+        "backend": (backend or Backend()).as_dict(),
     }
+    if backend is not None and not backend.simulated:  # no obstacle force without the simulator
+        for name in ("force_at_detection_N", "peak_force_N", "final_force_N", "alarm_before_contact"):
+            metrics[name] = None
+        metrics["truth_missing"] = {"obstacle": "the true obstacle force and contact onset (no delay, no force)"}
     if out is not None:
         o = prepare_out(out)
         write_monitor(o, model, log, ml, mon.detections, f"collision, reaction {reaction}", metrics)
@@ -383,6 +427,7 @@ def study(
     impact_force: float = 20.0,
     false_alarm_minutes: float = 0.0,
     sensing: CurrentSensing | None = None,
+    backend: Backend | None = None,
     seed: int = 0,
     progress: bool = False,
     workers: int | None = 1,
@@ -393,7 +438,14 @@ def study(
     of ``false_alarm_minutes``; one run directory with a subdirectory per part and a summary ``metrics.json``.
 
     The parts are cases (:func:`~itech_arm.run.cases.run_cases`, ``workers`` processes or a Dask ``cluster``):
-    each demonstration taught, the calibration, then the obstacle, the pushes and the quiet session side by side."""
+    each demonstration taught, the calibration, then the obstacle, the pushes and the quiet session side by side.
+    On hardware (``backend``) the parts run one after another in this process, the test pushes are a person's
+    (``impact_count`` must be 0) and the obstacle is whatever stands in the forearm's way; the figures that need
+    the truth are None (``truth_missing``)."""
+    if backend is not None and not backend.simulated:
+        if impact_count:
+            raise ValueError("the test pushes are simulated: on hardware give 0 impacts (a person may push the arm)")
+        workers, cluster = 1, None  # one arm: its sessions one after another
     o = prepare_out(out)
     plate = PlateConfig()
     t_desc, m_desc = truth.description, model.description
@@ -402,14 +454,16 @@ def study(
         cal_setups = demo_setups(CALIBRATION_DEMOS, plate, seed=seed)
         cases += [Case(f"calibration_demo_{i}", demo_case, (t_desc, s)) for i, s in enumerate(cal_setups)]
         needs = tuple(c.key for c in cases)
-        cases.append(Case("thresholds", calibrate_case, (t_desc, m_desc, margin, sensing, seed + 100), needs=needs))
+        cases.append(
+            Case("thresholds", calibrate_case, (t_desc, m_desc, margin, sensing, backend, seed + 100), needs=needs)
+        )
     else:
         cases.append(Case("thresholds", given_thresholds, (thresholds,)))
     cases.append(
         Case(
             "collision",
             collision_case,
-            (t_desc, m_desc, reaction, stiffness, sensing, seed + 400),
+            (t_desc, m_desc, reaction, stiffness, sensing, backend, seed + 400),
             needs=("thresholds",),
             out=o / "collision",
         )
@@ -420,10 +474,10 @@ def study(
         cases += [Case(f"session_demo_{i}", demo_case, (t_desc, s)) for i, s in enumerate(setups)]
         session = tuple(f"session_demo_{i}" for i in range(len(setups)))
     if impact_count > 0:
-        pushes_args = (t_desc, m_desc, impact_count, impact_force, sensing, seed + 300)
+        pushes_args = (t_desc, m_desc, impact_count, impact_force, sensing, backend, seed + 300)
         cases.append(Case("impacts", impacts_case, pushes_args, needs=("thresholds", *session), out=o / "impacts"))
     if false_alarm_minutes > 0:
-        quiet_args = (t_desc, m_desc, false_alarm_minutes, sensing, seed + 200)
+        quiet_args = (t_desc, m_desc, false_alarm_minutes, sensing, backend, seed + 200)
         cases.append(
             Case("false_alarms", false_alarms_case, quiet_args, needs=("thresholds", *session), out=o / "false_alarms")
         )
@@ -450,11 +504,14 @@ def calibrate_case(
     model: ArmDescription,
     margin: float,
     sensing: CurrentSensing | None,
+    backend: Backend | None,
     seed: int,
     *recordings: Recording,
 ) -> tuple[Thresholds, dict[str, Any], Trace]:
     """:func:`calibrate` as a case, on the demonstrations it needs."""
-    return calibrate(arm_of(truth), arm_of(model), recordings, margin=margin, sensing=sensing, seed=seed)
+    return calibrate(
+        arm_of(truth), arm_of(model), recordings, margin=margin, sensing=sensing, backend=backend, seed=seed
+    )
 
 
 def collision_case(
@@ -463,6 +520,7 @@ def collision_case(
     reaction: str,
     stiffness: float | None,
     sensing: CurrentSensing | None,
+    backend: Backend | None,
     seed: int,
     calibrated: tuple[Thresholds, Any, Any],
     *,
@@ -471,7 +529,7 @@ def collision_case(
     """The obstacle scenario (:func:`collide`) as a case."""
     return collide(
         arm_of(truth), arm_of(model), calibrated[0], reaction=reaction, stiffness=stiffness, sensing=sensing,
-        seed=seed, out=out,
+        backend=backend, seed=seed, out=out,
     )  # fmt: skip
 
 
@@ -481,6 +539,7 @@ def impacts_case(
     count: int,
     force: float,
     sensing: CurrentSensing | None,
+    backend: Backend | None,
     seed: int,
     calibrated: tuple[Thresholds, Any, Any],
     *recordings: Recording,
@@ -489,8 +548,9 @@ def impacts_case(
     """The test pushes (:func:`impacts`) as a case: their files written into ``out``; the figures, the trace and
     the pushes returned (for the trade-off)."""
     im, log, ml, pushes, dets, trace = impacts(
-        arm_of(truth), arm_of(model), recordings, calibrated[0], count=count, force=force, sensing=sensing, seed=seed
-    )
+        arm_of(truth), arm_of(model), recordings, calibrated[0], count=count, force=force, sensing=sensing,
+        backend=backend, seed=seed,
+    )  # fmt: skip
     write_impacts(prepare_out(out), im, log, ml, pushes, dets)
     return im, trace, pushes
 
@@ -500,6 +560,7 @@ def false_alarms_case(
     model: ArmDescription,
     minutes: float,
     sensing: CurrentSensing | None,
+    backend: Backend | None,
     seed: int,
     calibrated: tuple[Thresholds, Any, Any],
     *recordings: Recording,
@@ -507,8 +568,9 @@ def false_alarms_case(
 ) -> tuple[dict[str, Any], Trace]:
     """The collision-free session (:func:`false_alarms`) as a case: files into ``out``; figures and trace back."""
     fa, log, ml, quiet = false_alarms(
-        arm_of(truth), arm_of(model), recordings, calibrated[0], minutes=minutes, sensing=sensing, seed=seed
-    )
+        arm_of(truth), arm_of(model), recordings, calibrated[0], minutes=minutes, sensing=sensing,
+        backend=backend, seed=seed,
+    )  # fmt: skip
     write_false_alarms(prepare_out(out), fa, log, ml)
     return fa, quiet
 

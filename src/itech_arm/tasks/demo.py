@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from itech_arm.arm import Arm
+from itech_arm.run.backend import Backend
 from itech_arm.run.rundir import prepare_out, run_info, write_json
 from itech_arm.tasks.apply import ApplySetup, apply, missed_targets
 from itech_arm.tasks.demonstrations import word
@@ -37,18 +38,27 @@ class DemoSetup:
             raise ValueError("the demo's word must not be empty")
 
 
-def demo(arm: Arm, setup: DemoSetup | None = None, *, out: str | Path, progress: bool = False) -> dict[str, Any]:
-    """Run the demo (teach, learn at K = 1 and 0.1, apply on the moving plate, the impedance circle); returns
-    the summary (also written to ``out/summary.json``)."""
+def demo(
+    arm: Arm,
+    setup: DemoSetup | None = None,
+    *,
+    out: str | Path,
+    progress: bool = False,
+    backend: Backend | None = None,
+) -> dict[str, Any]:
+    """Run the demo (teach, learn at K = 1 and 0.1, apply on the moving plate, the impedance circle) on
+    ``backend`` (default: the simulator with realistic sensing); returns the summary (also written to
+    ``out/summary.json``)."""
     setup = setup or DemoSetup()
     text = setup.text
     o = prepare_out(out)
     t0 = time.perf_counter()
-    rec1, m1 = teach(arm, TeachSetup(word(text)), out=o / "teach", progress=progress)
-    learned, m2 = learn(arm, rec1, LearnSetup(K=1.0), out=o / "learn", progress=progress)
-    _, m2b = learn(arm, rec1, LearnSetup(K=0.1), out=o / "learn_K0.1", progress=progress)
-    m3 = apply(arm, learned, ApplySetup(probe=5.0), out=o / "apply", progress=progress)
-    m4 = impedance_run(arm, CircleSetup(plate="sine"), out=o / "impedance", progress=progress)
+    b = backend
+    rec1, m1 = teach(arm, TeachSetup(word(text)), out=o / "teach", progress=progress, backend=b)
+    learned, m2 = learn(arm, rec1, LearnSetup(K=1.0), out=o / "learn", progress=progress, backend=b)
+    _, m2b = learn(arm, rec1, LearnSetup(K=0.1), out=o / "learn_K0.1", progress=progress, backend=b)
+    m3 = apply(arm, learned, ApplySetup(probe=5.0), out=o / "apply", progress=progress, backend=b)
+    m4 = impedance_run(arm, CircleSetup(plate="sine"), out=o / "impedance", progress=progress, backend=b)
     files = [
         str(o / "teach" / "stage1.png"),
         str(o / "learn" / "learning.png"),
@@ -62,10 +72,10 @@ def demo(arm: Arm, setup: DemoSetup | None = None, *, out: str | Path, progress:
         [
             "stage 1: operator's peak force [N]",
             "10-15 to back-drive by hand",
-            f"{m1['hand_force_peak']:.1f} (active guiding)",
+            _known(m1["hand_force_peak"], "{:.1f} (active guiding)"),
         ],
-        ["stage 2: learned-force error, K = 0.1", "4%", f"{100 * m2b['mean_relative_error']:.2f}%"],
-        ["stage 2: learned-force error, K = 1", "falls as K rises", f"{100 * m2['mean_relative_error']:.2f}%"],
+        ["stage 2: learned-force error, K = 0.1", "4%", _known(m2b["mean_relative_error"], "{:.2%}")],
+        ["stage 2: learned-force error, K = 1", "falls as K rises", _known(m2["mean_relative_error"], "{:.2%}")],
         ["hybrid, moving plate: in-plane RMS", "small (Fig. 9)", f"{m3['inplane_rms_mm']:.3f} mm (target 1 mm)"],
         ["hybrid, moving plate: force RMS", "not given", f"{m3['force_rms_error_pct']:.1f}% (target 10%)"],
         [
@@ -91,12 +101,15 @@ def demo(arm: Arm, setup: DemoSetup | None = None, *, out: str | Path, progress:
         ["impedance circle: RMS after 1 s", "small (Fig. 12)", f"{m4['rms_error_mm']:.3f} mm (target 2 mm)"],
     ]
     missed = [f"apply: {name}" for name in missed_targets(m3)]
-    if not m2["mean_relative_error"] <= 0.04:
+    if m2["mean_relative_error"] is None:
+        missed.append("stage 2: learned-force error at K = 1 not measured (it needs the true contact force)")
+    elif not m2["mean_relative_error"] <= 0.04:
         missed.append("stage 2: learned-force error at K = 1 (target 4%)")
     if not m4["rms_error_mm"] <= 2.0:
         missed.append("impedance: RMS error (target 2 mm)")
     summary: dict[str, Any] = {
         "word": text,
+        "backend": (backend or Backend()).as_dict(),
         "rows": [{"figure": r[0], "paper": r[1], "ours": r[2]} for r in rows],
         "stage1": m1,
         "stage2": m2,
@@ -126,6 +139,15 @@ def summary_table(d: dict[str, Any]) -> str:
     lines += [f"{r['figure']:{w0}}  {r['paper']:{w1}}  {r['ours']}" for r in d["rows"]]
     lines += ["", "every target met" if d["targets_met"] else "MISSED: " + "; ".join(d["missed"]), ""]
     return "\n".join(lines)  # (the "wrote FILES" line is the command's, after this table)
+
+
+def _known(value: float | None, fmt: str) -> str:
+    """A figure, or why there is none (on hardware the figures that need the simulator's truth are None).
+
+    >>> _known(0.0123, "{:.2%}"), _known(None, "{:.2%}")
+    ('1.23%', 'not known (no truth on hardware)')
+    """
+    return "not known (no truth on hardware)" if value is None else fmt.format(value)
 
 
 def _limit(m: dict[str, Any], name: str) -> str:
