@@ -437,23 +437,29 @@ class SimRobot(Robot):
     def read(self) -> State:
         """Time (s), encoders (rad, rad/s) and the wrist wrench (N, Nm; sensor frame; bias, noise, range).
 
-        The arrays are views of :attr:`record`, valid until the next :meth:`step`. With exact sensing each read
+        The arrays are the caller's (copies of :attr:`record`; :meth:`tick`, the loop's path, returns views of
+        it, valid until the next period). With exact sensing each read
         samples the sensor once (the first read after a step takes the sample the step drew, a second one samples
         again); with realistic sensing the sensors are sampled once per control period, after the physics."""
-        if self._fresh or self._realistic:  # realistic: the sensors sampled after the last step (or at reset)
+        if self._fresh or self._ft_filter:  # (the Net F/T's filtered stream: one value per control period)
             self._fresh = False
-            return _state(State, (self.t, self._q, self._qd, self._w))  # (State(...) without its Python-level __new__)
+            return _state(State, (self.t, self._q.copy(), self._qd.copy(), self._w.copy()))
         d = self.data
         self._buf[stepping.T] = self.t
-        self._q[:] = d.qpos[:6]
-        self._qd[:] = d.qvel[:6]
+        if not self._measured:  # (realistic encoders: as sampled after the last period)
+            self._q[:] = d.qpos[:6]
+            self._qd[:] = d.qvel[:6]
         # MuJoCo's sensor gives the force of the parent on the child; ATI's the tool side's on the sensor.
         sense = (
             stepping.sense(self._where, self._buf) if self.compiled else stepping.sense_plain(d, self._where, self._buf)
         )
         if sense:
             self._refill_noise()
-        return State(self.t, self._q, self._qd, self._w)
+        if self._drift_on:
+            self._w += self._drift_now()
+            np.minimum(self._w, self._range, out=self._w)
+            np.maximum(self._w, self._nrange, out=self._w)
+        return _state(State, (self.t, self._q.copy(), self._qd.copy(), self._w.copy()))
 
     def _refill_noise(self) -> None:
         """4096 rows of sensor noise with the bias already added."""
@@ -513,6 +519,7 @@ class SimRobot(Robot):
             refill = stepping.advance(self._where, self._buf)
         else:
             refill = stepping.advance_plain(self.model, self.data, self._where, self._buf)
+        self._buf[stepping.T] = self.t
         self._fresh = True
         if refill:
             self._refill(refill)
@@ -526,6 +533,7 @@ class SimRobot(Robot):
             refill = stepping.tick(command.value, self._where, self._buf, self.saturation.torque)
             if refill >= 0:
                 self._advance_clock()
+                self._buf[stepping.T] = self.t
                 self._fresh = False  # this tick's sample is the one returned
                 if refill:
                     self._refill(refill)
@@ -567,10 +575,10 @@ class SimRobot(Robot):
         self._buf[stepping.PLATE_ROW] = 0
 
     def _advance_clock(self) -> None:
-        """One control period on; a pre-roll ends exactly at the task's t = 0."""
+        """One control period on (the record's time follows in the data path); a pre-roll ends exactly at the
+        task's t = 0."""
         t = self.t + self.dt
         self.t = 0.0 if abs(t) < 1e-9 else t
-        self._buf[stepping.T] = self.t
 
     def _measure(self, sample: bool = True) -> None:
         """Realistic sensing (the module docstring), once per control period after the physics (``sample``;
@@ -600,14 +608,18 @@ class SimRobot(Robot):
         else:
             w = self._w.copy()  # the compiled path's sample: the true wrench, its noise and offset
         if self._drift_on:
-            t = self.t
-            if t >= self._drift_next:  # slow: evaluated every 10 ms
-                self._drift = (self._drift_amp * np.sin(self._drift_w * t + self._drift_phase)).sum(axis=0)
-                self._drift_next = t + 0.01
-            w += self._drift
+            w += self._drift_now()
         np.minimum(w, self._range, out=w)
         np.maximum(w, self._nrange, out=w)
         self._w[:] = w
+
+    def _drift_now(self) -> FloatArray:
+        """The wrist sensor's zero drift at the current time (N, Nm; slow: evaluated every 10 ms)."""
+        t = self.t
+        if t >= self._drift_next:
+            self._drift = (self._drift_amp * np.sin(self._drift_w * t + self._drift_phase)).sum(axis=0)
+            self._drift_next = t + 0.01
+        return self._drift
 
     def _following(self, e: FloatArray) -> None:
         """Fault like a drive on following error: hold where the arm is, and raise."""
