@@ -170,3 +170,24 @@ def test_analyze_workspace_reports_the_encoders_tool_resolution() -> None:
     w = r["worst_case_um"]
     assert 0 < w["5%"] <= w["50%"] <= w["95%"] <= w["max"] < 20.0  # a few um: the encoders are not the limit
     assert r["joint_count_urad"][0] == pytest.approx(2e6 * np.pi / (8192 * 160))
+
+
+def test_the_controller_and_the_log_see_the_tared_reading_on_the_fused_loop() -> None:
+    """The tare reaches the loop's fused data path (SimRobot.tick) too: the sensor subtracts it as the Net F/T's
+    software bias does, so the controller and the log both read the pen's weight, not the raw offset."""
+    from itech_arm.robot import Controller, State
+    from itech_arm.run.loop import run_for
+
+    opened = open_robot(None, ARM, SceneConfig(plate=None), rate=1000.0, q0=ARM.home, seed=5)
+    assert opened.tare is not None and np.linalg.norm(opened.tare.offset[:3]) > 0.5  # a real offset to remove
+    seen: list[np.ndarray] = []
+
+    class Hold(Controller):
+        def update(self, state: State) -> Command:
+            seen.append(state.wrench.copy())
+            return Command.torque(ARM.gravity_torque(state.q))
+
+    log = run_for(opened.robot, Hold(), 0.3)
+    weight = _weight(ARM.home)
+    assert np.allclose(np.mean(seen, axis=0), weight, atol=0.05)
+    assert np.allclose(log.wrench.mean(axis=0), weight, atol=0.05)

@@ -63,6 +63,10 @@ class Tared(Robot):
         self.dt = inner.dt
         self._offset = result.offset if result is not None else np.zeros(6)
         self._t0 = t0
+        bias = getattr(inner, "set_software_bias", None)
+        if bias is not None and result is not None:  # a sensor that subtracts it itself (the simulator's, the
+            bias(result.offset)  # Net F/T's software bias): its record and the loop's fused path are then tared too
+            self._offset = np.zeros(6)
 
     def read(self) -> State:
         s = self.inner.read()
@@ -83,6 +87,8 @@ class Tared(Robot):
     def __getattr__(self, name: str) -> Any:  # evaluation-only attributes of the inner backend
         if name.startswith("__") or name in ("inner", "tare", "dt", "_offset", "_t0"):
             raise AttributeError(name)
+        if name in ("tick", "last_tick", "record") and (self._offset.any() or self._t0 != 0.0):
+            raise AttributeError(name)  # the inner data path would bypass this tare: the loop takes the steps
         return getattr(self.inner, name)
 
 

@@ -295,6 +295,8 @@ class SimRobot(Robot):
         tr = d.sensor.torque_range if sc.torque_range is None else sc.torque_range
         self._range = np.array([*fr, *tr])
         self._bias = np.asarray(sc.bias, dtype=np.float64)
+        self._software_bias = np.zeros(6)  # subtracted inside the sensor (set_software_bias)
+        self._zero = self._bias.copy()  # what a reading adds to the true wrench: the offset, less a software bias
         self._nrange = -self._range
         drift = np.array([sc.force_drift] * 3 + [sc.torque_drift] * 3)
         self._drift_on = bool(drift.any())
@@ -429,7 +431,7 @@ class SimRobot(Robot):
             self._estimator.reset(cq, self.data.qvel[:6] * self._cpr * self.dt)
         if self._realistic:
             self._buf[stepping.T] = self.t
-            self._w[:] = -self.data.sensordata[:6] + self._bias
+            self._w[:] = -self.data.sensordata[:6] + self._zero
             self._measure(sample=False)
             self._fresh = True  # the first read returns the measured record
 
@@ -463,7 +465,7 @@ class SimRobot(Robot):
 
     def _refill_noise(self) -> None:
         """4096 rows of sensor noise with the bias already added."""
-        self._noise[:] = self._rng.standard_normal((stepping.NOISE_ROWS, 6)) * self._noise_std + self._bias
+        self._noise[:] = self._rng.standard_normal((stepping.NOISE_ROWS, 6)) * self._noise_std + self._zero
         self._buf[stepping.NOISE_ROW] = 0
 
     def write(self, command: Command) -> None:
@@ -604,7 +606,7 @@ class SimRobot(Robot):
                 self._ft_sig += self._ft_alpha * (-d.sensordata[:6] - self._ft_sig)
                 self._ft_noise *= self._ft_a
                 self._ft_noise += self._ft_b * self._ft_std * self._ft_rng.standard_normal(6)
-            w = self._ft_sig + self._ft_noise + self._bias
+            w = self._ft_sig + self._ft_noise + self._zero
         else:
             w = self._w.copy()  # the compiled path's sample: the true wrench, its noise and offset
         if self._drift_on:
@@ -660,6 +662,21 @@ class SimRobot(Robot):
         else:  # the direct contact: the surface gives way by the penetration while pressed
             surface = y + max(pen, 0.0) if fc > 0.0 else y
         return Truth(self.t, fc, y, yd, surface, p_tool, pen)
+
+    def set_software_bias(self, offset: ArrayLike) -> None:
+        """Subtract ``offset`` (sensor frame, N and Nm) from every wrist-sensor reading from now on, as the Net
+        F/T's software bias does inside the sensor (:func:`~itech_arm.run.tare.tare` sets it): the record, the
+        compiled data path and the log then carry the tared reading. The sensor's true offset
+        (:meth:`sensor_offset`) is unchanged."""
+        o = np.asarray(offset, dtype=np.float64)
+        if o.shape != (6,) or not np.isfinite(o).all():
+            raise ValueError(f"the software bias must be 6 finite numbers, got {o!r}")
+        delta = o - self._software_bias
+        self._software_bias = o.copy()
+        self._zero = self._bias - o
+        k = int(self._buf[stepping.NOISE_ROW])
+        self._noise[k:] -= delta  # the noise rows drawn ahead (offset included), not read yet
+        self._w -= delta  # the reading in the record
 
     def sensor_offset(self) -> FloatArray:
         """The wrist sensor's true zero offset now, its bias plus its drift (sensor frame, N and Nm): what a tare
