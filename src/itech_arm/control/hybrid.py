@@ -126,7 +126,12 @@ class ForceGains:
     ``integral_limit`` N), the switching threshold of Eq. 36-37 (N), and the approach to a plate about which
     nothing is known yet: a compliant normal axis (``hover_omega`` rad/s), a creep at ``creep_speed`` (m/s) at the
     first touch-down point, at most ``approach_timeout`` s, and the least force held for ``touch_hold`` s after
-    the first touch (N), whose first ``brake_time`` s leave the force integral alone. ``approach_speed`` (m/s):
+    the first touch (N), whose first ``brake_time`` s leave the force integral alone; in the first ``brake_time`` s
+    of every contact the penetration rate beyond the commanded one is braked with ``touch_damping`` (1/s) more
+    (one-sided: a closing pen is stopped with the authority the motors have, and let go once stopped), as far as
+    the loop allows: the whole rate gain times the loop's reaction time (control period plus delays) stays within
+    1, so that with a slow or delayed loop the extra braking fades out rather than chatter.
+    ``approach_speed`` (m/s):
     how fast the pen looks beyond the predicted surface when a stroke's contact is expected and not felt
     (``search_speed`` where the surface observer has no model)."""
 
@@ -141,6 +146,7 @@ class ForceGains:
     touch_force: float = 1.5
     touch_hold: float = 0.3
     brake_time: float = 0.1
+    touch_damping: float = 300.0
     approach_speed: float = 0.008
     search_speed: float = 0.02
 
@@ -181,7 +187,8 @@ class Hybrid(Controller):
     Diagnostics per tick (:attr:`diagnostics`): ``reference_index`` (the reference sample in use), ``phase``
     (:class:`Phase`), ``force_mode`` (S'22 of Eq. 37), ``f_measured`` (the normal force from the wrist sensor, N),
     ``f_command`` (the force the force law aimed at, N; 0 under position control), ``surface`` (the surface
-    prediction, m), ``y_command`` (the normal position aimed at, m) and ``normal`` (3,) (the normal in use).
+    prediction, m), ``y_command`` (the normal position aimed at, m), ``normal`` (3,) (the normal in use) and
+    ``surface_model`` (where the surface prediction comes from: 0 nothing yet, 1 the tracker, 2 the model).
     """
 
     def __init__(
@@ -233,6 +240,11 @@ class Hybrid(Controller):
         self.force_integral = 0.0  # N
         self._approach_extra = 0.0  # m, how far beyond the predicted surface the pen looks for an unfelt stroke
         self._hover_y: float | None = None  # m, the normal position aimed at while the plate is unknown
+        # the touch's extra braking, as far as the loop's reaction time allows (see ForceGains)
+        reaction = self.dt + self.delays.sensor + self.delays.command
+        self._touch_damping = min(
+            self.gains.touch_damping, max(1.0 / reaction - 2.0 * self.gains.zeta * self.gains.omega, 0.0)
+        )
         self._inflight: deque[float] = deque(maxlen=max(1, int(math.ceil(self.delays.command / self.dt - 1e-9))))
         taught_y = reference.x[:, :3] @ self.normal
         self.taught_height = taught_y - contact.y0  # the taught height above the (still) plate's surface
@@ -254,7 +266,15 @@ class Hybrid(Controller):
         self.first_touch_time = math.inf
         # what the controller did, one record per control tick (for plots and metrics)
         self.diagnostics = diagnostics(
-            reference_index=1, phase=1, force_mode=1, f_measured=1, f_command=1, surface=1, y_command=1, normal=3
+            reference_index=1,
+            phase=1,
+            force_mode=1,
+            f_measured=1,
+            f_command=1,
+            surface=1,
+            y_command=1,
+            normal=3,
+            surface_model=1,
         )
 
     # --- Controller interface ---------------------------------------------------------------------------
@@ -403,7 +423,10 @@ class Hybrid(Controller):
         v_cmd = float(self.f_ref_rate[k]) / c.stiffness
         d_cmd = (f_cmd - c.damping * v_cmd) / c.stiffness
         w = g.omega
-        return ff + w * w * (d_cmd - d) + 2.0 * g.zeta * w * (v_cmd - v)
+        a_n = ff + w * w * (d_cmd - d) + 2.0 * g.zeta * w * (v_cmd - v)
+        if ob.t_now - ob.contact_since < g.brake_time and v > v_cmd:  # a contact begins: brake the closing speed
+            a_n -= self._touch_damping * (v - v_cmd)
+        return a_n
 
     # --- internals ----------------------------------------------------------------------------------
     def _achieved(self, dtau: FloatArray, n: FloatArray) -> float:
@@ -432,6 +455,7 @@ class Hybrid(Controller):
         d["surface"] = s
         d["y_command"] = y_cmd
         d["normal"] = n
+        d["surface_model"] = 2.0 if self.observer.confident else (1.0 if self.observer.ever_touched else 0.0)
 
     def _update_normal(self, F: FloatArray, h: float) -> FloatArray:
         """Beyond the paper (its Section 5.1.4 names it future work): with surface friction neglected the contact

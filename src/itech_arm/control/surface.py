@@ -148,7 +148,9 @@ class SurfaceObserver:
         self.measured_rate = 0.0  # m/s
         self._f_prev = 0.0
         self._t_prev = -math.inf
-        self._contact_since = math.inf
+        self._contact_since = math.inf  # the sensor's time the current contact began (s)
+        self.contact_since = math.inf  # the time (now) the current contact was first felt (s)
+        self.t_now = -math.inf  # the time of the latest observation (s)
         # the contact now (delay compensated)
         self.penetration = 0.0
         self.penetration_rate = 0.0
@@ -186,6 +188,7 @@ class SurfaceObserver:
         h = t - self._t_prev if self._t_prev > -math.inf else self.dt
         h = min(max(h, 1e-6), 0.05)
         self._t_prev = t
+        self.t_now = t
         self._history.append((t, y, yd))
         ts = t - self.sensor_delay  # the force's own time
         y_s, yd_s = self._encoders_at(ts)
@@ -197,6 +200,7 @@ class SurfaceObserver:
             a = h / max(c.damping, 1e-9)
             if not self.touching:
                 self._contact_since = ts
+                self.contact_since = t
                 self.measured_penetration = 0.0
             delta = (self.measured_penetration + a * f) / (1.0 + a * c.stiffness)
             rate = (f - c.stiffness * delta) / max(c.damping, 1e-9)
@@ -247,9 +251,16 @@ class SurfaceObserver:
 
     def predict(self, t: float) -> tuple[float, float, float]:
         """Surface displacement (m), rate (m/s) and acceleration (m/s^2) along the normal at ``t``; zero before
-        any contact. Never further than ``margin`` beyond where the surface has been seen."""
+        any contact. Never further than ``margin`` beyond where the surface has been seen, or, while the model is
+        trusted, beyond its own swing (its centre plus or minus its amplitudes)."""
         s, v, acc = self._predict(t)
         lo, hi = self._seen
+        if self.confident and self.model is not None:  # a trusted model: within its own swing too
+            swing = math.hypot(self.model[3], self.model[4])
+            if self.second is not None:
+                swing += math.hypot(self.second[0], self.second[1])
+            centre = self.model[0] + self.model[1] * (t - self.model[2])
+            lo, hi = min(lo, centre - swing), max(hi, centre + swing)
         if s < lo - self.margin or s > hi + self.margin:
             return min(max(s, lo - self.margin), hi + self.margin), 0.0, 0.0
         return s, v, acc

@@ -437,6 +437,7 @@ COLUMNS = {
     "f_measured": "the controller's normal force from the wrist sensor (N)",
     "f_command": "the force the force law aimed at (N; 0 under position control)",
     "phase": "0 hover, 1 approach (the task's clock stopped), 2 contact",
+    "surface_model": "where the surface estimate comes from: 0 nothing yet, 1 the tracker, 2 the model",
     "task": "1 taught task, 0 probe",
     "closing_speed": "true normal speed of the tool into the plate, relative to it (m/s)",
 }
@@ -470,6 +471,7 @@ def write(
             "force_mode": log.diagnostic("force_mode"),
             "phase": log.diagnostic("phase"),
             "surface_estimate": log.diagnostic("surface"),
+            "surface_model": log.diagnostic("surface_model"),
             "task": task.astype(np.float64),
             "closing_speed": np.sum(V * truth.normal, axis=1) - truth.plate_rate,
         },
