@@ -317,6 +317,9 @@ class Hybrid(Controller):
         y_taught = self.contact.y0 + float(self.taught_height[k])
         eq38 = self.eq38.update(y_taught + self.eq38.offset - y, f_s, h)  # Eq. 38 runs while in contact
         f_cmd = 0.0
+        compliant = self.phase is not Phase.CONTACT or (
+            not touching and not force_mode and self.reference_update == "predict" and self.observer.stale(t)
+        )
         if self.phase is not Phase.CONTACT:  # nothing known of the plate: compliant
             a_n, y_cmd = self.compliant_law(k, y, yd)
         elif touching:  # S'22 = 1 and the contact felt: the force law
@@ -333,12 +336,20 @@ class Hybrid(Controller):
             self._approach_extra = 0.0
             self.force_integral *= 0.99  # the integral fades between letters
             offset = s if self.reference_update == "predict" else eq38
-            y_cmd = y_taught + offset
-            yd_cmd = float(n @ xd_ref[:3]) + (s_dot if self.reference_update == "predict" else 0.0)
-            ydd_cmd = float(n @ xdd_ref[:3]) + (s_ddot if self.reference_update == "predict" else 0.0)
-            a_n = self.normal_position_law(y_cmd, yd_cmd, ydd_cmd, y, yd)
+            if compliant:
+                # no model, and the tracker's extrapolation has expired: where the plate is now is unknown again,
+                # so the normal is compliant again (a pen stopped stiffly where the plate was last seen would be
+                # a stiff obstacle in its way), aimed at the taught height above where it was last seen
+                a_n, y_cmd = self.compliant_law(k, y, yd, offset)
+            else:
+                y_cmd = y_taught + offset
+                yd_cmd = float(n @ xd_ref[:3]) + (s_dot if self.reference_update == "predict" else 0.0)
+                ydd_cmd = float(n @ xdd_ref[:3]) + (s_ddot if self.reference_update == "predict" else 0.0)
+                a_n = self.normal_position_law(y_cmd, yd_cmd, ydd_cmd, y, yd)
         if touching:
             self._approach_extra = 0.0
+        if not compliant:  # the compliant law starts afresh from where the pen is, the next time it is used
+            self._hover_y = None
         a = self.position_law(x_ref, xd_ref, xdd_ref, n, h)
         a[:3] += n * a_n  # S and S': the normal from its own law, everything else from the position law
         tau = ts.torque(a)
@@ -371,18 +382,18 @@ class Hybrid(Controller):
         """The normal acceleration (m/s^2) under position control (S22 = 1): the stage-2 PD gains."""
         return ydd_cmd + float(self.kp[0]) * (y_cmd - y) + float(self.kd[0]) * (yd_cmd - yd)
 
-    def compliant_law(self, k: int, y: float, yd: float) -> tuple[float, float]:
-        """While nothing is known of the plate: a soft spring (``hover_omega``) to the taught height, towards
-        which the aim moves no faster than ``creep_speed`` in the plate's direction; at the first touch-down point
-        a creep at ``creep_speed`` towards the plate. Returns the normal acceleration and the normal position
-        aimed at."""
+    def compliant_law(self, k: int, y: float, yd: float, offset: float = 0.0) -> tuple[float, float]:
+        """While nothing is known of the plate: a soft spring (``hover_omega``) to the taught height (above the
+        plate at rest, or ``offset`` m beyond it: where the plate was last seen), towards which the aim moves no
+        faster than ``creep_speed`` in the plate's direction; at the first touch-down point a creep at
+        ``creep_speed`` towards the plate. Returns the normal acceleration and the normal position aimed at."""
         g = self.gains
         w = g.hover_omega
         if self.phase is Phase.APPROACH:
             return 2.0 * w * (g.creep_speed - yd), y
         ref = self.reference
         n = self.normal
-        goal = self.contact.y0 + float(self.taught_height[k])
+        goal = self.contact.y0 + float(self.taught_height[k]) + offset
         # the taught height, but never moving towards the plate faster than the creep
         if self._hover_y is None:
             self._hover_y = y

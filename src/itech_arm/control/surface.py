@@ -284,6 +284,11 @@ class SurfaceObserver:
         hz = self.horizon  # beyond its horizon the extrapolation is not trusted: hold where it ended
         return s + v * hz + 0.5 * acc * hz * hz, 0.0, 0.0
 
+    def stale(self, t: float) -> bool:
+        """True when nothing predicts the surface at ``t``: touched before, no trusted model, not touching now,
+        and the tracker's extrapolation beyond its ``horizon`` (the surface is only held where it was last seen)."""
+        return self.ever_touched and not self.confident and not self.touching and t - self._trk_t > self.horizon
+
     @property
     def mode(self) -> str:
         """Where the prediction comes from: ``"model"``, ``"tracker"`` or ``"none"``."""
