@@ -10,6 +10,10 @@ is done), first with ``--workers 1`` and then with ``--workers N``, back to back
 * CPU time of the whole process tree (the command, the fork server, the workers), sampled from /proc every
   0.1 s: what the parallel run costs beyond the serial one (each worker imports and loads the compiled kernels
   on its own);
+* the CPU-bound speed-up: the serial run's CPU time over the parallel run's longest chain (the command's own
+  CPU time plus its busiest worker's). On an idle machine with a core per worker the wall time would follow the
+  CPU time, so this is the speed-up the machine would give without neighbours (an estimate: a worker that
+  waits for a case it needs is not counted);
 * the load average (1 min) before and after: the machine is shared, and a parallel run cannot go faster than
   the cores the neighbours leave it. ``cores free`` is the number of cores minus the load before the run
   (excluding ours), a rough bound on the speed-up the machine allowed at that moment;
@@ -42,6 +46,7 @@ class Run:
     workers: int
     wall: float
     cpu: float
+    chain_cpu: float
     load_before: float
     load_after: float
     rows: list[dict[str, float]]
@@ -89,10 +94,12 @@ class TreeCPU:
                     self.last[pid] = stats[pid][1]
             self._stop.wait(0.1)
 
-    def stop(self) -> float:
+    def stop(self) -> tuple[float, float]:
+        """The tree's CPU seconds, and those of its longest chain: the command plus its busiest descendant."""
         self._stop.set()
         self._thread.join()
-        return sum(self.last.values())
+        others = [c for pid, c in self.last.items() if pid != self.root]
+        return sum(self.last.values()), self.last.get(self.root, 0.0) + max(others, default=0.0)
 
 
 def run_study(workers: int, args: argparse.Namespace, out: Path) -> Run:
@@ -104,9 +111,9 @@ def run_study(workers: int, args: argparse.Namespace, out: Path) -> Run:
     cpu = TreeCPU(proc.pid)
     stdout, _ = proc.communicate()
     wall = time.perf_counter() - t0
-    total = cpu.stop()
+    total, chain = cpu.stop()
     rows = json.loads(stdout)["rows"] if proc.returncode == 0 else []
-    return Run(workers, wall, total, load0, os.getloadavg()[0], rows, proc.returncode)
+    return Run(workers, wall, total, chain, load0, os.getloadavg()[0], rows, proc.returncode)
 
 
 def main() -> None:
@@ -132,24 +139,27 @@ def main() -> None:
     cmd = f"itech-arm study teaching --text {args.text} --k {ks} --stiffness {ss}"
     print(f"{cmd}; {cores} cores, target >= {TARGET}x with --workers {args.workers}")
     head = f"{'repeat':>6}  {'workers':>7}  {'wall [s]':>8}  {'CPU [s]':>8}  {'load before/after':>17}"
-    print(head + f"  {'cores free':>10}  {'speed-up':>8}  {'same rows':>9}  exit")
-    speedups = []
+    print(head + f"  {'cores free':>10}  {'speed-up':>8}  {'CPU-bound':>9}  {'same rows':>9}  exit")
+    speedups, bounds = [], []
     for i, (s, p) in enumerate(runs):
-        up = s.wall / p.wall
+        up, bound = s.wall / p.wall, s.cpu / p.chain_cpu
         speedups.append(up)
+        bounds.append(bound)
         for r in (s, p):
             free = max(0.0, cores - r.load_before)
             same = "-" if r is s else ("yes" if p.rows == s.rows and s.rows else "NO")
-            sp = "-" if r is s else f"{up:.2f}x"
+            sp, bd = ("-", "-") if r is s else (f"{up:.2f}x", f"{bound:.2f}x")
             print(
                 f"{i + 1:>6}  {r.workers:>7}  {r.wall:8.1f}  {r.cpu:8.1f}  {r.load_before:8.2f}/{r.load_after:<8.2f}"
-                f"  {free:10.2f}  {sp:>8}  {same:>9}  {r.code}"
+                f"  {free:10.2f}  {sp:>8}  {bd:>9}  {same:>9}  {r.code}"
             )
-    med = statistics.median(speedups)
+    med, bmed = statistics.median(speedups), statistics.median(bounds)
     cpu_ratio = statistics.median(p.cpu / s.cpu for s, p in runs)
     print(
-        f"speed-up median {med:.2f}x (range {min(speedups):.2f}-{max(speedups):.2f}x), target {TARGET}x: "
-        f"{'met' if med >= TARGET else 'NOT met'}; the parallel runs' CPU time is {cpu_ratio:.2f}x the serial one's"
+        f"wall speed-up median {med:.2f}x (range {min(speedups):.2f}-{max(speedups):.2f}x), target {TARGET}x: "
+        f"{'met' if med >= TARGET else 'NOT met'}; CPU-bound speed-up median {bmed:.2f}x "
+        f"(range {min(bounds):.2f}-{max(bounds):.2f}x); the parallel runs' CPU time is {cpu_ratio:.2f}x the serial "
+        "one's"
     )
 
 

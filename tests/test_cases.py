@@ -1,5 +1,5 @@
-"""A study's cases in worker processes (itech_arm.run.cases): the same results as one after another, a failing
-case's own error, and Ctrl-C stopping every worker while keeping what finished."""
+"""A study's cases in worker processes and on a Dask cluster (itech_arm.run.cases): the same results as one after
+another, a failing case's own error, a dead worker, and Ctrl-C stopping every worker while keeping what finished."""
 
 from __future__ import annotations
 
@@ -9,12 +9,14 @@ import math
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
 from case_fixtures import die, nap
 from itech_arm import Arm
+from itech_arm.cli.main import main
 from itech_arm.run.cases import Case, StudyInterrupted, WorkerDiedError, run_cases
 from itech_arm.run.demo_file import load
 from itech_arm.tasks.demonstrations import from_csv
@@ -29,25 +31,76 @@ def _alive(pid: int) -> bool:
     return "\nState:\tZ" not in status
 
 
-def test_teaching_study_in_two_workers_equals_the_serial_one(tmp_path: Path) -> None:
-    """Two stiffnesses (their stage 1 side by side, then each stage 2 as its stage 1 is done): every figure of
-    study.json and every recorded sample the same, bit for bit."""
-    line = tmp_path / "line.csv"
-    line.write_text("u,v\n0,0\n0.006,0\n", encoding="utf-8")
-    demo, arm = from_csv(line), Arm.default()
-    runs = {
-        w: study(arm, demo, Ks=(1.0,), stiffnesses=(10_000.0, 2000.0), out=tmp_path / f"w{w}", workers=w)
-        for w in (1, 2)
-    }
-    assert len(runs[1]["rows"]) == 2
-    assert runs[2]["rows"] == runs[1]["rows"]
-    assert json.loads((tmp_path / "w2" / "study.json").read_text())["rows"] == runs[1]["rows"]
-    for case in ("stage1_10000", "stage1_2000", "stage2_10000_K1", "stage2_2000_K1"):
+STIFFNESSES = (10_000.0, 2000.0)
+CASES = ("stage1_10000", "stage1_2000", "stage2_10000_K1", "stage2_2000_K1")
+
+
+@pytest.fixture(scope="module")
+def serial(tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, dict[str, Any], Path]:
+    """A two-stiffness teaching study on a 6 mm line, one case after another: the reference."""
+    tmp = tmp_path_factory.mktemp("study_serial")
+    (tmp / "line.csv").write_text("u,v\n0,0\n0.006,0\n", encoding="utf-8")
+    demo = from_csv(tmp / "line.csv")
+    return demo, study(Arm.default(), demo, Ks=(1.0,), stiffnesses=STIFFNESSES, out=tmp / "out", workers=1), tmp
+
+
+def _same_as_serial(serial: tuple[Any, dict[str, Any], Path], data: dict[str, Any], out: Path) -> None:
+    """Every figure of study.json and every recorded sample of every case bit for bit the serial run's."""
+    ref = serial[2] / "out"
+    assert len(serial[1]["rows"]) == 2
+    assert data["rows"] == serial[1]["rows"]
+    assert json.loads((out / "study.json").read_text())["rows"] == serial[1]["rows"]
+    for case in CASES:
         name = "demo.npz" if case.startswith("stage1") else "learned.npz"
-        a, b = load(tmp_path / "w1" / case / name), load(tmp_path / "w2" / case / name)
+        a, b = load(ref / case / name), load(out / case / name)
         assert a.n > 2000 and sorted(b.arrays) == sorted(a.arrays)
         for field, values in a.arrays.items():
             np.testing.assert_array_equal(b[field], values, err_msg=f"{case} {field}")
+        assert (out / case / "metrics.json").is_file() and (out / case / "timeseries.csv").is_file()
+
+
+def test_teaching_study_in_two_workers_equals_the_serial_one(serial, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """Two stiffnesses: their stage 1 side by side, then each stage 2 as soon as its stage 1 is done."""
+    data = study(Arm.default(), serial[0], Ks=(1.0,), stiffnesses=STIFFNESSES, out=tmp_path, workers=2)
+    _same_as_serial(serial, data, tmp_path)
+
+
+def test_teaching_study_on_a_dask_cluster_equals_the_serial_one(serial, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """A local Dask cluster (one worker process): only the cases' descriptions go out, the results and the run
+    directories' files come back into --out."""
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=40
+    ) as cluster:
+        data = study(
+            Arm.default(),
+            serial[0],
+            Ks=(1.0,),
+            stiffnesses=STIFFNESSES,
+            out=tmp_path,
+            cluster=cluster.scheduler_address,
+        )
+    _same_as_serial(serial, data, tmp_path)
+
+
+def test_an_unreachable_cluster_is_exit_code_3(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    code = main(
+        [
+            "study",
+            "teaching",
+            "--k",
+            "1",
+            "--stiffness",
+            "1000",
+            "--cluster",
+            "tcp://127.0.0.1:9",
+            "--out",
+            str(tmp_path),
+        ]
+    )
+    assert code == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no Dask scheduler answers at tcp://127.0.0.1:9" in err[0]
 
 
 def test_a_failing_case_raises_its_own_error_from_a_worker() -> None:

@@ -396,7 +396,7 @@ def _on_cluster(cases: Sequence[Case], address: str, bar: _Bar, times: dict[str,
             )
             values[c.key] = client.submit(result_of, futures[c.key], pure=False)
         keys = {f.key: k for k, f in futures.items()}
-        for fut in dask.as_completed(list(futures.values())):
+        for fut in dask.as_completed(list(futures.values()), loop=client.loop):
             key = keys[fut.key]
             value, files, remote_dir, times[key] = fut.result()
             case = next(c for c in cases if c.key == key)
