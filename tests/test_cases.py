@@ -84,21 +84,8 @@ def test_teaching_study_on_a_dask_cluster_equals_the_serial_one(serial, tmp_path
 
 
 def test_an_unreachable_cluster_is_exit_code_3(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
-    code = main(
-        [
-            "study",
-            "teaching",
-            "--k",
-            "1",
-            "--stiffness",
-            "1000",
-            "--cluster",
-            "tcp://127.0.0.1:9",
-            "--out",
-            str(tmp_path),
-        ]
-    )
-    assert code == 3
+    argv = ["study", "teaching", "--k", "1", "--stiffness", "1000", "--cluster", "tcp://127.0.0.1:9", "--json"]
+    assert main([*argv, "--out", str(tmp_path)]) == 3
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no Dask scheduler answers at tcp://127.0.0.1:9" in err[0]
 
