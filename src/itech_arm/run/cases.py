@@ -30,6 +30,7 @@ import shutil
 import signal
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -123,13 +124,16 @@ def run_cases(
     """
     _check(cases)
     times: dict[str, Timing] = {} if timings is None else timings
-    with _Bar(len(cases), progress, label) as bar:
+    n = min(workers or default_workers(), len(cases))
+    parallel = cluster is None and n > 1 and width(cases) > 1  # (a chain gains nothing from processes)
+    ctx = _context(sorted({c.fn.__module__ for c in cases} | {__name__, *preload})) if parallel else None
+    with _Bar(len(cases), progress, label) as bar:  # (after the context: the bar starts a thread)
         if cluster is not None:
             done = _on_cluster(cases, cluster, bar, times)
-        elif (workers or default_workers()) <= 1 or width(cases) <= 1:  # (a chain gains nothing from processes)
+        elif ctx is None:
             done = _serial(cases, bar, times)
         else:
-            done = _in_processes(cases, min(workers or default_workers(), len(cases)), bar, times, preload)
+            done = _in_processes(cases, ctx, n, bar, times)
     return {c.key: done[c.key] for c in cases}
 
 
@@ -255,13 +259,13 @@ def _alive(pid: int) -> bool:
 
 
 def _context(modules: Sequence[str]) -> Any:
-    """Where the workers come from. On Linux, forked from this process once it has imported ``modules`` (the
-    cases' own and the study's ``preload``): every worker starts with the simulator, the controllers, and what
-    they import lazily, already loaded, at no CPU cost of its own (this process has no threads but the progress
-    bar's monitor, and the workers never draw a bar). Elsewhere a fork server that imports ``modules`` once, or
-    spawned interpreters."""
+    """Where the workers come from. On Linux, from a single-threaded process (the command line's), forked from
+    it once it has imported ``modules`` (the cases' own and the study's ``preload``): every worker starts with
+    the simulator, the controllers and what they import lazily already loaded, at no CPU cost of its own.
+    Otherwise (a process with threads, where a fork could copy a lock another thread holds; other platforms) a
+    fork server that imports ``modules`` once, or spawned interpreters."""
     methods = mp.get_all_start_methods()
-    if sys.platform == "linux" and "fork" in methods:
+    if sys.platform == "linux" and "fork" in methods and threading.active_count() == 1:
         for m in modules:
             importlib.import_module(m)
         return mp.get_context("fork")
@@ -276,10 +280,7 @@ class WorkerDiedError(RuntimeError):
     """A worker process ended while it ran a case (killed, out of memory, a crash in compiled code)."""
 
 
-def _in_processes(
-    cases: Sequence[Case], workers: int, bar: _Bar, times: dict[str, Timing], preload: Sequence[str]
-) -> dict[str, Any]:
-    ctx = _context(sorted({c.fn.__module__ for c in cases} | {__name__, *preload}))
+def _in_processes(cases: Sequence[Case], ctx: Any, workers: int, bar: _Bar, times: dict[str, Timing]) -> dict[str, Any]:
     counter = ctx.Value("q", 0)
     started_q = ctx.SimpleQueue()
     finished: queue.Queue[tuple[str, bool, Any]] = queue.Queue()
