@@ -127,32 +127,34 @@ def main() -> None:
     args = ap.parse_args()
     cores = len(os.sched_getaffinity(0))
     runs: list[tuple[Run, Run]] = []
+    ks, ss = " ".join(map(str, args.k)), " ".join(map(str, args.stiffness))
+    if not args.json:  # (each pair printed as it finishes: a long bench interrupted keeps what it measured)
+        print(f"itech-arm study teaching --text {args.text} --k {ks} --stiffness {ss}; {cores} cores, target >= "
+              f"{TARGET}x with --workers {args.workers}")  # fmt: skip
+        head = f"{'repeat':>6}  {'workers':>7}  {'wall [s]':>8}  {'CPU [s]':>8}  {'load before/after':>17}"
+        print(head + f"  {'cores free':>10}  {'speed-up':>8}  {'CPU-bound':>9}  {'same rows':>9}  exit", flush=True)
     with tempfile.TemporaryDirectory(prefix="bench-study-") as tmp:
         for i in range(args.repeats):
-            serial = run_study(1, args, Path(tmp) / f"serial{i}")
-            parallel = run_study(args.workers, args, Path(tmp) / f"parallel{i}")
-            runs.append((serial, parallel))
+            s = run_study(1, args, Path(tmp) / f"serial{i}")
+            p = run_study(args.workers, args, Path(tmp) / f"parallel{i}")
+            runs.append((s, p))
+            if args.json:
+                continue
+            up, bound = s.wall / p.wall, s.cpu / p.chain_cpu
+            for r in (s, p):
+                free = max(0.0, cores - r.load_before)
+                same = "-" if r is s else ("yes" if p.rows == s.rows and s.rows else "NO")
+                sp, bd = ("-", "-") if r is s else (f"{up:.2f}x", f"{bound:.2f}x")
+                print(
+                    f"{i + 1:>6}  {r.workers:>7}  {r.wall:8.1f}  {r.cpu:8.1f}  {r.load_before:8.2f}/"
+                    f"{r.load_after:<8.2f}  {free:10.2f}  {sp:>8}  {bd:>9}  {same:>9}  {r.code}",
+                    flush=True,
+                )
     if args.json:
         print(json.dumps([[r.__dict__ for r in pair] for pair in runs], indent=2))
         return
-    ks, ss = " ".join(map(str, args.k)), " ".join(map(str, args.stiffness))
-    cmd = f"itech-arm study teaching --text {args.text} --k {ks} --stiffness {ss}"
-    print(f"{cmd}; {cores} cores, target >= {TARGET}x with --workers {args.workers}")
-    head = f"{'repeat':>6}  {'workers':>7}  {'wall [s]':>8}  {'CPU [s]':>8}  {'load before/after':>17}"
-    print(head + f"  {'cores free':>10}  {'speed-up':>8}  {'CPU-bound':>9}  {'same rows':>9}  exit")
-    speedups, bounds = [], []
-    for i, (s, p) in enumerate(runs):
-        up, bound = s.wall / p.wall, s.cpu / p.chain_cpu
-        speedups.append(up)
-        bounds.append(bound)
-        for r in (s, p):
-            free = max(0.0, cores - r.load_before)
-            same = "-" if r is s else ("yes" if p.rows == s.rows and s.rows else "NO")
-            sp, bd = ("-", "-") if r is s else (f"{up:.2f}x", f"{bound:.2f}x")
-            print(
-                f"{i + 1:>6}  {r.workers:>7}  {r.wall:8.1f}  {r.cpu:8.1f}  {r.load_before:8.2f}/{r.load_after:<8.2f}"
-                f"  {free:10.2f}  {sp:>8}  {bd:>9}  {same:>9}  {r.code}"
-            )
+    speedups = [s.wall / p.wall for s, p in runs]
+    bounds = [s.cpu / p.chain_cpu for s, p in runs]
     med, bmed = statistics.median(speedups), statistics.median(bounds)
     cpu_ratio = statistics.median(p.cpu / s.cpu for s, p in runs)
     print(
