@@ -80,7 +80,7 @@ def test_impedance_runs_on_the_hardware_backend(tmp_path: Path, capsys: pytest.C
         ft.start()
         code = main(
             ["impedance", "--backend", "hardware", "--mdport", ln.endpoint, "--ft", f"udp://127.0.0.1:{ft.port}",
-             "--plate", "still", "--duration", "2", "--out", str(tmp_path / "run"), "--json"]
+             "--plate", "still", "--duration", "2", "--rate", "100", "--out", str(tmp_path / "run"), "--json"]
         )  # fmt: skip
     m = json.loads(capsys.readouterr().out)
     assert code in (0, 1), m  # 1: the circle's target missed (the bus's rate), never a crash

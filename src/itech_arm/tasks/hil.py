@@ -2,8 +2,9 @@
 ``driver-sim --plant scene`` puts behind the six emulated drives (:class:`~itech_arm.run.hil_plant.ScenePlant`),
 and the operator's plan travels to it as a file (:func:`save_plan`, :func:`load_plan`).
 
-Status (issue 12, point 2): the plant, its scenario socket and its truth log exist and are exercised by
-``tests/test_hil_plant.py``; ``driver-sim --plant scene`` and ``demo --backend hil`` are not wired yet.
+Status (issue 12, point 2): the plant, its scenario socket, its truth log and ``driver-sim --plant scene`` are
+exercised by ``tests/test_hil_plant.py``; the task side (a ``hil`` backend) and ``demo --backend hil`` are not
+wired yet.
 """
 
 from __future__ import annotations
