@@ -88,6 +88,7 @@ def register(sub: Any) -> None:
     common.add_arm(p)
     common.add_json(p)
     p.set_defaults(func=cmd_apply)
+    common.add_view(p)
 
     p = sub.add_parser(
         "impedance",
@@ -125,6 +126,7 @@ def register(sub: Any) -> None:
     common.add_arm(p)
     common.add_json(p)
     p.set_defaults(func=cmd_impedance)
+    common.add_view(p)
 
     p = sub.add_parser(
         "demo",
@@ -139,6 +141,7 @@ def register(sub: Any) -> None:
     common.add_arm(p)
     common.add_json(p)
     p.set_defaults(func=cmd_demo)
+    common.add_view(p)
 
 
 def apply_rows(d: dict[str, Any]) -> list[list[Any]]:

@@ -89,6 +89,38 @@ def add_realtime(p: argparse.ArgumentParser) -> None:
     p.add_argument("--realtime", action="store_true", help="pace the simulation to the wall clock")
 
 
+def add_view(p: argparse.ArgumentParser, live: bool = True) -> None:
+    """``--no-rrd`` (no ``run.rrd``, the run's Rerun recording) and, with ``live``, ``--view [WHERE]`` (stream
+    the run to a Rerun viewer while it goes). Call it after ``set_defaults(func=...)``: the command's handler
+    then runs inside :func:`itech_arm.run.recording.session`."""
+    import functools
+
+    p.add_argument("--no-rrd", action="store_true", help="write no run.rrd (the run's Rerun recording)")
+    if live:
+        p.add_argument(
+            "--view", nargs="?", const="auto", metavar="WHERE",
+            help="stream the run live to Rerun: the native viewer with a display, else the web viewer on a "
+            "loopback port (its address is printed); WHERE: auto, native, web, or a viewer's address "
+            "rerun+http://HOST:PORT/proxy",
+        )  # fmt: skip
+    handler = p.get_default("func")
+    if handler is None:
+        raise RuntimeError("add_view comes after the parser's set_defaults(func=...)")
+
+    def recorded(args: argparse.Namespace) -> int:
+        from itech_arm.run import recording
+
+        view = getattr(args, "view", None)
+        if view is not None and "://" in view and not view.startswith(("rerun://", "rerun+http://", "rerun+https://")):
+            raise UsageError(f"--view {view}: a viewer's address is rerun+http://HOST:PORT/proxy")
+        with recording.session(rrd=not args.no_rrd, view=view) as address:
+            if address is not None:
+                note(f"live view: {address}")
+            return int(handler(args) or 0)
+
+    p.set_defaults(func=functools.update_wrapper(recorded, handler))
+
+
 def add_bus(p: argparse.ArgumentParser) -> None:
     """``--rate --ft-delay --command-delay --jitter``: the control loop as the bus and the sensor stream make it."""
     from itech_arm.tasks.ranges import BUS_DELAY, BUS_RATE

@@ -63,6 +63,7 @@ def register(sub: Any) -> None:
     common.add_json(p)
     _add_one_stage(p)
     p.set_defaults(func=cmd_teach)
+    common.add_view(p)
 
     p = sub.add_parser(
         "learn",
@@ -89,6 +90,7 @@ def register(sub: Any) -> None:
     common.add_arm(p)
     common.add_json(p)
     p.set_defaults(func=cmd_learn)
+    common.add_view(p, live=False)
 
 
 def _add_contact(p: argparse.ArgumentParser) -> None:

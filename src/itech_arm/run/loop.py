@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from itech_arm.robot import NO_DIAGNOSTICS, Command, Controller, Robot, State
+from itech_arm.run import recording
 
 FloatArray = NDArray[np.float64]
 
@@ -138,6 +139,7 @@ def run(
     if log is not None and diag.dtype.names:
         log.diagnostics = np.zeros(len(log.t), dtype=diag.dtype)
     logs_diag = log is not None and bool(diag.dtype.names)
+    live = recording.note_run(robot, controller, robot.dt, label)  # None unless a live view is on
     bar = None
     if progress and ticks * robot.dt > 5.0:  # a bar only on runs longer than a few seconds
         from tqdm import tqdm
@@ -166,6 +168,8 @@ def run(
                 if logs_diag:
                     log.diagnostics[k] = diag
                 log.n = k + 1
+            if live is not None:
+                live.tick(s, cmd)
             if after is not None:
                 after(k, s, cmd)
             if stop is not None and stop(k, s):
@@ -188,6 +192,8 @@ def run(
     finally:
         if bar is not None:
             bar.close()
+        if live is not None:
+            live.end()
     wall = time.perf_counter() - t_wall0
     return RunStats(ticks=k, sim_time=k * dt, wall_time=wall)
 

@@ -19,8 +19,15 @@ from itech_arm.files import atomic_open, write_text
 
 
 def write_json(path: str | Path, obj: Any) -> Path:
-    """Write ``obj`` as indented JSON, atomically. NaN and infinities are written as null."""
-    return write_text(path, json.dumps(_jsonable(obj), indent=2, allow_nan=False) + "\n")
+    """Write ``obj`` as indented JSON, atomically. NaN and infinities are written as null. A run directory's
+    ``metrics.json`` (or the demo's ``summary.json``) finishes it: its Rerun recording is written beside it
+    (:func:`itech_arm.run.recording.finished`)."""
+    p = write_text(path, json.dumps(_jsonable(obj), indent=2, allow_nan=False) + "\n")
+    if p.name in ("metrics.json", "summary.json"):
+        from itech_arm.run import recording
+
+        recording.finished(p.parent, obj)
+    return p
 
 
 def _jsonable(obj: Any) -> Any:

@@ -1,0 +1,756 @@
+"""Rerun recordings of runs (``run.rrd``) and the live view of a run (``--view``).
+
+A finished run directory's ``timeseries.csv`` becomes one Rerun recording, ``run.rrd`` beside it, on one
+timeline, ``sim_time`` (the simulated time of each logged tick, s):
+
+* ``world/...``: the MuJoCo scene's geometry (every geom of every link, the pen, the plate), loaded from the
+  scene's MJCF by Rerun's own MJCF loader and posed at every tick: the joints' transforms from the encoders
+  (``world/joints/joint1..6``), the plate's from the simulator's truth (``world/truth/plate_drive``);
+  the tool path and its reference (``world/tool/path``, ``world/tool/reference``, frame 0), the pen tip
+  (``world/tool/tip``), the wrist sensor's force and torque as arrows at the pen (``world/sensed/wrench/*``:
+  what the controller saw), the true contact force as an arrow along the true plate normal
+  (``world/truth/contact_force``) and the controller's estimate of the surface (``world/controller/surface``);
+* ``signals/...``: every column the controller saw, sent or aimed at as time series (joint families as one
+  entity with six series: ``signals/joints/q``, ``signals/joints/tau``, ...); ``truth/...``: the simulator's
+  truth (``truth/f_contact``, ``truth/plate_y`` and the run's columns documented as true).
+
+Everything is sent in column batches (``send_columns``): a few calls per entity for the whole run, whatever its
+length. Arrow scale: 1 N is 1 cm (:data:`FORCE_SCALE`), 1 Nm is 10 cm (:data:`TORQUE_SCALE`).
+
+Run directories get their recording when they are finished (:func:`finished`, called by
+:func:`itech_arm.run.rundir.write_json` for ``metrics.json``), from the scene of the last run of the loop in
+this thread (:func:`note_run`). The command line's ``--no-rrd`` and ``--view`` set :func:`session`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import os
+import re
+import shutil
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from itech_arm.arm import Arm
+
+FloatArray = NDArray[np.float64]
+
+TIMELINE = "sim_time"
+APPLICATION = "itech-arm"
+RRD = "run.rrd"
+FORCE_SCALE = 0.01  # m per N of the force arrows
+TORQUE_SCALE = 0.1  # m per Nm of the torque arrows
+TRUTH_COLUMNS = ("f_contact", "plate_y")  # the standard columns that are simulator truth
+_TRUE_WORDS = re.compile(r"\b(true|truth|simulator)\b", re.IGNORECASE)
+# the families of six (joint) columns, by base name, and their entity
+_FAMILIES = {"q": "joints/q", "qd": "joints/qd", "tau": "joints/tau", "q_ref": "joints/q_ref"}
+_TRIPLES = {
+    ("x", "y", "z"): "tool/position",
+    ("x_ref", "y_ref", "z_ref"): "tool/reference",
+    ("fx", "fy", "fz"): "wrench/force",
+    ("tx", "ty", "tz"): "wrench/torque",
+}
+
+
+# --- what a run is recorded with ----------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class Scene:
+    """What poses the geometry: the arm, the MuJoCo scene's configuration (``SceneConfig``; None: the scene
+    without a plate) and the plate's tilt about its vertical axis at time ``t`` (rad; None: fixed)."""
+
+    arm: Arm
+    config: Any = None
+    tilt: Callable[[float], float] | None = None
+
+    @staticmethod
+    def of_robot(robot: Any) -> Scene:
+        """The scene of a backend: a simulator's own (through wrappers such as the bus model), else the arm's
+        default scene (the plate where the simulator would put it)."""
+        inner = robot
+        for _ in range(8):
+            if hasattr(inner, "scene") and hasattr(inner, "arm"):
+                plate_tilt = getattr(inner, "plate_tilt", None)
+                tilt = None
+                pc = getattr(inner.scene, "plate", None)
+                if plate_tilt is not None and pc is not None and getattr(pc, "tilt_rate", 0.0) != 0.0:
+                    tilt = _first(plate_tilt)
+                return Scene(inner.arm, inner.scene, tilt)
+            nxt = getattr(inner, "inner", None) or getattr(inner, "robot", None)
+            if nxt is None:
+                break
+            inner = nxt
+        arm = getattr(robot, "arm", None)
+        return Scene(arm if isinstance(arm, Arm) else Arm.default())
+
+
+def _first(f: Callable[[float], tuple[float, float]]) -> Callable[[float], float]:
+    return lambda t: float(f(t)[0])
+
+
+@dataclasses.dataclass
+class _State:
+    """The process's recording settings (:func:`session`) and, per thread, the last run's scene."""
+
+    rrd: bool = True
+    view: _Viewer | None = None
+    local: threading.local = dataclasses.field(default_factory=threading.local)
+
+
+_STATE = _State()
+
+
+@contextlib.contextmanager
+def session(rrd: bool = True, view: str | None = None) -> Iterator[str | None]:
+    """Within the block, finished run directories get ``run.rrd`` unless ``rrd`` is False, and with ``view``
+    every run of the loop streams live to a viewer: ``"auto"`` (the native viewer where there is a display,
+    else Rerun's web viewer on a loopback port), ``"web"``, ``"native"``, or the gRPC address of a running
+    viewer (``rerun+http://127.0.0.1:9876/proxy``). Yields the address to open (None without a view)."""
+    old_rrd, old_view = _STATE.rrd, _STATE.view
+    viewer = _Viewer.start(view) if view else None
+    _STATE.rrd, _STATE.view = rrd, viewer
+    try:
+        yield viewer.address if viewer is not None else None
+    finally:
+        _STATE.rrd, _STATE.view = old_rrd, old_view
+        if viewer is not None:
+            viewer.close()
+
+
+def note_run(robot: Any, controller: Any, dt: float, label: str) -> _Live | None:
+    """Called by the control loop when a run starts: remembers the run's scene for the run directory's
+    recording and, with a live view, returns the stream the loop feeds each tick (None otherwise)."""
+    _STATE.local.robot = robot
+    viewer = _STATE.view
+    if viewer is None:
+        return None
+    return _Live(viewer, Scene.of_robot(robot), robot, controller, dt, label)
+
+
+def last_scene() -> Scene | None:
+    """The scene of the last run of the loop in this thread (None if none ran)."""
+    robot = getattr(_STATE.local, "robot", None)
+    return Scene.of_robot(robot) if robot is not None else None
+
+
+def finished(run_dir: str | Path, record: Any = None) -> Path | None:
+    """The run directory hook: a directory whose ``timeseries.csv`` is written gets ``run.rrd`` (unless the
+    session turned recordings off); the demo's directory gets one recording of its stages. Returns the path
+    written (None: nothing to record)."""
+    if not _STATE.rrd:
+        return None
+    d = Path(run_dir)
+    if (d / "timeseries.csv").is_file():
+        return write_recording(d, last_scene(), record=record)
+    command = record.get("run", {}).get("command") if isinstance(record, dict) else None
+    if command == "demo":
+        return write_demo_recording(d)
+    return None
+
+
+# --- the scene in Rerun ------------------------------------------------------------------------------------------
+class _Posed:
+    """The scene's MJCF (Rerun's loader for the geometry and frames) and its joints' parameters (MuJoCo's
+    model, for the transforms at every tick)."""
+
+    def __init__(self, scene: Scene) -> None:
+        import mujoco
+
+        from itech_arm.sim.scene import SceneConfig, build_mjcf
+
+        self.scene = scene
+        config = scene.config if scene.config is not None else SceneConfig()
+        self.config = config
+        xml = build_mjcf(scene.arm.description, config)
+        self.model = m = mujoco.MjModel.from_xml_string(xml)
+        self.xml = xml
+        self.joints: list[tuple[str, str, str, int]] = []  # (joint, parent body, body, type) of moving bodies
+        for j in range(m.njnt):
+            b = int(m.jnt_bodyid[j])
+            self.joints.append(
+                (m.joint(j).name, m.body(int(m.body_parentid[b])).name, m.body(b).name, int(m.jnt_type[j]))
+            )
+        self.plate = getattr(config, "plate", None)
+        site = int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "ft_sensor"))
+        tool = int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "tool"))
+        self.sensor_body = m.body(int(m.site_bodyid[site])).name
+        self.sensor_rotation = _rotation_wxyz(m.site_quat[site])
+        if int(m.site_bodyid[tool]) == int(m.site_bodyid[site]):
+            self.tip_in_sensor_body = np.asarray(m.site_pos[tool], dtype=np.float64)
+        else:  # pragma: no cover - the shipped scene has both sites on the pen
+            self.tip_in_sensor_body = np.asarray(m.site_pos[site], dtype=np.float64)
+
+    def log_static(self, rec: Any, prefix: str = "world") -> None:
+        """The geometry and the static frames (Rerun's MJCF loader), frame 0's name for our own entities."""
+        import rerun as rr
+
+        with tempfile.TemporaryDirectory(prefix="itech-arm-scene.") as tmp:
+            path = Path(tmp) / "scene.xml"
+            path.write_text(self.xml, encoding="utf-8")
+            tree = rr.mjcf.MjcfTree.from_file_path(path, entity_path_prefix=prefix)
+            tree.log_to_recording(rec)
+        rec.log(prefix, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+
+    def joint_transforms(self, values: dict[str, FloatArray]) -> list[tuple[str, str, str, FloatArray, FloatArray]]:
+        """``(joint, parent frame, child frame, translation (N, 3), quaternion xyzw (N, 4))`` of each moving
+        body in its parent, posed by the joint ``values`` (rad or m per tick) as MuJoCo poses it: the body's
+        pose in its parent (``body_pos``, ``body_quat``), then the joint's motion about (along) its axis through
+        its anchor, from the joint's ``qpos0``."""
+        m = self.model
+        out = []
+        for j, (name, parent, child, jtype) in enumerate(self.joints):
+            if name not in values or jtype not in (2, 3):  # ball and free joints do not occur in the scene
+                continue
+            v = np.asarray(values[name], dtype=np.float64) - float(m.qpos0[m.jnt_qposadr[j]])
+            b = int(m.jnt_bodyid[j])
+            p0 = np.asarray(m.body_pos[b], dtype=np.float64)
+            q0 = _xyzw(m.body_quat[b])
+            R0 = _rotation_wxyz(m.body_quat[b])
+            axis = np.asarray(m.jnt_axis[j], dtype=np.float64)
+            anchor = np.asarray(m.jnt_pos[j], dtype=np.float64)
+            if jtype == 3:  # hinge: q0 * (axis, v), the anchor kept in place
+                half = 0.5 * v
+                qj = np.column_stack([np.sin(half)[:, None] * axis[None, :], np.cos(half)])
+                local = anchor[None, :] - _rotate(qj, anchor)
+                quat = _quat_mul(q0, qj)
+            else:  # slide
+                local = v[:, None] * axis[None, :]
+                quat = np.broadcast_to(q0, (len(v), 4))
+            out.append((name, parent, child, p0[None, :] + local @ R0.T, np.ascontiguousarray(quat)))
+        return out
+
+
+def _quat_mul(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Hamilton products of xyzw quaternions ``a`` (4,) and ``b`` (N, 4).
+
+    >>> _quat_mul(np.array([0.0, 0.0, 0.0, 1.0]), np.array([[1.0, 0.0, 0.0, 0.0]]))
+    array([[1., 0., 0., 0.]])
+    """
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
+    return np.column_stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ]
+    )
+
+
+def _rotate(q: FloatArray, v: FloatArray) -> FloatArray:
+    """The vector ``v`` (3,) rotated by each xyzw quaternion of ``q`` (N, 4)."""
+    u, w = q[:, :3], q[:, 3:4]
+    t = 2.0 * np.cross(u, v[None, :])
+    return np.asarray(v[None, :] + w * t + np.cross(u, t), dtype=np.float64)
+
+
+def _xyzw(wxyz: Any) -> FloatArray:
+    w, x, y, z = (float(c) for c in wxyz)
+    return np.array([x, y, z, w])
+
+
+def _rotation_wxyz(wxyz: Any) -> FloatArray:
+    """The rotation matrix of a MuJoCo (w, x, y, z) quaternion."""
+    import mujoco
+
+    R = np.zeros(9)
+    mujoco.mju_quat2Mat(R, np.asarray(wxyz, dtype=np.float64))
+    return R.reshape(3, 3)
+
+
+def _quat_xyzw(R: FloatArray) -> FloatArray:
+    """The (x, y, z, w) quaternion of a rotation matrix."""
+    import mujoco
+
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=np.float64).reshape(9))
+    return _xyzw(q)
+
+
+# --- a run's content, columns in, entities out --------------------------------------------------------------------
+def _entity(column: str, truth: bool) -> str:
+    return f"truth/{column}" if truth else f"signals/{column}"
+
+
+def group_columns(columns: Sequence[str], truth: set[str]) -> list[tuple[str, list[str]]]:
+    """The time-series entities of a table's columns: joint families and xyz triples as one entity each, the
+    rest one entity per column; simulator truth under ``truth/``, the rest under ``signals/``.
+
+    >>> group_columns(["t", "q1", "q2", "q3", "q4", "q5", "q6", "fx", "fy", "fz", "f_contact"], {"f_contact"})
+    [('signals/joints/q', ['q1', 'q2', 'q3', 'q4', 'q5', 'q6']), ('signals/wrench/force', ['fx', 'fy', 'fz']), \
+('truth/f_contact', ['f_contact'])]
+    """
+    have = set(columns)
+    used: set[str] = {"t"}
+    out: list[tuple[str, list[str]]] = []
+    for c in columns:
+        if c in used:
+            continue
+        m = re.fullmatch(r"(.+?)(\d)", c)
+        if m is not None and m.group(2) == "1":
+            fam = [f"{m.group(1)}{i}" for i in range(1, 7)]
+            if all(f in have for f in fam):
+                base = m.group(1)
+                path = _FAMILIES.get(base, base)
+                out.append((_entity(path, any(f in truth for f in fam)), fam))
+                used.update(fam)
+                continue
+        triple = next((tr for tr in _TRIPLES if c == tr[0] and all(x in have for x in tr)), None)
+        if triple is not None:
+            out.append((_entity(_TRIPLES[triple], any(x in truth for x in triple)), list(triple)))
+            used.update(triple)
+            continue
+        out.append((_entity(c, c in truth), [c]))
+        used.add(c)
+    return out
+
+
+def truth_columns(columns: Sequence[str], described: dict[str, str] | None = None) -> set[str]:
+    """The columns that are simulator truth: ``f_contact``, ``plate_y``, and the run's columns whose
+    description (metrics.json ``columns``: a name, ``name1..6`` or ``name_*``) says true, truth or simulator.
+
+    >>> sorted(truth_columns(["f_contact", "f_ref", "closing_speed"], {"closing_speed": "true normal speed"}))
+    ['closing_speed', 'f_contact']
+    """
+    out = {c for c in columns if c in TRUTH_COLUMNS}
+    for key, text in (described or {}).items():
+        if not _TRUE_WORDS.search(str(text)):
+            continue
+        stem = re.sub(r"(1?\.\.\d|\*)$", "", key)
+        for c in columns:
+            if c == key or (stem != key and c.startswith(stem) and c != stem + "_"):
+                out.add(c)
+    return out
+
+
+class _Writer:
+    """Sends a run's columns into one recording stream; the static parts (frames, series names, colours,
+    scales) once, the per-tick parts in column batches, as often as batches come (the live view sends many)."""
+
+    def __init__(self, rec: Any, posed: _Posed, *, paths: bool = True) -> None:
+        self.rec, self.posed, self.paths = rec, posed, paths
+        self.static: set[str] = set()
+
+    def _once(self, path: str, *parts: Any) -> None:
+        if path not in self.static:
+            self.rec.log(path, *parts, static=True)
+            self.static.add(path)
+
+    def signals(self, times: Any, groups: list[tuple[str, list[str]]], table: dict[str, FloatArray]) -> None:
+        """Every column as time series (families as one entity of several series)."""
+        import rerun as rr
+
+        for path, cols in groups:
+            self._once(path, rr.SeriesLines(names=cols))
+            values = np.column_stack([table[c] for c in cols]) if len(cols) > 1 else table[cols[0]]
+            self.rec.send_columns(path, [times], rr.Scalars.columns(scalars=values))
+
+    def world(self, times: Any, table: dict[str, FloatArray]) -> None:
+        """The posed scene, the tool path and tip, the arrows and the surface estimate."""
+        import rerun as rr
+
+        rec, posed, t = self.rec, self.posed, table["t"]
+        n = len(t)
+        values = {f"joint{i}": table[f"q{i}"] for i in range(1, 7) if f"q{i}" in table}
+        values["plate_drive"] = table.get("plate_y", np.zeros(n))
+        tilt = posed.scene.tilt
+        if tilt is not None:
+            values["plate_tilt"] = np.array([tilt(float(x)) for x in t])
+        for name, parent, child, trans, quat in posed.joint_transforms(values):
+            path = f"world/{'joints' if name.startswith('joint') else 'truth'}/{name}"
+            self._once(path, rr.Transform3D.from_fields(parent_frame=parent, child_frame=child))
+            rec.send_columns(path, [times], rr.Transform3D.columns(translation=trans, quaternion=quat))
+        frame0 = rr.CoordinateFrame("frame0")
+        pc = posed.plate
+        if all(c in table for c in ("x", "y", "z")):
+            p = np.column_stack([table["x"], table["y"], table["z"]])
+            if self.paths:
+                rec.log(
+                    "world/tool/path", frame0, rr.LineStrips3D([p], radii=0.0008, colors=[[30, 80, 200]]), static=True
+                )
+                if all(c in table for c in ("x_ref", "y_ref", "z_ref")):
+                    pr = np.column_stack([table["x_ref"], table["y_ref"], table["z_ref"]])
+                    rec.log(
+                        "world/tool/reference",
+                        frame0,
+                        rr.LineStrips3D([pr], radii=0.0006, colors=[[150, 150, 150]]),
+                        static=True,
+                    )
+            self._once("world/tool/tip", frame0, rr.Points3D.from_fields(radii=0.003, colors=[[20, 20, 20]]))
+            rec.send_columns("world/tool/tip", [times], rr.Points3D.columns(positions=p))
+            if "f_contact" in table and pc is not None:
+                normal = _normals(pc, t, tilt)
+                self._once("world/truth/contact_force", frame0, rr.Arrows3D.from_fields(colors=[[220, 30, 30]]))
+                vec = -normal * (table["f_contact"] * FORCE_SCALE)[:, None]  # the plate's push on the pen
+                rec.send_columns("world/truth/contact_force", [times], rr.Arrows3D.columns(origins=p, vectors=vec))
+        if "surface_estimate" in table and pc is not None:
+            self._surface(times, pc, table["surface_estimate"], _normals(pc, t, tilt))
+        if all(c in table for c in ("fx", "fy", "fz", "tx", "ty", "tz")):
+            frame = rr.CoordinateFrame(posed.sensor_body)
+            R = posed.sensor_rotation
+            tip = np.broadcast_to(posed.tip_in_sensor_body, (n, 3))
+            for name, cols, scale, color in (
+                ("force", ("fx", "fy", "fz"), FORCE_SCALE, [230, 140, 20]),
+                ("torque", ("tx", "ty", "tz"), TORQUE_SCALE, [140, 60, 200]),
+            ):
+                vec = np.column_stack([table[c] for c in cols]) @ R.T * scale
+                path = f"world/sensed/wrench/{name}"
+                self._once(path, frame, rr.Arrows3D.from_fields(colors=[color]))
+                rec.send_columns(path, [times], rr.Arrows3D.columns(origins=tip, vectors=vec))
+
+    def _surface(self, times: Any, pc: Any, s: FloatArray, normal: FloatArray) -> None:
+        """The controller's surface estimate: a thin translucent box in the plate's plane, moved along the
+        normal by the estimate."""
+        import rerun as rr
+
+        quat = _quat_xyzw(np.asarray(pc.rotation(), dtype=np.float64))
+        hx, hz = pc.half_size
+        self._once(
+            "world/controller/surface",
+            rr.CoordinateFrame("frame0"),
+            rr.Boxes3D.from_fields(half_sizes=[[hx, 0.0005, hz]], quaternions=[quat], colors=[[60, 200, 120, 90]]),
+        )
+        centers = np.asarray(pc.center, dtype=np.float64)[None, :] + normal * s[:, None]
+        self.rec.send_columns("world/controller/surface", [times], rr.Boxes3D.columns(centers=centers))
+
+
+def _normals(pc: Any, t: FloatArray, tilt: Callable[[float], float] | None) -> FloatArray:
+    """The true plate normal at each time (frame 0)."""
+    n0 = np.asarray(pc.normal(), dtype=np.float64)
+    if tilt is None:
+        return np.broadcast_to(n0, (len(t), 3)).copy()
+    R = np.asarray(pc.rotation(), dtype=np.float64)
+    a = np.array([tilt(float(x)) for x in t])
+    local = np.column_stack([np.zeros_like(a), np.cos(a), np.sin(a)])  # Rx(a) @ y
+    return np.asarray(local @ R.T, dtype=np.float64)
+
+
+def blueprint(entities: Sequence[str]) -> Any:
+    """The layout a recording opens with: the 3D scene beside the joints, the forces and the plate."""
+    import rerun.blueprint as rrb
+
+    have = set(entities)
+
+    def series(name: str, paths: Sequence[str]) -> Any:
+        chosen = [p for p in paths if p in have]
+        return rrb.TimeSeriesView(name=name, origin="/", contents=chosen) if chosen else None
+
+    views = [
+        series("joints q, q_ref (rad)", ["signals/joints/q", "signals/joints/q_ref"]),
+        series("joint commands", ["signals/joints/tau"]),
+        series(
+            "normal force (N)",
+            ["signals/f_ref", "signals/f_measured", "signals/f_command", "truth/f_contact", "signals/f_learned"],
+        ),
+        series("wrist wrench (sensor frame)", ["signals/wrench/force", "signals/wrench/torque"]),
+        series("plate (m): truth and estimate", ["truth/plate_y", "signals/surface_estimate"]),
+    ]
+    plots = [v for v in views if v is not None]
+    space = rrb.Spatial3DView(name="arm", origin="/world", contents="/world/**")
+    right = rrb.Vertical(*plots) if plots else rrb.TimeSeriesView(origin="/signals")
+    return rrb.Blueprint(rrb.Horizontal(space, right, column_shares=[3, 2]), collapse_panels=True)
+
+
+def _stream(name: str, recording_id: str | None = None) -> Any:
+    import rerun as rr
+
+    rec = rr.RecordingStream(APPLICATION, recording_id=recording_id)
+    rec.send_recording_name(name)
+    return rec
+
+
+# --- run directories ---------------------------------------------------------------------------------------------
+def read_table(run_dir: str | Path) -> tuple[list[str], FloatArray, dict[str, str]]:
+    """A run directory's ``timeseries.csv`` (columns, data; read with Arrow's CSV reader) and its columns'
+    descriptions (``metrics.json`` ``columns``, where there is one)."""
+    import json
+
+    from pyarrow import csv
+
+    d = Path(run_dir)
+    table = csv.read_csv(d / "timeseries.csv")
+    cols = [str(c) for c in table.column_names]
+    data = np.column_stack([table.column(i).to_numpy().astype(np.float64) for i in range(len(cols))])
+    described: dict[str, str] = {}
+    mj = d / "metrics.json"
+    if mj.is_file():
+        with contextlib.suppress(ValueError, OSError, AttributeError):
+            got = json.loads(mj.read_text(encoding="utf-8")).get("columns", {})
+            if isinstance(got, dict):
+                described = {str(k): str(v) for k, v in got.items()}
+    return cols, data, described
+
+
+def log_run(rec: Any, scene: Scene, columns: Sequence[str], data: FloatArray, described: dict[str, str]) -> list[str]:
+    """Log one run's table (``timeseries.csv``'s columns and rows) into ``rec``: the posed scene, the paths,
+    arrows and surface, and every column as a time series. Returns the time-series entities."""
+    import rerun as rr
+
+    if "t" not in columns:
+        raise ValueError("a run's table needs its time column t")
+    if len(data) == 0:
+        raise ValueError("the run logged no ticks: nothing to record")
+    table = {c: np.ascontiguousarray(data[:, i]) for i, c in enumerate(columns)}
+    times = rr.TimeColumn(TIMELINE, duration=table["t"])
+    posed = _Posed(scene)
+    posed.log_static(rec)
+    w = _Writer(rec, posed)
+    w.world(times, table)
+    groups = group_columns(list(columns), truth_columns(list(columns), described))
+    w.signals(times, groups, table)
+    return [path for path, _ in groups]
+
+
+def write_recording(
+    run_dir: str | Path, scene: Scene | None = None, *, out: str | Path | None = None, record: Any = None
+) -> Path:
+    """Write ``run.rrd`` (or ``out``) for the run directory ``run_dir`` from its ``timeseries.csv``, posed in
+    ``scene`` (default: the arm's default scene), atomically (a temporary file renamed). ``record``: the
+    run's metrics (their ``columns`` descriptions tell the truth columns). Returns its path."""
+    d = Path(run_dir)
+    cols, data, described = read_table(d)
+    if isinstance(record, dict) and isinstance(record.get("columns"), dict):
+        described = {**described, **{str(k): str(v) for k, v in record["columns"].items()}}
+    target = Path(out) if out is not None else d / RRD
+    with _atomic(target) as tmp:
+        rec = _stream(d.resolve().name or "run")
+        rec.save(tmp)
+        try:
+            entities = log_run(rec, scene or Scene(Arm.default()), cols, data, described)
+            rec.send_blueprint(blueprint(entities))
+        finally:
+            rec.flush()
+            rec.disconnect()
+    return target
+
+
+@contextlib.contextmanager
+def _atomic(path: Path) -> Iterator[Path]:
+    """A temporary name beside ``path`` to write to; renamed over ``path`` (and synced) if the block succeeds,
+    removed if it fails."""
+    from itech_arm.files import fsync_dir
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        yield tmp
+        with tmp.open("rb+") as f:
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+        fsync_dir(path.parent)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        raise
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+DEMO_STAGES = ("teach", "learn", "learn_K0.1", "apply", "impedance")
+
+
+def write_demo_recording(demo_dir: str | Path, stages: Sequence[str] | None = None) -> Path:
+    """The demo's stages in one file, ``demo_dir/run.rrd``: every stage's ``run.rrd`` merged by Rerun's own
+    ``rerun rrd merge`` into one file of several recordings (one per stage, named after it, each on its own
+    ``sim_time``), written atomically. ``stages``: the stage directories (default: the demo's, in order)."""
+    import subprocess
+
+    d = Path(demo_dir)
+    names = list(stages) if stages is not None else [n for n in DEMO_STAGES if (d / n / RRD).is_file()]
+    parts = [d / n / RRD for n in names]
+    if not parts or not all(p.is_file() for p in parts):
+        raise ValueError(f"{d}: the stages {', '.join(names) or '(none)'} need their {RRD} to be merged")
+    target = d / RRD
+    with _atomic(target) as tmp:
+        done = subprocess.run(
+            [_rerun_cli(), "rrd", "merge", *map(str, parts), "-o", str(tmp)],
+            capture_output=True,
+            text=True,
+            check=False,
+            env=_quiet_env(),
+        )
+        if done.returncode != 0:
+            last = (done.stderr.strip().splitlines() or ["no message"])[-1]
+            raise OSError(f"rerun rrd merge failed ({done.returncode}): {last}")
+    return target
+
+
+def _rerun_cli() -> str:
+    """The ``rerun`` executable of the installed SDK (its ``rerun_cli`` package), else the one on PATH."""
+    try:
+        import rerun_cli
+
+        exe = Path(rerun_cli.__file__).parent / "rerun"
+        if exe.is_file():
+            return str(exe)
+    except ImportError:  # pragma: no cover - the SDK ships it
+        pass
+    found = shutil.which("rerun")
+    if found is None:  # pragma: no cover
+        raise FileNotFoundError("the rerun executable is not installed (pip install rerun-sdk)")
+    return found
+
+
+def _quiet_env() -> dict[str, str]:
+    """The environment for Rerun's own processes: no log lines but warnings."""
+    return {**os.environ, "RUST_LOG": os.environ.get("RUST_LOG", "warn")}
+
+
+# --- the live view -----------------------------------------------------------------------------------------------
+class _Viewer:
+    """Where live runs go: a viewer this command started (native, or the web viewer with a gRPC server in this
+    process) or a running one's gRPC address."""
+
+    def __init__(self, url: str, address: str, keep: Any = None) -> None:
+        self.url, self.address, self._keep = url, address, keep
+
+    @staticmethod
+    def start(how: str) -> _Viewer:
+        import rerun as rr
+
+        if "://" in how:
+            return _Viewer(how, how)
+        if how not in ("auto", "web", "native"):
+            raise ValueError(
+                f"--view must be auto, web, native or a viewer's address rerun+http://HOST:PORT/proxy, got {how!r}"
+            )
+        display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+        if how == "native" or (how == "auto" and display):
+            port = _free_port()
+            rr.spawn(port=port, connect=False, hide_welcome_screen=True)
+            url = f"rerun+http://127.0.0.1:{port}/proxy"
+            return _Viewer(url, f"the native viewer (gRPC {url})")
+        hub = rr.RecordingStream(APPLICATION, recording_id="itech-arm-live-hub")
+        url = hub.serve_grpc(grpc_port=_free_port())
+        web_port = _free_port()
+        rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=url)
+        return _Viewer(url, f"http://127.0.0.1:{web_port}/?url={url}", keep=hub)
+
+    def close(self) -> None:
+        if self._keep is not None and sys.stdin.isatty() and sys.stdout.isatty():
+            with contextlib.suppress(EOFError, KeyboardInterrupt):
+                input(f"itech-arm: the run has ended; the viewer at {self.address} stays up until Enter ")
+        self._keep = None
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class _Live:
+    """One run streamed while it goes: the loop hands it each tick; it sends the ticks gathered every
+    :attr:`FLUSH_S` of wall time (or :attr:`BATCH` ticks) in column batches, the same entities as the run's
+    recording (the columns the loop knows: encoders, command, wrench, truth, the controller's diagnostics)."""
+
+    BATCH = 500
+    FLUSH_S = 0.05
+
+    def __init__(self, viewer: _Viewer, scene: Scene, robot: Any, controller: Any, dt: float, label: str) -> None:
+        self.rec = _stream(label)
+        self.rec.connect_grpc(viewer.url)
+        self.posed = _Posed(scene)
+        self.posed.log_static(self.rec)
+        self.arm = scene.arm
+        self.truth = getattr(robot, "contact_force", None), getattr(robot, "plate_displacement", None)
+        diag = getattr(controller, "diagnostics", None)
+        names = diag.dtype.names if diag is not None and diag.dtype.names else ()
+        self.diag = diag
+        self.diag_fields = [
+            n for n in names if diag is not None and diag.dtype[n].shape == () and n != "reference_index"
+        ]
+        self.cols = (
+            ["t", *[f"q{i}" for i in range(1, 7)], *[f"qd{i}" for i in range(1, 7)], *[f"tau{i}" for i in range(1, 7)]]
+            + ["fx", "fy", "fz", "tx", "ty", "tz"]
+            + (["f_contact", "plate_y"] if self.truth[0] is not None else [])
+            + [("surface_estimate" if n == "surface" else n) for n in self.diag_fields]
+        )
+        self.buf = np.zeros((self.BATCH, len(self.cols)))
+        self.k = 0
+        self.last = time.perf_counter()
+        cols = [*self.cols, "x", "y", "z"]
+        self.groups = group_columns(cols, truth_columns(cols))
+        self.writer = _Writer(self.rec, self.posed, paths=False)
+        self.rec.send_blueprint(blueprint([p for p, _ in self.groups]))
+
+    def tick(self, s: Any, command: Any) -> None:
+        """One tick's state and command (then, now and then, a batch sent)."""
+        row = self.buf[self.k]
+        row[0] = s.t
+        row[1:7] = s.q
+        row[7:13] = s.qd
+        row[13:19] = command.value
+        row[19:25] = s.wrench
+        i = 25
+        fc, py = self.truth
+        if fc is not None:
+            row[25] = fc()
+            row[26] = py() if py is not None else 0.0
+            i = 27
+        d = self.diag
+        for j, name in enumerate(self.diag_fields):
+            row[i + j] = float(d[name])  # type: ignore[index]
+        self.k += 1
+        if self.k == self.BATCH or time.perf_counter() - self.last > self.FLUSH_S:
+            self.send()
+
+    def send(self) -> None:
+        """Send the ticks gathered so far, as column batches."""
+        import rerun as rr
+
+        k, self.k = self.k, 0
+        self.last = time.perf_counter()
+        if k == 0:
+            return
+        data = self.buf[:k]
+        table = {c: np.ascontiguousarray(data[:, i]) for i, c in enumerate(self.cols)}
+        P = self.arm.fk_batch(data[:, 1:7])[:, :3, 3]
+        table["x"], table["y"], table["z"] = P[:, 0].copy(), P[:, 1].copy(), P[:, 2].copy()
+        times = rr.TimeColumn(TIMELINE, duration=table["t"])
+        self.writer.world(times, table)
+        self.writer.signals(times, self.groups, table)
+
+    def end(self) -> None:
+        """The last ticks, then the stream is flushed and closed."""
+        self.send()
+        self.rec.flush()
+        self.rec.disconnect()
+
+
+__all__ = [
+    "FORCE_SCALE",
+    "RRD",
+    "TIMELINE",
+    "TORQUE_SCALE",
+    "Scene",
+    "blueprint",
+    "finished",
+    "group_columns",
+    "log_run",
+    "note_run",
+    "read_table",
+    "session",
+    "truth_columns",
+    "write_demo_recording",
+    "write_recording",
+]
+

@@ -1,0 +1,196 @@
+"""Rerun recordings of runs (run.rrd) read back with Rerun's own reader and its dataframe API (DataFusion), and
+the live view streamed to a viewer endpoint the test starts (``rerun --save``: Rerun's own gRPC receiver)."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+import pytest
+
+from itech_arm.arm import Arm
+from itech_arm.cli.main import main
+from itech_arm.run import recording
+from itech_arm.run.rundir import read_csv
+from itech_arm.sim.scene import SceneConfig, build_mjcf
+from itech_arm.tasks.impedance_circle import CircleSetup, impedance_run
+
+rr = pytest.importorskip("rerun")
+pytest.importorskip("datafusion")
+from rerun.chunk import RrdReader  # noqa: E402
+
+ARM = Arm.default()
+SHORT = CircleSetup(plate="sine", duration=2.5, plate_start=0.5, plate_stop=2.0)
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """An impedance run of 2.5 s on the moving plate: its directory, with run.rrd written when it finished."""
+    out = tmp_path_factory.mktemp("impedance")
+    impedance_run(ARM, SHORT, out=out)
+    return out
+
+
+def frame(path: Path, index: str | None = recording.TIMELINE) -> Any:
+    """The recording's table on its timeline (or its static part), through Rerun's dataframe API."""
+    store = RrdReader(path).stream().collect()
+    return store.reader(index=index).to_arrow_table()
+
+
+def column(table: Any, entity: str, component: str = "Scalars:scalars") -> np.ndarray:
+    """One component column of an entity as an (N, k) float array (None rows dropped)."""
+    values = table.column(f"/{entity}:{component}").to_pylist()
+    return np.array([v for v in values if v is not None], dtype=np.float64)
+
+
+def test_every_column_of_timeseries_csv_is_a_time_series_of_the_recording(run_dir: Path) -> None:
+    cols, data = read_csv(run_dir / "timeseries.csv")
+    table = frame(run_dir / "run.rrd")
+    t = np.asarray(table.column(recording.TIMELINE).cast("int64").to_numpy(), dtype=np.float64) * 1e-9
+    assert t[0] == pytest.approx(data[0, 0], abs=1e-9) and t[-1] == pytest.approx(data[-1, 0], abs=1e-9)
+    assert len(np.unique(t)) == len(data)  # one row per logged tick, none lost
+    groups = recording.group_columns(cols, recording.truth_columns(cols))
+    seen = {c for _, members in groups for c in members}
+    assert seen == set(cols) - {"t"}
+    for entity, members in groups:
+        got = column(table, entity)
+        want = data[:, [cols.index(c) for c in members]]
+        assert got.shape == (len(data), len(members)), entity
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12, err_msg=entity)
+
+
+def test_simulator_truth_is_kept_apart_from_what_the_controller_saw(run_dir: Path) -> None:
+    table = frame(run_dir / "run.rrd")
+    names = set(table.column_names)
+    for truth in ("truth/f_contact", "truth/plate_y", "world/truth/contact_force", "world/truth/plate_drive"):
+        assert any(n.startswith(f"/{truth}:") for n in names), truth
+    assert not any(n.startswith(("/signals/f_contact:", "/signals/plate_y:")) for n in names)
+    for seen in ("signals/joints/q", "signals/wrench/force", "world/sensed/wrench/force", "world/joints/joint1"):
+        assert any(n.startswith(f"/{seen}:") for n in names), seen
+    # the contact arrow is the true force along the true normal: its length is f_contact at the force scale
+    cols, data = read_csv(run_dir / "timeseries.csv")
+    vec = column(table, "world/truth/contact_force", "Arrows3D:vectors").reshape(-1, 3)
+    f = data[:, cols.index("f_contact")]
+    np.testing.assert_allclose(np.linalg.norm(vec, axis=1), f * recording.FORCE_SCALE, rtol=1e-5, atol=1e-9)
+
+
+def test_the_geometry_is_every_geom_of_the_scene_posed_as_mujoco_poses_it(run_dir: Path) -> None:
+    path = run_dir / "run.rrd"
+    static = frame(path, None)
+    m = mujoco.MjModel.from_xml_string(build_mjcf(ARM.description, SceneConfig()))
+    geoms = {c.split(":")[0] for c in static.column_names if "/visual_geometries/" in c}
+    for g in range(m.ngeom):
+        body = m.body(int(m.geom_bodyid[g])).name
+        assert f"/world/itech_arm/visual_geometries/{body}/{m.geom(g).name}" in geoms
+    # compose the recorded joint transforms from frame0 to the pen's body and compare with mj_kinematics
+    table = frame(path)
+    cols, data = read_csv(run_dir / "timeseries.csv")
+    tr = {i: column(table, f"world/joints/joint{i}", "Transform3D:translation").reshape(-1, 3) for i in range(1, 7)}
+    qt = {i: column(table, f"world/joints/joint{i}", "Transform3D:quaternion").reshape(-1, 4) for i in range(1, 7)}
+    d = mujoco.MjData(m)
+    for k in (0, len(data) // 2, len(data) - 1):
+        T = np.eye(4)
+        for i in range(1, 7):
+            R = np.zeros(9)
+            x, y, z, w = qt[i][k]
+            mujoco.mju_quat2Mat(R, np.array([w, x, y, z]))
+            step = np.eye(4)
+            step[:3, :3], step[:3, 3] = R.reshape(3, 3), tr[i][k]
+            T = T @ step
+        d.qpos[:6] = data[k, [cols.index(f"q{i}") for i in range(1, 7)]]
+        mujoco.mj_kinematics(m, d)
+        f0, l6 = m.body("frame0").id, m.body("link6").id
+        R0 = d.xmat[f0].reshape(3, 3)
+        want_p = R0.T @ (d.xpos[l6] - d.xpos[f0])
+        want_R = R0.T @ d.xmat[l6].reshape(3, 3)
+        np.testing.assert_allclose(T[:3, 3], want_p, atol=2e-6)  # float32 in the recording
+        np.testing.assert_allclose(T[:3, :3], want_R, atol=2e-6)
+
+
+def test_the_demo_file_holds_every_stage_as_a_recording_of_its_own(run_dir: Path, tmp_path: Path) -> None:
+    for stage in ("teach", "apply"):
+        recording.write_recording(run_dir, out=tmp_path / stage / "run.rrd")  # a recording of its own each
+    out = recording.write_demo_recording(tmp_path)
+    assert out == tmp_path / "run.rrd"
+    assert len(RrdReader(out).recordings()) == 2
+    names = [n for n in os.listdir(tmp_path) if n.startswith(".")]
+    assert names == []  # no temporary file left behind
+    with pytest.raises(ValueError, match=r"need their run\.rrd"):
+        recording.write_demo_recording(tmp_path, stages=["teach", "learn"])
+
+
+def test_a_failed_recording_leaves_no_file(run_dir: Path, tmp_path: Path) -> None:
+    (tmp_path / "timeseries.csv").write_text("q1,q2\n0,1\n", encoding="utf-8")
+    with pytest.raises(ValueError, match="time column t"):
+        recording.write_recording(tmp_path)
+    assert sorted(os.listdir(tmp_path)) == ["timeseries.csv"]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@contextlib.contextmanager
+def viewer_endpoint(save: Path) -> Iterator[str]:
+    """Rerun's own gRPC receiver on a loopback port, saving what it receives to ``save`` (stopped by SIGINT)."""
+    port = _free_port()
+    exe = recording._rerun_cli()
+    env = {**os.environ, "RUST_LOG": "warn"}
+    proc = subprocess.Popen([exe, "--port", str(port), "--save", str(save)], env=env, stdin=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 30.0
+        while True:
+            with socket.socket() as s:
+                if s.connect_ex(("127.0.0.1", port)) == 0:
+                    break
+            if time.monotonic() > deadline or proc.poll() is not None:
+                raise RuntimeError("the Rerun receiver did not start")
+            time.sleep(0.1)
+        yield f"rerun+http://127.0.0.1:{port}/proxy"
+    finally:
+        time.sleep(0.5)  # let the last batch arrive
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")  # rerun --save streams without a footer
+def test_view_streams_the_run_live_to_a_viewer(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    live = tmp_path / "live.rrd"
+    out = tmp_path / "run"
+    with viewer_endpoint(live) as url:
+        code = main(["impedance", "--duration", "2", "--out", str(out), "--view", url, "--no-rrd", "--json"])
+    assert code in (0, 1)
+    assert url in capsys.readouterr().err
+    assert not (out / "run.rrd").exists()  # --no-rrd
+    table = RrdReader(live).stream().collect().reader(index=recording.TIMELINE).to_arrow_table()
+    names = {c.split(":")[0] for c in table.column_names}
+    for entity in ("/signals/joints/q", "/signals/wrench/force", "/truth/f_contact", "/world/joints/joint1"):
+        assert entity in names, entity
+    _, data = read_csv(out / "timeseries.csv")
+    t = np.asarray(table.column(recording.TIMELINE).cast("int64").to_numpy(), dtype=np.float64) * 1e-9
+    q = column(table, "signals/joints/q")
+    assert len(q) == len(data)  # every tick streamed
+    order = np.argsort(t[[v is not None for v in table.column("/signals/joints/q:Scalars:scalars").to_pylist()]])
+    np.testing.assert_allclose(q[order], data[:, 1:7], atol=1e-12)
+
+
+def test_bad_view_addresses_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code = main(["impedance", "--duration", "2", "--out", str(tmp_path), "--view", "http://127.0.0.1:1/x"])
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "rerun+http://HOST:PORT/proxy" in err[0]
