@@ -194,3 +194,24 @@ def test_bad_view_addresses_are_one_line(tmp_path: Path, capsys: pytest.CaptureF
     assert code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "rerun+http://HOST:PORT/proxy" in err[0]
+
+
+def test_the_surface_estimate_is_drawn_only_where_there_is_one(tmp_path: Path) -> None:
+    n = 200
+    t = np.arange(n) * 1e-3
+    q = np.tile(ARM.home, (n, 1))
+    p = ARM.fk_batch(q)[:, :3, 3]
+    surface = np.where(t < 0.1, np.nan, 0.002 * np.sin(t))  # no estimate before the first touch
+    cols = ["t", *[f"q{i}" for i in range(1, 7)], "x", "y", "z", "f_contact", "plate_y", "surface_estimate"]
+    data = np.column_stack([t, q, p, np.full(n, 1.5), 0.001 * t, surface])
+    from itech_arm.run.rundir import write_csv
+
+    write_csv(tmp_path / "timeseries.csv", cols, data)
+    out = recording.write_recording(tmp_path, recording.Scene(ARM, SceneConfig()))
+    table = frame(out)
+    centers = column(table, "world/controller/surface", "Boxes3D:centers").reshape(-1, 3)
+    assert len(centers) == int(np.isfinite(surface).sum())
+    normal = SceneConfig().plate.normal()  # type: ignore[union-attr]
+    offsets = (centers - np.asarray(SceneConfig().plate.center)) @ normal  # type: ignore[union-attr]
+    np.testing.assert_allclose(offsets, surface[np.isfinite(surface)], atol=1e-6)
+    assert column(table, "signals/surface_estimate").shape == (n, 1)  # the series keeps its gaps (NaN)

@@ -33,6 +33,7 @@ import sys
 import tempfile
 import threading
 import time
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -148,11 +149,14 @@ def finished(run_dir: str | Path, record: Any = None) -> Path | None:
     if not _STATE.rrd:
         return None
     d = Path(run_dir)
-    if (d / "timeseries.csv").is_file():
-        return write_recording(d, last_scene(), record=record)
     command = record.get("run", {}).get("command") if isinstance(record, dict) else None
-    if command == "demo":
-        return write_demo_recording(d)
+    try:
+        if (d / "timeseries.csv").is_file():
+            return write_recording(d, last_scene(), record=record)
+        if command == "demo":
+            return write_demo_recording(d)
+    except (ValueError, OSError, RuntimeError) as exc:  # the run's own files are written: say so, carry on
+        warnings.warn(f"{d / RRD} not written: {exc}", RuntimeWarning, stacklevel=2)
     return None
 
 
@@ -393,7 +397,7 @@ class _Writer:
                 vec = -normal * (table["f_contact"] * FORCE_SCALE)[:, None]  # the plate's push on the pen
                 rec.send_columns("world/truth/contact_force", [times], rr.Arrows3D.columns(origins=p, vectors=vec))
         if "surface_estimate" in table and pc is not None:
-            self._surface(times, pc, table["surface_estimate"], _normals(pc, t, tilt))
+            self._surface(times, t, pc, table["surface_estimate"], _normals(pc, t, tilt))
         if all(c in table for c in ("fx", "fy", "fz", "tx", "ty", "tz")):
             frame = rr.CoordinateFrame(posed.sensor_body)
             R = posed.sensor_rotation
@@ -407,7 +411,7 @@ class _Writer:
                 self._once(path, frame, rr.Arrows3D.from_fields(colors=[color]))
                 rec.send_columns(path, [times], rr.Arrows3D.columns(origins=tip, vectors=vec))
 
-    def _surface(self, times: Any, pc: Any, s: FloatArray, normal: FloatArray) -> None:
+    def _surface(self, times: Any, t: FloatArray, pc: Any, s: FloatArray, normal: FloatArray) -> None:
         """The controller's surface estimate: a thin translucent box in the plate's plane, moved along the
         normal by the estimate."""
         import rerun as rr
@@ -419,7 +423,12 @@ class _Writer:
             rr.CoordinateFrame("frame0"),
             rr.Boxes3D.from_fields(half_sizes=[[hx, 0.0005, hz]], quaternions=[quat], colors=[[60, 200, 120, 90]]),
         )
-        centers = np.asarray(pc.center, dtype=np.float64)[None, :] + normal * s[:, None]
+        known = np.isfinite(s)  # no estimate yet (NaN): no box at those ticks
+        if not known.any():
+            return
+        if not known.all():
+            times = rr.TimeColumn(TIMELINE, duration=t[known])
+        centers = np.asarray(pc.center, dtype=np.float64)[None, :] + normal[known] * s[known, None]
         self.rec.send_columns("world/controller/surface", [times], rr.Boxes3D.columns(centers=centers))
 
 

@@ -1,0 +1,139 @@
+"""What run.rrd and the live view cost: the time spent writing each run directory's Rerun recording against the
+run's wall time (target: at most 10%), and the live view's effect on the loop's speed and on paced runs.
+
+Run: ``.venv/bin/python bench/bench_recording.py`` (the whole demo: several minutes) or with ``--quick`` (one
+impedance run of 16 s). The recording's time is measured around :func:`itech_arm.run.recording.finished` (read
+timeseries.csv, pose, send, encode, write, rename), the first one including Rerun's import. The live rows stream
+the impedance run to Rerun's own receiver (``rerun --save``, started here on a loopback port), free-running and
+paced (``--realtime``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from itech_arm import Arm
+from itech_arm.run import recording
+
+ARM = Arm.default()
+
+
+def timed_finished() -> list[tuple[str, float]]:
+    """Wrap the run-directory hook so that each call's duration is kept: ``[(directory, seconds), ...]``."""
+    spent: list[tuple[str, float]] = []
+    inner = recording.finished
+
+    def finished(run_dir: Any, record: Any = None) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return inner(run_dir, record)
+        finally:
+            spent.append((str(run_dir), time.perf_counter() - t0))
+
+    recording.finished = finished  # type: ignore[assignment]
+    return spent
+
+
+@contextlib.contextmanager
+def receiver(save: Path) -> Iterator[str]:
+    """Rerun's own gRPC receiver on a free loopback port, saving to ``save``; stopped on leaving."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = int(s.getsockname()[1])
+    proc = subprocess.Popen(
+        [recording._rerun_cli(), "--port", str(port), "--save", str(save)],
+        env={**os.environ, "RUST_LOG": "warn"},
+        stdin=subprocess.DEVNULL,
+    )
+    try:
+        for _ in range(300):
+            with socket.socket() as s:
+                if s.connect_ex(("127.0.0.1", port)) == 0:
+                    break
+            time.sleep(0.1)
+        yield f"rerun+http://127.0.0.1:{port}/proxy"
+    finally:
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def recording_cost(out: Path, quick: bool) -> list[list[str]]:
+    spent = timed_finished()
+    t0 = time.perf_counter()
+    if quick:
+        from itech_arm.tasks.impedance_circle import CircleSetup, impedance_run
+
+        impedance_run(ARM, CircleSetup(), out=out / "impedance")
+    else:
+        from itech_arm.tasks.demo import DemoSetup, demo
+
+        demo(ARM, DemoSetup(render=False), out=out)
+    wall = time.perf_counter() - t0
+    rows = []
+    for d, s in spent:
+        rrd = Path(d) / recording.RRD
+        if rrd.is_file():
+            size = rrd.stat().st_size / 1e6
+            rows.append([Path(d).name or d, f"{s:.2f}", f"{size:.1f}"])
+    total = sum(s for _, s in spent)
+    rows.append(["all (with Rerun's import)", f"{total:.2f}", ""])
+    rows.append(["run wall time, recordings included", f"{wall:.1f}", ""])
+    rows.append(["recordings / run wall time", f"{100 * total / wall:.1f}%", "target <= 10%"])
+    return rows
+
+
+def live_cost(tmp: Path) -> list[list[str]]:
+    from itech_arm.run.recording import session
+    from itech_arm.tasks.impedance_circle import CircleSetup, impedance_run
+
+    rows = []
+    for label, view, realtime in (
+        ("free-running, no view", None, False),
+        ("free-running, --view", "url", False),
+        ("paced (--realtime), --view", "url", True),
+    ):
+        with contextlib.ExitStack() as stack:
+            url = stack.enter_context(receiver(tmp / f"live_{len(rows)}.rrd")) if view else None
+            stack.enter_context(session(rrd=False, view=url))
+            m = impedance_run(ARM, CircleSetup(), realtime=realtime)
+        rows.append([label, f"{m['realtime_factor']:.2f}x"])
+    return rows
+
+
+def table(header: list[str], rows: list[list[str]]) -> str:
+    widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
+    return "\n".join("  ".join(str(c).rjust(w) for c, w in zip(r, widths, strict=True)) for r in [header, *rows])
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--quick", action="store_true", help="one impedance run instead of the demo")
+    p.add_argument("--no-live", action="store_true", help="skip the live-view rows")
+    args = p.parse_args()
+    with tempfile.TemporaryDirectory(prefix="bench-recording.") as tmp:
+        print(f"run.rrd: Rerun {__import__('rerun').__version__}, {'impedance 16 s' if args.quick else 'the demo'}")
+        print(table(["run directory", "recording s", "run.rrd MB"], recording_cost(Path(tmp) / "runs", args.quick)))
+        if not args.no_live:
+            print("\nlive view: the impedance run (16 s simulated), real-time factor")
+            print(table(["loop", "real-time factor"], live_cost(Path(tmp))))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
