@@ -106,6 +106,7 @@ def live_cost(tmp: Path) -> list[list[str]]:
     for label, view, realtime in (
         ("free-running, no view", None, False),
         ("free-running, --view", "url", False),
+        ("paced (--realtime), no view", None, True),
         ("paced (--realtime), --view", "url", True),
     ):
         with contextlib.ExitStack() as stack:
@@ -125,10 +126,13 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--quick", action="store_true", help="one impedance run instead of the demo")
     p.add_argument("--no-live", action="store_true", help="skip the live-view rows")
+    p.add_argument("--live-only", action="store_true", help="only the live-view rows")
     args = p.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench-recording.") as tmp:
         print(f"run.rrd: Rerun {__import__('rerun').__version__}, {'impedance 16 s' if args.quick else 'the demo'}")
-        print(table(["run directory", "recording s", "run.rrd MB"], recording_cost(Path(tmp) / "runs", args.quick)))
+        if not args.live_only:
+            rows = recording_cost(Path(tmp) / "runs", args.quick)
+            print(table(["run directory", "recording s", "run.rrd MB"], rows))
         if not args.no_live:
             print("\nlive view: the impedance run (16 s simulated), real-time factor")
             print(table(["loop", "real-time factor"], live_cost(Path(tmp))))

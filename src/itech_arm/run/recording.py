@@ -360,6 +360,7 @@ class _Writer:
 
     def world(self, times: Any, table: dict[str, FloatArray]) -> None:
         """The posed scene, the tool path and tip, the arrows and the surface estimate."""
+        import pyarrow as pa
         import rerun as rr
 
         rec, posed, t = self.rec, self.posed, table["t"]
@@ -371,8 +372,16 @@ class _Writer:
             values["plate_tilt"] = np.array([tilt(float(x)) for x in t])
         for name, parent, child, trans, quat in posed.joint_transforms(values):
             path = f"world/{'joints' if name.startswith('joint') else 'truth'}/{name}"
-            self._once(path, rr.Transform3D.from_fields(parent_frame=parent, child_frame=child))
-            rec.send_columns(path, [times], rr.Transform3D.columns(translation=trans, quaternion=quat))
+            # the frames in every row, not static: without a time (another timeline) the scene keeps the
+            # loader's reference pose instead of an identity between the two frames
+            frames = pa.repeat(pa.scalar(parent), n), pa.repeat(pa.scalar(child), n)
+            rec.send_columns(
+                path,
+                [times],
+                rr.Transform3D.columns(
+                    translation=trans, quaternion=quat, parent_frame=frames[0], child_frame=frames[1]
+                ),
+            )
         frame0 = rr.CoordinateFrame("frame0")
         pc = posed.plate
         if all(c in table for c in ("x", "y", "z")):
@@ -466,7 +475,11 @@ def blueprint(entities: Sequence[str]) -> Any:
     plots = [v for v in views if v is not None]
     space = rrb.Spatial3DView(name="arm", origin="/world", contents="/world/**")
     right = rrb.Vertical(*plots) if plots else rrb.TimeSeriesView(origin="/signals")
-    return rrb.Blueprint(rrb.Horizontal(space, right, column_shares=[3, 2]), collapse_panels=True)
+    return rrb.Blueprint(
+        rrb.Horizontal(space, right, column_shares=[3, 2]),
+        rrb.TimePanel(timeline=TIMELINE),
+        collapse_panels=True,
+    )
 
 
 def _stream(name: str, recording_id: str | None = None) -> Any:
@@ -667,12 +680,14 @@ def _free_port() -> int:
 
 
 class _Live:
-    """One run streamed while it goes: the loop hands it each tick; it sends the ticks gathered every
-    :attr:`FLUSH_S` of wall time (or :attr:`BATCH` ticks) in column batches, the same entities as the run's
-    recording (the columns the loop knows: encoders, command, wrench, truth, the controller's diagnostics)."""
+    """One run streamed while it goes: the loop hands it each tick; it sends the ticks gathered so far in
+    column batches, the same entities as the run's recording (the columns the loop knows: encoders, command,
+    wrench, truth, the controller's diagnostics). It sends every :attr:`PERIOD_S` of wall time at most, and
+    never more often than keeps its sending within :attr:`SHARE` of the wall time (a send costs a few ms
+    whatever its length; a free-running loop gets longer batches, a paced one keeps its slack)."""
 
-    BATCH = 500
-    FLUSH_S = 0.05
+    PERIOD_S = 0.05
+    SHARE = 0.1
 
     def __init__(self, viewer: _Viewer, scene: Scene, robot: Any, controller: Any, dt: float, label: str) -> None:
         self.rec = _stream(label)
@@ -683,7 +698,7 @@ class _Live:
         self.truth = getattr(robot, "contact_force", None), getattr(robot, "plate_displacement", None)
         diag = getattr(controller, "diagnostics", None)
         names = diag.dtype.names if diag is not None and diag.dtype.names else ()
-        self.diag = diag
+        self.diag = diag if names else None
         self.diag_fields = [
             n for n in names if diag is not None and diag.dtype[n].shape == () and n != "reference_index"
         ]
@@ -691,52 +706,62 @@ class _Live:
             ["t", *[f"q{i}" for i in range(1, 7)], *[f"qd{i}" for i in range(1, 7)], *[f"tau{i}" for i in range(1, 7)]]
             + ["fx", "fy", "fz", "tx", "ty", "tz"]
             + (["f_contact", "plate_y"] if self.truth[0] is not None else [])
-            + [("surface_estimate" if n == "surface" else n) for n in self.diag_fields]
         )
-        self.buf = np.zeros((self.BATCH, len(self.cols)))
+        self.size = 1024
+        self.buf = np.zeros((self.size, len(self.cols)))
+        self.diag_buf = np.zeros(self.size, dtype=self.diag.dtype) if self.diag is not None else None
         self.k = 0
-        self.last = time.perf_counter()
-        cols = [*self.cols, "x", "y", "z"]
+        self.due = time.perf_counter() + self.PERIOD_S
+        names_out = [("surface_estimate" if n == "surface" else n) for n in self.diag_fields]
+        cols = [*self.cols, *names_out, "x", "y", "z"]
         self.groups = group_columns(cols, truth_columns(cols))
         self.writer = _Writer(self.rec, self.posed, paths=False)
         self.rec.send_blueprint(blueprint([p for p, _ in self.groups]))
 
     def tick(self, s: Any, command: Any) -> None:
-        """One tick's state and command (then, now and then, a batch sent)."""
-        row = self.buf[self.k]
+        """One tick's state and command (and now and then a batch sent)."""
+        k = self.k
+        if k == self.size:
+            self.size *= 2
+            self.buf = np.resize(self.buf, (self.size, len(self.cols)))
+            if self.diag_buf is not None:
+                self.diag_buf = np.resize(self.diag_buf, self.size)
+        row = self.buf[k]
         row[0] = s.t
         row[1:7] = s.q
         row[7:13] = s.qd
         row[13:19] = command.value
         row[19:25] = s.wrench
-        i = 25
         fc, py = self.truth
         if fc is not None:
             row[25] = fc()
             row[26] = py() if py is not None else 0.0
-            i = 27
-        d = self.diag
-        for j, name in enumerate(self.diag_fields):
-            row[i + j] = float(d[name])  # type: ignore[index]
-        self.k += 1
-        if self.k == self.BATCH or time.perf_counter() - self.last > self.FLUSH_S:
+        if self.diag_buf is not None:
+            self.diag_buf[k] = self.diag
+        self.k = k + 1
+        if time.perf_counter() >= self.due:
             self.send()
 
     def send(self) -> None:
         """Send the ticks gathered so far, as column batches."""
         import rerun as rr
 
+        t0 = time.perf_counter()
         k, self.k = self.k, 0
-        self.last = time.perf_counter()
-        if k == 0:
-            return
-        data = self.buf[:k]
-        table = {c: np.ascontiguousarray(data[:, i]) for i, c in enumerate(self.cols)}
-        P = self.arm.fk_batch(data[:, 1:7])[:, :3, 3]
-        table["x"], table["y"], table["z"] = P[:, 0].copy(), P[:, 1].copy(), P[:, 2].copy()
-        times = rr.TimeColumn(TIMELINE, duration=table["t"])
-        self.writer.world(times, table)
-        self.writer.signals(times, self.groups, table)
+        if k > 0:
+            data = self.buf[:k]
+            table = {c: np.ascontiguousarray(data[:, i]) for i, c in enumerate(self.cols)}
+            if self.diag_buf is not None:
+                for name in self.diag_fields:
+                    out = "surface_estimate" if name == "surface" else name
+                    table[out] = np.asarray(self.diag_buf[name][:k], dtype=np.float64)
+            P = self.arm.fk_batch(data[:, 1:7])[:, :3, 3]
+            table["x"], table["y"], table["z"] = P[:, 0].copy(), P[:, 1].copy(), P[:, 2].copy()
+            times = rr.TimeColumn(TIMELINE, duration=table["t"])
+            self.writer.world(times, table)
+            self.writer.signals(times, self.groups, table)
+        now = time.perf_counter()
+        self.due = now + max(self.PERIOD_S, (now - t0) * (1.0 - self.SHARE) / self.SHARE)
 
     def end(self) -> None:
         """The last ticks, then the stream is flushed and closed."""
@@ -762,4 +787,3 @@ __all__ = [
     "write_demo_recording",
     "write_recording",
 ]
-
