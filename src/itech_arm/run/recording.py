@@ -192,6 +192,18 @@ class _Posed:
         else:  # pragma: no cover - the shipped scene has both sites on the pen
             self.tip_in_sensor_body = np.asarray(m.site_pos[site], dtype=np.float64)
 
+    def eye(self, camera: str = "overview") -> tuple[FloatArray, FloatArray] | None:
+        """The scene camera's position and a point 1 m ahead of it (world frame; None without the camera)."""
+        import mujoco
+
+        m = self.model
+        c = int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, camera))
+        if c < 0 or int(m.cam_bodyid[c]) != 0:
+            return None
+        pos = np.asarray(m.cam_pos[c], dtype=np.float64)
+        ahead = -_rotation_wxyz(m.cam_quat[c])[:, 2]  # a camera looks along its -z
+        return pos, pos + ahead
+
     def log_static(self, rec: Any, prefix: str = "world") -> None:
         """The geometry and the static frames (Rerun's MJCF loader), frame 0's name for our own entities."""
         import rerun as rr
@@ -412,7 +424,7 @@ class _Writer:
             R = posed.sensor_rotation
             tip = np.broadcast_to(posed.tip_in_sensor_body, (n, 3))
             for name, cols, scale, color in (
-                ("force", ("fx", "fy", "fz"), FORCE_SCALE, [230, 140, 20]),
+                ("force", ("fx", "fy", "fz"), FORCE_SCALE, [200, 40, 160]),
                 ("torque", ("tx", "ty", "tz"), TORQUE_SCALE, [140, 60, 200]),
             ):
                 vec = np.column_stack([table[c] for c in cols]) @ R.T * scale
@@ -452,8 +464,9 @@ def _normals(pc: Any, t: FloatArray, tilt: Callable[[float], float] | None) -> F
     return np.asarray(local @ R.T, dtype=np.float64)
 
 
-def blueprint(entities: Sequence[str]) -> Any:
-    """The layout a recording opens with: the 3D scene beside the joints, the forces and the plate."""
+def blueprint(entities: Sequence[str], eye: tuple[FloatArray, FloatArray] | None = None) -> Any:
+    """The layout a recording opens with: the 3D scene (seen from ``eye``: position and target, world frame)
+    beside the joints, the forces and the plate."""
     import rerun.blueprint as rrb
 
     have = set(entities)
@@ -473,7 +486,10 @@ def blueprint(entities: Sequence[str]) -> Any:
         series("plate (m): truth and estimate", ["truth/plate_y", "signals/surface_estimate"]),
     ]
     plots = [v for v in views if v is not None]
-    space = rrb.Spatial3DView(name="arm", origin="/world", contents="/world/**")
+    controls = None
+    if eye is not None:
+        controls = rrb.EyeControls3D(position=eye[0].tolist(), look_target=eye[1].tolist(), eye_up=[0.0, 0.0, 1.0])
+    space = rrb.Spatial3DView(name="arm", origin="/world", contents="/world/**", eye_controls=controls)
     right = rrb.Vertical(*plots) if plots else rrb.TimeSeriesView(origin="/signals")
     return rrb.Blueprint(
         rrb.Horizontal(space, right, column_shares=[3, 2]),
@@ -529,6 +545,7 @@ def log_run(rec: Any, scene: Scene, columns: Sequence[str], data: FloatArray, de
     w.world(times, table)
     groups = group_columns(list(columns), truth_columns(list(columns), described))
     w.signals(times, groups, table)
+    rec.send_blueprint(blueprint([path for path, _ in groups], posed.eye()))
     return [path for path, _ in groups]
 
 
@@ -547,8 +564,7 @@ def write_recording(
         rec = _stream(d.resolve().name or "run")
         rec.save(tmp)
         try:
-            entities = log_run(rec, scene or Scene(Arm.default()), cols, data, described)
-            rec.send_blueprint(blueprint(entities))
+            log_run(rec, scene or Scene(Arm.default()), cols, data, described)
         finally:
             rec.flush()
             rec.disconnect()
@@ -716,7 +732,7 @@ class _Live:
         cols = [*self.cols, *names_out, "x", "y", "z"]
         self.groups = group_columns(cols, truth_columns(cols))
         self.writer = _Writer(self.rec, self.posed, paths=False)
-        self.rec.send_blueprint(blueprint([p for p, _ in self.groups]))
+        self.rec.send_blueprint(blueprint([p for p, _ in self.groups], self.posed.eye()))
 
     def tick(self, s: Any, command: Any) -> None:
         """One tick's state and command (and now and then a batch sent)."""
