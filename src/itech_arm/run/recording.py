@@ -530,7 +530,8 @@ def read_table(run_dir: str | Path) -> tuple[list[str], FloatArray, dict[str, st
 
 def log_run(rec: Any, scene: Scene, columns: Sequence[str], data: FloatArray, described: dict[str, str]) -> list[str]:
     """Log one run's table (``timeseries.csv``'s columns and rows) into ``rec``: the posed scene, the paths,
-    arrows and surface, and every column as a time series. Returns the time-series entities."""
+    arrows and surface, every column as a time series, and the layout it opens with. Returns the time-series
+    entities."""
     import rerun as rr
 
     if "t" not in columns:
@@ -540,12 +541,12 @@ def log_run(rec: Any, scene: Scene, columns: Sequence[str], data: FloatArray, de
     table = {c: np.ascontiguousarray(data[:, i]) for i, c in enumerate(columns)}
     times = rr.TimeColumn(TIMELINE, duration=table["t"])
     posed = _Posed(scene)
-    posed.log_static(rec)
+    groups = group_columns(list(columns), truth_columns(list(columns), described))
+    rec.send_blueprint(blueprint([path for path, _ in groups], posed.eye()))  # first: a viewer loading the
+    posed.log_static(rec)  # file shows the layout at once
     w = _Writer(rec, posed)
     w.world(times, table)
-    groups = group_columns(list(columns), truth_columns(list(columns), described))
     w.signals(times, groups, table)
-    rec.send_blueprint(blueprint([path for path, _ in groups], posed.eye()))
     return [path for path, _ in groups]
 
 
