@@ -211,6 +211,9 @@ def test_the_surface_estimate_is_drawn_only_where_there_is_one(tmp_path: Path) -
     table = frame(out)
     centers = column(table, "world/controller/surface", "Boxes3D:centers").reshape(-1, 3)
     assert len(centers) == int(np.isfinite(surface).sum())
+    sizes = column(table, "world/controller/surface", "Boxes3D:half_sizes").reshape(-1, 3)
+    assert len(sizes) == len(centers)  # the box's size only where there is an estimate: no box before it
+    assert not any(c.startswith("/world/controller/surface:Boxes3D:half_sizes") for c in frame(out, None).column_names)
     normal = SceneConfig().plate.normal()  # type: ignore[union-attr]
     offsets = (centers - np.asarray(SceneConfig().plate.center)) @ normal  # type: ignore[union-attr]
     np.testing.assert_allclose(offsets, surface[np.isfinite(surface)], atol=1e-6)

@@ -442,7 +442,7 @@ class _Writer:
         self._once(
             "world/controller/surface",
             rr.CoordinateFrame("frame0"),
-            rr.Boxes3D.from_fields(half_sizes=[[hx, 0.0005, hz]], quaternions=[quat], colors=[[60, 200, 120, 90]]),
+            rr.Boxes3D.from_fields(quaternions=[quat], colors=[[60, 200, 120, 90]]),
         )
         known = np.isfinite(s)  # no estimate yet (NaN): no box at those ticks
         if not known.any():
@@ -450,7 +450,10 @@ class _Writer:
         if not known.all():
             times = rr.TimeColumn(TIMELINE, duration=t[known])
         centers = np.asarray(pc.center, dtype=np.float64)[None, :] + normal[known] * s[known, None]
-        self.rec.send_columns("world/controller/surface", [times], rr.Boxes3D.columns(centers=centers))
+        sizes = np.broadcast_to(np.array([hx, 0.0005, hz]), centers.shape)  # per tick: no box before an estimate
+        self.rec.send_columns(
+            "world/controller/surface", [times], rr.Boxes3D.columns(centers=centers, half_sizes=sizes)
+        )
 
 
 def _normals(pc: Any, t: FloatArray, tilt: Callable[[float], float] | None) -> FloatArray:
@@ -679,7 +682,9 @@ class _Viewer:
         url = hub.serve_grpc(grpc_port=_free_port())
         web_port = _free_port()
         rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=url)
-        return _Viewer(url, f"http://127.0.0.1:{web_port}/?url={url}", keep=hub)
+        from urllib.parse import quote
+
+        return _Viewer(url, f"http://127.0.0.1:{web_port}/?url={quote(url, safe=':/')}", keep=hub)
 
     def close(self) -> None:
         if self._keep is not None and sys.stdin.isatty() and sys.stdout.isatty():
