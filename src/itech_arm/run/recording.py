@@ -65,8 +65,8 @@ _TRIPLES = {
 # --- what a run is recorded with ----------------------------------------------------------------------------------
 @dataclasses.dataclass(frozen=True)
 class Scene:
-    """What poses the geometry: the arm, the MuJoCo scene's configuration (``SceneConfig``; None: the scene
-    without a plate) and the plate's tilt about its vertical axis at time ``t`` (rad; None: fixed)."""
+    """What poses the geometry: the arm, the MuJoCo scene's configuration (``SceneConfig``; None: the default
+    scene, its plate included) and the plate's tilt about its vertical axis at time ``t`` (rad; None: fixed)."""
 
     arm: Arm
     config: Any = None
