@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from itech_arm.robot import NO_DIAGNOSTICS, TICK, Command, Controller, Robot, State
+from itech_arm.run import recording
 
 FloatArray = NDArray[np.float64]
 
@@ -184,6 +185,7 @@ def run(
     # without a record (the real arm): the tick assembled field by field, and the simulator's truth if it has any
     sim_truth = getattr(robot, "contact_force", None)
     plate = getattr(robot, "plate_displacement", None)
+    live = recording.note_run(robot, controller, robot.dt, label)  # None unless a live view is on
     bar = None
     report = _tick_sink
     if report is None and progress and ticks * robot.dt > 5.0:  # a bar only on runs longer than a few seconds
@@ -197,7 +199,10 @@ def run(
     read, write, step, update, exchange = robot.read, robot.write, robot.step, controller.update, robot.exchange_time
     fused = getattr(robot, "tick", None)
     last = getattr(robot, "last_tick", None)
-    if fused is None or last is None or last.dtype != TICK or after is not None or stop is not None or realtime:
+    if (
+        fused is None or last is None or last.dtype != TICK or after is not None or stop is not None or realtime
+        or live is not None
+    ):  # fmt: skip
         fused = None
     try:
         if fused is not None:  # the backend's write-step-read in one call; the tick it did logged with one copy
@@ -239,6 +244,8 @@ def run(
                     if diags is not None:
                         diags[k] = diag
                     log.n = k + 1  # type: ignore[union-attr]
+                if live is not None:
+                    live.tick(s, cmd)
                 if after is not None:
                     after(k, s, cmd)
                 if stop is not None and stop(k, s):
@@ -261,6 +268,8 @@ def run(
     finally:
         if bar is not None:
             bar.close()
+        if live is not None:
+            live.end()
     wall = time.perf_counter() - t_wall0
     return RunStats(ticks=k, sim_time=k * dt, wall_time=wall)
 
