@@ -170,6 +170,7 @@ class ScenePlant:
             return {"ok": True, "t": self._t}
         if cmd == "start":
             self.motion.t0 = self.sim.t
+            self.sim.plate_motion_changed()  # (its states are drawn ahead: from now on, moving)
             return {"ok": True, "t": self._t, "drive_time": t}
         if cmd == "stop":
             path = self._flush()

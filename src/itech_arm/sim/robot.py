@@ -563,6 +563,11 @@ class SimRobot(Robot):
         if which & stepping.REFILL_NOISE:
             self._refill_noise()
 
+    def plate_motion_changed(self) -> None:
+        """Tell the simulator that :attr:`plate_motion` changed (replaced, or a scenario's start time set): its
+        prescribed states are drawn ahead in blocks, so the block is drawn again from the current time."""
+        self._draw_plate()
+
     def _draw_plate(self) -> None:
         """The plate's joints at every physics step of the next ticks, from the current time: ``(y, y_dot, tilt,
         tilt_rate)`` per step (the tick times summed period by period, as the clock is)."""
