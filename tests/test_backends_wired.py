@@ -54,9 +54,12 @@ def test_sim_track_on_the_hardware_backend(tmp_path: Path, capsys: pytest.Captur
 
 def test_live_teaching_follows_a_real_udp_sensor(tmp_path: Path) -> None:
     push = 4.0  # N along the pen, after the client's bias has been taken
+    first: list[float] = []  # when the sensor was first read: the push starts 0.4 s after (whatever set-up took)
 
     def wrench(t: float) -> tuple[float, ...]:
-        return (0.0, 0.0, push if t > 0.4 else 0.0, 0.0, 0.0, 0.0)
+        if not first:
+            first.append(t)
+        return (0.0, 0.0, push if t - first[0] > 0.4 else 0.0, 0.0, 0.0, 0.0)
 
     with NetFTEmulator(ARM.description.sensor, port=0, wrench=wrench) as emu:
         emu.start()
