@@ -295,7 +295,10 @@ def test_demo_exits_0_when_every_target_is_met_and_1_when_one_is_missed(
 
     for name in ("teach", "learn", "impedance_run"):
         kept(name)
-    code, out, _ = run(capsys, "demo", "--text", "I", "--no-render", "--out", str(tmp_path / "ok"), "--json")
+    # on exact sensing: with the realistic default the letter I's later contacts reach 2.07x (target 2x), and the
+    # demo rightly exits 1; this test needs one run that meets every target
+    ok = str(tmp_path / "ok")
+    code, out, _ = run(capsys, "demo", "--text", "I", "--no-render", "--ideal", "--out", ok, "--json")
     d = json.loads(out)
     assert code == 0 and d["targets_met"] and d["missed"] == []
     # the same demo (its teaching, learning and impedance runs as they came out), the word now written on a
@@ -310,5 +313,5 @@ def test_demo_exits_0_when_every_target_is_met_and_1_when_one_is_missed(
         return real_apply(arm, learned, replace(setup, plate=Sine(amplitude=0.1, omega=2.0)), **kw)
 
     monkeypatch.setattr(demo_task, "apply", fast)
-    code, out, _ = run(capsys, "demo", "--text", "I", "--no-render", "--out", str(tmp_path / "fast"))
+    code, out, _ = run(capsys, "demo", "--text", "I", "--no-render", "--ideal", "--out", str(tmp_path / "fast"))
     assert code == 1 and "MISSED: " in out and "apply: first_touch_peak_N" in out
