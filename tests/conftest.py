@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import os
 
+# Run directories written by tests skip their Rerun recording (Rerun's import and the writing cost seconds per run);
+# tests/test_recording.py turns it on where it is what the test checks. Set before itech_arm is imported.
+os.environ.setdefault("ITECH_ARM_RRD", "0")
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings

@@ -36,7 +36,8 @@ SHORT = CircleSetup(plate="sine", duration=2.5, plate_start=0.5, plate_stop=2.0)
 def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """An impedance run of 2.5 s on the moving plate: its directory, with run.rrd written when it finished."""
     out = tmp_path_factory.mktemp("impedance")
-    impedance_run(ARM, SHORT, out=out)
+    with recording.session(rrd=True):  # (the test suite turns recordings off elsewhere: conftest.py)
+        impedance_run(ARM, SHORT, out=out)
     return out
 
 

@@ -99,9 +99,10 @@ def _first(f: Callable[[float], tuple[float, float]]) -> Callable[[float], float
 
 @dataclasses.dataclass
 class _State:
-    """The process's recording settings (:func:`session`) and, per thread, the last run's scene."""
+    """The process's recording settings (:func:`session`; recordings are on unless ``$ITECH_ARM_RRD`` is ``0``)
+    and, per thread, the last run's scene."""
 
-    rrd: bool = True
+    rrd: bool = dataclasses.field(default_factory=lambda: os.environ.get("ITECH_ARM_RRD", "1") != "0")
     view: _Viewer | None = None
     local: threading.local = dataclasses.field(default_factory=threading.local)
 
