@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pinocchio as pin
 import pytest
-from hypothesis import assume, given
+from hypothesis import assume, example, given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -88,6 +88,7 @@ def test_ik_round_trip_every_branch(q: np.ndarray) -> None:
 
 
 @given(st.lists(angles, min_size=1, max_size=20))
+@example([np.array([0.03, 0.0, 0.03, -1.1920929e-07, 1.66158594, 0.03])])  # theta4 at 1e-7: some branches NaN
 def test_batch_equals_single(qs: list[np.ndarray]) -> None:
     arm = Arm.default()
     Ts = arm.fk_batch(np.array(qs))
@@ -96,7 +97,9 @@ def test_batch_equals_single(qs: list[np.ndarray]) -> None:
         if well_conditioned(q):
             np.testing.assert_allclose(wrapped_diff(QBk, arm.ik_all(T)), 0.0, atol=1e-10)
         else:  # at a singularity threshold the two may pick different representatives: both must be exact
-            for row in QBk:
+            rows = [row for row in QBk if np.isfinite(row).all()]  # (NaN rows: branches that do not exist there)
+            assert rows, q
+            for row in rows:
                 np.testing.assert_allclose(arm.fk(row), T, atol=1e-7)
 
 
