@@ -27,3 +27,21 @@ def arm() -> Arm:
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def compiled_kernels_loaded() -> None:
+    """Compile (a fresh clone's first run) or load the per-tick kernels once per test process, before any test:
+    a test that runs a controller through the emulated drives must not pay numba's compile in its first control
+    tick, where the drives' watchdog would trip (seen in CI on a fresh clone)."""
+    from itech_arm.control import ComputedTorque, gains_for_bandwidth, reference_from
+    from itech_arm.robot import Command, State
+    from itech_arm.sim import SceneConfig, SimRobot
+    from itech_arm.trajectory.profiles import plan
+
+    a = Arm.default()
+    path = plan([a.home, a.home + 0.01], vmax=a.description.velocity_limits, amax=a.description.acceleration_limits)
+    ct = ComputedTorque(a, reference_from(path), *gains_for_bandwidth([12.0] * 6), friction=True)
+    ct.update(State(0.0, a.home.copy(), np.zeros(6), np.zeros(6)))
+    sim = SimRobot(a, SceneConfig(plate=None))
+    sim.tick(Command.torque(a.gravity_torque(a.home)))
