@@ -39,14 +39,3 @@ def kernel(f: F) -> F:
 
     from_a_file = not f.__code__.co_filename.startswith("<")  # a doctest or a console has nowhere to cache
     return cast(F, numba.njit(cache=from_a_file, error_model="numpy")(f))
-
-
-def _twice(x: float) -> float:
-    return 2.0 * x
-
-
-# numba's once-per-process start-up (its runtime and the cache index: about 1 s here) is paid on the first compiled
-# call. Pay it now, when a module with kernels is imported, so that no control loop pays it in its first tick: a
-# real arm's drives would see a 1 s gap in the cycle and trip their watchdog (0.2-0.5 s). Later kernels then load
-# from the cache in about 10 ms each.
-kernel(_twice)(1.0)
