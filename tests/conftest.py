@@ -45,3 +45,15 @@ def compiled_kernels_loaded() -> None:
     ct.update(State(0.0, a.home.copy(), np.zeros(6), np.zeros(6)))
     sim = SimRobot(a, SceneConfig(plate=None))
     sim.tick(Command.torque(a.gravity_torque(a.home)))
+
+
+LINE_MODULES = ("test_hardware_", "test_hil_", "test_backends_wired")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """The tests that run an emulated RS485 line (socat, driver-sim, mdport as processes) share one xdist worker
+    (``--dist loadgroup``, scripts/test): one line at a time on the machine, as one arm has one bus, so two
+    emulated lines never starve each other's drives."""
+    for item in items:
+        if item.path.name.startswith(LINE_MODULES):
+            item.add_marker(pytest.mark.xdist_group("line"))

@@ -8,6 +8,7 @@ control device need it, as a commissioning engineer would)."""
 
 from __future__ import annotations
 
+import json
 import shutil
 import socket
 import time
@@ -22,6 +23,7 @@ from itech_arm.hardware.client import MdportClient
 from itech_arm.hardware.emulator import CONTROL_ID, FaultKind, fault_registers
 from itech_arm.hardware.procs import Daemon, SocatPair
 
+RIG_NICE = -10  # the emulated rig's processes run at this nice value (root in CI; ignored where not allowed)
 needs_socat = pytest.mark.skipif(shutil.which("socat") is None, reason="socat not installed")
 needs_mbpoll = pytest.mark.skipif(shutil.which("mbpoll") is None, reason="mbpoll not installed")
 
@@ -55,10 +57,26 @@ def line(
     sim_extra = ("--rate", "500") + (() if paced else ("--instant",))
     md_extra = ("--maintenance",) if maintenance else ()
     with ExitStack() as stack:
-        pty = stack.enter_context(SocatPair(directory))
-        sim = stack.enter_context(Daemon.driver_sim(pty.a, *sim_extra, *sim_args))
-        md = stack.enter_context(Daemon.mdport(pty.b, endpoint, *md_extra, *md_args)) if with_mdport else None
+        # the line, the drives and the gatekeeper stand in for hardware that is never descheduled (and an mdport
+        # that a real installation runs at a raised priority): above the test processes, where the user may
+        pty = stack.enter_context(SocatPair(directory, nice=RIG_NICE))
+        sim = stack.enter_context(Daemon.driver_sim(pty.a, *sim_extra, *sim_args, nice=RIG_NICE))
+        md = (
+            stack.enter_context(Daemon.mdport(pty.b, endpoint, *md_extra, *md_args, nice=RIG_NICE))
+            if with_mdport
+            else None
+        )
         yield Line(pty, sim, md, endpoint, directory)
+
+
+def commissioned(directory: Path, watchdog_ms: int = 500) -> tuple[str, ...]:
+    """Emulator arguments for drives commissioned (in their flash) with a ``watchdog_ms`` watchdog: the test
+    rig's, longer than the drives' factory 200 ms because the CI machine is shared and slow (the robot accepts
+    up to 50 control periods: 500 ms needs a rate of 100 Hz or less)."""
+    directory.mkdir(parents=True, exist_ok=True)
+    flash = directory / "flash.json"
+    flash.write_text(json.dumps({str(i): {"watchdog_timeout": watchdog_ms} for i in range(1, 7)}))
+    return ("--flash", str(flash))
 
 
 def set_fault(c: MdportClient, drive: int, kind: FaultKind, param: int = 0) -> None:

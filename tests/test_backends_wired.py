@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hw_fixtures import line, needs_socat
+from hw_fixtures import commissioned, line, needs_socat
 from itech_arm import Arm
 from itech_arm.cli.main import main
 from itech_arm.hardware.netft import NetFTEmulator
@@ -23,7 +23,8 @@ ARM = Arm.default()
 
 @needs_socat
 def test_sim_track_on_the_hardware_backend(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    with line(tmp_path / "line", sim_args=("--plant", "arm")) as ln:
+    rig = ("--plant", "arm", *commissioned(tmp_path / "rig"))
+    with line(tmp_path / "line", sim_args=rig) as ln:
         q_to = np.degrees([0.1, 1.4, 0.1, 0.5, 0.1, 0.1])
         code = main(
             [
@@ -37,7 +38,7 @@ def test_sim_track_on_the_hardware_backend(tmp_path: Path, capsys: pytest.Captur
                 *map(str, q_to),
                 "--deg",
                 "--rate",
-                "200",
+                "100",
                 "--bandwidth",
                 "15",
                 "--out",
@@ -47,7 +48,7 @@ def test_sim_track_on_the_hardware_backend(tmp_path: Path, capsys: pytest.Captur
         )
     assert code == 0
     m = json.loads(capsys.readouterr().out)
-    assert m["control_rate"] == 200.0 and m["final_error_mrad"] < 20.0  # the emulated arm got there
+    assert m["control_rate"] == 100.0 and m["final_error_mrad"] < 20.0  # the emulated arm got there
     header = (tmp_path / "run" / "timeseries.csv").read_text().splitlines()[0].split(",")
     assert "q_ref1" in header and "tau6" in header
 

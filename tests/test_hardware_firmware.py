@@ -360,3 +360,31 @@ def test_flash_file_survives_an_emulator_restart(tmp_path: Path) -> None:
     path.write_text("not json")
     with pytest.raises(ValueError, match="not a flash file"):
         DriverEmulator(DESC, flash_file=path)
+
+
+def test_the_emulators_own_stall_does_not_age_the_drives() -> None:
+    """The drives' time is the wall clock less the stalls of the emulator's process: after 0.3 s in which the
+    process was not scheduled, a command that waited in the line's buffer finds the drive enabled (a real
+    drive is never descheduled); 0.3 s in which the emulator runs and nobody commands trips the watchdog."""
+    import time
+
+    from itech_arm.hardware.emulator import STALL_S, TICK_S, DriverEmulator
+
+    em = DriverEmulator(DESC, dt=1e-3)
+    em.line.advance_to(em.now())
+    enable(em.line, OpMode.CYCLIC_VELOCITY)
+    fw = em.line.by_id[3]
+    put(fw, em.line.t, watchdog_timeout=200)
+    t0 = em.now()
+    time.sleep(0.3)  # the process stalls (nothing of the emulator runs)
+    t1 = em.now()
+    assert t1 - t0 == pytest.approx(TICK_S, abs=1e-3) and em.stalls == 1 and em.stalled_s > 0.25
+    em.line.advance_to(t1)
+    assert fw.state == State.OPERATION_ENABLED
+    put(fw, em.line.t, target_velocity=0)  # the command that waited in the buffer
+    t_end = time.monotonic() + 0.3
+    while time.monotonic() < t_end:  # the emulator runs (ticks every few ms), nobody commands
+        em.line.advance_to(em.now())
+        time.sleep(TICK_S / 2)
+    assert STALL_S > TICK_S and em.stalls == 1
+    assert fw.state == State.FAULT and get(fw, "fault_bits") == FaultBits.WATCHDOG

@@ -169,6 +169,51 @@ def test_drive_fault_stops_everything(ln: Line) -> None:
         assert not r.estopped
 
 
+def test_the_robot_holds_the_arm_between_loops(ln: Line) -> None:
+    """From activate() to the first step, and after a loop until the next one, the robot sends hold cycles itself:
+    a set-up longer than the drives' watchdog (planning, building a controller, a first tick that loads compiled
+    kernels) leaves them enabled, and the arm where it was."""
+    r = robot(ln, hold_on_close=False)
+    try:
+        assert r.holding
+        time.sleep(2 * WATCHDOG_MS / 1000)  # the set-up before the first loop
+        assert r.stats.idle_cycles > 5, r.stats  # (as many as the emulated line's pace allows)
+        _go(r, LOADED)  # the first loop (its first step ends the holding; the loop hands the arm back at its end)
+        assert r.holding
+        n = r.stats.idle_cycles
+        time.sleep(2 * WATCHDOG_MS / 1000)  # between two loops, in torque mode: held where the arm is, in position
+        assert r.stats.idle_cycles > n
+        q = _positions(ln)
+        assert np.abs(q - LOADED).max() < 0.03, q - LOADED
+        with ln.client() as c:
+            states = [regmap.Statusword.state_of(c.read_registers(d, 0x50, 1)[0]) for d in range(1, 7)]
+        assert all(st == regmap.State.OPERATION_ENABLED for st in states), states
+        q0 = r.read().q
+        nudge = plan([q0, q0 + 0.05], vmax=D.velocity_limits * 0.3, amax=D.acceleration_limits * 0.3)
+        ct = ComputedTorque(ARM, reference_from(nudge), *gains_for_bandwidth([12.0] * 6), friction=True)
+        run_for(r, ct, nudge.duration + 0.2)  # and the next loop takes over, in current mode, without a fault
+        assert r.mode == Mode.TORQUE
+        assert not r.estopped and r.holding
+    finally:
+        r.close()
+    assert not r.holding
+
+
+def test_a_fault_while_held_is_raised_by_the_next_step(ln: Line) -> None:
+    with ln.client() as c, robot(ln) as r:
+        assert r.holding
+        c.write_registers(CONTROL_ID, 16 * 2 + 2, [int(FaultBits.ENCODER)])  # drive 2's encoder fails meanwhile
+        try:
+            assert wait_for(lambda: r.estopped, timeout=5.0)  # the holder's supervision saw it
+            with pytest.raises(DriveFaultError, match=r"drive 2 \(\w+\) faulted: encoder"):
+                r.step()
+        finally:
+            c.write_registers(CONTROL_ID, 16 * 2 + 2, [0])
+        r.reset_estop()
+        r.step()
+        assert not r.estopped
+
+
 def test_watchdog_stops_a_forgotten_arm(ln: Line) -> None:
     with robot(ln) as r:
         r.step()
@@ -254,6 +299,8 @@ def test_watchdog_trip_holds_the_arm(ln: Line) -> None:
     r = robot(ln)
     try:
         _go(r, LOADED)
+        r.write(Command.position(LOADED))
+        r.step()  # a loop of its own begins: from here nobody holds the arm but the drives' watchdog
         time.sleep(WATCHDOG_MS / 1000 + 1.0)  # the loop "hangs": the drives' watchdog trips, brake, motor off
         q = _positions(ln)
         with ln.client() as c:

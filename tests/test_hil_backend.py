@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hw_fixtures import line, needs_socat
+from hw_fixtures import commissioned, line, needs_socat
 from itech_arm import Arm
 from itech_arm.cli.main import main
 from itech_arm.hardware.netft import NetFTEmulator
@@ -79,7 +79,7 @@ def test_impedance_runs_on_the_hardware_backend(tmp_path: Path, capsys: pytest.C
     desc = ARM.description
     push = np.array([0.0, 0.0, 1.5, 0.0, 0.0, 0.0])  # N along the sensor's z: the pen pushed back
     with (
-        line(tmp_path / "line", sim_args=("--plant", "arm")) as ln,
+        line(tmp_path / "line", sim_args=("--plant", "arm", *commissioned(tmp_path / "rig"))) as ln,
         NetFTEmulator(desc.sensor, port=0, wrench=tuple(push)) as ft,
     ):
         ft.start()

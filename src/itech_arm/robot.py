@@ -155,6 +155,12 @@ class Robot(abc.ABC):
         bus round trip on the hardware; 0 where there is no bus). The loop logs it per tick: the timing hook."""
         return 0.0
 
+    def idle(self) -> None:  # noqa: B027 - optional hook
+        """The controller hands the arm back until its next :meth:`step` (a loop has ended, a task sets up the
+        next one). A real arm is then held by the backend itself, as libfranka's robot is between ``control``
+        calls; between two steps of a running loop nobody holds it but the drives' watchdog. The simulator's
+        time stands still meanwhile: nothing to do."""
+
     def close(self) -> None:  # noqa: B027 - optional hook
         """Release the backend's resources (stop motors, close ports)."""
 

@@ -58,6 +58,8 @@ CONTROL_ID = EMULATOR_CONTROL_ID
 CONTROL_MAGIC = 0x454D
 CONTROL_SIZE = 16 * 16
 _WRITE_FCS = (6, 16, 23)
+TICK_S = 0.005  # s: the world is advanced at least this often when nobody talks to the drives
+STALL_S = 0.05  # s: a longer silence of the emulator's own loop is a stall of its process (see DriverEmulator.now)
 SUPPORTED_FCS = (3, 4, 6, 16, 23)  # what a Keler drive implements; every other function answers exception 01
 
 log = logging.getLogger("itech_arm.driver_sim")
@@ -177,6 +179,9 @@ class DriverEmulator:
         self.faults: dict[int, LineFault] = dict(faults or {})
         self.rng = random.Random(seed)
         self.t0 = time.monotonic()
+        self._last_now = 0.0  # the emulated time last asked for (s)
+        self.stalls = 0  # times this process was not scheduled for longer than STALL_S
+        self.stalled_s = 0.0  # the time they took, not counted as emulated time
         self.control = [0] * CONTROL_SIZE
         self.control[0] = CONTROL_MAGIC
         self.control[1] = len(ids)
@@ -207,8 +212,22 @@ class DriverEmulator:
 
     # --- time and faults -----------------------------------------------------------------------------------
     def now(self) -> float:
-        """Emulated time (s) since start."""
-        return time.monotonic() - self.t0
+        """Emulated time (s) since start: the wall clock, less the stalls of this process.
+
+        The world is advanced at least every 5 ms (:meth:`_tick`); a longer silence than ``STALL_S`` means the
+        emulator itself was not scheduled (a loaded machine). A drive's firmware is never descheduled, so that
+        time does not pass for the drives: otherwise, when the process runs again, their watchdog would fire
+        on commands still waiting in the line's buffer. A controller that stops sending still trips it: the
+        emulator keeps running meanwhile."""
+        raw = time.monotonic() - self.t0 - self.stalled_s
+        gap = raw - self._last_now
+        if gap > STALL_S:
+            self.stalls += 1
+            self.stalled_s += gap - TICK_S
+            log.info("the emulator's process stalled %.0f ms (not counted as the drives' time)", gap * 1e3)
+            raw -= gap - TICK_S
+        self._last_now = raw
+        return raw
 
     def fault_of(self, dev: int) -> LineFault:
         k = self.control[16 * dev] if 1 <= dev <= 15 else 0
@@ -561,7 +580,7 @@ class DriverEmulator:
         """Keep the emulated world moving when nobody talks to it (the watchdog must fire on time)."""
         while not stop.is_set():
             self.line.advance_to(self.now())
-            await asyncio.sleep(0.005)
+            await asyncio.sleep(TICK_S)
 
 
 def check_request(pdu: bytes) -> int:

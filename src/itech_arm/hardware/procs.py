@@ -29,6 +29,14 @@ def have_socat() -> bool:
     return shutil.which("socat") is not None
 
 
+def _raise_priority(nice: int) -> None:
+    """In the child, before exec: lower its nice value by ``-nice`` where allowed (root, or CAP_SYS_NICE);
+    elsewhere it keeps the parent's priority."""
+    if nice:
+        with contextlib.suppress(OSError):
+            os.nice(nice)
+
+
 def _stop(proc: subprocess.Popen[bytes], grace: float = 5.0) -> int:
     if proc.poll() is None:
         with contextlib.suppress(ProcessLookupError):
@@ -45,12 +53,13 @@ def _stop(proc: subprocess.Popen[bytes], grace: float = 5.0) -> int:
 class SocatPair:
     """A pseudo-terminal pair made by socat: bytes written to ``a`` come out of ``b`` and back."""
 
-    def __init__(self, directory: str | Path, name: str = "tty") -> None:
+    def __init__(self, directory: str | Path, name: str = "tty", *, nice: int = 0) -> None:
         if not have_socat():
             raise OSError("socat is not installed (apt-get install socat)")
         d = Path(directory)
         self.a = str(d / f"{name}A")
         self.b = str(d / f"{name}B")
+        self.nice = nice
         self.proc: subprocess.Popen[bytes] | None = None
 
     def start(self, timeout: float = 5.0) -> SocatPair:
@@ -63,6 +72,7 @@ class SocatPair:
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
             start_new_session=True,
+            preexec_fn=(lambda: _raise_priority(self.nice)) if self.nice else None,
         )
         deadline = time.monotonic() + timeout
         while not (os.path.exists(self.a) and os.path.exists(self.b)):
@@ -98,13 +108,17 @@ class SocatPair:
 class Daemon:
     """An ``itech-arm`` command running in the background; ready once it printed its first line.
 
-    Its stdout and stderr are collected in :attr:`output` (read by a thread, so the pipe never fills).
+    Its stdout and stderr are collected in :attr:`output` (read by a thread, so the pipe never fills). ``cpu``
+    pins it to those CPUs; ``nice`` (negative: a higher priority, where the user may raise it) sets its nice value.
     """
 
-    def __init__(self, argv: Sequence[str], *, ready_timeout: float = 30.0, cpu: set[int] | None = None) -> None:
+    def __init__(
+        self, argv: Sequence[str], *, ready_timeout: float = 30.0, cpu: set[int] | None = None, nice: int = 0
+    ) -> None:
         self.argv = [sys.executable, "-m", "itech_arm.cli.main", *argv]
         self.ready_timeout = ready_timeout
         self.cpu = cpu
+        self.nice = nice
         self.proc: subprocess.Popen[bytes] | None = None
         self.lines: list[str] = []
         self._ready = threading.Event()
@@ -131,11 +145,12 @@ class Daemon:
 
     def start(self) -> Daemon:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
-        cpu = self.cpu
+        cpu, nice = self.cpu, self.nice
 
         def pin() -> None:
             if cpu:
                 os.sched_setaffinity(0, cpu)
+            _raise_priority(nice)
 
         self.proc = subprocess.Popen(
             self.argv,
@@ -144,7 +159,7 @@ class Daemon:
             stderr=subprocess.STDOUT,
             start_new_session=True,
             env=env,
-            preexec_fn=pin if cpu else None,  # only sets the CPU affinity
+            preexec_fn=pin if cpu or nice else None,  # only sets the CPU affinity and the priority
         )
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()

@@ -31,6 +31,15 @@ feedforward), ``VELOCITY`` and ``VELOCITY_OPEN_LOOP`` cyclic speed (modes 9 and 
 * each drive's own watchdog stops it (and its brake holds it) if the cycles stop coming; each cycle's request
   carries a deadline short enough that the robot itself notices a silent or hung mdport within one watchdog
   period, and a dropped connection (mdport killed) at once.
+* between control loops the robot holds the arm itself, as libfranka's robot does between ``control`` calls:
+  from :meth:`HardwareRobot.activate`, and from :meth:`HardwareRobot.idle` (the control loop calls it when it
+  ends), until the next :meth:`HardwareRobot.step`, a thread of the robot sends a hold cycle every period
+  (position hold where the last position reference was, or where the arm is after a speed or torque command;
+  quick stop while emergency-stopped), with the same supervision as a step; what it detects is raised by the
+  next ``step()``. So a task's set-up between loops (planning, building a controller, a first tick that loads
+  compiled kernels) never starves the drives. Inside a running loop nobody covers for a late controller: a
+  step that comes later than the drives' watchdog finds them faulted, and the process's end ends the holding
+  (the watchdog then stops the drives).
 
 The wrench comes from ``wrench_source`` (anything with ``read() -> (6,)``, e.g. :class:`~itech_arm.hardware.NetFT`);
 without one it is zero.
@@ -39,6 +48,7 @@ without one it is zero.
 from __future__ import annotations
 
 import contextlib
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -114,6 +124,7 @@ class CycleStats:
     missed: int = 0  # cycles with at least one failed drive transaction
     overruns: int = 0  # ticks that started later than one period after they were due
     ignored_commands: int = 0  # commands dropped while emergency-stopped
+    idle_cycles: int = 0  # hold cycles the robot sent itself between control loops (counted in ``cycles`` too)
     safety_checks: int = 0  # safety-register read-backs that matched
     exchange_s: list[float] = field(default_factory=list)  # the last 10,000 exchange durations
 
@@ -207,6 +218,13 @@ class HardwareRobot(Robot):
         self._qd = np.zeros(6)
         self._current = np.zeros(6)
         self._status = [0] * 6
+        # the bus is used by the caller's thread and, between loops, by the holder: one at a time
+        self._lock = threading.RLock()
+        self._holding = False  # the holder sends the cycles (between loops)
+        self._held_at: float | None = None  # when the holder's last cycle started (monotonic s)
+        self._holder: threading.Thread | None = None
+        self._holder_wake = threading.Condition(self._lock)
+        self._holder_error: BaseException | None = None
 
     # --- configure: read and check, no motion -----------------------------------------------------------------
     def _run(self, txns: Sequence[Transaction], what: str, attempts: int = 3) -> list[list[int]]:
@@ -215,7 +233,8 @@ class HardwareRobot(Robot):
         other failure, or the last timeout, is a :class:`HardwareError` naming the step."""
         for attempt in range(attempts):
             try:
-                return check(self.client.transact(txns, reply_timeout=self.reply_timeout), txns)
+                with self._lock:
+                    return check(self.client.transact(txns, reply_timeout=self.reply_timeout), txns)
             except MdportTimeoutError as exc:
                 if attempt == attempts - 1:
                     raise HardwareError(f"{what}: {exc} (asked {attempts} times)") from None
@@ -297,6 +316,8 @@ class HardwareRobot(Robot):
         """Fault reset where needed, then shutdown -> enable operation in cyclic position, holding still."""
         if not self.configured:
             self.configure()
+        with self._lock:
+            self._holding = False  # re-activating (after an emergency stop): the holder waits until enabled
         ids = self.devices
         t_end = time.monotonic() + 1.0
         while True:  # wait out a fault reaction in progress, then reset every faulted drive
@@ -357,7 +378,68 @@ class HardwareRobot(Robot):
         self._t_start = self._t0 = time.monotonic()
         self._tick = 0
         self._t = 0.0
+        self._holder_error = None
+        self.idle()  # held from here until the first step
         return self
+
+    # --- between loops: the robot holds the arm itself ---------------------------------------------------------
+    def idle(self) -> None:
+        """Hold the arm until the next :meth:`step`: a thread of the robot sends a hold cycle every period
+        (see the module docstring). Called by :meth:`activate` and by the control loop when it ends."""
+        with self._lock:
+            if not self._enabled or self._closed or self._holding:
+                return
+            self._holding = True
+            self._held_at = None
+            if self._holder is None or not self._holder.is_alive():
+                self._holder = threading.Thread(target=self._hold_loop, name="itech-arm hold", daemon=True)
+                self._holder.start()
+            self._holder_wake.notify_all()
+
+    @property
+    def holding(self) -> bool:
+        """Whether the robot holds the arm itself (between control loops)."""
+        return self._holding
+
+    def _end_holding(self) -> None:
+        """Take the bus back from the holder (its cycle in progress, if any, finishes first); raise what it found."""
+        with self._lock:
+            if self._holding:
+                self._holding = False
+                if self._held_at is not None:  # the next tick is due one period after the holder's last cycle
+                    self._t0 = self._held_at + self.dt - self._tick * self.dt
+            err, self._holder_error = self._holder_error, None
+        if err is not None:
+            raise err
+
+    def _hold_loop(self) -> None:
+        nxt = time.monotonic() + self.dt
+        while True:
+            with self._lock:
+                while not self._holding and not self._closed:
+                    self._holder_wake.wait()
+                    nxt = time.monotonic() + self.dt
+                if self._closed:
+                    return
+            now = time.monotonic()
+            if now < nxt:
+                time.sleep(nxt - now)
+            nxt = max(nxt + self.dt, time.monotonic())
+            with self._lock:
+                if not self._holding or self._closed or not self._enabled:
+                    continue
+                self._held_at = time.monotonic()
+                if self.estop_reason is None and self._mode != Mode.POSITION:
+                    self._q_ref = self._q.copy()  # a speed or torque command ended: hold where the arm is
+                    self._next_mode = Mode.POSITION
+                if self.estop_reason is None:
+                    self._pending = self._hold_words()
+                try:
+                    self._cycle()
+                    self.stats.idle_cycles += 1
+                except BaseException as exc:  # raised by the next step(); quick stop is in every later cycle
+                    if self._holder_error is None:
+                        self._holder_error = exc
 
     # --- state ----------------------------------------------------------------------------------------------
     def _exchange_raw(
@@ -371,7 +453,8 @@ class HardwareRobot(Robot):
         wait = self.reply_timeout if deadline is None else deadline
         timeout = None if deadline is None else min(self.cycle_timeout, deadline)
         try:
-            return self.client.transact(txns, priority=True, reply_timeout=wait, timeout=timeout)
+            with self._lock:
+                return self.client.transact(txns, priority=True, reply_timeout=wait, timeout=timeout)
         except MdportUnavailableError:
             raise
         except MdportError as exc:
@@ -410,7 +493,8 @@ class HardwareRobot(Robot):
     def read(self) -> RobotState:
         """Time (s since enable), joint angles (rad) and rates (rad/s) of the last cycle, the wrist wrench."""
         w = np.zeros(6) if self.wrench_source is None else np.asarray(self.wrench_source.read(), dtype=np.float64)
-        return RobotState(self._t, self._q.copy(), self._qd.copy(), w)
+        with self._lock:  # not torn by a hold cycle between loops
+            return RobotState(self._t, self._q.copy(), self._qd.copy(), w)
 
     @property
     def current(self) -> FloatArray:
@@ -523,6 +607,7 @@ class HardwareRobot(Robot):
         if not self._enabled:
             raise HardwareError("the robot is not active (activate() it first)")
         self._tick += 1
+        self._end_holding()
         due = self._t0 + self._tick * self.dt
         now = time.monotonic()
         if now < due:
@@ -530,6 +615,12 @@ class HardwareRobot(Robot):
         elif now > due + self.dt:
             self.stats.overruns += 1
             self._t0 = now - self._tick * self.dt  # re-anchor: do not try to catch up
+        with self._lock:
+            self._cycle()
+
+    def _cycle(self) -> None:
+        """One exchange with every drive (the caller holds the bus lock): the pending command (quick stop while
+        emergency-stopped) and the mode it needs, a safety read-back when one is due; then the supervision."""
         extra: list[Transaction] = []
         if self.estop_reason is not None:
             words = self._hold_words(Controlword.QUICK_STOP_CMD)
@@ -647,7 +738,7 @@ class HardwareRobot(Robot):
         if not self._enabled or not send:
             return
         txns = [write(d, CONTROLWORD_ADDR, [Controlword.QUICK_STOP_CMD]) for d in self.devices]
-        with contextlib.suppress(MdportError):
+        with self._lock, contextlib.suppress(MdportError):
             self.client.transact(txns, priority=True, reply_timeout=self.cycle_deadline, timeout=self.cycle_timeout)
 
     def reset_estop(self) -> None:
@@ -665,9 +756,11 @@ class HardwareRobot(Robot):
         """Quick stop (brake to rest under power), then switch every motor off so the holding brakes of the
         gravity-loaded joints engage (unless ``hold_on_close``: the drives stay in quick stop, holding under
         power). Quick and quiet when mdport is gone: the drives' watchdog does the same on its own."""
-        if not self._enabled:
-            return
-        self._enabled = False
+        with self._lock:
+            self._holding = False
+            if not self._enabled:
+                return
+            self._enabled = False
         wait = min(self.reply_timeout, 0.5)
         try:
             self._exchange_raw(self._hold_words(Controlword.QUICK_STOP_CMD), (), deadline=wait)
@@ -685,10 +778,14 @@ class HardwareRobot(Robot):
         """:meth:`deactivate`, then release the client."""
         if self._closed:
             return
-        self._closed = True
         try:
             self.deactivate()
         finally:
+            with self._lock:
+                self._closed = True
+                self._holder_wake.notify_all()
+            if self._holder is not None and self._holder is not threading.current_thread():
+                self._holder.join(timeout=2.0)
             self._release()
 
 

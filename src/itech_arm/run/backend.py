@@ -279,6 +279,7 @@ def move_to(robot: Robot, q: ArrayLike, speed: float = APPROACH_SPEED) -> float:
         qk, qdk, _ = quintic(q0, q1, T, min(k * robot.dt, T))
         robot.write(Command.position(qk, qdk))
         robot.step()
+    robot.idle()
     return T
 
 
@@ -313,6 +314,7 @@ def _open_hardware(
         if q0 is not None:
             move_to(robot, q0)
         result = tare(robot, arm, payload_kg=payload_kg).tare if sense_wrench else None
+        robot.idle()  # held by the robot itself while the task sets up its loop
         # the task's clock starts now (the tare's last tick); the drives' own clock keeps running
         return Opened(Tared(robot, result, t0=robot.read().t), None, result, ft)
     except BaseException:

@@ -172,7 +172,8 @@ def run(
     ``before(k, state)`` runs after the read and before the controller (e.g. a virtual operator applying its
     force), ``after(k, state, command)`` after the write; ``stop(k, state)`` ends the run early when it returns
     True. With a :class:`~itech_arm.sim.SimRobot`, the contact force and plate position are logged too. Stops
-    (and re-raises) on the first error; the robot is left to its owner to close.
+    (and re-raises) on the first error; at the end, however it ends, the robot is handed back
+    (:meth:`~itech_arm.robot.Robot.idle`: the real arm's backend holds it) and left to its owner to close.
     """
     diag = controller.diagnostics
     rows = log.rows if log is not None else None
@@ -266,6 +267,7 @@ def run(
             else:
                 k = ticks
     finally:
+        robot.idle()  # the loop hands the arm back: a real arm is held by its backend until the next loop
         if bar is not None:
             bar.close()
         if live is not None:

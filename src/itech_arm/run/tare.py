@@ -81,6 +81,9 @@ class Tared(Robot):
     def exchange_time(self) -> float:
         return self.inner.exchange_time()
 
+    def idle(self) -> None:
+        self.inner.idle()
+
     def close(self) -> None:
         self.inner.close()
 
