@@ -214,6 +214,23 @@ def test_a_fault_while_held_is_raised_by_the_next_step(ln: Line) -> None:
         assert not r.estopped
 
 
+def test_a_fault_while_held_after_the_last_loop_is_raised_by_close(ln: Line) -> None:
+    r = robot(ln)
+    with ln.client() as c:
+        try:
+            _go(r, r.read().q + 0.02)  # the task's last loop; the robot holds the arm after it
+            c.write_registers(CONTROL_ID, 16 * 4 + 2, [int(FaultBits.ENCODER)])
+            assert wait_for(lambda: r.estopped, timeout=5.0)
+            with pytest.raises(DriveFaultError, match=r"drive 4 \(\w+\) faulted: encoder"):
+                r.close()  # a task that ends now must not report success
+        finally:
+            c.write_registers(CONTROL_ID, 16 * 4 + 2, [0])
+            r.close()
+        with robot(ln) as r2:  # the next run resets the fault and starts
+            r2.step()
+            assert not r2.estopped
+
+
 def test_watchdog_stops_a_forgotten_arm(ln: Line) -> None:
     with robot(ln) as r:
         r.step()

@@ -200,3 +200,16 @@ def test_payload_model_error_shows(tmp_path) -> None:  # type: ignore[no-untyped
     ok = track(ARM, TrackSetup(payload_kg=2.0, model_payload_kg=2.0))
     wrong = track(ARM, TrackSetup(payload_kg=2.0, model_payload_kg=0.0))
     assert wrong["rms_error_mrad"] > 1.5 * ok["rms_error_mrad"]
+
+
+def test_reset_refuses_a_start_mujoco_would_silently_reset() -> None:
+    """A non-finite start rate would make MuJoCo reset its data on the first step (the arm teleported to zero
+    angles with nothing said): refused at once."""
+    sim = SimRobot(ARM, SceneConfig(plate=None))
+    with pytest.raises(ValueError, match="qd0 must be 6 finite joint rates"):
+        sim.reset(qd0=[0.0, 0.0, 0.0, 0.0, 0.0, float("nan")])
+    with pytest.raises(ValueError, match="qd0 must be 6 finite"):
+        sim.reset(qd0=[0.0] * 5)
+    sim.reset(qd0=[0.0, 0.0, 0.0, 0.0, 0.0, 0.1])
+    sim.step()
+    assert np.abs(sim.read().q - ARM.home).max() < 0.01

@@ -33,13 +33,13 @@ feedforward), ``VELOCITY`` and ``VELOCITY_OPEN_LOOP`` cyclic speed (modes 9 and 
   period, and a dropped connection (mdport killed) at once.
 * between control loops the robot holds the arm itself, as libfranka's robot does between ``control`` calls:
   from :meth:`HardwareRobot.activate`, and from :meth:`HardwareRobot.idle` (the control loop calls it when it
-  ends), until the next :meth:`HardwareRobot.step`, a thread of the robot sends a hold cycle every period
-  (position hold where the last position reference was, or where the arm is after a speed or torque command;
-  quick stop while emergency-stopped), with the same supervision as a step; what it detects is raised by the
-  next ``step()``. So a task's set-up between loops (planning, building a controller, a first tick that loads
-  compiled kernels) never starves the drives. Inside a running loop nobody covers for a late controller: a
-  step that comes later than the drives' watchdog finds them faulted, and the process's end ends the holding
-  (the watchdog then stops the drives).
+  ends), until the next :meth:`HardwareRobot.write` or :meth:`HardwareRobot.step`, a thread of the robot sends
+  a hold cycle every period (position hold where the last position reference was, or where the arm is after a
+  speed or torque command; quick stop while emergency-stopped), with the same supervision as a step; what it
+  detects is raised by the next ``write()`` or ``step()``, or by ``close()``. So a task's set-up between loops
+  (planning, building a controller, a first tick that loads compiled kernels) never starves the drives. Inside
+  a running loop nobody covers for a late controller: a step that comes later than the drives' watchdog finds
+  them faulted, and the process's end ends the holding (the watchdog then stops the drives).
 
 The wrench comes from ``wrench_source`` (anything with ``read() -> (6,)``, e.g. :class:`~itech_arm.hardware.NetFT`);
 without one it is zero.
@@ -227,14 +227,18 @@ class HardwareRobot(Robot):
         self._holder_error: BaseException | None = None
 
     # --- configure: read and check, no motion -----------------------------------------------------------------
-    def _run(self, txns: Sequence[Transaction], what: str, attempts: int = 3) -> list[list[int]]:
-        """Run a set-up or shut-down batch (reads and idempotent writes). A frame lost on the line (no answer
-        in time) is asked again, up to ``attempts`` times in all, as a master does while commissioning; any
-        other failure, or the last timeout, is a :class:`HardwareError` naming the step."""
+    def _run(
+        self, txns: Sequence[Transaction], what: str, attempts: int = 3, wait: float | None = None
+    ) -> list[list[int]]:
+        """Run a set-up or shut-down batch (reads and idempotent writes) within ``wait`` s (default: the reply
+        timeout). A frame lost on the line (no answer in time) is asked again, up to ``attempts`` times in all,
+        as a master does while commissioning; any other failure, or the last timeout, is a
+        :class:`HardwareError` naming the step."""
         for attempt in range(attempts):
             try:
                 with self._lock:
-                    return check(self.client.transact(txns, reply_timeout=self.reply_timeout), txns)
+                    got = self.client.transact(txns, reply_timeout=self.reply_timeout if wait is None else wait)
+                    return check(got, txns)
             except MdportTimeoutError as exc:
                 if attempt == attempts - 1:
                     raise HardwareError(f"{what}: {exc} (asked {attempts} times)") from None
@@ -401,13 +405,14 @@ class HardwareRobot(Robot):
         """Whether the robot holds the arm itself (between control loops)."""
         return self._holding
 
-    def _end_holding(self) -> None:
-        """Take the bus back from the holder (its cycle in progress, if any, finishes first); raise what it found."""
+    def _end_holding(self, next_tick: int) -> None:
+        """Take the bus back from the holder (its cycle in progress, if any, finishes first) before tick
+        ``next_tick``'s command is queued or sent; raise what the holder found."""
         with self._lock:
             if self._holding:
                 self._holding = False
                 if self._held_at is not None:  # the next tick is due one period after the holder's last cycle
-                    self._t0 = self._held_at + self.dt - self._tick * self.dt
+                    self._t0 = self._held_at + self.dt - next_tick * self.dt
             err, self._holder_error = self._holder_error, None
         if err is not None:
             raise err
@@ -511,9 +516,11 @@ class HardwareRobot(Robot):
         return self._words(cw, pos, [0] * 6, [0] * 6)
 
     def write(self, command: Command) -> None:
-        """Check, clip and queue the command for the next cycle (see the module docstring)."""
+        """Check, clip and queue the command for the next cycle (see the module docstring). Ends the holding
+        between loops: from the first command of a loop on, the caller's steps drive the arm."""
         if not self._enabled:
             raise HardwareError("the robot is not active (activate() it first)")
+        self._end_holding(self._tick + 1)
         v = np.asarray(command.value, dtype=np.float64)
         if v.shape != (6,):
             raise ValueError(f"command needs 6 joint values, got shape {v.shape}")
@@ -607,7 +614,7 @@ class HardwareRobot(Robot):
         if not self._enabled:
             raise HardwareError("the robot is not active (activate() it first)")
         self._tick += 1
-        self._end_holding()
+        self._end_holding(self._tick)
         due = self._t0 + self._tick * self.dt
         now = time.monotonic()
         if now < due:
@@ -698,8 +705,9 @@ class HardwareRobot(Robot):
                 continue
             st = Statusword.state_of(self._status[k])
             if st in (State.FAULT, State.FAULT_REACTION_ACTIVE):
-                detail = self._fault_detail(k)
-                self.estop(f"drive {self.devices[k]} ({self.desc.joints[k].name}) faulted: {detail}")
+                what = f"drive {self.devices[k]} ({self.desc.joints[k].name}) faulted"
+                self.estop(what)  # the quick stop to the others first; then one quick look at the fault
+                self.estop_reason = f"{what}: {self._fault_detail(k, wait=self.cycle_deadline, attempts=1)}"
                 raise DriveFaultError(f"emergency stop: {self.estop_reason}")
             if st != State.OPERATION_ENABLED:
                 self.estop(f"drive {self.devices[k]} ({self.desc.joints[k].name}) left operation: '{st.value}'")
@@ -721,9 +729,9 @@ class HardwareRobot(Robot):
             )
             raise EmergencyStopError(f"emergency stop: {self.estop_reason}")
 
-    def _fault_detail(self, k: int) -> str:
+    def _fault_detail(self, k: int, wait: float | None = None, attempts: int = 3) -> str:
         try:
-            w = self._run([read(self.devices[k], DIAG_ADDR, DIAG_COUNT)], "reading the fault")[0]
+            w = self._run([read(self.devices[k], DIAG_ADDR, DIAG_COUNT)], "reading the fault", attempts, wait)[0]
         except HardwareError as exc:
             return f"(fault details unreadable: {exc})"
         d = regmap.unpack(w, regmap.DIAGNOSTIC_BLOCK)
@@ -743,8 +751,11 @@ class HardwareRobot(Robot):
 
     def reset_estop(self) -> None:
         """Leave the emergency stop: re-enable every drive holding its present position."""
-        self.estop_reason = None
-        self._missed_in_row = 0
+        with self._lock:  # no hold cycle between clearing the stop and re-enabling
+            self._holding = False
+            self.estop_reason = None
+            self._missed_in_row = 0
+            self._holder_error = None
         self.activate()
 
     @property
@@ -775,7 +786,9 @@ class HardwareRobot(Robot):
             self.client.close()
 
     def close(self) -> None:
-        """:meth:`deactivate`, then release the client."""
+        """:meth:`deactivate`, then release the client. What the robot found while it held the arm after the
+        last loop (a drive fault, mdport lost: the arm was emergency-stopped) is raised here, after the shut-down:
+        a task that ends normally must not report success then."""
         if self._closed:
             return
         try:
@@ -784,9 +797,12 @@ class HardwareRobot(Robot):
             with self._lock:
                 self._closed = True
                 self._holder_wake.notify_all()
+                err, self._holder_error = self._holder_error, None
             if self._holder is not None and self._holder is not threading.current_thread():
                 self._holder.join(timeout=2.0)
             self._release()
+        if err is not None:
+            raise err
 
 
 def open_robot(mdport: str | None, arm: Arm | None = None, **kwargs: Any) -> HardwareRobot:

@@ -408,7 +408,10 @@ class SimRobot(Robot):
             raise ValueError("q0 is outside the joint limits")
         self.data.qpos[self._ids.qpos] = q
         if qd0 is not None:
-            self.data.qvel[self._ids.qvel] = np.asarray(qd0, dtype=np.float64)
+            qd = np.asarray(qd0, dtype=np.float64)
+            if qd.shape != (6,) or not np.isfinite(qd).all():
+                raise ValueError("qd0 must be 6 finite joint rates")
+            self.data.qvel[self._ids.qvel] = qd
         self.t = float(start)
         self.fault = None
         self._set_plate(0.0)
