@@ -106,6 +106,7 @@ def test_metrics_count_a_missed_stroke_fully() -> None:
     m = metrics_for(t, p, p, np.zeros(2000), f_ref, np.array([0, 1.0, 0]))
     assert m["force_rms_error_pct"] == pytest.approx(100.0) and m["out_of_contact_pct"] == pytest.approx(100.0)
     assert m["recontact_peak_ratio"] == float("inf")
+    assert m["force_rms_error_all_pct"] == pytest.approx(100.0 * np.sqrt(0.5), rel=1e-3)  # 1 s of the 2 missed
 
 
 def test_hybrid_on_a_still_plate(learned_IT, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
@@ -211,6 +212,7 @@ def test_a_spike_during_the_approach_is_counted() -> None:
         assert m[name] == quiet[name]  # the stroke figures are blind to it
     assert m["peak_force_N"] == pytest.approx(34.0) and m["peak_force_time_s"] == pytest.approx(1.0)
     assert m["first_touch"]["peak_N"] == pytest.approx(34.0)
+    assert m["force_rms_error_all_pct"] > quiet["force_rms_error_all_pct"] + 10.0  # the whole-run figure sees it
     assert m["first_touch"]["closing_speed_mm_s"] == pytest.approx(45.0)
     assert {"peak_force_N", "first_touch_peak_N", "first_touch_bound_ratio"} <= set(missed_targets(m))
     assert not m["targets_met"]

@@ -173,6 +173,7 @@ def apply_rows(d: dict[str, Any]) -> list[list[Any]]:
         ["whole run: peak force [N]", d["peak_force_N"], tg["peak_force_N"]["limit"], mark("peak_force_N")],
         ["whole run: later contacts [x ref]", d["later_contact_peak_ratio"], 2.0, mark("later_contact_peak_ratio")],
         ["whole run: in-plane RMS [mm]", d["inplane_rms_all_mm"], "-", ""],
+        ["whole run: force RMS [% of ref]", d.get("force_rms_error_all_pct", float("nan")), "-", ""],
     ]
     if ft["touched"]:
         rows += [

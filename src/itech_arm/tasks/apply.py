@@ -7,6 +7,8 @@ task's samples where the reference force exceeds 0.5 N; a "contact" begins where
 0.05 N):
 
 * whole run: ``peak_force_N`` (approach, hover, probe, strokes, lifts, retreat), ``inplane_rms_all_mm``,
+  ``force_rms_error_all_pct`` (RMS of true force minus the run's reference over every sample, zero reference
+  outside strokes, in % of the strokes' mean reference: the strokes' figure beside it, no target of its own),
   ``torque_saturation_s`` (per joint);
 * the first touch (``first_touch``): its peak (the largest force in the 0.3 s after the first contact begins),
   the closing speed at it (the tool's normal speed minus the plate's, the tick before), the time the task's
@@ -137,6 +139,7 @@ def metrics_for(
     inplane = float(np.sqrt(np.mean(d2[s]))) if s.any() else 0.0
     mean_ref = float(f_ref[s].mean()) if s.any() else 0.0
     frms = float(np.sqrt(np.mean((f[s] - f_ref[s]) ** 2))) if s.any() else 0.0
+    frms_all = float(np.sqrt(np.mean((f - f_ref) ** 2))) if n_s else 0.0
     window = max(1, int(round(PEAK_WINDOW / dt)))
     strokes = _runs(s)
     stroke_peaks = []
@@ -183,6 +186,8 @@ def metrics_for(
         "force_rms_error_N": frms,
         "mean_reference_N": mean_ref,
         "force_rms_error_pct": 100.0 * frms / mean_ref if mean_ref > 0 else 0.0,
+        "force_rms_error_all_N": frms_all,
+        "force_rms_error_all_pct": 100.0 * frms_all / mean_ref if mean_ref > 0 else 0.0,
         "recontact_peak_ratio": max(stroke_peaks) if stroke_peaks else 0.0,
         "recontact_peaks": stroke_peaks,
         "out_of_contact_pct": 100.0 * float((f[s] < CONTACT_THRESHOLD).mean()) if s.any() else 0.0,
@@ -592,7 +597,8 @@ def _plot_fig9(
     a.legend(fontsize=8)
     a.set_title(
         f"hybrid control, plate {m['plate']['kind']}: strokes in-plane RMS {m['inplane_rms_mm']:.3f} mm, "
-        f"force RMS {m['force_rms_error_pct']:.1f}%; whole run in-plane {m['inplane_rms_all_mm']:.2f} mm",
+        f"force RMS {m['force_rms_error_pct']:.1f}%; whole run in-plane {m['inplane_rms_all_mm']:.2f} mm, "
+        f"force RMS {m['force_rms_error_all_pct']:.1f}%",
         fontsize=9,
     )
     fig.tight_layout()

@@ -77,7 +77,11 @@ def demo(
         ["stage 2: learned-force error, K = 0.1", "4%", _known(m2b["mean_relative_error"], "{:.2%}")],
         ["stage 2: learned-force error, K = 1", "falls as K rises", _known(m2["mean_relative_error"], "{:.2%}")],
         ["hybrid, moving plate: in-plane RMS", "small (Fig. 9)", f"{m3['inplane_rms_mm']:.3f} mm (target 1 mm)"],
-        ["hybrid, moving plate: force RMS", "not given", f"{m3['force_rms_error_pct']:.1f}% (target 10%)"],
+        [
+            "hybrid, moving plate: force RMS",
+            "not given",
+            f"{m3['force_rms_error_pct']:.1f}% (target 10%); whole run {m3['force_rms_error_all_pct']:.1f}%",
+        ],
         [
             "hybrid, moving plate: re-contact peak",
             "spikes with P, none with PD",
