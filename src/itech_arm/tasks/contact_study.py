@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -27,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from itech_arm.arm import Arm
+from itech_arm.run.cases import Case, StudyInterrupted, run_study
 from itech_arm.run.demo_file import load
 from itech_arm.run.rundir import prepare_out, run_info, write_json
 from itech_arm.sim.bus import BusTiming
@@ -217,23 +217,31 @@ def study_contact(
     progress: bool = False,
     on_case: Callable[[dict[str, Any]], None] | None = None,
 ) -> dict[str, Any]:
-    """Run a sweep's cases (``workers`` processes); ``study_contact.json`` holds every row and the worst of each
-    figure."""
+    """Run a sweep's cases (``workers`` processes, :func:`~itech_arm.run.cases.run_study`: a worker that dies
+    and Ctrl-C are handled as in every study, the partial summary written); ``study_contact_SWEEP.json`` holds
+    every row and the worst of each figure. ``on_case`` sees each row, in the cases' order, once all ran."""
     o = prepare_out(out)
     todo = list(cases) if cases is not None else cases_for(sweep, shapes)
     prepare_learned(arm, o, sorted({c.shape for c in todo}), progress=progress)
-    rows: list[dict[str, Any]] = []
-    if workers <= 1:
-        for c in todo:
-            rows.append(run_case(c, o, arm_file))
-            if on_case:
-                on_case(rows[-1])
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for r in pool.map(run_case, todo, [o] * len(todo), [arm_file] * len(todo)):
-                rows.append(r)
-                if on_case:
-                    on_case(r)
+    jobs = [Case(c.name, run_case, (c, o, arm_file)) for c in todo]
+
+    def summarize(done: dict[str, Any], stop: StudyInterrupted | None) -> dict[str, Any]:
+        rows = [done[j.key] for j in jobs if j.key in done]
+        if on_case:
+            for r in rows:
+                on_case(r)
+        summary = _summary(sweep, rows)
+        if stop is not None:
+            summary["interrupted"] = {"cases_done": len(done), "cases": len(jobs)}
+            stop.summary = o / f"study_contact_{sweep}.json"
+        write_json(o / f"study_contact_{sweep}.json", {**summary, "run": run_info("study contact", sweep=sweep)})
+        return summary
+
+    return run_study(jobs, summarize, workers=workers, progress=progress, label="study contact")
+
+
+def _summary(sweep: str, rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The rows, the worst of each figure and how many cases met every target."""
     keys = (
         "inplane_rms_mm",
         "force_rms_error_pct",
@@ -249,12 +257,10 @@ def study_contact(
         vals = [r[key] for r in rows]
         i = int(np.nanargmax(vals)) if rows else 0
         worst[key] = {"value": vals[i], "case": rows[i]["case"]["name"]} if rows else None
-    summary = {
+    return {
         "sweep": sweep,
         "rows": rows,
         "worst": worst,
         "cases": len(rows),
         "cases_meeting_every_target": sum(1 for r in rows if not r["missed"]),
     }
-    write_json(o / f"study_contact_{sweep}.json", {**summary, "run": run_info("study contact", sweep=sweep)})
-    return summary
