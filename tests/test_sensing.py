@@ -15,10 +15,10 @@ from itech_arm.control.compensation import ToolCompensation
 from itech_arm.hardware.firmware import DriveLine
 from itech_arm.hardware.plant import JointPlant
 from itech_arm.kinematics.encoders import VelocityEstimator, counts_per_radian, quantise
-from itech_arm.robot import Command
+from itech_arm.robot import TICK, Command
 from itech_arm.run.backend import Backend, open_robot
 from itech_arm.run.tare import tare
-from itech_arm.sim import SceneConfig, Sensing, SensorConfig, SimRobot
+from itech_arm.sim import PlateConfig, SceneConfig, Sensing, SensorConfig, SimRobot, Sine, stepping
 
 ARM = Arm.default()
 CPR = counts_per_radian(ARM.description)
@@ -191,3 +191,72 @@ def test_the_controller_and_the_log_see_the_tared_reading_on_the_fused_loop() ->
     weight = _weight(ARM.home)
     assert np.allclose(np.mean(seen, axis=0), weight, atol=0.05)
     assert np.allclose(log.wrench.mean(axis=0), weight, atol=0.05)
+
+
+# --- the compiled sensing stage against its numpy reference ------------------------------------------------------
+STAGE_CASES = {
+    "mini45: filter, offset, drift, encoders, 4 ms estimate": {},
+    "no filter: the data path's noise, offset and drift": {
+        "sensor": SensorConfig(bias=(1.0, -2.0, 0.5, 0.02, -0.01, 0.03), force_drift=0.3, torque_drift=0.01),
+    },
+    "encoders without an estimate, a filter without drift": {
+        "sensing": Sensing(velocity_window=0.0),
+        "sensor": SensorConfig(filter_hz=30.0),
+    },
+    "an 8 ms estimate, exact angles": {"sensing": Sensing(encoders=False, velocity_window=0.008)},
+}
+
+
+@pytest.mark.parametrize("case", STAGE_CASES, ids=list(STAGE_CASES))
+def test_the_compiled_sensing_stage_measures_what_the_numpy_stage_does(case: str) -> None:
+    """The compiled data path's sensing stage (stepping.measure, inside the same compiled call as the physics) gives
+    the numpy stage's (SimRobot._measure on compiled=False) encoders, estimates and wrench stream, to 1e-12, over
+    4500 ticks of a pressing pen on a moving plate: past the noise blocks' 4096 rows, through the fused tick, the
+    step-by-step path with second reads, a pre-roll, a drift evaluated every 10 ms, and a tare's software bias."""
+    T = ARM.fk(ARM.home)
+    T[1, 3] = 0.4005  # the pen half a millimetre into the plate
+    sims = [
+        SimRobot(
+            ARM,
+            SceneConfig(plate=PlateConfig()),
+            plate_motion=Sine(amplitude=0.003, omega=3.0),
+            q0=ARM.ik(T),
+            seed=4,
+            start=-0.05,
+            compiled=c,
+            **STAGE_CASES[case],  # type: ignore[arg-type]
+        )
+        for c in (True, False)
+    ]
+    fast, plain = sims
+    assert fast._where[stepping.SENSING] >= 0 and plain._where[stepping.SENSING] < 0
+    g = ARM.gravity_torque(fast.read().q)
+    plain.read()
+    n = 4500
+    rows = np.zeros((2, n), dtype=TICK)
+    q_true = np.zeros((n, 6))
+    for k in range(n):
+        tau = g + 1.5 * np.sin(0.004 * k + np.arange(6))
+        if k == 2500:  # a tare's software bias: the readings from now on less it
+            for s in sims:
+                s.set_software_bias(s.sensor_offset())
+        for i, s in enumerate(sims):
+            if k % 4:
+                s.tick(Command.torque(tau))
+            else:
+                s.write(Command.torque(tau))
+                s.step()
+                if k % 8 == 0:
+                    s.read()  # a read between steps (a second one samples again where the sensor streams)
+                s.read()
+            rows[i, k] = s.record
+        q_true[k] = fast.data.qpos[:6]
+    np.testing.assert_array_equal(fast.data.qpos, plain.data.qpos)  # the same physics underneath
+    np.testing.assert_array_equal(rows[0]["t"], rows[1]["t"])
+    for name in ("q", "qd", "wrench"):
+        np.testing.assert_allclose(rows[0][name], rows[1][name], rtol=0, atol=1e-12, err_msg=name)
+    # what was compared is measured, not the truth: noise in the wrench, and (with encoders) counts in the angles
+    assert np.diff(rows[0]["wrench"][:, 0]).std() > 1e-4
+    assert (np.abs(rows[0]["q"] - q_true).max() > 1e-9) == fast.sensing.encoders
+    if fast._ft_filter:  # the compiled stage's noise block ran out once and was drawn again
+        assert fast._sense[stepping.S_FT_ROW] == n - stepping.FT_ROWS  # one row a period

@@ -18,8 +18,10 @@ physics step (one physics step old, like a sensor sampled before the servo updat
 
 Data path: the robot keeps its tick in one record (:attr:`SimRobot.record`, :data:`~itech_arm.robot.TICK`) that
 ``read`` returns views of, ``write`` fills with the command and ``step`` refills in one compiled call
-(:mod:`itech_arm.sim.stepping`: the physics steps, the plate's prescribed motion, the sensor model), so the loop
-logs a tick with one copy. The plate's motion and the sensor noise are drawn ahead in blocks.
+(:mod:`itech_arm.sim.stepping`: the physics steps, the plate's prescribed motion, the sensor model, and the
+realistic sensing stage), so the loop logs a tick with one copy. The plate's
+motion and the sensor noise are drawn ahead in blocks. ``compiled=False`` runs the same path in numpy, with the
+sensing stage's numpy reference (``SimRobot._measure``).
 
 Sensing as on the real arm, by default (:class:`Sensing`; :meth:`Sensing.ideal` switches all of it off):
 
@@ -305,8 +307,6 @@ class SimRobot(Robot):
         self._drift_w = (2.0 * math.pi / np.array(DRIFT_PERIODS))[:, None]
         self._drift_phase = drng.uniform(0.0, 2.0 * math.pi, (nper, 6))
         self._drift_amp = np.broadcast_to(drift * math.sqrt(2.0 / nper), (nper, 6)).copy()  # sum's std = drift
-        self._drift = np.zeros(6)
-        self._drift_next = -math.inf
         # the encoders: counts, and the drive's velocity estimate from them, sampled every control period
         self._cpr = counts_per_radian(d)
         self._quantise = self.sensing.encoders
@@ -316,8 +316,8 @@ class SimRobot(Robot):
         # the Net F/T's low-pass: the true wrench and the records' noise through a first-order filter
         fc = sc.filter_hz
         self._ft_filter = fc is not None and fc > 0
-        self._ft_sig = np.zeros(6)
-        self._ft_noise = np.zeros(6)
+        self._ft_std = np.zeros(6)
+        self._ft_a = self._ft_b = self._ft_alpha = 0.0
         if self._ft_filter:
             assert fc is not None
             h = self.dt  # sampled once per control period
@@ -350,7 +350,9 @@ class SimRobot(Robot):
         self._hand = np.zeros(6)
         # the data path: the tick record and its float64 view, MuJoCo's arrays and addresses, blocks drawn ahead
         self.compiled = compiled  # False: the same path through the Python bindings (what the kernels are tested on)
-        self._buf = np.zeros(stepping.buffer_size(self.substeps))  # the data path's one buffer (stepping.py)
+        periods = self._estimator.periods if self._estimator is not None else 0
+        block = stepping.sensing_block_size(periods)
+        self._buf = np.zeros(stepping.buffer_size(self.substeps, block))  # the data path's one buffer (stepping.py)
         self._buf[stepping.RANGE : stepping.RANGE + 6] = self._range
         self._buf[stepping.TAU_MAX : stepping.TAU_MAX + 6] = self._tau_max
         self._buf[stepping.DT] = self.dt
@@ -361,14 +363,60 @@ class SimRobot(Robot):
         self._w = self._buf[stepping.W : stepping.W + 6]
         self._fresh = False  # the record's wrench was sampled by the last step and not read yet
         drive = (self._drive_q, self._drive_v) if self._moving_plate else (-1, -1)
-        self._where = w = stepping.where(self.model, self.data, drive, (self._tilt_q, self._tilt_v), self.substeps)
+        tilt = (self._tilt_q, self._tilt_v)
+        self._where = w = stepping.where(
+            self.model, self.data, drive, tilt, self.substeps, compiled and self._realistic
+        )
         self._plate = self._buf[w[stepping.PLATE] : w[stepping.NOISE]].reshape(stepping.PLATE_TICKS, self.substeps, 4)
-        self._noise = self._buf[w[stepping.NOISE] :].reshape(stepping.NOISE_ROWS, 6)
+        self._noise = self._buf[w[stepping.NOISE] : w[stepping.NOISE] + 6 * stepping.NOISE_ROWS].reshape(-1, 6)
+        self._sensing_block(self._buf[self._buf.size - block :], periods)
         self._refill_noise()
         self.t = 0.0
         self.reset(q0, start=start)
 
     # --- set-up ---------------------------------------------------------------------------------------
+    def _sensing_block(self, s: FloatArray, periods: int) -> None:
+        """The sensing stage's constants and states in its block ``s`` (the layout in :mod:`itech_arm.sim.stepping`),
+        the states as views of it: the compiled stage and the numpy reference (:meth:`_measure`) share them."""
+        S = stepping
+        self._sense = s
+        s[S.S_QUANTISE], s[S.S_PERIODS], s[S.S_FILTER], s[S.S_DRIFT_ON] = (
+            self._quantise,
+            periods,
+            self._ft_filter,
+            self._drift_on,
+        )
+        s[S.S_FT_A], s[S.S_FT_B], s[S.S_FT_ALPHA] = self._ft_a, self._ft_b, self._ft_alpha
+        s[S.S_CPR : S.S_CPR + 6] = self._cpr
+        if self._estimator is not None:
+            s[S.S_SCALE : S.S_SCALE + 6] = (
+                self._estimator._scale
+            )  # the estimator's own numbers: both paths agree exactly
+        s[S.S_FT_STD : S.S_FT_STD + 6] = self._ft_std
+        s[S.S_RANGE : S.S_RANGE + 6] = self._range
+        s[S.S_DRIFT_W : S.S_DRIFT_W + 3] = self._drift_w[:, 0]
+        s[S.S_DRIFT_PHASE : S.S_DRIFT_PHASE + 18] = self._drift_phase.ravel()
+        s[S.S_DRIFT_AMP : S.S_DRIFT_AMP + 18] = self._drift_amp.ravel()
+        s[S.S_ZERO : S.S_ZERO + 6] = self._zero
+        self._zero = s[S.S_ZERO : S.S_ZERO + 6]
+        self._ft_sig = s[S.S_FT_SIG : S.S_FT_SIG + 6]
+        self._ft_noise = s[S.S_FT_NOISE : S.S_FT_NOISE + 6]
+        self._drift = s[S.S_DRIFT : S.S_DRIFT + 6]
+        self._ft_block = s[S.S_FT : S.S_RING].reshape(S.FT_ROWS, 6)
+        self._ring = s[S.S_RING :].reshape(periods + 1, 6)
+        s[S.S_DRIFT_NEXT] = -math.inf
+        if self.compiled and self._ft_filter:  # (the numpy reference draws six numbers a period instead)
+            self._refill_ft()
+
+    @property
+    def _drift_next(self) -> float:
+        """When the drift is evaluated again (s; in the sensing block, shared by both paths)."""
+        return float(self._sense[stepping.S_DRIFT_NEXT])
+
+    @_drift_next.setter
+    def _drift_next(self, t: float) -> None:
+        self._sense[stepping.S_DRIFT_NEXT] = t
+
     def _find_ids(self) -> _Ids:
         m = self.model
 
@@ -423,12 +471,16 @@ class SimRobot(Robot):
         self._draw_plate()  # the plate's motion drawn ahead again from t = 0
         self._drift_next = -math.inf
         if self._ft_filter:
-            self._ft_sig = -self.data.sensordata[:6].copy()
-            self._ft_noise = self._rng.standard_normal(6) * self._ft_std
-        if self._estimator is not None:
+            self._ft_sig[:] = -self.data.sensordata[:6]
+            self._ft_noise[:] = self._rng.standard_normal(6) * self._ft_std
+        est = self._estimator
+        if est is not None:
             c = self.data.qpos[:6] * self._cpr
             cq = np.round(c) if self._quantise else c
-            self._estimator.reset(cq, self.data.qvel[:6] * self._cpr * self.dt)
+            est.reset(cq, self.data.qvel[:6] * self._cpr * self.dt)
+            self._ring[:] = est._ring  # the compiled stage's ring as the estimator's (its private state: read once)
+            self._sense[stepping.S_EST_I] = est._i
+            self._sense[stepping.S_VALUE : stepping.S_VALUE + 6] = est.value
         if self._realistic:
             self._buf[stepping.T] = self.t
             self._w[:] = -self.data.sensordata[:6] + self._zero
@@ -515,32 +567,30 @@ class SimRobot(Robot):
             d.ctrl[:6] = qd_ref
 
     def step(self) -> None:
-        """Advance one control period (``substeps`` physics steps), moving the plate as prescribed."""
-        self._advance_clock()
-        if self.compiled:
+        """Advance one control period (``substeps`` physics steps), moving the plate as prescribed, and sample the
+        sensors."""
+        self.t = self._clock_after()
+        if self.compiled:  # (with realistic sensing, its stage too: stepping.measure)
             refill = stepping.advance(self._where, self._buf)
         else:
             refill = stepping.advance_plain(self.model, self.data, self._where, self._buf)
-        self._buf[stepping.T] = self.t
         self._fresh = True
         if refill:
             self._refill(refill)
-        if self._realistic:
+        if self._realistic and not self.compiled:
             self._measure()
 
     def tick(self, command: Command) -> State:
         """:meth:`write`, :meth:`step`, :meth:`read`: one control period in one call (a torque command: one
         compiled call), the tick just done kept in :attr:`last_tick` for the loop to log."""
         if self._fast_path(command):
+            t = self._clock_after()
             refill = stepping.tick(command.value, self._where, self._buf, self.saturation.torque)
             if refill >= 0:
-                self._advance_clock()
-                self._buf[stepping.T] = self.t
+                self.t = t
                 self._fresh = False  # this tick's sample is the one returned
                 if refill:
                     self._refill(refill)
-                if self._realistic:
-                    self._measure()
                 return _state(State, (self.t, self._q, self._qd, self._w))
         self.write(command)  # (a refused command: write says why)
         self.step()
@@ -562,6 +612,14 @@ class SimRobot(Robot):
             self._draw_plate()
         if which & stepping.REFILL_NOISE:
             self._refill_noise()
+        if which & stepping.REFILL_SENSING:
+            self._refill_ft()
+
+    def _refill_ft(self) -> None:
+        """The compiled stage's block of the filtered records' noise, drawn ahead: the very numbers the numpy
+        reference draws six at a time from the same generator."""
+        self._ft_block[:] = self._ft_rng.standard_normal((stepping.FT_ROWS, 6))
+        self._sense[stepping.S_FT_ROW] = 0
 
     def plate_motion_changed(self) -> None:
         """Tell the simulator that :attr:`plate_motion` changed (replaced, or a scenario's start time set): its
@@ -581,18 +639,24 @@ class SimRobot(Robot):
             block[:, :, 2:] = np.array([self.plate_tilt(float(x)) for x in times.ravel()]).reshape(ticks, n, 2)
         self._buf[stepping.PLATE_ROW] = 0
 
-    def _advance_clock(self) -> None:
-        """One control period on (the record's time follows in the data path); a pre-roll ends exactly at the
-        task's t = 0."""
+    def _clock_after(self) -> float:
+        """The time one control period on, also where the data path takes the record's time from
+        (``stepping.CLOCK``); a pre-roll ends exactly at the task's t = 0."""
         t = self.t + self.dt
-        self.t = 0.0 if abs(t) < 1e-9 else t
+        t = 0.0 if abs(t) < 1e-9 else t
+        self._buf[stepping.CLOCK] = t
+        return t
 
     def _measure(self, sample: bool = True) -> None:
         """Realistic sensing (the module docstring), once per control period after the physics (``sample``;
         False: the sensors as they stand, at reset): the record's encoders become whole counts, its rates the
         drive's estimate from them, its wrench the Net F/T's filtered stream (the true wrench and the records'
         noise through its low-pass) plus the zero offset and the drift, clipped at the range. The true values
-        stay in MuJoCo's data (and the truth methods)."""
+        stay in MuJoCo's data (and the truth methods).
+
+        This numpy stage is the reference: ``compiled=False`` runs it after each period; the compiled data path
+        runs :func:`itech_arm.sim.stepping.measure` inside its own call instead (tested equal), and both use it
+        at reset."""
         d = self.data
         if self._measured:
             c = d.qpos[:6] * self._cpr
@@ -624,8 +688,8 @@ class SimRobot(Robot):
         """The wrist sensor's zero drift at the current time (N, Nm; slow: evaluated every 10 ms)."""
         t = self.t
         if t >= self._drift_next:
-            self._drift = (self._drift_amp * np.sin(self._drift_w * t + self._drift_phase)).sum(axis=0)
-            self._drift_next = t + 0.01
+            self._drift[:] = (self._drift_amp * np.sin(self._drift_w * t + self._drift_phase)).sum(axis=0)
+            self._drift_next = t + stepping.DRIFT_EVERY
         return self._drift
 
     def _following(self, e: FloatArray) -> None:
@@ -678,7 +742,7 @@ class SimRobot(Robot):
             raise ValueError(f"the software bias must be 6 finite numbers, got {o!r}")
         delta = o - self._software_bias
         self._software_bias = o.copy()
-        self._zero = self._bias - o
+        self._zero[:] = self._bias - o
         k = int(self._buf[stepping.NOISE_ROW])
         self._noise[k:] -= delta  # the noise rows drawn ahead (offset included), not read yet
         self._w -= delta  # the reading in the record

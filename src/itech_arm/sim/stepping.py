@@ -2,16 +2,21 @@
 
 A simulator tick is: the command into MuJoCo's ``ctrl``; before each physics step the plate's joints set as its
 motion prescribes, then ``mj_step``; then the encoders and the wrist sensor sampled (ATI sign, noise, range)
-into the robot's tick record (:data:`~itech_arm.robot.TICK`). Through the Python bindings that is a dozen calls
+into the robot's tick record (:data:`~itech_arm.robot.TICK`), and with realistic sensing the sensors' models
+(:func:`measure`: encoder counts, the drive's velocity estimate, the Net F/T's filter, offset and drift)
+applied to that record. Through the Python bindings that is a dozen calls
 per tick, each dearer than its arithmetic. :func:`advance` does all of it in one kernel that calls MuJoCo's own
 ``mj_step`` through its C API (the very library the Python bindings wrap, loaded once; model and data passed by
 address), and :func:`write_torque` checks and applies a torque command. :func:`advance_plain` and
 :func:`write_torque_plain` are the same steps through the Python bindings: the reference the kernels are
-tested against (``SimRobot(compiled=False)`` runs on them).
+tested against (``SimRobot(compiled=False)`` runs on them, and then its numpy sensing stage,
+``SimRobot._measure``, the reference of :func:`measure`).
 
 Layout of the tick record as float64s (:data:`~itech_arm.robot.TICK`, checked at import): t 0, q 1-6, qd 7-12,
 wrench 13-18, command 19-24, contact force 25, plate displacement 26, bus time 27. The sensor is sampled at
-every step (and again at every further read before the next step), like a sensor that streams.
+every step (and again at every further read before the next step), like a sensor that streams. The record's
+time after a period is the robot's clock (``CLOCK``, set before the call: the robot keeps time, a pre-roll ending
+exactly at 0).
 """
 
 from __future__ import annotations
@@ -35,10 +40,12 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 # The robot's one float64 buffer: its tick record (robot.TICK: the tick being read and commanded), the sensor's
-# range, the torque limits, the control period, the rows of the blocks drawn ahead in use, the last tick's record
-# as it was when stepped (LAST), then the blocks: the plate's joints at every physics step of the next PLATE_TICKS
-# ticks (y, y_dot, tilt, tilt_rate), and NOISE_ROWS rows of sensor noise (bias included).
+# range, the torque limits, the control period, the rows of the blocks drawn ahead in use, the time after the
+# coming period (CLOCK), the last tick's record as it was when stepped (LAST), then the blocks: the plate's joints
+# at every physics step of the next PLATE_TICKS ticks (y, y_dot, tilt, tilt_rate), NOISE_ROWS rows of sensor noise
+# (bias included), and the sensing stage's block (its layout below).
 T, Q, QD, W, CMD, FC, PY, RANGE, TAU_MAX, DT, PLATE_ROW, NOISE_ROW = 0, 1, 7, 13, 19, 25, 26, 28, 34, 40, 41, 42
+CLOCK = 43
 LAST, BLOCKS = 44, 72
 PLATE_TICKS, NOISE_ROWS = 1024, 4096
 _LAYOUT = {"t": T, "q": Q, "qd": QD, "wrench": W, "command": CMD, "contact_force": FC, "plate_y": PY}
@@ -47,22 +54,30 @@ if any(_FIELDS[name][1] != 8 * i for name, i in _LAYOUT.items()) or TICK.itemsiz
     raise ImportError("itech_arm.sim.stepping: its offsets no longer match robot.TICK; update both together")
 # What the kernels find where (int64s): MuJoCo's model and data, the addresses and sizes of qpos, qvel,
 # sensordata and ctrl, the plate's drive and tilt joints (qpos, qvel addresses; -1 where the scene has none),
-# physics steps per tick, and where in the buffer the two blocks start.
+# physics steps per tick, where in the buffer the two blocks start, and where the sensing block starts (-1: the
+# sensing stage is off, the record keeps the true state and the sensor's sample).
 MODEL, DATA, QPOS, QVEL, SENSORDATA, CTRL, NQ, NV, NSENSOR, NU = range(10)
-DRIVE_Q, DRIVE_V, TILT_Q, TILT_V, SUBSTEPS, PLATE, NOISE, WHERE = range(10, 18)
+DRIVE_Q, DRIVE_V, TILT_Q, TILT_V, SUBSTEPS, PLATE, NOISE, SENSING, WHERE = range(10, 19)
 # what advance() asks for before the next step
-REFILL_PLATE, REFILL_NOISE = 1, 2
+REFILL_PLATE, REFILL_NOISE, REFILL_SENSING = 1, 2, 4
 
 
-def buffer_size(substeps: int) -> int:
-    """Floats in a robot's buffer with ``substeps`` physics steps per tick."""
-    return BLOCKS + PLATE_TICKS * substeps * 4 + NOISE_ROWS * 6
+def buffer_size(substeps: int, sensing_block: int = 0) -> int:
+    """Floats in a robot's buffer with ``substeps`` physics steps per tick and a sensing block of
+    ``sensing_block`` floats (:func:`sensing_block_size`)."""
+    return BLOCKS + PLATE_TICKS * substeps * 4 + NOISE_ROWS * 6 + sensing_block
 
 
 def where(
-    m: mujoco.MjModel, d: mujoco.MjData, drive: tuple[int, int], tilt: tuple[int, int], substeps: int
+    m: mujoco.MjModel,
+    d: mujoco.MjData,
+    drive: tuple[int, int],
+    tilt: tuple[int, int],
+    substeps: int,
+    sensing_on: bool = False,
 ) -> IntArray:
-    """The addresses the kernels work on (the ``WHERE`` layout); valid while ``m`` and ``d`` live."""
+    """The addresses the kernels work on (the ``WHERE`` layout); valid while ``m`` and ``d`` live. The sensing
+    block (at the buffer's end, after the noise block) is applied by :func:`advance` if ``sensing_on``."""
     w = np.zeros(WHERE, dtype=np.int64)
     w[MODEL], w[DATA] = m._address, d._address
     w[QPOS], w[QVEL], w[SENSORDATA], w[CTRL] = (a.ctypes.data for a in (d.qpos, d.qvel, d.sensordata, d.ctrl))
@@ -70,6 +85,7 @@ def where(
     w[DRIVE_Q], w[DRIVE_V] = drive
     w[TILT_Q], w[TILT_V] = tilt
     w[SUBSTEPS], w[PLATE], w[NOISE] = substeps, BLOCKS, BLOCKS + PLATE_TICKS * substeps * 4
+    w[SENSING] = w[NOISE] + NOISE_ROWS * 6 if sensing_on else -1
     return w
 
 
@@ -107,6 +123,151 @@ def _at(typingctx: Any, address: Any) -> Any:
 at: Any = intrinsic(_at)
 
 
+# --- the realistic sensing stage -----------------------------------------------------------------------------
+# What SimRobot reports by default is not MuJoCo's state but what the arm's sensors give (sim/robot.py has the
+# models and their sources): encoder angles rounded to whole counts, the drive's velocity estimate (the windowed
+# count difference of kinematics.encoders.VelocityEstimator), and the Net F/T's reading (its first-order low-pass
+# over the true wrench and the 7 kHz records' noise, the zero offset, the slow drift, clipped at the range).
+# measure() does all of it for one period inside advance(), in the same compiled call as the physics: from
+# Python, the same dozen numpy calls on 6-vectors cost about three times the physics step. Its reference is the
+# numpy stage it replaces, SimRobot._measure (with the Python VelocityEstimator), which SimRobot(compiled=False)
+# runs; tests/test_sensing.py checks that the two measure the same values over thousands of ticks, to 1e-12. Same
+# arithmetic in the same order (no fastmath), and the same random streams: the filtered records' noise is drawn
+# ahead in blocks of FT_ROWS rows from the very generator the numpy stage draws six numbers a period from.
+# (It lives in this file, not a module of its own: numba's cache is per file, and a cached kernel is not compiled
+# again when a kernel or a constant of another file that it uses changes.)
+#
+# The stage's state and constants are one float64 block s at the end of the robot's buffer; offsets into s:
+# flags and scalars: S_QUANTISE (1: round to whole counts), S_PERIODS (the estimator's window in periods; 0:
+# MuJoCo's exact rate), S_FILTER (1: the Net F/T's low-pass), S_DRIFT_ON, S_FT_ROW (the noise block's next row),
+# S_EST_I (the estimator ring's newest slot), S_DRIFT_NEXT (s: when the drift is evaluated again), S_FT_A, S_FT_B,
+# S_FT_ALPHA (the filter's coefficients per period); 6-vectors: S_CPR (counts per joint radian), S_SCALE (the
+# estimator's 1 / (counts per rad x window)), S_FT_SIG and S_FT_NOISE (the filter's two states), S_FT_STD (the
+# filtered records' noise), S_ZERO (what a reading adds: the offset less a software bias), S_RANGE, S_DRIFT (the
+# drift now), S_VALUE (the estimate); the drift's sinusoids: S_DRIFT_W (3 angular rates), S_DRIFT_PHASE and
+# S_DRIFT_AMP (3 x 6, row-major); S_FT: FT_ROWS rows of 6 standard normals; S_RING: the estimator's
+# S_PERIODS + 1 past counts.
+S_QUANTISE, S_PERIODS, S_FILTER, S_DRIFT_ON, S_FT_ROW, S_EST_I, S_DRIFT_NEXT, S_FT_A, S_FT_B, S_FT_ALPHA = range(10)
+S_CPR, S_SCALE, S_FT_SIG, S_FT_NOISE, S_FT_STD, S_ZERO, S_RANGE, S_DRIFT, S_VALUE = range(10, 64, 6)
+S_DRIFT_W, S_DRIFT_PHASE, S_DRIFT_AMP = 64, 67, 85
+S_FT = 103
+FT_ROWS = 4096
+S_RING = S_FT + 6 * FT_ROWS
+DRIFT_EVERY = 0.01  # s: the drift is slow; it is evaluated again after this long
+
+
+def sensing_block_size(periods: int) -> int:
+    """Floats in the sensing block of an estimator over ``periods`` control periods (0: none).
+
+    >>> sensing_block_size(4) - sensing_block_size(0)  # the estimator's ring: 4 + 1 past counts of 6 joints
+    24
+    """
+    return S_RING + 6 * (periods + 1)
+
+
+@kernel
+def drift(t: float, s: FloatArray) -> None:
+    """The sensor's zero drift at time ``t`` (s) into ``s[S_DRIFT:S_DRIFT+6]``: the sum over the sinusoids
+    ``amp sin(w t + phase)``, evaluated again only once ``t`` reaches ``s[S_DRIFT_NEXT]`` (every
+    :data:`DRIFT_EVERY` s), as ``SimRobot._drift_now`` does.
+
+    >>> s = np.zeros(sensing_block_size(0))
+    >>> s[S_DRIFT_W : S_DRIFT_W + 3] = np.pi / 2.0  # a 4 s period
+    >>> s[S_DRIFT_AMP : S_DRIFT_AMP + 6] = 1.0  # the first sinusoid, amplitude 1 on every axis
+    >>> drift(1.0, s); float(s[S_DRIFT]), float(s[S_DRIFT_NEXT])
+    (1.0, 1.01)
+    >>> s[S_DRIFT_W : S_DRIFT_W + 3] = 0.0; drift(1.005, s); float(s[S_DRIFT])  # held until 1.01 s
+    1.0
+    """
+    if t >= s[S_DRIFT_NEXT]:
+        for i in range(6):
+            acc = s[S_DRIFT_AMP + i] * np.sin(s[S_DRIFT_W] * t + s[S_DRIFT_PHASE + i])
+            for p in range(1, 3):
+                acc += s[S_DRIFT_AMP + 6 * p + i] * np.sin(s[S_DRIFT_W + p] * t + s[S_DRIFT_PHASE + 6 * p + i])
+            s[S_DRIFT + i] = acc
+        s[S_DRIFT_NEXT] = t + DRIFT_EVERY
+
+
+@kernel
+def measure(
+    qpos: FloatArray,
+    qvel: FloatArray,
+    sensordata: FloatArray,
+    t: float,
+    q: FloatArray,
+    qd: FloatArray,
+    w: FloatArray,
+    s: FloatArray,
+) -> int:
+    """One period's sample of the sensors into the record's ``q``, ``qd`` and ``w`` (written in place), from
+    MuJoCo's true joint state (``qpos``, ``qvel``: the arm's first six) and wrist sensor (``sensordata[:6]``,
+    MuJoCo's sign), at time ``t`` (s).
+
+    * encoders: ``q = c / cpr`` with ``c = qpos cpr`` rounded to whole counts (ties to even, as ``np.round``);
+    * the drive's estimate: the counts into the ring, ``qd = (c - c_{periods ago}) scale``; without one, MuJoCo's
+      rate;
+    * the Net F/T: ``sig += alpha (-sensordata - sig)`` (the true wrench, ATI's sign, through the low-pass),
+      ``noise = a noise + b std z`` (the records' noise through it, ``z`` the noise block's next row), and
+      ``w = sig + noise + zero``; without the filter, ``w`` is the data path's sample as it stands;
+    * ``w += drift(t)``, clipped at ``+-range``.
+
+    Returns 1 when that was the noise block's last row (refill it before the next period), else 0.
+
+    >>> s = np.zeros(sensing_block_size(1))
+    >>> s[S_QUANTISE], s[S_PERIODS], s[S_CPR : S_CPR + 6], s[S_SCALE : S_SCALE + 6] = 1.0, 1.0, 1024.0, 1.0
+    >>> s[S_RANGE : S_RANGE + 6] = 100.0
+    >>> q, qd, w = np.zeros(6), np.zeros(6), np.zeros(6)
+    >>> qpos = np.array([10.4, 10.5, 11.5, 0.0, 0.0, 0.0]) / 1024.0  # 1024 counts per rad
+    >>> measure(qpos, np.zeros(6), np.zeros(6), 0.0, q, qd, w, s)
+    0
+    >>> (q[:3] * 1024).tolist(), qd[:3].tolist()  # whole counts (ties to even); the rate from counts 0 before
+    ([10.0, 10.0, 12.0], [10.0, 10.0, 12.0])
+    """
+    if s[S_QUANTISE] != 0.0 or s[S_PERIODS] != 0.0:
+        periods = int(s[S_PERIODS])
+        n1 = periods + 1
+        k = (int(s[S_EST_I]) + 1) % n1
+        old = S_RING + 6 * ((k + 1) % n1)
+        new = S_RING + 6 * k
+        for i in range(6):
+            c = qpos[i] * s[S_CPR + i]
+            if s[S_QUANTISE] != 0.0:
+                c = np.rint(c)
+            q[i] = c / s[S_CPR + i]
+            if periods > 0:
+                s[new + i] = c
+                s[S_VALUE + i] = (c - s[old + i]) * s[S_SCALE + i]
+                qd[i] = s[S_VALUE + i]
+            else:
+                qd[i] = qvel[i]
+        if periods > 0:
+            s[S_EST_I] = k
+    refill = 0
+    if s[S_FILTER] != 0.0:
+        r = min(int(s[S_FT_ROW]), FT_ROWS - 1)
+        z = S_FT + 6 * r
+        alpha, a, b = s[S_FT_ALPHA], s[S_FT_A], s[S_FT_B]
+        for i in range(6):
+            s[S_FT_SIG + i] += alpha * (-sensordata[i] - s[S_FT_SIG + i])
+            s[S_FT_NOISE + i] *= a
+            s[S_FT_NOISE + i] += b * s[S_FT_STD + i] * s[z + i]
+            w[i] = s[S_FT_SIG + i] + s[S_FT_NOISE + i] + s[S_ZERO + i]
+        s[S_FT_ROW] = r + 1
+        refill = 1 if r + 1 >= FT_ROWS else 0
+    if s[S_DRIFT_ON] != 0.0:
+        drift(t, s)
+        for i in range(6):
+            w[i] += s[S_DRIFT + i]
+    for i in range(6):
+        x, lim = w[i], s[S_RANGE + i]
+        if x > lim:
+            x = lim
+        if x < -lim:
+            x = -lim
+        w[i] = x
+    return refill
+
+
 @kernel
 def sense(where: IntArray, buf: FloatArray) -> int:
     """One sample of the wrist sensor into the record: ATI's sign (the tool side's force on the sensor, minus
@@ -126,10 +287,12 @@ def sense(where: IntArray, buf: FloatArray) -> int:
 @kernel
 def advance(where: IntArray, buf: FloatArray) -> int:
     """One control period: ``where[SUBSTEPS]`` physics steps, each after setting the plate's drive and tilt
-    joints from the plate block's next row; then the tick record one period later: time, encoders (the first six
-    joints), the wrist wrench (:func:`sense`), the pen tip's contact force and the plate's displacement. The
-    record as it was before (read and commanded) is kept at ``LAST``.
-    Returns which blocks ran out (:data:`REFILL_PLATE`, :data:`REFILL_NOISE`): refill them before the next."""
+    joints from the plate block's next row; then the tick record one period later: time (``buf[CLOCK]``), encoders
+    (the first six joints), the wrist wrench (:func:`sense`), the pen tip's contact force and the plate's
+    displacement, and where ``where[SENSING]`` has a block, the sensing stage on that record
+    (:func:`measure`). The record as it was before (read and commanded) is kept at ``LAST``.
+    Returns which blocks ran out (:data:`REFILL_PLATE`, :data:`REFILL_NOISE`, :data:`REFILL_SENSING`): refill
+    them before the next."""
     for i in range(RANGE):
         buf[LAST + i] = buf[i]  # the tick as it was read and commanded
     qpos = carray(at(where[QPOS]), where[NQ])
@@ -146,13 +309,19 @@ def advance(where: IntArray, buf: FloatArray) -> int:
             qvel[tv] = buf[row + 3]
         mj_step(where[MODEL], where[DATA])
     buf[PLATE_ROW] = j + 1
-    buf[T] = buf[T] + buf[DT]
+    buf[T] = buf[CLOCK]
     for i in range(6):
         buf[Q + i] = qpos[i]
         buf[QD + i] = qvel[i]
     refill = sense(where, buf)
-    buf[FC] = carray(at(where[SENSORDATA]), where[NSENSOR])[6]
+    sensordata = carray(at(where[SENSORDATA]), where[NSENSOR])
+    buf[FC] = sensordata[6]
     buf[PY] = qpos[dq] if dq >= 0 else 0.0
+    b = where[SENSING]
+    if b >= 0:
+        s = buf[b:]
+        if measure(qpos, qvel, sensordata, buf[T], buf[Q : Q + 6], buf[QD : QD + 6], buf[W : W + 6], s):
+            refill |= REFILL_SENSING
     return refill | (REFILL_PLATE if j + 1 >= PLATE_TICKS else 0)
 
 
@@ -195,7 +364,8 @@ def sense_plain(d: mujoco.MjData, where: IntArray, buf: FloatArray) -> int:
 
 
 def advance_plain(m: mujoco.MjModel, d: mujoco.MjData, where: IntArray, buf: FloatArray) -> int:
-    """:func:`advance` through MuJoCo's Python bindings and numpy."""
+    """:func:`advance` through MuJoCo's Python bindings and numpy, without the sensing stage (the robot applies
+    its numpy reference, ``SimRobot._measure``, after it)."""
     buf[LAST : LAST + RANGE] = buf[:RANGE]
     dq, dv, tq, tv, n = (int(x) for x in where[DRIVE_Q : SUBSTEPS + 1])
     j = min(int(buf[PLATE_ROW]), PLATE_TICKS - 1)
@@ -207,7 +377,7 @@ def advance_plain(m: mujoco.MjModel, d: mujoco.MjData, where: IntArray, buf: Flo
             d.qpos[tq], d.qvel[tv] = plate[j, i, 2], plate[j, i, 3]
         mujoco.mj_step(m, d)
     buf[PLATE_ROW] = j + 1
-    buf[T] = buf[T] + buf[DT]
+    buf[T] = buf[CLOCK]
     buf[Q : Q + 6] = d.qpos[:6]
     buf[QD : QD + 6] = d.qvel[:6]
     refill = sense_plain(d, where, buf)
