@@ -36,12 +36,20 @@ def compiled_kernels_loaded() -> None:
     tick, where the drives' watchdog would trip (seen in CI on a fresh clone)."""
     from itech_arm.control import ComputedTorque, gains_for_bandwidth, reference_from
     from itech_arm.robot import Command, State
-    from itech_arm.sim import SceneConfig, SimRobot
+    from itech_arm.sim import SceneConfig, Sensing, SimRobot
     from itech_arm.trajectory.profiles import plan
 
     a = Arm.default()
     path = plan([a.home, a.home + 0.01], vmax=a.description.velocity_limits, amax=a.description.acceleration_limits)
     ct = ComputedTorque(a, reference_from(path), *gains_for_bandwidth([12.0] * 6), friction=True)
     ct.update(State(0.0, a.home.copy(), np.zeros(6), np.zeros(6)))
-    sim = SimRobot(a, SceneConfig(plate=None))
-    sim.tick(Command.torque(a.gravity_torque(a.home)))
+    hold = Command.torque(a.gravity_torque(a.home))
+    # every entry of the simulator's data path (sim/stepping.py): the fused tick, write + step (advance, with the
+    # realistic sensing stage inside), and a second read between steps (sense) on exact sensing
+    for sensing in (None, Sensing.ideal()):
+        sim = SimRobot(a, SceneConfig(plate=None), sensing=sensing)
+        sim.tick(hold)
+        sim.write(hold)
+        sim.step()
+        sim.read()
+        sim.read()
