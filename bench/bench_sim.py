@@ -16,7 +16,11 @@ Rows:
   physics and nothing else: gravity-holding torque, the plate driven along its prescribed motion, the pen kept
   pressing on it. The contact this keeps costs MuJoCo more than the falling arm: it is the floor of the loops.
 * the loops: ``run/loop.run`` on ``SimRobot`` with a constant torque (the read/write/log path), Eq. 28 computed
-  torque, stage 1 (Eq. 29), stage 2 (Eq. 30-33), hybrid (Eq. 34-38) and impedance (Eq. 39-41).
+  torque, stage 1 (Eq. 29), stage 2 (Eq. 30-33), hybrid (Eq. 34-38) and impedance (Eq. 39-41), all on the
+  simulator's default realistic sensing (encoder counts, the drive's velocity estimate, the Net F/T's filter,
+  noise, offset and drift: ``SimRobot``'s sensing stage, compiled into its data path);
+* ``read/write/log, exact sensing``: the read/write/log path with ``Sensing.ideal()`` (no sensing stage), to
+  show what the realistic stage costs.
 
 Columns: CPU time per tick; the ratio to ``mj_step alone`` (median and range over the repeats); the ratio to the
 physics of the loops; the share of the row's wall time spent inside ``mj_step`` (MuJoCo's own step timer: what
@@ -45,7 +49,7 @@ from itech_arm.compiled import kernel
 from itech_arm.control import ComputedTorque, gains_for_bandwidth, reference_from
 from itech_arm.robot import Command, Controller, Mode, State
 from itech_arm.run.loop import Log, run
-from itech_arm.sim import PlateConfig, SceneConfig, SimRobot, Sine, stepping
+from itech_arm.sim import PlateConfig, SceneConfig, Sensing, SimRobot, Sine, stepping
 from itech_arm.trajectory import plan
 
 TARGETS = {
@@ -58,11 +62,12 @@ TARGETS = {
 }
 
 
-def pressing_sim(arm: Arm) -> tuple[SimRobot, np.ndarray]:
+def pressing_sim(arm: Arm, sensing: Sensing | None = None) -> tuple[SimRobot, np.ndarray]:
     T = arm.fk(arm.home)
     T[1, 3] = 0.4005  # the pen half a millimetre into the plate's rest surface
     q = arm.ik(T)
-    sim = SimRobot(arm, SceneConfig(plate=PlateConfig()), plate_motion=Sine(amplitude=0.001, omega=2.0), q0=q)
+    plate = Sine(amplitude=0.001, omega=2.0)
+    sim = SimRobot(arm, SceneConfig(plate=PlateConfig()), plate_motion=plate, q0=q, sensing=sensing)
     return sim, q
 
 
@@ -148,9 +153,9 @@ def rows(arm: Arm, n: int) -> dict[str, Callable[[], Run]]:
         sim.step()
         return (lambda: physics_only(sim._where, sim._buf, n)), sim.data
 
-    def loop(make: Callable[[], Controller]) -> Callable[[], Run]:
+    def loop(make: Callable[[], Controller], sensing: Sensing | None = None) -> Callable[[], Run]:
         def build() -> Run:
-            sim, _ = pressing_sim(arm)
+            sim, _ = pressing_sim(arm, sensing)
             ctrl = make()
             log = Log.allocate(n)
 
@@ -161,7 +166,13 @@ def rows(arm: Arm, n: int) -> dict[str, Callable[[], Run]]:
 
         return build
 
-    return {"mj_step alone": raw, "physics of the loops": floor, **{k: loop(v) for k, v in controllers.items()}}
+    exact = {"read/write/log, exact sensing": loop(controllers["read/write/log"], Sensing.ideal())}
+    return {
+        "mj_step alone": raw,
+        "physics of the loops": floor,
+        **{k: loop(v) for k, v in controllers.items()},
+        **exact,
+    }
 
 
 def main() -> int:
@@ -212,7 +223,7 @@ def main() -> int:
             f"{args.repeats} repeats x {n} ticks; load average {load0[0]:.1f} at start, {load1[0]:.1f} at end (2 cores)"
         )
         head = (
-            f"{'row':24} {'CPU us/tick':>11} {'ratio to mj_step (range)':>26} {'to physics':>10} {'in mj_step':>10} "
+            f"{'row':30} {'CPU us/tick':>11} {'ratio to mj_step (range)':>26} {'to physics':>10} {'in mj_step':>10} "
             f"{'wall RTF':>8} {'target':>7}"
         )
         print(head)
@@ -222,7 +233,7 @@ def main() -> int:
             tgt = f">= {r['target']}" if r["target"] else ""
             mark = "" if not r["target"] else ("  met" if r["ratio"] >= r["target"] else "  missed")
             print(
-                f"{r['row']:24} {r['us_per_tick']:11.1f} {rng:>26} {r['ratio_to_physics']:10.2f} "
+                f"{r['row']:30} {r['us_per_tick']:11.1f} {rng:>26} {r['ratio_to_physics']:10.2f} "
                 f"{100 * r['share_in_mj_step']:9.0f}% {r['realtime_factor']:7.0f}x {tgt:>7}{mark}"
             )
     return 0
