@@ -12,6 +12,16 @@ kernel and plain version agree to rounding), ``error_model="numpy"`` (a division
 numpy does, instead of raising). The first compiled call of a process pays numba's start-up (about 1 s here,
 once); ``NUMBA_DISABLE_JIT=1`` runs every kernel as the plain Python it is written in. (A kernel defined
 interactively, outside a file, is compiled without the cache.)
+
+The cache is per source file: a cached kernel is compiled again when its own file changes, but not when a kernel
+or a module constant of another file that it calls or reads changes (numba's documented limitation; measured
+here: a changed callee in another file left its caller running the old code, and the kernel-against-numpy test
+still passing). So a kernel's callees sit in its own file where they can (:mod:`itech_arm.sim.stepping` keeps
+the sensing stage beside the physics that calls it). Where a kernel calls into another file (the controllers'
+kernels call :mod:`itech_arm.control.actuation`'s, :mod:`itech_arm.control.task_space`'s and
+:mod:`itech_arm.control.compensation`'s), delete the cache after editing the callee
+(``find src -name '*.nbi' -delete``), and after a pull or a merge that changes only a callee's file; a fresh
+clone or a reinstall compiles anew.
 """
 
 from __future__ import annotations
