@@ -388,10 +388,8 @@ class SimRobot(Robot):
         )
         s[S.S_FT_A], s[S.S_FT_B], s[S.S_FT_ALPHA] = self._ft_a, self._ft_b, self._ft_alpha
         s[S.S_CPR : S.S_CPR + 6] = self._cpr
-        if self._estimator is not None:
-            s[S.S_SCALE : S.S_SCALE + 6] = (
-                self._estimator._scale
-            )  # the estimator's own numbers: both paths agree exactly
+        if self._estimator is not None:  # the estimator's own numbers, so that both paths agree exactly
+            s[S.S_SCALE : S.S_SCALE + 6] = self._estimator._scale
         s[S.S_FT_STD : S.S_FT_STD + 6] = self._ft_std
         s[S.S_RANGE : S.S_RANGE + 6] = self._range
         s[S.S_DRIFT_W : S.S_DRIFT_W + 3] = self._drift_w[:, 0]
