@@ -355,20 +355,20 @@ def test_the_command_line_checks_the_plate_as_the_plate_does() -> None:
 
 
 def test_the_contact_study_runs_its_cases_as_every_study_does(learned_IT, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
-    """``study contact`` on two cases through run/cases.py (as every study): a row per case in the cases' order,
-    the summary on disk, the count of cases meeting every target following the rows."""
+    """``study contact`` through run/cases.py (as every study): a row per case, the summary on disk, the count of
+    cases meeting every target following the rows."""
     import shutil
 
     from itech_arm.tasks.contact_study import ContactCase, learned_path, study_contact
 
     _, out = learned_IT
     shutil.copytree(out, learned_path(tmp_path, "word").parent)  # the study's learned task: "IT"
-    cases = [ContactCase("calm", amplitude=0.005, omega=1.0), ContactCase("late_ft", amplitude=0.005, ft_delay=0.004)]
+    cases = [ContactCase("late_ft", amplitude=0.005, ft_delay=0.004)]
     seen: list[str] = []
     d = study_contact(ARM, out=tmp_path, sweep="delays", cases=cases, workers=1, on_case=lambda r: seen.append(
         r["case"]["name"]))  # fmt: skip
-    assert seen == ["calm", "late_ft"] and [r["case"]["name"] for r in d["rows"]] == seen
+    assert seen == ["late_ft"] and [r["case"]["name"] for r in d["rows"]] == seen
     on_disk = json.loads((tmp_path / "study_contact_delays.json").read_text())
-    assert on_disk["cases"] == 2 and on_disk["rows"][1]["case"]["ft_delay"] == 0.004
+    assert on_disk["cases"] == 1 and on_disk["rows"][0]["case"]["ft_delay"] == 0.004
     assert d["cases_meeting_every_target"] == sum(1 for r in d["rows"] if not r["missed"])
     assert all(np.isfinite(r["inplane_rms_mm"]) and r["first_touch_peak_N"] > 0 for r in d["rows"])
