@@ -7,8 +7,6 @@ import math
 import sys
 from typing import Any
 
-import numpy as np
-
 from itech_arm.cli import common
 
 PROFILES = ("cubic", "trapezoid", "quintic")
@@ -134,6 +132,8 @@ def _pose(values: list[float] | None, deg: bool) -> Any:
 
 
 def cmd_torque(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from itech_arm.dynamics.analysis import most_extended_pose
     from itech_arm.tasks.analyze import joint_target, torque_run
 
@@ -204,6 +204,8 @@ def cmd_torque(args: argparse.Namespace) -> int:
 
 
 def cmd_payload(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from itech_arm.tasks.analyze import payload_run
 
     starts = None if args.q_from is None else [np.array(common.angles(q, args.deg, "--from")) for q in args.q_from]
@@ -232,6 +234,8 @@ def cmd_payload(args: argparse.Namespace) -> int:
 
 def payload_text(d: dict[str, Any]) -> str:
     """The paper-vs-ours table of :func:`~itech_arm.tasks.analyze.payload_run` as text."""
+    import numpy as np
+
     labels = [r["label"] for r in d["readings"]]
     width = max(len(r["figure"]) + len(r["unit"]) + 3 for r in d["paper"])
     cw = max(17, *(len(x) for x in labels))

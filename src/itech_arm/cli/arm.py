@@ -6,8 +6,6 @@ import argparse
 import math
 from typing import Any
 
-import numpy as np
-
 from itech_arm.cli import common
 from itech_arm.tasks.ranges import DURATION_PLAN, RATE_PLAN
 
@@ -137,6 +135,8 @@ def cmd_model(args: argparse.Namespace) -> int:
 
 
 def cmd_fk(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from itech_arm.tasks.arm_queries import fk_report
 
     q = common.angles(args.q, args.deg)
@@ -216,6 +216,8 @@ def cmd_ik(args: argparse.Namespace) -> int:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from itech_arm.tasks.arm_queries import plan_run
 
     wps = [

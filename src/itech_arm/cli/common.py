@@ -18,7 +18,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
-from itech_arm.checks import Range
+from itech_arm.bounds import Range
 
 # Exit codes: 0 success; 1 the run finished but missed a target or failed at run time; 2 bad input or usage;
 # 3 a pose or path is unreachable; 130 interrupted (Ctrl-C).

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from itech_arm.checks import Range
+from itech_arm.bounds import Range
 from itech_arm.cli import common
 
 CUTOFF = Range(0.5, 200.0, "Hz")

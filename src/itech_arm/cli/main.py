@@ -75,8 +75,6 @@ def _interrupted(exc: KeyboardInterrupt) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code (see :mod:`itech_arm.cli.common`)."""
-    from itech_arm.kinematics.inverse import UnreachableError
-
     with warnings.catch_warnings():
         warnings.showwarning = _warning
         try:
@@ -85,7 +83,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             if out is not None and isinstance(out, str | Path) and getattr(args, "checks_out", True):
                 common.check_writable(out)
             code = args.func(args)
-        except (UnreachableError, common.ServiceUnreachableError) as exc:
+        except (_unreachable_error(), common.ServiceUnreachableError) as exc:
             common.fail(str(exc))
             return common.EXIT_UNREACHABLE
         except (ValueError, FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError) as exc:
@@ -106,6 +104,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             common.fail(f"internal error: {type(exc).__name__}: {exc} (set ITECH_ARM_DEBUG=1 for the traceback)")
             return common.EXIT_FAILED
     return int(code or 0)
+
+
+def _unreachable_error() -> type[Exception]:
+    """The kinematics' UnreachableError (exit code 3), looked up only once the kinematics are loaded: a command
+    that never imported them (``--help``, ``--version``, the hardware daemons) cannot have raised it, and
+    starts without numpy."""
+    inverse = sys.modules.get("itech_arm.kinematics.inverse")
+    error: type[Exception] = common.ServiceUnreachableError if inverse is None else inverse.UnreachableError
+    return error
 
 
 def _discard_stdout() -> None:

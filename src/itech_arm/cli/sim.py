@@ -7,9 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from itech_arm.checks import Range
+from itech_arm.bounds import Range
 from itech_arm.cli import common
 from itech_arm.cli.identify import WORKFLOW
 from itech_arm.tasks.ranges import RATE, SEED
@@ -183,6 +181,8 @@ def _register_excite_collide(ssub: Any) -> None:
 
 
 def cmd_track(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from itech_arm.tasks.track import TrackSetup, backend_factory, track
 
     arm = common.load_arm(args)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from itech_arm.checks import Range
+from itech_arm.bounds import Range
 from itech_arm.cli import common
 from itech_arm.cli.teach import STAGES
 from itech_arm.tasks.ranges import CONTACT_STIFFNESS, STIFFNESS_SCALE

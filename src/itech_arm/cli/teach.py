@@ -8,7 +8,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from itech_arm.checks import Range
+from itech_arm.bounds import Range
 from itech_arm.cli import common
 from itech_arm.tasks.ranges import (
     CONTACT_DAMPING,

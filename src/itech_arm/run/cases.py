@@ -38,7 +38,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
 from itech_arm.files import atomic_open
-from itech_arm.run import loop
 
 if TYPE_CHECKING:  # (the arm, and Pinocchio with it, only where a case runs: the CLI's parser imports this module)
     from itech_arm.arm import Arm
@@ -205,6 +204,8 @@ def timed_call(case: Case, inputs: Sequence[Any]) -> tuple[Any, Timing]:
 
 # --- one after another -------------------------------------------------------------------------------------------
 def _serial(cases: Sequence[Case], bar: _Bar, times: dict[str, Timing]) -> dict[str, Any]:
+    from itech_arm.run import loop
+
     done: dict[str, Any] = {}
     with loop.reporting_ticks(bar.ticks):
         for c in cases:
@@ -225,6 +226,8 @@ def _worker_init(counter: Any, started: Any) -> None:
     """A worker ignores Ctrl-C (the study stops it), reports its ticks to the study's counter and the cases it
     starts to the study."""
     global _counter, _started
+    from itech_arm.run import loop  # (here, as in _serial: the CLI's parser imports this module without numpy)
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _counter, _started = counter, started
     loop.report_ticks(_count)

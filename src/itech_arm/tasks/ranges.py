@@ -8,12 +8,12 @@ import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
-import numpy as np
-from numpy.typing import NDArray
+from itech_arm.bounds import Range
 
-from itech_arm.checks import Range
+if TYPE_CHECKING:  # (numpy only where a limit is checked: the command line's parser imports this module)
+    import numpy as np
+    from numpy.typing import NDArray
 
-if TYPE_CHECKING:
     from itech_arm.arm import Arm
 
 RATE = Range(100.0, 20_000.0, "Hz")  # control rate
@@ -50,6 +50,8 @@ WORKERS = Range(1, 4096, "", integer=True)  # a study's worker processes
 
 def check_in_limits(arm: Arm, qs: Sequence[NDArray[np.float64]], what: str = "waypoint") -> None:
     """Raise a one-line ValueError if a configuration is outside the joint limits."""
+    import numpy as np
+
     lo, hi = arm.joint_limits
     for k, w in enumerate(qs):
         bad = (w < lo - 1e-12) | (w > hi + 1e-12)
