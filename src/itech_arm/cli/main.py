@@ -18,21 +18,28 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from itech_arm.cli import analyze as analyze_cli
-from itech_arm.cli import apply as apply_cli
-from itech_arm.cli import arm as arm_cli
 from itech_arm.cli import common
-from itech_arm.cli import hardware as hardware_cli
-from itech_arm.cli import identify as identify_cli
-from itech_arm.cli import sim as sim_cli
-from itech_arm.cli import study as study_cli
-from itech_arm.cli import teach as teach_cli
 
-GROUPS = (arm_cli, analyze_cli, sim_cli, teach_cli, study_cli, apply_cli, hardware_cli, identify_cli)
+# The command modules (under itech_arm.cli) in the order of the help, with the commands each registers. Running a
+# command imports and registers its own module only; the top-level help, --version and a command line that names
+# no known command build the whole parser (tests/test_cli_startup.py checks this table against the modules).
+GROUPS: dict[str, tuple[str, ...]] = {
+    "arm": ("model", "fk", "ik", "plan", "export"),
+    "analyze": ("analyze",),
+    "sim": ("sim",),
+    "teach": ("teach", "learn"),
+    "study": ("study",),
+    "apply": ("apply", "impedance", "demo"),
+    "hardware": ("driver", "driver-sim", "mdport", "ft-sim", "ft"),
+    "identify": ("identify",),
+}
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The full argument parser."""
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The argument parser: the whole of it, or with ``argv`` that starts with a command, the parser of that
+    command's module alone (the same subcommand parser, without importing the other modules)."""
+    import importlib
+
     from itech_arm import __version__
 
     p = common.Parser(
@@ -42,9 +49,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--version", action="version", version=f"itech-arm {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for group in GROUPS:
-        group.register(sub)
+    for name in _groups(argv):
+        importlib.import_module(f"itech_arm.cli.{name}").register(sub)
     return p
+
+
+def _groups(argv: Sequence[str] | None) -> list[str]:
+    """The modules :func:`build_parser` registers: the named command's, or (no command first, an option
+    before it, an unknown one) every module.
+
+    >>> _groups(["fk", "0", "1"]), _groups(["driver-sim", "--help"]), len(_groups(["--help"])), len(_groups(["x"]))
+    (['arm'], ['hardware'], 8, 8)
+    """
+    command = next(iter(argv), None) if argv is not None else None
+    owner = [name for name, commands in GROUPS.items() if command in commands]
+    return owner or list(GROUPS)
 
 
 def _warning(message: Any, category: Any, filename: str, lineno: int, file: Any = None, line: Any = None) -> None:
@@ -78,7 +97,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     with warnings.catch_warnings():
         warnings.showwarning = _warning
         try:
-            args = build_parser().parse_args(argv)
+            argv = sys.argv[1:] if argv is None else list(argv)
+            args = build_parser(argv).parse_args(argv)
             out = getattr(args, "out", None)
             if out is not None and isinstance(out, str | Path) and getattr(args, "checks_out", True):
                 common.check_writable(out)

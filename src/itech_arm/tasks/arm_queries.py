@@ -4,19 +4,18 @@ kinematics and the planner, and return plain dictionaries the CLI prints as text
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from itech_arm.arm import Arm
-from itech_arm.files import write_text
 from itech_arm.kinematics.euler import matrix_from_zyx, zyx_from_matrix
 from itech_arm.kinematics.inverse import branch_of
-from itech_arm.kinematics.urdf import to_urdf
-from itech_arm.run.rundir import prepare_out, run_info, write_csv, write_json
 from itech_arm.tasks.ranges import DURATION_PLAN, RATE_PLAN, check_in_limits
-from itech_arm.trajectory.profiles import Profile, plan
+
+if TYPE_CHECKING:  # (the planner, run directories, the URDF writer: imported where plan and export use them)
+    from itech_arm.trajectory.profiles import Profile
 
 FloatArray = NDArray[np.float64]
 
@@ -142,6 +141,8 @@ def plan_run(
     out: str | Path | None,
 ) -> dict[str, Any]:
     """Plan a synchronised joint path, sample it and (with ``out``) write ``plan.csv`` and ``plan.png``."""
+    from itech_arm.trajectory.profiles import plan
+
     d = arm.description
     lo, hi = arm.joint_limits
     check_in_limits(arm, waypoints)
@@ -163,6 +164,8 @@ def plan_run(
         "acceleration_limit": amax.tolist(),
     }
     if out is not None:
+        from itech_arm.run.rundir import prepare_out, run_info, write_csv, write_json
+
         o = prepare_out(out)
         cols = (
             ["t"] + [f"q{i}" for i in range(1, 7)] + [f"qd{i}" for i in range(1, 7)] + [f"qdd{i}" for i in range(1, 7)]
@@ -184,6 +187,9 @@ def plan_run(
 
 def export_urdf(arm: Arm, out: str | Path | None) -> str:
     """The URDF text; written atomically to ``out`` when given."""
+    from itech_arm.files import write_text
+    from itech_arm.kinematics.urdf import to_urdf
+
     text = to_urdf(arm.description)
     if out is not None:
         write_text(out, text)
