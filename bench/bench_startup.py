@@ -1,27 +1,40 @@
 """Start-up time of the commands that need no plotting, against the imports they cannot avoid.
 
-Each command runs as a fresh process (the console script), ``--repeat`` times; the table prints the median
-wall time and the target (0.35 s). The baselines beside them: Python itself, ``import numpy``, ``import
-pinocchio`` (the kinematics commands need both), so that a slow, shared machine shows as a slow baseline.
+Each command runs as a fresh process (the console script), ``--repeat`` times, the commands interleaved (one
+round runs each once) so that a change in the machine's load reaches every row alike. The table prints the
+median wall time, the median CPU time of the process (user + system: what the command costs, less sensitive to
+other processes on a shared machine) and the target (0.35 s of wall time). The baselines beside them: Python
+itself, ``import numpy``, ``import pinocchio`` (the kinematics commands need numpy; the dynamics ones
+Pinocchio), so that a slow, shared machine shows as a slow baseline. The load average is printed before and
+after.
 
-    .venv/bin/python bench/bench_startup.py [--repeat 7]
+The commands run as after ``pip install``: with Python's bytecode cache (a first run of each writes it, then the
+timed runs read it), even where ``PYTHONDONTWRITEBYTECODE`` is set in this shell; ``--no-bytecode`` times them
+compiling every module from source instead (a read-only checkout without a cache).
+
+    .venv/bin/python bench/bench_startup.py [--repeat 9] [--no-bytecode]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 EXE = Path(sys.executable).with_name("itech-arm")
-TARGET = 0.35  # s
+TARGET = 0.35  # s, wall
 POSE = ["0.24", "0.36531", "0", "3.14159265", "0", "0"]
 COMMANDS: list[tuple[str, list[str]]] = [
     ("itech-arm --version", [str(EXE), "--version"]),
     ("itech-arm --help", [str(EXE), "--help"]),
+    ("itech-arm fk --help", [str(EXE), "fk", "--help"]),
+    ("itech-arm sim track --help", [str(EXE), "sim", "track", "--help"]),
+    ("itech-arm study teaching --help", [str(EXE), "study", "teaching", "--help"]),
     ("itech-arm model", [str(EXE), "model"]),
     ("itech-arm fk Q", [str(EXE), "fk", "0", "1", "0", "1", "0", "0"]),
     ("itech-arm ik --pose P", [str(EXE), "ik", "--pose", *POSE]),
@@ -37,27 +50,60 @@ BASELINES: list[tuple[str, list[str]]] = [
 ]
 
 
-def median_time(argv: list[str], repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False)
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+def run_once(argv: list[str], env: dict[str, str]) -> tuple[float, float, int]:
+    """One run: wall time (s), the process's CPU time (user + system, s) and its exit code."""
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    _, status, usage = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - t0
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    return wall, usage.ru_utime + usage.ru_stime, proc.returncode
+
+
+def child_env(bytecode: bool, cache: str) -> dict[str, str]:
+    env = dict(os.environ)
+    if bytecode:
+        env.pop("PYTHONDONTWRITEBYTECODE", None)
+    else:  # an empty cache that is never written: every module compiled from source, every time
+        env["PYTHONDONTWRITEBYTECODE"] = "1"
+        env["PYTHONPYCACHEPREFIX"] = cache
+    return env
+
+
+def load() -> str:
+    return ", ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--repeat", type=int, default=7, help="runs per command (default 7)")
+    ap.add_argument("--repeat", type=int, default=9, help="runs per command (default 9)")
+    ap.add_argument("--no-bytecode", action="store_true", help="compile every module from source in every run")
     args = ap.parse_args()
-    rows = [(name, median_time(argv, args.repeat), None) for name, argv in BASELINES]
-    rows += [(name, median_time(argv, args.repeat), TARGET) for name, argv in COMMANDS]
-    width = max(len(r[0]) for r in rows)
-    print(f"{'start-up (median of ' + str(args.repeat) + ')':{width}}  {'time [s]':>9}  {'target':>7}  met")
-    for name, t, target in rows:
+    rows = [(name, argv, None) for name, argv in BASELINES] + [(name, argv, TARGET) for name, argv in COMMANDS]
+    with tempfile.TemporaryDirectory(prefix="bench-startup-") as cache:
+        env = child_env(not args.no_bytecode, cache)
+        print(f"load average (1, 5, 15 min) before: {load()}; {os.cpu_count()} cores; python {sys.version.split()[0]}")
+        for name, argv, _ in rows:  # warm-up: the bytecode cache, the file cache
+            _, _, code = run_once(argv, env)
+            if code != 0:
+                raise SystemExit(f"{name}: exit code {code}")
+        walls: dict[str, list[float]] = {name: [] for name, _, _ in rows}
+        cpus: dict[str, list[float]] = {name: [] for name, _, _ in rows}
+        for _ in range(args.repeat):
+            for name, argv, _ in rows:
+                wall, cpu, _ = run_once(argv, env)
+                walls[name].append(wall)
+                cpus[name].append(cpu)
+        after = load()
+    width = max(len(name) for name, _, _ in rows)
+    title = f"start-up, median of {args.repeat} ({'no bytecode cache' if args.no_bytecode else 'bytecode cached'})"
+    print(f"{title:{width}}  wall [s]   CPU [s]  target  met")
+    for name, _, target in rows:
+        t = statistics.median(walls[name])
         met = "-" if target is None else ("yes" if t <= target else "NO")
         tgt = "-" if target is None else f"{target:.2f}"
-        print(f"{name:{width}}  {t:9.3f}  {tgt:>7}  {met}")
+        print(f"{name:{width}}  {t:8.3f}  {statistics.median(cpus[name]):8.3f}  {tgt:>6}  {met}")
+    print(f"load average after: {after}")
 
 
 if __name__ == "__main__":

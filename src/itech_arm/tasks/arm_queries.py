@@ -105,6 +105,12 @@ def pose_from_args(position: ArrayLike | None, zyx: ArrayLike | None, matrix: Ar
     return T
 
 
+def _position_error(arm: Arm, q: FloatArray, T: FloatArray) -> float:
+    """How far (m, largest coordinate) the tool at ``q`` is from ``T``'s position, by the closed-form forward
+    kinematics (Eq. 1-4, numpy only: ik starts without loading Pinocchio)."""
+    return float(np.abs(arm.fk_frames(q)[7, :3, 3] - T[:3, 3]).max())
+
+
 def ik_report(arm: Arm, T: FloatArray, *, all_branches: bool, q_near: ArrayLike | None) -> dict[str, Any]:
     """All branches (with their pose error and whether they fit the limits) or the selected solution."""
     if all_branches:
@@ -119,7 +125,7 @@ def ik_report(arm: Arm, T: FloatArray, *, all_branches: bool, q_near: ArrayLike 
             if np.isnan(q).any():
                 rows.append({"branch": b, "q": None, "within_limits": False, "error_m": None})
                 continue
-            err = float(np.abs(arm.fk(q)[:3, 3] - T[:3, 3]).max())
+            err = _position_error(arm, q, T)
             rows.append({"branch": b, "q": q.tolist(), "within_limits": bool(not np.isnan(W[b]).any()), "error_m": err})
         return {"target": pose_dict(T), "branches": rows}
     q = arm.ik(T, q_near=q_near)
@@ -127,7 +133,7 @@ def ik_report(arm: Arm, T: FloatArray, *, all_branches: bool, q_near: ArrayLike 
         "target": pose_dict(T),
         "q": q.tolist(),
         "branch": branch_of(q),
-        "error_m": float(np.abs(arm.fk(q)[:3, 3] - T[:3, 3]).max()),
+        "error_m": _position_error(arm, q, T),
     }
 
 
