@@ -36,8 +36,10 @@ SHORT = CircleSetup(plate="sine", duration=2.5, plate_start=0.5, plate_stop=2.0)
 def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """An impedance run of 2.5 s on the moving plate: its directory, with run.rrd written when it finished."""
     out = tmp_path_factory.mktemp("impedance")
-    with recording.session(rrd=True):  # (the test suite turns recordings off elsewhere: conftest.py)
-        impedance_run(ARM, SHORT, out=out)
+    with pytest.MonkeyPatch.context() as mp:  # (the test suite turns recordings off elsewhere: conftest.py)
+        mp.setenv("ITECH_ARM_RRD", "1")
+        with recording.session(rrd=True):  # written by the session's recording process, from the run's scene
+            impedance_run(ARM, SHORT, out=out)
     return out
 
 
@@ -134,6 +136,43 @@ def test_a_failed_recording_leaves_no_file(run_dir: Path, tmp_path: Path) -> Non
     with pytest.raises(ValueError, match="time column t"):
         recording.write_recording(tmp_path)
     assert sorted(os.listdir(tmp_path)) == ["timeseries.csv"]
+
+
+def test_a_session_writes_its_recordings_in_a_process_of_its_own(
+    run_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from itech_arm.run.rundir import write_csv, write_json
+
+    cols, data = read_csv(run_dir / "timeseries.csv")
+    good, bad = tmp_path / "good", tmp_path / "bad"
+    write_csv(good / "timeseries.csv", cols, data[:300])
+    write_csv(bad / "timeseries.csv", ["q1", "q2"], np.zeros((2, 2)))  # no time column
+    monkeypatch.setenv("ITECH_ARM_RRD", "1")
+    failed = r"bad/run\.rrd not written: a run's table needs its time column t"
+    with pytest.warns(RuntimeWarning, match=failed), recording.session(rrd=True):
+        background = recording._STATE.background
+        assert background is not None and background.proc.poll() is None  # started with the session
+        for d in (good, bad):
+            write_json(d / "metrics.json", {"run": {"command": "test"}})  # finishes the directory
+        assert background.sent == [good, bad]  # handed over, not written here
+    assert background.proc.returncode == 0 and recording._STATE.background is None
+    assert sorted(os.listdir(good)) == ["metrics.json", "run.rrd", "timeseries.csv"]
+    assert sorted(os.listdir(bad)) == ["metrics.json", "timeseries.csv"]  # no file, no temporary left behind
+    # the same recording as one written here (the arm's default scene: no run's loop in this test)
+    here = recording.write_recording(good, out=tmp_path / "here.rrd")
+    got, want = frame(good / "run.rrd"), frame(here)
+    assert sorted(got.column_names) == sorted(want.column_names)
+    for name in ("/signals/joints/q:Scalars:scalars", "/world/joints/joint3:Transform3D:quaternion"):
+        assert got.column(name).to_pylist() == want.column(name).to_pylist(), name
+
+
+def test_itech_arm_rrd_0_turns_recordings_off_in_sessions_too(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("ITECH_ARM_RRD", "0")
+    with recording.session(rrd=True):
+        assert not recording._STATE.rrd and recording._STATE.background is None
+    monkeypatch.setenv("ITECH_ARM_RRD", "1")
+    with recording.session(rrd=False):
+        assert not recording._STATE.rrd and recording._STATE.background is None
 
 
 def _free_port() -> int:

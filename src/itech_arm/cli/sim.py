@@ -79,6 +79,7 @@ def register(sub: Any) -> None:
     common.add_arm(t)
     common.add_json(t)
     t.set_defaults(func=cmd_track)
+    common.add_view(t, live=False)  # --no-rrd
 
     v = ssub.add_parser(
         "view",

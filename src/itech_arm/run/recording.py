@@ -19,7 +19,10 @@ length. Arrow scale: 1 N is 1 cm (:data:`FORCE_SCALE`), 1 Nm is 10 cm (:data:`TO
 
 Run directories get their recording when they are finished (:func:`finished`, called by
 :func:`itech_arm.run.rundir.write_json` for ``metrics.json``), from the scene of the last run of the loop in
-this thread (:func:`note_run`). The command line's ``--no-rrd`` and ``--view`` set :func:`session`.
+this thread (:func:`note_run`). The command line's ``--no-rrd`` and ``--view`` set :func:`session`. Within a
+session the recordings are written by a process of their own, started with the session: it imports Rerun (seconds)
+while the run goes, and writes each finished directory's recording while the command carries on; the session
+ends once every recording is written. Outside a session they are written in the calling process.
 """
 
 from __future__ import annotations
@@ -27,8 +30,11 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import os
+import pickle
 import re
 import shutil
+import signal
+import subprocess
 import sys
 import tempfile
 import threading
@@ -102,9 +108,15 @@ class _State:
     """The process's recording settings (:func:`session`; recordings are on unless ``$ITECH_ARM_RRD`` is ``0``)
     and, per thread, the last run's scene."""
 
-    rrd: bool = dataclasses.field(default_factory=lambda: os.environ.get("ITECH_ARM_RRD", "1") != "0")
+    rrd: bool = dataclasses.field(default_factory=lambda: _allowed())
     view: _Viewer | None = None
+    background: _Background | None = None
     local: threading.local = dataclasses.field(default_factory=threading.local)
+
+
+def _allowed() -> bool:
+    """Recordings are on unless ``$ITECH_ARM_RRD`` is ``0`` (for the whole process, sessions included)."""
+    return os.environ.get("ITECH_ARM_RRD", "1") != "0"
 
 
 _STATE = _State()
@@ -112,19 +124,30 @@ _STATE = _State()
 
 @contextlib.contextmanager
 def session(rrd: bool = True, view: str | None = None) -> Iterator[str | None]:
-    """Within the block, finished run directories get ``run.rrd`` unless ``rrd`` is False, and with ``view``
-    every run of the loop streams live to a viewer: ``"auto"`` (the native viewer where there is a display,
-    else Rerun's web viewer on a loopback port), ``"web"``, ``"native"``, or the gRPC address of a running
-    viewer (``rerun+http://127.0.0.1:9876/proxy``). Yields the address to open (None without a view)."""
-    old_rrd, old_view = _STATE.rrd, _STATE.view
+    """Within the block, finished run directories get ``run.rrd`` unless ``rrd`` is False (or
+    ``$ITECH_ARM_RRD`` is ``0``), and with ``view`` every run of the loop streams live to a viewer: ``"auto"``
+    (the native viewer where there is a display, else Rerun's web viewer on a loopback port), ``"web"``,
+    ``"native"``, or the gRPC address of a running viewer (``rerun+http://127.0.0.1:9876/proxy``). Yields the
+    address to open (None without a view).
+
+    The recordings are written by a process of the session's own (:class:`_Background`), started here so that
+    its import of Rerun runs beside the run; leaving the block waits until every recording is written (each
+    atomically), so run directories are complete when the session ends, as without it."""
+    old = _STATE.rrd, _STATE.view, _STATE.background
+    rrd = rrd and _allowed()
     viewer = _Viewer.start(view) if view else None
-    _STATE.rrd, _STATE.view = rrd, viewer
+    background = _Background.start() if rrd else None
+    _STATE.rrd, _STATE.view, _STATE.background = rrd, viewer, background
     try:
         yield viewer.address if viewer is not None else None
     finally:
-        _STATE.rrd, _STATE.view = old_rrd, old_view
-        if viewer is not None:
-            viewer.close()
+        _STATE.rrd, _STATE.view, _STATE.background = old
+        try:
+            if background is not None:
+                background.close()
+        finally:
+            if viewer is not None:
+                viewer.close()
 
 
 def note_run(robot: Any, controller: Any, dt: float, label: str) -> _Live | None:
@@ -151,30 +174,235 @@ def finished(run_dir: str | Path, record: Any = None) -> Path | None:
         return None
     d = Path(run_dir)
     command = record.get("run", {}).get("command") if isinstance(record, dict) else None
+    if (d / "timeseries.csv").is_file():
+        kind, scene = "run", last_scene()
+    elif command == "demo":
+        kind, scene = "demo", None
+    else:
+        return None
+    background = _STATE.background
+    if background is not None and background.submit(kind, d, scene):
+        return d / RRD  # written by the session's recording process before the session ends
     try:
-        if (d / "timeseries.csv").is_file():
-            return write_recording(d, last_scene(), record=record)
-        if command == "demo":
-            return write_demo_recording(d)
+        return _write(kind, d, scene, record)
     except (ValueError, OSError, RuntimeError) as exc:  # the run's own files are written: say so, carry on
         warnings.warn(f"{d / RRD} not written: {exc}", RuntimeWarning, stacklevel=2)
     return None
 
 
+def _write(kind: str, d: Path, scene: Scene | None, record: Any = None, geometry: Geometry | None = None) -> Path:
+    """One run directory's recording (``kind`` ``"run"``), or the demo's file of its stages (``"demo"``)."""
+    if kind == "demo":
+        return write_demo_recording(d)
+    return write_recording(d, scene, record=record, geometry=geometry)
+
+
+class _Background:
+    """The session's recording process: ``python -c`` of :func:`_serve`, fed the finished run directories
+    (with the scene each run's loop drove) on its standard input; it writes their recordings in order and
+    answers one line each on its standard output, which a thread here reads as they come. It ignores Ctrl-C
+    (the session, which waits for it, decides) and removes its temporary file when terminated."""
+
+    def __init__(self, proc: subprocess.Popen[bytes]) -> None:
+        assert proc.stdin is not None and proc.stdout is not None
+        self.proc, self.jobs, self.answers = proc, proc.stdin, proc.stdout
+        self.pid = os.getpid()
+        self.lock = threading.Lock()
+        self.sent: list[Path] = []
+        self.answered: list[str] = []
+        self.reader = threading.Thread(target=self._read, name="itech-arm-recordings", daemon=True)
+        self.reader.start()
+
+    @staticmethod
+    def start() -> _Background | None:
+        """The process, started now (None if it cannot be: the recordings are then written in this one)."""
+        try:
+            proc = subprocess.Popen(
+                [sys.executable, "-c", "from itech_arm.run.recording import _serve; _serve()"],
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                env={**_quiet_env(), "MUJOCO_GL": "disable"},  # it compiles models, never renders
+            )
+        except OSError:  # pragma: no cover - no interpreter to start
+            return None
+        return _Background(proc)
+
+    def _read(self) -> None:
+        for line in self.answers:
+            self.answered.append(line.decode("utf-8", "replace").rstrip("\n"))
+
+    def submit(self, kind: str, d: Path, scene: Scene | None) -> bool:
+        """Hand a finished run directory to the process; False where this process must write it itself: a
+        scene that does not travel (a tilting plate's tilt is a function of the run's robot), another process
+        (one forked from the session's), or a recording process that has ended."""
+        if os.getpid() != self.pid or self.proc.poll() is not None:
+            return False
+        if scene is not None and scene.tilt is not None:
+            return False
+        described = None
+        if scene is not None:  # the geometry made here where the simulator is loaded (a run's own scene)
+            simulated = scene.config is not None or "itech_arm.sim.scene" in sys.modules
+            described = scene.arm.description, Geometry.of(scene) if simulated else None
+        try:
+            payload = pickle.dumps((kind, str(d.resolve()), described))
+        except (pickle.PicklingError, TypeError, AttributeError):
+            return False
+        with self.lock:
+            try:
+                self.jobs.write(len(payload).to_bytes(8, "little") + payload)
+                self.jobs.flush()
+            except OSError:
+                return False
+            self.sent.append(d)
+        return True
+
+    def close(self) -> None:
+        """Wait until every recording handed over is written (the process ends when its input does); a
+        warning for each that could not be. Interrupted while waiting (a second Ctrl-C), the process is
+        stopped: what it had written stays, the recording it was writing is not left half-written."""
+        try:
+            with contextlib.suppress(OSError):
+                self.jobs.close()
+            code = self.proc.wait()
+            self.reader.join()
+        except BaseException:
+            self.proc.terminate()
+            self.proc.wait()
+            raise
+        finally:
+            self.answers.close()
+        for k, d in enumerate(self.sent):
+            answer = self.answered[k] if k < len(self.answered) else None
+            if answer is None:
+                problem = f"the recording process ended (exit code {code}) before writing it"
+            elif answer.startswith("error\t"):
+                problem = answer.partition("\t")[2]
+            else:
+                continue
+            warnings.warn(f"{d / RRD} not written: {problem}", RuntimeWarning, stacklevel=3)
+
+    def forget(self) -> None:
+        """In a process forked from the session's: close its copies of the pipes (the recording process sees
+        the end of its input when the session's own copy closes, not when every fork has exited)."""
+        for f in (self.jobs, self.answers):
+            with contextlib.suppress(OSError, ValueError):
+                os.close(f.fileno())
+
+
+def _forked() -> None:
+    background, _STATE.background = _STATE.background, None
+    if background is not None:
+        background.forget()
+
+
+os.register_at_fork(after_in_child=_forked)
+
+
+def _serve() -> None:
+    """The body of :class:`_Background`'s process: Rerun, MuJoCo and the scene builder imported at once (the
+    seconds this process exists to spend beside the run), then each run directory it is sent recorded, in
+    order, one answer line each (``ok`` or ``error`` and the message), until its input ends."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole process group: the session decides
+    signal.signal(signal.SIGTERM, _terminated)
+    answers = os.fdopen(os.dup(1), "w", buffering=1, encoding="utf-8")
+    os.dup2(2, 1)  # anything else printed goes to stderr, not into the answers
+    failed: str | None = None
+    try:
+        import mujoco  # noqa: F401  (without its renderers: MUJOCO_GL=disable, see _Background.start)
+        import rerun  # noqa: F401
+        from pyarrow import csv  # noqa: F401
+    except ImportError as exc:  # each run directory is answered with it
+        failed = str(exc)
+    if failed is None:
+        _warm_up()
+    jobs = sys.stdin.buffer
+    while len(head := jobs.read(8)) == 8:
+        kind, d, described = pickle.loads(jobs.read(int.from_bytes(head, "little")))
+        try:
+            if failed is not None:
+                raise RuntimeError(failed)
+            scene, geometry = (None, None) if described is None else (Scene(Arm(described[0])), described[1])
+            _write(kind, Path(d), scene, geometry=geometry)
+            answers.write("ok\n")
+        except Exception as exc:  # the next run directory may still be written
+            answers.write("error\t" + (" ".join(str(exc).split()) or type(exc).__name__) + "\n")
+    answers.close()
+
+
+def _warm_up() -> None:
+    """A recording of two ticks of the default scene, written and thrown away: what the first recording of a
+    process pays besides the imports (pandas, which pyarrow imports at its first conversion of a numpy array;
+    Rerun's MJCF loader and file sink, MuJoCo's compiler), paid while the run still goes."""
+    from itech_arm.run.rundir import write_csv
+
+    with tempfile.TemporaryDirectory(prefix="itech-arm-warm-up.") as tmp:
+        cols = ["t", "q1", "x", "y", "z", "fx", "fy", "fz", "tx", "ty", "tz", "f_contact", "surface_estimate"]
+        data = np.zeros((2, len(cols)))
+        data[1, 0] = 0.001
+        write_csv(Path(tmp) / "timeseries.csv", cols, data)
+        plate = Plate((0.0, 0.4, 0.0), np.eye(3), (0.2, 0.2))
+        with contextlib.suppress(Exception):  # a real run's recording says what fails
+            write_recording(tmp, Scene(Arm.default()), geometry=Geometry(_WARM_UP_XML, plate))
+
+
+_WARM_UP_XML = """<mujoco><worldbody><body name="link1"><joint name="joint1"/><geom size="0.01"/>
+<site name="ft_sensor"/><site name="tool" pos="0 0 0.1"/></body></worldbody></mujoco>"""
+
+
+def _terminated(signum: int, frame: Any) -> None:
+    raise SystemExit(128 + signum)  # unwinds through _atomic, which removes its temporary file
+
+
 # --- the scene in Rerun ------------------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class Plate:
+    """The writing plate as the recording draws it: centre (m, frame 0), the plate frame's rotation in frame 0
+    (columns x, normal, z) and half size (m, along x and z), with :class:`~itech_arm.sim.scene.PlateConfig`'s
+    ``rotation()`` and ``normal()``, in plain data."""
+
+    center: tuple[float, float, float]
+    rotation_matrix: FloatArray
+    half_size: tuple[float, float]
+
+    def rotation(self) -> FloatArray:
+        return self.rotation_matrix
+
+    def normal(self) -> FloatArray:
+        return np.asarray(self.rotation_matrix[:, 1], dtype=np.float64)
+
+
+@dataclasses.dataclass(frozen=True)
+class Geometry:
+    """What a recording takes from a scene: its MJCF and the plate (None: no plate), plain data that travels
+    to the recording process without the simulator (whose import, numba's and MuJoCo's rendering with it,
+    costs that process about a second)."""
+
+    xml: str
+    plate: Plate | None
+
+    @staticmethod
+    def of(scene: Scene) -> Geometry:
+        """The geometry of ``scene`` (its ``SceneConfig``, or the default scene)."""
+        from itech_arm.sim.scene import SceneConfig, build_mjcf
+
+        config = scene.config if scene.config is not None else SceneConfig()
+        pc = getattr(config, "plate", None)
+        plate = None
+        if pc is not None:
+            plate = Plate(tuple(pc.center), np.asarray(pc.rotation(), dtype=np.float64), tuple(pc.half_size))
+        return Geometry(build_mjcf(scene.arm.description, config), plate)
+
+
 class _Posed:
     """The scene's MJCF (Rerun's loader for the geometry and frames) and its joints' parameters (MuJoCo's
     model, for the transforms at every tick)."""
 
-    def __init__(self, scene: Scene) -> None:
+    def __init__(self, scene: Scene, geometry: Geometry | None = None) -> None:
         import mujoco
 
-        from itech_arm.sim.scene import SceneConfig, build_mjcf
-
         self.scene = scene
-        config = scene.config if scene.config is not None else SceneConfig()
-        self.config = config
-        xml = build_mjcf(scene.arm.description, config)
+        geometry = geometry if geometry is not None else Geometry.of(scene)
+        xml = geometry.xml
         self.model = m = mujoco.MjModel.from_xml_string(xml)
         self.xml = xml
         self.joints: list[tuple[str, str, str, int]] = []  # (joint, parent body, body, type) of moving bodies
@@ -183,7 +411,7 @@ class _Posed:
             self.joints.append(
                 (m.joint(j).name, m.body(int(m.body_parentid[b])).name, m.body(b).name, int(m.jnt_type[j]))
             )
-        self.plate = getattr(config, "plate", None)
+        self.plate = geometry.plate
         site = int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "ft_sensor"))
         tool = int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "tool"))
         self.sensor_body = m.body(int(m.site_bodyid[site])).name
@@ -449,12 +677,34 @@ class _Writer:
         if not known.any():
             return
         if not known.all():
-            times = rr.TimeColumn(TIMELINE, duration=t[known])
+            times = SimTime(t[known])
         centers = np.asarray(pc.center, dtype=np.float64)[None, :] + normal[known] * s[known, None]
         sizes = np.broadcast_to(np.array([hx, 0.0005, hz]), centers.shape)  # per tick: no box before an estimate
         self.rec.send_columns(
             "world/controller/surface", [times], rr.Boxes3D.columns(centers=centers, half_sizes=sizes)
         )
+
+
+class SimTime:
+    """The ``sim_time`` column of a batch (``t``, s) as Rerun's ``send_columns`` takes an index column (its
+    ``TimeColumnLike``): the same nanosecond durations as ``rr.TimeColumn(TIMELINE, duration=t)``, built from
+    the array's buffer, where Rerun's own conversion of a ``timedelta64`` array imports pandas (a second).
+
+    >>> SimTime(np.array([0.0, 0.001, 2.5])).as_arrow_array().to_pylist()[1:]
+    [datetime.timedelta(microseconds=1000), datetime.timedelta(seconds=2, microseconds=500000)]
+    """
+
+    def __init__(self, t: FloatArray) -> None:
+        import pyarrow as pa
+
+        nanos = np.round(np.asarray(t, dtype=np.float64) * 1e9).astype(np.int64)
+        self.times = pa.Array.from_buffers(pa.duration("ns"), len(nanos), [None, pa.py_buffer(nanos)])
+
+    def timeline_name(self) -> str:
+        return TIMELINE
+
+    def as_arrow_array(self) -> Any:
+        return self.times
 
 
 def _normals(pc: Any, t: FloatArray, tilt: Callable[[float], float] | None) -> FloatArray:
@@ -516,12 +766,16 @@ def read_table(run_dir: str | Path) -> tuple[list[str], FloatArray, dict[str, st
     descriptions (``metrics.json`` ``columns``, where there is one)."""
     import json
 
+    import pyarrow as pa
     from pyarrow import csv
 
     d = Path(run_dir)
-    table = csv.read_csv(d / "timeseries.csv")
+    path = d / "timeseries.csv"
+    with path.open(encoding="utf-8") as f:
+        header = f.readline().strip().split(",")
+    table = csv.read_csv(path, convert_options=csv.ConvertOptions(column_types=dict.fromkeys(header, pa.float64())))
     cols = [str(c) for c in table.column_names]
-    data = np.column_stack([table.column(i).to_numpy().astype(np.float64) for i in range(len(cols))])
+    data = np.column_stack([_floats(table.column(i)) for i in range(len(cols))])
     described: dict[str, str] = {}
     mj = d / "metrics.json"
     if mj.is_file():
@@ -532,19 +786,39 @@ def read_table(run_dir: str | Path) -> tuple[list[str], FloatArray, dict[str, st
     return cols, data, described
 
 
-def log_run(rec: Any, scene: Scene, columns: Sequence[str], data: FloatArray, described: dict[str, str]) -> list[str]:
+def _floats(column: Any) -> FloatArray:
+    """A float64 Arrow column as a numpy array, read from its buffers (Arrow's own ``to_numpy`` imports pandas,
+    a second or more)."""
+    parts = []
+    for chunk in column.chunks:
+        validity, values = chunk.buffers()[:2]
+        part = np.frombuffer(values, dtype=np.float64, count=len(chunk), offset=8 * chunk.offset)
+        if chunk.null_count:  # an empty cell: NaN, as Arrow's own conversion gives
+            bits = np.unpackbits(np.frombuffer(validity, dtype=np.uint8), bitorder="little")
+            part = np.where(bits[chunk.offset : chunk.offset + len(chunk)].astype(bool), part, np.nan)
+        parts.append(part)
+    return parts[0] if len(parts) == 1 else np.concatenate([np.zeros(0), *parts])
+
+
+def log_run(
+    rec: Any,
+    scene: Scene,
+    columns: Sequence[str],
+    data: FloatArray,
+    described: dict[str, str],
+    geometry: Geometry | None = None,
+) -> list[str]:
     """Log one run's table (``timeseries.csv``'s columns and rows) into ``rec``: the posed scene, the paths,
     arrows and surface, every column as a time series, and the layout it opens with. Returns the time-series
     entities."""
-    import rerun as rr
 
     if "t" not in columns:
         raise ValueError("a run's table needs its time column t")
     if len(data) == 0:
         raise ValueError("the run logged no ticks: nothing to record")
     table = {c: np.ascontiguousarray(data[:, i]) for i, c in enumerate(columns)}
-    times = rr.TimeColumn(TIMELINE, duration=table["t"])
-    posed = _Posed(scene)
+    times = SimTime(table["t"])
+    posed = _Posed(scene, geometry)
     groups = group_columns(list(columns), truth_columns(list(columns), described))
     rec.send_blueprint(blueprint([path for path, _ in groups], posed.eye()))  # first: a viewer loading the
     posed.log_static(rec)  # file shows the layout at once
@@ -555,11 +829,17 @@ def log_run(rec: Any, scene: Scene, columns: Sequence[str], data: FloatArray, de
 
 
 def write_recording(
-    run_dir: str | Path, scene: Scene | None = None, *, out: str | Path | None = None, record: Any = None
+    run_dir: str | Path,
+    scene: Scene | None = None,
+    *,
+    out: str | Path | None = None,
+    record: Any = None,
+    geometry: Geometry | None = None,
 ) -> Path:
     """Write ``run.rrd`` (or ``out``) for the run directory ``run_dir`` from its ``timeseries.csv``, posed in
     ``scene`` (default: the arm's default scene), atomically (a temporary file renamed). ``record``: the
-    run's metrics (their ``columns`` descriptions tell the truth columns). Returns its path."""
+    run's metrics (their ``columns`` descriptions tell the truth columns); ``geometry``: the scene's, where it
+    was made beforehand (default: made from ``scene``). Returns its path."""
     d = Path(run_dir)
     cols, data, described = read_table(d)
     if isinstance(record, dict) and isinstance(record.get("columns"), dict):
@@ -569,7 +849,7 @@ def write_recording(
         rec = _stream(d.resolve().name or "run")
         rec.save(tmp)
         try:
-            log_run(rec, scene or Scene(Arm.default()), cols, data, described)
+            log_run(rec, scene or Scene(Arm.default()), cols, data, described, geometry)
         finally:
             rec.flush()
             rec.disconnect()
@@ -767,7 +1047,6 @@ class _Live:
 
     def send(self) -> None:
         """Send the ticks gathered so far, as column batches."""
-        import rerun as rr
 
         t0 = time.perf_counter()
         k, self.k = self.k, 0
@@ -780,7 +1059,7 @@ class _Live:
                     table[out] = np.asarray(self.diag_buf[name][:k], dtype=np.float64)
             P = self.arm.fk_batch(data[:, 1:7])[:, :3, 3]
             table["x"], table["y"], table["z"] = P[:, 0].copy(), P[:, 1].copy(), P[:, 2].copy()
-            times = rr.TimeColumn(TIMELINE, duration=table["t"])
+            times = SimTime(table["t"])
             self.writer.world(times, table)
             self.writer.signals(times, self.groups, table)
         now = time.perf_counter()
