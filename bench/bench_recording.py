@@ -2,8 +2,11 @@
 run's wall time (target: at most 10%), and the live view's effect on the loop's speed and on paced runs.
 
 Run: ``.venv/bin/python bench/bench_recording.py`` (the whole demo: several minutes) or with ``--quick`` (one
-impedance run of 16 s). The recording's time is measured around :func:`itech_arm.run.recording.finished` (read
-timeseries.csv, pose, send, encode, write, rename), the first one including Rerun's import. The live rows stream
+impedance run of 16 s). ``--command "sim track" --repeat 7``: what a user pays, a command run as a fresh process
+with and without ``--no-rrd``, the two interleaved, medians of wall and CPU time (the process and its children:
+the session's recording process included). Otherwise the recording's time is measured around
+:func:`itech_arm.run.recording.finished` (read timeseries.csv, pose, send, encode, write, rename), in this process
+(no session), the first one including Rerun's import. The live rows stream
 the impedance run to Rerun's own receiver (``rerun --save``, started here on a loopback port), free-running and
 paced (``--realtime``).
 """
@@ -15,6 +18,7 @@ import contextlib
 import os
 import signal
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -117,6 +121,37 @@ def live_cost(tmp: Path) -> list[list[str]]:
     return rows
 
 
+def command_cost(tmp: Path, command: list[str], repeat: int) -> list[list[str]]:
+    """``itech-arm COMMAND --out DIR`` as fresh processes, with its recording and with ``--no-rrd``, one of each
+    per round (so that a change in the machine's load reaches both alike), after one warm-up run of each."""
+    exe = Path(sys.executable).with_name("itech-arm")
+    env = {k: v for k, v in os.environ.items() if k != "ITECH_ARM_RRD"}
+    cases: tuple[tuple[str, list[str]], ...] = (("with run.rrd", []), ("--no-rrd", ["--no-rrd"]))
+    walls: dict[str, list[float]] = {label: [] for label, _ in cases}
+    cpus: dict[str, list[float]] = {label: [] for label, _ in cases}
+    for k in range(repeat + 1):
+        for label, extra in cases:
+            out = tmp / f"run{k}{'-no-rrd' if extra else ''}"
+            t0 = time.perf_counter()
+            proc = subprocess.Popen([str(exe), *command, "--out", str(out), *extra], stdout=subprocess.DEVNULL, env=env)
+            _, status, usage = os.wait4(proc.pid, 0)
+            wall = time.perf_counter() - t0
+            proc.returncode = os.waitstatus_to_exitcode(status)
+            if proc.returncode not in (0, 1) or (out / recording.RRD).is_file() != (not extra):
+                raise SystemExit(f"itech-arm {' '.join(command)} {' '.join(extra)}: exit {proc.returncode}")
+            if k > 0:  # the first round warms the caches (bytecode, numba's kernels, the file cache)
+                walls[label].append(wall)
+                cpus[label].append(usage.ru_utime + usage.ru_stime)
+    med = {label: (statistics.median(walls[label]), statistics.median(cpus[label])) for label, _ in cases}
+    (w1, c1), (w0, c0) = med["with run.rrd"], med["--no-rrd"]
+    recorded = [d / recording.RRD for d in tmp.glob("run*") if (d / recording.RRD).is_file()]
+    size = statistics.median(f.stat().st_size for f in recorded)
+    rows = [[label, f"{med[label][0]:.2f}", f"{med[label][1]:.2f}"] for label, _ in cases]
+    rows.append(["the recording's cost", f"{w1 - w0:+.2f} ({100 * (w1 - w0) / w1:.0f}%)", f"{c1 - c0:+.2f}"])
+    rows.append([f"run.rrd {size / 1e6:.1f} MB; target <= 10% of the wall time", "", ""])
+    return rows
+
+
 def table(header: list[str], rows: list[list[str]]) -> str:
     widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
     return "\n".join("  ".join(str(c).rjust(w) for c, w in zip(r, widths, strict=True)) for r in [header, *rows])
@@ -127,7 +162,17 @@ def main() -> int:
     p.add_argument("--quick", action="store_true", help="one impedance run instead of the demo")
     p.add_argument("--no-live", action="store_true", help="skip the live-view rows")
     p.add_argument("--live-only", action="store_true", help="only the live-view rows")
+    p.add_argument("--command", help='a command with --out and --no-rrd, timed with and without (e.g. "sim track")')
+    p.add_argument("--repeat", type=int, default=7, help="--command: runs of each (default 7)")
     args = p.parse_args()
+    if args.command:
+        load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
+        print(f"itech-arm {args.command} --out DIR [--no-rrd]: median of {args.repeat}; load before: {load}")
+        with tempfile.TemporaryDirectory(prefix="bench-recording.") as tmp:
+            rows = command_cost(Path(tmp), args.command.split(), args.repeat)
+        print(table(["run", "wall s", "CPU s"], rows))
+        print("load after: " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
+        return 0
     with tempfile.TemporaryDirectory(prefix="bench-recording.") as tmp:
         print(f"run.rrd: Rerun {__import__('rerun').__version__}, {'impedance 16 s' if args.quick else 'the demo'}")
         if not args.live_only:
