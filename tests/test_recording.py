@@ -166,13 +166,17 @@ def test_a_session_writes_its_recordings_in_a_process_of_its_own(
         assert got.column(name).to_pylist() == want.column(name).to_pylist(), name
 
 
-def test_itech_arm_rrd_0_turns_recordings_off_in_sessions_too(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_sessions_without_recordings_end_at_once(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("ITECH_ARM_RRD", "0")
     with recording.session(rrd=True):
         assert not recording._STATE.rrd and recording._STATE.background is None
     monkeypatch.setenv("ITECH_ARM_RRD", "1")
     with recording.session(rrd=False):
         assert not recording._STATE.rrd and recording._STATE.background is None
+    with recording.session(rrd=True):  # a session that finishes no run directory
+        background = recording._STATE.background
+        assert background is not None
+    assert background.proc.returncode in (-signal.SIGTERM, 128 + signal.SIGTERM)  # stopped, not waited for
 
 
 def _free_port() -> int:

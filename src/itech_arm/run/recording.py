@@ -259,8 +259,11 @@ class _Background:
     def close(self) -> None:
         """Wait until every recording handed over is written (the process ends when its input does); a
         warning for each that could not be. Interrupted while waiting (a second Ctrl-C), the process is
-        stopped: what it had written stays, the recording it was writing is not left half-written."""
+        stopped: what it had written stays, the recording it was writing is not left half-written. Handed
+        nothing (a command that stopped before its run finished), it is stopped at once, not waited for."""
         try:
+            if not self.sent:
+                self.proc.terminate()
             with contextlib.suppress(OSError):
                 self.jobs.close()
             code = self.proc.wait()
