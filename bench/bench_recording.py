@@ -121,34 +121,48 @@ def live_cost(tmp: Path) -> list[list[str]]:
     return rows
 
 
-def command_cost(tmp: Path, command: list[str], repeat: int) -> list[list[str]]:
+def command_cost(tmp: Path, command: list[str], repeat: int, before: str | None = None) -> list[list[str]]:
     """``itech-arm COMMAND --out DIR`` as fresh processes, with its recording and with ``--no-rrd``, one of each
-    per round (so that a change in the machine's load reaches both alike), after one warm-up run of each."""
+    per round (so that a change in the machine's load reaches both alike), after one warm-up round; the recording
+    both ways, by the session's recording process and in the command's own (``$ITECH_ARM_RRD_PROCESS`` 1, 0).
+    ``before``: another checkout's ``src`` timed the same way in the same rounds (first on ``PYTHONPATH``; its
+    recording turned off with ``ITECH_ARM_RRD=0``, for a command that had no ``--no-rrd``)."""
     exe = Path(sys.executable).with_name("itech-arm")
     env = {k: v for k, v in os.environ.items() if k != "ITECH_ARM_RRD"}
-    cases: tuple[tuple[str, list[str]], ...] = (("with run.rrd", []), ("--no-rrd", ["--no-rrd"]))
-    walls: dict[str, list[float]] = {label: [] for label, _ in cases}
-    cpus: dict[str, list[float]] = {label: [] for label, _ in cases}
+    cases: list[tuple[str, list[str], dict[str, str]]] = [
+        ("with run.rrd, recording process", [], {**env, "ITECH_ARM_RRD_PROCESS": "1"}),
+        ("with run.rrd, in the command's process", [], {**env, "ITECH_ARM_RRD_PROCESS": "0"}),
+        ("--no-rrd", ["--no-rrd"], env),
+    ]
+    if before is not None:
+        old = {**env, "PYTHONPATH": before}
+        cases += [("before: with run.rrd", [], old), ("before: ITECH_ARM_RRD=0", [], {**old, "ITECH_ARM_RRD": "0"})]
+    walls: dict[str, list[float]] = {label: [] for label, _, _ in cases}
+    cpus: dict[str, list[float]] = {label: [] for label, _, _ in cases}
     for k in range(repeat + 1):
-        for label, extra in cases:
-            out = tmp / f"run{k}{'-no-rrd' if extra else ''}"
+        for n, (label, extra, e) in enumerate(cases):
+            out = tmp / f"run{k}-{n}"
             t0 = time.perf_counter()
-            proc = subprocess.Popen([str(exe), *command, "--out", str(out), *extra], stdout=subprocess.DEVNULL, env=env)
+            proc = subprocess.Popen([str(exe), *command, "--out", str(out), *extra], stdout=subprocess.DEVNULL, env=e)
             _, status, usage = os.wait4(proc.pid, 0)
             wall = time.perf_counter() - t0
             proc.returncode = os.waitstatus_to_exitcode(status)
-            if proc.returncode not in (0, 1) or (out / recording.RRD).is_file() != (not extra):
-                raise SystemExit(f"itech-arm {' '.join(command)} {' '.join(extra)}: exit {proc.returncode}")
+            recorded = not extra and e.get("ITECH_ARM_RRD") != "0"
+            if proc.returncode not in (0, 1) or (out / recording.RRD).is_file() != recorded:
+                raise SystemExit(f"itech-arm {' '.join(command)} ({label}): exit {proc.returncode}")
             if k > 0:  # the first round warms the caches (bytecode, numba's kernels, the file cache)
                 walls[label].append(wall)
                 cpus[label].append(usage.ru_utime + usage.ru_stime)
-    med = {label: (statistics.median(walls[label]), statistics.median(cpus[label])) for label, _ in cases}
-    (w1, c1), (w0, c0) = med["with run.rrd"], med["--no-rrd"]
-    recorded = [d / recording.RRD for d in tmp.glob("run*") if (d / recording.RRD).is_file()]
-    size = statistics.median(f.stat().st_size for f in recorded)
-    rows = [[label, f"{med[label][0]:.2f}", f"{med[label][1]:.2f}"] for label, _ in cases]
-    rows.append(["the recording's cost", f"{w1 - w0:+.2f} ({100 * (w1 - w0) / w1:.0f}%)", f"{c1 - c0:+.2f}"])
-    rows.append([f"run.rrd {size / 1e6:.1f} MB; target <= 10% of the wall time", "", ""])
+    med = {label: (statistics.median(walls[label]), statistics.median(cpus[label])) for label, _, _ in cases}
+    rows = [[label, f"{med[label][0]:.2f}", f"{med[label][1]:.2f}"] for label, _, _ in cases]
+    pairs = [(label, "--no-rrd") for label, _, _ in cases[:2]]
+    if before is not None:
+        pairs.append(("before: with run.rrd", "before: ITECH_ARM_RRD=0"))
+    for on, off in pairs:
+        (w1, c1), (w0, c0) = med[on], med[off]
+        rows.append([f"cost: {on}", f"{w1 - w0:+.2f} ({100 * (w1 - w0) / w1:.0f}%)", f"{c1 - c0:+.2f}"])
+    sizes = [f.stat().st_size for f in tmp.glob(f"run*/{recording.RRD}")]
+    rows.append([f"run.rrd {statistics.median(sizes) / 1e6:.1f} MB; target <= 10% of the wall time", "", ""])
     return rows
 
 
@@ -164,12 +178,14 @@ def main() -> int:
     p.add_argument("--live-only", action="store_true", help="only the live-view rows")
     p.add_argument("--command", help='a command with --out and --no-rrd, timed with and without (e.g. "sim track")')
     p.add_argument("--repeat", type=int, default=7, help="--command: runs of each (default 7)")
+    p.add_argument("--before", metavar="SRC", help="--command: also time the package in SRC (e.g. main's src)")
     args = p.parse_args()
     if args.command:
         load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
         print(f"itech-arm {args.command} --out DIR [--no-rrd]: median of {args.repeat}; load before: {load}")
+        print(f"a core free now (the default's choice of the recording process): {recording.core_free()}")
         with tempfile.TemporaryDirectory(prefix="bench-recording.") as tmp:
-            rows = command_cost(Path(tmp), args.command.split(), args.repeat)
+            rows = command_cost(Path(tmp), args.command.split(), args.repeat, args.before)
         print(table(["run", "wall s", "CPU s"], rows))
         print("load after: " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
         return 0

@@ -12,7 +12,10 @@ The commands run as after ``pip install``: with Python's bytecode cache (a first
 timed runs read it), even where ``PYTHONDONTWRITEBYTECODE`` is set in this shell; ``--no-bytecode`` times them
 compiling every module from source instead (a read-only checkout without a cache).
 
-    .venv/bin/python bench/bench_startup.py [--repeat 9] [--no-bytecode]
+``--before SRC`` times another checkout's package as well (its ``src`` directory on ``PYTHONPATH``, e.g. main's,
+extracted with ``git archive main src | tar -x -C /tmp/main``), interleaved with this one, in two more columns.
+
+    .venv/bin/python bench/bench_startup.py [--repeat 9] [--no-bytecode] [--before /tmp/main/src]
 """
 
 from __future__ import annotations
@@ -78,31 +81,46 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeat", type=int, default=9, help="runs per command (default 9)")
     ap.add_argument("--no-bytecode", action="store_true", help="compile every module from source in every run")
+    ap.add_argument("--before", metavar="SRC", help="also time the package in SRC (put first on PYTHONPATH)")
     args = ap.parse_args()
     rows = [(name, argv, None) for name, argv in BASELINES] + [(name, argv, TARGET) for name, argv in COMMANDS]
     with tempfile.TemporaryDirectory(prefix="bench-startup-") as cache:
         env = child_env(not args.no_bytecode, cache)
+        envs = {"now": env}
+        if args.before:
+            envs["before"] = {
+                **env,
+                "PYTHONPATH": os.pathsep.join([args.before, *env.get("PYTHONPATH", "").split(os.pathsep)]),
+            }
         print(f"load average (1, 5, 15 min) before: {load()}; {os.cpu_count()} cores; python {sys.version.split()[0]}")
-        for name, argv, _ in rows:  # warm-up: the bytecode cache, the file cache
-            _, _, code = run_once(argv, env)
-            if code != 0:
-                raise SystemExit(f"{name}: exit code {code}")
-        walls: dict[str, list[float]] = {name: [] for name, _, _ in rows}
-        cpus: dict[str, list[float]] = {name: [] for name, _, _ in rows}
+        for which, e in envs.items():  # warm-up: the bytecode cache, the file cache
+            for name, argv, _ in rows:
+                _, _, code = run_once(argv, e)
+                if code != 0:
+                    raise SystemExit(f"{name} ({which}): exit code {code}")
+        walls: dict[tuple[str, str], list[float]] = {(w, name): [] for w in envs for name, _, _ in rows}
+        cpus: dict[tuple[str, str], list[float]] = {(w, name): [] for w in envs for name, _, _ in rows}
         for _ in range(args.repeat):
             for name, argv, _ in rows:
-                wall, cpu, _ = run_once(argv, env)
-                walls[name].append(wall)
-                cpus[name].append(cpu)
+                for which, e in envs.items():
+                    wall, cpu, _ = run_once(argv, e)
+                    walls[which, name].append(wall)
+                    cpus[which, name].append(cpu)
         after = load()
     width = max(len(name) for name, _, _ in rows)
     title = f"start-up, median of {args.repeat} ({'no bytecode cache' if args.no_bytecode else 'bytecode cached'})"
-    print(f"{title:{width}}  wall [s]   CPU [s]  target  met")
+    before = "  before: wall [s]   CPU [s]" if args.before else ""
+    print(f"{title:{width}}  wall [s]   CPU [s]  target  met{before}")
     for name, _, target in rows:
-        t = statistics.median(walls[name])
+        t = statistics.median(walls["now", name])
         met = "-" if target is None else ("yes" if t <= target else "NO")
         tgt = "-" if target is None else f"{target:.2f}"
-        print(f"{name:{width}}  {t:8.3f}  {statistics.median(cpus[name]):8.3f}  {tgt:>6}  {met}")
+        line = f"{name:{width}}  {t:8.3f}  {statistics.median(cpus['now', name]):8.3f}  {tgt:>6}  {met:>3}"
+        if args.before:
+            line += (
+                f"  {statistics.median(walls['before', name]):16.3f}  {statistics.median(cpus['before', name]):8.3f}"
+            )
+        print(line)
     print(f"load average after: {after}")
 
 

@@ -38,7 +38,7 @@ def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("impedance")
     with pytest.MonkeyPatch.context() as mp:  # (the test suite turns recordings off elsewhere: conftest.py)
         mp.setenv("ITECH_ARM_RRD", "1")
-        with recording.session(rrd=True):  # written by the session's recording process, from the run's scene
+        with recording.session(rrd=True, background=True):  # by the session's recording process
             impedance_run(ARM, SHORT, out=out)
     return out
 
@@ -149,7 +149,7 @@ def test_a_session_writes_its_recordings_in_a_process_of_its_own(
     write_csv(bad / "timeseries.csv", ["q1", "q2"], np.zeros((2, 2)))  # no time column
     monkeypatch.setenv("ITECH_ARM_RRD", "1")
     failed = r"bad/run\.rrd not written: a run's table needs its time column t"
-    with pytest.warns(RuntimeWarning, match=failed), recording.session(rrd=True):
+    with pytest.warns(RuntimeWarning, match=failed), recording.session(rrd=True, background=True):
         background = recording._STATE.background
         assert background is not None and background.proc.poll() is None  # started with the session
         for d in (good, bad):
@@ -173,10 +173,12 @@ def test_sessions_without_recordings_end_at_once(monkeypatch: pytest.MonkeyPatch
     monkeypatch.setenv("ITECH_ARM_RRD", "1")
     with recording.session(rrd=False):
         assert not recording._STATE.rrd and recording._STATE.background is None
-    with recording.session(rrd=True):  # a session that finishes no run directory
+    with recording.session(rrd=True, background=True):  # a session that finishes no run directory
         background = recording._STATE.background
         assert background is not None
     assert background.proc.returncode in (-signal.SIGTERM, 128 + signal.SIGTERM)  # stopped, not waited for
+    with recording.session(rrd=True, background=False):  # recordings written in this process
+        assert recording._STATE.rrd and recording._STATE.background is None
 
 
 def _free_port() -> int:

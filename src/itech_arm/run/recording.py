@@ -123,31 +123,52 @@ _STATE = _State()
 
 
 @contextlib.contextmanager
-def session(rrd: bool = True, view: str | None = None) -> Iterator[str | None]:
+def session(rrd: bool = True, view: str | None = None, background: bool | None = None) -> Iterator[str | None]:
     """Within the block, finished run directories get ``run.rrd`` unless ``rrd`` is False (or
     ``$ITECH_ARM_RRD`` is ``0``), and with ``view`` every run of the loop streams live to a viewer: ``"auto"``
     (the native viewer where there is a display, else Rerun's web viewer on a loopback port), ``"web"``,
     ``"native"``, or the gRPC address of a running viewer (``rerun+http://127.0.0.1:9876/proxy``). Yields the
     address to open (None without a view).
 
-    The recordings are written by a process of the session's own (:class:`_Background`), started here so that
-    its import of Rerun runs beside the run; leaving the block waits until every recording is written (each
-    atomically), so run directories are complete when the session ends, as without it."""
+    With ``background`` (None: ``$ITECH_ARM_RRD_PROCESS`` 1 or 0, else where a core is free, :func:`core_free`)
+    the recordings are written by a process
+    of the session's own (:class:`_Background`), started here so that its import of Rerun (seconds) runs on
+    that core beside the run; leaving the block waits until every recording is written (each atomically), so
+    run directories are complete when the session ends, as without it. Without a free core that process would
+    only take the run's CPU time (it imports what this process already has): the recordings are then written
+    here, when each run directory is finished."""
     old = _STATE.rrd, _STATE.view, _STATE.background
     rrd = rrd and _allowed()
     viewer = _Viewer.start(view) if view else None
-    background = _Background.start() if rrd else None
-    _STATE.rrd, _STATE.view, _STATE.background = rrd, viewer, background
+    if background is None:  # $ITECH_ARM_RRD_PROCESS: 1 always, 0 never, unset where a core is free
+        chosen = os.environ.get("ITECH_ARM_RRD_PROCESS", "")
+        background = chosen != "0" if chosen in ("0", "1") else core_free()
+    writer = _Background.start() if rrd and background else None
+    _STATE.rrd, _STATE.view, _STATE.background = rrd, viewer, writer
     try:
         yield viewer.address if viewer is not None else None
     finally:
         _STATE.rrd, _STATE.view, _STATE.background = old
         try:
-            if background is not None:
-                background.close()
+            if writer is not None:
+                writer.close()
         finally:
             if viewer is not None:
                 viewer.close()
+
+
+def core_free() -> bool:
+    """Whether this machine has a core to spare for the recording process: the 1-minute load average is at
+    most the cores this process may use less one (the run takes one)."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - no affinity outside Linux
+        cores = os.cpu_count() or 1
+    try:
+        load = os.getloadavg()[0]
+    except OSError:  # pragma: no cover - no load average
+        return cores > 1
+    return load <= cores - 1
 
 
 def note_run(robot: Any, controller: Any, dt: float, label: str) -> _Live | None:
