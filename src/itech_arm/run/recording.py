@@ -351,6 +351,7 @@ def _serve() -> None:
         except Exception as exc:  # the next run directory may still be written
             answers.write("error\t" + (" ".join(str(exc).split()) or type(exc).__name__) + "\n")
     answers.close()
+    os._exit(0)  # every recording is flushed, closed and renamed: skip the interpreter's shutdown (Rerun's: 0.4 s)
 
 
 def _warm_up() -> None:
