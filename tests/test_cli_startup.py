@@ -63,7 +63,8 @@ def test_a_command_alone_parses_and_helps_as_in_the_whole_parser(monkeypatch: py
                     assert text == whole[path], path
     args = build_parser(["fk"]).parse_args(["fk", "0", "1", "0", "1", "0", "0", "--deg"])
     assert args.q == [0, 1, 0, 1, 0, 0] and args.deg and args.func.__name__ == "cmd_fk"
-    assert len(_subparsers(build_parser(["--version", "fk"]))) == len(commands)  # an option first: all of them
+    assert len(_subparsers(build_parser(["--help", "fk"]))) == len(commands)  # an option first: all of them
+    assert _subparsers(build_parser(["--version", "fk"])) == {}  # it prints and exits before the command
 
 
 # One process: every help and --version, then (the control: the check sees an import when there is one) fk.

@@ -9,11 +9,9 @@ the exit code its targets give. Messages here phrase the flags; the tasks below 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys
-import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
@@ -271,6 +269,8 @@ def check_writable(out: str | Path, flag: str = "--out") -> None:
     p = Path(out)
     if p.exists() and not p.is_dir():
         raise UsageError(f"{flag} {p}: exists and is not a directory")
+    import tempfile
+
     try:
         p.mkdir(parents=True, exist_ok=True)
         fd, name = tempfile.mkstemp(prefix=".itech-arm-write-test.", dir=p)
@@ -291,6 +291,8 @@ def load_arm(args: argparse.Namespace) -> Any:
 def emit(args: argparse.Namespace, data: Any, text: Callable[[Any], str]) -> None:
     """Print ``data`` as JSON with ``--json``, else as ``text(data)``."""
     if getattr(args, "json", False):
+        import json
+
         from itech_arm.run.rundir import to_jsonable
 
         print(json.dumps(to_jsonable(data), indent=2))

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
 from typing import Any
 
@@ -15,6 +14,8 @@ def _announce(line: str) -> None:
 
 
 def _logging() -> None:
+    import logging
+
     logging.basicConfig(format="%(name)s: %(message)s", level=logging.INFO, stream=sys.stderr)
     logging.getLogger("pymodbus").setLevel(logging.CRITICAL)
 

@@ -21,8 +21,8 @@ from typing import Any
 from itech_arm.cli import common
 
 # The command modules (under itech_arm.cli) in the order of the help, with the commands each registers. Running a
-# command imports and registers its own module only; the top-level help, --version and a command line that names
-# no known command build the whole parser (tests/test_cli_startup.py checks this table against the modules).
+# command imports and registers its own module only, --version none; the top-level help and a command line that
+# names no known command build the whole parser (tests/test_cli_startup.py checks this table against the modules).
 GROUPS: dict[str, tuple[str, ...]] = {
     "arm": ("model", "fk", "ik", "plan", "export"),
     "analyze": ("analyze",),
@@ -55,13 +55,17 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
 
 
 def _groups(argv: Sequence[str] | None) -> list[str]:
-    """The modules :func:`build_parser` registers: the named command's, or (no command first, an option
-    before it, an unknown one) every module.
+    """The modules :func:`build_parser` registers: the named command's, none for ``--version`` first, or (no
+    command first, another option before it, an unknown one) every module.
 
     >>> _groups(["fk", "0", "1"]), _groups(["driver-sim", "--help"]), len(_groups(["--help"])), len(_groups(["x"]))
     (['arm'], ['hardware'], 8, 8)
+    >>> _groups(["--version", "fk"]), len(_groups(["--help", "--version"]))
+    ([], 8)
     """
     command = next(iter(argv), None) if argv is not None else None
+    if command == "--version":  # it prints and exits before any command is looked at
+        return []
     owner = [name for name, commands in GROUPS.items() if command in commands]
     return owner or list(GROUPS)
 
