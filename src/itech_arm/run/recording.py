@@ -715,8 +715,9 @@ class SimTime:
     ``TimeColumnLike``): the same nanosecond durations as ``rr.TimeColumn(TIMELINE, duration=t)``, built from
     the array's buffer, where Rerun's own conversion of a ``timedelta64`` array imports pandas (a second).
 
-    >>> SimTime(np.array([0.0, 0.001, 2.5])).as_arrow_array().to_pylist()[1:]
-    [datetime.timedelta(microseconds=1000), datetime.timedelta(seconds=2, microseconds=500000)]
+    >>> column = SimTime(np.array([0.0, 0.001, 2.5])).as_arrow_array()
+    >>> str(column.type), np.frombuffer(column.buffers()[1], dtype=np.int64).tolist()
+    ('duration[ns]', [0, 1000000, 2500000000])
     """
 
     def __init__(self, t: FloatArray) -> None:
