@@ -7,9 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from itech_arm.checks import Range
+from itech_arm.bounds import Range
 from itech_arm.cli import common
 from itech_arm.cli.identify import WORKFLOW
 from itech_arm.tasks.ranges import RATE, SEED
@@ -81,6 +79,7 @@ def register(sub: Any) -> None:
     common.add_arm(t)
     common.add_json(t)
     t.set_defaults(func=cmd_track)
+    common.add_view(t, live=False)  # --no-rrd
 
     v = ssub.add_parser(
         "view",
@@ -183,6 +182,8 @@ def _register_excite_collide(ssub: Any) -> None:
 
 
 def cmd_track(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from itech_arm.tasks.track import TrackSetup, backend_factory, track
 
     arm = common.load_arm(args)
