@@ -98,6 +98,10 @@ def _interrupted(exc: KeyboardInterrupt) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code (see :mod:`itech_arm.cli.common`)."""
+    # The arm's matrices are 6x6 and a study's workers are processes: OpenBLAS's thread pool only costs start-up
+    # (0.1 s of numpy's 0.3 s import here) and oversubscribes the cores. Set before numpy is first imported; a
+    # value the user set wins.
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     with warnings.catch_warnings():
         warnings.showwarning = _warning
         try:
