@@ -388,8 +388,8 @@ class HardwareRobot(Robot):
 
     # --- between loops: the robot holds the arm itself ---------------------------------------------------------
     def idle(self) -> None:
-        """Hold the arm until the next :meth:`step`: a thread of the robot sends a hold cycle every period
-        (see the module docstring). Called by :meth:`activate` and by the control loop when it ends."""
+        """Hold the arm until the next :meth:`write` or :meth:`step`: a thread of the robot sends a hold cycle
+        every period (see the module docstring). Called by :meth:`activate` and by the control loop when it ends."""
         with self._lock:
             if not self._enabled or self._closed or self._holding:
                 return
@@ -442,7 +442,7 @@ class HardwareRobot(Robot):
                 try:
                     self._cycle()
                     self.stats.idle_cycles += 1
-                except BaseException as exc:  # raised by the next step(); quick stop is in every later cycle
+                except BaseException as exc:  # raised by the next write()/step() or close(); quick stop follows
                     if self._holder_error is None:
                         self._holder_error = exc
 
