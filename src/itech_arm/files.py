@@ -12,8 +12,42 @@ from typing import IO, Any
 
 
 @contextlib.contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """A temporary name next to ``path`` for a writer that takes a path (Rerun's, numpy's); when the block ends
+    without an error the file is fsynced, given the permissions ``open()`` would give it and renamed over
+    ``path``; on an error (Ctrl-C included) it is removed.
+
+    >>> import tempfile, pathlib
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> with atomic_path(d / "b.bin") as tmp:
+    ...     _ = tmp.write_bytes(b"42")
+    >>> (d / "b.bin").read_bytes(), sorted(p.name for p in d.iterdir())
+    (b'42', ['b.bin'])
+    """
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        yield tmp
+        with tmp.open("rb+") as f:
+            os.fsync(f.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600
+        os.replace(tmp, p)
+        fsync_dir(p.parent)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        raise
+
+
+@contextlib.contextmanager
 def atomic_open(path: str | Path, mode: str = "w") -> Iterator[IO[Any]]:
-    """Open a temporary file next to ``path``; on success fsync it and rename it over ``path``.
+    """Open a temporary file next to ``path``; on success fsync it and rename it over ``path``
+    (:func:`atomic_path`).
 
     >>> import tempfile, pathlib
     >>> d = pathlib.Path(tempfile.mkdtemp())
@@ -22,24 +56,10 @@ def atomic_open(path: str | Path, mode: str = "w") -> Iterator[IO[Any]]:
     >>> (d / "a.txt").read_text(), sorted(p.name for p in d.iterdir())
     ('hello', ['a.txt'])
     """
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.fchmod(fd, 0o666 & ~umask)  # mkstemp makes 0600; give the file the permissions open() would
-    try:
+    with atomic_path(path) as tmp:
         f: IO[Any]
-        with os.fdopen(fd, mode) if "b" in mode else os.fdopen(fd, mode, encoding="utf-8", newline="") as f:
+        with open(tmp, mode) if "b" in mode else open(tmp, mode, encoding="utf-8", newline="") as f:
             yield f
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, p)
-        fsync_dir(p.parent)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
 
 
 def fsync_dir(d: Path) -> None:

@@ -48,6 +48,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from itech_arm.arm import Arm
+from itech_arm.files import atomic_path
 
 FloatArray = NDArray[np.float64]
 
@@ -375,7 +376,7 @@ _WARM_UP_XML = """<mujoco><worldbody><body name="link1"><joint name="joint1"/><g
 
 
 def _terminated(signum: int, frame: Any) -> None:
-    raise SystemExit(128 + signum)  # unwinds through _atomic, which removes its temporary file
+    raise SystemExit(128 + signum)  # unwinds through atomic_path, which removes its temporary file
 
 
 # --- the scene in Rerun ------------------------------------------------------------------------------------------
@@ -871,7 +872,7 @@ def write_recording(
     if isinstance(record, dict) and isinstance(record.get("columns"), dict):
         described = {**described, **{str(k): str(v) for k, v in record["columns"].items()}}
     target = Path(out) if out is not None else d / RRD
-    with _atomic(target) as tmp:
+    with atomic_path(target) as tmp:
         rec = _stream(d.resolve().name or "run")
         rec.save(tmp)
         try:
@@ -880,35 +881,6 @@ def write_recording(
             rec.flush()
             rec.disconnect()
     return target
-
-
-@contextlib.contextmanager
-def _atomic(path: Path) -> Iterator[Path]:
-    """A temporary name beside ``path`` to write to; renamed over ``path`` (and synced) if the block succeeds,
-    removed if it fails."""
-    from itech_arm.files import fsync_dir
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    tmp = Path(name)
-    try:
-        yield tmp
-        with tmp.open("rb+") as f:
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-        fsync_dir(path.parent)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
-        raise
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 DEMO_STAGES = ("teach", "learn", "learn_K0.1", "apply", "impedance")
@@ -926,7 +898,7 @@ def write_demo_recording(demo_dir: str | Path, stages: Sequence[str] | None = No
     if not parts or not all(p.is_file() for p in parts):
         raise ValueError(f"{d}: the stages {', '.join(names) or '(none)'} need their {RRD} to be merged")
     target = d / RRD
-    with _atomic(target) as tmp:
+    with atomic_path(target) as tmp:
         done = subprocess.run(
             [_rerun_cli(), "rrd", "merge", *map(str, parts), "-o", str(tmp)],
             capture_output=True,
