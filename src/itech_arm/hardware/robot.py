@@ -218,6 +218,7 @@ class HardwareRobot(Robot):
         self._qd = np.zeros(6)
         self._current = np.zeros(6)
         self._status = [0] * 6
+        self._last_position: float | None = None  # when the last position command was written (monotonic s)
         # the bus is used by the caller's thread and, between loops, by the holder: one at a time
         self._lock = threading.RLock()
         self._holding = False  # the holder sends the cycles (between loops)
@@ -411,6 +412,7 @@ class HardwareRobot(Robot):
         with self._lock:
             if self._holding:
                 self._holding = False
+                self._last_position = None  # the loop's first position step: one period's worth
                 if self._held_at is not None:  # the next tick is due one period after the holder's last cycle
                     self._t0 = self._held_at + self.dt - next_tick * self.dt
             err, self._holder_error = self._holder_error, None
@@ -540,12 +542,18 @@ class HardwareRobot(Robot):
             lo, hi = self.lower + self.position_margin, self.upper - self.position_margin
             q = np.clip(v, lo, hi)
             sat.position += q != v
-            step_max = self.vmax * self.dt
+            # the reference moves at most at the velocity limit over the time since the last position command
+            # (a bus slower than the control period must not slow the arm down further), at least one period
+            # and at most four (no jump after a pause: the drives' following error would trip)
+            now = time.monotonic()
+            span = self.dt if self._last_position is None else min(max(now - self._last_position, self.dt), 4 * self.dt)
+            self._last_position = now
+            step_max = self.vmax * span
             dq = q - self._q_ref
             step = np.clip(dq, -step_max, step_max)
             sat.velocity += step != dq
             q_cmd = self._q_ref + step
-            qd = (q_cmd - self._q_ref) / self.dt if ff is None else np.clip(ff, -self.vmax, self.vmax)
+            qd = (q_cmd - self._q_ref) / span if ff is None else np.clip(ff, -self.vmax, self.vmax)
             if ff is not None:
                 sat.velocity += qd != ff
             self._q_ref = q_cmd
