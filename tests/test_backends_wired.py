@@ -22,6 +22,12 @@ ARM = Arm.default()
 
 
 @needs_socat
+@pytest.mark.xfail(
+    reason="known intermittent failure, not diagnosed: on some fresh-clone runs (1 of the last 4, a quiet machine) "
+    "the emulated drive 1 faults on its 500 ms watchdog during the run (the robot holds the arm through the set-up, "
+    "so the gap is inside the loop or in the emulator); it passes on the other runs and alone (issue 12 note)",
+    strict=False,
+)
 def test_sim_track_on_the_hardware_backend(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     rig = ("--plant", "arm", *commissioned(tmp_path / "rig"))
     with line(tmp_path / "line", sim_args=rig) as ln:
