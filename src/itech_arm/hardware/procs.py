@@ -31,10 +31,16 @@ def have_socat() -> bool:
 
 def _raise_priority(nice: int) -> None:
     """In the child, before exec: lower its nice value by ``-nice`` where allowed (root, or CAP_SYS_NICE);
-    elsewhere it keeps the parent's priority."""
+    elsewhere it keeps the parent's priority. Linux also sends it SIGTERM when its parent dies (even by SIGKILL),
+    so a rig never outlives the program that started it."""
     if nice:
         with contextlib.suppress(OSError):
             os.nice(nice)
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            import ctypes
+
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
 def _stop(proc: subprocess.Popen[bytes], grace: float = 5.0) -> int:
@@ -72,7 +78,7 @@ class SocatPair:
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
             start_new_session=True,
-            preexec_fn=(lambda: _raise_priority(self.nice)) if self.nice else None,
+            preexec_fn=lambda: _raise_priority(self.nice),
         )
         deadline = time.monotonic() + timeout
         while not (os.path.exists(self.a) and os.path.exists(self.b)):
@@ -159,7 +165,7 @@ class Daemon:
             stderr=subprocess.STDOUT,
             start_new_session=True,
             env=env,
-            preexec_fn=pin if cpu or nice else None,  # only sets the CPU affinity and the priority
+            preexec_fn=pin,  # only sets the CPU affinity, the priority and the end with the parent
         )
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()

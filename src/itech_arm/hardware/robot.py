@@ -402,6 +402,11 @@ class HardwareRobot(Robot):
             self._holder_wake.notify_all()
 
     @property
+    def clock_start(self) -> float:
+        """``time.monotonic()`` (s) at this robot's ``t = 0``: its activation (for aligning other clocks)."""
+        return float(self._t_start)
+
+    @property
     def holding(self) -> bool:
         """Whether the robot holds the arm itself (between control loops)."""
         return self._holding

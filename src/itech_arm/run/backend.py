@@ -13,6 +13,13 @@ the :class:`Backend` decides what answers:
   quintic at :data:`APPROACH_SPEED`), and it starts at rest whatever the task asked for. The plate, its motion
   and the bus are the real ones; there is no simulator, so no truth (:attr:`Opened.sim` is None): tasks then
   report what the sensors saw and list what is missing (:data:`MISSING_ON_HARDWARE`).
+* ``hil``: the hardware path end to end on a simulated arm: :class:`~itech_arm.run.hil_stack.HilStack` (a
+  socat pty, ``driver-sim --plant scene`` behind the six emulated drives on a paced line, mdport, the plant's
+  Net F/T stream), started on first use. The task runs exactly as on ``hardware``; before it the plant is loaded
+  with the task's world (plate, motion, start pose, seed, sensing, and while teaching the virtual operator's
+  plan), and its scenario starts when the task's clock does. When the robot closes, the plant's truth log
+  (contact force, plate, true pose) is read back and lined up with the task's clock (:class:`HilTruth`), so the
+  task's evaluation has the simulator's truth, as with ``sim``.
 
 Whatever answers, the wrist sensor is tared first (:func:`~itech_arm.run.tare.tare`, the pen free) unless the
 task says it does not read the sensor, and the task gets an :class:`Opened`: the robot the loop runs on, the
@@ -22,9 +29,11 @@ simulator where there is one (for the task's evaluation and its virtual operator
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
-from typing import Any
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 from urllib.parse import urlparse
 
 import numpy as np
@@ -39,8 +48,11 @@ from itech_arm.sim import PlateMotion, SceneConfig, Sensing, SimRobot
 from itech_arm.sim.bus import Bus, BusTiming
 from itech_arm.sim.current import CurrentSensing, CurrentSensor
 
+if TYPE_CHECKING:
+    from itech_arm.run.hil_stack import HilStack
+
 FloatArray = NDArray[np.float64]
-KINDS = ("sim", "hardware")
+KINDS = ("sim", "hardware", "hil")
 APPROACH_SPEED = 0.25  # rad/s: the fastest joint's mean speed on the move to a task's start pose (hardware)
 # the simulator's truth that a real arm does not have (what a task's figures fall back on: the sensors)
 MISSING_ON_HARDWARE = {
@@ -50,6 +62,13 @@ MISSING_ON_HARDWARE = {
     "tool_pose": "the true tool pose (positions are the encoders through the model's kinematics)",
     "operator": "the operator's intent (a person guides the arm; no plan to compare with)",
 }
+
+
+CARRIED_FRACTION = 0.5  # a task is refused when the bus carries less than this fraction of its control rate
+
+
+class BusTooSlowError(OSError):
+    """The bus carries fewer control cycles per second than the task's control rate can live with."""
 
 
 @dataclass(frozen=True)
@@ -66,10 +85,21 @@ class Backend:
     truth: Arm | None = None
     mdport: str | None = None
     ft: str | None = None
+    hil: HilStack | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
             raise ValueError(f"unknown backend {self.kind!r}; choose one of {', '.join(KINDS)}")
+        if self.kind == "hil":
+            if self.hil is None:
+                raise ValueError("the hil backend needs its stack (HilStack)")
+            if self.truth is not None or self.mdport is not None or self.ft is not None:
+                raise ValueError(
+                    "the hil stack brings its own mdport and wrist sensor, and its simulated arm is the stack's "
+                    "(HilLine.truth)"
+                )
+        elif self.hil is not None:
+            raise ValueError("a hil stack is for the hil backend")
         if self.kind == "hardware":
             if self.ideal or self.truth is not None:
                 raise ValueError("ideal sensing and a simulated arm's truth are the simulator's, not the hardware's")
@@ -80,7 +110,7 @@ class Backend:
 
     @property
     def simulated(self) -> bool:
-        """The backend has a simulator (and its truth) behind it."""
+        """The backend has a simulator in this process (and its truth) behind it."""
         return self.kind == "sim"
 
     def with_truth(self, truth: Arm | None) -> Backend:
@@ -105,6 +135,9 @@ class Backend:
 
     def describe(self) -> str:
         """One line for reports."""
+        if self.kind == "hil":
+            assert self.hil is not None
+            return f"hardware in the loop: {self.hil.line.describe()}, {'ideal' if self.ideal else 'realistic'} sensing"
         if self.kind == "hardware":
             return f"hardware: mdport {self.mdport or '(default endpoint)'}, wrist sensor {self.ft or 'none'}"
         where = "simulator" + (f" of {self.truth.description.source}" if self.truth is not None else "")
@@ -112,6 +145,13 @@ class Backend:
 
     def as_dict(self) -> dict[str, Any]:
         """For run records."""
+        if self.kind == "hil":
+            assert self.hil is not None
+            return {
+                "kind": self.kind,
+                "sensing": "ideal" if self.ideal else "realistic",
+                "line": self.hil.line.as_dict(),
+            }
         if self.kind == "hardware":
             return {"kind": self.kind, "mdport": self.mdport, "ft": self.ft}
         return {
@@ -130,14 +170,20 @@ class Opened:
     sim: SimRobot | None
     tare: TareResult | None
     sensor: Any = None  # the Net F/T client (hardware), closed with the robot
+    hil: HilTruth | None = None  # the hardware-in-the-loop plant's truth, read back when the robot closes
 
     def close(self) -> None:
-        """Release the robot (on hardware: hold, then brakes) and the sensor's stream."""
+        """Release the robot (on hardware: hold, then brakes) and the sensor's stream; with a hardware-in-the-loop
+        plant, then read back its truth log."""
         try:
             self.robot.close()
         finally:
-            if self.sensor is not None:
-                self.sensor.close()
+            try:
+                if self.sensor is not None:
+                    self.sensor.close()
+            finally:
+                if self.hil is not None:
+                    self.hil.collect()
 
     def __enter__(self) -> Opened:
         return self
@@ -145,10 +191,35 @@ class Opened:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    @property
+    def has_truth(self) -> bool:
+        """A simulator's truth is there for the task's evaluation (in this process, or the hil plant's)."""
+        return self.sim is not None or self.hil is not None
+
     def missing(self, *what: str) -> dict[str, str]:
         """The truth a task's evaluation would use that this backend lacks (empty with a simulator): the
         entries of :data:`MISSING_ON_HARDWARE` named in ``what``."""
-        return {} if self.sim is not None else {w: MISSING_ON_HARDWARE[w] for w in what}
+        return {} if self.has_truth else {w: MISSING_ON_HARDWARE[w] for w in what}
+
+    def line_figures(self) -> dict[str, Any] | None:
+        """On hardware (and hil), what the bus carried: the control rate asked (Hz), the cycles the robot ran
+        (its own hold cycles apart), the exchange times' median and 99th percentile (ms) and the cycles with a
+        failed transaction; None in the simulator."""
+        inner = self.robot.inner if isinstance(self.robot, Tared) else self.robot
+        stats = getattr(inner, "stats", None)
+        if stats is None or not hasattr(stats, "exchange_s"):
+            return None
+        ex = np.sort(np.asarray(stats.exchange_s, dtype=np.float64)) * 1e3
+        pick = (lambda q: float(ex[min(int(q * len(ex)), len(ex) - 1)])) if len(ex) else (lambda q: None)
+        return {
+            "asked_hz": 1.0 / self.robot.dt,
+            "cycles": int(stats.cycles - stats.idle_cycles),
+            "hold_cycles": int(stats.idle_cycles),
+            "missed_cycles": int(stats.missed),
+            "overruns": int(stats.overruns),
+            "exchange_ms_median": pick(0.5),
+            "exchange_ms_p99": pick(0.99),
+        }
 
     def torque_sensor(self, arm: Arm, sensing: CurrentSensing, seed: int = 0) -> Callable[[FloatArray], FloatArray]:
         """The drivers' report of the joint torques (Nm) applied for the last command (``measure(tau)``, as
@@ -168,7 +239,11 @@ class Opened:
     def sensed_truth(self, arm: Arm, log: Log, normal: ArrayLike) -> None:
         """Without a simulator, put the wrist sensor's normal force (the pen's weight removed, along ``normal``,
         :func:`~itech_arm.control.compensation.normal_forces`) where the log keeps the true contact force, so the
-        task's figures are what the sensor saw (its :meth:`missing` says so); with one, nothing changes."""
+        task's figures are what the sensor saw (its :meth:`missing` says so); with a hardware-in-the-loop plant,
+        its truth (:meth:`HilTruth.fill`); with a simulator in this process, nothing changes."""
+        if self.hil is not None:
+            self.hil.fill(log)
+            return
         if self.sim is not None or log.n == 0:
             return
         k = log.n
@@ -190,14 +265,23 @@ def open_robot(
     sense_wrench: bool = True,
     payload_kg: float = 0.0,
     move: bool = True,
+    operator: dict[str, Any] | None = None,
+    label: str = "run",
 ) -> Opened:
     """The robot a task runs on: the world ``scene`` (its plate moving by ``plate_motion``) with the arm at
     ``q0`` (rad; moving at ``qd0``), controlled at ``rate`` Hz, or at the rate of ``bus`` with its delays; the
     simulator steps at ``physics_rate`` (default ``rate``). With ``sense_wrench`` the wrist sensor is tared
     before the task's clock starts, with the tool's weight of ``arm`` (the controller's model) and
     ``payload_kg``. On hardware the arm is first moved to ``q0`` (unless not ``move``: the task plans from where
-    it stands) and starts at rest; ``qd0``, ``plate_motion``, ``seed`` and ``physics_rate`` are the simulator's."""
+    it stands) and starts at rest; ``qd0``, ``plate_motion``, ``seed`` and ``physics_rate`` are the simulator's.
+    ``operator`` (hil only: the scenario's ``{"plan": FILE, "hand": {...}}``) puts the virtual operator in the
+    plant; ``label`` names the run's truth log there."""
     backend = backend or Backend()
+    if backend.kind == "hil":
+        return _open_hil(
+            backend, arm, scene, rate=rate, q0=q0, plate_motion=plate_motion, seed=seed, bus=bus,
+            sense_wrench=sense_wrench, payload_kg=payload_kg, operator=operator, label=label,
+        )  # fmt: skip
     if backend.kind == "hardware":
         return _open_hardware(
             backend, arm, rate=rate, q0=q0 if move else None, bus=bus, sense_wrench=sense_wrench, payload_kg=payload_kg
@@ -311,12 +395,118 @@ def _open_hardware(
         raise
     opened = Opened(robot, None, None, ft)
     try:
+        c0, w0 = robot.stats.cycles, time.perf_counter()
         if q0 is not None:
             move_to(robot, q0)
         result = tare(robot, arm, payload_kg=payload_kg).tare if sense_wrench else None
+        ran, wall = robot.stats.cycles - c0, time.perf_counter() - w0
         robot.idle()  # held by the robot itself while the task sets up its loop
+        carried = ran / wall if wall > 0.0 else math.inf
+        if ran >= 10 and carried < CARRIED_FRACTION * hz:
+            raise BusTooSlowError(
+                f"the bus carried {carried:.0f} control cycles/s while the arm moved to its start pose and the "
+                f"sensor was tared; this task runs at {hz:g} Hz and its controller's gains assume that period "
+                f"(it needs at least {CARRIED_FRACTION * hz:.0f}): run it at a rate the bus carries, or make the "
+                "bus carry more (docs/hardware.md: fewer registers per cycle, a shorter silent gap, a second line)"
+            )
         # the task's clock starts now (the tare's last tick); the drives' own clock keeps running
         return Opened(Tared(robot, result, t0=robot.read().t), None, result, ft)
+    except BaseException:
+        opened.close()
+        raise
+
+
+class HilTruth:
+    """The hil plant's truth for one run: ``path`` (its log, written when the scenario stops), and the offset
+    ``t_scenario - t`` (s) between the plant's scenario clock and the task's clock, measured when the scenario
+    started (both clocks run on the same machine's time; the emulator counts none of its own stalls)."""
+
+    def __init__(self, stack: HilStack, path: Path, offset: float) -> None:
+        self.stack = stack
+        self.path = path
+        self.offset = offset
+        self.columns: dict[str, FloatArray] | None = None
+
+    def collect(self) -> None:
+        """Stop the scenario and read its truth log back (once)."""
+        if self.columns is not None:
+            return
+        from itech_arm.run.hil_plant import load_truth
+
+        reply = self.stack.ask({"cmd": "stop"})
+        if not reply.get("truth"):
+            raise OSError("the hardware-in-the-loop plant wrote no truth log for the run")
+        self.columns = load_truth(reply["truth"])
+
+    def at(self, t: ArrayLike, name: str) -> FloatArray:
+        """Column ``name`` of the truth at the task's times ``t`` (s), linearly interpolated."""
+        if self.columns is None:
+            self.collect()
+        assert self.columns is not None
+        ts = self.columns["t_scenario"]
+        return np.interp(np.asarray(t, dtype=np.float64) + self.offset, ts, self.columns[name])
+
+    def hand(self, t: ArrayLike) -> FloatArray:
+        """The virtual operator's wrench on the pen (frame 0; N, Nm) at the task's times ``t``, (n, 6)."""
+        names = ("hand_fx", "hand_fy", "hand_fz", "hand_tx", "hand_ty", "hand_tz")
+        return np.stack([self.at(t, c) for c in names], axis=1)
+
+    def fill(self, log: Log) -> None:
+        """Put the true contact force and plate displacement at the log's ticks."""
+        k = log.n
+        if k == 0:
+            return
+        t = log.t[:k]
+        log.contact_force[:k] = self.at(t, "f_contact")
+        log.plate_y[:k] = self.at(t, "plate_y")
+
+
+def _open_hil(
+    backend: Backend,
+    arm: Arm,
+    scene: SceneConfig,
+    *,
+    rate: float,
+    q0: ArrayLike,
+    plate_motion: PlateMotion | None,
+    seed: int,
+    bus: BusTiming | None,
+    sense_wrench: bool,
+    payload_kg: float,
+    operator: dict[str, Any] | None,
+    label: str,
+) -> Opened:
+    """:func:`open_robot` through the hil stack: load the plant with the task's world, open the robot as on
+    hardware, start the scenario on the task's clock."""
+    stack = backend.hil
+    assert stack is not None
+    stack.ensure()
+    truth = stack.truth_file(label)
+    q = [float(v) for v in np.asarray(q0, dtype=np.float64)]
+    stack.ask(
+        {
+            "cmd": "load",
+            "plate": asdict(scene.plate) if scene.plate is not None else None,
+            "motion": plate_motion.describe() if plate_motion is not None else None,
+            "q0": q,
+            "seed": int(seed),
+            "sensing": "ideal" if backend.ideal else "realistic",
+            "operator": operator,
+            "truth": str(truth),
+        }
+    )
+    hw = Backend("hardware", mdport=stack.endpoint, ft=stack.ft if sense_wrench else None)
+    opened = _open_hardware(hw, arm, rate=rate, q0=q, bus=bus, sense_wrench=sense_wrench, payload_kg=payload_kg)
+    try:
+        robot = opened.robot
+        assert isinstance(robot, Tared)
+        origin = robot.inner.clock_start + robot.t0  # type: ignore[attr-defined]  # host time of the task's t = 0
+        h0 = time.monotonic()
+        stack.ask({"cmd": "start"})
+        h1 = time.monotonic()
+        # the scenario's t = 0 is when the plant took the command: within the round trip, its middle taken
+        opened.hil = HilTruth(stack, truth, offset=origin - 0.5 * (h0 + h1))
+        return opened
     except BaseException:
         opened.close()
         raise

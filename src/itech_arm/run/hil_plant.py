@@ -200,6 +200,16 @@ class ScenePlant:
             sensing=sensing,
         )
         sim = self.sim
+        # a fresh process compiles (or loads) the simulator's kernels on their first calls: pay that here, before
+        # a client runs its loop, not as a stall of the drives' time in the middle of it
+        for _ in range(3):
+            sim.write(Command.torque(np.zeros(6)))
+            sim.step()
+            sim.read()
+        sim.contact_force()
+        sim.plate_displacement()
+        sim.plate_motion_changed()
+        sim.reset(q0)
         self._coulomb = sim.model.dof_frictionloss[sim._ids.qvel].copy()
         self._brake = np.zeros(6)
         self._tool_site = sim._ids.tool_site

@@ -68,6 +68,11 @@ class Tared(Robot):
             bias(result.offset)  # Net F/T's software bias): its record and the loop's fused path are then tared too
             self._offset = np.zeros(6)
 
+    @property
+    def t0(self) -> float:
+        """The inner robot's time (s) at this robot's ``t = 0``."""
+        return self._t0
+
     def read(self) -> State:
         s = self.inner.read()
         return s._replace(t=s.t - self._t0, wrench=s.wrench - self._offset)

@@ -316,7 +316,7 @@ def build(arm: Arm, learned: Recording, setup: ApplySetup, backend: Backend | No
     timing = setup.bus or BusTiming(rate=rate)
     opened = open_robot(
         backend, arm, scene, rate=rate, q0=learned["q"][0], plate_motion=setup.plate, seed=setup.seed, bus=timing,
-        physics_rate=1.0 / scene.timestep,
+        physics_rate=1.0 / scene.timestep, label="apply",
     )  # fmt: skip
     robot, sim = opened.robot, opened.sim
     gains = setup.force
@@ -376,6 +376,8 @@ def _run(a: _Application, setup: ApplySetup, progress: bool, realtime: bool) -> 
         )
     a.opened.sensed_truth(ctrl.arm, log, a.plate_run.normal())  # hardware: the force figures are the sensor's
     k = log.n
+    if a.opened.hil is not None and k > 1:  # the hil plant's plate: its normal rate from its true displacement
+        truth.plate_rate[:k] = np.gradient(log.plate_y[:k], log.t[:k])
     return log.trimmed(), _Truth(truth.normal[:k], truth.plate_rate[:k]), stats
 
 
@@ -454,6 +456,7 @@ def measure(
             "tare": a.opened.tare.as_dict() if a.opened.tare is not None else None,
             "backend": (backend or Backend()).as_dict(),
             "truth_missing": a.opened.missing("contact_force", "plate", "tool_pose"),
+            "line": a.opened.line_figures(),
         }
     )
     return m

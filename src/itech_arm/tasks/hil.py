@@ -2,9 +2,8 @@
 ``driver-sim --plant scene`` puts behind the six emulated drives (:class:`~itech_arm.run.hil_plant.ScenePlant`),
 and the operator's plan travels to it as a file (:func:`save_plan`, :func:`load_plan`).
 
-Status (issue 12, point 2): the plant, its scenario socket, its truth log and ``driver-sim --plant scene`` are
-exercised by ``tests/test_hil_plant.py``; the task side (a ``hil`` backend) and ``demo --backend hil`` are not
-wired yet.
+The task side is the ``hil`` backend (:mod:`itech_arm.run.backend`, :mod:`itech_arm.run.hil_stack`): a teaching
+task puts its plan in the stack's directory (:func:`operator_plan`) and names it in the scenario it loads.
 """
 
 from __future__ import annotations
@@ -19,6 +18,7 @@ import numpy as np
 from itech_arm.arm import Arm
 from itech_arm.files import atomic_open
 from itech_arm.run.hil_plant import Operator, ScenePlant
+from itech_arm.run.hil_stack import HilStack
 from itech_arm.sim import SimRobot
 from itech_arm.tasks.demonstrations import HandPlan
 from itech_arm.tasks.virtual_operator import HandGains, VirtualOperator
@@ -31,6 +31,13 @@ def save_plan(path: Path, plan: HandPlan) -> None:
     np.savez(buf, **arrays)
     with atomic_open(path, "wb") as f:
         f.write(buf.getvalue())
+
+
+def operator_plan(stack: HilStack, plan: HandPlan) -> Path:
+    """Save the operator's ``plan`` in the hil ``stack``'s directory for its plant; returns the file."""
+    path = stack.truth_file("plan").with_name(f"plan-{id(plan):x}.npz")
+    save_plan(path, plan)
+    return path
 
 
 def load_plan(path: str | Path) -> HandPlan:

@@ -152,6 +152,7 @@ def impedance_run(
     m["tare"] = opened.tare.as_dict() if opened.tare is not None else None
     m["backend"] = (backend or Backend()).as_dict()
     m["truth_missing"] = opened.missing("contact_force", "plate", "tool_pose")
+    m["line"] = opened.line_figures()
     if o is not None:
         m["files"] = write_circle(o, arm, setup, log, X_ref, extra, m)
     return m
@@ -170,7 +171,7 @@ def build_circle(
     scene = SceneConfig(plate=pc)
     opened = open_robot(
         backend, arm, scene, rate=setup.rate, q0=q0, plate_motion=setup.motion(), bus=BusTiming(rate=setup.rate),
-        physics_rate=1.0 / scene.timestep,
+        physics_rate=1.0 / scene.timestep, label="impedance",
     )  # fmt: skip
     gains = ImpedanceGains.compliant_along(1, setup.stiffness, setup.damping)
     return opened, Impedance(arm, ref, gains), ref

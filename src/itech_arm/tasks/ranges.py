@@ -16,7 +16,7 @@ if TYPE_CHECKING:  # (numpy only where a limit is checked: the command line's pa
 
     from itech_arm.arm import Arm
 
-RATE = Range(100.0, 20_000.0, "Hz")  # control rate
+RATE = Range(20.0, 20_000.0, "Hz")  # control rate (below 100 Hz for slow buses: the gains are tuned for 1 kHz)
 BUS_RATE = Range(0.0, 1000.0, "Hz", lo_open=True)  # a control rate behind the bus model (the physics runs at 1 kHz)
 BUS_DELAY = Range(0.0, 500.0, "ms")  # a delay of the sensor stream or of the commands, or their jitter
 SEED = Range(0, 2**32 - 1, "", integer=True)  # the simulator's random seed

@@ -63,12 +63,21 @@ class SessionInterrupted(KeyboardInterrupt):
 
 
 def teaching_world(
-    arm: Arm, plate: PlateConfig, rate: float, *, seed: int = 0, backend: Backend | None = None
+    arm: Arm,
+    plate: PlateConfig,
+    rate: float,
+    *,
+    seed: int = 0,
+    backend: Backend | None = None,
+    operator: dict[str, Any] | None = None,
 ) -> Opened:
     """The world of a teaching session from ``backend`` (:func:`~itech_arm.run.backend.open_robot`): the arm at
     its home pose in front of ``plate``, controlled at ``rate`` (Hz), its wrist sensor tared with the pen free
-    before the operator takes it (``arm`` is the controller's model)."""
-    return open_robot(backend, arm, SceneConfig(plate=plate), rate=rate, q0=arm.home, seed=seed)
+    before the operator takes it (``arm`` is the controller's model). ``operator``: the virtual operator's
+    scenario entry for a hil plant."""
+    return open_robot(
+        backend, arm, SceneConfig(plate=plate), rate=rate, q0=arm.home, seed=seed, operator=operator, label="teach"
+    )
 
 
 @dataclass

@@ -38,6 +38,7 @@ from itech_arm.sim import PlateConfig, SceneConfig
 from itech_arm.sim.bus import BusTiming
 from itech_arm.sim.plate import plate_from_parameters
 from itech_arm.tasks.demonstrations import Demonstration, HandPlan, Timing, schedule
+from itech_arm.tasks.hil import operator_plan
 from itech_arm.tasks.ranges import CONTACT_DAMPING, CONTACT_STIFFNESS, FILTER, RATE, SEED, STIFFNESS_SCALE
 from itech_arm.tasks.teaching_session import Hand, PersonHand, TeachingSession, teaching_world
 from itech_arm.tasks.virtual_operator import HandGains, VirtualOperator
@@ -181,8 +182,11 @@ def teach(
         session.close_robot()
     world = session.world
     assert world is not None
-    hardware = session.sim is None
+    hardware = not world.has_truth
     world.sensed_truth(arm, session.log, setup.plate.normal())  # hardware: the force figures are the sensor's
+    if world.hil is not None:  # the virtual operator's hand acted in the hil plant: its wrench is in the truth
+        k = session.log.n
+        session.hand.wrench[:k] = world.hil.hand(session.log.t[:k])  # type: ignore[attr-defined]
     rec = stage1_recording(session, plan, params)
     metrics = stage1_metrics(arm, rec, plan, stats.realtime_factor, session.controller)
     if hardware:  # a person's intent is not known: no plan to compare with, no hand force apart from the sensor's
@@ -190,6 +194,7 @@ def teach(
     metrics["tare"] = session.tare.as_dict() if session.tare is not None else None
     metrics["backend"] = params["backend"]
     metrics["truth_missing"] = world.missing("contact_force", "plate", "tool_pose", "operator")
+    metrics["line"] = world.line_figures()
     if o is not None:
         metrics["files"] = write_stage1(o, arm, session.log, rec, plan, metrics)
     return rec, metrics
@@ -206,7 +211,10 @@ def build_stage1(
     """The stage-1 session: the operator's plan, the world (from ``backend``), the virtual operator and Eq. 29."""
     T0 = arm.fk(arm.home)
     plan = schedule(setup.demo, setup.plate, T0[:3, 3], T0[:3, :3], setup.rate, setup.timing)
-    world = teaching_world(arm, setup.plate, setup.rate, seed=setup.seed, backend=backend)
+    entry = None
+    if backend is not None and backend.hil is not None:  # the virtual operator acts in the hil plant
+        entry = {"plan": str(operator_plan(backend.hil, plan)), "hand": asdict(setup.hand)}
+    world = teaching_world(arm, setup.plate, setup.rate, seed=setup.seed, backend=backend, operator=entry)
     operator: Hand = (
         VirtualOperator(arm, plan, world.sim, setup.hand) if world.sim is not None else PersonHand(len(plan.t))
     )
@@ -352,6 +360,7 @@ def learn(
             "tare": opened.tare.as_dict() if opened.tare is not None else None,
             "backend": (backend or Backend()).as_dict(),
             "truth_missing": missing,
+            "line": opened.line_figures(),
         }
     )
     if o is not None:
@@ -374,6 +383,7 @@ def build_stage2(
         qd0=demo["qd"][0],
         seed=setup.seed,
         bus=setup.bus,
+        label=f"learn-K{setup.K:g}",
     )
     ctrl = Stage2(
         arm, ref, setup.K, setup.gains, law=setup.law, compensate_contact=setup.compensate_contact, dt=opened.robot.dt
