@@ -21,3 +21,10 @@ def die(after: str) -> None:
     while not Path(after).exists() and time.monotonic() < deadline:
         time.sleep(0.02)
     os._exit(9)
+
+
+def recording_state(key: str) -> tuple[str, bool, int]:
+    """A case that reports whether a run directory it finished would get its Rerun recording, in its worker."""
+    from itech_arm.run import recording
+
+    return key, recording.enabled(), os.getpid()

@@ -68,6 +68,7 @@ def register(sub: Any) -> None:
     common.add_arm(t)
     common.add_json(t)
     t.set_defaults(func=cmd_torque)
+    common.add_view(t, live=False)  # --no-rrd (with --out)
 
     y = asub.add_parser(
         "payload",

@@ -130,10 +130,12 @@ def add_realtime(p: argparse.ArgumentParser) -> None:
     p.add_argument("--realtime", action="store_true", help="pace the simulation to the wall clock")
 
 
-def add_view(p: argparse.ArgumentParser, live: bool = True) -> None:
+def add_view(p: argparse.ArgumentParser, live: bool = True, background: bool | None = None) -> None:
     """``--no-rrd`` (no ``run.rrd``, the run's Rerun recording) and, with ``live``, ``--view [WHERE]`` (stream
     the run to a Rerun viewer while it goes). Call it after ``set_defaults(func=...)``: the command's handler
-    then runs inside :func:`itech_arm.run.recording.session`."""
+    then runs inside :func:`itech_arm.run.recording.session` (``background`` is its own: False for a study,
+    whose cases record their run directories where they run, and whose worker processes are forked from a
+    process without the recording process's thread)."""
     import functools
 
     p.add_argument("--no-rrd", action="store_true", help="write no run.rrd (the run's Rerun recording)")
@@ -154,7 +156,7 @@ def add_view(p: argparse.ArgumentParser, live: bool = True) -> None:
         view = getattr(args, "view", None)
         if view is not None and "://" in view and not view.startswith(("rerun://", "rerun+http://", "rerun+https://")):
             raise UsageError(f"--view {view}: a viewer's address is rerun+http://HOST:PORT/proxy")
-        with recording.session(rrd=not args.no_rrd, view=view) as address:
+        with recording.session(rrd=not args.no_rrd, view=view, background=background) as address:
             if address is not None:
                 note(f"live view: {address}")
             return int(handler(args) or 0)

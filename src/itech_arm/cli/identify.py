@@ -44,6 +44,7 @@ def register(sub: Any) -> None:
     common.add_arm(p, "the nominal description the fit starts from (default: RUN_DIR/nominal.toml)")
     common.add_json(p)
     p.set_defaults(func=cmd_identify)
+    common.add_view(p, live=False)  # --no-rrd
 
 
 def cmd_identify(args: argparse.Namespace) -> int:

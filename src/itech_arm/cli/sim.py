@@ -135,6 +135,7 @@ def _register_excite_collide(ssub: Any) -> None:
     common.add_arm(e)
     common.add_json(e)
     e.set_defaults(func=cmd_excite)
+    common.add_view(e, live=False)  # --no-rrd
 
     c = ssub.add_parser(
         "collide",
@@ -179,6 +180,7 @@ def _register_excite_collide(ssub: Any) -> None:
     common.add_arm(c, "the simulated arm's description when --truth is not given")
     common.add_json(c)
     c.set_defaults(func=cmd_collide)
+    common.add_view(c, live=False, background=False)  # --no-rrd (the parts are cases: each records its own)
 
 
 def cmd_track(args: argparse.Namespace) -> int:

@@ -46,6 +46,7 @@ def register(sub: Any) -> None:
     common.add_arm(t)
     common.add_json(t)
     t.set_defaults(func=cmd_study_teaching)
+    common.add_view(t, live=False, background=False)  # --no-rrd: no run.rrd in the cases' run directories
     nrm = ssub.add_parser(
         "normal",
         help="an unknown surface normal: known against estimated, tilted plates",
@@ -59,6 +60,7 @@ def register(sub: Any) -> None:
     common.add_arm(nrm)
     common.add_json(nrm)
     nrm.set_defaults(func=cmd_study_normal)
+    common.add_view(nrm, live=False, background=False)
     reg = ssub.add_parser(
         "regions",
         help="shapes of several sizes in several regions of the workspace",
@@ -76,6 +78,7 @@ def register(sub: Any) -> None:
     common.add_arm(reg)
     common.add_json(reg)
     reg.set_defaults(func=cmd_study_regions)
+    common.add_view(reg, live=False, background=False)
     _register_contact(ssub)
 
 
@@ -207,6 +210,7 @@ def _register_contact(ssub: Any) -> None:
     common.add_arm(p)
     common.add_json(p)
     p.set_defaults(func=cmd_study_contact)
+    common.add_view(p, live=False, background=False)
 
 
 def cmd_study_contact(args: argparse.Namespace) -> int:

@@ -17,6 +17,10 @@ One progress bar covers the whole study (cases done, and simulated seconds where
 Ctrl-C stops every worker (its SIGINT is ignored, the pool terminated, the cluster's tasks cancelled) and raises
 :class:`StudyInterrupted` with the results of the cases that finished: their run directories are complete (files
 are written atomically), so the caller writes a partial summary and exits 130.
+
+A case's run directory gets its Rerun recording (``run.rrd``) as this process's would: the setting here (the
+command's ``--no-rrd``, :func:`itech_arm.run.recording.session`, ``$ITECH_ARM_RRD``) goes with every case to
+the process that runs it (:func:`itech_arm.run.recording.recordings` there).
 """
 
 from __future__ import annotations
@@ -203,6 +207,24 @@ def timed_call(case: Case, inputs: Sequence[Any]) -> tuple[Any, Timing]:
 
 
 # --- one after another -------------------------------------------------------------------------------------------
+def recording_on() -> bool:
+    """Whether this process's run directories get their Rerun recording (what a case's worker is told):
+    :func:`itech_arm.run.recording.enabled` once that module is loaded (a session set it), else
+    ``$ITECH_ARM_RRD``."""
+    recording = sys.modules.get("itech_arm.run.recording")
+    if recording is not None:
+        return bool(recording.enabled())
+    return os.environ.get("ITECH_ARM_RRD", "1") != "0"
+
+
+def _recorded_call(case: Case, inputs: Sequence[Any], rrd: bool) -> tuple[Any, Timing]:
+    """:func:`timed_call` in a worker, its run directory recorded only if ``rrd`` (the study's setting)."""
+    from itech_arm.run import recording
+
+    with recording.recordings(rrd):
+        return timed_call(case, inputs)
+
+
 def _serial(cases: Sequence[Case], bar: _Bar, times: dict[str, Timing]) -> dict[str, Any]:
     from itech_arm.run import loop
 
@@ -239,11 +261,12 @@ def _count(ticks: int) -> None:
 
 
 def _in_worker(payload: bytes) -> tuple[Any, Timing]:
-    """Run a pickled (case, inputs) in a worker. The case is unpickled here, not by the pool, so that one that
-    cannot be (a function the worker cannot import) fails as this case's error instead of losing the task."""
-    case, inputs = pickle.loads(payload)
+    """Run a pickled (case, inputs, recordings on) in a worker. The case is unpickled here, not by the pool, so
+    that one that cannot be (a function the worker cannot import) fails as this case's error instead of losing
+    the task."""
+    case, inputs, rrd = pickle.loads(payload)
     _started.put((case.key, os.getpid()))
-    return timed_call(case, inputs)
+    return _recorded_call(case, inputs, rrd)
 
 
 def _alive(pid: int) -> bool:
@@ -290,6 +313,7 @@ def _in_processes(cases: Sequence[Case], ctx: Any, workers: int, bar: _Bar, time
     done: dict[str, Any] = {}
     started: set[str] = set()
     running: dict[str, int] = {}  # key -> pid of the worker that runs it
+    rrd = recording_on()
     pool = ctx.Pool(workers, initializer=_worker_init, initargs=(counter, started_q))
     try:
 
@@ -299,7 +323,7 @@ def _in_processes(cases: Sequence[Case], ctx: Any, workers: int, bar: _Bar, time
                     started.add(c.key)
                     pool.apply_async(
                         _in_worker,
-                        (pickle.dumps((c, [done[k] for k in c.needs])),),
+                        (pickle.dumps((c, [done[k] for k in c.needs], rrd)),),
                         callback=lambda r, key=c.key: finished.put((key, True, r)),
                         error_callback=lambda e, key=c.key: finished.put((key, False, e)),
                     )
@@ -345,13 +369,14 @@ def _in_processes(cases: Sequence[Case], ctx: Any, workers: int, bar: _Bar, time
 
 
 # --- on a Dask cluster -------------------------------------------------------------------------------------------
-def run_remotely(case: Case, inputs: Sequence[Any]) -> tuple[Any, dict[str, bytes], str, Timing]:
-    """On a cluster worker: run ``case`` in a temporary run directory; return its result, the directory's files
-    (relative path -> bytes), the directory's path (the result may name files in it) and the timing."""
+def run_remotely(case: Case, inputs: Sequence[Any], rrd: bool = True) -> tuple[Any, dict[str, bytes], str, Timing]:
+    """On a cluster worker: run ``case`` in a temporary run directory (recorded only if ``rrd``, the study's
+    setting, and the worker's ``$ITECH_ARM_RRD`` allows it); return its result, the directory's files (relative
+    path -> bytes), the directory's path (the result may name files in it) and the timing."""
     tmp = Path(tempfile.mkdtemp(prefix="itech-arm-case-"))
     try:
         local = Case(case.key, case.fn, case.args, case.needs, tmp if case.out is not None else None)
-        value, timing = timed_call(local, inputs)
+        value, timing = _recorded_call(local, inputs, rrd)
         files = {str(p.relative_to(tmp)): p.read_bytes() for p in sorted(tmp.rglob("*")) if p.is_file()}
         return value, files, str(tmp), timing
     finally:
@@ -392,11 +417,12 @@ def _on_cluster(cases: Sequence[Case], address: str, bar: _Bar, times: dict[str,
     done: dict[str, Any] = {}
     futures: dict[str, Any] = {}
     values: dict[str, Any] = {}
+    rrd = recording_on()
     try:
         for c in cases:
             ins = [values[k] for k in c.needs]
             futures[c.key] = client.submit(
-                run_remotely, c, ins, key=f"{c.key}-{os.getpid()}-{time.time_ns()}", pure=False
+                run_remotely, c, ins, rrd, key=f"{c.key}-{os.getpid()}-{time.time_ns()}", pure=False
             )
             values[c.key] = client.submit(result_of, futures[c.key], pure=False)
         keys = {f.key: k for k, f in futures.items()}

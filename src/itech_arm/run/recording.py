@@ -188,11 +188,32 @@ def last_scene() -> Scene | None:
     return Scene.of_robot(robot) if robot is not None else None
 
 
+def enabled() -> bool:
+    """Whether a run directory finished now, in this thread, gets its recording: the session's setting
+    (:func:`session`, ``$ITECH_ARM_RRD``), or within :func:`recordings` the setting it was given."""
+    chosen: bool | None = getattr(_STATE.local, "rrd", None)
+    return _STATE.rrd if chosen is None else chosen
+
+
+@contextlib.contextmanager
+def recordings(on: bool) -> Iterator[None]:
+    """Within the block, in this thread, run directories get their recording only if ``on`` (and
+    ``$ITECH_ARM_RRD`` is not ``0``). How a study's setting (its command's ``--no-rrd``) reaches the process
+    that runs a case, a worker of this machine or of a cluster (:mod:`itech_arm.run.cases`), whatever that
+    process's own session."""
+    old = getattr(_STATE.local, "rrd", None)
+    _STATE.local.rrd = on and _allowed()
+    try:
+        yield
+    finally:
+        _STATE.local.rrd = old
+
+
 def finished(run_dir: str | Path, record: Any = None) -> Path | None:
     """The run directory hook: a directory whose ``timeseries.csv`` is written gets ``run.rrd`` (unless the
-    session turned recordings off); the demo's directory gets one recording of its stages. Returns the path
-    written (None: nothing to record)."""
-    if not _STATE.rrd:
+    session turned recordings off, :func:`enabled`); the demo's directory gets one recording of its stages.
+    Returns the path written (None: nothing to record)."""
+    if not enabled():
         return None
     d = Path(run_dir)
     command = record.get("run", {}).get("command") if isinstance(record, dict) else None
