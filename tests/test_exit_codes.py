@@ -194,12 +194,34 @@ def test_every_option_has_help_and_shows_its_default() -> None:
         if not path:
             continue
         where = f"{' '.join(path)} {action.option_strings[0]}"
-        assert action.help, f"{where} has no help text"
+        assert (action.help or "").strip(), f"{where} has no help text"
         if action.default is not None and not isinstance(action.default, bool) and action.default != []:
             sub = parser
             for name in path:
                 sub = next(a for a in sub._actions if a.__class__.__name__ == "_SubParsersAction").choices[name]
             assert "default" in sub._get_formatter()._get_help_string(action), f"{where}: default not shown"
+
+
+def _arguments(parser: Any, path: tuple[str, ...] = ()) -> list[tuple[tuple[str, ...], str, Any]]:
+    """Every positional argument and every subcommand of every (sub)command, with the help text each shows."""
+    out = []
+    for action in parser._actions:
+        if action.__class__.__name__ == "_SubParsersAction":
+            listed = {choice.dest: choice.help for choice in action._choices_actions}
+            for name, sub in action.choices.items():
+                out.append(((*path, name), "(its line in the list of commands)", listed.get(name)))
+                out += _arguments(sub, (*path, name))
+        elif not action.option_strings:
+            out.append((path, action.metavar or action.dest, action.help))
+    return out
+
+
+def test_every_argument_and_subcommand_has_help() -> None:
+    """Issue 14 point 7, beyond the options: positional arguments and each subcommand's line in its parent's
+    help."""
+    arguments = _arguments(build_parser())
+    missing = [f"{' '.join(path)} {what}" for path, what, text in arguments if not (text or "").strip()]
+    assert not missing, f"no help text: {missing}"
 
 
 def test_commands_that_use_the_arm_take_arm(capsys: pytest.CaptureFixture[str]) -> None:

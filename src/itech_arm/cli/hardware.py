@@ -191,7 +191,7 @@ def register(sub: Any) -> None:
         "client's public key: mdport --curve-secret DIR/server.key_secret --curve-clients DIR/clients; clients: "
         "ITECH_ARM_MDPORT_CURVE=DIR/client.key_secret:DIR/server.key",
     )
-    pk.add_argument("directory", metavar="DIR")
+    pk.add_argument("directory", metavar="DIR", help="where the certificates go (created, mode 0700)")
     p.set_defaults(func=cmd_mdport)
 
     # --- Net F/T --------------------------------------------------------------------------------------------
