@@ -137,7 +137,8 @@ def register(sub: Any) -> None:
 
     p = sub.add_parser(
         "demo",
-        help="the whole paper in simulation: teach, learn, write on the moving plate, impedance",
+        help="the whole paper in simulation (or through the hardware stack): teach, learn, write on the moving "
+        "plate, impedance",
         description="Teach the word with the virtual operator (stage 1), learn its force (stage 2), "
         "write it on the moving plate with hybrid control, draw the impedance circle; prints our "
         "figures beside the paper's and writes the plots and a rendered picture into --out.",
@@ -145,6 +146,11 @@ def register(sub: Any) -> None:
     p.add_argument("--out", metavar="DIR", default="runs/demo", help="run directory (default runs/demo)")
     p.add_argument("--text", default="ITECH", help="the word to teach (default ITECH)")
     p.add_argument("--no-render", action="store_true", help="skip the rendered picture (no OpenGL needed)")
+    p.add_argument(
+        "--rate", type=float, metavar="HZ",
+        help="control rate of every stage, a divisor of 1000 Hz (default 1000; with --backend hil the fastest "
+        "rate the line carries, measured when the stack is up)",
+    )  # fmt: skip
     common.add_backend(p)
     common.add_arm(p)
     common.add_json(p)
@@ -248,7 +254,7 @@ def cmd_apply(args: argparse.Namespace) -> int:
 def cmd_impedance(args: argparse.Namespace) -> int:
     from itech_arm.tasks.impedance_circle import CircleSetup, impedance_run
 
-    rate = args.rate or (200.0 if args.backend == "hardware" else 1000.0)
+    rate = args.rate or (200.0 if args.backend in ("hardware", "hil") else 1000.0)
     setup = CircleSetup(
         args.plate, args.radius, args.period, args.duration, stiffness=args.stiffness, damping=args.damping, rate=rate
     )
@@ -275,7 +281,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from itech_arm.tasks.demo import DemoSetup, demo, summary_table
 
     data = demo(
-        common.load_arm(args), DemoSetup(args.text, render=not args.no_render), out=args.out,
+        common.load_arm(args), DemoSetup(args.text, render=not args.no_render, rate=args.rate), out=args.out,
         progress=not args.json, backend=common.backend(args),
     )  # fmt: skip
     return common.finish(args, data, lambda d: [summary_table(d)], ok=data["targets_met"])

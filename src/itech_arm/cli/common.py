@@ -9,6 +9,7 @@ the exit code its targets give. Messages here phrase the flags; the tasks below 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
 import sys
@@ -370,14 +371,25 @@ def add_sensing(p: argparse.ArgumentParser) -> None:
     )
 
 
+RESOURCES = contextlib.ExitStack()  # what a command started and must stop when it ends (``main`` closes it)
+
+
 def add_backend(p: argparse.ArgumentParser, *, ft: bool = True) -> None:
     """``--backend sim|hardware --mdport ENDPOINT --ft udp://HOST[:PORT]`` and ``--ideal``: where the robot comes
     from (:func:`backend`). ``ft=False``: the command has its own ``--ft`` (teach's live operator), which on the
     hardware backend is the arm's wrist sensor."""
     g = p.add_argument_group("backend (where the robot comes from)")
     g.add_argument(
-        "--backend", choices=("sim", "hardware"), default="sim",
-        help="the simulator, or the arm (real or emulated drives) through the mdport gatekeeper",
+        "--backend", choices=("sim", "hardware", "hil"), default="sim",
+        help="the simulator; the arm (real or emulated drives) through the mdport gatekeeper; or hil: the whole "
+        "hardware path on a simulated arm, started and stopped by the command (a socat pty, driver-sim with the "
+        "MuJoCo scene behind six emulated drives on a paced line, mdport, the plant's Net F/T stream)",
+    )  # fmt: skip
+    g.add_argument("--baud", type=int, default=1_000_000, help="--backend hil: the emulated RS485 line's baud rate")
+    g.add_argument(
+        "--line-gap", type=float, metavar="MS",
+        help="--backend hil: the line's silent gap between frames (ms; default the Modbus spec's t3.5, 1.75 ms "
+        "above 19200 baud; 0.0385 is 3.5 characters at 1 Mbaud)",
     )  # fmt: skip
     g.add_argument("--mdport", metavar="ENDPOINT", help="mdport endpoint for --backend hardware (default: per user)")
     if ft:
@@ -393,6 +405,17 @@ def backend(args: argparse.Namespace) -> Any:
 
     kind = getattr(args, "backend", "sim") or "sim"
     ideal = bool(getattr(args, "ideal", False))
+    hil_options = getattr(args, "baud", 1_000_000) != 1_000_000 or getattr(args, "line_gap", None) is not None
+    if kind != "hil" and hil_options:
+        raise UsageError("--baud and --line-gap are for --backend hil (the emulated line)")
+    if kind == "hil":
+        from itech_arm.run.hil_stack import HilLine, HilStack
+
+        if getattr(args, "mdport", None) or getattr(args, "ft", None):
+            raise UsageError("--backend hil brings its own mdport and wrist sensor: drop --mdport and --ft")
+        stack = HilStack(HilLine(baud=args.baud, gap_ms=args.line_gap))
+        RESOURCES.callback(stack.close)  # stopped when the command ends, also on Ctrl-C and on failure
+        return Backend("hil", ideal=ideal, hil=stack)
     if kind == "hardware":
         if ideal:
             raise UsageError("--ideal is for the simulator (--backend sim); the hardware's sensors are what they are")

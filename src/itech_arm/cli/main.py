@@ -110,7 +110,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             out = getattr(args, "out", None)
             if out is not None and isinstance(out, str | Path) and getattr(args, "checks_out", True):
                 common.check_writable(out)
-            code = args.func(args)
+            try:
+                code = args.func(args)
+            finally:
+                common.RESOURCES.close()  # the processes a command started (the hil stack)
         except (_unreachable_error(), common.ServiceUnreachableError) as exc:
             common.fail(str(exc))
             return common.EXIT_UNREACHABLE

@@ -15,6 +15,7 @@ from itech_arm.tasks.ranges import (
     CONTACT_STIFFNESS,
     FILTER,
     PRESS_FORCE,
+    RATE,
     SEED,
     STIFFNESS_SCALE,
 )
@@ -59,6 +60,10 @@ def register(sub: Any) -> None:
     )  # fmt: skip
     p.add_argument("--seed", type=common.number(SEED, "seed"), default=0, metavar="N", help="the simulator's seed")
     p.add_argument("--realtime", action="store_true", help="pace to the wall clock (always on with --ft)")
+    p.add_argument(
+        "--rate", type=common.number(RATE, "control rate"), default=1000.0, metavar="HZ",
+        help="control rate of the teaching session (Hz; the recording's rate, which learn and apply keep)",
+    )  # fmt: skip
     common.add_backend(p, ft=False)
     common.add_arm(p)
     common.add_json(p)
@@ -154,7 +159,7 @@ def cmd_teach(args: argparse.Namespace) -> int:
     else:
         from itech_arm.tasks.two_stage import TeachSetup, teach
 
-        setup = TeachSetup(_demo(args), plate=_plate(args), seed=args.seed)
+        setup = TeachSetup(_demo(args), plate=_plate(args), seed=args.seed, rate=args.rate)
         _, data = teach(
             arm, setup, out=args.out, progress=not args.json, realtime=args.realtime, backend=common.backend(args)
         )

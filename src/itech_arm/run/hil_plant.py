@@ -105,6 +105,11 @@ class _Scenario(PlateMotion):
     def state(self, t: float) -> tuple[float, float]:
         return self.motion.state(t - self.t0) if t >= self.t0 else self.motion.state(0.0)
 
+    def states(self, t: FloatArray) -> tuple[FloatArray, FloatArray]:
+        # in arrays, as the motion does it: the simulator draws its plate ahead in blocks, at the scenario's start
+        # too, while the drives run (one state at a time took 50-90 ms, a stall of the line)
+        return self.motion.states(np.maximum(np.asarray(t, dtype=np.float64) - self.t0, 0.0))
+
     def describe(self) -> dict[str, object]:
         return self.motion.describe()
 

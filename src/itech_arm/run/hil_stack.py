@@ -8,10 +8,14 @@
   over UDP, the line paced as a real one at ``baud`` (every frame its 11-bit characters and the silent gap);
 * ``itech-arm mdport`` on the other end: the gatekeeper every client talks to.
 
-The drives are commissioned with a ``watchdog_ms`` watchdog (their flash file; the factory 200 ms is too tight for
-a shared PC that runs the arm's whole world besides the controller). Every process is stopped when the stack
-closes, on Ctrl-C and on failure (and, on Linux, when the program that started them dies). A task reaches the
-plant's scenario socket through :meth:`HilStack.ask` (:mod:`itech_arm.run.hil_plant` lists the commands).
+The drives are commissioned with a ``watchdog_ms`` watchdog (their flash file; default 500 ms: the factory 200 ms
+is tight for a PC that runs the arm's whole world besides the controller; the robot accepts up to 50 control
+periods, at least 250 ms, so 500 ms serves control rates up to 100 Hz). Their loops run at ``drive_rate``
+(default 500 Hz, the plant's period; the scene's physics keeps its own 1 ms step inside it): half the
+emulator's work of 1 kHz, which a 2-core PC that also runs the controller and mdport needs. Every process is
+stopped when the stack closes, on Ctrl-C and on failure (and, on Linux, when the program that started them dies).
+A task reaches the plant's scenario socket through :meth:`HilStack.ask` (:mod:`itech_arm.run.hil_plant` lists the
+commands).
 """
 
 from __future__ import annotations
@@ -37,12 +41,12 @@ class HilLine:
     simulated arm (``truth``: a description file; None: the shipped arm).
 
     >>> HilLine().describe()
-    'emulated drives on a pty at 1000000 baud, gap t3.5 (1.75 ms), drive loops 1000 Hz, watchdog 500 ms'
+    'emulated drives on a pty at 1000000 baud, gap t3.5 (1.75 ms), drive loops 500 Hz, watchdog 500 ms'
     """
 
     baud: int = 1_000_000
     gap_ms: float | None = None
-    drive_rate: float = 1000.0
+    drive_rate: float = 500.0
     watchdog_ms: int = 500
     truth: str | None = None
 
@@ -159,6 +163,28 @@ class HilStack:
         if not reply.get("ok"):
             raise ValueError(f"the hardware-in-the-loop plant refused {message.get('cmd')!r}: {reply.get('error')}")
         return reply
+
+    def probe(self, seconds: float = 1.5) -> float:
+        """How many full control cycles per second the line carries (the robot holding the arm as fast as it
+        can cycle, for ``seconds``): what a task's control rate must stay below."""
+        from itech_arm.arm import Arm
+        from itech_arm.hardware import open_robot
+        from itech_arm.robot import Command
+
+        self.ensure()
+        arm = Arm.from_file(self.line.truth) if self.line.truth is not None else Arm.default()
+        r = open_robot(self.endpoint, arm, dt=0.001, watchdog=self.line.watchdog_ms / 1e3)
+        try:
+            for _ in range(5):
+                r.write(Command.position(r.read().q))
+                r.step()
+            n0, t0 = r.stats.cycles, time.perf_counter()
+            while time.perf_counter() - t0 < seconds:
+                r.write(Command.position(r.read().q))
+                r.step()
+            return (r.stats.cycles - n0) / (time.perf_counter() - t0)
+        finally:
+            r.close()
 
     def output(self, name: str) -> list[str]:
         """What the stack's ``driver-sim`` or ``mdport`` printed so far (its lines)."""

@@ -52,6 +52,9 @@ def timeseries(
         parts.append(x_ref[:n])
     cols += ["fx", "fy", "fz", "tx", "ty", "tz", "f_contact", "plate_y"]
     parts += [log.wrench[:n], log.contact_force[:n, None], log.plate_y[:n, None]]
+    if n and log.exchange_s[:n].any():  # a real bus (hardware, hil): each tick's exchange with the drives
+        cols.append("exchange_s")
+        parts.append(log.exchange_s[:n, None])
     for name, values in (extra or {}).items():
         cols.append(name)
         parts.append(np.asarray(values, dtype=np.float64)[:n, None])

@@ -22,20 +22,67 @@ from itech_arm.run.rundir import prepare_out, run_info, write_json
 from itech_arm.tasks.apply import ApplySetup, apply, missed_targets
 from itech_arm.tasks.demonstrations import word
 from itech_arm.tasks.impedance_circle import CircleSetup, impedance_run
+from itech_arm.tasks.ranges import RATE
 from itech_arm.tasks.two_stage import LearnSetup, TeachSetup, learn, teach
 
 
 @dataclass(frozen=True)
 class DemoSetup:
-    """The demo: the word taught (any text of the Hershey face), and whether to render the picture of the arm
-    writing (OpenGL). Checked when made."""
+    """The demo: the word taught (any text of the Hershey face), whether to render the picture of the arm
+    writing (OpenGL), and the control rate of every stage (Hz; None: 1 kHz, the paper's, or on the hil backend
+    the fastest rate its line carries, :func:`hil_rate`). Checked when made."""
 
     text: str = "ITECH"
     render: bool = True
+    rate: float | None = None
 
     def __post_init__(self) -> None:
         if not self.text.strip():
             raise ValueError("the demo's word must not be empty")
+        if self.rate is not None:
+            RATE.check(self.rate, "the demo's control rate")
+            if abs(1000.0 / self.rate - round(1000.0 / self.rate)) > 1e-9:
+                raise ValueError(
+                    f"the demo's control rate must divide 1000 Hz (1000, 500, 250, ...), got {self.rate:g}"
+                )
+
+
+def hil_rate(carried: float) -> float:
+    """The fastest whole control rate (Hz) that divides 1 kHz (the physics' step) and keeps within 90% of the
+    cycles per second a line carried (``carried``); at least 20 Hz.
+
+    >>> hil_rate(300.0), hil_rate(31.0), hil_rate(5.0)
+    (250.0, 25.0, 20.0)
+    """
+    for n in (1, 2, 4, 5, 8, 10, 20, 25, 40):
+        if 1000.0 / n <= 0.9 * carried:
+            return 1000.0 / n
+    return 20.0
+
+
+def _given(x: Any) -> Any:
+    """A stage's input, which the stage before it produced (:class:`_Stages` runs nothing whose input failed)."""
+    assert x is not None
+    return x
+
+
+class _Stages:
+    """The demo's stages run in turn; one that fails is recorded (its error) and those that need it are skipped,
+    so the summary still says how far the run got."""
+
+    def __init__(self) -> None:
+        self.failed: dict[str, str] = {}
+
+    def run(self, name: str, needs: tuple[str, ...], f: Any) -> Any:
+        missing = [n for n in needs if n in self.failed]
+        if missing:
+            self.failed[name] = f"not run: {missing[0]} failed"
+            return None
+        try:
+            return f()
+        except (OSError, RuntimeError, ValueError) as exc:  # a failed run (a refusal, an emergency stop)
+            self.failed[name] = f"{type(exc).__name__}: {exc}"
+            return None
 
 
 def demo(
@@ -48,84 +95,134 @@ def demo(
 ) -> dict[str, Any]:
     """Run the demo (teach, learn at K = 1 and 0.1, apply on the moving plate, the impedance circle) on
     ``backend`` (default: the simulator with realistic sensing); returns the summary (also written to
-    ``out/summary.json``)."""
+    ``out/summary.json``). A stage that fails is recorded in the summary (``failed``) and the stages that need
+    its output are skipped."""
     setup = setup or DemoSetup()
     text = setup.text
     o = prepare_out(out)
     t0 = time.perf_counter()
     b = backend
-    rec1, m1 = teach(arm, TeachSetup(word(text)), out=o / "teach", progress=progress, backend=b)
-    learned, m2 = learn(arm, rec1, LearnSetup(K=1.0), out=o / "learn", progress=progress, backend=b)
-    _, m2b = learn(arm, rec1, LearnSetup(K=0.1), out=o / "learn_K0.1", progress=progress, backend=b)
-    m3 = apply(arm, learned, ApplySetup(probe=5.0), out=o / "apply", progress=progress, backend=b)
-    m4 = impedance_run(arm, CircleSetup(plate="sine"), out=o / "impedance", progress=progress, backend=b)
+    line: dict[str, Any] | None = None
+    rate = setup.rate
+    if b is not None and b.hil is not None:
+        carried = b.hil.probe()
+        rate = rate or hil_rate(carried)
+        line = {**b.hil.line.as_dict(), "carried_hz": carried, "rate": rate, "started_s": b.hil.started_s}
+    rate = rate or 1000.0
+    st = _Stages()
+    r1 = st.run(
+        "teach",
+        (),
+        lambda: teach(arm, TeachSetup(word(text), rate=rate), out=o / "teach", progress=progress, backend=b),
+    )
+    rec1, m1 = r1 if r1 is not None else (None, None)
+    r2 = st.run(
+        "learn", ("teach",),
+        lambda: learn(arm, _given(rec1), LearnSetup(K=1.0), out=o / "learn", progress=progress, backend=b),
+    )  # fmt: skip
+    learned, m2 = r2 if r2 is not None else (None, None)
+    r2b = st.run(
+        "learn_K0.1", ("teach",),
+        lambda: learn(arm, _given(rec1), LearnSetup(K=0.1), out=o / "learn_K0.1", progress=progress, backend=b),
+    )  # fmt: skip
+    m2b = r2b[1] if r2b is not None else None
+    m3 = st.run(
+        "apply", ("learn",),
+        lambda: apply(arm, _given(learned), ApplySetup(probe=5.0), out=o / "apply", progress=progress, backend=b),
+    )  # fmt: skip
+    m4 = st.run(
+        "impedance", (),
+        lambda: impedance_run(
+            arm, CircleSetup(plate="sine", rate=rate), out=o / "impedance", progress=progress, backend=b
+        ),
+    )  # fmt: skip
     files = [
-        str(o / "teach" / "stage1.png"),
-        str(o / "learn" / "learning.png"),
-        str(o / "apply" / "fig9.png"),
-        str(o / "apply" / "force.png"),
-        str(o / "impedance" / "fig12.png"),
+        str(o / f)
+        for f, stage in (
+            ("teach/stage1.png", m1),
+            ("learn/learning.png", m2),
+            ("apply/fig9.png", m3),
+            ("apply/force.png", m3),
+            ("impedance/fig12.png", m4),
+        )
+        if stage is not None
     ]
-    if setup.render:
+    if setup.render and m3 is not None:
         files.append(str(_picture(arm, o)))
+
+    def row(figure: str, paper: str, m: dict[str, Any] | None, stage: str, ours: Any) -> list[str]:
+        return [figure, paper, ours(m) if m is not None else f"failed ({st.failed[stage]})"]
+
     rows = [
-        [
-            "stage 1: operator's peak force [N]",
-            "10-15 to back-drive by hand",
-            _known(m1["hand_force_peak"], "{:.1f} (active guiding)"),
-        ],
-        ["stage 2: learned-force error, K = 0.1", "4%", _known(m2b["mean_relative_error"], "{:.2%}")],
-        ["stage 2: learned-force error, K = 1", "falls as K rises", _known(m2["mean_relative_error"], "{:.2%}")],
-        ["hybrid, moving plate: in-plane RMS", "small (Fig. 9)", f"{m3['inplane_rms_mm']:.3f} mm (target 1 mm)"],
-        [
-            "hybrid, moving plate: force RMS",
-            "not given",
-            f"{m3['force_rms_error_pct']:.1f}% (target 10%); whole run {m3['force_rms_error_all_pct']:.1f}%",
-        ],
-        [
-            "hybrid, moving plate: re-contact peak",
-            "spikes with P, none with PD",
-            f"{m3['recontact_peak_ratio']:.2f}x ref (target 2x)",
-        ],
-        [
-            "hybrid, whole run: peak contact force",
-            "not given",
-            f"{m3['peak_force_N']:.1f} N at {m3['peak_force_time_s']:.2f} s (target {_limit(m3, 'peak_force_N')} N)",
-        ],
-        [
-            "hybrid, whole run: first touch",
-            "not given",
-            _first_touch(m3),
-        ],
-        [
-            "hybrid, whole run: later contacts",
-            "not given",
-            f"{m3['later_contact_peak_ratio']:.2f}x ref (target 2x)",
-        ],
-        ["impedance circle: RMS after 1 s", "small (Fig. 12)", f"{m4['rms_error_mm']:.3f} mm (target 2 mm)"],
-    ]
-    missed = [f"apply: {name}" for name in missed_targets(m3)]
-    if m2["mean_relative_error"] is None:
-        missed.append("stage 2: learned-force error at K = 1 not measured (it needs the true contact force)")
-    elif not m2["mean_relative_error"] <= 0.04:
-        missed.append("stage 2: learned-force error at K = 1 (target 4%)")
-    if not m4["rms_error_mm"] <= 2.0:
+        row(
+            "stage 1: operator's peak force [N]", "10-15 to back-drive by hand", m1, "teach",
+            lambda m: _known(m["hand_force_peak"], "{:.1f} (active guiding)"),
+        ),
+        row(
+            "stage 2: learned-force error, K = 0.1", "4%", m2b, "learn_K0.1",
+            lambda m: _known(m["mean_relative_error"], "{:.2%}"),
+        ),
+        row(
+            "stage 2: learned-force error, K = 1", "falls as K rises", m2, "learn",
+            lambda m: _known(m["mean_relative_error"], "{:.2%}"),
+        ),
+        row(
+            "hybrid, moving plate: in-plane RMS", "small (Fig. 9)", m3, "apply",
+            lambda m: f"{m['inplane_rms_mm']:.3f} mm (target 1 mm)",
+        ),
+        row(
+            "hybrid, moving plate: force RMS", "not given", m3, "apply",
+            lambda m: f"{m['force_rms_error_pct']:.1f}% (target 10%); whole run {m['force_rms_error_all_pct']:.1f}%",
+        ),
+        row(
+            "hybrid, moving plate: re-contact peak", "spikes with P, none with PD", m3, "apply",
+            lambda m: f"{m['recontact_peak_ratio']:.2f}x ref (target 2x)",
+        ),
+        row(
+            "hybrid, whole run: peak contact force", "not given", m3, "apply",
+            lambda m: f"{m['peak_force_N']:.1f} N at {m['peak_force_time_s']:.2f} s (target {_limit(m, 'peak_force_N')} N)",  # noqa: E501
+        ),
+        row("hybrid, whole run: first touch", "not given", m3, "apply", _first_touch),
+        row(
+            "hybrid, whole run: later contacts", "not given", m3, "apply",
+            lambda m: f"{m['later_contact_peak_ratio']:.2f}x ref (target 2x)",
+        ),
+        row(
+            "impedance circle: RMS after 1 s", "small (Fig. 12)", m4, "impedance",
+            lambda m: f"{m['rms_error_mm']:.3f} mm (target 2 mm)",
+        ),
+    ]  # fmt: skip
+    if line is not None:  # the bus figures: what the line carried while each stage ran
+        for name, m in (("teach", m1), ("learn", m2), ("apply", m3), ("impedance", m4)):
+            rows.append(row(f"line: {name}", "not given", m, name, lambda m: _line(m, float(rate))))
+    missed = [f"{name}: {why}" for name, why in st.failed.items()]
+    if m3 is not None:
+        missed += [f"apply: {name}" for name in missed_targets(m3)]
+    if m2 is not None:
+        if m2["mean_relative_error"] is None:
+            missed.append("stage 2: learned-force error at K = 1 not measured (it needs the true contact force)")
+        elif not m2["mean_relative_error"] <= 0.04:
+            missed.append("stage 2: learned-force error at K = 1 (target 4%)")
+    if m4 is not None and not m4["rms_error_mm"] <= 2.0:
         missed.append("impedance: RMS error (target 2 mm)")
     summary: dict[str, Any] = {
         "word": text,
         "backend": (backend or Backend()).as_dict(),
+        "rate": rate,
+        "line": line,
         "rows": [{"figure": r[0], "paper": r[1], "ours": r[2]} for r in rows],
         "stage1": m1,
         "stage2": m2,
         "stage2_K0.1": m2b,
         "apply": m3,
         "impedance": m4,
+        "failed": st.failed,
         "wall_time_s": time.perf_counter() - t0,
         "files": files,
         "missed": missed,
         "targets_met": not missed,
     }
-    write_json(o / "summary.json", {**summary, "run": run_info("demo", text=text)})
+    write_json(o / "summary.json", {**summary, "run": run_info("demo", text=text, rate=rate)})
     return summary
 
 
@@ -152,6 +249,16 @@ def _known(value: float | None, fmt: str) -> str:
     ('1.23%', 'not known (no truth on hardware)')
     """
     return "not known (no truth on hardware)" if value is None else fmt.format(value)
+
+
+def _line(m: dict[str, Any], rate: float) -> str:
+    """What the line carried in a stage: the control rate achieved against the rate asked, the exchange's
+    median and 99th percentile, the cycles with a failed transaction."""
+    f = m.get("line") or {}
+    carried = rate * float(m.get("realtime_factor") or 0.0)
+    ex = f.get("exchange_ms_median")
+    lat = f"exchange {ex:.1f} / {f['exchange_ms_p99']:.1f} ms (median / p99)" if ex is not None else "no exchanges"
+    return f"{carried:.1f} of {rate:g} Hz, {lat}, {f.get('missed_cycles', 0)} missed cycles"
 
 
 def _limit(m: dict[str, Any], name: str) -> str:
