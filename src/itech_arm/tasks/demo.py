@@ -238,6 +238,16 @@ def summary_table(d: dict[str, Any]) -> str:
         f"{'-' * w0}  {'-' * w1}  {'-' * 30}",
     ]
     lines += [f"{r['figure']:{w0}}  {r['paper']:{w1}}  {r['ours']}" for r in d["rows"]]
+    line = d.get("line")
+    if line:
+        gap = "t3.5 1.75 ms" if line["gap_ms"] is None else f"gap {line['gap_ms']:g} ms"
+        lines += [
+            "",
+            f"hardware in the loop: the line ({line['baud']} baud, {gap}) carried {line['carried_hz']:.0f} full "
+            f"cycles/s when probed; every stage ran at {d['rate']:g} Hz. The controllers are tuned for 1 kHz; in the "
+            "simulator's bus model the demo meets its targets at 100 Hz and misses them at 50 Hz "
+            "(docs/hardware.md section 9: why, and what carries more).",
+        ]
     lines += ["", "every target met" if d["targets_met"] else "MISSED: " + "; ".join(d["missed"]), ""]
     return "\n".join(lines)  # (the "wrote FILES" line is the command's, after this table)
 
