@@ -88,6 +88,7 @@ def test_impedance_runs_on_the_hardware_backend(tmp_path: Path, capsys: pytest.C
     out = capsys.readouterr()
     if code == 1 and "the bus carried" in out.err:  # this machine's emulated line, not the code under test
         pytest.skip(f"the emulated line carried too few cycles for 50 Hz here: {out.err.strip()}")
+    assert out.out, out.err  # a run that failed says why on stderr
     m = json.loads(out.out)
     assert code in (0, 1), m  # 1: the circle's target missed (the bus's rate), never a crash
     assert m["backend"]["kind"] == "hardware" and m["backend"]["mdport"] == ln.endpoint

@@ -21,7 +21,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 
@@ -54,6 +54,34 @@ def _stop(proc: subprocess.Popen[bytes], grace: float = 5.0) -> int:
                 os.killpg(proc.pid, signal.SIGKILL)
             proc.wait(grace)
     return int(proc.returncode)
+
+
+CONTROL_NICE = -10  # a control loop's priority where it may be raised: level with the rig's processes
+
+
+def raise_priority(nice: int = CONTROL_NICE) -> Callable[[], None]:
+    """Run this process's threads at nice ``nice`` where allowed (root, or CAP_SYS_NICE; Linux keeps a nice value
+    per thread, and new threads inherit their creator's), as a real installation runs its control loop above the
+    PC's other work (libfranka asks for a real-time scheduler). Returns what restores the values before; where
+    the priority cannot be raised, nothing changes."""
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        tids = [0]
+    before: list[tuple[int, int]] = []
+    for tid in tids:
+        with contextlib.suppress(OSError):
+            old = os.getpriority(os.PRIO_PROCESS, tid)
+            if old > nice:
+                os.setpriority(os.PRIO_PROCESS, tid, nice)
+                before.append((tid, old))
+
+    def restore() -> None:
+        for tid, old in before:
+            with contextlib.suppress(OSError):
+                os.setpriority(os.PRIO_PROCESS, tid, old)
+
+    return restore
 
 
 class SocatPair:

@@ -50,7 +50,7 @@ from __future__ import annotations
 import contextlib
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -62,6 +62,7 @@ from itech_arm.hardware import registers as regmap
 from itech_arm.hardware.client import GRACE, MdportClient, check, read, read_write, write
 from itech_arm.hardware.errors import MdportError, MdportTimeoutError, MdportUnavailableError, error_for
 from itech_arm.hardware.netft import WrenchSource
+from itech_arm.hardware.procs import CONTROL_NICE, raise_priority
 from itech_arm.hardware.protocol import Result, Status, Transaction
 from itech_arm.hardware.registers import (
     COMMAND_BLOCK,
@@ -155,6 +156,9 @@ class HardwareRobot(Robot):
         hold_on_close: leave the drives holding under power (quick stop active) on :meth:`deactivate` instead of
             switched off on their brakes.
         safety_check_period: how often every drive's safety registers are read back (s).
+        priority: the nice value the process's threads run at from :meth:`activate` until :meth:`close`, where the
+            user may raise it (:func:`~itech_arm.hardware.procs.raise_priority`; a control loop above the PC's
+            other work, as libfranka asks for a real-time scheduler); None leaves it.
     """
 
     def __init__(
@@ -174,7 +178,10 @@ class HardwareRobot(Robot):
         reply_timeout: float = 2.0,
         hold_on_close: bool = False,
         safety_check_period: float = SAFETY_CHECK_PERIOD,
+        priority: int | None = CONTROL_NICE,
     ) -> None:
+        self._priority = priority
+        self._restore_priority: Callable[[], None] | None = None
         if not 0.0005 <= dt <= 1.0:
             raise ValueError(f"control period must be within 0.5 ms .. 1 s, got {dt}")
         if len(devices) != 6 or len(set(devices)) != 6 or any(not 1 <= d <= 247 for d in devices):
@@ -321,6 +328,8 @@ class HardwareRobot(Robot):
         """Fault reset where needed, then shutdown -> enable operation in cyclic position, holding still."""
         if not self.configured:
             self.configure()
+        if self._priority is not None and self._restore_priority is None:  # the holder thread inherits it
+            self._restore_priority = raise_priority(self._priority)
         with self._lock:
             self._holding = False  # re-activating (after an emergency stop): the holder waits until enabled
         ids = self.devices
@@ -814,6 +823,9 @@ class HardwareRobot(Robot):
             if self._holder is not None and self._holder is not threading.current_thread():
                 self._holder.join(timeout=2.0)
             self._release()
+            if self._restore_priority is not None:
+                self._restore_priority()
+                self._restore_priority = None
         if err is not None:
             raise err
 
