@@ -99,9 +99,9 @@ def test_teaching_runs_through_the_hil_stack(tmp_path: Path, capsys: pytest.Capt
     are the plant's truth, and the line's figures are reported."""
     out = tmp_path / "teach"
     code = main(["teach", "--backend", "hil", "--text", "I", "--rate", "20", "--out", str(out), "--json"])
-    out = capsys.readouterr()
-    assert out.out, out.err  # a run that failed says why on stderr
-    m = json.loads(out.out)
+    cap = capsys.readouterr()
+    assert cap.out, cap.err  # a run that failed says why on stderr
+    m = json.loads(cap.out)
     assert code == 0, m
     assert m["backend"]["kind"] == "hil" and m["truth_missing"] == {}
     assert m["hand_force_peak"] > 1.0  # the operator's hand acted in the plant, and its wrench came back

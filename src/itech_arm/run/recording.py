@@ -197,12 +197,12 @@ def enabled() -> bool:
 
 @contextlib.contextmanager
 def recordings(on: bool) -> Iterator[None]:
-    """Within the block, in this thread, run directories get their recording only if ``on`` (and
-    ``$ITECH_ARM_RRD`` is not ``0``). How a study's setting (its command's ``--no-rrd``) reaches the process
-    that runs a case, a worker of this machine or of a cluster (:mod:`itech_arm.run.cases`), whatever that
-    process's own session."""
+    """Within the block, in this thread, run directories get their recording only if ``on``. How a study's
+    setting (its command's ``--no-rrd`` and its own ``$ITECH_ARM_RRD``) reaches the process that runs a case, a
+    worker of this machine or of a cluster (:mod:`itech_arm.run.cases`), whatever that process's own session and
+    environment (a forkserver's workers carry the environment the server started with, not the study's)."""
     old = getattr(_STATE.local, "rrd", None)
-    _STATE.local.rrd = on and _allowed()
+    _STATE.local.rrd = on
     try:
         yield
     finally:
