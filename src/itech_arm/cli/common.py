@@ -396,7 +396,20 @@ def add_backend(p: argparse.ArgumentParser, *, ft: bool = True) -> None:
         g.add_argument(
             "--ft", metavar="URL", help="the wrist sensor for --backend hardware: a Net F/T, udp://HOST[:PORT]"
         )
+    if not _has_option(p, "--truth"):
+        g.add_argument("--truth", metavar="FILE", help=TRUTH_HELP)
     add_sensing(g)  # type: ignore[arg-type]
+
+
+TRUTH_HELP = (
+    "the simulated arm's description (--backend sim or hil; default: --arm): an arm that is not its model, e.g. "
+    "the truth.toml that `sim excite --truth-error 0.2` writes"
+)
+
+
+def _has_option(p: Any, name: str) -> bool:
+    """``p`` (a parser or one of its groups, which share the parser's options) already takes ``name``."""
+    return name in getattr(p, "_option_string_actions", {})
 
 
 def backend(args: argparse.Namespace) -> Any:
@@ -408,12 +421,19 @@ def backend(args: argparse.Namespace) -> Any:
     hil_options = getattr(args, "baud", 1_000_000) != 1_000_000 or getattr(args, "line_gap", None) is not None
     if kind != "hil" and hil_options:
         raise UsageError("--baud and --line-gap are for --backend hil (the emulated line)")
+    truth = getattr(args, "truth", None)
+    if kind == "hardware" and truth:
+        raise UsageError("--truth is the simulated arm's (--backend sim or hil); on hardware the arm is what it is")
     if kind == "hil":
         from itech_arm.run.hil_stack import HilLine, HilStack
 
         if getattr(args, "mdport", None) or getattr(args, "ft", None):
             raise UsageError("--backend hil brings its own mdport and wrist sensor: drop --mdport and --ft")
-        stack = HilStack(HilLine(baud=args.baud, gap_ms=args.line_gap))
+        if truth:
+            from itech_arm.arm import Arm
+
+            Arm.from_file(truth)  # checked here, not by the emulator after the stack came up
+        stack = HilStack(HilLine(baud=args.baud, gap_ms=args.line_gap, truth=truth))
         RESOURCES.callback(stack.close)  # stopped when the command ends, also on Ctrl-C and on failure
         return Backend("hil", ideal=ideal, hil=stack)
     if kind == "hardware":
@@ -422,6 +442,10 @@ def backend(args: argparse.Namespace) -> Any:
         return Backend("hardware", mdport=getattr(args, "mdport", None), ft=getattr(args, "ft", None))
     if getattr(args, "mdport", None):
         raise UsageError("--mdport is for --backend hardware")
+    if truth:
+        from itech_arm.arm import Arm
+
+        return Backend(ideal=ideal, truth=Arm.from_file(truth))
     return Backend(ideal=ideal)
 
 
@@ -441,7 +465,8 @@ def add_current_noise(p: argparse.ArgumentParser) -> None:
 
 def add_truth_model(p: argparse.ArgumentParser) -> None:
     """``--truth FILE`` (the simulated arm) and ``--model FILE`` (the one the controllers and observer use)."""
-    p.add_argument("--truth", metavar="FILE", help="the simulated arm's description (default: --arm)")
+    if not _has_option(p, "--truth"):
+        p.add_argument("--truth", metavar="FILE", help=TRUTH_HELP)
     p.add_argument("--model", metavar="FILE", help="the model's description, e.g. identified.toml (default: --truth)")
 
 
