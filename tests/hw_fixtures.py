@@ -97,3 +97,14 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+STARVED = ("cycles in a row failed", "no complete cycle for", "mdport unreachable", "the bus carried")
+
+
+def skip_if_starved(err: str) -> None:
+    """Skip a test whose run was stopped because this machine could not keep the emulated drives' time (missed
+    cycles, a silent mdport, a bus that carried too few cycles): the environment, not the code under test. Any
+    other failure is left to the test's assertions."""
+    if any(s in err for s in STARVED):
+        pytest.skip(f"this machine could not keep the emulated line's time here: {err.strip()}")

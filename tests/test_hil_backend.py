@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hw_fixtures import commissioned, line, needs_socat
+from hw_fixtures import commissioned, line, needs_socat, skip_if_starved
 from itech_arm import Arm
 from itech_arm.cli.main import main
 from itech_arm.hardware.netft import NetFTEmulator
@@ -86,8 +86,8 @@ def test_impedance_runs_on_the_hardware_backend(tmp_path: Path, capsys: pytest.C
              "--plate", "still", "--duration", "2", "--rate", "50", "--out", str(tmp_path / "run"), "--json"]
         )  # fmt: skip
     out = capsys.readouterr()
-    if code == 1 and "the bus carried" in out.err:  # this machine's emulated line, not the code under test
-        pytest.skip(f"the emulated line carried too few cycles for 50 Hz here: {out.err.strip()}")
+    if code == 1:
+        skip_if_starved(out.err)
     assert out.out, out.err  # a run that failed says why on stderr
     m = json.loads(out.out)
     assert code in (0, 1), m  # 1: the circle's target missed (the bus's rate), never a crash

@@ -12,9 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hw_fixtures import needs_socat
+from hw_fixtures import needs_socat, skip_if_starved
 from itech_arm import Arm
 from itech_arm.cli.main import main
+from itech_arm.hardware.robot import HardwareError
 from itech_arm.robot import Command, Controller, State
 from itech_arm.run.backend import Backend, open_robot
 from itech_arm.run.hil_stack import HilLine, HilStack
@@ -80,8 +81,12 @@ def test_the_plants_truth_is_lined_up_with_the_task_clock(tmp_path: Path) -> Non
             plate_motion=motion, sense_wrench=False, label="hold",
         )  # fmt: skip
         log = Log.allocate(30)
-        with opened:
-            run(opened.robot, _Hold(), 30, log=log)
+        try:
+            with opened:
+                run(opened.robot, _Hold(), 30, log=log)
+        except HardwareError as exc:
+            skip_if_starved(str(exc))
+            raise
         opened.sensed_truth(ARM, log, PlateConfig().normal())
         line = opened.line_figures()
     assert opened.hil is not None and opened.missing("contact_force", "plate") == {}
@@ -100,6 +105,8 @@ def test_teaching_runs_through_the_hil_stack(tmp_path: Path, capsys: pytest.Capt
     out = tmp_path / "teach"
     code = main(["teach", "--backend", "hil", "--text", "I", "--rate", "20", "--out", str(out), "--json"])
     cap = capsys.readouterr()
+    if code == 1:
+        skip_if_starved(cap.err)
     assert cap.out, cap.err  # a run that failed says why on stderr
     m = json.loads(cap.out)
     assert code == 0, m

@@ -56,7 +56,7 @@ def _stop(proc: subprocess.Popen[bytes], grace: float = 5.0) -> int:
     return int(proc.returncode)
 
 
-CONTROL_NICE = -10  # a control loop's priority where it may be raised: level with the rig's processes
+CONTROL_NICE = -5  # a control loop's priority where it may be raised: above the PC's other work, below the rig's
 
 
 def raise_priority(nice: int = CONTROL_NICE) -> Callable[[], None]:

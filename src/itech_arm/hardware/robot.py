@@ -157,8 +157,9 @@ class HardwareRobot(Robot):
             switched off on their brakes.
         safety_check_period: how often every drive's safety registers are read back (s).
         priority: the nice value the process's threads run at from :meth:`activate` until :meth:`close`, where the
-            user may raise it (:func:`~itech_arm.hardware.procs.raise_priority`; a control loop above the PC's
-            other work, as libfranka asks for a real-time scheduler); None leaves it.
+            user may raise it (:func:`~itech_arm.hardware.procs.raise_priority`; default -5: a control loop above
+            the PC's other work, as libfranka asks for a real-time scheduler, and below an emulated rig's -10,
+            which stands in for drives that are never descheduled); None leaves it.
     """
 
     def __init__(

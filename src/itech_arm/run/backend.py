@@ -376,8 +376,10 @@ def _open_hardware(
     bus: BusTiming | None,
     sense_wrench: bool,
     payload_kg: float,
+    bus_timeout: float | None = None,
 ) -> Opened:
-    """:func:`open_robot` on the real arm (or the emulated drives): see the module docstring."""
+    """:func:`open_robot` on the real arm (or the emulated drives): see the module docstring; ``bus_timeout``
+    (s): each drive transaction's own timeout (None: the robot's default)."""
     from itech_arm.hardware import open_robot as open_hardware
 
     if bus is not None and not (bus.ft_delay == 0.0 and bus.command_delay == 0.0 and bus.jitter == 0.0):
@@ -388,7 +390,10 @@ def _open_hardware(
     ft = open_wrench_source(backend.ft) if sense_wrench and backend.ft is not None else None
     try:
         # a watchdog of 50 periods (at least 0.25 s): generous enough for a loaded PC, still a fraction of a second
-        robot = open_hardware(backend.mdport, arm, dt=1.0 / hz, wrench_source=ft, watchdog=max(0.25, 50.0 / hz))
+        extra = {} if bus_timeout is None else {"bus_timeout": bus_timeout}
+        robot = open_hardware(
+            backend.mdport, arm, dt=1.0 / hz, wrench_source=ft, watchdog=max(0.25, 50.0 / hz), **extra
+        )
     except BaseException:
         if ft is not None:
             ft.close()
@@ -496,7 +501,11 @@ def _open_hil(
         }
     )
     hw = Backend("hardware", mdport=stack.endpoint, ft=stack.ft if sense_wrench else None)
-    opened = _open_hardware(hw, arm, rate=rate, q0=q, bus=bus, sense_wrench=sense_wrench, payload_kg=payload_kg)
+    # each transaction may take 100 ms (the default 20 ms is a real drive's answer): the emulated drives answer
+    # from a Python process that shares this PC with the arm's simulation and the controller
+    opened = _open_hardware(
+        hw, arm, rate=rate, q0=q, bus=bus, sense_wrench=sense_wrench, payload_kg=payload_kg, bus_timeout=0.1
+    )
     try:
         robot = opened.robot
         assert isinstance(robot, Tared)
