@@ -560,6 +560,7 @@ class DriverEmulator:
                 self.transport = transport
 
             def datagram_received(self, data: bytes, addr: Any) -> None:
+                msg: Any = None
                 try:
                     msg = json.loads(data.decode())
                     if not isinstance(msg, dict):
@@ -568,6 +569,8 @@ class DriverEmulator:
                     reply = w.command(msg, em.line.t)
                 except Exception as exc:  # a bad command is answered, never the end of the emulator
                     reply = {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
+                if isinstance(msg, dict) and "id" in msg:  # the asker matches answers to its commands by it
+                    reply["id"] = msg["id"]
                 self.transport.sendto(json.dumps(reply).encode(), addr)
 
         loop = asyncio.get_running_loop()

@@ -30,12 +30,12 @@ def have_socat() -> bool:
 
 
 def _raise_priority(nice: int) -> None:
-    """In the child, before exec: lower its nice value by ``-nice`` where allowed (root, or CAP_SYS_NICE);
+    """In the child, before exec: set its nice value to ``nice`` (unless 0) where allowed (root, or CAP_SYS_NICE);
     elsewhere it keeps the parent's priority. Linux also sends it SIGTERM when its parent dies (even by SIGKILL),
     so a rig never outlives the program that started it."""
     if nice:
         with contextlib.suppress(OSError):
-            os.nice(nice)
+            os.setpriority(os.PRIO_PROCESS, 0, nice)  # absolute: a parent raised for its control loop adds nothing
     if sys.platform.startswith("linux"):
         with contextlib.suppress(OSError, AttributeError):
             import ctypes
@@ -77,9 +77,14 @@ def raise_priority(nice: int = CONTROL_NICE) -> Callable[[], None]:
                 before.append((tid, old))
 
     def restore() -> None:
+        try:  # only threads still ours (a thread id may be reused by another process once its thread ended)
+            ours = {int(t) for t in os.listdir("/proc/self/task")}
+        except OSError:
+            ours = {tid for tid, _ in before}
         for tid, old in before:
-            with contextlib.suppress(OSError):
-                os.setpriority(os.PRIO_PROCESS, tid, old)
+            if tid in ours:
+                with contextlib.suppress(OSError):
+                    os.setpriority(os.PRIO_PROCESS, tid, old)
 
     return restore
 

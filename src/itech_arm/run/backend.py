@@ -28,6 +28,7 @@ simulator where there is one (for the task's evaluation and its virtual operator
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections.abc import Callable
@@ -177,12 +178,21 @@ class Opened:
         plant, then read back its truth log."""
         try:
             self.robot.close()
+        except BaseException:
+            self._close_rest(quiet=True)  # the robot's error (an emergency stop, Ctrl-C) is the one to report
+            raise
+        self._close_rest(quiet=False)
+
+    def _close_rest(self, *, quiet: bool) -> None:
+        try:
+            if self.sensor is not None:
+                self.sensor.close()
         finally:
-            try:
-                if self.sensor is not None:
-                    self.sensor.close()
-            finally:
-                if self.hil is not None:
+            if self.hil is not None:
+                if quiet:
+                    with contextlib.suppress(Exception):
+                        self.hil.collect()
+                else:
                     self.hil.collect()
 
     def __enter__(self) -> Opened:
@@ -211,7 +221,7 @@ class Opened:
             return None
         ex = np.sort(np.asarray(stats.exchange_s, dtype=np.float64)) * 1e3
         pick = (lambda q: float(ex[min(int(q * len(ex)), len(ex) - 1)])) if len(ex) else (lambda q: None)
-        return {
+        figures = {
             "asked_hz": 1.0 / self.robot.dt,
             "cycles": int(stats.cycles - stats.idle_cycles),
             "hold_cycles": int(stats.idle_cycles),
@@ -220,6 +230,9 @@ class Opened:
             "exchange_ms_median": pick(0.5),
             "exchange_ms_p99": pick(0.99),
         }
+        if self.hil is not None:  # how far the plant's clock fell behind the host's over the run
+            figures["plant_clock_lag_ms"] = self.hil.drift_ms
+        return figures
 
     def torque_sensor(self, arm: Arm, sensing: CurrentSensing, seed: int = 0) -> Callable[[FloatArray], FloatArray]:
         """The drivers' report of the joint torques (Nm) applied for the last command (``measure(tau)``, as
@@ -422,34 +435,50 @@ def _open_hardware(
 
 
 class HilTruth:
-    """The hil plant's truth for one run: ``path`` (its log, written when the scenario stops), and the offset
-    ``t_scenario - t`` (s) between the plant's scenario clock and the task's clock, measured when the scenario
-    started (both clocks run on the same machine's time; the emulator counts none of its own stalls)."""
+    """The hil plant's truth for one run: ``path`` (its log, written when the scenario stops) and how the plant's
+    scenario clock maps onto the task's: the host's time ``origin`` (s, ``time.monotonic``) at the task's t = 0,
+    ``start`` at the scenario's start and the plant's time then (``plant_start``). The plant's clock is the
+    emulated drives' time, which leaves out the emulator's own stalls and lags when the machine falls behind, so
+    the truth is lined up on the machine's clock, which every row of the log carries (:meth:`at`);
+    :attr:`drift_ms` says how far the plant's clock fell behind the machine's over the run."""
 
-    def __init__(self, stack: HilStack, path: Path, offset: float) -> None:
+    def __init__(self, stack: HilStack, path: Path, origin: float, start: float, plant_start: float) -> None:
         self.stack = stack
         self.path = path
-        self.offset = offset
+        self.origin = origin
+        self.start = start
+        self.plant_start = plant_start
+        self.drift_ms = 0.0
         self.columns: dict[str, FloatArray] | None = None
 
     def collect(self) -> None:
-        """Stop the scenario and read its truth log back (once)."""
+        """Stop the scenario, read its truth log back and measure the clocks' scale (once)."""
         if self.columns is not None:
             return
         from itech_arm.run.hil_plant import load_truth
 
+        h0 = time.monotonic()
         reply = self.stack.ask({"cmd": "stop"})
+        host = 0.5 * (h0 + time.monotonic()) - self.start
+        plant = float(reply["t"]) - self.plant_start
+        if host > 0.0 and plant > 0.0:
+            self.drift_ms = (host - plant) * 1e3
         if not reply.get("truth"):
             raise OSError("the hardware-in-the-loop plant wrote no truth log for the run")
         self.columns = load_truth(reply["truth"])
 
+    def scenario_time(self, t: ArrayLike) -> FloatArray:
+        """The plant's scenario time (s) at the task's times ``t`` (s)."""
+        return self.at(t, "t_scenario")
+
     def at(self, t: ArrayLike, name: str) -> FloatArray:
-        """Column ``name`` of the truth at the task's times ``t`` (s), linearly interpolated."""
+        """Column ``name`` of the truth at the task's times ``t`` (s): the row the plant had computed when the
+        machine's clock read the task's time (each row carries that clock), linearly interpolated."""
         if self.columns is None:
             self.collect()
         assert self.columns is not None
-        ts = self.columns["t_scenario"]
-        return np.interp(np.asarray(t, dtype=np.float64) + self.offset, ts, self.columns[name])
+        host = self.origin + np.asarray(t, dtype=np.float64)
+        return np.interp(host, self.columns["host_t"], self.columns[name])
 
     def hand(self, t: ArrayLike) -> FloatArray:
         """The virtual operator's wrench on the pen (frame 0; N, Nm) at the task's times ``t``, (n, 6)."""
@@ -485,6 +514,12 @@ def _open_hil(
     hardware, start the scenario on the task's clock."""
     stack = backend.hil
     assert stack is not None
+    default = SceneConfig()
+    if scene.payload_kg or scene.obstacle is not None or scene.friction != default.friction:
+        raise ValueError(
+            "the hil plant's scene carries the plate and its motion only (no payload, obstacle or frictionless "
+            "joints): use --backend sim for those"
+        )
     stack.ensure()
     truth = stack.truth_file(label)
     q = [float(v) for v in np.asarray(q0, dtype=np.float64)]
@@ -501,20 +536,16 @@ def _open_hil(
         }
     )
     hw = Backend("hardware", mdport=stack.endpoint, ft=stack.ft if sense_wrench else None)
-    # each transaction may take 100 ms (the default 20 ms is a real drive's answer): the emulated drives answer
-    # from a Python process that shares this PC with the arm's simulation and the controller
-    opened = _open_hardware(
-        hw, arm, rate=rate, q0=q, bus=bus, sense_wrench=sense_wrench, payload_kg=payload_kg, bus_timeout=0.1
-    )
+    opened = _open_hardware(hw, arm, rate=rate, q0=q, bus=bus, sense_wrench=sense_wrench, payload_kg=payload_kg)
     try:
         robot = opened.robot
         assert isinstance(robot, Tared)
         origin = robot.inner.clock_start + robot.t0  # type: ignore[attr-defined]  # host time of the task's t = 0
         h0 = time.monotonic()
-        stack.ask({"cmd": "start"})
+        reply = stack.ask({"cmd": "start"})
         h1 = time.monotonic()
         # the scenario's t = 0 is when the plant took the command: within the round trip, its middle taken
-        opened.hil = HilTruth(stack, truth, offset=origin - 0.5 * (h0 + h1))
+        opened.hil = HilTruth(stack, truth, origin=origin, start=0.5 * (h0 + h1), plant_start=float(reply["t"]))
         return opened
     except BaseException:
         opened.close()

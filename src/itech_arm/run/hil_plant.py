@@ -23,7 +23,9 @@ operator is the tasks' (:mod:`itech_arm.tasks.hil` builds the plant with it: thi
 The truth log (simulator truth, for the task's evaluation only; on the plant's clock, the drives' time): per
 loop period ``t`` (drives' time, s), ``t_scenario`` (s since start; negative before), the true contact force
 (N), the plate's displacement (m), the true tool position (m, frame 0), the true joint angles (rad) and the
-operator's wrench on the pen (frame 0; zeros when no operator).
+operator's wrench on the pen (frame 0; zeros when no operator), and ``host_t``, the machine's ``time.monotonic()``
+when the plant computed the row (the emulated drives' time leaves out the emulator's stalls, and the plant lags
+when the machine falls behind: a task lines the truth up with its own clock on this one).
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from __future__ import annotations
 import io
 import json
 import math
+import time
 from collections.abc import Callable
 from dataclasses import fields
 from pathlib import Path
@@ -48,7 +51,7 @@ from itech_arm.sim.plate import Ramp, Sine, SumOfSines
 FloatArray = NDArray[np.float64]
 TRUTH_COLUMNS = (
     "t", "t_scenario", "f_contact", "plate_y", "x", "y", "z", "q1", "q2", "q3", "q4", "q5", "q6",
-    "hand_fx", "hand_fy", "hand_fz", "hand_tx", "hand_ty", "hand_tz",
+    "hand_fx", "hand_fy", "hand_fz", "hand_tx", "hand_ty", "hand_tz", "host_t",
 )  # fmt: skip
 
 
@@ -246,6 +249,7 @@ class ScenePlant:
         row[4:7] = p
         row[7:13] = self.q
         row[13:19] = hand
+        row[19] = time.monotonic()  # the machine's clock when the drives could first report this state
         self._rows += 1
 
     def _flush(self) -> Path | None:

@@ -61,7 +61,9 @@ class HilLine:
             raise ValueError(f"the drives' watchdog must be 50..10000 ms, got {self.watchdog_ms}")
 
     def describe(self) -> str:
-        gap = "t3.5 (1.75 ms)" if self.gap_ms is None else f"{self.gap_ms:g} ms"
+        from itech_arm.hardware.rtu import spec_gap
+
+        gap = f"t3.5 ({spec_gap(self.baud) * 1e3:.3g} ms)" if self.gap_ms is None else f"{self.gap_ms:g} ms"
         return (
             f"emulated drives on a pty at {self.baud} baud, gap {gap}, drive loops {self.drive_rate:g} Hz, "
             f"watchdog {self.watchdog_ms} ms"
@@ -94,6 +96,7 @@ class HilStack:
         self._sock: socket.socket | None = None
         self._daemons: dict[str, Any] = {}
         self._runs = 0
+        self._asked = 0
 
     @property
     def running(self) -> bool:
@@ -107,6 +110,8 @@ class HilStack:
         """Bring up the pty pair, the drives with the scene and mdport; raise (everything stopped) if one fails."""
         from itech_arm.hardware.procs import Daemon, SocatPair
 
+        if self.running:
+            return self
         t0 = time.perf_counter()
         stack = contextlib.ExitStack()
         try:
@@ -149,17 +154,23 @@ class HilStack:
         return self
 
     def ask(self, message: dict[str, Any], timeout: float = 10.0) -> dict[str, Any]:
-        """Send a scenario command to the plant and return its answer; an error answer raises ValueError."""
-        self.ensure()
-        assert self._sock is not None and self.scenario is not None
-        self._sock.settimeout(timeout)
-        self._sock.sendto(json.dumps(message).encode(), self.scenario)
-        try:
-            reply: dict[str, Any] = json.loads(self._sock.recv(1 << 20).decode())
-        except TimeoutError as exc:
-            raise OSError(
-                f"the hardware-in-the-loop plant did not answer {message.get('cmd')!r} in {timeout:g} s"
-            ) from exc
+        """Send a scenario command to the (running) plant and return its answer, matched to the command by its
+        ``id`` (a late answer to an earlier command is dropped); an error answer raises ValueError."""
+        if self._sock is None or self.scenario is None:
+            raise OSError("the hardware-in-the-loop stack is not running")
+        self._asked += 1
+        ident = self._asked
+        self._sock.sendto(json.dumps({**message, "id": ident}).encode(), self.scenario)
+        deadline = time.monotonic() + timeout
+        what = message.get("cmd")
+        while True:
+            self._sock.settimeout(max(deadline - time.monotonic(), 1e-3))
+            try:
+                reply: dict[str, Any] = json.loads(self._sock.recv(1 << 20).decode())
+            except TimeoutError as exc:
+                raise OSError(f"the hardware-in-the-loop plant did not answer {what!r} in {timeout:g} s") from exc
+            if reply.get("id") == ident:
+                break
         if not reply.get("ok"):
             raise ValueError(f"the hardware-in-the-loop plant refused {message.get('cmd')!r}: {reply.get('error')}")
         return reply
@@ -173,7 +184,7 @@ class HilStack:
 
         self.ensure()
         arm = Arm.from_file(self.line.truth) if self.line.truth is not None else Arm.default()
-        r = open_robot(self.endpoint, arm, dt=0.001, watchdog=self.line.watchdog_ms / 1e3)
+        r = open_robot(self.endpoint, arm, dt=0.001, watchdog=self.line.watchdog_ms / 1e3)  # as the tasks do
         try:
             for _ in range(5):
                 r.write(Command.position(r.read().q))
@@ -192,7 +203,8 @@ class HilStack:
         return list(d.lines) if d is not None else []
 
     def truth_file(self, name: str) -> Path:
-        """A fresh path in the stack's directory for a run's truth log (``name``: what the run is)."""
+        """A fresh path in the stack's directory for a run's truth log (``name``: what the run is); the stack is
+        started if it does not run yet."""
         self.ensure()
         assert self.directory is not None
         self._runs += 1

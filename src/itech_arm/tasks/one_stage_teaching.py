@@ -181,6 +181,11 @@ def build_one_stage(
     T0 = truth.fk(truth.home)
     plan = schedule(setup.demo, setup.plate, T0[:3, 3], T0[:3, :3], rate, setup.timing)
     b = backend or Backend()
+    if b.hil is not None:
+        raise ValueError(
+            "one-stage teaching on --backend hil: the hil plant's virtual operator holds the pen at the wrist "
+            "sensor, not the handle on the flange; use --backend sim (or two-stage teach on hil)"
+        )
     world = teaching_world(model, setup.plate, rate, seed=setup.seed, backend=b.with_truth(truth))
     sim = world.sim
     operator: Hand = PersonHand(len(plan.t))  # hardware: a person guides the arm by its flange

@@ -187,6 +187,11 @@ def teach(
     if world.hil is not None:  # the virtual operator's hand acted in the hil plant: its wrench is in the truth
         k = session.log.n
         session.hand.wrench[:k] = world.hil.hand(session.log.t[:k])  # type: ignore[attr-defined]
+        # and it followed its plan in the plant's time, which the loop's ticks keep only as fast as the bus does:
+        # the plan compared with each tick is the plan at that tick's time
+        t_plan = np.nan_to_num(world.hil.scenario_time(session.log.t[:k]), nan=0.0, posinf=0.0, neginf=0.0)
+        tick = np.floor(np.maximum(t_plan, 0.0) * setup.rate + 1e-9).astype(np.int64)
+        plan = plan_at(plan, np.clip(tick, 0, len(plan.t) - 1))
     rec = stage1_recording(session, plan, params)
     metrics = stage1_metrics(arm, rec, plan, stats.realtime_factor, session.controller)
     if hardware:  # a person's intent is not known: no plan to compare with, no hand force apart from the sensor's
@@ -222,6 +227,15 @@ def build_stage1(
         world, Stage1(arm, setup.gains), operator, len(plan.t), journal=journal, parameters=parameters
     )
     return session, plan
+
+
+def plan_at(plan: HandPlan, ticks: NDArray[np.int64]) -> HandPlan:
+    """The operator's plan at its samples ``ticks`` (one per control tick of a run that did not keep the plan's
+    rate: the hil backend)."""
+    return replace(
+        plan, t=plan.t[ticks], p=plan.p[ticks], v=plan.v[ticks], w=plan.w[ticks], force=plan.force[ticks],
+        stroke=plan.stroke[ticks],
+    )  # fmt: skip
 
 
 def stage1_recording(session: TeachingSession, plan: HandPlan, params: dict[str, Any]) -> Recording:
