@@ -202,7 +202,7 @@ def paced_robot(tmp: Path, gap_ms: float | None, seconds: float) -> dict[str, fl
 
     from itech_arm import Arm
     from itech_arm.hardware import open_robot
-    from itech_arm.robot import Command
+    from itech_arm.hardware.robot import carried_rate
 
     flash = tmp / "paced-flash.json"  # drives commissioned with a 0.5 s watchdog: this machine is shared
     flash.write_text(json.dumps({str(i): {"watchdog_timeout": 500} for i in DRIVES}))
@@ -214,15 +214,8 @@ def paced_robot(tmp: Path, gap_ms: float | None, seconds: float) -> dict[str, fl
         Daemon.mdport(pty.b, ep, "--timeout", "0.1"),  # generous: the emulator shares this machine
         open_robot(ep, Arm.default(), dt=0.0005, bus_timeout=0.1) as r,
     ):
-        for _ in range(20):
-            r.write(Command.position(r.read().q))
-            r.step()
-        n0, t0 = r.stats.cycles, time.perf_counter()
-        while time.perf_counter() - t0 < seconds:
-            r.write(Command.position(r.read().q))
-            r.step()
-        rate = (r.stats.cycles - n0) / (time.perf_counter() - t0)
-        ex = sorted(r.stats.exchange_s[-(r.stats.cycles - n0) :])
+        rate, exchanges = carried_rate(r, seconds, warmup=20)
+        ex = sorted(exchanges)
     return {"rate": rate, "exchange_ms": ex[len(ex) // 2] * 1e3, "exchange_p99_ms": ex[int(0.99 * len(ex))] * 1e3}
 
 

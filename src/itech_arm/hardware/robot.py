@@ -831,6 +831,20 @@ class HardwareRobot(Robot):
             raise err
 
 
+def carried_rate(robot: HardwareRobot, seconds: float, warmup: int = 5) -> tuple[float, list[float]]:
+    """How fast the bus cycles: ``robot`` holds the arm where it stands as fast as it can cycle, ``warmup``
+    cycles and then ``seconds``; returns the full cycles per second and those cycles' exchange times (s)."""
+    for _ in range(warmup):
+        robot.write(Command.position(robot.read().q))
+        robot.step()
+    n0, t0 = robot.stats.cycles, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        robot.write(Command.position(robot.read().q))
+        robot.step()
+    n = robot.stats.cycles - n0
+    return n / (time.perf_counter() - t0), list(robot.stats.exchange_s[-n:]) if n else []
+
+
 def open_robot(mdport: str | None, arm: Arm | None = None, **kwargs: Any) -> HardwareRobot:
     """A :class:`HardwareRobot` on ``mdport`` (endpoint), configured and active, holding still; the entry point
     for ``itech-arm sim track --backend hardware --mdport ENDPOINT``."""

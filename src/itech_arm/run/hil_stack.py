@@ -180,20 +180,13 @@ class HilStack:
         can cycle, for ``seconds``): what a task's control rate must stay below."""
         from itech_arm.arm import Arm
         from itech_arm.hardware import open_robot
-        from itech_arm.robot import Command
+        from itech_arm.hardware.robot import carried_rate
 
         self.ensure()
         arm = Arm.from_file(self.line.truth) if self.line.truth is not None else Arm.default()
         r = open_robot(self.endpoint, arm, dt=0.001, watchdog=self.line.watchdog_ms / 1e3)  # as the tasks do
         try:
-            for _ in range(5):
-                r.write(Command.position(r.read().q))
-                r.step()
-            n0, t0 = r.stats.cycles, time.perf_counter()
-            while time.perf_counter() - t0 < seconds:
-                r.write(Command.position(r.read().q))
-                r.step()
-            return (r.stats.cycles - n0) / (time.perf_counter() - t0)
+            return carried_rate(r, seconds)[0]
         finally:
             r.close()
 
