@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from itech_arm import Arm
@@ -15,7 +15,7 @@ from itech_arm.cli.main import main
 from itech_arm.control.hybrid import Hybrid, ReferenceUpdate, condition_reference, selection_matrices, unit_step
 from itech_arm.control.impedance import modification_gains
 from itech_arm.control.reference import TaskReference
-from itech_arm.control.surface import ContactModel, SurfaceObserver
+from itech_arm.control.surface import ContactModel, ForceLine, SurfaceObserver
 from itech_arm.robot import Command, Robot, State
 from itech_arm.run.backend import Backend
 from itech_arm.sim import SceneConfig, SimRobot, Sine, Still
@@ -319,6 +319,61 @@ def test_apply_replays_a_recorded_plate_motion(learned_IT, tmp_path: Path, capsy
     bad.write_text("time,pos\n0,0\n")
     assert main(["apply", str(learn_dir), "--plate", str(bad), "--out", str(tmp_path / "b")]) == 2
     assert "columns t (s) and y (m)" in capsys.readouterr().err
+
+
+def test_the_estimated_normal_on_realistic_sensing(learned_IT) -> None:  # type: ignore[no-untyped-def]
+    import math
+
+    learned, _ = learned_IT
+    # the realistic default: the sensor's drift since the tare tilts the force direction by |drift| / f (about 1
+    # deg at 2.5 N); ForceLine takes that offset out and positions along the normal are taken about the task's
+    # pivot. Before: 1.27 mm in-plane RMS on this plate (measured 0.074 mm after)
+    m = apply(ARM, learned, ApplySetup(Still(), probe=5.0, tilt=math.radians(20.0), estimate_normal=True))
+    assert m["normal_error_deg_final"] < 1.0
+    assert m["inplane_rms_mm"] < 1.0 and m["force_rms_error_pct"] < 10.0
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    tilt=st.floats(-0.6, 0.6),
+    azimuth=st.floats(0.0, 2.0 * 3.14159),
+    offset=st.tuples(*[st.floats(-0.3, 0.3)] * 3),
+    mean=st.floats(1.0, 5.0),
+    spread=st.floats(0.6, 1.5),  # (the press varies by about half this, standard deviation)
+)
+def test_force_line_finds_the_sensor_offset_across_any_normal(
+    tilt: float, azimuth: float, offset: tuple[float, float, float], mean: float, spread: float
+) -> None:
+    n = np.array([np.sin(tilt) * np.cos(azimuth), np.cos(tilt), np.sin(tilt) * np.sin(azimuth)])
+    b = np.array(offset)
+    line = ForceLine()
+    rng = np.random.default_rng(0)
+    for k in range(5000):  # a press varying over 5 s, with the sensor's noise
+        f = mean + spread * np.sin(2.0 * k * 1e-3) * np.cos(0.7 * k * 1e-3)
+        line.add(-f * n + b + rng.normal(0.0, 0.01, 3), f + float(b @ n), 1e-3)
+    expected = b - (b @ n) * n
+    got = line.offset(n)
+    assert abs(float(got @ n)) < 1e-12  # along the normal an offset and a press look alike: none is claimed
+    assert np.linalg.norm(got - expected) < 0.01
+    # the direction of the readings, the offset taken out, is the normal
+    F = -mean * n + b - got
+    assert np.degrees(np.arccos(min(1.0, float(-F @ n) / np.linalg.norm(F)))) < 0.3
+
+
+def test_force_line_claims_no_offset_from_a_steady_press() -> None:
+    n = np.array([0.0, 1.0, 0.0])
+    line = ForceLine()
+    for _ in range(5000):
+        line.add(-2.5 * n + np.array([0.1, 0.0, 0.0]), 2.5, 1e-3)
+    assert np.array_equal(line.offset(n), np.zeros(3))  # one force: the line's direction is unknown
+
+
+def test_the_observer_predicts_the_plate_at_rest_before_any_touch() -> None:
+    ob = SurfaceObserver(ContactModel(10_000.0, 100.0, 0.4), 0.001)
+    ob.set_pivot(np.array([0.1, 0.4, 0.2]))
+    for k in range(50):  # hovering: no force
+        ob.observe(k * 1e-3, 0.41, 0.0, 0.0, np.array([0.1, 0.41, 0.2]))
+    assert ob.predict(0.05) == (0.0, 0.0, 0.0)  # (was -inf: the range seen was still empty)
 
 
 def test_a_tilted_moving_plate_with_the_normal_estimated(learned_IT) -> None:  # type: ignore[no-untyped-def]

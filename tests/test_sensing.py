@@ -260,3 +260,21 @@ def test_the_compiled_sensing_stage_measures_what_the_numpy_stage_does(case: str
     assert (np.abs(rows[0]["q"] - q_true).max() > 1e-9) == fast.sensing.encoders
     if fast._ft_filter:  # the compiled stage's noise block ran out once and was drawn again
         assert fast._sense[stepping.S_FT_ROW] == n - stepping.FT_ROWS  # one row a period
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_exact_encoders_beside_a_realistic_wrist_sensor_report_the_true_joints(compiled: bool) -> None:
+    # exact encoders with the Net F/T's filtered stream: read() used to return the joints of before the reset
+    # (the filtered path skipped the encoders), and a tare holding there tripped the drive (1.57 rad error)
+    sensing = Sensing(encoders=False, velocity_window=0.0, sensor=SensorConfig.mini45(seed=2))
+    lo, hi = ARM.joint_limits
+    q0 = lo + (hi - lo) * np.array([0.3, 0.6, 0.4, 0.55, 0.7, 0.35])
+    sim = SimRobot(ARM, SceneConfig(plate=None), sensing=sensing, q0=q0, compiled=compiled)
+    assert np.allclose(sim.read().q, q0, atol=1e-12)
+    tared = tare(sim, ARM, seconds=0.2)  # holds where the encoders say the arm is
+    assert tared.tare.motion < 0.01  # the position loop settling under gravity (about 1 mrad), not a fault
+    for _ in range(5):
+        tared.write(Command.torque(np.zeros(6)))
+        tared.step()
+    s = tared.read()
+    assert np.array_equal(s.q, sim.data.qpos[:6]) and np.array_equal(s.qd, sim.data.qvel[:6])

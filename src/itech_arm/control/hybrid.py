@@ -54,7 +54,7 @@ from itech_arm.arm import Arm
 from itech_arm.control.actuation import FrictionCompensation, TorqueLimits
 from itech_arm.control.compensation import ToolCompensation
 from itech_arm.control.reference import TaskReference
-from itech_arm.control.surface import ContactModel, SurfaceObserver
+from itech_arm.control.surface import ContactModel, ForceLine, SurfaceObserver
 from itech_arm.control.task_space import Stage2Gains, TaskSpace
 from itech_arm.robot import Command, Controller, Mode, State, diagnostics
 
@@ -227,6 +227,7 @@ class Hybrid(Controller):
         self.delays = delays or Delays()
         self._normal_gain = 1.0 / max(normal_time_constant, 1e-6)
         self._force_magnitude_prev = 0.0
+        self.force_line = ForceLine()  # the sensor's offset across the normal, from the readings (estimate_normal)
         self.task_space = TaskSpace(arm, payload_kg)
         self.tool = ToolCompensation(arm, payload_kg)
         self.dt = float(reference.t[1] - reference.t[0]) if dt is None else float(dt)
@@ -251,6 +252,13 @@ class Hybrid(Controller):
         self.f_ref_rate = np.gradient(self.f_ref, reference.t)
         above = np.flatnonzero(self.f_ref > self.gains.threshold)
         self.first_touch_index = int(above[0]) if len(above) else len(self.f_ref) - 1
+        # positions along the normal are taken about the taught first touch-down point on the plate's rest surface,
+        # so that an estimated normal turning by a small angle moves them by that angle times the task's extent
+        # (centimetres), not times the tool's distance from the base (half a metre: 1 mm per 0.1 deg)
+        x_touch = reference.x[self.first_touch_index, :3]
+        self.pivot = x_touch - self.normal * (float(self.normal @ x_touch) - contact.y0)
+        self._pivot_y = float(self.normal @ self.pivot)
+        self.observer.set_pivot(self.pivot)
         # the light contact kept after the first touch: the touch force, or less if the first stroke asks for less
         stroke = self.f_ref > 0.5
         first = int(np.argmax(stroke)) if stroke.any() else 0
@@ -305,7 +313,7 @@ class Hybrid(Controller):
         f_s = -float(n @ F[:3])  # the plate pushes the pen towards the robot: compression positive
         f_r = float(self.f_ref[k])
         p = ts.x[:3]
-        y = float(n @ p)
+        y = float(n @ (p - self.pivot)) + self._pivot_y  # (= n . p for the taught normal)
         yd = float(n @ ts.x_dot[:3])
         self.observer.observe(t, y, yd, f_s, p)
         touching = unit_step(f_s, g.threshold)
@@ -478,6 +486,10 @@ class Hybrid(Controller):
         quiet = abs(magnitude - self._force_magnitude_prev) < 30.0 * h  # impacts carry the pen's inertia: skip
         self._force_magnitude_prev = magnitude
         if magnitude > 1.5 and quiet:
+            # the sensor's offset across the normal, taken from the readings' line (ForceLine), comes off first
+            self.force_line.add(f, -float(f @ self.normal), h)
+            f = f - self.force_line.offset(self.normal)
+            magnitude = float(np.sqrt(f @ f))
             n = self.normal + (self._normal_gain * h) * (-f / magnitude - self.normal)
             n = n / float(np.sqrt(n @ n))
             if float(n @ self.taught_normal) > math.cos(math.radians(35.0)):  # within 35 deg of the taught one

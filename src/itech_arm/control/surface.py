@@ -169,6 +169,10 @@ class SurfaceObserver:
         self._next_sample = -math.inf
         self._last_fit = -math.inf
         self.normal = np.asarray(contact.normal, dtype=np.float64).copy()
+        # positions along a re-estimated normal are taken about this point (m, frame 0): a normal turned by a small
+        # angle then moves the surface samples by that angle times their distance from it, not from the base
+        self.pivot = np.zeros(3)
+        self._pivot_height = -contact.y0  # n0 . pivot - y0 (n0 the contact's normal)
         self.model: tuple[float, ...] | None = None  # (a, b, t_m, c, d, w)
         self.second: tuple[float, float, float] | None = None  # (c2, d2, w2): a second sinusoid, if one is needed
         self.omega: float | None = None
@@ -244,6 +248,13 @@ class SurfaceObserver:
             self._fit(ts)
             self._last_fit = t
 
+    def set_pivot(self, pivot: FloatArray) -> None:
+        """Take positions along the normal about ``pivot`` (m, frame 0; best a point on the plate where the task
+        is): a sample ``p`` is then at ``n . (p - pivot) + n0 . pivot - y0`` from the rest surface, which for the
+        contact's own normal ``n0`` is ``n0 . p - y0`` as without a pivot."""
+        self.pivot = np.asarray(pivot, dtype=np.float64).copy()
+        self._pivot_height = float(np.asarray(self.c.normal) @ self.pivot) - self.c.y0
+
     def set_normal(self, n: FloatArray) -> None:
         """The normal the controller now uses (unit, frame 0): samples taken under a different one are dropped
         from the fit when it has turned by more than half a degree."""
@@ -253,6 +264,8 @@ class SurfaceObserver:
         """Surface displacement (m), rate (m/s) and acceleration (m/s^2) along the normal at ``t``; zero before
         any contact. Never further than ``margin`` beyond where the surface has been seen, or, while the model is
         trusted, beyond its own swing (its centre plus or minus its amplitudes)."""
+        if not self.ever_touched and not self.confident:  # nothing seen yet: the plate at rest
+            return 0.0, 0.0, 0.0
         s, v, acc = self._predict(t)
         lo, hi = self._seen
         if self.confident and self.model is not None:  # a trusted model: within its own swing too
@@ -347,7 +360,7 @@ class SurfaceObserver:
             self.confident = False
             return
         T = np.array([self._sample_t[i] for i in keep])
-        S = np.array([self._sample_p[i] for i in keep]) @ n - self.c.y0
+        S = (np.array([self._sample_p[i] for i in keep]) - self.pivot) @ n + self._pivot_height
         span = float(T[-1] - T[0])
         if span < 1.0 or len(T) < 40:
             self.confident = False
@@ -545,6 +558,68 @@ class SurfaceObserver:
         )
         if self.confident and not was:
             self.online_residual = 0.0
+
+
+class ForceLine:
+    """The wrist sensor's offset across the plate normal, from the readings themselves (beyond the paper).
+
+    With surface friction neglected, the contact force on the pen is ``-f n`` (``f`` the normal force, ``n`` the
+    plate's normal), so while the tool's orientation is held the readings in frame 0 lie on the line
+    ``F = -f n + b``, whatever the sensor's remaining offset ``b`` (its zero drift since the tare, the tool model's
+    error). Its direction is the normal and its intercept the offset: an exponentially weighted least-squares fit
+    of the readings on their normal force (time constant ``window`` s) gives both once the force has varied
+    enough (``min_spread`` N, standard deviation). Only the offset's part across the normal is identifiable
+    (along it, an offset and a press look alike): :meth:`offset` returns that part, to be subtracted from the
+    readings before their direction is taken as the normal. A constant offset then no longer tilts the
+    estimate by ``|b| / f`` (0.1 N at 2.5 N: 2.3 deg).
+
+    >>> n = np.array([0.0, np.sin(0.3), np.cos(0.3)])
+    >>> b = np.array([0.08, -0.05, 0.02])                 # the sensor's offset, N
+    >>> line = ForceLine()
+    >>> for k in range(4000):
+    ...     f = 2.5 + np.sin(0.01 * k)                    # a varying press, N
+    ...     line.add(-f * n + b, f, 1e-3)
+    >>> off = line.offset(n)
+    >>> bool(np.allclose(off, b - (b @ n) * n, atol=1e-6)), abs(float(off @ n)) < 1e-12
+    (True, True)
+    """
+
+    def __init__(self, window: float = 3.0, min_spread: float = 0.2, min_time: float = 1.0) -> None:
+        self.window = window
+        self.min_spread = min_spread
+        self.min_time = min_time
+        self._s0 = 0.0  # the weights' sum (s)
+        self._sf = 0.0
+        self._sff = 0.0
+        self._sF = np.zeros(3)
+        self._sfF = np.zeros(3)
+        self._b = np.zeros(3)  # the latest fit's offset (N)
+
+    def add(self, F: FloatArray, f: float, h: float) -> None:
+        """One reading ``F`` (N, frame 0, the force on the pen) while pressing with normal force ``f`` (N), ``h`` s
+        after the previous one."""
+        decay = math.exp(-h / self.window)
+        self._s0 = decay * self._s0 + h
+        self._sf = decay * self._sf + h * f
+        self._sff = decay * self._sff + h * f * f
+        self._sF *= decay
+        self._sF += h * F
+        self._sfF *= decay
+        self._sfF += (h * f) * F
+
+    def offset(self, n: FloatArray) -> FloatArray:
+        """The readings' offset across the normal ``n`` (N, frame 0): zero until the force has varied enough, then
+        the latest fit's (held while the force stays steady)."""
+        s0 = self._s0
+        if s0 >= min(self.min_time, 0.9 * self.window):
+            mf = self._sf / s0
+            var = self._sff / s0 - mf * mf
+            if var >= self.min_spread**2:
+                mF = self._sF / s0
+                slope = (self._sfF / s0 - mf * mF) / var
+                self._b = mF - slope * mf
+        b = self._b
+        return b - float(b @ n) * n
 
 
 def normal_authority(arm: Arm, q: FloatArray, normal: FloatArray) -> tuple[float, float]:

@@ -671,6 +671,9 @@ class SimRobot(Robot):
                 self._qd[:] = est.value
             else:
                 self._qd[:] = d.qvel[:6]
+        else:  # exact encoders beside a realistic wrist sensor: the true joint state
+            self._q[:] = d.qpos[:6]
+            self._qd[:] = d.qvel[:6]
         if self._ft_filter:
             if sample:
                 self._ft_sig += self._ft_alpha * (-d.sensordata[:6] - self._ft_sig)
