@@ -462,7 +462,8 @@ class DriverEmulator:
 
             def _send_raw(self, packet: bytes) -> None:
                 if self.transport:
-                    self.send(packet)
+                    self.recv_buffer = b""  # (as ModbusProtocol.send)
+                    _write_now(self.transport, packet)
 
             def callback_disconnected(self, exc: Exception | None) -> None:
                 super().callback_disconnected(exc)
@@ -584,6 +585,26 @@ class DriverEmulator:
         while not stop.is_set():
             self.line.advance_to(self.now())
             await asyncio.sleep(TICK_S)
+
+
+def _write_now(transport: Any, packet: bytes) -> None:
+    """Hand ``packet`` to the serial port at once: pymodbus's serial transport queues every write and writes it
+    from the event loop's next turn (an add_writer, an extra turn and two epoll changes per frame); when its
+    queue is empty this writes the bytes to the descriptor directly and queues only what the port did not take.
+    Any other transport (TCP: asyncio's own, which writes at once) is written as usual."""
+    ser = getattr(transport, "sync_serial", None)
+    if ser is None or getattr(transport, "intern_write_buffer", True):
+        transport.write(packet)
+        return
+    try:
+        n = os.write(ser.fileno(), packet)
+    except (BlockingIOError, InterruptedError):
+        n = 0
+    except OSError:
+        transport.write(packet)  # (the transport reports the lost port as it does)
+        return
+    if n < len(packet):
+        transport.write(packet[n:])
 
 
 def check_request(pdu: bytes) -> int:

@@ -39,6 +39,7 @@ fault, after a fault reaction or a shutdown), so the arm holds where it stopped 
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Sequence
 
@@ -58,6 +59,7 @@ from itech_arm.hardware.registers import (
     Controlword,
     FaultBits,
     OpMode,
+    Register,
     State,
     Statusword,
     decode,
@@ -95,6 +97,37 @@ _STATE_NUMBER = {st: float(k) for k, st in enumerate(_STATES)}
 if _STATE_NUMBER[State.OPERATION_ENABLED] != dl.ST_ENABLED or _STATE_NUMBER[State.FAULT] != dl.ST_FAULT:
     raise ImportError("itech_arm.hardware.firmware: the state numbering no longer matches drive_loops")
 _ERROR_TABLE = np.array([ERROR_CODES.get(FaultBits(1 << b), 0xFF00) for b in range(9)], dtype=np.int64)
+
+
+@functools.lru_cache(maxsize=512)
+def _read_plan(address: int, count: int) -> tuple[Register, ...] | None:
+    """The registers ``count`` words from ``address`` cover, whole (None: a gap in the map, or the end inside a
+    32-bit register)."""
+    out: list[Register] = []
+    a, end = address, address + count
+    while a < end:
+        r = BY_ADDRESS.get(a)
+        if r is None:
+            return None
+        out.append(r)
+        a += r.words
+    return tuple(out) if a == end else None
+
+
+@functools.lru_cache(maxsize=512)
+def _write_plan(address: int, count: int) -> tuple[Register, ...] | None:
+    """The writable registers ``count`` words from ``address`` cover, whole (None: the write is refused with
+    exception 02)."""
+    out: list[Register] = []
+    a, k = address, 0
+    while k < count:
+        r = BY_ADDRESS.get(a)
+        if r is None or not r.writable or k + r.words > count:
+            return None
+        out.append(r)
+        a += r.words
+        k += r.words
+    return tuple(out)
 
 
 class _Float:
@@ -309,37 +342,29 @@ class KelerFirmware:
     def check_read(self, address: int, count: int) -> int:
         """0 if ``count`` registers from ``address`` can be read, else the Modbus exception code (2: a gap in
         the map, or the end inside a 32-bit register)."""
-        a, end = address, address + count
-        while a < end:
-            r = BY_ADDRESS.get(a)
-            if r is None:
-                return ILLEGAL_ADDRESS
-            a += r.words
-        return 0 if a == end else ILLEGAL_ADDRESS
+        return 0 if _read_plan(address, count) is not None else ILLEGAL_ADDRESS
 
     def read_words(self, address: int, count: int) -> list[int]:
         """Words of ``count`` registers from ``address`` (the measured ones as of the last :meth:`sense`).
         Raises ValueError for an address outside the map (the server answers exception 02)."""
-        if self.check_read(address, count):
+        plan = _read_plan(address, count)
+        if plan is None:
             raise ValueError(f"no register run of {count} at {address:#06x}")
         self._publish()
+        raw = self.raw
         out: list[int] = []
-        a = address
-        while a < address + count:
-            r = BY_ADDRESS[a]
-            out.extend([0] * r.words if r.access == "W" else encode(r, self.raw[r.name]))
-            a += r.words
+        for r in plan:
+            out.extend([0] * r.words if r.access == "W" else encode(r, raw[r.name]))
         return out
 
     def _parse_write(self, address: int, words: Sequence[int]) -> tuple[int, dict[str, int]]:
+        plan = _write_plan(address, len(words))
+        if plan is None:
+            return ILLEGAL_ADDRESS, {}
         values: dict[str, int] = {}
-        a, k = address, 0
-        while k < len(words):
-            r = BY_ADDRESS.get(a)
-            if r is None or not r.writable or k + r.words > len(words):
-                return ILLEGAL_ADDRESS, {}
+        k = 0
+        for r in plan:
             values[r.name] = decode(r, words[k : k + r.words])
-            a += r.words
             k += r.words
         for name, v in values.items():
             if not self._valid(name, v):
@@ -355,7 +380,7 @@ class KelerFirmware:
         code, values = self._parse_write(address, words)
         if code:
             return code
-        if any(a in _COMMAND_ADDRESSES for a in range(address, address + len(words))):
+        if address < _COMMAND_ADDRESSES.stop and address + len(words) > _COMMAND_ADDRESSES.start:
             self._t_ref = t
         cw = values.pop("controlword", None)
         if cw is not None:
