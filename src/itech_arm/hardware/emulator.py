@@ -251,10 +251,9 @@ class DriverEmulator:
         fw = self.line.by_id[dev]
         if values is not None and fc in _WRITE_FCS:
             code = fw.write_words(address, list(values), self.line.t)
-            if code:
-                return ExcCodes(code)
-            values[:] = fw.read_words(address, len(values))
-            return None
+            # (pymodbus copies ``values`` into its own register list, which no reply reads: every read comes from
+            # the firmware, below)
+            return ExcCodes(code) if code else None
         try:
             words = fw.read_words(address, count)
         except ValueError:

@@ -96,6 +96,7 @@ _STATES = (
 _STATE_NUMBER = {st: float(k) for k, st in enumerate(_STATES)}
 if _STATE_NUMBER[State.OPERATION_ENABLED] != dl.ST_ENABLED or _STATE_NUMBER[State.FAULT] != dl.ST_FAULT:
     raise ImportError("itech_arm.hardware.firmware: the state numbering no longer matches drive_loops")
+_STATUS_BITS = tuple(Statusword.BITS[st] for st in _STATES)
 _ERROR_TABLE = np.array([ERROR_CODES.get(FaultBits(1 << b), 0xFF00) for b in range(9)], dtype=np.int64)
 
 
@@ -654,24 +655,29 @@ class KelerFirmware:
         return kv * e + self._int_v + i_ff
 
     def _status(self) -> None:
-        sw = Statusword.BITS[self.state] | Statusword.REMOTE
-        if self.state not in (State.SWITCH_ON_DISABLED, State.NOT_READY_TO_SWITCH_ON):
+        # (from the row's numbers: this runs at every register read and write)
+        s = self._s
+        st = int(s[dl.STATE])
+        sw = _STATUS_BITS[st] | Statusword.REMOTE
+        if st not in (dl.ST_DISABLED, dl.ST_NOT_READY):
             sw |= Statusword.VOLTAGE_ENABLED
-        if self.limit_active:
+        if s[dl.LIMIT]:
             sw |= Statusword.INTERNAL_LIMIT
-        if self.state == State.OPERATION_ENABLED:
-            if self.mode in (OpMode.CYCLIC_POSITION, OpMode.CYCLIC_VELOCITY, OpMode.CYCLIC_CURRENT):
+        if st == dl.ST_ENABLED:
+            mode, cubic = int(s[dl.MODE]), bool(s[dl.CUB_ON])
+            if mode in (dl.M_POSITION, dl.M_VELOCITY, dl.M_CURRENT):
                 sw |= Statusword.SETPOINT_ACK  # "drive follows the command value"
-            if self.mode == OpMode.CUBIC_MOVE and self._cubic is not None:
+            if mode == dl.M_CUBIC and cubic:
                 sw |= Statusword.SETPOINT_ACK
-            if self.mode in (OpMode.CYCLIC_POSITION, OpMode.CUBIC_MOVE):
+            if mode in (dl.M_POSITION, dl.M_CUBIC):
                 target = self._clamp_target(self.raw["target_position"])[0]
-                if self._cubic is None and abs(target - self._pos_counts) <= TARGET_WINDOW:
+                if not cubic and abs(target - float(s[dl.POS])) <= TARGET_WINDOW:
                     sw |= Statusword.TARGET_REACHED
-        if self.faults & FaultBits.FOLLOWING_ERROR:
+        faults = int(s[dl.FAULTS])
+        if faults & FaultBits.FOLLOWING_ERROR:
             sw |= Statusword.FOLLOWING_ERROR
         self.raw["statusword"] = sw
-        self.raw["fault_bits"] = int(self.faults)
+        self.raw["fault_bits"] = faults
 
 
 def _command(cw: int) -> str:

@@ -135,6 +135,7 @@ class ScenePlant:
         self._p_B0 = np.zeros(3)
         self._last_rows = 0
         self._brake = np.zeros(6)
+        self._brake_bytes = self._brake.tobytes()
         self._coulomb = np.zeros(6)
         self._plan_dt = dt
         self._wrench = np.zeros(6)
@@ -148,8 +149,9 @@ class ScenePlant:
     # --- the Plant protocol -----------------------------------------------------------------------------
     def step(self, tau: FloatArray, dt: float, brake: FloatArray | None = None) -> None:
         sim = self.sim
-        if brake is not None and (brake != self._brake).any():
+        if brake is not None and brake.tobytes() != self._brake_bytes:
             self._brake = np.array(brake, dtype=np.float64)
+            self._brake_bytes = self._brake.tobytes()
             sim.model.dof_frictionloss[sim._ids.qvel] = self._coulomb + self._brake
         t_scn = sim.t - self.motion.t0  # the simulator's clock: it restarts at 0 with every scenario
         if self.operator is not None and t_scn >= 0.0:
@@ -222,6 +224,7 @@ class ScenePlant:
         sim.reset(q0)
         self._coulomb = sim.model.dof_frictionloss[sim._ids.qvel].copy()
         self._brake = np.zeros(6)
+        self._brake_bytes = self._brake.tobytes()
         self._tool_site = sim._ids.tool_site
         self._R_B0T = sim._R_B0.T.copy()
         self._p_B0 = sim._p_B0.copy()
