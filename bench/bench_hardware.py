@@ -27,7 +27,12 @@ emulator ``--instant`` (a pty's speed).
 A last table runs :class:`~itech_arm.hardware.HardwareRobot` as fast as it can go through mdport against
 ``driver-sim --paced`` at 1,000,000 baud (every frame takes its 11-bit characters and ends with the silent gap),
 with the spec's t3.5 of 1.75 ms and with a 3.5-character gap: the control rate a real line allows, measured
-(``--paced-only`` runs just that table).
+(``--paced-only`` runs just that table). Its rows: the joints plant with the drives' loops at 1 kHz, and the
+hardware-in-the-loop stack (:class:`~itech_arm.run.hil_stack.HilStack`, what ``--backend hil`` runs: the MuJoCo
+scene behind the drives, their loops at 500 Hz, the robot opened as ``HilStack.probe`` opens it). Beside the
+rate, each process's CPU time per cycle (``/proc/PID/stat`` over the measured seconds, divided by the cycles):
+on a shared machine it moves much less with the load than the rate does. The emulator's time includes what it
+does whatever the rate (its drives' loops, 500 or 1000 a second), so its CPU per cycle falls as the rate rises.
 """
 
 from __future__ import annotations

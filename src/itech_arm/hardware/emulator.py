@@ -353,9 +353,33 @@ class DriverEmulator:
         each request as the application protocol orders it, paces the line (``timing``; None: instant) and
         applies the line faults."""
         from pymodbus.pdu import DecodePDU, ExceptionResponse
+        from pymodbus.pdu.register_message import (
+            ReadHoldingRegistersResponse,
+            ReadInputRegistersResponse,
+            ReadWriteMultipleRegistersResponse,
+        )
         from pymodbus.server.requesthandler import ServerRequestHandler
 
         em = self
+        read_responses = {3: ReadHoldingRegistersResponse, 4: ReadInputRegistersResponse}
+
+        def serve_drive(dev: int, pdu: bytes) -> Any:
+            """A drive's answer (pymodbus's response PDU) to a read (FC3, FC4) or read/write (FC23) that passed
+            the request checks: the firmware at once, at the line's present time, the write before the read
+            (as pymodbus's datastore orders it). These are every control cycle's requests; the other functions
+            and the control device go through pymodbus's datastore (:meth:`devices`)."""
+            em.line.advance_to(em.now())
+            fw = em.line.by_id[dev]
+            fc = pdu[0]
+            if fc == 23:
+                ra, rc, wa, wc = _u16(pdu, 1, 4)
+                code = fw.write_words(wa, list(_u16(pdu, 10, wc)), em.line.t)
+                if code:
+                    return ExceptionResponse(fc, code)
+                return ReadWriteMultipleRegistersResponse(registers=fw.read_words(ra, rc), dev_id=dev)
+            a, n = _u16(pdu, 1, 2)
+            return read_responses[fc](registers=fw.read_words(a, n), dev_id=dev)
+
         gap = timing.gap if timing is not None else spec_gap(self.baud)
         decoder = DecodePDU(is_server=True)
 
@@ -407,9 +431,30 @@ class DriverEmulator:
                 if timing is not None:  # the request's characters, then the silence that ends it
                     t_ready = max(t_first, self.line_free) + len(adu) * timing.char_s + timing.gap
                     self.line_free = t_ready
+                if dev in em.ids and fc in (3, 4, 23):
+                    self._answer(adu, t_ready)  # a control cycle's request: at once, no task
+                    return
                 task = asyncio.ensure_future(self._handle(adu, t_ready))
                 Handler.tasks.add(task)
                 task.add_done_callback(Handler.tasks.discard)
+
+            def _answer(self, adu: bytes, t_ready: float) -> None:
+                """A drive's read or read/write request: checked as the application protocol orders it
+                (:func:`check_request`, then the addresses), executed, answered when the line allows."""
+                t_rx = time.perf_counter()
+                dev, pdu_bytes = adu[0], adu[1:-2]
+                fc = pdu_bytes[0]
+                code = check_request(pdu_bytes) or em.check_address(dev, pdu_bytes)
+                response: Any
+                if code:
+                    response = ExceptionResponse(fc, code, device_id=dev)
+                else:
+                    try:
+                        response = serve_drive(dev, pdu_bytes)
+                    except Exception:  # a bug in the emulator must not look like silence
+                        log.exception("device %d failed on a request", dev)
+                        response = ExceptionResponse(fc, 4)
+                self._reply(dev, response, t_ready, t_rx)
 
             async def _handle(self, adu: bytes, t_ready: float) -> None:
                 # the drive acts on the request at once; only its answer waits for the line (one timer, not two)
@@ -443,6 +488,11 @@ class DriverEmulator:
                         except Exception:  # a bug in the emulator must not look like silence
                             log.exception("device %d failed on a request", dev)
                             response = ExceptionResponse(fc, 4)
+                self._reply(dev, response, t_ready, t_rx)
+
+            def _reply(self, dev: int, response: Any, t_ready: float, t_rx: float) -> None:
+                """Frame ``response`` (pymodbus's RTU framer), apply the line faults and send it when the line
+                allows: not before ``t_ready`` (loop time), after its own characters on a paced line."""
                 response.dev_id = dev
                 packet = self.framer.buildFrame(response)
                 fault = em.fault_of(dev) if dev != em.control_id else LineFault()
