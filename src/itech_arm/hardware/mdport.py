@@ -21,7 +21,8 @@ This module ties them to a ZeroMQ ROUTER socket and sets the rules no client can
   request is answered "expired", never sent late. A client that gave up never sees its write executed
   afterwards.
 * **Work for vanished clients is dropped**: before each transaction mdport checks (at most every
-  ``probe_interval``) that the asking client is still connected; if not, everything it queued is discarded.
+  ``probe_interval`` per client; a priority request, which runs whole, before its first transaction) that the
+  asking client is still connected; if not, everything it queued is discarded.
 * **Bounded input**: messages over :data:`~itech_arm.hardware.protocol.MAX_MESSAGE` bytes are cut off by
   ZeroMQ (ZMQ_MAXMSGSIZE), at most :data:`~itech_arm.hardware.protocol.MAX_BATCH` transactions per request,
   ``queue_limit`` queued requests per client, a client table that expires.
@@ -395,7 +396,8 @@ class Mdport:
         req = job.req
         t = req.transactions[len(job.results)]
         cs = self.stats.clients.get(job.ident)
-        if not self._present(job):
+        # (a priority request, a control cycle run whole and back to back, is checked before its first transaction)
+        if (not job.priority or not job.results) and not self._present(job):
             self._gone(job.ident)
             self.dropped_for_gone += len(req.transactions) - len(job.results)
             self.stats.counts["dropped_requests"] += 1
