@@ -59,6 +59,7 @@ CONTROL_MAGIC = 0x454D
 CONTROL_SIZE = 16 * 16
 _WRITE_FCS = (6, 16, 23)
 TICK_S = 0.005  # s: the world is advanced at least this often when nobody talks to the drives
+SPIN_S = 0.0002  # s: a reply due within this is sent on time by waiting for it (a timer's wake-up costs more)
 STALL_S = 0.05  # s: a longer silence of the emulator's own loop is a stall of its process (see DriverEmulator.now)
 SUPPORTED_FCS = (3, 4, 6, 16, 23)  # what a Keler drive implements; every other function answers exception 01
 
@@ -191,6 +192,8 @@ class DriverEmulator:
         self.noise_frames = 0
         self.baud = 1_000_000
         self._flash = flash
+        self._tick_timer: asyncio.TimerHandle | None = None
+        self._advance: Callable[[], None] = self._advance_now  # the world to now, before a drive's request
 
     # --- flash ---------------------------------------------------------------------------------------------
     def _load_flash(self) -> dict[int, dict[str, int]]:
@@ -214,11 +217,11 @@ class DriverEmulator:
     def now(self) -> float:
         """Emulated time (s) since start: the wall clock, less the stalls of this process.
 
-        The world is advanced at least every 5 ms (:meth:`_tick`); a longer silence than ``STALL_S`` means the
-        emulator itself was not scheduled (a loaded machine). A drive's firmware is never descheduled, so that
-        time does not pass for the drives: otherwise, when the process runs again, their watchdog would fire
-        on commands still waiting in the line's buffer. A controller that stops sending still trips it: the
-        emulator keeps running meanwhile."""
+        The world is advanced at least every 5 ms (by the drives' requests, else :meth:`_tick`); a longer
+        silence than ``STALL_S`` means the emulator itself was not scheduled (a loaded machine). A drive's
+        firmware is never descheduled, so that time does not pass for the drives: otherwise, when the process
+        runs again, their watchdog would fire on commands still waiting in the line's buffer. A controller that
+        stops sending still trips it: the emulator keeps running meanwhile."""
         raw = time.monotonic() - self.t0 - self.stalled_s
         gap = raw - self._last_now
         if gap > STALL_S:
@@ -247,7 +250,7 @@ class DriverEmulator:
     ) -> Any:
         from pymodbus.constants import ExcCodes
 
-        self.line.advance_to(self.now())
+        self._advance()
         fw = self.line.by_id[dev]
         if values is not None and fc in _WRITE_FCS:
             code = fw.write_words(address, list(values), self.line.t)
@@ -368,7 +371,7 @@ class DriverEmulator:
             the request checks: the firmware at once, at the line's present time, the write before the read
             (as pymodbus's datastore orders it). These are every control cycle's requests; the other functions
             and the control device go through pymodbus's datastore (:meth:`devices`)."""
-            em.line.advance_to(em.now())
+            em._advance()
             fw = em.line.by_id[dev]
             fc = pdu[0]
             if fc == 23:
@@ -505,7 +508,12 @@ class DriverEmulator:
                 if timing is not None:  # the answer's characters (their last one arrives then), then a silence
                     t_send += len(packet) * timing.char_s
                     self.line_free = t_send + timing.gap
-                self.loop.call_at(t_send, self._send_raw, packet)
+                if t_send - self.loop.time() <= SPIN_S:  # due (nearly): on time without a timer's wake-up
+                    while self.loop.time() < t_send:
+                        pass
+                    self._send_raw(packet)
+                else:
+                    self.loop.call_at(t_send, self._send_raw, packet)
                 em.served += 1
                 em.turnaround_us += (time.perf_counter() - t_rx) * 1e6
 
@@ -630,10 +638,35 @@ class DriverEmulator:
         return transport
 
     async def _tick(self, stop: asyncio.Event) -> None:
-        """Keep the emulated world moving when nobody talks to it (the watchdog must fire on time)."""
-        while not stop.is_set():
+        """Keep the emulated world moving when nobody talks to it (the watchdog must fire on time): the world is
+        advanced whenever ``TICK_S`` passes without a drive's request having advanced it. Every request pushes
+        that timer back (:meth:`_advance`), so a busy line costs no wake-ups of its own: on this VM a wake-up
+        of the process costs more than the loop periods it runs (200 a second took 5% of a core)."""
+        loop = asyncio.get_running_loop()
+
+        def due() -> None:
+            self._tick_timer = None
+            self._advance()
+
+        def advance() -> None:
             self.line.advance_to(self.now())
-            await asyncio.sleep(TICK_S)
+            if self._tick_timer is not None:
+                self._tick_timer.cancel()  # (a cancelled timer wakes nobody: asyncio drops it)
+            self._tick_timer = loop.call_later(TICK_S, due)
+
+        self._advance = advance
+        advance()
+        try:
+            await stop.wait()
+        finally:
+            if self._tick_timer is not None:
+                self._tick_timer.cancel()
+            self._advance = self._advance_now
+            self._tick_timer = None
+
+    def _advance_now(self) -> None:
+        """Advance the world to now (the emulator's time)."""
+        self.line.advance_to(self.now())
 
 
 def _write_now(transport: Any, packet: bytes) -> None:
