@@ -59,7 +59,7 @@ CONTROL_MAGIC = 0x454D
 CONTROL_SIZE = 16 * 16
 _WRITE_FCS = (6, 16, 23)
 TICK_S = 0.005  # s: the world is advanced at least this often when nobody talks to the drives
-SPIN_S = 0.0002  # s: a reply due within this is sent on time by waiting for it (a timer's wake-up costs more)
+SPIN_S = 0.0005  # s: a reply due within this (about its own characters at 1 Mbaud) is sent on time by waiting
 STALL_S = 0.05  # s: a longer silence of the emulator's own loop is a stall of its process (see DriverEmulator.now)
 SUPPORTED_FCS = (3, 4, 6, 16, 23)  # what a Keler drive implements; every other function answers exception 01
 
