@@ -775,6 +775,8 @@ class DriveLine:
         self.by_id = {d.node_id: d for d in self.drives}
         self._tau = np.zeros(6)
         self._brake = np.zeros(6)
+        if compiled:  # compile (a fresh clone) or load the loops now, not in the first loop period a master sees
+            dl.control_all(self._rows.copy(), 0.0, dt, np.zeros(6), np.zeros(6), _ERROR_TABLE)
         self._sense()
 
     def _sense(self) -> None:
