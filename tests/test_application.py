@@ -376,20 +376,6 @@ def test_the_observer_predicts_the_plate_at_rest_before_any_touch() -> None:
     assert ob.predict(0.05) == (0.0, 0.0, 0.0)  # (was -inf: the range seen was still empty)
 
 
-def test_the_observers_contact_begins_at_f_min_and_goes_on_down_to_f_keep() -> None:
-    ob = SurfaceObserver(ContactModel(10_000.0, 100.0, 0.4), 0.001, f_min=0.3, f_keep=0.15)
-    p = np.array([0.0, 0.41, 0.0])
-    ob.observe(0.000, 0.41, 0.0, 0.2, p)
-    assert not ob.touching  # 0.2 N does not begin a contact
-    ob.observe(0.001, 0.41, 0.0, 0.5, p)
-    assert ob.touching
-    ob.observe(0.002, 0.41, 0.0, 0.2, p)
-    assert ob.touching  # a light contact's dip (the sensor's noise) does not end it
-    ob.observe(0.003, 0.41, 0.0, 0.1, p)
-    assert not ob.touching
-    assert SurfaceObserver(ContactModel(10_000.0, 100.0, 0.4), 0.001, f_min=0.3).f_keep == 0.3  # by default, none
-
-
 def test_a_tilted_moving_plate_with_the_normal_estimated(learned_IT) -> None:  # type: ignore[no-untyped-def]
     import math
 

@@ -231,11 +231,7 @@ class Hybrid(Controller):
         self.task_space = TaskSpace(arm, payload_kg)
         self.tool = ToolCompensation(arm, payload_kg)
         self.dt = float(reference.t[1] - reference.t[0]) if dt is None else float(dt)
-        # the observer's contact goes on down to the controller's own threshold (a hysteresis: a contact begins at its
-        # 0.3 N); without it the F/T noise on a light contact ended it for the observer while the law still pressed
-        self.observer = SurfaceObserver(
-            contact, self.dt, sensor_delay=self.delays.sensor, f_keep=max(self.gains.threshold, 1e-3)
-        )
+        self.observer = SurfaceObserver(contact, self.dt, sensor_delay=self.delays.sensor)
         self.eq38 = ReferenceUpdate(eps, self.dt, self.gains.threshold)
         self.limits = TorqueLimits(arm)
         self.saturation = self.limits.saturation

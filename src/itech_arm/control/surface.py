@@ -105,10 +105,6 @@ class SurfaceObserver:
         max_residual: the model is trusted while it predicts held-out samples to this RMS (m).
         horizon: how long after contact the tracker's extrapolation is used (s); then the surface is held.
         margin: how far beyond the range of surface positions seen a prediction may go (m).
-        f_min: the normal force (N) above which a contact begins.
-        f_keep: the force (N) above which a contact goes on once begun (default ``f_min``): a hysteresis, so that
-            the sensor's noise on a light contact does not end it for the observer while the controller (its own
-            threshold, 0.15 N) still presses.
     """
 
     def __init__(
@@ -118,7 +114,6 @@ class SurfaceObserver:
         *,
         sensor_delay: float = 0.0,
         f_min: float = 0.3,
-        f_keep: float | None = None,
         sample_every: float = 0.01,
         window: float = 8.0,
         refit_every: float = 0.2,
@@ -135,7 +130,6 @@ class SurfaceObserver:
         self.dt = dt
         self.sensor_delay = sensor_delay
         self.f_min = f_min
-        self.f_keep = f_min if f_keep is None else min(f_keep, f_min)
         self.sample_every = sample_every
         self.window = window
         self.refit_every = refit_every
@@ -205,7 +199,7 @@ class SurfaceObserver:
         f_rate = (f - self._f_prev) / h
         self._f_prev = f
         trk_s, trk_v, trk_a = self._trk
-        if f > (self.f_keep if self.touching else self.f_min):
+        if f > self.f_min:
             # penetration from the force through k delta + c delta_dot = f (implicit Euler: stable at any k h / c)
             a = h / max(c.damping, 1e-9)
             if not self.touching:
