@@ -27,7 +27,12 @@ emulator ``--instant`` (a pty's speed).
 A last table runs :class:`~itech_arm.hardware.HardwareRobot` as fast as it can go through mdport against
 ``driver-sim --paced`` at 1,000,000 baud (every frame takes its 11-bit characters and ends with the silent gap),
 with the spec's t3.5 of 1.75 ms and with a 3.5-character gap: the control rate a real line allows, measured
-(``--paced-only`` runs just that table).
+(``--paced-only`` runs just that table). Its rows: the joints plant with the drives' loops at 1 kHz, and the
+hardware-in-the-loop stack (:class:`~itech_arm.run.hil_stack.HilStack`, what ``--backend hil`` runs: the MuJoCo
+scene behind the drives, their loops at 500 Hz, the robot opened as ``HilStack.probe`` opens it). Beside the
+rate, each process's CPU time per cycle (``/proc/PID/stat`` over the measured seconds, divided by the cycles):
+on a shared machine it moves much less with the load than the rate does. The emulator's time includes what it
+does whatever the rate (its drives' loops, 500 or 1000 a second), so its CPU per cycle falls as the rate rises.
 """
 
 from __future__ import annotations
@@ -196,13 +201,50 @@ def measure(tmp: Path, rounds: int, n_single: int, n_cycles: int, pin: bool) -> 
     }
 
 
+def _cpu_s(pid: int) -> float:
+    """CPU time (user + system, s) process ``pid`` has used so far, all its threads (``/proc/PID/stat``)."""
+    with open(f"/proc/{pid}/stat", encoding="ascii") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _children(name: str) -> list[int]:
+    """Pids of this process's children whose command is ``name``."""
+    me, out = os.getpid(), []
+    for d in Path("/proc").glob("[0-9]*"):
+        try:
+            head, rest = (d / "stat").read_text().rsplit(")", 1)
+        except OSError:
+            continue
+        if int(rest.split()[1]) == me and head.split("(", 1)[1] == name:
+            out.append(int(d.name))
+    return out
+
+
+def _cpu_per_cycle(robot: Any, procs: dict[str, int], seconds: float) -> dict[str, float]:
+    """The robot holding as fast as it can cycle for ``seconds`` after a warm-up: cycles/s, exchange median and
+    p99 (ms), and each process's CPU per cycle (ms; ``task``: this process) from its ``/proc`` CPU times."""
+    from itech_arm.hardware.robot import carried_rate
+
+    carried_rate(robot, 0.5, warmup=20)
+    c0 = {k: _cpu_s(p) for k, p in procs.items()}
+    me0, n0 = time.process_time(), robot.stats.cycles
+    rate, exchanges = carried_rate(robot, seconds, warmup=0)
+    n = max(robot.stats.cycles - n0, 1)
+    out = {f"cpu_{k}_ms": (_cpu_s(p) - c0[k]) / n * 1e3 for k, p in procs.items()}
+    out["cpu_task_ms"] = (time.process_time() - me0) / n * 1e3
+    ex = sorted(exchanges)
+    out.update(rate=rate, exchange_ms=ex[len(ex) // 2] * 1e3, exchange_p99_ms=ex[int(0.99 * len(ex))] * 1e3)
+    return out
+
+
 def paced_robot(tmp: Path, gap_ms: float | None, seconds: float) -> dict[str, float]:
-    """HardwareRobot holding still as fast as it can cycle, on a paced 1 Mbaud line: cycles per second."""
+    """HardwareRobot holding still as fast as it can cycle, on a paced 1 Mbaud line (the joints plant at 1 kHz):
+    cycles per second, the exchange, CPU per cycle of each process."""
     import json
 
     from itech_arm import Arm
     from itech_arm.hardware import open_robot
-    from itech_arm.hardware.robot import carried_rate
 
     flash = tmp / "paced-flash.json"  # drives commissioned with a 0.5 s watchdog: this machine is shared
     flash.write_text(json.dumps({str(i): {"watchdog_timeout": 500} for i in DRIVES}))
@@ -210,28 +252,60 @@ def paced_robot(tmp: Path, gap_ms: float | None, seconds: float) -> dict[str, fl
     ep = f"ipc://{tmp}/paced-mdport.ipc"
     with (
         SocatPair(tmp, "paced") as pty,
-        Daemon.driver_sim(pty.a, "--paced", "--baud", "1000000", *extra),
-        Daemon.mdport(pty.b, ep, "--timeout", "0.1"),  # generous: the emulator shares this machine
+        Daemon.driver_sim(pty.a, "--paced", "--baud", "1000000", *extra) as sim,
+        Daemon.mdport(pty.b, ep, "--timeout", "0.1") as md,  # generous: the emulator shares this machine
         open_robot(ep, Arm.default(), dt=0.0005, bus_timeout=0.1) as r,
     ):
-        rate, exchanges = carried_rate(r, seconds, warmup=20)
-        ex = sorted(exchanges)
-    return {"rate": rate, "exchange_ms": ex[len(ex) // 2] * 1e3, "exchange_p99_ms": ex[int(0.99 * len(ex))] * 1e3}
+        assert sim.proc is not None and md.proc is not None and pty.proc is not None
+        procs = {"sim": sim.proc.pid, "mdport": md.proc.pid, "socat": pty.proc.pid}
+        return _cpu_per_cycle(r, procs, seconds)
+
+
+def hil_robot(gap_ms: float | None, seconds: float) -> dict[str, float]:
+    """The same through :class:`~itech_arm.run.hil_stack.HilStack` (``--backend hil``: the MuJoCo scene behind
+    the drives, their loops at 500 Hz), the robot opened as :meth:`~itech_arm.run.hil_stack.HilStack.probe`
+    opens it."""
+    from itech_arm import Arm
+    from itech_arm.hardware import open_robot
+    from itech_arm.run.hil_stack import HilLine, HilStack
+
+    with HilStack(HilLine(gap_ms=gap_ms)) as stack:
+        sim, md = stack._daemons["driver-sim"].proc, stack._daemons["mdport"].proc
+        socat = _children("socat")  # the stack's pty pair, this process's only socat
+        procs = {"sim": sim.pid, "mdport": md.pid, "socat": socat[0]}
+        with open_robot(stack.endpoint, Arm.default(), dt=0.001, watchdog=stack.line.watchdog_ms / 1e3) as r:
+            return _cpu_per_cycle(r, procs, seconds)
 
 
 def paced_table(seconds: float) -> str:
     rows: list[tuple[str, ...]] = [
-        ("1,000,000 baud, paced line", "bus limit [cycles/s]", "HardwareRobot [cycles/s]", "exchange median / p99 [ms]")
+        (
+            "1,000,000 baud, paced line",
+            "bus limit [cycles/s]",
+            "HardwareRobot [cycles/s]",
+            "exchange median / p99 [ms]",
+            "CPU per cycle: driver-sim / mdport / task / socat [ms]",
+        )
     ]
     with tempfile.TemporaryDirectory(prefix="itech-bench-paced-") as tmp:
-        for name, gap_ms in (("spec t3.5 = 1.75 ms", None), ("3.5 characters = 38.5 us", 0.0385)):
-            timing = LineTiming(1_000_000, gap_s=1.75e-3 if gap_ms is None else gap_ms / 1000)
-            limit = 1 / cycle_bus_time(timing, 6, CMD_N, ST_N)
-            m = paced_robot(Path(tmp), gap_ms, seconds)
-            rows.append(
-                (name, f"{limit:.0f}", f"{m['rate']:.1f}", f"{m['exchange_ms']:.2f} / {m['exchange_p99_ms']:.2f}")
-            )
-    return table(rows)
+        for plant in ("joints 1 kHz", "scene (hil)"):
+            for name, gap_ms in (("spec t3.5 = 1.75 ms", None), ("3.5 characters = 38.5 us", 0.0385)):
+                timing = LineTiming(1_000_000, gap_s=1.75e-3 if gap_ms is None else gap_ms / 1000)
+                limit = 1 / cycle_bus_time(timing, 6, CMD_N, ST_N)
+                joints = plant.startswith("joints")
+                m = paced_robot(Path(tmp), gap_ms, seconds) if joints else hil_robot(gap_ms, seconds)
+                cpu = " / ".join(f"{m[f'cpu_{k}_ms']:.2f}" for k in ("sim", "mdport", "task", "socat"))
+                rows.append(
+                    (
+                        f"{plant}, {name}",
+                        f"{limit:.0f}",
+                        f"{m['rate']:.1f}",
+                        f"{m['exchange_ms']:.2f} / {m['exchange_p99_ms']:.2f}",
+                        cpu,
+                    )
+                )
+    load = " ".join(f"{x:.2f}" for x in os.getloadavg())
+    return table(rows) + f"\nload average (1, 5, 15 min) after: {load}"
 
 
 def table(rows: list[tuple[str, ...]]) -> str:

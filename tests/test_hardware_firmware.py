@@ -6,9 +6,12 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from itech_arm.hardware import registers as regmap
 from itech_arm.hardware.firmware import ILLEGAL_ADDRESS, ILLEGAL_VALUE, DriveLine, KelerFirmware
@@ -388,3 +391,123 @@ def test_the_emulators_own_stall_does_not_age_the_drives() -> None:
         time.sleep(TICK_S / 2)
     assert STALL_S > TICK_S and em.stalls == 1
     assert fw.state == State.FAULT and get(fw, "fault_bits") == FaultBits.WATCHDOG
+
+
+_CONTROLWORDS = (
+    Controlword.SHUTDOWN,
+    Controlword.SWITCH_ON_CMD,
+    Controlword.ENABLE_OPERATION_CMD,
+    Controlword.ENABLE_OPERATION_CMD | Controlword.NEW_SETPOINT,
+    Controlword.QUICK_STOP_CMD,
+    Controlword.DISABLE_VOLTAGE,
+    Controlword.FAULT_RESET_CMD,
+)
+_CONFIG = {  # register: (lowest, highest) raw value a random step writes
+    "watchdog_timeout": (0, 120),
+    "following_error_window": (0, 400_000),
+    "velocity_limit": (50, 6000),
+    "current_limit": (0, 5000),
+    "position_kp": (0, 20_000),
+    "position_ki": (0, 5000),
+    "velocity_kp": (0, 3000),
+    "velocity_ki": (0, 3000),
+    "profile_time": (0, 300),
+}
+
+
+@st.composite
+def _steps(draw: st.DrawFn) -> list[tuple[Any, ...]]:
+    """A random sequence of what a master and the world do to a line: waits (ms), controlwords, modes, command
+    blocks (a position offset from where the drive is, in counts; speed and current references, raw), gains
+    and limits, injected faults, and whole enable sequences (so that most runs have drives moving)."""
+    drive = st.integers(0, 5)
+    step = st.one_of(
+        st.tuples(st.just("wait"), st.integers(1, 40)),
+        st.tuples(st.just("cw"), drive, st.sampled_from(_CONTROLWORDS)),
+        st.tuples(st.just("enable"), drive, st.sampled_from([int(m) for m in OpMode if m != OpMode.NONE])),
+        st.tuples(st.just("mode"), drive, st.sampled_from([int(m) for m in OpMode])),
+        st.tuples(
+            st.just("target"), drive, st.integers(-60_000, 60_000), st.integers(-400_000, 400_000),
+            st.integers(-4000, 4000),
+        ),
+        st.tuples(st.just("config"), drive, st.sampled_from(sorted(_CONFIG)), st.floats(0.0, 1.0)),
+        st.tuples(st.just("inject"), drive, st.sampled_from([0, int(FaultBits.ENCODER), int(FaultBits.OVERCURRENT)])),
+    )  # fmt: skip
+    return draw(st.lists(step, min_size=5, max_size=40))
+
+
+def _observed(ln: DriveLine) -> list[Any]:
+    """Everything a master or the world can see of a line: each drive's state and diagnostic registers, its
+    state, mode, faults and loop internals, the torques and brakes, the plant."""
+    out: list[Any] = [ln.t, ln.plant.q.tolist(), ln.plant.qd.tolist(), ln._tau.tolist(), ln._brake.tolist()]
+    for fw in ln.drives:
+        out.append(fw.read_words(R["statusword"].address, 12))
+        out.append((fw.state, fw.mode, fw.faults, fw.limit_active, fw._cubic))
+        out.append((fw._p_dem, fw._pos_counts, fw._w, fw._i, fw._int_p, fw._int_v, fw._t_ref, fw._t_fault))
+    return out
+
+
+@given(_steps(), st.sampled_from(["joints", "arm"]))
+@settings(max_examples=60, deadline=None)
+def test_compiled_loops_agree_with_the_drive_by_drive_firmware(steps: list[tuple[Any, ...]], plant: str) -> None:
+    """The six drives' loops run as arrays in compiled kernels (drive_loops, the emulator's default) and drive by
+    drive in Python (KelerFirmware.control and sense) give the same numbers, exactly, on random command
+    sequences: every register, state, fault, integrator and the plant's motion."""
+    q = np.array(DESC.home if plant == "joints" else (0.0, 1.2, 0.0, 0.6, 0.0, 0.0), dtype=float)
+    lines = [
+        DriveLine(DESC, JointPlant(DESC, q) if plant == "joints" else ArmPlant(DESC, q), compiled=c)
+        for c in (True, False)
+    ]
+    for ln in lines:  # integral action in both loops (the factory's speed loop has none), as commissioned
+        for fw in ln.drives:
+            assert put(fw, 0.0, velocity_ki=800, position_ki=300) == 0
+    for s in steps:
+        for ln in lines:
+            if s[0] == "wait":
+                ln.advance_to(ln.t + s[1] * 1e-3)
+                continue
+            fw = ln.drives[s[1]]
+            if s[0] == "cw":
+                put(fw, ln.t, controlword=s[2])
+            elif s[0] == "enable":  # the drive as a master enables it: the mode, shutdown, enable operation
+                put(fw, ln.t, modes_of_operation=s[2], controlword=Controlword.SHUTDOWN)
+                put(fw, ln.t, controlword=Controlword.ENABLE_OPERATION_CMD)
+            elif s[0] == "mode":
+                put(fw, ln.t, modes_of_operation=s[2])
+            elif s[0] == "target":
+                words = [
+                    *regmap.encode(R["target_position"], get(fw, "position_actual") + s[2]),
+                    *regmap.encode(R["target_velocity"], s[3]),
+                    *regmap.encode(R["target_current"], s[4]),
+                ]
+                assert fw.write_words(R["target_position"].address, words, ln.t) == 0
+            elif s[0] == "config":
+                lo, hi = _CONFIG[s[2]]
+                put(fw, ln.t, **{s[2]: lo + round(s[3] * (hi - lo))})
+            else:
+                fw.injected = FaultBits(s[2])
+                if fw.injected:
+                    fw.fault(fw.injected, ln.t)
+        assert _observed(lines[0]) == _observed(lines[1]), s
+    lines[0].advance_to(lines[0].t + 0.2)
+    lines[1].advance_to(lines[1].t + 0.2)
+    assert _observed(lines[0]) == _observed(lines[1])
+
+
+def test_the_compiled_loops_drive_the_arm() -> None:
+    """The comparison above is not between two idle lines: the compiled line moves its joints in every mode."""
+    for mode in (OpMode.CYCLIC_POSITION, OpMode.CYCLIC_VELOCITY, OpMode.CYCLIC_CURRENT, OpMode.OPEN_LOOP_VELOCITY):
+        ln = line()
+        assert ln.compiled
+        enable(ln, mode)
+        fw = ln.drives[2]
+        target = {
+            OpMode.CYCLIC_POSITION: {"target_position": get(fw, "position_actual") + 20_000},
+            OpMode.CYCLIC_CURRENT: {"target_current": 500},
+        }.get(mode, {"target_velocity": 100_000})
+        assert put(fw, ln.t, **target) == 0
+        for _ in range(10):
+            ln.advance_to(ln.t + 0.01)
+            put(fw, ln.t, controlword=Controlword.ENABLE_OPERATION_CMD)  # feed the watchdog
+        assert ln.plant.q[2] - DESC.home[2] > 2e-4 and get(fw, "current_actual") != 0, mode
+        assert ln.plant.q[0] == DESC.home[0]

@@ -59,6 +59,7 @@ CONTROL_MAGIC = 0x454D
 CONTROL_SIZE = 16 * 16
 _WRITE_FCS = (6, 16, 23)
 TICK_S = 0.005  # s: the world is advanced at least this often when nobody talks to the drives
+SPIN_S = 0.0005  # s: a reply due within this (about its own characters at 1 Mbaud) is sent on time by waiting
 STALL_S = 0.05  # s: a longer silence of the emulator's own loop is a stall of its process (see DriverEmulator.now)
 SUPPORTED_FCS = (3, 4, 6, 16, 23)  # what a Keler drive implements; every other function answers exception 01
 
@@ -191,6 +192,8 @@ class DriverEmulator:
         self.noise_frames = 0
         self.baud = 1_000_000
         self._flash = flash
+        self._tick_timer: asyncio.TimerHandle | None = None
+        self._advance: Callable[[], None] = self._advance_now  # the world to now, before a drive's request
 
     # --- flash ---------------------------------------------------------------------------------------------
     def _load_flash(self) -> dict[int, dict[str, int]]:
@@ -214,11 +217,11 @@ class DriverEmulator:
     def now(self) -> float:
         """Emulated time (s) since start: the wall clock, less the stalls of this process.
 
-        The world is advanced at least every 5 ms (:meth:`_tick`); a longer silence than ``STALL_S`` means the
-        emulator itself was not scheduled (a loaded machine). A drive's firmware is never descheduled, so that
-        time does not pass for the drives: otherwise, when the process runs again, their watchdog would fire
-        on commands still waiting in the line's buffer. A controller that stops sending still trips it: the
-        emulator keeps running meanwhile."""
+        The world is advanced at least every 5 ms (by the drives' requests, else :meth:`_tick`); a longer
+        silence than ``STALL_S`` means the emulator itself was not scheduled (a loaded machine). A drive's
+        firmware is never descheduled, so that time does not pass for the drives: otherwise, when the process
+        runs again, their watchdog would fire on commands still waiting in the line's buffer. A controller that
+        stops sending still trips it: the emulator keeps running meanwhile."""
         raw = time.monotonic() - self.t0 - self.stalled_s
         gap = raw - self._last_now
         if gap > STALL_S:
@@ -247,14 +250,13 @@ class DriverEmulator:
     ) -> Any:
         from pymodbus.constants import ExcCodes
 
-        self.line.advance_to(self.now())
+        self._advance()
         fw = self.line.by_id[dev]
         if values is not None and fc in _WRITE_FCS:
             code = fw.write_words(address, list(values), self.line.t)
-            if code:
-                return ExcCodes(code)
-            values[:] = fw.read_words(address, len(values))
-            return None
+            # (pymodbus copies ``values`` into its own register list, which no reply reads: every read comes from
+            # the firmware, below)
+            return ExcCodes(code) if code else None
         try:
             words = fw.read_words(address, count)
         except ValueError:
@@ -354,9 +356,33 @@ class DriverEmulator:
         each request as the application protocol orders it, paces the line (``timing``; None: instant) and
         applies the line faults."""
         from pymodbus.pdu import DecodePDU, ExceptionResponse
+        from pymodbus.pdu.register_message import (
+            ReadHoldingRegistersResponse,
+            ReadInputRegistersResponse,
+            ReadWriteMultipleRegistersResponse,
+        )
         from pymodbus.server.requesthandler import ServerRequestHandler
 
         em = self
+        read_responses = {3: ReadHoldingRegistersResponse, 4: ReadInputRegistersResponse}
+
+        def serve_drive(dev: int, pdu: bytes) -> Any:
+            """A drive's answer (pymodbus's response PDU) to a read (FC3, FC4) or read/write (FC23) that passed
+            the request checks: the firmware at once, at the line's present time, the write before the read
+            (as pymodbus's datastore orders it). These are every control cycle's requests; the other functions
+            and the control device go through pymodbus's datastore (:meth:`devices`)."""
+            em._advance()
+            fw = em.line.by_id[dev]
+            fc = pdu[0]
+            if fc == 23:
+                ra, rc, wa, wc = _u16(pdu, 1, 4)
+                code = fw.write_words(wa, list(_u16(pdu, 10, wc)), em.line.t)
+                if code:
+                    return ExceptionResponse(fc, code)
+                return ReadWriteMultipleRegistersResponse(registers=fw.read_words(ra, rc), dev_id=dev)
+            a, n = _u16(pdu, 1, 2)
+            return read_responses[fc](registers=fw.read_words(a, n), dev_id=dev)
+
         gap = timing.gap if timing is not None else spec_gap(self.baud)
         decoder = DecodePDU(is_server=True)
 
@@ -408,9 +434,30 @@ class DriverEmulator:
                 if timing is not None:  # the request's characters, then the silence that ends it
                     t_ready = max(t_first, self.line_free) + len(adu) * timing.char_s + timing.gap
                     self.line_free = t_ready
+                if dev in em.ids and fc in (3, 4, 23):
+                    self._answer(adu, t_ready)  # a control cycle's request: at once, no task
+                    return
                 task = asyncio.ensure_future(self._handle(adu, t_ready))
                 Handler.tasks.add(task)
                 task.add_done_callback(Handler.tasks.discard)
+
+            def _answer(self, adu: bytes, t_ready: float) -> None:
+                """A drive's read or read/write request: checked as the application protocol orders it
+                (:func:`check_request`, then the addresses), executed, answered when the line allows."""
+                t_rx = time.perf_counter()
+                dev, pdu_bytes = adu[0], adu[1:-2]
+                fc = pdu_bytes[0]
+                code = check_request(pdu_bytes) or em.check_address(dev, pdu_bytes)
+                response: Any
+                if code:
+                    response = ExceptionResponse(fc, code, device_id=dev)
+                else:
+                    try:
+                        response = serve_drive(dev, pdu_bytes)
+                    except Exception:  # a bug in the emulator must not look like silence
+                        log.exception("device %d failed on a request", dev)
+                        response = ExceptionResponse(fc, 4)
+                self._reply(dev, response, t_ready, t_rx)
 
             async def _handle(self, adu: bytes, t_ready: float) -> None:
                 # the drive acts on the request at once; only its answer waits for the line (one timer, not two)
@@ -444,6 +491,11 @@ class DriverEmulator:
                         except Exception:  # a bug in the emulator must not look like silence
                             log.exception("device %d failed on a request", dev)
                             response = ExceptionResponse(fc, 4)
+                self._reply(dev, response, t_ready, t_rx)
+
+            def _reply(self, dev: int, response: Any, t_ready: float, t_rx: float) -> None:
+                """Frame ``response`` (pymodbus's RTU framer), apply the line faults and send it when the line
+                allows: not before ``t_ready`` (loop time), after its own characters on a paced line."""
                 response.dev_id = dev
                 packet = self.framer.buildFrame(response)
                 fault = em.fault_of(dev) if dev != em.control_id else LineFault()
@@ -456,13 +508,19 @@ class DriverEmulator:
                 if timing is not None:  # the answer's characters (their last one arrives then), then a silence
                     t_send += len(packet) * timing.char_s
                     self.line_free = t_send + timing.gap
-                self.loop.call_at(t_send, self._send_raw, packet)
+                if t_send - self.loop.time() <= SPIN_S:  # due (nearly): on time without a timer's wake-up
+                    while self.loop.time() < t_send:
+                        pass
+                    self._send_raw(packet)
+                else:
+                    self.loop.call_at(t_send, self._send_raw, packet)
                 em.served += 1
                 em.turnaround_us += (time.perf_counter() - t_rx) * 1e6
 
             def _send_raw(self, packet: bytes) -> None:
                 if self.transport:
-                    self.send(packet)
+                    self.recv_buffer = b""  # (as ModbusProtocol.send)
+                    _write_now(self.transport, packet)
 
             def callback_disconnected(self, exc: Exception | None) -> None:
                 super().callback_disconnected(exc)
@@ -580,10 +638,55 @@ class DriverEmulator:
         return transport
 
     async def _tick(self, stop: asyncio.Event) -> None:
-        """Keep the emulated world moving when nobody talks to it (the watchdog must fire on time)."""
-        while not stop.is_set():
+        """Keep the emulated world moving when nobody talks to it (the watchdog must fire on time): the world is
+        advanced whenever ``TICK_S`` passes without a drive's request having advanced it. Every request pushes
+        that timer back (:meth:`_advance`), so a busy line costs no wake-ups of its own: on this VM a wake-up
+        of the process costs more than the loop periods it runs (200 a second took 5% of a core)."""
+        loop = asyncio.get_running_loop()
+
+        def due() -> None:
+            self._tick_timer = None
+            self._advance()
+
+        def advance() -> None:
             self.line.advance_to(self.now())
-            await asyncio.sleep(TICK_S)
+            if self._tick_timer is not None:
+                self._tick_timer.cancel()  # (a cancelled timer wakes nobody: asyncio drops it)
+            self._tick_timer = loop.call_later(TICK_S, due)
+
+        self._advance = advance
+        advance()
+        try:
+            await stop.wait()
+        finally:
+            if self._tick_timer is not None:
+                self._tick_timer.cancel()
+            self._advance = self._advance_now
+            self._tick_timer = None
+
+    def _advance_now(self) -> None:
+        """Advance the world to now (the emulator's time)."""
+        self.line.advance_to(self.now())
+
+
+def _write_now(transport: Any, packet: bytes) -> None:
+    """Hand ``packet`` to the serial port at once: pymodbus's serial transport queues every write and writes it
+    from the event loop's next turn (an add_writer, an extra turn and two epoll changes per frame); when its
+    queue is empty this writes the bytes to the descriptor directly and queues only what the port did not take.
+    Any other transport (TCP: asyncio's own, which writes at once) is written as usual."""
+    ser = getattr(transport, "sync_serial", None)
+    if ser is None or getattr(transport, "intern_write_buffer", True):
+        transport.write(packet)
+        return
+    try:
+        n = os.write(ser.fileno(), packet)
+    except (BlockingIOError, InterruptedError):
+        n = 0
+    except OSError:
+        transport.write(packet)  # (the transport reports the lost port as it does)
+        return
+    if n < len(packet):
+        transport.write(packet[n:])
 
 
 def check_request(pdu: bytes) -> int:

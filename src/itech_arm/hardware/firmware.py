@@ -39,11 +39,14 @@ fault, after a fault reaction or a shutdown), so the arm holds where it stopped 
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
+from numpy.typing import NDArray
 
+from itech_arm.hardware import drive_loops as dl
 from itech_arm.hardware.plant import Plant, holding_torques
 from itech_arm.hardware.registers import (
     BY_ADDRESS,
@@ -56,6 +59,7 @@ from itech_arm.hardware.registers import (
     Controlword,
     FaultBits,
     OpMode,
+    Register,
     State,
     Statusword,
     decode,
@@ -79,6 +83,68 @@ _AMP_RAW = REGISTERS["current_actual"].scale  # A per raw current unit (current_
 _COMMAND_ADDRESSES = range(REGISTERS["controlword"].address, REGISTERS["target_current"].address + 1)
 
 
+_STATES = (
+    State.NOT_READY_TO_SWITCH_ON,
+    State.SWITCH_ON_DISABLED,
+    State.READY_TO_SWITCH_ON,
+    State.SWITCHED_ON,
+    State.OPERATION_ENABLED,
+    State.QUICK_STOP_ACTIVE,
+    State.FAULT_REACTION_ACTIVE,
+    State.FAULT,
+)  # in the numbering of drive_loops (ST_*)
+_STATE_NUMBER = {st: float(k) for k, st in enumerate(_STATES)}
+if _STATE_NUMBER[State.OPERATION_ENABLED] != dl.ST_ENABLED or _STATE_NUMBER[State.FAULT] != dl.ST_FAULT:
+    raise ImportError("itech_arm.hardware.firmware: the state numbering no longer matches drive_loops")
+_STATUS_BITS = tuple(Statusword.BITS[st] for st in _STATES)
+_ERROR_TABLE = np.array([ERROR_CODES.get(FaultBits(1 << b), 0xFF00) for b in range(9)], dtype=np.int64)
+
+
+@functools.lru_cache(maxsize=512)
+def _read_plan(address: int, count: int) -> tuple[Register, ...] | None:
+    """The registers ``count`` words from ``address`` cover, whole (None: a gap in the map, or the end inside a
+    32-bit register)."""
+    out: list[Register] = []
+    a, end = address, address + count
+    while a < end:
+        r = BY_ADDRESS.get(a)
+        if r is None:
+            return None
+        out.append(r)
+        a += r.words
+    return tuple(out) if a == end else None
+
+
+@functools.lru_cache(maxsize=512)
+def _write_plan(address: int, count: int) -> tuple[Register, ...] | None:
+    """The writable registers ``count`` words from ``address`` cover, whole (None: the write is refused with
+    exception 02)."""
+    out: list[Register] = []
+    a, k = address, 0
+    while k < count:
+        r = BY_ADDRESS.get(a)
+        if r is None or not r.writable or k + r.words > count:
+            return None
+        out.append(r)
+        a += r.words
+        k += r.words
+    return tuple(out)
+
+
+class _Float:
+    """A float field of the drive's row (:mod:`~itech_arm.hardware.drive_loops`), read and written as an
+    attribute."""
+
+    def __init__(self, index: int) -> None:
+        self.index = index
+
+    def __get__(self, obj: KelerFirmware, owner: type | None = None) -> float:
+        return float(obj._s[self.index])
+
+    def __set__(self, obj: KelerFirmware, value: float) -> None:
+        obj._s[self.index] = value
+
+
 class KelerFirmware:
     """One drive. ``write_words``/``read_words`` are its Modbus face; :meth:`control` is one loop period.
 
@@ -90,7 +156,24 @@ class KelerFirmware:
         resistance: winding resistance (ohm) of the open-loop speed model.
         holding_torque: the holding brake's torque at the joint (Nm); 0: no brake.
         period: the loop period (s): how often :meth:`sense` samples the encoder for the velocity estimate.
+        row: where its per-period state lives (a float64 row of :data:`~itech_arm.hardware.drive_loops.NF` and
+            a float64 ring of the velocity estimate's counts, as :class:`DriveLine` hands out to run its drives'
+            loops compiled); default: arrays of its own.
+
+    The per-period state (``state``, ``mode``, ``faults``, ``injected``, ``limit_active``, the loops' internals)
+    is held in that row, read and written as attributes.
     """
+
+    # the per-period state, in the row (drive_loops' layout)
+    _t = _Float(dl.T)
+    _t_ref = _Float(dl.T_REF)  # time of the last write to the command block (s)
+    _t_fault = _Float(dl.T_FAULT)
+    _pos_counts = _Float(dl.POS)  # position_actual as a float (raw count + home offset)
+    _w = _Float(dl.W)  # motor speed (rad/s), as the drive estimates it from the counts
+    _i = _Float(dl.I)  # motor current (A)
+    _p_dem = _Float(dl.P_DEM)  # position demand (counts)
+    _int_p = _Float(dl.INT_P)
+    _int_v = _Float(dl.INT_V)
 
     def __init__(
         self,
@@ -103,6 +186,7 @@ class KelerFirmware:
         resistance: float = DEFAULT_RESISTANCE,
         holding_torque: float = 0.0,
         period: float = 1e-3,
+        row: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
     ) -> None:
         self.node_id = node_id
         self.holding_torque = holding_torque
@@ -127,24 +211,129 @@ class KelerFirmware:
         self.raw["firmware_version"] = FIRMWARE_VERSION[0] * 256 + FIRMWARE_VERSION[1]
         self.raw["node_id"] = node_id
         self.raw["bus_voltage"] = round(self.supply / REGISTERS["bus_voltage"].scale)
+        self._speed = VelocityEstimator(1.0, period)  # counts per second from the encoder's counts
+        if row is None:
+            row = (np.zeros(dl.NF), np.zeros(self._speed.periods + 1))
+        self._s, self._ring = row
+        if self._s.shape != (dl.NF,) or self._ring.shape != (self._speed.periods + 1,):
+            raise ValueError(f"a drive's row holds {dl.NF} floats and a ring of {self._speed.periods + 1}")
+        self._s[:] = 0.0
+        s = self._s
+        s[dl.PHYS_K] = self._phys_ratio * self._phys_counts_per_rad
+        s[dl.PHYS_KT], s[dl.PHYS_RATIO] = self._phys_kt, self._phys_ratio
+        s[dl.SUPPLY], s[dl.RES], s[dl.HOLD] = self.supply, self.resistance, self.holding_torque
+        s[dl.EST_SCALE] = 1.0 / (1.0 * self._speed.window)
+        s[dl.EST_N], s[dl.EST_WINDOW] = self._speed.periods, self._speed.window
         self.state = State.SWITCH_ON_DISABLED
         self.mode = OpMode.NONE
         self.faults = FaultBits(0)
         self.injected = FaultBits(0)  # fault causes held active by the emulator's fault switches
         self.limit_active = False
         self._cw_prev = 0
-        self._t = 0.0
-        self._t_ref = 0.0  # time of the last write to the command block
-        self._t_fault = 0.0
-        self._pos_counts = 0.0  # position_actual as a float (raw count + home offset)
-        self._w = 0.0  # motor speed (rad/s), as the drive estimates it from the counts
-        self._speed = VelocityEstimator(1.0, period)  # counts per second from the encoder's counts
         self._speed_started = False
-        self._i = 0.0  # motor current (A)
-        self._p_dem = 0.0  # position demand (counts)
-        self._int_p = 0.0
-        self._int_v = 0.0
-        self._cubic: tuple[float, float, float, float] | None = None  # t0, p0, p1, duration
+        self._cubic = None  # t0, p0, p1, duration
+        self._error_code = self.raw["error_code"]
+        self._sync()
+
+    # --- the row -----------------------------------------------------------------------------------------
+    @property
+    def state(self) -> State:
+        """The CiA 402 state."""
+        return _STATES[int(self._s[dl.STATE])]
+
+    @state.setter
+    def state(self, value: State) -> None:
+        self._s[dl.STATE] = _STATE_NUMBER[value]
+
+    @property
+    def mode(self) -> OpMode:
+        """The active mode of operation."""
+        return OpMode(int(self._s[dl.MODE]))
+
+    @mode.setter
+    def mode(self, value: OpMode) -> None:
+        self._s[dl.MODE] = int(value)
+
+    @property
+    def faults(self) -> FaultBits:
+        """The latched faults."""
+        return FaultBits(int(self._s[dl.FAULTS]))
+
+    @faults.setter
+    def faults(self, value: FaultBits) -> None:
+        self._s[dl.FAULTS] = int(value)
+
+    @property
+    def injected(self) -> FaultBits:
+        """Fault causes held active by the emulator's fault switches."""
+        return FaultBits(int(self._s[dl.INJECTED]))
+
+    @injected.setter
+    def injected(self, value: FaultBits) -> None:
+        self._s[dl.INJECTED] = int(value)
+
+    @property
+    def limit_active(self) -> bool:
+        """A limit (current, speed, position) clipped a reference in the last loop period."""
+        return bool(self._s[dl.LIMIT])
+
+    @limit_active.setter
+    def limit_active(self, value: bool) -> None:
+        self._s[dl.LIMIT] = 1.0 if value else 0.0
+
+    @property
+    def _speed_started(self) -> bool:
+        return bool(self._s[dl.STARTED])
+
+    @_speed_started.setter
+    def _speed_started(self, value: bool) -> None:
+        self._s[dl.STARTED] = 1.0 if value else 0.0
+
+    @property
+    def _error_code(self) -> int:
+        return int(self._s[dl.ERR])
+
+    @_error_code.setter
+    def _error_code(self, value: int) -> None:
+        self._s[dl.ERR] = value
+
+    @property
+    def _cubic(self) -> tuple[float, float, float, float] | None:
+        """The cubic move in progress: start time (s), start and end (counts), duration (s); None: none."""
+        s = self._s
+        if not s[dl.CUB_ON]:
+            return None
+        return float(s[dl.CUB_T0]), float(s[dl.CUB_P0]), float(s[dl.CUB_P1]), float(s[dl.CUB_DUR])
+
+    @_cubic.setter
+    def _cubic(self, value: tuple[float, float, float, float] | None) -> None:
+        s = self._s
+        if value is None:
+            s[dl.CUB_ON] = 0.0
+        else:
+            s[dl.CUB_ON] = 1.0
+            s[dl.CUB_T0 : dl.CUB_DUR + 1] = value
+
+    def _sync(self) -> None:
+        """Copy the registers the loops read into the row (after every write), in the units the loops use:
+        the very products :meth:`control` forms."""
+        raw, s = self.raw, self._s
+        s[dl.WD_S] = raw["watchdog_timeout"] / 1000.0
+        s[dl.FE_WIN] = raw["following_error_window"]
+        s[dl.PL_MIN], s[dl.PL_MAX] = raw["position_limit_min"], raw["position_limit_max"]
+        s[dl.I_LIM] = raw["current_limit"] * _AMP_RAW
+        s[dl.I_LIM_V] = raw["current_limit"] * REGISTERS["current_limit"].scale
+        s[dl.W_FF] = raw["target_velocity"] * REGISTERS["target_velocity"].scale * RPM
+        s[dl.I_FF] = raw["target_current"] * REGISTERS["target_current"].scale
+        s[dl.KE] = raw["torque_constant"] * REGISTERS["torque_constant"].scale
+        s[dl.TPOS] = raw["target_position"]
+        s[dl.W_MAX] = raw["velocity_limit"] * RPM
+        s[dl.KP] = raw["position_kp"] * REGISTERS["position_kp"].scale
+        s[dl.KI] = raw["position_ki"] * REGISTERS["position_ki"].scale
+        s[dl.KV] = raw["velocity_kp"] * REGISTERS["velocity_kp"].scale
+        s[dl.KIV] = raw["velocity_ki"] * REGISTERS["velocity_ki"].scale
+        s[dl.CPMR] = self._counts_per_motor_rad()
+        s[dl.HOME] = raw["home_offset"]
 
     # --- registers ---------------------------------------------------------------------------------------
     def read_raw(self, name: str) -> int:
@@ -154,37 +343,29 @@ class KelerFirmware:
     def check_read(self, address: int, count: int) -> int:
         """0 if ``count`` registers from ``address`` can be read, else the Modbus exception code (2: a gap in
         the map, or the end inside a 32-bit register)."""
-        a, end = address, address + count
-        while a < end:
-            r = BY_ADDRESS.get(a)
-            if r is None:
-                return ILLEGAL_ADDRESS
-            a += r.words
-        return 0 if a == end else ILLEGAL_ADDRESS
+        return 0 if _read_plan(address, count) is not None else ILLEGAL_ADDRESS
 
     def read_words(self, address: int, count: int) -> list[int]:
         """Words of ``count`` registers from ``address`` (the measured ones as of the last :meth:`sense`).
         Raises ValueError for an address outside the map (the server answers exception 02)."""
-        if self.check_read(address, count):
+        plan = _read_plan(address, count)
+        if plan is None:
             raise ValueError(f"no register run of {count} at {address:#06x}")
         self._publish()
+        raw = self.raw
         out: list[int] = []
-        a = address
-        while a < address + count:
-            r = BY_ADDRESS[a]
-            out.extend([0] * r.words if r.access == "W" else encode(r, self.raw[r.name]))
-            a += r.words
+        for r in plan:
+            out.extend([0] * r.words if r.access == "W" else encode(r, raw[r.name]))
         return out
 
     def _parse_write(self, address: int, words: Sequence[int]) -> tuple[int, dict[str, int]]:
+        plan = _write_plan(address, len(words))
+        if plan is None:
+            return ILLEGAL_ADDRESS, {}
         values: dict[str, int] = {}
-        a, k = address, 0
-        while k < len(words):
-            r = BY_ADDRESS.get(a)
-            if r is None or not r.writable or k + r.words > len(words):
-                return ILLEGAL_ADDRESS, {}
+        k = 0
+        for r in plan:
             values[r.name] = decode(r, words[k : k + r.words])
-            a += r.words
             k += r.words
         for name, v in values.items():
             if not self._valid(name, v):
@@ -200,7 +381,7 @@ class KelerFirmware:
         code, values = self._parse_write(address, words)
         if code:
             return code
-        if any(a in _COMMAND_ADDRESSES for a in range(address, address + len(words))):
+        if address < _COMMAND_ADDRESSES.stop and address + len(words) > _COMMAND_ADDRESSES.start:
             self._t_ref = t
         cw = values.pop("controlword", None)
         if cw is not None:
@@ -208,6 +389,7 @@ class KelerFirmware:
             self._on_controlword(cw, t)
         for name, v in values.items():
             self._on_write(name, v, t)
+        self._sync()
         self._status()
         return 0
 
@@ -261,7 +443,7 @@ class KelerFirmware:
                 active = self.injected
                 if not active:
                     self.faults = FaultBits(0)
-                    self.raw["error_code"] = 0
+                    self._error_code = 0
                     self.state = State.SWITCH_ON_DISABLED
             return
         if s == State.FAULT_REACTION_ACTIVE:
@@ -298,7 +480,7 @@ class KelerFirmware:
         if first:
             b = int(bits)
             lowest = FaultBits(b & -b)
-            self.raw["error_code"] = ERROR_CODES.get(lowest, 0xFF00)
+            self._error_code = ERROR_CODES.get(lowest, 0xFF00)
         if self.state not in (State.FAULT, State.FAULT_REACTION_ACTIVE):
             self.state = State.FAULT_REACTION_ACTIVE
             self._t_fault = t
@@ -351,6 +533,7 @@ class KelerFirmware:
         raw["time_ms"] = int(self._t * 1000.0) & 0xFFFF
         raw["current_actual"] = max(-32768, min(32767, round(self._i / _AMP_RAW)))
         raw["following_error"] = _clip32(round(self._p_dem - self._pos_counts))
+        raw["error_code"] = self._error_code
         self._status()
 
     def control(self, t: float, dt: float) -> float:
@@ -472,24 +655,29 @@ class KelerFirmware:
         return kv * e + self._int_v + i_ff
 
     def _status(self) -> None:
-        sw = Statusword.BITS[self.state] | Statusword.REMOTE
-        if self.state not in (State.SWITCH_ON_DISABLED, State.NOT_READY_TO_SWITCH_ON):
+        # (from the row's numbers: this runs at every register read and write)
+        s = self._s
+        st = int(s[dl.STATE])
+        sw = _STATUS_BITS[st] | Statusword.REMOTE
+        if st not in (dl.ST_DISABLED, dl.ST_NOT_READY):
             sw |= Statusword.VOLTAGE_ENABLED
-        if self.limit_active:
+        if s[dl.LIMIT]:
             sw |= Statusword.INTERNAL_LIMIT
-        if self.state == State.OPERATION_ENABLED:
-            if self.mode in (OpMode.CYCLIC_POSITION, OpMode.CYCLIC_VELOCITY, OpMode.CYCLIC_CURRENT):
+        if st == dl.ST_ENABLED:
+            mode, cubic = int(s[dl.MODE]), bool(s[dl.CUB_ON])
+            if mode in (dl.M_POSITION, dl.M_VELOCITY, dl.M_CURRENT):
                 sw |= Statusword.SETPOINT_ACK  # "drive follows the command value"
-            if self.mode == OpMode.CUBIC_MOVE and self._cubic is not None:
+            if mode == dl.M_CUBIC and cubic:
                 sw |= Statusword.SETPOINT_ACK
-            if self.mode in (OpMode.CYCLIC_POSITION, OpMode.CUBIC_MOVE):
+            if mode in (dl.M_POSITION, dl.M_CUBIC):
                 target = self._clamp_target(self.raw["target_position"])[0]
-                if self._cubic is None and abs(target - self._pos_counts) <= TARGET_WINDOW:
+                if not cubic and abs(target - float(s[dl.POS])) <= TARGET_WINDOW:
                     sw |= Statusword.TARGET_REACHED
-        if self.faults & FaultBits.FOLLOWING_ERROR:
+        faults = int(s[dl.FAULTS])
+        if faults & FaultBits.FOLLOWING_ERROR:
             sw |= Statusword.FOLLOWING_ERROR
         self.raw["statusword"] = sw
-        self.raw["fault_bits"] = int(self.faults)
+        self.raw["fault_bits"] = faults
 
 
 def _command(cw: int) -> str:
@@ -535,6 +723,9 @@ def _clip32(v: int) -> int:
 class DriveLine:
     """Six drives (ids ``ids``) on one plant, advanced in steps of ``dt`` (s) up to the time asked for.
     ``holding_torque``: each drive's brake (Nm; default :func:`~itech_arm.hardware.plant.holding_torques`).
+    ``compiled``: every loop period of the six drives in two compiled calls
+    (:mod:`~itech_arm.hardware.drive_loops`: the loops, then the encoders after the plant's step); False: drive
+    by drive, :meth:`KelerFirmware.control` and :meth:`KelerFirmware.sense` (the reference; the same numbers).
 
     Every bus access calls :meth:`advance_to` with the present time first, so the emulated world is as far along
     as the wall clock, whether or not the master keeps talking (the watchdog relies on it).
@@ -551,6 +742,7 @@ class DriveLine:
         on_save: Callable[[int, dict[str, int]], None] | None = None,
         holding_torque: Sequence[float] | None = None,
         max_catch_up: int | None = None,
+        compiled: bool = True,
     ) -> None:
         if len(ids) != 6:
             raise ValueError("a Keler line has one drive per joint: 6 ids")
@@ -559,17 +751,32 @@ class DriveLine:
         self.dt = dt
         self.t = 0.0
         self.max_catch_up = max_catch_up
+        self.compiled = compiled
         self.lag = 0.0  # s the emulated world has fallen behind the wall clock (max_catch_up)
         self._generation = getattr(plant, "generation", 0)
         flash = flash or {}
         brakes = holding_torques(desc) if holding_torque is None else np.asarray(holding_torque, dtype=np.float64)
+        periods = VelocityEstimator(1.0, dt).periods
+        self._rows = np.zeros((6, dl.NF))  # the drives' per-period state (drive_loops' layout)
+        self._ring = np.zeros((6, periods + 1))  # their velocity estimates' last counts
         self.drives = [
-            KelerFirmware(i, j, desc.driver, flash=flash.get(i), on_save=on_save, holding_torque=float(b), period=dt)
-            for i, j, b in zip(ids, desc.joints, brakes, strict=True)
+            KelerFirmware(
+                i,
+                j,
+                desc.driver,
+                flash=flash.get(i),
+                on_save=on_save,
+                holding_torque=float(b),
+                period=dt,
+                row=(self._rows[k], self._ring[k]),
+            )
+            for k, (i, j, b) in enumerate(zip(ids, desc.joints, brakes, strict=True))
         ]
         self.by_id = {d.node_id: d for d in self.drives}
         self._tau = np.zeros(6)
         self._brake = np.zeros(6)
+        if compiled:  # compile (a fresh clone) or load the loops now, not in the first loop period a master sees
+            dl.control_all(self._rows.copy(), 0.0, dt, np.zeros(6), np.zeros(6), _ERROR_TABLE)
         self._sense()
 
     def _sense(self) -> None:
@@ -578,6 +785,12 @@ class DriveLine:
             self._generation = g
             for d in self.drives:
                 d.restart_speed_estimate()
+        if self.compiled:
+            q, qd = self.plant.q, self.plant.qd
+            if type(q) is not np.ndarray or q.dtype != np.float64 or type(qd) is not np.ndarray:
+                q, qd = np.asarray(q, dtype=np.float64), np.asarray(qd, dtype=np.float64)
+            dl.sense_all(self._rows, self._ring, q, qd, self.t)
+            return
         for k, d in enumerate(self.drives):
             d.sense(float(self.plant.q[k]), float(self.plant.qd[k]), self.t)
 
@@ -598,10 +811,19 @@ class DriveLine:
             n = 10_000
         tau = self._tau
         brake = self._brake
+        dt = self.dt
+        if self.compiled:
+            rows, step, control = self._rows, self.plant.step, dl.control_all
+            for _ in range(n):
+                self.t += dt
+                control(rows, self.t, dt, tau, brake, _ERROR_TABLE)
+                step(tau, dt, brake)
+                self._sense()
+            return
         for _ in range(n):
-            self.t += self.dt
+            self.t += dt
             for k, d in enumerate(self.drives):
-                tau[k] = d.control(self.t, self.dt)
+                tau[k] = d.control(self.t, dt)
                 brake[k] = d.brake_torque
-            self.plant.step(tau, self.dt, brake)
+            self.plant.step(tau, dt, brake)
             self._sense()

@@ -21,7 +21,8 @@ This module ties them to a ZeroMQ ROUTER socket and sets the rules no client can
   request is answered "expired", never sent late. A client that gave up never sees its write executed
   afterwards.
 * **Work for vanished clients is dropped**: before each transaction mdport checks (at most every
-  ``probe_interval``) that the asking client is still connected; if not, everything it queued is discarded.
+  ``probe_interval`` per client; a priority request, which runs whole, before its first transaction) that the
+  asking client is still connected; if not, everything it queued is discarded.
 * **Bounded input**: messages over :data:`~itech_arm.hardware.protocol.MAX_MESSAGE` bytes are cut off by
   ZeroMQ (ZMQ_MAXMSGSIZE), at most :data:`~itech_arm.hardware.protocol.MAX_BATCH` transactions per request,
   ``queue_limit`` queued requests per client, a client table that expires.
@@ -36,6 +37,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import json
 import logging
 import os
@@ -187,6 +189,7 @@ class Mdport:
         self.last_port_error = ""
         self.dropped_for_gone = 0  # transactions never sent because their client had vanished
         self._inflight: Job | None = None
+        self._probed: dict[bytes, float] = {}  # perf_counter of each client's last presence probe
         self._local = not is_tcp(config.bind)  # ipc/inproc peers share this host's monotonic clock
         self._ctx: zmq.Context[zmq.Socket[bytes]] | None = None
         self._sock: zmq.Socket[bytes] | None = None
@@ -253,6 +256,7 @@ class Mdport:
             self._gone(env[0])
 
     def _gone(self, ident: bytes) -> None:
+        self._probed.pop(ident, None)
         jobs = self.sched.drop_client(ident)
         for j in jobs:
             self.dropped_for_gone += len(j.req.transactions) - len(j.results)
@@ -266,9 +270,12 @@ class Mdport:
         if len(job.envelope) > 1:
             return True
         now = time.perf_counter()
-        if now - job.t_probe < self.cfg.probe_interval:
+        if now - max(job.t_probe, self._probed.get(job.ident, 0.0)) < self.cfg.probe_interval:
             return True
         job.t_probe = now
+        self._probed[job.ident] = now  # (per client: its next request within the interval is not probed again)
+        if len(self._probed) > 4 * self.cfg.max_clients:
+            self._probed.clear()
         return self._send([job.ident], b"")
 
     def _readable(self) -> None:
@@ -373,18 +380,24 @@ class Mdport:
         req = job.req
         timeout = min(dev, req.timeout_ms / 1000.0) if req.timeout_ms else dev
         retries = self.cfg.retries if req.retries == DEFAULT_RETRIES else min(req.retries, self.cfg.retries)
-        n_req = request_bytes(t.fc, t.count, len(t.values))
-        n_rsp = response_bytes(t.fc, t.count, len(t.values)) if t.device else 0
-        frames = LineTiming(self.cfg.baud, gap_s=spec_gap(self.cfg.baud)).transaction_s(n_req, n_rsp)
+        frames = self._frames_s(t.fc, t.count, len(t.values), t.device != 0)
         before = self.master.quiet_left(self.cfg.quiet_s) if self.master is not None else 0.0
         return timeout + frames, retries, before, frames
+
+    @functools.lru_cache(maxsize=1024)  # noqa: B019 (one Mdport per process; a few transaction shapes)
+    def _frames_s(self, fc: int, count: int, nvalues: int, answered: bool) -> float:
+        """The frames' own time (s) on the line of a transaction of this shape, at the spec's gaps."""
+        n_req = request_bytes(fc, count, nvalues)
+        n_rsp = response_bytes(fc, count, nvalues) if answered else 0
+        return LineTiming(self.cfg.baud, gap_s=spec_gap(self.cfg.baud)).transaction_s(n_req, n_rsp)
 
     async def _step(self, job: Job) -> bool:
         """Advance ``job`` by one transaction; False when its client is gone (the job is dropped)."""
         req = job.req
         t = req.transactions[len(job.results)]
         cs = self.stats.clients.get(job.ident)
-        if not self._present(job):
+        # (a priority request, a control cycle run whole and back to back, is checked before its first transaction)
+        if (not job.priority or not job.results) and not self._present(job):
             self._gone(job.ident)
             self.dropped_for_gone += len(req.transactions) - len(job.results)
             self.stats.counts["dropped_requests"] += 1

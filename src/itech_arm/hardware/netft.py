@@ -63,6 +63,7 @@ CMD_BIAS = 0x0042  # set the sensor's software bias
 REQUEST = struct.Struct(">HHI")
 RECORD = struct.Struct(">IIIiiiiii")
 _WRAP = 1 << 32
+IDLE_WAIT = 0.05  # s: how long the emulator waits for a request while it is not streaming (its stop check)
 MAX_STEP = 4096  # records: the largest forward step believed at once (0.6 s of loss at 7 kHz)
 REORDER_WINDOW = 256  # records: how far back a late record still counts as reordered
 CONFIRM = 3  # consecutive records that make a new numbering believed
@@ -565,6 +566,7 @@ class NetFTEmulator:
             now = time.monotonic()
             if self._remaining == 0 or self._peer is None:
                 next_t = now
+                self._sock.settimeout(IDLE_WAIT)  # not streaming: wait for a request (no 2 ms polling)
                 continue
             while next_t <= now and self._remaining != 0:
                 self._emit(next_t - self._t0)

@@ -24,7 +24,7 @@ True
 from __future__ import annotations
 
 from itech_arm.hardware.protocol import READ_FCS, Transaction
-from itech_arm.hardware.registers import names_in
+from itech_arm.hardware.registers import guarded_in
 
 EMULATOR_CONTROL_ID = 247  # the driver emulator's control device (itech_arm.hardware.emulator.CONTROL_ID)
 
@@ -37,7 +37,7 @@ def refusal(t: Transaction, *, maintenance: bool, control_id: int = EMULATOR_CON
         return "broadcasts act on every drive unconfirmed: sent only in maintenance mode"
     if control_id and t.device == control_id:
         return f"device {control_id} is the emulator's fault-injection device: written only in maintenance mode"
-    guarded = [r.name for r in names_in(t.write_address, len(t.values)) if r.guarded]
+    guarded = guarded_in(t.write_address, len(t.values))
     if guarded:
         what = ", ".join(guarded)
         verb = "is a guarded register" if len(guarded) == 1 else "are guarded registers"

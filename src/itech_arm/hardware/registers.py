@@ -38,6 +38,7 @@ Conventions:
 from __future__ import annotations
 
 import enum
+import functools
 import itertools
 import math
 from collections.abc import Iterable, Sequence
@@ -58,7 +59,8 @@ REGISTER_SPACE = 0x60  # addresses 0 .. REGISTER_SPACE-1 hold the map; gaps answ
 
 @dataclass(frozen=True)
 class Register:
-    """One entry of the map: a 16- or 32-bit value at ``address`` (0-based)."""
+    """One entry of the map: a 16- or 32-bit value at ``address`` (0-based). (Its derived properties are
+    computed once: the emulated drives encode and decode registers on every frame.)"""
 
     name: str
     address: int
@@ -71,26 +73,26 @@ class Register:
     persistent: bool = False
     guarded: bool = False
 
-    @property
+    @functools.cached_property
     def words(self) -> int:
         """Registers taken: 1 for 16-bit types, 2 for 32-bit ones."""
         return 2 if self.type in ("u32", "i32") else 1
 
-    @property
+    @functools.cached_property
     def signed(self) -> bool:
         return self.type[0] == "i"
 
-    @property
+    @functools.cached_property
     def raw_range(self) -> tuple[int, int]:
         """The smallest and largest raw value the type holds."""
         bits = 16 * self.words
         return (-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if self.signed else (0, (1 << bits) - 1)
 
-    @property
+    @functools.cached_property
     def readable(self) -> bool:
         return "R" in self.access
 
-    @property
+    @functools.cached_property
     def writable(self) -> bool:
         return "W" in self.access
 
@@ -593,6 +595,13 @@ def check_drive_config(desc: ArmDescription, index: int, raw: dict[str, int]) ->
             f"driver's maximum {desc.driver.max_current:g} A"
         )
     return problems
+
+
+@functools.lru_cache(maxsize=1024)
+def guarded_in(address: int, count: int) -> tuple[str, ...]:
+    """The names of the guarded registers a write of ``count`` registers at ``address`` touches (mdport asks for
+    every write it is sent, the same few runs again and again)."""
+    return tuple(r.name for r in names_in(address, count) if r.guarded)
 
 
 def names_in(address: int, count: int) -> Iterable[Register]:

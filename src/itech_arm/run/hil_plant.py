@@ -44,11 +44,12 @@ from numpy.typing import NDArray
 
 from itech_arm.arm import Arm
 from itech_arm.files import atomic_open
-from itech_arm.robot import Command, State
+from itech_arm.robot import Command, Mode, State
 from itech_arm.sim import PlateConfig, PlateMotion, SceneConfig, Sensing, SimRobot, Still
 from itech_arm.sim.plate import Ramp, Sine, SumOfSines
 
 FloatArray = NDArray[np.float64]
+_TORQUE = Mode.TORQUE
 TRUTH_COLUMNS = (
     "t", "t_scenario", "f_contact", "plate_y", "x", "y", "z", "q1", "q2", "q3", "q4", "q5", "q6",
     "hand_fx", "hand_fy", "hand_fz", "hand_tx", "hand_ty", "hand_tz", "host_t",
@@ -134,6 +135,7 @@ class ScenePlant:
         self._p_B0 = np.zeros(3)
         self._last_rows = 0
         self._brake = np.zeros(6)
+        self._brake_bytes = self._brake.tobytes()
         self._coulomb = np.zeros(6)
         self._plan_dt = dt
         self._wrench = np.zeros(6)
@@ -147,25 +149,27 @@ class ScenePlant:
     # --- the Plant protocol -----------------------------------------------------------------------------
     def step(self, tau: FloatArray, dt: float, brake: FloatArray | None = None) -> None:
         sim = self.sim
-        if brake is not None and np.any(brake != self._brake):
+        if brake is not None and brake.tobytes() != self._brake_bytes:
             self._brake = np.array(brake, dtype=np.float64)
+            self._brake_bytes = self._brake.tobytes()
             sim.model.dof_frictionloss[sim._ids.qvel] = self._coulomb + self._brake
-        t_scn = self.sim.t - self.motion.t0  # the simulator's clock: it restarts at 0 with every scenario
+        t_scn = sim.t - self.motion.t0  # the simulator's clock: it restarts at 0 with every scenario
         if self.operator is not None and t_scn >= 0.0:
             k = int(t_scn / self._plan_dt)
-            self.operator(k, State(t_scn, self.q, self.qd, self._wrench))
+            self.operator(k, State(t_scn, self.q.copy(), self.qd.copy(), self._wrench.copy()))
             hand = self.operator.wrench[min(k, len(self.operator.wrench) - 1)]
         else:
             hand = self._no_hand
-        sim.write(Command.torque(np.asarray(tau, dtype=np.float64)))
-        sim.step()
+        # write, step and read in one compiled call (SimRobot.tick); the wrench is the sample the step drew
+        state = sim.tick(Command(_TORQUE, tau if type(tau) is np.ndarray else np.asarray(tau, dtype=np.float64)))
         self._t += dt
         d = sim.data
         self.q[:] = d.qpos[:6]
         self.qd[:] = d.qvel[:6]
-        self._wrench = sim.read().wrench
-        p = self._R_B0T @ (d.site_xpos[self._tool_site] - self._p_B0)
-        self._record(self._t, t_scn + dt, sim.contact_force(), sim.plate_displacement(), p, hand)
+        self._wrench[:] = state.wrench  # (a view of the simulator's record: copied, the sensor thread reads it)
+        if self._truth_path is not None:
+            p = self._R_B0T @ (d.site_xpos[self._tool_site] - self._p_B0)
+            self._record(self._t, t_scn + dt, sim.contact_force(), sim.plate_displacement(), p, hand)
 
     def wrench(self) -> FloatArray:
         return np.asarray(self._wrench, dtype=np.float64).copy()
@@ -220,12 +224,13 @@ class ScenePlant:
         sim.reset(q0)
         self._coulomb = sim.model.dof_frictionloss[sim._ids.qvel].copy()
         self._brake = np.zeros(6)
+        self._brake_bytes = self._brake.tobytes()
         self._tool_site = sim._ids.tool_site
         self._R_B0T = sim._R_B0.T.copy()
         self._p_B0 = sim._p_B0.copy()
         self.q[:] = q0
         self.qd[:] = 0.0
-        self._wrench = sim.read().wrench
+        self._wrench = np.array(sim.read().wrench, dtype=np.float64)
         self._no_hand = np.zeros(6)
         self.operator: Operator | None = None
         op = m.get("operator")
