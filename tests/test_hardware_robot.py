@@ -64,13 +64,20 @@ def robot(ln: Line, **kw: object) -> HardwareRobot:
 
 
 class Track(Controller):
-    """Stream a planned path as position references with its velocity feedforward."""
+    """Stream a planned path as position references with its velocity feedforward, the path's t = 0 at the
+    loop's first tick (``t0``, the robot's time then). The robot's clock runs from its activation: a loop that
+    starts later (after a set-up, or another loop) evaluated at that clock would begin far along the path, and
+    the robot's clamp would turn the jump into a chase at the joint velocity limits from rest (joint 4's
+    following error then reached 0.19 of the drives' 0.2 rad window)."""
 
     def __init__(self, path: object) -> None:
         self.ref = reference_from(path)
+        self.t0: float | None = None
 
     def update(self, state: State) -> Command:
-        q, qd, _ = self.ref(state.t)
+        if self.t0 is None:
+            self.t0 = state.t
+        q, qd, _ = self.ref(state.t - self.t0)
         return Command.position(q, qd)
 
 
@@ -79,8 +86,10 @@ def test_position_streaming_tracks_a_plan(ln: Line) -> None:
         q0 = r.read().q
         q1 = q0 + np.array([0.3, -0.3, 0.3, 0.4, 0.3, -0.3])
         path = plan([q0, q1], vmax=D.velocity_limits * 0.4, amax=D.acceleration_limits * 0.4)
-        log = run_for(r, Track(path), path.duration + 0.3)
-        ref = np.array([reference_from(path)(t)[0] for t in log.t])
+        track = Track(path)
+        log = run_for(r, track, path.duration + 0.3)
+        assert track.t0 is not None
+        ref = np.array([reference_from(path)(t - track.t0)[0] for t in log.t])
         err = np.abs(log.q - ref).max(axis=0)
         # the arm follows within a couple of cycles of latency (references reach the drives one period late);
         # bounds from the exchange times actually seen, so that a stalled cycle on a busy machine is allowed for
