@@ -218,6 +218,7 @@ class ScenePlant:
             sim.write(Command.torque(np.zeros(6)))
             sim.step()
             sim.read()
+            sim.tick(Command(_TORQUE, np.zeros(6)))  # (the fused tick :meth:`step` runs: its kernels too)
         sim.contact_force()
         sim.plate_displacement()
         sim.plate_motion_changed()
