@@ -50,6 +50,7 @@ from itech_arm.sim.bus import Bus, BusTiming
 from itech_arm.sim.current import CurrentSensing, CurrentSensor
 
 if TYPE_CHECKING:
+    from itech_arm.hardware.robot import HardwareRobot
     from itech_arm.run.hil_stack import HilStack
 
 FloatArray = NDArray[np.float64]
@@ -66,6 +67,8 @@ MISSING_ON_HARDWARE = {
 
 
 CARRIED_FRACTION = 0.5  # a task is refused when the bus carries less than this fraction of its control rate
+HELD_CYCLES = 8  # hold cycles the bus check looks at before the move (at most HELD_S)
+HELD_S = 0.5
 
 
 class BusTooSlowError(OSError):
@@ -380,6 +383,37 @@ def move_to(robot: Robot, q: ArrayLike, speed: float = APPROACH_SPEED) -> float:
     return T
 
 
+def held_rate(robot: HardwareRobot, cycles: int = HELD_CYCLES, seconds: float = HELD_S) -> float:
+    """The control cycles per second the bus carries, from the hold cycles a just activated
+    :class:`~itech_arm.hardware.HardwareRobot` sends itself (one every period, back to back when the bus is slower):
+    waits for ``cycles`` of them, at most ``seconds``. The period of a cycle is the longer of the control period
+    and the cycle's exchange, their median taken: one slow cycle (the machine busy for a moment) does not make a
+    bus that carries the rate look slow. With fewer than 3 cycles in ``seconds``, what came in that time.
+
+    A task is refused on this before the arm moves: a bus that cannot carry its rate is not used for seconds of
+    back-to-back cycles first (a move and a tare), where a hiccup of the line (a late answer, a failed try's quiet
+    wait) leaves no period's slack and the emergency stop would trip before the check could refuse."""
+    stats = robot.stats
+    n0, t0 = stats.idle_cycles, time.monotonic()
+    end = t0 + seconds
+    while stats.idle_cycles - n0 < cycles and time.monotonic() < end and robot.holding and not robot.estopped:
+        time.sleep(0.005)
+    n, wall = stats.idle_cycles - n0, time.monotonic() - t0
+    exchanges = list(stats.exchange_s[-n:]) if n > 0 else []  # (the hold cycles: nothing else ran meanwhile)
+    if n < 3 or len(exchanges) < 3:
+        return n / wall if wall > 0.0 else math.inf
+    return 1.0 / max(float(robot.dt), float(np.median(exchanges)))
+
+
+def _too_slow(carried: float, when: str, hz: float) -> BusTooSlowError:
+    return BusTooSlowError(
+        f"the bus carried {carried:.0f} control cycles/s {when}; this task runs at {hz:g} Hz and its "
+        f"controller's gains assume that period (it needs at least {CARRIED_FRACTION * hz:.0f}): run it at a rate "
+        "the bus carries, or make the bus carry more (docs/hardware.md: fewer registers per cycle, a shorter "
+        "silent gap, a second line)"
+    )
+
+
 def _open_hardware(
     backend: Backend,
     arm: Arm,
@@ -413,6 +447,10 @@ def _open_hardware(
         raise
     opened = Opened(robot, None, None, ft)
     try:
+        # the bus check, first on the robot's own hold cycles (the arm still): a bus this slow moves nothing
+        held = held_rate(robot)
+        if held < CARRIED_FRACTION * hz and not robot.estopped:  # (a stop while held: the move's write raises it)
+            raise _too_slow(held, "while the robot held the arm before moving it", hz)
         c0, w0 = robot.stats.cycles, time.perf_counter()
         if q0 is not None:
             move_to(robot, q0)
@@ -421,12 +459,7 @@ def _open_hardware(
         robot.idle()  # held by the robot itself while the task sets up its loop
         carried = ran / wall if wall > 0.0 else math.inf
         if ran >= 10 and carried < CARRIED_FRACTION * hz:
-            raise BusTooSlowError(
-                f"the bus carried {carried:.0f} control cycles/s while the arm moved to its start pose and the "
-                f"sensor was tared; this task runs at {hz:g} Hz and its controller's gains assume that period "
-                f"(it needs at least {CARRIED_FRACTION * hz:.0f}): run it at a rate the bus carries, or make the "
-                "bus carry more (docs/hardware.md: fewer registers per cycle, a shorter silent gap, a second line)"
-            )
+            raise _too_slow(carried, "while the arm moved to its start pose and the sensor was tared", hz)
         # the task's clock starts now (the tare's last tick); the drives' own clock keeps running
         return Opened(Tared(robot, result, t0=robot.read().t), None, result, ft)
     except BaseException:
