@@ -1,6 +1,7 @@
-"""Start-up: ``--help``, ``--version`` and every command's ``--help`` load no numerical library, and a command
-alone parses exactly as in the whole parser (its module is the only one imported). The time itself is measured
-in bench/bench_startup.py, not here."""
+"""Start-up: ``--help``, ``--version`` and every command's ``--help`` load no numerical library, the
+kinematics commands (``model``, ``fk``, ``ik``, ``plan`` without ``--out``, ``export urdf``) load numpy and
+nothing heavier, and a command alone parses exactly as in the whole parser (its module is the only one
+imported). The time itself is measured in bench/bench_startup.py, not here."""
 
 from __future__ import annotations
 
@@ -100,3 +101,37 @@ def test_help_and_version_import_no_numerical_library() -> None:
         else:
             assert code == 0 and printed > 0, argv  # it printed its help (or the version)
             assert loaded == [], f"itech-arm {argv} imports {', '.join(loaded)}"
+
+
+# The commands bench/bench_startup.py times against the 0.35 s target: numpy is all they need of the numerical
+# stack (the closed-form kinematics; the planner; the URDF writer), and none of the package's heavier layers.
+_POSE = ["0.24", "0.36531", "0", "3.14159265", "0", "0"]
+KINEMATICS = [
+    ["model"],
+    ["fk", "0", "1", "0", "1", "0", "0"],
+    ["ik", "--pose", *_POSE],
+    ["ik", "--all", "--pose", *_POSE],
+    ["plan", "--from", *["0.1"] * 6, "--to", *["0.2"] * 6],
+    ["export", "urdf"],
+]
+OWN_LAYERS = ("itech_arm.dynamics", "itech_arm.sim", "itech_arm.run.recording", "itech_arm.run.video")
+
+_KINEMATICS_PROBE = """
+import contextlib, io, json, sys
+from itech_arm.cli.main import main
+buf = io.StringIO()
+with contextlib.redirect_stdout(buf):
+    code = main({argv!r})
+loaded = [m for m in {watched!r} if any(k == m or k.startswith(m + ".") for k in sys.modules)]
+print(json.dumps([code, len(buf.getvalue()), loaded]))
+"""
+
+
+def test_kinematics_commands_import_numpy_and_nothing_heavier() -> None:
+    for argv in KINEMATICS:  # a fresh process each: what one command loads is not charged to the next
+        probe = _KINEMATICS_PROBE.format(argv=argv, watched=(*HEAVY, *OWN_LAYERS))
+        done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=True)
+        code, printed, loaded = json.loads(done.stdout.splitlines()[-1])
+        name = " ".join(argv)
+        assert code == 0 and printed > 0, name  # it ran and printed its result
+        assert loaded == ["numpy"], f"itech-arm {name} imports {', '.join(loaded)}"  # numpy: the check sees it

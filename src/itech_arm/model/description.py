@@ -19,11 +19,9 @@ example ``arm.toml: joint[2].limits.lower: expected a number, got 'abc'``.
 
 from __future__ import annotations
 
-import difflib
 import math
 import tomllib
 from dataclasses import dataclass, fields
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -328,6 +326,8 @@ class _Reader:
         known = _KEYS[kind]
         for key in table:
             if key not in known:
+                import difflib  # a typo's hint only: not loaded for a valid file
+
                 close = difflib.get_close_matches(key, known, n=1, cutoff=0.6)
                 hint = f"did you mean {close[0]!r}?" if close else f"known: {', '.join(known)}"
                 raise self.fail(field, f"unknown key {key!r} ({hint})")
@@ -591,7 +591,9 @@ def load_description(path: str | Path | None = None) -> ArmDescription:
     Raises :class:`DescriptionError` (a ``ValueError``) naming the file and the field on any problem.
     """
     if path is None:
-        text = resources.files("itech_arm.model").joinpath(DEFAULT_FILE).read_text(encoding="utf-8")
+        # Beside this module (package data, installed as a file): importlib.resources would find the same file
+        # but imports tempfile, zipfile and its readers at every start of every command (15-20 ms of CPU here).
+        text = Path(__file__).with_name(DEFAULT_FILE).read_text(encoding="utf-8")
         source = DEFAULT_FILE
     else:
         p = Path(path)

@@ -193,10 +193,11 @@ def plan_run(
 
 def export_urdf(arm: Arm, out: str | Path | None) -> str:
     """The URDF text; written atomically to ``out`` when given."""
-    from itech_arm.files import write_text
     from itech_arm.kinematics.urdf import to_urdf
 
     text = to_urdf(arm.description)
     if out is not None:
+        from itech_arm.files import write_text  # (and tempfile: not needed for stdout)
+
         write_text(out, text)
     return text
