@@ -115,6 +115,7 @@ KINEMATICS = [
     ["export", "urdf"],
 ]
 OWN_LAYERS = ("itech_arm.dynamics", "itech_arm.sim", "itech_arm.run.recording", "itech_arm.run.video")
+TYPES_ONLY = ("numpy.typing",)  # the annotations' types (TYPE_CHECKING), 2.5 ms of CPU at start-up here
 
 _KINEMATICS_PROBE = """
 import contextlib, io, json, sys
@@ -129,7 +130,7 @@ print(json.dumps([code, len(buf.getvalue()), loaded]))
 
 def test_kinematics_commands_import_numpy_and_nothing_heavier() -> None:
     for argv in KINEMATICS:  # a fresh process each: what one command loads is not charged to the next
-        probe = _KINEMATICS_PROBE.format(argv=argv, watched=(*HEAVY, *OWN_LAYERS))
+        probe = _KINEMATICS_PROBE.format(argv=argv, watched=(*HEAVY, *TYPES_ONLY, *OWN_LAYERS))
         done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=True)
         code, printed, loaded = json.loads(done.stdout.splitlines()[-1])
         name = " ".join(argv)

@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
 
 from itech_arm.checks import joint_vector
 from itech_arm.kinematics import euler
@@ -33,10 +32,11 @@ from itech_arm.model.description import ArmDescription, load_description
 
 if TYPE_CHECKING:
     import pinocchio as pin
+    from numpy.typing import ArrayLike, NDArray
 
     from itech_arm.dynamics.model import Dynamics
 
-FloatArray = NDArray[np.float64]
+    FloatArray = NDArray[np.float64]
 
 
 _q6 = joint_vector

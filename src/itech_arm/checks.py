@@ -3,14 +3,19 @@ allowed range (:class:`Range`, from :mod:`itech_arm.bounds`, which needs no nump
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
 
 from itech_arm.bounds import Range
 
-__all__ = ["F64", "SHAPE6", "FloatArray", "Range", "checked", "joint_vector"]
+if TYPE_CHECKING:  # the types only: numpy.typing is not loaded at run time (start-up, bench/bench_startup.py)
+    from numpy.typing import ArrayLike, NDArray
 
-FloatArray = NDArray[np.float64]
+    FloatArray = NDArray[np.float64]
+
+__all__ = ["F64", "SHAPE6", "Range", "checked", "joint_vector"]
+
 F64 = np.dtype(np.float64)
 SHAPE6 = (6,)
 

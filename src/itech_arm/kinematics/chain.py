@@ -14,15 +14,16 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
-from numpy.typing import NDArray
 
 from itech_arm.kinematics.dh import link_transform
 from itech_arm.model.description import ArmDescription
 
 if TYPE_CHECKING:
     import pinocchio as pin
+    from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
+    FloatArray = NDArray[np.float64]
+
 
 # Rotation from link frame 6 to the sensor frame: z_s = -y6, x_s = x6, y_s = z6 (Rot_x(+pi/2)).
 R6_SENSOR = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])

@@ -5,10 +5,14 @@ Frames follow Craig's convention: ``T_i^{i-1}`` gives frame {i} in frame {i-1}.
 
 from __future__ import annotations
 
-import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from typing import TYPE_CHECKING
 
-FloatArray = NDArray[np.float64]
+import numpy as np
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike, NDArray
+
+    FloatArray = NDArray[np.float64]
 
 
 def link_transform(alpha: float, a: float, d: float, theta: ArrayLike) -> FloatArray:

@@ -8,11 +8,14 @@ gamma)`` the ZYX Euler angles of ``R = Rz(alpha) Ry(beta) Rx(gamma)``: alpha abo
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
 
-FloatArray = NDArray[np.float64]
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike, NDArray
+
+    FloatArray = NDArray[np.float64]
 
 
 def zyx_from_matrix(R: ArrayLike) -> FloatArray:

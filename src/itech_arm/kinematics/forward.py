@@ -7,14 +7,17 @@ through Pinocchio for speed; the tests hold the two against each other.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
 
 from itech_arm.kinematics.dh import link_transform
 from itech_arm.model.description import DHRow
 
-FloatArray = NDArray[np.float64]
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike, NDArray
+
+    FloatArray = NDArray[np.float64]
 
 
 def fk_frames(dh: Sequence[DHRow], T_tool: FloatArray, q: ArrayLike) -> FloatArray:

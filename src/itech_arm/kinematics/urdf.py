@@ -30,16 +30,20 @@ from __future__ import annotations
 import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-from numpy.typing import NDArray
 
 from itech_arm.kinematics.chain import sensor_placement, tool_inertias
 from itech_arm.kinematics.dh import link_transform
 from itech_arm.kinematics.shapes import Shape, link_shapes, pen_shapes
 from itech_arm.model.description import ArmDescription
 
-FloatArray = NDArray[np.float64]
+if TYPE_CHECKING:
+    from numpy.typing import NDArray
+
+    FloatArray = NDArray[np.float64]
+
 
 DRAKE_NS = "http://drake.mit.edu"
 ET.register_namespace("drake", DRAKE_NS)

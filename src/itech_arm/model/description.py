@@ -23,15 +23,17 @@ import math
 import tomllib
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from numpy.typing import NDArray
+
+    FloatArray = NDArray[np.float64]
 
 FORMAT_VERSION = 1
 DEFAULT_FILE = "itech_arm.toml"
-
-FloatArray = NDArray[np.float64]
 
 
 class DescriptionError(ValueError):

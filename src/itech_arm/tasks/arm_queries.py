@@ -7,7 +7,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
 
 from itech_arm.arm import Arm
 from itech_arm.kinematics.euler import matrix_from_zyx, zyx_from_matrix
@@ -15,9 +14,11 @@ from itech_arm.kinematics.inverse import branch_of
 from itech_arm.tasks.ranges import DURATION_PLAN, RATE_PLAN, check_in_limits
 
 if TYPE_CHECKING:  # (the planner, run directories, the URDF writer: imported where plan and export use them)
+    from numpy.typing import ArrayLike, NDArray
+
     from itech_arm.trajectory.profiles import Profile
 
-FloatArray = NDArray[np.float64]
+    FloatArray = NDArray[np.float64]
 
 
 def model_summary(arm: Arm) -> dict[str, Any]:
