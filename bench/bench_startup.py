@@ -4,9 +4,9 @@ Each command runs as a fresh process (the console script), ``--repeat`` times, t
 round runs each once) so that a change in the machine's load reaches every row alike. The table prints the
 median wall time, the median CPU time of the process (user + system: what the command costs, less sensitive to
 other processes on a shared machine) and the target (0.35 s of wall time). The baselines beside them: Python
-itself, ``import numpy``, ``import pinocchio`` (the kinematics commands need numpy; the dynamics ones
-Pinocchio), so that a slow, shared machine shows as a slow baseline. The load average is printed before and
-after.
+itself, ``import numpy`` (also with one BLAS thread, as the command line imports it), ``import pinocchio`` (the
+kinematics commands need numpy; the dynamics ones Pinocchio), so that a slow, shared machine shows as a slow
+baseline. The load average is printed before and after.
 
 The commands run as after ``pip install``: with Python's bytecode cache (a first run of each writes it, then the
 timed runs read it), even where ``PYTHONDONTWRITEBYTECODE`` is set in this shell; ``--no-bytecode`` times them
@@ -46,9 +46,12 @@ COMMANDS: list[tuple[str, list[str]]] = [
     ("itech-arm export urdf", [str(EXE), "export", "urdf"]),
     ("itech-arm analyze torque", [str(EXE), "analyze", "torque"]),
 ]
+# numpy as the command line imports it: main() sets OPENBLAS_NUM_THREADS=1 first (no BLAS thread pool to start)
+ONE_THREAD = "import os; os.environ['OPENBLAS_NUM_THREADS'] = '1'; "
 BASELINES: list[tuple[str, list[str]]] = [
     ("python -c pass", [sys.executable, "-c", "pass"]),
     ("python -c 'import numpy'", [sys.executable, "-c", "import numpy"]),
+    ("python -c 'import numpy', 1 BLAS thread", [sys.executable, "-c", ONE_THREAD + "import numpy"]),
     ("python -c 'import pinocchio'", [sys.executable, "-c", "import pinocchio"]),
 ]
 
