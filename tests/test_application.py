@@ -88,6 +88,39 @@ def test_surface_observer_finds_a_sinusoidal_plate() -> None:
     assert sd == pytest.approx(0.02 * 1.7 * np.cos(1.7 * t + 0.3), abs=5e-3)
 
 
+@settings(max_examples=8, deadline=None)
+@given(w=st.floats(0.5, 4.0), phase=st.floats(0.0, 2.0 * np.pi), amplitude=st.floats(0.01, 0.04))
+def test_the_observer_locks_a_plate_from_a_quarter_of_its_period(w: float, phase: float, amplitude: float) -> None:
+    """One contact over 0.3 of the plate's period (and the fit's least 1 s of samples: 1.35 s of contact; on a slow
+    plate the first stroke sees no more) is enough for the model, which then predicts the plate across a 2 s gap
+    between letters to 1.5 mm (the tracker, held where the contact ended, is off by up to the plate's swing)."""
+    cm = ContactModel(10_000.0, 100.0, 0.40)
+    ob = SurfaceObserver(cm, 0.001)
+    rng = np.random.default_rng(3)
+    n = int(1000 * max(0.3 * 2.0 * np.pi / w, 1.25)) + 100
+
+    def plate(t: float) -> tuple[float, float]:
+        return amplitude * np.sin(w * t + phase), amplitude * w * np.cos(w * t + phase)
+
+    for k in range(n + 1):
+        s, sd = plate(k * 0.001)
+        ob.observe(k * 0.001, 0.40 + s + 2.5e-4, sd, 2.5 + rng.normal(0, 0.03))
+    ob.observe(n * 0.001 + 0.001, 0.40, 0.0, 0.0)  # the pen lifts
+    assert ob.confident and ob.omega == pytest.approx(w, rel=0.02)
+    errors = [abs(ob.predict(t)[0] - plate(t)[0]) for t in n * 0.001 + np.arange(0.0, 2.0, 0.05)]
+    assert max(errors) < 1.5e-3
+
+
+def test_the_observer_does_not_trust_a_sinusoid_seen_over_an_eighth_of_its_period() -> None:
+    cm = ContactModel(10_000.0, 100.0, 0.40)
+    ob = SurfaceObserver(cm, 0.001)
+    rng = np.random.default_rng(4)
+    for k in range(1500):  # 1.5 s of a 0.5 rad/s plate: 0.12 of its period
+        t = k * 0.001
+        ob.observe(t, 0.40 + 0.04 * np.sin(0.5 * t) + 2.5e-4, 0.02 * np.cos(0.5 * t), 2.5 + rng.normal(0, 0.03))
+    assert not ob.confident and ob.mode == "tracker"
+
+
 def test_contact_identification() -> None:
     t = np.arange(2000) * 0.001
     y = 0.4 + 2e-4 * (1.2 - np.cos(3.0 * t))
@@ -218,6 +251,32 @@ def test_a_spike_during_the_approach_is_counted() -> None:
     assert not m["targets_met"]
 
 
+def test_the_first_touch_is_judged_by_its_bound_and_every_touch_after_it_as_a_re_contact() -> None:
+    """Where the pen finds the plate the task's clock resumes, so the first stroke begins inside the first touch:
+    that impact is held to its bound (and the whole-run peak), not counted again as the stroke's touch-down; the
+    0.3 s after it, and every later touch-down, are still the stroke figure's."""
+    r = _quiet_run()
+    r["f"][2001:2030] = 6.0  # the first touch: an impact at 45 mm/s as the first stroke begins
+    r["closing"][1990:2001] = 0.045
+    m = _metrics(r)
+    assert m["first_touch"]["peak_N"] == pytest.approx(6.0) and m["peak_force_N"] == pytest.approx(6.0)
+    assert m["recontact_peaks"][0] == pytest.approx(1.0)  # the first stroke after its first touch: as referenced
+    assert m["force_rms_error_pct"] > 0.5  # its samples still count in the strokes' force RMS
+    r["f"][2350:2360] = 6.0  # a spike in the 0.3 s after the first touch's window: the stroke figure's
+    assert _metrics(r)["recontact_peaks"][0] == pytest.approx(2.4)
+    r = _quiet_run()
+    r["f"][2001:2030] = 6.0
+    r["f_ref"][2100:2200] = 0.0  # the reference's first 0.1 s a stroke of its own (a taught touch-down's blip)
+    r["f"][2100:2200] = 0.3  # in light contact throughout
+    m = _metrics(r)
+    assert m["recontact_peaks"] == pytest.approx([1.0, 1.0])  # the blip's touch-down is the first touch itself
+    r = _quiet_run()
+    r["f"][5001:5030] = 6.0  # the same impact at the second stroke's touch-down: a later contact
+    m = _metrics(r)
+    assert m["recontact_peaks"][1] == pytest.approx(2.4) and m["later_contact_peak_ratio"] == pytest.approx(2.4)
+    assert {"recontact_peak_ratio", "later_contact_peak_ratio"} <= set(missed_targets(m))
+
+
 class MeasuredOnly(Robot):
     """A robot that exposes only what the real arm measures: read, write, step (no truth channels)."""
 
@@ -260,6 +319,26 @@ def test_hybrid_and_the_surface_observer_read_no_simulator_truth(learned_IT) -> 
         return log.command[: log.n].copy()
 
     np.testing.assert_array_equal(commands(None), commands(MeasuredOnly))
+
+
+def test_the_task_waits_at_the_first_touch_while_the_pen_brakes(learned_IT) -> None:  # type: ignore[no-untyped-def]
+    """The task's clock stops while the pen looks for the plate and stays stopped for the first ``brake_time`` of
+    the contact: the first stroke begins on a braked contact, not inside the impact."""
+    from itech_arm.run.loop import Log, run
+
+    learned, _ = learned_IT
+    ref = TaskReference.from_joints(ARM, learned["t"], learned["q"], learned["qd"])
+    f_ref = condition_reference(learned["f_learned"], 1000.0)
+    sim = SimRobot(ARM, SceneConfig(), plate_motion=Sine(amplitude=0.02, omega=3.0), q0=learned["q"][0], seed=4)
+    ctrl = Hybrid(ARM, ref, f_ref, ContactModel(10_000.0, 100.0, 0.40))
+    log = Log.allocate(9000)
+    run(sim, ctrl, 9000, log=log)
+    assert np.isfinite(ctrl.first_touch_time)
+    t, k = log.t[: log.n], log.diagnostic("reference_index")
+    touch = int(np.searchsorted(t, ctrl.first_touch_time))
+    held = k[touch : touch + int(ctrl.gains.brake_time / 0.001) - 1]
+    assert len(held) > 90 and np.all(held == k[touch])  # where the pen found the plate
+    assert k[touch + int(ctrl.gains.brake_time / 0.001) + 5] > k[touch]  # and then the task goes on
 
 
 def test_the_observer_drops_a_model_that_stops_predicting() -> None:

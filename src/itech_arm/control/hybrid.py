@@ -126,14 +126,14 @@ class ForceGains:
     ``integral_limit`` N), the switching threshold of Eq. 36-37 (N), and the approach to a plate about which
     nothing is known yet: a compliant normal axis (``hover_omega`` rad/s), a creep at ``creep_speed`` (m/s) at the
     first touch-down point, at most ``approach_timeout`` s, and the least force held for ``touch_hold`` s after
-    the first touch (N), whose first ``brake_time`` s leave the force integral alone; in the first ``brake_time`` s
-    of every contact the penetration rate beyond the commanded one is braked with ``touch_damping`` (1/s) more
-    (one-sided: a closing pen is stopped with the authority the motors have, and let go once stopped), as far as
-    the loop allows: the whole rate gain times the loop's reaction time (control period plus delays) stays within
-    1, so that with a slow or delayed loop the extra braking fades out rather than chatter.
-    ``approach_speed`` (m/s):
-    how fast the pen looks beyond the predicted surface when a stroke's contact is expected and not felt
-    (``search_speed`` where the surface observer has no model)."""
+    the first touch (N), whose first ``brake_time`` s leave the force integral alone and keep the task's clock
+    where the pen found the plate (the stroke begins on a braked contact, not inside the impact); in the first
+    ``brake_time`` s of every contact the penetration rate beyond the commanded one is braked with
+    ``touch_damping`` (1/s) more (one-sided: a closing pen is stopped with the authority the motors have, and let
+    go once stopped), as far as the loop allows: the whole rate gain times the loop's reaction time (control
+    period plus delays) stays within 1, so that with a slow or delayed loop the extra braking fades out rather
+    than chatter. ``approach_speed`` (m/s): how fast the pen looks beyond the predicted surface when a stroke's
+    contact is expected and not felt (``search_speed`` where the surface observer has no model)."""
 
     omega: float = 60.0
     zeta: float = 1.0
@@ -231,7 +231,13 @@ class Hybrid(Controller):
         self.task_space = TaskSpace(arm, payload_kg)
         self.tool = ToolCompensation(arm, payload_kg)
         self.dt = float(reference.t[1] - reference.t[0]) if dt is None else float(dt)
-        self.observer = SurfaceObserver(contact, self.dt, sensor_delay=self.delays.sensor)
+        # before its model, the observer's contact goes on down to the controller's own threshold (a hysteresis: a
+        # contact begins at its 0.3 N); without it the F/T noise on the light contact after a first touch ended it
+        # for the observer while the law still pressed, and the pen followed the tracker's extrapolation away. Not
+        # with the normal estimated: measured, it cost the tilted still plate 7.6% -> 14.1% (docs/contact.md, 4)
+        self.observer = SurfaceObserver(
+            contact, self.dt, sensor_delay=self.delays.sensor, f_keep=None if estimate_normal else self.gains.threshold
+        )
         self.eq38 = ReferenceUpdate(eps, self.dt, self.gains.threshold)
         self.limits = TorqueLimits(arm)
         self.saturation = self.limits.saturation
@@ -298,8 +304,9 @@ class Hybrid(Controller):
     def update(self, state: State) -> Command:
         t = state.t
         h = self.dt if self._t_prev is None else min(max(t - self._t_prev, 1e-6), 0.05)
-        if self._t_prev is not None and self.phase is not Phase.APPROACH:
-            self.task_time += h  # the task's clock (stopped while the pen looks for the plate)
+        settling = 0.0 <= t - self.first_touch_time < self.gains.brake_time  # (first_touch_time: inf before it)
+        if self._t_prev is not None and self.phase is not Phase.APPROACH and not settling:
+            self.task_time += h  # the task's clock (stopped while the pen looks for the plate, and while it brakes)
         self._t_prev = t
         g = self.gains
         ref = self.reference

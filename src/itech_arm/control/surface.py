@@ -40,6 +40,12 @@ from itech_arm.arm import Arm
 
 FloatArray = NDArray[np.float64]
 TWO_PI = 2.0 * math.pi
+DRIFT_CYCLES = 0.6  # the least part of its period over which a sinusoid is told from a drift
+
+
+def _drift(T: FloatArray, tm: float, drift: bool) -> FloatArray:
+    """The surface model's drift column (``T - tm``, s), or zeros for a model without drift."""
+    return T - tm if drift else np.zeros_like(T)
 
 
 @dataclass(frozen=True)
@@ -105,6 +111,14 @@ class SurfaceObserver:
         max_residual: the model is trusted while it predicts held-out samples to this RMS (m).
         horizon: how long after contact the tracker's extrapolation is used (s); then the surface is held.
         margin: how far beyond the range of surface positions seen a prediction may go (m).
+        f_min: the normal force (N) above which a contact begins.
+        f_keep: while no model is trusted, the force (N) above which a contact goes on once begun (default
+            ``f_min``): a hysteresis, so that the sensor's noise on the light contact after a first touch does not
+            end it for the observer while the controller (its own threshold, 0.15 N) still presses and the tracker
+            is all that knows where the plate is. Once the model is trusted a contact ends at ``f_min`` again.
+        min_cycles: the least part of its period the samples must span for the sinusoid to be trusted (and at
+            least 1 s): a quarter of a slow plate's period (0.5 rad/s: 3.1 s) is often all the first stroke
+            sees, and the held-out prediction, not the span, is what tells a wrong model.
     """
 
     def __init__(
@@ -114,6 +128,7 @@ class SurfaceObserver:
         *,
         sensor_delay: float = 0.0,
         f_min: float = 0.3,
+        f_keep: float | None = None,
         sample_every: float = 0.01,
         window: float = 8.0,
         refit_every: float = 0.2,
@@ -125,11 +140,13 @@ class SurfaceObserver:
         tracker_bandwidth: float = 30.0,
         horizon: float = 0.3,
         margin: float = 0.01,
+        min_cycles: float = 0.25,
     ) -> None:
         self.c = contact
         self.dt = dt
         self.sensor_delay = sensor_delay
         self.f_min = f_min
+        self.f_keep = f_min if f_keep is None else min(f_keep, f_min)
         self.sample_every = sample_every
         self.window = window
         self.refit_every = refit_every
@@ -140,6 +157,7 @@ class SurfaceObserver:
         self.max_force_rate = max_force_rate
         self.horizon = horizon
         self.margin = margin
+        self.min_cycles = min_cycles
         self._seen = (math.inf, -math.inf)  # the lowest and highest surface seen (m)
         wt = tracker_bandwidth
         self._tracker_gains = (3.0 * wt, 3.0 * wt * wt, wt**3)  # a triple pole at -w_t
@@ -199,7 +217,7 @@ class SurfaceObserver:
         f_rate = (f - self._f_prev) / h
         self._f_prev = f
         trk_s, trk_v, trk_a = self._trk
-        if f > self.f_min:
+        if f > (self.f_keep if self.touching and not self.confident else self.f_min):
             # penetration from the force through k delta + c delta_dot = f (implicit Euler: stable at any k h / c)
             a = h / max(c.damping, 1e-9)
             if not self.touching:
@@ -375,18 +393,34 @@ class SurfaceObserver:
         cut = T[0] + 0.7 * span
         train, test = T <= cut, T > cut
 
-        def held_out(w: float) -> float:
-            A = np.column_stack([np.ones_like(T), T - tm, np.sin(w * T), np.cos(w * T)])
-            x, *_ = np.linalg.lstsq(A[train], S[train], rcond=None)
-            return float(np.sqrt(np.mean((A[test] @ x - S[test]) ** 2))) if test.any() else 0.0
-
         if self.confident and self.second is not None and self.omega is not None:  # two sinusoids, locked
             self._fit_two(T, S, tm, span, train, test, self.omega, local=True)
             return
-        errs = self._held_out_many(np.asarray(cands, dtype=np.float64), T, S, tm, train, test)
+        # The drift is a term of the model only where the samples span DRIFT_CYCLES of the sinusoid's period: over
+        # less, a drift and a sinusoid of a slightly different frequency fit the same samples and part by
+        # millimetres two seconds later (a quarter period is enough for the sinusoid alone). The candidates are
+        # compared within one basis (more terms would favour the frequencies allowed a drift): the one the
+        # frequency found without a drift allows; a locked model keeps or drops its drift by which of the two
+        # predicts the held-out samples better (so that a model locked without one is not dropped for the drift
+        # the longer span now allows).
+        ws = np.asarray(cands, dtype=np.float64)
+        errs = self._held_out_many(ws, T, S, tm, train, test, False)
+        drift = span * float(ws[int(np.argmin(errs))]) >= DRIFT_CYCLES * TWO_PI
+        if drift:
+            errs_drift = self._held_out_many(ws, T, S, tm, train, test, True)
+            if self.confident and min(errs) <= min(errs_drift):
+                drift = False
+            else:
+                errs = errs_drift
+
+        def held_out(w: float) -> float:
+            A = np.column_stack([np.ones_like(T), _drift(T, tm, drift), np.sin(w * T), np.cos(w * T)])
+            x, *_ = np.linalg.lstsq(A[train], S[train], rcond=None)
+            return float(np.sqrt(np.mean((A[test] @ x - S[test]) ** 2))) if test.any() else 0.0
+
         i = int(np.argmin(errs))
         if self.confident:  # tracking a locked model: the local candidates suffice
-            self._accept(T, S, tm, span, float(cands[i]), errs[i])
+            self._accept(T, S, tm, span, float(cands[i]), errs[i], drift)
             return
         # refine between the grid's neighbours (golden-section search on the held-out error)
         lo = float(cands[max(i - 1, 0)])
@@ -406,7 +440,7 @@ class SurfaceObserver:
         w, pred_err = (a, fa) if fa < fb else (b, fb)
         if errs[i] < pred_err:
             w, pred_err = float(cands[i]), errs[i]
-        self._accept(T, S, tm, span, w, pred_err)
+        self._accept(T, S, tm, span, w, pred_err, drift)
         if not self.confident and pred_err >= self.max_residual:  # not one sinusoid: try two
             self._fit_two(T, S, tm, span, train, test, w, local=False)
 
@@ -511,7 +545,13 @@ class SurfaceObserver:
 
     @staticmethod
     def _held_out_many(
-        ws: FloatArray, T: FloatArray, S: FloatArray, tm: float, train: NDArray[np.bool_], test: NDArray[np.bool_]
+        ws: FloatArray,
+        T: FloatArray,
+        S: FloatArray,
+        tm: float,
+        train: NDArray[np.bool_],
+        test: NDArray[np.bool_],
+        drift: bool = True,
     ) -> list[float]:
         """The held-out prediction error for many frequencies at once: the 4x4 normal equations of every
         candidate, batched."""
@@ -522,7 +562,7 @@ class SurfaceObserver:
         def basis(tt: FloatArray) -> FloatArray:  # (n_w, n_t, 4)
             wt = ws[:, None] * tt[None, :]
             one = np.broadcast_to(np.ones_like(tt), wt.shape)
-            lin = np.broadcast_to(tt - tm, wt.shape)
+            lin = np.broadcast_to(_drift(tt, tm, drift), wt.shape)
             return np.stack([one, lin, np.sin(wt), np.cos(wt)], axis=-1)
 
         A = basis(Tr)
@@ -532,9 +572,12 @@ class SurfaceObserver:
         pred = np.einsum("wti,wi->wt", basis(Te), x)
         return np.sqrt(np.mean((pred - S[test][None, :]) ** 2, axis=1)).tolist()  # type: ignore[no-any-return]
 
-    def _accept(self, T: FloatArray, S: FloatArray, tm: float, span: float, w: float, pred_err: float) -> None:
-        """Fit every sample at frequency ``w`` (one robust pass) and decide whether to trust the model."""
-        A = np.column_stack([np.ones_like(T), T - tm, np.sin(w * T), np.cos(w * T)])
+    def _accept(
+        self, T: FloatArray, S: FloatArray, tm: float, span: float, w: float, pred_err: float, drift: bool = True
+    ) -> None:
+        """Fit every sample at frequency ``w`` (with a drift or without, one robust pass) and decide whether to
+        trust the model."""
+        A = np.column_stack([np.ones_like(T), _drift(T, tm, drift), np.sin(w * T), np.cos(w * T)])
         x, *_ = np.linalg.lstsq(A, S, rcond=None)
         res = A @ x - S
         mad = float(np.median(np.abs(res)))
@@ -554,7 +597,7 @@ class SurfaceObserver:
         self.confident = (
             pred_err < self.max_residual
             and self.residual < self.max_residual
-            and (amp < 0.5e-3 or span * w > 0.6 * TWO_PI)
+            and (amp < 0.5e-3 or span * w > self.min_cycles * TWO_PI)
         )
         if self.confident and not was:
             self.online_residual = 0.0

@@ -20,7 +20,10 @@ task's samples where the reference force exceeds 0.5 N; a "contact" begins where
   leads into (``later_contact_peak_ratio``, the worst);
 * strokes: ``inplane_rms_mm``, ``force_rms_error_pct`` (RMS of true force minus reference, in % of the mean
   reference; a stroke that never finds the plate counts fully against it), ``recontact_peak_ratio`` (per stroke,
-  the largest force in the 0.3 s after the pen first touches in it, over the stroke's mean reference),
+  the largest force in the 0.3 s after the pen first touches in it, over the stroke's mean reference; the run's
+  first touch is not a re-contact: a stroke the task's clock resumes into at that touch counts its 0.3 s from
+  the end of the first touch's 0.3 s (a stroke wholly within them has none of its own), the first touch itself
+  being judged against its bound),
   ``out_of_contact_pct`` and ``out_of_contact_s``.
 
 ``targets`` lists every target with its value and whether it is met; ``targets_met`` is all of them.
@@ -142,16 +145,21 @@ def metrics_for(
     frms_all = float(np.sqrt(np.mean((f - f_ref) ** 2))) if n_s else 0.0
     window = max(1, int(round(PEAK_WINDOW / dt)))
     strokes = _runs(s)
+    contacts = _runs(f > CONTACT_THRESHOLD)
+    # the run's first touch is judged by its own target (its bound); a stroke that begins inside its window
+    # (the task's clock resumes at the touch) has its first touch-down after that window
+    first_end = contacts[0][0] + window if contacts else 0
     stroke_peaks = []
     for a, b in strokes:  # the stroke figure: the first touch within each stroke
         touch = np.flatnonzero(f[a:b] > CONTACT_THRESHOLD)
         if len(touch) == 0:
             stroke_peaks.append(float("inf"))
             continue
-        i0 = a + int(touch[0])
+        i0 = max(a + int(touch[0]), first_end)
+        if i0 >= b:  # the whole stroke within the first touch's 0.3 s: that touch, judged by its bound, is its own
+            continue
         stroke_peaks.append(float(f[i0 : min(b, i0 + window)].max() / max(f_ref[a:b].mean(), 1e-9)))
     # every contact of the run
-    contacts = _runs(f > CONTACT_THRESHOLD)
     first: dict[str, Any] = {"touched": bool(contacts)}
     later: list[dict[str, float]] = []
     for j, (a, _) in enumerate(contacts):
