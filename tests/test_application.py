@@ -15,7 +15,7 @@ from itech_arm.cli.main import main
 from itech_arm.control.hybrid import Hybrid, ReferenceUpdate, condition_reference, selection_matrices, unit_step
 from itech_arm.control.impedance import modification_gains
 from itech_arm.control.reference import TaskReference
-from itech_arm.control.surface import ContactModel, ForceLine, SurfaceObserver
+from itech_arm.control.surface import ContactModel, ForceLine, LocalQuadratic, SurfaceObserver
 from itech_arm.robot import Command, Robot, State
 from itech_arm.run.backend import Backend
 from itech_arm.sim import SceneConfig, SimRobot, Sine, Still
@@ -109,6 +109,79 @@ def test_the_observer_locks_a_plate_from_a_quarter_of_its_period(w: float, phase
     assert ob.confident and ob.omega == pytest.approx(w, rel=0.02)
     errors = [abs(ob.predict(t)[0] - plate(t)[0]) for t in n * 0.001 + np.arange(0.0, 2.0, 0.05)]
     assert max(errors) < 1.5e-3
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    coef=st.tuples(st.floats(-0.05, 0.05), st.floats(-0.1, 0.1), st.floats(-2.0, 2.0), st.floats(-5.0, 5.0)),
+    t0=st.floats(0.0, 100.0),
+    n=st.integers(10, 900),
+    window=st.floats(0.05, 0.5),
+)
+def test_the_recent_quadratic_is_the_least_squares_one_of_its_window(
+    coef: tuple[float, float, float, float], t0: float, n: int, window: float
+) -> None:
+    """The running sums (moved to a new origin as time goes on) give numpy's least squares over the samples of
+    the window, a straight line below the quadratic span; on a cubic with noise, irregular sampling."""
+    rng = np.random.default_rng(n)
+    t = t0 + np.cumsum(rng.uniform(0.0005, 0.002, n))
+    y = coef[0] + coef[1] * (t - t0) + coef[2] * (t - t0) ** 2 + coef[3] * (t - t0) ** 3 + rng.normal(0, 2e-6, n)
+    fit = LocalQuadratic(window, quadratic_span=0.03)
+    for tk, yk in zip(t.tolist(), y.tolist(), strict=True):
+        fit.add(tk, yk)
+    got = fit.evaluate()
+    inside = t >= t[-1] - window
+    x = t[inside] - t[-1]
+    if inside.sum() < 4:
+        assert got is None
+        return
+    assert got is not None
+    quadratic = x[-1] - x[0] >= 0.03
+    A = np.stack((np.ones_like(x), x, 0.5 * x * x) if quadratic else (np.ones_like(x), x), axis=1)
+    want = np.linalg.lstsq(A, y[inside], rcond=None)[0]
+    assert got[0] == pytest.approx(want[0], abs=1e-9)
+    assert got[1] == pytest.approx(want[1], abs=1e-6 * (1.0 + abs(want[1])) / min(window, 0.05))
+    assert got[2] == pytest.approx(
+        want[2] if quadratic else 0.0, abs=1e-5 * (1.0 + abs(want[2] if quadratic else 0)) / min(window, 0.05) ** 2
+    )
+
+
+def _touch_at_the_turning_point(ob: SurfaceObserver, contact_ms: list[tuple[int, int]], end_ms: int) -> None:
+    """A 15 mm, 4 rad/s plate touched at t = 0, where it turns away from the pen (-15 mm, receding at 0.24 m/s^2),
+    the pen pressing 1 N in the given spans of milliseconds and lifted otherwise."""
+    rng = np.random.default_rng(5)
+    for k in range(end_ms):
+        t = k * 0.001
+        s, sd = -0.015 * np.cos(4.0 * t), 0.06 * np.sin(4.0 * t)
+        touching = any(a <= k < b for a, b in contact_ms)
+        f = 1.0 + rng.normal(0, 0.03) if touching else 0.0
+        ob.observe(t, 0.40 + s + (1e-4 if touching else -1e-3), sd, f)
+
+
+def test_the_tracker_follows_a_plate_that_turns_away_from_the_pen() -> None:
+    """Before the model: after 80 ms of contact at the plate's turning point the tracker has its acceleration
+    (0.24 m/s^2) and, once the pen has lost it, says where the receding plate is for the next 0.1 s to 0.5 mm and
+    for 0.1 s more to 2 mm (the triple-pole filter started from the impact's rate had -0.03 m/s^2 and
+    the plate coming towards the pen at 10 mm/s: the pen waited where the plate had been)."""
+    cm = ContactModel(10_000.0, 100.0, 0.40)
+    ob = SurfaceObserver(cm, 0.001)
+    _touch_at_the_turning_point(ob, [(0, 80)], 81)
+    assert not ob.confident and ob.mode == "tracker"
+    _, _, a = ob.predict(0.08)
+    assert a == pytest.approx(0.24, rel=0.15)
+    for t in np.arange(0.08, 0.30, 0.01):  # to 0.5 mm for 0.1 s, then to 2 mm (until 10 mm from where it was seen)
+        assert abs(ob.predict(t)[0] - (-0.015 * np.cos(4.0 * t))) < (5e-4 if t < 0.18 else 2e-3)
+
+
+def test_a_contact_that_resumes_continues_the_trackers_curve() -> None:
+    """A touch of 3 ms (the impact's samples only) 40 ms after the contact ended does not restart the tracker
+    from that touch's rate with no acceleration: the plate's curve goes on."""
+    cm = ContactModel(10_000.0, 100.0, 0.40)
+    ob = SurfaceObserver(cm, 0.001)
+    _touch_at_the_turning_point(ob, [(0, 80), (120, 123)], 124)
+    _, _, a = ob.predict(0.123)
+    assert a == pytest.approx(0.24, rel=0.15)
+    assert abs(ob.predict(0.2)[0] - (-0.015 * np.cos(4.0 * 0.2))) < 1e-3
 
 
 def test_the_observer_does_not_trust_a_sinusoid_seen_over_an_eighth_of_its_period() -> None:

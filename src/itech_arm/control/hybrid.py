@@ -346,7 +346,7 @@ class Hybrid(Controller):
             self._approach_extra += (g.approach_speed if self.observer.confident else g.search_speed) * h
             f_cmd = f_r
             y_cmd = self.contact.y0 + s + self._approach_extra + f_r / self.contact.stiffness
-            a_n = self.normal_position_law(y_cmd, s_dot, s_ddot if self.observer.confident else 0.0, y, yd)
+            a_n = self.normal_position_law(y_cmd, s_dot, s_ddot, y, yd)
         else:  # S22 = 1: position control, the taught height above where the plate is (Eq. 38 or predicted)
             self._approach_extra = 0.0
             self.force_integral *= 0.99  # the integral fades between letters
@@ -436,7 +436,7 @@ class Hybrid(Controller):
         c = self.contact
         g = self.gains
         ob = self.observer
-        ff = s_ddot if ob.confident else 0.0  # the plate's acceleration, from its model only
+        ff = s_ddot  # the plate's acceleration: from its model, else from the tracker's recent quadratic
         d, v = ob.penetration, ob.penetration_rate
         tau_c = self.delays.command
         if tau_c > 0.0:  # roll forward over the commands already on their way, each for the time it will act

@@ -14,8 +14,11 @@ plate, a ramp and the paper's sinusoidal plate without being told which; when on
 second one is tried (its frequency chosen the same way). The model is trusted only while it
 predicts: its frequency is chosen on held-out samples, and once trusted every new sample is compared with its
 prediction; when that residual grows (a plate that is not one sinusoid, a plate that changed its motion) the
-observer drops the model and falls back to a model-free tracker of the surface (position, rate, acceleration),
-extrapolated for at most ``horizon`` s after the pen leaves the surface.
+observer drops the model and falls back to a model-free tracker of the surface (position, rate, acceleration:
+the least-squares quadratic of the last quarter second's samples, :class:`LocalQuadratic`), extrapolated for at
+most ``horizon`` s after the pen leaves the surface. Before the model, that tracker is all that knows where a
+plate is going: a pen touching a plate at its turning point, which then recedes at 0.24 m/s^2 (15 mm, 4 rad/s),
+follows it with the tracker's acceleration, and finds it again where the tracker's curve said it would be.
 
 **Delays.** The wrist sensor's reading may be older than the encoders' (``sensor_delay``: a UDP stream, a
 filter). The observer aligns each force sample with the tool position of its own time, and gives the contact's
@@ -99,6 +102,108 @@ def identify_contact(arm: Arm, t: FloatArray, q: FloatArray, f: FloatArray, norm
     return ContactModel.identify(y, yd, f, normal)
 
 
+class LocalQuadratic:
+    """The surface's recent motion, model-free: the least-squares quadratic through the samples of the last
+    ``window`` s, evaluated at the newest one (position, rate, acceleration). Samples from an earlier contact stay
+    in the window, so a contact that resumes after a short gap continues the same curve. Below ``quadratic_span``
+    s of samples the acceleration is not told from the noise and the fit is a straight line. O(1) per sample:
+    running sums of the powers of time (about an origin moved up to each newest sample every ``window`` s).
+
+    >>> fit = LocalQuadratic(window=0.25)
+    >>> for i in range(200):  # a surface at 1 mm, receding at 10 mm/s and accelerating at 0.2 m/s^2
+    ...     t = 0.001 * i
+    ...     fit.add(t, 0.001 + 0.01 * t + 0.1 * t * t)
+    >>> s, v, a = fit.evaluate()
+    >>> round(s * 1e3, 4), round(v * 1e3, 3), round(a, 4)
+    (6.9501, 49.8, 0.2)
+    """
+
+    def __init__(self, window: float = 0.25, quadratic_span: float = 0.03, min_samples: int = 4) -> None:
+        self.window = window
+        self.quadratic_span = quadratic_span
+        self.min_samples = min_samples
+        self._samples: deque[tuple[float, float]] = deque()
+        self._origin = 0.0
+        self._sums = [0.0] * 8  # sum of x^0..x^4, y, x y, x^2 y (x = t - origin)
+
+    def clear(self) -> None:
+        """Forget every sample."""
+        self._samples.clear()
+        self._sums = [0.0] * 8
+
+    @property
+    def t_last(self) -> float:
+        """The newest sample's time (s; -inf without samples)."""
+        return self._samples[-1][0] if self._samples else -math.inf
+
+    def add(self, t: float, y: float) -> None:
+        """One sample ``y`` (m) at ``t`` (s, increasing); samples older than the window are dropped."""
+        q = self._samples
+        q.append((t, y))
+        if t - self._origin > self.window:  # keep the powers of time small: re-origin at the newest sample
+            self._origin = t
+            while q and q[0][0] < t - self.window:
+                q.popleft()
+            self._sums = [0.0] * 8
+            for tk, yk in q:
+                self._accumulate(tk, yk, 1.0)
+            return
+        self._accumulate(t, y, 1.0)
+        while q[0][0] < t - self.window:
+            tk, yk = q.popleft()
+            self._accumulate(tk, yk, -1.0)
+
+    def _accumulate(self, t: float, y: float, sign: float) -> None:
+        x = t - self._origin
+        x2 = x * x
+        m = self._sums
+        m[0] += sign
+        m[1] += sign * x
+        m[2] += sign * x2
+        m[3] += sign * x2 * x
+        m[4] += sign * x2 * x2
+        m[5] += sign * y
+        m[6] += sign * x * y
+        m[7] += sign * x2 * y
+
+    def evaluate(self) -> tuple[float, float, float] | None:
+        """Position (m), rate (m/s) and acceleration (m/s^2) of the fit at the newest sample; None with fewer
+        than ``min_samples`` samples."""
+        q = self._samples
+        if len(q) < self.min_samples:
+            return None
+        S0, S1, S2, S3, S4, B0, B1, B2 = self._sums
+        c = q[-1][0] - self._origin  # centre the sums on the newest sample (u = x - c)
+        c2 = c * c
+        U1 = S1 - c * S0
+        U2 = S2 - 2.0 * c * S1 + c2 * S0
+        V0 = B0
+        V1 = B1 - c * B0
+        if q[-1][0] - q[0][0] < self.quadratic_span:  # a straight line: [U0 U1; U1 U2] p = [V0 V1]
+            det = S0 * U2 - U1 * U1
+            if det <= 0.0:
+                return None
+            return (V0 * U2 - V1 * U1) / det, (S0 * V1 - U1 * V0) / det, 0.0
+        U3 = S3 - 3.0 * c * S2 + 3.0 * c2 * S1 - c2 * c * S0
+        U4 = S4 - 4.0 * c * S3 + 6.0 * c2 * S2 - 4.0 * c2 * c * S1 + c2 * c2 * S0
+        V2 = B2 - 2.0 * c * B1 + c2 * B0
+        # [S0 U1 U2; U1 U2 U3; U2 U3 U4] p = [V0 V1 V2], Cramer's rule; y(u) = p0 + p1 u + p2 u^2
+        m11, m12, m13, m22, m23, m33 = S0, U1, U2, U2, U3, U4
+        c11 = m22 * m33 - m23 * m23
+        c12 = m13 * m23 - m12 * m33
+        c13 = m12 * m23 - m13 * m22
+        det = m11 * c11 + m12 * c12 + m13 * c13
+        if det <= 0.0:
+            return None
+        c22 = m11 * m33 - m13 * m13
+        c23 = m12 * m13 - m11 * m23
+        c33 = m11 * m22 - m12 * m12
+        p0 = (c11 * V0 + c12 * V1 + c13 * V2) / det
+        p1 = (c12 * V0 + c22 * V1 + c23 * V2) / det
+        p2 = (c13 * V0 + c23 * V1 + c33 * V2) / det
+        return p0, p1, 2.0 * p2
+
+
 class SurfaceObserver:
     """Samples the surface while in contact and predicts it (``predict(t) -> (s, s_dot, s_ddot)``, metres from
     the rest position along the normal). ``confident`` tells whether the sinusoid model is in use, ``mode`` names
@@ -138,6 +243,9 @@ class SurfaceObserver:
         f_sample: float = 0.5,
         max_force_rate: float = 30.0,
         tracker_bandwidth: float = 30.0,
+        track_window: float = 0.25,
+        quadratic_span: float = 0.03,
+        track_skip: float = 0.004,
         horizon: float = 0.3,
         margin: float = 0.01,
         min_cycles: float = 0.25,
@@ -179,6 +287,9 @@ class SurfaceObserver:
         self._trk = (0.0, 0.0, 0.0)
         self._trk_t = -math.inf
         self._tracking = False
+        self.recent = LocalQuadratic(track_window, quadratic_span, min_samples=8)
+        self.track_skip = track_skip
+        self._resumed = False  # the current contact continues the recent fit (it began within its window)
         self._history: deque[tuple[float, float, float]] = deque(maxlen=4096)
         # the samples and the model
         self._sample_t: list[float] = []
@@ -231,14 +342,31 @@ class SurfaceObserver:
             surface_rate = yd_s - rate
             self.now = surface
             self._seen = (min(self._seen[0], surface), max(self._seen[1], surface))
-            if not self._tracking:  # a fresh contact: the surface is here, moving at the rate the force tells
-                trk_s, trk_v, trk_a = surface, surface_rate, 0.0
+            if not self._tracking:
+                if ts - self.recent.t_last < self.recent.window:  # a contact resumed: the surface where the fit
+                    dtk = ts - self._trk_t  # of the recent samples had it
+                    trk_s, trk_v = trk_s + trk_v * dtk + 0.5 * trk_a * dtk * dtk, trk_v + trk_a * dtk
+                    self._resumed = True
+                else:  # a fresh contact: the surface is here, moving at the rate the force tells
+                    trk_s, trk_v, trk_a = surface, surface_rate, 0.0
+                    self._resumed = False
                 self._tracking = True
-            else:
+            elif ts - self._contact_since <= self.track_skip:  # the impact: its samples are not the surface's
                 trk_s, trk_v = trk_s + h * trk_v + 0.5 * h * h * trk_a, trk_v + h * trk_a
-                r = surface - trk_s
-                l1, l2, l3 = self._tracker_gains
-                trk_s, trk_v, trk_a = trk_s + h * l1 * r, trk_v + h * l2 * r, trk_a + h * l3 * r
+                if not self._resumed:
+                    r = surface - trk_s
+                    l1, l2, l3 = self._tracker_gains
+                    trk_s, trk_v, trk_a = trk_s + h * l1 * r, trk_v + h * l2 * r, trk_a + h * l3 * r
+            else:  # the recent samples' quadratic (the filter until it has enough of them)
+                self.recent.add(ts, surface)
+                fit = self.recent.evaluate()
+                if fit is None:
+                    trk_s, trk_v = trk_s + h * trk_v + 0.5 * h * h * trk_a, trk_v + h * trk_a
+                    r = surface - trk_s
+                    l1, l2, l3 = self._tracker_gains
+                    trk_s, trk_v, trk_a = trk_s + h * l1 * r, trk_v + h * l2 * r, trk_a + h * l3 * r
+                else:
+                    trk_s, trk_v, trk_a = fit
             self._trk_t = ts
             self.touching = True
             if not self.ever_touched:
