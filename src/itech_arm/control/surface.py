@@ -214,7 +214,18 @@ class SurfaceObserver:
         dt: the nominal control period (s); each :meth:`observe` uses the time actually elapsed.
         sensor_delay: how much older the force reading is than the encoders' (s).
         max_residual: the model is trusted while it predicts held-out samples to this RMS (m).
-        horizon: how long after contact the tracker's extrapolation is used (s); then the surface is held.
+        horizon: how long after contact the tracker's extrapolation is used (s); then the surface is held. Longer,
+            up to ``max_horizon`` (s), while the extrapolation moves the surface by less than ``reach`` (m): on a
+            plate at 0.5 rad/s the 2 s between two letters were 0.3 s of extrapolation and 1.7 s of a surface
+            held 7 mm short of the plate (the word at 10 mm: 15.5% force RMS, 8.7% with the reach).
+        track_window: the tracker's samples (s): the least-squares quadratic of the last ``track_window`` s of
+            them (:class:`LocalQuadratic`; a straight line below ``quadratic_span`` s), each contact's first
+            ``track_skip`` s (its impact) left out; the triple-pole filter (``tracker_bandwidth``, rad/s) only
+            until there are samples enough.
+        normal_tolerance: samples taken under a normal further than this (deg) from the current one are left
+            out of the fit (a tilting plate). 0.5 deg dropped the probe's samples on the 20 deg plate when the
+            estimated normal settled after it (the sensor offset's fit, ForceLine, came in with the stroke's
+            varying force), and with them the model (the tilted moving plate: 17.7% force RMS, 9.7% with 2 deg).
         margin: how far beyond the range of surface positions seen a prediction may go (m).
         f_min: the normal force (N) above which a contact begins.
         f_keep: while no model is trusted, the force (N) above which a contact goes on once begun (default
@@ -247,6 +258,9 @@ class SurfaceObserver:
         quadratic_span: float = 0.03,
         track_skip: float = 0.004,
         horizon: float = 0.3,
+        reach: float = 0.005,
+        max_horizon: float = 3.0,
+        normal_tolerance: float = 2.0,
         margin: float = 0.01,
         min_cycles: float = 0.25,
     ) -> None:
@@ -264,6 +278,9 @@ class SurfaceObserver:
         self.f_sample = f_sample
         self.max_force_rate = max_force_rate
         self.horizon = horizon
+        self.reach = reach
+        self.max_horizon = max_horizon
+        self.normal_tolerance = normal_tolerance
         self.margin = margin
         self.min_cycles = min_cycles
         self._seen = (math.inf, -math.inf)  # the lowest and highest surface seen (m)
@@ -438,15 +455,39 @@ class SurfaceObserver:
             return 0.0, 0.0, 0.0
         s, v, acc = self._trk
         dt = t - self._trk_t
-        if dt <= self.horizon:  # the tracker, extrapolated (while touching: across the sensor's delay)
+        hz = self.tracker_horizon()
+        if dt <= hz:  # the tracker, extrapolated (while touching: across the sensor's delay)
             return s + v * dt + 0.5 * acc * dt * dt, v + acc * dt, acc
-        hz = self.horizon  # beyond its horizon the extrapolation is not trusted: hold where it ended
+        # beyond its horizon the extrapolation is not trusted: hold where it ended
         return s + v * hz + 0.5 * acc * hz * hz, 0.0, 0.0
 
     def stale(self, t: float) -> bool:
         """True when nothing predicts the surface at ``t``: touched before, no trusted model, not touching now,
         and the tracker's extrapolation beyond its ``horizon`` (the surface is only held where it was last seen)."""
-        return self.ever_touched and not self.confident and not self.touching and t - self._trk_t > self.horizon
+        return (
+            self.ever_touched and not self.confident and not self.touching and t - self._trk_t > self.tracker_horizon()
+        )
+
+    def tracker_horizon(self) -> float:
+        """How long after the last contact the tracker's curve is followed (s): ``horizon``, or longer, up to
+        ``max_horizon``, while the curve moves the surface by less than ``reach`` (a slow plate).
+
+        >>> ob = SurfaceObserver(ContactModel(10_000.0, 100.0, 0.40), 0.001)
+        >>> ob._trk = (0.0, 0.004, 0.0)          # receding at 4 mm/s: 5 mm in 1.25 s
+        >>> round(ob.tracker_horizon(), 3)
+        1.25
+        >>> ob._trk = (0.0, 0.06, 0.24)          # 60 mm/s: the 0.3 s horizon
+        >>> ob.tracker_horizon()
+        0.3
+        """
+        _, v, a = self._trk
+        v, a = abs(v), abs(a)
+        r = self.reach
+        if a > 1e-12:
+            t = (math.sqrt(v * v + 2.0 * a * r) - v) / a  # |v| t + |a| t^2 / 2 = reach
+        else:
+            t = r / v if v > 1e-12 else math.inf
+        return max(self.horizon, min(t, self.max_horizon))
 
     @property
     def mode(self) -> str:
@@ -500,7 +541,7 @@ class SurfaceObserver:
             self._sample_p.pop(0)
             self._sample_n.pop(0)
         n = self.normal
-        cos_limit = math.cos(math.radians(0.5))
+        cos_limit = math.cos(math.radians(self.normal_tolerance))
         keep = [i for i, m in enumerate(self._sample_n) if float(m @ n) >= cos_limit]  # taken under this normal
         if len(keep) < 5:
             self.confident = False
