@@ -235,9 +235,17 @@ class Hybrid(Controller):
         # contact begins at its 0.3 N); without it the F/T noise on the light contact after a first touch ended it
         # for the observer while the law still pressed, and the pen followed the tracker's extrapolation away. Not
         # with the normal estimated: measured, it cost the tilted still plate 7.6% -> 14.1% (docs/contact.md, 4)
+        # Nor, with the normal estimated, is the tracker's curve followed beyond its 0.3 s horizon on a slow plate
+        # (``reach``): a still plate's samples along a turning normal seem to drift (the IT task on the 20 deg
+        # still plate: the pen came down 1 mm short, 8.9% -> 10.6%)
         self.observer = SurfaceObserver(
-            contact, self.dt, sensor_delay=self.delays.sensor, f_keep=None if estimate_normal else self.gains.threshold
+            contact,
+            self.dt,
+            sensor_delay=self.delays.sensor,
+            f_keep=None if estimate_normal else self.gains.threshold,
         )
+        if estimate_normal:
+            self.observer.reach = 0.0
         self.eq38 = ReferenceUpdate(eps, self.dt, self.gains.threshold)
         self.limits = TorqueLimits(arm)
         self.saturation = self.limits.saturation
@@ -346,7 +354,7 @@ class Hybrid(Controller):
             self._approach_extra += (g.approach_speed if self.observer.confident else g.search_speed) * h
             f_cmd = f_r
             y_cmd = self.contact.y0 + s + self._approach_extra + f_r / self.contact.stiffness
-            a_n = self.normal_position_law(y_cmd, s_dot, s_ddot if self.observer.confident else 0.0, y, yd)
+            a_n = self.normal_position_law(y_cmd, s_dot, s_ddot, y, yd)
         else:  # S22 = 1: position control, the taught height above where the plate is (Eq. 38 or predicted)
             self._approach_extra = 0.0
             self.force_integral *= 0.99  # the integral fades between letters
@@ -436,7 +444,7 @@ class Hybrid(Controller):
         c = self.contact
         g = self.gains
         ob = self.observer
-        ff = s_ddot if ob.confident else 0.0  # the plate's acceleration, from its model only
+        ff = s_ddot  # the plate's acceleration: from its model, else from the tracker's recent quadratic
         d, v = ob.penetration, ob.penetration_rate
         tau_c = self.delays.command
         if tau_c > 0.0:  # roll forward over the commands already on their way, each for the time it will act
