@@ -21,8 +21,9 @@ from itech_arm.run.backend import Backend
 from itech_arm.sim import SceneConfig, SimRobot, Sine, Still
 from itech_arm.sim.bus import BusTiming
 from itech_arm.tasks.apply import ApplySetup, FirstTouch, apply, metrics_for, missed_targets
+from itech_arm.tasks.demonstrations import word
 from itech_arm.tasks.impedance_circle import CircleSetup, impedance_run
-from shared_runs import shared_run
+from itech_arm.tasks.two_stage import LearnSetup, TeachSetup, learn, teach
 
 EXACT = Backend(ideal=True)  # the old exact sensing, where a test says so
 
@@ -30,9 +31,10 @@ ARM = Arm.default()
 
 
 @pytest.fixture(scope="module")
-def learned_IT(learned_IT_K1):  # type: ignore[no-untyped-def]
-    """The word "IT" taught, then learned at K = 1 into a folder: the session's (tests/conftest.py)."""
-    learned, _, out = learned_IT_K1
+def learned_IT(tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped-def]
+    out = tmp_path_factory.mktemp("learn_IT")
+    rec, _ = teach(ARM, TeachSetup(word("IT")))
+    learned, _ = learn(ARM, rec, LearnSetup(K=1.0), out=out)
     return learned, out
 
 
@@ -225,17 +227,9 @@ def test_hybrid_on_a_still_plate(learned_IT, tmp_path: Path) -> None:  # type: i
     assert (tmp_path / "fig9.png").exists() and (tmp_path / "force.png").exists()
 
 
-@pytest.fixture(scope="module")
-def moving_after_probe(learned_IT, tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped-def]
-    """The paper's moving plate after a 5 s probe (the default reference update, ``predict``): one run that
-    two tests read (once per session, whichever xdist worker asks first: tests/conftest.py)."""
-    return shared_run(
-        tmp_path_factory, "apply_moving_probe5", lambda _: apply(ARM, learned_IT[0], ApplySetup(probe=5.0))
-    )
-
-
-def test_hybrid_follows_the_moving_plate_after_the_probe(moving_after_probe) -> None:  # type: ignore[no-untyped-def]
-    m = moving_after_probe
+def test_hybrid_follows_the_moving_plate_after_the_probe(learned_IT) -> None:  # type: ignore[no-untyped-def]
+    learned, _ = learned_IT
+    m = apply(ARM, learned, ApplySetup(probe=5.0))
     assert m["surface_observer"]["confident"]
     assert m["surface_observer"]["omega"] == pytest.approx(2.0, rel=0.01)
     assert m["inplane_rms_mm"] < 1.0
@@ -244,10 +238,10 @@ def test_hybrid_follows_the_moving_plate_after_the_probe(moving_after_probe) -> 
     assert m["force_rms_error_pct"] < 15.0
 
 
-def test_eq38_alone_is_worse_than_prediction_on_the_moving_plate(learned_IT, moving_after_probe) -> None:  # type: ignore[no-untyped-def]
+def test_eq38_alone_is_worse_than_prediction_on_the_moving_plate(learned_IT) -> None:  # type: ignore[no-untyped-def]
     learned, _ = learned_IT
     eq38 = apply(ARM, learned, ApplySetup(probe=5.0, reference_update="eq38"))
-    pred = moving_after_probe  # apply(ARM, learned, ApplySetup(probe=5.0, reference_update="predict"))
+    pred = apply(ARM, learned, ApplySetup(probe=5.0, reference_update="predict"))
     assert pred["force_rms_error_pct"] < eq38["force_rms_error_pct"]
 
 

@@ -21,7 +21,6 @@ from itech_arm.run.cases import Case, StudyInterrupted, WorkerDiedError, run_cas
 from itech_arm.run.demo_file import load
 from itech_arm.tasks.demonstrations import from_csv
 from itech_arm.tasks.two_stage import study
-from shared_runs import shared_run
 
 
 def _alive(pid: int) -> bool:
@@ -38,15 +37,11 @@ CASES = ("stage1_10000", "stage1_2000", "stage2_10000_K1", "stage2_2000_K1")
 
 @pytest.fixture(scope="module")
 def serial(tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, dict[str, Any], Path]:
-    """A two-stiffness teaching study on a 6 mm line, one case after another: the reference (run once per session,
-    whichever xdist worker asks first)."""
-
-    def make(tmp: Path) -> tuple[Any, dict[str, Any], Path]:
-        (tmp / "line.csv").write_text("u,v\n0,0\n0.006,0\n", encoding="utf-8")
-        demo = from_csv(tmp / "line.csv")
-        return demo, study(Arm.default(), demo, Ks=(1.0,), stiffnesses=STIFFNESSES, out=tmp / "out", workers=1), tmp
-
-    return shared_run(tmp_path_factory, "study_serial", make)  # type: ignore[no-any-return]
+    """A two-stiffness teaching study on a 6 mm line, one case after another: the reference."""
+    tmp = tmp_path_factory.mktemp("study_serial")
+    (tmp / "line.csv").write_text("u,v\n0,0\n0.006,0\n", encoding="utf-8")
+    demo = from_csv(tmp / "line.csv")
+    return demo, study(Arm.default(), demo, Ks=(1.0,), stiffnesses=STIFFNESSES, out=tmp / "out", workers=1), tmp
 
 
 def _same_as_serial(serial: tuple[Any, dict[str, Any], Path], data: dict[str, Any], out: Path) -> None:

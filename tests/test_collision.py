@@ -16,7 +16,6 @@ from itech_arm.sim import PlateConfig
 from itech_arm.tasks import collide as col
 from itech_arm.tasks.collision_replay import alarms
 from itech_arm.tasks.collision_sessions import record_demos
-from shared_runs import shared_run
 
 # The monitor's behaviour on exact encoders (--ideal). On the realistic default (whole counts, the drive's 4 ms
 # velocity estimate) the residual carries about 1 Nm of velocity-estimate noise: the fixed thresholds below then
@@ -88,18 +87,11 @@ def test_rigid_obstacle_is_detected_at_once(arm: Arm, tmp_path: Path) -> None:
 
 
 @pytest.fixture(scope="module")
-def writing(arm: Arm, tmp_path_factory: pytest.TempPathFactory) -> tuple[list[object], Thresholds]:
-    """ "IT" taught, and thresholds calibrated on its replay: once per session, whichever xdist worker asks first."""
-
-    def make(_: Path) -> tuple[list[object], Thresholds]:
-        recs = record_demos(arm, [("word", "IT")], PlateConfig(), seed=0)
-        th, info, _ = col.calibrate(
-            arm, arm, recs, seed=5, margin=3.0, backend=EXACT
-        )  # a short calibration: a wide margin
-        assert info["duration_s"] > 5.0 and max(info["slow_fraction"]) > 0.1
-        return recs, th
-
-    return shared_run(tmp_path_factory, "collision_writing", make)  # type: ignore[no-any-return]
+def writing(arm: Arm) -> tuple[list[object], Thresholds]:
+    recs = record_demos(arm, [("word", "IT")], PlateConfig(), seed=0)
+    th, info, _ = col.calibrate(arm, arm, recs, seed=5, margin=3.0, backend=EXACT)  # a short calibration: a wide margin
+    assert info["duration_s"] > 5.0 and max(info["slow_fraction"]) > 0.1
+    return recs, th
 
 
 def test_writing_is_explained_by_the_wrist_sensor_and_raises_no_alarm(

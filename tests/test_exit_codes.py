@@ -15,7 +15,6 @@ import pytest
 
 from itech_arm.cli.main import build_parser, main
 from itech_arm.run import demo_file
-from shared_runs import shared_run
 
 
 def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
@@ -235,19 +234,16 @@ def test_commands_that_use_the_arm_take_arm(capsys: pytest.CaptureFixture[str]) 
 # --- apply, impedance, demo: 0, 1 and 2 each --------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def learned_I(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The letter I, taught and learned (K = 1) on the still plate: the shortest task apply can write (once per
-    session, whichever xdist worker asks first)."""
+    """The letter I, taught and learned (K = 1) on the still plate: the shortest task apply can write."""
     from itech_arm import Arm
     from itech_arm.tasks.demonstrations import word
     from itech_arm.tasks.two_stage import LearnSetup, TeachSetup, learn, teach
 
-    def make(out: Path) -> Path:
-        arm = Arm.default()
-        rec, _ = teach(arm, TeachSetup(word("I")))
-        learn(arm, rec, LearnSetup(K=1.0), out=out)
-        return out
-
-    return shared_run(tmp_path_factory, "learned_I", make)  # type: ignore[no-any-return]
+    arm = Arm.default()
+    out = tmp_path_factory.mktemp("learned_I")
+    rec, _ = teach(arm, TeachSetup(word("I")))
+    learn(arm, rec, LearnSetup(K=1.0), out=out)
+    return out
 
 
 @pytest.mark.parametrize(

@@ -38,7 +38,6 @@ from itech_arm.model.writer import dump_description, perturbed, write_descriptio
 from itech_arm.run.backend import Backend
 from itech_arm.tasks.identify import excite
 from itech_arm.trajectory.excitation import FourierTrajectory, Limits, fit_to_limits
-from shared_runs import shared_run
 
 DESC = load_description()
 BASE = base_parameters(DESC)
@@ -199,12 +198,8 @@ def test_condition_number_of_dependent_columns_is_infinite() -> None:
 # --- the run ---------------------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def identified_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, object]]:
-    """A short excitation of a perturbed arm, identified through the command line (``--json``); run once per
-    session, whichever xdist worker asks first (tests/conftest.py)."""
-    return shared_run(tmp_path_factory, "identified_run", _identified_run)  # type: ignore[no-any-return]
-
-
-def _identified_run(out: Path) -> tuple[Path, dict[str, object]]:
+    """A short excitation of a perturbed arm, identified through the command line (``--json``)."""
+    out = tmp_path_factory.mktemp("excite")
     excite(
         Arm.default(),
         truth=perturbed(DESC, 0.2, seed=3),

@@ -15,7 +15,6 @@ from itech_arm.dynamics.observer import MomentumObserver
 from itech_arm.run import demo_file as recording
 from itech_arm.tasks.demonstrations import word
 from itech_arm.tasks.one_stage_teaching import OneStageSetup, model_error, teach_one_stage, with_friction
-from shared_runs import shared_run
 
 
 @pytest.fixture(scope="module")
@@ -25,14 +24,9 @@ def low_friction(arm: Arm) -> Arm:
 
 @pytest.fixture(scope="module")
 def taught(low_friction: Arm, tmp_path_factory: pytest.TempPathFactory) -> tuple[recording.Recording, dict, Path]:  # type: ignore[type-arg]
-    """One-stage teaching of "I" on the low-friction arm, written to a folder (once per session, whichever xdist
-    worker asks first)."""
-
-    def make(out: Path) -> tuple[recording.Recording, dict, Path]:  # type: ignore[type-arg]
-        rec, m = teach_one_stage(low_friction, low_friction, OneStageSetup(word("I")), out=out)
-        return rec, m, out
-
-    return shared_run(tmp_path_factory, "one_stage_I", make)  # type: ignore[no-any-return]
+    out = tmp_path_factory.mktemp("one_stage")
+    rec, m = teach_one_stage(low_friction, low_friction, OneStageSetup(word("I")), out=out)
+    return rec, m, out
 
 
 def test_one_stage_records_motion_and_force_in_one_session(
@@ -71,14 +65,11 @@ def test_one_stage_file_is_version_2_and_round_trips(
         recording.save(tmp_path / "x.npz", no_force)
 
 
-def test_static_friction_hides_the_operator_from_the_observer(
-    arm: Arm,
-    taught: tuple[recording.Recording, dict, Path],  # type: ignore[type-arg]
-) -> None:
+def test_static_friction_hides_the_operator_from_the_observer(arm: Arm, low_friction: Arm) -> None:
     """The physical limit: a joint stuck in its harmonic drive's friction holds the operator's torque and
     neither the currents nor the encoders change, so guiding from the observer degrades with friction."""
     _, full = teach_one_stage(arm, arm, OneStageSetup(word("I")))
-    _, low, _ = taught  # teach_one_stage(low_friction, low_friction, OneStageSetup(word("I"))), written to a folder
+    _, low = teach_one_stage(low_friction, low_friction, OneStageSetup(word("I")))
     assert full["contact_fraction_in_strokes"] < low["contact_fraction_in_strokes"] - 0.15
     assert full["hand_path_lag_rms_mm"] > 1.5 * low["hand_path_lag_rms_mm"]
     assert full["hand_force_peak"] > 2.0 * low["hand_force_peak"]  # the operator must break the friction by hand

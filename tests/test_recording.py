@@ -23,7 +23,6 @@ from itech_arm.run import recording
 from itech_arm.run.rundir import read_csv
 from itech_arm.sim.scene import SceneConfig, build_mjcf
 from itech_arm.tasks.impedance_circle import CircleSetup, impedance_run
-from shared_runs import shared_run
 
 rr = pytest.importorskip("rerun")
 pytest.importorskip("datafusion")
@@ -35,17 +34,13 @@ SHORT = CircleSetup(plate="sine", duration=2.5, plate_start=0.5, plate_stop=2.0)
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """An impedance run of 2.5 s on the moving plate: its directory, with run.rrd written when it finished (once
-    per session, whichever xdist worker asks first)."""
-
-    def make(out: Path) -> Path:
-        with pytest.MonkeyPatch.context() as mp:  # (the test suite turns recordings off elsewhere: conftest.py)
-            mp.setenv("ITECH_ARM_RRD", "1")
-            with recording.session(rrd=True, background=True):  # by the session's recording process
-                impedance_run(ARM, SHORT, out=out)
-        return out
-
-    return shared_run(tmp_path_factory, "impedance_run_dir", make)  # type: ignore[no-any-return]
+    """An impedance run of 2.5 s on the moving plate: its directory, with run.rrd written when it finished."""
+    out = tmp_path_factory.mktemp("impedance")
+    with pytest.MonkeyPatch.context() as mp:  # (the test suite turns recordings off elsewhere: conftest.py)
+        mp.setenv("ITECH_ARM_RRD", "1")
+        with recording.session(rrd=True, background=True):  # by the session's recording process
+            impedance_run(ARM, SHORT, out=out)
+    return out
 
 
 def frame(path: Path, index: str | None = recording.TIMELINE) -> Any:

@@ -20,22 +20,15 @@ from itech_arm.run import demo_file as recording
 from itech_arm.sim import PlateConfig
 from itech_arm.tasks.demonstrations import from_csv, from_svg, star, word
 from itech_arm.tasks.two_stage import LearnSetup, TeachSetup, learn, teach
-from shared_runs import shared_run
 
 ARM = Arm.default()
 
 
 @pytest.fixture(scope="module")
-def demo_I(taught_IT) -> tuple[recording.Recording, dict, Path]:  # type: ignore[no-untyped-def, type-arg]
-    """teach(ARM, TeachSetup(word("IT")), out=...): the session's (tests/conftest.py)."""
-    return taught_IT  # type: ignore[no-any-return]
-
-
-@pytest.fixture(scope="module")
-def learned_K02(demo_I, tmp_path_factory: pytest.TempPathFactory) -> dict:  # type: ignore[no-untyped-def, type-arg]
-    """Stage 2 at K = 0.2 on the realistic sensing of ``demo_I``: its metrics, which two tests compare against
-    (one run, as each would make the same one; once per session, whichever xdist worker asks first)."""
-    return shared_run(tmp_path_factory, "learned_IT_K02", lambda _: learn(ARM, demo_I[0], LearnSetup(K=0.2))[1])  # type: ignore[no-any-return]
+def demo_I(tmp_path_factory: pytest.TempPathFactory) -> tuple[recording.Recording, dict, Path]:  # type: ignore[type-arg]
+    out = tmp_path_factory.mktemp("teach_I")
+    rec, m = teach(ARM, TeachSetup(word("IT")), out=out)
+    return rec, m, out
 
 
 def test_stage1_operator_writes_with_contact(demo_I) -> None:  # type: ignore[no-untyped-def]
@@ -77,19 +70,18 @@ def test_eq29_torques_follow_the_sensed_wrench() -> None:
         assert tau[i] == pytest.approx(3.0 * (f0 @ v + m0 @ om), abs=1e-5)
 
 
-def test_stage2_learns_the_force_and_stiffer_is_better(demo_I, learned_IT_K1) -> None:  # type: ignore[no-untyped-def]
+def test_stage2_learns_the_force_and_stiffer_is_better(demo_I) -> None:  # type: ignore[no-untyped-def]
     rec, _, _ = demo_I
     errs = {}
     for K in (0.1, 1.0):
-        # K = 1: learn(ARM, rec, LearnSetup(K=1.0)), the session's (tests/conftest.py)
-        m = learned_IT_K1[1] if K == 1.0 else learn(ARM, rec, LearnSetup(K=K))[1]
+        _, m = learn(ARM, rec, LearnSetup(K=K))
         errs[K] = m["mean_relative_error"]
         assert sum(m["torque_saturated_ticks"]) == 0
     assert errs[1.0] <= 0.04  # the paper's 4%
     assert errs[1.0] < errs[0.1]
 
 
-def test_stage2_without_contact_compensation_is_worse(demo_I, learned_K02) -> None:  # type: ignore[no-untyped-def]
+def test_stage2_without_contact_compensation_is_worse(demo_I) -> None:  # type: ignore[no-untyped-def]
     """Eq. 30-33 feed the measured contact force back through J^T; without it the contact pushes the replay off
     the taught motion, and the learned force is further from the true one."""
     rec, _, _ = demo_I
@@ -108,7 +100,7 @@ def test_stage2_without_contact_compensation_is_worse(demo_I, learned_K02) -> No
     # with the sensors as on the real arm (noise and quantisation fed back through J^T) the compensation no longer
     # helps the normal tracking (measured 17.1 um without against 17.2 um with); the learned force is still
     # closer to the true one with it (measured 4.9% against 4.6%)
-    with_comp = learned_K02  # learn(ARM, rec, LearnSetup(K=0.2))
+    _, with_comp = learn(ARM, rec, LearnSetup(K=0.2))
     _, without = learn(ARM, rec, LearnSetup(K=0.2, compensate_contact=False))
     assert without["mean_relative_error"] > with_comp["mean_relative_error"]
     ref = TaskReference.from_joints(ARM, rec["t"][:10], rec["q"][:10], rec["qd"][:10])
@@ -258,11 +250,12 @@ def test_teach_cli_errors_are_one_line(capsys: pytest.CaptureFixture[str], tmp_p
     assert err.count("\n") == 2 and "itech-arm: error:" in err
 
 
-def test_softer_contact_gives_smaller_force_error_for_the_same_tracking(learned_K02) -> None:  # type: ignore[no-untyped-def]
+def test_softer_contact_gives_smaller_force_error_for_the_same_tracking(demo_I) -> None:  # type: ignore[no-untyped-def]
     """The learned-force error is about stiffness x normal tracking error: on a 2,000 N/m contact the same
     controller learns the force more accurately."""
+    rec, _, _ = demo_I
     soft, _ = teach(ARM, TeachSetup(word("IT"), plate=replace(PlateConfig(), stiffness=2_000.0)))
     _, m_soft = learn(ARM, soft, LearnSetup(K=0.2))
-    m_hard = learned_K02  # learn(ARM, rec, LearnSetup(K=0.2)) of the 10,000 N/m demonstration
+    _, m_hard = learn(ARM, rec, LearnSetup(K=0.2))
     assert m_soft["mean_relative_error"] < m_hard["mean_relative_error"]
     assert math.isfinite(m_soft["normal_tracking_rms_um"])
