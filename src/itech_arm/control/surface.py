@@ -479,10 +479,15 @@ class SurfaceObserver:
         >>> ob._trk = (0.0, 0.06, 0.24)          # 60 mm/s: the 0.3 s horizon
         >>> ob.tracker_horizon()
         0.3
+        >>> ob._trk, ob.reach = (0.0, 0.0, 0.0), 0.0   # no reach (the normal estimated): the horizon, whatever the rate
+        >>> ob.tracker_horizon()
+        0.3
         """
+        r = self.reach
+        if r <= 0.0:
+            return self.horizon
         _, v, a = self._trk
         v, a = abs(v), abs(a)
-        r = self.reach
         if a > 1e-12:
             t = (math.sqrt(v * v + 2.0 * a * r) - v) / a  # |v| t + |a| t^2 / 2 = reach
         else:
