@@ -369,21 +369,11 @@ class SurfaceObserver:
                     self._resumed = False
                 self._tracking = True
             elif ts - self._contact_since <= self.track_skip:  # the impact: its samples are not the surface's
-                trk_s, trk_v = trk_s + h * trk_v + 0.5 * h * h * trk_a, trk_v + h * trk_a
-                if not self._resumed:
-                    r = surface - trk_s
-                    l1, l2, l3 = self._tracker_gains
-                    trk_s, trk_v, trk_a = trk_s + h * l1 * r, trk_v + h * l2 * r, trk_a + h * l3 * r
+                trk_s, trk_v, trk_a = self._filter(trk_s, trk_v, trk_a, h, None if self._resumed else surface)
             else:  # the recent samples' quadratic (the filter until it has enough of them)
                 self.recent.add(ts, surface)
                 fit = self.recent.evaluate()
-                if fit is None:
-                    trk_s, trk_v = trk_s + h * trk_v + 0.5 * h * h * trk_a, trk_v + h * trk_a
-                    r = surface - trk_s
-                    l1, l2, l3 = self._tracker_gains
-                    trk_s, trk_v, trk_a = trk_s + h * l1 * r, trk_v + h * l2 * r, trk_a + h * l3 * r
-                else:
-                    trk_s, trk_v, trk_a = fit
+                trk_s, trk_v, trk_a = self._filter(trk_s, trk_v, trk_a, h, surface) if fit is None else fit
             self._trk_t = ts
             self.touching = True
             if not self.ever_touched:
@@ -410,6 +400,16 @@ class SurfaceObserver:
         if self.touching and t - self._last_fit >= every and len(self._sample_t) >= 5:
             self._fit(ts)
             self._last_fit = t
+
+    def _filter(self, s: float, v: float, a: float, h: float, surface: float | None) -> tuple[float, float, float]:
+        """The triple-pole filter's step: the state carried ``h`` s forward, then corrected towards ``surface``
+        (None: carried only)."""
+        s, v = s + h * v + 0.5 * h * h * a, v + h * a
+        if surface is None:
+            return s, v, a
+        r = surface - s
+        l1, l2, l3 = self._tracker_gains
+        return s + h * l1 * r, v + h * l2 * r, a + h * l3 * r
 
     def set_pivot(self, pivot: FloatArray) -> None:
         """Take positions along the normal about ``pivot`` (m, frame 0; best a point on the plate where the task
