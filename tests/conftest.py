@@ -58,10 +58,24 @@ def compiled_kernels_loaded() -> None:
 LINE_MODULES = ("test_hardware_", "test_hil_", "test_backends_wired")
 
 
+def _module_fixtures(item: pytest.Item) -> bool:
+    """Whether the test uses a module-scoped fixture (a run taught, learned or identified once for its module)."""
+    info = getattr(item, "_fixtureinfo", None)
+    if info is None:
+        return False
+    return any(defs and defs[-1].scope == "module" for defs in info.name2fixturedefs.values())
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """The tests that run an emulated RS485 line (socat, driver-sim, mdport as processes) share one xdist worker
     (``--dist loadgroup``, scripts/test): one line at a time on the machine, as one arm has one bus, so two
-    emulated lines never starve each other's drives."""
+    emulated lines never starve each other's drives.
+
+    The tests of a module that share a module-scoped fixture (a taught and learned task, an identification run,
+    an installed wheel) run on one worker too: spread over both, each worker made that run again (seen as two
+    setups of the same fixture in ``--durations``)."""
     for item in items:
         if item.path.name.startswith(LINE_MODULES):
             item.add_marker(pytest.mark.xdist_group("line"))
+        elif _module_fixtures(item):
+            item.add_marker(pytest.mark.xdist_group(item.path.stem))
