@@ -116,6 +116,9 @@ KINEMATICS = [
 ]
 OWN_LAYERS = ("itech_arm.dynamics", "itech_arm.sim", "itech_arm.run.recording", "itech_arm.run.video")
 TYPES_ONLY = ("numpy.typing",)  # the annotations' types (TYPE_CHECKING), 2.5 ms of CPU at start-up here
+# For writing files only (argparse imports shutil to size its help, tempfile brings it too): a command that prints
+# its result needs neither (shutil with zlib, bz2 and lzma: 3-4 ms of CPU at start-up here)
+FILES_ONLY = ("shutil", "tempfile")
 
 _KINEMATICS_PROBE = """
 import contextlib, io, json, sys
@@ -129,10 +132,25 @@ print(json.dumps([code, len(buf.getvalue()), loaded]))
 
 
 def test_kinematics_commands_import_numpy_and_nothing_heavier() -> None:
-    for argv in KINEMATICS:  # a fresh process each: what one command loads is not charged to the next
-        probe = _KINEMATICS_PROBE.format(argv=argv, watched=(*HEAVY, *TYPES_ONLY, *OWN_LAYERS))
+    json_too = [[*argv, "--json"] for argv in KINEMATICS if argv[0] != "export"]  # (export has no --json)
+    for argv in [*KINEMATICS, *json_too]:  # a fresh process each: what one command loads is not charged to the next
+        probe = _KINEMATICS_PROBE.format(argv=argv, watched=(*HEAVY, *TYPES_ONLY, *OWN_LAYERS, *FILES_ONLY))
         done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=True)
         code, printed, loaded = json.loads(done.stdout.splitlines()[-1])
         name = " ".join(argv)
         assert code == 0 and printed > 0, name  # it ran and printed its result
         assert loaded == ["numpy"], f"itech-arm {name} imports {', '.join(loaded)}"  # numpy: the check sees it
+
+
+@pytest.mark.parametrize("columns", [None, "120", "45", "0", "-3", "wide"])
+def test_the_help_is_as_wide_as_argparse_makes_it(monkeypatch: pytest.MonkeyPatch, columns: str | None) -> None:
+    """:func:`common.terminal_columns` (which spares every start shutil's import) is the width argparse takes
+    from ``shutil.get_terminal_size()``: ``COLUMNS``, else the terminal, else 80."""
+    import shutil
+
+    if columns is None:
+        monkeypatch.delenv("COLUMNS", raising=False)
+    else:
+        monkeypatch.setenv("COLUMNS", columns)
+    assert common.terminal_columns() == shutil.get_terminal_size().columns
+    assert common.HelpFormatter("itech-arm")._width == argparse.HelpFormatter("itech-arm")._width

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
@@ -24,6 +23,8 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     >>> (d / "b.bin").read_bytes(), sorted(p.name for p in d.iterdir())
     (b'42', ['b.bin'])
     """
+    import tempfile  # here, not at the top: a command that prints its result starts without it (and shutil)
+
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     fd, name = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)

@@ -39,8 +39,35 @@ def fixed(value: float, digits: int = 6, width: int = 0) -> str:
     return f"{v:{width}.{digits}f}"
 
 
+def terminal_columns() -> int:
+    """The terminal's width in columns, as argparse's help takes it from ``shutil.get_terminal_size()``:
+    ``COLUMNS`` when it is a positive whole number, else the width of the terminal on ``sys.__stdout__``, else
+    80. Here so that a parser is built without importing shutil (and zlib, bz2 and lzma with it), which argparse
+    does for its first help formatter (it makes one for every option it adds): 3-4 ms of every start, for
+    commands that write no file."""
+    try:
+        columns = int(os.environ["COLUMNS"])
+    except (KeyError, ValueError):
+        columns = 0
+    if columns > 0:
+        return columns
+    stdout = sys.__stdout__
+    if stdout is None:
+        return 80
+    try:
+        return os.get_terminal_size(stdout.fileno()).columns or 80
+    except (AttributeError, ValueError, OSError):
+        return 80
+
+
 class HelpFormatter(argparse.HelpFormatter):
-    """Help with every option's default, unless its help text already gives it."""
+    """Help with every option's default, unless its help text already gives it (the width as argparse's own,
+    :func:`terminal_columns` less 2)."""
+
+    def __init__(
+        self, prog: str, indent_increment: int = 2, max_help_position: int = 24, width: int | None = None
+    ) -> None:
+        super().__init__(prog, indent_increment, max_help_position, terminal_columns() - 2 if width is None else width)
 
     def _get_help_string(self, action: argparse.Action) -> str | None:
         text = action.help or ""

@@ -10,12 +10,14 @@ import platform
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from itech_arm.files import atomic_open, write_text
+
+if TYPE_CHECKING:  # the annotations' types only: --json starts without numpy.typing
+    from numpy.typing import NDArray
 
 
 def write_json(path: str | Path, obj: Any) -> Path:
