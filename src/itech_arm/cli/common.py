@@ -64,10 +64,10 @@ class HelpFormatter(argparse.HelpFormatter):
     """Help with every option's default, unless its help text already gives it (the width as argparse's own,
     :func:`terminal_columns` less 2)."""
 
-    def __init__(
-        self, prog: str, indent_increment: int = 2, max_help_position: int = 24, width: int | None = None
-    ) -> None:
-        super().__init__(prog, indent_increment, max_help_position, terminal_columns() - 2 if width is None else width)
+    def __init__(self, prog: str, *args: Any, **kwargs: Any) -> None:
+        if len(args) < 3 and kwargs.get("width") is None:  # (indent_increment, max_help_position, width, ...)
+            kwargs["width"] = terminal_columns() - 2
+        super().__init__(prog, *args, **kwargs)
 
     def _get_help_string(self, action: argparse.Action) -> str | None:
         text = action.help or ""
