@@ -184,6 +184,35 @@ def test_a_contact_that_resumes_continues_the_trackers_curve() -> None:
     assert abs(ob.predict(0.2)[0] - (-0.015 * np.cos(4.0 * 0.2))) < 1e-3
 
 
+def _slow_plate_touched(ob: SurfaceObserver, amplitude: float, phase: float, touch_ms: int, end_ms: int) -> None:
+    """A plate at 0.5 rad/s, ``amplitude * sin(0.5 t + phase)`` (m), the pen pressing 1 N for the first
+    ``touch_ms`` milliseconds and lifted 1 mm after."""
+    rng = np.random.default_rng(7)
+    for k in range(end_ms):
+        t = k * 0.001
+        s, sd = amplitude * np.sin(0.5 * t + phase), 0.5 * amplitude * np.cos(0.5 * t + phase)
+        touching = k < touch_ms
+        ob.observe(t, 0.40 + s + (1e-4 if touching else -1e-3), sd, 1.0 + rng.normal(0, 0.03) if touching else 0.0)
+
+
+def test_a_touch_too_short_for_the_fit_is_not_followed_past_the_horizon() -> None:
+    """A 10 ms touch of a 40 mm, 0.5 rad/s plate going down at 4 mm/s 0.4 s before it turns (the word's case at
+    phase 0): the impact's force-derived rate is followed for the 0.3 s horizon, then the surface is held (it was
+    followed while it moved less than the 5 mm reach, 1.2 s, past the plate's turn: 5.9 mm off in that run).
+    A one-second stroke on a 10 mm plate receding at 5 mm/s is followed past the horizon, to 1 mm a second
+    later (held, it would be 5 mm off)."""
+    cm = ContactModel(10_000.0, 100.0, 0.40)
+    short = SurfaceObserver(cm, 0.001)
+    _slow_plate_touched(short, 0.040, -0.5 * np.pi - 0.2, 10, 11)
+    assert short.ever_touched and short.tracker_horizon() == pytest.approx(short.horizon)
+    assert short.predict(0.5)[1] == 0.0  # held
+    stroke = SurfaceObserver(cm, 0.001)
+    _slow_plate_touched(stroke, 0.010, 0.0, 1000, 1001)
+    assert stroke.tracker_horizon() > 1.0
+    for t in (1.5, 2.0):
+        assert abs(stroke.predict(t)[0] - 0.010 * np.sin(0.5 * t)) < 1e-3
+
+
 def test_the_observer_does_not_trust_a_sinusoid_seen_over_an_eighth_of_its_period() -> None:
     cm = ContactModel(10_000.0, 100.0, 0.40)
     ob = SurfaceObserver(cm, 0.001)

@@ -136,6 +136,11 @@ class LocalQuadratic:
         """The newest sample's time (s; -inf without samples)."""
         return self._samples[-1][0] if self._samples else -math.inf
 
+    @property
+    def span(self) -> float:
+        """The time from the oldest sample in the window to the newest (s; 0 with fewer than two)."""
+        return self._samples[-1][0] - self._samples[0][0] if len(self._samples) > 1 else 0.0
+
     def add(self, t: float, y: float) -> None:
         """One sample ``y`` (m) at ``t`` (s, increasing); samples older than the window are dropped."""
         q = self._samples
@@ -303,6 +308,7 @@ class SurfaceObserver:
         # the tracker (surface position, rate, acceleration at the sensor's time) and the encoders' history
         self._trk = (0.0, 0.0, 0.0)
         self._trk_t = -math.inf
+        self._trk_span = 0.0  # s of samples the tracker's curve rests on (0: the impact's filter)
         self._tracking = False
         self.recent = LocalQuadratic(track_window, quadratic_span, min_samples=8)
         self.track_skip = track_skip
@@ -367,13 +373,19 @@ class SurfaceObserver:
                 else:  # a fresh contact: the surface is here, moving at the rate the force tells
                     trk_s, trk_v, trk_a = surface, surface_rate, 0.0
                     self._resumed = False
+                    self._trk_span = 0.0
                 self._tracking = True
             elif ts - self._contact_since <= self.track_skip:  # the impact: its samples are not the surface's
                 trk_s, trk_v, trk_a = self._filter(trk_s, trk_v, trk_a, h, None if self._resumed else surface)
             else:  # the recent samples' quadratic (the filter until it has enough of them)
                 self.recent.add(ts, surface)
                 fit = self.recent.evaluate()
-                trk_s, trk_v, trk_a = self._filter(trk_s, trk_v, trk_a, h, surface) if fit is None else fit
+                if fit is None:
+                    trk_s, trk_v, trk_a = self._filter(trk_s, trk_v, trk_a, h, surface)
+                    self._trk_span = 0.0
+                else:
+                    trk_s, trk_v, trk_a = fit
+                    self._trk_span = self.recent.span
             self._trk_t = ts
             self.touching = True
             if not self.ever_touched:
@@ -470,12 +482,20 @@ class SurfaceObserver:
 
     def tracker_horizon(self) -> float:
         """How long after the last contact the tracker's curve is followed (s): ``horizon``, or longer, up to
-        ``max_horizon``, while the curve moves the surface by less than ``reach`` (a slow plate).
+        ``max_horizon``, while the curve moves the surface by less than ``reach`` (a slow plate), if the curve
+        rests on half a ``track_window`` of samples or more. A touch too short for the fit leaves only the
+        impact's force-derived rate, which says nothing of where the plate turns: the word on a 40 mm / 0.5 rad/s
+        plate touched for 10 ms near the plate's lowest point, and that rate (4 mm/s) followed for 1.2 s put the
+        surface 5.9 mm past the plate that had turned (12.7% force RMS in the next stroke's case, 8.3% without).
 
         >>> ob = SurfaceObserver(ContactModel(10_000.0, 100.0, 0.40), 0.001)
-        >>> ob._trk = (0.0, 0.004, 0.0)          # receding at 4 mm/s: 5 mm in 1.25 s
+        >>> ob._trk, ob._trk_span = (0.0, 0.004, 0.0), 0.25   # receding at 4 mm/s: 5 mm in 1.25 s
         >>> round(ob.tracker_horizon(), 3)
         1.25
+        >>> ob._trk_span = 0.006                 # the same rate from a 10 ms touch: the horizon
+        >>> ob.tracker_horizon()
+        0.3
+        >>> ob._trk_span = 0.25
         >>> ob._trk = (0.0, 0.06, 0.24)          # 60 mm/s: the 0.3 s horizon
         >>> ob.tracker_horizon()
         0.3
@@ -484,7 +504,7 @@ class SurfaceObserver:
         0.3
         """
         r = self.reach
-        if r <= 0.0:
+        if r <= 0.0 or self._trk_span < 0.5 * self.recent.window:
             return self.horizon
         _, v, a = self._trk
         v, a = abs(v), abs(a)
