@@ -246,6 +246,7 @@ class Hybrid(Controller):
         )
         if estimate_normal:
             self.observer.reach = 0.0
+            self.observer.fit_slope = True
         self.eq38 = ReferenceUpdate(eps, self.dt, self.gains.threshold)
         self.limits = TorqueLimits(arm)
         self.saturation = self.limits.saturation

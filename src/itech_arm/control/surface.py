@@ -240,6 +240,13 @@ class SurfaceObserver:
         min_cycles: the least part of its period the samples must span for the sinusoid to be trusted (and at
             least 1 s): a quarter of a slow plate's period (0.5 rad/s: 3.1 s) is often all the first stroke
             sees, and the held-out prediction, not the span, is what tells a wrong model.
+
+    With ``fit_slope`` set (the controller estimates the normal), each fit also takes the plane's slope across
+    the current normal (``slope``, two components along the plane's axes): an estimated normal 0.5 deg off puts
+    the surface 0.4 mm higher 50 mm from the pivot, which the sinusoid alone cannot follow as the pen moves
+    from letter to letter. The prediction is then the surface under the pen's latest position (within the
+    samples' extent: the slope is not extrapolated beyond where the pen has written), for the model and for
+    the tracker (its surface carried from where the pen last touched).
     """
 
     def __init__(
@@ -325,6 +332,14 @@ class SurfaceObserver:
         # angle then moves the surface samples by that angle times their distance from it, not from the base
         self.pivot = np.zeros(3)
         self._pivot_height = -contact.y0  # n0 . pivot - y0 (n0 the contact's normal)
+        # the plane's slope across the current normal (an estimated normal's error), fitted with the model when
+        # ``fit_slope``: a sample at in-plane offset (u, v) from the pivot is at h(t) + g_u u + g_v v
+        self.fit_slope = False
+        self.slope = np.zeros(2)
+        self._slope_axes = np.zeros((2, 3))
+        self._slope_range = (np.zeros(2), np.zeros(2))
+        self._p_now: FloatArray | None = None
+        self._p_trk: FloatArray | None = None  # the pen's position at the tracker's latest sample
         self.model: tuple[float, ...] | None = None  # (a, b, t_m, c, d, w)
         self.second: tuple[float, float, float] | None = None  # (c2, d2, w2): a second sinusoid, if one is needed
         self.omega: float | None = None
@@ -346,6 +361,8 @@ class SurfaceObserver:
         self._t_prev = t
         self.t_now = t
         self._history.append((t, y, yd))
+        if p is not None:
+            self._p_now = np.array(p, dtype=np.float64)
         ts = t - self.sensor_delay  # the force's own time
         y_s, yd_s = self._encoders_at(ts)
         f_rate = (f - self._f_prev) / h
@@ -387,6 +404,7 @@ class SurfaceObserver:
                     trk_s, trk_v, trk_a = fit
                     self._trk_span = self.recent.span
             self._trk_t = ts
+            self._p_trk = None if self._p_now is None else self._p_now.copy()
             self.touching = True
             if not self.ever_touched:
                 self.ever_touched = True
@@ -432,7 +450,7 @@ class SurfaceObserver:
 
     def set_normal(self, n: FloatArray) -> None:
         """The normal the controller now uses (unit, frame 0): samples taken under a different one are dropped
-        from the fit when it has turned by more than half a degree."""
+        from the fit when it has turned by more than ``normal_tolerance``."""
         self.normal = np.asarray(n, dtype=np.float64).copy()
 
     def predict(self, t: float) -> tuple[float, float, float]:
@@ -447,7 +465,7 @@ class SurfaceObserver:
             swing = math.hypot(self.model[3], self.model[4])
             if self.second is not None:
                 swing += math.hypot(self.second[0], self.second[1])
-            centre = self.model[0] + self.model[1] * (t - self.model[2])
+            centre = self.model[0] + self.model[1] * (t - self.model[2]) + self._slope_at_pen()
             lo, hi = min(lo, centre - swing), max(hi, centre + swing)
         if s < lo - self.margin or s > hi + self.margin:
             return min(max(s, lo - self.margin), hi + self.margin), 0.0, 0.0
@@ -462,10 +480,12 @@ class SurfaceObserver:
                 c2, d2, w2 = self.second
                 sw, cw = math.sin(w2 * t), math.cos(w2 * t)
                 s, v, acc = s + c2 * sw + d2 * cw, v + w2 * (c2 * cw - d2 * sw), acc - w2 * w2 * (c2 * sw + d2 * cw)
-            return s, v, acc
+            return s + self._slope_at_pen(), v, acc
         if not self.ever_touched:
             return 0.0, 0.0, 0.0
         s, v, acc = self._trk
+        if self._p_trk is not None:  # the tracker's surface was under the pen where it last touched
+            s += self._slope_at_pen(self._p_trk)
         dt = t - self._trk_t
         hz = self.tracker_horizon()
         if dt <= hz:  # the tracker, extrapolated (while touching: across the sensor's delay)
@@ -572,12 +592,15 @@ class SurfaceObserver:
             self.confident = False
             return
         T = np.array([self._sample_t[i] for i in keep])
-        S = (np.array([self._sample_p[i] for i in keep]) - self.pivot) @ n + self._pivot_height
+        X = np.array([self._sample_p[i] for i in keep]) - self.pivot
+        S = X @ n + self._pivot_height
         span = float(T[-1] - T[0])
         if span < 1.0 or len(T) < 40:
             self.confident = False
             return
         tm = float(T.mean())
+        if self.fit_slope and self.omega is not None:
+            S = self._remove_slope(T, X, S, tm, n)
         if self.omega is None or not self.confident:
             cands = np.geomspace(self.omega_range[0], self.omega_range[1], 80)
         else:
@@ -637,6 +660,36 @@ class SurfaceObserver:
         self._accept(T, S, tm, span, w, pred_err, drift)
         if not self.confident and pred_err >= self.max_residual:  # not one sinusoid: try two
             self._fit_two(T, S, tm, span, train, test, w, local=False)
+
+    def _remove_slope(self, T: FloatArray, X: FloatArray, S: FloatArray, tm: float, n: FloatArray) -> FloatArray:
+        """Fit the plane's slope across the normal ``n`` with the last model's frequency (a drift and a
+        sinusoid in time, a plane in the samples' in-plane offsets ``X`` from the pivot), keep it in ``slope`` and
+        return the samples as the surface at the pivot (the slope taken off)."""
+        e1 = np.cross(n, np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0]))
+        e1 /= float(np.sqrt(e1 @ e1))
+        e2 = np.cross(n, e1)
+        UV = X @ np.stack([e1, e2]).T  # (n, 2) in-plane offsets (m)
+        wide = np.ptp(UV, axis=0) >= 5e-3  # along an axis the samples span less of, no slope is told
+        self.slope = np.zeros(2)
+        if not wide.any():
+            return S
+        w = float(self.omega)  # type: ignore[arg-type]
+        A = np.column_stack([np.ones_like(T), T - tm, np.sin(w * T), np.cos(w * T), UV[:, wide]])
+        x, *_ = np.linalg.lstsq(A, S, rcond=None)
+        self.slope[wide] = x[4:]
+        self._slope_axes = np.stack([e1, e2])
+        self._slope_range = (UV.min(axis=0), UV.max(axis=0))
+        return S - UV @ self.slope  # type: ignore[no-any-return]
+
+    def _slope_at_pen(self, since: FloatArray | None = None) -> float:
+        """The fitted slope's height (m) at the pen's latest position, from the pivot or from the point
+        ``since`` (0 without a slope); the pen's offsets are taken within the samples' extent."""
+        if not self.fit_slope or self._p_now is None or not self.slope.any():
+            return 0.0
+        uv = np.clip(self._slope_axes @ (self._p_now - self.pivot), *self._slope_range)
+        if since is not None:
+            uv = uv - np.clip(self._slope_axes @ (since - self.pivot), *self._slope_range)
+        return float(self.slope @ uv)
 
     def _fit_two(
         self,
