@@ -15,7 +15,7 @@ from itech_arm.cli.main import main
 from itech_arm.control.hybrid import Hybrid, ReferenceUpdate, condition_reference, selection_matrices, unit_step
 from itech_arm.control.impedance import modification_gains
 from itech_arm.control.reference import TaskReference
-from itech_arm.control.surface import ContactModel, ForceLine, LocalQuadratic, SurfaceObserver
+from itech_arm.control.surface import ContactModel, ForceLine, LocalQuadratic, SurfaceObserver, first_touch_bound
 from itech_arm.robot import Command, Robot, State
 from itech_arm.run.backend import Backend
 from itech_arm.sim import SceneConfig, SimRobot, Sine, Still
@@ -391,6 +391,28 @@ def test_a_spike_during_the_approach_is_counted() -> None:
     assert m["first_touch"]["closing_speed_mm_s"] == pytest.approx(45.0)
     assert {"peak_force_N", "first_touch_peak_N", "first_touch_bound_ratio"} <= set(missed_targets(m))
     assert not m["targets_met"]
+
+
+def test_the_first_touch_has_its_bound_at_the_loops_whole_reaction_beside_the_one_period_one() -> None:
+    """A 60 mm/s first touch through a bus-like loop (250 Hz, 2 + 2 ms, 1 ms of jitter): beside the bound the
+    target is judged by (one control period of reaction), the least peak at the loop's whole reaction (the period
+    and the delays), which is above 10 N there: no controller meets the 10 N target at that speed on that loop.
+    The targets are unchanged: the run still misses them."""
+    r = _quiet_run()
+    r["closing"][1990:2000] = 0.060
+    r["f"][2000:2030] = 12.5
+    cm = ContactModel(10_000.0, 100.0, 0.0)
+    ft = FirstTouch(cm, 120.0, 3.6, 0.004, press=1.0, delay=0.005)
+    m = metrics_for(
+        r["t"], r["p"], r["p"], r["f"], r["f_ref"], np.array([0, 1.0, 0]), closing_speed=r["closing"], first_touch=ft
+    )
+    first = m["first_touch"]
+    assert first["bound_N"] == pytest.approx(first_touch_bound(0.06, cm, 120.0, 3.6, 0.004))
+    assert first["bound_at_delay_N"] == pytest.approx(first_touch_bound(0.06, cm, 120.0, 3.6, 0.009))
+    assert first["bound_N"] < 10.0 < first["bound_at_delay_N"] < first["peak_N"]
+    assert first["bound_at_delay_reaction_ms"] == pytest.approx(9.0)
+    assert "first_touch_peak_N" in missed_targets(m) and not m["targets_met"]
+    assert "bound_at_delay_N" not in _metrics(_quiet_run())["first_touch"]  # no delay: one bound
 
 
 def test_the_first_touch_is_judged_by_its_bound_and_every_touch_after_it_as_a_re_contact() -> None:

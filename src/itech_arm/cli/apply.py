@@ -186,6 +186,11 @@ def apply_rows(d: dict[str, Any]) -> list[list[Any]]:
             ["first touch: peak [N]", ft["peak_N"], 10.0, mark("first_touch_peak_N")],
             ["first touch: closing speed [mm/s]", ft["closing_speed_mm_s"], "-", ""],
             ["first touch: bound [N]", ft.get("bound_N", float("nan")), "-", ""],
+            *(
+                [["first touch: bound at the loop's delays [N]", ft["bound_at_delay_N"], "-", ""]]
+                if "bound_at_delay_N" in ft
+                else []
+            ),
             ["first touch: peak / bound", ft.get("bound_ratio", float("nan")), 1.5, mark("first_touch_bound_ratio")],
             ["first touch: approach [s]", ft["approach_s"], 10.0, mark("approach_s")],
         ]

@@ -227,9 +227,12 @@ def cmd_study_contact(args: argparse.Namespace) -> int:
     def say(r: dict[str, Any]) -> None:
         if not args.json:
             miss = ", ".join(r["missed"]) or "every target met"
+            late = r.get("first_touch_bound_at_delay_N", float("nan"))
+            at_delay = f", {late:.1f} N least at the loop's delays" if late > r["first_touch_bound_N"] + 1e-9 else ""
             print(
                 f"{r['case']['name']}: first touch {r['first_touch_peak_N']:.1f} N at "
-                f"{r['first_touch_closing_mm_s']:.0f} mm/s ({r['first_touch_bound_ratio']:.2f}x bound), later "
+                f"{r['first_touch_closing_mm_s']:.0f} mm/s ({r['first_touch_bound_ratio']:.2f}x bound{at_delay}), "
+                f"later "
                 f"{r['later_contact_peak_ratio']:.2f}x, force {r['force_rms_error_pct']:.1f}%, plane "
                 f"{r['inplane_rms_mm']:.3f} mm; {miss}",
                 flush=True,

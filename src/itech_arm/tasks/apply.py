@@ -94,13 +94,15 @@ def with_probe(
 class FirstTouch:
     """What a first touch needs for its bound: the contact (true), and at the touch the tool's effective mass
     (kg) and braking authority (m/s^2) along the normal, the reaction time allowed (s) and the force the touch
-    is asked to settle at (N)."""
+    is asked to settle at (N), and the loop's own delays beyond the control period (s: the F/T stream's and the
+    commands', with their mean jitter), for the bound at the reaction the loop actually has."""
 
     contact: ContactModel
     mass: float
     authority: float
     reaction: float
     press: float = 0.0
+    delay: float = 0.0
 
 
 def _runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
@@ -180,6 +182,12 @@ def metrics_for(
                     authority_m_s2=ft.authority,
                     effective_mass_kg=ft.mass,
                 )
+                if ft.delay > 0.0:  # the least peak at the loop's whole reaction: what no controller can beat there
+                    late = first_touch_bound(max(v, 0.0), ft.contact, ft.mass, ft.authority, ft.reaction + ft.delay)
+                    first.update(
+                        bound_at_delay_N=max(late, float(f_ref[a : a + window].max()), ft.press),
+                        bound_at_delay_reaction_ms=1e3 * (ft.reaction + ft.delay),
+                    )
             continue
         ahead = [(sa, sb) for sa, sb in strokes if sb > a]  # the stroke this contact leads into (or the last one)
         sa, sb = ahead[0] if ahead else (strokes[-1] if strokes else (a, a + 1))
@@ -411,9 +419,11 @@ def measure(
     if len(touched):
         i0 = max(int(touched[0]) - 1, 0)
         mass, authority = normal_authority(arm, log.q[i0], normal[i0])
+        tm = a.timing
         first_touch = FirstTouch(
-            ContactModel(pc.stiffness, pc.damping, 0.0), mass, authority, a.robot.dt, ctrl.touch_force
-        )
+            ContactModel(pc.stiffness, pc.damping, 0.0), mass, authority, a.robot.dt, ctrl.touch_force,
+            delay=tm.ft_delay + tm.command_delay + tm.jitter,
+        )  # fmt: skip
     approach = 0.0
     if math.isfinite(ctrl.approach_start):
         end = ctrl.first_touch_time if math.isfinite(ctrl.first_touch_time) else log.t[-1]

@@ -197,6 +197,7 @@ def run_case(case: ContactCase, root: str | Path, arm_file: str | None = None) -
         "first_touch_closing_mm_s": ft.get("closing_speed_mm_s", float("nan")),
         "first_touch_bound_N": ft.get("bound_N", float("nan")),
         "first_touch_bound_ratio": ft.get("bound_ratio", float("inf")),
+        "first_touch_bound_at_delay_N": ft.get("bound_at_delay_N", ft.get("bound_N", float("nan"))),
         "approach_s": ft.get("approach_s", float("inf")),
         "out_of_contact_s": m["out_of_contact_s"],
         "torque_saturation_s": m["torque_saturation_s"],
