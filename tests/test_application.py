@@ -670,3 +670,27 @@ def test_the_contact_study_runs_its_cases_as_every_study_does(learned_IT, tmp_pa
     assert on_disk["cases"] == 1 and on_disk["rows"][0]["case"]["ft_delay"] == 0.004
     assert d["cases_meeting_every_target"] == sum(1 for r in d["rows"] if not r["missed"])
     assert all(np.isfinite(r["inplane_rms_mm"]) and r["first_touch_peak_N"] > 0 for r in d["rows"])
+    row = d["rows"][0]  # the 4 ms of F/T delay: the least peak at the loop's whole reaction is above the bound's
+    assert row["first_touch_bound_at_delay_N"] > row["first_touch_bound_N"]
+
+
+def test_the_contact_study_runs_a_sweep_through_a_bus_like_loop(learned_IT, tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """``--rate --ft-delay --command-delay --jitter`` put every case of the plates sweep on that loop; the
+    delays sweep, which sets its own, refuses them (exit 2, one line)."""
+    import shutil
+
+    from itech_arm.cli.main import main
+    from itech_arm.tasks.contact_study import learned_path
+
+    _, out = learned_IT
+    shutil.copytree(out, learned_path(tmp_path, "word").parent)
+    bus = ["--rate", "250", "--ft-delay", "2", "--command-delay", "2", "--jitter", "1"]
+    code = main(["study", "contact", "--sweep", "plates", "--shapes", "word", "--case", "word 10 mm 4 rad/s phase 0",
+                 *bus, "--out", str(tmp_path), "--json"])  # fmt: skip
+    assert code in (0, 1)
+    row = json.loads((tmp_path / "study_contact_plates.json").read_text())["rows"][0]
+    assert row["case"]["rate"] == 250.0 and row["case"]["ft_delay"] == 0.002 and row["case"]["jitter"] == 0.001
+    assert row["first_touch_bound_at_delay_N"] > row["first_touch_bound_N"]
+    capsys.readouterr()
+    assert main(["study", "contact", "--sweep", "delays", *bus, "--out", str(tmp_path)]) == 2
+    assert "the delays sweep sets its own loop" in capsys.readouterr().err

@@ -189,7 +189,9 @@ def _register_contact(ssub: Any) -> None:
         "many plates and loop timings, one independent case each: --sweep plates (sinusoids 10-40 mm, 0.5-4 "
         "rad/s, up to 60 mm/s, four phases, no probe), delays (F/T and command delays 0-8 ms, 500 and 250 Hz, "
         "the bus-like case) or plates-extra (two sinusoids, tilted and tilting plates with the normal "
-        "estimated). Writes study_contact_SWEEP.json with every case's figures and targets and the worst of "
+        "estimated). --rate, --ft-delay, --command-delay and --jitter run every case of the plates and "
+        "plates-extra sweeps through that loop (the bus-like one: --rate 250 --ft-delay 2 --command-delay 2 "
+        "--jitter 1). Writes study_contact_SWEEP.json with every case's figures and targets and the worst of "
         "each. Exit code 1 if any case misses a target.",
     )
     p.add_argument("--sweep", choices=("plates", "delays", "plates-extra"), default="plates", help="which sweep to run")
@@ -206,6 +208,7 @@ def _register_contact(ssub: Any) -> None:
         "--case", action="append", metavar="TEXT",
         help="run only the cases whose name contains TEXT (repeatable: any of them); default: all",
     )  # fmt: skip
+    common.add_bus(p)
     common.add_out(p, "runs/study_contact", "study_contact_SWEEP.json, the learned tasks and a run per case")
     common.add_arm(p)
     common.add_json(p)
@@ -214,9 +217,19 @@ def _register_contact(ssub: Any) -> None:
 
 
 def cmd_study_contact(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
     from itech_arm.tasks.contact_study import cases_for, study_contact
 
     cases = cases_for(args.sweep, args.shapes)
+    bus = common.bus_timing(args)
+    if not bus.ideal:
+        if args.sweep == "delays":
+            raise common.UsageError("--rate, --ft-delay, --command-delay, --jitter: the delays sweep sets its own loop")
+        cases = [
+            replace(c, rate=bus.rate, ft_delay=bus.ft_delay, command_delay=bus.command_delay, jitter=bus.jitter)
+            for c in cases
+        ]
     if args.case:
         cases = [c for c in cases if any(text in c.name for text in args.case)]
         if not cases:
