@@ -361,7 +361,7 @@ class SurfaceObserver:
         self._t_prev = t
         self.t_now = t
         self._history.append((t, y, yd))
-        if p is not None:
+        if p is not None and self.fit_slope:  # (a copy: the caller's array may change in place)
             self._p_now = np.array(p, dtype=np.float64)
         ts = t - self.sensor_delay  # the force's own time
         y_s, yd_s = self._encoders_at(ts)
@@ -404,7 +404,8 @@ class SurfaceObserver:
                     trk_s, trk_v, trk_a = fit
                     self._trk_span = self.recent.span
             self._trk_t = ts
-            self._p_trk = None if self._p_now is None else self._p_now.copy()
+            if self._p_now is not None:
+                self._p_trk = self._p_now.copy()
             self.touching = True
             if not self.ever_touched:
                 self.ever_touched = True
