@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from itech_arm import Arm
-from itech_arm.robot import Command, Robot, State
+from itech_arm.robot import Command, Mode, Robot, State
 from itech_arm.sim import PlateConfig, SceneConfig, SensorConfig, SimRobot
 from itech_arm.sim.bus import Bus, BusTiming
 
@@ -145,6 +145,23 @@ def test_the_bus_delays_readings_and_commands_and_never_errs_fast(
             assert cmd_ms * 1e-3 - 1e-9 <= lag <= (cmd_ms + jit_ms + 1) * 1e-3 + 1e-9
     applied = [v for _, v in inner.applied]
     assert applied == sorted(applied)  # delivered in the order sent
+
+
+def test_a_command_on_its_way_is_the_one_sent_when_the_controller_reuses_its_buffer() -> None:
+    """Controllers (stage 1 and 2, impedance, computed torque) return their own buffer, overwritten at the next
+    update: the bus keeps what was sent. (It had kept the buffer: every delayed command arrived as the newest
+    one, and those controllers ran behind a delayed bus as if there were no delay.)"""
+    inner = Clockwork()
+    bus = Bus(inner, BusTiming(rate=250.0, command_delay=0.006))
+    buf = np.zeros(6)
+    own = Command(Mode.TORQUE, buf)
+    for k in range(40):
+        buf[:] = float(k)
+        bus.write(own)
+        bus.step()
+    lags = [t - v * 0.004 for t, v in inner.applied]
+    assert [v for _, v in inner.applied] == [float(k) for k in range(len(lags))]  # each value, in turn
+    assert all(0.006 - 1e-9 <= lag <= 0.007 + 1e-9 for lag in lags), lags
 
 
 def test_bad_bus_timing_is_one_clear_line() -> None:

@@ -5,6 +5,7 @@ carry."""
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 from pathlib import Path
@@ -47,6 +48,25 @@ def test_the_backend_and_the_line_are_checked_before_anything_starts() -> None:
         HilLine(gap_ms=-1.0)
     assert main(["impedance", "--backend", "hil", "--mdport", "ipc:///tmp/x", "--out", "/tmp/never"]) == 2
     assert main(["impedance", "--line-gap", "0.5", "--out", "/tmp/never"]) == 2  # a line option without the line
+
+
+def test_the_stacks_drives_are_commissioned_for_the_tasks_rate() -> None:
+    """A task accepts a drive watchdog of at most 50 control periods: the stack's 500 ms serves up to 100 Hz, so
+    above it the command line commissions the drives for the task's rate, and the demo (its rate chosen after
+    the stack is up) stays within what its stack serves. (On a quiet machine the line carried 161-177 cycles/s;
+    the demo then chose 125 Hz and every stage was refused: watchdog 500 ms, accepted 400 ms.)"""
+    from itech_arm.cli.common import backend
+    from itech_arm.tasks.demo import hil_rate
+
+    def watchdog(rate: float | None) -> int:
+        args = argparse.Namespace(backend="hil", baud=1_000_000, line_gap=0.0385, rate=rate)
+        b = backend(args)
+        assert b.hil is not None and not b.hil.running  # (nothing started)
+        return b.hil.line.watchdog_ms
+
+    assert watchdog(None) == 500 and watchdog(100.0) == 500 and watchdog(125.0) == 400 and watchdog(200.0) == 250
+    assert hil_rate(170.0, watchdog_s=0.5) == 100.0 and hil_rate(170.0, watchdog_s=0.4) == 125.0
+    assert hil_rate(170.0) == 125.0 and hil_rate(90.0, watchdog_s=0.5) == 50.0
 
 
 @needs_socat

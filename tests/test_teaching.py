@@ -81,6 +81,28 @@ def test_stage2_learns_the_force_and_stiffer_is_better(demo_I) -> None:  # type:
     assert errs[1.0] < errs[0.1]
 
 
+def test_a_recording_on_the_ticks_a_bus_allowed_is_replayed_at_its_rate(demo_I) -> None:  # type: ignore[no-untyped-def]
+    """On hardware the ticks come when the bus and the controller allow: the hil stack's first tick of stage 1
+    came 0.83 s after the clock started (the first update loading its kernels, the robot holding the arm), and
+    stage 2 indexes a recording by its rate, taken from its first interval: it replayed the word's first
+    samples over the whole run (learned-force error 99.6%, the arm 89 mm off its path). The recording is put on
+    its rate's ticks (``evenly_sampled``), where learn and apply read it."""
+    rec, _, _ = demo_I
+    keep = np.r_[0, np.arange(300, rec.n)]  # a 0.3 s stall after the first tick (the arm still: it starts at rest)
+    rng = np.random.default_rng(1)
+    t = rec["t"][keep] + np.r_[0.0, rng.uniform(-2e-4, 2e-4, len(keep) - 1)]  # and each tick a little off
+    ticks = recording.Recording(rec.kind, rec.rate, {k: v[keep] for k, v in rec.arrays.items()}, rec.parameters)
+    ticks.arrays["t"] = t
+    even = recording.evenly_sampled(ticks)
+    assert even.n == rec.n - 1 or even.n == rec.n
+    np.testing.assert_allclose(np.diff(even["t"]), 1.0 / rec.rate, atol=1e-9)
+    np.testing.assert_allclose(even["q"][400:], rec["q"][400 : even.n], atol=5e-4)  # past the stall: the motion
+    assert even["stroke"].dtype == rec["stroke"].dtype and set(even["stroke"]) <= set(rec["stroke"])
+    assert recording.evenly_sampled(rec) is rec  # the simulator's ticks are already even
+    _, m = learn(ARM, ticks, LearnSetup(K=1.0))
+    assert m["position_tracking_rms_mm"] < 1.0 and m["mean_relative_error"] <= 0.04
+
+
 def test_stage2_without_contact_compensation_is_worse(demo_I) -> None:  # type: ignore[no-untyped-def]
     """Eq. 30-33 feed the measured contact force back through J^T; without it the contact pushes the replay off
     the taught motion, and the learned force is further from the true one."""

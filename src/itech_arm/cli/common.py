@@ -460,7 +460,14 @@ def backend(args: argparse.Namespace) -> Any:
             from itech_arm.arm import Arm
 
             Arm.from_file(truth)  # checked here, not by the emulator after the stack came up
-        stack = HilStack(HilLine(baud=args.baud, gap_ms=args.line_gap, truth=truth))
+        # the drives commissioned with a watchdog the task accepts at its rate (50 periods: 500 ms up to 100 Hz)
+        from itech_arm.run.backend import accepted_watchdog
+
+        rate = getattr(args, "rate", None)
+        watchdog_ms = HilLine.watchdog_ms
+        if rate:
+            watchdog_ms = min(watchdog_ms, round(1e3 * accepted_watchdog(rate)))
+        stack = HilStack(HilLine(baud=args.baud, gap_ms=args.line_gap, watchdog_ms=watchdog_ms, truth=truth))
         RESOURCES.callback(stack.close)  # stopped when the command ends, also on Ctrl-C and on failure
         return Backend("hil", ideal=ideal, hil=stack)
     if kind == "hardware":

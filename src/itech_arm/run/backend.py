@@ -66,6 +66,19 @@ MISSING_ON_HARDWARE = {
 }
 
 
+WATCHDOG_PERIODS = 50.0  # the longest drive watchdog a task accepts: this many control periods (at least 0.25 s)
+
+
+def accepted_watchdog(hz: float) -> float:
+    """The longest drive watchdog (s) a task at ``hz`` accepts: :data:`WATCHDOG_PERIODS` control periods, at least
+    0.25 s (generous enough for a loaded PC, still a fraction of a second).
+
+    >>> accepted_watchdog(100.0), accepted_watchdog(125.0), accepted_watchdog(1000.0)
+    (0.5, 0.4, 0.25)
+    """
+    return max(0.25, WATCHDOG_PERIODS / hz)
+
+
 CARRIED_FRACTION = 0.5  # a task is refused when the bus carries less than this fraction of its control rate
 HELD_CYCLES = 8  # hold cycles the bus check looks at before the move (at most HELD_S)
 HELD_S = 0.5
@@ -436,10 +449,9 @@ def _open_hardware(
         raise ValueError("this task reads the wrist sensor: give the Net F/T's address (--ft udp://HOST[:PORT])")
     ft = open_wrench_source(backend.ft) if sense_wrench and backend.ft is not None else None
     try:
-        # a watchdog of 50 periods (at least 0.25 s): generous enough for a loaded PC, still a fraction of a second
         extra = {} if bus_timeout is None else {"bus_timeout": bus_timeout}
         robot = open_hardware(
-            backend.mdport, arm, dt=1.0 / hz, wrench_source=ft, watchdog=max(0.25, 50.0 / hz), **extra
+            backend.mdport, arm, dt=1.0 / hz, wrench_source=ft, watchdog=accepted_watchdog(hz), **extra
         )
     except BaseException:
         if ft is not None:

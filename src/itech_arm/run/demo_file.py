@@ -95,6 +95,40 @@ class Recording:
         }
 
 
+def evenly_sampled(rec: Recording) -> Recording:
+    """``rec`` on ticks evenly spaced at its ``rate`` from its first one: itself when they are already (the
+    simulator's), otherwise every array resampled (linearly; integer arrays such as ``stroke`` take the sample
+    at or before each tick). On hardware the ticks come when the bus and the controller allow (the hil stack's
+    first tick of stage 1 came 0.83 s after the clock started, while the robot held the arm), and stage 2 and
+    the application index a recording by its rate (:class:`~itech_arm.control.reference.TaskReference`):
+    taken as they were, such ticks replay the motion as slowly as its first interval was long.
+
+    >>> r = Recording("stage1", 10.0, {"t": np.array([0.0, 0.3, 0.4]), "x": np.array([0.0, 3.0, 4.0])})
+    >>> evenly_sampled(r)["t"].round(3).tolist(), evenly_sampled(r)["x"].round(3).tolist()
+    ([0.0, 0.1, 0.2, 0.3, 0.4], [0.0, 1.0, 2.0, 3.0, 4.0])
+    """
+    t = np.asarray(rec.arrays["t"], dtype=np.float64)
+    dt = 1.0 / rec.rate
+    if len(t) < 2 or np.abs(np.diff(t) - dt).max() <= 1e-6:
+        return rec
+    n = int(np.floor((t[-1] - t[0]) / dt + 1e-6)) + 1
+    tu = t[0] + np.arange(n) * dt
+    before = np.clip(np.searchsorted(t, tu + 1e-9, side="right") - 1, 0, len(t) - 1)
+    arrays: dict[str, NDArray[Any]] = {}
+    for name, a in rec.arrays.items():
+        if name == "t":
+            arrays[name] = tu
+        elif a.ndim == 0 or a.shape[0] != len(t):
+            arrays[name] = a
+        elif not np.issubdtype(a.dtype, np.floating):
+            arrays[name] = a[before].copy()
+        else:
+            flat = a.reshape(len(t), -1)
+            out = np.column_stack([np.interp(tu, t, flat[:, j]) for j in range(flat.shape[1])])
+            arrays[name] = out.reshape((n, *a.shape[1:])).astype(a.dtype)
+    return Recording(rec.kind, rec.rate, arrays, rec.parameters)
+
+
 def save(path: str | Path, rec: Recording) -> Path:
     """Write ``rec`` to ``path`` (``.npz``) atomically; checks it first."""
     validate(rec, str(path))

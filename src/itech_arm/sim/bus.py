@@ -133,7 +133,10 @@ class Bus(Robot):
         d = tm.command_delay + (self._rng.uniform(0.0, tm.jitter) if tm.jitter else 0.0)
         at = max(self._history[-1].t + d, self._last_delivery)
         self._last_delivery = at
-        self._pending.append((at, command))
+        # a copy: a controller may return its own buffer, overwritten at its next update (Command's contract),
+        # and a command still on its way must not turn into a later one
+        ff = None if command.qd_ref is None else np.array(command.qd_ref, dtype=np.float64)
+        self._pending.append((at, Command(command.mode, np.array(command.value, dtype=np.float64), ff)))
 
     def step(self) -> None:
         """One control period: the inner robot's steps, delivering commands when they arrive."""

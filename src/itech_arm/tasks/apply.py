@@ -46,7 +46,7 @@ from itech_arm.control.surface import ContactModel, first_touch_bound, identify_
 from itech_arm.robot import Robot
 from itech_arm.run import plots
 from itech_arm.run.backend import Backend, Opened, open_robot
-from itech_arm.run.demo_file import Recording, stroke_count
+from itech_arm.run.demo_file import Recording, evenly_sampled, stroke_count
 from itech_arm.run.loop import Log, RunStats, run
 from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_json
 from itech_arm.run.timeseries import timeseries, write_timeseries
@@ -550,6 +550,7 @@ def apply(
     sensor's and ``truth_missing`` says what is missing."""
     setup = setup or ApplySetup()
     o = prepare_out(out) if out is not None else None  # checked before the run
+    learned = evenly_sampled(learned)  # (a hardware recording saved before it was put on its rate's ticks)
     a = build(arm, learned, setup, backend)
     log, truth, stats = _run(a, setup, progress, realtime)
     m = measure(arm, a, setup, log, truth, stats, backend)

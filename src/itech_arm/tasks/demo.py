@@ -47,15 +47,19 @@ class DemoSetup:
                 )
 
 
-def hil_rate(carried: float) -> float:
+def hil_rate(carried: float, watchdog_s: float = 0.0) -> float:
     """The fastest whole control rate (Hz) that divides 1 kHz (the physics' step) and keeps within 90% of the
-    cycles per second a line carried (``carried``); at least 20 Hz.
+    cycles per second a line carried (``carried``), and at which a task accepts drives commissioned with a
+    ``watchdog_s`` watchdog (:func:`~itech_arm.run.backend.accepted_watchdog`: the hil stack's 500 ms serves up
+    to 100 Hz); at least 20 Hz.
 
-    >>> hil_rate(300.0), hil_rate(31.0), hil_rate(5.0)
-    (250.0, 25.0, 20.0)
+    >>> hil_rate(300.0), hil_rate(31.0), hil_rate(5.0), hil_rate(165.0, watchdog_s=0.5)
+    (250.0, 25.0, 20.0, 100.0)
     """
+    from itech_arm.run.backend import accepted_watchdog
+
     for n in (1, 2, 4, 5, 8, 10, 20, 25, 40):
-        if 1000.0 / n <= 0.9 * carried:
+        if 1000.0 / n <= 0.9 * carried and watchdog_s <= accepted_watchdog(1000.0 / n):
             return 1000.0 / n
     return 20.0
 
@@ -106,7 +110,7 @@ def demo(
     rate = setup.rate
     if b is not None and b.hil is not None:
         carried = b.hil.probe()
-        rate = rate or hil_rate(carried)
+        rate = rate or hil_rate(carried, b.hil.line.watchdog_ms / 1e3)
         line = {**b.hil.line.as_dict(), "carried_hz": carried, "rate": rate, "started_s": b.hil.started_s}
     rate = rate or 1000.0
     st = _Stages()

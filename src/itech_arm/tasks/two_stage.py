@@ -30,7 +30,7 @@ from itech_arm.model.description import ArmDescription
 from itech_arm.run import plots
 from itech_arm.run.backend import Backend, Opened, open_robot
 from itech_arm.run.cases import Case, StudyInterrupted, arm_of, run_study
-from itech_arm.run.demo_file import Recording, save, stroke_count
+from itech_arm.run.demo_file import Recording, evenly_sampled, save, stroke_count
 from itech_arm.run.loop import Log, run
 from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_json
 from itech_arm.run.timeseries import timeseries, write_timeseries
@@ -202,7 +202,7 @@ def teach(
     metrics["line"] = world.line_figures()
     if o is not None:
         metrics["files"] = write_stage1(o, arm, session.log, rec, plan, metrics)
-    return rec, metrics
+    return evenly_sampled(rec), metrics
 
 
 def build_stage1(
@@ -279,7 +279,7 @@ def stage1_metrics(arm: Arm, rec: Recording, plan: HandPlan, rtf: float, ctrl: A
 def write_stage1(o: Path, arm: Arm, log: Log, rec: Recording, plan: HandPlan, metrics: dict[str, Any]) -> list[str]:
     """``demo.npz``, ``timeseries.csv``, ``metrics.json``, ``stage1.png`` in ``o``; returns their paths."""
     k = rec.n
-    save(o / "demo.npz", rec)
+    save(o / "demo.npz", evenly_sampled(rec))  # what stage 2 and the application replay (hardware: its ticks)
     cols, data = timeseries(arm, log, x_ref=plan.p[:k], extra={"f_plan": plan.force[:k] * (plan.w[:k] > 0.5)})
     write_timeseries(o / "timeseries.csv", cols, data)
     _plot_stage1(arm, rec, plan, o / "stage1.png")
@@ -342,6 +342,7 @@ def learn(
     """
     setup = setup or LearnSetup()
     check_learnable(demo)
+    demo = evenly_sampled(demo)  # (a hardware recording saved before it was put on its rate's ticks)
     o = prepare_out(out) if out is not None else None
     plate = plate_from_parameters(demo.parameters)
     opened, ctrl = build_stage2(arm, demo, setup, plate, backend)
