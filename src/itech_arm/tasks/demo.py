@@ -249,8 +249,9 @@ def summary_table(d: dict[str, Any]) -> str:
             "",
             f"hardware in the loop: the line ({line['baud']} baud, {gap}) carried {line['carried_hz']:.0f} full "
             f"cycles/s when probed; every stage ran at {d['rate']:g} Hz. The controllers are tuned for 1 kHz; in the "
-            "simulator's bus model the demo meets its targets at 100 Hz and misses them at 50 Hz "
-            "(docs/hardware.md section 9: why, and what carries more).",
+            "simulator's bus model the demo meets its targets at 100 Hz without delay, but a bus cycle that writes "
+            "the command computed from the previous cycle's state delays it one period, and with that delay stage 2 "
+            "and the application need 200 Hz (README, issue 12 section; docs/hardware.md section 9).",
         ]
     lines += ["", "every target met" if d["targets_met"] else "MISSED: " + "; ".join(d["missed"]), ""]
     return "\n".join(lines)  # (the "wrote FILES" line is the command's, after this table)
