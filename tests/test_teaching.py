@@ -17,11 +17,13 @@ from itech_arm.control.compensation import ToolCompensation
 from itech_arm.control.teaching import Stage1, Stage1Gains
 from itech_arm.robot import State
 from itech_arm.run import demo_file as recording
+from itech_arm.run.backend import Backend
 from itech_arm.sim import PlateConfig
 from itech_arm.tasks.demonstrations import from_csv, from_svg, star, word
 from itech_arm.tasks.two_stage import LearnSetup, TeachSetup, learn, teach
 
 ARM = Arm.default()
+EXACT = Backend(ideal=True)  # exact sensing, where a test says so
 
 
 @pytest.fixture(scope="module")
@@ -79,6 +81,24 @@ def test_stage2_learns_the_force_and_stiffer_is_better(demo_I) -> None:  # type:
         assert sum(m["torque_saturated_ticks"]) == 0
     assert errs[1.0] <= 0.04  # the paper's 4%
     assert errs[1.0] < errs[0.1]
+
+
+def test_stage2_acts_on_the_state_its_delayed_command_will_meet(demo_I, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """Commands 4 ms on their way to the drives: stage 2 told the delay (its Smith predictor: the encoders' state
+    rolled forward over the commands in flight) learns the force better than the same law acting on the state it
+    reads, which the delay turns into phase lag (exact sensing, so that the figure is the loop's, not the
+    sensor's; the ITECH word: 1.41% without the delay, 2.08% delayed, 1.02% told)."""
+    from itech_arm.sim.bus import BusTiming
+    from itech_arm.tasks import two_stage
+
+    rec, _, _ = demo_I
+    delayed = LearnSetup(K=1.0, bus=BusTiming(command_delay=0.004))
+    _, told = learn(ARM, rec, delayed, backend=EXACT)
+    real_stage2 = two_stage.Stage2
+    monkeypatch.setattr(two_stage, "Stage2", lambda *a, **kw: real_stage2(*a, **{**kw, "command_delay": 0.0}))
+    _, blind = learn(ARM, rec, delayed, backend=EXACT)
+    assert told["mean_relative_error"] < blind["mean_relative_error"] - 0.002
+    assert told["mean_relative_error"] <= 0.02
 
 
 def test_a_recording_on_the_ticks_a_bus_allowed_is_replayed_at_its_rate(demo_I) -> None:  # type: ignore[no-untyped-def]

@@ -400,9 +400,11 @@ def build_stage2(
         bus=setup.bus,
         label=f"learn-K{setup.K:g}",
     )
+    timing = setup.bus or BusTiming(rate=demo.rate)
     ctrl = Stage2(
-        arm, ref, setup.K, setup.gains, law=setup.law, compensate_contact=setup.compensate_contact, dt=opened.robot.dt
-    )
+        arm, ref, setup.K, setup.gains, law=setup.law, compensate_contact=setup.compensate_contact,
+        dt=opened.robot.dt, command_delay=timing.command_delay + timing.jitter / 2,
+    )  # fmt: skip
     return opened, ctrl
 
 
