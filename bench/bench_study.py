@@ -1,6 +1,7 @@
 """A study across the machine's cores: ``study teaching`` one case after another against ``--workers N``.
 
-Run: ``.venv/bin/python bench/bench_study.py [--repeats 2] [--workers 2] [--k 0.5 1] [--stiffness 10000 2000]``.
+Run: ``.venv/bin/python bench/bench_study.py [--repeats 2] [--workers 2] [--k 0.5 1] [--stiffness 10000 2000]
+[--no-rrd]``.
 
 Each repeat runs the command line a user types, ``itech-arm study teaching --k 0.5 1 --stiffness 10000 2000``
 (the word ITECH: two stage-1 runs, then four stage-2 runs; with workers each stage 2 starts as soon as its stage 1
@@ -105,6 +106,8 @@ class TreeCPU:
 def run_study(workers: int, args: argparse.Namespace, out: Path) -> Run:
     argv = [str(EXE), "study", "teaching", "--k", *map(str, args.k), "--stiffness", *map(str, args.stiffness)]
     argv += ["--text", args.text, "--workers", str(workers), "--json", "--out", str(out)]
+    if args.no_rrd:
+        argv.append("--no-rrd")
     load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
@@ -124,13 +127,17 @@ def main() -> None:
     ap.add_argument("--stiffness", type=float, nargs="+", default=[10000.0, 2000.0], help="its stiffnesses")
     ap.add_argument("--text", default="ITECH", help="the word written (default ITECH, the study's)")
     ap.add_argument("--json", action="store_true", help="the runs as JSON")
+    ap.add_argument(
+        "--no-rrd", action="store_true",
+        help="the study without its recordings (a serial run writes them on the free core, a parallel one has none)",
+    )  # fmt: skip
     args = ap.parse_args()
     cores = len(os.sched_getaffinity(0))
     runs: list[tuple[Run, Run]] = []
     ks, ss = " ".join(map(str, args.k)), " ".join(map(str, args.stiffness))
     if not args.json:  # (each pair printed as it finishes: a long bench interrupted keeps what it measured)
         print(f"itech-arm study teaching --text {args.text} --k {ks} --stiffness {ss}; {cores} cores, target >= "
-              f"{TARGET}x with --workers {args.workers}")  # fmt: skip
+              f"{TARGET}x with --workers {args.workers}{' (--no-rrd)' if args.no_rrd else ''}")  # fmt: skip
         head = f"{'repeat':>6}  {'workers':>7}  {'wall [s]':>8}  {'CPU [s]':>8}  {'load before/after':>17}"
         print(head + f"  {'cores free':>10}  {'speed-up':>8}  {'CPU-bound':>9}  {'same rows':>9}  exit", flush=True)
     with tempfile.TemporaryDirectory(prefix="bench-study-") as tmp:
