@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -220,6 +221,27 @@ def stage2_torque(
     actuate(out, qd, p[S2_ACT:], saturated, buf[S2_OUT : S2_OUT + 6])
 
 
+def rolled_forward(
+    q: FloatArray, qd: FloatArray, inflight: Sequence[FloatArray], delay: float, dt: float
+) -> tuple[FloatArray, FloatArray]:
+    """Joint positions (rad) and rates (rad/s) ``delay`` s on, when the commands on their way to the drives
+    (``inflight``, oldest first, one per control period ``dt``) give the joint accelerations (rad/s^2) of the
+    controller's own model: each acts for a period, the oldest for what remains of the delay (beyond the paper:
+    a Smith predictor for :class:`Stage2`).
+
+    >>> q, qd = rolled_forward(np.zeros(6), np.full(6, 0.1), [np.full(6, 10.0)] * 2, 0.002, 0.001)
+    >>> round(float(q[0]), 6), round(float(qd[0]), 6)  # 0.1 t + 10 t^2 / 2 and 0.1 + 10 t, t = 2 ms
+    (0.00022, 0.12)
+    """
+    q, qd = q.copy(), qd.copy()
+    first = delay - (len(inflight) - 1) * dt
+    for j, a in enumerate(inflight):
+        h = dt if j else max(min(first, dt), 0.0)
+        q += qd * h + 0.5 * a * (h * h)
+        qd += a * h
+    return q, qd
+
+
 class Stage2(Controller):
     """Stiff task-space replay (Fig. 6; Eq. 30-33) with contact-force compensation through J^T.
 
@@ -298,26 +320,12 @@ class Stage2(Controller):
         self._inflight.clear()
 
     def predicted(self, state: State) -> State:
-        """The state the next command will meet, ``command_delay`` s on (itself without a delay): ``q, qd``
-        rolled forward with the accelerations of the commands on their way, each for the time it acts (the
-        oldest for what remains of the delay).
-
-        >>> s2 = Stage2.__new__(Stage2)  # (only the delay, the period and the commands on their way matter here)
-        >>> s2.command_delay, s2._dt, s2._inflight = 0.002, 0.001, deque([np.full(6, 10.0), np.full(6, 10.0)])
-        >>> p = s2.predicted(State(1.0, np.zeros(6), np.full(6, 0.1), np.zeros(6)))
-        >>> round(p.t, 6), round(float(p.q[0]), 6), round(float(p.qd[0]), 6)  # 0.1 t + 10 t^2 / 2, t = 2 ms
-        (1.002, 0.00022, 0.12)
-        """
+        """The state the next command will meet, ``command_delay`` s on (itself without a delay):
+        :func:`rolled_forward` over the commands on their way."""
         d = self.command_delay
         if d <= 0.0:
             return state
-        q, qd = state.q.copy(), state.qd.copy()
-        dt, n = self._dt, len(self._inflight)
-        first = d - (n - 1) * dt
-        for j, a in enumerate(self._inflight):
-            h = dt if j else max(min(first, dt), 0.0)
-            q += qd * h + 0.5 * a * (h * h)
-            qd += a * h
+        q, qd = rolled_forward(state.q, state.qd, self._inflight, d, self._dt)
         return State(state.t + d, q, qd, state.wrench)
 
     def update(self, state: State) -> Command:
