@@ -159,8 +159,10 @@ def session(rrd: bool = True, view: str | None = None, background: bool | None =
 
 
 def core_free() -> bool:
-    """Whether this machine has a core to spare for the recording process: the 1-minute load average is at
-    most the cores this process may use less one (the run takes one)."""
+    """Whether this machine has capacity to spare for the recording process: the 1-minute load average is below
+    the cores this process may use. (Until stop 23: at most the cores less one. But the average trails the
+    machine by a minute, and at a load of 1.0-1.2 on 2 cores `sim track` paid +0.04 s (1%) with the process
+    against +0.95 s (28%) in-process, Rerun's import most of it; at loads of 1.3-7.9 both ways cost the same.)"""
     try:
         cores = len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - no affinity outside Linux
@@ -169,7 +171,7 @@ def core_free() -> bool:
         load = os.getloadavg()[0]
     except OSError:  # pragma: no cover - no load average
         return cores > 1
-    return load <= cores - 1
+    return load < cores
 
 
 def note_run(robot: Any, controller: Any, dt: float, label: str) -> _Live | None:
