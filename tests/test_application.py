@@ -234,15 +234,14 @@ def _write_on_a_sloped_plate(ob: SurfaceObserver, slope: float, seconds: float) 
 
 
 def test_an_estimated_normal_s_error_is_fitted_as_the_plates_slope() -> None:
-    """With the normal estimated (``fit_slope``), the model takes the plate's slope across the normal in
+    """With the normal estimated (``estimated_normal``), the model takes the plate's slope across the normal in
     with its motion: after 8 s of writing on a plate 1 deg off the normal, the surface the pen is carried to
     (30 mm from the pivot, where the slope puts it 0.5 mm higher than at the pivot) is predicted to 0.1 mm. On the
     20 deg plate moving 30 mm at 2 rad/s the word gave 9.6 / 10.4 / 8.3% force RMS at seeds 2-4 without the
     slope (the model dropped 8 times a run), 6.1 / 7.5 / 7.1% with it."""
     cm = ContactModel(10_000.0, 100.0, 0.40)
     slope = np.tan(np.radians(1.0))
-    ob = SurfaceObserver(cm, 0.001)
-    ob.fit_slope = True
+    ob = SurfaceObserver(cm, 0.001, estimated_normal=True)
     _write_on_a_sloped_plate(ob, slope, 8.0)
     t = ob.t_now
     assert ob.confident

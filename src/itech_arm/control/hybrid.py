@@ -235,18 +235,13 @@ class Hybrid(Controller):
         # contact begins at its 0.3 N); without it the F/T noise on the light contact after a first touch ended it
         # for the observer while the law still pressed, and the pen followed the tracker's extrapolation away. Not
         # with the normal estimated: measured, it cost the tilted still plate 7.6% -> 14.1% (docs/contact.md, 4)
-        # Nor, with the normal estimated, is the tracker's curve followed beyond its 0.3 s horizon on a slow plate
-        # (``reach``): a still plate's samples along a turning normal seem to drift (the IT task on the 20 deg
-        # still plate: the pen came down 1 mm short, 8.9% -> 10.6%)
         self.observer = SurfaceObserver(
             contact,
             self.dt,
             sensor_delay=self.delays.sensor,
             f_keep=None if estimate_normal else self.gains.threshold,
+            estimated_normal=estimate_normal,  # the plane's slope fitted, the tracker's horizon kept
         )
-        if estimate_normal:
-            self.observer.reach = 0.0
-            self.observer.fit_slope = True
         self.eq38 = ReferenceUpdate(eps, self.dt, self.gains.threshold)
         self.limits = TorqueLimits(arm)
         self.saturation = self.limits.saturation

@@ -240,8 +240,12 @@ class SurfaceObserver:
         min_cycles: the least part of its period the samples must span for the sinusoid to be trusted (and at
             least 1 s): a quarter of a slow plate's period (0.5 rad/s: 3.1 s) is often all the first stroke
             sees, and the held-out prediction, not the span, is what tells a wrong model.
+        estimated_normal: the controller estimates the plate's normal (:meth:`set_normal`): the plane's slope
+            is fitted (``fit_slope``, below) and the tracker keeps its ``horizon`` (no ``reach``: a still
+            plate's samples along a turning normal seem to drift, and followed for seconds the surface came
+            down 1 mm short, the IT task on the 20 deg still plate 8.9% -> 10.6%).
 
-    With ``fit_slope`` set (the controller estimates the normal), each fit also takes the plane's slope across
+    With ``fit_slope`` set (the normal estimated), each fit also takes the plane's slope across
     the current normal (``slope``, two components along the plane's axes): an estimated normal 0.5 deg off puts
     the surface 0.4 mm higher 50 mm from the pivot, which the sinusoid alone cannot follow as the pen moves
     from letter to letter. The prediction is then the surface under the pen's latest position (within the
@@ -275,6 +279,7 @@ class SurfaceObserver:
         normal_tolerance: float = 2.0,
         margin: float = 0.01,
         min_cycles: float = 0.25,
+        estimated_normal: bool = False,
     ) -> None:
         self.c = contact
         self.dt = dt
@@ -290,7 +295,7 @@ class SurfaceObserver:
         self.f_sample = f_sample
         self.max_force_rate = max_force_rate
         self.horizon = horizon
-        self.reach = reach
+        self.reach = 0.0 if estimated_normal else reach
         self.max_horizon = max_horizon
         self.normal_tolerance = normal_tolerance
         self.margin = margin
@@ -334,7 +339,7 @@ class SurfaceObserver:
         self._pivot_height = -contact.y0  # n0 . pivot - y0 (n0 the contact's normal)
         # the plane's slope across the current normal (an estimated normal's error), fitted with the model when
         # ``fit_slope``: a sample at in-plane offset (u, v) from the pivot is at h(t) + g_u u + g_v v
-        self.fit_slope = False
+        self.fit_slope = estimated_normal
         self.slope = np.zeros(2)
         self._slope_axes = np.zeros((2, 3))
         self._slope_range = (np.zeros(2), np.zeros(2))
