@@ -90,6 +90,11 @@ def register(sub: Any) -> None:
         "--filter", type=common.number(FILTER, "low-pass"), default=40.0, metavar="HZ",
         help="zero-phase low-pass of the learned force (Hz)",
     )  # fmt: skip
+    p.add_argument(
+        "--no-rebias", dest="rebias", action="store_false",
+        help="keep the wrist sensor's drift since its tare in the learned force (default: removed, measured "
+        "at every lift of the pen)",
+    )  # fmt: skip
     common.add_out(p, "runs/learn", "learned.npz, timeseries.csv, metrics.json and learning.png")
     common.add_realtime(p)
     common.add_bus(p)
@@ -190,7 +195,7 @@ def cmd_learn(args: argparse.Namespace) -> int:
     note = recovery_note(rec)
     if note is not None:
         common.note(note)
-    setup = LearnSetup(K=args.k, law=args.law, filter_hz=args.filter, bus=common.bus_timing(args))
+    setup = LearnSetup(K=args.k, law=args.law, filter_hz=args.filter, bus=common.bus_timing(args), rebias=args.rebias)
     _, data = learn(
         arm, rec, setup, out=args.out, progress=not args.json, realtime=args.realtime, backend=common.backend(args)
     )

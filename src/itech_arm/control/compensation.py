@@ -100,3 +100,47 @@ def normal_forces(arm: Arm, q: FloatArray, wrench: FloatArray, normal: FloatArra
         R_s = arm.frame_pose(q[k], "ft_sensor")[:3, :3]
         out[k] = -normal @ (R_s @ comp.external(wrench[k], R_s)[:3])
     return out
+
+
+def rebiased(
+    t: FloatArray, f: FloatArray, *, free_below: float = 0.4, min_free: float = 0.1, trim: float = 0.03
+) -> tuple[FloatArray, FloatArray, int]:
+    """A force record (N) with the wrist sensor's drift since its tare removed, measured at every time the pen
+    hung free (beyond the paper: re-biasing the sensor whenever it is unloaded, as ATI advises for any F/T).
+
+    A tare leaves the sensor right at its time only: the Mini45's zero drifts by some 0.05 N over the next
+    minute (:data:`itech_arm.sim.robot.DRIFT_FORCE` in the simulator), 2% of a 2.5 N writing force. Each stretch
+    of at least ``min_free`` s (``t``, s) in which ``|f|`` stays below ``free_below`` N is a moment the pen
+    touches nothing (the lifts between letters); its median, ``trim`` s in from either end (the filter's and the
+    pen's settling), is the offset then. The offset is interpolated linearly between those moments and held
+    before the first and after the last; a record without any such moment is returned as it is.
+
+    Returns the corrected force, the offset removed at each sample (N) and the number of free moments used.
+
+    >>> t = np.arange(0.0, 3.0, 0.001)
+    >>> pressing = (t > 0.5) & (t < 2.5)
+    >>> f = 2.0 * pressing + 0.02 * t  # 2 N while pressing, 20 mN/s of drift
+    >>> g, offset, n = rebiased(t, f)
+    >>> n, round(float(offset[-1]), 3)
+    (2, 0.055)
+    >>> round(float(np.abs(f[pressing] - 2.0).max()), 3), round(float(np.abs(g[pressing] - 2.0).max()), 6)
+    (0.05, 0.0)
+    """
+    t = np.asarray(t, dtype=np.float64)
+    f = np.asarray(f, dtype=np.float64)
+    free = np.abs(f) < free_below
+    edges = np.flatnonzero(np.diff(np.r_[0, free.astype(np.int8), 0]))
+    at: list[float] = []
+    level: list[float] = []
+    for a, b in zip(edges[::2], edges[1::2], strict=True):
+        if t[b - 1] - t[a] < min_free:
+            continue
+        inner = slice(int(np.searchsorted(t, t[a] + trim)), int(np.searchsorted(t, t[b - 1] - trim, side="right")))
+        if inner.stop <= inner.start:
+            continue
+        at.append(float(t[inner].mean()))
+        level.append(float(np.median(f[inner])))
+    if not at:
+        return f.copy(), np.zeros_like(f), 0
+    offset = np.interp(t, np.array(at), np.array(level))
+    return f - offset, offset, len(at)

@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from itech_arm.arm import Arm
-from itech_arm.control.compensation import normal_forces
+from itech_arm.control.compensation import normal_forces, rebiased
 from itech_arm.control.reference import TaskReference
 from itech_arm.control.task_space import Stage2Gains
 from itech_arm.control.teaching import Stage1, Stage1Gains, Stage2
@@ -102,7 +102,8 @@ class LearnSetup:
     the paper's PID), the nominal gains, the zero-phase low-pass of the learned force (Hz; None keeps it raw),
     the simulator's seed, whether the measured contact force is fed back through J^T (Eq. 30-33 do; off
     only to show what it is worth), and the bus between the controller and the arm (control rate, sensor and
-    command delays, jitter; None: the demonstration's rate, no delay). Checked when made."""
+    command delays, jitter; None: the demonstration's rate, no delay), and whether the sensor's drift since its
+    tare is removed at the lifts (:func:`~itech_arm.control.compensation.rebiased`). Checked when made."""
 
     K: float = 1.0
     law: str = "ct"
@@ -111,6 +112,7 @@ class LearnSetup:
     seed: int = 1
     compensate_contact: bool = True
     bus: BusTiming | None = None
+    rebias: bool = True
 
     def __post_init__(self) -> None:
         STIFFNESS_SCALE.check(self.K, "stage-2 stiffness scale K")
@@ -418,6 +420,10 @@ def measure_stage2(
     normal = plate.normal()
     k = log.n
     f_raw = normal_forces(arm, log.q[:k], log.wrench[:k], normal)
+    free_moments = 0
+    drift = np.zeros(k)
+    if setup.rebias:  # the sensor's drift since its tare, measured where the pen hangs free
+        f_raw, drift, free_moments = rebiased(demo["t"][:k], f_raw)
     f_learned = _zero_phase(f_raw, rate, setup.filter_hz)
     f_true = demo["f_contact"][:k]
     err = learned_force_error(f_true, f_learned, CONTACT_FORCE)
@@ -435,6 +441,7 @@ def measure_stage2(
         "filter_hz": setup.filter_hz,
         "seed2": setup.seed,
         "compensate_contact": setup.compensate_contact,
+        "rebias": setup.rebias,
         "bus": timing.as_dict(),
     }
     arrays: dict[str, NDArray[Any]] = {
@@ -464,6 +471,14 @@ def measure_stage2(
         "rms_error_N": err["rms"],
         "samples_above_1N": err["samples"],
         "mean_relative_error_unfiltered": err_raw["mean_relative"],
+        "sensor_rebias": {
+            "on": setup.rebias,
+            "free_moments": free_moments,
+            "drift_removed_N": {
+                "max_abs": float(np.abs(drift).max()) if k else 0.0,
+                "last": float(drift[-1]) if k else 0.0,
+            },
+        },
         "normal_tracking_rms_um": float(np.sqrt(np.mean(dn[pressing] ** 2)) * 1e6) if pressing.any() else 0.0,
         "position_tracking_rms_mm": float(np.sqrt(np.mean(np.sum((P2 - P1) ** 2, axis=1))) * 1e3),
         "bus": timing.as_dict(),
