@@ -111,6 +111,28 @@ def test_the_observer_locks_a_plate_from_a_quarter_of_its_period(w: float, phase
     assert max(errors) < 1.5e-3
 
 
+@pytest.mark.parametrize("seed", [1, 3])
+def test_a_locked_model_refines_its_frequency_as_the_samples_lengthen(seed: int) -> None:
+    """A model locked on its first second of contact has its frequency to about 0.1%; over the 8 s window that
+    is 0.3 mm of phase on a 30 mm swing, which the held-out error counts against the model. Each refit of a
+    locked model refines the frequency between its candidates (1.5% apart), so that after 12 s of contact it is
+    within 1e-5 and the model was never dropped (with the candidates alone it kept the first fit's 0.16% and
+    0.20% at these seeds until the held-out error dropped it, once each)."""
+    cm = ContactModel(10_000.0, 100.0, 0.40)
+    ob = SurfaceObserver(cm, 0.001)
+    rng = np.random.default_rng(seed)
+    drops = 0
+    for k in range(12_000):
+        t = k * 0.001
+        was = ob.confident
+        ob.observe(
+            t, 0.40 + 0.03 * np.sin(2.0 * t + 0.3) + 2.5e-4, 0.06 * np.cos(2.0 * t + 0.3), 2.5 + rng.normal(0, 0.03)
+        )
+        drops += was and not ob.confident
+    assert ob.confident and drops == 0
+    assert ob.omega == pytest.approx(2.0, rel=1e-5)
+
+
 @settings(max_examples=25, deadline=None)
 @given(
     coef=st.tuples(st.floats(-0.05, 0.05), st.floats(-0.1, 0.1), st.floats(-2.0, 2.0), st.floats(-5.0, 5.0)),
@@ -293,6 +315,25 @@ def test_hybrid_on_a_still_plate(learned_IT, tmp_path: Path) -> None:  # type: i
     for col in ("x", "z", "x_ref", "z_ref", "f_ref", "f_contact"):
         assert col in header
     assert (tmp_path / "fig9.png").exists() and (tmp_path / "force.png").exists()
+
+
+def test_hybrid_re_measures_the_sensors_zero_between_letters(learned_IT, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """Realistic sensing: the wrist sensor drifts after its tare. The controller re-measures its zero while the
+    pen hangs free between letters, so the force it feels on the last stroke is off by the drift of that letter
+    alone (IT, still plate: 18 mN); without that, by the whole drift since the tare (45 mN), which the true
+    force then misses the reference by."""
+    learned, _ = learned_IT
+    bias = {}
+    for rebias in (True, False):
+        out = tmp_path / str(rebias)
+        m = apply(ARM, learned, ApplySetup(Still(), rebias=rebias), out=out)
+        d = np.genfromtxt(out / "timeseries.csv", delimiter=",", names=True)
+        pressing = np.flatnonzero(d["f_ref"] > 1.0)
+        last = pressing[pressing > pressing[-1] - 1500]  # the last 1.5 s of pressing
+        bias[rebias] = float(np.mean(d["f_measured"][last] - d["f_contact"][last]))
+        assert m["sensor_rebias"]["free_moments"] == (2 if rebias else 0)
+    assert abs(bias[False]) > 0.03  # N
+    assert abs(bias[True]) < 0.5 * abs(bias[False])
 
 
 def test_hybrid_follows_the_moving_plate_after_the_probe(learned_IT) -> None:  # type: ignore[no-untyped-def]

@@ -130,6 +130,75 @@ def test_the_drift_is_slow_and_within_its_size() -> None:
     assert np.abs(np.diff(d[:, 0])).max() < 0.01  # at most 10 mN in half a second: a drift, not noise
 
 
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(st.tuples(st.floats(0.2, 2.0), st.floats(0.2, 3.0), st.floats(1.0, 5.0)), min_size=1, max_size=4),
+    st.floats(0.25, 1.0),
+    st.floats(-0.2, 0.2),
+    st.floats(-0.01, 0.01),
+)
+def test_a_linear_drift_is_removed_exactly_between_the_pens_free_moments(
+    presses: list[tuple[float, float, float]], last_gap: float, c: float, slope: float
+) -> None:
+    """Presses (a free gap of the pen, then a press of some force) and a final gap, under a drift linear in
+    time: the offsets the free moments measure, interpolated between them, remove the drift exactly."""
+    from itech_arm.control.compensation import rebiased
+
+    dt = 0.001
+    pieces, force = [], []
+    for gap, length, f in presses:
+        pieces += [np.zeros(int(gap / dt)), np.full(int(length / dt), f)]
+    pieces.append(np.zeros(int(last_gap / dt)))
+    force = np.concatenate(pieces)
+    t = np.arange(len(force)) * dt
+    g, offset, n = rebiased(t, force + c + slope * t)
+    assert n == len(presses) + 1
+    pressing = force > 0
+    np.testing.assert_allclose(g[pressing], force[pressing], atol=1e-9)
+    np.testing.assert_allclose(offset[pressing], c + slope * t[pressing], atol=1e-9)
+
+
+def test_a_record_that_never_frees_the_pen_is_left_as_it_is() -> None:
+    from itech_arm.control.compensation import rebiased
+
+    t = np.arange(0.0, 2.0, 0.001)
+    f = 2.0 + 0.01 * t
+    g, offset, n = rebiased(t, f)
+    assert n == 0 and not offset.any()
+    np.testing.assert_array_equal(g, f)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.lists(st.tuples(st.floats(0.02, 0.6), st.floats(-0.2, 0.2)), min_size=1, max_size=5),
+    st.floats(0.5, 4.0),
+)
+def test_the_controllers_rebias_takes_the_offset_of_each_free_stretch_long_enough(
+    stretches: list[tuple[float, float]], press: float
+) -> None:
+    """Free stretches of the pen (each with the sensor's offset then), separated by presses: a stretch of at
+    least ``min_free`` s sets the offset to its own, a shorter one leaves the last; a press that begins within
+    the stretch's last ``trim`` s (the filter's rise before the pen is known to touch) is not taken for
+    drift."""
+    from itech_arm.control.compensation import SensorRebias
+
+    dt = 0.001
+    rb = SensorRebias(dt, min_free=0.1, trim=0.03)
+    expected = np.zeros(6)
+    for length, fx in stretches:
+        offset = np.array([fx, -0.5 * fx, 0.0, 0.0, 0.002, 0.0])
+        ticks = int(round(length / dt))
+        for k in range(ticks):
+            rising = max(0.0, (k - (ticks - 20)) * 0.05)  # the next press already rising in the last 20 ms
+            reading = offset + np.array([0.0, rising, 0.0, 0.0, 0.0, 0.0])
+            rb.observe(True, reading - rb.offset)
+        for _ in range(50):
+            rb.observe(False, np.array([0.0, press, 0.0, 0.0, 0.0, 0.0]) + offset - rb.offset)
+        if ticks * dt >= 0.1 - 1e-9:
+            expected = offset
+        np.testing.assert_allclose(rb.offset, expected, atol=1e-12)
+
+
 def test_tasks_tare_the_sensor_with_the_pen_free() -> None:
     opened = open_robot(None, ARM, SceneConfig(), rate=1000.0, q0=ARM.home, seed=5)
     assert opened.tare is not None and opened.sim is not None

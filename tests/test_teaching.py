@@ -101,6 +101,21 @@ def test_stage2_acts_on_the_state_its_delayed_command_will_meet(demo_I, monkeypa
     assert told["mean_relative_error"] <= 0.02
 
 
+def test_stage2_removes_the_sensors_drift_since_its_tare_at_the_lifts(demo_I) -> None:  # type: ignore[no-untyped-def]
+    """On realistic sensing the Mini45's zero drifts after the tare (tens of mN in the word's 11 s, about 2% of
+    its 2.5 N): the learned force re-biased at each lift of the pen meets the paper's 2% at K = 1, the force
+    with the drift left in it does not (the IT word, seeds 1-3: 1.41-1.48% against 1.87-2.05%; the ITECH word
+    1.73% against 2.52%)."""
+    rec, _, _ = demo_I
+    _, on = learn(ARM, rec, LearnSetup(K=1.0))
+    _, off = learn(ARM, rec, LearnSetup(K=1.0, rebias=False))
+    assert on["sensor_rebias"]["free_moments"] >= 3  # the start, the lift between I and T, the end
+    assert on["sensor_rebias"]["drift_removed_N"]["max_abs"] > 0.01
+    assert off["sensor_rebias"]["free_moments"] == 0
+    assert on["mean_relative_error"] <= 0.02
+    assert on["mean_relative_error"] < off["mean_relative_error"] - 0.003
+
+
 def test_a_recording_on_the_ticks_a_bus_allowed_is_replayed_at_its_rate(demo_I) -> None:  # type: ignore[no-untyped-def]
     """On hardware the ticks come when the bus and the controller allow: the hil stack's first tick of stage 1
     came 0.83 s after the clock started (the first update loading its kernels, the robot holding the arm), and

@@ -81,6 +81,11 @@ def register(sub: Any) -> None:
     )  # fmt: skip
     p.add_argument("--estimate-normal", action="store_true", help="estimate the plate normal from the force direction")
     p.add_argument(
+        "--no-rebias", dest="rebias", action="store_false",
+        help="leave the wrist sensor's drift since its tare in the force the controller feels (default: its zero "
+        "re-measured whenever the pen hangs free between letters)",
+    )  # fmt: skip
+    p.add_argument(
         "--seed", type=common.number(SEED, "seed"), default=2, metavar="N", help="sensor noise and jitter seed"
     )
     common.add_bus(p)
@@ -237,6 +242,7 @@ def cmd_apply(args: argparse.Namespace) -> int:
         estimate_normal=args.estimate_normal,
         bus=common.bus_timing(args, args.seed),
         seed=args.seed,
+        rebias=args.rebias,
     )
     data = apply(
         arm, rec, setup, out=args.out, progress=not args.json, realtime=args.realtime, backend=common.backend(args)

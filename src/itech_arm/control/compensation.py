@@ -7,6 +7,8 @@ removes it first, with the sensor's orientation from the encoders.
 
 from __future__ import annotations
 
+from collections import deque
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -144,3 +146,59 @@ def rebiased(
         return f.copy(), np.zeros_like(f), 0
     offset = np.interp(t, np.array(at), np.array(level))
     return f - offset, offset, len(at)
+
+
+class SensorRebias:
+    """Online :func:`rebiased`: the wrist sensor's offset since its tare (sensor frame, N and Nm), re-measured
+    each time the pen hangs free, for a controller that runs for longer than the sensor's zero stays put.
+
+    Every tick the controller says whether the pen is free (nothing touching it: no contact expected and none
+    felt) and gives the reading with the pen's weight and the present :attr:`offset` removed. A free stretch's
+    readings from ``trim`` s after its start to ``trim`` s before its end (the filter's and the pen's settling:
+    a contact that ends a stretch is in its last readings) are averaged; when the stretch ends, if it lasted at
+    least ``min_free`` s, that mean becomes the offset. ``dt``: the control period (s).
+
+    >>> rb = SensorRebias(dt=0.01, min_free=0.1, trim=0.02)
+    >>> drifted = np.array([0.05, 0.0, -0.02, 0.0, 0.001, 0.0])
+    >>> for _ in range(30):  # 0.3 s free, the sensor 50 mN off in x
+    ...     rb.observe(True, drifted - rb.offset)
+    >>> rb.observe(False, np.zeros(6))  # the next stroke: the stretch ends, its mean is the offset
+    >>> rb.offset.round(6).tolist(), rb.moments
+    ([0.05, 0.0, -0.02, 0.0, 0.001, 0.0], 1)
+    """
+
+    def __init__(self, dt: float, *, min_free: float = 0.1, trim: float = 0.03) -> None:
+        self.dt = float(dt)
+        self.min_free = float(min_free)
+        self.offset = np.zeros(6)
+        self.moments = 0  # free stretches measured
+        self._skip = max(int(round(trim / self.dt)), 0)
+        self._recent: deque[FloatArray] = deque(maxlen=max(self._skip, 1))
+        self._since = 0  # ticks of the present free stretch
+        self._sum = np.zeros(6)
+        self._count = 0
+
+    def observe(self, free: bool, external: FloatArray) -> None:
+        """One tick: ``free`` whether the pen touches nothing; ``external`` the reading with the weight and the
+        present offset removed (sensor frame, (6,))."""
+        if free:
+            self._since += 1
+            if self._since <= self._skip:
+                return  # the stretch's first readings: still settling
+            sample = external + self.offset
+            if self._skip == 0:
+                self._sum += sample
+                self._count += 1
+                return
+            if len(self._recent) == self._recent.maxlen:  # a reading trim s old: counted
+                self._sum += self._recent[0]
+                self._count += 1
+            self._recent.append(sample)
+            return
+        if self._since and self._since * self.dt >= self.min_free and self._count:
+            self.offset = self._sum / self._count
+            self.moments += 1
+        self._since = 0
+        self._count = 0
+        self._sum[:] = 0.0
+        self._recent.clear()

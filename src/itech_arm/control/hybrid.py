@@ -52,7 +52,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from itech_arm.arm import Arm
 from itech_arm.control.actuation import FrictionCompensation, TorqueLimits
-from itech_arm.control.compensation import ToolCompensation
+from itech_arm.control.compensation import SensorRebias, ToolCompensation
 from itech_arm.control.reference import TaskReference
 from itech_arm.control.surface import ContactModel, ForceLine, SurfaceObserver
 from itech_arm.control.task_space import Stage2Gains, TaskSpace
@@ -182,6 +182,9 @@ class Hybrid(Controller):
         eps: Eq. 38's dead band (m).
         estimate_normal: follow the measured force direction as the plate's normal (beyond the paper).
         delays: the loop's delays the controller accounts for.
+        rebias: re-measure the wrist sensor's offset whenever the pen hangs free (between letters: no force
+            expected, none felt), so that its drift since the tare does not become a force error
+            (:class:`~itech_arm.control.compensation.SensorRebias`; beyond the paper).
         dt: the nominal control period (s; default: the reference's sampling); the time actually elapsed is used.
 
     Diagnostics per tick (:attr:`diagnostics`): ``reference_index`` (the reference sample in use), ``phase``
@@ -207,6 +210,7 @@ class Hybrid(Controller):
         estimate_normal: bool = False,
         normal_time_constant: float = 0.3,
         delays: Delays | None = None,
+        rebias: bool = True,
         dt: float | None = None,
     ) -> None:
         if reference_update not in ("predict", "eq38"):
@@ -231,6 +235,7 @@ class Hybrid(Controller):
         self.task_space = TaskSpace(arm, payload_kg)
         self.tool = ToolCompensation(arm, payload_kg)
         self.dt = float(reference.t[1] - reference.t[0]) if dt is None else float(dt)
+        self.rebias = SensorRebias(self.dt) if rebias else None
         # before its model, the observer's contact goes on down to the controller's own threshold (a hysteresis: a
         # contact begins at its 0.3 N); without it the F/T noise on the light contact after a first touch ended it
         # for the observer while the law still pressed, and the pen followed the tracker's extrapolation away. Not
@@ -318,7 +323,9 @@ class Hybrid(Controller):
         x_ref, xd_ref, xdd_ref = ref.x[k], ref.xd[k], ref.xdd[k]
         ts = self.task_space
         ts.update(state.q, state.qd, x_ref[3:])
-        F = self.tool.external_frame0(state.wrench, ts.sensor_rotation())
+        rebias = self.rebias
+        wrench = state.wrench if rebias is None or not rebias.moments else state.wrench - rebias.offset
+        F = self.tool.external_frame0(wrench, ts.sensor_rotation())
         np.clip(F, -self.wrench_limit, self.wrench_limit, out=F)
         n = self._update_normal(F, h) if self.estimate_normal else self.normal
         f_s = -float(n @ F[:3])  # the plate pushes the pen towards the robot: compression positive
@@ -332,6 +339,10 @@ class Hybrid(Controller):
         if self.phase is Phase.CONTACT and k < self.first_press_index:
             f_r = max(f_r, self.touch_force)  # once found, the plate is kept in light contact until the first press
         force_mode = force_selected(f_r, f_s, g.threshold)  # Eq. 37
+        if rebias is not None:  # the pen hangs free (no force expected, none felt): the sensor's zero measured
+            free = not force_mode
+            R_s = ts.sensor_rotation()
+            rebias.observe(free, np.concatenate((R_s.T @ F[:3], R_s.T @ F[3:])) if free else F)
         s, s_dot, s_ddot = self.observer.predict(t)
         y_taught = self.contact.y0 + float(self.taught_height[k])
         eq38 = self.eq38.update(y_taught + self.eq38.offset - y, f_s, h)  # Eq. 38 runs while in contact

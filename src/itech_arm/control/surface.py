@@ -642,10 +642,10 @@ class SurfaceObserver:
             return float(np.sqrt(np.mean((A[test] @ x - S[test]) ** 2))) if test.any() else 0.0
 
         i = int(np.argmin(errs))
-        if self.confident:  # tracking a locked model: the local candidates suffice
-            self._accept(T, S, tm, span, float(cands[i]), errs[i], drift)
-            return
-        # refine between the grid's neighbours (golden-section search on the held-out error)
+        locked = self.confident
+        # refine between the grid's neighbours (golden-section search on the held-out error); a locked model too:
+        # its candidates are 1.5% apart, and a frequency 0.07% off (found on the first seconds of samples) is
+        # 0.3 mm of phase on a 30 mm swing 8 s later, which the held-out error then counts against the model
         lo = float(cands[max(i - 1, 0)])
         hi = float(cands[min(i + 1, len(cands) - 1)])
         g = (math.sqrt(5.0) - 1.0) / 2.0
@@ -664,7 +664,7 @@ class SurfaceObserver:
         if errs[i] < pred_err:
             w, pred_err = float(cands[i]), errs[i]
         self._accept(T, S, tm, span, w, pred_err, drift)
-        if not self.confident and pred_err >= self.max_residual:  # not one sinusoid: try two
+        if not locked and not self.confident and pred_err >= self.max_residual:  # not one sinusoid: try two
             self._fit_two(T, S, tm, span, train, test, w, local=False)
 
     def _remove_slope(self, T: FloatArray, X: FloatArray, S: FloatArray, tm: float, n: FloatArray) -> FloatArray:

@@ -257,7 +257,9 @@ class ApplySetup:
     paper's update), the normal axis's gains, the learned reference's largest rate of change (N/s), the plate's
     tilt about its vertical axis (rad) and its tilting rate during the task (rad/s, up to 20 deg), whether the
     controller estimates the normal from the force direction, the loop's timing (None: the recording's rate, no
-    delays) and the simulator's seed (sensor noise, jitter). Checked when made."""
+    delays), the simulator's seed (sensor noise, jitter) and whether the controller re-measures the wrist
+    sensor's zero whenever the pen hangs free (:class:`~itech_arm.control.compensation.SensorRebias`). Checked
+    when made."""
 
     plate: PlateMotion = field(default_factory=Sine)
     probe: float = 0.0
@@ -270,6 +272,7 @@ class ApplySetup:
     estimate_normal: bool = False
     bus: BusTiming | None = None
     seed: int = 2
+    rebias: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.plate, PlateMotion):
@@ -351,6 +354,7 @@ def build(arm: Arm, learned: Recording, setup: ApplySetup, backend: Backend | No
         reference_update=setup.reference_update,
         estimate_normal=setup.estimate_normal,
         delays=delays,
+        rebias=setup.rebias,
         dt=robot.dt,
     )
     return _Application(
@@ -468,6 +472,11 @@ def measure(
                 "confident": ob.confident,
                 "mode": ob.mode,
                 "fallbacks": ob.fallbacks,
+            },
+            "sensor_rebias": {
+                "on": ctrl.rebias is not None,
+                "free_moments": ctrl.rebias.moments if ctrl.rebias is not None else 0,
+                "offset_N": float(np.linalg.norm(ctrl.rebias.offset[:3])) if ctrl.rebias is not None else 0.0,
             },
             "torque_saturated_ticks": ctrl.saturation.torque.tolist(),
             "realtime_factor": stats.realtime_factor,
