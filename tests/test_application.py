@@ -651,6 +651,27 @@ def test_force_line_claims_no_offset_from_a_steady_press() -> None:
     assert np.array_equal(line.offset(n), np.zeros(3))  # one force: the line's direction is unknown
 
 
+def test_force_line_moves_with_the_sensors_zero_at_once() -> None:
+    """When the sensor's zero is re-measured (the readings to come lower by delta), the line's offset drops by
+    delta's part across the normal at once, and the readings that follow agree with it (it stays put)."""
+    n = np.array([0.0, np.sin(0.3), np.cos(0.3)])
+    b = np.array([0.08, -0.05, 0.02])
+    delta = np.array([0.05, 0.03, -0.01])
+    line = ForceLine()
+    k = 0
+    for k in range(4000):
+        f = 2.5 + np.sin(0.01 * k)
+        line.add(-f * n + b, f, 1e-3)
+    line.offset(n)
+    line.shift(delta)
+    across = (b - delta) - float((b - delta) @ n) * n
+    np.testing.assert_allclose(line.offset(n), across, atol=1e-6)
+    for k in range(4000, 4500):  # the readings after the new zero: the same line, lowered
+        f = 2.5 + np.sin(0.01 * k)
+        line.add(-f * n + b - delta, f, 1e-3)
+    np.testing.assert_allclose(line.offset(n), across, atol=1e-6)
+
+
 def test_the_observer_predicts_the_plate_at_rest_before_any_touch() -> None:
     ob = SurfaceObserver(ContactModel(10_000.0, 100.0, 0.4), 0.001)
     ob.set_pivot(np.array([0.1, 0.4, 0.2]))

@@ -162,7 +162,8 @@ class SensorRebias:
     >>> drifted = np.array([0.05, 0.0, -0.02, 0.0, 0.001, 0.0])
     >>> for _ in range(30):  # 0.3 s free, the sensor 50 mN off in x
     ...     rb.observe(True, drifted - rb.offset)
-    >>> rb.observe(False, np.zeros(6))  # the next stroke: the stretch ends, its mean is the offset
+    >>> rb.observe(False, np.zeros(6)).round(6).tolist()  # the next stroke: the stretch ends, its mean is the offset
+    [0.05, 0.0, -0.02, 0.0, 0.001, 0.0]
     >>> rb.offset.round(6).tolist(), rb.moments
     ([0.05, 0.0, -0.02, 0.0, 0.001, 0.0], 1)
     """
@@ -178,27 +179,32 @@ class SensorRebias:
         self._sum = np.zeros(6)
         self._count = 0
 
-    def observe(self, free: bool, external: FloatArray) -> None:
+    def observe(self, free: bool, external: FloatArray) -> FloatArray | None:
         """One tick: ``free`` whether the pen touches nothing; ``external`` the reading with the weight and the
-        present offset removed (sensor frame, (6,))."""
+        present offset removed (sensor frame, (6,)). Returns the offset's change when this tick set a new one
+        (sensor frame), else None."""
         if free:
             self._since += 1
             if self._since <= self._skip:
-                return  # the stretch's first readings: still settling
+                return None  # the stretch's first readings: still settling
             sample = external + self.offset
             if self._skip == 0:
                 self._sum += sample
                 self._count += 1
-                return
+                return None
             if len(self._recent) == self._recent.maxlen:  # a reading trim s old: counted
                 self._sum += self._recent[0]
                 self._count += 1
             self._recent.append(sample)
-            return
+            return None
+        change = None
         if self._since and self._since * self.dt >= self.min_free and self._count:
-            self.offset = self._sum / self._count
+            new = self._sum / self._count
+            change = new - self.offset
+            self.offset = new
             self.moments += 1
         self._since = 0
         self._count = 0
         self._sum[:] = 0.0
         self._recent.clear()
+        return change

@@ -342,7 +342,9 @@ class Hybrid(Controller):
         if rebias is not None:  # the pen hangs free (no force expected, none felt): the sensor's zero measured
             free = not force_mode
             R_s = ts.sensor_rotation()
-            rebias.observe(free, np.concatenate((R_s.T @ F[:3], R_s.T @ F[3:])) if free else F)
+            change = rebias.observe(free, np.concatenate((R_s.T @ F[:3], R_s.T @ F[3:])) if free else F)
+            if change is not None and self.estimate_normal:  # the readings' line moves with the zero
+                self.force_line.shift(R_s @ change[:3])
         s, s_dot, s_ddot = self.observer.predict(t)
         y_taught = self.contact.y0 + float(self.taught_height[k])
         eq38 = self.eq38.update(y_taught + self.eq38.offset - y, f_s, h)  # Eq. 38 runs while in contact

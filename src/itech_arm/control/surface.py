@@ -903,6 +903,15 @@ class ForceLine:
         self._sfF *= decay
         self._sfF += (h * f) * F
 
+    def shift(self, delta: FloatArray) -> None:
+        """The readings to come are ``delta`` (N, frame 0) less than they were (the sensor's zero re-measured:
+        :class:`~itech_arm.control.compensation.SensorRebias`): the fit's past readings are taken as if they had
+        been too, so that the offset it finds drops by ``delta`` at once rather than over its window."""
+        d = np.asarray(delta, dtype=np.float64)
+        self._sF -= self._s0 * d
+        self._sfF -= self._sf * d
+        self._b = self._b - d
+
     def offset(self, n: FloatArray) -> FloatArray:
         """The readings' offset across the normal ``n`` (N, frame 0): zero until the force has varied enough, then
         the latest fit's (held while the force stays steady)."""

@@ -403,9 +403,13 @@ def build_stage2(
         label=f"learn-K{setup.K:g}",
     )
     timing = setup.bus or BusTiming(rate=demo.rate)
+    # the delay the Smith predictor assumes: the command's way to the drives, its mean jitter, and half a control
+    # period, for a command held over its period acts on average that much after it was computed (the zero-order
+    # hold; ITECH, K = 1, realistic sensing: 1 kHz 1.73 -> 1.53%, 250 Hz 2.10 -> 1.58%, bus-like 1.90 -> 1.60%)
+    dt = opened.robot.dt
     ctrl = Stage2(
         arm, ref, setup.K, setup.gains, law=setup.law, compensate_contact=setup.compensate_contact,
-        dt=opened.robot.dt, command_delay=timing.command_delay + timing.jitter / 2,
+        dt=dt, command_delay=timing.command_delay + timing.jitter / 2 + dt / 2,
     )  # fmt: skip
     return opened, ctrl
 
