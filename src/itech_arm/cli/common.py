@@ -419,6 +419,17 @@ def add_backend(p: argparse.ArgumentParser, *, ft: bool = True) -> None:
         "above 19200 baud; 0.0385 is 3.5 characters at 1 Mbaud)",
     )  # fmt: skip
     g.add_argument("--mdport", metavar="ENDPOINT", help="mdport endpoint for --backend hardware (default: per user)")
+    g.add_argument(
+        "--cycle", choices=("auto", "read-write", "fc23"), default="auto",
+        help="--backend hardware or hil: the robot's bus cycle: read-write (the state read, then the command "
+        "computed from it sent at once), fc23 (one exchange a tick: the command a period late), or auto "
+        "(read-write where its two exchanges fit the control period; default)",
+    )  # fmt: skip
+    g.add_argument(
+        "--delays", choices=("measured", "none"), default="measured",
+        help="--backend hardware or hil: tell the controllers the loop's delays the robot measured on its move "
+        "to the start pose and the tare (default), or nothing",
+    )  # fmt: skip
     if ft:
         g.add_argument(
             "--ft", metavar="URL", help="the wrist sensor for --backend hardware: a Net F/T, udp://HOST[:PORT]"
@@ -448,6 +459,9 @@ def backend(args: argparse.Namespace) -> Any:
     hil_options = getattr(args, "baud", 1_000_000) != 1_000_000 or getattr(args, "line_gap", None) is not None
     if kind != "hil" and hil_options:
         raise UsageError("--baud and --line-gap are for --backend hil (the emulated line)")
+    cycle, delays = getattr(args, "cycle", "auto") or "auto", getattr(args, "delays", "measured") or "measured"
+    if kind == "sim" and (cycle != "auto" or delays != "measured"):
+        raise UsageError("--cycle and --delays are for --backend hardware or hil (the simulator's: --command-delay)")
     truth = getattr(args, "truth", None)
     if kind == "hardware" and truth:
         raise UsageError("--truth is the simulated arm's (--backend sim or hil); on hardware the arm is what it is")
@@ -469,11 +483,13 @@ def backend(args: argparse.Namespace) -> Any:
             watchdog_ms = min(watchdog_ms, round(1e3 * accepted_watchdog(rate)))
         stack = HilStack(HilLine(baud=args.baud, gap_ms=args.line_gap, watchdog_ms=watchdog_ms, truth=truth))
         RESOURCES.callback(stack.close)  # stopped when the command ends, also on Ctrl-C and on failure
-        return Backend("hil", ideal=ideal, hil=stack)
+        return Backend("hil", ideal=ideal, hil=stack, cycle=cycle, delays=delays)
     if kind == "hardware":
         if ideal:
             raise UsageError("--ideal is for the simulator (--backend sim); the hardware's sensors are what they are")
-        return Backend("hardware", mdport=getattr(args, "mdport", None), ft=getattr(args, "ft", None))
+        return Backend(
+            "hardware", mdport=getattr(args, "mdport", None), ft=getattr(args, "ft", None), cycle=cycle, delays=delays
+        )
     if getattr(args, "mdport", None):
         raise UsageError("--mdport is for --backend hardware")
     if truth:

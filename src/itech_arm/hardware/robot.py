@@ -7,11 +7,26 @@ joint's); :meth:`HardwareRobot.activate` enables the drives holding still; :meth
 quick-stops them and switches the motors off (the holding brakes of the gravity-loaded joints engage);
 :meth:`HardwareRobot.close` deactivates and releases the client. :func:`open_robot` configures and activates.
 
-Every control period is one mdport request in the priority lane: one FC23 transaction per drive that writes
-the drive's command block (controlword, position, velocity and current references) and reads back its state
-block (statusword, position, velocity, current). So ``step()`` = wait for the next tick, then exchange; the
-state a controller reads at tick k was measured when the command of tick k-1 was applied (one period of
-latency, as in any cyclic-synchronous drive bus).
+Two cycles (``cycle``), both in mdport's priority lane:
+
+* ``"read-write"`` (default): ``step()`` waits for the next tick and reads every drive's state block
+  (statusword, position, velocity, current; one FC3 request), and ``write()`` sends the command computed from
+  that state at once (the command blocks: controlword, position, velocity and current references; one FC16
+  request). The command reaches the drives the controller's computation and half a write after the state was
+  read: about 4-5 ms on the hil stack's line at 1 Mbaud (a quarter of that on a real line) instead of a period.
+  A ``step()`` with no ``write()`` since the last one re-sends the last command with its read (FC23), so the
+  drives are fed every tick whatever the caller does.
+* ``"fc23"``: every tick is one request of one FC23 transaction per drive that writes the command queued by
+  ``write()`` and reads the state back; ``step()`` = wait for the next tick, then exchange. The state a
+  controller reads at tick k was measured when the command of tick k-1 was applied: one period of command
+  delay, as in a cyclic-synchronous drive bus; it needs one request a period instead of two, so the line
+  carries higher rates (:func:`~itech_arm.run.backend.open_robot` falls back to it when the read-write cycle
+  does not fit the control period).
+
+The robot measures its loop's delays as it runs (:meth:`HardwareRobot.loop_timing`): how old the encoders'
+state and the wrist sensor's reading are when the controller reads them, and how long after that read the
+command reaches the drives (from its own clock: the middle of the exchanges, ``drive_period`` for the drives'
+sampling and loop, ``sensor_lag`` for the sensor's filter), which the tasks hand to their controllers.
 
 Commands map onto the Keler modes: ``POSITION`` streams cyclic position references (mode 8, with the velocity
 feedforward), ``VELOCITY`` and ``VELOCITY_OPEN_LOOP`` cyclic speed (modes 9 and -1), ``TORQUE`` the current mode
@@ -127,7 +142,50 @@ class CycleStats:
     ignored_commands: int = 0  # commands dropped while emergency-stopped
     idle_cycles: int = 0  # hold cycles the robot sent itself between control loops (counted in ``cycles`` too)
     safety_checks: int = 0  # safety-register read-backs that matched
-    exchange_s: list[float] = field(default_factory=list)  # the last 10,000 exchange durations
+    exchange_s: list[float] = field(default_factory=list)  # the last 10,000 cycles' exchange durations (s)
+    # the loop's delays, the last 10,000 of each (s): the encoders' state and the wrist sensor's reading, how old
+    # when the controller read them; the command computed after that read, how long until it reached the drives
+    encoder_age_s: list[float] = field(default_factory=list)
+    sensor_age_s: list[float] = field(default_factory=list)
+    command_delay_s: list[float] = field(default_factory=list)
+
+
+def _keep(values: list[float], x: float, most: int = 10_000) -> None:
+    values.append(x)
+    if len(values) > most:
+        del values[: most // 2]
+
+
+CYCLES = ("read-write", "fc23")
+
+
+@dataclass(frozen=True)
+class LoopTiming:
+    """The control loop's timing as the robot measured it (s; medians over the last ``samples`` cycles): the
+    rate (Hz), how old the encoders' state (``encoder_delay``) and the wrist sensor's reading (``sensor_delay``,
+    its filter's lag included) are when the controller reads them, how long after that read the command
+    reaches the drives (``command_delay``), and the spread of state-to-command delay (``jitter``: 90th less 10th
+    percentile of encoder + command delay); ``cycle`` is the robot's cycle."""
+
+    rate: float
+    encoder_delay: float
+    sensor_delay: float
+    command_delay: float
+    jitter: float
+    cycle: str
+    samples: int
+
+    def as_dict(self) -> dict[str, Any]:
+        """For run records (ms and Hz)."""
+        return {
+            "rate_hz": self.rate,
+            "cycle": self.cycle,
+            "encoder_delay_ms": self.encoder_delay * 1e3,
+            "sensor_delay_ms": self.sensor_delay * 1e3,
+            "command_delay_ms": self.command_delay * 1e3,
+            "jitter_ms": self.jitter * 1e3,
+            "samples": self.samples,
+        }
 
 
 def _describe_raw(name: str, raw: int) -> str:
@@ -160,6 +218,12 @@ class HardwareRobot(Robot):
             user may raise it (:func:`~itech_arm.hardware.procs.raise_priority`; default -5: a control loop above
             the PC's other work, as libfranka asks for a real-time scheduler, and below an emulated rig's -10,
             which stands in for drives that are never descheduled); None leaves it.
+        cycle: ``"read-write"`` (the command sent as soon as it is computed from the state just read) or
+            ``"fc23"`` (one FC23 exchange a tick: the command a period late); see the module docstring.
+        drive_period: the drives' loop period (s): their state is sampled, and a command applied, once a period
+            (the Keler drives' 2 ms [ASSUMED]; the hil stack's drive loops run at 500 Hz).
+        sensor_lag: the wrist sensor's own delay (s) before its records leave it (its low-pass filter's lag:
+            about 1 / (2 pi f) for a first-order filter at f Hz), added to the age of each reading.
     """
 
     def __init__(
@@ -180,7 +244,17 @@ class HardwareRobot(Robot):
         hold_on_close: bool = False,
         safety_check_period: float = SAFETY_CHECK_PERIOD,
         priority: int | None = CONTROL_NICE,
+        cycle: str = "read-write",
+        drive_period: float = 0.002,
+        sensor_lag: float = 0.0,
     ) -> None:
+        if cycle not in CYCLES:
+            raise ValueError(f"the cycle must be one of {', '.join(CYCLES)}, got {cycle!r}")
+        if not (0.0 <= drive_period <= 0.1 and 0.0 <= sensor_lag <= 0.1):
+            raise ValueError("the drives' period and the sensor's lag must be 0..100 ms")
+        self.cycle = cycle
+        self.drive_period = drive_period
+        self.sensor_lag = sensor_lag
         self._priority = priority
         self._restore_priority: Callable[[], None] | None = None
         if not 0.0005 <= dt <= 1.0:
@@ -234,6 +308,14 @@ class HardwareRobot(Robot):
         self._holder: threading.Thread | None = None
         self._holder_wake = threading.Condition(self._lock)
         self._holder_error: BaseException | None = None
+        # the read-write cycle and the loop's timing
+        self._written = False  # a command was sent since the last step (read-write)
+        self._write_s = 0.0  # the writes' exchange time since the last read (s), counted in the cycle's
+        self._write_failed = False  # the last write failed: a read that follows does not end the failures
+        self._fresh = False  # a command computed after the last read() is waiting to be sent
+        self._state_mid = 0.0  # monotonic s: the middle of the exchange that read the present state
+        self._read_at: float | None = None  # when the controller last read the state (monotonic s)
+        self._read_state_mid = 0.0  # ``_state_mid`` then
 
     # --- configure: read and check, no motion -----------------------------------------------------------------
     def _run(
@@ -390,6 +472,10 @@ class HardwareRobot(Robot):
         self._apply_states(res)
         self._q_ref = self._q.copy()
         self._pending = self._hold_words()
+        self._written = self._fresh = self._write_failed = False
+        self._write_s = 0.0
+        self._read_at = None
+        self._state_mid = time.monotonic()
         self._t_start = self._t0 = time.monotonic()
         self._tick = 0
         self._t = 0.0
@@ -427,6 +513,7 @@ class HardwareRobot(Robot):
         with self._lock:
             if self._holding:
                 self._holding = False
+                self._written = False  # the loop's first step sends a command, whether or not it wrote one
                 self._last_position = None  # the loop's first position step: one period's worth
                 if self._held_at is not None:  # the next tick is due one period after the holder's last cycle
                     self._t0 = self._held_at + self.dt - next_tick * self.dt
@@ -451,13 +538,16 @@ class HardwareRobot(Robot):
                 if not self._holding or self._closed or not self._enabled:
                     continue
                 self._held_at = time.monotonic()
-                if self.estop_reason is None and self._mode != Mode.POSITION:
-                    self._q_ref = self._q.copy()  # a speed or torque command ended: hold where the arm is
-                    self._next_mode = Mode.POSITION
-                if self.estop_reason is None:
-                    self._pending = self._hold_words()
+                read_first = self.cycle == "read-write" and self.estop_reason is None
                 try:
-                    self._cycle()
+                    if read_first:  # the robot's own cycle: the state, then the hold command from it
+                        self._cycle("read")
+                    if self.estop_reason is None and self._mode != Mode.POSITION:
+                        self._q_ref = self._q.copy()  # a speed or torque command ended: hold where the arm is
+                        self._next_mode = Mode.POSITION
+                    if self.estop_reason is None:
+                        self._pending = self._hold_words()
+                    self._cycle("write" if read_first else "fc23")
                     self.stats.idle_cycles += 1
                 except BaseException as exc:  # raised by the next write()/step() or close(); quick stop follows
                     if self._holder_error is None:
@@ -465,13 +555,25 @@ class HardwareRobot(Robot):
 
     # --- state ----------------------------------------------------------------------------------------------
     def _exchange_raw(
-        self, words: list[list[int]], extra: Sequence[Transaction], *, deadline: float | None = None
+        self,
+        words: list[list[int]],
+        extra: Sequence[Transaction],
+        *,
+        deadline: float | None = None,
+        kind: str = "fc23",
     ) -> list[Result]:
-        """One priority request: ``extra`` transactions, then one FC23 per drive. Returns every result; a
-        request that failed as a whole gives each transaction that failure."""
-        txns = list(extra) + [
-            read_write(d, STATE_ADDR, STATE_COUNT, CMD_ADDR, w) for d, w in zip(self.devices, words, strict=True)
-        ]
+        """One priority request: ``extra`` transactions, then one transaction per drive: ``kind`` "fc23" (write
+        ``words``, read the state), "read" (FC3 of the state) or "write" (FC16 of ``words``). Returns every
+        result; a request that failed as a whole gives each transaction that failure."""
+        if kind == "read":
+            own = [read(d, STATE_ADDR, STATE_COUNT) for d in self.devices]
+        elif kind == "write":
+            own = [write(d, CMD_ADDR, w) for d, w in zip(self.devices, words, strict=True)]
+        else:
+            own = [
+                read_write(d, STATE_ADDR, STATE_COUNT, CMD_ADDR, w) for d, w in zip(self.devices, words, strict=True)
+            ]
+        txns = list(extra) + own
         wait = self.reply_timeout if deadline is None else deadline
         timeout = None if deadline is None else min(self.cycle_timeout, deadline)
         try:
@@ -513,10 +615,42 @@ class HardwareRobot(Robot):
         return failed
 
     def read(self) -> RobotState:
-        """Time (s since enable), joint angles (rad) and rates (rad/s) of the last cycle, the wrist wrench."""
-        w = np.zeros(6) if self.wrench_source is None else np.asarray(self.wrench_source.read(), dtype=np.float64)
+        """Time (s since enable), joint angles (rad) and rates (rad/s) of the last cycle, the wrist wrench. Notes
+        when the controller read them, and how old they were (:meth:`loop_timing`)."""
+        src = self.wrench_source
+        if src is None:
+            w = np.zeros(6)
+        elif (reading := getattr(src, "reading", None)) is not None:  # a Net F/T: its record's arrival time too
+            r = reading()
+            w = np.asarray(r.wrench, dtype=np.float64).copy()
+            _keep(self.stats.sensor_age_s, max(time.monotonic() - float(r.t), 0.0) + self.sensor_lag)
+        else:
+            w = np.asarray(src.read(), dtype=np.float64)
         with self._lock:  # not torn by a hold cycle between loops
+            self._read_at, self._read_state_mid = time.monotonic(), self._state_mid
             return RobotState(self._t, self._q.copy(), self._qd.copy(), w)
+
+    def loop_timing(self, last: int = 2000) -> LoopTiming | None:
+        """The loop's delays measured over the last ``last`` cycles that carried a command computed after a read
+        (None before any): see :class:`LoopTiming`. The encoders' age counts half a drive period (the state was
+        sampled at the drive's last loop tick), the command's delay the other half (it acts from the next)."""
+        st = self.stats
+        n = min(last, len(st.command_delay_s), len(st.encoder_age_s))
+        if n == 0:
+            return None
+        enc = np.asarray(st.encoder_age_s[-n:])
+        cmd = np.asarray(st.command_delay_s[-n:])
+        ages = np.asarray(st.sensor_age_s[-last:]) if st.sensor_age_s else np.zeros(1)
+        total = enc + cmd
+        return LoopTiming(
+            rate=1.0 / self.dt,
+            encoder_delay=float(np.median(enc)),
+            sensor_delay=float(np.median(ages)),
+            command_delay=float(np.median(cmd)),
+            jitter=float(np.percentile(total, 90) - np.percentile(total, 10)),
+            cycle=self.cycle,
+            samples=n,
+        )
 
     @property
     def current(self) -> FloatArray:
@@ -533,8 +667,9 @@ class HardwareRobot(Robot):
         return self._words(cw, pos, [0] * 6, [0] * 6)
 
     def write(self, command: Command) -> None:
-        """Check, clip and queue the command for the next cycle (see the module docstring). Ends the holding
-        between loops: from the first command of a loop on, the caller's steps drive the arm."""
+        """Check and clip the command (see the module docstring), then send it at once (read-write cycle) or queue
+        it for the next tick's exchange (fc23). Ends the holding between loops: from the first command of a loop
+        on, the caller's steps drive the arm."""
         if not self._enabled:
             raise HardwareError("the robot is not active (activate() it first)")
         self._end_holding(self._tick + 1)
@@ -593,6 +728,10 @@ class HardwareRobot(Robot):
             self._q_ref = self._q.copy()
             self._pending = self._words(Controlword.ENABLE_OPERATION_CMD, pos_raw, zeros, cur)
         self._next_mode = command.mode
+        self._fresh = True
+        if self.cycle == "read-write":
+            with self._lock:
+                self._cycle("write")
 
     # --- the cycle ------------------------------------------------------------------------------------------
     def _safety_read(self) -> tuple[int, Transaction] | None:
@@ -646,22 +785,31 @@ class HardwareRobot(Robot):
             self.stats.overruns += 1
             self._t0 = now - self._tick * self.dt  # re-anchor: do not try to catch up
         with self._lock:
-            self._cycle()
+            # read-write: the state only, the command went with write(); without a write since the last step (or
+            # emergency-stopped: the quick stop) the drives get the pending command again with the read
+            fresh_sent = self.cycle == "read-write" and self._written and self.estop_reason is None
+            self._written = False
+            self._cycle("read" if fresh_sent else "fc23")
 
-    def _cycle(self) -> None:
-        """One exchange with every drive (the caller holds the bus lock): the pending command (quick stop while
-        emergency-stopped) and the mode it needs, a safety read-back when one is due; then the supervision."""
+    def _cycle(self, kind: str = "fc23") -> None:
+        """One exchange with every drive (the caller holds the bus lock), ``kind`` "fc23" (the pending command,
+        or the quick stop while emergency-stopped, with the mode it needs, and the states), "read" (the states)
+        or "write" (the pending command and its mode; nothing while emergency-stopped: the next step sends the
+        quick stop); a safety read-back when one is due (with the states); then the supervision."""
         extra: list[Transaction] = []
         if self.estop_reason is not None:
+            if kind == "write":
+                return
+            kind = "fc23"
             words = self._hold_words(Controlword.QUICK_STOP_CMD)
         else:
             words = self._pending
             nm = self._next_mode
-            if nm != self._mode:
+            if nm != self._mode and kind != "read":
                 extra = [write(d, MODE_ADDR, [int(_MODES[nm])]) for d in self.devices]
                 self._mode = nm
         check_k = None
-        if self.estop_reason is None and (sr := self._safety_read()) is not None:
+        if kind != "write" and self.estop_reason is None and (sr := self._safety_read()) is not None:
             check_k = sr[0]
             extra.append(sr[1])
         t0 = time.perf_counter()
@@ -670,37 +818,50 @@ class HardwareRobot(Robot):
             deadline = self.cycle_deadline
         else:  # cycles have been failing: what is left of the budget since the first of them
             deadline = max(0.002, min(self.cycle_deadline, self._fail_since + self.budget - t_cycle))
+        # a command computed after the last read goes out now
+        carries = kind != "read" and self._fresh and self.estop_reason is None
         try:
-            results = self._exchange_raw(words, extra, deadline=deadline)
+            results = self._exchange_raw(words, extra, deadline=deadline, kind=kind)
         except MdportUnavailableError as exc:
             results = [Result(Status.UNREACHABLE)] * (len(extra) + 6)
             lost = "connection was lost" in str(exc) or "refused" in str(exc)
             if self._fail_since is None:
                 self._fail_since = t_cycle
             spent = time.monotonic() >= self._fail_since + self.budget
-            self._note_missed(results[len(extra) :], f"{exc}", at_once=lost or spent, reachable=False)
+            count = not (kind == "read" and self._write_failed)
+            self._write_failed = self._write_failed or kind == "write"
+            self._note_missed(results[len(extra) :], f"{exc}", at_once=lost or spent, reachable=False, count=count)
             return
-        ex = self.stats.exchange_s
-        ex.append(time.perf_counter() - t0)
-        if len(ex) > 10_000:
-            del ex[:5_000]
+        took = time.perf_counter() - t0
+        mid = t_cycle + 0.5 * (time.monotonic() - t_cycle)  # (on average over the drives) when they were served
+        drive_results = results[len(extra) :]
+        if carries:
+            self._fresh = False
+            if self._read_at is not None:  # the loop's delays: the state's age when read, the command's since
+                half = 0.5 * self.drive_period
+                _keep(self.stats.encoder_age_s, max(self._read_at - self._read_state_mid, 0.0) + half)
+                _keep(self.stats.command_delay_s, max(mid - self._read_at, 0.0) + half)
+                self._read_at = None  # one command per read (a loop that writes without reading is not timed)
+        if kind == "write":
+            self._write_s += took
+            self._written = True
+            failed = [k for k, r in enumerate(drive_results) if r.status != Status.OK]
+            self._write_failed = bool(failed)
+            if failed:
+                self._failed_cycle(drive_results, failed, t_cycle)
+            return
+        _keep(self.stats.exchange_s, took + self._write_s)
+        self._write_s = 0.0
         self.stats.cycles += 1
         self._t = time.monotonic() - self._t_start
-        drive_results = results[len(extra) :]
+        self._state_mid = mid
         failed = self._apply_states(drive_results)
+        if kind == "fc23":
+            self._write_failed = False
         if failed:
-            # name the drive that failed first of its own accord (not one dropped for the deadline after it)
-            own = [k for k in failed if drive_results[k].status not in (Status.EXPIRED, Status.SKIPPED)]
-            k = (own or failed)[0]
-            r = drive_results[k]
-            why = f"drive {self.devices[k]}: {error_for(r.status, None, exception_code=r.exception_code)}"
-            if self._fail_since is None:
-                self._fail_since = t_cycle
-            spent = time.monotonic() >= self._fail_since + self.budget
-            if spent:
-                why = f"no complete cycle for {self.budget * 1e3:.0f} ms, the drives' watchdog is near ({why})"
-            self._note_missed(drive_results, why, at_once=spent)
-        else:
+            # (a read that fails after a failed write: one failed cycle, counted once)
+            self._failed_cycle(drive_results, failed, t_cycle, count=not (kind == "read" and self._write_failed))
+        elif not self._write_failed:  # a complete cycle: the command reached every drive and every state came
             self._missed_in_row = 0
             self._fail_since = None
         if self.estop_reason is None:
@@ -708,9 +869,29 @@ class HardwareRobot(Robot):
             if check_k is not None:
                 self._check_safety(check_k, results[len(extra) - 1])
 
-    def _note_missed(self, results: Sequence[Result], why: str, at_once: bool = False, reachable: bool = True) -> None:
-        self.stats.missed += 1
-        self._missed_in_row += 1
+    def _failed_cycle(
+        self, drive_results: Sequence[Result], failed: Sequence[int], t_cycle: float, count: bool = True
+    ) -> None:
+        """A cycle's exchange (started at ``t_cycle``, monotonic s) failed on the drives ``failed``: count it, and
+        stop when too many failed in a row or the watchdog's budget is spent."""
+        # name the drive that failed first of its own accord (not one dropped for the deadline after it)
+        own = [k for k in failed if drive_results[k].status not in (Status.EXPIRED, Status.SKIPPED)]
+        k = (own or list(failed))[0]
+        r = drive_results[k]
+        why = f"drive {self.devices[k]}: {error_for(r.status, None, exception_code=r.exception_code)}"
+        if self._fail_since is None:
+            self._fail_since = t_cycle
+        spent = time.monotonic() >= self._fail_since + self.budget
+        if spent:
+            why = f"no complete cycle for {self.budget * 1e3:.0f} ms, the drives' watchdog is near ({why})"
+        self._note_missed(drive_results, why, at_once=spent, count=count)
+
+    def _note_missed(
+        self, results: Sequence[Result], why: str, at_once: bool = False, reachable: bool = True, count: bool = True
+    ) -> None:
+        if count:
+            self.stats.missed += 1
+            self._missed_in_row += 1
         if self.estop_reason is None and (at_once or self._missed_in_row >= self.max_missed):
             n = self._missed_in_row
             # without mdport there is nobody to send the quick stop to: the drives' watchdogs stop them

@@ -48,9 +48,10 @@ from itech_arm.run.tare import TARE_S, Tared, TareResult, tare
 from itech_arm.sim import PlateMotion, SceneConfig, Sensing, SimRobot
 from itech_arm.sim.bus import Bus, BusTiming
 from itech_arm.sim.current import CurrentSensing, CurrentSensor
+from itech_arm.sim.robot import FILTER_HZ
 
 if TYPE_CHECKING:
-    from itech_arm.hardware.robot import HardwareRobot
+    from itech_arm.hardware.robot import HardwareRobot, LoopTiming
     from itech_arm.run.hil_stack import HilStack
 
 FloatArray = NDArray[np.float64]
@@ -66,6 +67,9 @@ MISSING_ON_HARDWARE = {
 }
 
 
+# the Net F/T's own low-pass (the realistic simulated sensor's 52 Hz, first order): its lag, which the robot adds
+# to the age of every reading [ASSUMED for a real sensor: set its filter to match, or pass its own lag]
+SENSOR_LAG = 1.0 / (2.0 * math.pi * FILTER_HZ)
 WATCHDOG_PERIODS = 50.0  # the longest drive watchdog a task accepts: this many control periods (at least 0.25 s)
 
 
@@ -80,6 +84,11 @@ def accepted_watchdog(hz: float) -> float:
 
 
 CARRIED_FRACTION = 0.5  # a task is refused when the bus carries less than this fraction of its control rate
+# the read-write cycle is used where its two exchanges (the read, then the write) take at most this fraction of
+# the control period, the rest left to the controller (a late tick is made up by the next); else the fc23 cycle
+READ_WRITE_SHARE = 0.9
+CYCLE_CHOICES = ("auto", "read-write", "fc23")
+DELAY_CHOICES = ("measured", "none")
 HELD_CYCLES = 8  # hold cycles the bus check looks at before the move (at most HELD_S)
 HELD_S = 0.5
 
@@ -103,10 +112,18 @@ class Backend:
     mdport: str | None = None
     ft: str | None = None
     hil: HilStack | None = None
+    cycle: str = "auto"  # hardware and hil: the robot's cycle ("auto": read-write where the line carries it)
+    delays: str = "measured"  # hardware and hil: what the controllers are told of the loop's delays ("none")
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
             raise ValueError(f"unknown backend {self.kind!r}; choose one of {', '.join(KINDS)}")
+        if self.cycle not in CYCLE_CHOICES or self.delays not in DELAY_CHOICES:
+            raise ValueError(f"cycle: one of {', '.join(CYCLE_CHOICES)}; delays: one of {', '.join(DELAY_CHOICES)}")
+        if self.kind == "sim" and (self.cycle != "auto" or self.delays != "measured"):
+            raise ValueError(
+                "the bus cycle and the measured delays are the hardware's (the simulator's: --command-delay)"
+            )
         if self.kind == "hil":
             if self.hil is None:
                 raise ValueError("the hil backend needs its stack (HilStack)")
@@ -168,9 +185,11 @@ class Backend:
                 "kind": self.kind,
                 "sensing": "ideal" if self.ideal else "realistic",
                 "line": self.hil.line.as_dict(),
+                "cycle": self.cycle,
+                "delays": self.delays,
             }
         if self.kind == "hardware":
-            return {"kind": self.kind, "mdport": self.mdport, "ft": self.ft}
+            return {"kind": self.kind, "mdport": self.mdport, "ft": self.ft, "cycle": self.cycle, "delays": self.delays}
         return {
             "kind": self.kind,
             "sensing": "ideal" if self.ideal else "realistic",
@@ -188,6 +207,11 @@ class Opened:
     tare: TareResult | None
     sensor: Any = None  # the Net F/T client (hardware), closed with the robot
     hil: HilTruth | None = None  # the hardware-in-the-loop plant's truth, read back when the robot closes
+    # hardware: the loop's timing the robot measured while it moved to the start pose and tared (None in the
+    # simulator); ``timing`` is it as the bus timing the controllers are told (None: told nothing)
+    loop: LoopTiming | None = None
+    timing: BusTiming | None = None
+    delay_mark: int = 0  # the robot's delay samples before the task's loop (its line figures count the rest)
 
     def close(self) -> None:
         """Release the robot (on hardware: hold, then brakes) and the sensor's stream; with a hardware-in-the-loop
@@ -230,14 +254,15 @@ class Opened:
     def line_figures(self) -> dict[str, Any] | None:
         """On hardware (and hil), what the bus carried: the control rate asked (Hz), the cycles the robot ran
         (its own hold cycles apart), the exchange times' median and 99th percentile (ms) and the cycles with a
-        failed transaction; None in the simulator."""
+        failed transaction, the loop's delays measured over the task's cycles (``timing``) beside those its
+        controllers were told (``told``, from the move and the tare; None: told nothing); None in the simulator."""
         inner = self.robot.inner if isinstance(self.robot, Tared) else self.robot
         stats = getattr(inner, "stats", None)
         if stats is None or not hasattr(stats, "exchange_s"):
             return None
         ex = np.sort(np.asarray(stats.exchange_s, dtype=np.float64)) * 1e3
         pick = (lambda q: float(ex[min(int(q * len(ex)), len(ex) - 1)])) if len(ex) else (lambda q: None)
-        figures = {
+        figures: dict[str, Any] = {
             "asked_hz": 1.0 / self.robot.dt,
             "cycles": int(stats.cycles - stats.idle_cycles),
             "hold_cycles": int(stats.idle_cycles),
@@ -246,6 +271,12 @@ class Opened:
             "exchange_ms_median": pick(0.5),
             "exchange_ms_p99": pick(0.99),
         }
+        measured = getattr(inner, "loop_timing", None)
+        since = len(getattr(stats, "command_delay_s", ())) - self.delay_mark  # the task's own cycles
+        run_timing = measured(last=since) if measured is not None and since > 0 else None
+        if run_timing is not None:  # the delays over the task's own cycles, and what the controllers were told
+            figures["timing"] = run_timing.as_dict()
+            figures["told"] = self.timing.as_dict() if self.timing is not None else None
         if self.hil is not None:  # how far the plant's clock fell behind the host's over the run
             figures["plant_clock_lag_ms"] = self.hil.drift_ms
         return figures
@@ -437,9 +468,11 @@ def _open_hardware(
     sense_wrench: bool,
     payload_kg: float,
     bus_timeout: float | None = None,
+    sensor_lag: float = SENSOR_LAG,
 ) -> Opened:
     """:func:`open_robot` on the real arm (or the emulated drives): see the module docstring; ``bus_timeout``
-    (s): each drive transaction's own timeout (None: the robot's default)."""
+    (s): each drive transaction's own timeout (None: the robot's default); ``sensor_lag`` (s): the wrist sensor's
+    own delay (its filter's)."""
     from itech_arm.hardware import open_robot as open_hardware
 
     if bus is not None and not (bus.ft_delay == 0.0 and bus.command_delay == 0.0 and bus.jitter == 0.0):
@@ -449,10 +482,11 @@ def _open_hardware(
         raise ValueError("this task reads the wrist sensor: give the Net F/T's address (--ft udp://HOST[:PORT])")
     ft = open_wrench_source(backend.ft) if sense_wrench and backend.ft is not None else None
     try:
-        extra = {} if bus_timeout is None else {"bus_timeout": bus_timeout}
+        extra: dict[str, Any] = {} if bus_timeout is None else {"bus_timeout": bus_timeout}
         robot = open_hardware(
-            backend.mdport, arm, dt=1.0 / hz, wrench_source=ft, watchdog=accepted_watchdog(hz), **extra
-        )
+            backend.mdport, arm, dt=1.0 / hz, wrench_source=ft, watchdog=accepted_watchdog(hz),
+            cycle="fc23" if backend.cycle == "fc23" else "read-write", sensor_lag=sensor_lag, **extra,
+        )  # fmt: skip
     except BaseException:
         if ft is not None:
             ft.close()
@@ -461,6 +495,13 @@ def _open_hardware(
     try:
         # the bus check, first on the robot's own hold cycles (the arm still): a bus this slow moves nothing
         held = held_rate(robot)
+        if backend.cycle == "auto" and robot.cycle == "read-write" and not robot.estopped:
+            # the read-write cycle where its two exchanges leave the controller its share of the period
+            n = min(HELD_CYCLES, len(robot.stats.exchange_s))
+            both = float(np.median(robot.stats.exchange_s[-n:])) if n else math.inf
+            if both > READ_WRITE_SHARE * robot.dt:
+                robot.cycle = "fc23"
+                held = held_rate(robot)
         if held < CARRIED_FRACTION * hz and not robot.estopped:  # (a stop while held: the move's write raises it)
             raise _too_slow(held, "while the robot held the arm before moving it", hz)
         c0, w0 = robot.stats.cycles, time.perf_counter()
@@ -472,8 +513,18 @@ def _open_hardware(
         carried = ran / wall if wall > 0.0 else math.inf
         if ran >= 10 and carried < CARRIED_FRACTION * hz:
             raise _too_slow(carried, "while the arm moved to its start pose and the sensor was tared", hz)
+        # the loop's timing as measured on the move and the tare: what the controllers are told
+        loop = robot.loop_timing()
+        told = None
+        if loop is not None and backend.delays == "measured":
+            told = BusTiming(
+                rate=hz, ft_delay=min(loop.sensor_delay, 0.5), command_delay=min(loop.command_delay, 0.5),
+                jitter=min(loop.jitter, 0.5), encoder_delay=min(loop.encoder_delay, 0.5),
+            )  # fmt: skip
         # the task's clock starts now (the tare's last tick); the drives' own clock keeps running
-        return Opened(Tared(robot, result, t0=robot.read().t), None, result, ft)
+        tared = Tared(robot, result, t0=robot.read().t)
+        mark = len(robot.stats.command_delay_s)
+        return Opened(tared, None, result, ft, loop=loop, timing=told, delay_mark=mark)
     except BaseException:
         opened.close()
         raise
@@ -580,8 +631,14 @@ def _open_hil(
             "truth": str(truth),
         }
     )
-    hw = Backend("hardware", mdport=stack.endpoint, ft=stack.ft if sense_wrench else None)
-    opened = _open_hardware(hw, arm, rate=rate, q0=q, bus=bus, sense_wrench=sense_wrench, payload_kg=payload_kg)
+    hw = Backend(
+        "hardware", mdport=stack.endpoint, ft=stack.ft if sense_wrench else None, cycle=backend.cycle,
+        delays=backend.delays,
+    )  # fmt: skip
+    lag = 0.0 if backend.ideal else SENSOR_LAG  # the plant's sensor: the simulator's realistic one, or exact
+    opened = _open_hardware(
+        hw, arm, rate=rate, q0=q, bus=bus, sense_wrench=sense_wrench, payload_kg=payload_kg, sensor_lag=lag
+    )
     try:
         robot = opened.robot
         assert isinstance(robot, Tared)

@@ -184,7 +184,9 @@ class HilStack:
 
         self.ensure()
         arm = Arm.from_file(self.line.truth) if self.line.truth is not None else Arm.default()
-        r = open_robot(self.endpoint, arm, dt=0.001, watchdog=self.line.watchdog_ms / 1e3)  # as the tasks do
+        # as the tasks do, in the cycle of one exchange a tick: the line's full cycles (a task's read-write
+        # cycle takes two exchanges, and is used where they fit its period)
+        r = open_robot(self.endpoint, arm, dt=0.001, watchdog=self.line.watchdog_ms / 1e3, cycle="fc23")
         try:
             return carried_rate(r, seconds)[0]
         finally:

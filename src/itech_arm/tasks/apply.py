@@ -336,11 +336,9 @@ def build(arm: Arm, learned: Recording, setup: ApplySetup, backend: Backend | No
     )  # fmt: skip
     robot, sim = opened.robot, opened.sim
     gains = setup.force
-    # the delays the controller accounts for: the sensor's own (one physics step) and the bus's, jitter halved
-    delays = Delays(
-        sensor=scene.timestep + timing.ft_delay + timing.jitter / 2,
-        command=timing.command_delay + timing.jitter / 2,
-    )
+    if opened.timing is not None:  # on hardware: the loop's delays as the robot measured them
+        timing = opened.timing
+    delays = loop_delays(timing, physics_step=scene.timestep if opened.has_truth else 0.0)
     ticks = int(math.ceil((float(ref.t[-1] - ref.t[0]) + gains.approach_timeout) / robot.dt)) + 2
     ctrl = Hybrid(
         arm,
@@ -355,6 +353,21 @@ def build(arm: Arm, learned: Recording, setup: ApplySetup, backend: Backend | No
     )
     return _Application(
         opened, sim, robot, ctrl, ref, f_ref, task, contact, pc, pc_run, timing, ticks, stroke_count(learned)
+    )
+
+
+def loop_delays(timing: BusTiming, physics_step: float = 0.0) -> Delays:
+    """The delays the hybrid controller accounts for (s), from the loop's ``timing``: the wrist sensor's reading
+    older than the encoders' state by the sensor's delay less the encoders' (with the simulated sensor's own
+    ``physics_step``), the command acting the encoders' and the command's delay after the state it was computed
+    from; each with half the jitter.
+
+    >>> loop_delays(BusTiming(rate=125.0, ft_delay=0.004, command_delay=0.003, encoder_delay=0.002, jitter=0.001))
+    Delays(sensor=0.0025, command=0.0055)
+    """
+    return Delays(
+        sensor=physics_step + max(timing.ft_delay - timing.encoder_delay, 0.0) + timing.jitter / 2,
+        command=timing.encoder_delay + timing.command_delay + timing.jitter / 2,
     )
 
 

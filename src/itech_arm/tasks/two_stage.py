@@ -349,7 +349,7 @@ def learn(
     plate = plate_from_parameters(demo.parameters)
     opened, ctrl = build_stage2(arm, demo, setup, plate, backend)
     robot = opened.robot
-    timing = setup.bus or BusTiming(rate=demo.rate)
+    timing = opened.timing or setup.bus or BusTiming(rate=demo.rate)  # (hardware: the robot's measured delays)
     n = demo.n if timing.ideal else int(round(demo.duration / robot.dt))
     log = Log.allocate(n)
     with opened:
@@ -358,7 +358,7 @@ def learn(
     opened.sensed_truth(arm, log, plate.normal())  # hardware: the stage-2 force is the sensor's
     if not timing.ideal:  # back onto the demonstration's samples, the force on the time it was measured at
         log = _resampled(log, demo["t"], timing.ft_delay + timing.jitter / 2)
-    rec, metrics = measure_stage2(arm, demo, setup, plate, log)
+    rec, metrics = measure_stage2(arm, demo, setup, plate, log, timing)
     missing = opened.missing("contact_force", "plate")
     if missing:  # no truth on hardware: the learned force is what the sensor saw, its error is not known
         for name in ("mean_relative_error", "sum_relative_error", "rms_error_N", "mean_relative_error_unfiltered"):
@@ -402,21 +402,22 @@ def build_stage2(
         bus=setup.bus,
         label=f"learn-K{setup.K:g}",
     )
-    timing = setup.bus or BusTiming(rate=demo.rate)
+    timing = opened.timing or setup.bus or BusTiming(rate=demo.rate)  # (hardware: the robot's measured delays)
+    # the command acts the encoders' and the bus's delay after the state it was computed from, jitter halved
     ctrl = Stage2(
         arm, ref, setup.K, setup.gains, law=setup.law, compensate_contact=setup.compensate_contact,
-        dt=opened.robot.dt, command_delay=timing.command_delay + timing.jitter / 2,
+        dt=opened.robot.dt, command_delay=timing.encoder_delay + timing.command_delay + timing.jitter / 2,
     )  # fmt: skip
     return opened, ctrl
 
 
 def measure_stage2(
-    arm: Arm, demo: Recording, setup: LearnSetup, plate: PlateConfig, log: Log
+    arm: Arm, demo: Recording, setup: LearnSetup, plate: PlateConfig, log: Log, timing: BusTiming | None = None
 ) -> tuple[Recording, dict[str, Any]]:
     """The learned recording and the paper's error of the learned force against the true stage-1 force (``log``
-    on the demonstration's samples: see :func:`_resampled`)."""
+    on the demonstration's samples: see :func:`_resampled`); ``timing``: the loop's (default ``setup.bus``)."""
     rate = demo.rate
-    timing = setup.bus or BusTiming(rate=rate)
+    timing = timing or setup.bus or BusTiming(rate=rate)
     normal = plate.normal()
     k = log.n
     f_raw = normal_forces(arm, log.q[:k], log.wrench[:k], normal)
