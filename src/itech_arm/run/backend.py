@@ -421,6 +421,7 @@ def move_to(robot: Robot, q: ArrayLike, speed: float = APPROACH_SPEED) -> float:
     hold = int(math.ceil(0.25 / robot.dt))
     for k in range(1, n + hold + 1):
         qk, qdk, _ = quintic(q0, q1, T, min(k * robot.dt, T))
+        robot.read()  # (as a control loop does: a real arm times its loop's delays on the move)
         robot.write(Command.position(qk, qdk))
         robot.step()
     robot.idle()
