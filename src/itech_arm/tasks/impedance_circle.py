@@ -88,7 +88,8 @@ class CircleSetup:
     """The impedance study: the plate's motion (``still`` or ``sine``, with its amplitude (m) and frequency
     (rad/s) between ``plate_start`` and ``plate_stop`` s), the circle's radius (m) and period (s), the run's
     length (s), the desired normal stiffness (N/m) and damping (N s/m) of the first-order impedance, the pen's
-    reference depth behind the plate's rest surface (m) and the control rate (Hz). Checked when made."""
+    reference depth behind the plate's rest surface (m) and the control rate (Hz); ``bus``: the simulator's
+    bus model (delays, at the control rate). Checked when made."""
 
     plate: str = "sine"
     radius: float = 0.04
@@ -102,10 +103,13 @@ class CircleSetup:
     damping: float = 40.0
     press_depth: float = 0.040
     rate: float = 1000.0
+    bus: BusTiming | None = None  # the simulator's bus model (its rate is the control rate); None: none
 
     def __post_init__(self) -> None:
         if self.plate not in ("still", "sine"):
             raise ValueError(f"the impedance study's plate is still or sine, got {self.plate!r}")
+        if self.bus is not None and self.bus.rate != self.rate:
+            raise ValueError(f"the bus runs at the control rate ({self.rate:g} Hz), got {self.bus.rate:g} Hz")
         RADIUS.check(self.radius, "circle radius")
         PERIOD.check(self.period, "circle period")
         DURATION.check(self.duration, "run length")
@@ -169,11 +173,16 @@ def build_circle(
     T0[:3, :3], T0[:3, 3] = R_tool, p0
     q0 = arm.ik(T0)
     scene = SceneConfig(plate=pc)
+    bus = setup.bus or BusTiming(rate=setup.rate)
     opened = open_robot(
-        backend, arm, scene, rate=setup.rate, q0=q0, plate_motion=setup.motion(), bus=BusTiming(rate=setup.rate),
+        backend, arm, scene, rate=setup.rate, q0=q0, plate_motion=setup.motion(), bus=bus,
         physics_rate=1.0 / scene.timestep, label="impedance",
     )  # fmt: skip
     gains = ImpedanceGains.compliant_along(1, setup.stiffness, setup.damping)
+    # Eq. 41 is told no delay: a joint-state predictor over the bus's delay (as Stage2's) was tried and made the
+    # circle worse (100 Hz in the simulator's bus, 5 ms: 6.1 -> 8.6 mm; 10 ms: 6.5 -> 7.2 mm; none: 0.86 mm):
+    # the loop that the delay upsets is the force feedback through the stiff contact (K_1 K_F1 ~ 375), whose
+    # force over the delay a joint predictor does not know (docs/hardware.md, section 9)
     return opened, Impedance(arm, ref, gains), ref
 
 
