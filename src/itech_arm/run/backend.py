@@ -514,13 +514,17 @@ def _open_hardware(
         carried = ran / wall if wall > 0.0 else math.inf
         if ran >= 10 and carried < CARRIED_FRACTION * hz:
             raise _too_slow(carried, "while the arm moved to its start pose and the sensor was tared", hz)
-        # the loop's timing as measured on the move and the tare: what the controllers are told
+        # the loop's timing as measured on the move and the tare: what the controllers are told, as the bus
+        # model's (a delay and up to ``jitter`` more, which the controllers count at half: so the median delays
+        # less half the spread, and what they count is the median)
         loop = robot.loop_timing()
         told = None
         if loop is not None and backend.delays == "measured":
+            j = min(loop.jitter, 0.5)
             told = BusTiming(
-                rate=hz, ft_delay=min(loop.sensor_delay, 0.5), command_delay=min(loop.command_delay, 0.5),
-                jitter=min(loop.jitter, 0.5), encoder_delay=min(loop.encoder_delay, 0.5),
+                rate=hz, ft_delay=min(max(loop.sensor_delay - j / 2, 0.0), 0.5),
+                command_delay=min(max(loop.command_delay - j / 2, 0.0), 0.5), jitter=j,
+                encoder_delay=min(loop.encoder_delay, 0.5),
             )  # fmt: skip
         # the task's clock starts now (the tare's last tick); the drives' own clock keeps running
         tared = Tared(robot, result, t0=robot.read().t)
