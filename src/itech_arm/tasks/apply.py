@@ -357,16 +357,16 @@ def build(arm: Arm, learned: Recording, setup: ApplySetup, backend: Backend | No
 
 
 def loop_delays(timing: BusTiming, physics_step: float = 0.0) -> Delays:
-    """The delays the hybrid controller accounts for (s), from the loop's ``timing``: the wrist sensor's reading
-    older than the encoders' state by the sensor's delay less the encoders' (with the simulated sensor's own
-    ``physics_step``), the command acting the encoders' and the command's delay after the state it was computed
-    from; each with half the jitter.
+    """The delays the hybrid controller accounts for (s), from the loop's ``timing`` (each delay counted with half
+    the jitter): the wrist sensor's reading older than the encoders' state by the sensor's delay less the
+    encoders' (with the simulated sensor's own ``physics_step``), the command acting the encoders' and the
+    command's delay after the state it was computed from.
 
     >>> loop_delays(BusTiming(rate=125.0, ft_delay=0.004, command_delay=0.003, encoder_delay=0.002, jitter=0.001))
     Delays(sensor=0.0025, command=0.0055)
     """
     return Delays(
-        sensor=physics_step + max(timing.ft_delay - timing.encoder_delay, 0.0) + timing.jitter / 2,
+        sensor=physics_step + max(timing.ft_delay + timing.jitter / 2 - timing.encoder_delay, 0.0),
         command=timing.encoder_delay + timing.command_delay + timing.jitter / 2,
     )
 
