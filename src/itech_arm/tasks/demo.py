@@ -249,9 +249,11 @@ def summary_table(d: dict[str, Any]) -> str:
             "",
             f"hardware in the loop: the line ({line['baud']} baud, {gap}) carried {line['carried_hz']:.0f} full "
             f"cycles/s when probed; every stage ran at {d['rate']:g} Hz. The controllers are tuned for 1 kHz; in the "
-            "simulator's bus model the demo meets its targets at 100 Hz without delay, but a bus cycle that writes "
-            "the command computed from the previous cycle's state delays it one period, and with that delay stage 2 "
-            "and the application need 200 Hz (README, issue 12 section; docs/hardware.md section 9).",
+            "simulator's bus model the demo meets its targets at 100 Hz without delay. On the bus the FC23 cycle "
+            "delays a command one period, the read-write cycle (where its two exchanges fit the period) a read's "
+            "tail and a write; stage 2 and the application are told the delays the robot measured, the impedance "
+            "circle nothing; with one period of delay the application needs 200 Hz (README, issue 12 section; "
+            "docs/hardware.md section 9).",
         ]
     lines += ["", "every target met" if d["targets_met"] else "MISSED: " + "; ".join(d["missed"]), ""]
     return "\n".join(lines)  # (the "wrote FILES" line is the command's, after this table)
@@ -268,12 +270,30 @@ def _known(value: float | None, fmt: str) -> str:
 
 def _line(m: dict[str, Any], rate: float) -> str:
     """What the line carried in a stage: the control rate achieved against the rate asked, the exchange's
-    median and 99th percentile, the cycles with a failed transaction."""
+    median and 99th percentile, the cycles with a failed transaction; the robot's cycle and the loop's delay from
+    a state to its command (the encoders' age and the command's, measured over the stage), and what the
+    controllers were told of it.
+
+    >>> _line({"realtime_factor": 0.9, "line": {"exchange_ms_median": 7.0, "exchange_ms_p99": 9.0,
+    ...     "missed_cycles": 0, "timing": {"cycle": "fc23", "encoder_delay_ms": 4.0, "command_delay_ms": 7.5},
+    ...     "told": None}}, 100.0)
+    '90.0 of 100 Hz, exchange 7.0 / 9.0 ms (median / p99), 0 missed cycles; fc23, delay 11.5 ms, told none'
+    """
     f = m.get("line") or {}
     carried = rate * float(m.get("realtime_factor") or 0.0)
     ex = f.get("exchange_ms_median")
     lat = f"exchange {ex:.1f} / {f['exchange_ms_p99']:.1f} ms (median / p99)" if ex is not None else "no exchanges"
-    return f"{carried:.1f} of {rate:g} Hz, {lat}, {f.get('missed_cycles', 0)} missed cycles"
+    out = f"{carried:.1f} of {rate:g} Hz, {lat}, {f.get('missed_cycles', 0)} missed cycles"
+    tm = f.get("timing")
+    if tm:
+        told = f.get("told")
+        said = (
+            "none"
+            if not told
+            else f"{told['encoder_delay_ms'] + told['command_delay_ms'] + told['jitter_ms'] / 2:.1f} ms"
+        )
+        out += f"; {tm['cycle']}, delay {tm['encoder_delay_ms'] + tm['command_delay_ms']:.1f} ms, told {said}"
+    return out
 
 
 def _limit(m: dict[str, Any], name: str) -> str:
