@@ -81,8 +81,9 @@ class Track(Controller):
         return Command.position(q, qd)
 
 
-def test_position_streaming_tracks_a_plan(ln: Line) -> None:
-    with robot(ln) as r:
+@pytest.mark.parametrize("cycle", ["read-write", "fc23"])
+def test_position_streaming_tracks_a_plan(ln: Line, cycle: str) -> None:
+    with robot(ln, cycle=cycle) as r:
         q0 = r.read().q
         q1 = q0 + np.array([0.3, -0.3, 0.3, 0.4, 0.3, -0.3])
         path = plan([q0, q1], vmax=D.velocity_limits * 0.4, amax=D.acceleration_limits * 0.4)
@@ -238,6 +239,38 @@ def test_a_fault_while_held_after_the_last_loop_is_raised_by_close(ln: Line) -> 
         with robot(ln) as r2:  # the next run resets the fault and starts
             r2.step()
             assert not r2.estopped
+
+
+def test_a_step_without_a_write_feeds_the_drives_in_the_read_write_cycle(ln: Line) -> None:
+    """The read-write cycle sends commands with write(); a caller that only steps (for longer than the drives'
+    watchdog) still feeds them: a step with no write since the last one sends the last command with its read.
+    And the robot times its loop: its state-to-command delay is a fraction of a period there, about a period in
+    fc23."""
+    with robot(ln) as r:
+        assert r.cycle == "read-write"
+        for _ in range(5):
+            r.read()
+            r.write(Command.position(r.read().q))
+            r.step()
+        t_end = time.monotonic() + WATCHDOG_MS / 1000 + 0.3
+        while time.monotonic() < t_end:
+            r.step()
+        r.step()
+        assert r.estop_reason is None
+        timing = r.loop_timing()
+        assert timing is not None and timing.cycle == "read-write" and timing.samples >= 4
+    with robot(ln, cycle="fc23") as r:
+        for _ in range(10):
+            s = r.read()
+            r.write(Command.position(s.q))
+            r.step()
+        slow = r.loop_timing()
+        exchange = float(np.median(r.stats.exchange_s[-10:]))
+        assert slow is not None and slow.cycle == "fc23"
+    # the command waits for the next tick in fc23 (a period, less half an exchange), goes out at once in read-write
+    # (when the machine lets the exchanges keep to their period: else both go out as soon as they can)
+    if exchange < 0.5 * DT:
+        assert slow.command_delay > timing.command_delay + 0.3 * DT, (slow, timing, exchange)
 
 
 def test_watchdog_stops_a_forgotten_arm(ln: Line) -> None:

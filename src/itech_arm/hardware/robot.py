@@ -844,8 +844,8 @@ class HardwareRobot(Robot):
                 self._read_at = None  # one command per read (a loop that writes without reading is not timed)
         if kind == "write":
             self._write_s += took
-            self._written = True
             failed = [k for k, r in enumerate(drive_results) if r.status != Status.OK]
+            self._written = not failed  # (a failed write: the next step sends the command again, with its read)
             self._write_failed = bool(failed)
             if failed:
                 self._failed_cycle(drive_results, failed, t_cycle)
