@@ -13,12 +13,13 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import pytest
 
 from hw_fixtures import needs_socat, skip_if_starved
 from itech_arm import Arm
 from itech_arm.hardware.robot import HardwareError
 from itech_arm.robot import Command, Controller, State
-from itech_arm.run.backend import Backend, open_robot
+from itech_arm.run.backend import Backend, BusTooSlowError, open_robot
 from itech_arm.run.hil_stack import HilLine, HilStack
 from itech_arm.run.loop import Log, run
 from itech_arm.sim import SceneConfig
@@ -52,10 +53,14 @@ def _delay_through_the_stack(stack: HilStack, cycle: str, seconds: float = 3.0) 
     """Run the wave for ``seconds`` in ``cycle``; the true state-to-command delay (s) of joint 6 and the robot's
     own figures."""
     q0 = ARM.home
-    opened = open_robot(
-        Backend("hil", hil=stack, cycle=cycle), ARM, SceneConfig(plate=None), rate=RATE, q0=q0, sense_wrench=False,
-        label=f"timing-{cycle}",
-    )  # fmt: skip
+    try:
+        opened = open_robot(
+            Backend("hil", hil=stack, cycle=cycle), ARM, SceneConfig(plate=None), rate=RATE, q0=q0,
+            sense_wrench=False, label=f"timing-{cycle}",
+        )  # fmt: skip
+    except (HardwareError, BusTooSlowError) as exc:  # (a bus this machine starves is refused before the loop)
+        skip_if_starved(str(exc))
+        raise
     n = int(seconds * RATE)
     log = Log.allocate(n)
     try:
@@ -104,6 +109,12 @@ def test_the_read_write_cycle_cuts_the_command_delay_and_the_robot_measures_it(t
             f"{tm['command_delay_ms']:.1f} ms, jitter {tm['jitter_ms']:.1f} ms; exchange "
             f"{r['line']['exchange_ms_median']:.1f} ms, {r['line']['overruns']} overruns"
         )
+    for r in (fc23, rw):
+        line = r["line"]
+        if line["exchange_ms_median"] > 0.75e3 * dt or line["overruns"] > 0.2 * line["cycles"]:
+            # the machine did not let the line keep its period (31.5 ms exchanges in read-write beside the other
+            # test worker at load 5): the environment, not the cycle under test
+            pytest.skip(f"this machine could not keep the emulated line's period here: {line}")
     for r in (fc23, rw):
         assert r["corr"] > 0.7, r  # the wave is seen in the plant: the fit means something
         # (a few failed cycles on a loaded machine leave the measure alone; many would be a line in trouble)
