@@ -12,8 +12,9 @@ Two cycles (``cycle``), both in mdport's priority lane:
 * ``"read-write"`` (default): ``step()`` waits for the next tick and reads every drive's state block
   (statusword, position, velocity, current; one FC3 request), and ``write()`` sends the command computed from
   that state at once (the command blocks: controlword, position, velocity and current references; one FC16
-  request). The command reaches the drives the controller's computation and half a write after the state was
-  read: about 4-5 ms on the hil stack's line at 1 Mbaud (a quarter of that on a real line) instead of a period.
+  request). The command reaches the drives a read's tail, the controller's computation and half a write after
+  the state was taken: 2.6-6.2 ms on the hil stack's emulated line at 1 Mbaud, against about a period with fc23
+  (9.0 ms at 100 Hz, 14-18 ms at 50 Hz; ``tests/test_hil_timing.py``).
   A ``step()`` with no ``write()`` since the last one re-sends the last command with its read (FC23), so the
   drives are fed every tick whatever the caller does.
 * ``"fc23"``: every tick is one request of one FC23 transaction per drive that writes the command queued by
