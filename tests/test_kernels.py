@@ -34,7 +34,7 @@ from itech_arm.control.impedance import Impedance, ImpedanceGains
 from itech_arm.control.reference import TaskReference
 from itech_arm.control.teaching import Stage1, Stage2
 from itech_arm.kinematics import euler
-from itech_arm.robot import Command, Controller, State
+from itech_arm.robot import Command, Controller, Mode, State
 from itech_arm.run.loop import Log, run
 from itech_arm.sim import PlateConfig, SceneConfig, SensorConfig, SimRobot, Sine
 from itech_arm.trajectory import plan
@@ -162,6 +162,51 @@ def test_a_refused_command_stops_the_fused_tick_before_the_physics() -> None:
         sim.tick(Command.torque(np.full(6, np.nan)))
     np.testing.assert_array_equal(sim.record["q"], before["q"])
     assert sim.t == 0.0
+
+
+def test_the_typed_tick_takes_any_1d_float64_command_and_other_commands_the_step_path() -> None:
+    """SimRobot.tick calls the kernel's compiled code without numba's dispatch for a 1-D float64 command (any
+    layout: a strided view too); an integer command goes the step-by-step way: the same records throughout."""
+    sims = [_pressing() for _ in range(3)]
+    g = np.round(ARM.gravity_torque(sims[0].read().q))
+    for s in sims[1:]:
+        s.read()
+    strided = np.zeros(12)
+    for k in range(1100):  # past a refill of the plate's block
+        tau = g + np.round(3.0 * np.sin(0.01 * k))
+        strided[::2] = tau
+        states = [
+            sims[0].tick(Command.torque(tau)),
+            sims[1].tick(Command(Mode.TORQUE, strided[::2])),
+            sims[2].tick(Command(Mode.TORQUE, tau.astype(np.int64))),
+        ]
+        for s, got in zip(sims[1:], states[1:], strict=True):
+            np.testing.assert_array_equal(s.record, sims[0].record, err_msg=f"tick {k}")
+            np.testing.assert_array_equal(s.last_tick, sims[0].last_tick)
+            assert got.t == states[0].t
+            np.testing.assert_array_equal(got.wrench, states[0].wrench)
+    for s in sims[1:]:
+        np.testing.assert_array_equal(s.saturation.torque, sims[0].saturation.torque)
+
+
+def test_the_fused_loop_logs_the_ticks_done_when_a_tick_fails() -> None:
+    """The fused loop sets the log's count in blocks; a failing tick leaves it at the ticks done and logged."""
+
+    class FailsAt(Controller):
+        def __init__(self, k: int) -> None:
+            self.k, self.n, self.tau = k, 0, ARM.gravity_torque(_pressing().read().q)
+
+        def update(self, state: State) -> Command:
+            self.n += 1
+            return Command.torque(self.tau if self.n <= self.k else np.full(6, np.nan))
+
+    for k in (0, 999, 1000, 1234):
+        log = Log.allocate(2000)
+        with pytest.raises(ValueError, match="NaN"):
+            run(_pressing(), FailsAt(k), 2000, log=log)
+        assert log.n == k
+        np.testing.assert_allclose(log.t[:k], np.arange(k) * 1e-3, rtol=0, atol=1e-9)  # (the times read)
+        assert not log.rows[k:].view(np.float64).any()
 
 
 # --- the shared pieces, on wide inputs ---------------------------------------------------------------------------

@@ -49,3 +49,31 @@ def kernel(f: F) -> F:
 
     from_a_file = not f.__code__.co_filename.startswith("<")  # a doctest or a console has nowhere to cache
     return cast(F, numba.njit(cache=from_a_file, error_model="numpy")(f))
+
+
+def entry(f: F, *argtypes: Any) -> F:
+    """The compiled code of kernel ``f`` for arguments of exactly the numba types ``argtypes``, called without
+    numba's per-call dispatch (typing every argument and choosing an overload: about 0.1 us an array on this
+    machine, Python run between two physics steps). Compiled, or loaded from the cache, on this call.
+
+    Nothing is checked when it is called: an argument of another type is read as if it had the given one. So
+    only for arguments whose types the caller owns (buffers it allocated) or has just checked; the loop's path
+    (``SimRobot.tick``) uses it for the simulator's own buffers and a command it checked to be 1-D float64.
+    Under ``NUMBA_DISABLE_JIT=1``, ``f`` itself.
+
+    >>> import numpy as np
+    >>> from numba import types
+    >>> @kernel
+    ... def total(a):
+    ...     s = 0.0
+    ...     for x in a:
+    ...         s += x
+    ...     return s
+    >>> summed = entry(total, types.Array(types.float64, 1, "A"))
+    >>> summed(np.arange(6.0)), summed(np.arange(12.0)[::2])  # (layout "A": strided views too)
+    (15.0, 30.0)
+    """
+    compile_ = getattr(f, "compile", None)
+    if compile_ is None:  # NUMBA_DISABLE_JIT: the plain function
+        return f
+    return cast(F, compile_(tuple(argtypes)))

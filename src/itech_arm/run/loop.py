@@ -206,7 +206,29 @@ def run(
     ):  # fmt: skip
         fused = None
     try:
-        if fused is not None:  # the backend's write-step-read in one call; the tick it did logged with one copy
+        if fused is not None and before is None and rows is not None:  # the common case, as tight as it goes
+            s = read()
+            k = 0
+            try:
+                for k0 in range(0, ticks, 1000):  # (in blocks of the progress report's 1000 ticks)
+                    k1 = min(k0 + 1000, ticks)
+                    if diags is None:
+                        for k in range(k0, k1):
+                            s = fused(update(s))  # the backend's write-step-read in one call
+                            rows[k] = last  # the tick it did, logged with one copy
+                    else:
+                        for k in range(k0, k1):
+                            s = fused(update(s))
+                            rows[k] = last
+                            diags[k] = diag
+                    log.n = k = k1  # type: ignore[union-attr]
+                    if report is not None and k1 - k0 == 1000:
+                        report(1000)
+            except BaseException:
+                log.n = k  # type: ignore[union-attr]  # the ticks done and logged before the one that failed
+                raise
+            k = ticks
+        elif fused is not None:  # the same with a hook before each tick, or without a log
             s = read()
             for k in range(ticks):
                 if before is not None:

@@ -43,6 +43,7 @@ plate stays at its rest position; the plate's motion and the task begin at t = 0
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import mujoco
@@ -57,8 +58,11 @@ from itech_arm.sim.plate import PlateMotion, Still
 from itech_arm.sim.scene import SceneConfig, build_mjcf
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 _TORQUE = Mode.TORQUE
 _state = tuple.__new__
+_ndarray = np.ndarray
+_F64 = np.dtype(np.float64)
 FOLLOWING_ERROR_WINDOW = 0.2  # rad at the joint, as the drives' factory following_error_window
 
 
@@ -347,6 +351,9 @@ class SimRobot(Robot):
         self._tilt_q = int(self.model.jnt_qposadr[tid]) if tid >= 0 else -1
         self._tilt_v = int(self.model.jnt_dofadr[tid]) if tid >= 0 else -1
         self._mode: Mode | None = None
+        self._torque_compiled = False  # in torque mode on the compiled data path (_set_mode keeps it)
+        self._loop_path: tuple[Callable[..., int], IntArray, FloatArray, FloatArray, FloatArray, FloatArray] | None
+        self._loop_path = None  # (see tick)
         self._hand = np.zeros(6)
         # the data path: the tick record and its float64 view, MuJoCo's arrays and addresses, blocks drawn ahead
         self.compiled = compiled  # False: the same path through the Python bindings (what the kernels are tested on)
@@ -462,6 +469,7 @@ class SimRobot(Robot):
         self.fault = None
         self._set_plate(0.0)
         self._mode = None
+        self._torque_compiled = False
         self._set_mode(Mode.TORQUE)
         self.data.ctrl[:] = 0.0
         mujoco.mj_forward(self.model, self.data)
@@ -583,30 +591,46 @@ class SimRobot(Robot):
 
     def tick(self, command: Command) -> State:
         """:meth:`write`, :meth:`step`, :meth:`read`: one control period in one call (a torque command: one
-        compiled call), the tick just done kept in :attr:`last_tick` for the loop to log."""
-        if self._fast_path(command):
-            t = self._clock_after()
-            refill = stepping.tick(command.value, self._where, self._buf, self.saturation.torque)
+        compiled call), the tick just done kept in :attr:`last_tick` for the loop to log.
+
+        The loop's path: the Python around the physics is what costs here (the interpreter's work between two
+        ``mj_step`` s also evicts MuJoCo's from the caches), so it is short. :meth:`_fast_path`'s test and
+        :meth:`_clock_after`'s clock are written out, the robot's own arrays read from one tuple, and a 1-D
+        float64 command goes to :func:`~itech_arm.sim.stepping.tick`'s compiled code for exactly those types
+        (:func:`~itech_arm.sim.stepping.typed_tick`), without numba's dispatch."""
+        v = command.value
+        if (
+            self._torque_compiled
+            and command.mode is _TORQUE
+            and type(v) is _ndarray
+            and v.ndim == 1
+            and v.dtype is _F64
+        ):
+            t = self.t + self.dt  # the clock one period on (_clock_after)
+            if -1e-9 < t < 1e-9:
+                t = 0.0
+            typed, where, buf, q, qd, w = self._loop_path or self._path()
+            refill = typed(v, t, where, buf, self.saturation.torque)
             if refill >= 0:
                 self.t = t
                 self._fresh = False  # this tick's sample is the one returned
                 if refill:
                     self._refill(refill)
-                return _state(State, (self.t, self._q, self._qd, self._w))
-        self.write(command)  # (a refused command: write says why)
+                return _state(State, (t, q, qd, w))
+        self.write(command)  # (a refused command: write says why; another dtype: the step-by-step path)
         self.step()
         return self.read()
+
+    def _path(self) -> tuple[Callable[..., int], IntArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+        """What :meth:`tick` uses: the typed kernel (looked up at the first tick: numba's work is done then, not
+        when the robot is made) and the robot's arrays it passes and returns."""
+        self._loop_path = (stepping.typed_tick(), self._where, self._buf, self._q, self._qd, self._w)
+        return self._loop_path
 
     def _fast_path(self, command: Command) -> bool:
         """A torque command, in torque mode, as a 1-D array: the compiled kernels take it as it is."""
         v = command.value
-        return (
-            command.mode is _TORQUE
-            and self._mode is _TORQUE
-            and self.compiled
-            and type(v) is np.ndarray
-            and v.ndim == 1
-        )
+        return self._torque_compiled and command.mode is _TORQUE and type(v) is _ndarray and v.ndim == 1
 
     def _refill(self, which: int) -> None:
         if which & stepping.REFILL_PLATE:
@@ -843,3 +867,4 @@ class SimRobot(Robot):
             bias[:6, 2] = -g.open_loop_kv
         m.actuator_biastype[:6] = 1 if mode is not Mode.TORQUE else 0
         self._mode = mode
+        self._torque_compiled = mode is Mode.TORQUE and self.compiled

@@ -15,12 +15,13 @@ tested against (``SimRobot(compiled=False)`` runs on them, and then its numpy se
 Layout of the tick record as float64s (:data:`~itech_arm.robot.TICK`, checked at import): t 0, q 1-6, qd 7-12,
 wrench 13-18, command 19-24, contact force 25, plate displacement 26, bus time 27. The sensor is sampled at
 every step (and again at every further read before the next step), like a sensor that streams. The record's
-time after a period is the robot's clock (``CLOCK``, set before the call: the robot keeps time, a pre-roll ending
-exactly at 0).
+time after a period is the robot's clock (``CLOCK``, set before the call, or :func:`tick`'s argument: the robot
+keeps time, a pre-roll ending exactly at 0).
 """
 
 from __future__ import annotations
 
+import functools
 import glob
 import os
 from typing import Any
@@ -33,7 +34,7 @@ from numba.extending import intrinsic
 from numba.np.numpy_support import carray
 from numpy.typing import NDArray
 
-from itech_arm.compiled import kernel
+from itech_arm.compiled import entry, kernel
 from itech_arm.robot import TICK
 
 FloatArray = NDArray[np.float64]
@@ -345,12 +346,24 @@ def write_torque(tau: FloatArray, where: IntArray, buf: FloatArray, saturated: I
 
 
 @kernel
-def tick(tau: FloatArray, where: IntArray, buf: FloatArray, saturated: IntArray) -> int:
-    """:func:`write_torque` then :func:`advance`: one control period of a torque command in one call. Returns -1,
-    with nothing applied or stepped, if the command is not six finite values; else what :func:`advance` does."""
+def tick(tau: FloatArray, t: float, where: IntArray, buf: FloatArray, saturated: IntArray) -> int:
+    """:func:`write_torque` then :func:`advance` to the time ``t`` (s, the robot's clock after the period, into
+    ``buf[CLOCK]``): one control period of a torque command in one call. Returns -1, with nothing applied or
+    stepped, if the command is not six finite values; else what :func:`advance` does."""
     if not write_torque(tau, where, buf, saturated):
         return -1
+    buf[CLOCK] = t
     return advance(where, buf)
+
+
+@functools.cache
+def typed_tick() -> Any:
+    """:func:`tick`'s compiled code for a 1-D float64 command of any layout and the robot's own ``where``,
+    ``buf`` and saturation counts (1-D, contiguous: int64, float64, int64), called without numba's per-call
+    typing (:func:`itech_arm.compiled.entry`): the loop's path, ``SimRobot.tick``, which checks the command."""
+    f64, i64 = types.float64, types.int64
+    ints, floats = types.Array(i64, 1, "C"), types.Array(f64, 1, "C")
+    return entry(tick, types.Array(f64, 1, "A"), f64, ints, floats, ints)
 
 
 def sense_plain(d: mujoco.MjData, where: IntArray, buf: FloatArray) -> int:
