@@ -29,6 +29,9 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any, TypeVar, cast
 
+import numpy as np
+from numpy.typing import NDArray
+
 F = TypeVar("F", bound=Callable[..., Any])
 
 
@@ -77,3 +80,33 @@ def entry(f: F, *argtypes: Any) -> F:
     if compile_ is None:  # NUMBA_DISABLE_JIT: the plain function
         return f
     return cast(F, compile_(tuple(argtypes)))
+
+
+_F64 = np.dtype(np.float64)
+
+
+def vector(x: Any) -> NDArray[np.float64]:
+    """``x`` as an argument of a kernel's :func:`entry` typed for a 1-D float64 array of any layout
+    (:func:`array`): ``x`` itself if it is one (the common case: a backend's own buffers), else a float64 copy.
+    ValueError unless it is 1-D.
+
+    >>> a = np.zeros(6)
+    >>> vector(a) is a, vector([1, 2]).dtype.name
+    (True, 'float64')
+    """
+    if type(x) is np.ndarray and x.ndim == 1 and x.dtype is _F64:
+        return x
+    v = np.asarray(x, dtype=np.float64)
+    if v.ndim != 1:
+        raise ValueError(f"expected a 1-D array, got shape {v.shape}")
+    return v
+
+
+def array(ndim: int = 1, layout: str = "A", dtype: str = "float64") -> Any:
+    """numba's type of a ``dtype`` array of ``ndim`` dimensions and ``layout`` ("A": any strides, for arrays
+    that come from elsewhere, Pinocchio's results and views; "C": contiguous, for the caller's own buffers), for
+    :func:`entry`."""
+    from numba import types
+
+    make: Any = types.Array
+    return make(getattr(types, dtype), ndim, layout)

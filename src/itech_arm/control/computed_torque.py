@@ -14,7 +14,7 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from itech_arm.arm import Arm
-from itech_arm.compiled import kernel
+from itech_arm.compiled import array, entry, kernel, vector
 from itech_arm.control.actuation import TorqueLimits
 from itech_arm.robot import Command, Controller, Mode, State, diagnostics
 
@@ -206,23 +206,51 @@ class ComputedTorque(Controller):
         if isinstance(reference, SampledReference):
             p[UNIFORM], p[RATE] = float(reference.uniform), reference.rate
         self._p = p
+        # a sampled reference is looked up inside the compiled tick (the test made once, not every tick)
+        self._sampled = reference if isinstance(reference, SampledReference) else None
+        self._typed: tuple[Callable[..., None], ...] = ()  # the kernels' typed entries (made at the first tick)
+        self._q_typed: FloatArray | None = None
+        self._qd_typed: FloatArray | None = None
 
     def update(self, state: State) -> Command:
         if not self.compiled:
             return self.update_plain(state)
-        ref, buf = self.reference, self._buf
-        if isinstance(ref, SampledReference):
-            eq28_sampled(ref.t, ref.samples, state.t, state.q, state.qd, self._p, buf)
+        t, q, qd, _ = state
+        if q is not self._q_typed or qd is not self._qd_typed:  # (a backend's own arrays: checked once)
+            q, qd = self._typed_state(q, qd)
+        sample_eq28, torque_eq28 = self._typed
+        buf, p = self._buf, self._p
+        sampled = self._sampled
+        if sampled is not None:
+            sample_eq28(sampled.t, sampled.samples, t, q, qd, p, buf)
         else:
-            q_ref, qd_ref, qdd_ref = ref(state.t)
+            q_ref, qd_ref, qdd_ref = self.reference(t)
             r = self._ref
             r[:6], r[6:12], r[12:] = q_ref, qd_ref, qdd_ref
-            eq28_acceleration(state.q, state.qd, self._p, buf)
+            eq28_acceleration(q, qd, p, buf)
         # One RNEA call: with zero velocity it returns D(q) a + g(q), exactly Eq. 28; with the measured
         # velocity it adds C(q, qd) qd (the full computed torque).
-        tau = pin.rnea(self.model, self.data, state.q, state.qd if self.coriolis else self._zero, self._a)
-        eq28_torque(tau, self._p, buf, self.saturation.torque)
+        tau = pin.rnea(self.model, self.data, q, qd if self.coriolis else self._zero, self._a)
+        torque_eq28(tau, p, buf, self.saturation.torque)
         return self._command
+
+    def _typed_state(self, q: FloatArray, qd: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The state's arrays as the kernels' typed entries take them (:func:`~itech_arm.compiled.vector`), kept
+        to compare with the next tick's when they are that already (a backend's own buffers, the same arrays
+        every tick); at the first tick, :func:`eq28_sampled` and :func:`eq28_torque` compiled for the types
+        of their arguments (:func:`~itech_arm.compiled.entry`: called without numba's per-call dispatch)."""
+        if not self._typed:
+            from numba import types
+
+            A1, A2, C1, I1 = array(1), array(2), array(1, "C"), array(1, "C", "int64")
+            self._typed = (
+                entry(eq28_sampled, A1, A2, types.float64, A1, A1, C1, C1),
+                entry(eq28_torque, A1, C1, C1, I1),
+            )
+        tq, tqd = vector(q), vector(qd)
+        if tq is q and tqd is qd:
+            self._q_typed, self._qd_typed = q, qd
+        return tq, tqd
 
     def update_plain(self, state: State) -> Command:
         """Eq. 28 in numpy (what the compiled :meth:`update` is tested against)."""

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,7 +30,7 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from itech_arm.arm import Arm
-from itech_arm.compiled import kernel
+from itech_arm.compiled import array, entry, kernel, vector
 from itech_arm.control import task_space
 from itech_arm.control.actuation import FrictionCompensation, TorqueLimits, actuate, actuation_parameters
 from itech_arm.control.compensation import ToolCompensation, external_frame0
@@ -40,6 +40,7 @@ from itech_arm.robot import Command, Controller, Mode, State, diagnostics
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+_LWA = pin.LOCAL_WORLD_ALIGNED
 
 
 @dataclass(frozen=True)
@@ -137,15 +138,34 @@ class Stage1(Controller):
         ]  # fmt: skip
         self._R_s = self.data.oMf[self.sensor_frame].rotation  # views of Pinocchio's data, updated by each call
         self._g = self.data.g
+        self._typed: tuple[Callable[..., None], ...] = ()  # eq29_torque's typed entry (made at the first tick)
+        self._qd_typed: FloatArray | None = None
+        self._wrench_typed: FloatArray | None = None
 
     def update(self, state: State) -> Command:
         if not self.compiled:
             return self.update_plain(state)
+        _, q, qd, wrench = state
+        if qd is not self._qd_typed or wrench is not self._wrench_typed:  # (a backend's own arrays: checked once)
+            qd, wrench = self._typed_state(qd, wrench)
         m, d = self.model, self.data
-        J = pin.computeFrameJacobian(m, d, state.q, self.sensor_frame, pin.LOCAL_WORLD_ALIGNED)
-        pin.computeGeneralizedGravity(m, d, state.q)
-        eq29_torque(J, self._R_s, state.wrench, state.qd, self._g, self._p, self._buf, self.saturation.torque)
+        J = pin.computeFrameJacobian(m, d, q, self.sensor_frame, _LWA)
+        pin.computeGeneralizedGravity(m, d, q)
+        (eq29,) = self._typed
+        eq29(J, self._R_s, wrench, qd, self._g, self._p, self._buf, self.saturation.torque)
         return self._command
+
+    def _typed_state(self, qd: FloatArray, wrench: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The state's arrays as the kernel's typed entry takes them (:func:`~itech_arm.compiled.vector`), kept
+        to compare with the next tick's when they are that already (a backend's own buffers); at the first tick,
+        :func:`eq29_torque` compiled for the types of its arguments (:func:`~itech_arm.compiled.entry`)."""
+        if not self._typed:
+            A1, A2, C1, I1 = array(1), array(2), array(1, "C"), array(1, "C", "int64")
+            self._typed = (entry(eq29_torque, A2, A2, A1, A1, A1, C1, C1, I1),)
+        tqd, tw = vector(qd), vector(wrench)
+        if tqd is qd and tw is wrench:
+            self._qd_typed, self._wrench_typed = qd, wrench
+        return tqd, tw
 
     def update_plain(self, state: State) -> Command:
         """Eq. 29 in numpy (what the compiled :meth:`update` is tested against)."""
@@ -310,6 +330,10 @@ class Stage2(Controller):
         self._zero = np.zeros(6)
         self._command = Command(Mode.TORQUE, self._buf[S2_OUT : S2_OUT + 6])
         t0, rate, last = reference._index
+        self._samples = reference.samples  # (packed once; the compiled tick looks its rows up)
+        self._typed: tuple[Callable[..., None], ...] = ()  # the kernels' typed entries (made at the first tick)
+        self._qd_typed: FloatArray | None = None
+        self._wrench_typed: FloatArray | None = None
         self._p = np.r_[
             self.kp, self.kd, self.ki, self._dt, t0, rate, last, float(compensate_contact), self.ts.c_tool,
             self.ts.R_ts.ravel(), self.comp.packed, actuation_parameters(self.friction, self.limits),
@@ -333,17 +357,39 @@ class Stage2(Controller):
             return self.update_plain(state)
         if self.command_delay > 0.0:
             state = self.predicted(state)
-        ts = self.ts
-        m, d, q, qd = ts.model, ts.data, state.q, state.qd
+        t, q, qd, wrench = state
+        if qd is not self._qd_typed or wrench is not self._wrench_typed:  # (a backend's own arrays: checked once)
+            qd, wrench = self._typed_state(qd, wrench)
+        acceleration, torque = self._typed
+        ts, p, buf = self.ts, self._p, self._buf
+        m, d, tool, R = ts.model, ts.data, ts.tool_frame, ts.R
         pin.forwardKinematics(m, d, q, qd, self._zero)  # joint velocities and bias accelerations (qdd = 0)
-        J = pin.computeFrameJacobian(m, d, q, ts.tool_frame, pin.LOCAL_WORLD_ALIGNED)  # (and the tool's placement)
-        bias = pin.getFrameClassicalAcceleration(m, d, ts.tool_frame, pin.LOCAL_WORLD_ALIGNED).vector  # Jdot qd
-        eq30_33_acceleration(state.t, qd, J, ts.p, ts.R, bias, self.ref.samples, self._p, ts._buf, self._buf)
+        J = pin.computeFrameJacobian(m, d, q, tool, _LWA)  # (and the tool's placement)
+        bias = pin.getFrameClassicalAcceleration(m, d, tool, _LWA).vector  # Jdot qd
+        acceleration(t, qd, J, ts.p, R, bias, self._samples, p, ts._buf, buf)  # eq30_33_acceleration
         tau = pin.rnea(m, d, q, qd, self._qdd)  # D qdd + C qd + g: the model's dynamics
-        stage2_torque(tau, state.wrench, qd, J, ts.R, self._p, self._buf, self.saturation.torque)
+        torque(tau, wrench, qd, J, R, p, buf, self.saturation.torque)  # stage2_torque
         if self.command_delay > 0.0:
             self._inflight.append(self._qdd.copy())
         return self._command
+
+    def _typed_state(self, qd: FloatArray, wrench: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The state's arrays as the kernels' typed entries take them (:func:`~itech_arm.compiled.vector`), kept
+        to compare with the next tick's when they are that already (a backend's own buffers); at the first tick,
+        :func:`eq30_33_acceleration` and :func:`stage2_torque` compiled for the types of their arguments
+        (:func:`~itech_arm.compiled.entry`: called without numba's per-call dispatch)."""
+        if not self._typed:
+            from numba import types
+
+            A1, A2, C1, I1 = array(1), array(2), array(1, "C"), array(1, "C", "int64")
+            self._typed = (
+                entry(eq30_33_acceleration, types.float64, A1, A2, A1, A2, A1, A2, C1, C1, C1),
+                entry(stage2_torque, A1, A1, A1, A2, A2, C1, C1, I1),
+            )
+        tqd, tw = vector(qd), vector(wrench)
+        if tqd is qd and tw is wrench:
+            self._qd_typed, self._wrench_typed = qd, wrench
+        return tqd, tw
 
     def update_plain(self, state: State) -> Command:
         """Eq. 30-33 in numpy (what the compiled :meth:`update` is tested against; the ``pid`` law runs here)."""
