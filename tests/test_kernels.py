@@ -209,6 +209,40 @@ def test_the_fused_loop_logs_the_ticks_done_when_a_tick_fails() -> None:
         assert not log.rows[k:].view(np.float64).any()
 
 
+def test_the_controllers_typed_kernels_take_the_state_at_any_layout_and_dtype() -> None:
+    """The controllers call their kernels' typed entries on the state's arrays: the same commands from the
+    robot's own buffers (the same arrays every tick, checked once), strided views, and float32 copies of values
+    float32 holds exactly."""
+    q0 = _pressing().read().q
+    path = plan([q0, q0 + 0.2], vmax=ARM.description.velocity_limits, amax=ARM.description.acceleration_limits)
+    kp, kd = gains_for_bandwidth(50.0)
+    ref = _reference()
+    makes: list[Callable[[], Controller]] = [
+        lambda: ComputedTorque(ARM, reference_from(path.sample(1000.0)), kp, kd, friction=True),
+        lambda: Stage1(ARM),
+        lambda: Stage2(ARM, ref, 1.0),
+    ]
+    rng = np.random.default_rng(5)
+    for make in makes:
+        ctrls = [make() for _ in range(3)]
+        own = [np.zeros(6) for _ in range(3)]  # one set of arrays, refilled every tick (a backend's buffers)
+        wide = np.zeros((3, 12))
+        for k in range(50):
+            x = np.round(np.r_[q0, np.zeros(12)] + rng.normal(0.0, [1e-2] * 6 + [0.1] * 6 + [2.0] * 6), 7)
+            x = x.astype(np.float32).astype(np.float64)  # (values float32 holds exactly)
+            for i in range(3):
+                own[i][:] = x[6 * i : 6 * i + 6]
+                wide[i, ::2] = own[i]
+            t = k * 1e-3
+            got = [
+                ctrls[0].update(State(t, *own)).value.copy(),
+                ctrls[1].update(State(t, wide[0, ::2], wide[1, ::2], wide[2, ::2])).value.copy(),
+                ctrls[2].update(State(t, *(a.astype(np.float32) for a in own))).value.copy(),
+            ]
+            np.testing.assert_array_equal(got[1], got[0], err_msg=f"{type(ctrls[0]).__name__} tick {k}")
+            np.testing.assert_array_equal(got[2], got[0], err_msg=f"{type(ctrls[0]).__name__} tick {k}")
+
+
 # --- the shared pieces, on wide inputs ---------------------------------------------------------------------------
 def _rotation(a: float, b: float, c: float) -> np.ndarray:
     return euler.matrix_from_zyx(np.array([a, b, c]))
