@@ -352,7 +352,7 @@ class SimRobot(Robot):
         self._tilt_v = int(self.model.jnt_dofadr[tid]) if tid >= 0 else -1
         self._mode: Mode | None = None
         self._torque_compiled = False  # in torque mode on the compiled data path (_set_mode keeps it)
-        self._loop_path: tuple[Callable[..., int], IntArray, FloatArray, FloatArray, FloatArray, FloatArray] | None
+        self._loop_path: tuple[Callable[..., int], int, FloatArray, FloatArray, FloatArray, IntArray] | None
         self._loop_path = None  # (see tick)
         self._hand = np.zeros(6)
         # the data path: the tick record and its float64 view, MuJoCo's arrays and addresses, blocks drawn ahead
@@ -609,8 +609,8 @@ class SimRobot(Robot):
             t = self.t + self.dt  # the clock one period on (_clock_after)
             if -1e-9 < t < 1e-9:
                 t = 0.0
-            typed, where, buf, q, qd, w = self._loop_path or self._path()
-            refill = typed(v, t, where, buf, self.saturation.torque)
+            typed, where, q, qd, w, _ = self._loop_path or self._path()
+            refill = typed(v, t, where)  # (stepping.tick_at: the robot's arrays by address)
             if refill >= 0:
                 self.t = t
                 self._fresh = False  # this tick's sample is the one returned
@@ -621,11 +621,29 @@ class SimRobot(Robot):
         self.step()
         return self.read()
 
-    def _path(self) -> tuple[Callable[..., int], IntArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    def _path(self) -> tuple[Callable[..., int], int, FloatArray, FloatArray, FloatArray, IntArray]:
         """What :meth:`tick` uses: the typed kernel (looked up at the first tick: numba's work is done then, not
-        when the robot is made) and the robot's arrays it passes and returns."""
-        self._loop_path = (stepping.typed_tick(), self._where, self._buf, self._q, self._qd, self._w)
+        when the robot is made), the address of the robot's ``where`` block (which now also gives the kernel
+        the buffer's and the saturation counts' addresses), the arrays it returns, and the counts (kept here
+        with the addresses: alive while the kernel may write to them)."""
+        sat = self.saturation.torque
+        if type(sat) is not np.ndarray or sat.dtype != np.int64 or sat.shape != (6,) or not sat.flags.c_contiguous:
+            raise TypeError(f"the saturation counts must be 6 contiguous int64s, got {sat!r}")
+        w, buf = self._where, self._buf
+        w[stepping.BUF], w[stepping.NBUF], w[stepping.SATURATED] = buf.ctypes.data, buf.size, sat.ctypes.data
+        self._loop_path = (stepping.typed_tick(), int(w.ctypes.data), self._q, self._qd, self._w, sat)
         return self._loop_path
+
+    @property
+    def saturation(self) -> Saturation:
+        """Commands clipped at a limit, per joint, since the robot was made (count them in place; replacing
+        the record is taken up at the next tick)."""
+        return self._saturation
+
+    @saturation.setter
+    def saturation(self, value: Saturation) -> None:
+        self._saturation = value
+        self._loop_path = None  # (the loop's path takes the new counts' address at the next tick)
 
     def _fast_path(self, command: Command) -> bool:
         """A torque command, in torque mode, as a 1-D array: the compiled kernels take it as it is."""

@@ -56,9 +56,10 @@ if any(_FIELDS[name][1] != 8 * i for name, i in _LAYOUT.items()) or TICK.itemsiz
 # What the kernels find where (int64s): MuJoCo's model and data, the addresses and sizes of qpos, qvel,
 # sensordata and ctrl, the plate's drive and tilt joints (qpos, qvel addresses; -1 where the scene has none),
 # physics steps per tick, where in the buffer the two blocks start, and where the sensing block starts (-1: the
-# sensing stage is off, the record keeps the true state and the sensor's sample).
+# sensing stage is off, the record keeps the true state and the sensor's sample); for :func:`tick_at`, the
+# robot's own buffer (address, size) and saturation counts (address; 0 until the robot's first tick sets them).
 MODEL, DATA, QPOS, QVEL, SENSORDATA, CTRL, NQ, NV, NSENSOR, NU = range(10)
-DRIVE_Q, DRIVE_V, TILT_Q, TILT_V, SUBSTEPS, PLATE, NOISE, SENSING, WHERE = range(10, 19)
+DRIVE_Q, DRIVE_V, TILT_Q, TILT_V, SUBSTEPS, PLATE, NOISE, SENSING, BUF, NBUF, SATURATED, WHERE = range(10, 22)
 # what advance() asks for before the next step
 REFILL_PLATE, REFILL_NOISE, REFILL_SENSING = 1, 2, 4
 
@@ -122,6 +123,20 @@ def _at(typingctx: Any, address: Any) -> Any:
 
 
 at: Any = intrinsic(_at)
+
+
+def _at_int(typingctx: Any, address: Any) -> Any:
+    """``at_int(address)``: :func:`at` for int64s (the ``where`` block and the saturation counts found by
+    address)."""
+    pointer = types.CPointer(types.int64)  # type: ignore[no-untyped-call]
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        return builder.inttoptr(args[0], context.get_value_type(pointer))
+
+    return pointer(types.intp), codegen
+
+
+at_int: Any = intrinsic(_at_int)
 
 
 # --- the realistic sensing stage -----------------------------------------------------------------------------
@@ -356,14 +371,25 @@ def tick(tau: FloatArray, t: float, where: IntArray, buf: FloatArray, saturated:
     return advance(where, buf)
 
 
+@kernel
+def tick_at(tau: FloatArray, t: float, where_address: int) -> int:
+    """:func:`tick` on the robot's own arrays found by address: its ``where`` block at ``where_address``, its
+    buffer and saturation counts at ``where[BUF]`` and ``where[SATURATED]``. The loop's path: from Python, every
+    array argument costs its unboxing (numba wraps each in a new record of its own), so the arrays that never
+    change go by address, like MuJoCo's."""
+    where = carray(at_int(where_address), WHERE)
+    buf = carray(at(where[BUF]), where[NBUF])
+    saturated = carray(at_int(where[SATURATED]), 6)
+    return tick(tau, t, where, buf, saturated)
+
+
 @functools.cache
 def typed_tick() -> Any:
-    """:func:`tick`'s compiled code for a 1-D float64 command of any layout and the robot's own ``where``,
-    ``buf`` and saturation counts (1-D, contiguous: int64, float64, int64), called without numba's per-call
-    typing (:func:`itech_arm.compiled.entry`): the loop's path, ``SimRobot.tick``, which checks the command."""
-    f64, i64 = types.float64, types.int64
-    ints, floats = types.Array(i64, 1, "C"), types.Array(f64, 1, "C")
-    return entry(tick, types.Array(f64, 1, "A"), f64, ints, floats, ints)
+    """:func:`tick_at`'s compiled code for a 1-D float64 command of any layout, called without numba's per-call
+    typing (:func:`itech_arm.compiled.entry`): the loop's path, ``SimRobot.tick``, which checks the command and
+    keeps the arrays found by address alive."""
+    f64 = types.float64
+    return entry(tick_at, types.Array(f64, 1, "A"), f64, types.int64)
 
 
 def sense_plain(d: mujoco.MjData, where: IntArray, buf: FloatArray) -> int:
