@@ -352,6 +352,7 @@ class SimRobot(Robot):
         self._tilt_v = int(self.model.jnt_dofadr[tid]) if tid >= 0 else -1
         self._mode: Mode | None = None
         self._torque_compiled = False  # in torque mode on the compiled data path (_set_mode keeps it)
+        self._typed_command: Command | None = None  # the last command tick tested (see _typed_path)
         self._loop_path: tuple[Callable[..., int], int, FloatArray, FloatArray, FloatArray, IntArray] | None
         self._loop_path = None  # (see tick)
         self._hand = np.zeros(6)
@@ -470,6 +471,7 @@ class SimRobot(Robot):
         self._set_plate(0.0)
         self._mode = None
         self._torque_compiled = False
+        self._typed_command = None
         self._set_mode(Mode.TORQUE)
         self.data.ctrl[:] = 0.0
         mujoco.mj_forward(self.model, self.data)
@@ -594,23 +596,17 @@ class SimRobot(Robot):
         compiled call), the tick just done kept in :attr:`last_tick` for the loop to log.
 
         The loop's path: the Python around the physics is what costs here (the interpreter's work between two
-        ``mj_step`` s also evicts MuJoCo's from the caches), so it is short. :meth:`_fast_path`'s test and
-        :meth:`_clock_after`'s clock are written out, the robot's own arrays read from one tuple, and a 1-D
-        float64 command goes to :func:`~itech_arm.sim.stepping.tick`'s compiled code for exactly those types
-        (:func:`~itech_arm.sim.stepping.typed_tick`), without numba's dispatch."""
-        v = command.value
-        if (
-            self._torque_compiled
-            and command.mode is _TORQUE
-            and type(v) is _ndarray
-            and v.ndim == 1
-            and v.dtype is _F64
-        ):
+        ``mj_step`` s also evicts MuJoCo's from the caches), so it is short: the command's test done once per
+        command object (:meth:`_typed_path`), :meth:`_clock_after`'s clock written out, the robot's arrays read
+        from one tuple, and the command given to :func:`~itech_arm.sim.stepping.tick_at`'s compiled code for
+        exactly its types (:func:`~itech_arm.sim.stepping.typed_tick`), without numba's dispatch, with the
+        robot's own arrays by address."""
+        if command is self._typed_command or self._typed_path(command):
             t = self.t + self.dt  # the clock one period on (_clock_after)
             if -1e-9 < t < 1e-9:
                 t = 0.0
             typed, where, q, qd, w, _ = self._loop_path or self._path()
-            refill = typed(v, t, where)  # (stepping.tick_at: the robot's arrays by address)
+            refill = typed(command.value, t, where)  # (stepping.tick_at: the robot's arrays by address)
             if refill >= 0:
                 self.t = t
                 self._fresh = False  # this tick's sample is the one returned
@@ -620,6 +616,16 @@ class SimRobot(Robot):
         self.write(command)  # (a refused command: write says why; another dtype: the step-by-step path)
         self.step()
         return self.read()
+
+    def _typed_path(self, command: Command) -> bool:
+        """Whether :meth:`tick` may give ``command`` to the typed kernel: :meth:`_fast_path`'s test, and a 1-D
+        float64 array. A command that passes is remembered (a controller returns the same one every tick, its
+        own buffer: the test is done once) until the drive mode changes."""
+        v = command.value
+        if self._fast_path(command) and v.dtype is _F64:
+            self._typed_command = command
+            return True
+        return False
 
     def _path(self) -> tuple[Callable[..., int], int, FloatArray, FloatArray, FloatArray, IntArray]:
         """What :meth:`tick` uses: the typed kernel (looked up at the first tick: numba's work is done then, not
@@ -886,3 +892,4 @@ class SimRobot(Robot):
         m.actuator_biastype[:6] = 1 if mode is not Mode.TORQUE else 0
         self._mode = mode
         self._torque_compiled = mode is Mode.TORQUE and self.compiled
+        self._typed_command = None  # (tick tests its next command again)
