@@ -8,11 +8,13 @@ every clipped sample is counted in :attr:`saturation` (reported by the tasks tha
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
+from itech_arm.addressed import Block, block_at, floats, ints, rows
 from itech_arm.arm import Arm
 from itech_arm.compiled import array, entry, kernel, vector
 from itech_arm.control.actuation import TorqueLimits
@@ -143,6 +145,22 @@ def eq28_torque(tau: FloatArray, p: FloatArray, buf: FloatArray, saturated: IntA
         buf[OUT + i] = x
 
 
+@kernel
+def eq28_sampled_at(t: float, q: FloatArray, qd: FloatArray, own: int) -> None:
+    """:func:`eq28_sampled` on the controller's own arrays found by address (``own``: the
+    :class:`~itech_arm.addressed.Block` of the reference's times and samples, the parameters, the buffer)."""
+    b = block_at(own, 4)
+    eq28_sampled(floats(b, 0), rows(b, 1, 18), t, q, qd, floats(b, 2), floats(b, 3))
+
+
+@kernel
+def eq28_torque_at(tau: FloatArray, own: int) -> None:
+    """:func:`eq28_torque` on the controller's own arrays found by address (``own``: the parameters, the buffer,
+    the saturation counts)."""
+    b = block_at(own, 3)
+    eq28_torque(tau, floats(b, 0), floats(b, 1), ints(b, 2))
+
+
 class ComputedTorque(Controller):
     """Eq. 28: ``tau = D(q) (qdd_ref + Kp e + Kd e_dot) + g(q)``, ``e = q_ref - q``.
 
@@ -208,7 +226,8 @@ class ComputedTorque(Controller):
         self._p = p
         # a sampled reference is looked up inside the compiled tick (the test made once, not every tick)
         self._sampled = reference if isinstance(reference, SampledReference) else None
-        self._typed: tuple[Callable[..., None], ...] = ()  # the kernels' typed entries (made at the first tick)
+        self._own: tuple[Block | None, Block] | None = None
+        self._typed: tuple[Any, ...] = ()  # the kernels' typed entries and arrays by address (the first tick's)
         self._q_typed: FloatArray | None = None
         self._qd_typed: FloatArray | None = None
 
@@ -218,12 +237,11 @@ class ComputedTorque(Controller):
         t, q, qd, _ = state
         if q is not self._q_typed or qd is not self._qd_typed:  # (a backend's own arrays: checked once)
             q, qd = self._typed_state(q, qd)
-        sample_eq28, torque_eq28 = self._typed
-        buf, p = self._buf, self._p
-        sampled = self._sampled
-        if sampled is not None:
-            sample_eq28(sampled.t, sampled.samples, t, q, qd, p, buf)
+        sample_eq28, torque_eq28, own_sampling, own_torque = self._typed
+        if self._sampled is not None:
+            sample_eq28(t, q, qd, own_sampling)  # eq28_sampled, on the controller's own arrays by address
         else:
+            buf, p = self._buf, self._p
             q_ref, qd_ref, qdd_ref = self.reference(t)
             r = self._ref
             r[:6], r[6:12], r[12:] = q_ref, qd_ref, qdd_ref
@@ -231,7 +249,7 @@ class ComputedTorque(Controller):
         # One RNEA call: with zero velocity it returns D(q) a + g(q), exactly Eq. 28; with the measured
         # velocity it adds C(q, qd) qd (the full computed torque).
         tau = pin.rnea(self.model, self.data, q, qd if self.coriolis else self._zero, self._a)
-        torque_eq28(tau, p, buf, self.saturation.torque)
+        torque_eq28(tau, own_torque)  # eq28_torque
         return self._command
 
     def _typed_state(self, q: FloatArray, qd: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -242,10 +260,18 @@ class ComputedTorque(Controller):
         if not self._typed:
             from numba import types
 
-            A1, A2, C1, I1 = array(1), array(2), array(1, "C"), array(1, "C", "int64")
+            A1, i64 = array(1), types.int64
+            sampled = self._sampled
+            own = (  # the controller's own arrays, found by address (itech_arm.addressed)
+                Block(sampled.t, sampled.samples, self._p, self._buf) if sampled is not None else None,
+                Block(self._p, self._buf, self.saturation.torque),
+            )
+            self._own = own
             self._typed = (
-                entry(eq28_sampled, A1, A2, types.float64, A1, A1, C1, C1),
-                entry(eq28_torque, A1, C1, C1, I1),
+                entry(eq28_sampled_at, types.float64, A1, A1, i64),
+                entry(eq28_torque_at, A1, i64),
+                own[0].address if own[0] is not None else 0,
+                own[1].address,
             )
         tq, tqd = vector(q), vector(qd)
         if tq is q and tqd is qd:

@@ -22,13 +22,15 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
+from itech_arm.addressed import Block, block_at, floats, fmatrix, ints, rows
 from itech_arm.arm import Arm
 from itech_arm.compiled import array, entry, kernel, vector
 from itech_arm.control import task_space
@@ -95,6 +97,15 @@ def eq29_torque(
     actuate(tau, qd, p[S1_ACT:], saturated, buf[S1_OUT : S1_OUT + 6])
 
 
+@kernel
+def eq29_torque_at(J: FloatArray, wrench: FloatArray, qd: FloatArray, own: int) -> None:
+    """:func:`eq29_torque` on the controller's own arrays found by address (``own``: the
+    :class:`~itech_arm.addressed.Block` of the sensor's rotation and ``g(q)``, views of its Pinocchio data, the
+    parameters, the buffer, the saturation counts)."""
+    b = block_at(own, 5)
+    eq29_torque(J, fmatrix(b, 0, 3), wrench, qd, floats(b, 1), floats(b, 2), floats(b, 3), ints(b, 4))
+
+
 class Stage1(Controller):
     """Eq. 29 with the gains of Fig. 4: ``tau = K (J_s^T F_k) - K_v qd + g(q) + friction compensation``.
 
@@ -138,7 +149,8 @@ class Stage1(Controller):
         ]  # fmt: skip
         self._R_s = self.data.oMf[self.sensor_frame].rotation  # views of Pinocchio's data, updated by each call
         self._g = self.data.g
-        self._typed: tuple[Callable[..., None], ...] = ()  # eq29_torque's typed entry (made at the first tick)
+        self._own: Block | None = None
+        self._typed: tuple[Any, ...] = ()  # eq29_torque_at's typed entry, its arrays' address (the first tick's)
         self._qd_typed: FloatArray | None = None
         self._wrench_typed: FloatArray | None = None
 
@@ -151,8 +163,8 @@ class Stage1(Controller):
         m, d = self.model, self.data
         J = pin.computeFrameJacobian(m, d, q, self.sensor_frame, _LWA)
         pin.computeGeneralizedGravity(m, d, q)
-        (eq29,) = self._typed
-        eq29(J, self._R_s, wrench, qd, self._g, self._p, self._buf, self.saturation.torque)
+        eq29, own = self._typed
+        eq29(J, wrench, qd, own)  # eq29_torque, on the controller's own arrays by address
         return self._command
 
     def _typed_state(self, qd: FloatArray, wrench: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -160,8 +172,13 @@ class Stage1(Controller):
         to compare with the next tick's when they are that already (a backend's own buffers); at the first tick,
         :func:`eq29_torque` compiled for the types of its arguments (:func:`~itech_arm.compiled.entry`)."""
         if not self._typed:
-            A1, A2, C1, I1 = array(1), array(2), array(1, "C"), array(1, "C", "int64")
-            self._typed = (entry(eq29_torque, A2, A2, A1, A1, A1, C1, C1, I1),)
+            from numba import types
+
+            if not self._R_s.flags.f_contiguous:  # (Pinocchio's rotations: Eigen's column-major matrices)
+                raise TypeError("expected the sensor's rotation as a Fortran-ordered view of Pinocchio's data")
+            self._own = Block(self._R_s, self._g, self._p, self._buf, self.saturation.torque)
+            A1, A2 = array(1), array(2)
+            self._typed = (entry(eq29_torque_at, A2, A1, A1, types.int64), self._own.address)
         tqd, tw = vector(qd), vector(wrench)
         if tqd is qd and tw is wrench:
             self._qd_typed, self._wrench_typed = qd, wrench
@@ -239,6 +256,25 @@ def stage2_torque(
         for i in range(6):
             out[i] -= JsF[i]  # the sensor reads what the world applies to the pen: cancel it
     actuate(out, qd, p[S2_ACT:], saturated, buf[S2_OUT : S2_OUT + 6])
+
+
+@kernel
+def eq30_33_acceleration_at(t: float, qd: FloatArray, J: FloatArray, bias: FloatArray, own: int) -> None:
+    """:func:`eq30_33_acceleration` on the controller's own arrays found by address (``own``: the
+    :class:`~itech_arm.addressed.Block` of the tool's position and rotation, views of its Pinocchio data, the
+    reference's samples, the parameters, the task-space buffer, the buffer)."""
+    b = block_at(own, 6)
+    eq30_33_acceleration(
+        t, qd, J, floats(b, 0), fmatrix(b, 1, 3), bias, rows(b, 2, 18), floats(b, 3), floats(b, 4), floats(b, 5)
+    )
+
+
+@kernel
+def stage2_torque_at(tau: FloatArray, wrench: FloatArray, qd: FloatArray, J: FloatArray, own: int) -> None:
+    """:func:`stage2_torque` on the controller's own arrays found by address (``own``: the tool's rotation, the
+    parameters, the buffer, the saturation counts)."""
+    b = block_at(own, 4)
+    stage2_torque(tau, wrench, qd, J, fmatrix(b, 0, 3), floats(b, 1), floats(b, 2), ints(b, 3))
 
 
 def rolled_forward(
@@ -331,7 +367,8 @@ class Stage2(Controller):
         self._command = Command(Mode.TORQUE, self._buf[S2_OUT : S2_OUT + 6])
         t0, rate, last = reference._index
         self._samples = reference.samples  # (packed once; the compiled tick looks its rows up)
-        self._typed: tuple[Callable[..., None], ...] = ()  # the kernels' typed entries (made at the first tick)
+        self._own: tuple[Block, Block] | None = None
+        self._typed: tuple[Any, ...] = ()  # the kernels' typed entries and arrays by address (the first tick's)
         self._qd_typed: FloatArray | None = None
         self._wrench_typed: FloatArray | None = None
         self._p = np.r_[
@@ -360,15 +397,15 @@ class Stage2(Controller):
         t, q, qd, wrench = state
         if qd is not self._qd_typed or wrench is not self._wrench_typed:  # (a backend's own arrays: checked once)
             qd, wrench = self._typed_state(qd, wrench)
-        acceleration, torque = self._typed
-        ts, p, buf = self.ts, self._p, self._buf
-        m, d, tool, R = ts.model, ts.data, ts.tool_frame, ts.R
+        acceleration, torque, own_acceleration, own_torque = self._typed
+        ts = self.ts
+        m, d, tool = ts.model, ts.data, ts.tool_frame
         pin.forwardKinematics(m, d, q, qd, self._zero)  # joint velocities and bias accelerations (qdd = 0)
         J = pin.computeFrameJacobian(m, d, q, tool, _LWA)  # (and the tool's placement)
         bias = pin.getFrameClassicalAcceleration(m, d, tool, _LWA).vector  # Jdot qd
-        acceleration(t, qd, J, ts.p, R, bias, self._samples, p, ts._buf, buf)  # eq30_33_acceleration
+        acceleration(t, qd, J, bias, own_acceleration)  # eq30_33_acceleration, own arrays by address
         tau = pin.rnea(m, d, q, qd, self._qdd)  # D qdd + C qd + g: the model's dynamics
-        torque(tau, wrench, qd, J, R, p, buf, self.saturation.torque)  # stage2_torque
+        torque(tau, wrench, qd, J, own_torque)  # stage2_torque
         if self.command_delay > 0.0:
             self._inflight.append(self._qdd.copy())
         return self._command
@@ -381,10 +418,19 @@ class Stage2(Controller):
         if not self._typed:
             from numba import types
 
-            A1, A2, C1, I1 = array(1), array(2), array(1, "C"), array(1, "C", "int64")
+            ts = self.ts
+            if not ts.R.flags.f_contiguous:  # (Pinocchio's rotations: Eigen's column-major matrices)
+                raise TypeError("expected the tool's rotation as a Fortran-ordered view of Pinocchio's data")
+            self._own = (
+                Block(ts.p, ts.R, self._samples, self._p, ts._buf, self._buf),
+                Block(ts.R, self._p, self._buf, self.saturation.torque),
+            )
+            A1, A2, i64 = array(1), array(2), types.int64
             self._typed = (
-                entry(eq30_33_acceleration, types.float64, A1, A2, A1, A2, A1, A2, C1, C1, C1),
-                entry(stage2_torque, A1, A1, A1, A2, A2, C1, C1, I1),
+                entry(eq30_33_acceleration_at, types.float64, A1, A2, A1, i64),
+                entry(stage2_torque_at, A1, A1, A1, A2, i64),
+                self._own[0].address,
+                self._own[1].address,
             )
         tqd, tw = vector(qd), vector(wrench)
         if tqd is qd and tw is wrench:
