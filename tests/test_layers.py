@@ -18,7 +18,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "src" / "itech_arm"
 
 # rank of each top-level part of the package; a module may import only parts of a lower rank, or its own part
 RANK = {
-    "model": 0, "files": 0, "checks": 0, "bounds": 0, "compiled": 0,
+    "model": 0, "files": 0, "checks": 0, "bounds": 0, "compiled": 0, "addressed": 0,
     "kinematics": 1, "trajectory": 1, "dynamics": 2, "arm": 3, "trajectory.cartesian": 4,
     "robot": 4,
     "control": 5, "sim": 5, "hardware": 5,
