@@ -243,6 +243,45 @@ def test_the_controllers_typed_kernels_take_the_state_at_any_layout_and_dtype() 
             np.testing.assert_array_equal(got[2], got[0], err_msg=f"{type(ctrls[0]).__name__} tick {k}")
 
 
+_COMMANDS = """
+import json, sys
+import numpy as np
+from itech_arm import Arm
+from itech_arm.control import ComputedTorque, gains_for_bandwidth, reference_from
+from itech_arm.control.reference import TaskReference
+from itech_arm.control.teaching import Stage1, Stage2
+from itech_arm.robot import State
+from itech_arm.trajectory import plan
+
+a = Arm.default()
+path = plan([a.home, a.home + 0.1], vmax=a.description.velocity_limits, amax=a.description.acceleration_limits)
+t = np.arange(3) * 1e-3
+Q = np.repeat(a.home[None], 3, axis=0)
+ref = TaskReference.from_joints(a, t, Q, np.zeros_like(Q))
+ct = ComputedTorque(a, reference_from(path.sample(1000.0)), *gains_for_bandwidth(50.0))
+made = [ct, Stage1(a), Stage2(a, ref, 1.0)]
+s = State(0.001, a.home + 0.01, np.full(6, 0.1), np.arange(6.0))
+json.dump([c.update(s).value.tolist() for c in made], sys.stdout)
+"""
+
+
+def test_the_controllers_kernels_run_as_plain_python_without_the_jit() -> None:
+    """With NUMBA_DISABLE_JIT=1 every kernel runs as the Python it is written in, the arrays found by address
+    (itech_arm.addressed) through ctypes: the same commands as compiled."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    out = []
+    for plain in (False, True):
+        env = {**os.environ, "NUMBA_DISABLE_JIT": "1" if plain else "0"}
+        done = subprocess.run([sys.executable, "-c", _COMMANDS], env=env, capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr[-2000:]
+        out.append(np.array(json.loads(done.stdout)))
+    np.testing.assert_allclose(out[1], out[0], rtol=0, atol=1e-12 * max(1.0, float(np.abs(out[0]).max())))
+
+
 # --- the shared pieces, on wide inputs ---------------------------------------------------------------------------
 def _rotation(a: float, b: float, c: float) -> np.ndarray:
     return euler.matrix_from_zyx(np.array([a, b, c]))

@@ -21,10 +21,11 @@ each, keeps them alive, and the kernel takes them back with :func:`floats`, :fun
 
 from __future__ import annotations
 
+import ctypes
 from typing import Any
 
 import numpy as np
-from numba import types
+from numba import config, types
 from numba.extending import intrinsic, register_jitable
 from numba.np.numpy_support import carray, farray
 from numpy.typing import NDArray
@@ -42,10 +43,18 @@ def _pointer_to(dtype: Any) -> Any:
     return intrinsic(typer)
 
 
-float_at: Any = _pointer_to(types.float64)
-"""``float_at(address)``: a float64 pointer from an address (an int), for ``numba.carray``."""
-int_at: Any = _pointer_to(types.int64)
-"""``int_at(address)``: an int64 pointer from an address."""
+def _ctypes_pointer(ctype: Any) -> Any:
+    def pointer(address: int) -> Any:
+        return ctypes.cast(int(address), ctypes.POINTER(ctype))
+
+    return pointer
+
+
+# ``float_at(address)``, ``int_at(address)``: a float64 or int64 pointer from an address (an int), for
+# ``numba.carray``; when the kernels run as plain Python (NUMBA_DISABLE_JIT=1), the same pointers through ctypes.
+_PLAIN = bool(getattr(config, "DISABLE_JIT", False))
+float_at: Any = _ctypes_pointer(ctypes.c_double) if _PLAIN else _pointer_to(types.float64)
+int_at: Any = _ctypes_pointer(ctypes.c_int64) if _PLAIN else _pointer_to(types.int64)
 
 
 @register_jitable

@@ -73,7 +73,7 @@ def entry(f: F, *argtypes: Any) -> F:
     ...         s += x
     ...     return s
     >>> summed = entry(total, types.Array(types.float64, 1, "A"))
-    >>> summed(np.arange(6.0)), summed(np.arange(12.0)[::2])  # (layout "A": strided views too)
+    >>> float(summed(np.arange(6.0))), float(summed(np.arange(12.0)[::2]))  # (layout "A": strided views too)
     (15.0, 30.0)
     """
     compile_ = getattr(f, "compile", None)
