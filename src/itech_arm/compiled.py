@@ -60,9 +60,9 @@ def entry(f: F, *argtypes: Any) -> F:
     machine, Python run between two physics steps). Compiled, or loaded from the cache, on this call.
 
     Nothing is checked when it is called: an argument of another type is read as if it had the given one. So
-    only for arguments whose types the caller owns (buffers it allocated) or has just checked; the loop's path
-    (``SimRobot.tick``) uses it for the simulator's own buffers and a command it checked to be 1-D float64.
-    Under ``NUMBA_DISABLE_JIT=1``, ``f`` itself.
+    only for arguments whose types the caller owns (buffers it allocated) or has checked: ``SimRobot.tick``
+    checks the command once per command object, the controllers the state's arrays once per array object
+    (:func:`vector`). Under ``NUMBA_DISABLE_JIT=1``, ``f`` itself.
 
     >>> import numpy as np
     >>> from numba import types

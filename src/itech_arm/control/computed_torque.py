@@ -255,8 +255,9 @@ class ComputedTorque(Controller):
     def _typed_state(self, q: FloatArray, qd: FloatArray) -> tuple[FloatArray, FloatArray]:
         """The state's arrays as the kernels' typed entries take them (:func:`~itech_arm.compiled.vector`), kept
         to compare with the next tick's when they are that already (a backend's own buffers, the same arrays
-        every tick); at the first tick, :func:`eq28_sampled` and :func:`eq28_torque` compiled for the types
-        of their arguments (:func:`~itech_arm.compiled.entry`: called without numba's per-call dispatch)."""
+        every tick); at the first tick, :func:`eq28_sampled_at` and :func:`eq28_torque_at` compiled for the
+        types of their arguments (:func:`~itech_arm.compiled.entry`: called without numba's per-call dispatch) and
+        the controller's own arrays packed by address (:class:`~itech_arm.addressed.Block`)."""
         if not self._typed:
             from numba import types
 

@@ -170,7 +170,8 @@ class Stage1(Controller):
     def _typed_state(self, qd: FloatArray, wrench: FloatArray) -> tuple[FloatArray, FloatArray]:
         """The state's arrays as the kernel's typed entry takes them (:func:`~itech_arm.compiled.vector`), kept
         to compare with the next tick's when they are that already (a backend's own buffers); at the first tick,
-        :func:`eq29_torque` compiled for the types of its arguments (:func:`~itech_arm.compiled.entry`)."""
+        :func:`eq29_torque_at` compiled for the types of its arguments (:func:`~itech_arm.compiled.entry`) and
+        the controller's own arrays packed by address (:class:`~itech_arm.addressed.Block`)."""
         if not self._typed:
             from numba import types
 
@@ -413,8 +414,9 @@ class Stage2(Controller):
     def _typed_state(self, qd: FloatArray, wrench: FloatArray) -> tuple[FloatArray, FloatArray]:
         """The state's arrays as the kernels' typed entries take them (:func:`~itech_arm.compiled.vector`), kept
         to compare with the next tick's when they are that already (a backend's own buffers); at the first tick,
-        :func:`eq30_33_acceleration` and :func:`stage2_torque` compiled for the types of their arguments
-        (:func:`~itech_arm.compiled.entry`: called without numba's per-call dispatch)."""
+        :func:`eq30_33_acceleration_at` and :func:`stage2_torque_at` compiled for the types of their arguments
+        (:func:`~itech_arm.compiled.entry`: called without numba's per-call dispatch) and the controller's own
+        arrays packed by address (:class:`~itech_arm.addressed.Block`)."""
         if not self._typed:
             from numba import types
 
