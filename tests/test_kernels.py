@@ -189,6 +189,23 @@ def test_the_typed_tick_takes_any_1d_float64_command_and_other_commands_the_step
         np.testing.assert_array_equal(s.saturation.torque, sims[0].saturation.torque)
 
 
+def test_the_typed_tick_counts_saturation_in_the_robots_record_even_a_replaced_one() -> None:
+    """The tick kernel finds the saturation counts by address: a record put in place of the robot's is the one
+    counted from the next tick on, and the old one is left as it was."""
+    from itech_arm.robot import Saturation
+
+    sim = _pressing()
+    over = Command.torque(np.full(6, 1e3))
+    sim.tick(over)
+    old = sim.saturation
+    np.testing.assert_array_equal(old.torque, np.ones(6))
+    sim.saturation = Saturation()
+    sim.tick(over)
+    sim.tick(over)
+    np.testing.assert_array_equal(sim.saturation.torque, np.full(6, 2))
+    np.testing.assert_array_equal(old.torque, np.ones(6))
+
+
 def test_the_fused_loop_logs_the_ticks_done_when_a_tick_fails() -> None:
     """The fused loop sets the log's count in blocks; a failing tick leaves it at the ticks done and logged."""
 
