@@ -34,7 +34,7 @@ from itech_arm.control.impedance import Impedance, ImpedanceGains
 from itech_arm.control.reference import TaskReference
 from itech_arm.control.teaching import Stage1, Stage2
 from itech_arm.kinematics import euler
-from itech_arm.robot import Command, Controller, State
+from itech_arm.robot import Command, Controller, Mode, State
 from itech_arm.run.loop import Log, run
 from itech_arm.sim import PlateConfig, SceneConfig, SensorConfig, SimRobot, Sine
 from itech_arm.trajectory import plan
@@ -162,6 +162,141 @@ def test_a_refused_command_stops_the_fused_tick_before_the_physics() -> None:
         sim.tick(Command.torque(np.full(6, np.nan)))
     np.testing.assert_array_equal(sim.record["q"], before["q"])
     assert sim.t == 0.0
+
+
+def test_the_typed_tick_takes_any_1d_float64_command_and_other_commands_the_step_path() -> None:
+    """SimRobot.tick calls the kernel's compiled code without numba's dispatch for a 1-D float64 command (any
+    layout: a strided view too); an integer command goes the step-by-step way: the same records throughout."""
+    sims = [_pressing() for _ in range(3)]
+    g = np.round(ARM.gravity_torque(sims[0].read().q))
+    for s in sims[1:]:
+        s.read()
+    strided = np.zeros(12)
+    for k in range(1100):  # past a refill of the plate's block
+        tau = g + np.round(3.0 * np.sin(0.01 * k))
+        strided[::2] = tau
+        states = [
+            sims[0].tick(Command.torque(tau)),
+            sims[1].tick(Command(Mode.TORQUE, strided[::2])),
+            sims[2].tick(Command(Mode.TORQUE, tau.astype(np.int64))),
+        ]
+        for s, got in zip(sims[1:], states[1:], strict=True):
+            np.testing.assert_array_equal(s.record, sims[0].record, err_msg=f"tick {k}")
+            np.testing.assert_array_equal(s.last_tick, sims[0].last_tick)
+            assert got.t == states[0].t
+            np.testing.assert_array_equal(got.wrench, states[0].wrench)
+    for s in sims[1:]:
+        np.testing.assert_array_equal(s.saturation.torque, sims[0].saturation.torque)
+
+
+def test_the_typed_tick_counts_saturation_in_the_robots_record_even_a_replaced_one() -> None:
+    """The tick kernel finds the saturation counts by address: a record put in place of the robot's is the one
+    counted from the next tick on, and the old one is left as it was."""
+    from itech_arm.robot import Saturation
+
+    sim = _pressing()
+    over = Command.torque(np.full(6, 1e3))
+    sim.tick(over)
+    old = sim.saturation
+    np.testing.assert_array_equal(old.torque, np.ones(6))
+    sim.saturation = Saturation()
+    sim.tick(over)
+    sim.tick(over)
+    np.testing.assert_array_equal(sim.saturation.torque, np.full(6, 2))
+    np.testing.assert_array_equal(old.torque, np.ones(6))
+
+
+def test_the_fused_loop_logs_the_ticks_done_when_a_tick_fails() -> None:
+    """The fused loop sets the log's count in blocks; a failing tick leaves it at the ticks done and logged."""
+
+    class FailsAt(Controller):
+        def __init__(self, k: int) -> None:
+            self.k, self.n, self.tau = k, 0, ARM.gravity_torque(_pressing().read().q)
+
+        def update(self, state: State) -> Command:
+            self.n += 1
+            return Command.torque(self.tau if self.n <= self.k else np.full(6, np.nan))
+
+    for k in (0, 999, 1000, 1234):
+        log = Log.allocate(2000)
+        with pytest.raises(ValueError, match="NaN"):
+            run(_pressing(), FailsAt(k), 2000, log=log)
+        assert log.n == k
+        np.testing.assert_allclose(log.t[:k], np.arange(k) * 1e-3, rtol=0, atol=1e-9)  # (the times read)
+        assert not log.rows[k:].view(np.float64).any()
+
+
+def test_the_controllers_typed_kernels_take_the_state_at_any_layout_and_dtype() -> None:
+    """The controllers call their kernels' typed entries on the state's arrays: the same commands from the
+    robot's own buffers (the same arrays every tick, checked once), strided views, and float32 copies of values
+    float32 holds exactly."""
+    q0 = _pressing().read().q
+    path = plan([q0, q0 + 0.2], vmax=ARM.description.velocity_limits, amax=ARM.description.acceleration_limits)
+    kp, kd = gains_for_bandwidth(50.0)
+    ref = _reference()
+    makes: list[Callable[[], Controller]] = [
+        lambda: ComputedTorque(ARM, reference_from(path.sample(1000.0)), kp, kd, friction=True),
+        lambda: Stage1(ARM),
+        lambda: Stage2(ARM, ref, 1.0),
+    ]
+    rng = np.random.default_rng(5)
+    for make in makes:
+        ctrls = [make() for _ in range(3)]
+        own = [np.zeros(6) for _ in range(3)]  # one set of arrays, refilled every tick (a backend's buffers)
+        wide = np.zeros((3, 12))
+        for k in range(50):
+            x = np.round(np.r_[q0, np.zeros(12)] + rng.normal(0.0, [1e-2] * 6 + [0.1] * 6 + [2.0] * 6), 7)
+            x = x.astype(np.float32).astype(np.float64)  # (values float32 holds exactly)
+            for i in range(3):
+                own[i][:] = x[6 * i : 6 * i + 6]
+                wide[i, ::2] = own[i]
+            t = k * 1e-3
+            got = [
+                ctrls[0].update(State(t, *own)).value.copy(),
+                ctrls[1].update(State(t, wide[0, ::2], wide[1, ::2], wide[2, ::2])).value.copy(),
+                ctrls[2].update(State(t, *(a.astype(np.float32) for a in own))).value.copy(),
+            ]
+            np.testing.assert_array_equal(got[1], got[0], err_msg=f"{type(ctrls[0]).__name__} tick {k}")
+            np.testing.assert_array_equal(got[2], got[0], err_msg=f"{type(ctrls[0]).__name__} tick {k}")
+
+
+_COMMANDS = """
+import json, sys
+import numpy as np
+from itech_arm import Arm
+from itech_arm.control import ComputedTorque, gains_for_bandwidth, reference_from
+from itech_arm.control.reference import TaskReference
+from itech_arm.control.teaching import Stage1, Stage2
+from itech_arm.robot import State
+from itech_arm.trajectory import plan
+
+a = Arm.default()
+path = plan([a.home, a.home + 0.1], vmax=a.description.velocity_limits, amax=a.description.acceleration_limits)
+t = np.arange(3) * 1e-3
+Q = np.repeat(a.home[None], 3, axis=0)
+ref = TaskReference.from_joints(a, t, Q, np.zeros_like(Q))
+ct = ComputedTorque(a, reference_from(path.sample(1000.0)), *gains_for_bandwidth(50.0))
+made = [ct, Stage1(a), Stage2(a, ref, 1.0)]
+s = State(0.001, a.home + 0.01, np.full(6, 0.1), np.arange(6.0))
+json.dump([c.update(s).value.tolist() for c in made], sys.stdout)
+"""
+
+
+def test_the_controllers_kernels_run_as_plain_python_without_the_jit() -> None:
+    """With NUMBA_DISABLE_JIT=1 every kernel runs as the Python it is written in, the arrays found by address
+    (itech_arm.addressed) through ctypes: the same commands as compiled."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    out = []
+    for plain in (False, True):
+        env = {**os.environ, "NUMBA_DISABLE_JIT": "1" if plain else "0"}
+        done = subprocess.run([sys.executable, "-c", _COMMANDS], env=env, capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr[-2000:]
+        out.append(np.array(json.loads(done.stdout)))
+    np.testing.assert_allclose(out[1], out[0], rtol=0, atol=1e-12 * max(1.0, float(np.abs(out[0]).max())))
 
 
 # --- the shared pieces, on wide inputs ---------------------------------------------------------------------------

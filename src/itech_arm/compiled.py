@@ -18,8 +18,8 @@ or a module constant of another file that it calls or reads changes (numba's doc
 here: a changed callee in another file left its caller running the old code, and the kernel-against-numpy test
 still passing). So a kernel's callees sit in its own file where they can (:mod:`itech_arm.sim.stepping` keeps
 the sensing stage beside the physics that calls it). Where a kernel calls into another file (the controllers'
-kernels call :mod:`itech_arm.control.actuation`'s, :mod:`itech_arm.control.task_space`'s and
-:mod:`itech_arm.control.compensation`'s), delete the cache after editing the callee
+kernels call :mod:`itech_arm.control.actuation`'s, :mod:`itech_arm.control.task_space`'s,
+:mod:`itech_arm.control.compensation`'s and :mod:`itech_arm.addressed`'s), delete the cache after editing the callee
 (``find src -name '*.nbi' -delete``), and after a pull or a merge that changes only a callee's file; a fresh
 clone or a reinstall compiles anew.
 """
@@ -28,6 +28,9 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from typing import Any, TypeVar, cast
+
+import numpy as np
+from numpy.typing import NDArray
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -49,3 +52,61 @@ def kernel(f: F) -> F:
 
     from_a_file = not f.__code__.co_filename.startswith("<")  # a doctest or a console has nowhere to cache
     return cast(F, numba.njit(cache=from_a_file, error_model="numpy")(f))
+
+
+def entry(f: F, *argtypes: Any) -> F:
+    """The compiled code of kernel ``f`` for arguments of exactly the numba types ``argtypes``, called without
+    numba's per-call dispatch (typing every argument and choosing an overload: about 0.1 us an array on this
+    machine, Python run between two physics steps). Compiled, or loaded from the cache, on this call.
+
+    Nothing is checked when it is called: an argument of another type is read as if it had the given one. So
+    only for arguments whose types the caller owns (buffers it allocated) or has checked: ``SimRobot.tick``
+    checks the command once per command object, the controllers the state's arrays once per array object
+    (:func:`vector`). Under ``NUMBA_DISABLE_JIT=1``, ``f`` itself.
+
+    >>> import numpy as np
+    >>> from numba import types
+    >>> @kernel
+    ... def total(a):
+    ...     s = 0.0
+    ...     for x in a:
+    ...         s += x
+    ...     return s
+    >>> summed = entry(total, types.Array(types.float64, 1, "A"))
+    >>> float(summed(np.arange(6.0))), float(summed(np.arange(12.0)[::2]))  # (layout "A": strided views too)
+    (15.0, 30.0)
+    """
+    compile_ = getattr(f, "compile", None)
+    if compile_ is None:  # NUMBA_DISABLE_JIT: the plain function
+        return f
+    return cast(F, compile_(tuple(argtypes)))
+
+
+_F64 = np.dtype(np.float64)
+
+
+def vector(x: Any) -> NDArray[np.float64]:
+    """``x`` as an argument of a kernel's :func:`entry` typed for a 1-D float64 array of any layout
+    (:func:`array`): ``x`` itself if it is one (the common case: a backend's own buffers), else a float64 copy.
+    ValueError unless it is 1-D.
+
+    >>> a = np.zeros(6)
+    >>> vector(a) is a, vector([1, 2]).dtype.name
+    (True, 'float64')
+    """
+    if type(x) is np.ndarray and x.ndim == 1 and x.dtype is _F64:
+        return x
+    v = np.asarray(x, dtype=np.float64)
+    if v.ndim != 1:
+        raise ValueError(f"expected a 1-D array, got shape {v.shape}")
+    return v
+
+
+def array(ndim: int = 1, layout: str = "A", dtype: str = "float64") -> Any:
+    """numba's type of a ``dtype`` array of ``ndim`` dimensions and ``layout`` ("A": any strides, for arrays
+    that come from elsewhere, Pinocchio's results and views; "C": contiguous, for the caller's own buffers), for
+    :func:`entry`."""
+    from numba import types
+
+    make: Any = types.Array
+    return make(getattr(types, dtype), ndim, layout)

@@ -43,6 +43,7 @@ plate stays at its rest position; the plate's motion and the task begin at t = 0
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import mujoco
@@ -57,8 +58,11 @@ from itech_arm.sim.plate import PlateMotion, Still
 from itech_arm.sim.scene import SceneConfig, build_mjcf
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 _TORQUE = Mode.TORQUE
 _state = tuple.__new__
+_ndarray = np.ndarray
+_F64 = np.dtype(np.float64)
 FOLLOWING_ERROR_WINDOW = 0.2  # rad at the joint, as the drives' factory following_error_window
 
 
@@ -347,6 +351,10 @@ class SimRobot(Robot):
         self._tilt_q = int(self.model.jnt_qposadr[tid]) if tid >= 0 else -1
         self._tilt_v = int(self.model.jnt_dofadr[tid]) if tid >= 0 else -1
         self._mode: Mode | None = None
+        self._torque_compiled = False  # in torque mode on the compiled data path (_set_mode keeps it)
+        self._typed_command: Command | None = None  # the last command tick tested (see _typed_path)
+        self._loop_path: tuple[Callable[..., int], int, FloatArray, FloatArray, FloatArray, IntArray] | None
+        self._loop_path = None  # (see tick)
         self._hand = np.zeros(6)
         # the data path: the tick record and its float64 view, MuJoCo's arrays and addresses, blocks drawn ahead
         self.compiled = compiled  # False: the same path through the Python bindings (what the kernels are tested on)
@@ -462,6 +470,8 @@ class SimRobot(Robot):
         self.fault = None
         self._set_plate(0.0)
         self._mode = None
+        self._torque_compiled = False
+        self._typed_command = None
         self._set_mode(Mode.TORQUE)
         self.data.ctrl[:] = 0.0
         mujoco.mj_forward(self.model, self.data)
@@ -583,30 +593,68 @@ class SimRobot(Robot):
 
     def tick(self, command: Command) -> State:
         """:meth:`write`, :meth:`step`, :meth:`read`: one control period in one call (a torque command: one
-        compiled call), the tick just done kept in :attr:`last_tick` for the loop to log."""
-        if self._fast_path(command):
-            t = self._clock_after()
-            refill = stepping.tick(command.value, self._where, self._buf, self.saturation.torque)
+        compiled call), the tick just done kept in :attr:`last_tick` for the loop to log.
+
+        The loop's path: the Python around the physics is what costs here (the interpreter's work between two
+        ``mj_step`` s also evicts MuJoCo's from the caches), so it is short: the command's test done once per
+        command object (:meth:`_typed_path`), :meth:`_clock_after`'s clock written out, the robot's arrays read
+        from one tuple, and the command given to :func:`~itech_arm.sim.stepping.tick_at`'s compiled code for
+        exactly its types (:func:`~itech_arm.sim.stepping.typed_tick`), without numba's dispatch, with the
+        robot's own arrays by address."""
+        if command is self._typed_command or self._typed_path(command):
+            t = self.t + self.dt  # the clock one period on (_clock_after)
+            if -1e-9 < t < 1e-9:
+                t = 0.0
+            typed, where, q, qd, w, _ = self._loop_path or self._path()
+            refill = typed(command.value, t, where)  # (stepping.tick_at: the robot's arrays by address)
             if refill >= 0:
                 self.t = t
                 self._fresh = False  # this tick's sample is the one returned
                 if refill:
                     self._refill(refill)
-                return _state(State, (self.t, self._q, self._qd, self._w))
-        self.write(command)  # (a refused command: write says why)
+                return _state(State, (t, q, qd, w))
+        self.write(command)  # (a refused command: write says why; another dtype: the step-by-step path)
         self.step()
         return self.read()
+
+    def _typed_path(self, command: Command) -> bool:
+        """Whether :meth:`tick` may give ``command`` to the typed kernel: :meth:`_fast_path`'s test, and a 1-D
+        float64 array. A command that passes is remembered (a controller returns the same one every tick, its
+        own buffer: the test is done once) until the drive mode changes."""
+        v = command.value
+        if self._fast_path(command) and v.dtype is _F64:
+            self._typed_command = command
+            return True
+        return False
+
+    def _path(self) -> tuple[Callable[..., int], int, FloatArray, FloatArray, FloatArray, IntArray]:
+        """What :meth:`tick` uses: the typed kernel (looked up at the first tick: numba's work is done then, not
+        when the robot is made), the address of the robot's ``where`` block (which now also gives the kernel
+        the buffer's and the saturation counts' addresses), the arrays it returns, and the counts (kept here
+        with the addresses: alive while the kernel may write to them)."""
+        sat = self.saturation.torque
+        if type(sat) is not np.ndarray or sat.dtype != np.int64 or sat.shape != (6,) or not sat.flags.c_contiguous:
+            raise TypeError(f"the saturation counts must be 6 contiguous int64s, got {sat!r}")
+        w, buf = self._where, self._buf
+        w[stepping.BUF], w[stepping.NBUF], w[stepping.SATURATED] = buf.ctypes.data, buf.size, sat.ctypes.data
+        self._loop_path = (stepping.typed_tick(), int(w.ctypes.data), self._q, self._qd, self._w, sat)
+        return self._loop_path
+
+    @property
+    def saturation(self) -> Saturation:
+        """Commands clipped at a limit, per joint, since the robot was made (count them in place; replacing
+        the record is taken up at the next tick)."""
+        return self._saturation
+
+    @saturation.setter
+    def saturation(self, value: Saturation) -> None:
+        self._saturation = value
+        self._loop_path = None  # (the loop's path takes the new counts' address at the next tick)
 
     def _fast_path(self, command: Command) -> bool:
         """A torque command, in torque mode, as a 1-D array: the compiled kernels take it as it is."""
         v = command.value
-        return (
-            command.mode is _TORQUE
-            and self._mode is _TORQUE
-            and self.compiled
-            and type(v) is np.ndarray
-            and v.ndim == 1
-        )
+        return self._torque_compiled and command.mode is _TORQUE and type(v) is _ndarray and v.ndim == 1
 
     def _refill(self, which: int) -> None:
         if which & stepping.REFILL_PLATE:
@@ -843,3 +891,5 @@ class SimRobot(Robot):
             bias[:6, 2] = -g.open_loop_kv
         m.actuator_biastype[:6] = 1 if mode is not Mode.TORQUE else 0
         self._mode = mode
+        self._torque_compiled = mode is Mode.TORQUE and self.compiled
+        self._typed_command = None  # (tick tests its next command again)
