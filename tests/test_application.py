@@ -336,6 +336,32 @@ def test_hybrid_re_measures_the_sensors_zero_between_letters(learned_IT, tmp_pat
     assert abs(bias[True]) < 0.5 * abs(bias[False])
 
 
+def test_hybrid_takes_the_friction_feedforward_at_the_rate_its_command_will_meet(learned_IT) -> None:  # type: ignore[no-untyped-def]
+    """While the force law presses, the friction feedforward is taken at the measured joint rate plus the normal
+    acceleration the law asks over the loop's reaction, along the normal only; otherwise at the measured rate.
+    (On the measured rate alone, at the joints' reversal against a plate coming at the pen, the compensation
+    pushed the old way: the star's first touch through 4 ms of command delay was 1.90x its bound, now 1.37x.)"""
+    from itech_arm.control.hybrid import Phase
+    from itech_arm.tasks.apply import build
+
+    learned, _ = learned_IT
+    a = build(ARM, learned, ApplySetup(Still(), bus=BusTiming(command_delay=0.004)))
+    with a.opened:
+        ctrl = a.controller
+        k = ctrl.first_touch_index
+        q, qd = a.reference.q[k], np.array([0.01, -0.02, 0.015, 0.0, 0.01, -0.005])
+        ctrl.task_space.update(q, qd, a.reference.x[k, 3:])
+        n = ctrl.normal
+        assert ctrl._friction_rate(qd, 1, n, -0.4) is qd  # before the plate is found: the measured rate
+        ctrl.phase = Phase.CONTACT
+        assert ctrl._friction_rate(qd, 0, n, -0.4) is qd  # not pressing
+        dx = ctrl.task_space.J @ (ctrl._friction_rate(qd, 1, n, -0.4) - qd)
+        reaction = ctrl.dt + ctrl.delays.sensor + ctrl.delays.command  # 1 ms + 1 ms (sensor) + 4 ms
+        assert reaction == pytest.approx(0.006)
+        np.testing.assert_allclose(dx[:3], -0.4 * reaction * n, atol=1e-12)
+        np.testing.assert_allclose(dx[3:], 0.0, atol=1e-12)
+
+
 def test_hybrid_follows_the_moving_plate_after_the_probe(learned_IT) -> None:  # type: ignore[no-untyped-def]
     learned, _ = learned_IT
     m = apply(ARM, learned, ApplySetup(probe=5.0))

@@ -28,6 +28,9 @@ law rolls them forward over the command's delay with the accelerations already s
 ``delta_dot_p``): a Smith-predictor structure whose model is the identified contact and the surface observer.
 At a first touch at closing speed v the rate term asks for more than the motors have, and the joint torques
 saturate: the pen brakes with all the authority it has, which is what bounds the impact (docs/contact.md).
+While the law presses, the joints' friction feedforward is taken at the rate the command will meet (the measured
+rate plus the law's normal acceleration over the loop's reaction): on the measured rate alone it pushed the old
+way while the joints reversed, and a pen stopped against a plate coming at it kept pressing (docs/contact.md).
 
 **The position law** (:meth:`Hybrid.position_law`) is the task-space PID of stage 2 (computed torque), on the
 in-plane coordinates and the orientation always, and along the normal between letters.
@@ -251,6 +254,7 @@ class Hybrid(Controller):
         self.limits = TorqueLimits(arm)
         self.saturation = self.limits.saturation
         self.friction = FrictionCompensation(arm)
+        self._dx = np.zeros(6)  # (the task rate's change the friction feedforward is taken at: _friction_rate)
         self.wrench_limit = np.array([30.0, 30.0, 30.0, 3.0, 3.0, 3.0])  # an impact must not become a torque kick
         self._plane_integral = np.zeros(6)
         self.force_integral = 0.0  # N
@@ -258,6 +262,7 @@ class Hybrid(Controller):
         self._hover_y: float | None = None  # m, the normal position aimed at while the plate is unknown
         # the touch's extra braking, as far as the loop's reaction time allows (see ForceGains)
         reaction = self.dt + self.delays.sensor + self.delays.command
+        self._reaction = reaction
         self._touch_damping = min(
             self.gains.touch_damping, max(1.0 / reaction - 2.0 * self.gains.zeta * self.gains.omega, 0.0)
         )
@@ -386,7 +391,7 @@ class Hybrid(Controller):
         a[:3] += n * a_n  # S and S': the normal from its own law, everything else from the position law
         tau = ts.torque(a)
         tau -= ts.sensor_jacobian().T @ F  # compensate the contact force acting on the motion
-        wanted = tau + self.friction(state.qd)
+        wanted = tau + self.friction(self._friction_rate(state.qd, touching, n, a_n))
         tau = self.limits(wanted)
         if tau is not wanted:  # clipped at the actuators' limits: what the pen will actually do along the normal
             a_n += self._achieved(tau - wanted, n)
@@ -472,6 +477,16 @@ class Hybrid(Controller):
         return a_n
 
     # --- internals ----------------------------------------------------------------------------------
+    def _friction_rate(self, qd: FloatArray, touching: int, n: FloatArray, a_n: float) -> FloatArray:
+        """The joint rate (rad/s) the friction feedforward is taken at: the measured one, and while the force law
+        presses, the measured one with the normal acceleration it asks (``a_n``, m/s^2) over the loop's reaction
+        added along the normal: the rate the command will meet (beyond the paper)."""
+        if not touching or self.phase is not Phase.CONTACT:
+            return qd
+        dx = self._dx
+        dx[:3] = n * (a_n * self._reaction)
+        return qd + np.linalg.solve(self.task_space.J, dx)
+
     def _achieved(self, dtau: FloatArray, n: FloatArray) -> float:
         """The normal acceleration (m/s^2) a torque change ``dtau`` adds: ``n . J D^-1 dtau``."""
         ts = self.task_space
