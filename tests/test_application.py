@@ -284,6 +284,52 @@ def test_the_observer_does_not_trust_a_sinusoid_seen_over_an_eighth_of_its_perio
     assert not ob.confident and ob.mode == "tracker"
 
 
+def _arc(ob: SurfaceObserver, amplitude: float, w: float, start: float, seconds: float, seed: int) -> float:
+    """Feed the observer one contact over ``seconds`` of the plate ``amplitude sin(w t)`` from its phase ``start``
+    (rad), then lift the pen; returns the time the pen lifted (s)."""
+    rng = np.random.default_rng(seed)
+    t0 = start / w
+    n = int(1000 * seconds)
+    for k in range(n + 1):
+        t = t0 + k * 0.001
+        s, sd = amplitude * np.sin(w * t), amplitude * w * np.cos(w * t)
+        ob.observe(t, 0.40 + s + 2.5e-4, sd, 2.5 + rng.normal(0, 0.03))
+    ob.observe(t0 + n * 0.001 + 0.001, 0.40, 0.0, 0.0)
+    return t0 + n * 0.001
+
+
+def test_a_short_arc_is_trusted_where_it_pins_the_plate_and_not_at_its_turning_point() -> None:
+    """A first stroke over 0.15 of a slow plate's period: on the way between a crossing and a turning point it shows
+    both the rate and the curvature and the sinusoid is trusted (it predicts the next 3 s to a millimetre); centred
+    on the turning point it shows only the curvature ``A w^2`` (amplitude and frequency trade off), and it is not."""
+    cm = ContactModel(10_000.0, 100.0, 0.40)
+    pinned = SurfaceObserver(cm, 0.001)
+    lift = _arc(pinned, 0.04, 0.5, 0.16, 1.9, seed=5)
+    assert pinned.confident and pinned.omega == pytest.approx(0.5, rel=0.01)
+    errors = [abs(pinned.predict(t)[0] - 0.04 * np.sin(0.5 * t)) for t in lift + np.arange(0.0, 3.0, 0.05)]
+    assert max(errors) < 1e-3
+    turning = SurfaceObserver(cm, 0.001)
+    _arc(turning, 0.04, 0.5, np.pi / 2 - 0.47, 1.9, seed=5)  # the same length, centred on the plate's highest point
+    assert not turning.confident and turning.mode == "tracker" and turning.horizon_std > turning.trust_std
+
+
+@settings(max_examples=10, deadline=None)
+@given(start=st.floats(0.0, 2.0 * np.pi), amplitude=st.floats(0.01, 0.04), w=st.floats(0.5, 1.0))
+def test_a_sinusoid_trusted_from_a_short_arc_predicts_the_gap_between_letters(
+    start: float, amplitude: float, w: float
+) -> None:
+    """Whatever the arc (0.18 of the period, any phase), a sinusoid the observer trusts from it predicts the plate
+    across the next 3 s (the gaps between letters) to 1.5 mm."""
+    cm = ContactModel(10_000.0, 100.0, 0.40)
+    ob = SurfaceObserver(cm, 0.001)
+    lift = _arc(ob, amplitude, w, start, max(0.18 * 2.0 * np.pi / w, 1.3), seed=7)
+    if ob.confident:
+        errors = [abs(ob.predict(t)[0] - amplitude * np.sin(w * t)) for t in lift + np.arange(0.0, 3.0, 0.05)]
+        assert max(errors) < 1.5e-3
+    else:
+        assert ob.mode == "tracker"
+
+
 def test_contact_identification() -> None:
     t = np.arange(2000) * 0.001
     y = 0.4 + 2e-4 * (1.2 - np.cos(3.0 * t))

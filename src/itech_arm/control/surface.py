@@ -240,6 +240,18 @@ class SurfaceObserver:
         min_cycles: the least part of its period the samples must span for the sinusoid to be trusted (and at
             least 1 s): a quarter of a slow plate's period (0.5 rad/s: 3.1 s) is often all the first stroke
             sees, and the held-out prediction, not the span, is what tells a wrong model.
+        trust_horizon, trust_std, noise_floor: the other way to trust a sinusoid seen over less than
+            ``min_cycles``: its prediction's standard deviation over the next ``trust_horizon`` s (the gaps
+            between letters) at most ``trust_std`` (m), from the fit's own covariance with the frequency a
+            parameter (:func:`prediction_std`) and the samples' noise taken as at least ``noise_floor`` (m; the
+            residual is 1-3 um, the contact model's and the sensor's slow errors are not white). What a short arc
+            tells depends on where on the swing it lies: near a turning point only the curvature ``A w^2`` is
+            seen, and a fit over 0.2 of the period was 12% off in frequency (the word on a 30 mm / 0.5 rad/s
+            plate, its first touch at the lowest point: 3.9 mm wrong 3 s on, this standard deviation 2.4 mm),
+            while an arc with slope and curvature pins both (40 mm, touched on the way up: 0.15 of the period,
+            frequency within 0.1%, 0.3 mm). Measured on the word at 0.5 rad/s: without it 11 of 24 plates
+            (10-40 mm, four phases) missed the force target, the first stroke too short for a quarter period
+            and the plate lost between letters.
         estimated_normal: the controller estimates the plate's normal (:meth:`set_normal`): the plane's slope
             is fitted (``fit_slope``, below) and the tracker keeps its ``horizon`` (no ``reach``: a still
             plate's samples along a turning normal seem to drift, and followed for seconds the surface came
@@ -279,6 +291,9 @@ class SurfaceObserver:
         normal_tolerance: float = 2.0,
         margin: float = 0.01,
         min_cycles: float = 0.25,
+        trust_horizon: float = 3.0,
+        trust_std: float = 1e-3,
+        noise_floor: float = 20e-6,
         estimated_normal: bool = False,
     ) -> None:
         self.c = contact
@@ -300,6 +315,10 @@ class SurfaceObserver:
         self.normal_tolerance = normal_tolerance
         self.margin = margin
         self.min_cycles = min_cycles
+        self.trust_horizon = trust_horizon
+        self.trust_std = trust_std
+        self.noise_floor = noise_floor
+        self.horizon_std = math.inf  # m, the latest fit's prediction standard deviation over trust_horizon
         self._seen = (math.inf, -math.inf)  # the lowest and highest surface seen (m)
         wt = tracker_bandwidth
         self._tracker_gains = (3.0 * wt, 3.0 * wt * wt, wt**3)  # a triple pole at -w_t
@@ -847,13 +866,48 @@ class SurfaceObserver:
         # trust the sinusoid when it predicted held-out samples to a fraction of a millimetre, fits all of them as
         # well, and the samples span enough of its period (or the plate barely moves)
         was = self.confident
-        self.confident = (
-            pred_err < self.max_residual
-            and self.residual < self.max_residual
-            and (amp < 0.5e-3 or span * w > self.min_cycles * TWO_PI)
-        )
+        fits = pred_err < self.max_residual and self.residual < self.max_residual
+        seen = amp < 0.5e-3 or span * w > self.min_cycles * TWO_PI
+        if fits and not seen:  # a short arc: trusted if it pins the prediction over the gaps to come
+            noise = max(self.residual, self.noise_floor)
+            ahead = float(T[-1]) + np.linspace(0.0, self.trust_horizon, 16)
+            self.horizon_std = noise * prediction_std(T, ahead, self.model, drift)
+            seen = self.horizon_std <= self.trust_std
+        self.confident = fits and seen
         if self.confident and not was:
             self.online_residual = 0.0
+
+
+def prediction_std(T: FloatArray, ahead: FloatArray, model: tuple[float, ...], drift: bool) -> float:
+    """The largest standard deviation (per unit noise on the samples) of the surface model's prediction at the
+    times ``ahead`` (s), the model ``s(t) = a + b (t - t_m) + c sin(w t) + d cos(w t)`` (``model`` = (a, b, t_m,
+    c, d, w); ``b`` a parameter only with ``drift``) fitted by least squares to samples at times ``T`` (s): the
+    linearised covariance ``(J^T J)^-1`` with the frequency among the parameters, carried to each prediction,
+    ``sqrt(g^T (J^T J)^-1 g)``. A fit over a whole period predicts the next seconds about as well as one sample is
+    known; one over a short arc, far worse, and how much worse depends on the arc (beyond the paper).
+
+    >>> T = np.linspace(0.0, 12.6, 400)                    # a whole period of a 0.5 rad/s plate
+    >>> round(prediction_std(T, np.array([13.0, 15.0]), (0.0, 0.0, 6.3, 0.02, 0.0, 0.5), False), 2)
+    0.15
+    >>> short = np.linspace(0.0, 1.5, 150)                 # 0.12 of its period, through its turning point
+    >>> prediction_std(short - 0.75 + np.pi, np.array([4.0, 6.0]), (0.0, 0.0, 0.0, 0.02, 0.0, 0.5), False) > 100
+    True
+    """
+    _, _, tm, c, d, w = model
+
+    def jacobian(t: FloatArray) -> FloatArray:
+        sw, cw = np.sin(w * t), np.cos(w * t)
+        cols = [np.ones_like(t), *([t - tm] if drift else []), sw, cw, t * (c * cw - d * sw)]
+        return np.column_stack(cols)
+
+    J = jacobian(np.asarray(T, dtype=np.float64))
+    G = jacobian(np.asarray(ahead, dtype=np.float64))
+    try:
+        M = np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        return math.inf
+    var = np.einsum("ij,jk,ik->i", G, M, G)
+    return float(np.sqrt(max(float(var.max()), 0.0)))
 
 
 class ForceLine:

@@ -86,8 +86,19 @@ class ContactCase:
 
 def plate_cases(shapes: Sequence[str] = SHAPES, phases: int = 4) -> list[ContactCase]:
     """Sinusoidal plates, 10-40 mm and 0.5-4 rad/s with normal speed a w up to 60 mm/s, at ``phases`` phases."""
-    # the fastest (60 mm/s) first, so that a limited run (--limit) covers the hardest
-    plates = [(0.040, 1.5), (0.030, 2.0), (0.015, 4.0), (0.020, 3.0), (0.010, 4.0), (0.040, 0.5), (0.010, 0.5)]
+    # the fastest (60 mm/s) first, so that a limited run (--limit) covers the hardest; three slow plates, whose
+    # first stroke sees a fifth of the period or less (20 mm at 0.5 rad/s: where the sinusoid was not trusted
+    # until the third stroke before its uncertainty counted, SurfaceObserver's trust_std)
+    plates = [
+        (0.040, 1.5),
+        (0.030, 2.0),
+        (0.015, 4.0),
+        (0.020, 3.0),
+        (0.010, 4.0),
+        (0.040, 0.5),
+        (0.020, 0.5),
+        (0.010, 0.5),
+    ]
     out = []
     for shape in shapes:
         for a, w in plates:
