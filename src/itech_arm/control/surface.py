@@ -251,7 +251,9 @@ class SurfaceObserver:
             while an arc with slope and curvature pins both (40 mm, touched on the way up: 0.15 of the period,
             frequency within 0.1%, 0.3 mm). Measured on the word at 0.5 rad/s: without it 11 of 24 plates
             (10-40 mm, four phases) missed the force target, the first stroke too short for a quarter period
-            and the plate lost between letters.
+            and the plate lost between letters. Not with the normal estimated (``estimated_normal``): the
+            samples are re-projected on a normal that turns, which the covariance does not know; on the tilting
+            plate it raised the worst later contact from 1.63-1.68x to 1.75-2.03x (seeds 2-4).
         estimated_normal: the controller estimates the plate's normal (:meth:`set_normal`): the plane's slope
             is fitted (``fit_slope``, below) and the tracker keeps its ``horizon`` (no ``reach``: a still
             plate's samples along a turning normal seem to drift, and followed for seconds the surface came
@@ -868,7 +870,7 @@ class SurfaceObserver:
         was = self.confident
         fits = pred_err < self.max_residual and self.residual < self.max_residual
         seen = amp < 0.5e-3 or span * w > self.min_cycles * TWO_PI
-        if fits and not seen:  # a short arc: trusted if it pins the prediction over the gaps to come
+        if fits and not seen and not self.fit_slope:  # a short arc: trusted if it pins the gaps to come
             noise = max(self.residual, self.noise_floor)
             ahead = float(T[-1]) + np.linspace(0.0, self.trust_horizon, 16)
             self.horizon_std = noise * prediction_std(T, ahead, self.model, drift)
