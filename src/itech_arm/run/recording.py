@@ -976,10 +976,13 @@ class _Viewer:
             )
         display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
         if how == "native" or (how == "auto" and display):
-            port = _free_port()
-            rr.spawn(port=port, connect=False, hide_welcome_screen=True)
-            url = f"rerun+http://127.0.0.1:{port}/proxy"
-            return _Viewer(url, f"the native viewer (gRPC {url})")
+            try:
+                pid, url = _spawn_native()
+                return _Viewer(url, f"the native viewer (pid {pid}, gRPC {url})")
+            except OSError as exc:
+                if how == "native":
+                    raise
+                warnings.warn(f"{exc}: streaming to the web viewer instead", UserWarning, stacklevel=2)
         hub = rr.RecordingStream(APPLICATION, recording_id="itech-arm-live-hub")
         url = hub.serve_grpc(grpc_port=_free_port())
         web_port = _free_port()
@@ -993,6 +996,70 @@ class _Viewer:
             with contextlib.suppress(EOFError, KeyboardInterrupt):
                 input(f"itech-arm: the run has ended; the viewer at {self.address} stays up until Enter ")
         self._keep = None
+
+
+NATIVE_START_S = 30.0  # how long a native viewer may take to open its window (software rendering: seconds)
+_SPAWNED: list[subprocess.Popen[bytes]] = []  # the native viewers started: they outlive the run, by design
+
+
+def _spawn_native() -> tuple[int, str]:
+    """Start the SDK's own native viewer (``rerun --port P``, in a session of its own, so that it stays open
+    after the command and its Ctrl-C) and wait until its window is up: it listens on its gRPC port and its
+    control API answers (``rerun.Viewer.get_state``), which it does only once its app is running. Returns its
+    pid and gRPC address; raises OSError, with the viewer's last line, where it exits instead (no X server or
+    Wayland compositor to reach, no graphics adapter it can draw with) or does not answer in
+    :data:`NATIVE_START_S`."""
+    import socket
+
+    import rerun as rr
+
+    port = _free_port()
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    with tempfile.TemporaryFile() as log:  # its output while it starts (why, if it stops); it keeps the file
+        try:
+            proc = subprocess.Popen(
+                [
+                    _rerun_cli(),
+                    "--port",
+                    str(port),
+                    "--bind",
+                    "127.0.0.1",
+                    "--hide-welcome-screen",
+                    "--expect-data-soon",
+                ],
+                stdin=subprocess.DEVNULL,
+                stdout=log,
+                stderr=log,
+                env={**_quiet_env(), "RERUN_APP_ONLY": "true"},  # an app started by an SDK: no analytics prompt
+                start_new_session=True,
+            )
+        except OSError as exc:
+            raise OSError(f"the native viewer did not start: {exc}") from exc
+        deadline = time.monotonic() + NATIVE_START_S
+        while proc.poll() is None and time.monotonic() < deadline:
+            with socket.socket() as s:
+                listening = s.connect_ex(("127.0.0.1", port)) == 0
+            if listening:
+                try:
+                    rr.Viewer.connect(url).get_state()
+                except (ConnectionError, RuntimeError, TimeoutError):
+                    pass  # still creating its window, or failing to: asked again
+                else:
+                    _SPAWNED.append(proc)
+                    return proc.pid, url
+            time.sleep(0.1)
+        if proc.poll() is None:  # neither up nor gone: stopped, not left behind
+            proc.kill()
+            proc.wait()
+            reason = f"no answer in {NATIVE_START_S:.0f} s"
+        else:
+            log.seek(0)
+            lines = [ln.strip() for ln in log.read().decode("utf-8", "replace").splitlines() if ln.strip()]
+            reason = _ANSI.sub("", lines[-1]) if lines else f"exit code {proc.returncode}"
+    raise OSError(f"the native viewer did not start ({reason})")
+
+
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
 
 
 def _free_port() -> int:
