@@ -264,3 +264,32 @@ def test_the_surface_estimate_is_drawn_only_where_there_is_one(tmp_path: Path) -
     offsets = (centers - np.asarray(SceneConfig().plate.center)) @ normal  # type: ignore[union-attr]
     np.testing.assert_allclose(offsets, surface[np.isfinite(surface)], atol=1e-6)
     assert column(table, "signals/surface_estimate").shape == (n, 1)  # the series keeps its gaps (NaN)
+
+
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")
+def test_demo_view_streams_every_stage_live(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    live = tmp_path / "live.rrd"
+    out = tmp_path / "demo"
+    with viewer_endpoint(live) as url:
+        code = main(["demo", "--text", "I", "--no-render", "--out", str(out), "--view", url, "--no-rrd", "--json"])
+    assert code in (0, 1)
+    assert url in capsys.readouterr().err
+    reader = RrdReader(live)
+    streamed = []  # each recording's joint angles in time order
+    for entry in reader.recordings():
+        table = reader.stream(store=entry).collect().reader(index=recording.TIMELINE).to_arrow_table()
+        values = table.column("/signals/joints/q:Scalars:scalars").to_pylist()
+        t = np.asarray(table.column(recording.TIMELINE).cast("int64").to_numpy())[[v is not None for v in values]]
+        streamed.append(column(table, "signals/joints/q")[np.argsort(t)])
+    assert len(streamed) == len(recording.DEMO_STAGES)  # one live recording per stage
+    matched = set()
+    for stage in recording.DEMO_STAGES:
+        _, data = read_csv(out / stage / "timeseries.csv")
+        same = [
+            i
+            for i, q in enumerate(streamed)
+            if q.shape == data[:, 1:7].shape and np.allclose(q, data[:, 1:7], rtol=0, atol=1e-8)
+        ]
+        assert len(same) == 1, stage  # every tick of the stage streamed (to the CSV's 9 digits), in its own recording
+        matched.add(same[0])
+    assert len(matched) == len(recording.DEMO_STAGES)
