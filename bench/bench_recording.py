@@ -102,22 +102,50 @@ def recording_cost(out: Path, quick: bool) -> list[list[str]]:
     return rows
 
 
-def live_cost(tmp: Path) -> list[list[str]]:
+def live_cost(tmp: Path, repeat: int = 1) -> list[list[str]]:
+    """The impedance run, free-running and paced, without and with the live view (streamed to Rerun's own
+    receiver): its real-time factor and, paced, the wall time between consecutive ticks (each tick's read of the
+    simulator, stamped; 1 ms at 1 kHz: the p99 and the longest, a stall of the loop that an average hides, as a
+    send made in the loop was). ``repeat``: runs of each row, interleaved (medians)."""
+    import numpy as np
+
     from itech_arm.run.recording import session
+    from itech_arm.sim.robot import SimRobot
     from itech_arm.tasks.impedance_circle import CircleSetup, impedance_run
 
-    rows = []
-    for label, view, realtime in (
+    stamps: list[tuple[float, float]] = []
+    read = SimRobot.read
+
+    def stamped(self: SimRobot) -> Any:
+        s = read(self)
+        stamps.append((time.perf_counter(), s.t))
+        return s
+
+    cases = (
         ("free-running, no view", None, False),
         ("free-running, --view", "url", False),
         ("paced (--realtime), no view", None, True),
         ("paced (--realtime), --view", "url", True),
-    ):
-        with contextlib.ExitStack() as stack:
-            url = stack.enter_context(receiver(tmp / f"live_{len(rows)}.rrd")) if view else None
-            stack.enter_context(session(rrd=False, view=url))
-            m = impedance_run(ARM, CircleSetup(), realtime=realtime)
-        rows.append([label, f"{m['realtime_factor']:.2f}x"])
+    )
+    got: dict[str, list[tuple[float, float, float]]] = {label: [] for label, _, _ in cases}
+    SimRobot.read = stamped  # type: ignore[method-assign]
+    try:
+        for k in range(repeat):
+            for label, view, realtime in cases:
+                stamps.clear()
+                with contextlib.ExitStack() as stack:
+                    url = stack.enter_context(receiver(tmp / f"live_{k}.rrd")) if view else None
+                    stack.enter_context(session(rrd=False, view=url))
+                    m = impedance_run(ARM, CircleSetup(), realtime=realtime)
+                gaps = np.diff(np.asarray(stamps)[:, 0])
+                got[label].append((float(m["realtime_factor"]), float(np.percentile(gaps, 99)), float(gaps.max())))
+    finally:
+        SimRobot.read = read  # type: ignore[method-assign]
+    rows = []
+    for label, _, realtime in cases:
+        rt, p99, worst = (statistics.median(v[i] for v in got[label]) for i in range(3))
+        lag = [f"{1e3 * p99:.2f}", f"{1e3 * worst:.1f}"] if realtime else ["", ""]
+        rows.append([label, f"{rt:.4f}x", *lag])
     return rows
 
 
@@ -176,6 +204,7 @@ def main() -> int:
     p.add_argument("--quick", action="store_true", help="one impedance run instead of the demo")
     p.add_argument("--no-live", action="store_true", help="skip the live-view rows")
     p.add_argument("--live-only", action="store_true", help="only the live-view rows")
+    p.add_argument("--repeat-live", type=int, default=1, help="the live-view rows: runs of each (default 1)")
     p.add_argument("--command", help='a command with --out and --no-rrd, timed with and without (e.g. "sim track")')
     p.add_argument("--repeat", type=int, default=7, help="--command: runs of each (default 7)")
     p.add_argument("--before", metavar="SRC", help="--command: also time the package in SRC (e.g. main's src)")
@@ -195,8 +224,11 @@ def main() -> int:
             rows = recording_cost(Path(tmp) / "runs", args.quick)
             print(table(["run directory", "recording s", "run.rrd MB"], rows))
         if not args.no_live:
-            print("\nlive view: the impedance run (16 s simulated), real-time factor")
-            print(table(["loop", "real-time factor"], live_cost(Path(tmp))))
+            load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
+            print(f"\nlive view: the impedance run (16 s simulated), median of {args.repeat_live}; load before: {load}")
+            rows = live_cost(Path(tmp), args.repeat_live)
+            print(table(["loop", "real-time factor", "tick gap p99 (ms)", "longest (ms)"], rows))
+            print("load after: " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
     return 0
 
 

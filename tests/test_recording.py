@@ -293,3 +293,26 @@ def test_demo_view_streams_every_stage_live(tmp_path: Path, capsys: pytest.Captu
         assert len(same) == 1, stage  # every tick of the stage streamed (to the CSV's 9 digits), in its own recording
         matched.add(same[0])
     assert len(matched) == len(recording.DEMO_STAGES)
+
+
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")
+def test_live_sends_run_beside_the_loop_and_their_failure_ends_the_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import threading
+
+    threads: list[str] = []
+
+    def failing(self: Any, *args: Any) -> None:
+        threads.append(threading.current_thread().name)
+        raise RuntimeError("the viewer's end of the stream broke")
+
+    monkeypatch.setattr(recording._Writer, "signals", failing)
+    with (
+        viewer_endpoint(tmp_path / "live.rrd") as url,
+        recording.session(rrd=False, view=url),
+        pytest.raises(RuntimeError, match="stream broke"),  # raised in the loop, not left hanging
+    ):
+        impedance_run(ARM, CircleSetup(duration=2.0))
+    assert threads and all(t.startswith("itech-arm-live-") for t in threads)  # sent by the sender thread
+    assert threading.current_thread().name not in threads

@@ -1071,11 +1071,13 @@ def _free_port() -> int:
 
 
 class _Live:
-    """One run streamed while it goes: the loop hands it each tick; it sends the ticks gathered so far in
-    column batches, the same entities as the run's recording (the columns the loop knows: encoders, command,
-    wrench, truth, the controller's diagnostics). It sends every :attr:`PERIOD_S` of wall time at most, and
-    never more often than keeps its sending within :attr:`SHARE` of the wall time (a send costs a few ms
-    whatever its length; a free-running loop gets longer batches, a paced one keeps its slack)."""
+    """One run streamed while it goes: the loop hands it each tick; the ticks gathered so far are sent in column
+    batches, the same entities as the run's recording (the columns the loop knows: encoders, command, wrench,
+    truth, the controller's diagnostics), by a thread of their own: the loop only copies the rows gathered and
+    carries on, while the thread poses them and sends them (a send takes 10-40 ms of Python and Rerun here;
+    in the loop it stalled a paced run by up to 130 ms). A batch is handed over every :attr:`PERIOD_S` of wall
+    time at most, once the last one is sent, and never more often than keeps the sending within :attr:`SHARE`
+    of the wall time (a send costs a few ms whatever its length; a free-running loop gets longer batches)."""
 
     PERIOD_S = 0.05
     SHARE = 0.1
@@ -1108,6 +1110,13 @@ class _Live:
         self.groups = group_columns(cols, truth_columns(cols))
         self.writer = _Writer(self.rec, self.posed, paths=False)
         self.rec.send_blueprint(blueprint([p for p, _ in self.groups], self.posed.eye()))
+        self.batches: list[tuple[FloatArray, Any] | None] = []  # handed to the sender (None: the end)
+        self.ready = threading.Condition()
+        self.sending = False  # a batch handed over and not yet sent
+        self.spent = 0.0  # the last send's duration (s)
+        self.failed: BaseException | None = None
+        self.sender = threading.Thread(target=self._send_all, name=f"itech-arm-live-{label}", daemon=True)
+        self.sender.start()
 
     def tick(self, s: Any, command: Any) -> None:
         """One tick's state and command (and now and then a batch sent)."""
@@ -1130,34 +1139,70 @@ class _Live:
         if self.diag_buf is not None:
             self.diag_buf[k] = self.diag
         self.k = k + 1
-        if time.perf_counter() >= self.due:
-            self.send()
+        if time.perf_counter() >= self.due and not self.sending:
+            self.hand_over()
 
-    def send(self) -> None:
-        """Send the ticks gathered so far, as column batches."""
-
-        t0 = time.perf_counter()
+    def hand_over(self, last: bool = False) -> None:
+        """Copy the ticks gathered so far to the sender thread (and with ``last``, tell it to finish). Raises
+        what a send raised, if one failed (``last``: once the sender is told to finish)."""
+        if self.failed is not None and not last:
+            raise self.failed
         k, self.k = self.k, 0
+        batch = None
         if k > 0:
-            data = self.buf[:k]
-            table = {c: np.ascontiguousarray(data[:, i]) for i, c in enumerate(self.cols)}
-            if self.diag_buf is not None:
-                for name in self.diag_fields:
-                    out = "surface_estimate" if name == "surface" else name
-                    table[out] = np.asarray(self.diag_buf[name][:k], dtype=np.float64)
-            P = self.arm.fk_batch(data[:, 1:7])[:, :3, 3]
-            table["x"], table["y"], table["z"] = P[:, 0].copy(), P[:, 1].copy(), P[:, 2].copy()
-            times = SimTime(table["t"])
-            self.writer.world(times, table)
-            self.writer.signals(times, self.groups, table)
+            batch = self.buf[:k].copy(), self.diag_buf[:k].copy() if self.diag_buf is not None else None
+        with self.ready:
+            if batch is not None:
+                self.batches.append(batch)
+                self.sending = True
+            if last:
+                self.batches.append(None)
+            self.ready.notify()
         now = time.perf_counter()
-        self.due = now + max(self.PERIOD_S, (now - t0) * (1.0 - self.SHARE) / self.SHARE)
+        self.due = now + max(self.PERIOD_S, self.spent * (1.0 - self.SHARE) / self.SHARE)
+
+    def _send_all(self) -> None:
+        """The sender thread: each batch handed over, sent, until the end."""
+        while True:
+            with self.ready:
+                while not self.batches:
+                    self.ready.wait()
+                batch = self.batches.pop(0)
+            if batch is None:
+                return
+            t0 = time.perf_counter()
+            try:
+                self.send(*batch)
+            except BaseException as exc:  # raised in the loop at its next hand-over, or at the end
+                self.failed = exc
+            self.spent = time.perf_counter() - t0
+            with self.ready:
+                self.sending = bool(self.batches)
+
+    def send(self, data: FloatArray, diag: Any) -> None:
+        """Send a batch of ticks (rows of :attr:`cols`, and the diagnostics' records) as column batches."""
+        table = {c: np.ascontiguousarray(data[:, i]) for i, c in enumerate(self.cols)}
+        if diag is not None:
+            for name in self.diag_fields:
+                out = "surface_estimate" if name == "surface" else name
+                table[out] = np.asarray(diag[name], dtype=np.float64)
+        P = self.arm.fk_batch(data[:, 1:7])[:, :3, 3]
+        table["x"], table["y"], table["z"] = P[:, 0].copy(), P[:, 1].copy(), P[:, 2].copy()
+        times = SimTime(table["t"])
+        self.writer.world(times, table)
+        self.writer.signals(times, self.groups, table)
 
     def end(self) -> None:
-        """The last ticks, then the stream is flushed and closed."""
-        self.send()
-        self.rec.flush()
-        self.rec.disconnect()
+        """The last ticks, then the sender is waited for and the stream flushed and closed; raises what a send
+        raised, if one failed."""
+        try:
+            self.hand_over(last=True)
+            self.sender.join()
+        finally:
+            self.rec.flush()
+            self.rec.disconnect()
+        if self.failed is not None:
+            raise self.failed
 
 
 __all__ = [
