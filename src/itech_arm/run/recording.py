@@ -127,7 +127,8 @@ _STATE = _State()
 def session(rrd: bool = True, view: str | None = None, background: bool | None = None) -> Iterator[str | None]:
     """Within the block, finished run directories get ``run.rrd`` unless ``rrd`` is False (or
     ``$ITECH_ARM_RRD`` is ``0``), and with ``view`` every run of the loop streams live to a viewer: ``"auto"``
-    (the native viewer where there is a display, else Rerun's web viewer on a loopback port), ``"web"``,
+    (the native viewer where there is a display, else Rerun's web viewer on a loopback port; the web viewer too,
+    with a warning that says why, where the native viewer cannot open its window), ``"web"``,
     ``"native"``, or the gRPC address of a running viewer (``rerun+http://127.0.0.1:9876/proxy``). Yields the
     address to open (None without a view).
 
@@ -1074,10 +1075,11 @@ class _Live:
     """One run streamed while it goes: the loop hands it each tick; the ticks gathered so far are sent in column
     batches, the same entities as the run's recording (the columns the loop knows: encoders, command, wrench,
     truth, the controller's diagnostics), by a thread of their own: the loop only copies the rows gathered and
-    carries on, while the thread poses them and sends them (a send takes 10-40 ms of Python and Rerun here;
-    in the loop it stalled a paced run by up to 130 ms). A batch is handed over every :attr:`PERIOD_S` of wall
-    time at most, once the last one is sent, and never more often than keeps the sending within :attr:`SHARE`
-    of the wall time (a send costs a few ms whatever its length; a free-running loop gets longer batches)."""
+    carries on, while the thread poses them and sends them (a send took 18 ms of Python and Rerun on average
+    here, up to 164 ms under load: in the loop it stalled a paced run for that long). A batch is handed over
+    every :attr:`PERIOD_S` of wall time at most, once the last one is sent, and never more often than keeps the
+    sending within :attr:`SHARE` of the wall time (a send costs a few ms whatever its length; a free-running
+    loop gets longer batches)."""
 
     PERIOD_S = 0.05
     SHARE = 0.1
