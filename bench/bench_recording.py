@@ -104,9 +104,10 @@ def recording_cost(out: Path, quick: bool) -> list[list[str]]:
 
 def live_cost(tmp: Path, repeat: int = 1) -> list[list[str]]:
     """The impedance run, free-running and paced, without and with the live view (streamed to Rerun's own
-    receiver): its real-time factor and, paced, the wall time between consecutive ticks (each tick's read of the
-    simulator, stamped; 1 ms at 1 kHz: the p99 and the longest, a stall of the loop that an average hides, as a
-    send made in the loop was). ``repeat``: runs of each row, interleaved (medians)."""
+    receiver): its real-time factor and, paced, the wall time between consecutive ticks of the run (each tick's
+    read of the simulator, stamped; 1 ms at 1 kHz: the p99 and the longest, a stall of the loop that an average
+    hides, as a send made in the loop was; the reads of the sensor's tare before the run, and the set-up between
+    them and the run's first tick, are left out). ``repeat``: runs of each row, interleaved (medians)."""
     import numpy as np
 
     from itech_arm.run.recording import session
@@ -137,7 +138,8 @@ def live_cost(tmp: Path, repeat: int = 1) -> list[list[str]]:
                     url = stack.enter_context(receiver(tmp / f"live_{k}.rrd")) if view else None
                     stack.enter_context(session(rrd=False, view=url))
                     m = impedance_run(ARM, CircleSetup(), realtime=realtime)
-                gaps = np.diff(np.asarray(stamps)[:, 0])
+                ticks = int(round(CircleSetup().duration * CircleSetup().rate))  # the run's reads: the last
+                gaps = np.diff(np.asarray(stamps)[-ticks:, 0])  # (before them, the sensor's tare and the set-up)
                 got[label].append((float(m["realtime_factor"]), float(np.percentile(gaps, 99)), float(gaps.max())))
     finally:
         SimRobot.read = read  # type: ignore[method-assign]
