@@ -127,7 +127,8 @@ _STATE = _State()
 def session(rrd: bool = True, view: str | None = None, background: bool | None = None) -> Iterator[str | None]:
     """Within the block, finished run directories get ``run.rrd`` unless ``rrd`` is False (or
     ``$ITECH_ARM_RRD`` is ``0``), and with ``view`` every run of the loop streams live to a viewer: ``"auto"``
-    (the native viewer where there is a display, else Rerun's web viewer on a loopback port), ``"web"``,
+    (the native viewer where there is a display, else Rerun's web viewer on a loopback port; the web viewer too,
+    with a warning that says why, where the native viewer cannot open its window), ``"web"``,
     ``"native"``, or the gRPC address of a running viewer (``rerun+http://127.0.0.1:9876/proxy``). Yields the
     address to open (None without a view).
 
@@ -976,10 +977,13 @@ class _Viewer:
             )
         display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
         if how == "native" or (how == "auto" and display):
-            port = _free_port()
-            rr.spawn(port=port, connect=False, hide_welcome_screen=True)
-            url = f"rerun+http://127.0.0.1:{port}/proxy"
-            return _Viewer(url, f"the native viewer (gRPC {url})")
+            try:
+                pid, url = _spawn_native()
+                return _Viewer(url, f"the native viewer (pid {pid}, gRPC {url})")
+            except OSError as exc:
+                if how == "native":
+                    raise
+                warnings.warn(f"{exc}: streaming to the web viewer instead", UserWarning, stacklevel=2)
         hub = rr.RecordingStream(APPLICATION, recording_id="itech-arm-live-hub")
         url = hub.serve_grpc(grpc_port=_free_port())
         web_port = _free_port()
@@ -995,6 +999,70 @@ class _Viewer:
         self._keep = None
 
 
+NATIVE_START_S = 30.0  # how long a native viewer may take to open its window (software rendering: seconds)
+_SPAWNED: list[subprocess.Popen[bytes]] = []  # the native viewers started: they outlive the run, by design
+
+
+def _spawn_native() -> tuple[int, str]:
+    """Start the SDK's own native viewer (``rerun --port P``, in a session of its own, so that it stays open
+    after the command and its Ctrl-C) and wait until its window is up: it listens on its gRPC port and its
+    control API answers (``rerun.Viewer.get_state``), which it does only once its app is running. Returns its
+    pid and gRPC address; raises OSError, with the viewer's last line, where it exits instead (no X server or
+    Wayland compositor to reach, no graphics adapter it can draw with) or does not answer in
+    :data:`NATIVE_START_S`."""
+    import socket
+
+    import rerun as rr
+
+    port = _free_port()
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    with tempfile.TemporaryFile() as log:  # its output while it starts (why, if it stops); it keeps the file
+        try:
+            proc = subprocess.Popen(
+                [
+                    _rerun_cli(),
+                    "--port",
+                    str(port),
+                    "--bind",
+                    "127.0.0.1",
+                    "--hide-welcome-screen",
+                    "--expect-data-soon",
+                ],
+                stdin=subprocess.DEVNULL,
+                stdout=log,
+                stderr=log,
+                env={**_quiet_env(), "RERUN_APP_ONLY": "true"},  # an app started by an SDK: no analytics prompt
+                start_new_session=True,
+            )
+        except OSError as exc:
+            raise OSError(f"the native viewer did not start: {exc}") from exc
+        deadline = time.monotonic() + NATIVE_START_S
+        while proc.poll() is None and time.monotonic() < deadline:
+            with socket.socket() as s:
+                listening = s.connect_ex(("127.0.0.1", port)) == 0
+            if listening:
+                try:
+                    rr.Viewer.connect(url).get_state()
+                except (ConnectionError, RuntimeError, TimeoutError):
+                    pass  # still creating its window, or failing to: asked again
+                else:
+                    _SPAWNED.append(proc)
+                    return proc.pid, url
+            time.sleep(0.1)
+        if proc.poll() is None:  # neither up nor gone: stopped, not left behind
+            proc.kill()
+            proc.wait()
+            reason = f"no answer in {NATIVE_START_S:.0f} s"
+        else:
+            log.seek(0)
+            lines = [ln.strip() for ln in log.read().decode("utf-8", "replace").splitlines() if ln.strip()]
+            reason = _ANSI.sub("", lines[-1]) if lines else f"exit code {proc.returncode}"
+    raise OSError(f"the native viewer did not start ({reason})")
+
+
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
+
+
 def _free_port() -> int:
     import socket
 
@@ -1004,11 +1072,14 @@ def _free_port() -> int:
 
 
 class _Live:
-    """One run streamed while it goes: the loop hands it each tick; it sends the ticks gathered so far in
-    column batches, the same entities as the run's recording (the columns the loop knows: encoders, command,
-    wrench, truth, the controller's diagnostics). It sends every :attr:`PERIOD_S` of wall time at most, and
-    never more often than keeps its sending within :attr:`SHARE` of the wall time (a send costs a few ms
-    whatever its length; a free-running loop gets longer batches, a paced one keeps its slack)."""
+    """One run streamed while it goes: the loop hands it each tick; the ticks gathered so far are sent in column
+    batches, the same entities as the run's recording (the columns the loop knows: encoders, command, wrench,
+    truth, the controller's diagnostics), by a thread of their own: the loop only copies the rows gathered and
+    carries on, while the thread poses them and sends them (a send took 18 ms of Python and Rerun on average
+    here, up to 164 ms under load: in the loop it stalled a paced run for that long). A batch is handed over
+    every :attr:`PERIOD_S` of wall time at most, once the last one is sent, and never more often than keeps the
+    sending within :attr:`SHARE` of the wall time (a send costs a few ms whatever its length; a free-running
+    loop gets longer batches)."""
 
     PERIOD_S = 0.05
     SHARE = 0.1
@@ -1041,6 +1112,13 @@ class _Live:
         self.groups = group_columns(cols, truth_columns(cols))
         self.writer = _Writer(self.rec, self.posed, paths=False)
         self.rec.send_blueprint(blueprint([p for p, _ in self.groups], self.posed.eye()))
+        self.batches: list[tuple[FloatArray, Any] | None] = []  # handed to the sender (None: the end)
+        self.ready = threading.Condition()
+        self.sending = False  # a batch handed over and not yet sent
+        self.spent = 0.0  # the last send's duration (s)
+        self.failed: BaseException | None = None
+        self.sender = threading.Thread(target=self._send_all, name=f"itech-arm-live-{label}", daemon=True)
+        self.sender.start()
 
     def tick(self, s: Any, command: Any) -> None:
         """One tick's state and command (and now and then a batch sent)."""
@@ -1063,34 +1141,70 @@ class _Live:
         if self.diag_buf is not None:
             self.diag_buf[k] = self.diag
         self.k = k + 1
-        if time.perf_counter() >= self.due:
-            self.send()
+        if time.perf_counter() >= self.due and not self.sending:
+            self.hand_over()
 
-    def send(self) -> None:
-        """Send the ticks gathered so far, as column batches."""
-
-        t0 = time.perf_counter()
+    def hand_over(self, last: bool = False) -> None:
+        """Copy the ticks gathered so far to the sender thread (and with ``last``, tell it to finish). Raises
+        what a send raised, if one failed (``last``: once the sender is told to finish)."""
+        if self.failed is not None and not last:
+            raise self.failed
         k, self.k = self.k, 0
+        batch = None
         if k > 0:
-            data = self.buf[:k]
-            table = {c: np.ascontiguousarray(data[:, i]) for i, c in enumerate(self.cols)}
-            if self.diag_buf is not None:
-                for name in self.diag_fields:
-                    out = "surface_estimate" if name == "surface" else name
-                    table[out] = np.asarray(self.diag_buf[name][:k], dtype=np.float64)
-            P = self.arm.fk_batch(data[:, 1:7])[:, :3, 3]
-            table["x"], table["y"], table["z"] = P[:, 0].copy(), P[:, 1].copy(), P[:, 2].copy()
-            times = SimTime(table["t"])
-            self.writer.world(times, table)
-            self.writer.signals(times, self.groups, table)
+            batch = self.buf[:k].copy(), self.diag_buf[:k].copy() if self.diag_buf is not None else None
+        with self.ready:
+            if batch is not None:
+                self.batches.append(batch)
+                self.sending = True
+            if last:
+                self.batches.append(None)
+            self.ready.notify()
         now = time.perf_counter()
-        self.due = now + max(self.PERIOD_S, (now - t0) * (1.0 - self.SHARE) / self.SHARE)
+        self.due = now + max(self.PERIOD_S, self.spent * (1.0 - self.SHARE) / self.SHARE)
+
+    def _send_all(self) -> None:
+        """The sender thread: each batch handed over, sent, until the end."""
+        while True:
+            with self.ready:
+                while not self.batches:
+                    self.ready.wait()
+                batch = self.batches.pop(0)
+            if batch is None:
+                return
+            t0 = time.perf_counter()
+            try:
+                self.send(*batch)
+            except BaseException as exc:  # raised in the loop at its next hand-over, or at the end
+                self.failed = exc
+            self.spent = time.perf_counter() - t0
+            with self.ready:
+                self.sending = bool(self.batches)
+
+    def send(self, data: FloatArray, diag: Any) -> None:
+        """Send a batch of ticks (rows of :attr:`cols`, and the diagnostics' records) as column batches."""
+        table = {c: np.ascontiguousarray(data[:, i]) for i, c in enumerate(self.cols)}
+        if diag is not None:
+            for name in self.diag_fields:
+                out = "surface_estimate" if name == "surface" else name
+                table[out] = np.asarray(diag[name], dtype=np.float64)
+        P = self.arm.fk_batch(data[:, 1:7])[:, :3, 3]
+        table["x"], table["y"], table["z"] = P[:, 0].copy(), P[:, 1].copy(), P[:, 2].copy()
+        times = SimTime(table["t"])
+        self.writer.world(times, table)
+        self.writer.signals(times, self.groups, table)
 
     def end(self) -> None:
-        """The last ticks, then the stream is flushed and closed."""
-        self.send()
-        self.rec.flush()
-        self.rec.disconnect()
+        """The last ticks, then the sender is waited for and the stream flushed and closed; raises what a send
+        raised, if one failed."""
+        try:
+            self.hand_over(last=True)
+            self.sender.join()
+        finally:
+            self.rec.flush()
+            self.rec.disconnect()
+        if self.failed is not None:
+            raise self.failed
 
 
 __all__ = [
