@@ -35,6 +35,16 @@ way while the joints reversed, and a pen stopped against a plate coming at it ke
 **The position law** (:meth:`Hybrid.position_law`) is the task-space PID of stage 2 (computed torque), on the
 in-plane coordinates and the orientation always, and along the normal between letters.
 
+**The gains and the loop's rate.** The gains are ours (the paper's were found by trial and error and are not
+given), tuned at 1 kHz. A PD placed at ``omega`` on a double integrator behind a zero-order hold of period T is
+stable only for ``omega T < 1`` (critically damped), and with one period of command delay not predicted only up to
+``omega T = 0.42``: at the rates a slow bus carries (50 Hz: 60 rad/s x 20 ms = 1.2) the force law and the position
+law diverge. So the controller keeps each law's natural frequency within its loop's reach
+(:func:`rate_limited`): the force law's ``omega`` within ``FORCE_REACH / T`` (it predicts across the command's
+delay), the position law's within ``POSITION_REACH / (T + command delay)`` (it does not). The laws are the same;
+only a frequency the loop cannot hold is lowered, and at 100 Hz and faster with up to a period of delay nothing
+changes.
+
 **Before the plate is known** nothing is assumed about where it is: the normal axis is compliant (a soft
 spring to the taught height, so that the pen is never a stiff obstacle in a moving plate's way), and at the
 first touch-down point of the task the task's clock stops while the pen creeps towards the plate at
@@ -47,7 +57,7 @@ from __future__ import annotations
 import enum
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pinocchio as pin
@@ -62,6 +72,10 @@ from itech_arm.control.task_space import Stage2Gains, TaskSpace
 from itech_arm.robot import Command, Controller, Mode, State, diagnostics
 
 FloatArray = NDArray[np.float64]
+
+FORCE_REACH = 0.6  # the force law's omega x control period at most (a ZOH PD is stable below 1; spectral radius 0.65)
+POSITION_REACH = 0.8  # the position law's omega x (period + command delay) at most (one period's delay: unstable
+# beyond 0.84; the simulator's 100 Hz loop with a period of command delay, 40 rad/s x 20 ms, met every apply target)
 
 
 def unit_step(f: float, threshold: float = 0.0) -> int:
@@ -154,6 +168,32 @@ class ForceGains:
     search_speed: float = 0.02
 
 
+def rate_limited(
+    force: ForceGains, gains: Stage2Gains, dt: float, command_delay: float
+) -> tuple[ForceGains, Stage2Gains]:
+    """The force law's and the position law's gains a loop of period ``dt`` (s) with ``command_delay`` (s) can
+    hold: each natural frequency (rad/s) lowered to its loop's reach where it is beyond it (see the module
+    docstring), the damping ratios and the integral corners kept. Unchanged at 1 kHz, and at 100 Hz with up to
+    one period of command delay.
+
+    >>> f, g = rate_limited(ForceGains(), Stage2Gains(), 0.001, 0.0)
+    >>> f.omega, g.omega_p, g.omega_o
+    (60.0, 40.0, 30.0)
+    >>> f, g = rate_limited(ForceGains(), Stage2Gains(), 0.02, 0.02)  # 50 Hz, a period of delay
+    >>> round(f.omega, 6), round(g.omega_p, 6), round(g.omega_o, 6)
+    (30.0, 20.0, 20.0)
+    """
+    if not (dt > 0.0 and command_delay >= 0.0):
+        raise ValueError(
+            f"the loop's period must be positive and its delay not negative, got {dt} s, {command_delay} s"
+        )
+    w_force = FORCE_REACH / dt
+    w_position = POSITION_REACH / (dt + command_delay)
+    f = force if force.omega <= w_force else replace(force, omega=w_force)
+    g = replace(gains, omega_p=min(gains.omega_p, w_position), omega_o=min(gains.omega_o, w_position))
+    return f, g
+
+
 @dataclass(frozen=True)
 class Delays:
     """What the controller assumes of its loop's delays (s): how much older the wrist sensor's reading is than
@@ -181,6 +221,8 @@ class Hybrid(Controller):
         contact: the contact model the controller assumes (identified from the learning run).
         gains: position gains (the stage-2 nominal gains by default) and ``K``, their stiffness scale.
         force: the normal axis's gains.
+        (Both as asked, :attr:`gains_asked`; the controller uses them within its loop's reach,
+        :func:`rate_limited`: :attr:`gains` and :attr:`position_gains`.)
         reference_update: ``"predict"`` (the surface observer, default) or ``"eq38"`` (the paper's update).
         eps: Eq. 38's dead band (m).
         estimate_normal: follow the measured force direction as the plate's normal (beyond the paper).
@@ -227,17 +269,19 @@ class Hybrid(Controller):
         self.normal = np.asarray(contact.normal, dtype=np.float64).copy()
         self.taught_normal = self.normal.copy()
         self.plane_projector = np.eye(3) - np.outer(self.normal, self.normal)
-        self.kp, self.kd, self.ki = (gains or Stage2Gains()).matrices(K)
-        self.gains = force or ForceGains()
         self.reference_update = reference_update
         self.estimate_normal = estimate_normal
         self.delays = delays or Delays()
+        self.dt = float(reference.t[1] - reference.t[0]) if dt is None else float(dt)
+        # the gains as asked, each law's frequency kept within what this loop's period and delay can hold
+        self.gains_asked = (force or ForceGains(), gains or Stage2Gains())
+        self.gains, self.position_gains = rate_limited(*self.gains_asked, self.dt, self.delays.command)
+        self.kp, self.kd, self.ki = self.position_gains.matrices(K)
         self._normal_gain = 1.0 / max(normal_time_constant, 1e-6)
         self._force_magnitude_prev = 0.0
         self.force_line = ForceLine()  # the sensor's offset across the normal, from the readings (estimate_normal)
         self.task_space = TaskSpace(arm, payload_kg)
         self.tool = ToolCompensation(arm, payload_kg)
-        self.dt = float(reference.t[1] - reference.t[0]) if dt is None else float(dt)
         self.rebias = SensorRebias(self.dt) if rebias else None
         # before its model, the observer's contact goes on down to the controller's own threshold (a hysteresis: a
         # contact begins at its 0.3 N); without it the F/T noise on the light contact after a first touch ended it

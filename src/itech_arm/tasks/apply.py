@@ -472,6 +472,12 @@ def measure(
             "estimate_normal": setup.estimate_normal,
             "normal_error_deg_final": float(np.degrees(np.arccos(np.clip(ctrl.normal @ normal[-1], -1.0, 1.0)))),
             "bus": a.timing.as_dict(),
+            "gains": {  # the laws' natural frequencies (rad/s) as asked and as the loop's reach kept them
+                "force_omega": ctrl.gains.omega,
+                "position_omega": ctrl.position_gains.omega_p,
+                "orientation_omega": ctrl.position_gains.omega_o,
+                "rate_limited": ctrl.gains != ctrl.gains_asked[0] or ctrl.position_gains != ctrl.gains_asked[1],
+            },
             "contact_identified": {"stiffness": a.contact.stiffness, "damping": a.contact.damping, "y0": a.contact.y0},
             "contact_true": {
                 "stiffness": pc.stiffness,
