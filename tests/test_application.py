@@ -12,10 +12,20 @@ from hypothesis import strategies as st
 
 from itech_arm import Arm
 from itech_arm.cli.main import main
-from itech_arm.control.hybrid import Hybrid, ReferenceUpdate, condition_reference, selection_matrices, unit_step
+from itech_arm.control.hybrid import (
+    Delays,
+    ForceGains,
+    Hybrid,
+    ReferenceUpdate,
+    condition_reference,
+    rate_limited,
+    selection_matrices,
+    unit_step,
+)
 from itech_arm.control.impedance import modification_gains
 from itech_arm.control.reference import TaskReference
 from itech_arm.control.surface import ContactModel, ForceLine, LocalQuadratic, SurfaceObserver, first_touch_bound
+from itech_arm.control.task_space import Stage2Gains
 from itech_arm.robot import Command, Robot, State
 from itech_arm.run.backend import Backend
 from itech_arm.sim import SceneConfig, SimRobot, Sine, Still
@@ -45,6 +55,47 @@ def test_selection_matrices_complement_and_case_table(f_r: float, f_s: float) ->
     assert np.diag(Sf).tolist()[:1] + np.diag(Sf).tolist()[2:] == [0.0] * 5  # only y switches
     assert Sf[1, 1] == float(unit_step(f_r) or unit_step(f_s))  # Eq. 37: OR
     assert S[1, 1] == float(not (unit_step(f_r) or unit_step(f_s)))  # Eq. 36: NOR
+
+
+def _pd_spectral_radius(omega: float, dt: float, delay_periods: int) -> float:
+    """The spectral radius of a critically damped PD at ``omega`` (rad/s) on a double integrator behind a
+    zero-order hold of ``dt`` (s), its command acting ``delay_periods`` whole periods late."""
+    kp, kd, d = omega * omega, 2.0 * omega, delay_periods
+    n = 2 + d
+    A = np.zeros((n, n))  # state: position, rate, then the d commands on their way (oldest last)
+    A[0, :2], A[1, 1] = (1.0, dt), 1.0
+    law = np.array([-kp, -kd])
+    if d == 0:
+        A[0, :2] += 0.5 * dt * dt * law
+        A[1, :2] += dt * law
+    else:
+        A[0, n - 1], A[1, n - 1] = 0.5 * dt * dt, dt
+        A[2, :2] = law
+        for j in range(3, n):
+            A[j, j - 1] = 1.0
+    return float(np.abs(np.linalg.eigvals(A)).max())
+
+
+def test_the_laws_are_kept_within_their_loops_reach() -> None:
+    """At 1 kHz, and at 100 Hz with a period of command delay, the gains are the 1 kHz ones; at 50 Hz the force
+    law's 60 rad/s and, a period late, the position law's 40 rad/s would diverge behind the hold, and the
+    controller lowers them to frequencies that converge (the force law predicts across the command's delay, the
+    position law does not)."""
+    f0, g0 = ForceGains(), Stage2Gains()
+    assert rate_limited(f0, g0, 0.001, 0.0) == (f0, g0) and rate_limited(f0, g0, 0.01, 0.01 - 1e-12) == (f0, g0)
+    assert _pd_spectral_radius(f0.omega, 0.02, 0) > 1.0 and _pd_spectral_radius(g0.omega_p, 0.02, 1) > 1.0
+    for dt, delay in ((0.02, 0.0), (0.02, 0.02), (0.04, 0.04), (0.02, 0.04)):
+        f, g = rate_limited(f0, g0, dt, delay)
+        assert f.zeta == f0.zeta and g.zeta == g0.zeta and g.integral == g0.integral  # only frequencies change
+        assert _pd_spectral_radius(f.omega, dt, 0) < 0.7
+        assert _pd_spectral_radius(max(g.omega_p, g.omega_o), dt, round(delay / dt)) < 1.0
+    # the controller runs with them, and says what it was asked
+    ref = TaskReference.from_joints(ARM, np.arange(3) * 0.02, np.repeat(ARM.home[None], 3, axis=0), np.zeros((3, 6)))
+    ctrl = Hybrid(ARM, ref, np.zeros(3), ContactModel(1e4, 100.0, 0.4), delays=Delays(command=0.02), dt=0.02)
+    assert ctrl.gains_asked == (f0, g0) and ctrl.gains.omega == pytest.approx(30.0)
+    assert ctrl.kp[0] == pytest.approx(20.0**2) and ctrl.kp[3] == pytest.approx(20.0**2)
+    with pytest.raises(ValueError, match="period must be positive"):
+        rate_limited(f0, g0, 0.0, 0.0)
 
 
 def test_eq38_moves_the_reference_only_in_contact_and_beyond_eps() -> None:

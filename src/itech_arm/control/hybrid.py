@@ -41,9 +41,9 @@ stable only for ``omega T < 1`` (critically damped), and with one period of comm
 ``omega T = 0.42``: at the rates a slow bus carries (50 Hz: 60 rad/s x 20 ms = 1.2) the force law and the position
 law diverge. So the controller keeps each law's natural frequency within its loop's reach
 (:func:`rate_limited`): the force law's ``omega`` within ``FORCE_REACH / T`` (it predicts across the command's
-delay), the position law's within ``POSITION_REACH / (T + command delay)`` (it does not). The laws are the same;
-only a frequency the loop cannot hold is lowered, and at 100 Hz and faster with up to a period of delay nothing
-changes.
+delay), the position law's within ``POSITION_REACH / (T / 2 + command delay)`` and ``POSITION_HOLD / T`` (it does
+not predict; its dead time is the delay and half the hold). The laws are the same; only a frequency the loop cannot
+hold is lowered, and at 100 Hz and faster with up to a period of delay nothing changes.
 
 **Before the plate is known** nothing is assumed about where it is: the normal axis is compliant (a soft
 spring to the taught height, so that the pen is never a stiff obstacle in a moving plate's way), and at the
@@ -74,8 +74,13 @@ from itech_arm.robot import Command, Controller, Mode, State, diagnostics
 FloatArray = NDArray[np.float64]
 
 FORCE_REACH = 0.6  # the force law's omega x control period at most (a ZOH PD is stable below 1; spectral radius 0.65)
-POSITION_REACH = 0.8  # the position law's omega x (period + command delay) at most (one period's delay: unstable
-# beyond 0.84; the simulator's 100 Hz loop with a period of command delay, 40 rad/s x 20 ms, met every apply target)
+# The position law's omega x (half the period + the command delay) at most: the hold's half period and the delay
+# are the loop's dead time, and a critically damped PD's delay margin is 0.647 / omega (whole periods of delay,
+# discrete: one 0.63, two 0.625). 0.6 keeps the simulator's 100 Hz loop with a period of command delay as it was
+# (40 rad/s x 15 ms; it met every apply target on the still plate). Without delay, omega x period at most
+# POSITION_HOLD (stable below 1).
+POSITION_REACH = 0.6
+POSITION_HOLD = 0.8
 
 
 def unit_step(f: float, threshold: float = 0.0) -> int:
@@ -179,6 +184,9 @@ def rate_limited(
     >>> f, g = rate_limited(ForceGains(), Stage2Gains(), 0.001, 0.0)
     >>> f.omega, g.omega_p, g.omega_o
     (60.0, 40.0, 30.0)
+    >>> f, g = rate_limited(ForceGains(), Stage2Gains(), 0.01, 0.01)  # 100 Hz, a period of delay
+    >>> f.omega, round(g.omega_p, 6), g.omega_o
+    (60.0, 40.0, 30.0)
     >>> f, g = rate_limited(ForceGains(), Stage2Gains(), 0.02, 0.02)  # 50 Hz, a period of delay
     >>> round(f.omega, 6), round(g.omega_p, 6), round(g.omega_o, 6)
     (30.0, 20.0, 20.0)
@@ -188,7 +196,7 @@ def rate_limited(
             f"the loop's period must be positive and its delay not negative, got {dt} s, {command_delay} s"
         )
     w_force = FORCE_REACH / dt
-    w_position = POSITION_REACH / (dt + command_delay)
+    w_position = min(POSITION_HOLD / dt, POSITION_REACH / (0.5 * dt + command_delay))
     f = force if force.omega <= w_force else replace(force, omega=w_force)
     g = replace(gains, omega_p=min(gains.omega_p, w_position), omega_o=min(gains.omega_o, w_position))
     return f, g
