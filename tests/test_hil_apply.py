@@ -3,10 +3,11 @@ line (a socat pty, driver-sim with the MuJoCo scene behind six emulated drives, 
 stream over UDP), from a recording taught and learned in the simulator, at a rate this machine's line carries.
 
 At the 50 Hz it carries with 3.5-character gaps, the hybrid controller's 1 kHz gains diverged through the stack
-(force RMS 483%, 68 N, the torques saturated: docs/hardware.md, issue 12); the controller keeps each law's
+(force RMS 483%, 68 N, the torques saturated; with FC23 the robot's speed check stopped it: docs/hardware.md,
+issue 12); the controller keeps each law's
 frequency within its loop's reach (:func:`itech_arm.control.hybrid.rate_limited`), and the run is stable. The test
 runs the FC23 cycle (one exchange a period, the command a period late, told to the controller): the read-write
-cycle (the command 4-9 ms after the state) gave better figures on a quiet machine (8.9% against 16-19%), but its
+cycle (the command 4-6 ms after the state) gave better figures on a quiet machine (6.8-15.6% against 18-20%), but its
 two exchanges took 17 ms of the 20 ms period at load 4.5, the loop overran (56 times) and diverged."""
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ RATE = 50.0  # Hz: what this 2-core VM's emulated line carries with 3.5-characte
 # The controller's normal force from the Net F/T stream against the plant's true contact force, while in contact
 # (N). The sensor's noise through its 52 Hz filter is 0.02 N, its drift (0.05 N per axis, one standard
 # deviation) is re-measured between letters, and its filter lags by 3 ms: 0.06-0.10 N RMS (means +0.02-0.03 N) in
-# four runs on the still plate; the truth read one control period (20 ms) off the task's clock gave 0.30-0.33 N.
+# five runs on the still plate; the truth read one control period (20 ms) off the task's clock gave 0.30-0.33 N.
 FORCE_AGREEMENT_RMS = 0.3
 FORCE_AGREEMENT_MEAN = 0.15
 
