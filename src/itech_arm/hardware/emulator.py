@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import ctypes
 import enum
 import json
 import logging
@@ -39,7 +38,6 @@ import os
 import random
 import signal
 import struct
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -62,8 +60,6 @@ CONTROL_SIZE = 16 * 16
 _WRITE_FCS = (6, 16, 23)
 TICK_S = 0.005  # s: the world is advanced at least this often when nobody talks to the drives
 SPIN_S = 0.0005  # s: a reply due within this (about its own characters at 1 Mbaud) is sent on time by waiting
-SLEEP_TAIL_S = 0.0001  # s: such a wait sleeps until this long before the reply is due, then spins (see _wait_until)
-TIMER_SLACK_NS = 1000  # the emulator's timer slack (Linux; the kernel's default 50 us would make every sleep late)
 STALL_S = 0.05  # s: a longer silence of the emulator's own loop is a stall of its process (see DriverEmulator.now)
 SUPPORTED_FCS = (3, 4, 6, 16, 23)  # what a Keler drive implements; every other function answers exception 01
 
@@ -513,7 +509,8 @@ class DriverEmulator:
                     t_send += len(packet) * timing.char_s
                     self.line_free = t_send + timing.gap
                 if t_send - self.loop.time() <= SPIN_S:  # due (nearly): on time without a timer's wake-up
-                    _wait_until(self.loop.time, t_send)
+                    while self.loop.time() < t_send:
+                        pass
                     self._send_raw(packet)
                 else:
                     self.loop.call_at(t_send, self._send_raw, packet)
@@ -672,34 +669,6 @@ class DriverEmulator:
         self.line.advance_to(self.now())
 
 
-def _wait_until(clock: Callable[[], float], t: float, tail: float = SLEEP_TAIL_S) -> None:
-    """Return at ``clock() >= t`` (s), a few hundred microseconds away: asleep until ``tail`` s before it (the
-    processor free for the rest of the chain, and the GIL for the Net F/T stream's thread), then spinning, so
-    that the reply still leaves on time (with a 1 us timer slack a short sleep wakes about 20 us late, 25-135 us
-    at the 90th-99th percentile on a loaded machine). A wait all spun cost the emulator about 2.5 ms of a core
-    per control cycle (six answers, each waiting for the request's and its own characters).
-
-    >>> import time
-    >>> t = time.monotonic() + 0.0003
-    >>> _wait_until(time.monotonic, t); bool(time.monotonic() >= t)
-    True
-    """
-    left = t - clock()
-    if left > tail:
-        time.sleep(left - tail)
-    while clock() < t:
-        pass
-
-
-def _lower_timer_slack(ns: int = TIMER_SLACK_NS) -> None:
-    """Shorten this process's timer slack (Linux ``PR_SET_TIMERSLACK``), so that short sleeps end on time;
-    elsewhere, or where refused, nothing changes."""
-    if not sys.platform.startswith("linux"):
-        return
-    with contextlib.suppress(OSError, AttributeError):
-        ctypes.CDLL(None, use_errno=True).prctl(29, ns)  # PR_SET_TIMERSLACK
-
-
 def _write_now(transport: Any, packet: bytes) -> None:
     """Hand ``packet`` to the serial port at once: pymodbus's serial transport queues every write and writes it
     from the event loop's next turn (an add_writer, an extra turn and two epoll changes per frame); when its
@@ -784,8 +753,6 @@ def run_driver_sim(
         raise FileNotFoundError(f"serial port {serial} does not exist")
     if gap is not None and not 0 <= gap <= 1:
         raise ValueError(f"the silent gap must be within 0..1 s, got {gap:g}")
-
-    _lower_timer_slack()  # (the replies' waits sleep: see _wait_until)
 
     async def main() -> None:
         em = DriverEmulator(desc, **kwargs)
