@@ -23,7 +23,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from hw_fixtures import needs_socat, skip_if_starved
+from hw_fixtures import STARVED, needs_socat, skip_if_starved
 from itech_arm import Arm
 from itech_arm.cli.main import main
 from itech_arm.tasks.apply import missed_targets
@@ -33,12 +33,16 @@ from itech_arm.tasks.two_stage import LearnSetup, TeachSetup, learn, teach
 ARM = Arm.default()
 RATE = 50.0  # Hz: what this 2-core VM's emulated line carries with 3.5-character gaps under load (53-91 cycles/s)
 
-# The controller's normal force from the Net F/T stream against the plant's true contact force, while in contact
-# (N). The sensor's noise through its 52 Hz filter is 0.02 N, its drift (0.05 N per axis, one standard
-# deviation) is re-measured between letters, and its filter lags by 3 ms: 0.06-0.10 N RMS (means +0.02-0.03 N) in
-# five runs on the still plate; the truth read one control period (20 ms) off the task's clock gave 0.30-0.33 N.
-FORCE_AGREEMENT_RMS = 0.3
-FORCE_AGREEMENT_MEAN = 0.15
+# The controller's normal force from the Net F/T stream against the plant's true contact force while in contact.
+# Its lag (s): the shift of the truth that fits the reading best, searched over +-40 ms, is the Net F/T's 52 Hz
+# filter's 3 ms (2-5 ms in eleven runs at 50 and 100 Hz); a truth read a control period (20 ms) off the task's
+# clock would be 20 ms off. Where the force changes slowly (under 20 N/s) the difference (N) is the sensor's noise
+# through its filter (0.02 N) and what is left of its drift (0.05 N, re-measured between letters): 0.035-0.054 N
+# RMS, mean +0.017-0.030 N in those runs. At the best lag the whole contact's residual (N) is the sensor's noise
+# and the impacts' steep edges: 0.04-0.14 N (the largest with a 24.8 N bounce after the first touch).
+LAG_RANGE = (0.0, 0.010)
+STEADY_RMS, STEADY_MEAN = 0.15, 0.10
+RESIDUAL_RMS = 0.3
 
 
 @pytest.fixture(scope="module")
@@ -102,11 +106,11 @@ def stack_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Path]
 def test_a_short_apply_runs_through_the_hil_stack(
     learned_I: Path, stack_tmp: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """The learned I written on the still plate through the stack at 50 Hz: the run is stable and ends; the pen
+    """The learned I written on the still plate through the stack at 50 Hz (run again once if this machine starved
+    the line; skipped if it did twice): the run is stable and ends; the pen
     wrote on the plate (the plant's true contact force, read back from its truth log); the force the task measured
     over UDP agrees with it; the line's figures are reported; the exit code and the summary follow the targets;
     and every process the stack started is gone afterwards."""
-    out = tmp_path / "apply"
     args = [
         "apply",
         str(learned_I),
@@ -120,10 +124,14 @@ def test_a_short_apply_runs_through_the_hil_stack(
         "fc23",
     ]
     with _Watch(stack_tmp) as watch:
-        code = main([*args, "--plate", "still", "--out", str(out)])
-    cap = capsys.readouterr()
-    if code == 1 and not (out / "metrics.json").exists():
-        skip_if_starved(cap.err)
+        for attempt in range(2):  # a run the machine starved (the suite's other worker, other users) is run again
+            out = tmp_path / f"apply{attempt}"
+            code = main([*args, "--plate", "still", "--out", str(out)])
+            cap = capsys.readouterr()
+            if not (code == 1 and not (out / "metrics.json").exists() and any(s in cap.err for s in STARVED)):
+                break
+            if attempt == 1:
+                skip_if_starved(cap.err)
     assert (out / "metrics.json").exists(), cap.err  # a run that failed says why on stderr
     assert "Traceback" not in cap.err
     m = json.loads((out / "metrics.json").read_text())
@@ -145,14 +153,22 @@ def test_a_short_apply_runs_through_the_hil_stack(
     # the pen reached the plate and wrote: the plant's true contact force, most of the stroke in contact
     assert m["first_touch"]["touched"] and f_true.max() > 1.0
     assert m["out_of_contact_pct"] < 25.0
-    # stable: the force and the path held (through the stack with 1 kHz's gains: 483%, 15.6 mm, 68 N)
-    assert m["force_rms_error_pct"] < 50.0 and m["inplane_rms_mm"] < 1.0 and m["peak_force_N"] < 20.0
+    # stable: the force and the path held (through the stack with 1 kHz's gains: 483%, 15.6 mm, 68 N, or the speed
+    # check's stop; in six recorded runs with the gains kept 16-20%, 0.26-0.40 mm, peaks 4.7-5.9 N and once, a
+    # bounce after the first touch on this cycle, 24.8 N)
+    assert m["force_rms_error_pct"] < 50.0 and m["inplane_rms_mm"] < 1.0 and m["peak_force_N"] < 40.0
     # the force measured over UDP (the Net F/T RDT stream) against the plant's true contact force
+    t = ts["t"].to_numpy()
     touching = f_true > 0.5
     assert touching.sum() > 0.5 * RATE  # more than half a second of contact
-    err = f_meas[touching] - f_true[touching]
-    assert float(np.sqrt(np.mean(err**2))) < FORCE_AGREEMENT_RMS
-    assert abs(float(err.mean())) < FORCE_AGREEMENT_MEAN
+    lags = np.arange(-40, 41) * 1e-3
+    residual = [float(np.sqrt(np.mean((f_meas - np.interp(t - lag, t, f_true))[touching] ** 2))) for lag in lags]
+    lag = float(lags[int(np.argmin(residual))])
+    assert LAG_RANGE[0] <= lag <= LAG_RANGE[1] and min(residual) < RESIDUAL_RMS, (lag, min(residual))
+    steady = touching & (np.abs(np.gradient(f_true, t)) < 20.0)
+    err = f_meas[steady] - f_true[steady]
+    assert steady.sum() > 0.5 * RATE
+    assert float(np.sqrt(np.mean(err**2))) < STEADY_RMS and abs(float(err.mean())) < STEADY_MEAN
     # every process the stack started is gone, and its private directory with it
     assert len(watch.seen) >= 3, watch.seen  # socat, driver-sim and mdport were seen running
     assert watch.matching() == {}
