@@ -93,6 +93,21 @@ class _Watch:
         self._thread.join()
 
 
+def _starved_line(out: Path) -> str:
+    """What says that the machine, not the controller, failed the loop of the run in ``out`` (empty: nothing):
+    more than 2 missed cycles, or an exchange's 99th percentile over 3 control periods (the controller's gains
+    assume its period; a cycle 60 ms late leaves the arm three periods without a command). Runs that kept the
+    line's time: 0-2 missed, 14-32 ms; one the machine starved at load 6 (the suite's other worker and other
+    users): 5 missed, 139 ms, told a 37 ms delay, and it diverged."""
+    f = out / "metrics.json"
+    if not f.exists():
+        return ""
+    line = json.loads(f.read_text())["line"]
+    if line["missed_cycles"] > 2 or line["exchange_ms_p99"] > 3e3 / RATE:
+        return f"{line['missed_cycles']} missed cycles, exchange p99 {line['exchange_ms_p99']:.0f} ms"
+    return ""
+
+
 @pytest.fixture
 def stack_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Path]:
     """A temporary directory of the test's own, where the stack makes its private one (``tempfile``'s)."""
@@ -107,7 +122,7 @@ def test_a_short_apply_runs_through_the_hil_stack(
     learned_I: Path, stack_tmp: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """The learned I written on the still plate through the stack at 50 Hz (run again once if this machine starved
-    the line; skipped if it did twice): the run is stable and ends; the pen
+    the line, :func:`_starved_line`; skipped if it did twice): the run is stable and ends; the pen
     wrote on the plate (the plant's true contact force, read back from its truth log); the force the task measured
     over UDP agrees with it; the line's figures are reported; the exit code and the summary follow the targets;
     and every process the stack started is gone afterwards."""
@@ -128,10 +143,13 @@ def test_a_short_apply_runs_through_the_hil_stack(
             out = tmp_path / f"apply{attempt}"
             code = main([*args, "--plate", "still", "--out", str(out)])
             cap = capsys.readouterr()
-            if not (code == 1 and not (out / "metrics.json").exists() and any(s in cap.err for s in STARVED)):
+            stopped = code == 1 and not (out / "metrics.json").exists() and any(s in cap.err for s in STARVED)
+            late = _starved_line(out)
+            if not (stopped or late):
                 break
             if attempt == 1:
                 skip_if_starved(cap.err)
+                pytest.skip(f"this machine could not keep the emulated line's time here: {late}")
     assert (out / "metrics.json").exists(), cap.err  # a run that failed says why on stderr
     assert "Traceback" not in cap.err
     m = json.loads((out / "metrics.json").read_text())
