@@ -94,16 +94,17 @@ class _Watch:
 
 
 def _starved_line(out: Path) -> str:
-    """What says that the machine, not the controller, failed the loop of the run in ``out`` (empty: nothing):
-    more than 2 missed cycles, or an exchange's 99th percentile over 3 control periods (the controller's gains
-    assume its period; a cycle 60 ms late leaves the arm three periods without a command). Runs that kept the
-    line's time: 0-2 missed, 14-32 ms; one the machine starved at load 6 (the suite's other worker and other
-    users): 5 missed, 139 ms, told a 37 ms delay, and it diverged."""
+    """What says that the machine, not the controller, failed the loop of the run in ``out`` (empty: nothing): an
+    exchange's 99th percentile over 5 control periods (the controller's gains assume its period; 100 ms at 50 Hz
+    leaves the arm five periods without a command, and the delay the robot measured on its move and tare, which
+    the controller is told, grows with such stalls). Runs that kept to the targets' side of the assertions: p99
+    14-78 ms (up to 7 missed cycles, in the suite at load 3); one the machine starved at load 6 (the suite's other
+    worker and other users): 139 ms, told a 37 ms delay, and it diverged (405%, 48.7 N)."""
     f = out / "metrics.json"
     if not f.exists():
         return ""
     line = json.loads(f.read_text())["line"]
-    if line["missed_cycles"] > 2 or line["exchange_ms_p99"] > 3e3 / RATE:
+    if line["exchange_ms_p99"] > 5e3 / RATE:
         return f"{line['missed_cycles']} missed cycles, exchange p99 {line['exchange_ms_p99']:.0f} ms"
     return ""
 
