@@ -248,8 +248,9 @@ class SurfaceObserver:
             tells depends on where on the swing it lies: near a turning point only the curvature ``A w^2`` is
             seen, and a fit over 0.2 of the period was 12% off in frequency (the word on a 30 mm / 0.5 rad/s
             plate, its first touch at the lowest point: 3.9 mm wrong 3 s on, this standard deviation 2.4 mm),
-            while an arc with slope and curvature pins both (40 mm, touched on the way up: 0.15 of the period,
-            frequency within 0.1%, 0.3 mm). Measured on the word at 0.5 rad/s: without it 11 of 24 plates
+            while an arc between a crossing and a turning point shows the rate and the curvature and pins both
+            (40 mm: 0.15 of the period, the frequency within 0.1%, this standard deviation 0.33 mm, the error 3 s
+            on 0.01 mm). Measured on the word at 0.5 rad/s: without it 11 of 24 plates
             (10-40 mm, four phases) missed the force target, the first stroke too short for a quarter period
             and the plate lost between letters. Not with the normal estimated (``estimated_normal``): the
             samples are re-projected on a normal that turns, which the covariance does not know; on the tilting
@@ -320,7 +321,7 @@ class SurfaceObserver:
         self.trust_horizon = trust_horizon
         self.trust_std = trust_std
         self.noise_floor = noise_floor
-        self.horizon_std = math.inf  # m, the latest fit's prediction standard deviation over trust_horizon
+        self.horizon_std = math.inf  # m, the latest short-arc fit's prediction standard deviation (trust_horizon)
         self._seen = (math.inf, -math.inf)  # the lowest and highest surface seen (m)
         wt = tracker_bandwidth
         self._tracker_gains = (3.0 * wt, 3.0 * wt * wt, wt**3)  # a triple pole at -w_t

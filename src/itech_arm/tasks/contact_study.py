@@ -87,8 +87,8 @@ class ContactCase:
 def plate_cases(shapes: Sequence[str] = SHAPES, phases: int = 4) -> list[ContactCase]:
     """Sinusoidal plates, 10-40 mm and 0.5-4 rad/s with normal speed a w up to 60 mm/s, at ``phases`` phases."""
     # the fastest (60 mm/s) first, so that a limited run (--limit) covers the hardest; three slow plates, whose
-    # first stroke sees a fifth of the period or less (20 mm at 0.5 rad/s: where the sinusoid was not trusted
-    # until the third stroke before its uncertainty counted, SurfaceObserver's trust_std)
+    # first stroke sees about a fifth of the period (20 mm at 0.5 rad/s: where the word's sinusoid was not trusted
+    # until its third stroke before the fit's own uncertainty counted, SurfaceObserver's trust_std)
     plates = [
         (0.040, 1.5),
         (0.030, 2.0),
