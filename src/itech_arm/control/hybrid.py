@@ -58,20 +58,35 @@ import enum
 import math
 from collections import deque
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
+from itech_arm.addressed import Block, block_at, floats, fmatrix, ints, rows
 from itech_arm.arm import Arm
-from itech_arm.control.actuation import FrictionCompensation, TorqueLimits
-from itech_arm.control.compensation import SensorRebias, ToolCompensation
+from itech_arm.compiled import array, entry, kernel, vector
+from itech_arm.control import task_space
+from itech_arm.control.actuation import (
+    ACTUATION,
+    B,
+    FC,
+    INV_EPS,
+    TAU_MAX,
+    FrictionCompensation,
+    TorqueLimits,
+    actuation_parameters,
+)
+from itech_arm.control.compensation import SensorRebias, ToolCompensation, external_frame0
 from itech_arm.control.reference import TaskReference
 from itech_arm.control.surface import ContactModel, ForceLine, SurfaceObserver
 from itech_arm.control.task_space import Stage2Gains, TaskSpace
 from itech_arm.robot import Command, Controller, Mode, State, diagnostics
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+_LWA = pin.LOCAL_WORLD_ALIGNED
 
 FORCE_REACH = 0.6  # the force law's omega x control period at most (a ZOH PD is stable below 1; spectral radius 0.65)
 # The position law's omega x (half the period + the command delay) at most: the hold's half period and the delay
@@ -219,6 +234,205 @@ class Phase(enum.IntEnum):
     CONTACT = 2  # the plate has been touched: hybrid control, Eq. 34-38
 
 
+# --- the compiled tick ------------------------------------------------------------------------------------
+# Hybrid's buffer: the clipped contact wrench F (frame 0, 6) and in the sensor frame (6), the reading less the
+# sensor's offset (6), f_s, y, yd (3), the in-plane integral (6), qdd (6), the torque wanted (6), the command (6)
+HB_F, HB_FS, HB_W, HB_SCALARS, HB_INTEGRAL, HB_QDD, HB_WANTED, HB_OUT, HB_BUFFER = 0, 6, 12, 18, 21, 27, 33, 39, 45
+# Hybrid's parameters: K_P, K_D, K_I (6 each), the wrench limit (6), the tool's weight ([m g; c], 6), the pivot
+# (3), its height n . pivot, the loop's reaction time (s), the actuation (friction model and torque limits)
+HP_KP, HP_KD, HP_KI, HP_WLIM, HP_TOOL, HP_PIVOT, HP_PIVOT_Y, HP_REACTION, HP_ACT = 0, 6, 12, 18, 24, 30, 33, 34, 35
+HP_PARAMETERS = HP_ACT + ACTUATION
+# Hybrid's diagnostics record, as floats (the order of its fields)
+HD_INDEX, HD_PHASE, HD_FORCE_MODE, HD_F_MEASURED, HD_F_COMMAND, HD_SURFACE, HD_Y_COMMAND, HD_NORMAL, HD_MODEL = range(9)
+HD_RECORD = HD_MODEL + 3
+
+
+@kernel
+def hybrid_sensed(
+    J: FloatArray,
+    qd: FloatArray,
+    phi_near: FloatArray,
+    wrench: FloatArray,
+    offset: FloatArray,
+    use_offset: bool,
+    n: FloatArray,
+    ts_buf: FloatArray,
+    p: FloatArray,
+    R: FloatArray,
+    R_s: FloatArray,
+    par: FloatArray,
+    buf: FloatArray,
+) -> None:
+    """What :meth:`Hybrid.update` measures before its laws, in one pass: the task state ``x``, ``x_dot`` (Eq. 30,
+    33: :func:`~itech_arm.control.task_space.task_state`), the contact wrench ``F`` in frame 0 (the reading less
+    the sensor's re-measured ``offset`` if ``use_offset``, the pen's weight removed, clipped at the wrench limit)
+    and in the sensor frame (``R_s^T F``, for the re-bias), the normal force ``f_s = -n . f`` (compression
+    positive), the tool's normal position about the pivot ``y = n . (p - pivot) + n . pivot`` and its rate
+    ``yd = n . p_dot`` (``buf[HB_SCALARS:]``)."""
+    task_space.task_state(J, p, R, qd, phi_near, True, ts_buf)
+    w = buf[HB_W : HB_W + 6]
+    for i in range(6):
+        w[i] = wrench[i] - offset[i] if use_offset else wrench[i]
+    F = buf[HB_F : HB_F + 6]
+    external_frame0(w, R_s, par[HP_TOOL : HP_TOOL + 6], F)
+    for i in range(6):  # np.clip
+        lim = par[HP_WLIM + i]
+        F[i] = min(max(F[i], -lim), lim)
+    RT = R_s.T
+    buf[HB_FS : HB_FS + 3] = np.dot(RT, F[0:3])  # (BLAS, as numpy's R_s.T @ f)
+    buf[HB_FS + 3 : HB_FS + 6] = np.dot(RT, F[3:6])
+    f = n[0] * F[0]
+    f += n[1] * F[1]
+    f += n[2] * F[2]
+    y = n[0] * (ts_buf[task_space.X] - par[HP_PIVOT])
+    y += n[1] * (ts_buf[task_space.X + 1] - par[HP_PIVOT + 1])
+    y += n[2] * (ts_buf[task_space.X + 2] - par[HP_PIVOT + 2])
+    yd = n[0] * ts_buf[task_space.XD]
+    yd += n[1] * ts_buf[task_space.XD + 1]
+    yd += n[2] * ts_buf[task_space.XD + 2]
+    buf[HB_SCALARS], buf[HB_SCALARS + 1], buf[HB_SCALARS + 2] = -f, y + par[HP_PIVOT_Y], yd
+
+
+@kernel
+def hybrid_sensed_at(
+    J: FloatArray, qd: FloatArray, k: int, wrench: FloatArray, offset: FloatArray, use_offset: bool,
+    n: FloatArray, own: int,
+) -> None:  # fmt: skip
+    """:func:`hybrid_sensed` at reference sample ``k`` (its Euler angles the branch's guide) on the controller's
+    own arrays found by address (``own``: the task-space buffer, the tool's position and rotation and the
+    sensor's rotation, views of its Pinocchio data, the reference's samples, the parameters, the buffer)."""
+    b = block_at(own, 8)
+    samples = rows(b, 4, 18)
+    hybrid_sensed(
+        J, qd, samples[k, 3:6], wrench, offset, use_offset, n, floats(b, 0), floats(b, 1), fmatrix(b, 2, 3),
+        fmatrix(b, 3, 3), floats(b, 5), floats(b, 6),
+    )  # fmt: skip
+
+
+@kernel
+def hybrid_acceleration(
+    x_ref: FloatArray,
+    xd_ref: FloatArray,
+    xdd_ref: FloatArray,
+    h: float,
+    a_n: float,
+    n: FloatArray,
+    bias: FloatArray,
+    J: FloatArray,
+    ts_buf: FloatArray,
+    R: FloatArray,
+    par: FloatArray,
+    buf: FloatArray,
+) -> None:
+    """The task acceleration of Eq. 34-35 and its joint acceleration: the position law (:meth:`Hybrid.position_law`:
+    the stage-2 PID on the error with its normal component removed, ``S``), plus ``n a_n`` (the normal's own law,
+    ``S'``), then ``qdd = J^-1 ([p_ddot; R T(phi) phi_ddot] - Jdot qd)`` (Eq. 31,
+    :func:`~itech_arm.control.task_space.joint_acceleration`) into ``buf[HB_QDD:]``."""
+    e = np.empty(6)
+    ed = np.empty(6)
+    a = np.empty(6)
+    for i in range(6):
+        e[i] = x_ref[i] - ts_buf[task_space.X + i]
+        ed[i] = xd_ref[i] - ts_buf[task_space.XD + i]
+        a[i] = xdd_ref[i]
+    pe = n[0] * e[0]
+    pe += n[1] * e[1]
+    pe += n[2] * e[2]
+    ped = n[0] * ed[0]
+    ped += n[1] * ed[1]
+    ped += n[2] * ed[2]
+    pa = n[0] * a[0]
+    pa += n[1] * a[1]
+    pa += n[2] * a[2]
+    for i in range(3):  # the normal component off (S)
+        e[i] -= n[i] * pe
+        ed[i] -= n[i] * ped
+        a[i] -= n[i] * pa
+    integral = buf[HB_INTEGRAL : HB_INTEGRAL + 6]
+    for i in range(6):
+        integral[i] += e[i] * h
+        a[i] = a[i] + par[HP_KP + i] * e[i] + par[HP_KD + i] * ed[i] + par[HP_KI + i] * integral[i]
+    for i in range(3):  # the normal from its own law (S')
+        a[i] += n[i] * a_n
+    task_space.joint_acceleration(a, ts_buf, R, bias, J, buf[HB_QDD : HB_QDD + 6])
+
+
+@kernel
+def hybrid_acceleration_at(
+    k: int, h: float, a_n: float, n: FloatArray, bias: FloatArray, J: FloatArray, own: int
+) -> None:
+    """:func:`hybrid_acceleration` at reference sample ``k`` on the controller's own arrays found by address
+    (``own``: as for :func:`hybrid_sensed_at`)."""
+    b = block_at(own, 8)
+    s = rows(b, 4, 18)[k]
+    hybrid_acceleration(
+        s[0:6], s[6:12], s[12:18], h, a_n, n, bias, J, floats(b, 0), fmatrix(b, 2, 3), floats(b, 5), floats(b, 6)
+    )
+
+
+@kernel
+def friction_rate(qd: FloatArray, J: FloatArray, n: FloatArray, a_n: float, reaction: float, out: FloatArray) -> None:
+    """:meth:`Hybrid._friction_rate` while the force law presses: ``qd + J^-1 [n a_n reaction; 0]``, the joint
+    rate the command will meet (beyond the paper), into ``out``."""
+    dx = np.zeros(6)
+    s = a_n * reaction
+    for i in range(3):
+        dx[i] = n[i] * s
+    dq = np.linalg.solve(J, dx)
+    for i in range(6):
+        out[i] = qd[i] + dq[i]
+
+
+@kernel
+def hybrid_actuate(
+    tau: FloatArray,
+    J_s: FloatArray,
+    qd: FloatArray,
+    J: FloatArray,
+    pressing: bool,
+    a_n: float,
+    n: FloatArray,
+    par: FloatArray,
+    buf: FloatArray,
+    saturated: IntArray,
+) -> bool:
+    """The end of :meth:`Hybrid.update`: ``tau - J_s^T F`` (the contact force acting on the motion compensated),
+    plus the friction feedforward ``fc tanh(v / v_eps) + b v`` at the rate ``v`` it is taken at (the measured
+    one, or while pressing :func:`friction_rate`'s), into ``buf[HB_WANTED:]``; clipped at the actuators' limits
+    (each clipped joint counted) into ``buf[HB_OUT:]``. True if any joint was clipped."""
+    wanted = buf[HB_WANTED : HB_WANTED + 6]
+    JsF = np.dot(J_s.T, buf[HB_F : HB_F + 6])  # (BLAS, as numpy's J_s.T @ F)
+    v = np.empty(6)
+    if pressing:
+        friction_rate(qd, J, n, a_n, par[HP_REACTION], v)
+    else:
+        for i in range(6):
+            v[i] = qd[i]
+    act = par[HP_ACT : HP_ACT + ACTUATION]
+    over = False
+    for i in range(6):
+        wanted[i] = (tau[i] - JsF[i]) + (act[FC + i] * np.tanh(v[i] * act[INV_EPS]) + act[B + i] * v[i])
+        if abs(wanted[i]) > act[TAU_MAX + i]:
+            saturated[i] += 1
+            over = True
+    out = buf[HB_OUT : HB_OUT + 6]
+    for i in range(6):
+        m = act[TAU_MAX + i]
+        out[i] = min(max(wanted[i], -m), m) if over else wanted[i]
+    return over
+
+
+@kernel
+def hybrid_actuate_at(
+    tau: FloatArray, J_s: FloatArray, qd: FloatArray, J: FloatArray, pressing: bool, a_n: float, n: FloatArray,
+    own: int,
+) -> bool:  # fmt: skip
+    """:func:`hybrid_actuate` on the controller's own arrays found by address (``own``: as for
+    :func:`hybrid_sensed_at`, then the saturation counts)."""
+    b = block_at(own, 8)
+    return hybrid_actuate(tau, J_s, qd, J, pressing, a_n, n, floats(b, 5), floats(b, 6), ints(b, 7))  # type: ignore[no-any-return]
+
+
 class Hybrid(Controller):
     """The application stage: the taught motion and the learned force on a (possibly moving) plate.
 
@@ -239,6 +453,8 @@ class Hybrid(Controller):
             expected, none felt), so that its drift since the tare does not become a force error
             (:class:`~itech_arm.control.compensation.SensorRebias`; beyond the paper).
         dt: the nominal control period (s; default: the reference's sampling); the time actually elapsed is used.
+        compiled: the tick's algebra in compiled kernels (:func:`hybrid_sensed`, :func:`hybrid_acceleration`,
+            :func:`hybrid_actuate`); False runs the numpy it is tested against (:meth:`update_plain`).
 
     Diagnostics per tick (:attr:`diagnostics`): ``reference_index`` (the reference sample in use), ``phase``
     (:class:`Phase`), ``force_mode`` (S'22 of Eq. 37), ``f_measured`` (the normal force from the wrist sensor, N),
@@ -265,6 +481,7 @@ class Hybrid(Controller):
         delays: Delays | None = None,
         rebias: bool = True,
         dt: float | None = None,
+        compiled: bool = True,
     ) -> None:
         if reference_update not in ("predict", "eq38"):
             raise ValueError(f"the reference update must be 'predict' or 'eq38', got {reference_update!r}")
@@ -308,7 +525,20 @@ class Hybrid(Controller):
         self.friction = FrictionCompensation(arm)
         self._dx = np.zeros(6)  # (the task rate's change the friction feedforward is taken at: _friction_rate)
         self.wrench_limit = np.array([30.0, 30.0, 30.0, 3.0, 3.0, 3.0])  # an impact must not become a torque kick
-        self._plane_integral = np.zeros(6)
+        self.compiled = compiled
+        self._hbuf = np.zeros(HB_BUFFER)  # the compiled tick's buffer (HB_*)
+        self._plane_integral = self._hbuf[HB_INTEGRAL : HB_INTEGRAL + 6]
+        self._F = self._hbuf[HB_F : HB_F + 6]
+        self._FS = self._hbuf[HB_FS : HB_FS + 6]
+        self._qdd = self._hbuf[HB_QDD : HB_QDD + 6]
+        self._wanted = self._hbuf[HB_WANTED : HB_WANTED + 6]
+        self._out = self._hbuf[HB_OUT : HB_OUT + 6]
+        self._command = Command(Mode.TORQUE, self._out)
+        self._no_offset = np.zeros(6)
+        self._own: Block | None = None
+        self._typed: tuple[Any, ...] = ()  # the kernels' typed entries and arrays by address (the first tick's)
+        self._qd_typed: FloatArray | None = None
+        self._wrench_typed: FloatArray | None = None
         self.force_integral = 0.0  # N
         self._approach_extra = 0.0  # m, how far beyond the predicted surface the pen looks for an unfelt stroke
         self._hover_y: float | None = None  # m, the normal position aimed at while the plate is unknown
@@ -331,6 +561,10 @@ class Hybrid(Controller):
         self.pivot = x_touch - self.normal * (float(self.normal @ x_touch) - contact.y0)
         self._pivot_y = float(self.normal @ self.pivot)
         self.observer.set_pivot(self.pivot)
+        self._hpar = np.r_[
+            self.kp, self.kd, self.ki, self.wrench_limit, self.tool.packed, self.pivot, self._pivot_y, reaction,
+            actuation_parameters(self.friction, self.limits),
+        ]  # fmt: skip
         # the light contact kept after the first touch: the touch force, or less if the first stroke asks for less
         stroke = self.f_ref > 0.5
         first = int(np.argmax(stroke)) if stroke.any() else 0
@@ -368,13 +602,48 @@ class Hybrid(Controller):
         return self.task_time >= float(self.reference.t[-1])
 
     def update(self, state: State) -> Command:
+        if not self.compiled:
+            return self.update_plain(state)
+        t, q, qd, wrench = state
+        if qd is not self._qd_typed or wrench is not self._wrench_typed:  # (a backend's own arrays: checked once)
+            qd, wrench = self._typed_state(qd, wrench)
+        sensed, acceleration, actuate, own = self._typed
+        h = self._clock(t)
+        k = self.reference.index(self.task_time)
+        ts = self.task_space
+        m, d = ts.model, ts.data
+        ts.q, ts.qd = q, qd  # TaskSpace.update's Pinocchio part (TaskSpace.evaluate)
+        pin.forwardKinematics(m, d, q, qd, ts._zero)
+        pin.computeJointJacobians(m, d)
+        pin.updateFramePlacements(m, d)
+        J = ts.J = pin.getFrameJacobian(m, d, ts.tool_frame, _LWA)
+        rebias = self.rebias
+        offset = self._no_offset if rebias is None or not rebias.moments else rebias.offset
+        n = self.normal
+        sensed(J, qd, k, wrench, offset, offset is not self._no_offset, n, own)  # hybrid_sensed
+        F = self._F
+        b = self._hbuf
+        if self.estimate_normal:
+            n = self._update_normal(F, h)
+            f_s, y, yd = self._along(n, F)
+        else:
+            f_s, y, yd = float(b[HB_SCALARS]), float(b[HB_SCALARS + 1]), float(b[HB_SCALARS + 2])
+        touching, force_mode, f_cmd, s, y_cmd, a_n = self._normal_axis(t, h, k, F, self._FS, n, f_s, y, yd)
+        bias = pin.getFrameClassicalAcceleration(m, d, ts.tool_frame, _LWA).vector  # Jdot qd
+        acceleration(k, h, a_n, n, bias, J, own)  # hybrid_acceleration: the laws' task acceleration, qdd
+        tau = pin.rnea(m, d, q, qd, self._qdd)  # D qdd + C qd + g: the model's dynamics
+        J_s = pin.getFrameJacobian(m, d, ts.sensor_frame, _LWA)  # (a C-ordered array: checked at the first tick)
+        if actuate(tau, J_s, qd, J, touching and self.phase is Phase.CONTACT, a_n, n, own):  # hybrid_actuate
+            a_n += self._achieved(self._out - self._wanted, n)  # clipped: what the pen will do along the normal
+        self._inflight.append(a_n)
+        self._record(k, force_mode, f_s, f_cmd, s, y_cmd, n)
+        return self._command
+
+    def update_plain(self, state: State) -> Command:
+        """:meth:`update` in numpy: what the compiled tick (:func:`hybrid_sensed`, :func:`hybrid_acceleration`,
+        :func:`hybrid_actuate`) is tested against."""
         t = state.t
-        h = self.dt if self._t_prev is None else min(max(t - self._t_prev, 1e-6), 0.05)
-        settling = 0.0 <= t - self.first_touch_time < self.gains.brake_time  # (first_touch_time: inf before it)
-        if self._t_prev is not None and self.phase is not Phase.APPROACH and not settling:
-            self.task_time += h  # the task's clock (stopped while the pen looks for the plate, and while it brakes)
-        self._t_prev = t
-        g = self.gains
+        h = self._clock(t)
         ref = self.reference
         k = ref.index(self.task_time)
         x_ref, xd_ref, xdd_ref = ref.x[k], ref.xd[k], ref.xdd[k]
@@ -385,21 +654,73 @@ class Hybrid(Controller):
         F = self.tool.external_frame0(wrench, ts.sensor_rotation())
         np.clip(F, -self.wrench_limit, self.wrench_limit, out=F)
         n = self._update_normal(F, h) if self.estimate_normal else self.normal
+        f_s, y, yd = self._along(n, F)
+        touching, force_mode, f_cmd, s, y_cmd, a_n = self._normal_axis(t, h, k, F, None, n, f_s, y, yd)
+        a = self.position_law(x_ref, xd_ref, xdd_ref, n, h)
+        a[:3] += n * a_n  # S and S': the normal from its own law, everything else from the position law
+        tau = ts.torque(a)
+        tau -= ts.sensor_jacobian().T @ F  # compensate the contact force acting on the motion
+        wanted = tau + self.friction(self._friction_rate(state.qd, touching, n, a_n))
+        tau = self.limits(wanted)
+        if tau is not wanted:  # clipped at the actuators' limits: what the pen will actually do along the normal
+            a_n += self._achieved(tau - wanted, n)
+        self._inflight.append(a_n)
+        self._record(k, force_mode, f_s, f_cmd, s, y_cmd, n)
+        return Command(Mode.TORQUE, tau)
+
+    def _clock(self, t: float) -> float:
+        """The time elapsed since the previous tick (s; the nominal period at the first), the task's clock
+        advanced by it (stopped while the pen looks for the plate, and while it brakes)."""
+        h = self.dt if self._t_prev is None else min(max(t - self._t_prev, 1e-6), 0.05)
+        settling = 0.0 <= t - self.first_touch_time < self.gains.brake_time  # (first_touch_time: inf before it)
+        if self._t_prev is not None and self.phase is not Phase.APPROACH and not settling:
+            self.task_time += h
+        self._t_prev = t
+        return h
+
+    def _along(self, n: FloatArray, F: FloatArray) -> tuple[float, float, float]:
+        """The normal force (N), the tool's normal position (m) and rate (m/s) along ``n``."""
+        ts = self.task_space
         f_s = -float(n @ F[:3])  # the plate pushes the pen towards the robot: compression positive
+        y = float(n @ (ts.x[:3] - self.pivot)) + self._pivot_y  # (= n . p for the taught normal)
+        return f_s, y, float(n @ ts.x_dot[:3])
+
+    def _normal_axis(
+        self,
+        t: float,
+        h: float,
+        k: int,
+        F: FloatArray,
+        F_sensor: FloatArray | None,
+        n: FloatArray,
+        f_s: float,
+        y: float,
+        yd: float,
+    ) -> tuple[int, int, float, float, float, float]:
+        """The tick's observation, phase, selection (Eq. 36-37), sensor re-bias and the normal axis's law: returns
+        whether the contact is felt, S'22, the force aimed at (N), the surface prediction (m), the normal position
+        aimed at (m) and the normal acceleration (m/s^2). ``F_sensor``: ``F`` in the sensor frame, if at hand."""
+        g = self.gains
+        ts = self.task_space
+        ref = self.reference
         f_r = float(self.f_ref[k])
-        p = ts.x[:3]
-        y = float(n @ (p - self.pivot)) + self._pivot_y  # (= n . p for the taught normal)
-        yd = float(n @ ts.x_dot[:3])
-        self.observer.observe(t, y, yd, f_s, p)
+        self.observer.observe(t, y, yd, f_s, ts.x[:3])
         touching = unit_step(f_s, g.threshold)
         self._advance_phase(t, k, touching)
         if self.phase is Phase.CONTACT and k < self.first_press_index:
             f_r = max(f_r, self.touch_force)  # once found, the plate is kept in light contact until the first press
         force_mode = force_selected(f_r, f_s, g.threshold)  # Eq. 37
+        rebias = self.rebias
         if rebias is not None:  # the pen hangs free (no force expected, none felt): the sensor's zero measured
             free = not force_mode
             R_s = ts.sensor_rotation()
-            change = rebias.observe(free, np.concatenate((R_s.T @ F[:3], R_s.T @ F[3:])) if free else F)
+            if not free:
+                external = F
+            elif F_sensor is not None:
+                external = F_sensor
+            else:
+                external = np.concatenate((R_s.T @ F[:3], R_s.T @ F[3:]))
+            change = rebias.observe(free, external)
             if change is not None and self.estimate_normal:  # the readings' line moves with the zero
                 self.force_line.shift(R_s @ change[:3])
         s, s_dot, s_ddot = self.observer.predict(t)
@@ -432,24 +753,45 @@ class Hybrid(Controller):
                 a_n, y_cmd = self.compliant_law(k, y, yd, offset)
             else:
                 y_cmd = y_taught + offset
-                yd_cmd = float(n @ xd_ref[:3]) + (s_dot if self.reference_update == "predict" else 0.0)
-                ydd_cmd = float(n @ xdd_ref[:3]) + (s_ddot if self.reference_update == "predict" else 0.0)
+                yd_cmd = float(n @ ref.xd[k, :3]) + (s_dot if self.reference_update == "predict" else 0.0)
+                ydd_cmd = float(n @ ref.xdd[k, :3]) + (s_ddot if self.reference_update == "predict" else 0.0)
                 a_n = self.normal_position_law(y_cmd, yd_cmd, ydd_cmd, y, yd)
         if touching:
             self._approach_extra = 0.0
         if not compliant:  # the compliant law starts afresh from where the pen is, the next time it is used
             self._hover_y = None
-        a = self.position_law(x_ref, xd_ref, xdd_ref, n, h)
-        a[:3] += n * a_n  # S and S': the normal from its own law, everything else from the position law
-        tau = ts.torque(a)
-        tau -= ts.sensor_jacobian().T @ F  # compensate the contact force acting on the motion
-        wanted = tau + self.friction(self._friction_rate(state.qd, touching, n, a_n))
-        tau = self.limits(wanted)
-        if tau is not wanted:  # clipped at the actuators' limits: what the pen will actually do along the normal
-            a_n += self._achieved(tau - wanted, n)
-        self._inflight.append(a_n)
-        self._record(k, force_mode, f_s, f_cmd, s, y_cmd, n)
-        return Command(Mode.TORQUE, tau)
+        return touching, force_mode, f_cmd, s, y_cmd, a_n
+
+    def _typed_state(self, qd: FloatArray, wrench: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The state's arrays as the kernels' typed entries take them (:func:`~itech_arm.compiled.vector`), kept
+        to compare with the next tick's when they are that already (a backend's own buffers); at the first tick,
+        :func:`hybrid_sensed_at`, :func:`hybrid_acceleration_at` and :func:`hybrid_actuate_at` compiled for the
+        types of their arguments (:func:`~itech_arm.compiled.entry`) and the controller's own arrays packed by
+        address (:class:`~itech_arm.addressed.Block`)."""
+        if not self._typed:
+            from numba import types
+
+            ts = self.task_space
+            R_s = ts.sensor_rotation()
+            if not (ts.R.flags.f_contiguous and R_s.flags.f_contiguous):  # (Eigen's column-major matrices)
+                raise TypeError("expected the tool's and sensor's rotations as Fortran-ordered views of Pinocchio's")
+            J_s = pin.getFrameJacobian(ts.model, ts.data, ts.sensor_frame, _LWA)
+            if not (J_s.flags.c_contiguous and J_s.dtype == np.float64):  # (J_s^T F through BLAS as numpy does it)
+                raise TypeError("expected Pinocchio's frame Jacobians as C-ordered float64 arrays")
+            self._own = Block(
+                ts._buf, ts.p, ts.R, R_s, self.reference.samples, self._hpar, self._hbuf, self.saturation.torque
+            )
+            A1, A2, i64, f64, b1 = array(1), array(2), types.int64, types.float64, types.boolean
+            self._typed = (
+                entry(hybrid_sensed_at, A2, A1, i64, A1, A1, b1, A1, i64),
+                entry(hybrid_acceleration_at, i64, f64, f64, A1, A1, A2, i64),
+                entry(hybrid_actuate_at, A1, array(2, "C"), A1, A2, b1, f64, A1, i64),
+                self._own.address,
+            )
+        tqd, tw = vector(qd), vector(wrench)
+        if tqd is qd and tw is wrench:
+            self._qd_typed, self._wrench_typed = qd, wrench
+        return tqd, tw
 
     # --- the laws -----------------------------------------------------------------------------------------
     def position_law(
