@@ -197,6 +197,8 @@ class SensorRebias:
                 self._count += 1
             self._recent.append(sample)
             return None
+        if not self._since:  # not free, nor at the previous tick: nothing gathered (the sums are zero already)
+            return None
         change = None
         if self._since and self._since * self.dt >= self.min_free and self._count:
             new = self._sum / self._count

@@ -70,10 +70,10 @@ from itech_arm.compiled import array, entry, kernel, vector
 from itech_arm.control import task_space
 from itech_arm.control.actuation import (
     ACTUATION,
-    B,
     FC,
     INV_EPS,
     TAU_MAX,
+    B,
     FrictionCompensation,
     TorqueLimits,
     actuation_parameters,
@@ -243,8 +243,9 @@ HB_F, HB_FS, HB_W, HB_SCALARS, HB_INTEGRAL, HB_QDD, HB_WANTED, HB_OUT, HB_BUFFER
 HP_KP, HP_KD, HP_KI, HP_WLIM, HP_TOOL, HP_PIVOT, HP_PIVOT_Y, HP_REACTION, HP_ACT = 0, 6, 12, 18, 24, 30, 33, 34, 35
 HP_PARAMETERS = HP_ACT + ACTUATION
 # Hybrid's diagnostics record, as floats (the order of its fields)
-HD_INDEX, HD_PHASE, HD_FORCE_MODE, HD_F_MEASURED, HD_F_COMMAND, HD_SURFACE, HD_Y_COMMAND, HD_NORMAL, HD_MODEL = range(9)
-HD_RECORD = HD_MODEL + 3
+HD_INDEX, HD_PHASE, HD_FORCE_MODE, HD_F_MEASURED, HD_F_COMMAND, HD_SURFACE, HD_Y_COMMAND, HD_NORMAL = range(8)
+HD_MODEL = HD_NORMAL + 3
+HD_RECORD = HD_MODEL + 1
 
 
 @kernel
@@ -381,6 +382,18 @@ def friction_rate(qd: FloatArray, J: FloatArray, n: FloatArray, a_n: float, reac
     dq = np.linalg.solve(J, dx)
     for i in range(6):
         out[i] = qd[i] + dq[i]
+
+
+@kernel
+def hybrid_record(
+    d: FloatArray, k: int, phase: int, force_mode: int, f_s: float, f_cmd: float, s: float, y_cmd: float,
+    n: FloatArray, model: float,
+) -> None:  # fmt: skip
+    """:meth:`Hybrid._record` into the diagnostics record's floats ``d`` (``HD_*``)."""
+    d[HD_INDEX], d[HD_PHASE], d[HD_FORCE_MODE] = k, phase, force_mode
+    d[HD_F_MEASURED], d[HD_F_COMMAND], d[HD_SURFACE], d[HD_Y_COMMAND] = f_s, f_cmd, s, y_cmd
+    d[HD_NORMAL], d[HD_NORMAL + 1], d[HD_NORMAL + 2] = n[0], n[1], n[2]
+    d[HD_MODEL] = model
 
 
 @kernel
@@ -579,7 +592,7 @@ class Hybrid(Controller):
         self.approach_start = math.inf
         self.first_touch_time = math.inf
         # what the controller did, one record per control tick (for plots and metrics)
-        self.diagnostics = diagnostics(
+        record = diagnostics(
             reference_index=1,
             phase=1,
             force_mode=1,
@@ -590,6 +603,9 @@ class Hybrid(Controller):
             normal=3,
             surface_model=1,
         )
+        self._diagnostics = np.zeros(HD_RECORD)  # the record's floats (HD_*), written by the compiled tick
+        self.diagnostics = self._diagnostics.view(record.dtype).reshape(())
+        self._reference_index = reference._index  # (t0, rate, last): TaskReference.index's
 
     # --- Controller interface ---------------------------------------------------------------------------
     def reset(self) -> None:
@@ -607,9 +623,11 @@ class Hybrid(Controller):
         t, q, qd, wrench = state
         if qd is not self._qd_typed or wrench is not self._wrench_typed:  # (a backend's own arrays: checked once)
             qd, wrench = self._typed_state(qd, wrench)
-        sensed, acceleration, actuate, own = self._typed
+        sensed, acceleration, actuate, record, own = self._typed
         h = self._clock(t)
-        k = self.reference.index(self.task_time)
+        t0, rate, last = self._reference_index  # TaskReference.index(self.task_time)
+        k = int((self.task_time - t0) * rate + 0.5)
+        k = 0 if k < 0 else (last if k > last else k)
         ts = self.task_space
         m, d = ts.model, ts.data
         ts.q, ts.qd = q, qd  # TaskSpace.update's Pinocchio part (TaskSpace.evaluate)
@@ -636,7 +654,9 @@ class Hybrid(Controller):
         if actuate(tau, J_s, qd, J, touching and self.phase is Phase.CONTACT, a_n, n, own):  # hybrid_actuate
             a_n += self._achieved(self._out - self._wanted, n)  # clipped: what the pen will do along the normal
         self._inflight.append(a_n)
-        self._record(k, force_mode, f_s, f_cmd, s, y_cmd, n)
+        ob = self.observer
+        model = 2.0 if ob.confident else (1.0 if ob.ever_touched else 0.0)
+        record(self._diagnostics, k, int(self.phase), force_mode, f_s, f_cmd, s, y_cmd, n, model)  # hybrid_record
         return self._command
 
     def update_plain(self, state: State) -> Command:
@@ -786,6 +806,7 @@ class Hybrid(Controller):
                 entry(hybrid_sensed_at, A2, A1, i64, A1, A1, b1, A1, i64),
                 entry(hybrid_acceleration_at, i64, f64, f64, A1, A1, A2, i64),
                 entry(hybrid_actuate_at, A1, array(2, "C"), A1, A2, b1, f64, A1, i64),
+                entry(hybrid_record, array(1, "C"), i64, i64, i64, f64, f64, f64, f64, A1, f64),
                 self._own.address,
             )
         tqd, tw = vector(qd), vector(wrench)

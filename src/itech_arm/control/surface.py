@@ -615,7 +615,14 @@ class SurfaceObserver:
             self._sample_n.pop(0)
         n = self.normal
         cos_limit = math.cos(math.radians(self.normal_tolerance))
-        keep = [i for i, m in enumerate(self._sample_n) if float(m @ n) >= cos_limit]  # taken under this normal
+        under: dict[int, bool] = {}  # per normal the samples were taken under (one array for many samples)
+        keep = []  # the samples taken under this normal
+        for i, m in enumerate(self._sample_n):
+            ok = under.get(id(m))
+            if ok is None:
+                ok = under[id(m)] = float(m @ n) >= cos_limit
+            if ok:
+                keep.append(i)
         if len(keep) < 5:
             self.confident = False
             return
@@ -658,10 +665,14 @@ class SurfaceObserver:
             else:
                 errs = errs_drift
 
+        # (the samples are in time order: the training samples are the first ones, the held-out ones the rest)
+        n_train = int(np.count_nonzero(train))
+        S_train, S_test, any_test = S[:n_train], S[n_train:], n_train < len(T)
+
         def held_out(w: float) -> float:
             A = np.column_stack([np.ones_like(T), _drift(T, tm, drift), np.sin(w * T), np.cos(w * T)])
-            x, *_ = np.linalg.lstsq(A[train], S[train], rcond=None)
-            return float(np.sqrt(np.mean((A[test] @ x - S[test]) ** 2))) if test.any() else 0.0
+            x, *_ = np.linalg.lstsq(A[:n_train], S_train, rcond=None)
+            return float(np.sqrt(np.mean((A[n_train:] @ x - S_test) ** 2))) if any_test else 0.0
 
         i = int(np.argmin(errs))
         locked = self.confident
