@@ -40,8 +40,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from itech_arm.arm import Arm
+from itech_arm.compiled import kernel
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 TWO_PI = 2.0 * math.pi
 DRIFT_CYCLES = 0.6  # the least part of its period over which a sinusoid is told from a drift
 
@@ -102,14 +104,16 @@ def identify_contact(arm: Arm, t: FloatArray, q: FloatArray, f: FloatArray, norm
     return ContactModel.identify(y, yd, f, normal)
 
 
-class LocalQuadratic:
+class LocalQuadraticPlain:
     """The surface's recent motion, model-free: the least-squares quadratic through the samples of the last
     ``window`` s, evaluated at the newest one (position, rate, acceleration). Samples from an earlier contact stay
     in the window, so a contact that resumes after a short gap continues the same curve. Below ``quadratic_span``
     s of samples the acceleration is not told from the noise and the fit is a straight line. O(1) per sample:
     running sums of the powers of time (about an origin moved up to each newest sample every ``window`` s).
 
-    >>> fit = LocalQuadratic(window=0.25)
+    (:class:`LocalQuadratic` is the same in compiled kernels; this is the Python it is tested against.)
+
+    >>> fit = LocalQuadraticPlain(window=0.25)
     >>> for i in range(200):  # a surface at 1 mm, receding at 10 mm/s and accelerating at 0.2 m/s^2
     ...     t = 0.001 * i
     ...     fit.add(t, 0.001 + 0.01 * t + 0.1 * t * t)
@@ -207,6 +211,163 @@ class LocalQuadratic:
         p1 = (c12 * V0 + c22 * V1 + c23 * V2) / det
         p2 = (c13 * V0 + c23 * V1 + c33 * V2) / det
         return p0, p1, 2.0 * p2
+
+
+# LocalQuadratic's state: the time origin (s), the oldest and the newest sample's times (s), the running sums
+# (sum of x^0..x^4, y, x y, x^2 y with x = t - origin); its ring of samples holds (t, y) rows from ``start``, ``count``
+LQ_ORIGIN, LQ_FIRST, LQ_LAST, LQ_SUMS, LQ_STATE = 0, 1, 2, 3, 11
+LQ_START, LQ_COUNT = 0, 1
+
+
+@kernel
+def quadratic_accumulate(st: FloatArray, t: float, y: float, sign: float) -> None:
+    """:meth:`LocalQuadraticPlain._accumulate`: one sample ``(t, y)`` into the running sums (``sign`` -1: out)."""
+    x = t - st[LQ_ORIGIN]
+    x2 = x * x
+    m = LQ_SUMS
+    st[m] += sign
+    st[m + 1] += sign * x
+    st[m + 2] += sign * x2
+    st[m + 3] += sign * x2 * x
+    st[m + 4] += sign * x2 * x2
+    st[m + 5] += sign * y
+    st[m + 6] += sign * x * y
+    st[m + 7] += sign * x2 * y
+
+
+@kernel
+def quadratic_add(t: float, y: float, window: float, st: FloatArray, ring: FloatArray, ix: IntArray) -> None:
+    """:meth:`LocalQuadraticPlain.add` on the ring (room for one more sample: the caller grows it): the sample
+    appended, those older than ``window`` s dropped from the sums; every ``window`` s the origin moved up to the
+    newest sample and the sums made afresh."""
+    cap = ring.shape[0]
+    j = (ix[LQ_START] + ix[LQ_COUNT]) % cap
+    ring[j, 0], ring[j, 1] = t, y
+    ix[LQ_COUNT] += 1
+    st[LQ_LAST] = t
+    if t - st[LQ_ORIGIN] > window:  # keep the powers of time small: re-origin at the newest sample
+        st[LQ_ORIGIN] = t
+        while ix[LQ_COUNT] > 0 and ring[ix[LQ_START], 0] < t - window:
+            ix[LQ_START] = (ix[LQ_START] + 1) % cap
+            ix[LQ_COUNT] -= 1
+        for i in range(8):
+            st[LQ_SUMS + i] = 0.0
+        for i in range(ix[LQ_COUNT]):
+            r = (ix[LQ_START] + i) % cap
+            quadratic_accumulate(st, ring[r, 0], ring[r, 1], 1.0)
+    else:
+        quadratic_accumulate(st, t, y, 1.0)
+        while ring[ix[LQ_START], 0] < t - window:
+            r = ix[LQ_START]
+            ix[LQ_START] = (r + 1) % cap
+            ix[LQ_COUNT] -= 1
+            quadratic_accumulate(st, ring[r, 0], ring[r, 1], -1.0)
+    st[LQ_FIRST] = ring[ix[LQ_START], 0]
+
+
+@kernel
+def quadratic_evaluate(st: FloatArray, ix: IntArray, quadratic_span: float, min_samples: int, out: FloatArray) -> bool:
+    """:meth:`LocalQuadraticPlain.evaluate` from the running sums: position, rate and acceleration of the fit at
+    the newest sample into ``out``; False where there is none (too few samples, a singular fit)."""
+    if ix[LQ_COUNT] < min_samples:
+        return False
+    m = LQ_SUMS
+    S0, S1, S2, S3, S4, B0, B1, B2 = st[m], st[m + 1], st[m + 2], st[m + 3], st[m + 4], st[m + 5], st[m + 6], st[m + 7]
+    c = st[LQ_LAST] - st[LQ_ORIGIN]  # centre the sums on the newest sample (u = x - c)
+    c2 = c * c
+    U1 = S1 - c * S0
+    U2 = S2 - 2.0 * c * S1 + c2 * S0
+    V0 = B0
+    V1 = B1 - c * B0
+    if st[LQ_LAST] - st[LQ_FIRST] < quadratic_span:  # a straight line: [U0 U1; U1 U2] p = [V0 V1]
+        det = S0 * U2 - U1 * U1
+        if det <= 0.0:
+            return False
+        out[0], out[1], out[2] = (V0 * U2 - V1 * U1) / det, (S0 * V1 - U1 * V0) / det, 0.0
+        return True
+    U3 = S3 - 3.0 * c * S2 + 3.0 * c2 * S1 - c2 * c * S0
+    U4 = S4 - 4.0 * c * S3 + 6.0 * c2 * S2 - 4.0 * c2 * c * S1 + c2 * c2 * S0
+    V2 = B2 - 2.0 * c * B1 + c2 * B0
+    # [S0 U1 U2; U1 U2 U3; U2 U3 U4] p = [V0 V1 V2], Cramer's rule; y(u) = p0 + p1 u + p2 u^2
+    m11, m12, m13, m22, m23, m33 = S0, U1, U2, U2, U3, U4
+    c11 = m22 * m33 - m23 * m23
+    c12 = m13 * m23 - m12 * m33
+    c13 = m12 * m23 - m13 * m22
+    det = m11 * c11 + m12 * c12 + m13 * c13
+    if det <= 0.0:
+        return False
+    c22 = m11 * m33 - m13 * m13
+    c23 = m12 * m13 - m11 * m23
+    c33 = m11 * m22 - m12 * m12
+    out[0] = (c11 * V0 + c12 * V1 + c13 * V2) / det
+    out[1] = (c12 * V0 + c22 * V1 + c23 * V2) / det
+    out[2] = 2.0 * ((c13 * V0 + c23 * V1 + c33 * V2) / det)
+    return True
+
+
+class LocalQuadratic:
+    """The surface's recent motion, model-free: the least-squares quadratic through the samples of the last
+    ``window`` s, evaluated at the newest one (position, rate, acceleration). Samples from an earlier contact stay
+    in the window, so a contact that resumes after a short gap continues the same curve. Below ``quadratic_span``
+    s of samples the acceleration is not told from the noise and the fit is a straight line. O(1) per sample:
+    running sums of the powers of time (about an origin moved up to each newest sample every ``window`` s).
+    Compiled (:func:`quadratic_add`, :func:`quadratic_evaluate`, on a ring of samples); :class:`LocalQuadraticPlain`
+    is the Python it is tested against.
+
+    >>> fit = LocalQuadratic(window=0.25)
+    >>> for i in range(200):  # a surface at 1 mm, receding at 10 mm/s and accelerating at 0.2 m/s^2
+    ...     t = 0.001 * i
+    ...     fit.add(t, 0.001 + 0.01 * t + 0.1 * t * t)
+    >>> s, v, a = fit.evaluate()
+    >>> round(s * 1e3, 4), round(v * 1e3, 3), round(a, 4)
+    (6.9501, 49.8, 0.2)
+    """
+
+    def __init__(self, window: float = 0.25, quadratic_span: float = 0.03, min_samples: int = 4) -> None:
+        self.window = window
+        self.quadratic_span = quadratic_span
+        self.min_samples = min_samples
+        self._st = np.zeros(LQ_STATE)
+        self._ring = np.zeros((512, 2))
+        self._ix = np.zeros(2, dtype=np.int64)
+        self._out = np.zeros(3)
+
+    def clear(self) -> None:
+        """Forget every sample."""
+        self._ix[:] = 0
+        self._st[LQ_SUMS:] = 0.0
+
+    def __len__(self) -> int:
+        return int(self._ix[LQ_COUNT])
+
+    @property
+    def t_last(self) -> float:
+        """The newest sample's time (s; -inf without samples)."""
+        return float(self._st[LQ_LAST]) if self._ix[LQ_COUNT] else -math.inf
+
+    @property
+    def span(self) -> float:
+        """The time from the oldest sample in the window to the newest (s; 0 with fewer than two)."""
+        return float(self._st[LQ_LAST] - self._st[LQ_FIRST]) if self._ix[LQ_COUNT] > 1 else 0.0
+
+    def add(self, t: float, y: float) -> None:
+        """One sample ``y`` (m) at ``t`` (s, increasing); samples older than the window are dropped."""
+        ix = self._ix
+        if ix[LQ_COUNT] == len(self._ring):  # full: twice the room, the samples in order from the start
+            ring = self._ring
+            order = (ix[LQ_START] + np.arange(len(ring))) % len(ring)
+            self._ring = np.zeros((2 * len(ring), 2))
+            self._ring[: len(ring)] = ring[order]
+            ix[LQ_START] = 0
+        quadratic_add(t, y, self.window, self._st, self._ring, ix)
+
+    def evaluate(self) -> tuple[float, float, float] | None:
+        """Position (m), rate (m/s) and acceleration (m/s^2) of the fit at the newest sample; None with fewer
+        than ``min_samples`` samples."""
+        out = self._out
+        if not quadratic_evaluate(self._st, self._ix, self.quadratic_span, self.min_samples, out):
+            return None
+        return float(out[0]), float(out[1]), float(out[2])
 
 
 class SurfaceObserver:
