@@ -35,12 +35,13 @@ import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from itech_arm.arm import Arm
-from itech_arm.compiled import kernel
+from itech_arm.compiled import array, entry, kernel
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -331,6 +332,7 @@ class LocalQuadratic:
         self._ring = np.zeros((512, 2))
         self._ix = np.zeros(2, dtype=np.int64)
         self._out = np.zeros(3)
+        self._typed: tuple[Any, Any] | None = None  # the kernels' typed entries (the first sample's)
 
     def clear(self) -> None:
         """Forget every sample."""
@@ -359,15 +361,30 @@ class LocalQuadratic:
             self._ring = np.zeros((2 * len(ring), 2))
             self._ring[: len(ring)] = ring[order]
             ix[LQ_START] = 0
-        quadratic_add(t, y, self.window, self._st, self._ring, ix)
+        add = self._typed[0] if self._typed is not None else self._entries()[0]
+        add(t, y, self.window, self._st, self._ring, ix)  # quadratic_add
 
     def evaluate(self) -> tuple[float, float, float] | None:
         """Position (m), rate (m/s) and acceleration (m/s^2) of the fit at the newest sample; None with fewer
         than ``min_samples`` samples."""
         out = self._out
-        if not quadratic_evaluate(self._st, self._ix, self.quadratic_span, self.min_samples, out):
+        evaluate = self._typed[1] if self._typed is not None else self._entries()[1]
+        if not evaluate(self._st, self._ix, self.quadratic_span, self.min_samples, out):  # quadratic_evaluate
             return None
         return float(out[0]), float(out[1]), float(out[2])
+
+    def _entries(self) -> tuple[Any, Any]:
+        """:func:`quadratic_add` and :func:`quadratic_evaluate` compiled for this object's own arrays
+        (:func:`~itech_arm.compiled.entry`: called without numba's per-call dispatch)."""
+        from numba import types
+
+        f64, i64 = types.float64, types.int64
+        C1, C2, I1 = array(1, "C"), array(2, "C"), array(1, "C", "int64")
+        self._typed = (
+            entry(quadratic_add, f64, f64, f64, C1, C2, I1),
+            entry(quadratic_evaluate, C1, I1, f64, i64, C1),
+        )
+        return self._typed
 
 
 class SurfaceObserver:
@@ -552,7 +569,7 @@ class SurfaceObserver:
         if p is not None and self.fit_slope:  # (a copy: the caller's array may change in place)
             self._p_now = np.array(p, dtype=np.float64)
         ts = t - self.sensor_delay  # the force's own time
-        y_s, yd_s = self._encoders_at(ts)
+        y_s, yd_s = (y, yd) if self.sensor_delay <= 0.0 else self._encoders_at(ts)  # (the newest: _encoders_at)
         f_rate = (f - self._f_prev) / h
         self._f_prev = f
         trk_s, trk_v, trk_a = self._trk
@@ -830,8 +847,10 @@ class SurfaceObserver:
         n_train = int(np.count_nonzero(train))
         S_train, S_test, any_test = S[:n_train], S[n_train:], n_train < len(T)
 
+        ones, trend = np.ones_like(T), _drift(T, tm, drift)
+
         def held_out(w: float) -> float:
-            A = np.column_stack([np.ones_like(T), _drift(T, tm, drift), np.sin(w * T), np.cos(w * T)])
+            A = np.column_stack([ones, trend, np.sin(w * T), np.cos(w * T)])
             x, *_ = np.linalg.lstsq(A[:n_train], S_train, rcond=None)
             return float(np.sqrt(np.mean((A[n_train:] @ x - S_test) ** 2))) if any_test else 0.0
 
