@@ -105,6 +105,103 @@ def identify_contact(arm: Arm, t: FloatArray, q: FloatArray, f: FloatArray, norm
     return ContactModel.identify(y, yd, f, normal)
 
 
+@kernel
+def pairwise_block(a: FloatArray, lo: int, n: int) -> float:
+    """``a[lo:lo + n].sum()`` for ``n`` up to 128 as numpy adds it: eight running sums, then the rest in turn
+    (fewer than eight: in turn from 0)."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[lo + i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    m = n - n % 8
+    while i < m:
+        j = lo + i
+        r0 += a[j]
+        r1 += a[j + 1]
+        r2 += a[j + 2]
+        r3 += a[j + 3]
+        r4 += a[j + 4]
+        r5 += a[j + 5]
+        r6 += a[j + 6]
+        r7 += a[j + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+@kernel
+def pairwise_sum(a: FloatArray, n: int) -> float:
+    """``a[:n].sum()`` as numpy adds a contiguous float64 array, to the last bit: its pairwise summation (blocks of
+    up to 128 summed by :func:`pairwise_block`; above, the two halves, the first a multiple of 8 long, summed
+    apart and added). Without recursion (numba's cache does not take recursive kernels): the halves' tree walked
+    with a stack."""
+    los = np.empty(64, dtype=np.int64)
+    ns = np.empty(64, dtype=np.int64)
+    stage = np.zeros(64, dtype=np.int64)
+    left = np.empty(64)
+    los[0], ns[0], stage[0] = 0, n, 0
+    top = 0
+    ret = 0.0
+    while top >= 0:
+        lo, m = los[top], ns[top]
+        if m <= 128:
+            ret = pairwise_block(a, lo, m)
+            top -= 1
+            continue
+        half = m // 2
+        half -= half % 8
+        if stage[top] == 0:  # the first half
+            stage[top] = 1
+            top += 1
+            los[top], ns[top], stage[top] = lo, half, 0
+        elif stage[top] == 1:  # its sum kept, the second half
+            left[top] = ret
+            stage[top] = 2
+            top += 1
+            los[top], ns[top], stage[top] = lo + half, m - half, 0
+        else:
+            ret = left[top] + ret
+            top -= 1
+    return ret
+
+
+@kernel
+def held_out_error(T: FloatArray, S: FloatArray, trend: FloatArray, n_train: int, w: float) -> float:
+    """The held-out prediction error (m, RMS) of the surface model at frequency ``w`` (rad/s): ``s(t) = a + b
+    trend + c sin(w t) + d cos(w t)`` fitted by least squares (LAPACK's gelsd, as numpy's lstsq) to the first
+    ``n_train`` samples ``(T, S)``, evaluated on the rest (0 without any); :func:`held_out_error_plain` in numpy."""
+    m = T.shape[0]
+    A = np.empty((m, 4))
+    for i in range(m):
+        A[i, 0] = 1.0
+        A[i, 1] = trend[i]
+        A[i, 2] = np.sin(w * T[i])
+        A[i, 3] = np.cos(w * T[i])
+    x = np.linalg.lstsq(A[:n_train], S[:n_train], 2.220446049250313e-16 * max(n_train, 4))[0]  # numpy's rcond
+    k = m - n_train
+    if k <= 0:
+        return 0.0
+    r = np.dot(A[n_train:], x)  # (BLAS, as numpy's A @ x)
+    for i in range(k):
+        d = r[i] - S[n_train + i]
+        r[i] = d * d
+    return math.sqrt(pairwise_sum(r, k) / k)
+
+
+def held_out_error_plain(T: FloatArray, S: FloatArray, trend: FloatArray, n_train: int, w: float) -> float:
+    """:func:`held_out_error` in numpy."""
+    A = np.column_stack([np.ones_like(T), trend, np.sin(w * T), np.cos(w * T)])
+    x, *_ = np.linalg.lstsq(A[:n_train], S[:n_train], rcond=None)
+    return float(np.sqrt(np.mean((A[n_train:] @ x - S[n_train:]) ** 2))) if n_train < len(T) else 0.0
+
+
 class LocalQuadraticPlain:
     """The surface's recent motion, model-free: the least-squares quadratic through the samples of the last
     ``window`` s, evaluated at the newest one (position, rate, acceleration). Samples from an earlier contact stay
@@ -845,14 +942,11 @@ class SurfaceObserver:
 
         # (the samples are in time order: the training samples are the first ones, the held-out ones the rest)
         n_train = int(np.count_nonzero(train))
-        S_train, S_test, any_test = S[:n_train], S[n_train:], n_train < len(T)
-
-        ones, trend = np.ones_like(T), _drift(T, tm, drift)
+        trend = np.ascontiguousarray(_drift(T, tm, drift))
+        compiled = bool(np.isfinite(S).all())  # (numba's lstsq refuses what numpy's would turn into NaN)
 
         def held_out(w: float) -> float:
-            A = np.column_stack([ones, trend, np.sin(w * T), np.cos(w * T)])
-            x, *_ = np.linalg.lstsq(A[:n_train], S_train, rcond=None)
-            return float(np.sqrt(np.mean((A[n_train:] @ x - S_test) ** 2))) if any_test else 0.0
+            return (held_out_error if compiled else held_out_error_plain)(T, S, trend, n_train, w)
 
         i = int(np.argmin(errs))
         locked = self.confident
