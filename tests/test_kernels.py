@@ -29,9 +29,12 @@ from itech_arm.control.actuation import (
     actuate_plain,
     actuation_parameters,
 )
+from itech_arm.control import surface
 from itech_arm.control.compensation import ToolCompensation
+from itech_arm.control.hybrid import Delays, Hybrid, Phase, friction_rate
 from itech_arm.control.impedance import Impedance, ImpedanceGains
 from itech_arm.control.reference import TaskReference
+from itech_arm.control.surface import ContactModel
 from itech_arm.control.teaching import Stage1, Stage2
 from itech_arm.kinematics import euler
 from itech_arm.robot import Command, Controller, Mode, State
@@ -118,6 +121,96 @@ def test_eq41_kernel_equals_plain() -> None:
     x0 = _reference().x[0]
     gains = ImpedanceGains.compliant_along()
     _replay_agrees(lambda c: Impedance(ARM, lambda t: (x0, np.zeros(6)), gains, compiled=c))
+
+
+def _hybrid(compiled: bool, **options: object) -> Hybrid:
+    """Hybrid on the test's reference, pressing 2.5 N but lifting for 80 ms every 250 ms (the position law, the
+    sensor re-bias and the approach run too)."""
+    ref = _reference()
+    f_ref = np.where((np.arange(len(ref.t)) % 250) < 170, 2.5, 0.0)
+    return Hybrid(ARM, ref, f_ref, ContactModel(10_000.0, 100.0, 0.40), compiled=compiled, **options)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(
+    "options",
+    [{}, {"estimate_normal": True}, {"delays": Delays(sensor=0.002, command=0.002)}, {"reference_update": "eq38"}],
+    ids=["default", "estimated normal", "delays", "eq38"],
+)
+def test_eq34_38_kernels_equal_plain(options: dict[str, object]) -> None:
+    """Hybrid's compiled tick (hybrid_sensed, hybrid_acceleration, hybrid_actuate, hybrid_record) gives the
+    commands and diagnostics of its numpy tick (update_plain) on the replayed states."""
+    _replay_agrees(lambda c: _hybrid(c, **options), scale_noise=0.2)
+
+
+def test_eq34_38_closed_loop_compiled_equals_plain_bit_for_bit() -> None:
+    """In closed loop on the simulator over 1,500 ticks (touch-down, pressing, the observer's first refits), the
+    compiled and the numpy tick give the same log, bit for bit."""
+    logs = []
+    for compiled in (True, False):
+        sim = _pressing()
+        log = Log.allocate(1500)
+        ctrl = _hybrid(compiled)
+        run(sim, ctrl, 1500, log=log)
+        logs.append((log, ctrl))
+    (a, ca), (b, cb) = logs
+    np.testing.assert_array_equal(a.rows, b.rows)
+    np.testing.assert_array_equal(a.diagnostics, b.diagnostics)
+    np.testing.assert_array_equal(ca.saturation.torque, cb.saturation.torque)
+    assert ca.observer.ever_touched
+
+
+def test_friction_rate_kernel_equals_plain() -> None:
+    """The compiled friction rate (Hybrid's, while pressing) equals Hybrid._friction_rate."""
+    ctrl = _hybrid(False)
+    ctrl.phase = Phase.CONTACT
+    rng = np.random.default_rng(11)
+    q0 = _pressing().read().q
+    out = np.empty(6)
+    for _ in range(200):
+        q, qd = q0 + rng.normal(0.0, 0.1, 6), rng.normal(0.0, 0.5, 6)
+        ctrl.task_space.update(q, qd)
+        n = rng.normal(size=3)
+        n /= np.linalg.norm(n)
+        a_n = float(rng.normal(0.0, 5.0))
+        friction_rate(qd, ctrl.task_space.J, n, a_n, ctrl._reaction, out)
+        np.testing.assert_allclose(out, ctrl._friction_rate(qd, 1, n, a_n), rtol=0, atol=1e-12)
+
+
+def test_local_quadratic_kernels_equal_plain() -> None:
+    """LocalQuadratic's compiled running sums (quadratic_add, quadratic_evaluate, on a ring that grows) give what
+    LocalQuadraticPlain gives, over irregular samples with gaps (re-origins, the straight line, too few)."""
+    rng = np.random.default_rng(4)
+    fast, plain = surface.LocalQuadratic(min_samples=8), surface.LocalQuadraticPlain(min_samples=8)
+    fast._ring = np.zeros((16, 2))  # (small, so that it grows)
+    t = 0.0
+    for k in range(6000):
+        t += float(rng.choice([0.001, 0.0005, 0.002])) if k % 700 else 0.4  # a gap now and then
+        y = 1e-3 * math.sin(2.0 * t) + float(rng.normal(0.0, 1e-6))
+        fast.add(t, y)
+        plain.add(t, y)
+        assert fast.evaluate() == plain.evaluate(), k
+        assert (fast.t_last, fast.span) == (plain.t_last, plain.span), k
+        if k == 3000:
+            fast.clear()
+            plain.clear()
+    assert len(fast._ring) > 16
+
+
+def test_held_out_error_kernel_equals_plain() -> None:
+    """The refit's held-out error, compiled (numba's gelsd and numpy's pairwise summation), equals numpy's."""
+    rng = np.random.default_rng(9)
+    for k in range(300):
+        m = int(rng.integers(5, 900))
+        T = np.sort(rng.uniform(0.0, 8.0, m))
+        S = 1e-3 * np.sin(2.0 * T) + 1e-4 * T + rng.normal(0.0, 2e-6, m)
+        trend = T - T.mean() if k % 2 else np.zeros(m)
+        n_train = int(rng.integers(1, m + 1))
+        w = float(rng.uniform(0.3, 8.0))
+        fast = surface.held_out_error(T, S, trend, n_train, w)
+        plain = surface.held_out_error_plain(T, S, trend, n_train, w)
+        assert fast == pytest.approx(plain, rel=1e-12, abs=1e-18), (m, n_train, w)
+        a = rng.normal(size=m)
+        assert surface.pairwise_sum(a, m) == pytest.approx(float(np.add.reduce(a)), rel=0, abs=1e-12)
 
 
 def test_simulator_data_path_compiled_equals_bindings() -> None:
@@ -238,6 +331,7 @@ def test_the_controllers_typed_kernels_take_the_state_at_any_layout_and_dtype() 
         lambda: ComputedTorque(ARM, reference_from(path.sample(1000.0)), kp, kd, friction=True),
         lambda: Stage1(ARM),
         lambda: Stage2(ARM, ref, 1.0),
+        lambda: _hybrid(True),
     ]
     rng = np.random.default_rng(5)
     for make in makes:
@@ -266,6 +360,8 @@ import numpy as np
 from itech_arm import Arm
 from itech_arm.control import ComputedTorque, gains_for_bandwidth, reference_from
 from itech_arm.control.reference import TaskReference
+from itech_arm.control.hybrid import Hybrid
+from itech_arm.control.surface import ContactModel
 from itech_arm.control.teaching import Stage1, Stage2
 from itech_arm.robot import State
 from itech_arm.trajectory import plan
@@ -276,7 +372,7 @@ t = np.arange(3) * 1e-3
 Q = np.repeat(a.home[None], 3, axis=0)
 ref = TaskReference.from_joints(a, t, Q, np.zeros_like(Q))
 ct = ComputedTorque(a, reference_from(path.sample(1000.0)), *gains_for_bandwidth(50.0))
-made = [ct, Stage1(a), Stage2(a, ref, 1.0)]
+made = [ct, Stage1(a), Stage2(a, ref, 1.0), Hybrid(a, ref, np.full(3, 2.5), ContactModel(10_000.0, 100.0, 0.40))]
 s = State(0.001, a.home + 0.01, np.full(6, 0.1), np.arange(6.0))
 json.dump([c.update(s).value.tolist() for c in made], sys.stdout)
 """
