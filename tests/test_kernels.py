@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from itech_arm import Arm
-from itech_arm.control import ComputedTorque, gains_for_bandwidth, reference_from
+from itech_arm.control import ComputedTorque, gains_for_bandwidth, reference_from, surface
 from itech_arm.control import task_space as ts_mod
 from itech_arm.control.actuation import (
     FrictionCompensation,
@@ -29,7 +29,6 @@ from itech_arm.control.actuation import (
     actuate_plain,
     actuation_parameters,
 )
-from itech_arm.control import surface
 from itech_arm.control.compensation import ToolCompensation
 from itech_arm.control.hybrid import Delays, Hybrid, Phase, friction_rate
 from itech_arm.control.impedance import Impedance, ImpedanceGains

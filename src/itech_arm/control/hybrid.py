@@ -443,7 +443,7 @@ def hybrid_actuate_at(
     """:func:`hybrid_actuate` on the controller's own arrays found by address (``own``: as for
     :func:`hybrid_sensed_at`, then the saturation counts)."""
     b = block_at(own, 8)
-    return hybrid_actuate(tau, J_s, qd, J, pressing, a_n, n, floats(b, 5), floats(b, 6), ints(b, 7))  # type: ignore[no-any-return]
+    return hybrid_actuate(tau, J_s, qd, J, pressing, a_n, n, floats(b, 5), floats(b, 6), ints(b, 7))
 
 
 class Hybrid(Controller):

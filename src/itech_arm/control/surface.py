@@ -41,7 +41,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from itech_arm.arm import Arm
-from itech_arm.compiled import array, entry, kernel
+from itech_arm.compiled import array, kernel
+from itech_arm.compiled import entry as typed_entry
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -133,7 +134,7 @@ def pairwise_block(a: FloatArray, lo: int, n: int) -> float:
     while i < n:
         res += a[lo + i]
         i += 1
-    return res
+    return res  # type: ignore[no-any-return]
 
 
 @kernel
@@ -478,8 +479,8 @@ class LocalQuadratic:
         f64, i64 = types.float64, types.int64
         C1, C2, I1 = array(1, "C"), array(2, "C"), array(1, "C", "int64")
         self._typed = (
-            entry(quadratic_add, f64, f64, f64, C1, C2, I1),
-            entry(quadratic_evaluate, C1, I1, f64, i64, C1),
+            typed_entry(quadratic_add, f64, f64, f64, C1, C2, I1),
+            typed_entry(quadratic_evaluate, C1, I1, f64, i64, C1),
         )
         return self._typed
 
