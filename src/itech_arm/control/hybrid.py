@@ -645,7 +645,7 @@ class Hybrid(Controller):
             n = self._update_normal(F, h)
             f_s, y, yd = self._along(n, F)
         else:
-            f_s, y, yd = float(b[HB_SCALARS]), float(b[HB_SCALARS + 1]), float(b[HB_SCALARS + 2])
+            f_s, y, yd = b[HB_SCALARS : HB_SCALARS + 3].tolist()
         touching, force_mode, f_cmd, s, y_cmd, a_n = self._normal_axis(t, h, k, F, self._FS, n, f_s, y, yd)
         bias = pin.getFrameClassicalAcceleration(m, d, ts.tool_frame, _LWA).vector  # Jdot qd
         acceleration(k, h, a_n, n, bias, J, own)  # hybrid_acceleration: the laws' task acceleration, qdd
