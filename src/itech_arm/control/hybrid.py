@@ -895,7 +895,9 @@ class Hybrid(Controller):
     def _friction_rate(self, qd: FloatArray, touching: int, n: FloatArray, a_n: float) -> FloatArray:
         """The joint rate (rad/s) the friction feedforward is taken at: the measured one, and while the force law
         presses, the measured one with the normal acceleration it asks (``a_n``, m/s^2) over the loop's reaction
-        added along the normal: the rate the command will meet (beyond the paper)."""
+        added along the normal: the rate the command will meet (beyond the paper). The compiled tick takes the same
+        rate in :func:`friction_rate` (called by :func:`hybrid_actuate`): a change here is a change there too
+        (``tests/test_kernels.py::test_friction_rate_kernel_equals_plain`` holds them together)."""
         if not touching or self.phase is not Phase.CONTACT:
             return qd
         dx = self._dx
