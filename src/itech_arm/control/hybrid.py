@@ -578,6 +578,7 @@ class Hybrid(Controller):
             self.kp, self.kd, self.ki, self.wrench_limit, self.tool.packed, self.pivot, self._pivot_y, reaction,
             actuation_parameters(self.friction, self.limits),
         ]  # fmt: skip
+        assert len(self._hpar) == HP_PARAMETERS
         # the light contact kept after the first touch: the touch force, or less if the first stroke asks for less
         stroke = self.f_ref > 0.5
         first = int(np.argmax(stroke)) if stroke.any() else 0
@@ -604,6 +605,7 @@ class Hybrid(Controller):
             surface_model=1,
         )
         self._diagnostics = np.zeros(HD_RECORD)  # the record's floats (HD_*), written by the compiled tick
+        assert record.dtype.itemsize == 8 * HD_RECORD
         self.diagnostics = self._diagnostics.view(record.dtype).reshape(())
         self._reference_index = reference._index  # (t0, rate, last): TaskReference.index's
 
