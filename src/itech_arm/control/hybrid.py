@@ -31,6 +31,9 @@ saturate: the pen brakes with all the authority it has, which is what bounds the
 While the law presses, the joints' friction feedforward is taken at the rate the command will meet (the measured
 rate plus the law's normal acceleration over the loop's reaction): on the measured rate alone it pushed the old
 way while the joints reversed, and a pen stopped against a plate coming at it kept pressing (docs/contact.md).
+Its Coulomb sign is smoothed over a few counts of the drives' rate estimate (:func:`friction_smoothing`): over
+one count it jumped by several Nm whenever the estimate stepped, and a touch-down on a slowly moving plate was
+late and shaken by it (docs/contact.md).
 
 **The position law** (:meth:`Hybrid.position_law`) is the task-space PID of stage 2 (computed torque), on the
 in-plane coordinates and the orientation always, and along the normal between letters.
@@ -69,6 +72,7 @@ from itech_arm.control.compensation import SensorRebias, ToolCompensation
 from itech_arm.control.reference import TaskReference
 from itech_arm.control.surface import ContactModel, ForceLine, SurfaceObserver
 from itech_arm.control.task_space import Stage2Gains, TaskSpace
+from itech_arm.kinematics.encoders import rate_resolution
 from itech_arm.robot import Command, Controller, Mode, State, diagnostics
 
 FloatArray = NDArray[np.float64]
@@ -114,6 +118,22 @@ def selection_matrices(f_r: float, f_s: float, threshold: float = 0.0) -> tuple[
     S = np.eye(6)
     S[1, 1] = float(1 - force_selected(f_r, f_s, threshold))  # Eq. 36: NOR
     return S, np.eye(6) - S  # Eq. 35: S' = I - S
+
+
+FRICTION_COUNTS = 2.5  # the smooth Coulomb sign spans this many counts of the coarsest joint's rate estimate
+
+
+def friction_smoothing(arm: Arm, counts: float = FRICTION_COUNTS) -> float:
+    """The Coulomb sign's smoothing ``v_eps`` (rad/s) of the hybrid's friction feedforward (beyond the paper):
+    ``counts`` steps of the drives' velocity estimate on the coarsest joint
+    (:func:`itech_arm.kinematics.encoders.rate_resolution`), and never less than :class:`FrictionCompensation`'s
+    default. A rate that moves by one count then moves ``fc tanh(qd / v_eps)`` by at most ``fc / counts``, where
+    over a smoothing of one count (the default 2 mrad/s) it stepped by up to ``0.8 fc`` (4 Nm on joints 1-2).
+
+    >>> round(friction_smoothing(Arm.default()) * 1e3, 2)  # mrad/s: 2.5 x 1.92 mrad/s (joints 3-6, 4 ms window)
+    4.79
+    """
+    return max(2e-3, counts * float(np.max(rate_resolution(arm.description))))
 
 
 class ReferenceUpdate:
@@ -305,7 +325,7 @@ class Hybrid(Controller):
         self.eq38 = ReferenceUpdate(eps, self.dt, self.gains.threshold)
         self.limits = TorqueLimits(arm)
         self.saturation = self.limits.saturation
-        self.friction = FrictionCompensation(arm)
+        self.friction = FrictionCompensation(arm, v_eps=friction_smoothing(arm))
         self._dx = np.zeros(6)  # (the task rate's change the friction feedforward is taken at: _friction_rate)
         self.wrench_limit = np.array([30.0, 30.0, 30.0, 3.0, 3.0, 3.0])  # an impact must not become a torque kick
         self._plane_integral = np.zeros(6)

@@ -40,6 +40,17 @@ def counts_per_radian(desc: ArmDescription) -> FloatArray:
     return np.array([j.actuator.encoder_counts * j.actuator.ratio / (2.0 * math.pi) for j in desc.joints])
 
 
+def rate_resolution(desc: ArmDescription, window: float = VELOCITY_WINDOW) -> FloatArray:
+    """One count of the drive's velocity estimate (rad/s), per joint: ``1 / (counts per radian x window)``, the
+    step in which the windowed difference of the counts (:class:`VelocityEstimator`) reports a joint rate.
+
+    >>> from itech_arm.model import load_description
+    >>> (rate_resolution(load_description()) * 1e3).round(2).tolist()  # mrad/s, over the drives' 4 ms
+    [1.2, 1.2, 1.92, 1.92, 1.92, 1.92]
+    """
+    return np.asarray(1.0 / (counts_per_radian(desc) * window), dtype=np.float64)
+
+
 def quantise(q: ArrayLike, counts_per_rad: ArrayLike) -> FloatArray:
     """Joint angles (rad) as the encoders report them: rounded to whole counts.
 
