@@ -459,6 +459,43 @@ def test_hybrid_takes_the_friction_feedforward_at_the_rate_its_command_will_meet
         np.testing.assert_allclose(dx[3:], 0.0, atol=1e-12)
 
 
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 5), st.floats(-0.05, 0.05))
+def test_the_hybrid_friction_feedforward_moves_little_over_one_count_of_the_rate_estimate(j: int, v: float) -> None:
+    """A joint rate estimated from encoder counts moves in steps of one count per window; the hybrid's Coulomb
+    feedforward moves by at most 1 / FRICTION_COUNTS of the joint's Coulomb torque over such a step (plus the
+    viscous part), anywhere, reversals included. Over the default smoothing (one count) it stepped by up to 0.8."""
+    from itech_arm.control.actuation import FrictionCompensation
+    from itech_arm.control.hybrid import FRICTION_COUNTS, friction_smoothing
+    from itech_arm.kinematics.encoders import rate_resolution
+
+    step = rate_resolution(ARM.description)[j]
+    fc = FrictionCompensation(ARM, v_eps=friction_smoothing(ARM))
+    qd = np.zeros(6)
+    qd[j] = v
+    before = fc(qd)[j]
+    qd[j] = v + step
+    jump = abs(fc(qd)[j] - before) - fc.b[j] * step
+    assert jump <= fc.fc[j] / FRICTION_COUNTS + 1e-12
+    coarse = FrictionCompensation(ARM)  # the default smoothing: a count near zero moves it by most of fc
+    qd[j] = -0.5 * step
+    low = coarse(qd)[j]
+    qd[j] = 0.5 * step
+    assert coarse(qd)[j] - low - coarse.b[j] * step > 0.4 * coarse.fc[j]
+
+
+def test_a_touch_down_on_a_slow_plate_is_not_shaken_by_the_rate_estimates_counts(learned_IT) -> None:  # type: ignore[no-untyped-def]
+    """The IT word on a slow, wide plate (40 mm, 0.5 rad/s, the plate's velocity at its phase 180 deg): the
+    second stroke's touch-down meets the plate coming at 14 mm/s. With the friction feedforward's Coulomb sign
+    smoothed over one count of the drives' rate estimate, the feedforward stepped by Nm on every count and the
+    touch-down was late and shaken: 11.0% force RMS over the strokes (13% in that stroke); now about 5%."""
+    learned, _ = learned_IT
+    m = apply(ARM, learned, ApplySetup(plate=Sine(amplitude=0.04, omega=0.5, phase=np.pi), probe=0.0))
+    assert m["force_rms_error_pct"] <= 8.0
+    assert m["inplane_rms_mm"] <= 1.0
+    assert not missed_targets(m)
+
+
 def test_hybrid_follows_the_moving_plate_after_the_probe(learned_IT) -> None:  # type: ignore[no-untyped-def]
     learned, _ = learned_IT
     m = apply(ARM, learned, ApplySetup(probe=5.0))
