@@ -128,7 +128,8 @@ def friction_smoothing(arm: Arm, counts: float = FRICTION_COUNTS) -> float:
     ``counts`` steps of the drives' velocity estimate on the coarsest joint
     (:func:`itech_arm.kinematics.encoders.rate_resolution`), and never less than :class:`FrictionCompensation`'s
     default. A rate that moves by one count then moves ``fc tanh(qd / v_eps)`` by at most ``fc / counts``, where
-    over a smoothing of one count (the default 2 mrad/s) it stepped by up to ``0.8 fc`` (4 Nm on joints 1-2).
+    over the default 2 mrad/s, about one count, a count across zero moved it by 0.58 fc on joints 1-2 (2.9 Nm of
+    their 5 Nm) and 0.89 fc on joints 3-6.
 
     >>> round(friction_smoothing(Arm.default()) * 1e3, 2)  # mrad/s: 2.5 x 1.92 mrad/s (joints 3-6, 4 ms window)
     4.79
