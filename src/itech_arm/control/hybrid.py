@@ -175,7 +175,9 @@ class ForceGains:
     ``touch_damping`` (1/s) more (one-sided: a closing pen is stopped with the authority the motors have, and let
     go once stopped), as far as the loop allows: the whole rate gain times the loop's reaction time (control
     period plus delays) stays within 1, so that with a slow or delayed loop the extra braking fades out rather
-    than chatter. ``approach_speed`` (m/s): how fast the pen looks beyond the predicted surface when a stroke's
+    than chatter; where it fades, the closing is braked instead by the room left before the force aimed at (the
+    deceleration ``v^2 / (2 room)`` that stops it there, at most ``stop_deceleration`` m/s^2, on the state
+    predicted across the delays). ``approach_speed`` (m/s): how fast the pen looks beyond the predicted surface when a stroke's
     contact is expected and not felt (``search_speed`` where the surface observer has no model)."""
 
     omega: float = 60.0
@@ -190,6 +192,7 @@ class ForceGains:
     touch_hold: float = 0.3
     brake_time: float = 0.1
     touch_damping: float = 300.0
+    stop_deceleration: float = 2.0
     approach_speed: float = 0.008
     search_speed: float = 0.02
 
@@ -547,6 +550,9 @@ class Hybrid(Controller):
         a_n = ff + w * w * (d_cmd - d) + 2.0 * g.zeta * w * (v_cmd - v)
         if ob.t_now - ob.contact_since < g.brake_time and v > v_cmd:  # a contact begins: brake the closing speed
             a_n -= self._touch_damping * (v - v_cmd)
+            if self._touch_damping < g.touch_damping:  # the loop cannot afford that rate gain: brake by the room
+                room = max(d_cmd - d, 1e-5)  # m of penetration left before the force aimed at
+                a_n = min(a_n, ff - min((v - v_cmd) ** 2 / (2.0 * room), g.stop_deceleration))
         return a_n
 
     # --- internals ----------------------------------------------------------------------------------
