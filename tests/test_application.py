@@ -496,6 +496,42 @@ def test_a_touch_down_on_a_slow_plate_is_not_shaken_by_the_rate_estimates_counts
     assert not missed_targets(m)
 
 
+def test_a_touch_on_a_slow_loop_is_braked_by_the_room_left_before_the_force_aimed_at(learned_IT) -> None:  # type: ignore[no-untyped-def]
+    """Where the loop's reaction cuts the touch's extra rate gain (250 Hz with 2 + 2 ms, jitter 1 ms: cut to
+    nothing), a closing pen is braked by the deceleration that stops it within the penetration left before the
+    force aimed at, ``v^2 / (2 room)``, up to ``stop_deceleration``; at 1 kHz (the extra rate gain whole) the law
+    is the PD with it, unchanged. (On the bus-like loop the word's light first touch on a slow plate, 10 mm/s of
+    closing, went 1.58 -> 1.41 x its one-period bound.)"""
+    from itech_arm.tasks.apply import build
+
+    learned, _ = learned_IT
+    laws = {}
+    for name, bus in (("bus", BusTiming(rate=250.0, ft_delay=0.002, command_delay=0.002, jitter=0.001)), ("1kHz", None)):
+        a = build(ARM, learned, ApplySetup(Still(), bus=bus))
+        with a.opened:
+            ctrl = a.controller
+            ob, c, g = ctrl.observer, ctrl.contact, ctrl.gains
+            k = ctrl.first_press_index
+            ob.t_now, ob.contact_since = 1.0, 0.996  # a contact began 4 ms ago
+            ob.penetration, ob.penetration_rate = 1.2 / c.stiffness, 0.010  # 1.2 N, closing at 10 mm/s
+            ctrl._inflight.clear()
+            f_cmd = 1.5
+            v_cmd = float(ctrl.f_ref_rate[k]) / c.stiffness
+            d_cmd = (f_cmd - c.damping * v_cmd) / c.stiffness
+            w = g.omega
+            pd = w * w * (d_cmd - ob.penetration) + 2.0 * g.zeta * w * (v_cmd - ob.penetration_rate)
+            laws[name] = (ctrl.force_law(f_cmd, k, 0.0), pd, ctrl._touch_damping, g, d_cmd - ob.penetration, v_cmd)
+    a_n, pd, damping, g, room, v_cmd = laws["1kHz"]
+    assert damping == g.touch_damping
+    assert a_n == pytest.approx(pd - damping * (0.010 - v_cmd), abs=1e-9)
+    a_n, pd, damping, g, room, v_cmd = laws["bus"]
+    assert damping < g.touch_damping
+    stop = min((0.010 - v_cmd) ** 2 / (2.0 * room), g.stop_deceleration)
+    assert stop > -(pd - damping * (0.010 - v_cmd)) + 0.2  # m/s^2: more than the PD's own braking asks
+    assert a_n == pytest.approx(min(pd - damping * (0.010 - v_cmd), -stop), abs=1e-9)
+    assert a_n < pd - damping * (0.010 - v_cmd) - 0.2
+
+
 def test_hybrid_follows_the_moving_plate_after_the_probe(learned_IT) -> None:  # type: ignore[no-untyped-def]
     learned, _ = learned_IT
     m = apply(ARM, learned, ApplySetup(probe=5.0))
