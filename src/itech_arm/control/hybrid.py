@@ -31,6 +31,9 @@ saturate: the pen brakes with all the authority it has, which is what bounds the
 While the law presses, the joints' friction feedforward is taken at the rate the command will meet (the measured
 rate plus the law's normal acceleration over the loop's reaction): on the measured rate alone it pushed the old
 way while the joints reversed, and a pen stopped against a plate coming at it kept pressing (docs/contact.md).
+Its Coulomb sign is smoothed over a few counts of the drives' rate estimate (:func:`friction_smoothing`): over
+one count it jumped by several Nm whenever the estimate stepped, and a touch-down on a slowly moving plate was
+late and shaken by it (docs/contact.md).
 
 **The position law** (:meth:`Hybrid.position_law`) is the task-space PID of stage 2 (computed torque), on the
 in-plane coordinates and the orientation always, and along the normal between letters.
@@ -82,6 +85,7 @@ from itech_arm.control.compensation import SensorRebias, ToolCompensation, exter
 from itech_arm.control.reference import TaskReference
 from itech_arm.control.surface import ContactModel, ForceLine, SurfaceObserver
 from itech_arm.control.task_space import Stage2Gains, TaskSpace
+from itech_arm.kinematics.encoders import rate_resolution
 from itech_arm.robot import Command, Controller, Mode, State, diagnostics
 
 FloatArray = NDArray[np.float64]
@@ -131,6 +135,23 @@ def selection_matrices(f_r: float, f_s: float, threshold: float = 0.0) -> tuple[
     return S, np.eye(6) - S  # Eq. 35: S' = I - S
 
 
+FRICTION_COUNTS = 2.5  # the smooth Coulomb sign spans this many counts of the coarsest joint's rate estimate
+
+
+def friction_smoothing(arm: Arm, counts: float = FRICTION_COUNTS) -> float:
+    """The Coulomb sign's smoothing ``v_eps`` (rad/s) of the hybrid's friction feedforward (beyond the paper):
+    ``counts`` steps of the drives' velocity estimate on the coarsest joint
+    (:func:`itech_arm.kinematics.encoders.rate_resolution`), and never less than :class:`FrictionCompensation`'s
+    default. A rate that moves by one count then moves ``fc tanh(qd / v_eps)`` by at most ``fc / counts``, where
+    over the default 2 mrad/s, about one count, a count across zero moved it by 0.58 fc on joints 1-2 (2.9 Nm of
+    their 5 Nm) and 0.89 fc on joints 3-6.
+
+    >>> round(friction_smoothing(Arm.default()) * 1e3, 2)  # mrad/s: 2.5 x 1.92 mrad/s (joints 3-6, 4 ms window)
+    4.79
+    """
+    return max(2e-3, counts * float(np.max(rate_resolution(arm.description))))
+
+
 class ReferenceUpdate:
     """Eq. 38: ``x_r <- x_r - int e_y u(f_s) u(|e_y| - eps) dt`` with ``e = x_r - x``: while in contact and the
     normal position error exceeds the dead band ``eps`` (m), the reference follows the plate, so that moves
@@ -169,7 +190,9 @@ class ForceGains:
     ``touch_damping`` (1/s) more (one-sided: a closing pen is stopped with the authority the motors have, and let
     go once stopped), as far as the loop allows: the whole rate gain times the loop's reaction time (control
     period plus delays) stays within 1, so that with a slow or delayed loop the extra braking fades out rather
-    than chatter. ``approach_speed`` (m/s): how fast the pen looks beyond the predicted surface when a stroke's
+    than chatter; where it fades, the closing is braked instead by the room left before the force aimed at (the
+    deceleration ``v^2 / (2 room)`` that stops it there, at most ``stop_deceleration`` m/s^2, on the state
+    predicted across the delays). ``approach_speed`` (m/s): how fast the pen looks beyond the predicted surface when a stroke's
     contact is expected and not felt (``search_speed`` where the surface observer has no model)."""
 
     omega: float = 60.0
@@ -184,6 +207,7 @@ class ForceGains:
     touch_hold: float = 0.3
     brake_time: float = 0.1
     touch_damping: float = 300.0
+    stop_deceleration: float = 2.0
     approach_speed: float = 0.008
     search_speed: float = 0.02
 
@@ -535,7 +559,7 @@ class Hybrid(Controller):
         self.eq38 = ReferenceUpdate(eps, self.dt, self.gains.threshold)
         self.limits = TorqueLimits(arm)
         self.saturation = self.limits.saturation
-        self.friction = FrictionCompensation(arm)
+        self.friction = FrictionCompensation(arm, v_eps=friction_smoothing(arm))
         self._dx = np.zeros(6)  # (the task rate's change the friction feedforward is taken at: _friction_rate)
         self.wrench_limit = np.array([30.0, 30.0, 30.0, 3.0, 3.0, 3.0])  # an impact must not become a torque kick
         self.compiled = compiled
@@ -891,6 +915,9 @@ class Hybrid(Controller):
         a_n = ff + w * w * (d_cmd - d) + 2.0 * g.zeta * w * (v_cmd - v)
         if ob.t_now - ob.contact_since < g.brake_time and v > v_cmd:  # a contact begins: brake the closing speed
             a_n -= self._touch_damping * (v - v_cmd)
+            if self._touch_damping < g.touch_damping:  # the loop cannot afford that rate gain: brake by the room
+                room = max(d_cmd - d, 1e-5)  # m of penetration left before the force aimed at
+                a_n = min(a_n, ff - min((v - v_cmd) ** 2 / (2.0 * room), g.stop_deceleration))
         return a_n
 
     # --- internals ----------------------------------------------------------------------------------
