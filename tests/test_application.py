@@ -506,7 +506,8 @@ def test_a_touch_on_a_slow_loop_is_braked_by_the_room_left_before_the_force_aime
 
     learned, _ = learned_IT
     laws = {}
-    for name, bus in (("bus", BusTiming(rate=250.0, ft_delay=0.002, command_delay=0.002, jitter=0.001)), ("1kHz", None)):
+    bus_like = BusTiming(rate=250.0, ft_delay=0.002, command_delay=0.002, jitter=0.001)
+    for name, bus in (("bus", bus_like), ("1kHz", None)):
         a = build(ARM, learned, ApplySetup(Still(), bus=bus))
         with a.opened:
             ctrl = a.controller

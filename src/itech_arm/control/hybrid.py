@@ -192,8 +192,9 @@ class ForceGains:
     period plus delays) stays within 1, so that with a slow or delayed loop the extra braking fades out rather
     than chatter; where it fades, the closing is braked instead by the room left before the force aimed at (the
     deceleration ``v^2 / (2 room)`` that stops it there, at most ``stop_deceleration`` m/s^2, on the state
-    predicted across the delays). ``approach_speed`` (m/s): how fast the pen looks beyond the predicted surface when a stroke's
-    contact is expected and not felt (``search_speed`` where the surface observer has no model)."""
+    predicted across the delays). ``approach_speed`` (m/s): how fast the pen looks beyond the predicted surface
+    when a stroke's contact is expected and not felt (``search_speed`` where the surface observer has no
+    model)."""
 
     omega: float = 60.0
     zeta: float = 1.0
