@@ -9,9 +9,36 @@ import numpy as np
 from numpy.typing import NDArray
 
 from itech_arm.arm import Arm
+from itech_arm.compiled import kernel
 from itech_arm.kinematics import euler
 
 FloatArray = NDArray[np.float64]
+
+
+@kernel
+def sample_between(samples: FloatArray, s: float, last: int, out: FloatArray) -> None:
+    """The packed reference rows (``samples``: one row a sample, ``last`` the last row's index) at the fractional
+    sample index ``s``, linearly interpolated between the two rows around it and held at the ends, into ``out``:
+    the reference between its samples, where a controller that predicts across a delay asks for it (Eq. 30-33
+    at the predicted time, :class:`~itech_arm.control.teaching.Stage2`).
+
+    >>> rows = np.array([[0.0, 10.0], [1.0, 30.0], [2.0, 20.0]])
+    >>> out = np.empty(2)
+    >>> sample_between(rows, 1.25, 2, out); out.tolist()
+    [1.25, 27.5]
+    >>> sample_between(rows, -0.5, 2, out); out.tolist(), (sample_between(rows, 7.0, 2, out), out.tolist())[1]
+    ([0.0, 10.0], [2.0, 20.0])
+    """
+    if s <= 0.0 or last == 0:
+        out[:] = samples[0]
+        return
+    if s >= last:
+        out[:] = samples[last]
+        return
+    k = int(s)
+    f = s - k
+    for i in range(out.shape[0]):
+        out[i] = samples[k, i] + f * (samples[k + 1, i] - samples[k, i])
 
 
 @dataclass(frozen=True)
@@ -55,6 +82,20 @@ class TaskReference:
         """``(x, x_dot, x_ddot)`` at the sample nearest to time ``t`` (see :meth:`index`)."""
         k = self.index(t)
         return self.x[k], self.xd[k], self.xdd[k]
+
+    def between(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(x, x_dot, x_ddot)`` at time ``t`` (s) linearly interpolated between the samples around it, held at
+        the ends (:func:`sample_between`; :meth:`at` takes the nearest sample).
+
+        >>> z = np.zeros((3, 6))
+        >>> ref = TaskReference(np.arange(3) * 0.01, np.arange(18.0).reshape(3, 6), z, z, z)
+        >>> float(ref.between(0.0125)[0][0]), float(ref.at(0.0125)[0][0])
+        (7.5, 6.0)
+        """
+        t0, rate, last = self._index
+        row = np.empty(18)
+        sample_between(self.samples, (t - t0) * rate, last, row)
+        return row[:6], row[6:12], row[12:]
 
     @property
     def samples(self) -> FloatArray:

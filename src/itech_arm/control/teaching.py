@@ -36,7 +36,7 @@ from itech_arm.compiled import array, entry, kernel, vector
 from itech_arm.control import task_space
 from itech_arm.control.actuation import FrictionCompensation, TorqueLimits, actuate, actuation_parameters
 from itech_arm.control.compensation import ToolCompensation, external_frame0
-from itech_arm.control.reference import TaskReference
+from itech_arm.control.reference import TaskReference, sample_between
 from itech_arm.control.task_space import Stage2Gains, TaskSpace
 from itech_arm.robot import Command, Controller, Mode, State, diagnostics
 
@@ -206,8 +206,8 @@ class Stage1(Controller):
 # Stage2's buffer: F_s (its diagnostics record), the integral of the task error, qdd, the command; its parameters:
 # K_P, K_D, K_I, dt, the reference's (t0, rate, last), compensate_contact, the tool, the actuation
 S2_FS, S2_INTEGRAL, S2_QDD, S2_OUT, S2_BUFFER = 0, 6, 12, 18, 24
-S2_KP, S2_KD, S2_KI, S2_DT, S2_T0, S2_RATE, S2_LAST, S2_COMPENSATE, S2_CTOOL, S2_RTS, S2_TOOL, S2_ACT = (
-    0, 6, 12, 18, 19, 20, 21, 22, 23, 26, 35, 41,
+S2_KP, S2_KD, S2_KI, S2_DT, S2_T0, S2_RATE, S2_LAST, S2_BETWEEN, S2_COMPENSATE, S2_CTOOL, S2_RTS, S2_TOOL, S2_ACT = (
+    0, 6, 12, 18, 19, 20, 21, 22, 23, 24, 27, 36, 42,
 )  # fmt: skip
 
 
@@ -216,22 +216,30 @@ def eq30_33_acceleration(
     t: float, qd: FloatArray, J: FloatArray, p_tool: FloatArray, R: FloatArray, bias: FloatArray,
     samples: FloatArray, p: FloatArray, ts: FloatArray, buf: FloatArray,
 ) -> None:  # fmt: skip
-    """Stage 2's law up to the joint accelerations: the reference sample nearest ``t`` (``samples``: [x, x_dot,
-    x_ddot] per tick), the pose vector and its rate (:func:`~itech_arm.control.task_space.task_state`, Eq. 30,
-    33, Euler branch nearest the reference's), the task error ``dx = x_ref - x`` and its integral, the PID
-    acceleration ``a = x_ddot_ref + K_P dx + K_D (x_dot_ref - x_dot) + K_I int dx`` and ``qdd = J^-1 ([p_ddot;
-    R T(phi) phi_ddot] - Jdot qd)`` (Eq. 31) into ``buf[S2_QDD:]``."""
-    k = int((t - p[S2_T0]) * p[S2_RATE] + 0.5)
+    """Stage 2's law up to the joint accelerations: the reference at ``t`` (``samples``: [x, x_dot, x_ddot] per
+    tick; the sample nearest ``t``, or with ``p[S2_BETWEEN]`` interpolated between the two around it,
+    :func:`~itech_arm.control.reference.sample_between`), the pose vector and its rate
+    (:func:`~itech_arm.control.task_space.task_state`, Eq. 30, 33, Euler branch nearest the reference's), the
+    task error ``dx = x_ref - x`` and its integral, the PID acceleration ``a = x_ddot_ref + K_P dx + K_D
+    (x_dot_ref - x_dot) + K_I int dx`` and ``qdd = J^-1 ([p_ddot; R T(phi) phi_ddot] - Jdot qd)`` (Eq. 31) into
+    ``buf[S2_QDD:]``."""
+    s = (t - p[S2_T0]) * p[S2_RATE]
     last = int(p[S2_LAST])
-    k = 0 if k < 0 else (last if k > last else k)
-    task_space.task_state(J, p_tool, R, qd, samples[k, 3:6], True, ts)
+    r = np.empty(18)
+    if p[S2_BETWEEN] != 0.0:
+        sample_between(samples, s, last, r)
+    else:
+        k = int(s + 0.5)
+        k = 0 if k < 0 else (last if k > last else k)
+        r[:] = samples[k]
+    task_space.task_state(J, p_tool, R, qd, r[3:6], True, ts)
     a = np.empty(6)
     for i in range(6):
-        e = samples[k, i] - ts[task_space.X + i]
+        e = r[i] - ts[task_space.X + i]
         integral = buf[S2_INTEGRAL + i] + e * p[S2_DT]
         buf[S2_INTEGRAL + i] = integral
-        pid = p[S2_KP + i] * e + p[S2_KD + i] * (samples[k, 6 + i] - ts[task_space.XD + i]) + p[S2_KI + i] * integral
-        a[i] = samples[k, 12 + i] + pid  # the PID sets the task acceleration
+        pid = p[S2_KP + i] * e + p[S2_KD + i] * (r[6 + i] - ts[task_space.XD + i]) + p[S2_KI + i] * integral
+        a[i] = r[12 + i] + pid  # the PID sets the task acceleration
     task_space.joint_acceleration(a, ts, R, bias, J, buf[S2_QDD : S2_QDD + 6])
 
 
@@ -299,6 +307,32 @@ def rolled_forward(
     return q, qd
 
 
+def held_forward(
+    q: FloatArray, qd: FloatArray, inflight: Sequence[FloatArray], delay: float, hold: float, dt: float
+) -> tuple[FloatArray, FloatArray]:
+    """Joint positions (rad) and rates (rad/s) ``delay + hold`` s on: :func:`rolled_forward` over the commands
+    in flight for exactly the command's transport ``delay`` (with a delay of ``m`` periods or less, the newest
+    ``m`` commands: the oldest acts for what remains of it, each other for a period; nothing else acts before
+    the new command arrives), then ``hold`` s at the rate reached (how far into its own period the new
+    command is aimed; its own acceleration is what the law is about to choose, so none is assumed). With one
+    period of delay and half a period of hold the law aims at the middle of the period its command will act
+    in; a PD at omega on the double integrator so predicted is the delay-free loop behind a zero-order hold,
+    stable for omega T < 1 (beyond the paper: stage 2's predictor, :class:`Stage2` with ``hold``).
+
+    >>> q, qd = held_forward(np.zeros(6), np.full(6, 0.1), [np.full(6, 10.0)], 0.01, 0.005, 0.01)
+    >>> round(float(q[0]), 6), round(float(qd[0]), 6)  # 10 ms: 0.1 t + 10 t^2 / 2, then 5 ms at 0.2 rad/s
+    (0.0025, 0.2)
+    >>> held_forward(np.zeros(6), np.ones(6), [], 0.0, 0.005, 0.01)[0][0]  # no delay: only the hold
+    np.float64(0.005)
+    """
+    if delay > 0.0 and inflight:
+        q, qd = rolled_forward(q, qd, inflight, delay, dt)
+    else:
+        q, qd = q.copy(), qd.copy()
+    q += qd * hold
+    return q, qd
+
+
 class Stage2(Controller):
     """Stiff task-space replay (Fig. 6; Eq. 30-33) with contact-force compensation through J^T.
 
@@ -319,6 +353,20 @@ class Stage2(Controller):
     with the joint accelerations of the commands already on their way (a Smith predictor on the controller's
     own model), against the reference at that time. Without it the stiff replay's loop, at K = 1, sees a 4 ms
     command delay as phase lag: 2.52 -> 3.04% learned-force error (realistic sensing, 1 kHz).
+
+    ``hold`` (s, beyond the paper): how far into its own period (a zero-order hold) the command is aimed, half
+    a period for its mean. Given, ``command_delay`` is the transport alone and the prediction is
+    :func:`held_forward`: the commands in flight over exactly that delay (they are all that acts on the arm
+    until the new one arrives), then the hold at the rate reached (the new command's own share is not known
+    yet), against the reference interpolated to that time (:meth:`TaskReference.between`). ``None`` (default)
+    keeps the first form, which learn uses for the ideal 1 kHz loop (its figures unchanged bit for bit): the
+    whole ``command_delay`` rolled over the newest commands, the oldest first, against the nearest sample. At
+    one 1 ms period that is close to the same thing; at 100 Hz with a period of command delay it is not: it
+    rolls a command that has already acted, the new one's stand-in two periods stale, and asks the reference
+    half a period off its samples (the nearest: 5 ms early or late). The word I at 100 Hz with 10 ms of
+    command delay and 3 ms of sensor delay: 3.05 -> 1.75%; 125 Hz, 8 ms: 2.12 -> 1.34% (K = 1, realistic
+    sensing). (The newest command as the stand-in for the new one over the hold, the first form's choice at
+    1 kHz, diverged there.)
     """
 
     def __init__(
@@ -334,6 +382,7 @@ class Stage2(Controller):
         payload_kg: float = 0.0,
         dt: float | None = None,
         command_delay: float = 0.0,
+        hold: float | None = None,
         compiled: bool = True,
     ) -> None:
         if law not in ("ct", "pid"):
@@ -358,6 +407,8 @@ class Stage2(Controller):
             dt = float(reference.t[1] - reference.t[0]) if len(reference.t) > 1 else 1e-3
         self._dt = dt
         self.command_delay = max(float(command_delay), 0.0)
+        self.hold = None if hold is None else max(float(hold), 0.0)
+        self._predicts = self.command_delay > 0.0 or bool(self.hold)
         # the joint accelerations (rad/s^2) of the commands on their way to the drives, oldest first
         self._inflight: deque[FloatArray] = deque(maxlen=max(1, math.ceil(self.command_delay / dt - 1e-9)))
         self.friction = FrictionCompensation(arm, friction)
@@ -373,7 +424,8 @@ class Stage2(Controller):
         self._qd_typed: FloatArray | None = None
         self._wrench_typed: FloatArray | None = None
         self._p = np.r_[
-            self.kp, self.kd, self.ki, self._dt, t0, rate, last, float(compensate_contact), self.ts.c_tool,
+            self.kp, self.kd, self.ki, self._dt, t0, rate, last, float(self.hold is not None),
+            float(compensate_contact), self.ts.c_tool,
             self.ts.R_ts.ravel(), self.comp.packed, actuation_parameters(self.friction, self.limits),
         ]  # fmt: skip
 
@@ -383,8 +435,12 @@ class Stage2(Controller):
 
     def predicted(self, state: State) -> State:
         """The state the next command will meet, ``command_delay`` s on (itself without a delay):
-        :func:`rolled_forward` over the commands on their way."""
+        :func:`rolled_forward` over the commands on their way; with ``hold``, :func:`held_forward`, that much
+        further on."""
         d = self.command_delay
+        if self.hold is not None:
+            q, qd = held_forward(state.q, state.qd, self._inflight, d, self.hold, self._dt)
+            return State(state.t + d + self.hold, q, qd, state.wrench)
         if d <= 0.0:
             return state
         q, qd = rolled_forward(state.q, state.qd, self._inflight, d, self._dt)
@@ -393,7 +449,7 @@ class Stage2(Controller):
     def update(self, state: State) -> Command:
         if not self.compiled or self.law != "ct":
             return self.update_plain(state)
-        if self.command_delay > 0.0:
+        if self._predicts:
             state = self.predicted(state)
         t, q, qd, wrench = state
         if qd is not self._qd_typed or wrench is not self._wrench_typed:  # (a backend's own arrays: checked once)
@@ -441,10 +497,10 @@ class Stage2(Controller):
 
     def update_plain(self, state: State) -> Command:
         """Eq. 30-33 in numpy (what the compiled :meth:`update` is tested against; the ``pid`` law runs here)."""
-        if self.command_delay > 0.0:
+        if self._predicts:
             state = self.predicted(state)
         ts = self.ts
-        x_ref, xd_ref, xdd_ref = self.ref.at(state.t)
+        x_ref, xd_ref, xdd_ref = self.ref.at(state.t) if self.hold is None else self.ref.between(state.t)
         ts.update(state.q, state.qd, x_ref[3:])
         e = x_ref - ts.x
         self._integral += e * self._dt

@@ -391,25 +391,34 @@ def build_stage2(
     """The stage-2 world from ``backend`` (the demonstration's plate, the arm where the demonstration started;
     behind the bus model when ``setup.bus`` has delays or another rate; the sensor tared) and Eq. 30-33."""
     ref = TaskReference.from_joints(arm, demo["t"], demo["q"], demo["qd"])
+    scene = SceneConfig(plate=plate)
+    # behind a bus model the physics keeps its own step (as apply's and the impedance circle's): a bus around a
+    # simulator stepping at the control rate rounds every delay up to a whole control period (a 3 ms sensor delay
+    # at 100 Hz became 10 ms, which the learned force's re-timing by 3 ms then left 7 ms late: 1.93 -> 3.79%)
     opened = open_robot(
         backend,
         arm,
-        SceneConfig(plate=plate),
+        scene,
         rate=demo.rate,
         q0=demo["q"][0],
         qd0=demo["qd"][0],
         seed=setup.seed,
         bus=setup.bus,
+        physics_rate=None if setup.bus is None else 1.0 / scene.timestep,
         label=f"learn-K{setup.K:g}",
     )
     timing = opened.timing or setup.bus or BusTiming(rate=demo.rate)  # (hardware: the robot's measured delays)
     # the delay the Smith predictor assumes: the command acts the encoders' and the bus's delay after the state it
     # was computed from (jitter halved), and, held over its period, half a period later on average (the zero-order
-    # hold; ITECH, K = 1, realistic sensing: 1 kHz 1.73 -> 1.53%, 250 Hz 2.10 -> 1.58%, bus-like 1.90 -> 1.60%)
+    # hold; ITECH, K = 1, realistic sensing: 1 kHz 1.73 -> 1.53%, 250 Hz 2.10 -> 1.58%, bus-like 1.90 -> 1.60%).
+    # Behind a bus (any loop but the ideal 1 kHz one, whose figures stay as they were) the two are told apart:
+    # the commands in flight rolled over the delay alone, then the hold, against the reference interpolated
+    # (Stage2's hold; the word I, 100 Hz, 10 ms command and 3 ms sensor delay: 3.05 -> 1.75%)
     dt = opened.robot.dt
+    delay = timing.encoder_delay + timing.command_delay + timing.jitter / 2
     ctrl = Stage2(
-        arm, ref, setup.K, setup.gains, law=setup.law, compensate_contact=setup.compensate_contact,
-        dt=dt, command_delay=timing.encoder_delay + timing.command_delay + timing.jitter / 2 + dt / 2,
+        arm, ref, setup.K, setup.gains, law=setup.law, compensate_contact=setup.compensate_contact, dt=dt,
+        command_delay=delay + dt / 2 if timing.ideal else delay, hold=None if timing.ideal else dt / 2,
     )  # fmt: skip
     return opened, ctrl
 
