@@ -19,6 +19,7 @@ from itech_arm.robot import State
 from itech_arm.run import demo_file as recording
 from itech_arm.run.backend import Backend
 from itech_arm.sim import PlateConfig
+from itech_arm.sim.bus import BusTiming
 from itech_arm.tasks.demonstrations import from_csv, from_svg, star, word
 from itech_arm.tasks.two_stage import LearnSetup, TeachSetup, learn, teach
 
@@ -99,6 +100,30 @@ def test_stage2_acts_on_the_state_its_delayed_command_will_meet(demo_I, monkeypa
     _, blind = learn(ARM, rec, delayed, backend=EXACT)
     assert told["mean_relative_error"] < blind["mean_relative_error"] - 0.002
     assert told["mean_relative_error"] <= 0.02
+
+
+@pytest.fixture(scope="module")
+def demo_I_100() -> recording.Recording:
+    """The word I taught at 100 Hz (as the hil stack's FC23 cycle carries it)."""
+    return teach(ARM, TeachSetup(word("I"), rate=100.0))[0]
+
+
+@pytest.mark.parametrize(("rate", "delay_ms"), [(100.0, 10.0), (125.0, 8.0)])
+def test_stage2_at_the_buss_rate_with_a_period_of_command_delay_learns_within_target(
+    demo_I_100: recording.Recording, rate: float, delay_ms: float
+) -> None:
+    """The hil stack's FC23 cycle: the command acts a control period after the state it was computed from, and
+    the wrist sensor's reading is 3 ms old. Stage 2 told that delay predicts across it (the commands in flight
+    over the delay alone, then half the hold, against the reference interpolated: ``Stage2(hold=)``) and keeps
+    the paper's 2% at K = 1 (the word I: 1.75% at 100 Hz, 1.34% at 125 Hz). Before, at 100 Hz, 3.79%: the bus
+    model around a simulator stepping at 100 Hz had made the 3 ms sensor delay 10 ms, and with that mended the
+    predictor rolled a command that had already acted and asked the reference half a period off its samples
+    (3.05%). (At 125 Hz the old code's 8 ms sensor delay happened to give 1.11%; mended alone, 2.12%.) The
+    recording taught at 100 Hz is replayed at 125 Hz here (its reference interpolated between its samples)."""
+    bus = BusTiming(rate=rate, ft_delay=0.003, command_delay=delay_ms * 1e-3)
+    _, m = learn(ARM, demo_I_100, LearnSetup(K=1.0, bus=bus))
+    assert sum(m["torque_saturated_ticks"]) == 0
+    assert m["mean_relative_error"] <= 0.02, m["mean_relative_error"]
 
 
 def test_stage2_removes_the_sensors_drift_since_its_tare_at_the_lifts(demo_I) -> None:  # type: ignore[no-untyped-def]
