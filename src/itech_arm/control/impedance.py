@@ -13,11 +13,25 @@ and the joint torques come from a task-space PD through the transposed Jacobian 
 
 with ``X = [p; phi]`` (ZYX Euler angles, the orientation part turned into a moment by T^-T as in Eq. 32).
 :func:`modification_gains` picks K_F1, K_F2 for a desired stiffness K_d and damping D_d along each axis.
+
+**At a slow loop** (beyond the paper, whose loop ran fast): the gains are ours, tuned at 1 kHz, and the law has
+no inertia compensation, so each task coordinate's PD acts on the arm's own task-space mass (its operational
+inertia: 8-160 kg here, the joints' reflected rotor inertia), and along the normal the reference modification
+closes a second loop through the stiff contact (stiffness ``K_1 K_F1 k`` with ``K_1 K_F1 = 375``). Behind a
+zero-order hold of period T each must stay within its loop's reach, as the hybrid controller's laws do
+(:func:`within_reach`: the damping rate ``K_2 / m`` below ``DAMPING_REACH / T``, the natural frequency below
+``STIFFNESS_REACH / T``, the contact loop's below ``CONTACT_REACH / T``; the desired impedance ``K_d, D_d``
+kept), and a command delay is predicted across (:class:`Impedance` with ``predict``: the joint state rolled
+forward over the commands in flight through the model's forward dynamics, :func:`forward_over`, and the
+contact force over the same time from the surface the sensor saw and its rate, :class:`SurfaceRate`). At
+1 kHz with no delay nothing changes.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import math
+from collections import deque
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,6 +49,10 @@ from itech_arm.robot import Command, Controller, Mode, State, diagnostics
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 TaskRef = Callable[[float], tuple[FloatArray, FloatArray]]
+
+DAMPING_REACH = 0.9  # a coordinate's damping rate K_2 / m x period at most (a held rate loop is deadbeat at 1)
+STIFFNESS_REACH = 0.8  # its natural frequency sqrt(K_1 / m) x period at most (a held PD is stable below 1)
+CONTACT_REACH = 0.35  # the loop through the contact, sqrt(K_1 K_F1 k / m) x period at most (1 kHz: 0.17)
 
 # Impedance's buffer: F (its diagnostics record), the command; its parameters: K_1, K_2, K_F1, K_F2, the tool,
 # the actuation
@@ -123,20 +141,170 @@ class ImpedanceGains:
         return ImpedanceGains(K1, K2, KF1, KF2)
 
 
+def within_reach(
+    gains: ImpedanceGains, mobility: ArrayLike, dt: float, environment_stiffness: float = 0.0
+) -> ImpedanceGains:
+    """Eq. 41's gains as a loop of period ``dt`` (s) can hold them, on an arm whose task coordinates have the
+    ``mobility`` (the diagonal of the inverse operational inertia ``(J D^-1 J^T)``, 1/kg and 1/(kg m^2)): each
+    coordinate's damping rate ``K_2 mu`` within ``DAMPING_REACH / dt`` and natural frequency ``sqrt(K_1 mu)``
+    within ``STIFFNESS_REACH / dt`` (the gain lowered where it is beyond); along a compliant coordinate (``K_F1
+    > 0``) against an environment of ``environment_stiffness`` (N/m; 0: not known, not limited), the loop the
+    modified reference closes through the contact, ``sqrt(K_1 K_F1 k mu)``, within ``CONTACT_REACH / dt``: there
+    ``K_1`` is lowered, ``K_2 = D_d K_1 / K_d`` (no reference modification of the rate), and ``K_F1, K_F2``
+    recomputed (:func:`modification_gains`), so that the desired first-order impedance ``K_d, D_d`` (Eq. 40) is
+    what it was. The gains themselves (the same object) where nothing is beyond reach.
+
+    >>> g = ImpedanceGains.compliant_along(1, 80.0, 40.0)
+    >>> mu = [0.13, 0.008, 0.105, 0.86, 0.84, 1.66]
+    >>> within_reach(g, mu, 0.001, 10_000.0) is g  # 1 kHz: unchanged
+    True
+    >>> h = within_reach(g, mu, 0.01, 10_000.0)  # 100 Hz
+    >>> [round(float(v)) for v in h.K2[:3]], round(float(h.K1[1]))
+    ([692, 612, 857], 1225)
+    >>> k1, kf1 = float(h.K1[1]), float(h.KF1[1])
+    >>> round(1.0 / (kf1 + 1.0 / k1), 6)  # the desired stiffness K_d kept
+    80.0
+    """
+    mu = np.asarray(mobility, dtype=np.float64)
+    if not (dt > 0.0 and mu.shape == (6,) and np.all(mu > 0.0)):
+        raise ValueError(f"expected a positive period and six positive mobilities, got {dt} s, {mu}")
+    K1, K2, KF1, KF2 = gains.K1.copy(), gains.K2.copy(), gains.KF1.copy(), gains.KF2.copy()
+    changed = False
+    compliant = KF1 > 0.0
+    for i in range(6):
+        if compliant[i] and environment_stiffness > 0.0:
+            Kd = 1.0 / (KF1[i] + 1.0 / K1[i])
+            g = 1.0 + K1[i] * KF1[i]
+            Dd = (K2[i] * g - KF2[i] * K1[i] * K2[i]) / (g * g)
+            w = CONTACT_REACH / dt
+            g_max = w * w / (environment_stiffness * mu[i])  # the modification's gain K_1 / K_d at most
+            if g > g_max:
+                K1[i] = g_max * Kd
+                K2[i] = Dd * g_max
+                kf1, kf2 = modification_gains([Kd], [Dd], [K1[i]], [K2[i]])
+                KF1[i], KF2[i] = kf1[0], kf2[0]
+                changed = True
+            continue
+        k2_max = DAMPING_REACH / (dt * mu[i])
+        k1_max = (STIFFNESS_REACH / dt) ** 2 / mu[i]
+        if K2[i] > k2_max:
+            K2[i], changed = k2_max, True
+        if K1[i] > k1_max:
+            K1[i], changed = k1_max, True
+    return ImpedanceGains(K1, K2, KF1, KF2) if changed else gains
+
+
+def forward_over(
+    model: pin.Model, data: pin.Data, q: FloatArray, qd: FloatArray, inflight: Sequence[FloatArray],
+    tau_ext: FloatArray, delay: float, dt: float,
+) -> tuple[FloatArray, FloatArray]:  # fmt: skip
+    """Joint positions (rad) and rates (rad/s) ``delay`` s on, when the torques on their way to the drives
+    (``inflight``, oldest first, one per control period ``dt``, each without the friction it compensates) act
+    with the external joint torques ``tau_ext`` (the sensed wrench through the sensor's Jacobian, held): the
+    model's forward dynamics ``qdd = D^-1 (tau + tau_ext - C qd - g)`` (Eq. 27 solved for qdd), each torque for
+    a period, the oldest for what remains of the delay (as :func:`~itech_arm.control.teaching.rolled_forward`;
+    beyond the paper: a Smith predictor for :class:`Impedance`).
+
+    >>> arm = Arm.default()
+    >>> m = arm.dynamics.model_with_payload(0.0)
+    >>> q0 = arm.home.copy()
+    >>> q, qd = forward_over(m, m.createData(), q0, np.zeros(6), [arm.gravity_torque(q0)], np.zeros(6), 0.01, 0.01)
+    >>> float(np.abs(q - q0).max()) < 1e-9, float(np.abs(qd).max()) < 1e-6  # gravity held: the arm stays
+    (True, True)
+    """
+    q, qd = q.copy(), qd.copy()
+    first = delay - (len(inflight) - 1) * dt
+    for j, tau in enumerate(inflight):
+        h = dt if j else max(min(first, dt), 0.0)
+        D = pin.crba(model, data, q)
+        b = pin.nonLinearEffects(model, data, q, qd)
+        qdd = np.linalg.solve(D, tau + tau_ext - b)
+        q += qd * h + 0.5 * qdd * (h * h)
+        qd += qdd * h
+    return q, qd
+
+
+class SurfaceRate:
+    """Where the contact surface is along a normal and how fast it moves, from what the sensors saw (beyond the
+    paper): the tool's normal position ``p`` (m) and rate ``v`` (m/s) from the encoders, the sensed normal
+    force ``f`` (N, what the world applies to the pen along the normal: negative while pressed) ``age`` s old,
+    on a contact of ``stiffness`` (N/m): the surface ``s = p - v age + f / k`` (the pen ``-f / k`` into it), its
+    rate the difference of successive surfaces low-passed by ``smoothing`` a period (0 when out of contact).
+    :meth:`force` is the contact force at a normal position ``p_ahead``, ``horizon`` s on.
+
+    >>> sr = SurfaceRate(10_000.0, 0.0, 0.01)
+    >>> for k in range(40):  # a plate at 20 mm/s, the pen 0.3 mm into it
+    ...     s = 0.02 * k * 0.01
+    ...     sr.update(s + 3e-4, 0.02, -3.0)
+    >>> round(sr.rate, 4), round(sr.force(sr.surface + 0.02 * 0.01 + 3e-4, 0.01), 3)
+    (0.02, -3.0)
+    """
+
+    def __init__(self, stiffness: float, age: float, dt: float, smoothing: float = 0.5, threshold: float = 0.3):
+        self.k, self.age, self.dt, self.smoothing, self.threshold = stiffness, age, dt, smoothing, threshold
+        self.surface = 0.0
+        self.rate = 0.0
+        self.touching = False
+
+    def update(self, p: float, v: float, f: float) -> None:
+        """One period's encoders (normal position, rate) and sensed normal force."""
+        s = p - v * self.age + f / self.k
+        touching = f < -self.threshold
+        if touching and self.touching:
+            self.rate += self.smoothing * ((s - self.surface) / self.dt - self.rate)
+        elif not touching:
+            self.rate = 0.0
+        self.surface, self.touching = s, touching
+
+    def force(self, p_ahead: float, horizon: float) -> float:
+        """The normal force (N) at the pen's normal position ``p_ahead`` against the surface ``horizon`` s after
+        the reading was made (the reading's age counted), never pulling."""
+        return min(-self.k * (p_ahead - (self.surface + self.rate * (horizon + self.age))), 0.0)
+
+
 class Impedance(Controller):
     """Eq. 41 with the modified references of Fig. 10: ``tau = J^T (K_1 dX + K_2 dX_dot) + g(q)``, plus the
     description's friction model as compensation (the real arm's harmonic drives would otherwise dominate).
 
-    Diagnostics per tick: ``contact_wrench`` (6,), the sensed wrench F (N, Nm; frame 0, pen's weight removed).
+    Diagnostics per tick: ``contact_wrench`` (6,), the sensed wrench F (N, Nm; frame 0, pen's weight removed;
+    with ``predict``, the normal force as predicted).
+
+    ``predict`` (beyond the paper): a slow loop's timing, ``(dt, command_delay, sensor_age, hold)`` (s: the
+    control period, how long a command takes to reach the drives, how old the sensed wrench is, how far into
+    its own period the command is aimed), and with ``contact``, ``(normal_axis, stiffness)`` (the task
+    coordinate along the plate normal, the contact's N/m). The law then acts on the state its command will
+    meet: the encoders' state rolled over the torques in flight through the model's forward dynamics with the
+    sensed external wrench held (:func:`forward_over`), then the hold at the rate reached, against the
+    reference at that time; and along the normal, on the contact force at that state (:class:`SurfaceRate`:
+    the surface the sensor saw, moved at its rate over the reading's age and the horizon). It runs in numpy.
+    The circle on the moving plate, 100 Hz with 10 ms of command delay and 3 ms of sensor delay, the gains kept
+    within reach (:func:`within_reach`): 6.85 mm without either (in contact 5% of the time, the torques
+    saturated), 4.8 mm with the gains alone, 0.78 mm with both (98%).
     """
 
     def __init__(
-        self, arm: Arm, reference: TaskRef, gains: ImpedanceGains, *, friction: float = 1.0, compiled: bool = True
+        self,
+        arm: Arm,
+        reference: TaskRef,
+        gains: ImpedanceGains,
+        *,
+        friction: float = 1.0,
+        compiled: bool = True,
+        predict: tuple[float, float, float, float] | None = None,
+        contact: tuple[int, float] | None = None,
     ) -> None:
         self.arm = arm
         self.reference = reference
         self.g = gains
         self.compiled = compiled
+        self.predict = predict
+        self.contact = contact
+        self._inflight: deque[FloatArray] = deque(
+            maxlen=max(1, math.ceil(predict[1] / predict[0] - 1e-9)) if predict is not None else 1
+        )
+        self._surface = (
+            SurfaceRate(contact[1], predict[2], predict[0]) if predict is not None and contact is not None else None
+        )
         self.ts = TaskSpace(arm, compiled=compiled)
         self.comp = ToolCompensation(arm)
         self.limits = TorqueLimits(arm)
@@ -152,7 +320,14 @@ class Impedance(Controller):
         ]  # fmt: skip
         self._g = self.ts.data.g  # a view of Pinocchio's data
 
+    def reset(self) -> None:
+        self._inflight.clear()
+        if self._surface is not None:
+            self._surface = SurfaceRate(self._surface.k, self._surface.age, self._surface.dt)
+
     def update(self, state: State) -> Command:
+        if self.predict is not None:
+            return self.update_predicted(state)
         if not self.compiled:
             return self.update_plain(state)
         ts = self.ts
@@ -179,3 +354,38 @@ class Impedance(Controller):
         gamma = g.K1 * (x_mod - ts.x) + g.K2 * (xd_mod - ts.x_dot)
         tau = ts.euler_force_torque(gamma, np.eye(6))  # Eq. 41 (orientation via T^-T, Eq. 32) + g(q)
         return Command(Mode.TORQUE, self.limits(tau + self.friction.plain(state.qd)))
+
+    def update_predicted(self, state: State) -> Command:
+        """Eq. 41 on the state the command will meet (``predict``; see the class docstring), in numpy."""
+        assert self.predict is not None
+        dt, delay, _, hold = self.predict  # (the sensor's age: the surface estimate's)
+        ts, g = self.ts, self.g
+        m, d = ts.model, ts.data
+        ts.update(state.q, state.qd)
+        F = self.comp.external_frame0_plain(state.wrench, ts.sensor_rotation())
+        tau_ext = ts.sensor_jacobian().T @ F  # what the world's push does to the joints
+        sr, axis = self._surface, self.contact[0] if self.contact is not None else 0
+        if sr is not None:
+            v = ts.J @ state.qd
+            sr.update(float(ts.p[axis]), float(v[axis]), float(F[axis]))
+        q, qd = (
+            forward_over(m, d, state.q, state.qd, self._inflight, tau_ext, delay, dt)
+            if delay > 0.0 and self._inflight
+            else (state.q.copy(), state.qd.copy())
+        )
+        q += qd * hold
+        x_ref, xd_ref = self.reference(state.t + delay + hold)
+        ts.update(q, qd, x_ref[3:])
+        if sr is not None and sr.touching:
+            F = F.copy()
+            F[axis] = sr.force(float(ts.p[axis]), delay + hold)
+        self.diagnostics["contact_wrench"] = F
+        x_mod = x_ref + g.KF1 * F  # Fig. 10, as in update_plain
+        xd_mod = xd_ref + g.KF2 * F
+        gamma = g.K1 * (x_mod - ts.x) + g.K2 * (xd_mod - ts.x_dot)
+        tau = ts.euler_force_torque(gamma, np.eye(6))  # Eq. 41 (orientation via T^-T, Eq. 32) + g(q)
+        friction = self.friction.plain(qd)  # at the rate the command will meet
+        out = self.limits(tau + friction)
+        if delay > 0.0:
+            self._inflight.append(out - friction)  # what moves the arm: the friction it compensates cancels
+        return Command(Mode.TORQUE, out)

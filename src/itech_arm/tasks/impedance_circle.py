@@ -19,14 +19,15 @@ from numpy.typing import NDArray
 
 from itech_arm.arm import Arm
 from itech_arm.checks import Range
-from itech_arm.control.impedance import Impedance, ImpedanceGains
+from itech_arm.control.impedance import Impedance, ImpedanceGains, within_reach
+from itech_arm.control.task_space import TaskSpace
 from itech_arm.kinematics.euler import zyx_from_matrix
 from itech_arm.run import plots
 from itech_arm.run.backend import Backend, Opened, open_robot
 from itech_arm.run.loop import Log, run
 from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_json
 from itech_arm.run.timeseries import timeseries, write_timeseries
-from itech_arm.sim import PlateConfig, SceneConfig
+from itech_arm.sim import PlateConfig, SceneConfig, SimRobot
 from itech_arm.sim.bus import BusTiming
 from itech_arm.sim.plate import PlateMotion, motion_from_name
 from itech_arm.tasks.ranges import (
@@ -179,11 +180,24 @@ def build_circle(
         physics_rate=1.0 / scene.timestep, label="impedance",
     )  # fmt: skip
     gains = ImpedanceGains.compliant_along(1, setup.stiffness, setup.damping)
-    # Eq. 41 is told no delay: a joint-state predictor over the bus's delay (as Stage2's) was tried and made the
-    # circle worse (100 Hz in the simulator's bus, 5 ms: 6.1 -> 8.6 mm; 10 ms: 6.5 -> 7.2 mm; none: 0.86 mm):
-    # the loop that the delay upsets is the force feedback through the stiff contact (K_1 K_F1 ~ 375), whose
-    # force over the delay a joint predictor does not know (docs/hardware.md, section 9)
-    return opened, Impedance(arm, ref, gains), ref
+    timing = opened.timing or bus  # (hardware: the robot's measured delays; None if told nothing)
+    if timing.ideal:  # the 1 kHz loop without delay: Eq. 41 as it was
+        return opened, Impedance(arm, ref, gains), ref
+    # a slower loop or a delay (docs/hardware.md, section 9): the gains kept within the loop's reach on the arm's
+    # own task-space mass, the contact loop's against the plate's stiffness (a user knows roughly what the pen
+    # presses on), and the command delay predicted across: the joints over the torques in flight, the contact
+    # force over the surface the sensor saw and its rate. (A joint predictor alone, without the contact's force
+    # and with the 1 kHz gains, made the circle worse: 100 Hz, 10 ms: 6.5 -> 7.2 mm.)
+    dt = opened.robot.dt
+    mobility = np.diag(np.linalg.inv(TaskSpace(arm).operational_inertia(q0)))
+    gains = within_reach(gains, mobility, dt, pc.stiffness)
+    sim = opened.sim
+    filter_hz = sim.sensor_config.filter_hz if isinstance(sim, SimRobot) else None
+    lag = 1.0 / (2.0 * math.pi * filter_hz) if filter_hz else 0.0  # the Net F/T's low-pass (hardware: measured)
+    delay = timing.encoder_delay + timing.command_delay + timing.jitter / 2
+    age = timing.ft_delay + timing.jitter / 2 + lag
+    ctrl = Impedance(arm, ref, gains, predict=(dt, delay, age, dt / 2), contact=(1, pc.stiffness))
+    return opened, ctrl, ref
 
 
 def measure_circle(
