@@ -132,6 +132,7 @@ def register(sub: Any) -> None:
         "--rate", type=common.number(RATE, "control rate"), default=None, metavar="HZ",
         help="control rate (default 1000 Hz in the simulator, whose physics keeps 1 kHz; 200 Hz on hardware)",
     )  # fmt: skip
+    common.add_bus(p, rate=False)
     common.add_out(p, "runs/impedance", "timeseries.csv, metrics.json, fig11.png and fig12.png")
     common.add_realtime(p)
     common.add_backend(p)
@@ -266,9 +267,12 @@ def cmd_impedance(args: argparse.Namespace) -> int:
     from itech_arm.tasks.impedance_circle import CircleSetup, impedance_run
 
     rate = args.rate or (200.0 if args.backend in ("hardware", "hil") else 1000.0)
+    delayed = args.ft_delay or args.command_delay or args.jitter
+    bus = common.bus_timing(argparse.Namespace(**{**vars(args), "rate": rate})) if delayed else None
     setup = CircleSetup(
-        args.plate, args.radius, args.period, args.duration, stiffness=args.stiffness, damping=args.damping, rate=rate
-    )
+        args.plate, args.radius, args.period, args.duration, stiffness=args.stiffness, damping=args.damping, rate=rate,
+        bus=bus,
+    )  # fmt: skip
     data = impedance_run(
         common.load_arm(args), setup, out=args.out, progress=not args.json, realtime=args.realtime,
         backend=common.backend(args),

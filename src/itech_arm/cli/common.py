@@ -192,15 +192,17 @@ def add_view(p: argparse.ArgumentParser, live: bool = True, background: bool | N
     p.set_defaults(func=functools.update_wrapper(recorded, handler))
 
 
-def add_bus(p: argparse.ArgumentParser) -> None:
-    """``--rate --ft-delay --command-delay --jitter``: the control loop as the bus and the sensor stream make it."""
+def add_bus(p: argparse.ArgumentParser, rate: bool = True) -> None:
+    """``--rate --ft-delay --command-delay --jitter``: the control loop as the bus and the sensor stream make it
+    (``rate=False``: the delays alone, for a command with a ``--rate`` of its own)."""
     from itech_arm.tasks.ranges import BUS_DELAY, BUS_RATE
 
     g = p.add_argument_group("bus and sensor timing (the physics keeps its own 1 ms step)")
-    g.add_argument(
-        "--rate", type=number(BUS_RATE, "control rate"), default=1000.0, metavar="HZ",
-        help="control rate, a divisor of 1000 Hz (1000, 500, 250, 200, ...)",
-    )  # fmt: skip
+    if rate:
+        g.add_argument(
+            "--rate", type=number(BUS_RATE, "control rate"), default=1000.0, metavar="HZ",
+            help="control rate, a divisor of 1000 Hz (1000, 500, 250, 200, ...)",
+        )  # fmt: skip
     for flag, what in (
         ("--ft-delay", "wrist-sensor reading delay"),
         ("--command-delay", "command delivery delay"),
