@@ -497,6 +497,38 @@ def test_impedance_circle_on_the_moving_plate(tmp_path: Path) -> None:
         assert col in header
 
 
+@pytest.mark.parametrize(("rate", "delay_ms"), [(100.0, 10.0), (125.0, 8.0)])
+def test_impedance_circle_at_the_buss_rate_with_a_period_of_command_delay(rate: float, delay_ms: float) -> None:
+    """The hil stack's FC23 cycle: a command acts a control period after its state, the wrist sensor's reading
+    3 ms old. With 1 kHz's gains and nothing predicted the circle chattered off the plate (16 s: 6.85 mm at
+    100 Hz, 5.99 at 125, in contact 5% of the time, the torques saturated); the gains within the loop's reach
+    (within_reach) and the delay predicted across (Impedance(predict=, contact=)): 0.81 and 0.78 mm, in contact
+    98%. Here 8 s with the plate moving from 2 to 6 s."""
+    bus = BusTiming(rate=rate, ft_delay=0.003, command_delay=delay_ms * 1e-3)
+    setup = CircleSetup(plate="sine", duration=8.0, plate_start=2.0, plate_stop=6.0, rate=rate, bus=bus)
+    m = impedance_run(ARM, setup)
+    assert m["rms_error_mm"] < 2.0, m["rms_error_mm"]
+    assert m["contact_fraction"] > 0.9, m["contact_fraction"]
+    assert m["max_force"] < 30.0, m["max_force"]
+
+
+def test_impedance_gains_within_a_slow_loops_reach_keep_the_desired_impedance() -> None:
+    """within_reach lowers only what a 100 Hz loop cannot hold, and the first-order impedance (K_d, D_d of Eq.
+    40, through Z(s) of modification_gains) is what it was; at 1 kHz the gains are the same object."""
+    from itech_arm.control.impedance import ImpedanceGains, within_reach
+
+    g = ImpedanceGains.compliant_along(1, 80.0, 40.0)
+    mu = np.array([0.13, 0.008, 0.105, 0.86, 0.84, 1.66])
+    assert within_reach(g, mu, 0.001, 10_000.0) is g
+    h = within_reach(g, mu, 0.01, 10_000.0)
+    assert np.all(h.K1 <= g.K1) and np.all(h.K2 <= g.K2) and h.K1[1] < g.K1[1]
+    assert np.all(h.K2 * mu * 0.01 <= 0.9 + 1e-12)
+    k1, k2, kf1, kf2 = h.K1[1], h.K2[1], h.KF1[1], h.KF2[1]
+    z = lambda s: (k1 + k2 * s) / (1 + k1 * kf1 + k2 * kf2 * s)  # noqa: E731
+    assert z(0.0) == pytest.approx(80.0)
+    assert (z(1e-6) - z(-1e-6)) / 2e-6 == pytest.approx(40.0, rel=1e-4)
+
+
 def test_apply_cli(learned_IT, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:  # type: ignore[no-untyped-def]
     _, learn_dir = learned_IT
     code = main(["apply", str(learn_dir), "--plate", "still", "--probe", "0", "--out", str(tmp_path), "--json"])
