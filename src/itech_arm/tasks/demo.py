@@ -251,9 +251,9 @@ def summary_table(d: dict[str, Any]) -> str:
             f"cycles/s when probed; every stage ran at {d['rate']:g} Hz. The controllers are tuned for 1 kHz; in the "
             "simulator's bus model the demo meets its targets at 100 Hz without delay. On the bus the FC23 cycle "
             "delays a command one period, the read-write cycle (where its two exchanges fit the period) a read's "
-            "tail and a write; stage 2 and the application are told the delays the robot measured, the impedance "
-            "circle nothing; with one period of delay the application needs 200 Hz (README, issue 12 section; "
-            "docs/hardware.md section 9).",
+            "tail and a write; stage 2, the application and the impedance circle are told the delays the robot "
+            "measured (in the simulator's bus model stage 2 and the circle meet their targets at 100-125 Hz with a "
+            "period of delay; the application needs 200 Hz: README, issue 12 section; docs/hardware.md section 9).",
         ]
     lines += ["", "every target met" if d["targets_met"] else "MISSED: " + "; ".join(d["missed"]), ""]
     return "\n".join(lines)  # (the "wrote FILES" line is the command's, after this table)
