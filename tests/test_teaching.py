@@ -119,7 +119,10 @@ def test_stage2_at_the_buss_rate_with_a_period_of_command_delay_learns_within_ta
     model around a simulator stepping at 100 Hz had made the 3 ms sensor delay 10 ms, and with that mended the
     predictor rolled a command that had already acted and asked the reference half a period off its samples
     (3.05%). (At 125 Hz the old code's 8 ms sensor delay happened to give 1.11%; mended alone, 2.12%.) The
-    recording taught at 100 Hz is replayed at 125 Hz here (its reference interpolated between its samples)."""
+    recording taught at 100 Hz is replayed at 125 Hz here (its reference interpolated between its samples).
+    The simulator's seed (the sensor's noise, offset and drift) moves the 100 Hz figure: seeds 1-3 1.75, 3.36,
+    2.04% (the second has two 0.25 N steps of stage 2's true force lasting ~0.25 s, rejected by the integral), at
+    125 Hz 1.34, 1.32, 1.82%: at 100 Hz the target holds on this seed, not on every one."""
     bus = BusTiming(rate=rate, ft_delay=0.003, command_delay=delay_ms * 1e-3)
     _, m = learn(ARM, demo_I_100, LearnSetup(K=1.0, bus=bus))
     assert sum(m["torque_saturated_ticks"]) == 0
