@@ -204,7 +204,8 @@ class Stage1(Controller):
 
 
 # Stage2's buffer: F_s (its diagnostics record), the integral of the task error, qdd, the command; its parameters:
-# K_P, K_D, K_I, dt, the reference's (t0, rate, last), compensate_contact, the tool, the actuation
+# K_P, K_D, K_I, dt, the reference's (t0, rate, last), whether it is interpolated (hold given), compensate_contact,
+# the tool, the actuation
 S2_FS, S2_INTEGRAL, S2_QDD, S2_OUT, S2_BUFFER = 0, 6, 12, 18, 24
 S2_KP, S2_KD, S2_KI, S2_DT, S2_T0, S2_RATE, S2_LAST, S2_BETWEEN, S2_COMPENSATE, S2_CTOOL, S2_RTS, S2_TOOL, S2_ACT = (
     0, 6, 12, 18, 19, 20, 21, 22, 23, 24, 27, 36, 42,
