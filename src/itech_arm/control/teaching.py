@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -332,6 +332,29 @@ def held_forward(
         q, qd = q.copy(), qd.copy()
     q += qd * hold
     return q, qd
+
+
+STAGE2_REACH = 0.4  # stage 2's natural frequencies x control period at most, predicted across its delay
+
+
+def held_gains(gains: Stage2Gains, dt: float) -> Stage2Gains:
+    """Stage 2's gains (Eq. 30-33's PID, natural frequencies in rad/s) as a loop of period ``dt`` (s) holds them,
+    predicted across its delay (:func:`held_forward`): each natural frequency within ``STAGE2_REACH / dt``, the
+    damping ratio and the integral corner kept (as the hybrid controller's ``rate_limited``; beyond the paper).
+    Unchanged at 100 Hz and faster. The word I at 50 Hz with 20 ms of command delay and 3 ms of sensor delay
+    (K = 1): 40 and 30 rad/s diverged (the torques NaN, as on main), 30 gave 10.2%, 25 10.8%, 20 3.92%.
+
+    >>> g = held_gains(Stage2Gains(), 0.01)
+    >>> g.omega_p, g.omega_o, g is held_gains(g, 0.001)
+    (40.0, 30.0, True)
+    >>> g = held_gains(Stage2Gains(), 0.02)  # 50 Hz
+    >>> round(g.omega_p, 6), round(g.omega_o, 6), g.zeta, g.integral
+    (20.0, 20.0, 1.0, 0.1)
+    """
+    w = STAGE2_REACH / dt
+    if gains.omega_p <= w and gains.omega_o <= w:
+        return gains
+    return replace(gains, omega_p=min(gains.omega_p, w), omega_o=min(gains.omega_o, w))
 
 
 class Stage2(Controller):

@@ -25,7 +25,7 @@ from itech_arm.arm import Arm
 from itech_arm.control.compensation import normal_forces, rebiased
 from itech_arm.control.reference import TaskReference
 from itech_arm.control.task_space import Stage2Gains
-from itech_arm.control.teaching import Stage1, Stage1Gains, Stage2
+from itech_arm.control.teaching import Stage1, Stage1Gains, Stage2, held_gains
 from itech_arm.model.description import ArmDescription
 from itech_arm.run import plots
 from itech_arm.run.backend import Backend, Opened, open_robot
@@ -416,8 +416,9 @@ def build_stage2(
     # (Stage2's hold; the word I, 100 Hz, 10 ms command and 3 ms sensor delay: 3.05 -> 1.75%)
     dt = opened.robot.dt
     delay = timing.encoder_delay + timing.command_delay + timing.jitter / 2
+    gains = setup.gains if timing.ideal else held_gains(setup.gains, dt)  # (below 100 Hz: lowered)
     ctrl = Stage2(
-        arm, ref, setup.K, setup.gains, law=setup.law, compensate_contact=setup.compensate_contact, dt=dt,
+        arm, ref, setup.K, gains, law=setup.law, compensate_contact=setup.compensate_contact, dt=dt,
         command_delay=delay + dt / 2 if timing.ideal else delay, hold=None if timing.ideal else dt / 2,
     )  # fmt: skip
     return opened, ctrl
