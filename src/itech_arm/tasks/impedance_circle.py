@@ -33,6 +33,7 @@ from itech_arm.sim.plate import PlateMotion, motion_from_name
 from itech_arm.tasks.ranges import (
     CIRCLE_PERIOD,
     CIRCLE_RADIUS,
+    CONTACT_STIFFNESS,
     DESIRED_DAMPING,
     DESIRED_STIFFNESS,
     IMPEDANCE_DURATION,
@@ -105,6 +106,9 @@ class CircleSetup:
     press_depth: float = 0.040
     rate: float = 1000.0
     bus: BusTiming | None = None  # the simulator's bus model (its rate is the control rate); None: none
+    # the plate's stiffness the controller assumes behind a slow or delayed loop (N/m): a nominal figure the user
+    # gives (what the pen presses on), never read from the simulator; the scene's plate has its own
+    plate_stiffness: float = 10_000.0
 
     def __post_init__(self) -> None:
         if self.plate not in ("still", "sine"):
@@ -116,6 +120,7 @@ class CircleSetup:
         DURATION.check(self.duration, "run length")
         DESIRED_STIFFNESS.check(self.stiffness, "desired normal stiffness")
         DESIRED_DAMPING.check(self.damping, "desired normal damping")
+        CONTACT_STIFFNESS.check(self.plate_stiffness, "assumed plate stiffness")
         DEPTH.check(self.press_depth, "pen depth behind the plate")
         RATE.check(self.rate, "control rate")
         self.motion()  # the plate motion's own checks
@@ -190,13 +195,13 @@ def build_circle(
     # and with the 1 kHz gains, made the circle worse: 100 Hz, 10 ms: 6.5 -> 7.2 mm.)
     dt = opened.robot.dt
     mobility = np.diag(np.linalg.inv(TaskSpace(arm).operational_inertia(q0)))
-    gains = within_reach(gains, mobility, dt, pc.stiffness)
+    gains = within_reach(gains, mobility, dt, setup.plate_stiffness)
     sim = opened.sim
     filter_hz = sim.sensor_config.filter_hz if isinstance(sim, SimRobot) else None
     lag = 1.0 / (2.0 * math.pi * filter_hz) if filter_hz else 0.0  # the Net F/T's low-pass (hardware: measured)
     delay = timing.encoder_delay + timing.command_delay + timing.jitter / 2
     age = timing.ft_delay + timing.jitter / 2 + lag
-    ctrl = Impedance(arm, ref, gains, predict=(dt, delay, age, dt / 2), contact=(1, pc.stiffness))
+    ctrl = Impedance(arm, ref, gains, predict=(dt, delay, age, dt / 2), contact=(1, setup.plate_stiffness))
     return opened, ctrl, ref
 
 
