@@ -216,9 +216,7 @@ def forward_over(
     first = delay - (len(inflight) - 1) * dt
     for j, tau in enumerate(inflight):
         h = dt if j else max(min(first, dt), 0.0)
-        D = pin.crba(model, data, q)
-        b = pin.nonLinearEffects(model, data, q, qd)
-        qdd = np.linalg.solve(D, tau + tau_ext - b)
+        qdd = pin.aba(model, data, q, qd, tau + tau_ext)  # Pinocchio's forward dynamics (armature included)
         q += qd * h + 0.5 * qdd * (h * h)
         qd += qdd * h
     return q, qd
