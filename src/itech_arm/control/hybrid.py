@@ -135,6 +135,7 @@ def selection_matrices(f_r: float, f_s: float, threshold: float = 0.0) -> tuple[
     return S, np.eye(6) - S  # Eq. 35: S' = I - S
 
 
+FAST_LOOP = 0.008  # s: the control periods (125 Hz and faster) the friction smoothing and the room brake hold at
 FRICTION_COUNTS = 2.5  # the smooth Coulomb sign spans this many counts of the coarsest joint's rate estimate
 
 
@@ -560,7 +561,11 @@ class Hybrid(Controller):
         self.eq38 = ReferenceUpdate(eps, self.dt, self.gains.threshold)
         self.limits = TorqueLimits(arm)
         self.saturation = self.limits.saturation
-        self.friction = FrictionCompensation(arm, v_eps=friction_smoothing(arm))
+        # (the smoothing and the brake by the room below are measured down to 125 Hz, where they took apply with a
+        # period of command delay 15.5 -> 6.5%; at the 50 Hz of the hil stack they made the first touch harder,
+        # 2.6-3.4 -> 9.7-13.8 N in three and six runs: a slower loop keeps stop 25's law)
+        self._measured_rate = self.dt <= FAST_LOOP + 1e-9
+        self.friction = FrictionCompensation(arm, v_eps=friction_smoothing(arm) if self._measured_rate else 2e-3)
         self._dx = np.zeros(6)  # (the task rate's change the friction feedforward is taken at: _friction_rate)
         self.wrench_limit = np.array([30.0, 30.0, 30.0, 3.0, 3.0, 3.0])  # an impact must not become a torque kick
         self.compiled = compiled
@@ -916,7 +921,7 @@ class Hybrid(Controller):
         a_n = ff + w * w * (d_cmd - d) + 2.0 * g.zeta * w * (v_cmd - v)
         if ob.t_now - ob.contact_since < g.brake_time and v > v_cmd:  # a contact begins: brake the closing speed
             a_n -= self._touch_damping * (v - v_cmd)
-            if self._touch_damping < g.touch_damping:  # the loop cannot afford that rate gain: brake by the room
+            if self._touch_damping < g.touch_damping and self._measured_rate:  # no room for the rate gain: brake
                 room = max(d_cmd - d, 1e-5)  # m of penetration left before the force aimed at
                 a_n = min(a_n, ff - min((v - v_cmd) ** 2 / (2.0 * room), g.stop_deceleration))
         return a_n
