@@ -283,7 +283,17 @@ class MdportClient(_Base):
         if self._lost or self._refused:
             raise self._unreachable()
         end = time.monotonic() + wait + GRACE
-        self._sock.send(data)
+        while True:  # not a blocking send: with no peer to take it (a handshake refused or not done) it never returns
+            try:
+                self._sock.send(data, zmq.NOBLOCK)
+                break
+            except zmq.Again:
+                self._drain_events()
+                if self._lost or self._refused:
+                    raise self._unreachable() from None
+                if time.monotonic() >= end:
+                    raise self._unreachable(wait) from None
+                self._monitor.poll(10)  # (a handshake's outcome, within 10 ms)
         while True:
             left = end - time.monotonic()
             ready = dict(self._poller.poll(max(0, int(left * 1000)) if left > 0 else 0))
