@@ -77,23 +77,26 @@ def _pd_spectral_radius(omega: float, dt: float, delay_periods: int) -> float:
 
 
 def test_the_laws_are_kept_within_their_loops_reach() -> None:
-    """At 1 kHz, and at 100 Hz with a period of command delay, the gains are the 1 kHz ones; at 50 Hz the force
-    law's 60 rad/s and, a period late, the position law's 40 rad/s would diverge behind the hold, and the
-    controller lowers them to frequencies that converge (the force law predicts across the command's delay, the
-    position law does not)."""
+    """At 1 kHz, and at 250 Hz with the bus's delays, the gains are the 1 kHz ones; at 100 Hz with a period of
+    command delay and the sensor's 3 ms they are lowered (the force law's prediction is only as good as the
+    sensors, the position law does not predict); at 50 Hz the force law's 60 rad/s and, a period late, the
+    position law's 40 rad/s would diverge behind the hold, and the controller lowers them to frequencies that
+    converge."""
     f0, g0 = ForceGains(), Stage2Gains()
-    assert rate_limited(f0, g0, 0.001, 0.0) == (f0, g0) and rate_limited(f0, g0, 0.01, 0.01 - 1e-12) == (f0, g0)
+    assert rate_limited(f0, g0, 0.001, 0.0) == (f0, g0) and rate_limited(f0, g0, 0.004, 0.0025, 0.0035) == (f0, g0)
+    f, g = rate_limited(f0, g0, 0.01, 0.01, 0.003)
+    assert f.omega < 40.0 and g.omega_p < 35.0 and g.omega_o <= g0.omega_o
     assert _pd_spectral_radius(f0.omega, 0.02, 0) > 1.0 and _pd_spectral_radius(g0.omega_p, 0.02, 1) > 1.0
     for dt, delay in ((0.02, 0.0), (0.02, 0.02), (0.04, 0.04), (0.02, 0.04)):
         f, g = rate_limited(f0, g0, dt, delay)
         assert f.zeta == f0.zeta and g.zeta == g0.zeta and g.integral == g0.integral  # only frequencies change
-        assert _pd_spectral_radius(f.omega, dt, 0) < 0.7
+        assert f.omega * dt <= 0.6 + 1e-12 and _pd_spectral_radius(f.omega, dt, 0) < 1.0  # (predicted: no delay)
         assert _pd_spectral_radius(max(g.omega_p, g.omega_o), dt, round(delay / dt)) < 1.0
     # the controller runs with them, and says what it was asked
     ref = TaskReference.from_joints(ARM, np.arange(3) * 0.02, np.repeat(ARM.home[None], 3, axis=0), np.zeros((3, 6)))
     ctrl = Hybrid(ARM, ref, np.zeros(3), ContactModel(1e4, 100.0, 0.4), delays=Delays(command=0.02), dt=0.02)
-    assert ctrl.gains_asked == (f0, g0) and ctrl.gains.omega == pytest.approx(30.0)
-    assert ctrl.kp[0] == pytest.approx(20.0**2) and ctrl.kp[3] == pytest.approx(20.0**2)
+    assert ctrl.gains_asked == (f0, g0) and ctrl.gains.omega == pytest.approx(0.65 / 0.03)
+    assert ctrl.kp[0] == pytest.approx(15.0**2) and ctrl.kp[3] == pytest.approx(15.0**2)
     with pytest.raises(ValueError, match="period must be positive"):
         rate_limited(f0, g0, 0.0, 0.0)
 
@@ -494,6 +497,23 @@ def test_a_touch_down_on_a_slow_plate_is_not_shaken_by_the_rate_estimates_counts
     assert m["force_rms_error_pct"] <= 8.0
     assert m["inplane_rms_mm"] <= 1.0
     assert not missed_targets(m)
+
+
+def test_the_hybrid_at_100_hz_with_a_period_of_command_delay_keeps_contact_and_path(learned_IT) -> None:  # type: ignore[no-untyped-def]
+    """The hil stack's FC23 cycle at 100 Hz in the simulator's bus model: a command acts a period (10 ms) after its
+    state, the wrist sensor's reading is 3 ms old, realistic sensing. With the force law at 60 rad/s and the
+    position law at 40 the prediction across the delays was not good enough on the realistic sensor (its filter,
+    noise and the drives' rate estimate): the force chattered off the plate and back (the IT word, seeds 1 and 2:
+    78, 52% force RMS, later touches 7.0, 6.0x, in-plane 0.45, 0.37 mm with the in-plane axes ringing at 12.5 Hz).
+    Within reach of the delays (FORCE_DELAY_REACH, POSITION_REACH): 13.7, 12.9%, 3.0x, 0.18 mm. (Still above
+    the 10% and 2x targets: docs/contact.md.)"""
+    learned, _ = learned_IT
+    bus = BusTiming(rate=100.0, ft_delay=0.003, command_delay=0.010, seed=1)
+    m = apply(ARM, learned, ApplySetup(probe=5.0, bus=bus, seed=1))
+    assert m["gains"]["rate_limited"]
+    assert m["force_rms_error_pct"] <= 25.0, m["force_rms_error_pct"]
+    assert m["inplane_rms_mm"] <= 0.3, m["inplane_rms_mm"]
+    assert m["out_of_contact_pct"] <= 10.0, m["out_of_contact_pct"]
 
 
 def test_a_touch_on_a_slow_loop_is_braked_by_the_room_left_before_the_force_aimed_at(learned_IT) -> None:  # type: ignore[no-untyped-def]

@@ -43,10 +43,14 @@ given), tuned at 1 kHz. A PD placed at ``omega`` on a double integrator behind a
 stable only for ``omega T < 1`` (critically damped), and with one period of command delay not predicted only up to
 ``omega T = 0.42``: at the rates a slow bus carries (50 Hz: 60 rad/s x 20 ms = 1.2) the force law and the position
 law diverge. So the controller keeps each law's natural frequency within its loop's reach
-(:func:`rate_limited`): the force law's ``omega`` within ``FORCE_REACH / T`` (it predicts across the command's
-delay), the position law's within ``POSITION_REACH / (T / 2 + command delay)`` and ``POSITION_HOLD / T`` (it does
-not predict; its dead time is the delay and half the hold). The laws are the same; only a frequency the loop cannot
-hold is lowered, and at 100 Hz and faster with up to a period of delay nothing changes.
+(:func:`rate_limited`): the force law's ``omega`` within ``FORCE_REACH / T`` and ``FORCE_DELAY_REACH / (T / 2 +
+command delay + sensor delay)`` (it predicts across the delays, but its prediction is only as good as what the
+sensors give it: the Net F/T's filter, its noise and the drives' rate estimate are not in the model), the position
+law's within ``POSITION_REACH / (T / 2 + command delay)`` and ``POSITION_HOLD / T`` (it does not predict; its dead
+time is the delay and half the hold). The laws are the same; only a frequency the loop cannot hold is lowered: at
+1 kHz, and at 250 Hz with the bus's 2 ms + 2 ms (+ 1 ms of jitter), nothing changes; at 100 Hz with a period of
+command delay and the sensor's 3 ms the force law runs at 36 rad/s and the position law at 30 (docs/contact.md,
+"The hybrid loop at 100-125 Hz").
 
 **Before the plate is known** nothing is assumed about where it is: the normal axis is compliant (a soft
 spring to the taught height, so that the pen is never a stiff obstacle in a moving plate's way), and at the
@@ -93,12 +97,19 @@ IntArray = NDArray[np.int64]
 _LWA = pin.LOCAL_WORLD_ALIGNED
 
 FORCE_REACH = 0.6  # the force law's omega x control period at most (a ZOH PD is stable below 1; spectral radius 0.65)
+# The force law's omega x (half the period + the command's and the sensor's delays) at most. The law predicts across
+# the delays, so with exact sensing it held 60 rad/s at 100 Hz with a period of command delay and 3 ms on the sensor
+# (8.1%); with the realistic sensor's 52 Hz filter, its noise or the drives' 4 ms rate estimate (each alone) it
+# chattered off the plate (106%). Measured over seven seeds (docs/contact.md): at 0.65 (36 rad/s there) 10.4-13.1%
+# where 60 rad/s gave 55-94%, and 125 Hz with 8 ms 6.5-7.6% where 60 gave 6.5-107%. At 1 kHz and on the bus-like
+# loop the bound is above 60 rad/s: nothing changes there.
+FORCE_DELAY_REACH = 0.65
 # The position law's omega x (half the period + the command delay) at most: the hold's half period and the delay
 # are the loop's dead time, and a critically damped PD's delay margin is 0.647 / omega (whole periods of delay,
-# discrete: one 0.63, two 0.625). 0.6 keeps the simulator's 100 Hz loop with a period of command delay as it was
-# (40 rad/s x 15 ms; it met every apply target on the still plate). Without delay, omega x period at most
-# POSITION_HOLD (stable below 1).
-POSITION_REACH = 0.6
+# discrete: one 0.63, two 0.625). At 0.6 (40 rad/s x 15 ms at 100 Hz with a period of delay) the in-plane axes rang
+# at 12.5 Hz with joint 1 saturating (0.38-0.50 mm in-plane); at 0.45 (30 rad/s) 0.07-0.09 mm. Without delay, omega
+# x period at most POSITION_HOLD (stable below 1).
+POSITION_REACH = 0.45
 POSITION_HOLD = 0.8
 
 
@@ -215,28 +226,32 @@ class ForceGains:
 
 
 def rate_limited(
-    force: ForceGains, gains: Stage2Gains, dt: float, command_delay: float
+    force: ForceGains, gains: Stage2Gains, dt: float, command_delay: float, sensor_delay: float = 0.0
 ) -> tuple[ForceGains, Stage2Gains]:
-    """The force law's and the position law's gains a loop of period ``dt`` (s) with ``command_delay`` (s) can
-    hold: each natural frequency (rad/s) lowered to its loop's reach where it is beyond it (see the module
-    docstring), the damping ratios and the integral corners kept. Unchanged at 1 kHz, and at 100 Hz with up to
-    one period of command delay.
+    """The force law's and the position law's gains a loop of period ``dt`` (s) with ``command_delay`` (s) and the
+    wrist sensor's reading ``sensor_delay`` (s) older than the encoders' can hold: each natural frequency (rad/s)
+    lowered to its loop's reach where it is beyond it (see the module docstring), the damping ratios and the
+    integral corners kept. Unchanged at 1 kHz, and at 250 Hz with the bus's delays.
 
     >>> f, g = rate_limited(ForceGains(), Stage2Gains(), 0.001, 0.0)
     >>> f.omega, g.omega_p, g.omega_o
     (60.0, 40.0, 30.0)
-    >>> f, g = rate_limited(ForceGains(), Stage2Gains(), 0.01, 0.01)  # 100 Hz, a period of delay
-    >>> f.omega, round(g.omega_p, 6), g.omega_o
+    >>> f, g = rate_limited(ForceGains(), Stage2Gains(), 0.004, 0.0025, 0.0025)  # 250 Hz, the bus-like delays
+    >>> f.omega, g.omega_p, g.omega_o
     (60.0, 40.0, 30.0)
+    >>> f, g = rate_limited(ForceGains(), Stage2Gains(), 0.01, 0.01, 0.003)  # 100 Hz, a period, the sensor's 3 ms
+    >>> round(f.omega, 3), round(g.omega_p, 3), round(g.omega_o, 3)
+    (36.111, 30.0, 30.0)
     >>> f, g = rate_limited(ForceGains(), Stage2Gains(), 0.02, 0.02)  # 50 Hz, a period of delay
-    >>> round(f.omega, 6), round(g.omega_p, 6), round(g.omega_o, 6)
-    (30.0, 20.0, 20.0)
+    >>> round(f.omega, 3), round(g.omega_p, 3), round(g.omega_o, 3)
+    (21.667, 15.0, 15.0)
     """
-    if not (dt > 0.0 and command_delay >= 0.0):
+    if not (dt > 0.0 and command_delay >= 0.0 and sensor_delay >= 0.0):
         raise ValueError(
-            f"the loop's period must be positive and its delay not negative, got {dt} s, {command_delay} s"
+            f"the loop's period must be positive and its delays not negative, got {dt} s, {command_delay} s, "
+            f"{sensor_delay} s"
         )
-    w_force = FORCE_REACH / dt
+    w_force = min(FORCE_REACH / dt, FORCE_DELAY_REACH / (0.5 * dt + command_delay + sensor_delay))
     w_position = min(POSITION_HOLD / dt, POSITION_REACH / (0.5 * dt + command_delay))
     f = force if force.omega <= w_force else replace(force, omega=w_force)
     g = replace(gains, omega_p=min(gains.omega_p, w_position), omega_o=min(gains.omega_o, w_position))
@@ -539,7 +554,9 @@ class Hybrid(Controller):
         self.dt = float(reference.t[1] - reference.t[0]) if dt is None else float(dt)
         # the gains as asked, each law's frequency kept within what this loop's period and delay can hold
         self.gains_asked = (force or ForceGains(), gains or Stage2Gains())
-        self.gains, self.position_gains = rate_limited(*self.gains_asked, self.dt, self.delays.command)
+        self.gains, self.position_gains = rate_limited(
+            *self.gains_asked, self.dt, self.delays.command, self.delays.sensor
+        )
         self.kp, self.kd, self.ki = self.position_gains.matrices(K)
         self._normal_gain = 1.0 / max(normal_time_constant, 1e-6)
         self._force_magnitude_prev = 0.0
