@@ -34,33 +34,9 @@ def compiled_kernels_loaded() -> None:
     """Compile (a fresh clone's first run) or load the per-tick kernels once per test process, before any test:
     a test that runs a controller through the emulated drives must not pay numba's compile in its first control
     tick, where the drives' watchdog would trip (seen in CI on a fresh clone)."""
-    from itech_arm.control import ComputedTorque, gains_for_bandwidth, reference_from
-    from itech_arm.robot import Command, State
-    from itech_arm.sim import SceneConfig, Sensing, SimRobot
-    from itech_arm.trajectory.profiles import plan
+    from itech_arm.run.warmup import load_kernels
 
-    a = Arm.default()
-    path = plan([a.home, a.home + 0.01], vmax=a.description.velocity_limits, amax=a.description.acceleration_limits)
-    ct = ComputedTorque(a, reference_from(path), *gains_for_bandwidth([12.0] * 6), friction=True)
-    ct.update(State(0.0, a.home.copy(), np.zeros(6), np.zeros(6)))
-    # the teaching stages' typed kernels (compiled for their argument types at their first tick)
-    from itech_arm.control.reference import TaskReference
-    from itech_arm.control.teaching import Stage1, Stage2
-
-    t = np.arange(3) * 1e-3
-    Q = np.repeat(a.home[None], 3, axis=0)
-    for ctrl in (Stage1(a), Stage2(a, TaskReference.from_joints(a, t, Q, np.zeros_like(Q)), 1.0)):
-        ctrl.update(State(0.0, a.home.copy(), np.zeros(6), np.zeros(6)))
-    hold = Command.torque(a.gravity_torque(a.home))
-    # every entry of the simulator's data path (sim/stepping.py): the fused tick, write + step (advance, with the
-    # realistic sensing stage inside), and a second read between steps (sense) on exact sensing
-    for sensing in (None, Sensing.ideal()):
-        sim = SimRobot(a, SceneConfig(plate=None), sensing=sensing)
-        sim.tick(hold)
-        sim.write(hold)
-        sim.step()
-        sim.read()
-        sim.read()
+    load_kernels(Arm.default())
 
 
 LINE_MODULES = ("test_hardware_", "test_hil_", "test_backends_wired")

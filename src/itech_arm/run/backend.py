@@ -475,12 +475,16 @@ def _open_hardware(
     (s): each drive transaction's own timeout (None: the robot's default); ``sensor_lag`` (s): the wrist sensor's
     own delay (its filter's)."""
     from itech_arm.hardware import open_robot as open_hardware
+    from itech_arm.run.warmup import load_kernels
 
     if bus is not None and not (bus.ft_delay == 0.0 and bus.command_delay == 0.0 and bus.jitter == 0.0):
         raise ValueError("bus delays and jitter are the simulator's model of a bus; on hardware the real bus sets them")
     hz = bus.rate if bus is not None else rate
     if sense_wrench and backend.ft is None:
         raise ValueError("this task reads the wrist sensor: give the Net F/T's address (--ft udp://HOST[:PORT])")
+    # before the drives are commissioned: on a fresh install a controller's first tick would compile its kernels
+    # for seconds, past the drives' watchdog (run/warmup.py)
+    load_kernels(arm)
     ft = open_wrench_source(backend.ft) if sense_wrench and backend.ft is not None else None
     try:
         extra: dict[str, Any] = {} if bus_timeout is None else {"bus_timeout": bus_timeout}
