@@ -23,8 +23,18 @@ zero-order hold of period T each must stay within its loop's reach, as the hybri
 ``STIFFNESS_REACH / T``, the contact loop's below ``CONTACT_REACH / T``; the desired impedance ``K_d, D_d``
 kept), and a command delay is predicted across (:class:`Impedance` with ``predict``: the joint state rolled
 forward over the commands in flight through the model's forward dynamics, :func:`forward_over`, and the
-contact force over the same time from the surface the sensor saw and its rate, :class:`SurfaceRate`). At
-1 kHz with no delay nothing changes.
+contact force over the same time from the surface the hybrid's :class:`~itech_arm.control.surface.SurfaceObserver`
+sees in the encoders and the wrist sensor). Below about 100 Hz the force feedback that hides the arm's own mass
+at 1 kHz is out of reach, so the predicted law also feeds that mass forward (the reference's acceleration and,
+in contact, the observed surface's, through the model's inertia) and damps the pen's rate relative to the
+observed surface (:func:`contact_damping`). At 1 kHz with no delay nothing changes.
+
+**The impedance the law realizes.** :func:`modification_gains` matches ``Z(s) = (K1 + K2 s) / (1 + K1 K_F1 +
+K2 K_F2 s)``, which takes the rate modification on the force's rate; Eq. 41 as written (and coded) modifies the
+rate reference by ``K_F2 F`` itself, so on a massless pen ``F = (K1 dX + K2 dX_dot) / (1 + K1 K_F1 + K2 K_F2)``
+(:func:`realized_impedance`): with the 1 kHz gains 141 N/m and 9.4 N s/m along the normal, not the 80 and 40
+asked (the 1 kHz circle presses the still plate with 5.58 N, 141 N/m x 39.5 mm). The 1 kHz loop is kept as it
+is (its figures are the headline's); a slower loop keeps what the 1 kHz loop realizes (:func:`within_reach`).
 """
 
 from __future__ import annotations
@@ -43,6 +53,7 @@ from itech_arm.compiled import kernel
 from itech_arm.control import task_space
 from itech_arm.control.actuation import FrictionCompensation, TorqueLimits, actuate, actuation_parameters
 from itech_arm.control.compensation import ToolCompensation, external_frame0
+from itech_arm.control.surface import ContactModel, SurfaceObserver
 from itech_arm.control.task_space import TaskSpace
 from itech_arm.robot import Command, Controller, Mode, State, diagnostics
 
@@ -53,6 +64,9 @@ TaskRef = Callable[[float], tuple[FloatArray, FloatArray]]
 DAMPING_REACH = 0.9  # a coordinate's damping rate K_2 / m x period at most (a held rate loop is deadbeat at 1)
 STIFFNESS_REACH = 0.8  # its natural frequency sqrt(K_1 / m) x period at most (a held PD is stable below 1)
 CONTACT_REACH = 0.35  # the loop through the contact, sqrt(K_1 K_F1 k / m) x period at most (1 kHz: 0.17)
+CONTACT_DAMPING_RATIO = 0.7  # the damping ratio of the pen on the contact, given by contact_damping below 1 kHz
+TRACKER_REACH = 0.2  # the surface tracker's bandwidth x period at most (its triple pole; 30 rad/s at 1 kHz)
+REFERENCE_STEP = 1e-3  # s, the central difference that gives the reference's acceleration
 
 # Impedance's buffer: F (its diagnostics record), the command; its parameters: K_1, K_2, K_F1, K_F2, the tool,
 # the actuation
@@ -127,6 +141,9 @@ class ImpedanceGains:
     K2: FloatArray
     KF1: FloatArray
     KF2: FloatArray
+    # N s/m along the compliant coordinate, on the pen's rate relative to the observed surface while in contact
+    # (the predicted law only; 0: none): :func:`contact_damping`
+    contact_damping: float = 0.0
 
     @staticmethod
     def compliant_along(normal_axis: int = 1, K_d: float = 80.0, D_d: float = 40.0) -> ImpedanceGains:
@@ -141,48 +158,66 @@ class ImpedanceGains:
         return ImpedanceGains(K1, K2, KF1, KF2)
 
 
+def realized_impedance(gains: ImpedanceGains, axis: int) -> tuple[float, float]:
+    """The stiffness (N/m) and damping (N s/m) that Eq. 41 with Fig. 10's modified references realizes along the
+    task coordinate ``axis`` on a massless pen: at rest against the environment's push, ``0 = K_1 (dX + K_F1 F)
+    + K_2 (dX_dot + K_F2 F) + F``, so ``-F = K dX + D dX_dot`` with ``K = K_1 / G``, ``D = K_2 / G`` and ``G = 1 +
+    K_1 K_F1 + K_2 K_F2`` (the rate modification acts on ``F``, not on its rate as :func:`modification_gains`
+    assumes).
+
+    >>> g = ImpedanceGains.compliant_along(1, 80.0, 40.0)
+    >>> [round(v, 1) for v in realized_impedance(g, 1)]  # what the 1 kHz loop presses and yields with
+    [141.2, 9.4]
+    """
+    G = 1.0 + gains.K1[axis] * gains.KF1[axis] + gains.K2[axis] * gains.KF2[axis]
+    return float(gains.K1[axis] / G), float(gains.K2[axis] / G)
+
+
 def within_reach(
     gains: ImpedanceGains, mobility: ArrayLike, dt: float, environment_stiffness: float = 0.0
 ) -> ImpedanceGains:
     """Eq. 41's gains as a loop of period ``dt`` (s) can hold them, on an arm whose task coordinates have the
-    ``mobility`` (the diagonal of the inverse operational inertia ``(J D^-1 J^T)``, 1/kg and 1/(kg m^2)): each
-    coordinate's damping rate ``K_2 mu`` within ``DAMPING_REACH / dt`` and natural frequency ``sqrt(K_1 mu)``
-    within ``STIFFNESS_REACH / dt`` (the gain lowered where it is beyond); along a compliant coordinate (``K_F1
-    > 0``) against an environment of ``environment_stiffness`` (N/m; 0: not known, not limited), the loop the
-    modified reference closes through the contact, ``sqrt(K_1 K_F1 k mu)``, within ``CONTACT_REACH / dt``: there
-    ``K_1`` is lowered, ``K_2 = D_d K_1 / K_d`` (no reference modification of the rate), and ``K_F1, K_F2``
-    recomputed (:func:`modification_gains`), so that the desired first-order impedance ``K_d, D_d`` (Eq. 40) is
-    what it was. The gains themselves (the same object) where nothing is beyond reach.
+    ``mobility``: the inverse operational inertia ``J D^-1 J^T`` (6 x 6, 1/kg, 1/(kg m^2) and 1/(kg m)) or its
+    diagonal (6,). Each coordinate's damping rate ``K_2 mu`` within ``DAMPING_REACH / dt`` and natural frequency
+    ``sqrt(K_1 mu)`` within ``STIFFNESS_REACH / dt`` (the gain lowered where it is beyond). Along a compliant
+    coordinate (``K_F1 > 0``) against an environment of ``environment_stiffness`` (N/m; 0: not known, not
+    limited), the loop the modified reference closes through the contact, ``sqrt(G k mu)`` with ``G`` the force
+    feedback's factor (:func:`realized_impedance`), within ``CONTACT_REACH / dt``: there ``K_1 = G K``, ``K_2 = G
+    D``, ``K_F2 = 0`` and ``K_F1 = (G - 1) / K_1``, so that the stiffness ``K`` and damping ``D`` the asked gains
+    realize stay what they were, and the pen on the contact gets :func:`contact_damping`. With the full matrix the
+    coordinates' coupling is counted too: the largest damping rate (the eigenvalues of ``mobility diag(K_2)``, the
+    contact damping included) and the largest natural frequency are kept within the same reaches by lowering the
+    stiff coordinates' ``K_2`` and ``K_1`` by one factor each (beyond the paper; at 50 Hz the x-y and z-rotation
+    pairs took the damping to 1.08 a period, and the wrist rang at the Nyquist rate). The gains themselves (the
+    same object) where nothing is beyond reach.
 
     >>> g = ImpedanceGains.compliant_along(1, 80.0, 40.0)
     >>> mu = [0.13, 0.008, 0.105, 0.86, 0.84, 1.66]
     >>> within_reach(g, mu, 0.001, 10_000.0) is g  # 1 kHz: unchanged
     True
     >>> h = within_reach(g, mu, 0.01, 10_000.0)  # 100 Hz
-    >>> [round(float(v)) for v in h.K2[:3]], round(float(h.K1[1]))
-    ([692, 612, 857], 1225)
-    >>> k1, kf1 = float(h.K1[1]), float(h.KF1[1])
-    >>> round(1.0 / (kf1 + 1.0 / k1), 6)  # the desired stiffness K_d kept
-    80.0
+    >>> [round(float(v)) for v in h.K2[:3]], round(float(h.K1[1])), round(h.contact_damping)
+    ([692, 144, 857], 2162, 6123)
+    >>> [round(v, 1) for v in realized_impedance(h, 1)]  # the 1 kHz loop's stiffness and damping kept
+    [141.2, 9.4]
     """
-    mu = np.asarray(mobility, dtype=np.float64)
+    M = np.asarray(mobility, dtype=np.float64)
+    mu = np.diag(M).copy() if M.ndim == 2 else M
     if not (dt > 0.0 and mu.shape == (6,) and np.all(mu > 0.0)):
         raise ValueError(f"expected a positive period and six positive mobilities, got {dt} s, {mu}")
     K1, K2, KF1, KF2 = gains.K1.copy(), gains.K2.copy(), gains.KF1.copy(), gains.KF2.copy()
+    damping = gains.contact_damping
     changed = False
     compliant = KF1 > 0.0
     for i in range(6):
         if compliant[i] and environment_stiffness > 0.0:
-            Kd = 1.0 / (KF1[i] + 1.0 / K1[i])
-            g = 1.0 + K1[i] * KF1[i]
-            Dd = (K2[i] * g - KF2[i] * K1[i] * K2[i]) / (g * g)
+            Kd, Dd = realized_impedance(gains, i)
             w = CONTACT_REACH / dt
-            g_max = w * w / (environment_stiffness * mu[i])  # the modification's gain K_1 / K_d at most
-            if g > g_max:
-                K1[i] = g_max * Kd
-                K2[i] = Dd * g_max
-                kf1, kf2 = modification_gains([Kd], [Dd], [K1[i]], [K2[i]])
-                KF1[i], KF2[i] = kf1[0], kf2[0]
+            g_max = w * w / (environment_stiffness * mu[i])  # the force feedback's factor G at most
+            if 1.0 + K1[i] * KF1[i] + K2[i] * KF2[i] > g_max:
+                K1[i], K2[i], KF2[i] = g_max * Kd, g_max * Dd, 0.0
+                KF1[i] = (g_max - 1.0) / K1[i]
+                damping = contact_damping(g_max * environment_stiffness, mu[i], K2[i])
                 changed = True
             continue
         k2_max = DAMPING_REACH / (dt * mu[i])
@@ -191,7 +226,38 @@ def within_reach(
             K2[i], changed = k2_max, True
         if K1[i] > k1_max:
             K1[i], changed = k1_max, True
-    return ImpedanceGains(K1, K2, KF1, KF2) if changed else gains
+    if M.ndim == 2:  # the coupled loops: one factor on the stiff coordinates' gains, found by bisection
+        stiff = ~compliant
+        extra = np.where(compliant, damping, 0.0)
+
+        def fastest(K: FloatArray, f: float, add: FloatArray) -> float:
+            return float(np.abs(np.linalg.eigvals(M @ np.diag(np.where(stiff, K * f, K) + add))).max())
+
+        for K, reach, power in ((K2, DAMPING_REACH, 1.0), (K1, STIFFNESS_REACH, 0.5)):
+            add = extra if K is K2 else np.zeros(6)
+            if fastest(K, 1.0, add) ** power * dt > reach:
+                lo, hi = 0.0, 1.0
+                for _ in range(50):
+                    mid = 0.5 * (lo + hi)
+                    lo, hi = (mid, hi) if fastest(K, mid, add) ** power * dt <= reach else (lo, mid)
+                K[stiff] *= lo
+                changed = True
+    return ImpedanceGains(K1, K2, KF1, KF2, damping) if changed else gains
+
+
+def contact_damping(stiffness: float, mobility: float, damping: float) -> float:
+    """The damping (N s/m) on the pen's normal rate relative to the surface that gives the pen on the contact
+    (its normal's mass ``1 / mobility``, kg, on ``stiffness``, N/m: the contact's spring times the force
+    feedback's factor) the damping ratio ``CONTACT_DAMPING_RATIO`` together with the law's own ``damping`` (N s/m)
+    (beyond the paper). At 1 kHz the force feedback hides all but 0.3 kg of the normal's 125 kg and the contact
+    needs none; at 50 Hz it hides three quarters and the pen rang on the plate (damping ratio 0.06) and bounced
+    off it at every touch.
+
+    >>> round(contact_damping(3.8 * 10_000.0, 0.008, 36.0))
+    3015
+    """
+    critical = 2.0 * math.sqrt(stiffness / mobility)
+    return max(CONTACT_DAMPING_RATIO * critical - damping, 0.0)
 
 
 def forward_over(
@@ -222,44 +288,6 @@ def forward_over(
     return q, qd
 
 
-class SurfaceRate:
-    """Where the contact surface is along a normal and how fast it moves, from what the sensors saw (beyond the
-    paper): the tool's normal position ``p`` (m) and rate ``v`` (m/s) from the encoders, the sensed normal
-    force ``f`` (N, what the world applies to the pen along the normal: negative while pressed) ``age`` s old,
-    on a contact of ``stiffness`` (N/m): the surface ``s = p - v age + f / k`` (the pen ``-f / k`` into it), its
-    rate the difference of successive surfaces low-passed by ``smoothing`` a period (0 when out of contact).
-    :meth:`force` is the contact force at a normal position ``p_ahead``, ``horizon`` s on.
-
-    >>> sr = SurfaceRate(10_000.0, 0.0, 0.01)
-    >>> for k in range(40):  # a plate at 20 mm/s, the pen 0.3 mm into it
-    ...     s = 0.02 * k * 0.01
-    ...     sr.update(s + 3e-4, 0.02, -3.0)
-    >>> round(sr.rate, 4), round(sr.force(sr.surface + 0.02 * 0.01 + 3e-4, 0.01), 3)
-    (0.02, -3.0)
-    """
-
-    def __init__(self, stiffness: float, age: float, dt: float, smoothing: float = 0.5, threshold: float = 0.3):
-        self.k, self.age, self.dt, self.smoothing, self.threshold = stiffness, age, dt, smoothing, threshold
-        self.surface = 0.0
-        self.rate = 0.0
-        self.touching = False
-
-    def update(self, p: float, v: float, f: float) -> None:
-        """One period's encoders (normal position, rate) and sensed normal force."""
-        s = p - v * self.age + f / self.k
-        touching = f < -self.threshold
-        if touching and self.touching:
-            self.rate += self.smoothing * ((s - self.surface) / self.dt - self.rate)
-        elif not touching:
-            self.rate = 0.0
-        self.surface, self.touching = s, touching
-
-    def force(self, p_ahead: float, horizon: float) -> float:
-        """The normal force (N) at the pen's normal position ``p_ahead`` against the surface ``horizon`` s after
-        the reading was made (the reading's age counted), never pulling."""
-        return min(-self.k * (p_ahead - (self.surface + self.rate * (horizon + self.age))), 0.0)
-
-
 class Impedance(Controller):
     """Eq. 41 with the modified references of Fig. 10: ``tau = J^T (K_1 dX + K_2 dX_dot) + g(q)``, plus the
     description's friction model as compensation (the real arm's harmonic drives would otherwise dominate).
@@ -268,16 +296,26 @@ class Impedance(Controller):
     with ``predict``, the normal force as predicted).
 
     ``predict`` (beyond the paper): a slow loop's timing, ``(dt, command_delay, sensor_age, hold)`` (s: the
-    control period, how long a command takes to reach the drives, how old the sensed wrench is, how far into
-    its own period the command is aimed), and with ``contact``, ``(normal_axis, stiffness)`` (the task
-    coordinate along the plate normal, the contact's N/m). The law then acts on the state its command will
-    meet: the encoders' state rolled over the torques in flight through the model's forward dynamics with the
-    sensed external wrench held (:func:`forward_over`), then the hold at the rate reached, against the
-    reference at that time; and along the normal, on the contact force at that state (:class:`SurfaceRate`:
-    the surface the sensor saw, moved at its rate over the reading's age and the horizon). It runs in numpy.
-    The circle on the moving plate, 100 Hz with 10 ms of command delay and 3 ms of sensor delay, the gains kept
-    within reach (:func:`within_reach`): 6.85 mm without either (in contact 5% of the time, the torques
-    saturated), 4.8 mm with the gains alone, 0.78 mm with both (98%).
+    control period, how long a command takes to reach the drives, how old the sensed wrench is against the
+    encoders, how far into its own period the command is aimed), and with ``contact``, ``(normal_axis,
+    contact)`` (the task coordinate along the plate normal; the contact as the user knows it: its stiffness and
+    damping, N/m and N s/m, and the plate's rest surface along that axis, m, frame 0). The law then acts on the
+    state its command will meet: the encoders' state rolled over the torques in flight through the model's
+    forward dynamics with the sensed external wrench held (:func:`forward_over`), then the hold at the rate
+    reached, against the reference at that time. Along the normal the surface is observed from the encoders
+    and the wrist sensor (the hybrid's :class:`~itech_arm.control.surface.SurfaceObserver`: the penetration
+    from the force, the surface's position, rate and acceleration from its samples, a sinusoid once one
+    predicts them) and, while in contact, predicted to that time: the contact force at the predicted state, the
+    pen's rate relative to the surface damped by ``gains.contact_damping``, and the surface's acceleration fed
+    forward. The arm's own inertia is fed forward for the reference's acceleration and the surface's,
+    ``tau += D(q) J^-1 a`` (``a``: the task acceleration in frame 0; the Coriolis part and ``Jdot qd`` left
+    out): the paper's first-order impedance assumes a massless pen, which the force feedback makes of the arm
+    at 1 kHz but not within a slow loop's reach. It runs in numpy.
+
+    The circle on the moving plate (16 s, 3 ms of sensor delay, the gains within reach, :func:`within_reach`):
+    at 100 Hz with 10 ms of command delay 6.85 mm with 1 kHz's gains and no prediction (in contact 5% of the
+    time), 0.81 mm with the joints and a surface rate predicted (98%), 0.15 mm with the observer and the
+    feedforwards (99%); at 50 Hz with 20 ms 1.84 mm in contact 24% of the time, 0.56 mm and 97%.
     """
 
     def __init__(
@@ -289,7 +327,7 @@ class Impedance(Controller):
         friction: float = 1.0,
         compiled: bool = True,
         predict: tuple[float, float, float, float] | None = None,
-        contact: tuple[int, float] | None = None,
+        contact: tuple[int, ContactModel] | None = None,
     ) -> None:
         self.arm = arm
         self.reference = reference
@@ -300,10 +338,9 @@ class Impedance(Controller):
         self._inflight: deque[FloatArray] = deque(
             maxlen=max(1, math.ceil(predict[1] / predict[0] - 1e-9)) if predict is not None else 1
         )
-        self._surface = (
-            SurfaceRate(contact[1], predict[2], predict[0]) if predict is not None and contact is not None else None
-        )
+        self.observer = self._observer()
         self.ts = TaskSpace(arm, compiled=compiled)
+        self._inertia_data = self.ts.model.createData()  # (the feedforward's: ts.data's placements stay put)
         self.comp = ToolCompensation(arm)
         self.limits = TorqueLimits(arm)
         self.saturation = self.limits.saturation
@@ -318,10 +355,17 @@ class Impedance(Controller):
         ]  # fmt: skip
         self._g = self.ts.data.g  # a view of Pinocchio's data
 
+    def _observer(self) -> SurfaceObserver | None:
+        """The surface observer of a predicted law with a contact (its tracker's bandwidth within the loop's
+        reach, ``TRACKER_REACH``: its triple pole at 1 kHz's 30 rad/s rang at 50 Hz), else None."""
+        if self.predict is None or self.contact is None:
+            return None
+        dt, _, age, _ = self.predict
+        return SurfaceObserver(self.contact[1], dt, sensor_delay=age, tracker_bandwidth=min(30.0, TRACKER_REACH / dt))
+
     def reset(self) -> None:
         self._inflight.clear()
-        if self._surface is not None:
-            self._surface = SurfaceRate(self._surface.k, self._surface.age, self._surface.dt)
+        self.observer = self._observer()
 
     def update(self, state: State) -> Command:
         if self.predict is not None:
@@ -356,32 +400,45 @@ class Impedance(Controller):
     def update_predicted(self, state: State) -> Command:
         """Eq. 41 on the state the command will meet (``predict``; see the class docstring), in numpy."""
         assert self.predict is not None
-        dt, delay, _, hold = self.predict  # (the sensor's age: the surface estimate's)
+        dt, delay, _, hold = self.predict  # (the sensor's age: the observer's)
         ts, g = self.ts, self.g
         m, d = ts.model, ts.data
         ts.update(state.q, state.qd)
         F = self.comp.external_frame0_plain(state.wrench, ts.sensor_rotation())
         tau_ext = ts.sensor_jacobian().T @ F  # what the world's push does to the joints
-        sr, axis = self._surface, self.contact[0] if self.contact is not None else 0
-        if sr is not None:
-            v = ts.J @ state.qd
-            sr.update(float(ts.p[axis]), float(v[axis]), float(F[axis]))
+        ob = self.observer
+        axis = self.contact[0] if self.contact is not None else 0
+        if ob is not None:  # the normal position and rate from the encoders, the pressing force from the sensor
+            ob.observe(state.t, float(ts.p[axis]), float(ts.J[axis] @ state.qd), -float(F[axis]))
         q, qd = (
             forward_over(m, d, state.q, state.qd, self._inflight, tau_ext, delay, dt)
             if delay > 0.0 and self._inflight
             else (state.q.copy(), state.qd.copy())
         )
         q += qd * hold
-        x_ref, xd_ref = self.reference(state.t + delay + hold)
+        t_ahead = state.t + delay + hold
+        x_ref, xd_ref = self.reference(t_ahead)
         ts.update(q, qd, x_ref[3:])
-        if sr is not None and sr.touching:
+        h = REFERENCE_STEP
+        a = np.zeros(6)  # the task acceleration fed forward (frame 0): the reference's, then the surface's
+        a[:3] = (self.reference(t_ahead + h)[1][:3] - self.reference(t_ahead - h)[1][:3]) / (2.0 * h)
+        relative = 0.0
+        if ob is not None and ob.touching and self.contact is not None:
+            cm = self.contact[1]
+            s, s_dot, s_ddot = ob.predict(t_ahead)  # the surface (m from its rest position), its rate, acceleration
             F = F.copy()
-            F[axis] = sr.force(float(ts.p[axis]), delay + hold)
+            F[axis] = min(-cm.stiffness * (float(ts.p[axis]) - cm.y0 - s), 0.0)  # the contact force then
+            relative = -g.contact_damping * (float(ts.x_dot[axis]) - s_dot)
+            a[axis] += s_ddot
         self.diagnostics["contact_wrench"] = F
         x_mod = x_ref + g.KF1 * F  # Fig. 10, as in update_plain
         xd_mod = xd_ref + g.KF2 * F
         gamma = g.K1 * (x_mod - ts.x) + g.K2 * (xd_mod - ts.x_dot)
+        gamma[axis] += relative
         tau = ts.euler_force_torque(gamma, np.eye(6))  # Eq. 41 (orientation via T^-T, Eq. 32) + g(q)
+        D = pin.crba(m, self._inertia_data, q)  # the joint-space inertia (upper triangle)
+        D = np.triu(D) + np.triu(D, 1).T
+        tau += D @ np.linalg.solve(ts.J, a)  # the arm's own inertia for that acceleration
         friction = self.friction.plain(qd)  # at the rate the command will meet
         out = self.limits(tau + friction)
         if delay > 0.0:

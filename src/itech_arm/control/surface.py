@@ -1129,7 +1129,10 @@ class SurfaceObserver:
         A = basis(Tr)
         G = np.einsum("wti,wtj->wij", A, A) + 1e-15 * np.eye(4)
         b = np.einsum("wti,t->wi", A, S[train])
-        x = np.linalg.solve(G, b[..., None])[..., 0]
+        try:
+            x = np.linalg.solve(G, b[..., None])[..., 0]
+        except np.linalg.LinAlgError:  # too few training samples for a candidate (a 50 Hz loop's short contacts)
+            x = np.stack([np.linalg.lstsq(Gw, bw, rcond=None)[0] for Gw, bw in zip(G, b, strict=True)])
         pred = np.einsum("wti,wi->wt", basis(Te), x)
         return np.sqrt(np.mean((pred - S[test][None, :]) ** 2, axis=1)).tolist()  # type: ignore[no-any-return]
 

@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from itech_arm.arm import Arm
 from itech_arm.checks import Range
 from itech_arm.control.impedance import Impedance, ImpedanceGains, within_reach
+from itech_arm.control.surface import ContactModel
 from itech_arm.control.task_space import TaskSpace
 from itech_arm.kinematics.euler import zyx_from_matrix
 from itech_arm.run import plots
@@ -33,6 +34,7 @@ from itech_arm.sim.plate import PlateMotion, motion_from_name
 from itech_arm.tasks.ranges import (
     CIRCLE_PERIOD,
     CIRCLE_RADIUS,
+    CONTACT_DAMPING,
     CONTACT_STIFFNESS,
     DESIRED_DAMPING,
     DESIRED_STIFFNESS,
@@ -106,9 +108,10 @@ class CircleSetup:
     press_depth: float = 0.040
     rate: float = 1000.0
     bus: BusTiming | None = None  # the simulator's bus model (its rate is the control rate); None: none
-    # the plate's stiffness the controller assumes behind a slow or delayed loop (N/m): a nominal figure the user
-    # gives (what the pen presses on), never read from the simulator; the scene's plate has its own
+    # the plate's stiffness (N/m) and damping (N s/m) the controller assumes behind a slow or delayed loop: nominal
+    # figures the user gives (what the pen presses on), never read from the simulator; the scene's plate has its own
     plate_stiffness: float = 10_000.0
+    plate_damping: float = 100.0
 
     def __post_init__(self) -> None:
         if self.plate not in ("still", "sine"):
@@ -121,6 +124,7 @@ class CircleSetup:
         DESIRED_STIFFNESS.check(self.stiffness, "desired normal stiffness")
         DESIRED_DAMPING.check(self.damping, "desired normal damping")
         CONTACT_STIFFNESS.check(self.plate_stiffness, "assumed plate stiffness")
+        CONTACT_DAMPING.check(self.plate_damping, "assumed plate damping")
         DEPTH.check(self.press_depth, "pen depth behind the plate")
         RATE.check(self.rate, "control rate")
         self.motion()  # the plate motion's own checks
@@ -189,19 +193,27 @@ def build_circle(
     if timing.ideal:  # the 1 kHz loop without delay: Eq. 41 as it was
         return opened, Impedance(arm, ref, gains), ref
     # a slower loop or a delay (docs/hardware.md, section 9): the gains kept within the loop's reach on the arm's
-    # own task-space mass, the contact loop's against the plate's stiffness (a user knows roughly what the pen
-    # presses on), and the command delay predicted across: the joints over the torques in flight, the contact
-    # force over the surface the sensor saw and its rate. (A joint predictor alone, without the contact's force
+    # own task-space mass (its coupling counted), the contact loop's against the plate's stiffness (a user knows
+    # roughly what the pen presses on), and the command delay predicted across: the joints over the torques in
+    # flight, the contact force over the surface the observer sees in the encoders and the sensor; the arm's own
+    # mass fed forward and the pen damped on the surface. (A joint predictor alone, without the contact's force
     # and with the 1 kHz gains, made the circle worse: 100 Hz, 10 ms: 6.5 -> 7.2 mm.)
     dt = opened.robot.dt
-    mobility = np.diag(np.linalg.inv(TaskSpace(arm).operational_inertia(q0)))
+    mobility = np.linalg.inv(TaskSpace(arm).operational_inertia(q0))
     gains = within_reach(gains, mobility, dt, setup.plate_stiffness)
     sim = opened.sim
     filter_hz = sim.sensor_config.filter_hz if isinstance(sim, SimRobot) else None
     lag = 1.0 / (2.0 * math.pi * filter_hz) if filter_hz else 0.0  # the Net F/T's low-pass (hardware: measured)
     delay = timing.encoder_delay + timing.command_delay + timing.jitter / 2
     age = timing.ft_delay + timing.jitter / 2 + lag
-    ctrl = Impedance(arm, ref, gains, predict=(dt, delay, age, dt / 2), contact=(1, setup.plate_stiffness))
+    n = pc.normal()  # the plate's geometry as the reference knows it: its rest surface through its centre
+    contact = ContactModel(
+        setup.plate_stiffness,
+        setup.plate_damping,
+        float(n @ np.asarray(pc.center)),
+        (float(n[0]), float(n[1]), float(n[2])),
+    )
+    ctrl = Impedance(arm, ref, gains, predict=(dt, delay, age, dt / 2), contact=(1, contact))
     return opened, ctrl, ref
 
 
