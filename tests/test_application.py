@@ -577,7 +577,8 @@ def test_impedance_circle_at_the_buss_rate_with_a_period_of_command_delay(rate: 
     3 ms old. With 1 kHz's gains and nothing predicted the circle chattered off the plate (16 s: 6.85 mm at
     100 Hz, 5.99 at 125, in contact 5% of the time, the torques saturated); the gains within the loop's reach
     (within_reach) and the delay predicted across (Impedance(predict=, contact=)): 0.81 and 0.78 mm, in contact
-    98%. Here 8 s with the plate moving from 2 to 6 s."""
+    98%; with the surface observed and the arm's mass fed forward 0.16 mm, 99-100%. Here 8 s with the plate
+    moving from 2 to 6 s (as asked; the setup's start and stop do not reach the plate: it moves from 0 s)."""
     bus = BusTiming(rate=rate, ft_delay=0.003, command_delay=delay_ms * 1e-3)
     setup = CircleSetup(plate="sine", duration=8.0, plate_start=2.0, plate_stop=6.0, rate=rate, bus=bus)
     m = impedance_run(ARM, setup)
@@ -586,10 +587,13 @@ def test_impedance_circle_at_the_buss_rate_with_a_period_of_command_delay(rate: 
     assert m["max_force"] < 30.0, m["max_force"]
 
 
-def test_impedance_gains_within_a_slow_loops_reach_keep_the_desired_impedance() -> None:
-    """within_reach lowers only what a 100 Hz loop cannot hold, and the first-order impedance (K_d, D_d of Eq.
-    40, through Z(s) of modification_gains) is what it was; at 1 kHz the gains are the same object."""
-    from itech_arm.control.impedance import ImpedanceGains, within_reach
+def test_impedance_gains_within_a_slow_loops_reach_keep_the_impedance_the_1khz_loop_realizes() -> None:
+    """within_reach lowers only what a 100 Hz loop cannot hold, and the stiffness and damping Eq. 41 realizes on
+    a massless pen (realized_impedance: 141 N/m and 9.4 N s/m with the 1 kHz gains, the rate modification acting
+    on F) are what they were; at 1 kHz the gains are the same object. (Before: the desired 80 N/m and 40 N s/m
+    of modification_gains' Z(s) were kept, softer than the 1 kHz loop's, and at 50 Hz the impedance itself let
+    go of the receding plate: F = 3.2 - 3.4 sin(2t + pi/4) N.)"""
+    from itech_arm.control.impedance import ImpedanceGains, realized_impedance, within_reach
 
     g = ImpedanceGains.compliant_along(1, 80.0, 40.0)
     mu = np.array([0.13, 0.008, 0.105, 0.86, 0.84, 1.66])
@@ -597,10 +601,58 @@ def test_impedance_gains_within_a_slow_loops_reach_keep_the_desired_impedance() 
     h = within_reach(g, mu, 0.01, 10_000.0)
     assert np.all(h.K1 <= g.K1) and np.all(h.K2 <= g.K2) and h.K1[1] < g.K1[1]
     assert np.all(h.K2 * mu * 0.01 <= 0.9 + 1e-12)
-    k1, k2, kf1, kf2 = h.K1[1], h.K2[1], h.KF1[1], h.KF2[1]
-    z = lambda s: (k1 + k2 * s) / (1 + k1 * kf1 + k2 * kf2 * s)  # noqa: E731
-    assert z(0.0) == pytest.approx(80.0)
-    assert (z(1e-6) - z(-1e-6)) / 2e-6 == pytest.approx(40.0, rel=1e-4)
+    assert realized_impedance(h, 1) == pytest.approx(realized_impedance(g, 1), rel=1e-12)
+    assert realized_impedance(g, 1) == pytest.approx((141.18, 9.41), abs=0.01)
+    assert h.contact_damping > 0.0 and g.contact_damping == 0.0
+
+
+def test_impedance_gains_within_reach_count_the_coordinates_coupling() -> None:
+    """With the full inverse operational inertia the coupled loops stay within reach: at 50 Hz the diagonal rule
+    left the x-y pair's damping rate at 1.08 a period (beyond a held rate loop's deadbeat 1: the wrist rang at
+    the Nyquist rate), and the contact damping adds to it."""
+    from itech_arm.control.impedance import DAMPING_REACH, STIFFNESS_REACH, ImpedanceGains, within_reach
+    from itech_arm.control.task_space import TaskSpace
+
+    Minv = np.linalg.inv(TaskSpace(ARM).operational_inertia(ARM.home))
+    g = ImpedanceGains.compliant_along(1, 80.0, 40.0)
+    dt = 0.02
+    diagonal = within_reach(g, np.diag(Minv), dt, 10_000.0)
+    coupled = within_reach(g, Minv, dt, 10_000.0)
+
+    def rate(h: ImpedanceGains) -> float:
+        K2 = h.K2 + np.where(h.KF1 > 0.0, h.contact_damping, 0.0)
+        return float(np.abs(np.linalg.eigvals(Minv @ np.diag(K2))).max()) * dt
+
+    def frequency(h: ImpedanceGains) -> float:
+        return float(np.sqrt(np.abs(np.linalg.eigvals(Minv @ np.diag(h.K1))).max())) * dt
+
+    assert rate(diagonal) > 1.0
+    assert rate(coupled) <= DAMPING_REACH + 1e-9 and frequency(coupled) <= STIFFNESS_REACH + 1e-9
+    assert coupled.K1[1] == diagonal.K1[1] and coupled.K2[1] == diagonal.K2[1]  # the normal's impedance kept
+
+
+def test_impedance_circle_at_50_hz_with_20_ms_of_command_delay_stays_on_the_plate() -> None:
+    """The hil stack's rate on a loaded machine: 50 Hz, a command acting 20 ms after its state (FC23), the sensor
+    3 ms old. Before, the normal's force feedback within reach hid only three quarters of its 125 kg, the pen
+    rang on the plate (damping ratio 0.06) and the desired impedance itself let go of the receding plate: 1.84
+    mm, in contact 24% of the time, 61.6 N. With the surface observed (SurfaceObserver), the arm's own mass fed
+    forward, the pen damped on the surface and the 1 kHz loop's impedance kept: 0.55 mm, 97%, 11 N (16 s)."""
+    bus = BusTiming(rate=50.0, ft_delay=0.003, command_delay=0.020)
+    m = impedance_run(ARM, CircleSetup(plate="sine", rate=50.0, bus=bus))
+    assert m["rms_error_mm"] < 2.0, m["rms_error_mm"]
+    assert m["contact_fraction"] > 0.95, m["contact_fraction"]
+    assert m["max_force"] < 30.0, m["max_force"]
+
+
+def test_the_surface_fit_survives_a_candidate_whose_normal_equations_are_singular() -> None:
+    """A candidate frequency whose columns coincide on the samples (here 0 rad/s: its cosine is the constant)
+    made np.linalg.solve raise and stopped the run (the 50 Hz circle's short contacts met one); it is now fitted
+    by least squares and the other candidates are scored as before."""
+    T = np.linspace(5.0, 7.0, 200)
+    S = 0.01 * np.sin(2.0 * T)
+    train = np.arange(200) < 150
+    errs = SurfaceObserver._held_out_many(np.array([0.0, 2.0]), T, S, float(T.mean()), train, ~train, True)
+    assert np.all(np.isfinite(errs)) and errs[1] < 1e-9 < errs[0]
 
 
 def test_apply_cli(learned_IT, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:  # type: ignore[no-untyped-def]

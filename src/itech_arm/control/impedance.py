@@ -197,7 +197,7 @@ def within_reach(
     True
     >>> h = within_reach(g, mu, 0.01, 10_000.0)  # 100 Hz
     >>> [round(float(v)) for v in h.K2[:3]], round(float(h.K1[1])), round(h.contact_damping)
-    ([692, 144, 857], 2162, 6123)
+    ([692, 144, 857], 2162, 5981)
     >>> [round(v, 1) for v in realized_impedance(h, 1)]  # the 1 kHz loop's stiffness and damping kept
     [141.2, 9.4]
     """
