@@ -120,12 +120,26 @@ def test_stage2_at_the_buss_rate_with_a_period_of_command_delay_learns_within_ta
     predictor rolled a command that had already acted and asked the reference half a period off its samples
     (3.05%). (At 125 Hz the old code's 8 ms sensor delay happened to give 1.11%; mended alone, 2.12%.) The
     recording taught at 100 Hz is replayed at 125 Hz here (its reference interpolated between its samples).
-    The simulator's seed (the sensor's noise, offset and drift) moves the 100 Hz figure: seeds 1-3 1.75, 3.36,
-    2.04% (the second has two 0.25 N steps of stage 2's true force lasting ~0.25 s, rejected by the integral), at
-    125 Hz 1.34, 1.32, 1.82%: at 100 Hz the target holds on this seed, not on every one."""
+    The simulator's seed (the sensor's noise, offset and drift) moved the 100 Hz figure: seeds 1-3 1.75, 3.36,
+    2.04% (the second had two 0.25 N steps of stage 2's true force lasting ~0.25 s, rejected by the integral), at
+    125 Hz 1.34, 1.32, 1.82%; with the friction at the recording's rate 1.39, 1.50, 1.23% and 1.34, 1.25, 1.21%
+    (the next test)."""
     bus = BusTiming(rate=rate, ft_delay=0.003, command_delay=delay_ms * 1e-3)
     _, m = learn(ARM, demo_I_100, LearnSetup(K=1.0, bus=bus))
     assert sum(m["torque_saturated_ticks"]) == 0
+    assert m["mean_relative_error"] <= 0.02, m["mean_relative_error"]
+
+
+@pytest.mark.parametrize("seed", [2, 3])
+def test_stage2_at_100_hz_with_a_period_of_delay_keeps_the_target_on_every_seed(
+    demo_I_100: recording.Recording, seed: int
+) -> None:
+    """Behind a bus stage 2 compensates the friction at the recording's joint rate, not at the rate estimated
+    from the encoders' counts and predicted across the delay, whose noise flipped the Coulomb term's sign around
+    the velocity reversals (seed 2: two 0.25 N steps of the replay's contact force). At 100 Hz with 10 ms of
+    command delay and the sensor's 3 ms, seeds 1-3: 1.75, 3.36, 2.04% before, 1.39, 1.50, 1.23% now."""
+    bus = BusTiming(rate=100.0, ft_delay=0.003, command_delay=0.010)
+    _, m = learn(ARM, demo_I_100, LearnSetup(K=1.0, bus=bus, seed=seed))
     assert m["mean_relative_error"] <= 0.02, m["mean_relative_error"]
 
 

@@ -167,6 +167,15 @@ class Stage1(Controller):
         eq29(J, wrench, qd, own)  # eq29_torque, on the controller's own arrays by address
         return self._command
 
+    def _friction_at(self, t: float, qd: FloatArray) -> FloatArray:
+        """The joint rates (rad/s) the friction is compensated at: behind a bus (``hold``) the recording's at
+        ``t`` (s, interpolated), else ``qd``."""
+        if self._rates is None:
+            return qd
+        t0, rate, last = self.ref._index
+        sample_between(self._rates, (t - t0) * rate, last, self._friction_rate)
+        return self._friction_rate
+
     def _typed_state(self, qd: FloatArray, wrench: FloatArray) -> tuple[FloatArray, FloatArray]:
         """The state's arrays as the kernel's typed entry takes them (:func:`~itech_arm.compiled.vector`), kept
         to compare with the next tick's when they are that already (a backend's own buffers); at the first tick,
@@ -390,7 +399,11 @@ class Stage2(Controller):
     half a period off its samples (the nearest: 5 ms early or late). The word I at 100 Hz with 10 ms of
     command delay and 3 ms of sensor delay: 3.05 -> 1.75%; 125 Hz, 8 ms: 2.12 -> 1.34% (K = 1, realistic
     sensing). (The newest command as the stand-in for the new one over the hold, the first form's choice at
-    1 kHz, diverged there.)
+    1 kHz, diverged there.) With ``hold`` the friction is also compensated at the recording's joint rate at
+    that time, not at the predicted one: the replay follows the recording, and a rate estimated from the
+    encoders' counts and rolled across the delay flips the Coulomb term's sign with their noise around every
+    velocity reversal (the word I at 100 Hz, 10 + 3 ms, seeds 1-3: 1.75, 3.36, 2.04 -> 1.39, 1.50, 1.23%; the
+    second seed's two 0.25 N steps in the replay's contact force were such reversals).
     """
 
     def __init__(
@@ -440,6 +453,14 @@ class Stage2(Controller):
         self.diagnostics = self._buf[S2_FS : S2_FS + 6].view(diagnostics(contact_wrench=6).dtype).reshape(())
         self._qdd = self._buf[S2_QDD : S2_QDD + 6]
         self._zero = np.zeros(6)
+        # behind a bus (hold): the recording's joint rates (rad/s), where the friction is compensated
+        n = len(reference.t)
+        self._rates = (
+            np.ascontiguousarray(np.gradient(reference.q, reference.t, axis=0), dtype=np.float64)
+            if self.hold is not None and n > 1
+            else None
+        )
+        self._friction_rate = np.zeros(6)
         self._command = Command(Mode.TORQUE, self._buf[S2_OUT : S2_OUT + 6])
         t0, rate, last = reference._index
         self._samples = reference.samples  # (packed once; the compiled tick looks its rows up)
@@ -486,10 +507,19 @@ class Stage2(Controller):
         bias = pin.getFrameClassicalAcceleration(m, d, tool, _LWA).vector  # Jdot qd
         acceleration(t, qd, J, bias, own_acceleration)  # eq30_33_acceleration, own arrays by address
         tau = pin.rnea(m, d, q, qd, self._qdd)  # D qdd + C qd + g: the model's dynamics
-        torque(tau, wrench, qd, J, own_torque)  # stage2_torque
+        torque(tau, wrench, self._friction_at(t, qd), J, own_torque)  # stage2_torque
         if self.command_delay > 0.0:
             self._inflight.append(self._qdd.copy())
         return self._command
+
+    def _friction_at(self, t: float, qd: FloatArray) -> FloatArray:
+        """The joint rates (rad/s) the friction is compensated at: behind a bus (``hold``) the recording's at
+        ``t`` (s, interpolated), else ``qd``."""
+        if self._rates is None:
+            return qd
+        t0, rate, last = self.ref._index
+        sample_between(self._rates, (t - t0) * rate, last, self._friction_rate)
+        return self._friction_rate
 
     def _typed_state(self, qd: FloatArray, wrench: FloatArray) -> tuple[FloatArray, FloatArray]:
         """The state's arrays as the kernels' typed entries take them (:func:`~itech_arm.compiled.vector`), kept
@@ -539,4 +569,4 @@ class Stage2(Controller):
             tau -= ts.sensor_jacobian().T @ Fs  # the sensor reads what the world applies to the pen: cancel it
         if self.command_delay > 0.0:  # (the pid law sets no joint acceleration of its own: rolled at zero)
             self._inflight.append(ts._qdd.copy() if self.law == "ct" else np.zeros(6))
-        return Command(Mode.TORQUE, self.limits(tau + self.friction.plain(state.qd)))
+        return Command(Mode.TORQUE, self.limits(tau + self.friction.plain(self._friction_at(state.t, state.qd))))
