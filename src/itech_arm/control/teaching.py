@@ -167,15 +167,6 @@ class Stage1(Controller):
         eq29(J, wrench, qd, own)  # eq29_torque, on the controller's own arrays by address
         return self._command
 
-    def _friction_at(self, t: float, qd: FloatArray) -> FloatArray:
-        """The joint rates (rad/s) the friction is compensated at: behind a bus (``hold``) the recording's at
-        ``t`` (s, interpolated), else ``qd``."""
-        if self._rates is None:
-            return qd
-        t0, rate, last = self.ref._index
-        sample_between(self._rates, (t - t0) * rate, last, self._friction_rate)
-        return self._friction_rate
-
     def _typed_state(self, qd: FloatArray, wrench: FloatArray) -> tuple[FloatArray, FloatArray]:
         """The state's arrays as the kernel's typed entry takes them (:func:`~itech_arm.compiled.vector`), kept
         to compare with the next tick's when they are that already (a backend's own buffers); at the first tick,
