@@ -314,7 +314,7 @@ class Impedance(Controller):
 
     The circle on the moving plate (16 s, 3 ms of sensor delay, the gains within reach, :func:`within_reach`):
     at 100 Hz with 10 ms of command delay 6.85 mm with 1 kHz's gains and no prediction (in contact 5% of the
-    time), 0.81 mm with the joints and a surface rate predicted (98%), 0.15 mm with the observer and the
+    time), 0.81 mm with the joints and a surface rate predicted (98%), 0.16 mm with the observer and the
     feedforwards (99%); at 50 Hz with 20 ms 1.84 mm in contact 24% of the time, 0.56 mm and 97%.
     """
 
