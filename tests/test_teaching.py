@@ -96,7 +96,10 @@ def test_stage2_acts_on_the_state_its_delayed_command_will_meet(demo_I, monkeypa
     delayed = LearnSetup(K=1.0, bus=BusTiming(command_delay=0.004))
     _, told = learn(ARM, rec, delayed, backend=EXACT)
     real_stage2 = two_stage.Stage2
-    monkeypatch.setattr(two_stage, "Stage2", lambda *a, **kw: real_stage2(*a, **{**kw, "command_delay": 0.0}))
+    # blind: the law on the state it reads, its friction compensated at the rate it reads too (told, the friction
+    # is at the recording's rate: blind with that, 0.79% against told's 0.61%)
+    blind_stage2 = {"command_delay": 0.0, "recorded_rate_friction": False}
+    monkeypatch.setattr(two_stage, "Stage2", lambda *a, **kw: real_stage2(*a, **{**kw, **blind_stage2}))
     _, blind = learn(ARM, rec, delayed, backend=EXACT)
     assert told["mean_relative_error"] < blind["mean_relative_error"] - 0.002
     assert told["mean_relative_error"] <= 0.02

@@ -395,6 +395,7 @@ class Stage2(Controller):
     encoders' counts and rolled across the delay flips the Coulomb term's sign with their noise around every
     velocity reversal (the word I at 100 Hz, 10 + 3 ms, seeds 1-3: 1.75, 3.36, 2.04 -> 1.39, 1.50, 1.23%; the
     second seed's two 0.25 N steps in the replay's contact force were such reversals).
+    ``recorded_rate_friction`` says so explicitly (None: with ``hold``).
     """
 
     def __init__(
@@ -411,6 +412,7 @@ class Stage2(Controller):
         dt: float | None = None,
         command_delay: float = 0.0,
         hold: float | None = None,
+        recorded_rate_friction: bool | None = None,
         compiled: bool = True,
     ) -> None:
         if law not in ("ct", "pid"):
@@ -448,7 +450,7 @@ class Stage2(Controller):
         n = len(reference.t)
         self._rates = (
             np.ascontiguousarray(np.gradient(reference.q, reference.t, axis=0), dtype=np.float64)
-            if self.hold is not None and n > 1
+            if (self.hold is not None if recorded_rate_friction is None else recorded_rate_friction) and n > 1
             else None
         )
         self._friction_rate = np.zeros(6)
