@@ -72,7 +72,7 @@ def load_kernels(arm: Arm) -> None:
     gains = ImpedanceGains.compliant_along(1, 80.0, 40.0)
     for impedance in (
         Impedance(arm, hold, gains),
-        Impedance(arm, hold, gains, predict=(0.01, 0.01, 0.003, 0.005), contact=(1, 10_000.0)),
+        Impedance(arm, hold, gains, predict=(0.01, 0.01, 0.003, 0.005), contact=(1, ContactModel(10_000.0, 100.0, y0))),
     ):
         for k in range(3):
             impedance.update(State(k * 0.01, q.copy(), zero.copy(), weight.copy()))
