@@ -50,7 +50,9 @@ def load_kernels(arm: Arm) -> None:
     t = np.arange(n, dtype=np.float64) * 1e-3
     Q = np.repeat(q[None], n, axis=0)
     ref = TaskReference.from_joints(arm, t, Q, np.zeros_like(Q))
-    for ctrl in (Stage1(arm), Stage2(arm, TaskReference.from_joints(arm, t[:3], Q[:3], np.zeros((3, 6))), 1.0)):
+    short = TaskReference.from_joints(arm, t[:3], Q[:3], np.zeros((3, 6)))
+    # (stage 2 behind a bus too: its friction at the recording's rate, interpolated by sample_between)
+    for ctrl in (Stage1(arm), Stage2(arm, short, 1.0), Stage2(arm, short, 1.0, command_delay=1e-3, hold=5e-4)):
         ctrl.update(State(0.0, q.copy(), zero.copy(), zero.copy()))
     # the hybrid, pressing on a surface that moves (the force 2 N + 1 N sin(2 t), the encoders still): the
     # reading is the pen's weight as the sensor sees it plus the contact force along the normal (frame 0)
