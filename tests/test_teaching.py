@@ -96,7 +96,10 @@ def test_stage2_acts_on_the_state_its_delayed_command_will_meet(demo_I, monkeypa
     delayed = LearnSetup(K=1.0, bus=BusTiming(command_delay=0.004))
     _, told = learn(ARM, rec, delayed, backend=EXACT)
     real_stage2 = two_stage.Stage2
-    monkeypatch.setattr(two_stage, "Stage2", lambda *a, **kw: real_stage2(*a, **{**kw, "command_delay": 0.0}))
+    # blind: the law on the state it reads, its friction compensated at the rate it reads too (told, the friction
+    # is at the recording's rate: blind with that, 0.79% against told's 0.61%)
+    blind_stage2 = {"command_delay": 0.0, "recorded_rate_friction": False}
+    monkeypatch.setattr(two_stage, "Stage2", lambda *a, **kw: real_stage2(*a, **{**kw, **blind_stage2}))
     _, blind = learn(ARM, rec, delayed, backend=EXACT)
     assert told["mean_relative_error"] < blind["mean_relative_error"] - 0.002
     assert told["mean_relative_error"] <= 0.02
@@ -120,12 +123,26 @@ def test_stage2_at_the_buss_rate_with_a_period_of_command_delay_learns_within_ta
     predictor rolled a command that had already acted and asked the reference half a period off its samples
     (3.05%). (At 125 Hz the old code's 8 ms sensor delay happened to give 1.11%; mended alone, 2.12%.) The
     recording taught at 100 Hz is replayed at 125 Hz here (its reference interpolated between its samples).
-    The simulator's seed (the sensor's noise, offset and drift) moves the 100 Hz figure: seeds 1-3 1.75, 3.36,
-    2.04% (the second has two 0.25 N steps of stage 2's true force lasting ~0.25 s, rejected by the integral), at
-    125 Hz 1.34, 1.32, 1.82%: at 100 Hz the target holds on this seed, not on every one."""
+    The simulator's seed (the sensor's noise, offset and drift) moved the 100 Hz figure: seeds 1-3 1.75, 3.36,
+    2.04% (the second had two 0.25 N steps of stage 2's true force lasting ~0.25 s, rejected by the integral), at
+    125 Hz 1.34, 1.32, 1.82%; with the friction at the recording's rate 1.39, 1.50, 1.23% and 1.34, 1.25, 1.21%
+    (the next test)."""
     bus = BusTiming(rate=rate, ft_delay=0.003, command_delay=delay_ms * 1e-3)
     _, m = learn(ARM, demo_I_100, LearnSetup(K=1.0, bus=bus))
     assert sum(m["torque_saturated_ticks"]) == 0
+    assert m["mean_relative_error"] <= 0.02, m["mean_relative_error"]
+
+
+@pytest.mark.parametrize("seed", [2, 3])
+def test_stage2_at_100_hz_with_a_period_of_delay_keeps_the_target_on_every_seed(
+    demo_I_100: recording.Recording, seed: int
+) -> None:
+    """Behind a bus stage 2 compensates the friction at the recording's joint rate, not at the rate estimated
+    from the encoders' counts and predicted across the delay, whose noise flipped the Coulomb term's sign around
+    the velocity reversals (seed 2: two 0.25 N steps of the replay's contact force). At 100 Hz with 10 ms of
+    command delay and the sensor's 3 ms, seeds 1-3: 1.75, 3.36, 2.04% before, 1.39, 1.50, 1.23% now."""
+    bus = BusTiming(rate=100.0, ft_delay=0.003, command_delay=0.010)
+    _, m = learn(ARM, demo_I_100, LearnSetup(K=1.0, bus=bus, seed=seed))
     assert m["mean_relative_error"] <= 0.02, m["mean_relative_error"]
 
 
