@@ -278,19 +278,38 @@ def motion_from_name(name: str, **parameters: float | None) -> PlateMotion:
     """The one place a plate motion's name becomes a motion: ``still`` | ``sine`` | ``sines`` | ``ramp`` with
     keyword parameters, or the path of a CSV file (a recorded motion, :meth:`Recorded.from_csv`).
 
-    ``sine`` takes :class:`Sine`'s ``amplitude`` (m), ``omega`` (rad/s) and ``phase`` (rad); ``sines`` is two
-    sinusoids, ``amplitude`` at ``omega`` and half of it at 2.3 times the frequency (a smooth motion that is not
-    one sinusoid); ``ramp`` takes :class:`Ramp`'s fields. A sine's amplitude must be 0-0.1 m and its frequency
-    0-20 rad/s (the plate's travel and the spring's bandwidth: :data:`SINE_AMPLITUDE`, :data:`SINE_FREQUENCY`).
+    ``sine`` takes :class:`Sine`'s ``amplitude`` (m), ``omega`` (rad/s), ``phase`` (rad), ``start`` and ``stop``
+    (s: still before and after); ``sines`` is two sinusoids, ``amplitude`` at ``omega`` and half of it at 2.3 times
+    the frequency (a smooth motion that is not one sinusoid); ``ramp`` takes :class:`Ramp`'s fields. A sine's
+    amplitude must be 0-0.1 m and its frequency 0-20 rad/s (the plate's travel and the spring's bandwidth:
+    :data:`SINE_AMPLITUDE`, :data:`SINE_FREQUENCY`). A parameter the motion does not take is an error (it used to
+    be dropped: the impedance circle's plate never stopped).
 
     >>> motion_from_name("sine", amplitude=0.02).describe()["amplitude"]
     0.02
+    >>> motion_from_name("sine", start=4.0, stop=12.0).state(2.0)  # still before it starts
+    (0.0, 0.0)
     >>> motion_from_name("wobble")
     Traceback (most recent call last):
     ...
     ValueError: unknown plate motion 'wobble'; choose still, sine, sines, ramp or a .csv file
+    >>> motion_from_name("sines", stop=3.0)
+    Traceback (most recent call last):
+    ...
+    ValueError: the plate motion 'sines' takes amplitude, omega, phase; got stop
     """
     given = {k: v for k, v in parameters.items() if v is not None}
+    takes = {
+        "still": (),
+        "sine": ("amplitude", "omega", "phase", "start", "stop"),
+        "sines": ("amplitude", "omega", "phase"),
+    }
+    if name in takes:
+        extra = sorted(set(given) - set(takes[name]))
+        if extra:
+            raise ValueError(
+                f"the plate motion {name!r} takes {', '.join(takes[name]) or 'no parameters'}; got {', '.join(extra)}"
+            )
     if name == "still":
         return Still()
     if name in ("sine", "sines"):
@@ -298,7 +317,15 @@ def motion_from_name(name: str, **parameters: float | None) -> PlateMotion:
         omega = SINE_FREQUENCY.check(float(given.get("omega", 2.0)), "the plate's sine frequency")
         phase = SINE_PHASE.check(float(given.get("phase", 0.0)), "the plate's sine phase")
         if name == "sine":
-            return Sine(amplitude=amplitude, omega=omega, phase=phase)
+            start = float(given.get("start", 0.0))
+            stop = given.get("stop")
+            if not (math.isfinite(start) and start >= 0.0 and (stop is None or float(stop) > start)):
+                raise ValueError(
+                    f"the plate's sine must start at 0 s or later and stop after it starts, got {start}, {stop}"
+                )
+            return Sine(
+                amplitude=amplitude, omega=omega, phase=phase, start=start, stop=None if stop is None else float(stop)
+            )
         return SumOfSines(amplitudes=(amplitude, amplitude / 2), omegas=(omega, 2.3 * omega), phases=(phase, 0.0))
     if name == "ramp":
         return Ramp(**given)
