@@ -64,8 +64,11 @@ PEAK_WINDOW = 0.3  # s after a contact begins
 def plate_motion(name: str, amplitude: float = 0.030, omega: float = 2.0, phase: float = 0.0) -> PlateMotion:
     """The plate's motion by name (:func:`~itech_arm.sim.plate.motion_from_name`): ``still``, ``sine`` (the
     paper's 30 mm at 2 rad/s by default, starting at its rest position with the given phase of its velocity),
-    ``sines`` or the path of a CSV file with columns ``t`` (s) and ``y`` (m) (a recorded motion, replayed)."""
-    return motion_from_name(name, amplitude=amplitude, omega=omega, phase=phase)
+    ``sines`` or the path of a CSV file with columns ``t`` (s) and ``y`` (m) (a recorded motion, replayed); the
+    sine's parameters go to the sinusoids only (the CLI always gives them)."""
+    if name in ("sine", "sines"):
+        return motion_from_name(name, amplitude=amplitude, omega=omega, phase=phase)
+    return motion_from_name(name)
 
 
 def with_probe(
