@@ -247,6 +247,65 @@ def test_fused_loop_logs_what_the_step_by_step_loop_logs() -> None:
     assert logs[0].n == logs[1].n == TICKS
 
 
+def test_the_robot_logs_each_tick_in_its_compiled_call_as_the_loop_copied_it() -> None:
+    """run()'s common path lets the robot log its ticks (stepping.log_tick, inside the data path's call): the
+    same log and diagnostics as the loop's own copies (``rows[k] = last_tick``, ``diagnostics[k] = record``) and
+    as the plain twin (stepping.log_tick_plain, a ``compiled=False`` robot), past the plate block's refill."""
+    ticks = 1100
+    for make in (lambda: Stage1(ARM), lambda: Stage2(ARM, _reference(), 1.0)):
+        sim = _pressing()
+        log = Log.allocate(ticks)
+        run(sim, make(), ticks, log=log)
+        assert log.n == ticks
+        # the loop's copies, by hand
+        by_hand, ctrl = _pressing(), make()
+        rows = Log.allocate(ticks).rows
+        diag = ctrl.diagnostics
+        diags = np.zeros(ticks, dtype=diag.dtype)
+        s = by_hand.read()
+        for k in range(ticks):
+            s = by_hand.tick(ctrl.update(s))
+            rows[k] = by_hand.last_tick
+            diags[k] = diag
+        np.testing.assert_array_equal(log.rows, rows)
+        if diag.dtype.names:
+            np.testing.assert_array_equal(log.diagnostics, diags)
+        plain = _pressing(compiled=False)
+        plain_log = Log.allocate(ticks)
+        run(plain, make(), ticks, log=plain_log)
+        assert plain_log.n == ticks
+        np.testing.assert_allclose(plain_log.rows.view(np.float64), log.rows.view(np.float64), rtol=0, atol=1e-12)
+
+
+def test_logging_ticks_takes_only_arrays_it_can_fill_and_stops_with_its_block() -> None:
+    sim = _pressing()
+    rows = Log.allocate(3).rows
+    assert sim.can_log_ticks(rows)
+    assert not sim.can_log_ticks(Log.allocate(6).rows[::2])  # strided rows: the loop copies them itself
+    record = Stage1(ARM).diagnostics
+    assert sim.can_log_ticks(rows, np.zeros(3, record.dtype), record)
+    assert not sim.can_log_ticks(rows, np.zeros(2, record.dtype), record)  # fewer rows than the log's
+    odd = np.zeros((), dtype=[("a", np.float64), ("n", np.int64)])
+    assert not sim.can_log_ticks(rows, np.zeros(3, odd.dtype), odd)  # not float64 fields only
+    with pytest.raises(ValueError), sim.logging_ticks(rows[::2]):
+        pass
+    hold = Command.torque(ARM.gravity_torque(sim.read().q))
+    with sim.logging_ticks(rows) as logged:
+        for _ in range(5):  # a full log takes no more
+            sim.tick(hold)
+        assert logged() == 3
+    np.testing.assert_allclose(rows["t"], [0.0, 0.001, 0.002], rtol=0, atol=1e-12)
+    before = rows.copy()
+    sim.tick(hold)  # after the block: nothing logged
+    np.testing.assert_array_equal(rows, before)
+    strided = Log(Log.allocate(20).rows[::2])  # run() on rows the robot refuses: the loop's own copies
+    run(_pressing(), Stage1(ARM), 10, log=strided)
+    same = Log.allocate(10)
+    run(_pressing(), Stage1(ARM), 10, log=same)
+    np.testing.assert_array_equal(strided.rows, same.rows)
+    assert strided.n == same.n == 10
+
+
 def test_a_refused_command_stops_the_fused_tick_before_the_physics() -> None:
     sim = _pressing()
     before = sim.record.copy()

@@ -205,8 +205,26 @@ def run(
         or live is not None
     ):  # fmt: skip
         fused = None
+    logs = getattr(robot, "logging_ticks", None) if fused is not None and rows is not None else None
+    loggable = getattr(robot, "can_log_ticks", None)
+    if logs is not None and (loggable is None or not loggable(rows, diags, diag if diags is not None else None)):
+        logs = None
     try:
-        if fused is not None and before is None and rows is not None:  # the common case, as tight as it goes
+        if logs is not None and fused is not None and before is None and ticks <= len(rows):  # type: ignore[arg-type]
+            # the common case, as tight as it goes: the robot logs each tick itself, in its data path's call
+            s = read()
+            with logs(rows, diags, diag if diags is not None else None) as logged:
+                try:
+                    for k0 in range(0, ticks, 1000):  # (in blocks of the progress report's 1000 ticks)
+                        k1 = min(k0 + 1000, ticks)
+                        for _ in range(k0, k1):
+                            s = fused(update(s))  # the backend's write-step-read (and log) in one call
+                        log.n = k1  # type: ignore[union-attr]
+                        if report is not None and k1 - k0 == 1000:
+                            report(1000)
+                finally:
+                    log.n = k = logged()  # type: ignore[union-attr]  # the ticks done and logged
+        elif fused is not None and before is None and rows is not None:  # the same, the loop logging each tick
             s = read()
             k = 0
             try:

@@ -95,7 +95,8 @@ class Tared(Robot):
     def __getattr__(self, name: str) -> Any:  # evaluation-only attributes of the inner backend
         if name.startswith("__") or name in ("inner", "tare", "dt", "_offset", "_t0"):
             raise AttributeError(name)
-        if name in ("tick", "last_tick", "record") and (self._offset.any() or self._t0 != 0.0):
+        fused = ("tick", "last_tick", "record", "logging_ticks", "can_log_ticks")
+        if name in fused and (self._offset.any() or self._t0 != 0.0):
             raise AttributeError(name)  # the inner data path would bypass this tare: the loop takes the steps
         return getattr(self.inner, name)
 

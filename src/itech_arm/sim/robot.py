@@ -42,8 +42,9 @@ plate stays at its rest position; the plate's motion and the task begin at t = 0
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import mujoco
@@ -64,6 +65,18 @@ _state = tuple.__new__
 _ndarray = np.ndarray
 _F64 = np.dtype(np.float64)
 FOLLOWING_ERROR_WINDOW = 0.2  # rad at the joint, as the drives' factory following_error_window
+
+
+def _floats(dtype: np.dtype[np.void]) -> bool:
+    """Whether a structured dtype is float64 fields only, packed (a record a kernel copies as floats)."""
+    fields = dtype.fields
+    if not fields:
+        return False
+    return (
+        dtype.itemsize % 8 == 0
+        and all(f[0].base == np.float64 for f in fields.values())
+        and sum(f[0].itemsize for f in fields.values()) == dtype.itemsize
+    )
 
 
 class DriveFaultError(OSError):
@@ -353,8 +366,9 @@ class SimRobot(Robot):
         self._mode: Mode | None = None
         self._torque_compiled = False  # in torque mode on the compiled data path (_set_mode keeps it)
         self._typed_command: Command | None = None  # the last command tick tested (see _typed_path)
-        self._loop_path: tuple[Callable[..., int], int, FloatArray, FloatArray, FloatArray, IntArray] | None
+        self._loop_path: tuple[Callable[..., float], int, FloatArray, FloatArray, FloatArray, IntArray] | None
         self._loop_path = None  # (see tick)
+        self._logging: tuple[NDArray[np.void], NDArray[np.void] | None, NDArray[np.void] | None] | None = None
         self._hand = np.zeros(6)
         # the data path: the tick record and its float64 view, MuJoCo's arrays and addresses, blocks drawn ahead
         self.compiled = compiled  # False: the same path through the Python bindings (what the kernels are tested on)
@@ -590,6 +604,8 @@ class SimRobot(Robot):
             self._refill(refill)
         if self._realistic and not self.compiled:
             self._measure()
+        if self._logging is not None and not self.compiled:  # (compiled: advance logged it)
+            stepping.log_tick_plain(self._where, self._buf, *self._logging)
 
     def tick(self, command: Command) -> State:
         """:meth:`write`, :meth:`step`, :meth:`read`: one control period in one call (a torque command: one
@@ -597,37 +613,92 @@ class SimRobot(Robot):
 
         The loop's path: the Python around the physics is what costs here (the interpreter's work between two
         ``mj_step`` s also evicts MuJoCo's from the caches), so it is short: the command's test done once per
-        command object (:meth:`_typed_path`), :meth:`_clock_after`'s clock written out, the robot's arrays read
-        from one tuple, and the command given to :func:`~itech_arm.sim.stepping.tick_at`'s compiled code for
-        exactly its types (:func:`~itech_arm.sim.stepping.typed_tick`), without numba's dispatch, with the
-        robot's own arrays by address."""
+        command object (:meth:`_typed_path`, which also gives the kernel the command's address), the robot's
+        arrays read from one tuple, and :func:`~itech_arm.sim.stepping.tick_from`'s compiled code called with the
+        robot's time and its ``where`` block's address only (:func:`~itech_arm.sim.stepping.typed_tick_from`,
+        without numba's dispatch): the kernel takes the clock one period on (:meth:`_clock_after`'s arithmetic),
+        writes, steps, samples, logs (:meth:`logging_ticks`) and returns the new time."""
         if command is self._typed_command or self._typed_path(command):
-            t = self.t + self.dt  # the clock one period on (_clock_after)
-            if -1e-9 < t < 1e-9:
-                t = 0.0
             typed, where, q, qd, w, _ = self._loop_path or self._path()
-            refill = typed(command.value, t, where)  # (stepping.tick_at: the robot's arrays by address)
-            if refill >= 0:
+            t = typed(self.t, where)  # (stepping.tick_from: the clock one period on, the arrays by address)
+            if t == t:
                 self.t = t
                 self._fresh = False  # this tick's sample is the one returned
-                if refill:
-                    self._refill(refill)
+                return _state(State, (t, q, qd, w))
+            refill = int(self._where[stepping.STATUS])  # (NaN: the blocks to refill, or the command refused)
+            if refill >= 0:
+                self.t = t = float(self._buf[stepping.T])
+                self._fresh = False
+                self._refill(refill)
                 return _state(State, (t, q, qd, w))
         self.write(command)  # (a refused command: write says why; another dtype: the step-by-step path)
         self.step()
         return self.read()
 
-    def _typed_path(self, command: Command) -> bool:
-        """Whether :meth:`tick` may give ``command`` to the typed kernel: :meth:`_fast_path`'s test, and a 1-D
-        float64 array. A command that passes is remembered (a controller returns the same one every tick, its
-        own buffer: the test is done once) until the drive mode changes."""
-        v = command.value
-        if self._fast_path(command) and v.dtype is _F64:
-            self._typed_command = command
+    @staticmethod
+    def can_log_ticks(
+        rows: NDArray[np.void], diagnostics: NDArray[np.void] | None = None, record: NDArray[np.void] | None = None
+    ) -> bool:
+        """Whether :meth:`logging_ticks` takes these arrays: ``rows`` a writeable C-contiguous 1-D
+        :data:`~itech_arm.robot.TICK` array; ``diagnostics`` None, or as many writeable C-contiguous rows of
+        ``record``'s dtype, float64 fields only (as :func:`~itech_arm.robot.diagnostics` makes them), ``record`` a
+        contiguous 0-d record."""
+        if rows.dtype != TICK or rows.ndim != 1 or not rows.flags.c_contiguous or not rows.flags.writeable:
+            return False
+        if diagnostics is None:
             return True
+        return (
+            record is not None and record.dtype == diagnostics.dtype and record.shape == () and _floats(record.dtype)
+            and diagnostics.ndim == 1 and len(diagnostics) >= len(rows) and diagnostics.flags.c_contiguous
+            and diagnostics.flags.writeable and record.flags.c_contiguous and record.ctypes.data % 8 == 0
+        )  # fmt: skip
+
+    @contextlib.contextmanager
+    def logging_ticks(
+        self,
+        rows: NDArray[np.void],
+        diagnostics: NDArray[np.void] | None = None,
+        record: NDArray[np.void] | None = None,
+    ) -> Iterator[Callable[[], int]]:
+        """Within the ``with`` block, each period this robot steps logs itself (:func:`~itech_arm.sim.stepping.
+        log_tick`, in the data path's compiled call): the tick as read and commanded (:attr:`last_tick`) into
+        ``rows[k]`` and the controller's diagnostics ``record`` as it stands into ``diagnostics[k]``, ``k`` from 0
+        (a full log takes no more); what ``run()``'s loop did with two numpy copies a tick. Gives the number of
+        rows logged so far. The arrays as :meth:`can_log_ticks` takes them (ValueError otherwise); they are kept
+        until the block ends."""
+        if not self.can_log_ticks(rows, diagnostics, record):
+            raise ValueError("the log's rows or the diagnostics' are not arrays the robot can log into")
+        if self._logging is not None:
+            raise RuntimeError("this robot is already logging its ticks")
+        nd = record.dtype.itemsize // 8 if diagnostics is not None and record is not None else 0
+        w = self._where
+        self._logging = (rows, diagnostics, record)
+        w[stepping.LOG_N], w[stepping.LOG_K], w[stepping.DIAG_N] = len(rows), 0, nd
+        w[stepping.DIAG] = record.ctypes.data if nd and record is not None else 0
+        w[stepping.DIAG_ROWS] = diagnostics.ctypes.data if nd and diagnostics is not None else 0
+        w[stepping.LOG] = rows.ctypes.data
+        try:
+            yield lambda: int(w[stepping.LOG_K])
+        finally:
+            w[stepping.LOG] = w[stepping.DIAG] = w[stepping.DIAG_ROWS] = w[stepping.DIAG_N] = 0
+            self._logging = None
+
+    def _typed_path(self, command: Command) -> bool:
+        """Whether :meth:`tick` may give ``command`` to the typed kernel: :meth:`_fast_path`'s test, and six
+        float64s at a positive stride (a strided view too), whose address and stride go into the ``where`` block
+        for the kernel. A command that passes is remembered (a controller returns the same one every tick, its
+        own buffer: the test is done once; the command, a tuple, keeps its array and so the address) until the
+        drive mode changes or another command passes."""
+        v = command.value
+        if self._fast_path(command) and v.dtype is _F64 and v.shape == (6,) and v.strides[0] > 0:
+            stride, off = divmod(v.strides[0], 8)
+            if off == 0 and v.ctypes.data % 8 == 0:
+                self._where[stepping.TAU], self._where[stepping.TAU_STRIDE] = v.ctypes.data, stride
+                self._typed_command = command  # (keeps the command's array alive while its address is used)
+                return True
         return False
 
-    def _path(self) -> tuple[Callable[..., int], int, FloatArray, FloatArray, FloatArray, IntArray]:
+    def _path(self) -> tuple[Callable[..., float], int, FloatArray, FloatArray, FloatArray, IntArray]:
         """What :meth:`tick` uses: the typed kernel (looked up at the first tick: numba's work is done then, not
         when the robot is made), the address of the robot's ``where`` block (which now also gives the kernel
         the buffer's and the saturation counts' addresses), the arrays it returns, and the counts (kept here
@@ -637,7 +708,7 @@ class SimRobot(Robot):
             raise TypeError(f"the saturation counts must be 6 contiguous int64s, got {sat!r}")
         w, buf = self._where, self._buf
         w[stepping.BUF], w[stepping.NBUF], w[stepping.SATURATED] = buf.ctypes.data, buf.size, sat.ctypes.data
-        self._loop_path = (stepping.typed_tick(), int(w.ctypes.data), self._q, self._qd, self._w, sat)
+        self._loop_path = (stepping.typed_tick_from(), int(w.ctypes.data), self._q, self._qd, self._w, sat)
         return self._loop_path
 
     @property

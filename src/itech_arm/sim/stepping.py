@@ -56,10 +56,16 @@ if any(_FIELDS[name][1] != 8 * i for name, i in _LAYOUT.items()) or TICK.itemsiz
 # What the kernels find where (int64s): MuJoCo's model and data, the addresses and sizes of qpos, qvel,
 # sensordata and ctrl, the plate's drive and tilt joints (qpos, qvel addresses; -1 where the scene has none),
 # physics steps per tick, where in the buffer the two blocks start, and where the sensing block starts (-1: the
-# sensing stage is off, the record keeps the true state and the sensor's sample); for :func:`tick_at`, the
-# robot's own buffer (address, size) and saturation counts (address; 0 until the robot's first tick sets them).
+# sensing stage is off, the record keeps the true state and the sensor's sample); for :func:`tick_from`, the
+# robot's own buffer (address, size) and saturation counts (address; 0 until the robot's first tick sets them);
+# while a run logs its ticks here (SimRobot.logging_ticks; LOG 0: not logging), the log's rows (address, rows, the
+# next row) and the controller's diagnostics record and its rows (addresses; floats per record, 0: none).
 MODEL, DATA, QPOS, QVEL, SENSORDATA, CTRL, NQ, NV, NSENSOR, NU = range(10)
-DRIVE_Q, DRIVE_V, TILT_Q, TILT_V, SUBSTEPS, PLATE, NOISE, SENSING, BUF, NBUF, SATURATED, WHERE = range(10, 22)
+DRIVE_Q, DRIVE_V, TILT_Q, TILT_V, SUBSTEPS, PLATE, NOISE, SENSING, BUF, NBUF, SATURATED = range(10, 21)
+LOG, LOG_N, LOG_K, DIAG, DIAG_ROWS, DIAG_N = range(21, 27)
+# for tick_from: the command's torques (address, stride in floats) and what the last call could not say in its
+# return value (the tick's refill flags, or -1: the command was refused).
+TAU, TAU_STRIDE, STATUS, WHERE = range(27, 31)
 # what advance() asks for before the next step
 REFILL_PLATE, REFILL_NOISE, REFILL_SENSING = 1, 2, 4
 
@@ -301,14 +307,49 @@ def sense(where: IntArray, buf: FloatArray) -> int:
 
 
 @kernel
+def log_tick(where: IntArray, buf: FloatArray) -> None:
+    """The tick as it was read and commanded (the record at ``LAST``) into the run's log, row ``where[LOG_K]``
+    of the ``where[LOG_N]`` at ``where[LOG]``, with the controller's diagnostics record as it stands (``where[DIAG]``,
+    ``where[DIAG_N]`` floats) into its row of ``where[DIAG_ROWS]``; then the next row. What ``run()``'s loop did
+    with two numpy copies a tick (``rows[k] = last_tick``, ``diagnostics[k] = record``), the same floats. A full
+    log takes nothing more (the loop never runs more ticks than it has rows)."""
+    k = where[LOG_K]
+    if k >= where[LOG_N]:
+        return
+    row = carray(at(where[LOG] + 8 * RANGE * k), RANGE)
+    for i in range(RANGE):
+        row[i] = buf[LAST + i]
+    nd = where[DIAG_N]
+    if nd > 0:
+        record = carray(at(where[DIAG]), nd)
+        out = carray(at(where[DIAG_ROWS] + 8 * nd * k), nd)
+        for i in range(nd):
+            out[i] = record[i]
+    where[LOG_K] = k + 1
+
+
+def log_tick_plain(
+    where: IntArray, buf: FloatArray, rows: NDArray[Any], diagnostics: NDArray[Any] | None, record: NDArray[Any] | None
+) -> None:
+    """:func:`log_tick` in numpy, on the arrays themselves."""
+    k = int(where[LOG_K])
+    if k >= where[LOG_N]:
+        return
+    rows[k] = buf[LAST : LAST + RANGE].view(TICK).reshape(())
+    if diagnostics is not None:
+        diagnostics[k] = record
+    where[LOG_K] = k + 1
+
+
+@kernel
 def advance(where: IntArray, buf: FloatArray) -> int:
     """One control period: ``where[SUBSTEPS]`` physics steps, each after setting the plate's drive and tilt
     joints from the plate block's next row; then the tick record one period later: time (``buf[CLOCK]``), encoders
     (the first six joints), the wrist wrench (:func:`sense`), the pen tip's contact force and the plate's
     displacement, and where ``where[SENSING]`` has a block, the sensing stage on that record
-    (:func:`measure`). The record as it was before (read and commanded) is kept at ``LAST``.
-    Returns which blocks ran out (:data:`REFILL_PLATE`, :data:`REFILL_NOISE`, :data:`REFILL_SENSING`): refill
-    them before the next."""
+    (:func:`measure`). The record as it was before (read and commanded) is kept at ``LAST``, and logged while a
+    run logs here (:func:`log_tick`). Returns which blocks ran out (:data:`REFILL_PLATE`, :data:`REFILL_NOISE`,
+    :data:`REFILL_SENSING`): refill them before the next."""
     for i in range(RANGE):
         buf[LAST + i] = buf[i]  # the tick as it was read and commanded
     qpos = carray(at(where[QPOS]), where[NQ])
@@ -338,6 +379,8 @@ def advance(where: IntArray, buf: FloatArray) -> int:
         s = buf[b:]
         if measure(qpos, qvel, sensordata, buf[T], buf[Q : Q + 6], buf[QD : QD + 6], buf[W : W + 6], s):
             refill |= REFILL_SENSING
+    if where[LOG] != 0:
+        log_tick(where, buf)
     return refill | (REFILL_PLATE if j + 1 >= PLATE_TICKS else 0)
 
 
@@ -372,24 +415,34 @@ def tick(tau: FloatArray, t: float, where: IntArray, buf: FloatArray, saturated:
 
 
 @kernel
-def tick_at(tau: FloatArray, t: float, where_address: int) -> int:
+def tick_from(t_now: float, where_address: int) -> float:
     """:func:`tick` on the robot's own arrays found by address: its ``where`` block at ``where_address``, its
-    buffer and saturation counts at ``where[BUF]`` and ``where[SATURATED]``. The loop's path: from Python, every
-    array argument costs its unboxing (numba wraps each in a new record of its own), so the arrays that never
-    change go by address, like MuJoCo's."""
+    buffer, saturation counts and command at ``where[BUF]``, ``where[SATURATED]`` and ``where[TAU]`` (six floats
+    ``where[TAU_STRIDE]`` apart), to the clock one period on from the robot's time ``t_now`` (s), as
+    ``SimRobot._clock_after`` takes it: ``t_now + dt``, exactly 0 within 1e-9 of it (a pre-roll ends at t = 0).
+    Returns that time; NaN when there is more to say, in ``where[STATUS]``: the blocks to refill (the tick was
+    done), or -1 (the command was refused, nothing applied or stepped). The loop's path: from Python, every
+    array argument costs its unboxing (numba wraps each in a new record of its own), so the arrays go by
+    address, like MuJoCo's, and only two numbers cross."""
     where = carray(at_int(where_address), WHERE)
     buf = carray(at(where[BUF]), where[NBUF])
     saturated = carray(at_int(where[SATURATED]), 6)
-    return tick(tau, t, where, buf, saturated)
+    stride = where[TAU_STRIDE]
+    tau = carray(at(where[TAU]), 5 * stride + 1)[::stride]
+    t: float = t_now + buf[DT]
+    if -1e-9 < t < 1e-9:
+        t = 0.0
+    status = tick(tau, t, where, buf, saturated)
+    if status == 0:
+        return t
+    where[STATUS] = status
+    return np.nan
 
 
 @functools.cache
-def typed_tick() -> Any:
-    """:func:`tick_at`'s compiled code for a 1-D float64 command of any layout, called without numba's per-call
-    typing (:func:`itech_arm.compiled.entry`): the loop's path, ``SimRobot.tick``, which checks the command and
-    keeps the arrays found by address alive."""
-    f64 = types.float64
-    return entry(tick_at, types.Array(f64, 1, "A"), f64, types.int64)
+def typed_tick_from() -> Any:
+    """:func:`tick_from`'s compiled code, called without numba's per-call typing: ``SimRobot.tick``'s path."""
+    return entry(tick_from, types.float64, types.int64)
 
 
 def sense_plain(d: mujoco.MjData, where: IntArray, buf: FloatArray) -> int:
