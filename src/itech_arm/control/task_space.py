@@ -21,6 +21,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
+from itech_arm.addressed import Block, block_at, floats, fmatrix, ints, rows
 from itech_arm.arm import Arm
 from itech_arm.compiled import kernel
 from itech_arm.kinematics import euler
@@ -160,6 +161,150 @@ def sensor_wrench_torque(J: FloatArray, R_s: FloatArray, c_tool: FloatArray, F: 
 def sensor_wrench_torque_plain(J_s: FloatArray, F: FloatArray, tau: FloatArray) -> None:
     """:func:`sensor_wrench_torque` in numpy, from the sensor's own Jacobian: ``tau += J_s^T F``."""
     tau += J_s.T @ F
+
+
+# --- Pinocchio's kinematics of a serial chain, to the last bit -------------------------------------------------
+# Each Pinocchio call from Python costs 0.2-1 us of binding before its arithmetic (more between two physics steps),
+# so a controller that needs a frame's placement, Jacobian and bias acceleration besides the dynamics pays for
+# three or four calls where one pass of the model would do. The kernels below take what one Pinocchio pass left
+# in its data (the joints' local placements liMi, from any algorithm that runs the joints: the gravity, RNEA,
+# forwardKinematics; or the world placements oMi and the joints' velocities and accelerations, from
+# forwardKinematics) and do the rest as Pinocchio's own code does it, in its order of operations: the frame's
+# placement (updateFramePlacement), its Jacobian in LOCAL_WORLD_ALIGNED (computeFrameJacobian) and its classical
+# acceleration there (getFrameClassicalAcceleration). Eigen sums a 3x3 product's rows 0 and 1 as k = 0, 1, 2 and
+# row 2 as k = 1, 2, then 0 (its two-double packets, then the odd row; measured on the PyPI wheel, pin 4.1): with
+# that order, and no fused multiply-adds, every result is Pinocchio's bit for bit (tests/test_kernels.py checks
+# them against the calls they replace, bit for bit and to 1e-12). The model is the controller's Pinocchio model:
+# the kernels only compose the placements Pinocchio computed. :class:`Chain` says when a model is such a chain.
+# A chain's block (:class:`Chain`, by address): for joints 1..n liMi (rotation, translation), then oMi, then the
+# frame's constant placement in its joint, its world placement (views of data.oMf), the joint's velocity and
+# acceleration (linear, angular; views of data.v, data.a), the joints' axes (0, 1, 2: x, y, z), the Jacobian and
+# the bias acceleration (the kernels' outputs).
+
+
+@kernel
+def rotate(R: FloatArray, v: FloatArray, out: FloatArray) -> None:
+    """``out = R v`` (3x3 times 3) with Eigen's roundings (rows 0, 1 summed in order; row 2 as 1, 2, then 0)."""
+    v0, v1, v2 = v[0], v[1], v[2]
+    out[0] = (R[0, 0] * v0 + R[0, 1] * v1) + R[0, 2] * v2
+    out[1] = (R[1, 0] * v0 + R[1, 1] * v1) + R[1, 2] * v2
+    out[2] = (R[2, 1] * v1 + R[2, 2] * v2) + R[2, 0] * v0
+
+
+@kernel
+def se3_product(Ra: FloatArray, pa: FloatArray, Rb: FloatArray, pb: FloatArray, R: FloatArray, p: FloatArray) -> None:
+    """Pinocchio's ``(Ra, pa) * (Rb, pb) = (Ra Rb, Ra pb + pa)``, Eigen's roundings (``R``, ``p``: other arrays)."""
+    for c in range(3):
+        b0, b1, b2 = Rb[0, c], Rb[1, c], Rb[2, c]
+        R[0, c] = (Ra[0, 0] * b0 + Ra[0, 1] * b1) + Ra[0, 2] * b2
+        R[1, c] = (Ra[1, 0] * b0 + Ra[1, 1] * b1) + Ra[1, 2] * b2
+        R[2, c] = (Ra[2, 1] * b1 + Ra[2, 2] * b2) + Ra[2, 0] * b0
+    rotate(Ra, pb, p)
+    for i in range(3):
+        p[i] += pa[i]
+
+
+@kernel
+def chain_forward(address: int, n: int) -> None:
+    """forwardKinematics' placements from the local ones: ``oMi[1] = liMi[1]``, ``oMi[k] = oMi[k-1] liMi[k]``."""
+    b = block_at(address, 4 * n + 11)
+    fmatrix(b, 2 * n, 3)[:, :] = fmatrix(b, 0, 3)
+    floats(b, 2 * n + 1)[:] = floats(b, 1)
+    for k in range(1, n):
+        se3_product(
+            fmatrix(b, 2 * n + 2 * k - 2, 3), floats(b, 2 * n + 2 * k - 1), fmatrix(b, 2 * k, 3),
+            floats(b, 2 * k + 1), fmatrix(b, 2 * n + 2 * k, 3), floats(b, 2 * n + 2 * k + 1),
+        )  # fmt: skip
+
+
+@kernel
+def frame_kinematics(address: int, n: int, bias: bool) -> None:
+    """From the world placements oMi (and, with ``bias``, the last joint's velocity and acceleration): the
+    frame's placement ``oMf = oMi[n] M_frame`` (updateFramePlacement), its Jacobian in LOCAL_WORLD_ALIGNED,
+    column k ``[(p_k - p_f) x a_k; a_k]`` with ``a_k`` the joint's axis in the world (computeFrameJacobian: the
+    joint's motion subspace acted on by its placement shifted to the frame's origin), and its classical
+    acceleration there (getFrameClassicalAcceleration: the joint's velocity and acceleration moved to the frame's
+    origin and rotated to the world, plus ``omega x v``): ``Jdot qd`` when the acceleration was taken at qdd = 0."""
+    b = block_at(address, 4 * n + 11)
+    R_n, p_n = fmatrix(b, 4 * n - 2, 3), floats(b, 4 * n - 1)
+    R_f, p_f = fmatrix(b, 4 * n + 2, 3), floats(b, 4 * n + 3)
+    se3_product(R_n, p_n, fmatrix(b, 4 * n, 3), floats(b, 4 * n + 1), R_f, p_f)
+    axes = ints(b, 4 * n + 8)
+    J = rows(b, 4 * n + 9, n)
+    for k in range(n):
+        R, p = fmatrix(b, 2 * n + 2 * k, 3), floats(b, 2 * n + 2 * k + 1)
+        ax = axes[k]
+        z0, z1, z2 = R[0, ax], R[1, ax], R[2, ax]
+        d0, d1, d2 = p[0] - p_f[0], p[1] - p_f[1], p[2] - p_f[2]
+        J[0, k], J[1, k], J[2, k] = d1 * z2 - d2 * z1, d2 * z0 - d0 * z2, d0 * z1 - d1 * z0
+        J[3, k], J[4, k], J[5, k] = z0, z1, z2
+    if not bias:
+        return
+    pl = floats(b, 4 * n + 1)
+    out = floats(b, 4 * n + 10)
+    t, vl, va, al = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    for src in range(2):  # the velocity, then the acceleration, at the frame's origin, in the world's axes
+        lin, ang = floats(b, 4 * n + 4 + 2 * src), floats(b, 4 * n + 5 + 2 * src)
+        t[0] = lin[0] + (ang[1] * pl[2] - ang[2] * pl[1])
+        t[1] = lin[1] + (ang[2] * pl[0] - ang[0] * pl[2])
+        t[2] = lin[2] + (ang[0] * pl[1] - ang[1] * pl[0])
+        if src == 0:
+            rotate(R_n, t, vl)
+            rotate(R_n, ang, va)
+        else:
+            rotate(R_n, t, al)
+            rotate(R_n, ang, out[3:6])
+    out[0] = al[0] + (va[1] * vl[2] - va[2] * vl[1])
+    out[1] = al[1] + (va[2] * vl[0] - va[0] * vl[2])
+    out[2] = al[2] + (va[0] * vl[1] - va[1] * vl[0])
+
+
+_AXES = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}
+
+
+class Chain:
+    """A Pinocchio model and data as :func:`chain_forward` and :func:`frame_kinematics` take them, for one frame:
+    the views of the data (joints' placements, the frame's placement, the last joint's velocity and
+    acceleration), the frame's placement in its joint, the joints' axes, and the outputs :attr:`J` (6 x n) and
+    :attr:`bias` (6), packed by address (:attr:`address`, :attr:`n`). :meth:`of` gives None unless the model is
+    a serial chain of revolute joints about a joint axis (x, y or z), one velocity each, with the frame on the
+    last link: a controller then keeps Pinocchio's own calls."""
+
+    def __init__(self, model: pin.Model, data: pin.Data, frame_id: int, axes: list[int]) -> None:
+        n = len(axes)
+        frame = model.frames[frame_id]
+        placement = frame.placement
+        self.n = n
+        self.J = np.zeros((6, n))
+        self.bias = np.zeros(6)
+        self.rotation = data.oMf[frame_id].rotation  # (views of Pinocchio's data: the frame's placement)
+        self.translation = data.oMf[frame_id].translation
+        v, a = data.v[n], data.a[n]
+        arrays = [x for k in range(1, n + 1) for x in (data.liMi[k].rotation, data.liMi[k].translation)]
+        arrays += [x for k in range(1, n + 1) for x in (data.oMi[k].rotation, data.oMi[k].translation)]
+        arrays += [np.asfortranarray(placement.rotation), np.array(placement.translation, dtype=np.float64)]
+        arrays += [self.rotation, self.translation, v.linear, v.angular, a.linear, a.angular]
+        if any(x.ndim == 2 and not x.flags.f_contiguous for x in arrays):
+            raise TypeError("expected Pinocchio's rotations as Fortran-ordered views of its data")
+        arrays += [np.array(axes, dtype=np.int64), self.J, self.bias]
+        self._block = Block(*arrays)
+        self.address = self._block.address
+
+    @staticmethod
+    def of(model: pin.Model, data: pin.Data, frame_id: int) -> Chain | None:
+        """The chain of ``model`` up to ``frame_id`` (see the class), or None if it is not one."""
+        n = model.njoints - 1
+        if n < 1 or model.nq != n or model.nv != n or model.frames[frame_id].parentJoint != n:
+            return None
+        if list(model.parents) != [0, *range(n)]:
+            return None
+        axes = []
+        for k in range(1, n + 1):
+            joint = model.joints[k]
+            if joint.shortname() not in _AXES or joint.idx_v != k - 1 or joint.nv != 1:
+                return None
+            axes.append(_AXES[joint.shortname()])
+        return Chain(model, data, frame_id, axes)
 
 
 class TaskSpace:

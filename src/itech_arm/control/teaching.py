@@ -106,6 +106,19 @@ def eq29_torque_at(J: FloatArray, wrench: FloatArray, qd: FloatArray, own: int) 
     eq29_torque(J, fmatrix(b, 0, 3), wrench, qd, floats(b, 1), floats(b, 2), floats(b, 3), ints(b, 4))
 
 
+@kernel
+def eq29_chain_at(wrench: FloatArray, qd: FloatArray, own: int, chain: int) -> None:
+    """:func:`eq29_torque` after a single Pinocchio pass, the gravity's (``g(q)``; its forward pass leaves the
+    joints' local placements): the sensor's placement and Jacobian ``J_s`` (frame 0) composed from them
+    (:func:`~itech_arm.control.task_space.chain_forward`, :func:`~itech_arm.control.task_space.frame_kinematics`:
+    what ``computeFrameJacobian`` gives, to the last bit) into the ``chain``'s block, then Eq. 29 (``own``: the
+    :class:`~itech_arm.addressed.Block` of :func:`eq29_torque_at` and the chain's Jacobian)."""
+    task_space.chain_forward(chain, 6)
+    task_space.frame_kinematics(chain, 6, False)
+    b = block_at(own, 6)
+    eq29_torque(rows(b, 5, 6), fmatrix(b, 0, 3), wrench, qd, floats(b, 1), floats(b, 2), floats(b, 3), ints(b, 4))
+
+
 class Stage1(Controller):
     """Eq. 29 with the gains of Fig. 4: ``tau = K (J_s^T F_k) - K_v qd + g(q) + friction compensation``.
 
@@ -153,6 +166,8 @@ class Stage1(Controller):
         self._typed: tuple[Any, ...] = ()  # eq29_torque_at's typed entry, its arrays' address (the first tick's)
         self._qd_typed: FloatArray | None = None
         self._wrench_typed: FloatArray | None = None
+        chain = task_space.Chain.of(self.model, self.data, self.sensor_frame)  # (None: Pinocchio's Jacobian)
+        self._chain = chain if chain is not None and chain.n == 6 else None
 
     def update(self, state: State) -> Command:
         if not self.compiled:
@@ -161,9 +176,13 @@ class Stage1(Controller):
         if qd is not self._qd_typed or wrench is not self._wrench_typed:  # (a backend's own arrays: checked once)
             qd, wrench = self._typed_state(qd, wrench)
         m, d = self.model, self.data
+        eq29, own, chain = self._typed
+        if chain:  # one Pinocchio pass: g(q), and J_s composed from its placements in the kernel
+            pin.computeGeneralizedGravity(m, d, q)
+            eq29(wrench, qd, own, chain)  # eq29_chain_at
+            return self._command
         J = pin.computeFrameJacobian(m, d, q, self.sensor_frame, _LWA)
         pin.computeGeneralizedGravity(m, d, q)
-        eq29, own = self._typed
         eq29(J, wrench, qd, own)  # eq29_torque, on the controller's own arrays by address
         return self._command
 
@@ -177,9 +196,15 @@ class Stage1(Controller):
 
             if not self._R_s.flags.f_contiguous:  # (Pinocchio's rotations: Eigen's column-major matrices)
                 raise TypeError("expected the sensor's rotation as a Fortran-ordered view of Pinocchio's data")
-            self._own = Block(self._R_s, self._g, self._p, self._buf, self.saturation.torque)
-            A1, A2 = array(1), array(2)
-            self._typed = (entry(eq29_torque_at, A2, A1, A1, types.int64), self._own.address)
+            A1, A2, i64 = array(1), array(2), types.int64
+            own = [self._R_s, self._g, self._p, self._buf, self.saturation.torque]
+            chain = self._chain
+            if chain is not None:
+                self._own = Block(*own, chain.J)
+                self._typed = (entry(eq29_chain_at, A1, A1, i64, i64), self._own.address, chain.address)
+            else:
+                self._own = Block(*own)
+                self._typed = (entry(eq29_torque_at, A2, A1, A1, i64), self._own.address, 0)
         tqd, tw = vector(qd), vector(wrench)
         if tqd is qd and tw is wrench:
             self._qd_typed, self._wrench_typed = qd, wrench
@@ -285,6 +310,29 @@ def stage2_torque_at(tau: FloatArray, wrench: FloatArray, qd: FloatArray, J: Flo
     parameters, the buffer, the saturation counts)."""
     b = block_at(own, 4)
     stage2_torque(tau, wrench, qd, J, fmatrix(b, 0, 3), floats(b, 1), floats(b, 2), ints(b, 3))
+
+
+@kernel
+def stage2_acceleration_chain_at(t: float, qd: FloatArray, own: int, chain: int) -> None:
+    """:func:`eq30_33_acceleration` after a single kinematics pass of Pinocchio's (``forwardKinematics`` at
+    ``(q, qd, 0)``): the tool's placement, Jacobian and bias acceleration ``Jdot qd`` composed from it
+    (:func:`~itech_arm.control.task_space.frame_kinematics`: what ``computeFrameJacobian`` and
+    ``getFrameClassicalAcceleration`` give, to the last bit) into the ``chain``'s block, then Eq. 30-33 and 31
+    (``own``: the :class:`~itech_arm.addressed.Block` of :func:`eq30_33_acceleration_at` and the chain's
+    Jacobian and bias)."""
+    task_space.frame_kinematics(chain, 6, True)
+    b = block_at(own, 8)
+    eq30_33_acceleration(
+        t, qd, rows(b, 6, 6), floats(b, 0), fmatrix(b, 1, 3), floats(b, 7), rows(b, 2, 18), floats(b, 3),
+        floats(b, 4), floats(b, 5),
+    )  # fmt: skip
+
+
+@kernel
+def stage2_torque_chain_at(tau: FloatArray, wrench: FloatArray, qd: FloatArray, own: int) -> None:
+    """:func:`stage2_torque` with the chain's Jacobian (``own``: :func:`stage2_torque_at`'s block and it)."""
+    b = block_at(own, 5)
+    stage2_torque(tau, wrench, qd, rows(b, 4, 6), fmatrix(b, 0, 3), floats(b, 1), floats(b, 2), ints(b, 3))
 
 
 def rolled_forward(
@@ -447,6 +495,8 @@ class Stage2(Controller):
         self._typed: tuple[Any, ...] = ()  # the kernels' typed entries and arrays by address (the first tick's)
         self._qd_typed: FloatArray | None = None
         self._wrench_typed: FloatArray | None = None
+        chain = task_space.Chain.of(self.ts.model, self.ts.data, self.ts.tool_frame)  # (None: Pinocchio's calls)
+        self._chain = chain if chain is not None and chain.n == 6 else None
         self._p = np.r_[
             self.kp, self.kd, self.ki, self._dt, t0, rate, last, float(self.hold is not None),
             float(compensate_contact), self.ts.c_tool,
@@ -478,10 +528,17 @@ class Stage2(Controller):
         t, q, qd, wrench = state
         if qd is not self._qd_typed or wrench is not self._wrench_typed:  # (a backend's own arrays: checked once)
             qd, wrench = self._typed_state(qd, wrench)
-        acceleration, torque, own_acceleration, own_torque = self._typed
+        acceleration, torque, own_acceleration, own_torque, chain = self._typed
         ts = self.ts
         m, d, tool = ts.model, ts.data, ts.tool_frame
         pin.forwardKinematics(m, d, q, qd, self._zero)  # joint velocities and bias accelerations (qdd = 0)
+        if chain:  # the tool's placement, J and Jdot qd composed from that pass in the kernel; then the dynamics
+            acceleration(t, qd, own_acceleration, chain)  # stage2_acceleration_chain_at
+            tau = pin.rnea(m, d, q, qd, self._qdd)  # D qdd + C qd + g: the model's dynamics
+            torque(tau, wrench, qd, own_torque)  # stage2_torque_chain_at
+            if self.command_delay > 0.0:
+                self._inflight.append(self._qdd.copy())
+            return self._command
         J = pin.computeFrameJacobian(m, d, q, tool, _LWA)  # (and the tool's placement)
         bias = pin.getFrameClassicalAcceleration(m, d, tool, _LWA).vector  # Jdot qd
         acceleration(t, qd, J, bias, own_acceleration)  # eq30_33_acceleration, own arrays by address
@@ -503,17 +560,30 @@ class Stage2(Controller):
             ts = self.ts
             if not ts.R.flags.f_contiguous:  # (Pinocchio's rotations: Eigen's column-major matrices)
                 raise TypeError("expected the tool's rotation as a Fortran-ordered view of Pinocchio's data")
-            self._own = (
-                Block(ts.p, ts.R, self._samples, self._p, ts._buf, self._buf),
-                Block(ts.R, self._p, self._buf, self.saturation.torque),
-            )
             A1, A2, i64 = array(1), array(2), types.int64
-            self._typed = (
-                entry(eq30_33_acceleration_at, types.float64, A1, A2, A1, i64),
-                entry(stage2_torque_at, A1, A1, A1, A2, i64),
-                self._own[0].address,
-                self._own[1].address,
+            own = (
+                [ts.p, ts.R, self._samples, self._p, ts._buf, self._buf],
+                [ts.R, self._p, self._buf, self.saturation.torque],
             )
+            chain = self._chain
+            if chain is not None:
+                self._own = (Block(*own[0], chain.J, chain.bias), Block(*own[1], chain.J))
+                self._typed = (
+                    entry(stage2_acceleration_chain_at, types.float64, A1, i64, i64),
+                    entry(stage2_torque_chain_at, A1, A1, A1, i64),
+                    self._own[0].address,
+                    self._own[1].address,
+                    chain.address,
+                )
+            else:
+                self._own = (Block(*own[0]), Block(*own[1]))
+                self._typed = (
+                    entry(eq30_33_acceleration_at, types.float64, A1, A2, A1, i64),
+                    entry(stage2_torque_at, A1, A1, A1, A2, i64),
+                    self._own[0].address,
+                    self._own[1].address,
+                    0,
+                )
         tqd, tw = vector(qd), vector(wrench)
         if tqd is qd and tw is wrench:
             self._qd_typed, self._wrench_typed = qd, wrench
