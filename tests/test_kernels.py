@@ -453,6 +453,71 @@ def test_the_controllers_kernels_run_as_plain_python_without_the_jit() -> None:
     np.testing.assert_allclose(out[1], out[0], rtol=0, atol=1e-12 * max(1.0, float(np.abs(out[0]).max())))
 
 
+def test_the_chain_kinematics_are_pinocchios_to_the_last_bit() -> None:
+    """task_space.chain_forward and frame_kinematics (what stage 1 and 2 compose from one Pinocchio pass) against
+    the calls they replace, on random states of the arm with and without a payload, for the tool and the sensor:
+    the placements of forwardKinematics and updateFramePlacement, computeFrameJacobian in LOCAL_WORLD_ALIGNED,
+    getFrameClassicalAcceleration there at qdd = 0: to 1e-12, and here bit for bit (Eigen's order of sums)."""
+    rng = np.random.default_rng(11)
+    lwa = pin.LOCAL_WORLD_ALIGNED
+    for payload in (0.0, 0.4):
+        model = ARM.dynamics.model_with_payload(payload)
+        data, ref = model.createData(), model.createData()
+        for name in ("tool", "ft_sensor"):
+            f = model.getFrameId(name)
+            chain = ts_mod.Chain.of(model, data, f)
+            assert chain is not None and chain.n == 6
+            for _ in range(300):
+                q, qd = rng.uniform(-3.0, 3.0, 6), rng.uniform(-6.0, 6.0, 6)
+                pin.computeGeneralizedGravity(model, data, q)  # (leaves the joints' local placements only)
+                ts_mod.chain_forward(chain.address, chain.n)
+                ts_mod.frame_kinematics(chain.address, chain.n, False)
+                J = pin.computeFrameJacobian(model, ref, q, f, lwa)
+                for k in range(1, 7):
+                    np.testing.assert_array_equal(data.oMi[k].homogeneous, ref.oMi[k].homogeneous)
+                np.testing.assert_array_equal(chain.rotation, ref.oMf[f].rotation)
+                np.testing.assert_array_equal(chain.translation, ref.oMf[f].translation)
+                np.testing.assert_allclose(chain.J, J, rtol=0, atol=1e-12)
+                np.testing.assert_array_equal(chain.J, J)
+                pin.forwardKinematics(model, data, q, qd, np.zeros(6))
+                ts_mod.frame_kinematics(chain.address, chain.n, True)
+                pin.forwardKinematics(model, ref, q, qd, np.zeros(6))
+                bias = pin.getFrameClassicalAcceleration(model, ref, f, lwa).vector
+                np.testing.assert_allclose(chain.bias, bias, rtol=0, atol=1e-12)
+                np.testing.assert_array_equal(chain.bias, bias)
+                np.testing.assert_array_equal(chain.J, J)
+
+
+def test_a_model_that_is_not_a_serial_revolute_chain_keeps_pinocchios_calls() -> None:
+    model = ARM.dynamics.model_with_payload(0.0)
+    data = model.createData()
+    assert ts_mod.Chain.of(model, data, model.getFrameId("tool")) is not None
+    on_a_middle_link = next(f for f in range(model.nframes) if 0 < model.frames[f].parentJoint < 6)
+    assert ts_mod.Chain.of(model, data, on_a_middle_link) is None
+    prismatic = pin.Model()
+    j = prismatic.addJoint(0, pin.JointModelPZ(), pin.SE3.Identity(), "slide")
+    prismatic.appendBodyToJoint(j, pin.Inertia.Random(), pin.SE3.Identity())
+    f = prismatic.addFrame(pin.Frame("end", j, 0, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
+    assert ts_mod.Chain.of(prismatic, prismatic.createData(), f) is None
+
+
+def test_stage1_and_stage2_on_the_chain_log_what_pinocchios_own_calls_give() -> None:
+    """The teaching stages' one-pass ticks (the chain) against their ticks with Pinocchio's frame calls, in
+    closed loop: the same log and diagnostics, bit for bit."""
+    for make in (lambda: Stage1(ARM), lambda: Stage2(ARM, _reference(), 1.0)):
+        logs = []
+        for chain in (True, False):
+            ctrl = make()
+            assert ctrl._chain is not None
+            if not chain:
+                ctrl._chain = None
+            log = Log.allocate(TICKS)
+            run(_pressing(), ctrl, TICKS, log=log)
+            logs.append(log)
+        np.testing.assert_array_equal(logs[0].rows, logs[1].rows)
+        np.testing.assert_array_equal(logs[0].diagnostics, logs[1].diagnostics)
+
+
 # --- the shared pieces, on wide inputs ---------------------------------------------------------------------------
 def _rotation(a: float, b: float, c: float) -> np.ndarray:
     return euler.matrix_from_zyx(np.array([a, b, c]))
