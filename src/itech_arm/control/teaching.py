@@ -119,6 +119,14 @@ def eq29_chain_at(wrench: FloatArray, qd: FloatArray, own: int, chain: int) -> N
     eq29_torque(rows(b, 5, 6), fmatrix(b, 0, 3), wrench, qd, floats(b, 1), floats(b, 2), floats(b, 3), ints(b, 4))
 
 
+@kernel
+def eq29_state_at(own: int, chain: int) -> None:
+    """:func:`eq29_chain_at` with the state's joint rates and wrench found by address too (``own``'s last two:
+    the backend's own arrays, the same every tick)."""
+    b = block_at(own, 8)
+    eq29_chain_at(floats(b, 7), floats(b, 6), own, chain)
+
+
 class Stage1(Controller):
     """Eq. 29 with the gains of Fig. 4: ``tau = K (J_s^T F_k) - K_v qd + g(q) + friction compensation``.
 
@@ -168,8 +176,15 @@ class Stage1(Controller):
         self._wrench_typed: FloatArray | None = None
         chain = task_space.Chain.of(self.model, self.data, self.sensor_frame)  # (None: Pinocchio's Jacobian)
         self._chain = chain if chain is not None and chain.n == 6 else None
+        self._fast: tuple[Any, ...] | None = None  # the tick on the backend's own arrays, by address (_typed_state)
 
     def update(self, state: State) -> Command:
+        fast = self._fast
+        if fast is not None and state.qd is fast[0] and state.wrench is fast[1]:  # the loop's path
+            _, _, gravity, m, d, eq29, own, chain = fast
+            gravity(m, d, state.q)  # one Pinocchio pass: g(q) (pin.computeGeneralizedGravity)
+            eq29(own, chain)  # eq29_state_at: J_s composed from that pass, then Eq. 29
+            return self._command
         if not self.compiled:
             return self.update_plain(state)
         _, q, qd, wrench = state
@@ -208,6 +223,16 @@ class Stage1(Controller):
         tqd, tw = vector(qd), vector(wrench)
         if tqd is qd and tw is wrench:
             self._qd_typed, self._wrench_typed = qd, wrench
+            chain = self._chain
+            if chain is not None and qd.flags.c_contiguous and wrench.flags.c_contiguous:
+                from numba import types
+
+                assert self._own is not None
+                own_state = Block(*self._own.arrays, qd, wrench)  # (keeps them alive with their addresses)
+                kernel_ = entry(eq29_state_at, types.int64, types.int64)
+                m, d, gravity = self.model, self.data, pin.computeGeneralizedGravity
+                self._fast = (qd, wrench, gravity, m, d, kernel_, own_state.address, chain.address)
+                self._own_state = own_state
         return tqd, tw
 
     def update_plain(self, state: State) -> Command:
