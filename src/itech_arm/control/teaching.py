@@ -360,6 +360,22 @@ def stage2_torque_chain_at(tau: FloatArray, wrench: FloatArray, qd: FloatArray, 
     stage2_torque(tau, wrench, qd, rows(b, 4, 6), fmatrix(b, 0, 3), floats(b, 1), floats(b, 2), ints(b, 3))
 
 
+@kernel
+def stage2_acceleration_state_at(t: float, own: int, chain: int) -> None:
+    """:func:`stage2_acceleration_chain_at` with the state's joint rates found by address too (``own``'s entry
+    8: the backend's own array, the same every tick)."""
+    b = block_at(own, 9)
+    stage2_acceleration_chain_at(t, floats(b, 8), own, chain)
+
+
+@kernel
+def stage2_torque_state_at(own: int) -> None:
+    """:func:`stage2_torque_chain_at` on RNEA's result as Pinocchio's data holds it (``data.tau``) and the
+    state's joint rates and wrench, all found by address (``own``'s entries 5-7)."""
+    b = block_at(own, 8)
+    stage2_torque_chain_at(floats(b, 5), floats(b, 7), floats(b, 6), own)
+
+
 def rolled_forward(
     q: FloatArray, qd: FloatArray, inflight: Sequence[FloatArray], delay: float, dt: float
 ) -> tuple[FloatArray, FloatArray]:
@@ -522,6 +538,7 @@ class Stage2(Controller):
         self._wrench_typed: FloatArray | None = None
         chain = task_space.Chain.of(self.ts.model, self.ts.data, self.ts.tool_frame)  # (None: Pinocchio's calls)
         self._chain = chain if chain is not None and chain.n == 6 else None
+        self._fast: tuple[Any, ...] | None = None  # the tick on the backend's own arrays, by address (_typed_state)
         self._p = np.r_[
             self.kp, self.kd, self.ki, self._dt, t0, rate, last, float(self.hold is not None),
             float(compensate_contact), self.ts.c_tool,
@@ -546,6 +563,15 @@ class Stage2(Controller):
         return State(state.t + d, q, qd, state.wrench)
 
     def update(self, state: State) -> Command:
+        fast = self._fast
+        if fast is not None and state.qd is fast[0] and state.wrench is fast[1]:  # the loop's path
+            _, _, fk, rnea, m, d, zero, qdd, acceleration, torque, own_acceleration, own_torque, chain = fast
+            q, qd = state.q, state.qd
+            fk(m, d, q, qd, zero)  # one kinematics pass (pin.forwardKinematics at qdd = 0)
+            acceleration(state.t, own_acceleration, chain)  # stage2_acceleration_state_at: J, Jdot qd, Eq. 30-33
+            rnea(m, d, q, qd, qdd)  # D qdd + C qd + g: the model's dynamics (pin.rnea)
+            torque(own_torque)  # stage2_torque_state_at
+            return self._command
         if not self.compiled or self.law != "ct":
             return self.update_plain(state)
         if self._predicts:
@@ -612,6 +638,22 @@ class Stage2(Controller):
         tqd, tw = vector(qd), vector(wrench)
         if tqd is qd and tw is wrench:
             self._qd_typed, self._wrench_typed = qd, wrench
+            chain = self._chain
+            if chain is not None and not self._predicts and qd.flags.c_contiguous and wrench.flags.c_contiguous:
+                from numba import types
+
+                assert self._own is not None
+                ts, i64 = self.ts, types.int64
+                own_state = (
+                    Block(*self._own[0].arrays, qd),
+                    Block(*self._own[1].arrays, ts.data.tau, qd, wrench),
+                )  # (keeps them alive with their addresses)
+                self._fast = (
+                    qd, wrench, pin.forwardKinematics, pin.rnea, ts.model, ts.data, self._zero, self._qdd,
+                    entry(stage2_acceleration_state_at, types.float64, i64, i64), entry(stage2_torque_state_at, i64),
+                    own_state[0].address, own_state[1].address, chain.address,
+                )  # fmt: skip
+                self._own_state = own_state
         return tqd, tw
 
     def update_plain(self, state: State) -> Command:
