@@ -161,6 +161,21 @@ def eq28_torque_at(tau: FloatArray, own: int) -> None:
     eq28_torque(tau, floats(b, 0), floats(b, 1), ints(b, 2))
 
 
+@kernel
+def eq28_sampled_state_at(t: float, own: int) -> None:
+    """:func:`eq28_sampled_at` with the state's ``q`` and ``qd`` found by address too (``own``'s entries 4 and 5:
+    the backend's own arrays, the same every tick)."""
+    b = block_at(own, 6)
+    eq28_sampled(floats(b, 0), rows(b, 1, 18), t, floats(b, 4), floats(b, 5), floats(b, 2), floats(b, 3))
+
+
+@kernel
+def eq28_torque_data_at(own: int) -> None:
+    """:func:`eq28_torque_at` on RNEA's result as Pinocchio's data holds it (``data.tau``, ``own``'s entry 3)."""
+    b = block_at(own, 4)
+    eq28_torque(floats(b, 3), floats(b, 0), floats(b, 1), ints(b, 2))
+
+
 class ComputedTorque(Controller):
     """Eq. 28: ``tau = D(q) (qdd_ref + Kp e + Kd e_dot) + g(q)``, ``e = q_ref - q``.
 
@@ -230,8 +245,16 @@ class ComputedTorque(Controller):
         self._typed: tuple[Any, ...] = ()  # the kernels' typed entries and arrays by address (the first tick's)
         self._q_typed: FloatArray | None = None
         self._qd_typed: FloatArray | None = None
+        self._fast: tuple[Any, ...] | None = None  # the tick on the backend's own arrays, by address (_typed_state)
 
     def update(self, state: State) -> Command:
+        fast = self._fast
+        if fast is not None and state.q is fast[0] and state.qd is fast[1]:  # the loop's path
+            _, _, sample, rnea, m, d, v, a, torque, own_sampling, own_torque = fast
+            sample(state.t, own_sampling)  # eq28_sampled_state_at: the reference, Eq. 28's acceleration
+            rnea(m, d, state.q, v, a)  # D(q) a + g(q) [+ C qd] (pin.rnea), into data.tau
+            torque(own_torque)  # eq28_torque_data_at: friction, limits
+            return self._command
         if not self.compiled:
             return self.update_plain(state)
         t, q, qd, _ = state
@@ -277,6 +300,18 @@ class ComputedTorque(Controller):
         tq, tqd = vector(q), vector(qd)
         if tq is q and tqd is qd:
             self._q_typed, self._qd_typed = q, qd
+            blocks = self._own
+            if blocks is not None and blocks[0] is not None and q.flags.c_contiguous and qd.flags.c_contiguous:
+                from numba import types
+
+                i64 = types.int64
+                own_state = (Block(*blocks[0].arrays, q, qd), Block(*blocks[1].arrays, self.data.tau))
+                self._fast = (
+                    q, qd, entry(eq28_sampled_state_at, types.float64, i64), pin.rnea, self.model, self.data,
+                    qd if self.coriolis else self._zero, self._a, entry(eq28_torque_data_at, i64),
+                    own_state[0].address, own_state[1].address,
+                )  # fmt: skip
+                self._own_state = own_state  # (keeps them alive with their addresses)
         return tq, tqd
 
     def update_plain(self, state: State) -> Command:
