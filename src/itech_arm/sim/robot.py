@@ -244,6 +244,42 @@ class SimOptions:
     plate: PlateMotion = field(default_factory=Still)
 
 
+class _Loop:
+    """What :attr:`SimRobot.tick` reads and writes each period, in a small object of its own (see there): the
+    robot's time, whether the record's sample is still to be read, the command last tested (see
+    ``SimRobot._typed_path``) and the typed path (``SimRobot._path``)."""
+
+    __slots__ = ("command", "fresh", "path", "robot", "t")
+
+    def __init__(self, robot: SimRobot) -> None:
+        self.robot = robot
+        self.t = 0.0
+        self.fresh = False
+        self.command: Command | None = None
+        self.path: tuple[Callable[..., float], int, FloatArray, FloatArray, FloatArray, IntArray] | None = None
+
+    def tick(self, command: Command) -> State:
+        """:attr:`SimRobot.tick`."""
+        if command is self.command or self.robot._typed_path(command):
+            typed, where, q, qd, w, _ = self.path or self.robot._path()
+            t = typed(self.t, where)  # (stepping.tick_from: the clock one period on, the arrays by address)
+            if t == t:
+                self.t = t
+                self.fresh = False  # this tick's sample is the one returned
+                return _state(State, (t, q, qd, w))
+            robot = self.robot
+            refill = int(robot._where[stepping.STATUS])  # (NaN: the blocks to refill, or the command refused)
+            if refill >= 0:
+                self.t = t = float(robot._buf[stepping.T])
+                self.fresh = False
+                robot._refill(refill)
+                return _state(State, (t, q, qd, w))
+        robot = self.robot
+        robot.write(command)  # (a refused command: write says why; another dtype: the step-by-step path)
+        robot.step()
+        return robot.read()
+
+
 class SimRobot(Robot):
     """The arm on MuJoCo, with a wrist F/T sensor, a pen and a moving writing plate.
 
@@ -280,6 +316,7 @@ class SimRobot(Robot):
         sensing: Sensing | None = None,
         start: float = 0.0,
     ) -> None:
+        self._loop = _Loop(self)  # the tick's own state: the clock, the command last tested, the typed path
         self.arm = arm or Arm.default()
         self.following_error_window = following_error_window
         self.fault: str | None = None
@@ -365,9 +402,6 @@ class SimRobot(Robot):
         self._tilt_v = int(self.model.jnt_dofadr[tid]) if tid >= 0 else -1
         self._mode: Mode | None = None
         self._torque_compiled = False  # in torque mode on the compiled data path (_set_mode keeps it)
-        self._typed_command: Command | None = None  # the last command tick tested (see _typed_path)
-        self._loop_path: tuple[Callable[..., float], int, FloatArray, FloatArray, FloatArray, IntArray] | None
-        self._loop_path = None  # (see tick)
         self._logging: tuple[NDArray[np.void], NDArray[np.void] | None, NDArray[np.void] | None] | None = None
         self._hand = np.zeros(6)
         # the data path: the tick record and its float64 view, MuJoCo's arrays and addresses, blocks drawn ahead
@@ -383,7 +417,7 @@ class SimRobot(Robot):
         self._q = self._buf[stepping.Q : stepping.Q + 6]
         self._qd = self._buf[stepping.QD : stepping.QD + 6]
         self._w = self._buf[stepping.W : stepping.W + 6]
-        self._fresh = False  # the record's wrench was sampled by the last step and not read yet
+        self._loop.fresh = False  # the record's wrench was sampled by the last step and not read yet
         drive = (self._drive_q, self._drive_v) if self._moving_plate else (-1, -1)
         tilt = (self._tilt_q, self._tilt_v)
         self._where = w = stepping.where(
@@ -485,14 +519,14 @@ class SimRobot(Robot):
         self._set_plate(0.0)
         self._mode = None
         self._torque_compiled = False
-        self._typed_command = None
+        self._loop.command = None
         self._set_mode(Mode.TORQUE)
         self.data.ctrl[:] = 0.0
         mujoco.mj_forward(self.model, self.data)
         self._buf[: stepping.RANGE] = 0.0
         self._buf[stepping.FC] = self.contact_force()
         self._buf[stepping.PY] = self.plate_displacement()
-        self._fresh = False
+        self._loop.fresh = False
         self._draw_plate()  # the plate's motion drawn ahead again from t = 0
         self._drift_next = -math.inf
         if self._ft_filter:
@@ -510,7 +544,7 @@ class SimRobot(Robot):
             self._buf[stepping.T] = self.t
             self._w[:] = -self.data.sensordata[:6] + self._zero
             self._measure(sample=False)
-            self._fresh = True  # the first read returns the measured record
+            self._loop.fresh = True  # the first read returns the measured record
 
     # --- Robot interface --------------------------------------------------------------------------------
     def read(self) -> State:
@@ -520,8 +554,8 @@ class SimRobot(Robot):
         it, valid until the next period). With exact sensing each read
         samples the sensor once (the first read after a step takes the sample the step drew, a second one samples
         again); with realistic sensing the sensors are sampled once per control period, after the physics."""
-        if self._fresh or self._ft_filter:  # (the Net F/T's filtered stream: one value per control period)
-            self._fresh = False
+        if self._loop.fresh or self._ft_filter:  # (the Net F/T's filtered stream: one value per control period)
+            self._loop.fresh = False
             return _state(State, (self.t, self._q.copy(), self._qd.copy(), self._w.copy()))
         d = self.data
         self._buf[stepping.T] = self.t
@@ -599,7 +633,7 @@ class SimRobot(Robot):
             refill = stepping.advance(self._where, self._buf)
         else:
             refill = stepping.advance_plain(self.model, self.data, self._where, self._buf)
-        self._fresh = True
+        self._loop.fresh = True
         if refill:
             self._refill(refill)
         if self._realistic and not self.compiled:
@@ -607,7 +641,8 @@ class SimRobot(Robot):
         if self._logging is not None and not self.compiled:  # (compiled: advance logged it)
             stepping.log_tick_plain(self._where, self._buf, *self._logging)
 
-    def tick(self, command: Command) -> State:
+    @property
+    def tick(self) -> Callable[[Command], State]:
         """:meth:`write`, :meth:`step`, :meth:`read`: one control period in one call (a torque command: one
         compiled call), the tick just done kept in :attr:`last_tick` for the loop to log.
 
@@ -617,23 +652,20 @@ class SimRobot(Robot):
         arrays read from one tuple, and :func:`~itech_arm.sim.stepping.tick_from`'s compiled code called with the
         robot's time and its ``where`` block's address only (:func:`~itech_arm.sim.stepping.typed_tick_from`,
         without numba's dispatch): the kernel takes the clock one period on (:meth:`_clock_after`'s arithmetic),
-        writes, steps, samples, logs (:meth:`logging_ticks`) and returns the new time."""
-        if command is self._typed_command or self._typed_path(command):
-            typed, where, q, qd, w, _ = self._loop_path or self._path()
-            t = typed(self.t, where)  # (stepping.tick_from: the clock one period on, the arrays by address)
-            if t == t:
-                self.t = t
-                self._fresh = False  # this tick's sample is the one returned
-                return _state(State, (t, q, qd, w))
-            refill = int(self._where[stepping.STATUS])  # (NaN: the blocks to refill, or the command refused)
-            if refill >= 0:
-                self.t = t = float(self._buf[stepping.T])
-                self._fresh = False
-                self._refill(refill)
-                return _state(State, (t, q, qd, w))
-        self.write(command)  # (a refused command: write says why; another dtype: the step-by-step path)
-        self.step()
-        return self.read()
+        writes, steps, samples, logs (:meth:`logging_ticks`) and returns the new time. What the tick reads
+        and writes on the Python side lives in a small object of its own (the robot's time among it: :attr:`t`),
+        whose method this is: looked up on the robot itself, an object of some 80 attributes, the same five names
+        cost 0.6-0.9 us a tick between two physics steps (measured), ten times what they cost there."""
+        return self._loop.tick
+
+    @property
+    def t(self) -> float:
+        """The robot's clock (s): the time of the tick the record holds."""
+        return self._loop.t
+
+    @t.setter
+    def t(self, value: float) -> None:
+        self._loop.t = value
 
     @staticmethod
     def can_log_ticks(
@@ -694,7 +726,7 @@ class SimRobot(Robot):
             stride, off = divmod(v.strides[0], 8)
             if off == 0 and v.ctypes.data % 8 == 0:
                 self._where[stepping.TAU], self._where[stepping.TAU_STRIDE] = v.ctypes.data, stride
-                self._typed_command = command  # (keeps the command's array alive while its address is used)
+                self._loop.command = command  # (keeps the command's array alive while its address is used)
                 return True
         return False
 
@@ -708,8 +740,8 @@ class SimRobot(Robot):
             raise TypeError(f"the saturation counts must be 6 contiguous int64s, got {sat!r}")
         w, buf = self._where, self._buf
         w[stepping.BUF], w[stepping.NBUF], w[stepping.SATURATED] = buf.ctypes.data, buf.size, sat.ctypes.data
-        self._loop_path = (stepping.typed_tick_from(), int(w.ctypes.data), self._q, self._qd, self._w, sat)
-        return self._loop_path
+        self._loop.path = (stepping.typed_tick_from(), int(w.ctypes.data), self._q, self._qd, self._w, sat)
+        return self._loop.path
 
     @property
     def saturation(self) -> Saturation:
@@ -720,7 +752,7 @@ class SimRobot(Robot):
     @saturation.setter
     def saturation(self, value: Saturation) -> None:
         self._saturation = value
-        self._loop_path = None  # (the loop's path takes the new counts' address at the next tick)
+        self._loop.path = None  # (the loop's path takes the new counts' address at the next tick)
 
     def _fast_path(self, command: Command) -> bool:
         """A torque command, in torque mode, as a 1-D array: the compiled kernels take it as it is."""
@@ -963,4 +995,4 @@ class SimRobot(Robot):
         m.actuator_biastype[:6] = 1 if mode is not Mode.TORQUE else 0
         self._mode = mode
         self._torque_compiled = mode is Mode.TORQUE and self.compiled
-        self._typed_command = None  # (tick tests its next command again)
+        self._loop.command = None  # (tick tests its next command again)
