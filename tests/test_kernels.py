@@ -501,21 +501,38 @@ def test_a_model_that_is_not_a_serial_revolute_chain_keeps_pinocchios_calls() ->
     assert ts_mod.Chain.of(prismatic, prismatic.createData(), f) is None
 
 
-def test_stage1_and_stage2_on_the_chain_log_what_pinocchios_own_calls_give() -> None:
-    """The teaching stages' one-pass ticks (the chain) against their ticks with Pinocchio's frame calls, in
-    closed loop: the same log and diagnostics, bit for bit."""
-    for make in (lambda: Stage1(ARM), lambda: Stage2(ARM, _reference(), 1.0)):
+def test_the_one_pass_ticks_log_what_pinocchios_own_calls_give() -> None:
+    """Stage 1, stage 2 and impedance on the chain (one Pinocchio pass fewer, the frame's kinematics composed in
+    the kernel; on the backend's own arrays by address, and on copies of the state each tick) against their
+    ticks with Pinocchio's frame calls, in closed loop: the same log and diagnostics, bit for bit."""
+    T0 = ARM.fk(_pressing().read().q)
+    x0 = np.r_[T0[:3, 3], euler.zyx_from_matrix(T0[:3, :3])]
+    makes: list[Callable[[], Controller]] = [
+        lambda: Stage1(ARM),
+        lambda: Stage2(ARM, _reference(), 1.0),
+        lambda: Impedance(ARM, lambda t: (x0, np.zeros(6)), ImpedanceGains.compliant_along()),
+    ]
+
+    class Copies(Controller):  # the state's arrays new every tick: the kernels take them as arguments
+        def __init__(self, inner: Controller) -> None:
+            self.inner, self.diagnostics = inner, inner.diagnostics
+
+        def update(self, state: State) -> Command:
+            return self.inner.update(State(state.t, state.q.copy(), state.qd.copy(), state.wrench.copy()))
+
+    for make in makes:
         logs = []
-        for chain in (True, False):
+        for variant in ("chain", "copies", "calls"):
             ctrl = make()
-            assert ctrl._chain is not None
-            if not chain:
-                ctrl._chain = None
+            assert ctrl._chain is not None  # type: ignore[attr-defined]
+            if variant == "calls":
+                ctrl._chain = None  # type: ignore[attr-defined]
             log = Log.allocate(TICKS)
-            run(_pressing(), ctrl, TICKS, log=log)
+            run(_pressing(), Copies(ctrl) if variant == "copies" else ctrl, TICKS, log=log)
             logs.append(log)
-        np.testing.assert_array_equal(logs[0].rows, logs[1].rows)
-        np.testing.assert_array_equal(logs[0].diagnostics, logs[1].diagnostics)
+        for other in logs[1:]:
+            np.testing.assert_array_equal(other.rows, logs[0].rows)
+            np.testing.assert_array_equal(other.diagnostics, logs[0].diagnostics)
 
 
 # --- the shared pieces, on wide inputs ---------------------------------------------------------------------------

@@ -33,17 +33,19 @@ import math
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
+from itech_arm.addressed import Block, block_at, floats, fmatrix, ints, rows
 from itech_arm.arm import Arm
-from itech_arm.compiled import kernel
+from itech_arm.compiled import array, entry, kernel, vector
 from itech_arm.control import task_space
 from itech_arm.control.actuation import FrictionCompensation, TorqueLimits, actuate, actuation_parameters
 from itech_arm.control.compensation import ToolCompensation, external_frame0
-from itech_arm.control.task_space import TaskSpace
+from itech_arm.control.task_space import Chain, TaskSpace
 from itech_arm.robot import Command, Controller, Mode, State, diagnostics
 
 FloatArray = NDArray[np.float64]
@@ -91,6 +93,25 @@ def eq41_torque(
             acc += J[i, j] * w[i]
         tau[j] = acc + g[j]
     actuate(tau, qd, p[IM_ACT:], saturated, buf[IM_OUT : IM_OUT + 6])
+
+
+@kernel
+def eq41_chain_at(
+    x_ref: FloatArray, xd_ref: FloatArray, qd: FloatArray, wrench: FloatArray, own: int, chain: int
+) -> None:
+    """:func:`eq41_torque` after a single Pinocchio pass, the gravity's (``g(q)``; its forward pass leaves the
+    joints' local placements): the tool's placement and Jacobian composed from them
+    (:func:`~itech_arm.control.task_space.chain_forward`, :func:`~itech_arm.control.task_space.frame_kinematics`:
+    what ``computeFrameJacobian`` gives, to the last bit) into the ``chain``'s block, then Fig. 10 and Eq. 41
+    (``own``: the :class:`~itech_arm.addressed.Block` of the Jacobian, the tool's position and rotation, ``g``,
+    the parameters, the task-space buffer, the buffer, the saturation counts)."""
+    task_space.chain_forward(chain, 6)
+    task_space.frame_kinematics(chain, 6, False)
+    b = block_at(own, 8)
+    eq41_torque(
+        x_ref, xd_ref, qd, wrench, rows(b, 0, 6), floats(b, 1), fmatrix(b, 2, 3), floats(b, 3), floats(b, 4),
+        floats(b, 5), floats(b, 6), ints(b, 7),
+    )  # fmt: skip
 
 
 def modification_gains(K_d: ArrayLike, D_d: ArrayLike, K1: ArrayLike, K2: ArrayLike) -> tuple[FloatArray, FloatArray]:
@@ -317,6 +338,10 @@ class Impedance(Controller):
             actuation_parameters(self.friction, self.limits),
         ]  # fmt: skip
         self._g = self.ts.data.g  # a view of Pinocchio's data
+        chain = Chain.of(self.ts.model, self.ts.data, self.ts.tool_frame)  # (None: Pinocchio's Jacobian)
+        self._chain = chain if chain is not None and chain.n == 6 else None
+        self._fast: tuple[Any, ...] | None = None  # the one-pass tick's entry and arrays (its first tick's)
+        self._own: Block | None = None
 
     def reset(self) -> None:
         self._inflight.clear()
@@ -331,6 +356,14 @@ class Impedance(Controller):
         ts = self.ts
         m, d, q = ts.model, ts.data, state.q
         x_ref, xd_ref = self.reference(state.t)
+        fast = self._fast
+        if fast is not None:  # one Pinocchio pass: g(q), and the tool's placement and J composed from it
+            gravity, eq41, own, chain = fast
+            gravity(m, d, q)  # pin.computeGeneralizedGravity
+            eq41(vector(x_ref), vector(xd_ref), vector(state.qd), vector(state.wrench), own, chain)  # eq41_chain_at
+            return self._command
+        if self._chain is not None:
+            return self._first_chain_tick(state)
         J = pin.computeFrameJacobian(m, d, q, ts.tool_frame, pin.LOCAL_WORLD_ALIGNED)  # (and the tool's placement)
         pin.computeGeneralizedGravity(m, d, q)
         eq41_torque(
@@ -338,6 +371,22 @@ class Impedance(Controller):
             self.saturation.torque,
         )  # fmt: skip
         return self._command
+
+    def _first_chain_tick(self, state: State) -> Command:
+        """The one-pass tick's typed entry (:func:`eq41_chain_at`, compiled for its argument types:
+        :func:`~itech_arm.compiled.entry`) and the controller's own arrays packed by address
+        (:class:`~itech_arm.addressed.Block`), then the tick."""
+        from numba import types
+
+        chain, ts = self._chain, self.ts
+        assert chain is not None
+        if not ts.R.flags.f_contiguous:  # (Pinocchio's rotations: Eigen's column-major matrices)
+            raise TypeError("expected the tool's rotation as a Fortran-ordered view of Pinocchio's data")
+        self._own = Block(chain.J, ts.p, ts.R, self._g, self._p, ts._buf, self._buf, self.saturation.torque)
+        A1, i64 = array(1), types.int64
+        kernel_ = entry(eq41_chain_at, A1, A1, A1, A1, i64, i64)
+        self._fast = (pin.computeGeneralizedGravity, kernel_, self._own.address, chain.address)
+        return self.update(state)
 
     def update_plain(self, state: State) -> Command:
         """Eq. 41 in numpy (what the compiled :meth:`update` is tested against)."""
