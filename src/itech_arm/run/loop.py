@@ -213,12 +213,16 @@ def run(
         if logs is not None and fused is not None and before is None and ticks <= len(rows):  # type: ignore[arg-type]
             # the common case, as tight as it goes: the robot logs each tick itself, in its data path's call
             s = read()
+            block = getattr(robot, "run_ticks", None)  # (a backend's own loop over a block of ticks)
             with logs(rows, diags, diag if diags is not None else None) as logged:
                 try:
                     for k0 in range(0, ticks, 1000):  # (in blocks of the progress report's 1000 ticks)
                         k1 = min(k0 + 1000, ticks)
-                        for _ in range(k0, k1):
-                            s = fused(update(s))  # the backend's write-step-read (and log) in one call
+                        if block is not None:
+                            s = block(update, s, k1 - k0)  # s = fused(update(s)), k1 - k0 times
+                        else:
+                            for _ in range(k0, k1):
+                                s = fused(update(s))  # the backend's write-step-read (and log) in one call
                         log.n = k1  # type: ignore[union-attr]
                         if report is not None and k1 - k0 == 1000:
                             report(1000)

@@ -95,7 +95,7 @@ class Tared(Robot):
     def __getattr__(self, name: str) -> Any:  # evaluation-only attributes of the inner backend
         if name.startswith("__") or name in ("inner", "tare", "dt", "_offset", "_t0"):
             raise AttributeError(name)
-        fused = ("tick", "last_tick", "record", "logging_ticks", "can_log_ticks")
+        fused = ("tick", "last_tick", "record", "logging_ticks", "can_log_ticks", "run_ticks")
         if name in fused and (self._offset.any() or self._t0 != 0.0):
             raise AttributeError(name)  # the inner data path would bypass this tare: the loop takes the steps
         return getattr(self.inner, name)

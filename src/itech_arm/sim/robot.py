@@ -658,6 +658,42 @@ class SimRobot(Robot):
         cost 0.6-0.9 us a tick between two physics steps (measured), ten times what they cost there."""
         return self._loop.tick
 
+    def run_ticks(self, update: Callable[[State], Command], state: State, n: int) -> State:
+        """``n`` periods of ``state = self.tick(update(state))``, the tick's typed path written out in this loop
+        (``run()``'s common path, a block of ticks per call): between two physics steps only the controller's
+        ``update``, the command's identity test, the compiled call and the state's tuple. A command the typed
+        path does not take (another command object, a refill of the blocks drawn ahead, a refused command) goes
+        through :attr:`tick` as it would; the robot's clock is kept in step however the loop ends. Returns the
+        last state."""
+        loop = self._loop
+        t = loop.t
+        try:
+            while n > 0:
+                typed, where, q, qd, w, _ = loop.path or self._path()
+                typed_command = loop.command
+                while n > 0:
+                    command = update(state)
+                    n -= 1
+                    if command is typed_command:
+                        t1 = typed(t, where)  # (stepping.tick_from, as in tick)
+                        if t1 == t1:
+                            t = t1
+                            state = _state(State, (t, q, qd, w))
+                            continue
+                        refill = int(self._where[stepping.STATUS])  # (NaN: the blocks to refill, or refused)
+                        if refill >= 0:  # (the tick was done)
+                            loop.t = t = float(self._buf[stepping.T])  # (the plate's draw starts from it)
+                            self._refill(refill)
+                            state = _state(State, (t, q, qd, w))
+                            continue
+                    loop.t, loop.fresh = t, False  # (another command, or a refused one: tick says why)
+                    state = loop.tick(command)
+                    t = loop.t
+                    break  # (the typed path may have changed: read it again)
+        finally:
+            loop.t, loop.fresh = t, False
+        return state
+
     @property
     def t(self) -> float:
         """The robot's clock (s): the time of the tick the record holds."""
