@@ -306,6 +306,36 @@ def test_logging_ticks_takes_only_arrays_it_can_fill_and_stops_with_its_block() 
     assert strided.n == same.n == 10
 
 
+def test_the_robots_own_loop_keeps_its_clock_however_the_block_ends() -> None:
+    """SimRobot.run_ticks (run()'s blocks): the same states as tick by tick, the clock in step after a block,
+    after a controller that raises mid-block, and with a new command object every few ticks."""
+    g = ARM.gravity_torque(_pressing().read().q)
+    same, fresh = Command.torque(g.copy()), Command.torque(g.copy())
+
+    class Raises(Controller):
+        def __init__(self, at: int) -> None:
+            self.at, self.n = at, 0
+
+        def update(self, state: State) -> Command:
+            self.n += 1
+            if self.n == self.at:
+                raise RuntimeError("stop")
+            return same if self.n % 7 else fresh
+
+    a, b = _pressing(), _pressing()
+    s_a, s_b = a.read(), b.read()
+    c_a, c_b = Raises(0), Raises(0)
+    s_a = a.run_ticks(c_a.update, s_a, 1100)
+    for _ in range(1100):
+        s_b = b.tick(c_b.update(s_b))
+    assert a.t == b.t == s_a.t == s_b.t
+    np.testing.assert_array_equal(a.record, b.record)
+    sim = _pressing()
+    with pytest.raises(RuntimeError, match="stop"):
+        sim.run_ticks(Raises(40).update, sim.read(), 100)
+    assert sim.t == pytest.approx(0.039, abs=1e-12)  # 39 ticks done
+
+
 def test_a_refused_command_stops_the_fused_tick_before_the_physics() -> None:
     sim = _pressing()
     before = sim.record.copy()
