@@ -250,11 +250,11 @@ class ComputedTorque(Controller):
     def update(self, state: State) -> Command:
         fast = self._fast
         if fast is not None and state.q is fast[0] and state.qd is fast[1]:  # the loop's path
-            _, _, sample, rnea, m, d, v, a, torque, own_sampling, own_torque = fast
+            _, _, sample, rnea, m, d, v, a, torque, own_sampling, own_torque, command = fast
             sample(state.t, own_sampling)  # eq28_sampled_state_at: the reference, Eq. 28's acceleration
             rnea(m, d, state.q, v, a)  # D(q) a + g(q) [+ C qd] (pin.rnea), into data.tau
             torque(own_torque)  # eq28_torque_data_at: friction, limits
-            return self._command
+            return command  # type: ignore[no-any-return]  # (self._command: one lookup fewer on this object)
         if not self.compiled:
             return self.update_plain(state)
         t, q, qd, _ = state
@@ -309,7 +309,7 @@ class ComputedTorque(Controller):
                 self._fast = (
                     q, qd, entry(eq28_sampled_state_at, types.float64, i64), pin.rnea, self.model, self.data,
                     qd if self.coriolis else self._zero, self._a, entry(eq28_torque_data_at, i64),
-                    own_state[0].address, own_state[1].address,
+                    own_state[0].address, own_state[1].address, self._command,
                 )  # fmt: skip
                 self._own_state = own_state  # (keeps them alive with their addresses)
         return tq, tqd

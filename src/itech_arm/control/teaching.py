@@ -181,10 +181,10 @@ class Stage1(Controller):
     def update(self, state: State) -> Command:
         fast = self._fast
         if fast is not None and state.qd is fast[0] and state.wrench is fast[1]:  # the loop's path
-            _, _, gravity, m, d, eq29, own, chain = fast
+            _, _, gravity, m, d, eq29, own, chain, command = fast
             gravity(m, d, state.q)  # one Pinocchio pass: g(q) (pin.computeGeneralizedGravity)
             eq29(own, chain)  # eq29_state_at: J_s composed from that pass, then Eq. 29
-            return self._command
+            return command  # type: ignore[no-any-return]  # (self._command: one lookup fewer on this object)
         if not self.compiled:
             return self.update_plain(state)
         _, q, qd, wrench = state
@@ -231,7 +231,7 @@ class Stage1(Controller):
                 own_state = Block(*self._own.arrays, qd, wrench)  # (keeps them alive with their addresses)
                 kernel_ = entry(eq29_state_at, types.int64, types.int64)
                 m, d, gravity = self.model, self.data, pin.computeGeneralizedGravity
-                self._fast = (qd, wrench, gravity, m, d, kernel_, own_state.address, chain.address)
+                self._fast = (qd, wrench, gravity, m, d, kernel_, own_state.address, chain.address, self._command)
                 self._own_state = own_state
         return tqd, tw
 
@@ -565,13 +565,13 @@ class Stage2(Controller):
     def update(self, state: State) -> Command:
         fast = self._fast
         if fast is not None and state.qd is fast[0] and state.wrench is fast[1]:  # the loop's path
-            _, _, fk, rnea, m, d, zero, qdd, acceleration, torque, own_acceleration, own_torque, chain = fast
+            _, _, fk, rnea, m, d, zero, qdd, acceleration, torque, own_acceleration, own_torque, chain, command = fast
             q, qd = state.q, state.qd
             fk(m, d, q, qd, zero)  # one kinematics pass (pin.forwardKinematics at qdd = 0)
             acceleration(state.t, own_acceleration, chain)  # stage2_acceleration_state_at: J, Jdot qd, Eq. 30-33
             rnea(m, d, q, qd, qdd)  # D qdd + C qd + g: the model's dynamics (pin.rnea)
             torque(own_torque)  # stage2_torque_state_at
-            return self._command
+            return command  # type: ignore[no-any-return]  # (self._command: one lookup fewer on this object)
         if not self.compiled or self.law != "ct":
             return self.update_plain(state)
         if self._predicts:
@@ -651,7 +651,7 @@ class Stage2(Controller):
                 self._fast = (
                     qd, wrench, pin.forwardKinematics, pin.rnea, ts.model, ts.data, self._zero, self._qdd,
                     entry(stage2_acceleration_state_at, types.float64, i64, i64), entry(stage2_torque_state_at, i64),
-                    own_state[0].address, own_state[1].address, chain.address,
+                    own_state[0].address, own_state[1].address, chain.address, self._command,
                 )  # fmt: skip
                 self._own_state = own_state
         return tqd, tw
