@@ -247,6 +247,95 @@ def test_fused_loop_logs_what_the_step_by_step_loop_logs() -> None:
     assert logs[0].n == logs[1].n == TICKS
 
 
+def test_the_robot_logs_each_tick_in_its_compiled_call_as_the_loop_copied_it() -> None:
+    """run()'s common path lets the robot log its ticks (stepping.log_tick, inside the data path's call): the
+    same log and diagnostics as the loop's own copies (``rows[k] = last_tick``, ``diagnostics[k] = record``) and
+    as the plain twin (stepping.log_tick_plain, a ``compiled=False`` robot), past the plate block's refill."""
+    ticks = 1100
+    for make in (lambda: Stage1(ARM), lambda: Stage2(ARM, _reference(), 1.0)):
+        sim = _pressing()
+        log = Log.allocate(ticks)
+        run(sim, make(), ticks, log=log)
+        assert log.n == ticks
+        # the loop's copies, by hand
+        by_hand, ctrl = _pressing(), make()
+        rows = Log.allocate(ticks).rows
+        diag = ctrl.diagnostics
+        diags = np.zeros(ticks, dtype=diag.dtype)
+        s = by_hand.read()
+        for k in range(ticks):
+            s = by_hand.tick(ctrl.update(s))
+            rows[k] = by_hand.last_tick
+            diags[k] = diag
+        np.testing.assert_array_equal(log.rows, rows)
+        if diag.dtype.names:
+            np.testing.assert_array_equal(log.diagnostics, diags)
+        plain = _pressing(compiled=False)
+        plain_log = Log.allocate(ticks)
+        run(plain, make(), ticks, log=plain_log)
+        assert plain_log.n == ticks
+        np.testing.assert_allclose(plain_log.rows.view(np.float64), log.rows.view(np.float64), rtol=0, atol=1e-12)
+
+
+def test_logging_ticks_takes_only_arrays_it_can_fill_and_stops_with_its_block() -> None:
+    sim = _pressing()
+    rows = Log.allocate(3).rows
+    assert sim.can_log_ticks(rows)
+    assert not sim.can_log_ticks(Log.allocate(6).rows[::2])  # strided rows: the loop copies them itself
+    record = Stage1(ARM).diagnostics
+    assert sim.can_log_ticks(rows, np.zeros(3, record.dtype), record)
+    assert not sim.can_log_ticks(rows, np.zeros(2, record.dtype), record)  # fewer rows than the log's
+    odd = np.zeros((), dtype=[("a", np.float64), ("n", np.int64)])
+    assert not sim.can_log_ticks(rows, np.zeros(3, odd.dtype), odd)  # not float64 fields only
+    with pytest.raises(ValueError), sim.logging_ticks(rows[::2]):
+        pass
+    hold = Command.torque(ARM.gravity_torque(sim.read().q))
+    with sim.logging_ticks(rows) as logged:
+        for _ in range(5):  # a full log takes no more
+            sim.tick(hold)
+        assert logged() == 3
+    np.testing.assert_allclose(rows["t"], [0.0, 0.001, 0.002], rtol=0, atol=1e-12)
+    before = rows.copy()
+    sim.tick(hold)  # after the block: nothing logged
+    np.testing.assert_array_equal(rows, before)
+    strided = Log(Log.allocate(20).rows[::2])  # run() on rows the robot refuses: the loop's own copies
+    run(_pressing(), Stage1(ARM), 10, log=strided)
+    same = Log.allocate(10)
+    run(_pressing(), Stage1(ARM), 10, log=same)
+    np.testing.assert_array_equal(strided.rows, same.rows)
+    assert strided.n == same.n == 10
+
+
+def test_the_robots_own_loop_keeps_its_clock_however_the_block_ends() -> None:
+    """SimRobot.run_ticks (run()'s blocks): the same states as tick by tick, the clock in step after a block,
+    after a controller that raises mid-block, and with a new command object every few ticks."""
+    g = ARM.gravity_torque(_pressing().read().q)
+    same, fresh = Command.torque(g.copy()), Command.torque(g.copy())
+
+    class Raises(Controller):
+        def __init__(self, at: int) -> None:
+            self.at, self.n = at, 0
+
+        def update(self, state: State) -> Command:
+            self.n += 1
+            if self.n == self.at:
+                raise RuntimeError("stop")
+            return same if self.n % 7 else fresh
+
+    a, b = _pressing(), _pressing()
+    s_a, s_b = a.read(), b.read()
+    c_a, c_b = Raises(0), Raises(0)
+    s_a = a.run_ticks(c_a.update, s_a, 1100)
+    for _ in range(1100):
+        s_b = b.tick(c_b.update(s_b))
+    assert a.t == b.t == s_a.t == s_b.t
+    np.testing.assert_array_equal(a.record, b.record)
+    sim = _pressing()
+    with pytest.raises(RuntimeError, match="stop"):
+        sim.run_ticks(Raises(40).update, sim.read(), 100)
+    assert sim.t == pytest.approx(0.039, abs=1e-12)  # 39 ticks done
+
+
 def test_a_refused_command_stops_the_fused_tick_before_the_physics() -> None:
     sim = _pressing()
     before = sim.record.copy()
@@ -392,6 +481,88 @@ def test_the_controllers_kernels_run_as_plain_python_without_the_jit() -> None:
         assert done.returncode == 0, done.stderr[-2000:]
         out.append(np.array(json.loads(done.stdout)))
     np.testing.assert_allclose(out[1], out[0], rtol=0, atol=1e-12 * max(1.0, float(np.abs(out[0]).max())))
+
+
+def test_the_chain_kinematics_are_pinocchios_to_the_last_bit() -> None:
+    """task_space.chain_forward and frame_kinematics (what stage 1 and 2 compose from one Pinocchio pass) against
+    the calls they replace, on random states of the arm with and without a payload, for the tool and the sensor:
+    the placements of forwardKinematics and updateFramePlacement, computeFrameJacobian in LOCAL_WORLD_ALIGNED,
+    getFrameClassicalAcceleration there at qdd = 0: to 1e-12, and here bit for bit (Eigen's order of sums)."""
+    rng = np.random.default_rng(11)
+    lwa = pin.LOCAL_WORLD_ALIGNED
+    for payload in (0.0, 0.4):
+        model = ARM.dynamics.model_with_payload(payload)
+        data, ref = model.createData(), model.createData()
+        for name in ("tool", "ft_sensor"):
+            f = model.getFrameId(name)
+            chain = ts_mod.Chain.of(model, data, f)
+            assert chain is not None and chain.n == 6
+            for _ in range(300):
+                q, qd = rng.uniform(-3.0, 3.0, 6), rng.uniform(-6.0, 6.0, 6)
+                pin.computeGeneralizedGravity(model, data, q)  # (leaves the joints' local placements only)
+                ts_mod.chain_forward(chain.address, chain.n)
+                ts_mod.frame_kinematics(chain.address, chain.n, False)
+                J = pin.computeFrameJacobian(model, ref, q, f, lwa)
+                for k in range(1, 7):
+                    np.testing.assert_array_equal(data.oMi[k].homogeneous, ref.oMi[k].homogeneous)
+                np.testing.assert_array_equal(chain.rotation, ref.oMf[f].rotation)
+                np.testing.assert_array_equal(chain.translation, ref.oMf[f].translation)
+                np.testing.assert_allclose(chain.J, J, rtol=0, atol=1e-12)
+                np.testing.assert_array_equal(chain.J, J)
+                pin.forwardKinematics(model, data, q, qd, np.zeros(6))
+                ts_mod.frame_kinematics(chain.address, chain.n, True)
+                pin.forwardKinematics(model, ref, q, qd, np.zeros(6))
+                bias = pin.getFrameClassicalAcceleration(model, ref, f, lwa).vector
+                np.testing.assert_allclose(chain.bias, bias, rtol=0, atol=1e-12)
+                np.testing.assert_array_equal(chain.bias, bias)
+                np.testing.assert_array_equal(chain.J, J)
+
+
+def test_a_model_that_is_not_a_serial_revolute_chain_keeps_pinocchios_calls() -> None:
+    model = ARM.dynamics.model_with_payload(0.0)
+    data = model.createData()
+    assert ts_mod.Chain.of(model, data, model.getFrameId("tool")) is not None
+    on_a_middle_link = next(f for f in range(model.nframes) if 0 < model.frames[f].parentJoint < 6)
+    assert ts_mod.Chain.of(model, data, on_a_middle_link) is None
+    prismatic = pin.Model()
+    j = prismatic.addJoint(0, pin.JointModelPZ(), pin.SE3.Identity(), "slide")
+    prismatic.appendBodyToJoint(j, pin.Inertia.Random(), pin.SE3.Identity())
+    f = prismatic.addFrame(pin.Frame("end", j, 0, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
+    assert ts_mod.Chain.of(prismatic, prismatic.createData(), f) is None
+
+
+def test_the_one_pass_ticks_log_what_pinocchios_own_calls_give() -> None:
+    """Stage 1, stage 2 and impedance on the chain (one Pinocchio pass fewer, the frame's kinematics composed in
+    the kernel; on the backend's own arrays by address, and on copies of the state each tick) against their
+    ticks with Pinocchio's frame calls, in closed loop: the same log and diagnostics, bit for bit."""
+    T0 = ARM.fk(_pressing().read().q)
+    x0 = np.r_[T0[:3, 3], euler.zyx_from_matrix(T0[:3, :3])]
+    makes: list[Callable[[], Controller]] = [
+        lambda: Stage1(ARM),
+        lambda: Stage2(ARM, _reference(), 1.0),
+        lambda: Impedance(ARM, lambda t: (x0, np.zeros(6)), ImpedanceGains.compliant_along()),
+    ]
+
+    class Copies(Controller):  # the state's arrays new every tick: the kernels take them as arguments
+        def __init__(self, inner: Controller) -> None:
+            self.inner, self.diagnostics = inner, inner.diagnostics
+
+        def update(self, state: State) -> Command:
+            return self.inner.update(State(state.t, state.q.copy(), state.qd.copy(), state.wrench.copy()))
+
+    for make in makes:
+        logs = []
+        for variant in ("chain", "copies", "calls"):
+            ctrl = make()
+            assert ctrl._chain is not None  # type: ignore[attr-defined]
+            if variant == "calls":
+                ctrl._chain = None  # type: ignore[attr-defined]
+            log = Log.allocate(TICKS)
+            run(_pressing(), Copies(ctrl) if variant == "copies" else ctrl, TICKS, log=log)
+            logs.append(log)
+        for other in logs[1:]:
+            np.testing.assert_array_equal(other.rows, logs[0].rows)
+            np.testing.assert_array_equal(other.diagnostics, logs[0].diagnostics)
 
 
 # --- the shared pieces, on wide inputs ---------------------------------------------------------------------------
