@@ -116,6 +116,15 @@ def test_eq30_33_kernels_equal_plain(compensate: bool) -> None:
     _replay_agrees(lambda c: Stage2(ARM, ref, 1.0, compensate_contact=compensate, compiled=c))
 
 
+@pytest.mark.parametrize("hold", [None, 0.0005])
+def test_eq30_33_kernels_equal_plain_behind_a_bus(hold: float | None) -> None:
+    """Stage 2 predicting across a command delay, and with ``hold`` its friction at the recording's joint rate:
+    the compiled tick against numpy (the chain's one-pass tick once compensated the friction at the predicted
+    encoders' rate there, a merge's slip: stage 2 at 100 Hz + 10 ms went 1.50 -> 3.36% on seed 2)."""
+    ref = _reference()
+    _replay_agrees(lambda c: Stage2(ARM, ref, 1.0, command_delay=0.002, hold=hold, compiled=c))
+
+
 def test_eq41_kernel_equals_plain() -> None:
     x0 = _reference().x[0]
     gains = ImpedanceGains.compliant_along()

@@ -600,7 +600,7 @@ class Stage2(Controller):
         if chain:  # the tool's placement, J and Jdot qd composed from that pass in the kernel; then the dynamics
             acceleration(t, qd, own_acceleration, chain)  # stage2_acceleration_chain_at
             tau = pin.rnea(m, d, q, qd, self._qdd)  # D qdd + C qd + g: the model's dynamics
-            torque(tau, wrench, qd, own_torque)  # stage2_torque_chain_at
+            torque(tau, wrench, self._friction_at(t, qd), own_torque)  # stage2_torque_chain_at
             if self.command_delay > 0.0:
                 self._inflight.append(self._qdd.copy())
             return self._command
@@ -662,7 +662,8 @@ class Stage2(Controller):
         if tqd is qd and tw is wrench:
             self._qd_typed, self._wrench_typed = qd, wrench
             chain = self._chain
-            if chain is not None and not self._predicts and qd.flags.c_contiguous and wrench.flags.c_contiguous:
+            fast = not self._predicts and self._rates is None  # (the friction at the state's own rate)
+            if chain is not None and fast and qd.flags.c_contiguous and wrench.flags.c_contiguous:
                 from numba import types
 
                 assert self._own is not None
