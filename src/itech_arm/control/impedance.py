@@ -68,6 +68,7 @@ STIFFNESS_REACH = 0.8  # its natural frequency sqrt(K_1 / m) x period at most (a
 CONTACT_REACH = 0.35  # the loop through the contact, sqrt(K_1 K_F1 k / m) x period at most (1 kHz: 0.17)
 CONTACT_DAMPING_RATIO = 0.7  # the damping ratio of the pen on the contact, given by contact_damping below 1 kHz
 TRACKER_REACH = 0.2  # the surface tracker's bandwidth x period at most (its triple pole; 30 rad/s at 1 kHz)
+SURPRISE = 1e-3  # m: the observed surface this far from the trusted model's (or the pen pressing no plate) drops it
 REFERENCE_STEP = 1e-3  # s, the central difference that gives the reference's acceleration
 
 # Impedance's buffer: F (its diagnostics record), the command; its parameters: K_1, K_2, K_F1, K_F2, the tool,
@@ -386,7 +387,9 @@ class Impedance(Controller):
         if self.predict is None or self.contact is None:
             return None
         dt, _, age, _ = self.predict
-        return SurfaceObserver(self.contact[1], dt, sensor_delay=age, tracker_bandwidth=min(30.0, TRACKER_REACH / dt))
+        return SurfaceObserver(
+            self.contact[1], dt, sensor_delay=age, tracker_bandwidth=min(30.0, TRACKER_REACH / dt), surprise=SURPRISE
+        )
 
     def reset(self) -> None:
         self._inflight.clear()

@@ -574,8 +574,10 @@ class SurfaceObserver:
         trust_std: float = 1e-3,
         noise_floor: float = 20e-6,
         estimated_normal: bool = False,
+        surprise: float = math.inf,
     ) -> None:
         self.c = contact
+        self.surprise = surprise
         self.dt = dt
         self.sensor_delay = sensor_delay
         self.f_min = f_min
@@ -685,12 +687,18 @@ class SurfaceObserver:
             surface_rate = yd_s - rate
             self.now = surface
             self._seen = (min(self._seen[0], surface), max(self._seen[1], surface))
+            if self.confident and abs(surface - self._predict(ts)[0]) > self.surprise:
+                self._drop(ts)  # the surface is not where the trusted model has it: the motion has changed
             if not self._tracking:
-                if ts - self.recent.t_last < self.recent.window:  # a contact resumed: the surface where the fit
-                    dtk = ts - self._trk_t  # of the recent samples had it
-                    trk_s, trk_v = trk_s + trk_v * dtk + 0.5 * trk_a * dtk * dtk, trk_v + trk_a * dtk
+                dtk = ts - self._trk_t
+                resumed = trk_s + trk_v * dtk + 0.5 * trk_a * dtk * dtk
+                if ts - self.recent.t_last < self.recent.window and abs(surface - resumed) <= self.surprise:
+                    # a contact resumed: the surface where the fit of the recent samples had it
+                    trk_s, trk_v = resumed, trk_v + trk_a * dtk
                     self._resumed = True
-                else:  # a fresh contact: the surface is here, moving at the rate the force tells
+                else:
+                    if self.surprise < math.inf:  # (the recent samples are another motion's)
+                        self.recent.clear()  # a fresh contact: the surface is here, moving at the rate the force tells
                     trk_s, trk_v, trk_a = surface, surface_rate, 0.0
                     self._resumed = False
                     self._trk_span = 0.0
@@ -723,6 +731,8 @@ class SurfaceObserver:
             if settled and f > self.f_sample and quiet and ts >= self._next_sample:
                 self._add_sample(ts, surface, y, p)
         else:
+            if self.confident and y_s - c.y0 - self._predict(ts)[0] > self.surprise:
+                self._drop(ts)  # no force where the trusted model has the pen pressing: the plate is not there
             self.touching = False
             self._tracking = False
             self.measured_penetration = self.measured_rate = 0.0
@@ -734,6 +744,20 @@ class SurfaceObserver:
         if self.touching and t - self._last_fit >= every and len(self._sample_t) >= 5:
             self._fit(ts)
             self._last_fit = t
+
+    def _drop(self, t: float) -> None:
+        """Stop trusting the model at ``t`` (s) and forget the samples before it (``surprise``): they are the
+        motion that has changed (a plate that started or stopped), and a fit across the change would not
+        predict."""
+        self.confident = False
+        self.fallbacks += 1
+        self.online_residual = 0.0
+        self._last_fit = -math.inf
+        self.second = None
+        self._sample_t.clear()
+        self._sample_p.clear()
+        self._sample_n.clear()
+        self.horizon_std = math.inf
 
     def _filter(self, s: float, v: float, a: float, h: float, surface: float | None) -> tuple[float, float, float]:
         """The triple-pole filter's step: the state carried ``h`` s forward, then corrected towards ``surface``
