@@ -69,6 +69,13 @@ CONTACT_REACH = 0.35  # the loop through the contact, sqrt(K_1 K_F1 k / m) x per
 CONTACT_DAMPING_RATIO = 0.7  # the damping ratio of the pen on the contact, given by contact_damping below 1 kHz
 TRACKER_REACH = 0.2  # the surface tracker's bandwidth x period at most (its triple pole; 30 rad/s at 1 kHz)
 SURPRISE = 1e-3  # m: the observed surface this far from the trusted model's (or the pen pressing no plate) drops it
+# Off the plate since a touch, the predicted law's normal (its own mass m, from the model's inertia) is a damped
+# spring of its own (beyond the paper; within reach its K_1 K_F1 loop left a 125 kg pen on 537 N/m at 50 Hz, a
+# 2 rad/s swing damped 0.07 that came back to a stopped plate after 0.6 s at 55 mm/s, 36 N):
+FREE_FREQUENCY = 5.5  # rad/s: towards the reference when no surface is known (the plate receded), m w^2
+APPROACH_FREQUENCY = 12.0  # rad/s: towards the surface where it was last touched, while the pen has not passed it
+APPROACH_BEYOND = 2e-3  # m: that target beyond the surface (crossing it at about w x this)
+FREE_DAMPING_RATIO = 1.0
 REFERENCE_STEP = 1e-3  # s, the central difference that gives the reference's acceleration
 
 # Impedance's buffer: F (its diagnostics record), the command; its parameters: K_1, K_2, K_F1, K_F2, the tool,
@@ -449,6 +456,25 @@ class Impedance(Controller):
         tau = ts.euler_force_torque(gamma, np.eye(6))  # Eq. 41 (orientation via T^-T, Eq. 32) + g(q)
         return Command(Mode.TORQUE, self.limits(tau + self.friction.plain(state.qd)))
 
+    def _free_normal(self, ob: SurfaceObserver, cm: ContactModel, D: FloatArray, target: float, rate: float) -> float:
+        """What the normal's force (N) gains off the plate since a touch (see ``FREE_FREQUENCY``): a spring of
+        the normal's own mass times ``w^2`` towards the reference (``target``, m; the plate receded and nothing
+        knows where it is) or towards ``APPROACH_BEYOND`` past the surface last touched (``ob.held``, while the pen
+        has not passed it), in place of Eq. 41's ``K_1``, and the damping that gives it ``FREE_DAMPING_RATIO`` on
+        the rate relative to the reference's (``rate``, m/s). The current law's own normal terms are taken out of
+        the spring (its ``K_1``) and counted in the damping (its ``K_2``)."""
+        g, ts = self.g, self.ts
+        axis = self.contact[0] if self.contact is not None else 0
+        Jn = ts.J[axis]
+        mass = 1.0 / float(Jn @ np.linalg.solve(D, Jn))  # the normal's own mass (kg): 1 / (J D^-1 J^T)_nn
+        x, x_dot = float(ts.x[axis]), float(ts.x_dot[axis])
+        goal, w = target, FREE_FREQUENCY
+        if ob.held is not None:
+            goal, w = min(target, cm.y0 + ob.held + APPROACH_BEYOND), APPROACH_FREQUENCY
+        k = max(mass * w * w, float(g.K1[axis]))
+        damping = max(FREE_DAMPING_RATIO * 2.0 * math.sqrt(k * mass) - float(g.K2[axis]), 0.0)
+        return k * (goal - x) - float(g.K1[axis]) * (target - x) + damping * (rate - x_dot)
+
     def update_predicted(self, state: State) -> Command:
         """Eq. 41 on the state the command will meet (``predict``; see the class docstring), in numpy."""
         assert self.predict is not None
@@ -475,21 +501,33 @@ class Impedance(Controller):
         a = np.zeros(6)  # the task acceleration fed forward (frame 0): the reference's, then the surface's
         a[:3] = (self.reference(t_ahead + h)[1][:3] - self.reference(t_ahead - h)[1][:3]) / (2.0 * h)
         relative = 0.0
+        free = ob is not None and ob.ever_touched  # off the plate since a touch: the normal's own spring, below
         if ob is not None and ob.touching and self.contact is not None:
+            free = False
             cm = self.contact[1]
             s, s_dot, s_ddot = ob.predict(t_ahead)  # the surface (m from its rest position), its rate, acceleration
             F = F.copy()
             F[axis] = min(-cm.stiffness * (float(ts.p[axis]) - cm.y0 - s), 0.0)  # the contact force then
             relative = -g.contact_damping * (float(ts.x_dot[axis]) - s_dot)
             a[axis] += s_ddot
+        elif ob is not None and ob.held is not None and self.contact is not None:
+            cm = self.contact[1]  # off the plate: the surface where it was last touched, until the pen passes it
+            depth = float(ts.p[axis]) - cm.y0 - ob.held
+            if depth > 0.0:  # the pen will be on it when the command acts: the contact as if touching
+                free = False
+                F = F.copy()
+                F[axis] = -cm.stiffness * depth
+                relative = -g.contact_damping * float(ts.x_dot[axis])
         self.diagnostics["contact_wrench"] = F
         x_mod = x_ref + g.KF1 * F  # Fig. 10, as in update_plain
         xd_mod = xd_ref + g.KF2 * F
         gamma = g.K1 * (x_mod - ts.x) + g.K2 * (xd_mod - ts.x_dot)
         gamma[axis] += relative
-        tau = ts.euler_force_torque(gamma, np.eye(6))  # Eq. 41 (orientation via T^-T, Eq. 32) + g(q)
         D = pin.crba(m, self._inertia_data, q)  # the joint-space inertia (upper triangle)
         D = np.triu(D) + np.triu(D, 1).T
+        if free and ob is not None and self.contact is not None:
+            gamma[axis] += self._free_normal(ob, self.contact[1], D, float(x_mod[axis]), float(xd_ref[axis]))
+        tau = ts.euler_force_torque(gamma, np.eye(6))  # Eq. 41 (orientation via T^-T, Eq. 32) + g(q)
         tau += D @ np.linalg.solve(ts.J, a)  # the arm's own inertia for that acceleration
         friction = self.friction.plain(qd)  # at the rate the command will meet
         out = self.limits(tau + friction)

@@ -485,6 +485,9 @@ class LocalQuadratic:
         return self._typed
 
 
+HELD_MARGIN = 1e-4  # m: a pen this far beyond the held surface would press it with 1 N (10 kN/m)
+
+
 class SurfaceObserver:
     """Samples the surface while in contact and predicts it (``predict(t) -> (s, s_dot, s_ddot)``, metres from
     the rest position along the normal). ``confident`` tells whether the sinusoid model is in use, ``mode`` names
@@ -578,6 +581,7 @@ class SurfaceObserver:
     ) -> None:
         self.c = contact
         self.surprise = surprise
+        self.held: float | None = None  # (surprise) the surface last touched (m), while the pen has not passed it
         self.dt = dt
         self.sensor_delay = sensor_delay
         self.f_min = f_min
@@ -686,6 +690,7 @@ class SurfaceObserver:
             surface = y_s - delta - c.y0  # the surface at the sensor's time
             surface_rate = yd_s - rate
             self.now = surface
+            self.held = surface
             self._seen = (min(self._seen[0], surface), max(self._seen[1], surface))
             if self.confident and abs(surface - self._predict(ts)[0]) > self.surprise:
                 self._drop(ts)  # the surface is not where the trusted model has it: the motion has changed
@@ -733,6 +738,8 @@ class SurfaceObserver:
         else:
             if self.confident and y_s - c.y0 - self._predict(ts)[0] > self.surprise:
                 self._drop(ts)  # no force where the trusted model has the pen pressing: the plate is not there
+            if self.held is not None and y_s - c.y0 - self.held > HELD_MARGIN:
+                self.held = None  # the pen is beyond where the plate was and feels nothing: it has moved on
             self.touching = False
             self._tracking = False
             self.measured_penetration = self.measured_rate = 0.0
