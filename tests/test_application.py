@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -608,17 +609,47 @@ def test_impedance_circle_at_the_buss_rate_with_a_period_of_command_delay(rate: 
     assert m["max_force"] < 30.0, m["max_force"]
 
 
-@pytest.mark.xfail(strict=True, reason="a slow loop's circle loses the plate when it starts moving (stop 27)")
-def test_impedance_circle_at_100_hz_holds_the_plate_that_starts_and_stops() -> None:
-    """The paper's Fig. 12 set-up, the plate still until 4 s, moving until 12 s, still again (the default), at
-    100 Hz with a period of command delay: the pen is on the still plate, and when the plate starts (its rate a
-    step to 60 mm/s) the predicted law bounces off it (71 N) and does not come back: in contact 23.5% of the
-    16 s, 0.96 mm. At 1 kHz the same set-up gives 0.86 mm in contact 99.5%."""
-    bus = BusTiming(rate=100.0, ft_delay=0.003, command_delay=0.010)
-    m = impedance_run(ARM, CircleSetup(plate="sine", rate=100.0, bus=bus))
+@pytest.mark.parametrize(("rate", "delay_ms"), [(100.0, 10.0), (125.0, 8.0), (50.0, 20.0)])
+def test_impedance_circle_at_a_slow_loop_holds_the_plate_that_starts_and_stops(rate: float, delay_ms: float) -> None:
+    """The paper's Fig. 12 set-up, the plate still until 4 s, moving until 12 s, still again (the default), behind
+    a bus with a period of command delay. Before, the pen sat on the still plate, and when the plate started (its
+    rate a step to 60 mm/s) the observer's sinusoid, trusted on the still plate, went on predicting it at rest:
+    the law took the pen's contact 18 mm into that surface for 200 N, bounced off at the torque limits (71 N) and
+    the pen ended behind the plate: at 100 Hz in contact 23.5% of the 16 s, 0.96 mm (125 Hz: 23.5%, 74 N). Now a
+    model the contact contradicts is dropped (SurfaceObserver(surprise=)), and off the plate the normal is
+    sprung and damped on its own mass towards the surface last touched, whose contact is anticipated
+    (Impedance._free_normal): 0.22 mm in contact 97% at 100 Hz, 0.20 mm 97% at 125 Hz, 0.77 mm 97% at 50 Hz,
+    the peak force 10-20 N. At 1 kHz the same set-up gives 0.86 mm in contact 99.5%."""
+    bus = BusTiming(rate=rate, ft_delay=0.003, command_delay=delay_ms * 1e-3)
+    m = impedance_run(ARM, CircleSetup(plate="sine", rate=rate, bus=bus))
     assert m["rms_error_mm"] < 2.0, m["rms_error_mm"]
     assert m["contact_fraction"] > 0.95, m["contact_fraction"]
     assert m["max_force"] < 30.0, m["max_force"]
+
+
+def test_the_surface_observer_drops_a_model_the_contact_contradicts() -> None:
+    """A sinusoid trusted on a still plate (the circle's first 4 s) is dropped when the plate moves away and the
+    pen, where the model has it pressing 1 mm and more, feels nothing; and when the contact resumes elsewhere
+    the observer takes the surface where it is felt, not where the old fit had it. Without ``surprise`` (the
+    hybrid's observer) the model stays trusted."""
+    cm = ContactModel(10_000.0, 100.0, 0.40)
+    for surprise in (1e-3, math.inf):
+        ob = SurfaceObserver(cm, 0.01, surprise=surprise)
+        y = 0.40 + 5.0 / 10_000.0  # pressing 5 N on the still plate
+        for i in range(300):
+            ob.observe(0.01 * i, y, 0.0, 5.0)
+        assert ob.confident
+        for i in range(300, 330):  # the plate recedes at 60 mm/s: no force, the pen following at 40 mm/s
+            t = 0.01 * i
+            ob.observe(t, y + 0.04 * (t - 3.0), 0.04, 0.0)
+        assert ob.confident is not (surprise < math.inf)
+        t = 3.3  # the pen catches the plate 18 mm on
+        ob.observe(t, 0.40 + 0.018 + 5e-4, 0.0, 5.0)
+        s = ob.predict(t)[0]
+        if surprise < math.inf:
+            assert s == pytest.approx(0.018, abs=1e-3), s  # (one sample: the first penetration from the force)
+        else:
+            assert abs(s - 0.018) > 0.01, s
 
 
 def test_impedance_gains_within_a_slow_loops_reach_keep_the_impedance_the_1khz_loop_realizes() -> None:
