@@ -27,7 +27,12 @@ contact force over the same time from the surface the hybrid's :class:`~itech_ar
 sees in the encoders and the wrist sensor). Below about 100 Hz the force feedback that hides the arm's own mass
 at 1 kHz is out of reach, so the predicted law also feeds that mass forward (the reference's acceleration and,
 in contact, the observed surface's, through the model's inertia) and damps the pen's rate relative to the
-observed surface (:func:`contact_damping`). At 1 kHz with no delay nothing changes.
+observed surface (:func:`contact_damping`). A plate that starts or stops leaves the pen for a moment whatever
+the law (at 100 Hz it moves a period's 0.6 mm past the pen's 0.56 mm press before the law knows): the observer
+then drops a model the contact contradicts (``SurfaceObserver(surprise=)``: on the still plate's trusted model
+the law, back on the plate 18 mm on, took the contact for 200 N), and off the plate the normal is a damped spring
+of its own mass, towards the surface last touched, whose contact is anticipated, or towards the reference once
+the pen has passed it (``FREE_FREQUENCY``). At 1 kHz with no delay nothing changes.
 
 **The impedance the law realizes.** :func:`modification_gains` matches ``Z(s) = (K1 + K2 s) / (1 + K1 K_F1 +
 K2 K_F2 s)``, which takes the rate modification on the force's rate; Eq. 41 as written (and coded) modifies the
@@ -344,7 +349,10 @@ class Impedance(Controller):
     The circle on the moving plate (16 s, 3 ms of sensor delay, the gains within reach, :func:`within_reach`):
     at 100 Hz with 10 ms of command delay 6.85 mm with 1 kHz's gains and no prediction (in contact 5% of the
     time), 0.81 mm with the joints and a surface rate predicted (98%), 0.16 mm with the observer and the
-    feedforwards (99%); at 50 Hz with 20 ms 1.84 mm in contact 24% of the time, 0.56 mm and 97%.
+    feedforwards (99%); at 50 Hz with 20 ms 1.84 mm in contact 24% of the time, 0.56 mm and 97% (those on a
+    plate moving from 0 s). On the plate that starts at 4 s and stops at 12 s: at 100 Hz 0.96 mm in contact
+    23.5%, 71 N, then 0.22 mm, 97%, 11 N with the surprise and the free normal; 125 Hz 0.20 mm, 97%; 50 Hz 0.77
+    mm, 97%, 20 N.
     """
 
     def __init__(

@@ -539,6 +539,14 @@ class SurfaceObserver:
             plate's samples along a turning normal seem to drift, and followed for seconds the surface came
             down 1 mm short, the IT task on the 20 deg still plate 8.9% -> 10.6%).
 
+        surprise: a trusted model the contact contradicts is dropped, with its samples (m; default: never): the
+            surface the contact shows further than this from its prediction, or the pen further than this past its
+            surface with no force; a contact resuming further than this from the recent fit's surface starts the
+            tracker afresh; and ``held``, the surface last touched, is kept until the pen passes it by
+            ``HELD_MARGIN`` without a force. The slow loops' impedance circle (1 mm): the sinusoid trusted on a
+            still plate went on predicting it at rest when the plate started, and the law, back on the plate 18 mm
+            on, took the contact for 200 N and pushed the pen off at the torque limits.
+
     With ``fit_slope`` set (the normal estimated), each fit also takes the plane's slope across
     the current normal (``slope``, two components along the plane's axes): an estimated normal 0.5 deg off puts
     the surface 0.4 mm higher 50 mm from the pivot, which the sinusoid alone cannot follow as the pen moves
