@@ -27,7 +27,12 @@ contact force over the same time from the surface the hybrid's :class:`~itech_ar
 sees in the encoders and the wrist sensor). Below about 100 Hz the force feedback that hides the arm's own mass
 at 1 kHz is out of reach, so the predicted law also feeds that mass forward (the reference's acceleration and,
 in contact, the observed surface's, through the model's inertia) and damps the pen's rate relative to the
-observed surface (:func:`contact_damping`). At 1 kHz with no delay nothing changes.
+observed surface (:func:`contact_damping`). A plate that starts or stops leaves the pen for a moment whatever
+the law (at 100 Hz it moves a period's 0.6 mm past the pen's 0.56 mm press before the law knows): the observer
+then drops a model the contact contradicts (``SurfaceObserver(surprise=)``: on the still plate's trusted model
+the law, back on the plate 18 mm on, took the contact for 200 N), and off the plate the normal is a damped spring
+of its own mass, towards the surface last touched, whose contact is anticipated, or towards the reference once
+the pen has passed it (``FREE_FREQUENCY``). At 1 kHz with no delay nothing changes.
 
 **The impedance the law realizes.** :func:`modification_gains` matches ``Z(s) = (K1 + K2 s) / (1 + K1 K_F1 +
 K2 K_F2 s)``, which takes the rate modification on the force's rate; Eq. 41 as written (and coded) modifies the
@@ -68,6 +73,14 @@ STIFFNESS_REACH = 0.8  # its natural frequency sqrt(K_1 / m) x period at most (a
 CONTACT_REACH = 0.35  # the loop through the contact, sqrt(K_1 K_F1 k / m) x period at most (1 kHz: 0.17)
 CONTACT_DAMPING_RATIO = 0.7  # the damping ratio of the pen on the contact, given by contact_damping below 1 kHz
 TRACKER_REACH = 0.2  # the surface tracker's bandwidth x period at most (its triple pole; 30 rad/s at 1 kHz)
+SURPRISE = 1e-3  # m: the observed surface this far from the trusted model's (or the pen pressing no plate) drops it
+# Off the plate since a touch, the predicted law's normal (its own mass m, from the model's inertia) is a damped
+# spring of its own (beyond the paper; within reach its K_1 K_F1 loop left a 125 kg pen on 537 N/m at 50 Hz, a
+# 2 rad/s swing damped 0.07 that came back to a stopped plate after 0.6 s at 55 mm/s, 36 N):
+FREE_FREQUENCY = 5.5  # rad/s: towards the reference when no surface is known (the plate receded), m w^2
+APPROACH_FREQUENCY = 12.0  # rad/s: towards the surface where it was last touched, while the pen has not passed it
+APPROACH_BEYOND = 2e-3  # m: that target beyond the surface (crossing it at about w x this)
+FREE_DAMPING_RATIO = 1.0
 REFERENCE_STEP = 1e-3  # s, the central difference that gives the reference's acceleration
 
 # Impedance's buffer: F (its diagnostics record), the command; its parameters: K_1, K_2, K_F1, K_F2, the tool,
@@ -336,7 +349,10 @@ class Impedance(Controller):
     The circle on the moving plate (16 s, 3 ms of sensor delay, the gains within reach, :func:`within_reach`):
     at 100 Hz with 10 ms of command delay 6.85 mm with 1 kHz's gains and no prediction (in contact 5% of the
     time), 0.81 mm with the joints and a surface rate predicted (98%), 0.16 mm with the observer and the
-    feedforwards (99%); at 50 Hz with 20 ms 1.84 mm in contact 24% of the time, 0.56 mm and 97%.
+    feedforwards (99%); at 50 Hz with 20 ms 1.84 mm in contact 24% of the time, 0.56 mm and 97% (those on a
+    plate moving from 0 s). On the plate that starts at 4 s and stops at 12 s: at 100 Hz 0.96 mm in contact
+    23.5%, 71 N, then 0.22 mm, 97%, 11 N with the surprise and the free normal; 125 Hz 0.20 mm, 97%; 50 Hz 0.77
+    mm, 97%, 20 N.
     """
 
     def __init__(
@@ -386,7 +402,9 @@ class Impedance(Controller):
         if self.predict is None or self.contact is None:
             return None
         dt, _, age, _ = self.predict
-        return SurfaceObserver(self.contact[1], dt, sensor_delay=age, tracker_bandwidth=min(30.0, TRACKER_REACH / dt))
+        return SurfaceObserver(
+            self.contact[1], dt, sensor_delay=age, tracker_bandwidth=min(30.0, TRACKER_REACH / dt), surprise=SURPRISE
+        )
 
     def reset(self) -> None:
         self._inflight.clear()
@@ -446,6 +464,25 @@ class Impedance(Controller):
         tau = ts.euler_force_torque(gamma, np.eye(6))  # Eq. 41 (orientation via T^-T, Eq. 32) + g(q)
         return Command(Mode.TORQUE, self.limits(tau + self.friction.plain(state.qd)))
 
+    def _free_normal(self, ob: SurfaceObserver, cm: ContactModel, D: FloatArray, target: float, rate: float) -> float:
+        """What the normal's force (N) gains off the plate since a touch (see ``FREE_FREQUENCY``): a spring of
+        the normal's own mass times ``w^2`` towards the reference (``target``, m; the plate receded and nothing
+        knows where it is) or towards ``APPROACH_BEYOND`` past the surface last touched (``ob.held``, while the pen
+        has not passed it), in place of Eq. 41's ``K_1``, and the damping that gives it ``FREE_DAMPING_RATIO`` on
+        the rate relative to the reference's (``rate``, m/s). The current law's own normal terms are taken out of
+        the spring (its ``K_1``) and counted in the damping (its ``K_2``)."""
+        g, ts = self.g, self.ts
+        axis = self.contact[0] if self.contact is not None else 0
+        Jn = ts.J[axis]
+        mass = 1.0 / float(Jn @ np.linalg.solve(D, Jn))  # the normal's own mass (kg): 1 / (J D^-1 J^T)_nn
+        x, x_dot = float(ts.x[axis]), float(ts.x_dot[axis])
+        goal, w = target, FREE_FREQUENCY
+        if ob.held is not None:
+            goal, w = min(target, cm.y0 + ob.held + APPROACH_BEYOND), APPROACH_FREQUENCY
+        k = max(mass * w * w, float(g.K1[axis]))
+        damping = max(FREE_DAMPING_RATIO * 2.0 * math.sqrt(k * mass) - float(g.K2[axis]), 0.0)
+        return k * (goal - x) - float(g.K1[axis]) * (target - x) + damping * (rate - x_dot)
+
     def update_predicted(self, state: State) -> Command:
         """Eq. 41 on the state the command will meet (``predict``; see the class docstring), in numpy."""
         assert self.predict is not None
@@ -472,21 +509,33 @@ class Impedance(Controller):
         a = np.zeros(6)  # the task acceleration fed forward (frame 0): the reference's, then the surface's
         a[:3] = (self.reference(t_ahead + h)[1][:3] - self.reference(t_ahead - h)[1][:3]) / (2.0 * h)
         relative = 0.0
+        free = ob is not None and ob.ever_touched  # off the plate since a touch: the normal's own spring, below
         if ob is not None and ob.touching and self.contact is not None:
+            free = False
             cm = self.contact[1]
             s, s_dot, s_ddot = ob.predict(t_ahead)  # the surface (m from its rest position), its rate, acceleration
             F = F.copy()
             F[axis] = min(-cm.stiffness * (float(ts.p[axis]) - cm.y0 - s), 0.0)  # the contact force then
             relative = -g.contact_damping * (float(ts.x_dot[axis]) - s_dot)
             a[axis] += s_ddot
+        elif ob is not None and ob.held is not None and self.contact is not None:
+            cm = self.contact[1]  # off the plate: the surface where it was last touched, until the pen passes it
+            depth = float(ts.p[axis]) - cm.y0 - ob.held
+            if depth > 0.0:  # the pen will be on it when the command acts: the contact as if touching
+                free = False
+                F = F.copy()
+                F[axis] = -cm.stiffness * depth
+                relative = -g.contact_damping * float(ts.x_dot[axis])
         self.diagnostics["contact_wrench"] = F
         x_mod = x_ref + g.KF1 * F  # Fig. 10, as in update_plain
         xd_mod = xd_ref + g.KF2 * F
         gamma = g.K1 * (x_mod - ts.x) + g.K2 * (xd_mod - ts.x_dot)
         gamma[axis] += relative
-        tau = ts.euler_force_torque(gamma, np.eye(6))  # Eq. 41 (orientation via T^-T, Eq. 32) + g(q)
         D = pin.crba(m, self._inertia_data, q)  # the joint-space inertia (upper triangle)
         D = np.triu(D) + np.triu(D, 1).T
+        if free and ob is not None and self.contact is not None:
+            gamma[axis] += self._free_normal(ob, self.contact[1], D, float(x_mod[axis]), float(xd_ref[axis]))
+        tau = ts.euler_force_torque(gamma, np.eye(6))  # Eq. 41 (orientation via T^-T, Eq. 32) + g(q)
         tau += D @ np.linalg.solve(ts.J, a)  # the arm's own inertia for that acceleration
         friction = self.friction.plain(qd)  # at the rate the command will meet
         out = self.limits(tau + friction)

@@ -485,6 +485,9 @@ class LocalQuadratic:
         return self._typed
 
 
+HELD_MARGIN = 1e-4  # m: a pen this far beyond the held surface would press it with 1 N (10 kN/m)
+
+
 class SurfaceObserver:
     """Samples the surface while in contact and predicts it (``predict(t) -> (s, s_dot, s_ddot)``, metres from
     the rest position along the normal). ``confident`` tells whether the sinusoid model is in use, ``mode`` names
@@ -536,6 +539,14 @@ class SurfaceObserver:
             plate's samples along a turning normal seem to drift, and followed for seconds the surface came
             down 1 mm short, the IT task on the 20 deg still plate 8.9% -> 10.6%).
 
+        surprise: a trusted model the contact contradicts is dropped, with its samples (m; default: never): the
+            surface the contact shows further than this from its prediction, or the pen further than this past its
+            surface with no force; a contact resuming further than this from the recent fit's surface starts the
+            tracker afresh; and ``held``, the surface last touched, is kept until the pen passes it by
+            ``HELD_MARGIN`` without a force. The slow loops' impedance circle (1 mm): the sinusoid trusted on a
+            still plate went on predicting it at rest when the plate started, and the law, back on the plate 18 mm
+            on, took the contact for 200 N and pushed the pen off at the torque limits.
+
     With ``fit_slope`` set (the normal estimated), each fit also takes the plane's slope across
     the current normal (``slope``, two components along the plane's axes): an estimated normal 0.5 deg off puts
     the surface 0.4 mm higher 50 mm from the pivot, which the sinusoid alone cannot follow as the pen moves
@@ -574,8 +585,11 @@ class SurfaceObserver:
         trust_std: float = 1e-3,
         noise_floor: float = 20e-6,
         estimated_normal: bool = False,
+        surprise: float = math.inf,
     ) -> None:
         self.c = contact
+        self.surprise = surprise
+        self.held: float | None = None  # (surprise) the surface last touched (m), while the pen has not passed it
         self.dt = dt
         self.sensor_delay = sensor_delay
         self.f_min = f_min
@@ -684,13 +698,20 @@ class SurfaceObserver:
             surface = y_s - delta - c.y0  # the surface at the sensor's time
             surface_rate = yd_s - rate
             self.now = surface
+            self.held = surface
             self._seen = (min(self._seen[0], surface), max(self._seen[1], surface))
+            if self.confident and abs(surface - self._predict(ts)[0]) > self.surprise:
+                self._drop(ts)  # the surface is not where the trusted model has it: the motion has changed
             if not self._tracking:
-                if ts - self.recent.t_last < self.recent.window:  # a contact resumed: the surface where the fit
-                    dtk = ts - self._trk_t  # of the recent samples had it
-                    trk_s, trk_v = trk_s + trk_v * dtk + 0.5 * trk_a * dtk * dtk, trk_v + trk_a * dtk
+                dtk = ts - self._trk_t
+                resumed = trk_s + trk_v * dtk + 0.5 * trk_a * dtk * dtk
+                if ts - self.recent.t_last < self.recent.window and abs(surface - resumed) <= self.surprise:
+                    # a contact resumed: the surface where the fit of the recent samples had it
+                    trk_s, trk_v = resumed, trk_v + trk_a * dtk
                     self._resumed = True
-                else:  # a fresh contact: the surface is here, moving at the rate the force tells
+                else:
+                    if self.surprise < math.inf:  # (the recent samples are another motion's)
+                        self.recent.clear()  # a fresh contact: the surface is here, moving at the rate the force tells
                     trk_s, trk_v, trk_a = surface, surface_rate, 0.0
                     self._resumed = False
                     self._trk_span = 0.0
@@ -723,6 +744,10 @@ class SurfaceObserver:
             if settled and f > self.f_sample and quiet and ts >= self._next_sample:
                 self._add_sample(ts, surface, y, p)
         else:
+            if self.confident and y_s - c.y0 - self._predict(ts)[0] > self.surprise:
+                self._drop(ts)  # no force where the trusted model has the pen pressing: the plate is not there
+            if self.held is not None and y_s - c.y0 - self.held > HELD_MARGIN:
+                self.held = None  # the pen is beyond where the plate was and feels nothing: it has moved on
             self.touching = False
             self._tracking = False
             self.measured_penetration = self.measured_rate = 0.0
@@ -734,6 +759,20 @@ class SurfaceObserver:
         if self.touching and t - self._last_fit >= every and len(self._sample_t) >= 5:
             self._fit(ts)
             self._last_fit = t
+
+    def _drop(self, t: float) -> None:
+        """Stop trusting the model at ``t`` (s) and forget the samples before it (``surprise``): they are the
+        motion that has changed (a plate that started or stopped), and a fit across the change would not
+        predict."""
+        self.confident = False
+        self.fallbacks += 1
+        self.online_residual = 0.0
+        self._last_fit = -math.inf
+        self.second = None
+        self._sample_t.clear()
+        self._sample_p.clear()
+        self._sample_n.clear()
+        self.horizon_std = math.inf
 
     def _filter(self, s: float, v: float, a: float, h: float, surface: float | None) -> tuple[float, float, float]:
         """The triple-pole filter's step: the state carried ``h`` s forward, then corrected towards ``surface``
