@@ -295,6 +295,30 @@ def test_impedance_exits_0_when_the_rms_target_is_met_and_1_when_missed(
     assert code == 1 and json.loads(out)["rms_error_mm"] > 2.0
 
 
+def test_impedance_exits_1_when_the_pen_left_the_plate_though_the_rms_target_is_met(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """The circle's RMS error alone does not say the pen stayed on the plate (a 100 Hz circle once gave 0.64 mm
+    at 23.9% contact and exited 0): time out of contact after the first second is a target too. The run's
+    metrics are a real run's (a still plate, 2 s), with its contact figure set to that run's."""
+    import itech_arm.tasks.impedance_circle as circle
+
+    real = circle.impedance_run
+    code, out, _ = run(capsys, "impedance", "--plate", "still", "--duration", "2", "--out", str(tmp_path / "a"))
+    assert code == 0 and "out of contact after 1 s [%]" in out
+
+    def left_the_plate(*args: object, **kwargs: object) -> dict[str, object]:
+        m = real(*args, **kwargs)  # type: ignore[arg-type]
+        m["contact_fraction"] = 0.239
+        return m
+
+    monkeypatch.setattr(circle, "impedance_run", left_the_plate)
+    code, out, _ = run(capsys, "impedance", "--plate", "still", "--duration", "2", "--out", str(tmp_path / "b"),
+                       "--json")  # fmt: skip
+    d = json.loads(out)
+    assert code == 1 and d["rms_error_mm"] <= 2.0 and d["target_out_of_contact_pct"] == 5.0
+
+
 def test_demo_exits_0_when_every_target_is_met_and_1_when_one_is_missed(
     capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ) -> None:

@@ -24,7 +24,6 @@ from itech_arm.tasks.ranges import (
 )
 
 REFERENCE_UPDATES = ("predict", "eq38")  # tasks.apply.REFERENCE_UPDATES (not imported here: start-up stays short)
-IMPEDANCE_RMS_TARGET_MM = 2.0  # the impedance circle's RMS error after the first second
 
 
 def register(sub: Any) -> None:
@@ -277,14 +276,17 @@ def cmd_impedance(args: argparse.Namespace) -> int:
         common.load_arm(args), setup, out=args.out, progress=not args.json, realtime=args.realtime,
         backend=common.backend(args),
     )  # fmt: skip
-    table, ok = common.targets(
+    from itech_arm.tasks.impedance_circle import OUT_OF_CONTACT_TARGET_PCT, RMS_TARGET_MM, circle_missed
+
+    table, _ = common.targets(
         [
-            ("RMS error after 1 s [mm]", data["rms_error_mm"], IMPEDANCE_RMS_TARGET_MM),
+            ("RMS error after 1 s [mm]", data["rms_error_mm"], RMS_TARGET_MM),
             ("largest error [mm]", data["max_error_mm"], None),
-            ("in contact [%]", 100 * data["contact_fraction"], None),
+            ("out of contact after 1 s [%]", 100 * (1.0 - data["contact_fraction"]), OUT_OF_CONTACT_TARGET_PCT),
             ("mean force [N]", data["mean_force"], None),
         ]
     )
+    ok = not circle_missed(data)
 
     def lines(d: dict[str, Any]) -> list[str]:
         return [f"impedance circle on a {d['plate']['kind']} plate:", table]

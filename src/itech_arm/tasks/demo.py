@@ -21,7 +21,7 @@ from itech_arm.run.backend import Backend
 from itech_arm.run.rundir import prepare_out, run_info, write_json
 from itech_arm.tasks.apply import ApplySetup, apply, missed_targets
 from itech_arm.tasks.demonstrations import word
-from itech_arm.tasks.impedance_circle import CircleSetup, impedance_run
+from itech_arm.tasks.impedance_circle import CircleSetup, circle_missed, impedance_run
 from itech_arm.tasks.ranges import RATE
 from itech_arm.tasks.two_stage import LearnSetup, TeachSetup, learn, teach
 
@@ -193,7 +193,7 @@ def demo(
         ),
         row(
             "impedance circle: RMS after 1 s", "small (Fig. 12)", m4, "impedance",
-            lambda m: f"{m['rms_error_mm']:.3f} mm (target 2 mm)",
+            lambda m: f"{m['rms_error_mm']:.3f} mm (target 2 mm); in contact {100 * m['contact_fraction']:.1f}% (95%)",
         ),
     ]  # fmt: skip
     if line is not None:  # the bus figures: what the line carried while each stage ran
@@ -207,8 +207,8 @@ def demo(
             missed.append("stage 2: learned-force error at K = 1 not measured (it needs the true contact force)")
         elif not m2["mean_relative_error"] <= 0.04:
             missed.append("stage 2: learned-force error at K = 1 (target 4%)")
-    if m4 is not None and not m4["rms_error_mm"] <= 2.0:
-        missed.append("impedance: RMS error (target 2 mm)")
+    if m4 is not None:
+        missed += [f"impedance: {name}" for name in circle_missed(m4)]
     summary: dict[str, Any] = {
         "word": text,
         "backend": (backend or Backend()).as_dict(),

@@ -85,6 +85,26 @@ def circle_reference(
 
 RADIUS, PERIOD, DURATION = CIRCLE_RADIUS, CIRCLE_PERIOD, IMPEDANCE_DURATION  # (tasks/ranges.py: the CLI's too)
 DEPTH = Range(0.0, 0.1, "m")
+RMS_TARGET_MM = 2.0  # the circle's in-plane RMS error after the first second (mm): Fig. 12's "small"
+OUT_OF_CONTACT_TARGET_PCT = 5.0  # the circle is drawn on the plate: out of contact after the first second (%)
+
+
+def circle_missed(m: dict[str, Any]) -> list[str]:
+    """The circle's targets a run's metrics ``m`` miss: the RMS error after the first second (``RMS_TARGET_MM``)
+    and the time out of contact after it (``OUT_OF_CONTACT_TARGET_PCT``: an RMS error alone does not say whether
+    the pen stayed on the plate; a slow loop's circle once met it 2 mm at 23.5% contact). A NaN misses.
+
+    >>> circle_missed({"rms_error_mm": 0.86, "contact_fraction": 0.995})
+    []
+    >>> circle_missed({"rms_error_mm": 0.64, "contact_fraction": 0.239})
+    ['out of contact after 1 s (target 5%)']
+    """
+    missed = []
+    if not m["rms_error_mm"] <= RMS_TARGET_MM:
+        missed.append(f"RMS error after 1 s (target {RMS_TARGET_MM:g} mm)")
+    if not 100.0 * (1.0 - m["contact_fraction"]) <= OUT_OF_CONTACT_TARGET_PCT:
+        missed.append(f"out of contact after 1 s (target {OUT_OF_CONTACT_TARGET_PCT:g}%)")
+    return missed
 
 
 @dataclass(frozen=True)
@@ -249,7 +269,8 @@ def measure_circle(
         "contact_fraction": float((fc[after] > 0.05).mean()),
         "mean_force": float(fc[after].mean()),
         "max_force": float(fc[after].max()),
-        "target_rms_error_mm": 2.0,
+        "target_rms_error_mm": RMS_TARGET_MM,
+        "target_out_of_contact_pct": OUT_OF_CONTACT_TARGET_PCT,
     }
     return m, X_ref, {"error_plane": e_plane, "error_rms_window": rms_t}
 
