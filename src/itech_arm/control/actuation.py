@@ -18,6 +18,8 @@ from itech_arm.robot import Saturation
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
+V_EPS = 2e-3  # rad/s: the Coulomb sign's smoothing, fc tanh(qd / V_EPS), by default
+
 # actuation_parameters(): Coulomb fc (6), viscous b (6), 1 / v_eps, the torque limits (6)
 FC, B, INV_EPS, TAU_MAX, ACTUATION = 0, 6, 12, 13, 19
 
@@ -71,7 +73,7 @@ class FrictionCompensation:
     array([3.5, 0. ])
     """
 
-    def __init__(self, arm: Arm, fraction: float = 1.0, v_eps: float = 2e-3) -> None:
+    def __init__(self, arm: Arm, fraction: float = 1.0, v_eps: float = V_EPS) -> None:
         self.fc = np.array([j.coulomb for j in arm.description.joints]) * fraction
         self.b = np.array([j.viscous for j in arm.description.joints]) * fraction
         self._inv_eps = 1.0 / v_eps

@@ -80,6 +80,7 @@ from itech_arm.control.actuation import (
     FC,
     INV_EPS,
     TAU_MAX,
+    V_EPS,
     B,
     FrictionCompensation,
     TorqueLimits,
@@ -161,7 +162,7 @@ def friction_smoothing(arm: Arm, counts: float = FRICTION_COUNTS) -> float:
     >>> round(friction_smoothing(Arm.default()) * 1e3, 2)  # mrad/s: 2.5 x 1.92 mrad/s (joints 3-6, 4 ms window)
     4.79
     """
-    return max(2e-3, counts * float(np.max(rate_resolution(arm.description))))
+    return max(V_EPS, counts * float(np.max(rate_resolution(arm.description))))
 
 
 class ReferenceUpdate:
@@ -578,11 +579,12 @@ class Hybrid(Controller):
         self.eq38 = ReferenceUpdate(eps, self.dt, self.gains.threshold)
         self.limits = TorqueLimits(arm)
         self.saturation = self.limits.saturation
-        # (the smoothing and the brake by the room below are measured down to 125 Hz, where they took apply with a
-        # period of command delay 15.5 -> 6.5%; at the 50 Hz of the hil stack they made the first touch harder,
-        # 2.6-3.4 -> 9.7-13.8 N in three and six runs: a slower loop keeps stop 25's law)
+        # (the smoothing and the brake by the room below are measured down to 125 Hz; at the 50 Hz of the hil stack
+        # they made the first touch harder, 2.6-3.4 -> 9.7-13.8 N in three and six runs, and at 100 Hz with a period
+        # of command delay they cost 19-29% force RMS and lost the plate on two seeds of three: a slower loop keeps
+        # stop 25's law)
         self._measured_rate = self.dt <= FAST_LOOP + 1e-9
-        self.friction = FrictionCompensation(arm, v_eps=friction_smoothing(arm) if self._measured_rate else 2e-3)
+        self.friction = FrictionCompensation(arm, v_eps=friction_smoothing(arm) if self._measured_rate else V_EPS)
         self._dx = np.zeros(6)  # (the task rate's change the friction feedforward is taken at: _friction_rate)
         self.wrench_limit = np.array([30.0, 30.0, 30.0, 3.0, 3.0, 3.0])  # an impact must not become a torque kick
         self.compiled = compiled
