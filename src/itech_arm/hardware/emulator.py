@@ -434,9 +434,12 @@ class DriverEmulator:
                 if timing is not None:  # the request's characters, then the silence that ends it
                     t_ready = max(t_first, self.line_free) + len(adu) * timing.char_s + timing.gap
                     self.line_free = t_ready
-                if dev in em.ids and fc in (3, 4, 23):
+                if dev in em.ids and fc in (3, 4, 23) and not Handler.tasks:
                     self._answer(adu, t_ready)  # a control cycle's request: at once, no task
                     return
+                # (behind a frame still being handled, in its task's turn: the drives act in the line's order. A
+                # read answered at once once overtook a broadcast whose task had not run yet, on a stalled
+                # machine: drive 1 reported the register before the broadcast's write, 2-6 after it)
                 task = asyncio.ensure_future(self._handle(adu, t_ready))
                 Handler.tasks.add(task)
                 task.add_done_callback(Handler.tasks.discard)
