@@ -207,7 +207,12 @@ class ForceGains:
     deceleration ``v^2 / (2 room)`` that stops it there, at most ``stop_deceleration`` m/s^2, on the state
     predicted across the delays). ``approach_speed`` (m/s): how fast the pen looks beyond the predicted surface
     when a stroke's contact is expected and not felt (``search_speed`` where the surface observer has no
-    model)."""
+    model). ``touch_release``: after the first touch the force aimed at comes down from the touch's peak to the
+    touch force with this time constant, in loop reactions (control period plus delays), on loops slower than
+    ``FAST_LOOP``: a slow loop that aimed at the touch force at once pushed the pen off the plate it had just
+    met (100 Hz, 7.5 ms of command delay and 5 ms of jitter: from 13 N the law drove the pen away at 50 mm/s from
+    a plate moving at 23 mm/s, the light contact lost in 0.12 s, and the plate, its motion not known yet, met
+    again at 30 N; docs/contact.md section 2)."""
 
     omega: float = 60.0
     zeta: float = 1.0
@@ -224,6 +229,7 @@ class ForceGains:
     stop_deceleration: float = 2.0
     approach_speed: float = 0.008
     search_speed: float = 0.02
+    touch_release: float = 6.0
 
 
 def rate_limited(
@@ -607,6 +613,8 @@ class Hybrid(Controller):
         # the touch's extra braking, as far as the loop's reaction time allows (see ForceGains)
         reaction = self.dt + self.delays.sensor + self.delays.command
         self._reaction = reaction
+        self._release_time = max(self.gains.touch_release * reaction, 1e-9)  # s (ForceGains.touch_release)
+        self.touch_peak = 0.0  # N, the largest normal force felt in the first touch's hold
         self._touch_damping = min(
             self.gains.touch_damping, max(1.0 / reaction - 2.0 * self.gains.zeta * self.gains.omega, 0.0)
         )
@@ -907,12 +915,21 @@ class Hybrid(Controller):
 
     def force_target(self, t: float, k: int, f_r: float, f_s: float, h: float) -> float:
         """The force the law aims at (N): the reference plus the integral of the force error; right after the
-        first touch, and until the first stroke begins, at least ``touch_force`` (a light contact, kept)."""
+        first touch, and until the first stroke begins, at least ``touch_force`` (a light contact, kept), and
+        after the first touch at least what is left of its peak (:attr:`touch_peak`) above the touch force, let
+        go with the time constant ``touch_release`` loop reactions (a slow loop let the pen off the plate)."""
         g = self.gains
         target = f_r
         since = t - self.first_touch_time
+        release = 0.0  # N: what is left of the first touch's peak above the touch force (loops slower than FAST_LOOP)
+        if since >= 0.0 and not self._measured_rate:
+            if since < g.touch_hold:
+                self.touch_peak = max(self.touch_peak, f_s)
+            release = max(self.touch_peak - self.touch_force, 0.0) * math.exp(-since / self._release_time)
         if k < self.first_press_index or since < g.touch_hold:
-            target = max(target, self.touch_force)
+            target = max(target, self.touch_force + release)
+        else:
+            target = max(target, release)
         if since > g.brake_time:  # (not while the first touch is braked: its overshoot would wind it up)
             lim = g.integral_limit
             self.force_integral = min(max(self.force_integral + g.ki * (target - f_s) * h, -lim), lim)
