@@ -517,6 +517,31 @@ def test_the_hybrid_at_100_hz_with_a_period_of_command_delay_keeps_contact_and_p
     assert m["out_of_contact_pct"] <= 10.0, m["out_of_contact_pct"]
 
 
+@pytest.fixture(scope="module")
+def learned_I_100():  # type: ignore[no-untyped-def]
+    """The word I taught at 100 Hz and learned at 100 Hz behind a period of command delay and the sensor's 3 ms."""
+    rec, _ = teach(ARM, TeachSetup(word("I"), rate=100.0))
+    learned, _ = learn(ARM, rec, LearnSetup(K=1.0, bus=BusTiming(rate=100.0, ft_delay=0.003, command_delay=0.010)))
+    return learned
+
+
+def test_a_slow_loop_lets_go_of_the_first_touch_gently_and_keeps_the_plate(learned_I_100) -> None:  # type: ignore[no-untyped-def]
+    """The hil stack's FC23 cycle with its jitter (100 Hz, 12 ms of command delay, the sensor's 4 ms, 5 ms more
+    drawn per cycle; seed 2): the moving plate strikes the hovering pen at 42 mm/s, 15 N. Aimed at the touch
+    force (1.5 N) at once, the delayed law drove the pen off the plate it had just met, and the plate, its motion
+    not known yet, was not found again (out of contact 100%, a later strike at 12.8x the reference). With the
+    force aimed at let down from the touch's peak over ``touch_release`` = 6 loop reactions the pen rides the
+    plate: 17.0% force RMS (the 10% target is missed at this delay: docs/contact.md), later contacts 1.16x."""
+    bus = BusTiming(rate=100.0, ft_delay=0.004, command_delay=0.012, jitter=0.005, seed=2)
+    at_once = apply(ARM, learned_I_100, ApplySetup(probe=5.0, bus=bus, seed=2, force=ForceGains(touch_release=0.0)))
+    assert at_once["later_contact_peak_ratio"] > 2.0  # (the failure this guards against, shown)
+    m = apply(ARM, learned_I_100, ApplySetup(probe=5.0, bus=bus, seed=2))
+    assert m["later_contact_peak_ratio"] <= 2.0, m["later_contact_peak_ratio"]
+    assert m["out_of_contact_pct"] <= 10.0, m["out_of_contact_pct"]
+    assert m["force_rms_error_pct"] <= 25.0, m["force_rms_error_pct"]
+    assert m["inplane_rms_mm"] <= 0.3, m["inplane_rms_mm"]
+
+
 def test_a_touch_on_a_slow_loop_is_braked_by_the_room_left_before_the_force_aimed_at(learned_IT) -> None:  # type: ignore[no-untyped-def]
     """Where the loop's reaction cuts the touch's extra rate gain (250 Hz with 2 + 2 ms, jitter 1 ms: cut to
     nothing), a closing pen is braked by the deceleration that stops it within the penetration left before the
