@@ -253,7 +253,9 @@ def summary_table(d: dict[str, Any]) -> str:
             "delays a command one period, the read-write cycle (where its two exchanges fit the period) a read's "
             "tail and a write; stage 2, the application and the impedance circle are told the delays the robot "
             "measured (in the simulator's bus model stage 2 and the circle meet their targets at 100-125 Hz with a "
-            "period of delay; the application needs 200 Hz: README, issue 12 section; docs/hardware.md section 9).",
+            "period of delay; through the stack the application's first touch stays within 10 N with the "
+            "read-write cycle's 7 ms of delay, not with the FC23 cycle's 12 ms: README, issue 12 section; "
+            "docs/hardware.md section 9).",
         ]
     lines += ["", "every target met" if d["targets_met"] else "MISSED: " + "; ".join(d["missed"]), ""]
     return "\n".join(lines)  # (the "wrote FILES" line is the command's, after this table)
