@@ -590,6 +590,13 @@ def test_impedance_circle_on_the_moving_plate(tmp_path: Path) -> None:
     header = (tmp_path / "timeseries.csv").read_text().splitlines()[0].split(",")
     for col in ("x", "y", "z", "x_ref", "y_ref", "z_ref"):
         assert col in header
+    # beside the targets' figures after the first second, the whole run's: every sample, the approach included
+    data = np.genfromtxt(tmp_path / "timeseries.csv", delimiter=",", names=True)
+    whole = m["whole_run"]
+    assert whole["contact_fraction"] == pytest.approx(float((data["f_contact"] > 0.05).mean()), abs=1e-6)
+    assert whole["contact_fraction"] < m["contact_fraction"]  # the pen starts above the plate
+    assert whole["max_error_mm"] >= m["max_error_mm"]
+    assert whole["max_force"] == pytest.approx(float(data["f_contact"].max()), rel=1e-6)
 
 
 @pytest.mark.parametrize(("rate", "delay_ms"), [(100.0, 10.0), (125.0, 8.0)])

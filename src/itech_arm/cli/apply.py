@@ -284,6 +284,9 @@ def cmd_impedance(args: argparse.Namespace) -> int:
             ("largest error [mm]", data["max_error_mm"], None),
             ("out of contact after 1 s [%]", 100 * (1.0 - data["contact_fraction"]), OUT_OF_CONTACT_TARGET_PCT),
             ("mean force [N]", data["mean_force"], None),
+            ("whole run: RMS error [mm]", data["whole_run"]["rms_error_mm"], None),
+            ("whole run: out of contact [%]", 100 * (1.0 - data["whole_run"]["contact_fraction"]), None),
+            ("whole run: peak force [N]", data["whole_run"]["max_force"], None),
         ]
     )
     ok = not circle_missed(data)

@@ -193,7 +193,7 @@ def demo(
         ),
         row(
             "impedance circle: RMS after 1 s", "small (Fig. 12)", m4, "impedance",
-            lambda m: f"{m['rms_error_mm']:.3f} mm (target 2 mm); in contact {100 * m['contact_fraction']:.1f}% (95%)",
+            _circle,
         ),
     ]  # fmt: skip
     if line is not None:  # the bus figures: what the line carried while each stage ran
@@ -257,6 +257,15 @@ def summary_table(d: dict[str, Any]) -> str:
         ]
     lines += ["", "every target met" if d["targets_met"] else "MISSED: " + "; ".join(d["missed"]), ""]
     return "\n".join(lines)  # (the "wrote FILES" line is the command's, after this table)
+
+
+def _circle(m: dict[str, Any]) -> str:
+    """The circle's row: its targets' figures after the first second, and the whole run's beside them."""
+    w = m["whole_run"]
+    return (
+        f"{m['rms_error_mm']:.3f} mm (target 2 mm); in contact {100 * m['contact_fraction']:.1f}% (95%); whole run "
+        f"{w['rms_error_mm']:.3f} mm, in contact {100 * w['contact_fraction']:.1f}%"
+    )
 
 
 def _known(value: float | None, fmt: str) -> str:

@@ -241,7 +241,8 @@ def measure_circle(
     arm: Arm, setup: CircleSetup, pc: PlateConfig, log: Log, ref: Any
 ) -> tuple[dict[str, Any], FloatArray, dict[str, FloatArray]]:
     """The RMS error between the circle and the pen in the plate's plane after the first second (Fig. 12),
-    contact and force; also the reference path and the per-tick error columns."""
+    contact and force, and the same over the whole run (``whole_run``: the first second's approach to the plate
+    included); also the reference path and the per-tick error columns."""
     k = log.n
     t = log.t[:k]
     P = arm.fk_batch(log.q[:k])[:, :3, 3]
@@ -271,6 +272,13 @@ def measure_circle(
         "max_force": float(fc[after].max()),
         "target_rms_error_mm": RMS_TARGET_MM,
         "target_out_of_contact_pct": OUT_OF_CONTACT_TARGET_PCT,
+        # the same over every sample, the approach to the plate in the first second included (not a target)
+        "whole_run": {
+            "rms_error_mm": float(np.sqrt(np.mean(e_plane**2)) * 1e3),
+            "max_error_mm": float(e_plane.max() * 1e3),
+            "contact_fraction": float((fc > 0.05).mean()),
+            "max_force": float(fc.max()),
+        },
     }
     return m, X_ref, {"error_plane": e_plane, "error_rms_window": rms_t}
 
@@ -301,7 +309,7 @@ def _plot_fig12(
     ax[0, 0].legend(fontsize=8)
     ax[0, 0].set_title(
         f"impedance control, circle on a {m['plate']['kind']} plate: RMS {m['rms_error_mm']:.3f} mm "
-        "after the first second (Fig. 12)"
+        f"after the first second (Fig. 12), {m['whole_run']['rms_error_mm']:.3f} mm over the whole run"
     )
     ax[1, 0].plot(t, plate_y * 1e3, "k", lw=1.0)
     ax[1, 0].set_ylabel("plate [mm]")
