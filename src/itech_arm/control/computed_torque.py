@@ -18,6 +18,7 @@ from itech_arm.addressed import Block, block_at, floats, ints, rows
 from itech_arm.arm import Arm
 from itech_arm.compiled import array, entry, kernel, vector
 from itech_arm.control.actuation import TorqueLimits
+from itech_arm.dynamics.native import call_rnea, native_rnea
 from itech_arm.robot import Command, Controller, Mode, State, diagnostics
 
 FloatArray = NDArray[np.float64]
@@ -176,6 +177,23 @@ def eq28_torque_data_at(own: int) -> None:
     eq28_torque(floats(b, 3), floats(b, 0), floats(b, 1), ints(b, 2))
 
 
+@kernel
+def eq28_tick_at(t: float, own: int) -> None:
+    """The whole tick of Eq. 28 in one call, Pinocchio's RNEA included (its C++ ``pinocchio::rnea`` through
+    :func:`~itech_arm.dynamics.native.call_rnea`, no Python between): the reference at ``t`` and the commanded
+    acceleration (:func:`eq28_sampled`), ``tau = RNEA(q, v, a)`` (``v`` the measured ``qd`` for the full computed
+    torque, zeros for Eq. 28 as the paper writes it), friction and limits (:func:`eq28_torque`). ``own``: the
+    :class:`~itech_arm.addressed.Block` of the reference's times and samples, the parameters, the buffer, the
+    state's ``q`` and ``qd`` (the backend's own arrays), RNEA's ``v``, its result ``tau``, the saturation counts,
+    ``[function, handle]`` of the :class:`~itech_arm.dynamics.native.NativeRnea`."""
+    b = block_at(own, 10)
+    p, buf, q, qd, v, tau = floats(b, 2), floats(b, 3), floats(b, 4), floats(b, 5), floats(b, 6), floats(b, 7)
+    eq28_sampled(floats(b, 0), rows(b, 1, 18), t, q, qd, p, buf)
+    native = ints(b, 9)
+    call_rnea(native[0], native[1], q.ctypes.data, v.ctypes.data, buf.ctypes.data + 8 * ACC, tau.ctypes.data)
+    eq28_torque(tau, p, buf, ints(b, 8))
+
+
 class ComputedTorque(Controller):
     """Eq. 28: ``tau = D(q) (qdd_ref + Kp e + Kd e_dot) + g(q)``, ``e = q_ref - q``.
 
@@ -192,6 +210,10 @@ class ComputedTorque(Controller):
         friction: add the description's friction model as feedforward on ``qd_ref``.
         compiled: the tick's algebra in compiled kernels (:func:`eq28_sampled`, :func:`eq28_torque`); False
             runs :meth:`update_plain`, the numpy they are tested against.
+        native: on the loop's path (a sampled reference, the backend's own state arrays), the whole tick in one
+            kernel calling Pinocchio's C++ ``pinocchio::rnea`` (:func:`eq28_tick_at`,
+            :mod:`itech_arm.dynamics.native`); where that library cannot be had (one warning says why), or False,
+            the same tick with ``pin.rnea`` between two kernels.
 
     Per tick: the reference (looked up inside the kernel when it is a :class:`SampledReference`), one RNEA call
     on the controller's Pinocchio model, one kernel for friction and limits. The command's array is the
@@ -211,6 +233,7 @@ class ComputedTorque(Controller):
         coriolis: bool = False,
         friction: bool = False,
         compiled: bool = True,
+        native: bool = True,
     ) -> None:
         self.arm = arm
         self.reference = reference
@@ -246,8 +269,16 @@ class ComputedTorque(Controller):
         self._q_typed: FloatArray | None = None
         self._qd_typed: FloatArray | None = None
         self._fast: tuple[Any, ...] | None = None  # the tick on the backend's own arrays, by address (_typed_state)
+        # Pinocchio's C++ RNEA on a copy of the model (None: pin.rnea), and the tick that calls it (_typed_state)
+        self._native = native_rnea(self.model) if native and compiled and self._sampled is not None else None
+        self._tau = np.zeros(6)
+        self._tick: tuple[Any, ...] | None = None
 
     def update(self, state: State) -> Command:
+        tick = self._tick
+        if tick is not None and state.q is tick[0] and state.qd is tick[1]:  # the loop's path, one call
+            tick[2](state.t, tick[3])  # eq28_tick_at: the reference, Eq. 28's acceleration, RNEA, friction, limits
+            return tick[4]  # type: ignore[no-any-return]  # (self._command)
         fast = self._fast
         if fast is not None and state.q is fast[0] and state.qd is fast[1]:  # the loop's path
             _, _, sample, rnea, m, d, v, a, torque, own_sampling, own_torque, command = fast
@@ -305,10 +336,20 @@ class ComputedTorque(Controller):
                 from numba import types
 
                 i64 = types.int64
+                v = qd if self.coriolis else self._zero
+                nat = self._native
+                if nat is not None:  # the whole tick in one kernel, Pinocchio's C++ RNEA inside
+                    ts, samples, p, buf = blocks[0].arrays
+                    link = np.array([nat.function, nat.handle], dtype=np.int64)
+                    own_tick = Block(ts, samples, p, buf, q, qd, v, self._tau, self.saturation.torque, link)
+                    tick = entry(eq28_tick_at, types.float64, i64)
+                    self._tick = (q, qd, tick, own_tick.address, self._command)
+                    self._own_tick = own_tick  # (keeps them alive with their addresses)
+                    return tq, tqd
                 own_state = (Block(*blocks[0].arrays, q, qd), Block(*blocks[1].arrays, self.data.tau))
                 self._fast = (
                     q, qd, entry(eq28_sampled_state_at, types.float64, i64), pin.rnea, self.model, self.data,
-                    qd if self.coriolis else self._zero, self._a, entry(eq28_torque_data_at, i64),
+                    v, self._a, entry(eq28_torque_data_at, i64),
                     own_state[0].address, own_state[1].address, self._command,
                 )  # fmt: skip
                 self._own_state = own_state  # (keeps them alive with their addresses)
