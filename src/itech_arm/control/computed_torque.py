@@ -7,6 +7,7 @@ every clipped sample is counted in :attr:`saturation` (reported by the tasks tha
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import Any
 
@@ -194,6 +195,23 @@ def eq28_tick_at(t: float, own: int) -> None:
     eq28_torque(tau, p, buf, ints(b, 8))
 
 
+def _eq28_tick_c(t: float, own: int) -> None:
+    eq28_tick_at(t, own)
+
+
+@functools.cache
+def eq28_tick_address() -> int:
+    """The address of :func:`eq28_tick_at` compiled as a C function ``void (double t, int64 own)`` (numba's
+    ``cfunc``, cached on disk like the kernels), for the simulator's compiled loop over a block of ticks
+    (:func:`~itech_arm.sim.stepping.ticks_from`); 0 under ``NUMBA_DISABLE_JIT=1`` (no compiled code to call)."""
+    from numba import cfunc, config, types
+
+    if getattr(config, "DISABLE_JIT", False):
+        return 0
+    compiled: Any = cfunc(types.void(types.float64, types.int64), cache=True)(_eq28_tick_c)
+    return int(compiled.address)
+
+
 class ComputedTorque(Controller):
     """Eq. 28: ``tau = D(q) (qdd_ref + Kp e + Kd e_dot) + g(q)``, ``e = q_ref - q``.
 
@@ -305,6 +323,20 @@ class ComputedTorque(Controller):
         tau = pin.rnea(self.model, self.data, q, qd if self.coriolis else self._zero, self._a)
         torque_eq28(tau, own_torque)  # eq28_torque
         return self._command
+
+    def compiled_tick(self, q: FloatArray, qd: FloatArray) -> tuple[int, int, Command] | None:
+        """This controller's whole tick as compiled code a backend's own compiled loop may call instead of
+        :meth:`update` (``SimRobot.run_ticks``, :func:`~itech_arm.sim.stepping.ticks_from`): ``(function, own,
+        command)``, the address of the C function ``void (double t, int64 own)`` (:func:`eq28_tick_address`), its
+        argument (the block of :func:`eq28_tick_at`) and the command it writes, when the tick on the state
+        arrays ``q`` and ``qd`` (the backend's own, read in place each tick) is the native one (Pinocchio's C++
+        RNEA: the first :meth:`update` on those arrays set it up); else None. Calling the function at the state's
+        time is :meth:`update` on that state, bit for bit."""
+        tick = self._tick
+        if tick is None or q is not tick[0] or qd is not tick[1]:
+            return None
+        function = eq28_tick_address()
+        return (function, tick[3], tick[4]) if function else None
 
     def _typed_state(self, q: FloatArray, qd: FloatArray) -> tuple[FloatArray, FloatArray]:
         """The state's arrays as the kernels' typed entries take them (:func:`~itech_arm.compiled.vector`), kept

@@ -9,7 +9,8 @@ observer's first refit. In the simulator that only costs time; on the arm it sta
 faulted: watchdog" on every first run from a new checkout).
 
 :func:`load_kernels` calls every per-tick kernel once, as the controllers call them, on synthetic states: the
-computed torque of Eq. 28, stage 1 and stage 2 (Eq. 29-33), the hybrid controller (Eq. 34-38) through a pressed
+computed torque of Eq. 28 (with Pinocchio's C++ RNEA, :mod:`itech_arm.dynamics.native`, built here on a first run
+if set-up did not), stage 1 and stage 2 (Eq. 29-33), the hybrid controller (Eq. 34-38) through a pressed
 contact on a moving surface long enough for the observer's tracker, its model fit and its refits, the impedance
 controller (Eq. 41, with and without its prediction across a slow loop's delay) and the simulator's data path.
 The backend factory calls it before it opens the real arm (:func:`itech_arm.run.backend.open_robot`); from a warm
@@ -45,7 +46,12 @@ def load_kernels(arm: Arm) -> None:
     path = plan([q, q + 0.01], vmax=d.velocity_limits, amax=d.acceleration_limits)
     ComputedTorque(arm, reference_from(path), *gains_for_bandwidth([12.0] * 6), friction=True).update(
         State(0.0, q.copy(), zero.copy(), zero.copy())
-    )
+    )  # (its native tick too: Pinocchio's C++ RNEA, built on a first run, and eq28_tick_at)
+    from itech_arm.control.computed_torque import eq28_tick_address
+    from itech_arm.sim import stepping
+
+    eq28_tick_address()  # (that tick as the C function the simulator's block of ticks calls)
+    stepping.typed_ticks_from()
     n = 1500  # 1.5 s at 1 kHz: the hybrid's contact long enough for the observer's model and its refits
     t = np.arange(n, dtype=np.float64) * 1e-3
     Q = np.repeat(q[None], n, axis=0)

@@ -667,6 +667,9 @@ class SimRobot(Robot):
         last state."""
         loop = self._loop
         t = loop.t
+        # a controller whose whole tick is compiled code (ComputedTorque.compiled_tick) runs with the physics in
+        # one compiled call per block of ticks (stepping.ticks_from), once its first update set that tick up
+        compiled_tick = getattr(getattr(update, "__self__", None), "compiled_tick", None)
         try:
             while n > 0:
                 typed, where, q, qd, w, _ = loop.path or self._path()
@@ -679,6 +682,26 @@ class SimRobot(Robot):
                         if t1 == t1:
                             t = t1
                             state = _state(State, (t, q, qd, w))
+                            if compiled_tick is not None and n > 0:
+                                block = compiled_tick(q, qd)
+                                if block is None or block[2] is not command:
+                                    compiled_tick = None  # (the controller's update each tick, as before)
+                                    continue
+                                done = stepping.typed_ticks_from()(t, where, block[0], block[1], n)
+                                n -= done
+                                status = int(self._where[stepping.STATUS])
+                                if done:
+                                    t = float(self._buf[stepping.T])
+                                    state = _state(State, (t, q, qd, w))
+                                if status > 0:  # (the last tick done wants the blocks drawn ahead refilled)
+                                    loop.t = t
+                                    self._refill(status)
+                                elif status < 0:  # (the command of the tick after them refused: tick says why)
+                                    n -= 1
+                                    loop.t, loop.fresh = t, False
+                                    state = loop.tick(command)
+                                    t = loop.t
+                                    break
                             continue
                         refill = int(self._where[stepping.STATUS])  # (NaN: the blocks to refill, or refused)
                         if refill >= 0:  # (the tick was done)

@@ -445,6 +445,57 @@ def typed_tick_from() -> Any:
     return entry(tick_from, types.float64, types.int64)
 
 
+def _call_control(typingctx: Any, function: Any, t: Any, own: Any) -> Any:
+    """``call_control(function, t, own)``: the C function ``void f(double t, int64 own)`` at address ``function``
+    (a controller's compiled tick, :func:`ticks_from`'s callee), called from compiled code. The address is an
+    argument, not a constant of the code: the caller stays cacheable."""
+    if not all(isinstance(x, (types.Integer, types.Float)) for x in (function, t, own)):
+        return None
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        from llvmlite import ir
+
+        fnty = ir.FunctionType(ir.VoidType(), [ir.DoubleType(), ir.IntType(64)])
+        f, tt, o = (context.cast(builder, x, a, b) for x, a, b in zip(args, signature.args, _CONTROL_ARGS, strict=True))
+        builder.call(builder.inttoptr(f, fnty.as_pointer()), [tt, o])
+        return context.get_dummy_value()
+
+    return types.none(function, t, own), codegen
+
+
+_CONTROL_ARGS = (types.intp, types.float64, types.int64)
+call_control: Any = intrinsic(_call_control)
+
+
+@kernel
+def ticks_from(t_now: float, where_address: int, control: int, own: int, n: int) -> int:
+    """``n`` control periods of a controller whose tick is compiled too, in one call: before each, the
+    controller's tick at the state's time (:func:`call_control` on ``control``, the address of a C function
+    ``void (double t, int64 own)``: it reads the robot's state arrays and writes the command the robot's ``where``
+    block points at, ``where[TAU]``), then :func:`tick_from`. The run's loop (``SimRobot.run_ticks``) with no
+    Python between two physics steps. Returns the ticks done; ``where[STATUS]`` 0, or, when it stopped early, what
+    :func:`tick_from` said: the blocks to refill (the last tick was done and is counted) or -1 (the last command
+    was refused: not applied, not counted; the controller's tick for it ran). The time after the ticks done is
+    the record's (``buf[T]``)."""
+    where = carray(at_int(where_address), WHERE)
+    where[STATUS] = 0
+    t = t_now
+    for k in range(n):
+        call_control(control, t, own)
+        t1 = tick_from(t, where_address)
+        if t1 != t1:
+            return k + 1 if where[STATUS] > 0 else k
+        t = t1
+    return n
+
+
+@functools.cache
+def typed_ticks_from() -> Any:
+    """:func:`ticks_from`'s compiled code, called without numba's per-call typing: ``SimRobot.run_ticks``'s path
+    for a controller with a compiled tick."""
+    return entry(ticks_from, types.float64, types.int64, types.int64, types.int64, types.int64)
+
+
 def sense_plain(d: mujoco.MjData, where: IntArray, buf: FloatArray) -> int:
     """:func:`sense` in numpy."""
     k = min(int(buf[NOISE_ROW]), NOISE_ROWS - 1)
