@@ -83,6 +83,7 @@ def test_wheel_carries_license_and_package_data(installed: Path, tmp_path: Path)
     assert info["license"] == "BSD-3-Clause"
     assert any(f.endswith("licenses/LICENSE") for f in info["files"])
     assert "itech_arm/model/itech_arm.toml" in info["files"] and "itech_arm/py.typed" in info["files"]
+    assert "itech_arm/dynamics/native/rnea.cpp" in info["files"]  # (Pinocchio's C++ RNEA, built on first use)
     lic = (ROOT / "LICENSE").read_text()
     assert lic.startswith("BSD 3-Clause License") and "Neither the name of the copyright holder" in lic
 

@@ -19,7 +19,8 @@ here: a changed callee in another file left its caller running the old code, and
 still passing). So a kernel's callees sit in its own file where they can (:mod:`itech_arm.sim.stepping` keeps
 the sensing stage beside the physics that calls it). Where a kernel calls into another file (the controllers'
 kernels call :mod:`itech_arm.control.actuation`'s, :mod:`itech_arm.control.task_space`'s,
-:mod:`itech_arm.control.compensation`'s and :mod:`itech_arm.addressed`'s), delete the cache after editing the callee
+:mod:`itech_arm.control.compensation`'s and :mod:`itech_arm.addressed`'s, Eq. 28's native tick
+:mod:`itech_arm.dynamics.native.call`'s), delete the cache after editing the callee
 (``find src -name '*.nbi' -delete``), and after a pull or a merge that changes only a callee's file; a fresh
 clone or a reinstall compiles anew.
 """

@@ -101,12 +101,19 @@ def _command(output: Path) -> list[str]:
 
 
 def library_path() -> Path:
-    """The library's file for this source, flags, compiler and Pinocchio: ``rnea-<hash>.so`` in :func:`cache_dir`."""
+    """The library's file for this source, flags, compiler, headers, Pinocchio version and Boost serialization
+    library: ``rnea-<hash>.so`` in :func:`cache_dir`."""
     import pinocchio
 
     command = _command(Path("out.so"))
+    boost = sorted(p.resolve().name for p in (_prefix() / "lib").glob("libboost_serialization.so*"))
     h = hashlib.sha256()
-    for part in (SOURCE.read_bytes(), " ".join(command).encode(), str(pinocchio.__version__).encode()):
+    for part in (
+        SOURCE.read_bytes(),
+        " ".join(command).encode(),
+        str(pinocchio.__version__).encode(),
+        *map(str.encode, boost),
+    ):
         h.update(part)
         h.update(b"\0")
     return cache_dir() / f"rnea-{h.hexdigest()[:16]}.so"
