@@ -228,7 +228,6 @@ def test_without_the_library_the_controller_falls_back_to_pin_rnea_and_the_loop_
 
 def test_itech_arm_native_0_turns_it_off_quietly(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("ITECH_ARM_NATIVE", "0")
-    monkeypatch.setattr(native, "_LIB", None)
     ref, kp, kd = _reference()
     c = ComputedTorque(ARM, ref, kp, kd)
     assert c._native is None

@@ -22,6 +22,7 @@ and the headers' places: a hash in its file name) into ``$ITECH_ARM_NATIVE_CACHE
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import fcntl
 import hashlib
@@ -137,9 +138,11 @@ def build(*, force: bool = False, quiet: bool = False) -> Path:
         os.close(fd)
         t0 = time.monotonic()
         try:
-            out = subprocess.run(_command(Path(tmp)), capture_output=True, text=True)
+            out = subprocess.run(_command(Path(tmp)), capture_output=True, text=True, timeout=1800)
             if out.returncode != 0:
-                raise NativeUnavailableError(f"the native RNEA did not compile: {out.stderr.strip()[-2000:]}")
+                lines = [x.strip() for x in out.stderr.splitlines() if x.strip()] or [f"exit status {out.returncode}"]
+                first = next((x for x in lines if "error" in x), lines[-1])  # (one line: the first error)
+                raise NativeUnavailableError(f"the native RNEA did not compile: {first[:300]}")
             os.replace(tmp, path)
         finally:
             if os.path.exists(tmp):
@@ -157,10 +160,10 @@ def library() -> ctypes.CDLL:
     """The native library of this process, built (:func:`build`) and loaded at the first call.
     :class:`NativeUnavailableError` when ``ITECH_ARM_NATIVE=0`` or it cannot be built or loaded."""
     global _LIB, _FAILED
-    if _LIB is not None:
-        return _LIB
     if os.environ.get("ITECH_ARM_NATIVE", "1") == "0":
         raise NativeUnavailableError("ITECH_ARM_NATIVE=0")
+    if _LIB is not None:
+        return _LIB
     if _FAILED is not None:
         raise NativeUnavailableError(_FAILED)
     try:
@@ -168,7 +171,7 @@ def library() -> ctypes.CDLL:
         lib.itech_rnea_abi.restype = ctypes.c_int64
         if lib.itech_rnea_abi() != ABI:
             raise NativeUnavailableError(f"the native library speaks ABI {lib.itech_rnea_abi()}, not {ABI}")
-    except (NativeUnavailableError, OSError, AttributeError) as e:
+    except (NativeUnavailableError, OSError, AttributeError, subprocess.SubprocessError) as e:
         _FAILED = str(e)
         raise NativeUnavailableError(_FAILED) from e
     lib.itech_rnea_create.restype = ctypes.c_void_p
@@ -218,7 +221,8 @@ class NativeRnea:
     def __del__(self) -> None:
         handle, self.handle = getattr(self, "handle", 0), 0
         if handle:
-            self._lib.itech_rnea_free(handle)
+            with contextlib.suppress(Exception):  # (at exit ctypes may be gone already: the process frees it)
+                self._lib.itech_rnea_free(handle)
 
 
 _WARNED = False
