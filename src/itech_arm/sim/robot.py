@@ -663,8 +663,11 @@ class SimRobot(Robot):
         (``run()``'s common path, a block of ticks per call): between two physics steps only the controller's
         ``update``, the command's identity test, the compiled call and the state's tuple. A command the typed
         path does not take (another command object, a refill of the blocks drawn ahead, a refused command) goes
-        through :attr:`tick` as it would; the robot's clock is kept in step however the loop ends. Returns the
-        last state."""
+        through :attr:`tick` as it would; the robot's clock is kept in step however the loop ends. A controller
+        whose whole tick is compiled (``compiled_tick``: :class:`~itech_arm.control.ComputedTorque` on Pinocchio's
+        C++ RNEA) runs, after its first :meth:`update` on the robot's arrays, inside the compiled loop of
+        :func:`~itech_arm.sim.stepping.ticks_from` over the rest of the block: no Python between two steps.
+        Returns the last state."""
         loop = self._loop
         t = loop.t
         # a controller whose whole tick is compiled code (ComputedTorque.compiled_tick) runs with the physics in
