@@ -527,6 +527,40 @@ def test_the_chain_kinematics_are_pinocchios_to_the_last_bit() -> None:
                 np.testing.assert_array_equal(chain.J, J)
 
 
+def test_the_chain_kinematics_of_joints_are_getframejacobians_to_the_last_bit() -> None:
+    """task_space.frame_kinematics_of_joints (what the hybrid composes from one forwardKinematics pass) against
+    the calls it replaces (computeJointJacobians, updateFramePlacements, getFrameJacobian in LOCAL_WORLD_ALIGNED
+    for the tool and the sensor, getFrameClassicalAcceleration), bit for bit; computeFrameJacobian's order
+    (frame_kinematics) is not that Jacobian to the last bit on every state, which is why it has its own kernel."""
+    rng = np.random.default_rng(12)
+    lwa = pin.LOCAL_WORLD_ALIGNED
+    differ = 0
+    for payload in (0.0, 0.4):
+        model = ARM.dynamics.model_with_payload(payload)
+        data, ref = model.createData(), model.createData()
+        for name in ("tool", "ft_sensor"):
+            f = model.getFrameId(name)
+            chain = ts_mod.Chain.of(model, data, f)
+            assert chain is not None and chain.n == 6
+            for _ in range(300):
+                q, qd = rng.uniform(-3.0, 3.0, 6), rng.uniform(-6.0, 6.0, 6)
+                pin.forwardKinematics(model, data, q, qd, np.zeros(6))
+                ts_mod.frame_kinematics(chain.address, chain.n, False)
+                other = chain.J.copy()
+                chain.J[:] = np.nan
+                ts_mod.frame_kinematics_of_joints(chain.address, chain.n, True)
+                pin.forwardKinematics(model, ref, q, qd, np.zeros(6))
+                pin.computeJointJacobians(model, ref)
+                pin.updateFramePlacements(model, ref)
+                J = pin.getFrameJacobian(model, ref, f, lwa)
+                np.testing.assert_array_equal(chain.J, J)
+                np.testing.assert_array_equal(chain.rotation, ref.oMf[f].rotation)
+                np.testing.assert_array_equal(chain.translation, ref.oMf[f].translation)
+                np.testing.assert_array_equal(chain.bias, pin.getFrameClassicalAcceleration(model, ref, f, lwa).vector)
+                differ += not np.array_equal(other, J)
+    assert differ > 0  # (the two orders round differently somewhere: the test tells them apart)
+
+
 def test_a_model_that_is_not_a_serial_revolute_chain_keeps_pinocchios_calls() -> None:
     model = ARM.dynamics.model_with_payload(0.0)
     data = model.createData()

@@ -488,6 +488,41 @@ def hybrid_actuate_at(
     return hybrid_actuate(tau, J_s, qd, J, pressing, a_n, n, floats(b, 5), floats(b, 6), ints(b, 7))
 
 
+@kernel
+def hybrid_sensed_chain_at(
+    qd: FloatArray, k: int, wrench: FloatArray, offset: FloatArray, use_offset: bool, n: FloatArray, own: int,
+    tool: int, sensor: int,
+) -> None:  # fmt: skip
+    """:func:`hybrid_sensed_at` after a single kinematics pass of Pinocchio's (``forwardKinematics`` at ``(q, qd,
+    0)``): the tool's and the sensor's placements and Jacobians and the tool's bias acceleration ``Jdot qd``
+    (Eq. 31) composed from it (:func:`~itech_arm.control.task_space.frame_kinematics_of_joints`: what
+    ``computeJointJacobians``, ``updateFramePlacements``, ``getFrameJacobian`` and
+    ``getFrameClassicalAcceleration`` give, to the last bit) into the chains' blocks (``tool``, ``sensor``), then
+    Eq. 30, 33 and the contact wrench (``own``: :func:`hybrid_sensed_at`'s block, then the chains' J, bias and
+    J_s)."""
+    task_space.frame_kinematics_of_joints(tool, 6, True)
+    task_space.frame_kinematics_of_joints(sensor, 6, False)
+    b = block_at(own, 11)
+    hybrid_sensed_at(rows(b, 8, 6), qd, k, wrench, offset, use_offset, n, own)
+
+
+@kernel
+def hybrid_acceleration_chain_at(k: int, h: float, a_n: float, n: FloatArray, own: int) -> None:
+    """:func:`hybrid_acceleration_at` (Eq. 34-35, 31) with the chain's Jacobian and bias acceleration (``own``: as
+    for :func:`hybrid_sensed_chain_at`)."""
+    b = block_at(own, 11)
+    hybrid_acceleration_at(k, h, a_n, n, floats(b, 9), rows(b, 8, 6), own)
+
+
+@kernel
+def hybrid_actuate_chain_at(
+    tau: FloatArray, qd: FloatArray, pressing: bool, a_n: float, n: FloatArray, own: int
+) -> bool:
+    """:func:`hybrid_actuate_at` with the chains' Jacobians (``own``: as for :func:`hybrid_sensed_chain_at`)."""
+    b = block_at(own, 11)
+    return hybrid_actuate_at(tau, rows(b, 10, 6), qd, rows(b, 8, 6), pressing, a_n, n, own)
+
+
 class Hybrid(Controller):
     """The application stage: the taught motion and the learned force on a (possibly moving) plate.
 
@@ -599,6 +634,11 @@ class Hybrid(Controller):
         self._no_offset = np.zeros(6)
         self._own: Block | None = None
         self._typed: tuple[Any, ...] = ()  # the kernels' typed entries and arrays by address (the first tick's)
+        # the tool's and the sensor's kinematics composed from one Pinocchio pass (None: Pinocchio's calls)
+        ts = self.task_space
+        tool, sensor = (task_space.Chain.of(ts.model, ts.data, f) for f in (ts.tool_frame, ts.sensor_frame))
+        self._chains = (tool, sensor) if tool is not None and sensor is not None and tool.n == sensor.n == 6 else None
+        self._chained: tuple[Any, ...] = ()  # the chained tick's typed entries and addresses (_typed_state)
         self._qd_typed: FloatArray | None = None
         self._wrench_typed: FloatArray | None = None
         self.force_integral = 0.0  # N
@@ -683,13 +723,18 @@ class Hybrid(Controller):
         m, d = ts.model, ts.data
         ts.q, ts.qd = q, qd  # TaskSpace.update's Pinocchio part (TaskSpace.evaluate)
         pin.forwardKinematics(m, d, q, qd, ts._zero)
-        pin.computeJointJacobians(m, d)
-        pin.updateFramePlacements(m, d)
-        J = ts.J = pin.getFrameJacobian(m, d, ts.tool_frame, _LWA)
         rebias = self.rebias
         offset = self._no_offset if rebias is None or not rebias.moments else rebias.offset
         n = self.normal
-        sensed(J, qd, k, wrench, offset, offset is not self._no_offset, n, own)  # hybrid_sensed
+        chained = self._chained
+        if chained:  # the frames' kinematics composed from that pass in the kernel
+            J = ts.J = self._chains[0].J  # type: ignore[index]
+            chained[0](qd, k, wrench, offset, offset is not self._no_offset, n, own, chained[3], chained[4])
+        else:
+            pin.computeJointJacobians(m, d)
+            pin.updateFramePlacements(m, d)
+            J = ts.J = pin.getFrameJacobian(m, d, ts.tool_frame, _LWA)
+            sensed(J, qd, k, wrench, offset, offset is not self._no_offset, n, own)  # hybrid_sensed
         F = self._F
         b = self._hbuf
         if self.estimate_normal:
@@ -698,11 +743,18 @@ class Hybrid(Controller):
         else:
             f_s, y, yd = b[HB_SCALARS : HB_SCALARS + 3].tolist()
         touching, force_mode, f_cmd, s, y_cmd, a_n = self._normal_axis(t, h, k, F, self._FS, n, f_s, y, yd)
-        bias = pin.getFrameClassicalAcceleration(m, d, ts.tool_frame, _LWA).vector  # Jdot qd
-        acceleration(k, h, a_n, n, bias, J, own)  # hybrid_acceleration: the laws' task acceleration, qdd
-        tau = pin.rnea(m, d, q, qd, self._qdd)  # D qdd + C qd + g: the model's dynamics
-        J_s = pin.getFrameJacobian(m, d, ts.sensor_frame, _LWA)  # (a C-ordered array: checked at the first tick)
-        if actuate(tau, J_s, qd, J, touching and self.phase is Phase.CONTACT, a_n, n, own):  # hybrid_actuate
+        pressing = touching and self.phase is Phase.CONTACT
+        if chained:
+            chained[1](k, h, a_n, n, own)  # hybrid_acceleration_chain_at: the laws' task acceleration, qdd
+            tau = pin.rnea(m, d, q, qd, self._qdd)  # D qdd + C qd + g: the model's dynamics
+            clipped = chained[2](tau, qd, pressing, a_n, n, own)  # hybrid_actuate_chain_at
+        else:
+            bias = pin.getFrameClassicalAcceleration(m, d, ts.tool_frame, _LWA).vector  # Jdot qd
+            acceleration(k, h, a_n, n, bias, J, own)  # hybrid_acceleration: the laws' task acceleration, qdd
+            tau = pin.rnea(m, d, q, qd, self._qdd)  # D qdd + C qd + g: the model's dynamics
+            J_s = pin.getFrameJacobian(m, d, ts.sensor_frame, _LWA)  # (a C-ordered array: checked at the first tick)
+            clipped = actuate(tau, J_s, qd, J, pressing, a_n, n, own)  # hybrid_actuate
+        if clipped:
             a_n += self._achieved(self._out - self._wanted, n)  # clipped: what the pen will do along the normal
         self._inflight.append(a_n)
         ob = self.observer
@@ -849,10 +901,20 @@ class Hybrid(Controller):
             J_s = pin.getFrameJacobian(ts.model, ts.data, ts.sensor_frame, _LWA)
             if not (J_s.flags.c_contiguous and J_s.dtype == np.float64):  # (J_s^T F through BLAS as numpy does it)
                 raise TypeError("expected Pinocchio's frame Jacobians as C-ordered float64 arrays")
-            self._own = Block(
-                ts._buf, ts.p, ts.R, R_s, self.reference.samples, self._hpar, self._hbuf, self.saturation.torque
-            )
+            own = [ts._buf, ts.p, ts.R, R_s, self.reference.samples, self._hpar, self._hbuf, self.saturation.torque]
+            chains = self._chains
+            if chains is not None:  # (then the chains' outputs: J, Jdot qd, J_s)
+                own += [chains[0].J, chains[0].bias, chains[1].J]
+            self._own = Block(*own)
             A1, A2, i64, f64, b1 = array(1), array(2), types.int64, types.float64, types.boolean
+            if chains is not None:
+                self._chained = (
+                    entry(hybrid_sensed_chain_at, A1, i64, A1, A1, b1, A1, i64, i64, i64),
+                    entry(hybrid_acceleration_chain_at, i64, f64, f64, A1, i64),
+                    entry(hybrid_actuate_chain_at, A1, A1, b1, f64, A1, i64),
+                    chains[0].address,
+                    chains[1].address,
+                )
             self._typed = (
                 entry(hybrid_sensed_at, A2, A1, i64, A1, A1, b1, A1, i64),
                 entry(hybrid_acceleration_at, i64, f64, f64, A1, A1, A2, i64),

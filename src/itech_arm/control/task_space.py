@@ -259,6 +259,28 @@ def frame_kinematics(address: int, n: int, bias: bool) -> None:
     out[2] = al[2] + (va[0] * vl[1] - va[1] * vl[0])
 
 
+@kernel
+def frame_kinematics_of_joints(address: int, n: int, bias: bool) -> None:
+    """:func:`frame_kinematics` in the order of operations of ``computeJointJacobians`` + ``updateFramePlacements``
+    + ``getFrameJacobian`` (LOCAL_WORLD_ALIGNED): each joint's world column first, ``[p_k x a_k; a_k]`` (the
+    revolute joint's motion subspace acted on by its placement), then shifted to the frame's origin,
+    ``p_k x a_k - p_f x a_k`` (translateJointJacobian), where :func:`frame_kinematics` takes ``(p_k - p_f) x a_k``
+    as ``computeFrameJacobian`` does: the same Jacobian up to the roundings, Pinocchio's bit for bit. The
+    placement and, with ``bias``, the classical acceleration are :func:`frame_kinematics`'s."""
+    b = block_at(address, 4 * n + 11)
+    p_f = floats(b, 4 * n + 3)
+    axes = ints(b, 4 * n + 8)
+    J = rows(b, 4 * n + 9, n)
+    frame_kinematics(address, n, bias)
+    for k in range(n):
+        R, p = fmatrix(b, 2 * n + 2 * k, 3), floats(b, 2 * n + 2 * k + 1)
+        ax = axes[k]
+        z0, z1, z2 = R[0, ax], R[1, ax], R[2, ax]
+        J[0, k] = (p[1] * z2 - p[2] * z1) - (p_f[1] * z2 - p_f[2] * z1)
+        J[1, k] = (p[2] * z0 - p[0] * z2) - (p_f[2] * z0 - p_f[0] * z2)
+        J[2, k] = (p[0] * z1 - p[1] * z0) - (p_f[0] * z1 - p_f[1] * z0)
+
+
 _AXES = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}
 
 
