@@ -204,6 +204,48 @@ def test_local_quadratic_kernels_equal_plain() -> None:
     assert len(fast._ring) > 16
 
 
+@pytest.mark.parametrize("delay", [0.0, 0.003])
+@pytest.mark.parametrize("surprise", [math.inf, 1e-3])
+def test_the_observers_compiled_tick_equals_observe_plain(delay: float, surprise: float) -> None:
+    """SurfaceObserver's compiled tick (observer_observe, the samples, drops and refits left to Python) against
+    observe_plain on the same readings: a pen that touches a plate moving at 2 rad/s and lifts off now and then,
+    with noise on the force, the plate stopping after 4 s (a trusted model the contact contradicts, with
+    ``surprise``), a tracker ring small enough to grow. Every state, the samples, the model and the predictions
+    (observer_predict, observer_stale, against predict and stale) equal bit for bit at every tick."""
+    cm = ContactModel(10_000.0, 100.0, 0.40)
+    make = lambda c: surface.SurfaceObserver(cm, 0.001, sensor_delay=delay, surprise=surprise, compiled=c)  # noqa: E731
+    fast, plain = make(True), make(False)
+    fast.recent._ring = np.zeros((16, 2))  # (small, so that it grows)
+    rng = np.random.default_rng(21)
+    kept = [
+        i
+        for i in range(surface.OB_STATE)
+        if i not in (surface.OB_SAMPLE_TS, surface.OB_SAMPLE_SURFACE, surface.OB_SAMPLE_Y)
+    ]
+    fitted = drops = 0
+    y_prev = 0.0
+    for k in range(7000):
+        t = k * 1e-3
+        plate = 1e-3 * math.sin(2.0 * t) if t < 4.0 else 1e-3 * math.sin(8.0)
+        pen = plate + 2.5e-4 - (3e-3 if (k % 1500) > 1300 else 0.0) * math.sin(math.pi * ((k % 1500) - 1300) / 200.0)
+        y = cm.y0 + pen
+        yd = (y - y_prev) / 1e-3 if k else 0.0
+        y_prev = y
+        f = max(cm.stiffness * (pen - plate), 0.0) + float(rng.normal(0.0, 0.02))
+        for ob in (fast, plain):
+            ob.observe(t, y, yd, f)
+        np.testing.assert_array_equal(fast._ob[kept], plain._ob[kept], err_msg=f"tick {k}")
+        assert fast.predict(t) == plain.predict(t) == surface.observer_predict(fast._ob, t), k
+        assert fast.stale(t) == plain.stale(t) == surface.observer_stale(fast._ob, t), k
+        assert fast._sample_t == plain._sample_t and fast.model == plain.model and fast.second == plain.second, k
+        np.testing.assert_array_equal(fast.recent._st, plain.recent._st)
+        fitted += fast.confident
+        drops = fast.fallbacks
+    assert fitted > 1000 and len(fast.recent._ring) > 16  # (the model was trusted; the ring grew)
+    if surprise < math.inf:
+        assert drops > 0
+
+
 def test_held_out_error_kernel_equals_plain() -> None:
     """The refit's held-out error, compiled (numba's gelsd and numpy's pairwise summation), equals numpy's."""
     rng = np.random.default_rng(9)

@@ -610,6 +610,7 @@ class Hybrid(Controller):
             sensor_delay=self.delays.sensor,
             f_keep=None if estimate_normal else self.gains.threshold,
             estimated_normal=estimate_normal,  # the plane's slope fitted, the tracker's horizon kept
+            compiled=compiled,
         )
         self.eq38 = ReferenceUpdate(eps, self.dt, self.gains.threshold)
         self.limits = TorqueLimits(arm)

@@ -403,8 +403,9 @@ class Impedance(Controller):
             return None
         dt, _, age, _ = self.predict
         return SurfaceObserver(
-            self.contact[1], dt, sensor_delay=age, tracker_bandwidth=min(30.0, TRACKER_REACH / dt), surprise=SURPRISE
-        )
+            self.contact[1], dt, sensor_delay=age, tracker_bandwidth=min(30.0, TRACKER_REACH / dt), surprise=SURPRISE,
+            compiled=self.compiled,
+        )  # fmt: skip
 
     def reset(self) -> None:
         self._inflight.clear()

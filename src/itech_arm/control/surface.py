@@ -35,11 +35,12 @@ import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
+from itech_arm.addressed import Block, block_at, floats, ints, rows
 from itech_arm.arm import Arm
 from itech_arm.compiled import array, kernel
 from itech_arm.compiled import entry as typed_entry
@@ -453,14 +454,19 @@ class LocalQuadratic:
     def add(self, t: float, y: float) -> None:
         """One sample ``y`` (m) at ``t`` (s, increasing); samples older than the window are dropped."""
         ix = self._ix
-        if ix[LQ_COUNT] == len(self._ring):  # full: twice the room, the samples in order from the start
-            ring = self._ring
-            order = (ix[LQ_START] + np.arange(len(ring))) % len(ring)
-            self._ring = np.zeros((2 * len(ring), 2))
-            self._ring[: len(ring)] = ring[order]
-            ix[LQ_START] = 0
+        if ix[LQ_COUNT] == len(self._ring):
+            self.grow()
         add = self._typed[0] if self._typed is not None else self._entries()[0]
         add(t, y, self.window, self._st, self._ring, ix)  # quadratic_add
+
+    def grow(self) -> None:
+        """Twice the ring's room, the samples in order from its start (a new array: the ring is full)."""
+        ix = self._ix
+        ring = self._ring
+        order = (ix[LQ_START] + np.arange(len(ring))) % len(ring)
+        self._ring = np.zeros((2 * len(ring), 2))
+        self._ring[: len(ring)] = ring[order]
+        ix[LQ_START] = 0
 
     def evaluate(self) -> tuple[float, float, float] | None:
         """Position (m), rate (m/s) and acceleration (m/s^2) of the fit at the newest sample; None with fewer
@@ -485,7 +491,329 @@ class LocalQuadratic:
         return self._typed
 
 
+# --- the observer's tick, compiled -------------------------------------------------------------------------------
+# SurfaceObserver's per-tick state and parameters, one float64 array (``SurfaceObserver._ob``; the attributes of the
+# same names read and write it, :class:`_Slot`): what :func:`observer_observe` and :func:`observer_predict` take
+(
+    OB_DT,
+    OB_SENSOR_DELAY,
+    OB_F_MIN,
+    OB_F_KEEP,
+    OB_SURPRISE,
+    OB_TRACK_SKIP,
+    OB_MAX_FORCE_RATE,
+    OB_SETTLE,
+    OB_F_SAMPLE,
+    OB_REFIT_EVERY,
+    OB_HORIZON,
+    OB_REACH,
+    OB_MAX_HORIZON,
+    OB_MARGIN,
+    OB_K,
+    OB_C,
+    OB_Y0,
+    OB_L1,
+    OB_L2,
+    OB_L3,
+    OB_WINDOW,
+    OB_QSPAN,
+    OB_QMIN,
+    OB_T_PREV,
+    OB_T_NOW,
+    OB_F_PREV,
+    OB_TOUCHING,
+    OB_CONFIDENT,
+    OB_CONTACT_SINCE_S,
+    OB_CONTACT_SINCE,
+    OB_MEAS_PEN,
+    OB_MEAS_RATE,
+    OB_NOW,
+    OB_HELD,
+    OB_HELD_SET,
+    OB_SEEN_LO,
+    OB_SEEN_HI,
+    OB_TRACKING,
+    OB_TRK_S,
+    OB_TRK_V,
+    OB_TRK_A,
+    OB_TRK_T,
+    OB_RESUMED,
+    OB_TRK_SPAN,
+    OB_EVER_TOUCHED,
+    OB_FIRST_TOUCH,
+    OB_PEN,
+    OB_PEN_RATE,
+    OB_NEXT_SAMPLE,
+    OB_LAST_FIT,
+    OB_FALLBACKS,
+    OB_ONLINE_RESIDUAL,
+    OB_MODEL_SET,
+    OB_MODEL,
+) = range(54)  # (the model: 6 floats from OB_MODEL, then its swing)
+OB_SWING = OB_MODEL + 6
+OB_SECOND_SET, OB_SECOND, OB_SWING2 = OB_MODEL + 7, OB_MODEL + 8, OB_MODEL + 11
+OB_SAMPLE_TS, OB_SAMPLE_SURFACE, OB_SAMPLE_Y, OB_STATE = OB_MODEL + 12, OB_MODEL + 13, OB_MODEL + 14, OB_MODEL + 15
+# what observer_observe leaves to Python (bits of its result): a trusted model dropped (its samples to forget), a
+# surface sample to keep (OB_SAMPLE_*), a refit due (if there are samples enough), the tracker's ring full (nothing
+# done: grow it and call again)
+OBS_DROP, OBS_SAMPLE, OBS_FIT, OBS_ROOM = 1, 2, 4, 8
+HISTORY = 4096  # the encoders' history (t, y, yd) kept for the sensor's delay
+
+
+@kernel
+def observer_tracker_horizon(ob: FloatArray) -> float:
+    """:meth:`SurfaceObserver.tracker_horizon` on the observer's state."""
+    r = ob[OB_REACH]
+    if r <= 0.0 or ob[OB_TRK_SPAN] < 0.5 * ob[OB_WINDOW]:
+        return ob[OB_HORIZON]  # type: ignore[no-any-return]
+    v, a = abs(ob[OB_TRK_V]), abs(ob[OB_TRK_A])
+    if a > 1e-12:
+        t = (math.sqrt(v * v + 2.0 * a * r) - v) / a  # |v| t + |a| t^2 / 2 = reach
+    else:
+        t = r / v if v > 1e-12 else math.inf
+    return max(ob[OB_HORIZON], min(t, ob[OB_MAX_HORIZON]))  # type: ignore[no-any-return]
+
+
+@kernel
+def observer_predict_raw(ob: FloatArray, t: float) -> tuple[float, float, float]:
+    """:meth:`SurfaceObserver._predict` (without a fitted slope): the trusted model's surface (m), rate (m/s) and
+    acceleration (m/s^2) at ``t``, else the tracker's, extrapolated up to its horizon and held beyond."""
+    if ob[OB_CONFIDENT] != 0.0 and ob[OB_MODEL_SET] != 0.0:
+        m = OB_MODEL
+        a, b, tm, c, d, w = ob[m], ob[m + 1], ob[m + 2], ob[m + 3], ob[m + 4], ob[m + 5]
+        sw, cw = math.sin(w * t), math.cos(w * t)
+        s, v, acc = a + b * (t - tm) + c * sw + d * cw, b + w * (c * cw - d * sw), -w * w * (c * sw + d * cw)
+        if ob[OB_SECOND_SET] != 0.0:  # a second sinusoid
+            c2, d2, w2 = ob[OB_SECOND], ob[OB_SECOND + 1], ob[OB_SECOND + 2]
+            sw, cw = math.sin(w2 * t), math.cos(w2 * t)
+            s, v, acc = s + c2 * sw + d2 * cw, v + w2 * (c2 * cw - d2 * sw), acc - w2 * w2 * (c2 * sw + d2 * cw)
+        return s + 0.0, v, acc  # (+ the slope at the pen: none)
+    if ob[OB_EVER_TOUCHED] == 0.0:
+        return 0.0, 0.0, 0.0
+    s, v, acc = ob[OB_TRK_S], ob[OB_TRK_V], ob[OB_TRK_A]
+    dt = t - ob[OB_TRK_T]
+    hz = observer_tracker_horizon(ob)
+    if dt <= hz:  # the tracker, extrapolated (while touching: across the sensor's delay)
+        return s + v * dt + 0.5 * acc * dt * dt, v + acc * dt, acc
+    return s + v * hz + 0.5 * acc * hz * hz, 0.0, 0.0  # beyond its horizon: held where it ended
+
+
+@kernel
+def observer_predict(ob: FloatArray, t: float) -> tuple[float, float, float]:
+    """:meth:`SurfaceObserver.predict` (without a fitted slope): the surface's displacement (m), rate (m/s) and
+    acceleration (m/s^2) at ``t``, within ``margin`` of where it has been seen (and of a trusted model's swing)."""
+    if ob[OB_EVER_TOUCHED] == 0.0 and ob[OB_CONFIDENT] == 0.0:  # nothing seen yet: the plate at rest
+        return 0.0, 0.0, 0.0
+    s, v, acc = observer_predict_raw(ob, t)
+    lo, hi = ob[OB_SEEN_LO], ob[OB_SEEN_HI]
+    if ob[OB_CONFIDENT] != 0.0 and ob[OB_MODEL_SET] != 0.0:  # a trusted model: within its own swing too
+        swing = ob[OB_SWING]
+        if ob[OB_SECOND_SET] != 0.0:
+            swing += ob[OB_SWING2]
+        centre = ob[OB_MODEL] + ob[OB_MODEL + 1] * (t - ob[OB_MODEL + 2]) + 0.0
+        lo, hi = min(lo, centre - swing), max(hi, centre + swing)
+    margin = ob[OB_MARGIN]
+    if s < lo - margin or s > hi + margin:
+        return min(max(s, lo - margin), hi + margin), 0.0, 0.0
+    return s, v, acc
+
+
+@kernel
+def observer_stale(ob: FloatArray, t: float) -> bool:
+    """:meth:`SurfaceObserver.stale` on the observer's state."""
+    return (  # type: ignore[no-any-return]
+        ob[OB_EVER_TOUCHED] != 0.0
+        and ob[OB_CONFIDENT] == 0.0
+        and ob[OB_TOUCHING] == 0.0
+        and t - ob[OB_TRK_T] > observer_tracker_horizon(ob)
+    )
+
+
+@kernel
+def observer_encoders_at(hist: FloatArray, hix: IntArray, t: float) -> tuple[float, float]:
+    """:meth:`SurfaceObserver._encoders_at` on the history's ring (rows ``(t, y, yd)`` from ``hix[0]``,
+    ``hix[1]`` of them): the tool's normal position and rate at ``t``, interpolated."""
+    cap = hist.shape[0]
+    start, count = hix[0], hix[1]
+    later = (start + count - 1) % cap
+    for i in range(count - 1, -1, -1):
+        r = (start + i) % cap
+        tk = hist[r, 0]
+        if tk <= t + 1e-9:
+            span = hist[later, 0] - tk
+            if span <= 1e-9:
+                return hist[r, 1], hist[r, 2]
+            w = (t - tk) / span
+            return hist[r, 1] + w * (hist[later, 1] - hist[r, 1]), hist[r, 2] + w * (hist[later, 2] - hist[r, 2])
+        later = r
+    return hist[start, 1], hist[start, 2]
+
+
+@kernel
+def observer_filter(
+    ob: FloatArray, s: float, v: float, a: float, h: float, correct: bool, surface: float
+) -> tuple[float, float, float]:
+    """:meth:`SurfaceObserver._filter`: the triple-pole filter's state carried ``h`` s forward, then (``correct``)
+    corrected towards ``surface``."""
+    s, v = s + h * v + 0.5 * h * h * a, v + h * a
+    if not correct:
+        return s, v, a
+    r = surface - s
+    l1, l2, l3 = ob[OB_L1], ob[OB_L2], ob[OB_L3]
+    return s + h * l1 * r, v + h * l2 * r, a + h * l3 * r
+
+
+@kernel
+def observer_drop(ob: FloatArray) -> None:
+    """:meth:`SurfaceObserver._drop`'s numbers (its samples are Python's to forget: ``OBS_DROP``)."""
+    ob[OB_CONFIDENT] = 0.0
+    ob[OB_FALLBACKS] += 1.0
+    ob[OB_ONLINE_RESIDUAL] = 0.0
+    ob[OB_LAST_FIT] = -math.inf
+    ob[OB_SECOND_SET] = 0.0
+
+
+@kernel
+def observer_observe(
+    ob: FloatArray, hist: FloatArray, hix: IntArray, qst: FloatArray, qring: FloatArray, qix: IntArray,
+    qout: FloatArray, t: float, y: float, yd: float, f: float,
+) -> int:  # fmt: skip
+    """:meth:`SurfaceObserver.observe` (without a fitted slope) on the observer's state ``ob``, the encoders'
+    history ``hist`` (``hix``: its start and count) and the tracker's :class:`LocalQuadratic` (``qst``, ``qring``,
+    ``qix``, ``qout``: :func:`quadratic_add`, :func:`quadratic_evaluate`): the contact's penetration from the force
+    through the identified spring-damper (``f = k delta + c delta_dot``), the surface sample ``s = y - delta - y0``
+    at the sensor's time, the tracker, and the contact now (the measured penetration carried across the sensor's
+    delay). Returns what is left to Python (``OBS_*`` bits): the samples to forget when a trusted model is dropped,
+    a surface sample to keep, a refit due; with ``OBS_ROOM`` alone nothing was done (the tracker's ring is full)."""
+    if qix[LQ_COUNT] == qring.shape[0]:
+        return OBS_ROOM
+    dt_prev = t - ob[OB_T_PREV] if ob[OB_T_PREV] > -math.inf else ob[OB_DT]
+    h = min(max(dt_prev, 1e-6), 0.05)
+    ob[OB_T_PREV] = t
+    ob[OB_T_NOW] = t
+    cap = hist.shape[0]
+    if hix[1] == cap:  # (a deque of HISTORY rows: the oldest goes)
+        hix[0] = (hix[0] + 1) % cap
+        hix[1] -= 1
+    j = (hix[0] + hix[1]) % cap
+    hist[j, 0], hist[j, 1], hist[j, 2] = t, y, yd
+    hix[1] += 1
+    ts = t - ob[OB_SENSOR_DELAY]  # the force's own time
+    if ob[OB_SENSOR_DELAY] <= 0.0:
+        y_s, yd_s = y, yd
+    else:
+        y_s, yd_s = observer_encoders_at(hist, hix, ts)
+    f_rate = (f - ob[OB_F_PREV]) / h
+    ob[OB_F_PREV] = f
+    trk_s, trk_v, trk_a = ob[OB_TRK_S], ob[OB_TRK_V], ob[OB_TRK_A]
+    touching, confident = ob[OB_TOUCHING] != 0.0, ob[OB_CONFIDENT] != 0.0
+    flags = 0
+    k, c, y0 = ob[OB_K], ob[OB_C], ob[OB_Y0]
+    surprise = ob[OB_SURPRISE]
+    if f > (ob[OB_F_KEEP] if touching and not confident else ob[OB_F_MIN]):
+        # penetration from the force through k delta + c delta_dot = f (implicit Euler: stable at any k h / c)
+        a = h / max(c, 1e-9)
+        if not touching:
+            ob[OB_CONTACT_SINCE_S] = ts
+            ob[OB_CONTACT_SINCE] = t
+            ob[OB_MEAS_PEN] = 0.0
+        delta = (ob[OB_MEAS_PEN] + a * f) / (1.0 + a * k)
+        rate = (f - k * delta) / max(c, 1e-9)
+        ob[OB_MEAS_PEN], ob[OB_MEAS_RATE] = delta, rate
+        surface = y_s - delta - y0  # the surface at the sensor's time
+        surface_rate = yd_s - rate
+        ob[OB_NOW] = surface
+        ob[OB_HELD], ob[OB_HELD_SET] = surface, 1.0
+        ob[OB_SEEN_LO], ob[OB_SEEN_HI] = min(ob[OB_SEEN_LO], surface), max(ob[OB_SEEN_HI], surface)
+        if confident and abs(surface - observer_predict_raw(ob, ts)[0]) > surprise:
+            observer_drop(ob)  # the surface is not where the trusted model has it: the motion has changed
+            flags |= OBS_DROP
+        if ob[OB_TRACKING] == 0.0:
+            dtk = ts - ob[OB_TRK_T]
+            resumed = trk_s + trk_v * dtk + 0.5 * trk_a * dtk * dtk
+            t_last = qst[LQ_LAST] if qix[LQ_COUNT] else -math.inf
+            if ts - t_last < ob[OB_WINDOW] and abs(surface - resumed) <= surprise:
+                trk_s, trk_v = resumed, trk_v + trk_a * dtk  # a contact resumed: where the recent fit had it
+                ob[OB_RESUMED] = 1.0
+            else:
+                if surprise < math.inf:  # (the recent samples are another motion's)
+                    qix[LQ_START] = 0
+                    qix[LQ_COUNT] = 0
+                    qst[LQ_SUMS:] = 0.0
+                trk_s, trk_v, trk_a = surface, surface_rate, 0.0
+                ob[OB_RESUMED] = 0.0
+                ob[OB_TRK_SPAN] = 0.0
+            ob[OB_TRACKING] = 1.0
+        elif ts - ob[OB_CONTACT_SINCE_S] <= ob[OB_TRACK_SKIP]:  # the impact: its samples are not the surface's
+            trk_s, trk_v, trk_a = observer_filter(ob, trk_s, trk_v, trk_a, h, ob[OB_RESUMED] == 0.0, surface)
+        else:  # the recent samples' quadratic (the filter until it has enough of them)
+            quadratic_add(ts, surface, ob[OB_WINDOW], qst, qring, qix)
+            if not quadratic_evaluate(qst, qix, ob[OB_QSPAN], int(ob[OB_QMIN]), qout):
+                trk_s, trk_v, trk_a = observer_filter(ob, trk_s, trk_v, trk_a, h, True, surface)
+                ob[OB_TRK_SPAN] = 0.0
+            else:
+                trk_s, trk_v, trk_a = qout[0], qout[1], qout[2]
+                ob[OB_TRK_SPAN] = qst[LQ_LAST] - qst[LQ_FIRST] if qix[LQ_COUNT] > 1 else 0.0
+        ob[OB_TRK_T] = ts
+        ob[OB_TOUCHING] = 1.0
+        if ob[OB_EVER_TOUCHED] == 0.0:
+            ob[OB_EVER_TOUCHED] = 1.0
+            ob[OB_FIRST_TOUCH] = ts
+        # the contact now: the measured penetration carried across the sensor's delay by the encoders and the
+        # surface's tracked motion
+        tau = t - ts
+        ob[OB_PEN] = delta + (y - y_s) - trk_v * tau - 0.5 * trk_a * tau * tau
+        ob[OB_PEN_RATE] = rate + (yd - yd_s) - trk_a * tau
+        quiet = abs(f_rate) < ob[OB_MAX_FORCE_RATE]  # quasi-static: the spring-damper inversion holds
+        settled = ts - ob[OB_CONTACT_SINCE_S] > ob[OB_SETTLE]
+        if settled and f > ob[OB_F_SAMPLE] and quiet and ts >= ob[OB_NEXT_SAMPLE]:
+            ob[OB_SAMPLE_TS], ob[OB_SAMPLE_SURFACE], ob[OB_SAMPLE_Y] = ts, surface, y
+            flags |= OBS_SAMPLE
+    else:
+        if confident and y_s - y0 - observer_predict_raw(ob, ts)[0] > surprise:
+            observer_drop(ob)  # no force where the trusted model has the pen pressing: the plate is not there
+            flags |= OBS_DROP
+        if ob[OB_HELD_SET] != 0.0 and y_s - y0 - ob[OB_HELD] > HELD_MARGIN:
+            ob[OB_HELD_SET] = 0.0  # the pen is beyond where the plate was and feels nothing: it has moved on
+        ob[OB_TOUCHING] = 0.0
+        ob[OB_TRACKING] = 0.0
+        ob[OB_MEAS_PEN] = ob[OB_MEAS_RATE] = 0.0
+        ob[OB_PEN] = ob[OB_PEN_RATE] = 0.0
+    ob[OB_TRK_S], ob[OB_TRK_V], ob[OB_TRK_A] = trk_s, trk_v, trk_a
+    every = ob[OB_REFIT_EVERY] * (2.5 if ob[OB_CONFIDENT] != 0.0 else 1.0)
+    if ob[OB_TOUCHING] != 0.0 and t - ob[OB_LAST_FIT] >= every:
+        flags |= OBS_FIT  # (refit only while touching; Python's if there are samples enough)
+    return flags
+
+
+@kernel
+def observer_observe_at(address: int, t: float, y: float, yd: float, f: float) -> int:
+    """:func:`observer_observe` on the observer's arrays found by address (:class:`~itech_arm.addressed.Block`:
+    the state, the history and its indices, the tracker's state, ring, indices and output)."""
+    b = block_at(address, 7)
+    return observer_observe(
+        floats(b, 0), rows(b, 1, 3), ints(b, 2), floats(b, 3), rows(b, 4, 2), ints(b, 5), floats(b, 6), t, y, yd, f
+    )
+
+
 HELD_MARGIN = 1e-4  # m: a pen this far beyond the held surface would press it with 1 N (10 kN/m)
+
+T = TypeVar("T", float, bool, int)
+
+
+class _Slot(Generic[T]):
+    """An attribute of a :class:`SurfaceObserver` kept in its state array (``_ob``, at ``index``) as a float64,
+    read back as a ``kind`` (float, bool, int): what the compiled tick reads and writes, Python's attribute."""
+
+    def __init__(self, index: int, kind: type[T]) -> None:
+        self.index = index
+        self.kind: type[T] = kind
+
+    def __get__(self, obj: Any, owner: Any = None) -> T:
+        return self.kind(obj._obm[self.index])
+
+    def __set__(self, obj: Any, value: T) -> None:
+        obj._obm[self.index] = float(value)
 
 
 class SurfaceObserver:
@@ -555,6 +883,122 @@ class SurfaceObserver:
     the tracker (its surface carried from where the pen last touched).
     """
 
+    # the per-tick state and parameters, in the state array the compiled tick works on (OB_*)
+    dt = _Slot(OB_DT, float)
+    sensor_delay = _Slot(OB_SENSOR_DELAY, float)
+    f_min = _Slot(OB_F_MIN, float)
+    f_keep = _Slot(OB_F_KEEP, float)
+    surprise = _Slot(OB_SURPRISE, float)
+    track_skip = _Slot(OB_TRACK_SKIP, float)
+    max_force_rate = _Slot(OB_MAX_FORCE_RATE, float)
+    settle = _Slot(OB_SETTLE, float)
+    f_sample = _Slot(OB_F_SAMPLE, float)
+    refit_every = _Slot(OB_REFIT_EVERY, float)
+    horizon = _Slot(OB_HORIZON, float)
+    reach = _Slot(OB_REACH, float)
+    max_horizon = _Slot(OB_MAX_HORIZON, float)
+    margin = _Slot(OB_MARGIN, float)
+    _t_prev = _Slot(OB_T_PREV, float)
+    t_now = _Slot(OB_T_NOW, float)
+    _f_prev = _Slot(OB_F_PREV, float)
+    touching = _Slot(OB_TOUCHING, bool)
+    confident = _Slot(OB_CONFIDENT, bool)
+    _contact_since = _Slot(OB_CONTACT_SINCE_S, float)
+    contact_since = _Slot(OB_CONTACT_SINCE, float)
+    measured_penetration = _Slot(OB_MEAS_PEN, float)
+    measured_rate = _Slot(OB_MEAS_RATE, float)
+    now = _Slot(OB_NOW, float)
+    _tracking = _Slot(OB_TRACKING, bool)
+    _trk_t = _Slot(OB_TRK_T, float)
+    _resumed = _Slot(OB_RESUMED, bool)
+    _trk_span = _Slot(OB_TRK_SPAN, float)
+    ever_touched = _Slot(OB_EVER_TOUCHED, bool)
+    first_touch_time = _Slot(OB_FIRST_TOUCH, float)
+    penetration = _Slot(OB_PEN, float)
+    penetration_rate = _Slot(OB_PEN_RATE, float)
+    _next_sample = _Slot(OB_NEXT_SAMPLE, float)
+    _last_fit = _Slot(OB_LAST_FIT, float)
+    fallbacks = _Slot(OB_FALLBACKS, int)
+    online_residual = _Slot(OB_ONLINE_RESIDUAL, float)
+
+    @property
+    def c(self) -> ContactModel:
+        """The identified contact."""
+        return self._contact
+
+    @c.setter
+    def c(self, contact: ContactModel) -> None:
+        self._contact = contact
+        self._obm[OB_K], self._obm[OB_C], self._obm[OB_Y0] = contact.stiffness, contact.damping, contact.y0
+
+    @property
+    def held(self) -> float | None:
+        """(``surprise``) The surface last touched (m), while the pen has not passed it."""
+        return self._obm[OB_HELD] if self._obm[OB_HELD_SET] else None
+
+    @held.setter
+    def held(self, value: float | None) -> None:
+        self._obm[OB_HELD_SET] = 0.0 if value is None else 1.0
+        if value is not None:
+            self._obm[OB_HELD] = value
+
+    @property
+    def _seen(self) -> tuple[float, float]:
+        """The lowest and highest surface seen (m)."""
+        return self._obm[OB_SEEN_LO], self._obm[OB_SEEN_HI]
+
+    @_seen.setter
+    def _seen(self, value: tuple[float, float]) -> None:
+        self._obm[OB_SEEN_LO], self._obm[OB_SEEN_HI] = value
+
+    @property
+    def _trk(self) -> tuple[float, float, float]:
+        """The tracker: the surface's position (m), rate (m/s), acceleration (m/s^2) at the sensor's time."""
+        m = self._obm
+        return m[OB_TRK_S], m[OB_TRK_V], m[OB_TRK_A]
+
+    @_trk.setter
+    def _trk(self, value: tuple[float, float, float]) -> None:
+        self._obm[OB_TRK_S], self._obm[OB_TRK_V], self._obm[OB_TRK_A] = value
+
+    @property
+    def _tracker_gains(self) -> tuple[float, float, float]:
+        m = self._obm
+        return m[OB_L1], m[OB_L2], m[OB_L3]
+
+    @_tracker_gains.setter
+    def _tracker_gains(self, value: tuple[float, float, float]) -> None:
+        self._obm[OB_L1], self._obm[OB_L2], self._obm[OB_L3] = value
+
+    @property
+    def model(self) -> tuple[float, ...] | None:
+        """The sinusoid model (a, b, t_m, c, d, w), if any."""
+        m = self._obm
+        return tuple(m[OB_MODEL : OB_MODEL + 6].tolist()) if m[OB_MODEL_SET] else None
+
+    @model.setter
+    def model(self, value: tuple[float, ...] | None) -> None:
+        m = self._obm
+        m[OB_MODEL_SET] = 0.0 if value is None else 1.0
+        if value is not None:
+            for i in range(6):
+                m[OB_MODEL + i] = value[i]
+            m[OB_SWING] = math.hypot(value[3], value[4])  # (as predict takes it)
+
+    @property
+    def second(self) -> tuple[float, float, float] | None:
+        """(c2, d2, w2): a second sinusoid, if one is needed."""
+        m = self._obm
+        return (m[OB_SECOND], m[OB_SECOND + 1], m[OB_SECOND + 2]) if m[OB_SECOND_SET] else None
+
+    @second.setter
+    def second(self, value: tuple[float, float, float] | None) -> None:
+        m = self._obm
+        m[OB_SECOND_SET] = 0.0 if value is None else 1.0
+        if value is not None:
+            m[OB_SECOND], m[OB_SECOND + 1], m[OB_SECOND + 2] = value
+            m[OB_SWING2] = math.hypot(value[0], value[1])
+
     def __init__(
         self,
         contact: ContactModel,
@@ -586,10 +1030,13 @@ class SurfaceObserver:
         noise_floor: float = 20e-6,
         estimated_normal: bool = False,
         surprise: float = math.inf,
+        compiled: bool = True,
     ) -> None:
+        self._ob = np.zeros(OB_STATE)  # the per-tick state (OB_*: the attributes of the class's _Slot)
+        self._obm: Any = self._ob.data  # (a memoryview: its items read as Python floats)
         self.c = contact
         self.surprise = surprise
-        self.held: float | None = None  # (surprise) the surface last touched (m), while the pen has not passed it
+        self.held = None  # (surprise) the surface last touched (m), while the pen has not passed it
         self.dt = dt
         self.sensor_delay = sensor_delay
         self.f_min = f_min
@@ -637,7 +1084,9 @@ class SurfaceObserver:
         self.recent = LocalQuadratic(track_window, quadratic_span, min_samples=8)
         self.track_skip = track_skip
         self._resumed = False  # the current contact continues the recent fit (it began within its window)
-        self._history: deque[tuple[float, float, float]] = deque(maxlen=4096)
+        self._history: deque[tuple[float, float, float]] = deque(maxlen=HISTORY)  # (observe_plain's)
+        self._ob[OB_WINDOW], self._ob[OB_QSPAN] = self.recent.window, self.recent.quadratic_span
+        self._ob[OB_QMIN] = self.recent.min_samples
         # the samples and the model
         self._sample_t: list[float] = []
         self._sample_p: list[FloatArray] = []
@@ -666,12 +1115,70 @@ class SurfaceObserver:
         self.online_residual = 0.0  # m, RMS of new samples against the model's prediction (exponential, 0.5 s)
         self.fallbacks = 0  # times the model stopped predicting and was dropped
         self.now = 0.0
+        # the compiled tick (observer_observe; not with a fitted slope): the encoders' history as a ring, the arrays
+        # by address, its typed entry (at the first tick)
+        self.compiled = compiled and not self.fit_slope
+        self._hist = np.zeros((HISTORY, 3))
+        self._hix = np.zeros(2, dtype=np.int64)
+        self._block: Block | None = None
+        self._address = 0
+        self._observe: Any = None
 
     # --- per tick ---------------------------------------------------------------------------------------
     def observe(self, t: float, y: float, yd: float, f: float, p: FloatArray | None = None) -> None:
         """One tick: the tool's normal position ``y`` (m, frame 0) and rate ``yd`` (m/s) from the encoders now,
         the measured normal force ``f`` (N, ``sensor_delay`` old) and the tool position ``p`` (3, frame 0; for the
-        surface samples of a plate whose normal is being estimated)."""
+        surface samples of a plate whose normal is being estimated). Compiled (:func:`observer_observe`; the
+        samples, the drop of a model and the refits in Python), except with a fitted slope or ``compiled=False``:
+        :meth:`observe_plain`, which it is tested against."""
+        tick = self._observe
+        if tick is None:
+            if not self.compiled:
+                self.observe_plain(t, y, yd, f, p)
+                return
+            tick = self._entry()
+        flags = tick(self._address, t, y, yd, f)  # observer_observe_at
+        if flags:
+            self.after_tick(flags, t, y, yd, f, p)
+
+    def _entry(self) -> Any:
+        """:func:`observer_observe_at` compiled (:func:`~itech_arm.compiled.entry`) and the arrays it works on
+        packed by address (again whenever the tracker's ring grows)."""
+        from numba import types
+
+        f64 = types.float64
+        self._observe = typed_entry(observer_observe_at, types.int64, f64, f64, f64, f64)
+        self._pack()
+        return self._observe
+
+    def _pack(self) -> None:
+        r = self.recent
+        self._block = Block(self._ob, self._hist, self._hix, r._st, r._ring, r._ix, r._out)
+        self._address = self._block.address
+
+    def after_tick(self, flags: int, t: float, y: float, yd: float, f: float, p: FloatArray | None) -> None:
+        """What the compiled tick left to Python (``flags``, ``OBS_*``): the ring grown (then the tick run), a
+        dropped model's samples forgotten, a surface sample kept, a refit (as :meth:`observe_plain` orders them)."""
+        if flags & OBS_ROOM:
+            self.recent.grow()
+            self._pack()
+            flags = self._observe(self._address, t, y, yd, f)
+        if flags & OBS_DROP:
+            self._sample_t.clear()
+            self._sample_p.clear()
+            self._sample_n.clear()
+            self.horizon_std = math.inf
+        m = self._obm
+        if flags & OBS_SAMPLE:
+            self._add_sample(m[OB_SAMPLE_TS], m[OB_SAMPLE_SURFACE], m[OB_SAMPLE_Y], p)
+        if flags & (OBS_SAMPLE | OBS_FIT):
+            every = self.refit_every * (2.5 if self.confident else 1.0)
+            if self.touching and t - self._last_fit >= every and len(self._sample_t) >= 5:
+                self._fit(t - self.sensor_delay)
+                self._last_fit = t
+
+    def observe_plain(self, t: float, y: float, yd: float, f: float, p: FloatArray | None = None) -> None:
+        """:meth:`observe` in Python."""
         c = self.c
         h = t - self._t_prev if self._t_prev > -math.inf else self.dt
         h = min(max(h, 1e-6), 0.05)
