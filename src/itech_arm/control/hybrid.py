@@ -63,7 +63,7 @@ from __future__ import annotations
 
 import enum
 import math
-from collections import deque
+from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -88,7 +88,20 @@ from itech_arm.control.actuation import (
 )
 from itech_arm.control.compensation import SensorRebias, ToolCompensation, external_frame0
 from itech_arm.control.reference import TaskReference
-from itech_arm.control.surface import ContactModel, ForceLine, SurfaceObserver
+from itech_arm.control.surface import (
+    OB_CONFIDENT,
+    OB_CONTACT_SINCE,
+    OB_EVER_TOUCHED,
+    OB_PEN,
+    OB_PEN_RATE,
+    OB_T_NOW,
+    ContactModel,
+    ForceLine,
+    SurfaceObserver,
+    observer_observe,
+    observer_predict,
+    observer_stale,
+)
 from itech_arm.control.task_space import Stage2Gains, TaskSpace
 from itech_arm.kinematics.encoders import rate_resolution
 from itech_arm.robot import Command, Controller, Mode, State, diagnostics
@@ -181,7 +194,16 @@ class ReferenceUpdate:
         self.eps = eps
         self.dt = dt
         self.f_threshold = f_threshold
-        self.offset = 0.0
+        self.state = np.zeros(1)  # the offset (m), where the compiled tick (hybrid_normal_at) takes it
+
+    @property
+    def offset(self) -> float:
+        """The accumulated offset (m) along the normal."""
+        return float(self.state[0])
+
+    @offset.setter
+    def offset(self, value: float) -> None:
+        self.state[0] = value
 
     def update(self, e_y: float, f_s: float, dt: float | None = None) -> float:
         """One tick (of ``dt`` s, the nominal period if None) with the normal position error ``e_y`` (m) and the
@@ -274,6 +296,9 @@ class Phase(enum.IntEnum):
     HOVER = 0  # the surface is unknown: the taught motion with a compliant normal axis
     APPROACH = 1  # at the first touch-down point, the task's clock stopped: creeping towards the plate
     CONTACT = 2  # the plate has been touched: hybrid control, Eq. 34-38
+
+
+PHASE_HOVER, PHASE_APPROACH, PHASE_CONTACT = int(Phase.HOVER), int(Phase.APPROACH), int(Phase.CONTACT)
 
 
 # --- the compiled tick ------------------------------------------------------------------------------------
@@ -523,6 +548,312 @@ def hybrid_actuate_chain_at(
     return hybrid_actuate_at(tau, rows(b, 10, 6), qd, rows(b, 8, 6), pressing, a_n, n, own)
 
 
+# --- the whole tick, compiled: the clock, the observer, the normal axis (Eq. 36-38), the laws -----------------------
+# Hybrid's per-tick state (``Hybrid._hs``; the attributes of the same names read and write it, :class:`_HSlot`): the
+# phase, the task's clock, the time of the previous tick (and whether there was one), the first touch's time, the
+# approach's start, the force integral, how far beyond the surface the pen looks, the compliant aim (and whether
+# there is one); the tick's own numbers (h, k, touching, S'22, f_cmd, s, y_cmd, a_n, f_s); the commands on their way
+# (a ring of the normal accelerations: start, count, room, then the room's floats)
+(
+    HS_PHASE, HS_TASK_TIME, HS_T_PREV, HS_T_PREV_SET, HS_FIRST_TOUCH, HS_APPROACH_START, HS_FORCE_INTEGRAL,
+    HS_APPROACH_EXTRA, HS_HOVER_Y, HS_HOVER_SET, HS_H, HS_K, HS_TOUCHING, HS_FORCE_MODE, HS_F_CMD, HS_S, HS_Y_CMD,
+    HS_A_N, HS_INFLIGHT_START, HS_INFLIGHT_COUNT, HS_INFLIGHT_ROOM, HS_INFLIGHT,
+) = range(22)  # fmt: skip
+# Hybrid's normal-axis parameters (``Hybrid._hn``, taken at the first tick): the control period, the reference's
+# index (t0, rate, last), the gains (ForceGains), the touch force and the first press's and touch's indices, the
+# contact (k, c, y0), the normal's position gains, the touch's braking as the loop allows it, whether the measured
+# rate brakes (FAST_LOOP), the command delay, the reference update (1: predict), Eq. 38's dead band, threshold, period
+(
+    HN_DT, HN_T0, HN_RATE, HN_LAST, HN_THRESHOLD, HN_BRAKE_TIME, HN_TOUCH_HOLD, HN_KI, HN_INTEGRAL_LIMIT, HN_OMEGA,
+    HN_ZETA, HN_TOUCH_DAMPING, HN_TOUCH_DAMPING_LOOP, HN_STOP_DECELERATION, HN_APPROACH_SPEED, HN_SEARCH_SPEED,
+    HN_HOVER_OMEGA, HN_CREEP_SPEED, HN_APPROACH_TIMEOUT, HN_TOUCH_FORCE, HN_FIRST_PRESS, HN_FIRST_TOUCH, HN_K, HN_C,
+    HN_Y0, HN_KP, HN_KD, HN_MEASURED_RATE, HN_COMMAND_DELAY, HN_PREDICT, HN_EPS, HN_EQ38_THRESHOLD, HN_EQ38_DT,
+    HN_PARAMETERS,
+) = range(34)  # fmt: skip
+# the own block of the whole tick: hybrid_sensed_at's (0-7), the chains' J, bias and J_s (8-10), then the state,
+# the parameters, f_r, its rate, the taught height, the normal, the observer's state, Eq. 38's offset, the record
+OWN_TICK = 20
+
+
+@kernel
+def hybrid_observe_at(
+    t: float, qd: FloatArray, wrench: FloatArray, offset: FloatArray, use_offset: bool, own: int, tool: int,
+    sensor: int, observer: int,
+) -> int:  # fmt: skip
+    """The first part of :meth:`Hybrid.update`'s compiled tick: the clock (:meth:`Hybrid._clock`: the time elapsed
+    ``h``, the task's clock, the reference sample ``k``), the frames' kinematics from one Pinocchio pass and what
+    the arm measures (:func:`hybrid_sensed_chain_at`: Eq. 30, 33, the contact wrench, ``f_s``, ``y``, ``yd``), and
+    the surface observer's tick on them (:func:`~itech_arm.control.surface.observer_observe`, its arrays at
+    ``observer``). Returns the observer's flags (``OBS_*``: what it leaves to Python)."""
+    b = block_at(own, OWN_TICK)
+    hs, hn = floats(b, 11), floats(b, 12)
+    h = hn[HN_DT] if hs[HS_T_PREV_SET] == 0.0 else min(max(t - hs[HS_T_PREV], 1e-6), 0.05)
+    since = t - hs[HS_FIRST_TOUCH]
+    settling = 0.0 <= since < hn[HN_BRAKE_TIME]  # (the first touch's time: inf before it)
+    if hs[HS_T_PREV_SET] != 0.0 and hs[HS_PHASE] != PHASE_APPROACH and not settling:
+        hs[HS_TASK_TIME] += h
+    hs[HS_T_PREV], hs[HS_T_PREV_SET] = t, 1.0
+    hs[HS_H] = h
+    k = int((hs[HS_TASK_TIME] - hn[HN_T0]) * hn[HN_RATE] + 0.5)  # TaskReference.index(task_time)
+    last = int(hn[HN_LAST])
+    k = 0 if k < 0 else (last if k > last else k)
+    hs[HS_K] = k
+    hybrid_sensed_chain_at(qd, k, wrench, offset, use_offset, floats(b, 16), own, tool, sensor)
+    buf = floats(b, 6)
+    o = block_at(observer, 7)
+    return observer_observe(
+        floats(o, 0), rows(o, 1, 3), ints(o, 2), floats(o, 3), rows(o, 4, 2), ints(o, 5), floats(o, 6), t,
+        buf[HB_SCALARS + 1], buf[HB_SCALARS + 2], buf[HB_SCALARS],
+    )  # fmt: skip
+
+
+@kernel
+def hybrid_normal_reference(n: FloatArray, s: FloatArray, col: int) -> float:
+    """``n . v`` for the reference's rate (``col`` 6) or acceleration (12) at a sample ``s``, summed as numpy's."""
+    r = n[0] * s[col]
+    r += n[1] * s[col + 1]
+    r += n[2] * s[col + 2]
+    return r  # type: ignore[no-any-return]
+
+
+@kernel
+def hybrid_compliant(
+    hs: FloatArray, hn: FloatArray, sample: FloatArray, n: FloatArray, height: float, y: float, yd: float,
+    offset: float,
+) -> tuple[float, float]:  # fmt: skip
+    """:meth:`Hybrid.compliant_law`: the normal acceleration (m/s^2) and the position aimed at (m) while nothing
+    is known of the plate (the taught ``height`` above it, or ``offset`` m beyond it)."""
+    w = hn[HN_HOVER_OMEGA]
+    if hs[HS_PHASE] == PHASE_APPROACH:
+        return 2.0 * w * (hn[HN_CREEP_SPEED] - yd), y
+    goal = hn[HN_Y0] + height + offset
+    if hs[HS_HOVER_SET] == 0.0:
+        hs[HS_HOVER_Y], hs[HS_HOVER_SET] = y, 1.0
+    h = hn[HN_DT]
+    hover = hs[HS_HOVER_Y]
+    rate = max(min((goal - hover) / h, hn[HN_CREEP_SPEED]), hybrid_normal_reference(n, sample, 6) - 1.0)
+    hover += rate * h
+    hs[HS_HOVER_Y] = hover
+    return w * w * (hover - y) + 2.0 * w * (rate - yd), hover
+
+
+@kernel
+def hybrid_force_target(hs: FloatArray, hn: FloatArray, t: float, k: int, f_r: float, f_s: float, h: float) -> float:
+    """:meth:`Hybrid.force_target`: the force the law aims at (N), the integral of the force error advanced."""
+    target = f_r
+    since = t - hs[HS_FIRST_TOUCH]
+    if k < hn[HN_FIRST_PRESS] or since < hn[HN_TOUCH_HOLD]:
+        target = max(target, hn[HN_TOUCH_FORCE])
+    if since > hn[HN_BRAKE_TIME]:
+        lim = hn[HN_INTEGRAL_LIMIT]
+        hs[HS_FORCE_INTEGRAL] = min(max(hs[HS_FORCE_INTEGRAL] + hn[HN_KI] * (target - f_s) * h, -lim), lim)
+    return max(target + hs[HS_FORCE_INTEGRAL], 0.0)  # type: ignore[no-any-return]
+
+
+@kernel
+def hybrid_force_law(
+    hs: FloatArray, hn: FloatArray, ob: FloatArray, f_cmd: float, f_rate: float, s_ddot: float
+) -> float:
+    """:meth:`Hybrid.force_law`: the normal acceleration (m/s^2) that brings the force to ``f_cmd`` (N), a PD on
+    the observer's penetration rolled forward over the commands on their way (``f_rate``: the reference's rate)."""
+    ff = s_ddot
+    d, v = ob[OB_PEN], ob[OB_PEN_RATE]
+    tau_c = hn[HN_COMMAND_DELAY]
+    if tau_c > 0.0:
+        dt = hn[HN_DT]
+        count, start, room = int(hs[HS_INFLIGHT_COUNT]), int(hs[HS_INFLIGHT_START]), int(hs[HS_INFLIGHT_ROOM])
+        first = tau_c - (count - 1) * dt
+        for j in range(count):
+            a_j = hs[HS_INFLIGHT + (start + j) % room]
+            h = dt if j else max(min(first, dt), 0.0)
+            d += v * h + 0.5 * (a_j - ff) * h * h
+            v += (a_j - ff) * h
+    k, c = hn[HN_K], hn[HN_C]
+    v_cmd = f_rate / k
+    d_cmd = (f_cmd - c * v_cmd) / k
+    w = hn[HN_OMEGA]
+    a_n = ff + w * w * (d_cmd - d) + 2.0 * hn[HN_ZETA] * w * (v_cmd - v)
+    if ob[OB_T_NOW] - ob[OB_CONTACT_SINCE] < hn[HN_BRAKE_TIME] and v > v_cmd:  # a contact begins: brake
+        a_n -= hn[HN_TOUCH_DAMPING_LOOP] * (v - v_cmd)
+        if hn[HN_TOUCH_DAMPING_LOOP] < hn[HN_TOUCH_DAMPING] and hn[HN_MEASURED_RATE] != 0.0:
+            room = max(d_cmd - d, 1e-5)  # m of penetration left before the force aimed at
+            a_n = min(a_n, ff - min((v - v_cmd) ** 2 / (2.0 * room), hn[HN_STOP_DECELERATION]))
+    return a_n  # type: ignore[no-any-return]
+
+
+@kernel
+def hybrid_normal_at(t: float, own: int) -> int:
+    """The second part of :meth:`Hybrid.update`'s compiled tick (:meth:`Hybrid._normal_axis` after the observer's
+    tick, less the sensor's re-bias): the phase, Eq. 36-37's selection ``S'22 = u(f_r) OR u(f_s)``, the surface's
+    prediction (:func:`~itech_arm.control.surface.observer_predict`), Eq. 38's reference update, the normal axis's
+    law (the force law, the approach, the position law or the compliant one), then Eq. 34-35's task acceleration
+    and its joint acceleration (:func:`hybrid_acceleration`). Returns ``S'22 | 2 (touching in contact)``."""
+    b = block_at(own, OWN_TICK)
+    hs, hn, ob, n = floats(b, 11), floats(b, 12), floats(b, 17), floats(b, 16)
+    e38 = floats(b, 18)
+    buf = floats(b, 6)
+    k = int(hs[HS_K])
+    h = hs[HS_H]
+    sample = rows(b, 4, 18)[k]
+    f_s, y, yd = buf[HB_SCALARS], buf[HB_SCALARS + 1], buf[HB_SCALARS + 2]
+    thr = hn[HN_THRESHOLD]
+    f_r = floats(b, 13)[k]
+    touching = f_s > thr  # u(f_s)
+    phase = hs[HS_PHASE]  # Hybrid._advance_phase
+    if phase == PHASE_HOVER and k >= hn[HN_FIRST_TOUCH]:
+        phase = PHASE_APPROACH
+        hs[HS_APPROACH_START] = t
+    if phase != PHASE_CONTACT and touching:
+        phase = PHASE_CONTACT
+        hs[HS_FIRST_TOUCH] = t
+    elif phase == PHASE_APPROACH and t - hs[HS_APPROACH_START] > hn[HN_APPROACH_TIMEOUT]:
+        phase = PHASE_CONTACT  # no plate within reach: carry on
+    hs[HS_PHASE] = phase
+    contact = phase == PHASE_CONTACT
+    if contact and k < hn[HN_FIRST_PRESS]:
+        f_r = max(f_r, hn[HN_TOUCH_FORCE])  # once found, the plate is kept in light contact until the first press
+    force_mode = f_r > thr or f_s > thr  # Eq. 37
+    s, s_dot, s_ddot = observer_predict(ob, t)
+    height = floats(b, 15)[k]
+    y_taught = hn[HN_Y0] + height
+    e_y = y_taught + e38[0] - y  # Eq. 38 (ReferenceUpdate.update) runs while in contact
+    u_f = 1.0 if f_s > hn[HN_EQ38_THRESHOLD] else 0.0
+    u_e = 1.0 if abs(e_y) > hn[HN_EPS] else 0.0
+    e38[0] -= e_y * u_f * u_e * h
+    eq38 = e38[0]
+    f_cmd = 0.0
+    predict = hn[HN_PREDICT] != 0.0
+    compliant = not contact or (not touching and not force_mode and predict and observer_stale(ob, t))
+    kp, kd = hn[HN_KP], hn[HN_KD]
+    if not contact:  # nothing known of the plate: compliant
+        a_n, y_cmd = hybrid_compliant(hs, hn, sample, n, height, y, yd, 0.0)
+    elif touching:  # S'22 = 1 and the contact felt: the force law
+        f_cmd = hybrid_force_target(hs, hn, t, k, f_r, f_s, h)
+        a_n = hybrid_force_law(hs, hn, ob, f_cmd, floats(b, 14)[k], s_ddot)
+        y_cmd = hn[HN_Y0] + s + f_cmd / hn[HN_K]
+    elif force_mode:  # S'22 = 1, contact expected and not felt: towards the predicted surface, and beyond
+        speed = hn[HN_APPROACH_SPEED] if ob[OB_CONFIDENT] != 0.0 else hn[HN_SEARCH_SPEED]
+        hs[HS_APPROACH_EXTRA] += speed * h
+        f_cmd = f_r
+        y_cmd = hn[HN_Y0] + s + hs[HS_APPROACH_EXTRA] + f_r / hn[HN_K]
+        a_n = s_ddot + kp * (y_cmd - y) + kd * (s_dot - yd)
+    else:  # S22 = 1: position control, the taught height above where the plate is (Eq. 38 or predicted)
+        hs[HS_APPROACH_EXTRA] = 0.0
+        hs[HS_FORCE_INTEGRAL] *= 0.99  # the integral fades between letters
+        offset = s if predict else eq38
+        if compliant:
+            a_n, y_cmd = hybrid_compliant(hs, hn, sample, n, height, y, yd, offset)
+        else:
+            y_cmd = y_taught + offset
+            yd_cmd = hybrid_normal_reference(n, sample, 6) + (s_dot if predict else 0.0)
+            ydd_cmd = hybrid_normal_reference(n, sample, 12) + (s_ddot if predict else 0.0)
+            a_n = ydd_cmd + kp * (y_cmd - y) + kd * (yd_cmd - yd)
+    if touching:
+        hs[HS_APPROACH_EXTRA] = 0.0
+    if not compliant:  # the compliant law starts afresh from where the pen is, the next time it is used
+        hs[HS_HOVER_SET] = 0.0
+    hs[HS_TOUCHING], hs[HS_FORCE_MODE] = 1.0 if touching else 0.0, 1.0 if force_mode else 0.0
+    hs[HS_F_CMD] = f_cmd
+    hs[HS_S], hs[HS_Y_CMD], hs[HS_A_N] = s, y_cmd, a_n
+    hybrid_acceleration_chain_at(k, h, a_n, n, own)  # Eq. 34-35 and 31: the task acceleration, qdd
+    return (1 if force_mode else 0) | (2 if touching and contact else 0)
+
+
+@kernel
+def hybrid_log_at(a_n: float, own: int) -> None:
+    """The end of :meth:`Hybrid.update`'s compiled tick: the normal acceleration the command gives (``a_n``,
+    m/s^2) among the commands on their way, and the tick's diagnostics record (:func:`hybrid_record`)."""
+    b = block_at(own, OWN_TICK)
+    hs, ob = floats(b, 11), floats(b, 17)
+    room, count = int(hs[HS_INFLIGHT_ROOM]), int(hs[HS_INFLIGHT_COUNT])
+    start = int(hs[HS_INFLIGHT_START])
+    if count == room:  # (a deque of that length: the oldest goes)
+        start = (start + 1) % room
+        count -= 1
+    hs[HS_INFLIGHT + (start + count) % room] = a_n
+    hs[HS_INFLIGHT_START], hs[HS_INFLIGHT_COUNT] = start, count + 1
+    model = 2.0 if ob[OB_CONFIDENT] != 0.0 else (1.0 if ob[OB_EVER_TOUCHED] != 0.0 else 0.0)
+    hybrid_record(
+        floats(b, 19), int(hs[HS_K]), int(hs[HS_PHASE]), int(hs[HS_FORCE_MODE]), floats(b, 6)[HB_SCALARS],
+        hs[HS_F_CMD], hs[HS_S], hs[HS_Y_CMD], floats(b, 16), model,
+    )  # fmt: skip
+
+
+@kernel
+def hybrid_finish_at(tau: FloatArray, qd: FloatArray, pressing: bool, own: int) -> bool:
+    """The third part of :meth:`Hybrid.update`'s compiled tick: the torque (:func:`hybrid_actuate_chain_at`: the
+    contact force compensated, the friction feedforward, the actuators' limits) and, unless a joint was clipped
+    (then Python counts what the pen will do, then :func:`hybrid_log_at`), :func:`hybrid_log_at`. True if clipped."""
+    b = block_at(own, OWN_TICK)
+    a_n = floats(b, 11)[HS_A_N]
+    if hybrid_actuate_chain_at(tau, qd, pressing, a_n, floats(b, 16), own):
+        return True
+    hybrid_log_at(a_n, own)
+    return False
+
+
+_PHASES = (Phase.HOVER, Phase.APPROACH, Phase.CONTACT)
+
+
+class _HSlot:
+    """An attribute of a :class:`Hybrid` kept in its state array (``_hs``, at ``index``, ``HS_*``) as a float64:
+    what the compiled tick reads and writes, Python's attribute (``optional``: None while ``index + 1`` is 0)."""
+
+    def __init__(self, index: int, optional: bool = False) -> None:
+        self.index = index
+        self.optional = optional
+
+    def __get__(self, obj: Any, owner: Any = None) -> Any:
+        m = obj._hsm
+        if self.optional and not m[self.index + 1]:
+            return None
+        return m[self.index]
+
+    def __set__(self, obj: Any, value: float | None) -> None:
+        m = obj._hsm
+        if self.optional:
+            m[self.index + 1] = 0.0 if value is None else 1.0
+        if value is not None:
+            m[self.index] = value
+
+
+class Inflight:
+    """The normal accelerations (m/s^2) of the commands on their way to the drives, oldest first: a deque of
+    ``room`` at most, kept in the controller's state array (``HS_INFLIGHT*``) where the compiled tick adds to it
+    (:func:`hybrid_log_at`) and reads it (:func:`hybrid_force_law`).
+
+    >>> r = Inflight(np.zeros(HS_INFLIGHT + 2), 2)
+    >>> for a in (1.0, 2.0, 3.0):
+    ...     r.append(a)
+    >>> list(r), len(r)
+    ([2.0, 3.0], 2)
+    """
+
+    def __init__(self, hs: FloatArray, room: int) -> None:
+        self._m: Any = hs.data
+        self._m[HS_INFLIGHT_ROOM] = room
+        self.maxlen = room
+
+    def __len__(self) -> int:
+        return int(self._m[HS_INFLIGHT_COUNT])
+
+    def __iter__(self) -> Iterator[float]:
+        m = self._m
+        start, room = int(m[HS_INFLIGHT_START]), self.maxlen
+        return iter([m[HS_INFLIGHT + (start + j) % room] for j in range(int(m[HS_INFLIGHT_COUNT]))])
+
+    def append(self, a: float) -> None:
+        m = self._m
+        start, count, room = int(m[HS_INFLIGHT_START]), int(m[HS_INFLIGHT_COUNT]), self.maxlen
+        if count == room:
+            start, count = (start + 1) % room, count - 1
+        m[HS_INFLIGHT + (start + count) % room] = a
+        m[HS_INFLIGHT_START], m[HS_INFLIGHT_COUNT] = start, count + 1
+
+    def clear(self) -> None:
+        self._m[HS_INFLIGHT_START] = self._m[HS_INFLIGHT_COUNT] = 0.0
+
+
 class Hybrid(Controller):
     """The application stage: the taught motion and the learned force on a (possibly moving) plate.
 
@@ -552,6 +883,24 @@ class Hybrid(Controller):
     prediction, m), ``y_command`` (the normal position aimed at, m), ``normal`` (3,) (the normal in use) and
     ``surface_model`` (where the surface prediction comes from: 0 nothing yet, 1 the tracker, 2 the model).
     """
+
+    # the per-tick state, in the state array the compiled tick works on (HS_*)
+    task_time = _HSlot(HS_TASK_TIME)
+    _t_prev = _HSlot(HS_T_PREV, optional=True)
+    first_touch_time = _HSlot(HS_FIRST_TOUCH)
+    approach_start = _HSlot(HS_APPROACH_START)
+    force_integral = _HSlot(HS_FORCE_INTEGRAL)
+    _approach_extra = _HSlot(HS_APPROACH_EXTRA)
+    _hover_y = _HSlot(HS_HOVER_Y, optional=True)
+
+    @property
+    def phase(self) -> Phase:
+        """Where the task is (:class:`Phase`)."""
+        return _PHASES[int(self._hsm[HS_PHASE])]
+
+    @phase.setter
+    def phase(self, value: Phase) -> None:
+        self._hsm[HS_PHASE] = int(value)
 
     def __init__(
         self,
@@ -588,6 +937,10 @@ class Hybrid(Controller):
         self.estimate_normal = estimate_normal
         self.delays = delays or Delays()
         self.dt = float(reference.t[1] - reference.t[0]) if dt is None else float(dt)
+        room = max(1, int(math.ceil(self.delays.command / self.dt - 1e-9)))  # the commands on their way, at most
+        self._hs = np.zeros(HS_INFLIGHT + room)  # the per-tick state (HS_*: the attributes of the class's _HSlot)
+        self._hsm: Any = self._hs.data
+        self._hn = np.zeros(HN_PARAMETERS)  # the normal axis's parameters (HN_*: at the first compiled tick)
         # the gains as asked, each law's frequency kept within what this loop's period and delay can hold
         self.gains_asked = (force or ForceGains(), gains or Stage2Gains())
         self.gains, self.position_gains = rate_limited(
@@ -640,18 +993,19 @@ class Hybrid(Controller):
         tool, sensor = (task_space.Chain.of(ts.model, ts.data, f) for f in (ts.tool_frame, ts.sensor_frame))
         self._chains = (tool, sensor) if tool is not None and sensor is not None and tool.n == sensor.n == 6 else None
         self._chained: tuple[Any, ...] = ()  # the chained tick's typed entries and addresses (_typed_state)
+        self._whole: tuple[Any, ...] = ()  # the whole compiled tick's entries and addresses (_typed_state)
         self._qd_typed: FloatArray | None = None
         self._wrench_typed: FloatArray | None = None
         self.force_integral = 0.0  # N
         self._approach_extra = 0.0  # m, how far beyond the predicted surface the pen looks for an unfelt stroke
-        self._hover_y: float | None = None  # m, the normal position aimed at while the plate is unknown
+        self._hover_y = None  # m, the normal position aimed at while the plate is unknown
         # the touch's extra braking, as far as the loop's reaction time allows (see ForceGains)
         reaction = self.dt + self.delays.sensor + self.delays.command
         self._reaction = reaction
         self._touch_damping = min(
             self.gains.touch_damping, max(1.0 / reaction - 2.0 * self.gains.zeta * self.gains.omega, 0.0)
         )
-        self._inflight: deque[float] = deque(maxlen=max(1, int(math.ceil(self.delays.command / self.dt - 1e-9))))
+        self._inflight = Inflight(self._hs, room)
         taught_y = reference.x[:, :3] @ self.normal
         self.taught_height = taught_y - contact.y0  # the taught height above the (still) plate's surface
         self.f_ref_rate = np.gradient(self.f_ref, reference.t)
@@ -679,7 +1033,7 @@ class Hybrid(Controller):
         # the task's clock and phase
         self.phase = Phase.HOVER
         self.task_time = float(reference.t[0])
-        self._t_prev: float | None = None
+        self._t_prev = None
         self.approach_start = math.inf
         self.first_touch_time = math.inf
         # what the controller did, one record per control tick (for plots and metrics)
@@ -707,7 +1061,7 @@ class Hybrid(Controller):
     @property
     def finished(self) -> bool:
         """True once the task's clock has reached the end of the reference."""
-        return self.task_time >= float(self.reference.t[-1])
+        return bool(self.task_time >= float(self.reference.t[-1]))
 
     def update(self, state: State) -> Command:
         if not self.compiled:
@@ -716,6 +1070,27 @@ class Hybrid(Controller):
         if qd is not self._qd_typed or wrench is not self._wrench_typed:  # (a backend's own arrays: checked once)
             qd, wrench = self._typed_state(qd, wrench)
         sensed, acceleration, actuate, record, own = self._typed
+        whole = self._whole
+        if whole:  # the whole tick compiled: the clock, the observer, the normal axis, the laws
+            observe, normal, finish, log, tool, sensor = whole
+            ts = self.task_space
+            m, d = ts.model, ts.data
+            ts.q, ts.qd, ts.J = q, qd, self._chains[0].J  # type: ignore[index]
+            pin.forwardKinematics(m, d, q, qd, ts._zero)  # the one kinematics pass
+            rebias = self.rebias
+            offset = self._no_offset if rebias is None or not rebias.moments else rebias.offset
+            ob = self.observer
+            flags = observe(t, qd, wrench, offset, offset is not self._no_offset, own, tool, sensor, ob._address)
+            if flags:  # (hybrid_observe_at: the samples, a dropped model's, a refit for Python)
+                f_s, y, yd = self._hbuf[HB_SCALARS : HB_SCALARS + 3].tolist()
+                ob.after_tick(flags, t, y, yd, f_s, ts.x[:3])
+            selected = normal(t, own)  # hybrid_normal_at: Eq. 36-38, the normal axis's law, Eq. 34-35, qdd
+            if rebias is not None and (not selected & 1 or rebias._since):
+                self._rebias(selected & 1)
+            tau = pin.rnea(m, d, q, qd, self._qdd)  # D qdd + C qd + g: the model's dynamics
+            if finish(tau, qd, selected > 1, own):  # hybrid_finish_at; clipped: what the pen will do along n
+                log(self._hs[HS_A_N] + self._achieved(self._out - self._wanted, self.normal), own)  # hybrid_log_at
+            return self._command
         h = self._clock(t)
         t0, rate, last = self._reference_index  # TaskReference.index(self.task_time)
         k = int((self.task_time - t0) * rate + 0.5)
@@ -906,6 +1281,12 @@ class Hybrid(Controller):
             chains = self._chains
             if chains is not None:  # (then the chains' outputs: J, Jdot qd, J_s)
                 own += [chains[0].J, chains[0].bias, chains[1].J]
+            ob = self.observer
+            whole = chains is not None and not self.estimate_normal and ob.compiled and self.f_ref.flags.c_contiguous
+            if whole:  # (then the whole tick's state, parameters, reference, normal, observer, Eq. 38, record)
+                self._normal_parameters()
+                own += [self._hs, self._hn, self.f_ref, self.f_ref_rate, self.taught_height, self.normal, ob._ob]
+                own += [self.eq38.state, self._diagnostics]
             self._own = Block(*own)
             A1, A2, i64, f64, b1 = array(1), array(2), types.int64, types.float64, types.boolean
             if chains is not None:
@@ -913,6 +1294,18 @@ class Hybrid(Controller):
                     entry(hybrid_sensed_chain_at, A1, i64, A1, A1, b1, A1, i64, i64, i64),
                     entry(hybrid_acceleration_chain_at, i64, f64, f64, A1, i64),
                     entry(hybrid_actuate_chain_at, A1, A1, b1, f64, A1, i64),
+                    chains[0].address,
+                    chains[1].address,
+                )
+            if whole:
+                assert chains is not None
+                if ob._observe is None:
+                    ob._entry()
+                self._whole = (
+                    entry(hybrid_observe_at, f64, A1, A1, A1, b1, i64, i64, i64, i64),
+                    entry(hybrid_normal_at, f64, i64),
+                    entry(hybrid_finish_at, A1, A1, b1, i64),
+                    entry(hybrid_log_at, f64, i64),
                     chains[0].address,
                     chains[1].address,
                 )
@@ -927,6 +1320,35 @@ class Hybrid(Controller):
         if tqd is qd and tw is wrench:
             self._qd_typed, self._wrench_typed = qd, wrench
         return tqd, tw
+
+    def _normal_parameters(self) -> None:
+        """The normal axis's parameters as the compiled tick takes them (``_hn``, ``HN_*``)."""
+        g, c, p = self.gains, self.contact, self._hn
+        t0, rate, last = self._reference_index
+        p[HN_DT], p[HN_T0], p[HN_RATE], p[HN_LAST] = self.dt, t0, rate, last
+        p[HN_THRESHOLD], p[HN_BRAKE_TIME], p[HN_TOUCH_HOLD] = g.threshold, g.brake_time, g.touch_hold
+        p[HN_KI], p[HN_INTEGRAL_LIMIT], p[HN_OMEGA], p[HN_ZETA] = g.ki, g.integral_limit, g.omega, g.zeta
+        p[HN_TOUCH_DAMPING], p[HN_TOUCH_DAMPING_LOOP] = g.touch_damping, self._touch_damping
+        p[HN_STOP_DECELERATION], p[HN_APPROACH_SPEED] = g.stop_deceleration, g.approach_speed
+        p[HN_SEARCH_SPEED], p[HN_HOVER_OMEGA], p[HN_CREEP_SPEED] = g.search_speed, g.hover_omega, g.creep_speed
+        p[HN_APPROACH_TIMEOUT], p[HN_TOUCH_FORCE] = g.approach_timeout, self.touch_force
+        p[HN_FIRST_PRESS], p[HN_FIRST_TOUCH] = self.first_press_index, self.first_touch_index
+        p[HN_K], p[HN_C], p[HN_Y0] = c.stiffness, c.damping, c.y0
+        p[HN_KP], p[HN_KD] = float(self.kp[0]), float(self.kd[0])
+        p[HN_MEASURED_RATE], p[HN_COMMAND_DELAY] = float(self._measured_rate), self.delays.command
+        p[HN_PREDICT] = float(self.reference_update == "predict")
+        e = self.eq38
+        p[HN_EPS], p[HN_EQ38_THRESHOLD], p[HN_EQ38_DT] = e.eps, e.f_threshold, e.dt
+
+    def _rebias(self, force_mode: int) -> None:
+        """The sensor's re-bias of :meth:`_normal_axis` (the pen free: no force expected, none felt), after the
+        compiled tick's normal axis (it changes nothing that axis reads in the same tick)."""
+        rebias = self.rebias
+        assert rebias is not None
+        free = not force_mode
+        change = rebias.observe(free, self._FS if free else self._F)
+        if change is not None and self.estimate_normal:  # the readings' line moves with the zero
+            self.force_line.shift(self.task_space.sensor_rotation() @ change[:3])
 
     # --- the laws -----------------------------------------------------------------------------------------
     def position_law(
@@ -979,7 +1401,7 @@ class Hybrid(Controller):
         if since > g.brake_time:  # (not while the first touch is braked: its overshoot would wind it up)
             lim = g.integral_limit
             self.force_integral = min(max(self.force_integral + g.ki * (target - f_s) * h, -lim), lim)
-        return max(target + self.force_integral, 0.0)
+        return float(max(target + self.force_integral, 0.0))
 
     def force_law(self, f_cmd: float, k: int, s_ddot: float) -> float:
         """The normal acceleration (m/s^2) that brings the force to ``f_cmd`` (N): a PD on the penetration,
