@@ -210,18 +210,14 @@ def test_the_observers_compiled_tick_equals_observe_plain(delay: float, surprise
     """SurfaceObserver's compiled tick (observer_observe, the samples, drops and refits left to Python) against
     observe_plain on the same readings: a pen that touches a plate moving at 2 rad/s and lifts off now and then,
     with noise on the force, the plate stopping after 4 s (a trusted model the contact contradicts, with
-    ``surprise``), a tracker ring small enough to grow. Every state, the samples, the model and the predictions
+    ``surprise``), a tracker ring small enough to grow, the tool's position given or not. Every state, the samples, the model and the predictions
     (observer_predict, observer_stale, against predict and stale) equal bit for bit at every tick."""
     cm = ContactModel(10_000.0, 100.0, 0.40)
     make = lambda c: surface.SurfaceObserver(cm, 0.001, sensor_delay=delay, surprise=surprise, compiled=c)  # noqa: E731
     fast, plain = make(True), make(False)
     fast.recent._ring = np.zeros((16, 2))  # (small, so that it grows)
     rng = np.random.default_rng(21)
-    kept = [
-        i
-        for i in range(surface.OB_STATE)
-        if i not in (surface.OB_SAMPLE_TS, surface.OB_SAMPLE_SURFACE, surface.OB_SAMPLE_Y)
-    ]
+    kept = [i for i in range(surface.OB_STATE) if not surface.OB_SAMPLE_TS <= i < surface.OB_SAMPLE_P + 3]
     fitted = drops = 0
     y_prev = 0.0
     for k in range(7000):
@@ -232,12 +228,14 @@ def test_the_observers_compiled_tick_equals_observe_plain(delay: float, surprise
         yd = (y - y_prev) / 1e-3 if k else 0.0
         y_prev = y
         f = max(cm.stiffness * (pen - plate), 0.0) + float(rng.normal(0.0, 0.02))
+        p = np.array([0.1 + 1e-3 * t, y, 0.3]) if delay else None  # (the tool's position: samples as 3-D points)
         for ob in (fast, plain):
-            ob.observe(t, y, yd, f)
+            ob.observe(t, y, yd, f, p)
         np.testing.assert_array_equal(fast._ob[kept], plain._ob[kept], err_msg=f"tick {k}")
         assert fast.predict(t) == plain.predict(t) == surface.observer_predict(fast._ob, t), k
         assert fast.stale(t) == plain.stale(t) == surface.observer_stale(fast._ob, t), k
         assert fast._sample_t == plain._sample_t and fast.model == plain.model and fast.second == plain.second, k
+        assert all(np.array_equal(a, b) for a, b in zip(fast._sample_p, plain._sample_p, strict=True)), k
         np.testing.assert_array_equal(fast.recent._st, plain.recent._st)
         fitted += fast.confident
         drops = fast.fallbacks

@@ -600,10 +600,11 @@ def hybrid_observe_at(
     hs[HS_K] = k
     hybrid_sensed_chain_at(qd, k, wrench, offset, use_offset, floats(b, 16), own, tool, sensor)
     buf = floats(b, 6)
-    o = block_at(observer, 7)
+    o = block_at(observer, 8)
     return observer_observe(
-        floats(o, 0), rows(o, 1, 3), ints(o, 2), floats(o, 3), rows(o, 4, 2), ints(o, 5), floats(o, 6), t,
-        buf[HB_SCALARS + 1], buf[HB_SCALARS + 2], buf[HB_SCALARS],
+        floats(o, 0), rows(o, 1, 3), ints(o, 2), floats(o, 3), rows(o, 4, 2), ints(o, 5), floats(o, 6), floats(o, 7),
+        t, buf[HB_SCALARS + 1], buf[HB_SCALARS + 2], buf[HB_SCALARS], floats(b, 0)[task_space.X : task_space.X + 3],
+        True,
     )  # fmt: skip
 
 

@@ -552,10 +552,11 @@ class LocalQuadratic:
 ) = range(54)  # (the model: 6 floats from OB_MODEL, then its swing)
 OB_SWING = OB_MODEL + 6
 OB_SECOND_SET, OB_SECOND, OB_SWING2 = OB_MODEL + 7, OB_MODEL + 8, OB_MODEL + 11
-OB_SAMPLE_TS, OB_SAMPLE_SURFACE, OB_SAMPLE_Y, OB_STATE = OB_MODEL + 12, OB_MODEL + 13, OB_MODEL + 14, OB_MODEL + 15
+OB_SAMPLE_EVERY, OB_MAX_RESIDUAL, OB_SAMPLE_TS, OB_SAMPLE_P = OB_MODEL + 12, OB_MODEL + 13, OB_MODEL + 14, OB_MODEL + 15
+OB_STATE = OB_SAMPLE_P + 3
 # what observer_observe leaves to Python (bits of its result): a trusted model dropped (its samples to forget), a
-# surface sample to keep (OB_SAMPLE_*), a refit due (if there are samples enough), the tracker's ring full (nothing
-# done: grow it and call again)
+# surface sample to keep (OB_SAMPLE_TS, its point OB_SAMPLE_P; the model's online residual taken), a refit due (if
+# there are samples enough), the tracker's ring full (nothing done: grow it and call again)
 OBS_DROP, OBS_SAMPLE, OBS_FIT, OBS_ROOM = 1, 2, 4, 8
 HISTORY = 4096  # the encoders' history (t, y, yd) kept for the sensor's delay
 
@@ -674,13 +675,39 @@ def observer_drop(ob: FloatArray) -> None:
 
 
 @kernel
+def observer_sample(
+    ob: FloatArray, ts: float, surface: float, y: float, p: FloatArray, use_p: bool, n: FloatArray
+) -> None:
+    """:meth:`SurfaceObserver._add_sample`'s numbers: the next sample's time, the surface at ``ts`` as a point
+    under the pen (``OB_SAMPLE_TS``, ``OB_SAMPLE_P``: the tool at ``p`` if ``use_p``, else ``n y``, less ``n`` times
+    the penetration), and while a model is trusted, its online residual on it (dropped beyond twice
+    ``max_residual``). The sample's lists are Python's (``OBS_SAMPLE``)."""
+    ob[OB_NEXT_SAMPLE] = ts + ob[OB_SAMPLE_EVERY]
+    depth = y - ob[OB_Y0] - surface
+    ob[OB_SAMPLE_TS] = ts
+    for i in range(3):
+        ob[OB_SAMPLE_P + i] = (p[i] if use_p else n[i] * y) - n[i] * depth
+    if ob[OB_CONFIDENT] != 0.0 and ob[OB_MODEL_SET] != 0.0:  # does the model still predict the new samples?
+        e = surface - observer_predict(ob, ts)[0]
+        g = min(1.0, ob[OB_SAMPLE_EVERY] / 0.5)
+        r = ob[OB_ONLINE_RESIDUAL]
+        ob[OB_ONLINE_RESIDUAL] = math.sqrt((1.0 - g) * r**2 + g * e * e)
+        if ob[OB_ONLINE_RESIDUAL] > 2.0 * ob[OB_MAX_RESIDUAL]:
+            ob[OB_CONFIDENT] = 0.0
+            ob[OB_FALLBACKS] += 1.0
+            ob[OB_ONLINE_RESIDUAL] = 0.0
+            ob[OB_LAST_FIT] = -math.inf
+
+
+@kernel
 def observer_observe(
     ob: FloatArray, hist: FloatArray, hix: IntArray, qst: FloatArray, qring: FloatArray, qix: IntArray,
-    qout: FloatArray, t: float, y: float, yd: float, f: float,
+    qout: FloatArray, n: FloatArray, t: float, y: float, yd: float, f: float, p: FloatArray, use_p: bool,
 ) -> int:  # fmt: skip
     """:meth:`SurfaceObserver.observe` (without a fitted slope) on the observer's state ``ob``, the encoders'
-    history ``hist`` (``hix``: its start and count) and the tracker's :class:`LocalQuadratic` (``qst``, ``qring``,
-    ``qix``, ``qout``: :func:`quadratic_add`, :func:`quadratic_evaluate`): the contact's penetration from the force
+    history ``hist`` (``hix``: its start and count), the tracker's :class:`LocalQuadratic` (``qst``, ``qring``,
+    ``qix``, ``qout``: :func:`quadratic_add`, :func:`quadratic_evaluate`) and its normal ``n`` (the tool at ``p``
+    if ``use_p``): the contact's penetration from the force
     through the identified spring-damper (``f = k delta + c delta_dot``), the surface sample ``s = y - delta - y0``
     at the sensor's time, the tracker, and the contact now (the measured penetration carried across the sensor's
     delay). Returns what is left to Python (``OBS_*`` bits): the samples to forget when a trusted model is dropped,
@@ -767,7 +794,7 @@ def observer_observe(
         quiet = abs(f_rate) < ob[OB_MAX_FORCE_RATE]  # quasi-static: the spring-damper inversion holds
         settled = ts - ob[OB_CONTACT_SINCE_S] > ob[OB_SETTLE]
         if settled and f > ob[OB_F_SAMPLE] and quiet and ts >= ob[OB_NEXT_SAMPLE]:
-            ob[OB_SAMPLE_TS], ob[OB_SAMPLE_SURFACE], ob[OB_SAMPLE_Y] = ts, surface, y
+            observer_sample(ob, ts, surface, y, p, use_p, n)  # (the lists' appends: Python's)
             flags |= OBS_SAMPLE
     else:
         if confident and y_s - y0 - observer_predict_raw(ob, ts)[0] > surprise:
@@ -787,13 +814,14 @@ def observer_observe(
 
 
 @kernel
-def observer_observe_at(address: int, t: float, y: float, yd: float, f: float) -> int:
+def observer_observe_at(address: int, t: float, y: float, yd: float, f: float, p: FloatArray, use_p: bool) -> int:
     """:func:`observer_observe` on the observer's arrays found by address (:class:`~itech_arm.addressed.Block`:
-    the state, the history and its indices, the tracker's state, ring, indices and output)."""
-    b = block_at(address, 7)
+    the state, the history and its indices, the tracker's state, ring, indices and output, the normal)."""
+    b = block_at(address, 8)
     return observer_observe(
-        floats(b, 0), rows(b, 1, 3), ints(b, 2), floats(b, 3), rows(b, 4, 2), ints(b, 5), floats(b, 6), t, y, yd, f
-    )
+        floats(b, 0), rows(b, 1, 3), ints(b, 2), floats(b, 3), rows(b, 4, 2), ints(b, 5), floats(b, 6), floats(b, 7),
+        t, y, yd, f, p, use_p,
+    )  # fmt: skip
 
 
 HELD_MARGIN = 1e-4  # m: a pen this far beyond the held surface would press it with 1 N (10 kN/m)
@@ -898,6 +926,8 @@ class SurfaceObserver:
     reach = _Slot(OB_REACH, float)
     max_horizon = _Slot(OB_MAX_HORIZON, float)
     margin = _Slot(OB_MARGIN, float)
+    sample_every = _Slot(OB_SAMPLE_EVERY, float)
+    max_residual = _Slot(OB_MAX_RESIDUAL, float)
     _t_prev = _Slot(OB_T_PREV, float)
     t_now = _Slot(OB_T_NOW, float)
     _f_prev = _Slot(OB_F_PREV, float)
@@ -1137,7 +1167,8 @@ class SurfaceObserver:
                 self.observe_plain(t, y, yd, f, p)
                 return
             tick = self._entry()
-        flags = tick(self._address, t, y, yd, f)  # observer_observe_at
+        q = self.normal if p is None else np.asarray(p, dtype=np.float64)
+        flags = tick(self._address, t, y, yd, f, q, p is not None)  # observer_observe_at
         if flags:
             self.after_tick(flags, t, y, yd, f, p)
 
@@ -1147,13 +1178,13 @@ class SurfaceObserver:
         from numba import types
 
         f64 = types.float64
-        self._observe = typed_entry(observer_observe_at, types.int64, f64, f64, f64, f64)
+        self._observe = typed_entry(observer_observe_at, types.int64, f64, f64, f64, f64, array(1), types.boolean)
         self._pack()
         return self._observe
 
     def _pack(self) -> None:
         r = self.recent
-        self._block = Block(self._ob, self._hist, self._hix, r._st, r._ring, r._ix, r._out)
+        self._block = Block(self._ob, self._hist, self._hix, r._st, r._ring, r._ix, r._out, self.normal)
         self._address = self._block.address
 
     def after_tick(self, flags: int, t: float, y: float, yd: float, f: float, p: FloatArray | None) -> None:
@@ -1162,20 +1193,20 @@ class SurfaceObserver:
         if flags & OBS_ROOM:
             self.recent.grow()
             self._pack()
-            flags = self._observe(self._address, t, y, yd, f)
+            q = self.normal if p is None else np.asarray(p, dtype=np.float64)
+            flags = self._observe(self._address, t, y, yd, f, q, p is not None)
         if flags & OBS_DROP:
             self._sample_t.clear()
             self._sample_p.clear()
             self._sample_n.clear()
             self.horizon_std = math.inf
-        m = self._obm
-        if flags & OBS_SAMPLE:
-            self._add_sample(m[OB_SAMPLE_TS], m[OB_SAMPLE_SURFACE], m[OB_SAMPLE_Y], p)
-        if flags & (OBS_SAMPLE | OBS_FIT):
-            every = self.refit_every * (2.5 if self.confident else 1.0)
-            if self.touching and t - self._last_fit >= every and len(self._sample_t) >= 5:
-                self._fit(t - self.sensor_delay)
-                self._last_fit = t
+        if flags & OBS_SAMPLE:  # (observer_sample: the point, the model's online residual)
+            self._sample_t.append(self._obm[OB_SAMPLE_TS])
+            self._sample_p.append(self._ob[OB_SAMPLE_P : OB_SAMPLE_P + 3].copy())
+            self._sample_n.append(self.normal)
+        if flags & OBS_FIT and len(self._sample_t) >= 5:  # (touching, and due)
+            self._fit(t - self.sensor_delay)
+            self._last_fit = t
 
     def observe_plain(self, t: float, y: float, yd: float, f: float, p: FloatArray | None = None) -> None:
         """:meth:`observe` in Python."""
@@ -1302,6 +1333,8 @@ class SurfaceObserver:
         """The normal the controller now uses (unit, frame 0): samples taken under a different one are dropped
         from the fit when it has turned by more than ``normal_tolerance``."""
         self.normal = np.asarray(n, dtype=np.float64).copy()
+        if self._block is not None:  # (the compiled tick's block holds the normal)
+            self._pack()
 
     def predict(self, t: float) -> tuple[float, float, float]:
         """Surface displacement (m), rate (m/s) and acceleration (m/s^2) along the normal at ``t``; zero before
