@@ -793,6 +793,30 @@ def hybrid_finish_at(tau: FloatArray, qd: FloatArray, pressing: bool, own: int) 
     return False
 
 
+@kernel
+def hybrid_tick_at(
+    t: float, offset: FloatArray, use_offset: bool, own: int, tool: int, sensor: int, observer: int
+) -> int:
+    """:func:`hybrid_observe_at` then, unless the observer left something to Python, :func:`hybrid_normal_at`, on
+    the backend's own joint rates and wrench found by address too (``own``'s entries after the whole tick's: the
+    same arrays every tick). Returns the normal axis's bits, or 4 times the observer's flags (then Python calls
+    the normal axis)."""
+    b = block_at(own, OWN_TICK + 3)
+    qd, wrench = floats(b, OWN_TICK), floats(b, OWN_TICK + 1)
+    flags = hybrid_observe_at(t, qd, wrench, offset, use_offset, own, tool, sensor, observer)
+    if flags:
+        return 4 * flags
+    return hybrid_normal_at(t, own)
+
+
+@kernel
+def hybrid_finish_state_at(pressing: bool, own: int) -> bool:
+    """:func:`hybrid_finish_at` on RNEA's result as Pinocchio's data holds it (``data.tau``) and the state's joint
+    rates, found by address (``own``: as for :func:`hybrid_tick_at`, then ``data.tau``)."""
+    b = block_at(own, OWN_TICK + 3)
+    return hybrid_finish_at(floats(b, OWN_TICK + 2), floats(b, OWN_TICK), pressing, own)
+
+
 _PHASES = (Phase.HOVER, Phase.APPROACH, Phase.CONTACT)
 
 
@@ -995,6 +1019,8 @@ class Hybrid(Controller):
         self._chains = (tool, sensor) if tool is not None and sensor is not None and tool.n == sensor.n == 6 else None
         self._chained: tuple[Any, ...] = ()  # the chained tick's typed entries and addresses (_typed_state)
         self._whole: tuple[Any, ...] = ()  # the whole compiled tick's entries and addresses (_typed_state)
+        self._fast: tuple[Any, ...] | None = None  # the whole tick on the backend's own arrays, by address
+        self._own_state: Block | None = None
         self._qd_typed: FloatArray | None = None
         self._wrench_typed: FloatArray | None = None
         self.force_integral = 0.0  # N
@@ -1065,6 +1091,27 @@ class Hybrid(Controller):
         return bool(self.task_time >= float(self.reference.t[-1]))
 
     def update(self, state: State) -> Command:
+        fast = self._fast
+        if fast is not None and state.qd is fast[0] and state.wrench is fast[1]:  # the loop's path (own arrays)
+            _, _, tick, normal, finish, fk, rnea, m, d, zero, qdd, ts, own, tool, sensor = fast
+            t, q, qd = state.t, state.q, state.qd
+            ts.q, ts.qd = q, qd
+            fk(m, d, q, qd, zero)  # the one kinematics pass (pin.forwardKinematics at qdd = 0)
+            rebias = self.rebias
+            offset = self._no_offset if rebias is None or not rebias.moments else rebias.offset
+            ob = self.observer
+            # hybrid_tick_at: the clock, the frames, what the arm measures, the observer; Eq. 36-38, 34-35, qdd
+            selected = tick(t, offset, offset is not self._no_offset, own, tool, sensor, ob._address)
+            if selected > 3:  # (the observer's samples, a dropped model's, a refit for Python)
+                f_s, y, yd = self._hbuf[HB_SCALARS : HB_SCALARS + 3].tolist()
+                ob.after_tick(selected >> 2, t, y, yd, f_s, ts.x[:3])
+                selected = normal(t, own)  # hybrid_normal_at
+            if rebias is not None and (not selected & 1 or rebias._since):
+                self._rebias(selected & 1)
+            rnea(m, d, q, qd, qdd)  # D qdd + C qd + g: the model's dynamics (pin.rnea)
+            if finish(selected > 1, own):  # hybrid_finish_state_at; clipped: what the pen will do along n
+                self._whole[3](self._hs[HS_A_N] + self._achieved(self._out - self._wanted, self.normal), own)
+            return self._command
         if not self.compiled:
             return self.update_plain(state)
         t, q, qd, wrench = state
@@ -1320,6 +1367,17 @@ class Hybrid(Controller):
         tqd, tw = vector(qd), vector(wrench)
         if tqd is qd and tw is wrench:
             self._qd_typed, self._wrench_typed = qd, wrench
+            if self._whole and qd.flags.c_contiguous and wrench.flags.c_contiguous:  # (the backend's own arrays)
+                from numba import types
+
+                assert self._own is not None
+                ts, i64, parts = self.task_space, types.int64, self._whole
+                self._own_state = Block(*self._own.arrays, qd, wrench, ts.data.tau)  # (keeps them alive)
+                self._fast = (
+                    qd, wrench, entry(hybrid_tick_at, types.float64, array(1), types.boolean, i64, i64, i64, i64),
+                    parts[1], entry(hybrid_finish_state_at, types.boolean, i64), pin.forwardKinematics, pin.rnea,
+                    ts.model, ts.data, ts._zero, self._qdd, ts, self._own_state.address, parts[4], parts[5],
+                )  # fmt: skip
         return tqd, tw
 
     def _normal_parameters(self) -> None:

@@ -10,7 +10,8 @@ faulted: watchdog" on every first run from a new checkout).
 
 :func:`load_kernels` calls every per-tick kernel once, as the controllers call them, on synthetic states: the
 computed torque of Eq. 28, stage 1 and stage 2 (Eq. 29-33), the hybrid controller (Eq. 34-38) through a pressed
-contact on a moving surface long enough for the observer's tracker, its model fit and its refits, the impedance
+contact on a moving surface long enough for the observer's tracker, its model fit and its refits (on a backend's
+own arrays, as the loop's compiled tick takes them; and briefly with the normal estimated), the impedance
 controller (Eq. 41, with and without its prediction across a slow loop's delay) and the simulator's data path.
 The backend factory calls it before it opens the real arm (:func:`itech_arm.run.backend.open_robot`); from a warm
 cache it takes about a second.
@@ -60,12 +61,20 @@ def load_kernels(arm: Arm) -> None:
     R_s = arm.frame_pose(q, "ft_sensor")[:3, :3]
     weight = ToolCompensation(arm).weight_wrench(R_s)
     y0 = float(normal @ arm.fk(q)[:3, 3])
-    hybrid = Hybrid(arm, ref, np.full(n, 2.0), ContactModel(10_000.0, 100.0, y0), delays=Delays(0.003, 0.002))
-    for k in range(n):
-        f = 2.0 + math.sin(2.0 * t[k])
-        wrench = weight.copy()
-        wrench[:3] += R_s.T @ (-f * normal)
-        hybrid.update(State(float(t[k]), q.copy(), zero.copy(), wrench))
+    # (on one set of arrays refilled every tick, as a backend's own buffers: the whole tick on them, by address;
+    # then, briefly, with the normal estimated: the observer's and the normal axis's Python on their kernels)
+    contact = ContactModel(10_000.0, 100.0, y0)
+    own = (q.copy(), zero.copy(), weight.copy())
+    for hybrid, ticks, fresh in (
+        (Hybrid(arm, ref, np.full(n, 2.0), contact, delays=Delays(0.003, 0.002)), n, False),
+        (Hybrid(arm, ref, np.full(n, 2.0), contact, delays=Delays(0.003, 0.002), estimate_normal=True), 100, True),
+    ):
+        for k in range(ticks):
+            f = 2.0 + math.sin(2.0 * t[k])
+            q_k, qd_k, wrench = (q.copy(), zero.copy(), weight.copy()) if fresh else own
+            wrench[:] = weight
+            wrench[:3] += R_s.T @ (-f * normal)
+            hybrid.update(State(float(t[k]), q_k, qd_k, wrench))
     x0 = ref.x[0].copy()
 
     def hold(_: float) -> tuple[np.ndarray, np.ndarray]:
