@@ -1,7 +1,8 @@
 """Simulation speed: MuJoCo's own step against our control loops, side by side, as ratios within one run.
 
-Run: ``.venv/bin/python bench/bench_sim.py [--repeats 5] [--ticks 3000] [--json]``. One core; every loop at
-1 kHz control with one physics step per tick, the pen pressing on the plate moving sinusoidally (1 mm, 2 rad/s).
+Run: ``.venv/bin/python bench/bench_sim.py [--repeats 5] [--ticks 3000] [--json] [--only hybrid]``. One core;
+every loop at 1 kHz control with one physics step per tick, the pen pressing on the plate moving sinusoidally (1 mm,
+2 rad/s).
 
 Each repeat times every row once, back to back, in CPU time of this process (``time.process_time``: on a machine
 shared with other work, wall time measures the neighbours as much as us), and divides ``mj_step`` alone's time
@@ -180,12 +181,21 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--ticks", type=int, default=3000)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument(
+        "--only", metavar="TEXT", action="append", default=None,
+        help="only the rows whose name contains TEXT (repeatable; mj_step alone is always run, the ratios' base)",
+    )  # fmt: skip
     args = ap.parse_args()
     arm = Arm.default()
     n = args.ticks
     builders = rows(arm, n)
-    for warm in rows(arm, 300).values():  # compile or load every kernel, warm the caches
-        warm()[0]()
+    if args.only:
+        builders = {k: v for k, v in builders.items() if k == "mj_step alone" or any(o in k for o in args.only)}
+        if "physics of the loops" not in builders:
+            builders["physics of the loops"] = rows(arm, n)["physics of the loops"]
+    for name, warm in rows(arm, 300).items():  # compile or load every kernel, warm the caches
+        if name in builders:
+            warm()[0]()
     load0 = os.getloadavg()
     cpu: dict[str, list[float]] = {k: [] for k in builders}
     rtf: dict[str, list[float]] = {k: [] for k in builders}

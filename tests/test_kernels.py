@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from itech_arm import Arm
-from itech_arm.control import ComputedTorque, gains_for_bandwidth, reference_from, surface
+from itech_arm.control import ComputedTorque, gains_for_bandwidth, hybrid, reference_from, surface
 from itech_arm.control import task_space as ts_mod
 from itech_arm.control.actuation import (
     FrictionCompensation,
@@ -150,21 +150,33 @@ def test_eq34_38_kernels_equal_plain(options: dict[str, object]) -> None:
     _replay_agrees(lambda c: _hybrid(c, **options), scale_noise=0.2)
 
 
-def test_eq34_38_closed_loop_compiled_equals_plain_bit_for_bit() -> None:
-    """In closed loop on the simulator over 1,500 ticks (touch-down, pressing, the observer's first refits), the
-    compiled and the numpy tick give the same log, bit for bit."""
+@pytest.mark.parametrize(
+    "options",
+    [{}, {"delays": Delays(sensor=0.003, command=0.002)}, {"reference_update": "eq38"}, {"estimate_normal": True}],
+    ids=["default", "delays", "eq38", "estimated normal"],
+)
+def test_eq34_38_closed_loop_compiled_equals_plain_bit_for_bit(options: dict[str, object]) -> None:
+    """In closed loop on the simulator over 1,500 ticks (touch-down, pressing, no force asked for 80 ms every
+    250 ms: the position law; the observer's samples and refits), the compiled and the numpy
+    tick give the same log, bit for bit: the whole compiled tick on the robot's own arrays (hybrid_tick_at,
+    hybrid_normal_at, hybrid_finish_state_at, hybrid_log_at; with delays the commands in flight), and with the
+    normal estimated the compiled tick whose observer and normal axis stay Python."""
     logs = []
     for compiled in (True, False):
         sim = _pressing()
         log = Log.allocate(1500)
-        ctrl = _hybrid(compiled)
+        ctrl = _hybrid(compiled, **options)
         run(sim, ctrl, 1500, log=log)
         logs.append((log, ctrl))
     (a, ca), (b, cb) = logs
     np.testing.assert_array_equal(a.rows, b.rows)
     np.testing.assert_array_equal(a.diagnostics, b.diagnostics)
     np.testing.assert_array_equal(ca.saturation.torque, cb.saturation.torque)
-    assert ca.observer.ever_touched
+    state = np.r_[0 : hybrid.HS_H, hybrid.HS_INFLIGHT_START : len(ca._hs)]  # (not the tick's own numbers)
+    np.testing.assert_array_equal(ca._hs[state], cb._hs[state])  # the clock, the phase, the laws', the commands
+    np.testing.assert_array_equal(ca.observer._ob[: surface.OB_SAMPLE_TS], cb.observer._ob[: surface.OB_SAMPLE_TS])
+    assert ca.observer.ever_touched and len(ca.observer._sample_t) > 40 and ca.observer._last_fit > 0.0
+    assert (ca._fast is not None) is not options.get("estimate_normal", False)  # (the path this case is about)
 
 
 def test_friction_rate_kernel_equals_plain() -> None:
@@ -210,8 +222,9 @@ def test_the_observers_compiled_tick_equals_observe_plain(delay: float, surprise
     """SurfaceObserver's compiled tick (observer_observe, the samples, drops and refits left to Python) against
     observe_plain on the same readings: a pen that touches a plate moving at 2 rad/s and lifts off now and then,
     with noise on the force, the plate stopping after 4 s (a trusted model the contact contradicts, with
-    ``surprise``), a tracker ring small enough to grow, the tool's position given or not. Every state, the samples, the model and the predictions
-    (observer_predict, observer_stale, against predict and stale) equal bit for bit at every tick."""
+    ``surprise``), a tracker ring small enough to grow, the tool's position given or not. Every state, the
+    samples, the model and the predictions (observer_predict, observer_stale, against predict and stale) equal bit
+    for bit at every tick."""
     cm = ContactModel(10_000.0, 100.0, 0.40)
     make = lambda c: surface.SurfaceObserver(cm, 0.001, sensor_delay=delay, surprise=surprise, compiled=c)  # noqa: E731
     fast, plain = make(True), make(False)
