@@ -95,6 +95,8 @@ from itech_arm.control.surface import (
     OB_PEN,
     OB_PEN_RATE,
     OB_T_NOW,
+    OBS_FIT,
+    OBS_ROOM,
     ContactModel,
     ForceLine,
     SurfaceObserver,
@@ -797,16 +799,16 @@ def hybrid_finish_at(tau: FloatArray, qd: FloatArray, pressing: bool, own: int) 
 def hybrid_tick_at(
     t: float, offset: FloatArray, use_offset: bool, own: int, tool: int, sensor: int, observer: int
 ) -> int:
-    """:func:`hybrid_observe_at` then, unless the observer left something to Python, :func:`hybrid_normal_at`, on
-    the backend's own joint rates and wrench found by address too (``own``'s entries after the whole tick's: the
-    same arrays every tick). Returns the normal axis's bits, or 4 times the observer's flags (then Python calls
-    the normal axis)."""
+    """:func:`hybrid_observe_at` then, unless the observer needs Python first (a refit, its ring grown: they change
+    what it predicts), :func:`hybrid_normal_at`, on the backend's own joint rates and wrench found by address too
+    (``own``'s entries after the whole tick's: the same arrays every tick). Returns 4 times the observer's flags
+    plus the normal axis's bits (none with a refit or the ring: then Python calls the normal axis after them)."""
     b = block_at(own, OWN_TICK + 3)
     qd, wrench = floats(b, OWN_TICK), floats(b, OWN_TICK + 1)
     flags = hybrid_observe_at(t, qd, wrench, offset, use_offset, own, tool, sensor, observer)
-    if flags:
+    if flags & (OBS_FIT | OBS_ROOM):
         return 4 * flags
-    return hybrid_normal_at(t, own)
+    return 4 * flags + hybrid_normal_at(t, own)
 
 
 @kernel
@@ -1103,9 +1105,10 @@ class Hybrid(Controller):
             # hybrid_tick_at: the clock, the frames, what the arm measures, the observer; Eq. 36-38, 34-35, qdd
             selected = tick(t, offset, offset is not self._no_offset, own, tool, sensor, ob._address)
             if selected > 3:  # (the observer's samples, a dropped model's, a refit for Python)
+                flags = selected >> 2
                 f_s, y, yd = self._hbuf[HB_SCALARS : HB_SCALARS + 3].tolist()
-                ob.after_tick(selected >> 2, t, y, yd, f_s, ts.x[:3])
-                selected = normal(t, own)  # hybrid_normal_at
+                ob.after_tick(flags, t, y, yd, f_s, ts.x[:3])
+                selected = normal(t, own) if flags & (OBS_FIT | OBS_ROOM) else selected & 3  # (hybrid_normal_at)
             if rebias is not None and (not selected & 1 or rebias._since):
                 self._rebias(selected & 1)
             rnea(m, d, q, qd, qdd)  # D qdd + C qd + g: the model's dynamics (pin.rnea)
