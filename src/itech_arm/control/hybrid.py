@@ -901,8 +901,11 @@ class Hybrid(Controller):
             expected, none felt), so that its drift since the tare does not become a force error
             (:class:`~itech_arm.control.compensation.SensorRebias`; beyond the paper).
         dt: the nominal control period (s; default: the reference's sampling); the time actually elapsed is used.
-        compiled: the tick's algebra in compiled kernels (:func:`hybrid_sensed`, :func:`hybrid_acceleration`,
-            :func:`hybrid_actuate`); False runs the numpy it is tested against (:meth:`update_plain`).
+        compiled: the tick in compiled kernels: the whole tick (:func:`hybrid_observe_at`, :func:`hybrid_normal_at`,
+            :func:`hybrid_finish_at`; on a backend's own arrays :func:`hybrid_tick_at`, :func:`hybrid_finish_state_at`)
+            with the frames' kinematics composed from one Pinocchio pass and the surface observer's tick compiled;
+            with the normal estimated, the algebra alone (:func:`hybrid_sensed`, :func:`hybrid_acceleration`,
+            :func:`hybrid_actuate`). False runs the numpy it is tested against (:meth:`update_plain`).
 
     Diagnostics per tick (:attr:`diagnostics`): ``reference_index`` (the reference sample in use), ``phase``
     (:class:`Phase`), ``force_mode`` (S'22 of Eq. 37), ``f_measured`` (the normal force from the wrist sensor, N),

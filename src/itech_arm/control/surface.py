@@ -902,6 +902,8 @@ class SurfaceObserver:
             ``HELD_MARGIN`` without a force. The slow loops' impedance circle (1 mm): the sinusoid trusted on a
             still plate went on predicting it at rest when the plate started, and the law, back on the plate 18 mm
             on, took the contact for 200 N and pushed the pen off at the torque limits.
+        compiled: :meth:`observe` runs the compiled tick (:func:`observer_observe`; not with ``estimated_normal``);
+            False, :meth:`observe_plain`, the Python it is tested against.
 
     With ``fit_slope`` set (the normal estimated), each fit also takes the plane's slope across
     the current normal (``slope``, two components along the plane's axes): an estimated normal 0.5 deg off puts
