@@ -157,7 +157,7 @@ def test_eq34_38_kernels_equal_plain(options: dict[str, object]) -> None:
 )
 def test_eq34_38_closed_loop_compiled_equals_plain_bit_for_bit(options: dict[str, object]) -> None:
     """In closed loop on the simulator over 1,500 ticks (touch-down, pressing, no force asked for 80 ms every
-    250 ms: the position law; the observer's samples and refits), the compiled and the numpy
+    250 ms: the position law; the observer's samples and refits, its tracker's ring grown), the compiled and the numpy
     tick give the same log, bit for bit: the whole compiled tick on the robot's own arrays (hybrid_tick_at,
     hybrid_normal_at, hybrid_finish_state_at, hybrid_log_at; with delays the commands in flight), and with the
     normal estimated the compiled tick whose observer and normal axis stay Python."""
@@ -166,6 +166,7 @@ def test_eq34_38_closed_loop_compiled_equals_plain_bit_for_bit(options: dict[str
         sim = _pressing()
         log = Log.allocate(1500)
         ctrl = _hybrid(compiled, **options)
+        ctrl.observer.recent._ring = np.zeros((16, 2))  # (small: the compiled tick's ring grows, OBS_ROOM)
         run(sim, ctrl, 1500, log=log)
         logs.append((log, ctrl))
     (a, ca), (b, cb) = logs
@@ -177,6 +178,7 @@ def test_eq34_38_closed_loop_compiled_equals_plain_bit_for_bit(options: dict[str
     np.testing.assert_array_equal(ca.observer._ob[: surface.OB_SAMPLE_TS], cb.observer._ob[: surface.OB_SAMPLE_TS])
     assert ca.observer.ever_touched and len(ca.observer._sample_t) > 40 and ca.observer._last_fit > 0.0
     assert (ca._fast is not None) is not options.get("estimate_normal", False)  # (the path this case is about)
+    assert len(ca.observer.recent._ring) > 16
 
 
 def test_friction_rate_kernel_equals_plain() -> None:
