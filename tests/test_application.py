@@ -860,6 +860,28 @@ def test_the_first_touch_is_judged_by_its_bound_and_every_touch_after_it_as_a_re
     assert {"recontact_peak_ratio", "later_contact_peak_ratio"} <= set(missed_targets(m))
 
 
+def test_a_later_contact_is_judged_sample_by_sample_by_the_reference_of_the_stroke_it_is_in() -> None:
+    """A touch-down into a light stroke (1 N) that stays on the plate through a short dip of the reference into a
+    heavy stroke (4 N): every sample as referenced, so no later contact is over its reference. Judged by the light
+    stroke alone (as before) the heavy stroke's press in the touch-down's 0.3 s was a 4x touch-down (a hil demo:
+    4.19x for a lift of 30 ms at a dip between two strokes). A real spike in the light stroke is still counted."""
+    r = _quiet_run()
+    r["f_ref"][5000:5150] = 1.0
+    r["f_ref"][5150:5200] = 0.0  # the dip: the pen stays on the plate (0.3 N)
+    r["f_ref"][5200:6500] = 4.0
+    r["f"] = r["f_ref"].copy()
+    r["f"][5150:5200] = 0.3
+    m = _metrics(r)
+    assert m["later_contact_peak_ratio"] == pytest.approx(1.0)
+    assert m["later_contact_worst"]["peak_N"] == pytest.approx(4.0)  # the window's force, as before
+    assert m["targets_met"], missed_targets(m)
+    r["f"][5050:5060] = 2.5  # a spike in the light stroke: 2.5x its reference
+    m = _metrics(r)
+    assert m["later_contact_peak_ratio"] == pytest.approx(2.5)
+    assert m["later_contact_worst"]["reference_N"] == pytest.approx(1.0)
+    assert "later_contact_peak_ratio" in missed_targets(m)
+
+
 class MeasuredOnly(Robot):
     """A robot that exposes only what the real arm measures: read, write, step (no truth channels)."""
 

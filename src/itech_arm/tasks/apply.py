@@ -16,7 +16,8 @@ task's samples where the reference force exceeds 0.5 N; a "contact" begins where
   the impact's at that speed with one control period of reaction (``impact_bound_N``,
   :func:`~itech_arm.control.surface.first_touch_bound`) or the force it is asked to press with in that window,
   whichever is larger (``bound_N``);
-* every later contact (touch-downs, and strikes of a hovering pen): its peak over the reference of the stroke it
+* every later contact (touch-downs, and strikes of a hovering pen): the force of each sample of its first
+  ``PEAK_WINDOW`` over the reference of the stroke the sample lies in, or between strokes of the stroke it
   leads into (``later_contact_peak_ratio``, the worst);
 * strokes: ``inplane_rms_mm``, ``force_rms_error_pct`` (RMS of true force minus reference, in % of the mean
   reference; a stroke that never finds the plate counts fully against it), ``recontact_peak_ratio`` (per stroke,
@@ -151,6 +152,15 @@ def metrics_for(
     window = max(1, int(round(PEAK_WINDOW / dt)))
     strokes = _runs(s)
     contacts = _runs(f > CONTACT_THRESHOLD)
+    # the reference a later contact's samples are judged against: the mean of the stroke each lies in, between
+    # strokes the one it leads into, after the last stroke the last one's
+    ref_at = np.full(n_s, mean_ref)
+    before = 0
+    for a, b in strokes:
+        ref_at[before:b] = f_ref[a:b].mean()
+        before = b
+    if strokes:
+        ref_at[before:] = f_ref[strokes[-1][0] : strokes[-1][1]].mean()
     # the run's first touch is judged by its own target (its bound); a stroke that begins inside its window
     # (the task's clock resumes at the touch) has its first touch-down after that window
     first_end = contacts[0][0] + window if contacts else 0
@@ -192,10 +202,16 @@ def metrics_for(
                         bound_at_delay_reaction_ms=1e3 * (ft.reaction + ft.delay),
                     )
             continue
-        ahead = [(sa, sb) for sa, sb in strokes if sb > a]  # the stroke this contact leads into (or the last one)
-        sa, sb = ahead[0] if ahead else (strokes[-1] if strokes else (a, a + 1))
-        ref = float(f_ref[sa:sb].mean()) if strokes else mean_ref
-        later.append({"time_s": float(t[a]), "peak_N": peak, "ratio": peak / max(ref, 1e-9), "closing_mm_s": 1e3 * v})
+        # each sample of its window over the reference of its own stroke (or, between strokes, of the stroke it
+        # leads into): a contact that runs on from a light stroke into a heavier one is not judged by the light one
+        ratios = f[a : a + window] / np.maximum(ref_at[a : a + window], 1e-9)
+        i = int(np.argmax(ratios))
+        later.append(
+            {
+                "time_s": float(t[a]), "peak_N": peak, "ratio": float(ratios[i]), "closing_mm_s": 1e3 * v,
+                "worst_time_s": float(t[a + i]), "worst_N": float(f[a + i]), "reference_N": float(ref_at[a + i]),
+            }
+        )  # fmt: skip
     worst = max(later, key=lambda c: c["ratio"]) if later else None
     i_peak = int(np.argmax(f)) if n_s else 0
     sat = np.zeros(6, dtype=np.int64) if saturation_ticks is None else np.asarray(saturation_ticks)
