@@ -361,3 +361,41 @@ def test_demo_exits_0_when_every_target_is_met_and_1_when_one_is_missed(
     monkeypatch.setattr(demo_task, "apply", fast)
     code, out, _ = run(capsys, "demo", "--text", "I", "--no-render", "--ideal", "--out", str(tmp_path / "fast"))
     assert code == 1 and "MISSED: " in out and "apply: first_touch_peak_N" in out
+
+
+@pytest.mark.parametrize(("raised", "code_expected"), [("estop", 1), ("ctrl-c", 130)])
+def test_a_run_stopped_in_its_loop_keeps_what_it_recorded(
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    tmp_path: Path,
+    raised: str,
+    code_expected: int,
+) -> None:
+    """An emergency stop (the hardware robot's, raised in the loop as a drive fault or a speed check would) or
+    Ctrl-C half a second into the impedance circle: the 500 ticks the loop recorded are written (timeseries.csv,
+    stopped.json saying why), never a metrics.json, and the error line says where they are."""
+    from itech_arm.control.impedance import Impedance
+    from itech_arm.hardware.robot import EmergencyStopError
+
+    real = Impedance.update
+
+    def stops_at_half_a_second(self: Impedance, state: Any) -> Any:
+        if state.t >= 0.5 - 1e-9:  # the ticks at 0 ... 0.499 s done
+            if raised == "estop":
+                raise EmergencyStopError("emergency stop: joint 6 (wrist) runs at -3.760 rad/s, over 1.5x its limit")
+            raise KeyboardInterrupt
+        return real(self, state)
+
+    monkeypatch.setattr(Impedance, "update", stops_at_half_a_second)
+    out = tmp_path / "circle"
+    code, _, err = run(capsys, "impedance", "--plate", "still", "--duration", "2", "--out", str(out))
+    assert code == code_expected
+    assert "kept in" in err and str(out) in err and "timeseries.csv" in err
+    stopped = json.loads((out / "stopped.json").read_text())
+    assert stopped["ticks"] == 500 and stopped["t_last_s"] == pytest.approx(0.499, abs=1e-6)
+    if raised == "estop":
+        assert stopped["stopped"].startswith("EmergencyStopError: emergency stop: joint 6")
+    data = np.genfromtxt(out / "timeseries.csv", delimiter=",", names=True)
+    assert len(data) == 500 and data["t"][-1] == pytest.approx(0.499, abs=1e-6)
+    assert np.isfinite(data["q1"]).all()
+    assert not (out / "metrics.json").exists()

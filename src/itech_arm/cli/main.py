@@ -92,8 +92,16 @@ def _interrupted(exc: KeyboardInterrupt) -> None:
             f"interrupted after {exc.ran_s:.1f} s of the {exc.planned_s:.1f} s session; the journal {exc.journal} "
             f"keeps {exc.kept_s:.1f} s: `itech-arm learn {run_dir}` learns from it, or run the command again"
         )
+    elif getattr(exc, "kept", None):
+        common.fail(f"interrupted: the ticks recorded until then are kept in {_kept(exc)}; run the command again")
     else:
         common.fail("interrupted: nothing was kept (a run writes its files when it finishes); run the command again")
+
+
+def _kept(exc: BaseException) -> str:
+    """The files a stopped run kept (:func:`~itech_arm.run.timeseries.kept_on_stop`), for the error line."""
+    files = [Path(f) for f in getattr(exc, "kept", ())]
+    return f"{files[0].parent}/ ({', '.join(f.name for f in files)})" if files else ""
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -126,8 +134,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         except BrokenPipeError:  # the reader left (`itech-arm plan ... | head`): stop quietly, as a shell tool does
             _discard_stdout()
             return common.EXIT_BROKEN_PIPE
-        except OSError as exc:
-            common.fail(str(exc))
+        except OSError as exc:  # (an emergency stop's: what the loop recorded until then kept beside it)
+            kept = f" (the ticks recorded until then are kept in {_kept(exc)})" if getattr(exc, "kept", None) else ""
+            common.fail(f"{exc}{kept}")
             return common.EXIT_FAILED
         except Exception as exc:  # a bug: one line for the user, the traceback with ITECH_ARM_DEBUG=1
             if os.environ.get("ITECH_ARM_DEBUG"):

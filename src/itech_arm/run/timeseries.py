@@ -15,7 +15,10 @@ Columns (SI units; positions in the task frame, which is frame 0 for the shipped
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -64,3 +67,60 @@ def timeseries(
 def write_timeseries(path: str | Path, columns: list[str], data: FloatArray) -> Path:
     """Write the table atomically (see :func:`itech_arm.run.rundir.write_csv`)."""
     return write_csv(path, columns, data)
+
+
+STOPPED_FILE = "stopped.json"  # beside timeseries.csv in a run directory whose loop stopped before its end
+
+
+@contextmanager
+def kept_on_stop(out: Path | None, arm: Arm, log: Log, command: str, **params: Any) -> Iterator[None]:
+    """Around a task's control loop: when the loop ends by an exception (an emergency stop, a drive's fault, a
+    bus failure, Ctrl-C), the ticks ``log`` recorded until then are written to the run directory ``out``
+    (``timeseries.csv``, the standard columns, and ``stopped.json``: why, how many ticks, until when, what ran)
+    before the exception goes on, with the files' paths in its ``kept`` attribute. Nothing is written when
+    ``out`` is None or no tick was recorded; a failure to write never hides the stop. Put the robot's own
+    context (which holds the arm) inside this one, so that the arm is held before anything is written.
+
+    >>> import tempfile
+    >>> from itech_arm.run.loop import Log
+    >>> log = Log.allocate(10)
+    >>> log.n = 3
+    >>> d = Path(tempfile.mkdtemp())
+    >>> try:
+    ...     with kept_on_stop(d, Arm.default(), log, "apply"):
+    ...         raise OSError("emergency stop: joint 6 (wrist) runs at 3.8 rad/s")
+    ... except OSError as exc:
+    ...     sorted(Path(f).name for f in exc.kept)  # type: ignore[attr-defined]
+    ['stopped.json', 'timeseries.csv']
+    >>> import json; json.loads((d / "stopped.json").read_text())["ticks"]
+    3
+    """
+    try:
+        yield
+    except BaseException as exc:
+        if out is not None and log.n > 0:
+            try:
+                files = write_stopped(Path(out), arm, log, exc, command, **params)
+            except Exception:  # (the stop is what the caller must see)
+                pass
+            else:
+                exc.kept = files  # type: ignore[attr-defined]
+        raise
+
+
+def write_stopped(out: Path, arm: Arm, log: Log, exc: BaseException, command: str, **params: Any) -> list[str]:
+    """``timeseries.csv`` of the ticks ``log`` holds and ``stopped.json`` (the stop's kind and message, the ticks,
+    the last tick's time, :func:`~itech_arm.run.rundir.run_info`) in ``out``, each written atomically; returns
+    their paths. (Not ``metrics.json``: the run did not finish, and nothing should take it for one that did.)"""
+    from itech_arm.run.rundir import run_info, write_json
+
+    cols, data = timeseries(arm, log)
+    csv = write_timeseries(out / "timeseries.csv", cols, data)
+    n = log.n
+    stopped = {
+        "stopped": f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__,
+        "ticks": int(n),
+        "t_last_s": float(log.t[n - 1]),
+        "run": run_info(command, **params),
+    }
+    return [str(write_json(out / STOPPED_FILE, stopped)), str(csv)]

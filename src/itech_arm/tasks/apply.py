@@ -50,7 +50,7 @@ from itech_arm.run.backend import Backend, Opened, open_robot
 from itech_arm.run.demo_file import Recording, evenly_sampled, stroke_count
 from itech_arm.run.loop import Log, RunStats, run
 from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_json
-from itech_arm.run.timeseries import timeseries, write_timeseries
+from itech_arm.run.timeseries import kept_on_stop, timeseries, write_timeseries
 from itech_arm.sim import PlateConfig, SceneConfig, SimRobot
 from itech_arm.sim.bus import BusTiming
 from itech_arm.sim.plate import PlateMotion, Sine, motion_from_name, plate_from_parameters
@@ -402,8 +402,12 @@ class _Truth:
     plate_rate: FloatArray
 
 
-def _run(a: _Application, setup: ApplySetup, progress: bool, realtime: bool) -> tuple[Log, _Truth, RunStats]:
-    """The loop, until the task's clock reaches the end of the reference (or the approach times out)."""
+def _run(
+    a: _Application, setup: ApplySetup, progress: bool, realtime: bool, out: Path | None = None
+) -> tuple[Log, _Truth, RunStats]:
+    """The loop, until the task's clock reaches the end of the reference (or the approach times out); stopped
+    before it (an emergency stop, Ctrl-C), what it recorded is kept in ``out``
+    (:func:`~itech_arm.run.timeseries.kept_on_stop`)."""
     sim, ctrl, motion = a.sim, a.controller, setup.plate
     log = Log.allocate(a.ticks)
     truth = _Truth(np.zeros((a.ticks, 3)), np.zeros(a.ticks))
@@ -414,7 +418,7 @@ def _run(a: _Application, setup: ApplySetup, progress: bool, realtime: bool) -> 
         truth.normal[k] = fixed_normal if fixed_normal is not None or sim is None else sim.plate_normal()
         truth.plate_rate[k] = motion.state(sim.t)[1] if sim is not None else 0.0
 
-    with a.opened:
+    with kept_on_stop(out, ctrl.arm, log, "apply", plate=motion.describe()), a.opened:
         stats = run(
             a.robot,
             ctrl,
@@ -609,7 +613,7 @@ def apply(
     o = prepare_out(out) if out is not None else None  # checked before the run
     learned = evenly_sampled(learned)  # (a hardware recording saved before it was put on its rate's ticks)
     a = build(arm, learned, setup, backend)
-    log, truth, stats = _run(a, setup, progress, realtime)
+    log, truth, stats = _run(a, setup, progress, realtime, o)
     m = measure(arm, a, setup, log, truth, stats, backend)
     if o is not None:
         m["files"] = write(o, arm, a, setup, log, truth, m, learned)

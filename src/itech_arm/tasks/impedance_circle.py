@@ -27,7 +27,7 @@ from itech_arm.run import plots
 from itech_arm.run.backend import Backend, Opened, open_robot
 from itech_arm.run.loop import Log, run
 from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_json
-from itech_arm.run.timeseries import timeseries, write_timeseries
+from itech_arm.run.timeseries import kept_on_stop, timeseries, write_timeseries
 from itech_arm.sim import PlateConfig, SceneConfig, SimRobot
 from itech_arm.sim.bus import BusTiming
 from itech_arm.sim.plate import PlateMotion, motion_from_name
@@ -176,7 +176,7 @@ def impedance_run(
     opened, ctrl, ref = build_circle(arm, setup, pc, backend)
     n = int(round(setup.duration * setup.rate))
     log = Log.allocate(n)
-    with opened:
+    with kept_on_stop(o, arm, log, "impedance", plate=setup.plate), opened:  # (the arm held before a stop's files)
         label = f"impedance ({setup.plate} plate)"
         stats = run(opened.robot, ctrl, n, log=log, progress=progress, realtime=realtime, label=label)
     opened.sensed_truth(arm, log, pc.normal())  # hardware: the force figures are the sensor's

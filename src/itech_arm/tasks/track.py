@@ -17,7 +17,7 @@ from itech_arm.robot import Robot
 from itech_arm.run.backend import Backend, open_robot
 from itech_arm.run.loop import Log, RunStats, run
 from itech_arm.run.rundir import prepare_out, run_info, write_json
-from itech_arm.run.timeseries import timeseries, write_timeseries
+from itech_arm.run.timeseries import kept_on_stop, timeseries, write_timeseries
 from itech_arm.tasks.ranges import RATE, check_in_limits
 from itech_arm.trajectory.profiles import PROFILES, Profile, plan
 
@@ -146,10 +146,11 @@ def track(
     traj = path.sample(rate)
     ctrl = ComputedTorque(arm, reference_from(traj), kp, kd, payload_kg=setup.model_payload, coriolis=setup.coriolis)
     log = Log.allocate(ticks)
-    try:
-        stats = run(robot, ctrl, ticks, log=log, progress=progress, realtime=realtime, label="sim track")
-    finally:
-        robot.close()
+    with kept_on_stop(o, arm, log, "sim track"):  # (the robot closed, the arm held, before a stop's files)
+        try:
+            stats = run(robot, ctrl, ticks, log=log, progress=progress, realtime=realtime, label="sim track")
+        finally:
+            robot.close()
     metrics, q_ref = measure_track(arm, setup, path, log, ctrl, stats)
     if o is not None:
         metrics["files"] = write_track(o, arm, setup, log, q_ref, metrics)

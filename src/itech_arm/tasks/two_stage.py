@@ -33,7 +33,7 @@ from itech_arm.run.cases import Case, StudyInterrupted, arm_of, run_study
 from itech_arm.run.demo_file import Recording, evenly_sampled, save, stroke_count
 from itech_arm.run.loop import Log, run
 from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_json
-from itech_arm.run.timeseries import timeseries, write_timeseries
+from itech_arm.run.timeseries import kept_on_stop, timeseries, write_timeseries
 from itech_arm.sim import PlateConfig, SceneConfig
 from itech_arm.sim.bus import BusTiming
 from itech_arm.sim.plate import plate_from_parameters
@@ -352,7 +352,7 @@ def learn(
     timing = opened.timing or setup.bus or BusTiming(rate=demo.rate)  # (hardware: the robot's measured delays)
     n = demo.n if timing.ideal else int(round(demo.duration / robot.dt))
     log = Log.allocate(n)
-    with opened:
+    with kept_on_stop(o, arm, log, "learn", K=setup.K), opened:  # (the arm held before a stop's files)
         label = f"learn (stage 2, K={setup.K:g})"
         stats = run(robot, ctrl, n, log=log, progress=progress, realtime=realtime, label=label)
     opened.sensed_truth(arm, log, plate.normal())  # hardware: the stage-2 force is the sensor's
