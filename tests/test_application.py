@@ -517,6 +517,31 @@ def test_the_hybrid_at_100_hz_with_a_period_of_command_delay_keeps_contact_and_p
     assert m["out_of_contact_pct"] <= 10.0, m["out_of_contact_pct"]
 
 
+@pytest.fixture(scope="module")
+def learned_I_100():  # type: ignore[no-untyped-def]
+    """The word I taught at 100 Hz and learned at 100 Hz behind a period of command delay and the sensor's 3 ms."""
+    rec, _ = teach(ARM, TeachSetup(word("I"), rate=100.0))
+    learned, _ = learn(ARM, rec, LearnSetup(K=1.0, bus=BusTiming(rate=100.0, ft_delay=0.003, command_delay=0.010)))
+    return learned
+
+
+def test_a_slow_loop_lets_go_of_the_first_touch_gently_and_keeps_the_plate(learned_I_100) -> None:  # type: ignore[no-untyped-def]
+    """The hil stack's FC23 cycle with its jitter (100 Hz, 12 ms of command delay, the sensor's 4 ms, 5 ms more
+    drawn per cycle; seed 2): the moving plate strikes the hovering pen at 42 mm/s, 15 N. Aimed at the touch
+    force (1.5 N) at once, the delayed law drove the pen off the plate it had just met, and the plate, its motion
+    not known yet, was not found again (out of contact 100%, a later strike at 12.8x the reference). With the
+    force aimed at let down from the touch's peak over ``touch_release`` = 6 loop reactions the pen rides the
+    plate: 17.0% force RMS (the 10% target is missed at this delay: docs/contact.md), later contacts 1.16x."""
+    bus = BusTiming(rate=100.0, ft_delay=0.004, command_delay=0.012, jitter=0.005, seed=2)
+    at_once = apply(ARM, learned_I_100, ApplySetup(probe=5.0, bus=bus, seed=2, force=ForceGains(touch_release=0.0)))
+    assert at_once["later_contact_peak_ratio"] > 2.0  # (the failure this guards against, shown)
+    m = apply(ARM, learned_I_100, ApplySetup(probe=5.0, bus=bus, seed=2))
+    assert m["later_contact_peak_ratio"] <= 2.0, m["later_contact_peak_ratio"]
+    assert m["out_of_contact_pct"] <= 10.0, m["out_of_contact_pct"]
+    assert m["force_rms_error_pct"] <= 25.0, m["force_rms_error_pct"]
+    assert m["inplane_rms_mm"] <= 0.3, m["inplane_rms_mm"]
+
+
 def test_a_touch_on_a_slow_loop_is_braked_by_the_room_left_before_the_force_aimed_at(learned_IT) -> None:  # type: ignore[no-untyped-def]
     """Where the loop's reaction cuts the touch's extra rate gain (250 Hz with 2 + 2 ms, jitter 1 ms: cut to
     nothing), a closing pen is braked by the deceleration that stops it within the penetration left before the
@@ -590,6 +615,13 @@ def test_impedance_circle_on_the_moving_plate(tmp_path: Path) -> None:
     header = (tmp_path / "timeseries.csv").read_text().splitlines()[0].split(",")
     for col in ("x", "y", "z", "x_ref", "y_ref", "z_ref"):
         assert col in header
+    # beside the targets' figures after the first second, the whole run's: every sample, the approach included
+    data = np.genfromtxt(tmp_path / "timeseries.csv", delimiter=",", names=True)
+    whole = m["whole_run"]
+    assert whole["contact_fraction"] == pytest.approx(float((data["f_contact"] > 0.05).mean()), abs=1e-6)
+    assert whole["contact_fraction"] < m["contact_fraction"]  # the pen starts above the plate
+    assert whole["max_error_mm"] >= m["max_error_mm"]
+    assert whole["max_force"] == pytest.approx(float(data["f_contact"].max()), rel=1e-6)
 
 
 @pytest.mark.parametrize(("rate", "delay_ms"), [(100.0, 10.0), (125.0, 8.0)])
@@ -826,6 +858,28 @@ def test_the_first_touch_is_judged_by_its_bound_and_every_touch_after_it_as_a_re
     m = _metrics(r)
     assert m["recontact_peaks"][1] == pytest.approx(2.4) and m["later_contact_peak_ratio"] == pytest.approx(2.4)
     assert {"recontact_peak_ratio", "later_contact_peak_ratio"} <= set(missed_targets(m))
+
+
+def test_a_later_contact_is_judged_sample_by_sample_by_the_reference_of_the_stroke_it_is_in() -> None:
+    """A touch-down into a light stroke (1 N) that stays on the plate through a short dip of the reference into a
+    heavy stroke (4 N): every sample as referenced, so no later contact is over its reference. Judged by the light
+    stroke alone (as before) the heavy stroke's press in the touch-down's 0.3 s was a 4x touch-down (a hil demo:
+    4.19x for a lift of 30 ms at a dip between two strokes). A real spike in the light stroke is still counted."""
+    r = _quiet_run()
+    r["f_ref"][5000:5150] = 1.0
+    r["f_ref"][5150:5200] = 0.0  # the dip: the pen stays on the plate (0.3 N)
+    r["f_ref"][5200:6500] = 4.0
+    r["f"] = r["f_ref"].copy()
+    r["f"][5150:5200] = 0.3
+    m = _metrics(r)
+    assert m["later_contact_peak_ratio"] == pytest.approx(1.0)
+    assert m["later_contact_worst"]["peak_N"] == pytest.approx(4.0)  # the window's force, as before
+    assert m["targets_met"], missed_targets(m)
+    r["f"][5050:5060] = 2.5  # a spike in the light stroke: 2.5x its reference
+    m = _metrics(r)
+    assert m["later_contact_peak_ratio"] == pytest.approx(2.5)
+    assert m["later_contact_worst"]["reference_N"] == pytest.approx(1.0)
+    assert "later_contact_peak_ratio" in missed_targets(m)
 
 
 class MeasuredOnly(Robot):

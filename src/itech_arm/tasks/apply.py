@@ -16,7 +16,8 @@ task's samples where the reference force exceeds 0.5 N; a "contact" begins where
   the impact's at that speed with one control period of reaction (``impact_bound_N``,
   :func:`~itech_arm.control.surface.first_touch_bound`) or the force it is asked to press with in that window,
   whichever is larger (``bound_N``);
-* every later contact (touch-downs, and strikes of a hovering pen): its peak over the reference of the stroke it
+* every later contact (touch-downs, and strikes of a hovering pen): the force of each sample of its first
+  ``PEAK_WINDOW`` over the reference of the stroke the sample lies in, or between strokes of the stroke it
   leads into (``later_contact_peak_ratio``, the worst);
 * strokes: ``inplane_rms_mm``, ``force_rms_error_pct`` (RMS of true force minus reference, in % of the mean
   reference; a stroke that never finds the plate counts fully against it), ``recontact_peak_ratio`` (per stroke,
@@ -49,7 +50,7 @@ from itech_arm.run.backend import Backend, Opened, open_robot
 from itech_arm.run.demo_file import Recording, evenly_sampled, stroke_count
 from itech_arm.run.loop import Log, RunStats, run
 from itech_arm.run.rundir import prepare_out, run_info, save_figure, write_json
-from itech_arm.run.timeseries import timeseries, write_timeseries
+from itech_arm.run.timeseries import kept_on_stop, timeseries, write_timeseries
 from itech_arm.sim import PlateConfig, SceneConfig, SimRobot
 from itech_arm.sim.bus import BusTiming
 from itech_arm.sim.plate import PlateMotion, Sine, motion_from_name, plate_from_parameters
@@ -151,6 +152,15 @@ def metrics_for(
     window = max(1, int(round(PEAK_WINDOW / dt)))
     strokes = _runs(s)
     contacts = _runs(f > CONTACT_THRESHOLD)
+    # the reference a later contact's samples are judged against: the mean of the stroke each lies in, between
+    # strokes the one it leads into, after the last stroke the last one's
+    ref_at = np.full(n_s, mean_ref)
+    before = 0
+    for a, b in strokes:
+        ref_at[before:b] = f_ref[a:b].mean()
+        before = b
+    if strokes:
+        ref_at[before:] = f_ref[strokes[-1][0] : strokes[-1][1]].mean()
     # the run's first touch is judged by its own target (its bound); a stroke that begins inside its window
     # (the task's clock resumes at the touch) has its first touch-down after that window
     first_end = contacts[0][0] + window if contacts else 0
@@ -192,10 +202,16 @@ def metrics_for(
                         bound_at_delay_reaction_ms=1e3 * (ft.reaction + ft.delay),
                     )
             continue
-        ahead = [(sa, sb) for sa, sb in strokes if sb > a]  # the stroke this contact leads into (or the last one)
-        sa, sb = ahead[0] if ahead else (strokes[-1] if strokes else (a, a + 1))
-        ref = float(f_ref[sa:sb].mean()) if strokes else mean_ref
-        later.append({"time_s": float(t[a]), "peak_N": peak, "ratio": peak / max(ref, 1e-9), "closing_mm_s": 1e3 * v})
+        # each sample of its window over the reference of its own stroke (or, between strokes, of the stroke it
+        # leads into): a contact that runs on from a light stroke into a heavier one is not judged by the light one
+        ratios = f[a : a + window] / np.maximum(ref_at[a : a + window], 1e-9)
+        i = int(np.argmax(ratios))
+        later.append(
+            {
+                "time_s": float(t[a]), "peak_N": peak, "ratio": float(ratios[i]), "closing_mm_s": 1e3 * v,
+                "worst_time_s": float(t[a + i]), "worst_N": float(f[a + i]), "reference_N": float(ref_at[a + i]),
+            }
+        )  # fmt: skip
     worst = max(later, key=lambda c: c["ratio"]) if later else None
     i_peak = int(np.argmax(f)) if n_s else 0
     sat = np.zeros(6, dtype=np.int64) if saturation_ticks is None else np.asarray(saturation_ticks)
@@ -386,8 +402,12 @@ class _Truth:
     plate_rate: FloatArray
 
 
-def _run(a: _Application, setup: ApplySetup, progress: bool, realtime: bool) -> tuple[Log, _Truth, RunStats]:
-    """The loop, until the task's clock reaches the end of the reference (or the approach times out)."""
+def _run(
+    a: _Application, setup: ApplySetup, progress: bool, realtime: bool, out: Path | None = None
+) -> tuple[Log, _Truth, RunStats]:
+    """The loop, until the task's clock reaches the end of the reference (or the approach times out); stopped
+    before it (an emergency stop, Ctrl-C), what it recorded is kept in ``out``
+    (:func:`~itech_arm.run.timeseries.kept_on_stop`)."""
     sim, ctrl, motion = a.sim, a.controller, setup.plate
     log = Log.allocate(a.ticks)
     truth = _Truth(np.zeros((a.ticks, 3)), np.zeros(a.ticks))
@@ -398,7 +418,7 @@ def _run(a: _Application, setup: ApplySetup, progress: bool, realtime: bool) -> 
         truth.normal[k] = fixed_normal if fixed_normal is not None or sim is None else sim.plate_normal()
         truth.plate_rate[k] = motion.state(sim.t)[1] if sim is not None else 0.0
 
-    with a.opened:
+    with kept_on_stop(out, ctrl.arm, log, "apply", plate=motion.describe()), a.opened:
         stats = run(
             a.robot,
             ctrl,
@@ -593,7 +613,7 @@ def apply(
     o = prepare_out(out) if out is not None else None  # checked before the run
     learned = evenly_sampled(learned)  # (a hardware recording saved before it was put on its rate's ticks)
     a = build(arm, learned, setup, backend)
-    log, truth, stats = _run(a, setup, progress, realtime)
+    log, truth, stats = _run(a, setup, progress, realtime, o)
     m = measure(arm, a, setup, log, truth, stats, backend)
     if o is not None:
         m["files"] = write(o, arm, a, setup, log, truth, m, learned)

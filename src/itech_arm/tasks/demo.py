@@ -193,7 +193,7 @@ def demo(
         ),
         row(
             "impedance circle: RMS after 1 s", "small (Fig. 12)", m4, "impedance",
-            lambda m: f"{m['rms_error_mm']:.3f} mm (target 2 mm); in contact {100 * m['contact_fraction']:.1f}% (95%)",
+            _circle,
         ),
     ]  # fmt: skip
     if line is not None:  # the bus figures: what the line carried while each stage ran
@@ -253,10 +253,21 @@ def summary_table(d: dict[str, Any]) -> str:
             "delays a command one period, the read-write cycle (where its two exchanges fit the period) a read's "
             "tail and a write; stage 2, the application and the impedance circle are told the delays the robot "
             "measured (in the simulator's bus model stage 2 and the circle meet their targets at 100-125 Hz with a "
-            "period of delay; the application needs 200 Hz: README, issue 12 section; docs/hardware.md section 9).",
+            "period of delay; through the stack the application's first touch stays within 10 N with the "
+            "read-write cycle's 7 ms of delay, not with the FC23 cycle's 12 ms: README, issue 12 section; "
+            "docs/hardware.md section 9).",
         ]
     lines += ["", "every target met" if d["targets_met"] else "MISSED: " + "; ".join(d["missed"]), ""]
     return "\n".join(lines)  # (the "wrote FILES" line is the command's, after this table)
+
+
+def _circle(m: dict[str, Any]) -> str:
+    """The circle's row: its targets' figures after the first second, and the whole run's beside them."""
+    w = m["whole_run"]
+    return (
+        f"{m['rms_error_mm']:.3f} mm (target 2 mm); in contact {100 * m['contact_fraction']:.1f}% (95%); whole run "
+        f"{w['rms_error_mm']:.3f} mm, in contact {100 * w['contact_fraction']:.1f}%"
+    )
 
 
 def _known(value: float | None, fmt: str) -> str:
