@@ -152,15 +152,19 @@ def test_eq34_38_kernels_equal_plain(options: dict[str, object]) -> None:
 
 @pytest.mark.parametrize(
     "options",
-    [{}, {"delays": Delays(sensor=0.003, command=0.002)}, {"reference_update": "eq38"}, {"estimate_normal": True}],
-    ids=["default", "delays", "eq38", "estimated normal"],
-)
+    [
+        {}, {"delays": Delays(sensor=0.003, command=0.002)}, {"reference_update": "eq38"}, {"estimate_normal": True},
+        {"dt": 0.01, "delays": Delays(sensor=0.004, command=0.012)},
+    ],
+    ids=["default", "delays", "eq38", "estimated normal", "slow loop"],
+)  # fmt: skip
 def test_eq34_38_closed_loop_compiled_equals_plain_bit_for_bit(options: dict[str, object]) -> None:
     """In closed loop on the simulator over 1,500 ticks (touch-down, pressing, no force asked for 80 ms every
     250 ms: the position law; the observer's samples and refits, its tracker's ring grown), the compiled and the numpy
     tick give the same log, bit for bit: the whole compiled tick on the robot's own arrays (hybrid_tick_at,
     hybrid_normal_at, hybrid_finish_state_at, hybrid_log_at; with delays the commands in flight), and with the
-    normal estimated the compiled tick whose observer and normal axis stay Python."""
+    normal estimated the compiled tick whose observer and normal axis stay Python; on a slow loop (a 10 ms period,
+    12 + 4 ms of delay) the first touch let go of from its peak (ForceGains.touch_release)."""
     logs = []
     for compiled in (True, False):
         sim = _pressing()
@@ -173,12 +177,13 @@ def test_eq34_38_closed_loop_compiled_equals_plain_bit_for_bit(options: dict[str
     np.testing.assert_array_equal(a.rows, b.rows)
     np.testing.assert_array_equal(a.diagnostics, b.diagnostics)
     np.testing.assert_array_equal(ca.saturation.torque, cb.saturation.torque)
-    state = np.r_[0 : hybrid.HS_H, hybrid.HS_INFLIGHT_START : len(ca._hs)]  # (not the tick's own numbers)
+    state = np.r_[0 : hybrid.HS_H, hybrid.HS_TOUCH_PEAK : len(ca._hs)]  # (not the tick's own numbers)
     np.testing.assert_array_equal(ca._hs[state], cb._hs[state])  # the clock, the phase, the laws', the commands
     np.testing.assert_array_equal(ca.observer._ob[: surface.OB_SAMPLE_TS], cb.observer._ob[: surface.OB_SAMPLE_TS])
     assert ca.observer.ever_touched and len(ca.observer._sample_t) > 40 and ca.observer._last_fit > 0.0
     assert (ca._fast is not None) is not options.get("estimate_normal", False)  # (the path this case is about)
     assert len(ca.observer.recent._ring) > 16
+    assert (ca.touch_peak > ca.touch_force) is ("dt" in options)  # (a slow loop lets go of its first touch: its peak)
 
 
 def test_friction_rate_kernel_equals_plain() -> None:

@@ -560,24 +560,26 @@ def hybrid_actuate_chain_at(
 # Hybrid's per-tick state (``Hybrid._hs``; the attributes of the same names read and write it, :class:`_HSlot`): the
 # phase, the task's clock, the time of the previous tick (and whether there was one), the first touch's time, the
 # approach's start, the force integral, how far beyond the surface the pen looks, the compliant aim (and whether
-# there is one); the tick's own numbers (h, k, touching, S'22, f_cmd, s, y_cmd, a_n, f_s); the commands on their way
+# there is one); the tick's own numbers (h, k, touching, S'22, f_cmd, s, y_cmd, a_n, f_s); the first touch's peak
+# force (ForceGains.touch_release); the commands on their way
 # (a ring of the normal accelerations: start, count, room, then the room's floats)
 (
     HS_PHASE, HS_TASK_TIME, HS_T_PREV, HS_T_PREV_SET, HS_FIRST_TOUCH, HS_APPROACH_START, HS_FORCE_INTEGRAL,
     HS_APPROACH_EXTRA, HS_HOVER_Y, HS_HOVER_SET, HS_H, HS_K, HS_TOUCHING, HS_FORCE_MODE, HS_F_CMD, HS_S, HS_Y_CMD,
-    HS_A_N, HS_INFLIGHT_START, HS_INFLIGHT_COUNT, HS_INFLIGHT_ROOM, HS_INFLIGHT,
-) = range(22)  # fmt: skip
+    HS_A_N, HS_TOUCH_PEAK, HS_INFLIGHT_START, HS_INFLIGHT_COUNT, HS_INFLIGHT_ROOM, HS_INFLIGHT,
+) = range(23)  # fmt: skip
 # Hybrid's normal-axis parameters (``Hybrid._hn``, taken at the first tick): the control period, the reference's
 # index (t0, rate, last), the gains (ForceGains), the touch force and the first press's and touch's indices, the
 # contact (k, c, y0), the normal's position gains, the touch's braking as the loop allows it, whether the measured
-# rate brakes (FAST_LOOP), the command delay, the reference update (1: predict), Eq. 38's dead band, threshold, period
+# rate brakes (FAST_LOOP), the command delay, the reference update (1: predict), Eq. 38's dead band, threshold, period,
+# the first touch's release time (s, ForceGains.touch_release)
 (
     HN_DT, HN_T0, HN_RATE, HN_LAST, HN_THRESHOLD, HN_BRAKE_TIME, HN_TOUCH_HOLD, HN_KI, HN_INTEGRAL_LIMIT, HN_OMEGA,
     HN_ZETA, HN_TOUCH_DAMPING, HN_TOUCH_DAMPING_LOOP, HN_STOP_DECELERATION, HN_APPROACH_SPEED, HN_SEARCH_SPEED,
     HN_HOVER_OMEGA, HN_CREEP_SPEED, HN_APPROACH_TIMEOUT, HN_TOUCH_FORCE, HN_FIRST_PRESS, HN_FIRST_TOUCH, HN_K, HN_C,
     HN_Y0, HN_KP, HN_KD, HN_MEASURED_RATE, HN_COMMAND_DELAY, HN_PREDICT, HN_EPS, HN_EQ38_THRESHOLD, HN_EQ38_DT,
-    HN_PARAMETERS,
-) = range(34)  # fmt: skip
+    HN_RELEASE_TIME, HN_PARAMETERS,
+) = range(35)  # fmt: skip
 # the own block of the whole tick: hybrid_sensed_at's (0-7), the chains' J, bias and J_s (8-10), then the state,
 # the parameters, f_r, its rate, the taught height, the normal, the observer's state, Eq. 38's offset, the record
 OWN_TICK = 20
@@ -651,8 +653,15 @@ def hybrid_force_target(hs: FloatArray, hn: FloatArray, t: float, k: int, f_r: f
     """:meth:`Hybrid.force_target`: the force the law aims at (N), the integral of the force error advanced."""
     target = f_r
     since = t - hs[HS_FIRST_TOUCH]
+    release = 0.0  # N: what is left of the first touch's peak above the touch force (loops slower than FAST_LOOP)
+    if since >= 0.0 and hn[HN_MEASURED_RATE] == 0.0:
+        if since < hn[HN_TOUCH_HOLD]:
+            hs[HS_TOUCH_PEAK] = max(hs[HS_TOUCH_PEAK], f_s)
+        release = max(hs[HS_TOUCH_PEAK] - hn[HN_TOUCH_FORCE], 0.0) * math.exp(-since / hn[HN_RELEASE_TIME])
     if k < hn[HN_FIRST_PRESS] or since < hn[HN_TOUCH_HOLD]:
-        target = max(target, hn[HN_TOUCH_FORCE])
+        target = max(target, hn[HN_TOUCH_FORCE] + release)
+    else:
+        target = max(target, release)
     if since > hn[HN_BRAKE_TIME]:
         lim = hn[HN_INTEGRAL_LIMIT]
         hs[HS_FORCE_INTEGRAL] = min(max(hs[HS_FORCE_INTEGRAL] + hn[HN_KI] * (target - f_s) * h, -lim), lim)
@@ -926,6 +935,7 @@ class Hybrid(Controller):
     first_touch_time = _HSlot(HS_FIRST_TOUCH)
     approach_start = _HSlot(HS_APPROACH_START)
     force_integral = _HSlot(HS_FORCE_INTEGRAL)
+    touch_peak = _HSlot(HS_TOUCH_PEAK)  # N, the largest normal force felt in the first touch's hold
     _approach_extra = _HSlot(HS_APPROACH_EXTRA)
     _hover_y = _HSlot(HS_HOVER_Y, optional=True)
 
@@ -1412,6 +1422,7 @@ class Hybrid(Controller):
         p[HN_PREDICT] = float(self.reference_update == "predict")
         e = self.eq38
         p[HN_EPS], p[HN_EQ38_THRESHOLD], p[HN_EQ38_DT] = e.eps, e.f_threshold, e.dt
+        p[HN_RELEASE_TIME] = self._release_time
 
     def _rebias(self, force_mode: int) -> None:
         """The sensor's re-bias of :meth:`_normal_axis` (the pen free: no force expected, none felt), after the
