@@ -882,6 +882,27 @@ def test_a_later_contact_is_judged_sample_by_sample_by_the_reference_of_the_stro
     assert "later_contact_peak_ratio" in missed_targets(m)
 
 
+@pytest.mark.parametrize(
+    ("noise_um", "held_out_um", "trusted"),
+    [(10.0, 100.0, True), (10.0, 200.0, False), (100.0, 200.0, True), (100.0, 400.0, False), (200.0, 250.0, False)],
+)
+def test_the_plate_model_on_noisy_samples_is_trusted_while_it_predicts_as_well_as_it_fits(
+    noise_um: float, held_out_um: float, trusted: bool
+) -> None:
+    """The sinusoid's trust (SurfaceObserver._accept): on clean samples its held-out prediction must be within
+    max_residual (150 um) as before; on samples as noisy as the hil stack's loaded 100 Hz loop made them (70-100 um)
+    within HELD_OUT_NOISE (2.5) times its own residual, so that the right model is not dropped for the samples' noise
+    (a hil demo lost its plate model for the last letter and struck the plate at 22 N); a model that predicts far
+    worse than it fits, or samples beyond max_residual, are not trusted."""
+    rng = np.random.default_rng(3)
+    T = np.arange(0.0, 8.0, 0.01)
+    S = 0.03 * np.sin(2.0 * T) + rng.normal(0.0, noise_um * 1e-6, T.shape)
+    ob = SurfaceObserver(ContactModel(10_000.0, 100.0, 0.40), 0.01)
+    ob._accept(T, S, float(T.mean()), float(T[-1] - T[0]), 2.0, held_out_um * 1e-6, drift=False)
+    assert ob.residual == pytest.approx(noise_um * 1e-6, rel=0.15)
+    assert ob.confident is trusted
+
+
 class MeasuredOnly(Robot):
     """A robot that exposes only what the real arm measures: read, write, step (no truth channels)."""
 

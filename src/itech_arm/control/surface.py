@@ -49,6 +49,14 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 TWO_PI = 2.0 * math.pi
 DRIFT_CYCLES = 0.6  # the least part of its period over which a sinusoid is told from a drift
+# a sinusoid fitted on noisy samples is trusted while its held-out error is within this many times its own residual,
+# where that is above max_residual: through the hil stack's loaded 100 Hz FC23 loop the samples' timing made them
+# 70-100 um noisy (13-15 um before) and refits of the right sinusoid (2 rad/s, the plate's) predicted held-out
+# samples to 110-210 um; dropped at 150 um each time, the plate model was gone for the last letter, the tracker held
+# a surface 60 mm off and the pen struck the plate coming back at 75 mm/s (22 N). A wrong model predicts far worse
+# than it fits; on clean samples (residual under max_residual / HELD_OUT_NOISE = 60 um: every simulator run
+# measured) nothing changes
+HELD_OUT_NOISE = 2.5
 
 
 def _drift(T: FloatArray, tm: float, drift: bool) -> FloatArray:
@@ -853,7 +861,8 @@ class SurfaceObserver:
         contact: the identified contact.
         dt: the nominal control period (s); each :meth:`observe` uses the time actually elapsed.
         sensor_delay: how much older the force reading is than the encoders' (s).
-        max_residual: the model is trusted while it predicts held-out samples to this RMS (m).
+        max_residual: the model is trusted while it predicts held-out samples to this RMS (m), or on noisy samples
+            within ``HELD_OUT_NOISE`` times its own residual (which must stay under this).
         horizon: how long after contact the tracker's extrapolation is used (s); then the surface is held. Longer,
             up to ``max_horizon`` (s), while the extrapolation moves the surface by less than ``reach`` (m): on a
             plate at 0.5 rad/s the 2 s between two letters were 0.3 s of extrapolation and 1.7 s of a surface
@@ -1736,10 +1745,11 @@ class SurfaceObserver:
         self.residual = float(np.sqrt(np.mean(res**2)))
         self.prediction_error = pred_err
         amp = math.hypot(x[2], x[3])
-        # trust the sinusoid when it predicted held-out samples to a fraction of a millimetre, fits all of them as
-        # well, and the samples span enough of its period (or the plate barely moves)
+        # trust the sinusoid when it predicted held-out samples to a fraction of a millimetre (or, on noisy samples,
+        # within HELD_OUT_NOISE times its own residual), fits all of them as well, and the samples span enough of its
+        # period (or the plate barely moves)
         was = self.confident
-        fits = pred_err < self.max_residual and self.residual < self.max_residual
+        fits = pred_err < max(self.max_residual, HELD_OUT_NOISE * self.residual) and self.residual < self.max_residual
         seen = amp < 0.5e-3 or span * w > self.min_cycles * TWO_PI
         if fits and not seen and not self.fit_slope:  # a short arc: trusted if it pins the gaps to come
             noise = max(self.residual, self.noise_floor)
