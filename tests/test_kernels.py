@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from itech_arm import Arm
-from itech_arm.control import ComputedTorque, gains_for_bandwidth, reference_from, surface
+from itech_arm.control import ComputedTorque, gains_for_bandwidth, hybrid, reference_from, surface
 from itech_arm.control import task_space as ts_mod
 from itech_arm.control.actuation import (
     FrictionCompensation,
@@ -150,21 +150,40 @@ def test_eq34_38_kernels_equal_plain(options: dict[str, object]) -> None:
     _replay_agrees(lambda c: _hybrid(c, **options), scale_noise=0.2)
 
 
-def test_eq34_38_closed_loop_compiled_equals_plain_bit_for_bit() -> None:
-    """In closed loop on the simulator over 1,500 ticks (touch-down, pressing, the observer's first refits), the
-    compiled and the numpy tick give the same log, bit for bit."""
+@pytest.mark.parametrize(
+    "options",
+    [
+        {}, {"delays": Delays(sensor=0.003, command=0.002)}, {"reference_update": "eq38"}, {"estimate_normal": True},
+        {"dt": 0.01, "delays": Delays(sensor=0.004, command=0.012)},
+    ],
+    ids=["default", "delays", "eq38", "estimated normal", "slow loop"],
+)  # fmt: skip
+def test_eq34_38_closed_loop_compiled_equals_plain_bit_for_bit(options: dict[str, object]) -> None:
+    """In closed loop on the simulator over 1,500 ticks (touch-down, pressing, no force asked for 80 ms every
+    250 ms: the position law; the observer's samples and refits, its tracker's ring grown), the compiled and the numpy
+    tick give the same log, bit for bit: the whole compiled tick on the robot's own arrays (hybrid_tick_at,
+    hybrid_normal_at, hybrid_finish_state_at, hybrid_log_at; with delays the commands in flight), and with the
+    normal estimated the compiled tick whose observer and normal axis stay Python; on a slow loop (a 10 ms period,
+    12 + 4 ms of delay) the first touch let go of from its peak (ForceGains.touch_release)."""
     logs = []
     for compiled in (True, False):
         sim = _pressing()
         log = Log.allocate(1500)
-        ctrl = _hybrid(compiled)
+        ctrl = _hybrid(compiled, **options)
+        ctrl.observer.recent._ring = np.zeros((16, 2))  # (small: the compiled tick's ring grows, OBS_ROOM)
         run(sim, ctrl, 1500, log=log)
         logs.append((log, ctrl))
     (a, ca), (b, cb) = logs
     np.testing.assert_array_equal(a.rows, b.rows)
     np.testing.assert_array_equal(a.diagnostics, b.diagnostics)
     np.testing.assert_array_equal(ca.saturation.torque, cb.saturation.torque)
-    assert ca.observer.ever_touched
+    state = np.r_[0 : hybrid.HS_H, hybrid.HS_TOUCH_PEAK : len(ca._hs)]  # (not the tick's own numbers)
+    np.testing.assert_array_equal(ca._hs[state], cb._hs[state])  # the clock, the phase, the laws', the commands
+    np.testing.assert_array_equal(ca.observer._ob[: surface.OB_SAMPLE_TS], cb.observer._ob[: surface.OB_SAMPLE_TS])
+    assert ca.observer.ever_touched and len(ca.observer._sample_t) > 40 and ca.observer._last_fit > 0.0
+    assert (ca._fast is not None) is not options.get("estimate_normal", False)  # (the path this case is about)
+    assert len(ca.observer.recent._ring) > 16
+    assert (ca.touch_peak > ca.touch_force) is ("dt" in options)  # (a slow loop lets go of its first touch: its peak)
 
 
 def test_friction_rate_kernel_equals_plain() -> None:
@@ -202,6 +221,47 @@ def test_local_quadratic_kernels_equal_plain() -> None:
             fast.clear()
             plain.clear()
     assert len(fast._ring) > 16
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.003])
+@pytest.mark.parametrize("surprise", [math.inf, 1e-3])
+def test_the_observers_compiled_tick_equals_observe_plain(delay: float, surprise: float) -> None:
+    """SurfaceObserver's compiled tick (observer_observe, the samples, drops and refits left to Python) against
+    observe_plain on the same readings: a pen that touches a plate moving at 2 rad/s and lifts off now and then,
+    with noise on the force, the plate stopping after 4 s (a trusted model the contact contradicts, with
+    ``surprise``), a tracker ring small enough to grow, the tool's position given or not. Every state, the
+    samples, the model and the predictions (observer_predict, observer_stale, against predict and stale) equal bit
+    for bit at every tick."""
+    cm = ContactModel(10_000.0, 100.0, 0.40)
+    make = lambda c: surface.SurfaceObserver(cm, 0.001, sensor_delay=delay, surprise=surprise, compiled=c)  # noqa: E731
+    fast, plain = make(True), make(False)
+    fast.recent._ring = np.zeros((16, 2))  # (small, so that it grows)
+    rng = np.random.default_rng(21)
+    kept = [i for i in range(surface.OB_STATE) if not surface.OB_SAMPLE_TS <= i < surface.OB_SAMPLE_P + 3]
+    fitted = drops = 0
+    y_prev = 0.0
+    for k in range(7000):
+        t = k * 1e-3
+        plate = 1e-3 * math.sin(2.0 * t) if t < 4.0 else 1e-3 * math.sin(8.0)
+        pen = plate + 2.5e-4 - (3e-3 if (k % 1500) > 1300 else 0.0) * math.sin(math.pi * ((k % 1500) - 1300) / 200.0)
+        y = cm.y0 + pen
+        yd = (y - y_prev) / 1e-3 if k else 0.0
+        y_prev = y
+        f = max(cm.stiffness * (pen - plate), 0.0) + float(rng.normal(0.0, 0.02))
+        p = np.array([0.1 + 1e-3 * t, y, 0.3]) if delay else None  # (the tool's position: samples as 3-D points)
+        for ob in (fast, plain):
+            ob.observe(t, y, yd, f, p)
+        np.testing.assert_array_equal(fast._ob[kept], plain._ob[kept], err_msg=f"tick {k}")
+        assert fast.predict(t) == plain.predict(t) == surface.observer_predict(fast._ob, t), k
+        assert fast.stale(t) == plain.stale(t) == surface.observer_stale(fast._ob, t), k
+        assert fast._sample_t == plain._sample_t and fast.model == plain.model and fast.second == plain.second, k
+        assert all(np.array_equal(a, b) for a, b in zip(fast._sample_p, plain._sample_p, strict=True)), k
+        np.testing.assert_array_equal(fast.recent._st, plain.recent._st)
+        fitted += fast.confident
+        drops = fast.fallbacks
+    assert fitted > 1000 and len(fast.recent._ring) > 16  # (the model was trusted; the ring grew)
+    if surprise < math.inf:
+        assert drops > 0
 
 
 def test_held_out_error_kernel_equals_plain() -> None:
@@ -525,6 +585,40 @@ def test_the_chain_kinematics_are_pinocchios_to_the_last_bit() -> None:
                 np.testing.assert_allclose(chain.bias, bias, rtol=0, atol=1e-12)
                 np.testing.assert_array_equal(chain.bias, bias)
                 np.testing.assert_array_equal(chain.J, J)
+
+
+def test_the_chain_kinematics_of_joints_are_getframejacobians_to_the_last_bit() -> None:
+    """task_space.frame_kinematics_of_joints (what the hybrid composes from one forwardKinematics pass) against
+    the calls it replaces (computeJointJacobians, updateFramePlacements, getFrameJacobian in LOCAL_WORLD_ALIGNED
+    for the tool and the sensor, getFrameClassicalAcceleration), bit for bit; computeFrameJacobian's order
+    (frame_kinematics) is not that Jacobian to the last bit on every state, which is why it has its own kernel."""
+    rng = np.random.default_rng(12)
+    lwa = pin.LOCAL_WORLD_ALIGNED
+    differ = 0
+    for payload in (0.0, 0.4):
+        model = ARM.dynamics.model_with_payload(payload)
+        data, ref = model.createData(), model.createData()
+        for name in ("tool", "ft_sensor"):
+            f = model.getFrameId(name)
+            chain = ts_mod.Chain.of(model, data, f)
+            assert chain is not None and chain.n == 6
+            for _ in range(300):
+                q, qd = rng.uniform(-3.0, 3.0, 6), rng.uniform(-6.0, 6.0, 6)
+                pin.forwardKinematics(model, data, q, qd, np.zeros(6))
+                ts_mod.frame_kinematics(chain.address, chain.n, False)
+                other = chain.J.copy()
+                chain.J[:] = np.nan
+                ts_mod.frame_kinematics_of_joints(chain.address, chain.n, True)
+                pin.forwardKinematics(model, ref, q, qd, np.zeros(6))
+                pin.computeJointJacobians(model, ref)
+                pin.updateFramePlacements(model, ref)
+                J = pin.getFrameJacobian(model, ref, f, lwa)
+                np.testing.assert_array_equal(chain.J, J)
+                np.testing.assert_array_equal(chain.rotation, ref.oMf[f].rotation)
+                np.testing.assert_array_equal(chain.translation, ref.oMf[f].translation)
+                np.testing.assert_array_equal(chain.bias, pin.getFrameClassicalAcceleration(model, ref, f, lwa).vector)
+                differ += not np.array_equal(other, J)
+    assert differ > 0  # (the two orders round differently somewhere: the test tells them apart)
 
 
 def test_a_model_that_is_not_a_serial_revolute_chain_keeps_pinocchios_calls() -> None:
