@@ -85,8 +85,11 @@ def accepted_watchdog(hz: float) -> float:
 
 CARRIED_FRACTION = 0.5  # a task is refused when the bus carries less than this fraction of its control rate
 # the read-write cycle is used where its two exchanges (the read, then the write) take at most this fraction of
-# the control period, the rest left to the controller (a late tick is made up by the next); else the fc23 cycle
-READ_WRITE_SHARE = 0.9
+# the control period (a late tick is made up by the next); else the fc23 cycle. Through the hil stack at 100 Hz
+# (stop 28) the applies on read-write (7 ms from state to action) met every target in four of five (the fifth, at
+# load 2-4: a 10.5 N first touch), those on fc23 (12 ms) in none of seven (first touches 10.3-12.9 N, below the
+# least peak at that reaction); at 0.9 the held exchanges' 9-10 ms sent seven applies of twelve to fc23
+READ_WRITE_SHARE = 1.0
 CYCLE_CHOICES = ("auto", "read-write", "fc23")
 DELAY_CHOICES = ("measured", "none")
 HELD_CYCLES = 8  # hold cycles the bus check looks at before the move (at most HELD_S)
