@@ -399,3 +399,37 @@ def test_a_run_stopped_in_its_loop_keeps_what_it_recorded(
     assert len(data) == 500 and data["t"][-1] == pytest.approx(0.499, abs=1e-6)
     assert np.isfinite(data["q1"]).all()
     assert not (out / "metrics.json").exists()
+
+
+def test_sigterm_stops_a_run_as_ctrl_c_does_and_keeps_what_it_recorded(tmp_path: Path) -> None:
+    """A real SIGTERM (a service manager's stop, `timeout`) to a running `itech-arm impedance --realtime`: taken
+    as Ctrl-C, the loop's ticks kept (stopped.json, timeseries.csv), exit 130 and the line saying where; Python's
+    default would end the process at once, nothing kept and nothing held."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "circle"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    cmd = [sys.executable, "-m", "itech_arm.cli.main", "impedance", "--plate", "still", "--duration", "30",
+           "--realtime", "--out", str(out)]  # fmt: skip
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
+    try:
+        # the progress bar's first report (stderr) says the loop runs: read until it shows
+        deadline = time.monotonic() + 240.0
+        seen = ""
+        while "impedance (still plate)" not in seen and time.monotonic() < deadline and p.poll() is None:
+            seen += p.stderr.read(1) if p.stderr else ""
+        assert "impedance (still plate)" in seen, seen[-500:]
+        time.sleep(1.0)  # a second of the paced loop
+        p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 130, err[-500:]
+    assert "interrupted: the ticks recorded until then are kept in" in err
+    stopped = json.loads((out / "stopped.json").read_text())
+    assert stopped["stopped"] == "KeyboardInterrupt" and stopped["ticks"] > 100
+    assert not (out / "metrics.json").exists()

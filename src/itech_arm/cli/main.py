@@ -12,9 +12,11 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import signal
 import sys
+import threading
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -104,8 +106,34 @@ def _kept(exc: BaseException) -> str:
     return f"{files[0].parent}/ ({', '.join(f.name for f in files)})" if files else ""
 
 
+def _terminated(signum: int, frame: Any) -> None:
+    """SIGTERM (a service manager, a container's stop, ``timeout``) taken as Ctrl-C: the robot's context holds the
+    arm, a stopped loop keeps its ticks, every process the command started is stopped, exit 130. Python's default
+    ends the process at once: no hold, nothing kept, the hil stack's files left behind."""
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """:func:`_terminated` as the SIGTERM handler while a command runs (the main thread only), the previous one
+    after."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code (see :mod:`itech_arm.cli.common`)."""
+    with _sigterm_as_interrupt():
+        return _main(argv)
+
+
+def _main(argv: Sequence[str] | None) -> int:
     # The arm's matrices are 6x6 and a study's workers are processes: OpenBLAS's thread pool only costs start-up
     # (0.1 s of numpy's 0.3 s import here) and oversubscribes the cores. Set before numpy is first imported; a
     # value the user set wins.
