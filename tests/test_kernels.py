@@ -10,7 +10,8 @@ the loop's fused path the same log as its step-by-step path.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -552,13 +553,10 @@ def test_the_controllers_kernels_run_as_plain_python_without_the_jit() -> None:
     np.testing.assert_allclose(out[1], out[0], rtol=0, atol=1e-12 * max(1.0, float(np.abs(out[0]).max())))
 
 
-def test_the_chain_kinematics_are_pinocchios_to_the_last_bit() -> None:
-    """task_space.chain_forward and frame_kinematics (what stage 1 and 2 compose from one Pinocchio pass) against
-    the calls they replace, on random states of the arm with and without a payload, for the tool and the sensor:
-    the placements of forwardKinematics and updateFramePlacement, computeFrameJacobian in LOCAL_WORLD_ALIGNED,
-    getFrameClassicalAcceleration there at qdd = 0: to 1e-12, and here bit for bit (Eigen's order of sums)."""
-    rng = np.random.default_rng(11)
-    lwa = pin.LOCAL_WORLD_ALIGNED
+def _chain_cases(seed: int) -> Iterator[tuple[Any, Any, Any, int, Any, np.ndarray, np.ndarray]]:
+    """The chain tests' cases: the arm with and without a payload, its tool's and its sensor's frame ``f`` (their
+    chain on ``data``; ``ref``, a second data for Pinocchio's own calls), 300 random states ``q``, ``qd`` each."""
+    rng = np.random.default_rng(seed)
     for payload in (0.0, 0.4):
         model = ARM.dynamics.model_with_payload(payload)
         data, ref = model.createData(), model.createData()
@@ -567,24 +565,33 @@ def test_the_chain_kinematics_are_pinocchios_to_the_last_bit() -> None:
             chain = ts_mod.Chain.of(model, data, f)
             assert chain is not None and chain.n == 6
             for _ in range(300):
-                q, qd = rng.uniform(-3.0, 3.0, 6), rng.uniform(-6.0, 6.0, 6)
-                pin.computeGeneralizedGravity(model, data, q)  # (leaves the joints' local placements only)
-                ts_mod.chain_forward(chain.address, chain.n)
-                ts_mod.frame_kinematics(chain.address, chain.n, False)
-                J = pin.computeFrameJacobian(model, ref, q, f, lwa)
-                for k in range(1, 7):
-                    np.testing.assert_array_equal(data.oMi[k].homogeneous, ref.oMi[k].homogeneous)
-                np.testing.assert_array_equal(chain.rotation, ref.oMf[f].rotation)
-                np.testing.assert_array_equal(chain.translation, ref.oMf[f].translation)
-                np.testing.assert_allclose(chain.J, J, rtol=0, atol=1e-12)
-                np.testing.assert_array_equal(chain.J, J)
-                pin.forwardKinematics(model, data, q, qd, np.zeros(6))
-                ts_mod.frame_kinematics(chain.address, chain.n, True)
-                pin.forwardKinematics(model, ref, q, qd, np.zeros(6))
-                bias = pin.getFrameClassicalAcceleration(model, ref, f, lwa).vector
-                np.testing.assert_allclose(chain.bias, bias, rtol=0, atol=1e-12)
-                np.testing.assert_array_equal(chain.bias, bias)
-                np.testing.assert_array_equal(chain.J, J)
+                yield model, data, ref, f, chain, rng.uniform(-3.0, 3.0, 6), rng.uniform(-6.0, 6.0, 6)
+
+
+def test_the_chain_kinematics_are_pinocchios_to_the_last_bit() -> None:
+    """task_space.chain_forward and frame_kinematics (what stage 1 and 2 compose from one Pinocchio pass) against
+    the calls they replace, on random states of the arm with and without a payload, for the tool and the sensor:
+    the placements of forwardKinematics and updateFramePlacement, computeFrameJacobian in LOCAL_WORLD_ALIGNED,
+    getFrameClassicalAcceleration there at qdd = 0: to 1e-12, and here bit for bit (Eigen's order of sums)."""
+    lwa = pin.LOCAL_WORLD_ALIGNED
+    for model, data, ref, f, chain, q, qd in _chain_cases(11):
+        pin.computeGeneralizedGravity(model, data, q)  # (leaves the joints' local placements only)
+        ts_mod.chain_forward(chain.address, chain.n)
+        ts_mod.frame_kinematics(chain.address, chain.n, False)
+        J = pin.computeFrameJacobian(model, ref, q, f, lwa)
+        for k in range(1, 7):
+            np.testing.assert_array_equal(data.oMi[k].homogeneous, ref.oMi[k].homogeneous)
+        np.testing.assert_array_equal(chain.rotation, ref.oMf[f].rotation)
+        np.testing.assert_array_equal(chain.translation, ref.oMf[f].translation)
+        np.testing.assert_allclose(chain.J, J, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(chain.J, J)
+        pin.forwardKinematics(model, data, q, qd, np.zeros(6))
+        ts_mod.frame_kinematics(chain.address, chain.n, True)
+        pin.forwardKinematics(model, ref, q, qd, np.zeros(6))
+        bias = pin.getFrameClassicalAcceleration(model, ref, f, lwa).vector
+        np.testing.assert_allclose(chain.bias, bias, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(chain.bias, bias)
+        np.testing.assert_array_equal(chain.J, J)
 
 
 def test_the_chain_kinematics_of_joints_are_getframejacobians_to_the_last_bit() -> None:
@@ -592,32 +599,23 @@ def test_the_chain_kinematics_of_joints_are_getframejacobians_to_the_last_bit() 
     the calls it replaces (computeJointJacobians, updateFramePlacements, getFrameJacobian in LOCAL_WORLD_ALIGNED
     for the tool and the sensor, getFrameClassicalAcceleration), bit for bit; computeFrameJacobian's order
     (frame_kinematics) is not that Jacobian to the last bit on every state, which is why it has its own kernel."""
-    rng = np.random.default_rng(12)
     lwa = pin.LOCAL_WORLD_ALIGNED
     differ = 0
-    for payload in (0.0, 0.4):
-        model = ARM.dynamics.model_with_payload(payload)
-        data, ref = model.createData(), model.createData()
-        for name in ("tool", "ft_sensor"):
-            f = model.getFrameId(name)
-            chain = ts_mod.Chain.of(model, data, f)
-            assert chain is not None and chain.n == 6
-            for _ in range(300):
-                q, qd = rng.uniform(-3.0, 3.0, 6), rng.uniform(-6.0, 6.0, 6)
-                pin.forwardKinematics(model, data, q, qd, np.zeros(6))
-                ts_mod.frame_kinematics(chain.address, chain.n, False)
-                other = chain.J.copy()
-                chain.J[:] = np.nan
-                ts_mod.frame_kinematics_of_joints(chain.address, chain.n, True)
-                pin.forwardKinematics(model, ref, q, qd, np.zeros(6))
-                pin.computeJointJacobians(model, ref)
-                pin.updateFramePlacements(model, ref)
-                J = pin.getFrameJacobian(model, ref, f, lwa)
-                np.testing.assert_array_equal(chain.J, J)
-                np.testing.assert_array_equal(chain.rotation, ref.oMf[f].rotation)
-                np.testing.assert_array_equal(chain.translation, ref.oMf[f].translation)
-                np.testing.assert_array_equal(chain.bias, pin.getFrameClassicalAcceleration(model, ref, f, lwa).vector)
-                differ += not np.array_equal(other, J)
+    for model, data, ref, f, chain, q, qd in _chain_cases(12):
+        pin.forwardKinematics(model, data, q, qd, np.zeros(6))
+        ts_mod.frame_kinematics(chain.address, chain.n, False)
+        other = chain.J.copy()
+        chain.J[:] = np.nan
+        ts_mod.frame_kinematics_of_joints(chain.address, chain.n, True)
+        pin.forwardKinematics(model, ref, q, qd, np.zeros(6))
+        pin.computeJointJacobians(model, ref)
+        pin.updateFramePlacements(model, ref)
+        J = pin.getFrameJacobian(model, ref, f, lwa)
+        np.testing.assert_array_equal(chain.J, J)
+        np.testing.assert_array_equal(chain.rotation, ref.oMf[f].rotation)
+        np.testing.assert_array_equal(chain.translation, ref.oMf[f].translation)
+        np.testing.assert_array_equal(chain.bias, pin.getFrameClassicalAcceleration(model, ref, f, lwa).vector)
+        differ += not np.array_equal(other, J)
     assert differ > 0  # (the two orders round differently somewhere: the test tells them apart)
 
 
