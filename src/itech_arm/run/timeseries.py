@@ -94,6 +94,7 @@ def kept_on_stop(out: Path | None, arm: Arm, log: Log, command: str, **params: A
     ['stopped.json', 'timeseries.csv']
     >>> import json; json.loads((d / "stopped.json").read_text())["ticks"]
     3
+    >>> import shutil; shutil.rmtree(d)
     """
     try:
         yield
