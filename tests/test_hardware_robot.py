@@ -22,6 +22,7 @@ from itech_arm.hardware import (
     EmergencyStopError,
     HardwareError,
     HardwareRobot,
+    LoopStarvedError,
     NetFTEmulator,
     SafetyRegisterError,
     open_robot,
@@ -165,6 +166,42 @@ def test_nan_command_trips_the_emergency_stop(ln: Line) -> None:
         assert not r.estopped
         r.write(Command.position(r.read().q))
         r.step()
+
+
+class Late(Controller):
+    """Holds the arm where it is, ``late`` s late every tick (a loop the machine starves: a controller that is
+    slow, or a process descheduled)."""
+
+    def __init__(self, late: float) -> None:
+        self.late = late
+        self.q: np.ndarray | None = None
+
+    def update(self, state: State) -> Command:
+        if self.q is None:
+            self.q = state.q.copy()
+        time.sleep(self.late)
+        return Command.position(self.q)
+
+
+def test_a_starved_loop_trips_the_emergency_stop_and_a_loop_at_its_rate_does_not(ln: Line) -> None:
+    """A 100 Hz loop asked to carry at least 50 cycles/s: held at its rate for 1.5 s it runs on; starved to
+    about 25 cycles/s (every tick 40 ms late) it is stopped within the half-second window, the drives quick-stopped,
+    before its controller could drive the arm on gains that assume a period it no longer has."""
+    with robot(ln, dt=0.01, min_rate=50.0) as r:
+        log = run_for(r, Late(0.0), 1.5)
+        assert not r.estopped and len(log.t) == 150
+        t0 = time.monotonic()
+        with pytest.raises(LoopStarvedError, match=r"carried \d+ cycles/s over the last 0.5 s, under the 50"):
+            run_for(r, Late(0.04), 3.0)
+        took = time.monotonic() - t0
+        assert r.estopped and "starved" in (r.estop_reason or "")
+        assert 0.5 <= took < 1.0, took  # one window (and a tick or two), not the loop's 3 s
+        r.step()
+        states = [regmap.Statusword.state_of(s) for s in r._status]
+        assert all(s == regmap.State.QUICK_STOP_ACTIVE for s in states), states
+        r.reset_estop()
+        run_for(r, Late(0.0), 0.6)  # the next loop counts its rate from its own first step
+        assert not r.estopped
 
 
 def test_drive_fault_stops_everything(ln: Line) -> None:

@@ -25,6 +25,7 @@ from itech_arm.hardware.robot import (
     EmergencyStopError,
     HardwareError,
     HardwareRobot,
+    LoopStarvedError,
     SafetyRegisterError,
     open_robot,
 )
@@ -35,6 +36,7 @@ __all__ = [
     "EmergencyStopError",
     "HardwareError",
     "HardwareRobot",
+    "LoopStarvedError",
     "MdportBadRequestError",
     "MdportBusyError",
     "MdportClient",

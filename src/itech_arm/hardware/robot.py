@@ -42,6 +42,10 @@ feedforward), ``VELOCITY`` and ``VELOCITY_OPEN_LOOP`` cyclic speed (modes 9 and 
   mdport unreachable, or a safety register that changed under the robot trigger the software **emergency
   stop**: a quick stop to every drive at once, then quick stop in every later cycle until :meth:`reset_estop`;
   the controller's command is ignored meanwhile, and the error is raised from ``step()``.
+* a running control loop that carries fewer than ``min_rate`` cycles per second over the last ``rate_window``
+  seconds (the machine or the bus starving it) triggers the emergency stop too (:class:`LoopStarvedError`): its
+  controller's gains assume the control period, and a loop run at a fraction of its rate can diverge before the
+  speed check sees it.
 * the safety registers (limits, watchdog, scalings, home offset) of every drive are read back at least once a
   second, one drive per cycle, and compared with what :meth:`configure` read.
 * each drive's own watchdog stops it (and its brake holds it) if the cycles stop coming; each cycle's request
@@ -63,6 +67,7 @@ without one it is zero.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import threading
 import time
@@ -127,6 +132,10 @@ class DriveFaultError(HardwareError):
 
 class EmergencyStopError(HardwareError):
     """The software emergency stop tripped (the message says why)."""
+
+
+class LoopStarvedError(EmergencyStopError):
+    """The emergency stop for a control loop that ran too few cycles per second (``HardwareRobot.min_rate``)."""
 
 
 class SafetyRegisterError(EmergencyStopError):
@@ -225,6 +234,10 @@ class HardwareRobot(Robot):
             (the Keler drives' 2 ms [ASSUMED]; the hil stack's drive loops run at 500 Hz).
         sensor_lag: the wrist sensor's own delay (s) before its records leave it (its low-pass filter's lag:
             about 1 / (2 pi f) for a first-order filter at f Hz), added to the age of each reading.
+        min_rate: the fewest control cycles per second a running loop may carry over the last ``rate_window`` s
+            before the emergency stop (0: no check; :func:`~itech_arm.run.backend.open_robot` asks half the
+            control rate, as it does of the bus before the arm moves).
+        rate_window: the span over which ``min_rate`` is counted (s), from a loop's first step on.
     """
 
     def __init__(
@@ -248,6 +261,8 @@ class HardwareRobot(Robot):
         cycle: str = "read-write",
         drive_period: float = 0.002,
         sensor_lag: float = 0.0,
+        min_rate: float = 0.0,
+        rate_window: float = 0.5,
     ) -> None:
         if cycle not in CYCLES:
             raise ValueError(f"the cycle must be one of {', '.join(CYCLES)}, got {cycle!r}")
@@ -260,6 +275,15 @@ class HardwareRobot(Robot):
         self._restore_priority: Callable[[], None] | None = None
         if not 0.0005 <= dt <= 1.0:
             raise ValueError(f"control period must be within 0.5 ms .. 1 s, got {dt}")
+        if not (0.0 <= min_rate <= 1.0 / dt and 0.0 < rate_window <= 10.0):
+            raise ValueError(
+                f"the least carried rate must be 0..{1.0 / dt:g} cycles/s (the control rate) and its window "
+                f"0..10 s, got {min_rate:g} and {rate_window:g}"
+            )
+        self.min_rate = min_rate
+        self.rate_window = rate_window
+        self._loop_steps: collections.deque[float] = collections.deque()  # this loop's recent steps (monotonic s)
+        self._loop_since: float | None = None  # when this loop's first step came (monotonic s)
         if len(devices) != 6 or len(set(devices)) != 6 or any(not 1 <= d <= 247 for d in devices):
             raise ValueError(f"devices must be 6 distinct ids in 1..247, got {list(devices)}")
         if not 0 < velocity_scale <= 1.0:
@@ -514,6 +538,8 @@ class HardwareRobot(Robot):
         with self._lock:
             if self._holding:
                 self._holding = False
+                self._loop_steps.clear()  # a new loop: its rate is counted from its own first step
+                self._loop_since = None
                 self._written = False  # the loop's first step sends a command, whether or not it wrote one
                 self._last_position = None  # the loop's first position step: one period's worth
                 if self._held_at is not None:  # the next tick is due one period after the holder's last cycle
@@ -791,6 +817,25 @@ class HardwareRobot(Robot):
             fresh_sent = self.cycle == "read-write" and self._written and self.estop_reason is None
             self._written = False
             self._cycle("read" if fresh_sent else "fc23")
+        if self.min_rate > 0.0 and self.estop_reason is None:
+            self._check_rate(time.monotonic())
+
+    def _check_rate(self, now: float) -> None:
+        """The loop's carried rate: the steps of the last ``rate_window`` s against ``min_rate``, once the loop
+        has run that long."""
+        steps = self._loop_steps
+        steps.append(now)
+        if self._loop_since is None:
+            self._loop_since = now
+        while steps[0] < now - self.rate_window:
+            steps.popleft()
+        if now - self._loop_since >= self.rate_window and len(steps) < self.min_rate * self.rate_window:
+            carried = len(steps) / self.rate_window
+            self.estop(
+                f"the control loop carried {carried:.0f} cycles/s over the last {self.rate_window:g} s, under the "
+                f"{self.min_rate:.0f} its {1.0 / self.dt:g} Hz controller needs (the machine or the bus starved it)"
+            )
+            raise LoopStarvedError(f"emergency stop: {self.estop_reason}")
 
     def _cycle(self, kind: str = "fc23") -> None:
         """One exchange with every drive (the caller holds the bus lock), ``kind`` "fc23" (the pending command,

@@ -493,7 +493,8 @@ def _open_hardware(
         extra: dict[str, Any] = {} if bus_timeout is None else {"bus_timeout": bus_timeout}
         robot = open_hardware(
             backend.mdport, arm, dt=1.0 / hz, wrench_source=ft, watchdog=accepted_watchdog(hz),
-            cycle="fc23" if backend.cycle == "fc23" else "read-write", sensor_lag=sensor_lag, **extra,
+            cycle="fc23" if backend.cycle == "fc23" else "read-write", sensor_lag=sensor_lag,
+            min_rate=CARRIED_FRACTION * hz, **extra,
         )  # fmt: skip
     except BaseException:
         if ft is not None:
