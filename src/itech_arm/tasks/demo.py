@@ -254,7 +254,9 @@ def summary_table(d: dict[str, Any]) -> str:
             "tail and a write; stage 2, the application and the impedance circle are told the delays the robot "
             "measured (in the simulator's bus model stage 2 and the circle meet their targets at 100-125 Hz with a "
             "period of delay; through the stack the application's first touch stays within 10 N with the "
-            "read-write cycle's 7 ms of delay, not with the FC23 cycle's 12 ms: README, issue 12 section; "
+            "read-write cycle's 7 ms of delay, not with the FC23 cycle's 12 ms, and only where the plate meets "
+            "the pen at about 40 mm/s, as this demo's does: over the plate's phases the first touch peaks at "
+            "10-22 N at 100 Hz, 8-17 N at 250 Hz and 5-11 N at 1 kHz: README, issue 12 section; "
             "docs/hardware.md section 9).",
         ]
     lines += ["", "every target met" if d["targets_met"] else "MISSED: " + "; ".join(d["missed"]), ""]
@@ -315,10 +317,14 @@ def _first_touch(m: dict[str, Any]) -> str:
     ft = m["first_touch"]
     if not ft["touched"]:
         return "never touched the plate"
-    return (
+    out = (
         f"{ft['peak_N']:.1f} N at {ft['closing_speed_mm_s']:.0f} mm/s, bound {ft['bound_N']:.1f} N "
         f"(target 10 N, 1.5x bound)"
     )
+    late, reaction = ft.get("bound_at_delay_N"), ft.get("bound_at_delay_reaction_ms", 0.0)
+    if late is not None and reaction > ft.get("bound_reaction_ms", 0.0) + 0.5:  # a loop with delays beyond its period
+        out += f"; with the loop's {reaction:.0f} ms reaction, braking at once peaks at {late:.1f} N"
+    return out
 
 
 def _picture(arm: Arm, o: Path) -> Path:
