@@ -195,20 +195,21 @@ def eq28_tick_at(t: float, own: int) -> None:
     eq28_torque(tau, p, buf, ints(b, 8))
 
 
-def _eq28_tick_c(t: float, own: int) -> None:
+def _eq28_tick_c(t: float, own: int) -> int:
     eq28_tick_at(t, own)
+    return 0  # (the tick is done: nothing left to Python)
 
 
 @functools.cache
 def eq28_tick_address() -> int:
-    """The address of :func:`eq28_tick_at` compiled as a C function ``void (double t, int64 own)`` (numba's
+    """The address of :func:`eq28_tick_at` compiled as a C function ``int64 (double t, int64 own)`` (numba's
     ``cfunc``, cached on disk like the kernels), for the simulator's compiled loop over a block of ticks
     (:func:`~itech_arm.sim.stepping.ticks_from`); 0 under ``NUMBA_DISABLE_JIT=1`` (no compiled code to call)."""
     from numba import cfunc, config, types
 
     if getattr(config, "DISABLE_JIT", False):
         return 0
-    compiled: Any = cfunc(types.void(types.float64, types.int64), cache=True)(_eq28_tick_c)
+    compiled: Any = cfunc(types.int64(types.float64, types.int64), cache=True)(_eq28_tick_c)
     return int(compiled.address)
 
 
@@ -324,11 +325,12 @@ class ComputedTorque(Controller):
         torque_eq28(tau, own_torque)  # eq28_torque
         return self._command
 
-    def compiled_tick(self, q: FloatArray, qd: FloatArray) -> tuple[int, int, Command] | None:
+    def compiled_tick(self, q: FloatArray, qd: FloatArray) -> tuple[int, int, Command, None] | None:
         """This controller's whole tick as compiled code a backend's own compiled loop may call instead of
         :meth:`update` (``SimRobot.run_ticks``, :func:`~itech_arm.sim.stepping.ticks_from`): ``(function, own,
-        command)``, the address of the C function ``void (double t, int64 own)`` (:func:`eq28_tick_address`), its
-        argument (the block of :func:`eq28_tick_at`) and the command it writes, when the tick on the state
+        command, None)``, the address of the C function ``int64 (double t, int64 own)`` (:func:`eq28_tick_address`:
+        always 0, the tick done; no Python to finish it, the None), its argument (the block of
+        :func:`eq28_tick_at`) and the command it writes, when the tick on the state
         arrays ``q`` and ``qd`` (the backend's own, read in place each tick) is the native one (Pinocchio's C++
         RNEA: the first :meth:`update` on those arrays set it up); else None. Calling the function at the state's
         time is :meth:`update` on that state, bit for bit."""
@@ -336,7 +338,7 @@ class ComputedTorque(Controller):
         if tick is None or q is not tick[0] or qd is not tick[1]:
             return None
         function = eq28_tick_address()
-        return (function, tick[3], tick[4]) if function else None
+        return (function, tick[3], tick[4], None) if function else None
 
     def _typed_state(self, q: FloatArray, qd: FloatArray) -> tuple[FloatArray, FloatArray]:
         """The state's arrays as the kernels' typed entries take them (:func:`~itech_arm.compiled.vector`), kept

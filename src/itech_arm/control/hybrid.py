@@ -62,8 +62,9 @@ stroke begins.
 from __future__ import annotations
 
 import enum
+import functools
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -105,6 +106,7 @@ from itech_arm.control.surface import (
     observer_stale,
 )
 from itech_arm.control.task_space import Stage2Gains, TaskSpace
+from itech_arm.dynamics.native import NativeRnea, call_forward_kinematics, call_rnea, native_rnea
 from itech_arm.kinematics.encoders import rate_resolution
 from itech_arm.robot import Command, Controller, Mode, State, diagnostics
 
@@ -834,6 +836,74 @@ def hybrid_finish_state_at(pressing: bool, own: int) -> bool:
     return hybrid_finish_at(floats(b, OWN_TICK + 2), floats(b, OWN_TICK), pressing, own)
 
 
+# --- the whole tick on Pinocchio's C++ (itech_arm.dynamics.native), for the simulator's compiled block of ticks -------
+# the native tick's block: its integers (below), the state's q and qd, the joint accelerations (qdd), Pinocchio's
+# data.tau, the native forward kinematics' outputs (NativeRnea.outputs of the Python data), the re-bias offset in use,
+# and the tick's control slots (NT_*)
+NI_OWN, NI_TOOL, NI_SENSOR, NI_OBSERVER, NI_KINEMATICS, NI_RNEA, NI_HANDLE, NI_INTS = range(8)
+# the control slots: the re-bias offset in use (1) or none (0), a re-bias object (1) or none, its free stretch's
+# ticks (SensorRebias._since), then what the tick left to Python: the tick's time, hybrid_tick_at's result, why
+NT_USE_OFFSET, NT_REBIAS, NT_REBIAS_SINCE, NT_T, NT_SELECTED, NT_STATUS, NT_SLOTS = range(7)
+# why the native tick stopped (its result; 0: the tick is done): the observer needs Python (its lists, a refit, its
+# ring: hybrid_tick_at's flags), a joint was clipped (then Python's _achieved and hybrid_log_at), the re-bias is due
+NATIVE_OBSERVER, NATIVE_CLIPPED, NATIVE_REBIAS = 1, 2, 3
+
+
+@kernel
+def hybrid_native_tick_at(t: float, own: int) -> int:
+    """:meth:`Hybrid.update`'s whole compiled tick in one call, Pinocchio's C++ included (no Python between):
+    ``pinocchio::forwardKinematics(q, qd, 0)`` (:func:`~itech_arm.dynamics.native.call_forward_kinematics`, its
+    joints' placements copied into the Python data the chains read), :func:`hybrid_tick_at` (the clock, the frames'
+    kinematics, Eq. 30, 33, the contact wrench, the observer's tick, the phase, Eq. 36-38, the normal axis's law,
+    Eq. 34-35 and 31's joint acceleration), ``pinocchio::rnea(q, qd, qdd)`` into ``data.tau``
+    (:func:`~itech_arm.dynamics.native.call_rnea`: D qdd + C qd + g) and :func:`hybrid_finish_state_at` (the contact
+    force compensated, the friction feedforward, the limits, the commands in flight, the record). ``own``: the block
+    of ``NI_*`` integers, q, qd, qdd, ``data.tau``, the outputs' addresses, the re-bias offset, the ``NT_*`` slots.
+
+    Returns 0 when the tick is done; else it leaves the rest to :meth:`Hybrid._native_resume` (``NATIVE_*``, also in
+    the slots with the tick's time and :func:`hybrid_tick_at`'s result): the observer's Python first (nothing after
+    it done), a joint clipped (the torque written; what the pen will do and the record left), or the sensor's
+    re-bias (the pen free, or a free stretch's end: everything else done; it changes only the next tick's offset)."""
+    b = block_at(own, 8)
+    a = ints(b, 0)
+    q, qd, qdd, tau, out = floats(b, 1), floats(b, 2), floats(b, 3), floats(b, 4), ints(b, 5)
+    offset, slot = floats(b, 6), floats(b, 7)
+    handle = a[NI_HANDLE]
+    call_forward_kinematics(a[NI_KINEMATICS], handle, q.ctypes.data, qd.ctypes.data, out.ctypes.data)
+    whole = a[NI_OWN]
+    selected = hybrid_tick_at(t, offset, slot[NT_USE_OFFSET] != 0.0, whole, a[NI_TOOL], a[NI_SENSOR], a[NI_OBSERVER])
+    slot[NT_T], slot[NT_SELECTED] = t, selected
+    if selected > 3:
+        slot[NT_STATUS] = NATIVE_OBSERVER
+        return NATIVE_OBSERVER
+    call_rnea(a[NI_RNEA], handle, q.ctypes.data, qd.ctypes.data, qdd.ctypes.data, tau.ctypes.data)
+    if hybrid_finish_state_at(selected > 1, whole):
+        slot[NT_STATUS] = NATIVE_CLIPPED
+        return NATIVE_CLIPPED
+    if slot[NT_REBIAS] != 0.0 and ((selected & 1) == 0 or slot[NT_REBIAS_SINCE] != 0.0):
+        slot[NT_STATUS] = NATIVE_REBIAS
+        return NATIVE_REBIAS
+    slot[NT_STATUS] = 0.0
+    return 0
+
+
+def _hybrid_native_tick_c(t: float, own: int) -> int:
+    return hybrid_native_tick_at(t, own)  # type: ignore[no-any-return]
+
+
+@functools.cache
+def hybrid_native_tick_address() -> int:
+    """The address of :func:`hybrid_native_tick_at` compiled as a C function ``int64 (double t, int64 own)``
+    (numba's ``cfunc``, cached on disk like the kernels), for the simulator's compiled loop over a block of ticks
+    (:func:`~itech_arm.sim.stepping.ticks_from`); 0 under ``NUMBA_DISABLE_JIT=1`` (no compiled code to call)."""
+    from numba import cfunc, config, types
+
+    if getattr(config, "DISABLE_JIT", False):
+        return 0
+    compiled: Any = cfunc(types.int64(types.float64, types.int64), cache=True)(_hybrid_native_tick_c)
+    return int(compiled.address)
+
+
 _PHASES = (Phase.HOVER, Phase.APPROACH, Phase.CONTACT)
 
 
@@ -921,6 +991,10 @@ class Hybrid(Controller):
             with the frames' kinematics composed from one Pinocchio pass and the surface observer's tick compiled;
             with the normal estimated, the algebra alone (:func:`hybrid_sensed`, :func:`hybrid_acceleration`,
             :func:`hybrid_actuate`). False runs the numpy it is tested against (:meth:`update_plain`).
+        native: on a backend's own arrays, the whole tick in one kernel calling Pinocchio's C++ ``forwardKinematics``
+            and ``rnea`` (:func:`hybrid_native_tick_at`, :mod:`itech_arm.dynamics.native`), which the simulator
+            runs inside its own compiled block of ticks (:meth:`compiled_tick`); where that library cannot be had
+            (one warning says why), or False, the same tick with ``pin.forwardKinematics`` and ``pin.rnea``.
 
     Diagnostics per tick (:attr:`diagnostics`): ``reference_index`` (the reference sample in use), ``phase``
     (:class:`Phase`), ``force_mode`` (S'22 of Eq. 37), ``f_measured`` (the normal force from the wrist sensor, N),
@@ -967,6 +1041,7 @@ class Hybrid(Controller):
         rebias: bool = True,
         dt: float | None = None,
         compiled: bool = True,
+        native: bool = True,
     ) -> None:
         if reference_update not in ("predict", "eq38"):
             raise ValueError(f"the reference update must be 'predict' or 'eq38', got {reference_update!r}")
@@ -1044,6 +1119,15 @@ class Hybrid(Controller):
         self._own_state: Block | None = None
         self._qd_typed: FloatArray | None = None
         self._wrench_typed: FloatArray | None = None
+        # the whole tick on Pinocchio's C++ (hybrid_native_tick_at: set up at the backend's first own-array tick)
+        self._use_native = native and compiled
+        self._native: NativeRnea | None = None
+        self._native_tick: tuple[Any, ...] | None = None  # (qd, wrench, q, the kernel's entry, its block's address)
+        self._native_block: Block | None = None
+        self._native_ints = np.zeros(NI_INTS, dtype=np.int64)
+        self._nslot = np.zeros(NT_SLOTS)  # the native tick's control slots (NT_*)
+        self._noffset = np.zeros(6)  # the re-bias offset the native tick takes (N, Nm; NT_USE_OFFSET: in use)
+        self._offset_seen: FloatArray | None = None  # (the re-bias's offset array _noffset was copied from)
         self.force_integral = 0.0  # N
         self._approach_extra = 0.0  # m, how far beyond the predicted surface the pen looks for an unfelt stroke
         self._hover_y = None  # m, the normal position aimed at while the plate is unknown
@@ -1114,6 +1198,14 @@ class Hybrid(Controller):
         return bool(self.task_time >= float(self.reference.t[-1]))
 
     def update(self, state: State) -> Command:
+        nt = self._native_tick
+        if nt is not None and state.qd is nt[0] and state.wrench is nt[1] and state.q is nt[2]:  # one call
+            rebias = self.rebias
+            if rebias is not None and rebias.offset is not self._offset_seen:  # (set from outside the tick)
+                self._sync_rebias()
+            if nt[3](state.t, nt[4]):  # hybrid_native_tick_at; non-zero: the rest of the tick is Python's
+                return self._native_resume()
+            return self._command
         fast = self._fast
         if fast is not None and state.qd is fast[0] and state.wrench is fast[1]:  # the loop's path (own arrays)
             _, _, tick, normal, finish, fk, rnea, m, d, zero, qdd, ts, own, tool, sensor = fast
@@ -1135,6 +1227,8 @@ class Hybrid(Controller):
             rnea(m, d, q, qd, qdd)  # D qdd + C qd + g: the model's dynamics (pin.rnea)
             if finish(selected > 1, own):  # hybrid_finish_state_at; clipped: what the pen will do along n
                 self._whole[3](self._hs[HS_A_N] + self._achieved(self._out - self._wanted, self.normal), own)
+            if self._use_native and self._native_tick is None:  # (the next tick on these arrays: one call)
+                self._native_setup(q)
             return self._command
         if not self.compiled:
             return self.update_plain(state)
@@ -1433,6 +1527,96 @@ class Hybrid(Controller):
         change = rebias.observe(free, self._FS if free else self._F)
         if change is not None and self.estimate_normal:  # the readings' line moves with the zero
             self.force_line.shift(self.task_space.sensor_rotation() @ change[:3])
+        if self._native_tick is not None:
+            self._sync_rebias()
+
+    # --- the whole tick on Pinocchio's C++ ------------------------------------------------------------------
+    def compiled_tick(self, q: FloatArray, qd: FloatArray) -> tuple[int, int, Command, Callable[[], Command]] | None:
+        """This controller's whole tick as compiled code a backend's own compiled loop may call instead of
+        :meth:`update` (``SimRobot.run_ticks``, :func:`~itech_arm.sim.stepping.ticks_from`): ``(function, own,
+        command, resume)``, the address of the C function ``int64 (double t, int64 own)``
+        (:func:`hybrid_native_tick_address`), its argument (the block of :func:`hybrid_native_tick_at`), the
+        command it writes, and what finishes a tick it left to Python (non-zero result: the observer's lists and
+        refits, a clipped joint, the re-bias), when the tick on the state arrays ``q`` and ``qd`` (the backend's
+        own) is the native one (the first :meth:`update` on those arrays after the loop's path set it up); else
+        None. Calling the function at the state's time, then ``resume()`` if it returned non-zero, is
+        :meth:`update` on that state, bit for bit."""
+        nt = self._native_tick
+        if nt is None or qd is not nt[0] or q is not nt[2]:
+            return None
+        function = hybrid_native_tick_address()
+        return (function, nt[4], self._command, self._native_resume) if function else None
+
+    def _native_setup(self, q: FloatArray) -> None:
+        """The native tick (:func:`hybrid_native_tick_at`) on the loop's path's arrays and ``q``: Pinocchio's C++
+        on a copy of the task space's model (:func:`~itech_arm.dynamics.native.native_rnea`; None, one warning:
+        the tick stays on Pinocchio's binding), its block packed by address."""
+        fast = self._fast
+        assert fast is not None and self._own_state is not None
+        if type(q) is not np.ndarray or q.dtype != np.float64 or q.shape != (6,) or not q.flags.c_contiguous:
+            self._use_native = False
+            return
+        ts = self.task_space
+        native = native_rnea(ts.model)
+        if native is None:
+            self._use_native = False
+            return
+        self._native = native
+        ts.q, ts.qd = q, fast[0]  # (the same arrays every tick: _achieved's q)
+        a = self._native_ints
+        a[NI_OWN], a[NI_TOOL], a[NI_SENSOR], a[NI_OBSERVER] = fast[12], fast[13], fast[14], self.observer._address
+        a[NI_KINEMATICS], a[NI_RNEA], a[NI_HANDLE] = native.kinematics, native.function, native.handle
+        self._native_block = Block(
+            a, q, fast[0], self._qdd, ts.data.tau, native.outputs(ts.data), self._noffset, self._nslot
+        )
+        from numba import types
+
+        tick = entry(hybrid_native_tick_at, types.float64, types.int64)
+        self._native_tick = (fast[0], fast[1], q, tick, self._native_block.address)
+        self._sync_rebias()
+
+    def _sync_rebias(self) -> None:
+        """The re-bias's state as the native tick reads it (``NT_*``, ``_noffset``): whether there is one, its free
+        stretch's ticks, its offset (in use once it measured one)."""
+        rebias, slot = self.rebias, self._nslot
+        if rebias is None:
+            slot[NT_REBIAS] = slot[NT_USE_OFFSET] = 0.0
+            return
+        slot[NT_REBIAS], slot[NT_REBIAS_SINCE] = 1.0, float(rebias._since)
+        if rebias.moments:
+            self._noffset[:] = rebias.offset
+            slot[NT_USE_OFFSET] = 1.0
+        else:
+            slot[NT_USE_OFFSET] = 0.0
+        self._offset_seen = rebias.offset
+
+    def _native_resume(self) -> Command:
+        """The rest of a tick :func:`hybrid_native_tick_at` left to Python (``NT_STATUS``), in :meth:`update`'s
+        order: the observer's Python (its lists, a refit, its ring) then the normal axis if it needs it, RNEA
+        (``pin.rnea``, the same bits as Pinocchio's C++) and the torque; what the pen will do along the normal when
+        a joint was clipped, and the record; the sensor's re-bias. Returns the command."""
+        slot = self._nslot
+        status, t, selected = int(slot[NT_STATUS]), float(slot[NT_T]), int(slot[NT_SELECTED])
+        fast = self._fast
+        assert fast is not None
+        normal, finish, rnea, m, d = fast[3], fast[4], fast[6], fast[7], fast[8]
+        qdd, ts, own = fast[10], fast[11], fast[12]
+        clipped = status == NATIVE_CLIPPED
+        if status == NATIVE_OBSERVER:
+            flags = selected >> 2
+            f_s, y, yd = self._hbuf[HB_SCALARS : HB_SCALARS + 3].tolist()
+            ob = self.observer
+            ob.after_tick(flags, t, y, yd, f_s, ts.x[:3])
+            self._native_ints[NI_OBSERVER] = ob._address  # (a grown ring: its arrays elsewhere)
+            selected = normal(t, own) if flags & (OBS_FIT | OBS_ROOM) else selected & 3  # (hybrid_normal_at)
+            rnea(m, d, ts.q, ts.qd, qdd)  # D qdd + C qd + g: the model's dynamics (pin.rnea)
+            clipped = finish(selected > 1, own)  # hybrid_finish_state_at
+        if clipped:  # what the pen will do along n, then the record (hybrid_log_at)
+            self._whole[3](self._hs[HS_A_N] + self._achieved(self._out - self._wanted, self.normal), own)
+        rebias = self.rebias
+        if rebias is not None and (not selected & 1 or rebias._since):
+            self._rebias(selected & 1)
+        return self._command
 
     # --- the laws -----------------------------------------------------------------------------------------
     def position_law(

@@ -673,12 +673,16 @@ class SimRobot(Robot):
         # a controller whose whole tick is compiled code (ComputedTorque.compiled_tick) runs with the physics in
         # one compiled call per block of ticks (stepping.ticks_from), once its first update set that tick up
         compiled_tick = getattr(getattr(update, "__self__", None), "compiled_tick", None)
+        pending: Command | None = None  # (a tick the controller's compiled tick left to its Python to finish)
         try:
             while n > 0:
                 typed, where, q, qd, w, _ = loop.path or self._path()
                 typed_command = loop.command
                 while n > 0:
-                    command = update(state)
+                    if pending is None:
+                        command = update(state)
+                    else:
+                        command, pending = pending, None
                     n -= 1
                     if command is typed_command:
                         t1 = typed(t, where)  # (stepping.tick_from, as in tick)
@@ -696,7 +700,10 @@ class SimRobot(Robot):
                                 if done:
                                     t = float(self._buf[stepping.T])
                                     state = _state(State, (t, q, qd, w))
-                                if status > 0:  # (the last tick done wants the blocks drawn ahead refilled)
+                                if status == stepping.CONTROL:  # (the controller's Python finishes that tick)
+                                    assert block[3] is not None
+                                    pending = block[3]()
+                                elif status > 0:  # (the last tick done wants the blocks drawn ahead refilled)
                                     loop.t = t
                                     self._refill(status)
                                 elif status < 0:  # (the command of the tick after them refused: tick says why)

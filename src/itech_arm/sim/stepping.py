@@ -64,8 +64,10 @@ MODEL, DATA, QPOS, QVEL, SENSORDATA, CTRL, NQ, NV, NSENSOR, NU = range(10)
 DRIVE_Q, DRIVE_V, TILT_Q, TILT_V, SUBSTEPS, PLATE, NOISE, SENSING, BUF, NBUF, SATURATED = range(10, 21)
 LOG, LOG_N, LOG_K, DIAG, DIAG_ROWS, DIAG_N = range(21, 27)
 # for tick_from: the command's torques (address, stride in floats) and what the last call could not say in its
-# return value (the tick's refill flags, or -1: the command was refused).
+# return value (the tick's refill flags, or -1: the command was refused; ticks_from's CONTROL: the controller's
+# compiled tick left the rest of its tick to Python).
 TAU, TAU_STRIDE, STATUS, WHERE = range(27, 31)
+CONTROL = -2
 # what advance() asks for before the next step
 REFILL_PLATE, REFILL_NOISE, REFILL_SENSING = 1, 2, 4
 
@@ -446,21 +448,20 @@ def typed_tick_from() -> Any:
 
 
 def _call_control(typingctx: Any, function: Any, t: Any, own: Any) -> Any:
-    """``call_control(function, t, own)``: the C function ``void f(double t, int64 own)`` at address ``function``
-    (a controller's compiled tick, :func:`ticks_from`'s callee), called from compiled code. The address is an
-    argument, not a constant of the code: the caller stays cacheable."""
+    """``call_control(function, t, own)``: the C function ``int64 f(double t, int64 own)`` at address ``function``
+    (a controller's compiled tick, :func:`ticks_from`'s callee), called from compiled code; its result (0: the
+    tick is done). The address is an argument, not a constant of the code: the caller stays cacheable."""
     if not all(isinstance(x, (types.Integer, types.Float)) for x in (function, t, own)):
         return None
 
     def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
         from llvmlite import ir
 
-        fnty = ir.FunctionType(ir.VoidType(), [ir.DoubleType(), ir.IntType(64)])
+        fnty = ir.FunctionType(ir.IntType(64), [ir.DoubleType(), ir.IntType(64)])
         f, tt, o = (context.cast(builder, x, a, b) for x, a, b in zip(args, signature.args, _CONTROL_ARGS, strict=True))
-        builder.call(builder.inttoptr(f, fnty.as_pointer()), [tt, o])
-        return context.get_dummy_value()
+        return builder.call(builder.inttoptr(f, fnty.as_pointer()), [tt, o])
 
-    return types.none(function, t, own), codegen
+    return types.int64(function, t, own), codegen
 
 
 _CONTROL_ARGS = (types.intp, types.float64, types.int64)
@@ -471,17 +472,21 @@ call_control: Any = intrinsic(_call_control)
 def ticks_from(t_now: float, where_address: int, control: int, own: int, n: int) -> int:
     """``n`` control periods of a controller whose tick is compiled too, in one call: before each, the
     controller's tick at the state's time (:func:`call_control` on ``control``, the address of a C function
-    ``void (double t, int64 own)``: it reads the robot's state arrays and writes the command the robot's ``where``
-    block points at, ``where[TAU]``), then :func:`tick_from`. The run's loop (``SimRobot.run_ticks``) with no
-    Python between two physics steps. Returns the ticks done; ``where[STATUS]`` 0, or, when it stopped early, what
-    :func:`tick_from` said: the blocks to refill (the last tick was done and is counted) or -1 (the last command
-    was refused: not applied, not counted; the controller's tick for it ran). The time after the ticks done is
+    ``int64 (double t, int64 own)``: it reads the robot's state arrays and writes the command the robot's
+    ``where`` block points at, ``where[TAU]``; it returns 0 when its tick is done), then :func:`tick_from`. The
+    run's loop (``SimRobot.run_ticks``) with no Python between two physics steps. Returns the ticks done;
+    ``where[STATUS]`` 0, or, when it stopped early, what :func:`tick_from` said: the blocks to refill (the last tick
+    was done and is counted) or -1 (the last command was refused: not applied, not counted; the controller's tick
+    for it ran), or :data:`CONTROL` when the controller's tick returned non-zero (it left the rest of that tick to
+    Python: the controller's own to finish, then the robot's tick; not counted). The time after the ticks done is
     the record's (``buf[T]``)."""
     where = carray(at_int(where_address), WHERE)
     where[STATUS] = 0
     t = t_now
     for k in range(n):
-        call_control(control, t, own)
+        if call_control(control, t, own) != 0:
+            where[STATUS] = CONTROL
+            return k
         t1 = tick_from(t, where_address)
         if t1 != t1:
             return k + 1 if where[STATUS] > 0 else k

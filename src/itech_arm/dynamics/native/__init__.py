@@ -40,7 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 SOURCE = Path(__file__).with_name("rnea.cpp")
-ABI = 1  # itech_rnea_abi() of the library this module speaks to
+ABI = 2  # itech_rnea_abi() of the library this module speaks to
 FLAGS = (
     "-O2", "-DNDEBUG", "-std=c++17", "-shared", "-fPIC", "-fvisibility=hidden", "-Wno-deprecated-declarations",
     # (the compile definitions of Pinocchio's own CMake target, as the wheel's pinocchioTargets.cmake gives them)
@@ -184,6 +184,8 @@ def library() -> ctypes.CDLL:
         getattr(lib, name).argtypes = [ctypes.c_void_p]
     lib.itech_rnea.restype = None
     lib.itech_rnea.argtypes = [ctypes.c_void_p] * 5
+    lib.itech_forward_kinematics.restype = None
+    lib.itech_forward_kinematics.argtypes = [ctypes.c_void_p] * 4
     _LIB = lib
     return lib
 
@@ -204,6 +206,9 @@ class NativeRnea:
         """The model and data in the library (an address)."""
         self.function: int = int(ctypes.cast(lib.itech_rnea, ctypes.c_void_p).value or 0)
         """``itech_rnea(handle, q, v, a, tau)``'s address."""
+        self.kinematics: int = int(ctypes.cast(lib.itech_forward_kinematics, ctypes.c_void_p).value or 0)
+        """``itech_forward_kinematics(handle, q, v, out)``'s address (:meth:`forward_kinematics`)."""
+        self.njoints = int(model.njoints)
         self.nq = int(lib.itech_rnea_nq(handle))
         self.nv = int(lib.itech_rnea_nv(handle))
         if (self.nq, self.nv) != (model.nq, model.nv):
@@ -217,6 +222,32 @@ class NativeRnea:
         tau = np.empty(self.nv)
         self._lib.itech_rnea(self.handle, q.ctypes.data, v.ctypes.data, a.ctypes.data, tau.ctypes.data)
         return tau
+
+    def outputs(self, data: Any) -> NDArray[np.int64]:
+        """The table of addresses :meth:`forward_kinematics` (and a kernel's
+        :func:`~itech_arm.dynamics.native.call_forward_kinematics`) copies its results to: the views of a Python
+        ``pinocchio.Data`` of the same model (``liMi``, ``oMi`` rotation and translation, ``v``, ``a`` linear and
+        angular, for each joint 1 .. njoints - 1). The addresses live as long as ``data`` does."""
+        if len(data.oMi) != self.njoints:
+            raise ValueError(f"expected the data of a model of {self.njoints} joints, got {len(data.oMi)}")
+        views = []
+        for k in range(1, self.njoints):
+            views += [data.liMi[k].rotation, data.liMi[k].translation, data.oMi[k].rotation, data.oMi[k].translation]
+            views += [data.v[k].linear, data.v[k].angular, data.a[k].linear, data.a[k].angular]
+        for x in views:  # (Pinocchio's own memory, column-major: what the C side writes)
+            if x.dtype != np.float64 or not x.flags.f_contiguous:
+                raise TypeError("expected views of the data's Eigen arrays")
+        return np.array([x.ctypes.data for x in views], dtype=np.int64)
+
+    def forward_kinematics(self, q: FloatArray, v: FloatArray, out: NDArray[np.int64]) -> None:
+        """``pinocchio::forwardKinematics(q, v, 0)`` (q rad, v rad/s) on this object's own data, its joints'
+        placements, velocities and accelerations copied to the addresses ``out`` (:meth:`outputs` of a Python
+        data: it then holds what ``pin.forwardKinematics`` would have left in those arrays)."""
+        q, v = (np.ascontiguousarray(x, dtype=np.float64) for x in (q, v))
+        if q.shape != (self.nq,) or v.shape != (self.nv,) or out.shape != (8 * (self.njoints - 1),):
+            raise ValueError(f"expected q ({self.nq},), v ({self.nv},) and {8 * (self.njoints - 1)} addresses")
+        out = np.ascontiguousarray(out, dtype=np.int64)
+        self._lib.itech_forward_kinematics(self.handle, q.ctypes.data, v.ctypes.data, out.ctypes.data)
 
     def __del__(self) -> None:
         handle, self.handle = getattr(self, "handle", 0), 0
@@ -241,6 +272,9 @@ def native_rnea(model: Any) -> NativeRnea | None:
         return None
 
 
-from itech_arm.dynamics.native.call import call_rnea  # noqa: E402  (numba's side)
+from itech_arm.dynamics.native.call import call_forward_kinematics, call_rnea  # noqa: E402  (numba's side)
 
-__all__ = ["NativeRnea", "NativeUnavailableError", "build", "cache_dir", "call_rnea", "library", "native_rnea"]
+__all__ = [
+    "NativeRnea", "NativeUnavailableError", "build", "cache_dir", "call_forward_kinematics", "call_rnea", "library",
+    "native_rnea",
+]  # fmt: skip
