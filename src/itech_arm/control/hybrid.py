@@ -1128,6 +1128,7 @@ class Hybrid(Controller):
         self._nslot = np.zeros(NT_SLOTS)  # the native tick's control slots (NT_*)
         self._noffset = np.zeros(6)  # the re-bias offset the native tick takes (N, Nm; NT_USE_OFFSET: in use)
         self._offset_seen: FloatArray | None = None  # (the re-bias's offset array _noffset was copied from)
+        self._observer_address = 0  # (the observer's block the native tick works on)
         self.force_integral = 0.0  # N
         self._approach_extra = 0.0  # m, how far beyond the predicted surface the pen looks for an unfelt stroke
         self._hover_y = None  # m, the normal position aimed at while the plate is unknown
@@ -1203,6 +1204,8 @@ class Hybrid(Controller):
             rebias = self.rebias
             if rebias is not None and rebias.offset is not self._offset_seen:  # (set from outside the tick)
                 self._sync_rebias()
+            if self.observer._address != self._observer_address:  # (its arrays packed again: a new normal)
+                self._native_ints[NI_OBSERVER] = self._observer_address = self.observer._address
             if nt[3](state.t, nt[4]):  # hybrid_native_tick_at; non-zero: the rest of the tick is Python's
                 return self._native_resume()
             return self._command
@@ -1541,9 +1544,14 @@ class Hybrid(Controller):
         own) is the native one (the first :meth:`update` on those arrays after the loop's path set it up); else
         None. Calling the function at the state's time, then ``resume()`` if it returned non-zero, is
         :meth:`update` on that state, bit for bit."""
+        fast = self._fast
+        if self._native_tick is None and self._use_native and fast is not None and qd is fast[0]:
+            self._native_setup(q)  # (the loop's path set up: the next ticks on these arrays in one call)
         nt = self._native_tick
         if nt is None or qd is not nt[0] or q is not nt[2]:
             return None
+        if self.observer._address != self._observer_address:  # (its arrays packed again: a new normal)
+            self._native_ints[NI_OBSERVER] = self._observer_address = self.observer._address
         function = hybrid_native_tick_address()
         return (function, nt[4], self._command, self._native_resume) if function else None
 
@@ -1564,7 +1572,8 @@ class Hybrid(Controller):
         self._native = native
         ts.q, ts.qd = q, fast[0]  # (the same arrays every tick: _achieved's q)
         a = self._native_ints
-        a[NI_OWN], a[NI_TOOL], a[NI_SENSOR], a[NI_OBSERVER] = fast[12], fast[13], fast[14], self.observer._address
+        self._observer_address = self.observer._address
+        a[NI_OWN], a[NI_TOOL], a[NI_SENSOR], a[NI_OBSERVER] = fast[12], fast[13], fast[14], self._observer_address
         a[NI_KINEMATICS], a[NI_RNEA], a[NI_HANDLE] = native.kinematics, native.function, native.handle
         self._native_block = Block(
             a, q, fast[0], self._qdd, ts.data.tau, native.outputs(ts.data), self._noffset, self._nslot
@@ -1607,7 +1616,7 @@ class Hybrid(Controller):
             f_s, y, yd = self._hbuf[HB_SCALARS : HB_SCALARS + 3].tolist()
             ob = self.observer
             ob.after_tick(flags, t, y, yd, f_s, ts.x[:3])
-            self._native_ints[NI_OBSERVER] = ob._address  # (a grown ring: its arrays elsewhere)
+            self._native_ints[NI_OBSERVER] = self._observer_address = ob._address  # (a grown ring: elsewhere)
             selected = normal(t, own) if flags & (OBS_FIT | OBS_ROOM) else selected & 3  # (hybrid_normal_at)
             rnea(m, d, ts.q, ts.qd, qdd)  # D qdd + C qd + g: the model's dynamics (pin.rnea)
             clipped = finish(selected > 1, own)  # hybrid_finish_state_at

@@ -562,10 +562,17 @@ OB_SWING = OB_MODEL + 6
 OB_SECOND_SET, OB_SECOND, OB_SWING2 = OB_MODEL + 7, OB_MODEL + 8, OB_MODEL + 11
 OB_SAMPLE_EVERY, OB_MAX_RESIDUAL, OB_SAMPLE_TS, OB_SAMPLE_P = OB_MODEL + 12, OB_MODEL + 13, OB_MODEL + 14, OB_MODEL + 15
 OB_STATE = OB_SAMPLE_P + 3
+# after the state (the compiled observer's own, not observe_plain's): the samples kept by the kernel and not yet in
+# Python's lists (their count, then PENDING rows of the sample's time and point: OB_SAMPLE_TS, OB_SAMPLE_P), and how
+# many samples there are, the lists' and those together (a refit is only asked for with 5 or more)
+PENDING = 64
+OB_PENDING, OB_SAMPLES, OB_PENDING_ROWS = OB_STATE, OB_STATE + 1, OB_STATE + 2
+OB_SIZE = OB_PENDING_ROWS + 4 * PENDING
 # what observer_observe leaves to Python (bits of its result): a trusted model dropped (its samples to forget), a
 # surface sample to keep (OB_SAMPLE_TS, its point OB_SAMPLE_P; the model's online residual taken), a refit due (if
 # there are samples enough), the tracker's ring full (nothing done: grow it and call again)
 OBS_DROP, OBS_SAMPLE, OBS_FIT, OBS_ROOM = 1, 2, 4, 8
+# (OBS_SAMPLE: the kernel's rows of samples are full, for Python's lists; a refit due only with samples enough)
 HISTORY = 4096  # the encoders' history (t, y, yd) kept for the sensor's delay
 
 
@@ -680,6 +687,22 @@ def observer_drop(ob: FloatArray) -> None:
     ob[OB_ONLINE_RESIDUAL] = 0.0
     ob[OB_LAST_FIT] = -math.inf
     ob[OB_SECOND_SET] = 0.0
+    ob[OB_PENDING] = ob[OB_SAMPLES] = 0.0  # (the samples not yet in Python's lists are forgotten with them)
+
+
+@kernel
+def observer_keep(ob: FloatArray) -> bool:
+    """The sample :func:`observer_sample` just took (``OB_SAMPLE_TS``, ``OB_SAMPLE_P``) kept in the observer's own
+    rows (``OB_PENDING_ROWS``) until Python moves them into its lists (:meth:`SurfaceObserver._flush`, in that
+    order: the same samples as appending each at its tick). True when the rows are full (``OBS_SAMPLE``)."""
+    k = int(ob[OB_PENDING])
+    row = OB_PENDING_ROWS + 4 * k
+    ob[row] = ob[OB_SAMPLE_TS]
+    for i in range(3):
+        ob[row + 1 + i] = ob[OB_SAMPLE_P + i]
+    ob[OB_PENDING] = k + 1
+    ob[OB_SAMPLES] += 1.0
+    return k + 1 >= PENDING
 
 
 @kernel
@@ -802,8 +825,9 @@ def observer_observe(
         quiet = abs(f_rate) < ob[OB_MAX_FORCE_RATE]  # quasi-static: the spring-damper inversion holds
         settled = ts - ob[OB_CONTACT_SINCE_S] > ob[OB_SETTLE]
         if settled and f > ob[OB_F_SAMPLE] and quiet and ts >= ob[OB_NEXT_SAMPLE]:
-            observer_sample(ob, ts, surface, y, p, use_p, n)  # (the lists' appends: Python's)
-            flags |= OBS_SAMPLE
+            observer_sample(ob, ts, surface, y, p, use_p, n)
+            if observer_keep(ob):  # (the lists' appends: Python's, when its rows are full or it runs)
+                flags |= OBS_SAMPLE
     else:
         if confident and y_s - y0 - observer_predict_raw(ob, ts)[0] > surprise:
             observer_drop(ob)  # no force where the trusted model has the pen pressing: the plate is not there
@@ -816,8 +840,8 @@ def observer_observe(
         ob[OB_PEN] = ob[OB_PEN_RATE] = 0.0
     ob[OB_TRK_S], ob[OB_TRK_V], ob[OB_TRK_A] = trk_s, trk_v, trk_a
     every = ob[OB_REFIT_EVERY] * (2.5 if ob[OB_CONFIDENT] != 0.0 else 1.0)
-    if ob[OB_TOUCHING] != 0.0 and t - ob[OB_LAST_FIT] >= every:
-        flags |= OBS_FIT  # (refit only while touching; Python's if there are samples enough)
+    if ob[OB_TOUCHING] != 0.0 and t - ob[OB_LAST_FIT] >= every and ob[OB_SAMPLES] >= 5.0:
+        flags |= OBS_FIT  # (refit only while touching, with samples enough: Python's)
     return flags
 
 
@@ -1073,7 +1097,7 @@ class SurfaceObserver:
         surprise: float = math.inf,
         compiled: bool = True,
     ) -> None:
-        self._ob = np.zeros(OB_STATE)  # the per-tick state (OB_*: the attributes of the class's _Slot)
+        self._ob = np.zeros(OB_SIZE)  # the per-tick state (OB_*: the attributes of the class's _Slot)
         self._obm: Any = self._ob.data  # (a memoryview: its items read as Python floats)
         self.c = contact
         self.surprise = surprise
@@ -1128,10 +1152,10 @@ class SurfaceObserver:
         self._history: deque[tuple[float, float, float]] = deque(maxlen=HISTORY)  # (observe_plain's)
         self._ob[OB_WINDOW], self._ob[OB_QSPAN] = self.recent.window, self.recent.quadratic_span
         self._ob[OB_QMIN] = self.recent.min_samples
-        # the samples and the model
-        self._sample_t: list[float] = []
-        self._sample_p: list[FloatArray] = []
-        self._sample_n: list[FloatArray] = []
+        # the samples (and those the compiled tick kept, moved in at any access: _flush) and the model
+        self._samples_t: list[float] = []
+        self._samples_p: list[FloatArray] = []
+        self._samples_n: list[FloatArray] = []
         self._next_sample = -math.inf
         self._last_fit = -math.inf
         self.normal = np.asarray(contact.normal, dtype=np.float64).copy()
@@ -1198,26 +1222,63 @@ class SurfaceObserver:
         self._block = Block(self._ob, self._hist, self._hix, r._st, r._ring, r._ix, r._out, self.normal)
         self._address = self._block.address
 
+    @property
+    def _sample_t(self) -> list[float]:
+        """The surface samples' times (s, the force's own), oldest first (those the compiled tick kept moved in)."""
+        if self._obm[OB_PENDING]:
+            self._flush()
+        return self._samples_t
+
+    @property
+    def _sample_p(self) -> list[FloatArray]:
+        """The surface samples' points (m, frame 0), as :attr:`_sample_t`."""
+        if self._obm[OB_PENDING]:
+            self._flush()
+        return self._samples_p
+
+    @property
+    def _sample_n(self) -> list[FloatArray]:
+        """The normal each surface sample was taken under (the observer's :attr:`normal` then), as
+        :attr:`_sample_t`."""
+        if self._obm[OB_PENDING]:
+            self._flush()
+        return self._samples_n
+
+    def _flush(self) -> None:
+        """The samples the compiled tick kept (:func:`observer_keep`) appended to the lists, in their order, as
+        each tick's append did: the time as a float, a copy of the point, the normal in use (the same since: a new
+        one flushes first, :meth:`set_normal`)."""
+        ob = self._ob
+        k = int(ob[OB_PENDING])
+        rows = ob[OB_PENDING_ROWS : OB_PENDING_ROWS + 4 * k].reshape(k, 4)
+        times = rows[:, 0].tolist()
+        n = self.normal
+        for i in range(k):
+            self._samples_t.append(times[i])
+            self._samples_p.append(rows[i, 1:4].copy())
+            self._samples_n.append(n)
+        ob[OB_PENDING] = 0.0
+
     def after_tick(self, flags: int, t: float, y: float, yd: float, f: float, p: FloatArray | None) -> None:
         """What the compiled tick left to Python (``flags``, ``OBS_*``): the ring grown (then the tick run), a
-        dropped model's samples forgotten, a surface sample kept, a refit (as :meth:`observe_plain` orders them)."""
+        dropped model's samples forgotten, the samples it kept moved into the lists, a refit (as
+        :meth:`observe_plain` orders them)."""
         if flags & OBS_ROOM:
             self.recent.grow()
             self._pack()
             q = self.normal if p is None else np.asarray(p, dtype=np.float64)
             flags = self._observe(self._address, t, y, yd, f, q, p is not None)
-        if flags & OBS_DROP:
-            self._sample_t.clear()
-            self._sample_p.clear()
-            self._sample_n.clear()
+        if flags & OBS_DROP:  # (the samples the kernel kept before the drop are forgotten already: observer_drop)
+            self._samples_t.clear()
+            self._samples_p.clear()
+            self._samples_n.clear()
             self.horizon_std = math.inf
-        if flags & OBS_SAMPLE:  # (observer_sample: the point, the model's online residual)
-            self._sample_t.append(self._obm[OB_SAMPLE_TS])
-            self._sample_p.append(self._ob[OB_SAMPLE_P : OB_SAMPLE_P + 3].copy())
-            self._sample_n.append(self.normal)
-        if flags & OBS_FIT and len(self._sample_t) >= 5:  # (touching, and due)
+        if self._obm[OB_PENDING]:  # (observer_keep: the points, the model's online residual taken)
+            self._flush()
+        if flags & OBS_FIT and len(self._samples_t) >= 5:  # (touching, and due)
             self._fit(t - self.sensor_delay)
             self._last_fit = t
+        self._ob[OB_SAMPLES] = len(self._samples_t)  # (a refit forgets the oldest)
 
     def observe_plain(self, t: float, y: float, yd: float, f: float, p: FloatArray | None = None) -> None:
         """:meth:`observe` in Python."""
@@ -1318,9 +1379,10 @@ class SurfaceObserver:
         self.online_residual = 0.0
         self._last_fit = -math.inf
         self.second = None
-        self._sample_t.clear()
-        self._sample_p.clear()
-        self._sample_n.clear()
+        self._samples_t.clear()
+        self._samples_p.clear()
+        self._samples_n.clear()
+        self._ob[OB_PENDING] = self._ob[OB_SAMPLES] = 0.0
         self.horizon_std = math.inf
 
     def _filter(self, s: float, v: float, a: float, h: float, surface: float | None) -> tuple[float, float, float]:
@@ -1343,6 +1405,8 @@ class SurfaceObserver:
     def set_normal(self, n: FloatArray) -> None:
         """The normal the controller now uses (unit, frame 0): samples taken under a different one are dropped
         from the fit when it has turned by more than ``normal_tolerance``."""
+        if self._obm[OB_PENDING]:  # (the samples kept so far were taken under the previous normal)
+            self._flush()
         self.normal = np.asarray(n, dtype=np.float64).copy()
         if self._block is not None:  # (the compiled tick's block holds the normal)
             self._pack()
@@ -1475,15 +1539,16 @@ class SurfaceObserver:
                 self._last_fit = -math.inf
 
     def _fit(self, t: float) -> None:
-        while self._sample_t and self._sample_t[0] < t - self.window:
-            self._sample_t.pop(0)
-            self._sample_p.pop(0)
-            self._sample_n.pop(0)
+        st, sp, sn = self._sample_t, self._sample_p, self._sample_n
+        while st and st[0] < t - self.window:
+            st.pop(0)
+            sp.pop(0)
+            sn.pop(0)
         n = self.normal
         cos_limit = math.cos(math.radians(self.normal_tolerance))
         under: dict[int, bool] = {}  # per normal the samples were taken under (one array for many samples)
         keep = []  # the samples taken under this normal
-        for i, m in enumerate(self._sample_n):
+        for i, m in enumerate(sn):
             ok = under.get(id(m))
             if ok is None:
                 ok = under[id(m)] = float(m @ n) >= cos_limit
@@ -1492,8 +1557,8 @@ class SurfaceObserver:
         if len(keep) < 5:
             self.confident = False
             return
-        T = np.array([self._sample_t[i] for i in keep])
-        X = np.array([self._sample_p[i] for i in keep]) - self.pivot
+        T = np.array([st[i] for i in keep])
+        X = np.array([sp[i] for i in keep]) - self.pivot
         S = X @ n + self._pivot_height
         span = float(T[-1] - T[0])
         if span < 1.0 or len(T) < 40:
