@@ -200,7 +200,7 @@ def test_friction_rate_kernel_equals_plain() -> None:
         n = rng.normal(size=3)
         n /= np.linalg.norm(n)
         a_n = float(rng.normal(0.0, 5.0))
-        friction_rate(qd, ctrl.task_space.J, n, a_n, ctrl._reaction, out)
+        friction_rate(qd, ctrl.task_space.J, n, a_n, ctrl._reaction, out, ctrl._hbuf)
         np.testing.assert_allclose(out, ctrl._friction_rate(qd, 1, n, a_n), rtol=0, atol=1e-12)
 
 

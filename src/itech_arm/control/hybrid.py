@@ -75,7 +75,7 @@ from numpy.typing import ArrayLike, NDArray
 from itech_arm.addressed import Block, block_at, floats, fmatrix, ints, rows
 from itech_arm.arm import Arm
 from itech_arm.compiled import array, entry, kernel, vector
-from itech_arm.control import task_space
+from itech_arm.control import lapack, task_space
 from itech_arm.control.actuation import (
     ACTUATION,
     FC,
@@ -313,8 +313,16 @@ PHASE_HOVER, PHASE_APPROACH, PHASE_CONTACT = int(Phase.HOVER), int(Phase.APPROAC
 
 # --- the compiled tick ------------------------------------------------------------------------------------
 # Hybrid's buffer: the clipped contact wrench F (frame 0, 6) and in the sensor frame (6), the reading less the
-# sensor's offset (6), f_s, y, yd (3), the in-plane integral (6), qdd (6), the torque wanted (6), the command (6)
-HB_F, HB_FS, HB_W, HB_SCALARS, HB_INTEGRAL, HB_QDD, HB_WANTED, HB_OUT, HB_BUFFER = 0, 6, 12, 18, 21, 27, 33, 39, 45
+# sensor's offset (6), f_s, y, yd (3), the in-plane integral (6), qdd (6), the torque wanted (6), the command (6);
+# then the kernels' scratch space (nothing allocated in a tick): a linear solve's status (lapack.solve6: 0, or why
+# numba's np.linalg.solve would have raised) and working space, the position law's error, its rate and the task
+# acceleration (6 each), Eq. 31's right-hand side (6), the friction rate's task and joint rates (6 each), J_s^T F
+# (6), the rate friction is taken at (6)
+HB_F, HB_FS, HB_W, HB_SCALARS, HB_INTEGRAL, HB_QDD, HB_WANTED, HB_OUT = 0, 6, 12, 18, 21, 27, 33, 39
+HB_STATUS, HB_SOLVE = 45, 46
+HB_E = HB_SOLVE + lapack.SCRATCH
+HB_ED, HB_A, HB_RHS, HB_DX, HB_DQ, HB_JSF, HB_V = (HB_E + 6 * i for i in range(1, 8))
+HB_BUFFER = HB_V + 6
 # Hybrid's parameters: K_P, K_D, K_I (6 each), the wrench limit (6), the tool's weight ([m g; c], 6), the pivot
 # (3), its height n . pivot, the loop's reaction time (s), the actuation (friction model and torque limits)
 HP_KP, HP_KD, HP_KI, HP_WLIM, HP_TOOL, HP_PIVOT, HP_PIVOT_Y, HP_REACTION, HP_ACT = 0, 6, 12, 18, 24, 30, 33, 34, 35
@@ -357,8 +365,8 @@ def hybrid_sensed(
         lim = par[HP_WLIM + i]
         F[i] = min(max(F[i], -lim), lim)
     RT = R_s.T
-    buf[HB_FS : HB_FS + 3] = np.dot(RT, F[0:3])  # (BLAS, as numpy's R_s.T @ f)
-    buf[HB_FS + 3 : HB_FS + 6] = np.dot(RT, F[3:6])
+    np.dot(RT, F[0:3], buf[HB_FS : HB_FS + 3])  # (BLAS, as numpy's R_s.T @ f; into the buffer: no allocation)
+    np.dot(RT, F[3:6], buf[HB_FS + 3 : HB_FS + 6])
     f = n[0] * F[0]
     f += n[1] * F[1]
     f += n[2] * F[2]
@@ -405,10 +413,11 @@ def hybrid_acceleration(
     """The task acceleration of Eq. 34-35 and its joint acceleration: the position law (:meth:`Hybrid.position_law`:
     the stage-2 PID on the error with its normal component removed, ``S``), plus ``n a_n`` (the normal's own law,
     ``S'``), then ``qdd = J^-1 ([p_ddot; R T(phi) phi_ddot] - Jdot qd)`` (Eq. 31,
-    :func:`~itech_arm.control.task_space.joint_acceleration`) into ``buf[HB_QDD:]``."""
-    e = np.empty(6)
-    ed = np.empty(6)
-    a = np.empty(6)
+    :func:`~itech_arm.control.task_space.joint_acceleration`'s arithmetic, :func:`hybrid_joint_acceleration`) into
+    ``buf[HB_QDD:]`` (its scratch in ``buf`` too; a failed solve in ``buf[HB_STATUS]``)."""
+    e = buf[HB_E : HB_E + 6]
+    ed = buf[HB_ED : HB_ED + 6]
+    a = buf[HB_A : HB_A + 6]
     for i in range(6):
         e[i] = x_ref[i] - ts_buf[task_space.X + i]
         ed[i] = xd_ref[i] - ts_buf[task_space.XD + i]
@@ -432,7 +441,35 @@ def hybrid_acceleration(
         a[i] = a[i] + par[HP_KP + i] * e[i] + par[HP_KD + i] * ed[i] + par[HP_KI + i] * integral[i]
     for i in range(3):  # the normal from its own law (S')
         a[i] += n[i] * a_n
-    task_space.joint_acceleration(a, ts_buf, R, bias, J, buf[HB_QDD : HB_QDD + 6])
+    hybrid_joint_acceleration(a, ts_buf, R, bias, J, buf)
+
+
+@kernel
+def hybrid_joint_acceleration(
+    a_euler: FloatArray, ts_buf: FloatArray, R: FloatArray, bias: FloatArray, J: FloatArray, buf: FloatArray
+) -> None:
+    """Eq. 31: ``qdd = J^-1 ([p_ddot; R T(phi) phi_ddot] - Jdot qd)`` into ``buf[HB_QDD:]``:
+    :func:`~itech_arm.control.task_space.joint_acceleration`'s arithmetic (the ``T(phi)`` of ``ts_buf[TRIG:]``,
+    ``T_dot phi_dot`` left out as the paper does; ``bias`` the tool's ``Jdot qd``) on the buffer's scratch, the
+    solve :func:`~itech_arm.control.lapack.solve6` (numba's ``np.linalg.solve``'s LAPACK call, without its
+    allocations; a failure in ``buf[HB_STATUS]``)."""
+    sb, cb, sg, cg = (
+        ts_buf[task_space.TRIG],
+        ts_buf[task_space.TRIG + 1],
+        ts_buf[task_space.TRIG + 2],
+        ts_buf[task_space.TRIG + 3],
+    )
+    ea, eb, eg = a_euler[3], a_euler[4], a_euler[5]
+    ox = -sb * ea + eg
+    oy = sg * cb * ea + cg * eb
+    oz = cg * cb * ea - sg * eb
+    a = buf[HB_RHS : HB_RHS + 6]
+    for i in range(3):
+        a[i] = a_euler[i] - bias[i]
+        a[3 + i] = R[i, 0] * ox + R[i, 1] * oy + R[i, 2] * oz - bias[3 + i]
+    lapack.solve6(
+        J, a, buf[HB_QDD : HB_QDD + 6], buf[HB_SOLVE : HB_SOLVE + lapack.SCRATCH], buf[HB_STATUS : HB_STATUS + 1]
+    )
 
 
 @kernel
@@ -449,14 +486,19 @@ def hybrid_acceleration_at(
 
 
 @kernel
-def friction_rate(qd: FloatArray, J: FloatArray, n: FloatArray, a_n: float, reaction: float, out: FloatArray) -> None:
+def friction_rate(
+    qd: FloatArray, J: FloatArray, n: FloatArray, a_n: float, reaction: float, out: FloatArray, buf: FloatArray
+) -> None:
     """:meth:`Hybrid._friction_rate` while the force law presses: ``qd + J^-1 [n a_n reaction; 0]``, the joint
-    rate the command will meet (beyond the paper), into ``out``."""
-    dx = np.zeros(6)
+    rate the command will meet (beyond the paper), into ``out``; its scratch (and a failed solve's status,
+    :func:`~itech_arm.control.lapack.solve6`) in the hybrid's buffer ``buf`` (``HB_*``)."""
+    dx = buf[HB_DX : HB_DX + 6]
+    dx[:] = 0.0
     s = a_n * reaction
     for i in range(3):
         dx[i] = n[i] * s
-    dq = np.linalg.solve(J, dx)
+    dq = buf[HB_DQ : HB_DQ + 6]
+    lapack.solve6(J, dx, dq, buf[HB_SOLVE : HB_SOLVE + lapack.SCRATCH], buf[HB_STATUS : HB_STATUS + 1])
     for i in range(6):
         out[i] = qd[i] + dq[i]
 
@@ -491,10 +533,11 @@ def hybrid_actuate(
     one, or while pressing :func:`friction_rate`'s), into ``buf[HB_WANTED:]``; clipped at the actuators' limits
     (each clipped joint counted) into ``buf[HB_OUT:]``. True if any joint was clipped."""
     wanted = buf[HB_WANTED : HB_WANTED + 6]
-    JsF = np.dot(J_s.T, buf[HB_F : HB_F + 6])  # (BLAS, as numpy's J_s.T @ F)
-    v = np.empty(6)
+    JsF = buf[HB_JSF : HB_JSF + 6]
+    np.dot(J_s.T, buf[HB_F : HB_F + 6], JsF)  # (BLAS, as numpy's J_s.T @ F; into the buffer: no allocation)
+    v = buf[HB_V : HB_V + 6]
     if pressing:
-        friction_rate(qd, J, n, a_n, par[HP_REACTION], v)
+        friction_rate(qd, J, n, a_n, par[HP_REACTION], v, buf)
     else:
         for i in range(6):
             v[i] = qd[i]
@@ -839,14 +882,15 @@ def hybrid_finish_state_at(pressing: bool, own: int) -> bool:
 # --- the whole tick on Pinocchio's C++ (itech_arm.dynamics.native), for the simulator's compiled block of ticks -------
 # the native tick's block: its integers (below), the state's q and qd, the joint accelerations (qdd), Pinocchio's
 # data.tau, the native forward kinematics' outputs (NativeRnea.outputs of the Python data), the re-bias offset in use,
-# and the tick's control slots (NT_*)
+# the tick's control slots (NT_*), the hybrid's buffer (HB_*)
 NI_OWN, NI_TOOL, NI_SENSOR, NI_OBSERVER, NI_KINEMATICS, NI_RNEA, NI_HANDLE, NI_INTS = range(8)
 # the control slots: the re-bias offset in use (1) or none (0), a re-bias object (1) or none, its free stretch's
 # ticks (SensorRebias._since), then what the tick left to Python: the tick's time, hybrid_tick_at's result, why
 NT_USE_OFFSET, NT_REBIAS, NT_REBIAS_SINCE, NT_T, NT_SELECTED, NT_STATUS, NT_SLOTS = range(7)
 # why the native tick stopped (its result; 0: the tick is done): the observer needs Python (its lists, a refit, its
-# ring: hybrid_tick_at's flags), a joint was clipped (then Python's _achieved and hybrid_log_at), the re-bias is due
-NATIVE_OBSERVER, NATIVE_CLIPPED, NATIVE_REBIAS = 1, 2, 3
+# ring: hybrid_tick_at's flags), a joint was clipped (then Python's _achieved and hybrid_log_at), the re-bias is due,
+# a linear solve failed (HB_STATUS: Python raises what numba's np.linalg.solve would have)
+NATIVE_OBSERVER, NATIVE_CLIPPED, NATIVE_REBIAS, NATIVE_ERROR = 1, 2, 3, 4
 
 
 @kernel
@@ -864,27 +908,29 @@ def hybrid_native_tick_at(t: float, own: int) -> int:
     the slots with the tick's time and :func:`hybrid_tick_at`'s result): the observer's Python first (nothing after
     it done), a joint clipped (the torque written; what the pen will do and the record left), or the sensor's
     re-bias (the pen free, or a free stretch's end: everything else done; it changes only the next tick's offset)."""
-    b = block_at(own, 8)
+    b = block_at(own, 9)
     a = ints(b, 0)
     q, qd, qdd, tau, out = floats(b, 1), floats(b, 2), floats(b, 3), floats(b, 4), ints(b, 5)
-    offset, slot = floats(b, 6), floats(b, 7)
+    offset, slot, hb = floats(b, 6), floats(b, 7), floats(b, 8)
     handle = a[NI_HANDLE]
     call_forward_kinematics(a[NI_KINEMATICS], handle, q.ctypes.data, qd.ctypes.data, out.ctypes.data)
     whole = a[NI_OWN]
     selected = hybrid_tick_at(t, offset, slot[NT_USE_OFFSET] != 0.0, whole, a[NI_TOOL], a[NI_SENSOR], a[NI_OBSERVER])
     slot[NT_T], slot[NT_SELECTED] = t, selected
+    status = 0
     if selected > 3:
-        slot[NT_STATUS] = NATIVE_OBSERVER
-        return NATIVE_OBSERVER
-    call_rnea(a[NI_RNEA], handle, q.ctypes.data, qd.ctypes.data, qdd.ctypes.data, tau.ctypes.data)
-    if hybrid_finish_state_at(selected > 1, whole):
-        slot[NT_STATUS] = NATIVE_CLIPPED
-        return NATIVE_CLIPPED
-    if slot[NT_REBIAS] != 0.0 and ((selected & 1) == 0 or slot[NT_REBIAS_SINCE] != 0.0):
-        slot[NT_STATUS] = NATIVE_REBIAS
-        return NATIVE_REBIAS
-    slot[NT_STATUS] = 0.0
-    return 0
+        status = NATIVE_OBSERVER
+    else:
+        call_rnea(a[NI_RNEA], handle, q.ctypes.data, qd.ctypes.data, qdd.ctypes.data, tau.ctypes.data)
+        clipped = hybrid_finish_state_at(selected > 1, whole)
+        if hb[HB_STATUS] != 0.0:  # (a linear solve failed: Python raises numba's error for it)
+            status = NATIVE_ERROR
+        elif clipped:
+            status = NATIVE_CLIPPED
+        elif slot[NT_REBIAS] != 0.0 and ((selected & 1) == 0 or slot[NT_REBIAS_SINCE] != 0.0):
+            status = NATIVE_REBIAS
+    slot[NT_STATUS] = status
+    return status
 
 
 def _hybrid_native_tick_c(t: float, own: int) -> int:
@@ -1099,6 +1145,7 @@ class Hybrid(Controller):
         self.wrench_limit = np.array([30.0, 30.0, 30.0, 3.0, 3.0, 3.0])  # an impact must not become a torque kick
         self.compiled = compiled
         self._hbuf = np.zeros(HB_BUFFER)  # the compiled tick's buffer (HB_*)
+        self._hbm: Any = self._hbuf.data  # (its items as Python floats: the solves' status)
         self._plane_integral = self._hbuf[HB_INTEGRAL : HB_INTEGRAL + 6]
         self._F = self._hbuf[HB_F : HB_F + 6]
         self._FS = self._hbuf[HB_FS : HB_FS + 6]
@@ -1228,7 +1275,10 @@ class Hybrid(Controller):
             if rebias is not None and (not selected & 1 or rebias._since):
                 self._rebias(selected & 1)
             rnea(m, d, q, qd, qdd)  # D qdd + C qd + g: the model's dynamics (pin.rnea)
-            if finish(selected > 1, own):  # hybrid_finish_state_at; clipped: what the pen will do along n
+            clipped = finish(selected > 1, own)  # hybrid_finish_state_at
+            if self._hbm[HB_STATUS]:  # (a linear solve failed: numba's error)
+                self._solved()
+            if clipped:  # what the pen will do along n
                 self._whole[3](self._hs[HS_A_N] + self._achieved(self._out - self._wanted, self.normal), own)
             if self._use_native and self._native_tick is None:  # (the next tick on these arrays: one call)
                 self._native_setup(q)
@@ -1257,7 +1307,10 @@ class Hybrid(Controller):
             if rebias is not None and (not selected & 1 or rebias._since):
                 self._rebias(selected & 1)
             tau = pin.rnea(m, d, q, qd, self._qdd)  # D qdd + C qd + g: the model's dynamics
-            if finish(tau, qd, selected > 1, own):  # hybrid_finish_at; clipped: what the pen will do along n
+            clipped = finish(tau, qd, selected > 1, own)  # hybrid_finish_at
+            if self._hbm[HB_STATUS]:  # (a linear solve failed: numba's error)
+                self._solved()
+            if clipped:  # what the pen will do along n
                 log(self._hs[HS_A_N] + self._achieved(self._out - self._wanted, self.normal), own)  # hybrid_log_at
             return self._command
         h = self._clock(t)
@@ -1299,6 +1352,8 @@ class Hybrid(Controller):
             tau = pin.rnea(m, d, q, qd, self._qdd)  # D qdd + C qd + g: the model's dynamics
             J_s = pin.getFrameJacobian(m, d, ts.sensor_frame, _LWA)  # (a C-ordered array: checked at the first tick)
             clipped = actuate(tau, J_s, qd, J, pressing, a_n, n, own)  # hybrid_actuate
+        if self._hbm[HB_STATUS]:  # (a linear solve failed: numba's error)
+            self._solved()
         if clipped:
             a_n += self._achieved(self._out - self._wanted, n)  # clipped: what the pen will do along the normal
         self._inflight.append(a_n)
@@ -1576,7 +1631,7 @@ class Hybrid(Controller):
         a[NI_OWN], a[NI_TOOL], a[NI_SENSOR], a[NI_OBSERVER] = fast[12], fast[13], fast[14], self._observer_address
         a[NI_KINEMATICS], a[NI_RNEA], a[NI_HANDLE] = native.kinematics, native.function, native.handle
         self._native_block = Block(
-            a, q, fast[0], self._qdd, ts.data.tau, native.outputs(ts.data), self._noffset, self._nslot
+            a, q, fast[0], self._qdd, ts.data.tau, native.outputs(ts.data), self._noffset, self._nslot, self._hbuf
         )
         from numba import types
 
@@ -1599,6 +1654,14 @@ class Hybrid(Controller):
             slot[NT_USE_OFFSET] = 0.0
         self._offset_seen = rebias.offset
 
+    def _solved(self) -> None:
+        """Raise what numba's ``np.linalg.solve`` would have raised in the tick's kernels, if a solve failed
+        (``HB_STATUS``, :func:`~itech_arm.control.lapack.solve6`)."""
+        status = self._hbm[HB_STATUS]
+        if status:
+            self._hbm[HB_STATUS] = 0.0
+            raise lapack.error(status)
+
     def _native_resume(self) -> Command:
         """The rest of a tick :func:`hybrid_native_tick_at` left to Python (``NT_STATUS``), in :meth:`update`'s
         order: the observer's Python (its lists, a refit, its ring) then the normal axis if it needs it, RNEA
@@ -1610,6 +1673,8 @@ class Hybrid(Controller):
         assert fast is not None
         normal, finish, rnea, m, d = fast[3], fast[4], fast[6], fast[7], fast[8]
         qdd, ts, own = fast[10], fast[11], fast[12]
+        if status == NATIVE_ERROR:
+            self._solved()
         clipped = status == NATIVE_CLIPPED
         if status == NATIVE_OBSERVER:
             flags = selected >> 2
@@ -1620,6 +1685,8 @@ class Hybrid(Controller):
             selected = normal(t, own) if flags & (OBS_FIT | OBS_ROOM) else selected & 3  # (hybrid_normal_at)
             rnea(m, d, ts.q, ts.qd, qdd)  # D qdd + C qd + g: the model's dynamics (pin.rnea)
             clipped = finish(selected > 1, own)  # hybrid_finish_state_at
+            if self._hbm[HB_STATUS]:
+                self._solved()
         if clipped:  # what the pen will do along n, then the record (hybrid_log_at)
             self._whole[3](self._hs[HS_A_N] + self._achieved(self._out - self._wanted, self.normal), own)
         rebias = self.rebias
