@@ -21,6 +21,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from itech_arm import Arm
+from itech_arm.compiled import kernel
 from itech_arm.control import ComputedTorque, gains_for_bandwidth, hybrid, reference_from, surface
 from itech_arm.control import task_space as ts_mod
 from itech_arm.control.actuation import (
@@ -39,7 +40,7 @@ from itech_arm.control.teaching import Stage1, Stage2
 from itech_arm.kinematics import euler
 from itech_arm.robot import Command, Controller, Mode, State
 from itech_arm.run.loop import Log, run
-from itech_arm.sim import PlateConfig, SceneConfig, SensorConfig, SimRobot, Sine
+from itech_arm.sim import PlateConfig, SceneConfig, SensorConfig, SimRobot, Sine, stepping
 from itech_arm.trajectory import plan
 
 ARM = Arm.default()
@@ -132,6 +133,17 @@ def test_eq41_kernel_equals_plain() -> None:
     _replay_agrees(lambda c: Impedance(ARM, lambda t: (x0, np.zeros(6)), gains, compiled=c))
 
 
+def native_library_missing() -> bool:
+    """Whether Pinocchio's native library cannot be had here (no compiler: the controllers keep the binding)."""
+    from itech_arm.dynamics import native
+
+    try:
+        native.library()
+    except native.NativeUnavailableError:
+        return True
+    return False
+
+
 def _hybrid(compiled: bool, **options: object) -> Hybrid:
     """Hybrid on the test's reference, pressing 2.5 N but lifting for 80 ms every 250 ms (the position law, the
     sensor re-bias and the approach run too)."""
@@ -159,32 +171,111 @@ def test_eq34_38_kernels_equal_plain(options: dict[str, object]) -> None:
     ],
     ids=["default", "delays", "eq38", "estimated normal", "slow loop"],
 )  # fmt: skip
-def test_eq34_38_closed_loop_compiled_equals_plain_bit_for_bit(options: dict[str, object]) -> None:
+def test_eq34_38_closed_loop_compiled_equals_plain_bit_for_bit(
+    options: dict[str, object], monkeypatch: pytest.MonkeyPatch
+) -> None:
     """In closed loop on the simulator over 1,500 ticks (touch-down, pressing, no force asked for 80 ms every
     250 ms: the position law; the observer's samples and refits, its tracker's ring grown), the compiled and the numpy
-    tick give the same log, bit for bit: the whole compiled tick on the robot's own arrays (hybrid_tick_at,
-    hybrid_normal_at, hybrid_finish_state_at, hybrid_log_at; with delays the commands in flight), and with the
-    normal estimated the compiled tick whose observer and normal axis stay Python; on a slow loop (a 10 ms period,
-    12 + 4 ms of delay) the first touch let go of from its peak (ForceGains.touch_release)."""
+    tick give the same log, bit for bit: the whole tick on Pinocchio's C++ inside the simulator's compiled block of
+    ticks (hybrid_native_tick_at through stepping.ticks_from, leaving the observer's lists and refits, the clipped
+    joints and the re-bias to Python), the whole compiled tick on the robot's own arrays through Pinocchio's binding
+    (native=False: hybrid_tick_at, hybrid_normal_at, hybrid_finish_state_at, hybrid_log_at; with delays the commands
+    in flight), and with the normal estimated the compiled tick whose observer and normal axis stay Python; on a
+    slow loop (a 10 ms period, 12 + 4 ms of delay) the first touch let go of from its peak
+    (ForceGains.touch_release)."""
+    blocks: list[int] = []
+    typed = stepping.typed_ticks_from()
+
+    def counted(*args: object) -> int:
+        done = int(typed(*args))
+        blocks.append(done)
+        return done
+
+    monkeypatch.setattr(stepping, "typed_ticks_from", lambda: counted)
     logs = []
-    for compiled in (True, False):
+    for compiled, native in ((True, True), (True, False), (False, False)):
         sim = _pressing()
         log = Log.allocate(1500)
-        ctrl = _hybrid(compiled, **options)
+        ctrl = _hybrid(compiled, native=native, **options)
         ctrl.observer.recent._ring = np.zeros((16, 2))  # (small: the compiled tick's ring grows, OBS_ROOM)
         run(sim, ctrl, 1500, log=log)
         logs.append((log, ctrl))
-    (a, ca), (b, cb) = logs
-    np.testing.assert_array_equal(a.rows, b.rows)
-    np.testing.assert_array_equal(a.diagnostics, b.diagnostics)
-    np.testing.assert_array_equal(ca.saturation.torque, cb.saturation.torque)
-    state = np.r_[0 : hybrid.HS_H, hybrid.HS_TOUCH_PEAK : len(ca._hs)]  # (not the tick's own numbers)
-    np.testing.assert_array_equal(ca._hs[state], cb._hs[state])  # the clock, the phase, the laws', the commands
-    np.testing.assert_array_equal(ca.observer._ob[: surface.OB_SAMPLE_TS], cb.observer._ob[: surface.OB_SAMPLE_TS])
-    assert ca.observer.ever_touched and len(ca.observer._sample_t) > 40 and ca.observer._last_fit > 0.0
-    assert (ca._fast is not None) is not options.get("estimate_normal", False)  # (the path this case is about)
-    assert len(ca.observer.recent._ring) > 16
-    assert (ca.touch_peak > ca.touch_force) is ("dt" in options)  # (a slow loop lets go of its first touch: its peak)
+        if native:
+            in_blocks, blocks[:] = sum(blocks), []
+    assert not blocks  # (native=False and the numpy tick: tick by tick)
+    (b, cb) = logs[-1]
+    for a, ca in logs[:-1]:
+        np.testing.assert_array_equal(a.rows, b.rows)
+        np.testing.assert_array_equal(a.diagnostics, b.diagnostics)
+        np.testing.assert_array_equal(ca.saturation.torque, cb.saturation.torque)
+        state = np.r_[0 : hybrid.HS_H, hybrid.HS_TOUCH_PEAK : len(ca._hs)]  # (not the tick's own numbers)
+        np.testing.assert_array_equal(ca._hs[state], cb._hs[state])  # the clock, the phase, the laws', the commands
+        np.testing.assert_array_equal(ca.observer._ob[: surface.OB_SAMPLE_TS], cb.observer._ob[: surface.OB_SAMPLE_TS])
+        assert ca.observer._sample_t == cb.observer._sample_t
+        assert ca.observer.ever_touched and len(ca.observer._sample_t) > 40 and ca.observer._last_fit > 0.0
+        assert (ca._fast is not None) is not options.get("estimate_normal", False)  # (the path this case is about)
+        assert len(ca.observer.recent._ring) > 16
+        assert (ca.touch_peak > ca.touch_force) is ("dt" in options)  # (a slow loop lets go of its first touch)
+    ca = logs[0][1]
+    if ca._native_tick is not None:  # (the library built: the native tick ran most of the loop in blocks)
+        assert in_blocks > 1200, in_blocks
+        assert not options.get("estimate_normal", False)
+    else:
+        assert options.get("estimate_normal", False) or native_library_missing()
+        assert in_blocks == 0
+
+
+def test_a_failed_solve_inside_the_native_block_raises_numbas_error() -> None:
+    """A NaN in the reference's second half makes Eq. 31's right-hand side NaN: numba's np.linalg.solve raised
+    LinAlgError there. The allocation-free solve (lapack.solve6) reports it instead, and the tick raises the same
+    error from Python: inside the simulator's compiled block (where a compiled callback cannot raise: the tick
+    returns NATIVE_ERROR) as on the binding's path, after the same ticks, logged alike."""
+    ended = []
+    for native in (True, False):
+        ctrl = _hybrid(True, native=native)
+        ctrl.reference.samples[300:, 12:] = np.nan
+        log = Log.allocate(1500)
+        sim = _pressing()
+        with pytest.raises(np.linalg.LinAlgError, match="infs or NaNs"):
+            run(sim, ctrl, 1500, log=log)
+        ended.append((log.n, log.rows[: log.n].copy(), ctrl._native_tick is not None))
+        assert ctrl._hbuf[hybrid.HB_STATUS] == 0.0  # (reported once)
+    (n, rows, blocked), (n2, rows2, _) = ended
+    assert n == n2 and 250 < n < 400
+    np.testing.assert_array_equal(rows, rows2)
+    assert blocked or native_library_missing()
+
+
+def test_solve6_is_numbas_solve_bit_for_bit() -> None:
+    """lapack.solve6 (LAPACK's gesv as numba's np.linalg.solve calls it, on the caller's scratch) gives numba's
+    solve's bits on random 6x6 systems, C-ordered, Fortran-ordered and transposed views; a non-finite matrix or
+    right-hand side and a singular matrix set the status numba's errors correspond to (lapack.error)."""
+    from itech_arm.control import lapack
+
+    @kernel
+    def numba_solve(J: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return np.linalg.solve(J, b)
+
+    rng = np.random.default_rng(17)
+    x, scratch, status = np.zeros(6), np.zeros(lapack.SCRATCH), np.zeros(1)
+    for k in range(3000):
+        J = rng.normal(size=(6, 6)) * 10.0 ** rng.uniform(-3, 3)
+        J = (J, np.asfortranarray(J), J.T)[k % 3]
+        b = rng.normal(size=6)
+        lapack.solve6(J, b, x, scratch, status)
+        assert status[0] == 0.0
+        np.testing.assert_array_equal(x, numba_solve(J, b))
+    for J, b, want in (
+        (np.eye(6), np.r_[np.nan, np.zeros(5)], lapack.NOT_FINITE),
+        (np.diag([1.0, 1.0, np.inf, 1.0, 1.0, 1.0]), np.ones(6), lapack.NOT_FINITE),
+        (np.zeros((6, 6)), np.ones(6), lapack.SINGULAR),
+    ):
+        status[0] = 0.0
+        lapack.solve6(J, b, x, scratch, status)
+        assert status[0] == want
+        with pytest.raises(np.linalg.LinAlgError) as e:
+            numba_solve(J, b)
+        assert str(e.value) == str(lapack.error(want))
 
 
 def test_friction_rate_kernel_equals_plain() -> None:
@@ -263,6 +354,51 @@ def test_the_observers_compiled_tick_equals_observe_plain(delay: float, surprise
     assert fitted > 1000 and len(fast.recent._ring) > 16  # (the model was trusted; the ring grew)
     if surprise < math.inf:
         assert drops > 0
+
+
+@pytest.mark.parametrize("surprise", [math.inf, 1e-3])
+def test_the_observers_kept_samples_reach_its_lists_as_observe_plains(
+    surprise: float, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The compiled observer keeps its samples in its own rows (observer_keep) and Python's lists take them when
+    they are read, when the rows are full (OBS_SAMPLE) and at a refit: with refits seconds apart and the lists
+    read only every 997 ticks, the rows fill up many times (and with ``surprise`` a drop forgets the rows' samples
+    with the lists'); the samples, their normals, the fits and the whole state are observe_plain's, bit for bit."""
+    cm = ContactModel(10_000.0, 100.0, 0.40)
+    make = lambda c: surface.SurfaceObserver(cm, 0.001, refit_every=2.0, surprise=surprise, compiled=c)  # noqa: E731
+    fast, plain = make(True), make(False)
+    full = []
+    after = surface.SurfaceObserver.after_tick
+
+    def counted(self: surface.SurfaceObserver, flags: int, *args: Any) -> None:
+        if flags & surface.OBS_SAMPLE:
+            full.append(int(self._ob[surface.OB_PENDING]))
+        after(self, flags, *args)
+
+    monkeypatch.setattr(surface.SurfaceObserver, "after_tick", counted)
+    rng = np.random.default_rng(5)
+    kept = [i for i in range(surface.OB_STATE) if not surface.OB_SAMPLE_TS <= i < surface.OB_SAMPLE_P + 3]
+    y_prev, fitted = 0.0, 0
+    for k in range(9000):
+        t = k * 1e-3
+        plate = 1e-3 * math.sin(2.0 * t) if t < 5.0 else 1e-3 * math.sin(10.0)
+        pen = plate + 2.5e-4 - (3e-3 if (k % 2500) > 2300 else 0.0) * math.sin(math.pi * ((k % 2500) - 2300) / 200.0)
+        y = cm.y0 + pen
+        yd = (y - y_prev) / 1e-3 if k else 0.0
+        y_prev = y
+        f = max(cm.stiffness * (pen - plate), 0.0) + float(rng.normal(0.0, 0.02))
+        for ob in (fast, plain):
+            ob.observe(t, y, yd, f)
+        np.testing.assert_array_equal(fast._ob[kept], plain._ob[kept], err_msg=f"tick {k}")
+        if k % 997 == 0 or k == 8999:
+            assert fast._sample_t == plain._sample_t and fast.model == plain.model, k
+            assert all(np.array_equal(a, b) for a, b in zip(fast._sample_p, plain._sample_p, strict=True)), k
+            assert [id(n) for n in fast._sample_n] == [id(fast.normal)] * len(fast._sample_n), k
+        fitted += fast.confident
+    assert len(full) >= 3 and set(full) == {surface.PENDING}  # (the rows filled up, and went to the lists)
+    assert fitted > 1000 and len(fast._sample_t) > 100  # (the model was trusted)
+    if surprise < math.inf:
+        assert fast.fallbacks > 0
 
 
 def test_held_out_error_kernel_equals_plain() -> None:

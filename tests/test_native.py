@@ -27,7 +27,7 @@ from itech_arm.compiled import kernel
 from itech_arm.control import ComputedTorque, gains_for_bandwidth, reference_from
 from itech_arm.control.computed_torque import SampledReference
 from itech_arm.dynamics import native
-from itech_arm.dynamics.native import NativeRnea, NativeUnavailableError, call_rnea
+from itech_arm.dynamics.native import NativeRnea, NativeUnavailableError, call_forward_kinematics, call_rnea
 from itech_arm.run.loop import Log, run
 from itech_arm.sim import PlateConfig, SceneConfig, SimRobot, Sine, stepping
 from itech_arm.trajectory import plan
@@ -91,6 +91,53 @@ def test_the_native_model_checks_its_arguments(models: list[tuple[pin.Model, pin
     assert (r.nq, r.nv) == (6, 6)
     with pytest.raises(ValueError, match="expected"):
         r(np.zeros(5), np.zeros(6), np.zeros(6))
+
+
+def _kinematics(d: pin.Data) -> list[np.ndarray]:
+    """What forwardKinematics leaves in a data: each joint's local and world placement, velocity, acceleration."""
+    parts = [(d.liMi[k].homogeneous, d.oMi[k].homogeneous, d.v[k].vector, d.a[k].vector) for k in range(1, len(d.oMi))]
+    return [x.copy() for joint in parts for x in joint]
+
+
+@settings(max_examples=300, deadline=None)
+@given(q=angles, v=rates)
+def test_the_native_forward_kinematics_is_pin_forward_kinematics(
+    models: list[tuple[pin.Model, pin.Data, NativeRnea]], q: np.ndarray, v: np.ndarray
+) -> None:
+    """``itech_forward_kinematics`` (the hybrid's native tick) leaves in a Python data, through its views' addresses,
+    what ``pin.forwardKinematics(q, v, 0)`` leaves there: every joint's placements, velocity and acceleration, bit for
+    bit (the same Pinocchio source), with and without a payload; a RNEA on the library's own data in between
+    changes nothing of it."""
+    for m, d, r in models:
+        pin.forwardKinematics(m, d, q, v, np.zeros(6))
+        want = _kinematics(d)
+        mine = m.createData()
+        out = r.outputs(mine)
+        r(q, v, np.ones(6))  # (the library's data: another pass in between)
+        r.forward_kinematics(q, v, out)
+        for got, expected in zip(_kinematics(mine), want, strict=True):
+            np.testing.assert_array_equal(got, expected)
+
+
+@kernel
+def _kinematics_in_a_kernel(function: int, handle: int, q: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
+    call_forward_kinematics(function, handle, q.ctypes.data, v.ctypes.data, out.ctypes.data)
+
+
+def test_call_forward_kinematics_from_a_kernel(models: list[tuple[pin.Model, pin.Data, NativeRnea]]) -> None:
+    rng = np.random.default_rng(8)
+    m, d, r = models[1]
+    mine = m.createData()
+    out = r.outputs(mine)
+    assert out.shape == (8 * 6,) and out.dtype == np.int64
+    for _ in range(50):
+        q, v = rng.uniform(-3, 3, 6), rng.normal(0, 5, 6)
+        pin.forwardKinematics(m, d, q, v, np.zeros(6))
+        _kinematics_in_a_kernel(r.kinematics, r.handle, q, v, out)
+        for got, expected in zip(_kinematics(mine), _kinematics(d), strict=True):
+            np.testing.assert_array_equal(got, expected)
+    with pytest.raises(ValueError, match="joints"):
+        r.outputs(pin.Model().createData())
 
 
 def _sim() -> SimRobot:
