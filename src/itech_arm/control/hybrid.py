@@ -934,7 +934,7 @@ def hybrid_native_tick_at(t: float, own: int) -> int:
 
 
 def _hybrid_native_tick_c(t: float, own: int) -> int:
-    return hybrid_native_tick_at(t, own)  # type: ignore[no-any-return]
+    return hybrid_native_tick_at(t, own)
 
 
 @functools.cache
@@ -1160,6 +1160,9 @@ class Hybrid(Controller):
         ts = self.task_space
         tool, sensor = (task_space.Chain.of(ts.model, ts.data, f) for f in (ts.tool_frame, ts.sensor_frame))
         self._chains = (tool, sensor) if tool is not None and sensor is not None and tool.n == sensor.n == 6 else None
+        # Pinocchio's C++ on a copy of the task space's model, for the whole tick in one call (None: the binding)
+        whole = compiled and native and self._chains is not None and not estimate_normal
+        self._native: NativeRnea | None = native_rnea(ts.model) if whole else None
         self._chained: tuple[Any, ...] = ()  # the chained tick's typed entries and addresses (_typed_state)
         self._whole: tuple[Any, ...] = ()  # the whole compiled tick's entries and addresses (_typed_state)
         self._fast: tuple[Any, ...] | None = None  # the whole tick on the backend's own arrays, by address
@@ -1167,8 +1170,7 @@ class Hybrid(Controller):
         self._qd_typed: FloatArray | None = None
         self._wrench_typed: FloatArray | None = None
         # the whole tick on Pinocchio's C++ (hybrid_native_tick_at: set up at the backend's first own-array tick)
-        self._use_native = native and compiled
-        self._native: NativeRnea | None = None
+        self._use_native = self._native is not None
         self._native_tick: tuple[Any, ...] | None = None  # (qd, wrench, q, the kernel's entry, its block's address)
         self._native_block: Block | None = None
         self._native_ints = np.zeros(NI_INTS, dtype=np.int64)
@@ -1612,19 +1614,18 @@ class Hybrid(Controller):
 
     def _native_setup(self, q: FloatArray) -> None:
         """The native tick (:func:`hybrid_native_tick_at`) on the loop's path's arrays and ``q``: Pinocchio's C++
-        on a copy of the task space's model (:func:`~itech_arm.dynamics.native.native_rnea`; None, one warning:
-        the tick stays on Pinocchio's binding), its block packed by address."""
+        on a copy of the task space's model (made with the controller, :func:`~itech_arm.dynamics.native.
+        native_rnea`; None, one warning: the tick stays on Pinocchio's binding), its block packed by address."""
         fast = self._fast
         assert fast is not None and self._own_state is not None
         if type(q) is not np.ndarray or q.dtype != np.float64 or q.shape != (6,) or not q.flags.c_contiguous:
             self._use_native = False
             return
         ts = self.task_space
-        native = native_rnea(ts.model)
-        if native is None:
+        native = self._native
+        if native is None:  # (the library could not be had: one warning said why)
             self._use_native = False
             return
-        self._native = native
         ts.q, ts.qd = q, fast[0]  # (the same arrays every tick: _achieved's q)
         a = self._native_ints
         self._observer_address = self.observer._address

@@ -40,7 +40,7 @@ def _pivots_typer(typingctx: Any, address: Any) -> Any:  # pragma: no cover  (ru
 
 
 _pivots: Any = intrinsic(_pivots_typer)
-_xgesv: Any = _LAPACK().numba_xgesv(types.float64)
+_xgesv: Any = _LAPACK().numba_xgesv(types.float64)  # type: ignore[no-untyped-call]
 
 
 @kernel

@@ -12,7 +12,8 @@ faulted: watchdog" on every first run from a new checkout).
 computed torque of Eq. 28 (with Pinocchio's C++ RNEA, :mod:`itech_arm.dynamics.native`, built here on a first run
 if set-up did not), stage 1 and stage 2 (Eq. 29-33), the hybrid controller (Eq. 34-38) through a pressed
 contact on a moving surface long enough for the observer's tracker, its model fit and its refits (on a backend's
-own arrays, as the loop's compiled tick takes them; and briefly with the normal estimated), the impedance
+own arrays, as the loop's compiled tick takes them: its whole tick on Pinocchio's C++ then, and that tick as the C
+function the simulator's block of ticks calls; and briefly with the normal estimated), the impedance
 controller (Eq. 41, with and without its prediction across a slow loop's delay) and the simulator's data path.
 The backend factory calls it before it opens the real arm (:func:`itech_arm.run.backend.open_robot`); from a warm
 cache it takes about a second.
@@ -81,6 +82,9 @@ def load_kernels(arm: Arm) -> None:
             wrench[:] = weight
             wrench[:3] += R_s.T @ (-f * normal)
             hybrid.update(State(float(t[k]), q_k, qd_k, wrench))
+    from itech_arm.control.hybrid import hybrid_native_tick_address
+
+    hybrid_native_tick_address()  # (the hybrid's native tick, run above, as the C function of the block of ticks)
     x0 = ref.x[0].copy()
 
     def hold(_: float) -> tuple[np.ndarray, np.ndarray]:

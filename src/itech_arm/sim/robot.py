@@ -665,9 +665,12 @@ class SimRobot(Robot):
         path does not take (another command object, a refill of the blocks drawn ahead, a refused command) goes
         through :attr:`tick` as it would; the robot's clock is kept in step however the loop ends. A controller
         whose whole tick is compiled (``compiled_tick``: :class:`~itech_arm.control.ComputedTorque` on Pinocchio's
-        C++ RNEA) runs, after its first :meth:`update` on the robot's arrays, inside the compiled loop of
-        :func:`~itech_arm.sim.stepping.ticks_from` over the rest of the block: no Python between two steps.
-        Returns the last state."""
+        C++ RNEA, :class:`~itech_arm.control.hybrid.Hybrid` on its C++ kinematics and RNEA) runs, after its first
+        :meth:`update` on the robot's arrays, inside the compiled loop of :func:`~itech_arm.sim.stepping.ticks_from`
+        over the rest of the block: no Python between two steps. A tick whose rest the controller's compiled tick
+        leaves to its Python (:data:`~itech_arm.sim.stepping.CONTROL`: the hybrid's refits, say) is finished by the
+        fourth element of ``compiled_tick``'s tuple, then stepped as any other, and the block goes on. Returns the
+        last state."""
         loop = self._loop
         t = loop.t
         # a controller whose whole tick is compiled code (ComputedTorque.compiled_tick) runs with the physics in
