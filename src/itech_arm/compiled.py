@@ -58,7 +58,8 @@ def kernel(f: F) -> F:
 def entry(f: F, *argtypes: Any) -> F:
     """The compiled code of kernel ``f`` for arguments of exactly the numba types ``argtypes``, called without
     numba's per-call dispatch (typing every argument and choosing an overload: about 0.1 us an array on this
-    machine, Python run between two physics steps). Compiled, or loaded from the cache, on this call.
+    machine, Python run between two physics steps). Compiled, or loaded from the cache, on the process's first
+    call for these types; later calls give the same code at once (a controller's first tick asks for a dozen).
 
     Nothing is checked when it is called: an argument of another type is read as if it had the given one. So
     only for arguments whose types the caller owns (buffers it allocated) or has checked: ``SimRobot.tick``
@@ -80,7 +81,14 @@ def entry(f: F, *argtypes: Any) -> F:
     compile_ = getattr(f, "compile", None)
     if compile_ is None:  # NUMBA_DISABLE_JIT: the plain function
         return f
-    return cast(F, compile_(tuple(argtypes)))
+    key = (f, tuple(argtypes))
+    found = _ENTRIES.get(key)
+    if found is None:  # (numba's lookup of a compiled signature: about 40 us, paid at every controller's first tick)
+        found = _ENTRIES[key] = compile_(key[1])
+    return cast(F, found)
+
+
+_ENTRIES: dict[tuple[Any, tuple[Any, ...]], Any] = {}  # entry's compiled code, per kernel and argument types
 
 
 _F64 = np.dtype(np.float64)

@@ -1557,13 +1557,17 @@ class SurfaceObserver:
         if len(keep) < 5:
             self.confident = False
             return
-        T = np.array([st[i] for i in keep])
-        X = np.array([sp[i] for i in keep]) - self.pivot
-        S = X @ n + self._pivot_height
-        span = float(T[-1] - T[0])
-        if span < 1.0 or len(T) < 40:
+        span = float(st[keep[-1]] - st[keep[0]])  # (T[-1] - T[0]: the same doubles, before the arrays are made)
+        if span < 1.0 or len(keep) < 40:
             self.confident = False
             return
+        if len(keep) == len(st):  # (every sample: the same arrays, made faster)
+            T = np.array(st)
+            X = np.concatenate(sp).reshape(-1, 3) - self.pivot
+        else:
+            T = np.array([st[i] for i in keep])
+            X = np.array([sp[i] for i in keep]) - self.pivot
+        S = X @ n + self._pivot_height
         tm = float(T.mean())
         if self.fit_slope and self.omega is not None:
             S = self._remove_slope(T, X, S, tm, n)
