@@ -225,6 +225,41 @@ def test_eq34_38_closed_loop_compiled_equals_plain_bit_for_bit(
         assert in_blocks == 0
 
 
+def test_eq34_38_a_lift_between_strokes_through_the_native_block_is_the_plain_loop() -> None:
+    """Two strokes with the pen lifted 4 mm off the plate between them (no force asked for 1.2 s): the pen hangs
+    free, the sensor's offset is re-measured (SensorRebias: the native tick leaves that to Python, NATIVE_REBIAS,
+    and takes the new offset at the next tick) and the second stroke presses with it. The native tick inside the
+    simulator's block of ticks, the binding's tick and numpy's give the same log, bit for bit."""
+    T = ARM.fk(ARM.home)
+    T[1, 3] = 0.4005
+    q_press = ARM.ik(T)
+    T[1, 3] = 0.396
+    q_lift = ARM.ik(T)
+    n = 3200
+    t = np.arange(n + 1) / 1000.0
+    up = np.clip((t - 1.0) / 0.3, 0.0, 1.0) - np.clip((t - 1.9) / 0.3, 0.0, 1.0)  # (a ramp up, a hold, a ramp down)
+    s = 0.5 - 0.5 * np.cos(np.pi * up)
+    rate = np.gradient(s, t)
+    Q = q_press[None] + s[:, None] * (q_lift - q_press)[None]
+    ref = TaskReference.from_joints(ARM, t, Q, rate[:, None] * (q_lift - q_press)[None])
+    f_ref = np.where((t > 0.95) & (t < 2.25), 0.0, 2.5)
+    logs = []
+    for compiled, native in ((True, True), (True, False), (False, False)):
+        ctrl = Hybrid(ARM, ref, f_ref, ContactModel(10_000.0, 100.0, 0.40), compiled=compiled, native=native)
+        log = Log.allocate(n)
+        run(_pressing(), ctrl, n, log=log)
+        logs.append((log, ctrl))
+        assert ctrl.rebias is not None and ctrl.rebias.moments >= 1  # (the offset re-measured while lifted)
+    (b, cb) = logs[-1]
+    for a, ca in logs[:-1]:
+        np.testing.assert_array_equal(a.rows, b.rows)
+        np.testing.assert_array_equal(a.diagnostics, b.diagnostics)
+        np.testing.assert_array_equal(ca.rebias.offset, cb.rebias.offset)  # type: ignore[union-attr]
+    free = logs[0][0].diagnostic("f_measured") < 0.1
+    assert free[1200:1900].all() and not free[2600:].any()  # (lifted off, then pressing again)
+    assert logs[0][1]._native_tick is not None or native_library_missing()
+
+
 def test_a_failed_solve_inside_the_native_block_raises_numbas_error() -> None:
     """A NaN in the reference's second half makes Eq. 31's right-hand side NaN: numba's np.linalg.solve raised
     LinAlgError there. The allocation-free solve (lapack.solve6) reports it instead, and the tick raises the same
@@ -362,17 +397,22 @@ def test_the_observers_kept_samples_reach_its_lists_as_observe_plains(
 ) -> None:
     """The compiled observer keeps its samples in its own rows (observer_keep) and Python's lists take them when
     they are read, when the rows are full (OBS_SAMPLE) and at a refit: with refits seconds apart and the lists
-    read only every 997 ticks, the rows fill up many times (and with ``surprise`` a drop forgets the rows' samples
-    with the lists'); the samples, their normals, the fits and the whole state are observe_plain's, bit for bit."""
+    read only every 997 ticks, the rows fill up many times (and with ``surprise``, the plate jumping by 2 mm, a drop
+    forgets the rows' samples with the lists'); the samples, their normals, the fits and the whole state are
+    observe_plain's, bit for bit."""
     cm = ContactModel(10_000.0, 100.0, 0.40)
     make = lambda c: surface.SurfaceObserver(cm, 0.001, refit_every=2.0, surprise=surprise, compiled=c)  # noqa: E731
     fast, plain = make(True), make(False)
     full = []
     after = surface.SurfaceObserver.after_tick
 
+    dropped = []
+
     def counted(self: surface.SurfaceObserver, flags: int, *args: Any) -> None:
         if flags & surface.OBS_SAMPLE:
             full.append(int(self._ob[surface.OB_PENDING]))
+        if flags & surface.OBS_DROP and self is fast:
+            dropped.append(len(self._samples_t))  # (the lists' samples; the rows' were forgotten in the kernel)
         after(self, flags, *args)
 
     monkeypatch.setattr(surface.SurfaceObserver, "after_tick", counted)
@@ -381,7 +421,7 @@ def test_the_observers_kept_samples_reach_its_lists_as_observe_plains(
     y_prev, fitted = 0.0, 0
     for k in range(9000):
         t = k * 1e-3
-        plate = 1e-3 * math.sin(2.0 * t) if t < 5.0 else 1e-3 * math.sin(10.0)
+        plate = 1e-3 * math.sin(2.0 * t) + (2e-3 if t > 6.5 else 0.0)
         pen = plate + 2.5e-4 - (3e-3 if (k % 2500) > 2300 else 0.0) * math.sin(math.pi * ((k % 2500) - 2300) / 200.0)
         y = cm.y0 + pen
         yd = (y - y_prev) / 1e-3 if k else 0.0
@@ -397,8 +437,7 @@ def test_the_observers_kept_samples_reach_its_lists_as_observe_plains(
         fitted += fast.confident
     assert len(full) >= 3 and set(full) == {surface.PENDING}  # (the rows filled up, and went to the lists)
     assert fitted > 1000 and len(fast._sample_t) > 100  # (the model was trusted)
-    if surprise < math.inf:
-        assert fast.fallbacks > 0
+    assert bool(dropped) is (surprise < math.inf)  # (the jump: the trusted model dropped, samples in the rows)
 
 
 def test_held_out_error_kernel_equals_plain() -> None:
