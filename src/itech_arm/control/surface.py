@@ -205,6 +205,22 @@ def held_out_error(T: FloatArray, S: FloatArray, trend: FloatArray, n_train: int
     return math.sqrt(pairwise_sum(r, k) / k)
 
 
+_HELD_OUT: list[Any] = []
+
+
+def held_out_entry() -> Any:
+    """:func:`held_out_error`'s compiled code for contiguous float64 samples (:func:`~itech_arm.compiled.entry`:
+    called without numba's dispatch), compiled or loaded from numba's cache at the first call in a process: when
+    the first observer is made (:class:`SurfaceObserver`), not at its first refit, where loading it cost about
+    20 ms of the control loop."""
+    if not _HELD_OUT:
+        from numba import types
+
+        C1 = array(1, "C")
+        _HELD_OUT.append(typed_entry(held_out_error, C1, C1, C1, types.int64, types.float64))
+    return _HELD_OUT[0]
+
+
 def held_out_error_plain(T: FloatArray, S: FloatArray, trend: FloatArray, n_train: int, w: float) -> float:
     """:func:`held_out_error` in numpy."""
     A = np.column_stack([np.ones_like(T), trend, np.sin(w * T), np.cos(w * T)])
@@ -1188,6 +1204,7 @@ class SurfaceObserver:
         self._block: Block | None = None
         self._address = 0
         self._observe: Any = None
+        self._held_out = held_out_entry()  # (the refits' kernel, loaded now rather than at the first refit)
 
     # --- per tick ---------------------------------------------------------------------------------------
     def observe(self, t: float, y: float, yd: float, f: float, p: FloatArray | None = None) -> None:
@@ -1605,8 +1622,11 @@ class SurfaceObserver:
         trend = np.ascontiguousarray(_drift(T, tm, drift))
         compiled = bool(np.isfinite(S).all())  # (numba's lstsq refuses what numpy's would turn into NaN)
 
+        contiguous = all(x.flags.c_contiguous and x.dtype == np.float64 for x in (T, S, trend))
+        held_out_compiled = self._held_out if contiguous else held_out_error  # (the typed entry: no dispatch)
+
         def held_out(w: float) -> float:
-            return (held_out_error if compiled else held_out_error_plain)(T, S, trend, n_train, w)
+            return (held_out_compiled if compiled else held_out_error_plain)(T, S, trend, n_train, w)
 
         i = int(np.argmin(errs))
         locked = self.confident
