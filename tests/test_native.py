@@ -26,6 +26,9 @@ from itech_arm import Arm
 from itech_arm.compiled import kernel
 from itech_arm.control import ComputedTorque, gains_for_bandwidth, reference_from
 from itech_arm.control.computed_torque import SampledReference
+from itech_arm.control.hybrid import Hybrid
+from itech_arm.control.reference import TaskReference
+from itech_arm.control.surface import ContactModel
 from itech_arm.dynamics import native
 from itech_arm.dynamics.native import NativeRnea, NativeUnavailableError, call_forward_kinematics, call_rnea
 from itech_arm.run.loop import Log, run
@@ -230,6 +233,9 @@ import json, sys, warnings
 import numpy as np
 from itech_arm import Arm
 from itech_arm.control import ComputedTorque, gains_for_bandwidth, reference_from
+from itech_arm.control.hybrid import Hybrid
+from itech_arm.control.reference import TaskReference
+from itech_arm.control.surface import ContactModel
 from itech_arm.run.loop import Log, run
 from itech_arm.sim import PlateConfig, SceneConfig, SimRobot, Sine, stepping
 from itech_arm.trajectory import plan
@@ -242,19 +248,26 @@ def sim():
                     q0=arm.ik(T), seed=3)
 q = sim().read().q.copy()
 path = plan([q, q + 0.2], vmax=arm.description.velocity_limits, amax=arm.description.acceleration_limits)
+t = np.arange(1501) / 1000.0
+Q = np.repeat(q[None], 1501, axis=0)
+ref = TaskReference.from_joints(arm, t, Q, np.zeros_like(Q))
 with warnings.catch_warnings(record=True) as seen:
     warnings.simplefilter("always")
     cs = [ComputedTorque(arm, reference_from(path.sample(1000.0)), *gains_for_bandwidth(50.0)) for _ in range(2)]
-log = Log.allocate(1500)
+    hybrid = Hybrid(arm, ref, np.full(1501, 2.5), ContactModel(10_000.0, 100.0, 0.40))
+log, hybrid_log = Log.allocate(1500), Log.allocate(1500)
 run(sim(), cs[0], 1500, log=log)
+run(sim(), hybrid, 1500, log=hybrid_log)
 print(json.dumps({"native": cs[0]._native is not None, "warnings": [str(w.message) for w in seen],
-                  "rows": log.rows.view(np.float64).tolist()}))
+                  "rows": log.rows.view(np.float64).tolist(), "hybrid_native": hybrid._native_tick is not None,
+                  "hybrid_rows": hybrid_log.rows.view(np.float64).tolist()}))
 """
 
 
 def test_without_the_library_the_controller_falls_back_to_pin_rnea_and_the_loop_is_the_same(tmp_path: Path) -> None:
-    """No compiler (CXX a command that fails) and an empty cache: one warning naming why, ``pin.rnea`` in the
-    tick, and the same log as with the library."""
+    """No compiler (CXX a command that fails) and an empty cache: one warning naming why (for Eq. 28's controllers
+    and the hybrid together), ``pin.rnea`` in Eq. 28's tick, the binding's tick in the hybrid's, and the same logs
+    as with the library."""
     _library()
     out = {}
     for name, env in (
@@ -271,6 +284,8 @@ def test_without_the_library_the_controller_falls_back_to_pin_rnea_and_the_loop_
     assert len(out["fallback"]["warnings"]) == 1, out["fallback"]["warnings"]  # (once per process)
     assert "native RNEA unavailable, using pin.rnea" in out["fallback"]["warnings"][0]
     np.testing.assert_allclose(np.array(out["fallback"]["rows"]), np.array(out["native"]["rows"]), rtol=0, atol=1e-12)
+    assert out["native"]["hybrid_native"] and not out["fallback"]["hybrid_native"]
+    np.testing.assert_array_equal(np.array(out["fallback"]["hybrid_rows"]), np.array(out["native"]["hybrid_rows"]))
 
 
 def test_itech_arm_native_0_turns_it_off_quietly(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -278,6 +293,10 @@ def test_itech_arm_native_0_turns_it_off_quietly(monkeypatch: pytest.MonkeyPatch
     ref, kp, kd = _reference()
     c = ComputedTorque(ARM, ref, kp, kd)
     assert c._native is None
+    t = np.arange(11) / 1000.0
+    q = np.repeat(_sim().read().q[None], 11, axis=0)
+    task = TaskReference.from_joints(ARM, t, q, np.zeros_like(q))
+    assert Hybrid(ARM, task, np.full(11, 2.5), ContactModel(10_000.0, 100.0, 0.40))._native is None
 
 
 def test_the_library_is_named_by_its_inputs_and_built_once() -> None:
