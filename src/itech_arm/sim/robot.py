@@ -665,20 +665,27 @@ class SimRobot(Robot):
         path does not take (another command object, a refill of the blocks drawn ahead, a refused command) goes
         through :attr:`tick` as it would; the robot's clock is kept in step however the loop ends. A controller
         whose whole tick is compiled (``compiled_tick``: :class:`~itech_arm.control.ComputedTorque` on Pinocchio's
-        C++ RNEA) runs, after its first :meth:`update` on the robot's arrays, inside the compiled loop of
-        :func:`~itech_arm.sim.stepping.ticks_from` over the rest of the block: no Python between two steps.
-        Returns the last state."""
+        C++ RNEA, :class:`~itech_arm.control.hybrid.Hybrid` on its C++ kinematics and RNEA) runs, after its first
+        :meth:`update` on the robot's arrays, inside the compiled loop of :func:`~itech_arm.sim.stepping.ticks_from`
+        over the rest of the block: no Python between two steps. A tick whose rest the controller's compiled tick
+        leaves to its Python (:data:`~itech_arm.sim.stepping.CONTROL`: the hybrid's refits, say) is finished by the
+        fourth element of ``compiled_tick``'s tuple, then stepped as any other, and the block goes on. Returns the
+        last state."""
         loop = self._loop
         t = loop.t
         # a controller whose whole tick is compiled code (ComputedTorque.compiled_tick) runs with the physics in
         # one compiled call per block of ticks (stepping.ticks_from), once its first update set that tick up
         compiled_tick = getattr(getattr(update, "__self__", None), "compiled_tick", None)
+        pending: Command | None = None  # (a tick the controller's compiled tick left to its Python to finish)
         try:
             while n > 0:
                 typed, where, q, qd, w, _ = loop.path or self._path()
                 typed_command = loop.command
                 while n > 0:
-                    command = update(state)
+                    if pending is None:
+                        command = update(state)
+                    else:
+                        command, pending = pending, None
                     n -= 1
                     if command is typed_command:
                         t1 = typed(t, where)  # (stepping.tick_from, as in tick)
@@ -696,7 +703,10 @@ class SimRobot(Robot):
                                 if done:
                                     t = float(self._buf[stepping.T])
                                     state = _state(State, (t, q, qd, w))
-                                if status > 0:  # (the last tick done wants the blocks drawn ahead refilled)
+                                if status == stepping.CONTROL:  # (the controller's Python finishes that tick)
+                                    assert block[3] is not None
+                                    pending = block[3]()
+                                elif status > 0:  # (the last tick done wants the blocks drawn ahead refilled)
                                     loop.t = t
                                     self._refill(status)
                                 elif status < 0:  # (the command of the tick after them refused: tick says why)
