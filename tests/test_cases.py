@@ -6,6 +6,7 @@ from __future__ import annotations
 import _thread
 import json
 import math
+import signal
 import threading
 import time
 from pathlib import Path
@@ -123,10 +124,16 @@ def test_ctrl_c_stops_every_worker_and_keeps_what_finished(tmp_path: Path) -> No
         time.sleep(0.5)  # (the quick case's result on its way back)
         _thread.interrupt_main()
 
+    # Ctrl-C as the terminal delivers it: Python's own SIGINT handler (interrupt_main does nothing where an earlier
+    # test in this process left another; seen once in a fresh clone's whole suite, not reproduced alone)
+    was = signal.signal(signal.SIGINT, signal.default_int_handler)
     threading.Thread(target=press_ctrl_c, daemon=True).start()
     t0 = time.monotonic()
-    with pytest.raises(StudyInterrupted) as stop:
-        run_cases(cases, workers=2)
+    try:
+        with pytest.raises(StudyInterrupted) as stop:
+            run_cases(cases, workers=2)
+    finally:
+        signal.signal(signal.SIGINT, was)
     assert time.monotonic() - t0 < 50
     assert list(stop.value.done) == ["quick"] and stop.value.total == 3
     for key in ("slow", "slower"):
