@@ -323,7 +323,7 @@ def _first_touch(m: dict[str, Any]) -> str:
     )
     late, reaction = ft.get("bound_at_delay_N"), ft.get("bound_at_delay_reaction_ms", 0.0)
     if late is not None and reaction > ft.get("bound_reaction_ms", 0.0) + 0.5:  # a loop with delays beyond its period
-        out += f"; with the loop's {reaction:.0f} ms reaction, braking at once peaks at {late:.1f} N"
+        out += f"; braking fully after the loop's {reaction:.0f} ms reaction: {late:.1f} N"
     return out
 
 
