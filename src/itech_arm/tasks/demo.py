@@ -314,6 +314,15 @@ def _limit(m: dict[str, Any], name: str) -> str:
 
 
 def _first_touch(m: dict[str, Any]) -> str:
+    """The demo's first-touch row: the peak, its closing speed and its one-period bound, and, where the loop's
+    delays make its whole reaction longer than a period, the bound at that reaction (full braking after it).
+
+    >>> ft = {"touched": True, "peak_N": 9.8, "closing_speed_mm_s": 41.0, "bound_N": 8.1, "bound_reaction_ms": 10.0}
+    >>> _first_touch({"first_touch": {**ft, "bound_at_delay_N": 10.9, "bound_at_delay_reaction_ms": 17.2}})
+    "9.8 N at 41 mm/s, bound 8.1 N (target 10 N, 1.5x bound); braking fully after the loop's 17 ms reaction: 10.9 N"
+    >>> _first_touch({"first_touch": {**ft, "bound_at_delay_N": 8.1, "bound_at_delay_reaction_ms": 10.0}})
+    '9.8 N at 41 mm/s, bound 8.1 N (target 10 N, 1.5x bound)'
+    """
     ft = m["first_touch"]
     if not ft["touched"]:
         return "never touched the plate"
