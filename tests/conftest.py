@@ -39,6 +39,24 @@ def compiled_kernels_loaded() -> None:
     load_kernels(Arm.default())
 
 
+@pytest.fixture
+def block_ticks(monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    """The ticks each call of the simulator's compiled block of ticks (``stepping.ticks_from``) did, in order, for
+    the test's runs: a controller's native tick inside the block fills it, one that ticks in Python leaves it."""
+    from itech_arm.sim import stepping
+
+    blocks: list[int] = []
+    typed = stepping.typed_ticks_from()
+
+    def counted(*args: object) -> int:
+        done = int(typed(*args))
+        blocks.append(done)
+        return done
+
+    monkeypatch.setattr(stepping, "typed_ticks_from", lambda: counted)
+    return blocks
+
+
 LINE_MODULES = ("test_hardware_", "test_hil_", "test_backends_wired")
 
 

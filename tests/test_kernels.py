@@ -40,7 +40,7 @@ from itech_arm.control.teaching import Stage1, Stage2
 from itech_arm.kinematics import euler
 from itech_arm.robot import Command, Controller, Mode, State
 from itech_arm.run.loop import Log, run
-from itech_arm.sim import PlateConfig, SceneConfig, SensorConfig, SimRobot, Sine, stepping
+from itech_arm.sim import PlateConfig, SceneConfig, SensorConfig, SimRobot, Sine
 from itech_arm.trajectory import plan
 
 ARM = Arm.default()
@@ -172,7 +172,7 @@ def test_eq34_38_kernels_equal_plain(options: dict[str, object]) -> None:
     ids=["default", "delays", "eq38", "estimated normal", "slow loop"],
 )  # fmt: skip
 def test_eq34_38_closed_loop_compiled_equals_plain_bit_for_bit(
-    options: dict[str, object], monkeypatch: pytest.MonkeyPatch
+    options: dict[str, object], block_ticks: list[int]
 ) -> None:
     """In closed loop on the simulator over 1,500 ticks (touch-down, pressing, no force asked for 80 ms every
     250 ms: the position law; the observer's samples and refits, its tracker's ring grown), the compiled and the numpy
@@ -183,15 +183,7 @@ def test_eq34_38_closed_loop_compiled_equals_plain_bit_for_bit(
     in flight), and with the normal estimated the compiled tick whose observer and normal axis stay Python; on a
     slow loop (a 10 ms period, 12 + 4 ms of delay) the first touch let go of from its peak
     (ForceGains.touch_release)."""
-    blocks: list[int] = []
-    typed = stepping.typed_ticks_from()
-
-    def counted(*args: object) -> int:
-        done = int(typed(*args))
-        blocks.append(done)
-        return done
-
-    monkeypatch.setattr(stepping, "typed_ticks_from", lambda: counted)
+    blocks = block_ticks
     logs = []
     for compiled, native in ((True, True), (True, False), (False, False)):
         sim = _pressing()

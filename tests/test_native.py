@@ -32,7 +32,7 @@ from itech_arm.control.surface import ContactModel
 from itech_arm.dynamics import native
 from itech_arm.dynamics.native import NativeRnea, NativeUnavailableError, call_forward_kinematics, call_rnea
 from itech_arm.run.loop import Log, run
-from itech_arm.sim import PlateConfig, SceneConfig, SimRobot, Sine, stepping
+from itech_arm.sim import PlateConfig, SceneConfig, SimRobot, Sine
 from itech_arm.trajectory import plan
 
 ARM = Arm.default()
@@ -177,21 +177,13 @@ def _loop(**options: object) -> tuple[Log, ComputedTorque, SimRobot]:
 @pytest.mark.parametrize("coriolis", [False, True])
 @pytest.mark.parametrize("friction", [False, True])
 def test_the_closed_loop_through_the_native_tick_is_the_plain_loop(
-    coriolis: bool, friction: bool, monkeypatch: pytest.MonkeyPatch
+    coriolis: bool, friction: bool, block_ticks: list[int]
 ) -> None:
     """Eq. 28 in closed loop on the simulator: the native tick (the simulator's block of ticks with the
     controller's compiled tick inside it), the pin.rnea tick and the plain numpy version give the same log, the
     same diagnostics (the reference tracked) and the same saturation counts (here bit for bit)."""
     _library()
-    blocks = []
-    typed = stepping.typed_ticks_from()
-
-    def counted(*args: object) -> int:
-        done = int(typed(*args))
-        blocks.append(done)
-        return done
-
-    monkeypatch.setattr(stepping, "typed_ticks_from", lambda: counted)
+    blocks = block_ticks
     o = {"coriolis": coriolis, "friction": friction, "jump": friction}  # (with friction, some ticks saturate)
     runs = [_loop(**o)]
     assert sum(blocks) > TICKS - 10, blocks  # (the native tick ran the loop: all but a few ticks in blocks)
